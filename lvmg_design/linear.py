@@ -1,0 +1,92 @@
+"""State matrices and the removal of the structural zero (METHOD.md A5).
+
+Shifting every angle by the same constant changes nothing, so ``A·v = 0`` for
+a null vector ``v`` known by construction (ones on the angle states of the
+simplified model; for network models the currents rotate too). The reduced
+model takes angles relative to a reference state ``k`` (``v_k ≠ 0``):
+
+``x = D·z + v·s`` with ``s = x_k / v_k`` and ``z = C·x``, where ``D`` is the
+identity without column ``k`` and ``C = (I − v·e_kᵀ/v_k)`` without row ``k``.
+Because ``A·v = 0``, ``dz/dt = C·A·D·z``: the reduced matrix ``A_r = C·A·D``
+has exactly the eigenvalues of ``A`` minus one zero, identified by
+construction rather than by a threshold on the full spectrum.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .ops import NP
+
+
+def reduction_matrices(v: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(C, D)`` of the reduction above for null vector ``v`` and reference state ``k``."""
+    n = v.size
+    keep = [i for i in range(n) if i != k]
+    C = (np.eye(n) - np.outer(v, np.eye(n)[k]) / v[k])[keep, :]
+    D = np.eye(n)[:, keep]
+    return C, D
+
+
+def reduce(A, v: np.ndarray, k: int, xp=NP):
+    """Reduced state matrix ``A_r = C·A·D`` (works on numbers and CasADi expressions)."""
+    if xp is NP:
+        # cheap form of C·A·D: drop column k, subtract v·(row k)/v_k, drop row k
+        A = np.asarray(A, dtype=float)
+        keep = np.array([i for i in range(v.size) if i != k])
+        AD = A[:, keep]
+        out = AD - np.outer(v, AD[k]) / v[k]
+        return out[keep]
+    C, D = reduction_matrices(v, k)
+    return xp.mtimes(xp.mtimes(C, A), D)
+
+
+@dataclass(frozen=True)
+class StateMatrix:
+    """A linearised model: full ``A`` (structural zero included) and the reduced ``A_r``.
+
+    Attributes
+    ----------
+    A
+        Full state matrix, states named by ``states``.
+    A_r
+        Reduced state matrix (``len(states) − 1`` states, named by
+        ``reduced_states``); every stability or damping statement uses it.
+    null_vector, ref
+        ``A·null_vector = 0``; ``ref`` is the index of the reference state removed.
+    """
+
+    A: np.ndarray
+    A_r: np.ndarray
+    states: tuple[str, ...]
+    reduced_states: tuple[str, ...]
+    null_vector: np.ndarray
+    ref: int
+
+    @classmethod
+    def with_structural_zero(cls, A, states, v: np.ndarray, ref: int) -> StateMatrix:
+        A = np.asarray(A, dtype=float)
+        A_r = reduce(A, v, ref)
+        names = tuple(states)
+        reduced = tuple(s for i, s in enumerate(names) if i != ref)
+        return cls(A=A, A_r=A_r, states=names, reduced_states=reduced, null_vector=v, ref=ref)
+
+    @property
+    def n(self) -> int:
+        return self.A.shape[0]
+
+    def lift(self, right: np.ndarray, left: np.ndarray, lam: complex) -> tuple[np.ndarray, np.ndarray]:
+        """Eigenvectors of the full ``A`` from those of ``A_r`` (for λ ≠ 0).
+
+        Right: ``r = D·z + v·s`` with ``λ·s = e_kᵀ·A·D·z / v_k``. Left:
+        ``y = u·C`` (``y·v = 0``). Used for participation factors in the
+        full state set.
+        """
+        C, D = reduction_matrices(self.null_vector, self.ref)
+        a = (self.A[self.ref] @ D) / self.null_vector[self.ref]
+        s = (a @ right) / lam
+        r = D @ right + self.null_vector * s
+        y = left @ C
+        return r, y

@@ -1,0 +1,144 @@
+"""Modal analysis: eigenvalues, damping, frequencies, participation, critical mode.
+
+All statements about stability use the reduced model (structural zero
+removed by construction, :mod:`lvmg_design.linear`); the reported eigenvalue
+list adds the structural zero back so that users see the 3N eigenvalues of
+the full model.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .linear import StateMatrix
+
+
+@dataclass(frozen=True)
+class Mode:
+    """One eigenvalue with its damping ratio ``ζ = −Re λ/|λ|`` and frequency ``|Im λ|/2π``."""
+
+    eigenvalue: complex
+    participation: dict[str, float] = field(default_factory=dict)
+    structural: bool = False
+    multiplicity: int = 1
+
+    @property
+    def re(self) -> float:
+        return float(self.eigenvalue.real)
+
+    @property
+    def im(self) -> float:
+        return float(self.eigenvalue.imag)
+
+    @property
+    def damping_ratio(self) -> float:
+        return damping_ratio(self.eigenvalue)
+
+    @property
+    def frequency_hz(self) -> float:
+        return abs(self.im) / (2 * math.pi)
+
+    def dominant(self, k: int = 3) -> list[str]:
+        return [s for s, _ in sorted(self.participation.items(), key=lambda kv: -kv[1])[:k]]
+
+    def to_dict(self, participation: bool = True) -> dict:
+        out = {"re": self.re, "im": self.im, "damping_ratio": self.damping_ratio,
+               "frequency_hz": self.frequency_hz}
+        if self.multiplicity != 1:
+            out["multiplicity"] = self.multiplicity
+        if participation and self.participation:
+            out["participation"] = dict(self.participation)
+        return out
+
+
+def damping_ratio(lam: complex) -> float:
+    """``ζ = −Re λ/|λ|``; 1 for λ = 0 would be meaningless, so 0 is returned there."""
+    mag = abs(lam)
+    return float(-lam.real / mag) if mag > 0 else 0.0
+
+
+@dataclass(frozen=True)
+class ModalResult:
+    """Eigen-structure of one operating point.
+
+    ``eigenvalues`` are those of the full model (structural zero included and
+    flagged); ``modes`` are the non-structural ones, one per conjugate pair
+    (``Im λ ≥ 0``); ``critical`` is the rightmost mode of the reduced model.
+    """
+
+    eigenvalues: tuple[Mode, ...]
+    modes: tuple[Mode, ...]
+    critical: Mode
+    least_damped: Mode
+    states: tuple[str, ...]
+
+    @property
+    def stable(self) -> bool:
+        """Every eigenvalue of the reduced model has ``Re λ < 0``."""
+        return self.critical.re < 0
+
+    @property
+    def spectral_abscissa(self) -> float:
+        return self.critical.re
+
+    def to_frame(self):
+        """Modes as a DataFrame with units in the headers."""
+        import pandas as pd
+
+        rows = [
+            {
+                "Re λ (1/s)": m.re,
+                "Im λ (rad/s)": m.im,
+                "damping ratio ζ (-)": m.damping_ratio,
+                "frequency (Hz)": m.frequency_hz,
+                "multiplicity (-)": m.multiplicity,
+                "dominant states": ", ".join(m.dominant()),
+            }
+            for m in self.modes
+        ]
+        return pd.DataFrame(rows)
+
+    def participation_frame(self):
+        """Participation factors (rows: modes, columns: states)."""
+        import pandas as pd
+
+        index = [f"{m.re:.4g}{m.im:+.4g}j" for m in self.modes]
+        return pd.DataFrame([m.participation for m in self.modes], index=index,
+                            columns=list(self.states)).fillna(0.0)
+
+
+def analyse(sm: StateMatrix, participation: bool = True) -> ModalResult:
+    """Eigenvalues of the reduced model, lifted to the full state set.
+
+    Participation factors ``p_ki = |y_ki·r_ki| / Σ_i |y_ki·r_ki|`` use right
+    (``r``) and left (``y``) eigenvectors of the full ``A`` (lifted from
+    ``A_r``, see :meth:`StateMatrix.lift`), normalised to sum 1 per mode.
+    """
+    import scipy.linalg as sla
+
+    if participation:
+        lam, left, right = sla.eig(sm.A_r, left=True, right=True)
+    else:
+        lam = np.linalg.eigvals(sm.A_r)
+    order = np.lexsort((-lam.imag, -lam.real))
+    all_modes: list[Mode] = []
+    for idx in order:
+        lv = complex(lam[idx])
+        part: dict[str, float] = {}
+        if participation:
+            r, y = sm.lift(right[:, idx], left[:, idx].conj(), lv)
+            w = np.abs(y * r)
+            total = w.sum()
+            if total > 0:
+                part = {s: float(x / total) for s, x in zip(sm.states, w, strict=True)}
+        all_modes.append(Mode(lv, part))
+    structural = Mode(0j, {}, structural=True)
+    eigenvalues = tuple(sorted([*all_modes, structural], key=lambda m: (-m.re, -m.im)))
+    modes = tuple(m for m in all_modes if m.im >= 0)
+    critical = max(modes, key=lambda m: (m.re, -m.damping_ratio))
+    least = min(modes, key=lambda m: (m.damping_ratio, -m.re))
+    return ModalResult(eigenvalues=eigenvalues, modes=modes, critical=critical,
+                       least_damped=least, states=sm.states)

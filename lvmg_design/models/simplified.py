@@ -1,0 +1,427 @@
+"""The published simplified small-signal method, eqs. (1)-(30) of METHOD.md part A.
+
+Every DG ``i`` feeds one common load bus through its coupling impedance
+``Z_i∠θ_i`` (static, reactance at ``w_n``); all loads merge into one
+constant-impedance load (1)-(2). Equations are written once and take an
+array back-end ``xp`` (:data:`lvmg_design.ops.NP` for numbers,
+:data:`lvmg_design.ops.CA` for CasADi expressions), so the design NLP uses
+the very definitions that analysis uses.
+
+Units are SI; phasors are peak phase-to-neutral; ``p`` is 3/2 (three-phase)
+or 1/2 (single-phase).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from ..errors import InfeasibleOperatingPoint
+from ..linear import StateMatrix
+from ..ops import CA, NP
+from ..spec import Spec
+
+
+@dataclass(frozen=True)
+class CommonBus:
+    """Parameters of the common-bus network of one scenario (eqs. (1)-(2)).
+
+    Per-unit arrays (numpy 1-D, or CasADi column vectors in the design NLP)
+    have one entry per unit: a spec DG with ``count = k`` appears k times.
+    ``G_L`` and ``B_L`` are the merged load conductance and susceptance
+    (``Y_L = G_L - jB_L``, so ``B_L > 0`` for an inductive load).
+    """
+
+    names: tuple[str, ...]
+    Z: Any
+    theta: Any
+    m: Any
+    n: Any
+    w_f: Any
+    p: float
+    V_n: float
+    E_s: float
+    w_s: float
+    w_n: float
+    G_L: Any
+    B_L: Any
+    scenario: str = "nominal"
+
+    @property
+    def N(self) -> int:
+        return len(self.names)
+
+    @classmethod
+    def from_spec(cls, spec: Spec, load_scale: float = 1.0, scenario: str = "nominal") -> CommonBus:
+        names, Z, theta, m, n, w_f = [], [], [], [], [], []
+        w_n = spec.system.nominal_frequency
+        for d in spec.dgs:
+            z = d.coupling.impedance(w_n)
+            for k in range(d.count):
+                names.append(d.name if d.count == 1 else f"{d.name}#{k + 1}")
+                Z.append(abs(z))
+                theta.append(float(np.angle(z)))
+                m.append(d.m)
+                n.append(d.n)
+                w_f.append(spec.w_f(d))
+        Y = spec.load_admittance(load_scale)
+        s = spec.system
+        return cls(
+            names=tuple(names), Z=np.array(Z), theta=np.array(theta), m=np.array(m),
+            n=np.array(n), w_f=np.array(w_f), p=s.p, V_n=s.nominal_voltage, E_s=s.E_s,
+            w_s=s.w_s, w_n=w_n, G_L=Y.real, B_L=-Y.imag, scenario=scenario,
+        )
+
+    def with_(self, **changes: Any) -> CommonBus:
+        return replace(self, **changes)
+
+
+# -- eqs. (8)-(14) ---------------------------------------------------------------------------
+
+
+def powers(E, phi, V_L, phi_L, Z, theta, p, xp=NP):
+    """Active and reactive power delivered to the load bus, eqs. (8)-(9).
+
+    ``δ_i = θ_i + φ_L − φ_i``;
+    ``P_i = p·[E_i·V_L/Z_i·cos δ_i − V_L²/Z_i·cos θ_i]``,
+    ``Q_i = p·[E_i·V_L/Z_i·sin δ_i − V_L²/Z_i·sin θ_i]``.
+    """
+    delta = theta + phi_L - phi
+    P = p * (E * V_L / Z * xp.cos(delta) - V_L**2 / Z * xp.cos(theta))
+    Q = p * (E * V_L / Z * xp.sin(delta) - V_L**2 / Z * xp.sin(theta))
+    return P, Q
+
+
+def k_coefficients(P, Q, E, V_L, Z, theta, p, xp=NP):
+    """Linearisation coefficients ``k_i1..k_i8`` of (10)-(11), written as in (14).
+
+    They are the partial derivatives (12) of (8)-(9) expressed with the
+    equilibrium powers instead of angles. ``k_i7`` carries ``sin θ_i`` (the
+    derivative of (9)); the published text misprints ``cos θ_i``.
+
+    Returns
+    -------
+    tuple
+        ``(k1, k2, k3, k4, k5, k6, k7, k8)``, each per unit.
+    """
+    c, s = xp.cos(theta), xp.sin(theta)
+    k1 = P / E + p * V_L**2 / (Z * E) * c
+    k2 = Q + p * V_L**2 / Z * s
+    k3 = P / V_L - p * V_L / Z * c
+    k4 = -k2
+    k5 = Q / E + p * V_L**2 / (Z * E) * s
+    k6 = -(P + p * V_L**2 / Z * c)
+    k7 = Q / V_L - p * V_L / Z * s
+    k8 = -k6
+    return k1, k2, k3, k4, k5, k6, k7, k8
+
+
+# -- eqs. (15)-(20): the analytic equilibrium ------------------------------------------------
+
+
+def analytic_equilibrium(bus: CommonBus, xp=NP) -> dict[str, Any]:
+    """Equilibrium from droop sharing instead of a load flow, eqs. (15)-(20).
+
+    - (15) ``m_i·P_ie`` equal for all DGs and ``Σ P_ie = P_L``;
+    - (16) ``E_ie ≈ V_Le ≈ V_n``;
+    - (17)/(20) ``δ_ie = acos(P_ie·Z_i/(p·V_Le²) + cos θ_i)``;
+    - (19) ``Q_ie·(Z_i/(p·V_Le·sin δ_ie) + n_i) + V_Le·sin θ_i/sin δ_ie = c``,
+      with the common constant ``c`` fixed by ``Σ Q_ie = Q_L``;
+    - (21)-(22) ``P_L = p·V²·G_L``, ``Q_L = p·V²·B_L`` (constant impedance).
+
+    The result holds ``acos_arg`` (the argument of (17)); it must lie in
+    [−1, 1] for the point to exist. The numeric caller checks it
+    (:func:`check_feasible`); the design NLP constrains it.
+    """
+    V = bus.V_n
+    P_L = bus.p * V**2 * bus.G_L
+    Q_L = bus.p * V**2 * bus.B_L
+    inv_m = 1.0 / bus.m
+    P = P_L * inv_m / xp.sum(inv_m)                     # (15)
+    arg = P * bus.Z / (bus.p * V**2) + xp.cos(bus.theta)  # (17)
+    delta = xp.arccos(arg)
+    sin_d = xp.sin(delta)
+    a = 1.0 / (bus.Z / (bus.p * V * sin_d) + bus.n)      # (19): Q_i = a_i·c + b_i
+    b = -a * V * xp.sin(bus.theta) / sin_d
+    c = (Q_L - xp.sum(b)) / xp.sum(a)
+    Q = a * c + b
+    w_e = bus.w_s - bus.m * P                           # (3), equal for every DG
+    return {
+        "P": P, "Q": Q, "E": V + 0.0 * P, "V_L": V, "delta": delta, "acos_arg": arg,
+        "c": c, "w_e": w_e, "P_L": P_L, "Q_L": Q_L, "E_droop": bus.E_s - bus.n * Q,
+    }
+
+
+def check_feasible(bus: CommonBus, eq: dict[str, Any]) -> None:
+    """Raise :class:`InfeasibleOperatingPoint` where (17) has no solution."""
+    arg = np.asarray(eq["acos_arg"], dtype=float)
+    bad = np.flatnonzero((arg > 1.0) | (arg < -1.0))
+    if bad.size:
+        i = int(bad[0])
+        P, Z, th = float(np.asarray(eq["P"])[i]), float(bus.Z[i]), float(bus.theta[i])
+        V = bus.V_n
+        # limit of (17): cos δ = 1 gives the largest P through Z at E = V = V_n
+        P_max = bus.p * V**2 / Z * (1.0 - np.cos(th))
+        raise InfeasibleOperatingPoint(
+            f"scenario {bus.scenario!r}: {bus.names[i]} cannot deliver its droop share "
+            f"P = {P:.4g} W through its coupling ({Z:.4g} ohm at {np.degrees(th):.1f} deg) "
+            f"with E = V = {V:g} V: eq. (17) needs P·Z/(p·V²) + cos θ <= 1 "
+            f"(P <= {P_max:.4g} W); use the exact equilibrium (--equilibrium exact)",
+            dg=bus.names[i], scenario=bus.scenario,
+        )
+
+
+# -- A4: the exact equilibrium of the simplified network -------------------------------------
+
+
+def exact_residual(u, bus: CommonBus, xp=NP, S_ref=1.0):
+    """Residual of the exact equilibrium of the common-bus network (A4).
+
+    Unknowns ``u = [E_1..E_N, φ_1..φ_N, V_L, w_e]`` with ``φ_L = 0``. Equations:
+    ``w_s − m_i·P_i − w_e = 0`` (equal frequency, (3)), ``E_s − n_i·Q_i − E_i = 0``
+    (voltage droop, (4)), and power balance at the load bus with the
+    constant-impedance load: ``Σ P_i = p·V_L²·G_L``, ``Σ Q_i = p·V_L²·B_L``.
+    Each block is divided by its natural scale (``w_s``, ``E_s``, ``S_ref`` in VA)
+    so that Newton's tolerance is relative.
+    """
+    N = bus.N
+    E, phi, V_L, w_e = u[0:N], u[N:2 * N], u[2 * N], u[2 * N + 1]
+    P, Q = powers(E, phi, V_L, 0.0, bus.Z, bus.theta, bus.p, xp)
+    r_w = (bus.w_s - bus.m * P - w_e) / bus.w_s
+    r_E = (bus.E_s - bus.n * Q - E) / bus.E_s
+    r_P = (xp.sum(P) - bus.p * V_L**2 * bus.G_L) / S_ref
+    r_Q = (xp.sum(Q) - bus.p * V_L**2 * bus.B_L) / S_ref
+    return r_w, r_E, r_P, r_Q
+
+
+@dataclass
+class _ResidualFunctions:
+    F: Any
+    J: Any
+
+
+_RESIDUAL_CACHE: dict[tuple, _ResidualFunctions] = {}
+
+
+def _residual_functions(N: int) -> _ResidualFunctions:
+    """CasADi residual and Jacobian of (A4) for N units, built once per N and kept."""
+    key = (N,)
+    if key not in _RESIDUAL_CACHE:
+        import casadi as ca
+
+        u = ca.SX.sym("u", 2 * N + 2)
+        par = {k: ca.SX.sym(k, N) for k in ("Z", "theta", "m", "n")}
+        sc = {k: ca.SX.sym(k) for k in ("p", "V_n", "E_s", "w_s", "G_L", "B_L", "S_ref")}
+        bus = CommonBus(
+            names=tuple(str(i) for i in range(N)), Z=par["Z"], theta=par["theta"], m=par["m"],
+            n=par["n"], w_f=ca.DM.ones(N), p=sc["p"], V_n=sc["V_n"], E_s=sc["E_s"],
+            w_s=sc["w_s"], w_n=1.0, G_L=sc["G_L"], B_L=sc["B_L"],
+        )
+        r = ca.vertcat(*exact_residual(u, bus, CA, sc["S_ref"]))
+        args = [u, *par.values(), *sc.values()]
+        F = ca.Function("F", args, [r])
+        J = ca.Function("J", args, [ca.jacobian(r, u)])
+        _RESIDUAL_CACHE[key] = _ResidualFunctions(F, J)
+    return _RESIDUAL_CACHE[key]
+
+
+def exact_equilibrium(bus: CommonBus, guess: np.ndarray | None = None,
+                      tol: float = 1e-12, max_iter: int = 60) -> dict[str, Any]:
+    """Solve (A4) by damped Newton (CasADi residual and exact Jacobian).
+
+    Started from the analytic equilibrium where it exists, else from
+    ``E = E_s``, ``V_L = V_n``, angles from (17) clipped to its domain.
+
+    Raises
+    ------
+    InfeasibleOperatingPoint
+        No convergence; the message gives the final residual.
+    """
+    N = bus.N
+    if guess is None:
+        guess = initial_guess(bus)
+    fun = _residual_functions(N)
+    S_ref = bus.p * bus.V_n**2 / float(np.min(bus.Z))
+    args = [bus.Z, bus.theta, bus.m, bus.n, bus.p, bus.V_n, bus.E_s, bus.w_s,
+            bus.G_L, bus.B_L, S_ref]
+    u = np.array(guess, dtype=float)
+    r = np.array(fun.F(u, *args)).ravel()
+    norm = float(np.max(np.abs(r)))
+    for _ in range(max_iter):
+        if norm < tol:
+            break
+        J = np.array(fun.J(u, *args))
+        try:
+            step = np.linalg.solve(J, -r)
+        except np.linalg.LinAlgError:
+            break
+        t = 1.0
+        while t > 1e-6:
+            u_new = u + t * step
+            r_new = np.array(fun.F(u_new, *args)).ravel()
+            n_new = float(np.max(np.abs(r_new)))
+            if np.isfinite(n_new) and n_new < (1 - 1e-4 * t) * norm or n_new < tol:
+                break
+            t *= 0.5
+        else:
+            break
+        u, r, norm = u_new, r_new, n_new
+    if not (norm < 1e-9) or np.any(u[:N] <= 0) or u[2 * N] <= 0:
+        raise InfeasibleOperatingPoint(
+            f"scenario {bus.scenario!r}: the exact equilibrium of the common-bus network did "
+            f"not converge (largest relative residual {norm:.2e}); the load may exceed what the "
+            f"DGs can deliver through their couplings",
+            scenario=bus.scenario,
+        )
+    E, phi, V_L, w_e = u[:N], u[N:2 * N], float(u[2 * N]), float(u[2 * N + 1])
+    P, Q = powers(E, phi, V_L, 0.0, bus.Z, bus.theta, bus.p)
+    return {
+        "P": P, "Q": Q, "E": E, "V_L": V_L, "phi": phi, "delta": bus.theta - phi,
+        "w_e": w_e + 0.0 * P, "P_L": bus.p * V_L**2 * bus.G_L, "Q_L": bus.p * V_L**2 * bus.B_L,
+        "residual": norm, "E_droop": E,
+    }
+
+
+def initial_guess(bus: CommonBus) -> np.ndarray:
+    eq = analytic_equilibrium(bus)
+    arg = np.clip(eq["acos_arg"], -1.0, 1.0)
+    delta = np.arccos(arg)
+    phi = bus.theta - delta
+    E = np.where(np.abs(eq["acos_arg"]) <= 1.0, eq["E_droop"], bus.E_s)
+    w_e = float(np.mean(eq["w_e"]))
+    return np.concatenate([E, phi, [bus.V_n, w_e]])
+
+
+# -- eqs. (24)-(30): the state matrix --------------------------------------------------------
+
+
+def state_matrix(P, Q, E, V_L, bus: CommonBus, xp=NP):
+    """State matrix ``A`` (3N × 3N) of (29)-(30), ``x = [ΔE, Δφ, Δω]``.
+
+    Per DG (24): ``dΔE_i/dt = −w_fi·ΔE_i − n_i·w_fi·ΔQ_i``,
+    ``dΔφ_i/dt = Δω_i``, ``dΔω_i/dt = −w_fi·Δω_i − m_i·w_fi·ΔP_i``, with
+    ``ΔP_i, ΔQ_i`` from (10)-(11). The load-bus variables are eliminated with
+    the power balance (25): ``[ΔV_L, Δφ_L]ᵀ = α⁻¹·β·x`` (26), α from (27),
+    β from (28); ``P_Le = Σ P_ie`` and ``Q_Le = Σ Q_ie``.
+    """
+    N = bus.N
+    k1, k2, k3, k4, k5, k6, k7, k8 = k_coefficients(P, Q, E, V_L, bus.Z, bus.theta, bus.p, xp)
+    P_L, Q_L = xp.sum(P), xp.sum(Q)
+    # (27)
+    a11 = 2 * P_L / V_L - xp.sum(k3)
+    a12 = -xp.sum(k4)
+    a21 = 2 * Q_L / V_L - xp.sum(k7)
+    a22 = -xp.sum(k8)
+    det = a11 * a22 - a12 * a21
+    g11, g12, g21, g22 = a22 / det, -a12 / det, -a21 / det, a11 / det  # α⁻¹
+    # rows of α⁻¹β (28): ΔV_L and Δφ_L as functions of ΔE and Δφ
+    rV_E, rV_phi = g11 * k1 + g12 * k5, g11 * k2 + g12 * k6
+    rL_E, rL_phi = g21 * k1 + g22 * k5, g21 * k2 + g22 * k6
+    nw, mw = bus.n * bus.w_f, bus.m * bus.w_f
+    A_EE = xp.diag(-bus.w_f - nw * k5) + xp.outer(-nw * k7, rV_E) + xp.outer(-nw * k8, rL_E)
+    A_Ep = xp.diag(-nw * k6) + xp.outer(-nw * k7, rV_phi) + xp.outer(-nw * k8, rL_phi)
+    A_wE = xp.diag(-mw * k1) + xp.outer(-mw * k3, rV_E) + xp.outer(-mw * k4, rL_E)
+    A_wp = xp.diag(-mw * k2) + xp.outer(-mw * k3, rV_phi) + xp.outer(-mw * k4, rL_phi)
+    Z0 = xp.zeros(N, N)
+    return xp.block([
+        [A_EE, A_Ep, Z0],
+        [Z0, Z0, xp.eye(N)],
+        [A_wE, A_wp, xp.diag(-bus.w_f)],
+    ])
+
+
+def state_names(names: tuple[str, ...]) -> list[str]:
+    """State names in the order of (29)."""
+    return [f"{d}.E" for d in names] + [f"{d}.phi" for d in names] + [f"{d}.w" for d in names]
+
+
+def structural_vector(N: int) -> np.ndarray:
+    """Null vector of ``A``: every angle shifted by the same constant (A5)."""
+    v = np.zeros(3 * N)
+    v[N:2 * N] = 1.0
+    return v
+
+
+# -- the model -------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class OperatingPoint:
+    """Equilibrium of one scenario (immutable)."""
+
+    scenario: str
+    method: str                      # "analytic" | "exact" (| "power-flow" for network models)
+    names: tuple[str, ...]
+    w_e: float                       # common angular frequency, rad/s
+    V_L: float                       # load-bus voltage, V
+    P: np.ndarray                    # W, per unit
+    Q: np.ndarray                    # var
+    E: np.ndarray                    # V, used in the linearisation
+    E_droop: np.ndarray              # V, E_s − n·Q (equals E for the exact equilibrium)
+    delta: np.ndarray                # rad
+    P_L: float
+    Q_L: float
+    residual: float | None = None
+    warnings: tuple[str, ...] = ()
+    extra: dict = field(default_factory=dict)
+
+
+class SimplifiedModel:
+    """Common-bus model of the published method; the interface every model offers.
+
+    ``operating_point(scenario)`` -> :class:`OperatingPoint`,
+    ``linearise(op)`` -> :class:`lvmg_design.linear.StateMatrix`.
+    """
+
+    name = "simplified"
+
+    def __init__(self, spec: Spec, equilibrium: str | None = None):
+        self.spec = spec
+        self.equilibrium = equilibrium or spec.analysis.equilibrium
+
+    def bus(self, scenario) -> CommonBus:
+        return CommonBus.from_spec(self.spec, scenario.load_scale, scenario.name)
+
+    def operating_point(self, scenario) -> OperatingPoint:
+        bus = self.bus(scenario)
+        warnings: list[str] = []
+        method = self.equilibrium
+        if method in ("analytic", "auto"):
+            eq = analytic_equilibrium(bus)
+            try:
+                check_feasible(bus, eq)
+                method = "analytic"
+            except InfeasibleOperatingPoint as exc:
+                if method == "analytic":
+                    raise
+                warnings.append(
+                    f"analytic equilibrium infeasible ({exc.dg} cannot deliver its share with "
+                    f"E = V = V_n); used the exact equilibrium"
+                )
+                method = "exact"
+        if method == "exact":
+            eq = exact_equilibrium(bus)
+        w_e = float(np.asarray(eq["w_e"]).ravel()[0])
+        return OperatingPoint(
+            scenario=scenario.name, method=method, names=bus.names, w_e=w_e,
+            V_L=float(eq["V_L"]), P=np.asarray(eq["P"], float), Q=np.asarray(eq["Q"], float),
+            E=np.asarray(eq["E"], float), E_droop=np.asarray(eq["E_droop"], float),
+            delta=np.asarray(eq["delta"], float), P_L=float(eq["P_L"]), Q_L=float(eq["Q_L"]),
+            residual=eq.get("residual"), warnings=tuple(warnings),
+        )
+
+    def linearise(self, op: OperatingPoint) -> StateMatrix:
+        bus = self.bus(_scenario_named(self.spec, op.scenario))
+        A = state_matrix(op.P, op.Q, op.E, op.V_L, bus)
+        return StateMatrix.with_structural_zero(
+            A, state_names(bus.names), structural_vector(bus.N), ref=bus.N
+        )
+
+
+def _scenario_named(spec: Spec, name: str):
+    for s in spec.scenarios:
+        if s.name == name:
+            return s
+    raise KeyError(name)

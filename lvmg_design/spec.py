@@ -1,0 +1,601 @@
+"""The spec: YAML -> a validated, frozen :class:`Spec` (keys of CONTRACT.md).
+
+One schema, many uses (as PyPSA's component attribute tables): every field
+carries its unit and a description in ``json_schema_extra``; the report's
+Inputs sheet is generated from them (:func:`input_rows`).
+
+Quantities are SI numbers, or strings with a unit that pint converts
+(``"0.77 mH"``, ``"60 Hz"`` for an angular frequency gives 2*pi*60 rad/s).
+Unknown keys are errors, and every problem of a spec is reported together,
+each with the path of the offending field (``dgs[1].coupling.L``).
+"""
+
+from __future__ import annotations
+
+import math
+from functools import partial
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, model_validator
+
+from .errors import SpecError
+from .units import KINDS, to_si
+
+
+def _q(kind: str, description: str, **bounds: Any) -> Any:
+    """A float field of physical ``kind`` that also accepts a unit string."""
+    return Annotated[
+        float,
+        BeforeValidator(partial(to_si, kind=kind)),
+        Field(description=description, json_schema_extra={"unit": KINDS[kind][1]}, **bounds),
+    ]
+
+
+class _Base(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True)
+
+
+class System(_Base):
+    phases: Annotated[
+        Literal[1, 3],
+        Field(description="1 -> p = 1/2, 3 -> p = 3/2", json_schema_extra={"unit": "-"}),
+    ] = 3
+    nominal_voltage: _q("voltage", "nominal voltage, peak phase-neutral (V_Le)", gt=0)
+    nominal_frequency: _q("angular_frequency", "nominal angular frequency w_n", gt=0)
+    voltage_setpoint: _q("voltage", "droop voltage set-point E_s", gt=0) | None = None
+    frequency_setpoint: _q("angular_frequency", "droop frequency set-point w_s", gt=0) | None = None
+    power_filter_cutoff: _q(
+        "angular_frequency", "power low-pass filter cut-off w_f (default of every DG)", gt=0
+    ) | None = None
+
+    @property
+    def p(self) -> float:
+        """Phase factor of eqs. (8)-(9): 3/2 for three-phase, 1/2 for single-phase."""
+        return 1.5 if self.phases == 3 else 0.5
+
+    @property
+    def E_s(self) -> float:
+        return self.voltage_setpoint if self.voltage_setpoint is not None else self.nominal_voltage
+
+    @property
+    def w_s(self) -> float:
+        if self.frequency_setpoint is not None:
+            return self.frequency_setpoint
+        return self.nominal_frequency
+
+
+class Coupling(_Base):
+    """Coupling impedance Z∠θ = R + jω_nL (physical or virtual): {R, L}, {R, X} or {Z, theta}."""
+
+    R: _q("resistance", "coupling resistance", ge=0) | None = None
+    L: _q("inductance", "coupling inductance", ge=0) | None = None
+    X: _q("resistance", "coupling reactance at w_n", ge=0) | None = None
+    Z: _q("resistance", "coupling impedance magnitude", gt=0) | None = None
+    theta: _q("angle", "coupling impedance angle", ge=0, le=math.pi / 2) | None = None
+
+    @model_validator(mode="after")
+    def _one_form(self) -> Coupling:
+        given = {k for k in ("R", "L", "X", "Z", "theta") if getattr(self, k) is not None}
+        if given in ({"R", "L"}, {"R", "X"}, {"Z", "theta"}):
+            if given != {"Z", "theta"} and self.R == 0 and (self.L or self.X or 0) == 0:
+                raise ValueError("coupling impedance is zero; give R > 0 or L > 0")
+            return self
+        raise ValueError(
+            f"give the coupling as {{R, L}}, {{R, X}} or {{Z, theta}} (got {sorted(given) or 'nothing'})"
+        )
+
+    def impedance(self, w_n: float) -> complex:
+        """R + jX with the reactance evaluated at ``w_n`` (rad/s)."""
+        if self.Z is not None:
+            return complex(self.Z * math.cos(self.theta), self.Z * math.sin(self.theta))
+        X = self.X if self.X is not None else w_n * self.L
+        return complex(self.R, X)
+
+
+class DG(_Base):
+    name: str = Field(min_length=1, description="unit name")
+    node: str | None = Field(None, description="node of the DG terminal (omit: one common bus)")
+    count: int = Field(1, ge=1, description="identical units in parallel")
+    m: _q("droop_m", "active-power droop gain (P-f)", gt=0)
+    n: _q("droop_n", "reactive-power droop gain (Q-V)", gt=0)
+    rating: _q("apparent_power", "rating (max-droop keeps m, n ∝ 1/rating)", gt=0) | None = None
+    power_filter_cutoff: _q("angular_frequency", "per-DG power filter cut-off w_f", gt=0) | None = None
+    coupling: Coupling
+
+
+class Load(_Base):
+    """Constant-impedance load: series {R, X} / {R, L}, or {P, Q} drawn at nominal voltage."""
+
+    name: str = Field(min_length=1, description="load name")
+    node: str | None = Field(None, description="node of the load")
+    R: _q("resistance", "series resistance", ge=0) | None = None
+    X: _q("resistance", "series reactance at w_n", ) | None = None
+    L: _q("inductance", "series inductance", ge=0) | None = None
+    P: _q("power", "active power at nominal voltage", ge=0) | None = None
+    Q: _q("reactive_power", "reactive power at nominal voltage") | None = None
+
+    @model_validator(mode="after")
+    def _one_form(self) -> Load:
+        imp = [k for k in ("R", "X", "L") if getattr(self, k) is not None]
+        pq = [k for k in ("P", "Q") if getattr(self, k) is not None]
+        if imp and pq:
+            raise ValueError("give either an impedance {R, X|L} or powers {P, Q}, not both")
+        if not imp and not pq:
+            raise ValueError("give an impedance {R, X|L} or powers {P, Q}")
+        if self.X is not None and self.L is not None:
+            raise ValueError("give X or L, not both")
+        if imp:
+            if self.R is None and self.X is None and self.L is None:
+                raise ValueError("give R")
+            r = self.R or 0.0
+            x = self.X if self.X is not None else (self.L or 0.0)
+            if r == 0 and x == 0:
+                raise ValueError("load impedance is zero (a short circuit)")
+        elif (self.P or 0.0) == 0 and (self.Q or 0.0) == 0:
+            raise ValueError("load draws no power; give P or Q")
+        return self
+
+    def admittance(self, system: System) -> complex:
+        """Admittance Y = G - jB of the series impedance (reactance at w_n).
+
+        For a P/Q load, the impedance that draws P + jQ at nominal voltage:
+        ``P = p V² R/|Z|²`` and ``Q = p V² X/|Z|²`` (eqs. (21)-(22)), so
+        ``Y = (P - jQ)/(p V²)``.
+        """
+        if self.P is not None or self.Q is not None:
+            return complex(self.P or 0.0, -(self.Q or 0.0)) / (system.p * system.nominal_voltage**2)
+        r = self.R or 0.0
+        x = self.X if self.X is not None else system.nominal_frequency * (self.L or 0.0)
+        return 1.0 / complex(r, x)
+
+
+class Line(_Base):
+    name: str = Field(min_length=1, description="line name")
+    from_: str = Field(alias="from", description="sending node")
+    to: str = Field(description="receiving node")
+    R: _q("resistance", "line resistance", ge=0)
+    X: _q("resistance", "line reactance at w_n", ge=0) | None = None
+    L: _q("inductance", "line inductance", ge=0) | None = None
+
+    @model_validator(mode="after")
+    def _one_form(self) -> Line:
+        if self.X is not None and self.L is not None:
+            raise ValueError("give X or L, not both")
+        if self.from_ == self.to:
+            raise ValueError(f"line connects node {self.to!r} to itself")
+        return self
+
+    def inductance(self, w_n: float) -> float:
+        if self.L is not None:
+            return self.L
+        return (self.X or 0.0) / w_n
+
+
+class Scenario(_Base):
+    name: str = Field(min_length=1, description="scenario name")
+    load_scale: float = Field(
+        1.0, ge=0, description="factor on every load's admittance", json_schema_extra={"unit": "-"}
+    )
+
+
+class Analysis(_Base):
+    model: Literal["simplified", "network-static", "network-dynamic"] = Field(
+        "simplified", description="model fidelity"
+    )
+    equilibrium: Literal["auto", "analytic", "exact"] = Field(
+        "auto", description="equilibrium of the simplified model"
+    )
+
+
+class Constraints(_Base):
+    min_decay_rate: _q("rate", "sigma_min: Re(lambda) <= -sigma_min", ge=0) = 0.0
+    min_damping_ratio: float = Field(
+        0.0, ge=0, lt=1, description="zeta_min", json_schema_extra={"unit": "-"}
+    )
+    max_frequency_deviation: _q(
+        "angular_frequency", "|w_e - w_s| limit at every scenario", gt=0
+    ) | None = None
+    max_voltage_deviation: _q("voltage", "|E_e - E_s| limit at every scenario", gt=0) | None = None
+
+
+def _pair(kind: str) -> Any:
+    item = Annotated[float, BeforeValidator(partial(to_si, kind=kind)), Field(gt=0)]
+    return tuple[item, item]
+
+
+class ZBounds(_Base):
+    Z: _pair("resistance") = (0.01, 10.0)
+
+    @model_validator(mode="after")
+    def _ordered(self) -> ZBounds:
+        if self.Z[0] > self.Z[1]:
+            raise ValueError("bounds.Z: lower bound exceeds upper bound")
+        return self
+
+
+class DroopBounds(_Base):
+    m: _pair("droop_m") = (1.0e-5, 1.0)
+    n: _pair("droop_n") = (1.0e-5, 1.0)
+
+    @model_validator(mode="after")
+    def _ordered(self) -> DroopBounds:
+        for k in ("m", "n"):
+            lo, hi = getattr(self, k)
+            if lo > hi:
+                raise ValueError(f"bounds.{k}: lower bound exceeds upper bound")
+        return self
+
+
+class MinZ(_Base):
+    vary: list[str] | None = Field(None, description="DGs whose coupling is designed")
+    keep: Literal["angle", "none"] = "angle"
+    common_scale: bool = False
+    bounds: ZBounds = ZBounds()
+
+
+class MaxDroop(_Base):
+    vary: Literal["m", "n", "both"] = "m"
+    proportional: bool = True
+    bounds: DroopBounds = DroopBounds()
+
+
+class Design(_Base):
+    min_Z: MinZ = MinZ()
+    max_droop: MaxDroop = MaxDroop()
+
+
+class Spec(_Base):
+    name: str = Field(min_length=1, description="used in report names")
+    system: System
+    dgs: list[DG] = Field(min_length=1)
+    loads: list[Load] = Field(default_factory=list)
+    lines: list[Line] = Field(default_factory=list)
+    scenarios: list[Scenario] = Field(default_factory=lambda: [Scenario(name="nominal")])
+    analysis: Analysis = Analysis()
+    constraints: Constraints = Constraints()
+    design: Design = Design()
+
+    # -- derived views ----------------------------------------------------------------------
+    def w_f(self, dg: DG) -> float:
+        """Filter cut-off of ``dg``: its own, else the system default."""
+        value = dg.power_filter_cutoff or self.system.power_filter_cutoff
+        assert value is not None  # guaranteed by consistency checks
+        return value
+
+    def dg(self, name: str) -> DG:
+        for d in self.dgs:
+            if d.name == name:
+                return d
+        raise SpecError([("dgs", f"no DG named {name!r} (known: {', '.join(self.dg_names)})")])
+
+    @property
+    def dg_names(self) -> list[str]:
+        return [d.name for d in self.dgs]
+
+    @property
+    def nodes(self) -> list[str]:
+        """Node names in order of first mention (DGs, loads, lines)."""
+        seen: dict[str, None] = {}
+        for d in self.dgs:
+            if d.node:
+                seen.setdefault(d.node)
+        for ld in self.loads:
+            if ld.node:
+                seen.setdefault(ld.node)
+        for ln in self.lines:
+            seen.setdefault(ln.from_)
+            seen.setdefault(ln.to)
+        return list(seen)
+
+    def load_admittance(self, load_scale: float = 1.0) -> complex:
+        """Total load admittance at the common bus, eq. (2) (all loads merged)."""
+        return load_scale * sum((ld.admittance(self.system) for ld in self.loads), 0j)
+
+    def replace(self, path: str, value: Any) -> Spec:
+        """A new, validated spec with the field at ``path`` set to ``value``.
+
+        ``path`` is written as in the spec with names for list items:
+        ``dgs.DG1.m``, ``dgs.*.coupling.Z`` (every DG), ``system.nominal_voltage``,
+        ``loads.load1.R``, ``constraints.min_damping_ratio``. Setting a coupling's
+        ``Z`` or ``theta`` keeps the other of the two (the coupling is rewritten
+        as {Z, theta}); setting ``R``, ``L`` or ``X`` rewrites it as {R, L} or
+        {R, X} keeping the other.
+        """
+        return self.apply(path, lambda _old: value)
+
+    def scale(self, path: str, factor: float) -> Spec:
+        """A new spec with every field matched by ``path`` multiplied by ``factor``."""
+        return self.apply(path, lambda old: old * factor)
+
+    def get(self, path: str) -> list[float]:
+        """The current values at ``path`` (one per matched item, SI)."""
+        found: list[Any] = []
+
+        def record(old: Any) -> Any:
+            found.append(old)
+            return old
+
+        data = self.model_dump(by_alias=True, exclude_none=True)
+        _apply_path(data, path.split("."), record, self.system.nominal_frequency, path)
+        return found
+
+    def apply(self, path: str, fn: Any) -> Spec:
+        """A new, validated spec with ``fn(old)`` written at every field matched by ``path``."""
+        data = self.model_dump(by_alias=True, exclude_none=True)
+        _apply_path(data, path.split("."), fn, self.system.nominal_frequency, path)
+        return _validate(data, source=None)
+
+
+_LISTS = {"dgs", "loads", "lines", "scenarios"}
+
+
+def _apply_path(data: Any, parts: list[str], fn: Any, w_n: float, full: str) -> None:
+    if not parts or not parts[0]:
+        raise SpecError([(full, "empty parameter path")])
+    head, rest = parts[0], parts[1:]
+    if isinstance(data, dict) and head in _LISTS:
+        if not rest:
+            raise SpecError([(full, f"name an item of {head} ({head}.NAME.field or {head}.*.field)")])
+        items = data.get(head, [])
+        sel = rest[0]
+        targets = items if sel == "*" else [it for it in items if it.get("name") == sel]
+        if not targets:
+            names = ", ".join(it.get("name", "?") for it in items)
+            raise SpecError([(full, f"no {head} item named {sel!r} (known: {names})")])
+        for it in targets:
+            _apply_path(it, rest[1:], fn, w_n, full)
+        return
+    if not isinstance(data, dict):
+        raise SpecError([(full, f"{head!r} is not a field that holds parameters")])
+    if rest:
+        if head == "coupling" and len(rest) == 1 and isinstance(data.get(head), dict):
+            data[head] = _coupling_with(data[head], rest[0], fn, w_n, full)
+            return
+        if head not in data or not isinstance(data[head], dict):
+            raise SpecError([(full, f"no field {head!r} here")])
+        _apply_path(data[head], rest, fn, w_n, full)
+        return
+    if head not in data and head not in _OPTIONAL_NUMERIC:
+        raise SpecError([(full, f"no field {head!r} here")])
+    old = data.get(head)
+    if old is not None and not isinstance(old, int | float) or isinstance(old, bool):
+        raise SpecError([(full, f"{head!r} is not a numeric field")])
+    data[head] = fn(old)
+
+
+# fields that may be absent from a dumped spec (None) and may still be set by path
+_OPTIONAL_NUMERIC = {
+    "voltage_setpoint", "frequency_setpoint", "power_filter_cutoff", "rating",
+    "max_frequency_deviation", "max_voltage_deviation", "min_decay_rate", "min_damping_ratio",
+}
+
+
+def _coupling_with(c: dict, key: str, fn: Any, w_n: float, full: str) -> dict:
+    z = Coupling.model_validate(c).impedance(w_n)
+    R, X = z.real, z.imag
+    if key in ("Z", "theta"):
+        out = {"Z": abs(z), "theta": math.atan2(X, R)}
+    elif key in ("R", "L"):
+        out = {"R": R, "L": X / w_n}
+    elif key == "X":
+        out = {"R": R, "X": X}
+    else:
+        raise SpecError([(full, f"a coupling has R, L, X, Z, theta; not {key!r}")])
+    out[key] = fn(out[key])
+    return out
+
+
+# -- loading and validation --------------------------------------------------------------------
+
+
+def _loc(loc: tuple) -> str:
+    out = ""
+    for part in loc:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        else:
+            out += ("." if out else "") + str(part)
+    return out
+
+
+def _model_at(loc: tuple) -> type[BaseModel] | None:
+    """The pydantic model class that owns the field at ``loc`` (for unknown-key messages)."""
+    import typing
+
+    cls: Any = Spec
+    for part in loc:
+        if isinstance(part, int):
+            continue
+        if not (isinstance(cls, type) and issubclass(cls, BaseModel)):
+            return None
+        field = cls.model_fields.get(part)
+        if field is None:
+            field = next((f for f in cls.model_fields.values() if f.alias == part), None)
+        if field is None:
+            return None
+        ann = field.annotation
+        for _ in range(3):
+            args = [a for a in typing.get_args(ann) if a is not type(None)]
+            if isinstance(ann, type) and issubclass(ann, BaseModel):
+                break
+            ann = args[0] if args else ann
+        cls = ann
+    return cls if isinstance(cls, type) and issubclass(cls, BaseModel) else None
+
+
+def _problems(err: ValidationError) -> list[tuple[str, str]]:
+    out = []
+    for e in err.errors(include_url=False):
+        loc = tuple(p for p in e["loc"] if not (isinstance(p, str) and p.startswith("function-")))
+        # pydantic appends the union-member tag for "X | None" fields; drop it
+        loc = tuple(p for p in loc if p not in ("float", "constrained-float"))
+        path = _loc(loc)
+        msg = e["msg"].removeprefix("Value error, ")
+        if e["type"] == "extra_forbidden":
+            owner = _model_at(loc[:-1])
+            allowed = (
+                ", ".join(f.alias or k for k, f in owner.model_fields.items()) if owner else ""
+            )
+            msg = "unknown key" + (f" (expected one of: {allowed})" if allowed else "")
+        elif e["type"] == "missing":
+            msg = "required field is missing"
+        elif e["type"] in ("float_parsing", "float_type"):
+            msg = f"expected a number, got {e.get('input')!r}"
+        out.append((path, msg))
+    # de-duplicate (unions report once per member)
+    return list(dict.fromkeys(out))
+
+
+def _consistency(spec: Spec) -> list[tuple[str, str]]:
+    """Cross-field checks (PyPSA consistency style): all problems, each with its path."""
+    problems: list[tuple[str, str]] = []
+    for key in ("dgs", "loads", "lines", "scenarios"):
+        seen: dict[str, int] = {}
+        for i, item in enumerate(getattr(spec, key)):
+            if item.name in seen:
+                problems.append(
+                    (f"{key}[{i}].name", f"duplicate name {item.name!r} (also {key}[{seen[item.name]}])")
+                )
+            seen.setdefault(item.name, i)
+    for i, d in enumerate(spec.dgs):
+        if d.power_filter_cutoff is None and spec.system.power_filter_cutoff is None:
+            problems.append(
+                (f"dgs[{i}].power_filter_cutoff", "no cut-off; set it here or system.power_filter_cutoff")
+            )
+    with_node = [d.node for d in spec.dgs] + [ld.node for ld in spec.loads]
+    if any(with_node) and not all(with_node):
+        for key in ("dgs", "loads"):
+            for i, item in enumerate(getattr(spec, key)):
+                if not item.node:
+                    problems.append(
+                        (f"{key}[{i}].node", "missing: other DGs or loads name nodes, so every one must")
+                    )
+    if spec.lines and not any(with_node):
+        problems.append(("lines", "lines are given but no DG or load names a node"))
+    nodes = spec.nodes
+    if len(nodes) > 1:
+        # connectivity: breadth-first search over lines from the first node
+        adj: dict[str, set[str]] = {n: set() for n in nodes}
+        for ln in spec.lines:
+            adj[ln.from_].add(ln.to)
+            adj[ln.to].add(ln.from_)
+        reach, stack = {nodes[0]}, [nodes[0]]
+        while stack:
+            for nb in adj[stack.pop()] - reach:
+                reach.add(nb)
+                stack.append(nb)
+        connected = ", ".join(sorted(reach))
+        for key in ("dgs", "loads"):
+            for i, item in enumerate(getattr(spec, key)):
+                if item.node and item.node not in reach:
+                    problems.append(
+                        (f"{key}[{i}].node", f"node {item.node!r} is not connected by any line to "
+                         f"the network (connected nodes: {connected})")
+                    )
+        for i, ln in enumerate(spec.lines):
+            if ln.from_ not in reach:
+                problems.append((f"lines[{i}]", f"line {ln.name!r} is not connected to {nodes[0]!r}"))
+    if spec.design.min_Z.vary is not None:
+        for i, name in enumerate(spec.design.min_Z.vary):
+            if name not in spec.dg_names:
+                problems.append(
+                    (f"design.min_Z.vary[{i}]", f"no DG named {name!r} (known: {', '.join(spec.dg_names)})")
+                )
+    return problems
+
+
+def _validate(data: Any, source: str | None) -> Spec:
+    if not isinstance(data, dict):
+        raise SpecError([("", f"the spec must be a mapping of keys, got {type(data).__name__}")], source)
+    try:
+        spec = Spec.model_validate(data)
+    except ValidationError as err:
+        raise SpecError(_problems(err), source) from None
+    problems = _consistency(spec)
+    if problems:
+        raise SpecError(problems, source)
+    return spec
+
+
+def load_spec(path: str | Path) -> Spec:
+    """Read and validate a YAML spec file.
+
+    Raises
+    ------
+    SpecError
+        The file cannot be read, is not YAML, is empty, or has invalid
+        fields; the message lists every problem with its field path.
+    """
+
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise SpecError([("", "file not found")], str(path)) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SpecError([("", f"cannot read the file ({exc.__class__.__name__}: {exc})")], str(path)) from None
+    return parse_spec(text, source=str(path))
+
+
+def parse_spec(text: str, source: str | None = "<spec>") -> Spec:
+    """Validate a spec given as YAML text."""
+    import yaml
+
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise SpecError([("", f"not valid YAML ({where}{problem})")], source) from None
+    if data is None:
+        raise SpecError([("", "the file is empty; a spec needs at least name, system and dgs")], source)
+    return _validate(data, source)
+
+
+def _field_doc(field: Any) -> tuple[str, str]:
+    """(unit, description) of a field, also where they sit inside ``Annotated[...] | None``."""
+    import typing
+
+    from pydantic.fields import FieldInfo
+
+    infos = [field]
+    stack = [field.annotation]
+    while stack:
+        ann = stack.pop()
+        for arg in typing.get_args(ann):
+            if isinstance(arg, FieldInfo):
+                infos.append(arg)
+            elif arg is not None:
+                stack.append(arg)
+    unit, description = "", ""
+    for info in infos:
+        extra = info.json_schema_extra
+        if isinstance(extra, dict) and not unit:
+            unit = str(extra.get("unit", ""))
+        if info.description and not description:
+            description = info.description
+    return unit, description
+
+
+def input_rows(spec: Spec) -> list[dict[str, Any]]:
+    """Every spec field as ``{"field", "value", "unit", "description"}`` rows (Inputs sheet)."""
+    rows: list[dict[str, Any]] = []
+
+    def walk(model: BaseModel, prefix: str) -> None:
+        for key, field in type(model).model_fields.items():
+            value = getattr(model, key)
+            name = field.alias or key
+            path = f"{prefix}.{name}" if prefix else name
+            if isinstance(value, BaseModel):
+                walk(value, path)
+            elif isinstance(value, list) and value and isinstance(value[0], BaseModel):
+                for item in value:
+                    walk(item, f"{path}.{getattr(item, 'name', '?')}")
+            else:
+                unit, description = _field_doc(field)
+                rows.append({"field": path, "value": value, "unit": unit, "description": description})
+
+    walk(spec, "")
+    return rows
