@@ -75,4 +75,4 @@ def to_si(value: object, kind: str) -> float:
                 return float(2.0 * math.pi * q.to("hertz").magnitude)
         return float(q.to(target).magnitude)
     except pint.errors.DimensionalityError:
-        raise ValueError(f"{value!r} is not a {kind.replace('_', ' ')} (expected {human})") from None
+        raise ValueError(f"{value!r} is not a quantity of {kind.replace('_', ' ')} (expected {human})") from None

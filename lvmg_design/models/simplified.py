@@ -285,11 +285,17 @@ def exact_equilibrium(bus: CommonBus, guess: np.ndarray | None = None,
 
 
 def initial_guess(bus: CommonBus) -> np.ndarray:
-    eq = analytic_equilibrium(bus)
-    arg = np.clip(eq["acos_arg"], -1.0, 1.0)
-    delta = np.arccos(arg)
-    phi = bus.theta - delta
-    E = np.where(np.abs(eq["acos_arg"]) <= 1.0, eq["E_droop"], bus.E_s)
+    """Start of Newton for (A4): the analytic point where it exists, else E = E_s.
+
+    Angles come from (17) with its argument clipped to [−1, 1] (so a resistive
+    coupling starts at δ = 0), the frequency from the droop sharing (15).
+    """
+    with np.errstate(invalid="ignore"):
+        eq = analytic_equilibrium(bus)
+    arg = np.asarray(eq["acos_arg"], dtype=float)
+    phi = bus.theta - np.arccos(np.clip(arg, -1.0, 1.0))
+    feasible = bool(np.all(np.abs(arg) <= 1.0))
+    E = np.asarray(eq["E_droop"], dtype=float) if feasible else np.full(bus.N, bus.E_s)
     w_e = float(np.mean(eq["w_e"]))
     return np.concatenate([E, phi, [bus.V_n, w_e]])
 
@@ -389,7 +395,8 @@ class SimplifiedModel:
         warnings: list[str] = []
         method = self.equilibrium
         if method in ("analytic", "auto"):
-            eq = analytic_equilibrium(bus)
+            with np.errstate(invalid="ignore"):  # acos outside [-1, 1] is checked just below
+                eq = analytic_equilibrium(bus)
             try:
                 check_feasible(bus, eq)
                 method = "analytic"
