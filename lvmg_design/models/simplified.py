@@ -426,9 +426,113 @@ class SimplifiedModel:
             A, state_names(bus.names), structural_vector(bus.N), ref=bus.N
         )
 
+    def nonlinear(self, scenario):
+        """The nonlinear ODE of eqs. (3)-(9) for simulation (:func:`nonlinear_model`)."""
+        return nonlinear_model(self.spec, scenario)
+
 
 def _scenario_named(spec: Spec, name: str):
     for s in spec.scenarios:
         if s.name == name:
             return s
     raise KeyError(name)
+
+
+# -- the nonlinear model of (3)-(9), for simulation ------------------------------------------
+
+
+def load_bus_phasor(E, phi, Z, theta, online, G_L, B_L, xp=CA):
+    """Load-bus voltage ``V_L∠φ_L`` of the common-bus network for given source voltages.
+
+    The bus is linear in its phasor (KCL with the constant-impedance load (21)-(22), which is
+    the power balance (25) of A4): ``V_L = Σ o_i·E_i·e^{jφ_i}/z_i / (Σ o_i/z_i + Y_L)`` with
+    ``z_i = Z_i∠θ_i``, ``Y_L = G_L − jB_L`` and ``o_i`` 1 for a connected unit, 0 otherwise.
+
+    Returns
+    -------
+    tuple
+        ``(V_L, φ_L)``: magnitude (V) and angle (rad).
+    """
+    yr, yi = online * xp.cos(theta) / Z, -online * xp.sin(theta) / Z     # o_i/z_i
+    er, ei = E * xp.cos(phi), E * xp.sin(phi)
+    num_r, num_i = xp.sum(yr * er - yi * ei), xp.sum(yr * ei + yi * er)
+    den_r, den_i = xp.sum(yr) + G_L, xp.sum(yi) - B_L
+    den2 = den_r**2 + den_i**2
+    v_r = (num_r * den_r + num_i * den_i) / den2
+    v_i = (num_i * den_r - num_r * den_i) / den2
+    return xp.sqrt(v_r**2 + v_i**2), _atan2(v_i, v_r, xp)
+
+
+def _atan2(y, x, xp):
+    if xp is NP:
+        return np.arctan2(y, x)
+    import casadi as ca
+
+    return ca.atan2(y, x)
+
+
+def nonlinear_model(spec: Spec, scenario):
+    """Nonlinear common-bus model, eqs. (3)-(9) with the low-pass power filters (5)-(6).
+
+    States per unit (the order of (29)): ``E_i`` (V), ``φ_i`` (rad, in the frame rotating at
+    the equilibrium frequency ``w_e``), ``ω_i`` (rad/s). With ``P_if``, ``Q_if`` the filtered
+    powers, ``ω_i = ω_s − m_i·P_if`` (3) and ``E_i = E_s − n_i·Q_if`` (4), so
+
+    - ``dE_i/dt = −w_fi·(E_i − E_s) − n_i·w_fi·Q_i``
+    - ``dφ_i/dt = ω_i − w_e``  (7)
+    - ``dω_i/dt = −w_fi·(ω_i − ω_s) − m_i·w_fi·P_i``
+
+    with ``P_i, Q_i`` from (8)-(9) (:func:`powers`) and the load-bus phasor solved exactly
+    at every instant (:func:`load_bus_phasor`), so the ODE is explicit. The coupling is static
+    with its reactance at ``w_n`` (A1). Its Jacobian at the exact equilibrium (A4) is the state
+    matrix (24)-(30). A disconnected unit (``online = 0``) delivers no power.
+
+    Returns
+    -------
+    lvmg_design.dynamics.NonlinearModel
+        Starting at the exact equilibrium (A4) of ``scenario`` (the analytic one (15)-(20) is
+        an approximation and not a fixed point of these equations).
+    """
+    import casadi as ca
+
+    from ..dynamics import NonlinearModel, parameter_vector, unit_names
+
+    bus = CommonBus.from_spec(spec, scenario.load_scale, scenario.name)
+    eq = exact_equilibrium(bus)
+    units = [u for u, _ in unit_names(spec)]
+    N = len(units)
+    loads = [ld.name for ld in spec.loads]
+    params = tuple(["load_scale", "E_s", "w_s"]
+                   + [f"load.{name}.{k}" for name in loads for k in ("G", "B")]
+                   + [f"{u}.{k}" for k in ("R", "L", "m", "n", "w_f", "online") for u in units])
+    p = ca.SX.sym("p", len(params))
+    pv = {name: p[i] for i, name in enumerate(params)}
+
+    def per_unit(kind):
+        return ca.vertcat(*[pv[f"{u}.{kind}"] for u in units])
+
+    R, L, m, n, w_f, online = (per_unit(k) for k in ("R", "L", "m", "n", "w_f", "online"))
+    X = bus.w_n * L
+    Z, theta = ca.sqrt(R**2 + X**2), ca.atan2(X, R)
+    G_L = pv["load_scale"] * sum((pv[f"load.{name}.G"] for name in loads), ca.SX(0))
+    B_L = pv["load_scale"] * sum((pv[f"load.{name}.B"] for name in loads), ca.SX(0))
+
+    x = ca.SX.sym("x", 3 * N)
+    E, phi, w = x[0:N], x[N:2 * N], x[2 * N:3 * N]
+    V_L, phi_L = load_bus_phasor(E, phi, Z, theta, online, G_L, B_L, CA)
+    P, Q = powers(E, phi, V_L, phi_L, Z, theta, bus.p, CA)                 # (8)-(9)
+    P, Q = online * P, online * Q
+    w_e = float(np.asarray(eq["w_e"]).ravel()[0])
+    dE = -w_f * (E - pv["E_s"]) - n * w_f * Q                              # (4), (6)
+    dphi = w - w_e                                                          # (7)
+    dw = -w_f * (w - pv["w_s"]) - m * w_f * P                              # (3), (5)
+    f = ca.Function("f", [x, p], [ca.vertcat(dE, dphi, dw)], ["x", "p"], ["ode"])
+    outputs = ca.Function("outputs", [x, p], [w, E, P, Q, V_L], ["x", "p"], ["w", "E", "P", "Q", "V"])
+    x0 = np.concatenate([np.asarray(eq["E"], float), np.asarray(eq["phi"], float),
+                         np.full(N, w_e)])
+    return NonlinearModel(
+        model="simplified", scenario=scenario.name, f=f, outputs=outputs, x0=x0,
+        p0=parameter_vector(spec, params, scenario.load_scale), states=tuple(state_names(tuple(units))),
+        params=params, units=tuple(units), nodes=("load bus",), w_e=w_e,
+        notes=("simplified model: one common load bus, lines neglected, static couplings at w_n",),
+    )
