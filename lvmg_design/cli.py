@@ -141,6 +141,98 @@ def analyze(spec: str, model: str | None, equilibrium: str | None, as_json: bool
         print_analysis(result)
 
 
+@cli.command()
+@spec_argument
+@click.option("--model", type=click.Choice(MODEL_CHOICES), default=None,
+              help="Model fidelity (overrides analysis.model).")
+@click.option("--scenario", default=None, help="Scenario to start from (default: the first).")
+@click.option("--t-end", "t_end", type=float, default=1.0, show_default=True, help="End time (s).")
+@click.option("--event", "events", multiple=True, metavar='"t=T KEY=VALUE ..."',
+              help="Event, repeatable: t=0.5 with load_scale=1.2, a spec path (dgs.DG1.m=0.006, "
+                   "dgs.DG2.coupling.L=2mH, loads.load1.R=30) or trip=DG2.")
+@click.option("--dt", type=float, default=1e-3, show_default=True, help="Output step (s).")
+@click.option("--rtol", type=float, default=1e-10, show_default=True, help="CVODES relative tolerance.")
+@click.option("--atol", type=float, default=1e-10, show_default=True, help="CVODES absolute tolerance.")
+@click.option("--plot", "plot_path", type=click.Path(dir_okay=False), default=None,
+              help="Write the frequency and active power of every DG versus time to this PNG.")
+@output_options
+def simulate(spec: str, model: str | None, scenario: str | None, t_end: float, events: tuple[str, ...],
+             dt: float, rtol: float, atol: float, plot_path: str | None, as_json: bool) -> None:
+    """Nonlinear time-domain response from the equilibrium, with events; fitted mode vs eigenvalue."""
+    from .simulate import simulate as run
+
+    if plot_path is not None and not plot_path.lower().endswith(".png"):
+        raise SpecError([("--plot", f"expected a .png file, got {plot_path!r}")])
+    bar = None
+    if not as_json and sys.stderr.isatty():
+        from tqdm import tqdm
+
+        bar = tqdm(total=t_end, unit="s", desc="simulate", file=sys.stderr, leave=False,
+                   bar_format="{l_bar}{bar}| {n:.3f}/{total:.3f} s")
+
+    def progress(t: float) -> None:
+        if bar is not None:
+            bar.update(t - bar.n)
+
+    try:
+        result = run(load(spec), model=model, scenario=scenario, events=events, t_end=t_end, dt=dt,
+                     rtol=rtol, atol=atol, progress=progress)
+    finally:
+        if bar is not None:
+            bar.close()
+    if plot_path is not None:
+        from .report.simulation_plots import plot_simulation
+
+        try:
+            plot_simulation(result, plot_path)
+        except OSError as exc:
+            raise SpecError([("--plot", f"cannot write {plot_path!r}: {exc.strerror or exc}")]) from None
+    if as_json:
+        emit_json(result.to_dict())
+    else:
+        print_simulation(result)
+
+
+def print_simulation(result) -> None:
+    """Human-readable summary of a simulation."""
+    d = result.to_dict()
+    click.echo(f"{result.name}: nonlinear response, model {result.model}, scenario {result.scenario}, "
+               f"t_end = {result.t_end:g} s ({d['status']}: {d['message']})")
+    s = d["solver"]
+    click.echo(f"  solver {s['integrator']}, rtol {s['rtol']:g}, atol {s['atol']:g}, "
+               f"output step {s['output_step']:g} s")
+    for note in d["notes"]:
+        click.echo(f"  note: {note}")
+    click.echo(f"  equilibrium before: w_e = {result.w_e:.4f} rad/s ({result.w_e / (2 * math.pi):.4f} Hz)")
+    for e in result.events:
+        click.echo(f"  event at t = {e.t:g} s: {e.describe()}")
+    nad = d["frequency_nadir"]
+    if nad:
+        click.echo(f"  frequency nadir {nad['frequency']:.4f} rad/s ({nad['frequency_hz']:.4f} Hz) at "
+                   f"t = {nad['time']:.4f} s ({nad['dg']}), {nad['drop']:.4g} rad/s below w_e")
+    st = d["settling_time"]
+    if result.events:
+        click.echo(f"  settling time (2 % band) {'not settled by t_end' if st is None else f'{st:.4f} s'}"
+                   f" after the last event; largest power excursion {100 * d['max_power_excursion']:.2f} %")
+    click.echo(f"  {'DG':<12}{'f (rad/s)':>12}{'E (V)':>10}{'P (W)':>11}{'Q (var)':>11}"
+               f"{'P eq. (W)':>12}{'Q eq. (var)':>13}")
+    for r in d["final"]["dgs"]:
+        eq = r.get("equilibrium")
+        tail = f"{eq['P']:>12.2f}{eq['Q']:>13.2f}" if eq else f"{'offline' if not r['online'] else '':>12}"
+        click.echo(f"  {r['name']:<12}{r['frequency']:>12.4f}{r['E']:>10.3f}{r['P']:>11.2f}{r['Q']:>11.2f}{tail}")
+    if d["equilibrium_after_error"]:
+        click.echo(f"  no equilibrium after the events: {d['equilibrium_after_error']}")
+    ag = d["agreement"]
+    if ag:
+        f, e = ag["fitted"], ag["eigenvalue"]
+        click.echo(f"  fitted mode (matrix pencil) {f['re']:.4f} ± {abs(f['im']):.4f}j (ζ = {f['damping_ratio']:.4f}), "
+                   f"critical eigenvalue {e['re']:.4f} ± {abs(e['im']):.4f}j (ζ = {e['damping_ratio']:.4f}): "
+                   f"{100 * ag['relative_error']:.2f} % apart")
+        click.echo(f"  {ag['regime']}")
+    elif result.events:
+        click.echo("  no oscillation to fit after the last event")
+
+
 # -- entry point -----------------------------------------------------------------------------
 
 
