@@ -98,6 +98,13 @@ def parse_event(text: str) -> Event:
     return Event(t=t, changes=tuple(changes), text=text)
 
 
+def _value(v: str) -> float | str:
+    try:
+        return float(v)
+    except ValueError:
+        return v
+
+
 def _number(value: str, key: str, text: str) -> float | None:
     try:
         x = float(value)
@@ -305,9 +312,13 @@ class SimulationResult:
             "name": self.name, "model": self.model, "scenario": self.scenario, "status": self.status,
             "message": self.message, "t_end": self.t_end, "samples": int(self.t.size),
             "solver": self.solver,
-            "events": [{"t": e.t, "changes": dict(e.changes), "text": e.text} for e in self.events],
+            "events": [{"t": e.t, "changes": [{"key": k, "value": _value(v)} for k, v in e.changes],
+                        "text": e.text} for e in self.events],
             "response": "nonlinear",
-            "equilibrium_before": {"frequency": self.w_e},
+            "equilibrium_before": {
+                "frequency": self.w_e,
+                "dgs": [{"name": u, "P": float(self.P[0, j]), "Q": float(self.Q[0, j]), "E": float(self.E[0, j])}
+                        for j, u in enumerate(self.units)]},
             "critical_before": _mode_dict(self.critical_before),
             "settling_time": self.settling_time(),
             "frequency_nadir": self.nadir(),

@@ -48,7 +48,8 @@ def plot_simulation(results, path: str | Path, title: str | None = None, dpi: in
     first = results[0]
     if first.events:
         what = "; ".join(f"t = {e.t:g} s: {e.describe()}" for e in first.events)
-        ax_f.set_title(title or f"{first.name}: {what}", fontsize=9)
+        models = ", ".join(dict.fromkeys(r.model for r in results))
+        ax_f.set_title(title or f"{first.name} ({models} model): {what}", fontsize=9)
     elif title:
         ax_f.set_title(title, fontsize=9)
     ax_f.set_ylabel("frequency (Hz)")
