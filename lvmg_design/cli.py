@@ -203,6 +203,8 @@ def print_simulation(result) -> None:
                f"output step {s['output_step']:g} s")
     for note in d["notes"]:
         click.echo(f"  note: {note}")
+    for w in d["warnings"]:
+        click.echo(f"  warning: {w}")
     click.echo(f"  equilibrium before: w_e = {result.w_e:.4f} rad/s ({result.w_e / (2 * math.pi):.4f} Hz)")
     for e in result.events:
         click.echo(f"  event at t = {e.t:g} s: {e.describe()}")

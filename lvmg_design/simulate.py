@@ -40,6 +40,7 @@ OPTION = "--event"
 RTOL = 1e-10         # CVODES relative tolerance (default): the fit needs noise far below the response
 ATOL = 1e-10         # CVODES absolute tolerance on states in V, rad, rad/s (default)
 SMALL = 0.05         # largest relative power excursion still called a small disturbance
+SYNC_BAND = 0.1      # a DG frequency beyond w_s ± 10 %: synchronism lost (warning)
 SETTLING_BAND = 0.02  # settling: within 2 % of the largest frequency excursion after the last event
 
 
@@ -224,6 +225,7 @@ class SimulationResult:
     fit: ModeFit | None
     excursion: float                 # largest relative power excursion after the first event
     notes: tuple[str, ...] = field(default_factory=tuple)
+    warnings: tuple[str, ...] = field(default_factory=tuple)
 
     # -- summary numbers ----------------------------------------------------------------------
     @property
@@ -336,6 +338,7 @@ class SimulationResult:
             "critical_after": None if self.critical_after is None else _mode_dict(self.critical_after),
             "agreement": self.agreement(),
             "notes": list(self.notes),
+            "warnings": list(self.warnings),
         }
 
     # -- tables --------------------------------------------------------------------------------
@@ -643,6 +646,12 @@ def simulate(spec: Spec, model: str | None = None, scenario: str | None = None,
         sel0 = t >= parsed[0].t
         P_ref = np.maximum(np.abs(P[0]), 1e-9 * max(1.0, float(np.max(np.abs(P[0])))))
         excursion = float(np.max(np.abs(P[sel0] - P[0]) / P_ref))
+    warnings = []
+    band = SYNC_BAND * spec.system.w_s
+    lost = np.flatnonzero(np.any(online & (np.abs(w - spec.system.w_s) > band), axis=1))
+    if lost.size:
+        warnings.append(f"a DG frequency left w_s ± {100 * SYNC_BAND:g} % at t = {t[lost[0]]:.4g} s: the droop "
+                        "control lost synchronism and the model (no current or power limits) means little after that")
     return SimulationResult(
         name=spec.name, model=nl.model, scenario=sc.name, status=status, message=message, t=t,
         units=nl.units, nodes=nl.nodes, w=w, E=E, P=P, Q=Q, V=V, online=online, events=tuple(parsed),
@@ -650,7 +659,7 @@ def simulate(spec: Spec, model: str | None = None, scenario: str | None = None,
                              "rtol": rtol, "atol": atol, "output_step": dt},
         w_e=nl.w_e, critical_before=before.modal.critical.eigenvalue, critical_after=crit_after,
         eigenvalues_after=eig_after, equilibrium_after=op_after, equilibrium_after_error=after_error,
-        fit=fit, excursion=excursion, notes=nl.notes,
+        fit=fit, excursion=excursion, notes=nl.notes, warnings=tuple(warnings),
     )
 
 
