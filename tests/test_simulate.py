@@ -174,3 +174,31 @@ def test_bad_event_exits_2_naming_the_option(run_cli, event, fragment):
     assert code == 2 and out == ""
     assert err.startswith("lvmg-design: --event:") and fragment in err
     assert len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("model", ["simplified", "network-static", "network-dynamic"])
+def test_each_fidelity_agrees_with_its_own_linearisation(paper, model):
+    """Any model with ``nonlinear``: AD Jacobian spectrum = its linearisation; 2 % step: fit within
+    5 % of the critical eigenvalue, final state = its equilibrium after the step.
+
+    The network fidelities are skipped until ``models/network.py`` exists (issue 5)."""
+    if model != "simplified":
+        pytest.importorskip("lvmg_design.models.network")
+    from lvmg_design.analysis import analyze_scenario
+    from lvmg_design.models import build_model
+
+    mdl = build_model(paper, model, "exact")
+    nl = mdl.nonlinear(paper.scenarios[0])
+    ref = analyze_scenario(mdl, paper.scenarios[0], participation=False)
+    lam = np.linalg.eigvals(nl.jacobian())
+    for m in ref.modal.eigenvalues:
+        # the same derivatives (AD of the same RHS, or the closed form): 1e-6 relative
+        assert np.min(np.abs(lam - m.eigenvalue)) < 1e-6 * max(1.0, abs(m.eigenvalue))
+    res = simulate(paper, model=model, events=["t=0.05 load_scale=1.02"], t_end=1.5, dt=2e-3)
+    ag = res.agreement()
+    # the issue's criterion: 5 % on frequency and decay rate of the critical mode
+    assert abs(ag["fitted"]["im"] - ag["eigenvalue"]["im"]) < 0.05 * abs(ag["eigenvalue"]["im"])
+    assert abs(ag["fitted"]["re"] - ag["eigenvalue"]["re"]) < 0.05 * abs(ag["eigenvalue"]["re"])
+    op = res.equilibrium_after
+    # the slowest mode has decayed by ~1e-9 by t_end (as in the simplified case): 1e-6 relative
+    assert np.allclose(res.P[-1], op.P, rtol=1e-6) and np.allclose(res.w[-1], op.w_e, rtol=1e-9)
