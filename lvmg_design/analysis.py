@@ -119,6 +119,22 @@ class AnalysisResult:
             frames.append(f)
         return pd.concat(frames, ignore_index=True)
 
+    def participation_frame(self):
+        """Participation factors of every scenario: one row per mode, one column per state."""
+        import pandas as pd
+
+        frames = []
+        for s in self.scenarios:
+            f = s.modal.participation_frame().rename_axis("mode").reset_index()
+            f.insert(0, "scenario", s.name)
+            frames.append(f)
+        return pd.concat(frames, ignore_index=True)
+
+    def tables(self) -> dict:
+        """Report tables (sheet name -> DataFrame, units in the headers)."""
+        return {"Equilibrium": self.equilibrium_frame(), "Modes": self.to_frame(),
+                "Participation": self.participation_frame()}
+
 
 def analyze_scenario(model, scenario, participation: bool = True) -> ScenarioResult:
     op = model.operating_point(scenario)

@@ -80,6 +80,10 @@ def output_options(f: Callable) -> Callable:
     return f
 
 
+REPORT_HELP = ("Also write a report: X.xlsx, X.md (+ PNGs), X.csv (a folder of CSV files), a folder, or "
+               "'default' (reports/<spec name>/ with all three forms).")
+
+
 def _fmt(x: float, w: int = 10, d: int = 4) -> str:
     return f"{x:{w}.{d}g}"
 
@@ -130,15 +134,204 @@ def cli() -> None:
 @spec_argument
 @model_options
 @output_options
-def analyze(spec: str, model: str | None, equilibrium: str | None, as_json: bool) -> None:
+@click.option("--report", default=None, metavar="PATH", help=REPORT_HELP)
+def analyze(spec: str, model: str | None, equilibrium: str | None, as_json: bool,
+            report: str | None = None) -> None:
     """Equilibrium, eigenvalues, modes and the critical mode of every scenario."""
     from .analysis import analyze as run
 
-    result = run(load(spec), model=model, equilibrium=equilibrium)
+    s = load(spec)
+    _report_target(report, s)
+    result = run(s, model=model, equilibrium=equilibrium)
     if as_json:
         emit_json(result.to_dict())
     else:
         print_analysis(result)
+    _write_report(report, s, result, as_json)
+
+
+# -- reports, check, sweep -------------------------------------------------------------------
+
+
+def report_option(f: Callable) -> Callable:
+    return click.option("--report", default=None, metavar="PATH", help=REPORT_HELP)(f)
+
+
+def _report_target(report: str | None, spec) -> None:
+    """Validate ``--report`` before any computation (a bad suffix exits 2 at once)."""
+    if report is not None:
+        from .report import resolve
+
+        resolve(report, spec.name)
+
+
+def _command_line() -> str:
+    """The command as typed (reconstructed from the click context), for the report's Meta."""
+    import shlex
+
+    ctx = click.get_current_context()
+    parts = [ctx.command_path]
+    for param in ctx.command.params:
+        value = ctx.params.get(param.name)
+        if isinstance(param, click.Argument):
+            parts.append(shlex.quote(str(value)))
+        elif value is None or value is False or value == param.default:
+            continue
+        elif param.is_flag:
+            parts.append(param.opts[0])
+        else:
+            parts += [param.opts[0], shlex.quote(str(value))]
+    return " ".join(parts)
+
+
+def _write_report(report: str | None, spec, result, as_json: bool, meta: dict | None = None) -> None:
+    if report is None:
+        return
+    from .report import write_report
+
+    written = write_report(report, spec, result, _command_line(), meta)
+    if not as_json:
+        shown = sorted({str(p) for p in written if not str(p).endswith(".png")})
+        click.echo(f"report: {', '.join(shown)}")
+
+
+def _override(spec, option: str, path: str, value: Any):
+    """``spec`` with ``path`` set from a command-line option; errors name the option."""
+    if value is None:
+        return spec
+    try:
+        return spec.replace(path, value)
+    except SpecError as exc:
+        raise SpecError([(option, "; ".join(m for _, m in exc.problems))]) from None
+
+
+def print_check(result) -> None:
+    a = result.analysis
+    c = result.constraints
+    click.echo(f"{a.name}: model {a.model}, equilibrium {a.equilibrium_method}; constraints "
+               f"Re λ <= -{c['min_decay_rate']:g} 1/s, ζ >= {c['min_damping_ratio']:g}"
+               + (f", |w_e - w_s| <= {c['max_frequency_deviation']:g} rad/s"
+                  if c.get("max_frequency_deviation") is not None else "")
+               + (f", |E - E_s| <= {c['max_voltage_deviation']:g} V"
+                  if c.get("max_voltage_deviation") is not None else ""))
+    for w in a.warnings:
+        click.echo(f"warning: {w}")
+    for s in result.scenarios:
+        chk = s.check
+        cr = chk.critical
+        verdict = "pass" if s.passed else "FAIL (" + ", ".join(chk.violations) + ")"
+        click.echo("")
+        click.echo(f"scenario {s.name}: {verdict}; binding {chk.binding}, mode "
+                   f"{cr['re']:.4f} ± {abs(cr['im']):.4f}j (ζ = {cr['damping_ratio']:.4f})")
+        for k, v in chk.margins.items():
+            click.echo(f"  margin {k:<20}{v:>12.4f}")
+        for k, f in s.factors.items():
+            what = {"Z": "every coupling Z", "m": "every droop m"}[k[0]]
+            if f.value is None:
+                click.echo(f"  {k:<27}{'-':>12}  {f.note}")
+            else:
+                click.echo(f"  {k:<27}{f.value:>12.4f}  {what} x {f.value:.4g}: {f.binding} binds")
+    click.echo("")
+    click.echo("PASS" if result.passed else "FAIL")
+
+
+@cli.command()
+@spec_argument
+@model_options
+@click.option("--min-damping", type=float, default=None, metavar="ZETA",
+              help="Minimum damping ratio (overrides constraints.min_damping_ratio).")
+@click.option("--min-decay", type=float, default=None, metavar="SIGMA",
+              help="Minimum decay rate in 1/s: Re λ <= -SIGMA (overrides constraints.min_decay_rate).")
+@output_options
+@report_option
+def check(spec: str, model: str | None, equilibrium: str | None, min_damping: float | None,
+          min_decay: float | None, as_json: bool, report: str | None) -> None:
+    """Pass/fail of the fleet against the constraints, every scenario, with margins (exit 1: fail).
+
+    Margins: decay (1/s) and damping ratio beyond their floors, and the common factors on every
+    coupling impedance (Z factor) and every droop gain m (m factor) at which a constraint binds.
+    """
+    from .check import check as run
+
+    s = load(spec)
+    s = _override(s, "--min-damping", "constraints.min_damping_ratio", min_damping)
+    s = _override(s, "--min-decay", "constraints.min_decay_rate", min_decay)
+    _report_target(report, s)
+    result = run(s, model=model, equilibrium=equilibrium)
+    if as_json:
+        emit_json(result.to_dict())
+    else:
+        print_check(result)
+    _write_report(report, s, result, as_json)
+    if not result.passed:
+        raise Failed
+
+
+def print_sweep(result) -> None:
+    click.echo(f"{result.name}: sweep of {result.param_label} ({result.grid} grid, {len(result.points)} "
+               f"points), model {result.model}, scenario {result.scenario}")
+    for w in result.warnings:
+        click.echo(f"warning: {w}")
+    head = result.param_label
+    click.echo(f"  {head:>24}{'max Re λ (1/s)':>16}{'Im λ (rad/s)':>14}{'min ζ (-)':>11}  verdict")
+    for p in result.points:
+        if not p.feasible:
+            click.echo(f"  {p.value:>24.6g}{'':>41}  no operating point")
+            continue
+        c = p.critical
+        click.echo(f"  {p.value:>24.6g}{c.real:>16.4f}{abs(c.imag):>14.4f}{p.min_damping:>11.4f}  "
+                   f"{'stable' if p.stable else 'UNSTABLE'}")
+    if not result.crossings:
+        click.echo("no crossing in the range")
+    for c in result.crossings:
+        what = c.constraint or "stability"
+        click.echo(f"crossing ({what}) at {result.param} = {c.value:.7g} {result.unit}: {c.from_} -> {c.to}")
+
+
+@cli.command()
+@spec_argument
+@click.option("--param", required=True, metavar="PATH",
+              help="Spec path of a numeric field: dgs.DG1.m, dgs.*.coupling.Z, system.nominal_voltage.")
+@click.option("--from", "start", type=float, required=True, help="First grid value (SI).")
+@click.option("--to", "stop", type=float, required=True, help="Last grid value (SI).")
+@click.option("--steps", type=int, default=41, show_default=True, help="Grid points (>= 2).")
+@click.option("--log", is_flag=True, help="Geometric grid (positive bounds).")
+@click.option("--scenario", default=None, help="Scenario to sweep (default: the spec's first).")
+@model_options
+@output_options
+@report_option
+def sweep(spec: str, param: str, start: float, stop: float, steps: int, log: bool, scenario: str | None,
+          model: str | None, equilibrium: str | None, as_json: bool, report: str | None) -> None:
+    """Eigenvalue trajectories as one parameter varies, with the stability crossings located.
+
+    Every field matched by --param is set to each grid value (a coupling's Z keeps its angle).
+    Crossings of the spectral abscissa through zero (and through the constraint floors, when set)
+    are located by bracketing to 1e-6 relative between the grid points.
+    """
+    from .sweep import sweep as run
+
+    s = load(spec)
+    try:
+        s.get(param)
+    except SpecError as exc:
+        raise SpecError([(f"--param {param}", "; ".join(m for _, m in exc.problems))]) from None
+    _report_target(report, s)
+    bar = None
+    if not as_json and sys.stderr.isatty():
+        from tqdm import tqdm
+
+        bar = tqdm(total=steps, desc="sweep", unit="point", file=sys.stderr, leave=False)
+    try:
+        result = run(s, param, start, stop, steps, log=log, model=model, equilibrium=equilibrium,
+                     scenario=scenario, progress=bar.update if bar is not None else None)
+    finally:
+        if bar is not None:
+            bar.close()
+    if as_json:
+        emit_json(result.to_dict())
+    else:
+        print_sweep(result)
+    _write_report(report, s, result, as_json)
 
 
 # -- entry point -----------------------------------------------------------------------------

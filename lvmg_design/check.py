@@ -1,0 +1,207 @@
+"""check: pass/fail of a proposed DG fleet against the spec's ``constraints``, with margins.
+
+Every scenario is analysed (METHOD.md A3-A5) and evaluated by
+:func:`lvmg_design.constraints.evaluate` (decay ``Re λ ≤ −σ_min``, damping ``ζ ≥ ζ_min`` on the
+reduced model; optional frequency and voltage deviation limits). Two further margins say how far
+the fleet is from a binding constraint along the two design directions of METHOD.md C:
+
+- ``Z factor (-)``: the common factor ``k`` on every coupling impedance magnitude (angles kept,
+  :meth:`Spec.scale` of ``dgs.*.coupling.Z``) at which the first constraint binds. For a passing
+  scenario ``k < 1`` (the couplings may fall to ``k`` times their value); for a failing one
+  ``k > 1`` (they must rise by ``k``).
+- ``m factor (-)``: the same for a common factor on every droop gain ``m`` (``dgs.*.m``): ``k > 1``
+  when passing (m may rise by ``k``), ``k < 1`` when failing.
+
+Each factor is bracketed by stepping geometrically away from 1 until the smallest relative margin
+changes sign, then located by Brent's method to 1e-6 relative. The search stops at a factor of
+1e-3 or 1e3 (then the factor is reported as ``None`` with the reason), and where the operating point
+ceases to exist (then the factor is that feasibility limit, bisected, and ``limited_by`` says so).
+The first binding point along the direction is found; a constraint that binds only beyond a
+stretch that passes again would be missed if both lie within one geometric step (ratio 1.25).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .analysis import AnalysisResult, analyze, analyze_scenario
+from .constraints import ScenarioCheck, _scale, evaluate
+from .errors import InfeasibleOperatingPoint, SolverFailure
+from .models import build_model
+from .spec import Spec
+
+FACTOR_PATHS = {"Z factor (-)": "dgs.*.coupling.Z", "m factor (-)": "dgs.*.m"}
+_STEP = 1.25            # geometric step of the bracketing search
+_LIMITS = (1e-3, 1e3)   # factors beyond these are "no limit found"
+_RTOL = 1e-7            # brentq tolerance (1e-6 relative promised, with headroom)
+
+
+@dataclass(frozen=True)
+class Factor:
+    """Where a common factor on ``path`` makes the first constraint bind."""
+
+    path: str
+    value: float | None
+    binding: str | None          # the constraint that binds there (or "operating point")
+    note: str = ""
+
+    def to_dict(self) -> dict:
+        return {"path": self.path, "factor": self.value, "binding": self.binding, "note": self.note}
+
+
+@dataclass(frozen=True)
+class ScenarioVerdict:
+    check: ScenarioCheck
+    factors: dict[str, Factor] = field(default_factory=dict)
+
+    @property
+    def name(self) -> str:
+        return self.check.scenario
+
+    @property
+    def passed(self) -> bool:
+        return self.check.passed
+
+    def to_dict(self) -> dict:
+        margins = dict(self.check.margins)
+        for key, f in self.factors.items():
+            margins[key] = f.value
+        return {
+            "name": self.name, "pass": self.passed, "critical": dict(self.check.critical),
+            "binding": self.check.binding, "violations": list(self.check.violations),
+            "margins": margins, "factors": {k: f.to_dict() for k, f in self.factors.items()},
+        }
+
+
+@dataclass(frozen=True)
+class CheckResult:
+    """The verdict of every scenario and the analysis it is based on."""
+
+    analysis: AnalysisResult
+    constraints: dict
+    scenarios: tuple[ScenarioVerdict, ...]
+
+    @property
+    def passed(self) -> bool:
+        return all(s.passed for s in self.scenarios)
+
+    def to_dict(self) -> dict:
+        a = self.analysis
+        return {
+            "pass": self.passed, "name": a.name, "model": a.model,
+            "equilibrium_method": a.equilibrium_method, "constraints": dict(self.constraints),
+            "warnings": a.warnings, "scenarios": [s.to_dict() for s in self.scenarios],
+        }
+
+    def tables(self) -> dict:
+        """``Check`` (one row per scenario: verdict, critical mode, margins) and the analysis tables."""
+        import pandas as pd
+
+        rows = []
+        for s in self.scenarios:
+            c = s.check
+            row = {"scenario": s.name, "pass": s.passed, "binding": c.binding,
+                   "violations": ", ".join(c.violations),
+                   "critical Re λ (1/s)": c.critical["re"], "critical Im λ (rad/s)": c.critical["im"],
+                   "critical ζ (-)": c.critical["damping_ratio"]}
+            for k, v in c.margins.items():
+                row[f"margin {k}"] = v
+            for k, f in s.factors.items():
+                row[k] = f.value
+                row[f"{k.split(' ')[0]} binds on"] = f.binding or f.note
+            rows.append(row)
+        return {"Check": pd.DataFrame(rows), **self.analysis.tables()}
+
+
+def check(spec: Spec, model: str | None = None, equilibrium: str | None = None,
+          factors: bool = True) -> CheckResult:
+    """Check every scenario of ``spec`` against ``spec.constraints`` (with margins and factors)."""
+    analysis = analyze(spec, model=model, equilibrium=equilibrium)
+    s = spec.system
+    verdicts = []
+    for sc_spec, res in zip(spec.scenarios, analysis.scenarios, strict=True):
+        chk = evaluate(res, spec.constraints, s.E_s, s.w_s)
+        fac = {}
+        if factors:
+            for key, path in FACTOR_PATHS.items():
+                fac[key] = binding_factor(spec, path, sc_spec.name, model, equilibrium,
+                                          rising=(key.startswith("m")) == chk.passed)
+        verdicts.append(ScenarioVerdict(check=chk, factors=fac))
+    return CheckResult(analysis=analysis, constraints=spec.constraints.model_dump(),
+                       scenarios=tuple(verdicts))
+
+
+def scenario_margin(spec: Spec, scenario: str, model: str | None = None,
+                    equilibrium: str | None = None) -> tuple[float, str]:
+    """Smallest relative margin of one scenario (< 0: fails) and its constraint.
+
+    Each margin of :func:`evaluate` is divided by its natural size (the one that picks the binding
+    constraint), so the minimum is a continuous function of the spec's parameters whose sign is the
+    verdict. Raises ``InfeasibleOperatingPoint`` where no operating point exists.
+    """
+    mdl = build_model(spec, model, equilibrium)
+    sc = next(x for x in spec.scenarios if x.name == scenario)
+    with np.errstate(invalid="ignore"):
+        res = analyze_scenario(mdl, sc, participation=False)
+    chk = evaluate(res, spec.constraints, spec.system.E_s, spec.system.w_s)
+    rel = {k: v / _scale(k, spec.constraints) for k, v in chk.margins.items()}
+    key = min(rel, key=lambda k: rel[k])
+    return rel[key], key
+
+
+def binding_factor(spec: Spec, path: str, scenario: str, model: str | None = None,
+                   equilibrium: str | None = None, rising: bool = True) -> Factor:
+    """The common factor on ``path`` nearest to 1 (upwards if ``rising``) where the verdict flips."""
+    from scipy.optimize import brentq
+
+    def g(k: float) -> tuple[float, str]:
+        return scenario_margin(spec.scale(path, k), scenario, model, equilibrium)
+
+    g1, _ = g(1.0)
+    step = _STEP if rising else 1.0 / _STEP
+    lo, g_lo = 1.0, g1
+    k = 1.0
+    while True:
+        k *= step
+        if not (_LIMITS[0] <= k <= _LIMITS[1]):
+            side = "rises" if rising else "falls"
+            return Factor(path, None, None, f"no constraint binds as the factor {side} to {k / step:.3g}")
+        try:
+            gk, _ = g(k)
+        except (InfeasibleOperatingPoint, SolverFailure):
+            k = _feasibility_limit(g, lo, k)
+            gk, key = g(k)
+            if (gk >= 0) == (g_lo >= 0):
+                return Factor(path, float(k), "operating point",
+                              "the operating point ceases to exist beyond this factor")
+            break
+        if (gk >= 0) != (g_lo >= 0) or gk == 0:
+            break
+        lo, g_lo = k, gk
+    try:
+        root = brentq(lambda x: g(x)[0], lo, k, xtol=_RTOL * max(lo, k), rtol=_RTOL)
+    except (InfeasibleOperatingPoint, SolverFailure):  # infeasible inside the bracket
+        k = _feasibility_limit(g, lo, k)
+        return Factor(path, float(k), "operating point", "the operating point ceases to exist beyond this factor")
+    # the constraint that binds: the smallest margin just beyond the root
+    beyond = root * (1 + 1e-4) if rising else root * (1 - 1e-4)
+    try:
+        _, key = g(beyond)
+    except (InfeasibleOperatingPoint, SolverFailure):
+        key = "operating point"
+    return Factor(path, float(root), key)
+
+
+def _feasibility_limit(g, ok: float, bad: float) -> float:
+    """Bisect (geometrically, to 1e-6 relative) between a feasible and an infeasible factor."""
+    while abs(math.log(bad / ok)) > 1e-6:
+        mid = math.sqrt(ok * bad)
+        try:
+            g(mid)
+            ok = mid
+        except (InfeasibleOperatingPoint, SolverFailure):
+            bad = mid
+    return ok

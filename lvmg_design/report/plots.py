@@ -1,0 +1,208 @@
+"""Plots of a report as PNG (matplotlib's object API on the Agg canvas: no display needed).
+
+Chosen from the tables by name, so any result that provides them gets the plots:
+
+- ``Modes`` (columns ``scenario``, ``Re λ (1/s)``, ``Im λ (rad/s)``): the eigenvalue map with
+  damping-ratio lines and the region that violates the constraints shaded;
+- ``Sweep eigenvalues`` (first column the swept parameter): the root locus coloured by the swept
+  value;
+- ``Sweep`` (first column the swept parameter, ``critical Re λ (1/s)``,
+  ``min damping ratio ζ (-)``) with ``Crossings``: spectral abscissa and smallest damping ratio
+  against the swept value, the located crossings marked.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+RE, IM, ZETA = "Re λ (1/s)", "Im λ (rad/s)", "damping ratio ζ (-)"
+ZETA_LINES = (0.05, 0.1, 0.2, 0.3, 0.5, 0.7)
+SHADE = dict(color="tab:red", alpha=0.12, lw=0)
+DPI = 110
+
+
+@dataclass(frozen=True)
+class Plot:
+    name: str          # file stem, e.g. "eigenvalues"
+    path: Path         # the PNG written
+    sheet: str         # the table it is drawn from (the xlsx embeds it there)
+    caption: str
+
+
+def _figure(width: float = 7.0, height: float = 5.0, rows: int = 1):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(width, height), dpi=DPI, layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _limits(re: np.ndarray, im: np.ndarray, sigma: float) -> tuple[float, float, float]:
+    """Axis limits that show every eigenvalue, the imaginary axis and the decay floor."""
+    left = min(float(np.min(re)), -sigma, 0.0)
+    right = max(float(np.max(re)), 0.0)
+    span = max(right - left, 1e-9)
+    x0, x1 = left - 0.08 * span, right + max(0.08 * span, 0.05 * span + 1e-9)
+    y = max(float(np.max(np.abs(im))) if im.size else 0.0, 0.25 * span)
+    return x0, x1, 1.15 * y
+
+
+def _constraint_region(ax, x0: float, x1: float, y: float, sigma: float, zeta_min: float) -> None:
+    """Shade where ``Re λ > −σ_min`` or ``ζ < ζ_min``; draw damping-ratio lines; fix the limits."""
+    for z in ZETA_LINES:
+        t = math.sqrt(1 - z * z) / z               # |Im| / |Re| on the line ζ = z
+        xe = max(x0, -y / t)
+        ax.plot([0, xe], [0, -xe * t], color="0.6", lw=0.7, ls="--", zorder=1)
+        ax.plot([0, xe], [0, xe * t], color="0.6", lw=0.7, ls="--", zorder=1)
+        ax.annotate(f"ζ={z:g}", (xe, -xe * t), fontsize=7, color="0.4", ha="left", va="bottom",
+                    xytext=(2, -10 if -xe * t >= 0.97 * y else 2), textcoords="offset points")
+    ax.axvspan(-sigma, x1, **SHADE, zorder=0,
+               label=f"violates constraints (Re λ > −{sigma:g} 1/s or ζ < {zeta_min:g})")
+    if zeta_min > 0:
+        t = math.sqrt(1 - zeta_min**2) / zeta_min
+        x = np.linspace(x0, -sigma, 200)
+        ax.fill_between(x, np.minimum(-x * t, y), y, **SHADE, zorder=0)
+        ax.fill_between(x, -y, np.maximum(x * t, -y), **SHADE, zorder=0)
+        ax.plot(x, -x * t, color="tab:red", lw=1.0, zorder=1)
+        ax.plot(x, x * t, color="tab:red", lw=1.0, zorder=1)
+    ax.axvline(-sigma, color="tab:red", lw=1.0, zorder=1)
+    ax.axhline(0, color="0.3", lw=0.6, zorder=1)
+    ax.axvline(0, color="0.3", lw=0.6, zorder=1)
+    ax.set_xlim(x0, x1)
+    ax.set_ylim(-y, y)
+    ax.set_xlabel("Re λ (1/s)")
+    ax.set_ylabel("Im λ (rad/s)")
+    ax.grid(True, color="0.92", lw=0.5)
+
+
+def eigenvalue_map(modes, sigma: float, zeta_min: float, title: str, path: Path) -> Path:
+    """Eigenvalues of the reduced model of every scenario (conjugates mirrored from ``Modes``)."""
+    fig = _figure()
+    ax = fig.add_subplot()
+    re_all = modes[RE].to_numpy(float)
+    im_all = np.concatenate([modes[IM].to_numpy(float), -modes[IM].to_numpy(float)])
+    x0, x1, y = _limits(re_all, im_all, sigma)
+    _constraint_region(ax, x0, x1, y, sigma, zeta_min)
+    markers = "x+*1234"
+    for k, (name, grp) in enumerate(modes.groupby("scenario", sort=False)):
+        re, im = grp[RE].to_numpy(float), grp[IM].to_numpy(float)
+        re, im = np.concatenate([re, re[im > 0]]), np.concatenate([im, -im[im > 0]])
+        ax.scatter(re, im, marker=markers[k % len(markers)], s=50, linewidths=1.5, color=f"C{k}", zorder=3,
+                   label=f"scenario {name}")
+    ax.set_title(title, fontsize=10)
+    ax.legend(loc="upper left", fontsize=8, framealpha=0.9)
+    fig.savefig(path, dpi=DPI)
+    return path
+
+
+def root_locus(eig, sigma: float, zeta_min: float, log: bool, title: str, path: Path) -> Path:
+    """Every eigenvalue at every grid point, coloured by the swept value."""
+    from matplotlib.colors import LogNorm, Normalize
+
+    xcol = eig.columns[0]
+    fig = _figure(7.5, 5.0)
+    ax = fig.add_subplot()
+    re, im, v = eig[RE].to_numpy(float), eig[IM].to_numpy(float), eig[xcol].to_numpy(float)
+    x0, x1, y = _limits(re, im, sigma)
+    _constraint_region(ax, x0, x1, y, sigma, zeta_min)
+    norm = LogNorm(v.min(), v.max()) if log else Normalize(v.min(), v.max())
+    sc = ax.scatter(re, im, c=v, cmap="viridis", norm=norm, s=12, zorder=3)
+    first, last = v == v.min(), v == v.max()
+    ax.scatter(re[first], im[first], marker="o", s=60, facecolors="none", edgecolors="k", zorder=4,
+               label=f"start ({v.min():.4g})")
+    ax.scatter(re[last], im[last], marker="s", s=60, facecolors="none", edgecolors="k", zorder=4,
+               label=f"end ({v.max():.4g})")
+    fig.colorbar(sc, ax=ax, label=xcol)
+    ax.set_title(title, fontsize=10)
+    ax.legend(loc="upper left", fontsize=8, framealpha=0.9)
+    fig.savefig(path, dpi=DPI)
+    return path
+
+
+def sweep_curves(points, crossings, sigma: float, zeta_min: float, log: bool, title: str, path: Path) -> Path:
+    """Spectral abscissa and smallest damping ratio against the swept value, crossings marked."""
+    xcol = points.columns[0]
+    ok = points[points["feasible"].astype(bool)]
+    x = ok[xcol].to_numpy(float)
+    fig = _figure(7.0, 5.5)
+    ax1, ax2 = fig.subplots(2, 1, sharex=True)
+    a = ok["critical Re λ (1/s)"].to_numpy(float)
+    z = ok["min damping ratio ζ (-)"].to_numpy(float)
+    ax1.plot(x, a, "o-", ms=3, color="C0", label="spectral abscissa max Re λ")
+    ax2.plot(x, z, "o-", ms=3, color="C1", label="smallest damping ratio ζ")
+    for ax, lim, vals in ((ax1, -sigma, a), (ax2, zeta_min, z)):
+        lo, hi = float(np.min(vals)), float(np.max(vals))
+        pad = 0.08 * max(hi - lo, 1e-9)
+        lo, hi = min(lo, lim) - pad, max(hi, lim) + pad
+        if ax is ax1:
+            ax.axhspan(lim, max(hi, lim), **SHADE, label=f"violates Re λ ≤ −{sigma:g} 1/s")
+        else:
+            ax.axhspan(min(lo, lim), lim, **SHADE, label=f"violates ζ ≥ {zeta_min:g}")
+        ax.axhline(lim, color="tab:red", lw=1.0)
+        ax.set_ylim(lo, hi)
+        ax.grid(True, color="0.92", lw=0.5)
+    for i, row in enumerate(crossings.itertuples(index=False)):
+        v = float(row[0])
+        for ax in (ax1, ax2):
+            ax.axvline(v, color="k", ls=":", lw=1.0, label=None)
+        ax1.annotate(f"{v:.5g}\n{row[1]} → {row[2]}", (v, 0.95), xycoords=("data", "axes fraction"),
+                     fontsize=7, ha="left", va="top", xytext=(3, -2 - 18 * (i % 3)), textcoords="offset points")
+    if log:
+        ax2.set_xscale("log")
+    ax1.set_ylabel("max Re λ (1/s)")
+    ax2.set_ylabel("min ζ (-)")
+    ax2.set_xlabel(xcol)
+    ax1.legend(loc="lower left", fontsize=8, framealpha=0.9)
+    ax2.legend(loc="lower left", fontsize=8, framealpha=0.9)
+    ax1.set_title(title, fontsize=10)
+    fig.savefig(path, dpi=DPI)
+    return path
+
+
+def _is_log_grid(values: np.ndarray) -> bool:
+    """A geometric grid (``--log``): positive, equal ratios, unequal differences."""
+    v = np.unique(values)
+    if v.size < 3 or np.any(v <= 0):
+        return False
+    r, d = np.diff(np.log(v)), np.diff(v)
+    return bool(np.allclose(r, r[0], rtol=1e-6) and not np.allclose(d, d[0], rtol=1e-6))
+
+
+def render_plots(tables: dict, spec, outdir: Path) -> list[Plot]:
+    """Write every plot the tables allow into ``outdir``; return them in report order."""
+    c = spec.constraints
+    sigma, zeta_min = c.min_decay_rate, c.min_damping_ratio
+    outdir = Path(outdir)
+    plots: list[Plot] = []
+    modes = tables.get("Modes")
+    if modes is not None and len(modes) and {"scenario", RE, IM} <= set(modes.columns):
+        p = eigenvalue_map(modes, sigma, zeta_min,
+                           f"{spec.name}: eigenvalues of the reduced model (structural zero omitted)",
+                           outdir / "eigenvalues.png")
+        plots.append(Plot("eigenvalues", p, "Modes", "Eigenvalue map with damping-ratio lines; "
+                          "shaded: the region that violates the constraints"))
+    eig = tables.get("Sweep eigenvalues")
+    if eig is not None and len(eig):
+        log = _is_log_grid(eig.iloc[:, 0].to_numpy(float))
+        p = root_locus(eig, sigma, zeta_min, log, f"{spec.name}: root locus over {eig.columns[0]}",
+                       outdir / "root_locus.png")
+        plots.append(Plot("root_locus", p, "Sweep eigenvalues", "Root locus coloured by the swept value; "
+                          "shaded: the region that violates the constraints"))
+    points = tables.get("Sweep")
+    if points is not None and len(points) and "critical Re λ (1/s)" in points.columns:
+        import pandas as pd
+
+        crossings = tables.get("Crossings")
+        if crossings is None:
+            crossings = pd.DataFrame(columns=[points.columns[0], "from", "to"])
+        log = _is_log_grid(points.iloc[:, 0].to_numpy(float))
+        p = sweep_curves(points, crossings, sigma, zeta_min, log,
+                         f"{spec.name}: stability over {points.columns[0]}", outdir / "sweep.png")
+        plots.append(Plot("sweep", p, "Sweep", "Spectral abscissa and smallest damping ratio against the "
+                          "swept value; dotted: located crossings"))
+    return plots

@@ -1,0 +1,299 @@
+"""sweep: eigenvalue trajectories of one scenario as one spec parameter varies (root locus).
+
+Any numeric field of the spec by its path (``dgs.DG1.m``, ``dgs.*.coupling.Z`` for every DG at
+once, ``system.nominal_voltage``): every matched field is set to the grid value
+(:meth:`lvmg_design.spec.Spec.replace`; a coupling's ``Z`` keeps its angle θ). At every grid point
+the scenario is analysed with the chosen model (METHOD.md A3-A5); the stability statements use the
+reduced model (structural zero removed by construction, A5).
+
+Between grid points, the crossings of the spectral abscissa ``α = max Re λ`` through zero (and
+through ``−σ_min``, and of ``min ζ`` through ``ζ_min``, when the spec sets these floors) are
+located by Brent's method (:func:`scipy.optimize.brentq`) to 1e-6 relative, not just reported at
+the nearest grid point.
+
+Computation only: progress is reported through an optional callback; nothing is printed.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .analysis import analyze_scenario
+from .errors import InfeasibleOperatingPoint, SolverFailure, SpecError
+from .models import build_model
+from .spec import Spec, input_rows
+
+# brentq stops when |x - x*| <= xtol + rtol·|x|; with both at 1e-7 relative to the bracket the
+# located value is well inside the 1e-6 relative accuracy that CONTRACT.md promises
+_RTOL = 1e-7
+
+
+@dataclass(frozen=True)
+class SweepPoint:
+    """One grid point: the scenario analysed at ``value`` of the swept parameter."""
+
+    value: float
+    feasible: bool
+    eigenvalues: tuple[complex, ...] = ()          # full model, structural zero excluded
+    critical: complex | None = None                 # rightmost eigenvalue of the reduced model
+    min_damping: float | None = None                # smallest ζ of the reduced model
+    equilibrium_method: str | None = None
+    error: str | None = None
+
+    @property
+    def stable(self) -> bool:
+        return self.feasible and self.critical is not None and self.critical.real < 0
+
+    def to_dict(self) -> dict:
+        out: dict = {"value": self.value, "stable": self.stable, "feasible": self.feasible}
+        if self.feasible:
+            c = self.critical
+            out["critical"] = {"re": c.real, "im": abs(c.imag), "damping_ratio": _zeta(c)}
+            out["min_damping_ratio"] = self.min_damping
+            out["eigenvalues"] = [{"re": 0.0, "im": 0.0, "structural": True}] + [
+                {"re": lam.real, "im": lam.imag} for lam in self.eigenvalues
+            ]
+            out["equilibrium_method"] = self.equilibrium_method
+        else:
+            out["critical"] = None
+            out["eigenvalues"] = []
+            out["error"] = self.error
+        return out
+
+
+@dataclass(frozen=True)
+class Crossing:
+    """A located crossing: ``quantity`` passes ``level`` at ``value`` (between two grid points)."""
+
+    value: float
+    from_: str
+    to: str
+    constraint: str | None = None     # None: stability (α = 0); else the constraint's spec key
+    bracket: tuple[float, float] = (math.nan, math.nan)
+
+    def to_dict(self) -> dict:
+        out = {"value": self.value, "from": self.from_, "to": self.to}
+        if self.constraint is not None:
+            out["constraint"] = self.constraint
+        out["bracket"] = list(self.bracket)
+        return out
+
+
+@dataclass(frozen=True)
+class SweepResult:
+    """Eigenvalue trajectories over a grid of one parameter, with located crossings."""
+
+    name: str
+    param: str
+    unit: str
+    model: str
+    scenario: str
+    grid: str                                      # "linear" | "log"
+    points: tuple[SweepPoint, ...]
+    crossings: tuple[Crossing, ...]
+    floors: dict = field(default_factory=dict)     # min_decay_rate, min_damping_ratio used
+    warnings: tuple[str, ...] = ()
+
+    @property
+    def param_label(self) -> str:
+        return f"{self.param} ({self.unit})" if self.unit else self.param
+
+    def to_dict(self) -> dict:
+        return {
+            "name": self.name, "param": self.param, "unit": self.unit, "model": self.model,
+            "scenario": self.scenario, "grid": self.grid, "constraints": dict(self.floors),
+            "points": [p.to_dict() for p in self.points],
+            "crossings": [c.to_dict() for c in self.crossings],
+            "warnings": list(self.warnings),
+        }
+
+    def tables(self) -> dict:
+        """``Sweep`` (one row per grid point), ``Sweep eigenvalues`` (root locus), ``Crossings``."""
+        import pandas as pd
+
+        x = self.param_label
+        rows, eig = [], []
+        for p in self.points:
+            row = {x: p.value, "feasible": p.feasible, "stable": p.stable,
+                   "equilibrium method": p.equilibrium_method or ""}
+            if p.feasible:
+                c = p.critical
+                row.update({"critical Re λ (1/s)": c.real, "critical Im λ (rad/s)": abs(c.imag),
+                            "critical ζ (-)": _zeta(c), "min damping ratio ζ (-)": p.min_damping})
+                for lam in p.eigenvalues:
+                    eig.append({x: p.value, "Re λ (1/s)": lam.real, "Im λ (rad/s)": lam.imag,
+                                "damping ratio ζ (-)": _zeta(lam),
+                                "frequency (Hz)": abs(lam.imag) / (2 * math.pi)})
+            else:
+                row["note"] = p.error
+            rows.append(row)
+        cross = pd.DataFrame(
+            [{x: c.value, "from": c.from_, "to": c.to, "constraint": c.constraint or "stability (Re λ = 0)",
+              "bracket low": c.bracket[0], "bracket high": c.bracket[1]} for c in self.crossings],
+            columns=[x, "from", "to", "constraint", "bracket low", "bracket high"],
+        )
+        return {"Sweep": pd.DataFrame(rows), "Sweep eigenvalues": pd.DataFrame(eig), "Crossings": cross}
+
+
+def _zeta(lam: complex) -> float:
+    mag = abs(lam)
+    return float(-lam.real / mag) if mag > 0 else 0.0
+
+
+def param_unit(spec: Spec, path: str) -> str:
+    """Unit of the field at ``path`` (``*`` matches any item name), from :func:`input_rows`."""
+    parts = path.split(".")
+    for row in input_rows(spec):
+        fp = row["field"].split(".")
+        if len(fp) == len(parts) and all(p in ("*", f) for p, f in zip(parts, fp, strict=True)):
+            return row["unit"]
+    return ""
+
+
+def grid(start: float, stop: float, steps: int, log: bool = False) -> np.ndarray:
+    """The sweep grid; ``SpecError`` naming the option when it cannot be built."""
+    if steps < 2:
+        raise SpecError([("--steps", f"need at least 2 grid points, got {steps}")])
+    if not (math.isfinite(start) and math.isfinite(stop)):
+        raise SpecError([("--from" if not math.isfinite(start) else "--to", "must be a finite number")])
+    if start == stop:
+        raise SpecError([("--to", f"equals --from ({start:g}); give a range")])
+    if log:
+        if start <= 0 or stop <= 0:
+            bad = "--from" if start <= 0 else "--to"
+            raise SpecError([(bad, "--log needs positive bounds")])
+        return np.geomspace(start, stop, steps)
+    return np.linspace(start, stop, steps)
+
+
+def _spec_at(spec: Spec, param: str, value: float) -> Spec:
+    return spec.replace(param, float(value))
+
+
+def sweep(spec: Spec, param: str, start: float, stop: float, steps: int, log: bool = False,
+          model: str | None = None, equilibrium: str | None = None, scenario: str | None = None,
+          progress: Callable[[int], None] | None = None) -> SweepResult:
+    """Analyse ``scenario`` (default: the spec's first) on a grid of ``param`` and locate crossings.
+
+    Parameters
+    ----------
+    spec
+        The base spec; every field matched by ``param`` is set to each grid value.
+    param
+        Spec path of a numeric field (``dgs.DG1.m``, ``dgs.*.coupling.Z``, ``system.nominal_voltage``).
+    start, stop, steps, log
+        Grid: ``steps`` points from ``start`` to ``stop``, geometric when ``log``.
+    progress
+        Called with 1 after every grid point (the CLI's progress bar); ``None``: silent.
+
+    Raises
+    ------
+    SpecError
+        Bad path (names it), bad grid (names ``--steps``, ``--from`` or ``--to``), or a grid bound
+        that makes the spec invalid (names ``--from``/``--to`` and the field).
+    """
+    values = grid(start, stop, steps, log)
+    spec.get(param)  # a bad path raises SpecError naming it
+    for opt, v in (("--from", start), ("--to", stop)):
+        try:
+            _spec_at(spec, param, v)
+        except SpecError as exc:
+            raise SpecError([(f"{opt} {v:g}", "; ".join(f"{p}: {m}" for p, m in exc.problems))]) from None
+    sc_name = scenario or spec.scenarios[0].name
+    if sc_name not in [s.name for s in spec.scenarios]:
+        known = ", ".join(s.name for s in spec.scenarios)
+        raise SpecError([("--scenario", f"no scenario named {sc_name!r} (known: {known})")])
+    model_name = build_model(spec, model, equilibrium).name
+    c = spec.constraints
+    floors = {"min_decay_rate": c.min_decay_rate, "min_damping_ratio": c.min_damping_ratio}
+
+    def evaluate(v: float) -> SweepPoint:
+        s = _spec_at(spec, param, v)
+        mdl = build_model(s, model, equilibrium)
+        sc = next(x for x in s.scenarios if x.name == sc_name)
+        try:
+            with np.errstate(invalid="ignore"):
+                res = analyze_scenario(mdl, sc, participation=False)
+        except (InfeasibleOperatingPoint, SolverFailure) as exc:
+            return SweepPoint(value=float(v), feasible=False, error=str(exc))
+        eig = tuple(m.eigenvalue for m in res.modal.eigenvalues if not m.structural)
+        crit = res.modal.critical.eigenvalue
+        zmin = min(m.damping_ratio for m in res.modal.modes)
+        return SweepPoint(value=float(v), feasible=True, eigenvalues=eig, critical=crit,
+                          min_damping=zmin, equilibrium_method=res.op.method)
+
+    points = []
+    for v in values:
+        points.append(evaluate(float(v)))
+        if progress is not None:
+            progress(1)
+
+    # the located quantities: (constraint key or None, function of a point, level, labels)
+    checks: list[tuple[str | None, Callable[[SweepPoint], float], tuple[str, str]]] = [
+        (None, lambda p: -p.critical.real, ("stable", "unstable")),
+    ]
+    if c.min_decay_rate > 0:
+        checks.append(("min_decay_rate", lambda p: -p.critical.real - c.min_decay_rate, ("satisfied", "violated")))
+    if c.min_damping_ratio > 0:
+        checks.append(("min_damping_ratio", lambda p: p.min_damping - c.min_damping_ratio, ("satisfied", "violated")))
+
+    crossings: list[Crossing] = []
+    warnings: list[str] = []
+    cache: dict[float, SweepPoint] = {}
+
+    def at(v: float) -> SweepPoint:
+        if v not in cache:
+            cache[v] = evaluate(v)
+        return cache[v]
+
+    from scipy.optimize import brentq
+
+    for a, b in zip(points[:-1], points[1:], strict=True):
+        if not (a.feasible and b.feasible):
+            if a.feasible != b.feasible:
+                warnings.append(f"operating point {'lost' if a.feasible else 'regained'} between "
+                                f"{a.value:g} and {b.value:g}; crossings there are not located")
+            continue
+        for key, fn, (good, bad) in checks:
+            fa, fb = fn(a), fn(b)
+            if (fa > 0) == (fb > 0):
+                continue
+
+            def g(v: float, fn=fn) -> float:
+                p = at(v)
+                if not p.feasible:
+                    raise InfeasibleOperatingPoint(p.error or "infeasible")
+                return fn(p)
+
+            try:
+                if fa == 0 or fb == 0:
+                    root = a.value if fa == 0 else b.value
+                else:
+                    xtol = _RTOL * max(abs(a.value), abs(b.value))
+                    root = brentq(g, a.value, b.value, xtol=xtol, rtol=_RTOL)
+            except InfeasibleOperatingPoint:
+                warnings.append(f"crossing between {a.value:g} and {b.value:g} not located: "
+                                "the operating point is infeasible inside the interval")
+                continue
+            if a.equilibrium_method != b.equilibrium_method:
+                warnings.append(f"the equilibrium method changes between {a.value:g} and {b.value:g} "
+                                f"({a.equilibrium_method} -> {b.equilibrium_method}); the crossing at "
+                                f"{root:.6g} may sit at that switch")
+            frm, to = (good, bad) if fa > 0 else (bad, good)
+            crossings.append(Crossing(value=float(root), from_=frm, to=to, constraint=key,
+                                      bracket=(a.value, b.value)))
+    for a, b in zip(points[:-1], points[1:], strict=True):
+        if a.feasible and b.feasible and a.equilibrium_method != b.equilibrium_method:
+            msg = (f"equilibrium method changes from {a.equilibrium_method} to {b.equilibrium_method} "
+                   f"between {a.value:g} and {b.value:g}")
+            warnings.append(msg)
+    crossings.sort(key=lambda c_: (c_.value, c_.constraint or ""))
+    return SweepResult(
+        name=spec.name, param=param, unit=param_unit(spec, param), model=model_name, scenario=sc_name,
+        grid="log" if log else "linear", points=tuple(points), crossings=tuple(crossings),
+        floors=floors, warnings=tuple(dict.fromkeys(warnings)),
+    )
