@@ -96,6 +96,19 @@ class CheckResult:
             "warnings": a.warnings, "scenarios": [s.to_dict() for s in self.scenarios],
         }
 
+    def summary(self) -> list[str]:
+        """The verdict of every scenario (the report's summary)."""
+        out = []
+        for s in self.scenarios:
+            c = s.check
+            verdict = "pass" if s.passed else "FAIL (" + ", ".join(c.violations) + ")"
+            line = f"scenario {s.name}: {verdict}, binding {c.binding}"
+            for k, f in s.factors.items():
+                if f.value is not None:
+                    line += f"; {k} {f.value:.4g} ({f.binding})"
+            out.append(line)
+        return out
+
     def tables(self) -> dict:
         """``Check`` (one row per scenario: verdict, critical mode, margins) and the analysis tables."""
         import pandas as pd

@@ -209,7 +209,7 @@ def print_check(result) -> None:
     a = result.analysis
     c = result.constraints
     click.echo(f"{a.name}: model {a.model}, equilibrium {a.equilibrium_method}; constraints "
-               f"Re λ <= -{c['min_decay_rate']:g} 1/s, ζ >= {c['min_damping_ratio']:g}"
+               f"Re λ <= -{c['min_decay_rate']:g} 1/s (and < 0), ζ >= {c['min_damping_ratio']:g}"
                + (f", |w_e - w_s| <= {c['max_frequency_deviation']:g} rad/s"
                   if c.get("max_frequency_deviation") is not None else "")
                + (f", |E - E_s| <= {c['max_voltage_deviation']:g} V"

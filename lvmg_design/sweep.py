@@ -111,6 +111,13 @@ class SweepResult:
             "warnings": list(self.warnings),
         }
 
+    def summary(self) -> list[str]:
+        """One line per located crossing (the report's summary)."""
+        if not self.crossings:
+            return [f"no crossing between {self.points[0].value:g} and {self.points[-1].value:g}"]
+        return [f"{c.constraint or 'stability'}: {c.from_} -> {c.to} at {self.param} = {c.value:.7g} {self.unit}"
+                for c in self.crossings]
+
     def tables(self) -> dict:
         """``Sweep`` (one row per grid point), ``Sweep eigenvalues`` (root locus), ``Crossings``."""
         import pandas as pd

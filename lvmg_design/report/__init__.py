@@ -115,7 +115,8 @@ def write_report(path: str | os.PathLike, spec, result: Any, command: str,
                 shutil.copyfile(plot.path, stage / name)
                 staged.append((stage / name, final.parent / name))
                 links.append((plot, name))
-            text = render_md(f"{spec.name}: {verb}", result.to_dict(), tables, links)
+            summary = result.summary() if hasattr(result, "summary") else None
+            text = render_md(f"{spec.name}: {verb}", result.to_dict(), tables, links, summary)
             (stage / final.name).write_text(text, encoding="utf-8")
             staged.append((stage / final.name, final))      # the md last: it links the PNGs
 

@@ -43,7 +43,8 @@ def _summary(doc: dict) -> list[str]:
     return out
 
 
-def render_md(title: str, doc: dict, tables: dict, plots: list[tuple[Plot, str]]) -> str:
+def render_md(title: str, doc: dict, tables: dict, plots: list[tuple[Plot, str]],
+              summary: list[str] | None = None) -> str:
     """The Markdown text; ``plots`` pairs each plot with the relative link to its PNG."""
     meta = tables.get("Meta")
     info = dict(zip(meta["key"], meta["value"], strict=True)) if meta is not None else {}
@@ -51,7 +52,7 @@ def render_md(title: str, doc: dict, tables: dict, plots: list[tuple[Plot, str]]
     if info:
         lines += [f"`{info.get('command', '')}` · {info.get('date (UTC)', '')} · lvmg-design "
                   f"{info.get('tool version', '')} · spec hash `{str(info.get('spec hash (sha256)', ''))[:12]}`", ""]
-    lines += ["## Summary", "", *_summary(doc), ""]
+    lines += ["## Summary", "", *_summary(doc), *(f"- {_cell(x)}" for x in summary or []), ""]
     by_sheet: dict[str, list[tuple[Plot, str]]] = {}
     for plot, link in plots:
         by_sheet.setdefault(plot.sheet, []).append((plot, link))

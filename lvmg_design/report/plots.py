@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 RE, IM, ZETA = "Re λ (1/s)", "Im λ (rad/s)", "damping ratio ζ (-)"
-ZETA_LINES = (0.05, 0.1, 0.2, 0.3, 0.5, 0.7)
+ZETA_LINES = (0.1, 0.2, 0.3, 0.5, 0.7)
 SHADE = dict(color="tab:red", alpha=0.12, lw=0)
 DPI = 110
 
@@ -42,6 +42,16 @@ def _figure(width: float = 7.0, height: float = 5.0, rows: int = 1):
     return fig
 
 
+def _decay(sigma: float) -> str:
+    return f"Re λ ≤ −{sigma:g} 1/s" if sigma > 0 else "Re λ < 0"
+
+
+def _floors(sigma: float, zeta_min: float) -> str:
+    """The violated region in words: ``Re λ > −σ_min`` or ``ζ < ζ_min``."""
+    out = f"Re λ > −{sigma:g} 1/s" if sigma > 0 else "Re λ ≥ 0"
+    return out + (f" or ζ < {zeta_min:g}" if zeta_min > 0 else "")
+
+
 def _limits(re: np.ndarray, im: np.ndarray, sigma: float) -> tuple[float, float, float]:
     """Axis limits that show every eigenvalue, the imaginary axis and the decay floor."""
     left = min(float(np.min(re)), -sigma, 0.0)
@@ -54,15 +64,20 @@ def _limits(re: np.ndarray, im: np.ndarray, sigma: float) -> tuple[float, float,
 
 def _constraint_region(ax, x0: float, x1: float, y: float, sigma: float, zeta_min: float) -> None:
     """Shade where ``Re λ > −σ_min`` or ``ζ < ζ_min``; draw damping-ratio lines; fix the limits."""
-    for z in ZETA_LINES:
+    for k, z in enumerate(ZETA_LINES):
         t = math.sqrt(1 - z * z) / z               # |Im| / |Re| on the line ζ = z
         xe = max(x0, -y / t)
         ax.plot([0, xe], [0, -xe * t], color="0.6", lw=0.7, ls="--", zorder=1)
         ax.plot([0, xe], [0, xe * t], color="0.6", lw=0.7, ls="--", zorder=1)
-        ax.annotate(f"ζ={z:g}", (xe, -xe * t), fontsize=7, color="0.4", ha="left", va="bottom",
-                    xytext=(2, -10 if -xe * t >= 0.97 * y else 2), textcoords="offset points")
+        # labels alternate between the upper and the lower end of the lines, so they do not crowd
+        ye = -xe * t if k % 2 == 0 else xe * t
+        at_left = xe <= x0
+        ax.annotate(f"ζ = {z:g}", (xe, ye), fontsize=7, color="0.35", ha="left" if at_left else "center",
+                    va="top" if ye > 0 else "bottom", xytext=(3 if at_left else 0, -3 if ye > 0 else 3),
+                    textcoords="offset points",
+                    bbox=dict(boxstyle="round,pad=0.15", fc="white", ec="none", alpha=0.8))
     ax.axvspan(-sigma, x1, **SHADE, zorder=0,
-               label=f"violates constraints (Re λ > −{sigma:g} 1/s or ζ < {zeta_min:g})")
+               label=f"violates the constraints ({_floors(sigma, zeta_min)})")
     if zeta_min > 0:
         t = math.sqrt(1 - zeta_min**2) / zeta_min
         x = np.linspace(x0, -sigma, 200)
@@ -95,7 +110,7 @@ def eigenvalue_map(modes, sigma: float, zeta_min: float, title: str, path: Path)
         ax.scatter(re, im, marker=markers[k % len(markers)], s=50, linewidths=1.5, color=f"C{k}", zorder=3,
                    label=f"scenario {name}")
     ax.set_title(title, fontsize=10)
-    ax.legend(loc="upper left", fontsize=8, framealpha=0.9)
+    fig.legend(loc="outside lower center", ncols=3, fontsize=8, frameon=False)
     fig.savefig(path, dpi=DPI)
     return path
 
@@ -119,7 +134,7 @@ def root_locus(eig, sigma: float, zeta_min: float, log: bool, title: str, path: 
                label=f"end ({v.max():.4g})")
     fig.colorbar(sc, ax=ax, label=xcol)
     ax.set_title(title, fontsize=10)
-    ax.legend(loc="upper left", fontsize=8, framealpha=0.9)
+    fig.legend(loc="outside lower center", ncols=3, fontsize=8, frameon=False)
     fig.savefig(path, dpi=DPI)
     return path
 
@@ -140,7 +155,7 @@ def sweep_curves(points, crossings, sigma: float, zeta_min: float, log: bool, ti
         pad = 0.08 * max(hi - lo, 1e-9)
         lo, hi = min(lo, lim) - pad, max(hi, lim) + pad
         if ax is ax1:
-            ax.axhspan(lim, max(hi, lim), **SHADE, label=f"violates Re λ ≤ −{sigma:g} 1/s")
+            ax.axhspan(lim, max(hi, lim), **SHADE, label=f"violates {_decay(sigma)}")
         else:
             ax.axhspan(min(lo, lim), lim, **SHADE, label=f"violates ζ ≥ {zeta_min:g}")
         ax.axhline(lim, color="tab:red", lw=1.0)
@@ -157,8 +172,8 @@ def sweep_curves(points, crossings, sigma: float, zeta_min: float, log: bool, ti
     ax1.set_ylabel("max Re λ (1/s)")
     ax2.set_ylabel("min ζ (-)")
     ax2.set_xlabel(xcol)
-    ax1.legend(loc="lower left", fontsize=8, framealpha=0.9)
-    ax2.legend(loc="lower left", fontsize=8, framealpha=0.9)
+    ax1.legend(loc="best", fontsize=8, framealpha=0.9)
+    ax2.legend(loc="best", fontsize=8, framealpha=0.9)
     ax1.set_title(title, fontsize=10)
     fig.savefig(path, dpi=DPI)
     return path
