@@ -132,7 +132,8 @@ class CheckResult:
 def check(spec: Spec, model: str | None = None, equilibrium: str | None = None,
           factors: bool = True) -> CheckResult:
     """Check every scenario of ``spec`` against ``spec.constraints`` (with margins and factors)."""
-    analysis = analyze(spec, model=model, equilibrium=equilibrium)
+    with np.errstate(invalid="ignore"):     # acos outside [-1, 1] under auto: the exact fallback follows
+        analysis = analyze(spec, model=model, equilibrium=equilibrium)
     s = spec.system
     verdicts = []
     for sc_spec, res in zip(spec.scenarios, analysis.scenarios, strict=True):
@@ -153,8 +154,14 @@ def scenario_margin(spec: Spec, scenario: str, model: str | None = None,
 
     Each margin of :func:`evaluate` is divided by its natural size (the one that picks the binding
     constraint), so the minimum is a continuous function of the spec's parameters whose sign is the
-    verdict. Raises ``InfeasibleOperatingPoint`` where no operating point exists.
+    verdict (continuous as long as the equilibrium method does not switch, see
+    :func:`binding_factor`). Raises ``InfeasibleOperatingPoint`` where no operating point exists.
     """
+    value, key, _ = _margin(spec, scenario, model, equilibrium)
+    return value, key
+
+
+def _margin(spec: Spec, scenario: str, model: str | None, equilibrium: str | None) -> tuple[float, str, str]:
     mdl = build_model(spec, model, equilibrium)
     sc = next(x for x in spec.scenarios if x.name == scenario)
     with np.errstate(invalid="ignore"):
@@ -162,7 +169,7 @@ def scenario_margin(spec: Spec, scenario: str, model: str | None = None,
     chk = evaluate(res, spec.constraints, spec.system.E_s, spec.system.w_s)
     rel = {k: v / _scale(k, spec.constraints) for k, v in chk.margins.items()}
     key = min(rel, key=lambda k: rel[k])
-    return rel[key], key
+    return rel[key], key, res.op.method
 
 
 def binding_factor(spec: Spec, path: str, scenario: str, model: str | None = None,
@@ -170,10 +177,10 @@ def binding_factor(spec: Spec, path: str, scenario: str, model: str | None = Non
     """The common factor on ``path`` nearest to 1 (upwards if ``rising``) where the verdict flips."""
     from scipy.optimize import brentq
 
-    def g(k: float) -> tuple[float, str]:
-        return scenario_margin(spec.scale(path, k), scenario, model, equilibrium)
+    def g(k: float) -> tuple[float, str, str]:
+        return _margin(spec.scale(path, k), scenario, model, equilibrium)
 
-    g1, _ = g(1.0)
+    g1 = g(1.0)[0]
     step = _STEP if rising else 1.0 / _STEP
     lo, g_lo = 1.0, g1
     k = 1.0
@@ -183,10 +190,10 @@ def binding_factor(spec: Spec, path: str, scenario: str, model: str | None = Non
             side = "rises" if rising else "falls"
             return Factor(path, None, None, f"no constraint binds as the factor {side} to {k / step:.3g}")
         try:
-            gk, _ = g(k)
+            gk = g(k)[0]
         except (InfeasibleOperatingPoint, SolverFailure):
             k = _feasibility_limit(g, lo, k)
-            gk, key = g(k)
+            gk = g(k)[0]
             if (gk >= 0) == (g_lo >= 0):
                 return Factor(path, float(k), "operating point",
                               "the operating point ceases to exist beyond this factor")
@@ -199,13 +206,20 @@ def binding_factor(spec: Spec, path: str, scenario: str, model: str | None = Non
     except (InfeasibleOperatingPoint, SolverFailure):  # infeasible inside the bracket
         k = _feasibility_limit(g, lo, k)
         return Factor(path, float(k), "operating point", "the operating point ceases to exist beyond this factor")
-    # the constraint that binds: the smallest margin just beyond the root
-    beyond = root * (1 + 1e-4) if rising else root * (1 - 1e-4)
+    # the constraint that binds: the smallest margin just beyond the root; a switch of the
+    # equilibrium method (auto: analytic where feasible, else exact) makes the margin jump there
+    eps = 1e-5
+    inner, outer = (root * (1 - eps), root * (1 + eps)) if rising else (root * (1 + eps), root * (1 - eps))
+    note = ""
     try:
-        _, key = g(beyond)
+        _, key, m_out = g(outer)
+        m_in = g(inner)[2]
+        if m_in != m_out:
+            note = (f"the verdict flips where the equilibrium method switches ({m_in} -> {m_out}); "
+                    "--equilibrium exact gives a continuous margin")
     except (InfeasibleOperatingPoint, SolverFailure):
         key = "operating point"
-    return Factor(path, float(root), key)
+    return Factor(path, float(root), key, note)
 
 
 def _feasibility_limit(g, ok: float, bad: float) -> float:

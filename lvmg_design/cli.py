@@ -230,7 +230,8 @@ def print_check(result) -> None:
             if f.value is None:
                 click.echo(f"  {k:<27}{'-':>12}  {f.note}")
             else:
-                click.echo(f"  {k:<27}{f.value:>12.4f}  {what} x {f.value:.4g}: {f.binding} binds")
+                click.echo(f"  {k:<27}{f.value:>12.4f}  {what} x {f.value:.4g}: {f.binding} binds"
+                           + (f" ({f.note})" if f.note else ""))
     click.echo("")
     click.echo("PASS" if result.passed else "FAIL")
 
