@@ -208,12 +208,13 @@ def _override(spec, option: str, path: str, value: Any):
 def print_check(result) -> None:
     a = result.analysis
     c = result.constraints
-    click.echo(f"{a.name}: model {a.model}, equilibrium {a.equilibrium_method}; constraints "
-               f"Re λ <= -{c['min_decay_rate']:g} 1/s (and < 0), ζ >= {c['min_damping_ratio']:g}"
-               + (f", |w_e - w_s| <= {c['max_frequency_deviation']:g} rad/s"
-                  if c.get("max_frequency_deviation") is not None else "")
-               + (f", |E - E_s| <= {c['max_voltage_deviation']:g} V"
-                  if c.get("max_voltage_deviation") is not None else ""))
+    floors = [f"Re λ <= -{c['min_decay_rate']:g} 1/s" if c["min_decay_rate"] > 0 else "Re λ < 0",
+              f"ζ >= {c['min_damping_ratio']:g}"]
+    if c.get("max_frequency_deviation") is not None:
+        floors.append(f"|w_e - w_s| <= {c['max_frequency_deviation']:g} rad/s")
+    if c.get("max_voltage_deviation") is not None:
+        floors.append(f"|E - E_s| <= {c['max_voltage_deviation']:g} V")
+    click.echo(f"{a.name}: model {a.model}, equilibrium {a.equilibrium_method}; constraints {', '.join(floors)}")
     for w in a.warnings:
         click.echo(f"warning: {w}")
     for s in result.scenarios:
