@@ -61,3 +61,13 @@ def test_factor_is_where_the_verdict_flips(two_dg, path, zeta):
         # the relative margin is continuous here and located to 1e-7 relative by brentq; its slope
         # is O(1) per unit factor, so 1e-5 is a generous bound
         assert scenario_margin(spec.scale(path, f.value), "nominal")[0] == pytest.approx(0, abs=1e-5)
+
+
+def test_m_factor_on_the_frequency_limit(two_dg):
+    """Closed form: with the analytic equilibrium (15) each DG carries P = 5 kW and w_s − w_e = m·P,
+    so a 10 rad/s limit binds when m rises from 0.001 to 0.002 rad/s/W, a factor of exactly 2."""
+    spec = two_dg.replace("constraints.max_frequency_deviation", 10.0)
+    f = check(spec).scenarios[0].factors["m factor (-)"]
+    assert f.binding == "frequency (rad/s)"
+    # brentq to 1e-7 relative on a margin linear in the factor
+    assert f.value == pytest.approx(2.0, rel=1e-6)

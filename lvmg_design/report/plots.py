@@ -42,10 +42,6 @@ def _figure(width: float = 7.0, height: float = 5.0, rows: int = 1):
     return fig
 
 
-def _decay(sigma: float) -> str:
-    return f"Re λ ≤ −{sigma:g} 1/s" if sigma > 0 else "Re λ < 0"
-
-
 def _floors(sigma: float, zeta_min: float) -> str:
     """The violated region in words: ``Re λ > −σ_min`` or ``ζ < ζ_min``."""
     out = f"Re λ > −{sigma:g} 1/s" if sigma > 0 else "Re λ ≥ 0"
@@ -155,9 +151,9 @@ def sweep_curves(points, crossings, sigma: float, zeta_min: float, log: bool, ti
         pad = 0.08 * max(hi - lo, 1e-9)
         lo, hi = min(lo, lim) - pad, max(hi, lim) + pad
         if ax is ax1:
-            ax.axhspan(lim, max(hi, lim), **SHADE, label=f"violates {_decay(sigma)}")
+            ax.axhspan(lim, max(hi, lim), **SHADE, label=f"violated ({_floors(sigma, 0.0)})")
         else:
-            ax.axhspan(min(lo, lim), lim, **SHADE, label=f"violates ζ ≥ {zeta_min:g}")
+            ax.axhspan(min(lo, lim), lim, **SHADE, label=f"violated (ζ < {zeta_min:g})")
         ax.axhline(lim, color="tab:red", lw=1.0)
         ax.set_ylim(lo, hi)
         ax.grid(True, color="0.92", lw=0.5)
