@@ -17,6 +17,8 @@ $(STAMP): pyproject.toml | $(BIN)/python
 
 demo: $(STAMP)
 	$(BIN)/lvmg-design analyze problems/paper_test_microgrid.yaml
+	$(BIN)/lvmg-design check problems/parametric_two_dg.yaml
+	$(BIN)/lvmg-design sweep problems/parametric_two_dg.yaml --param 'dgs.*.coupling.Z' --from 0.05 --to 1 --steps 40 --log --report default
 
 lint: $(STAMP)
 	$(BIN)/ruff check lvmg_design tests benchmarks

@@ -116,7 +116,7 @@ def test_md_and_csv_folder(tmp_path, capsys):
     assert run([*argv, "--report", str(md)]) == 0
     text = md.read_text(encoding="utf-8")
     links = [line.split("](")[1].rstrip(")") for line in text.splitlines() if line.startswith("![")]
-    assert sorted(links) == ["sw_root_locus.png", "sw_sweep.png"]
+    assert sorted(links) == ["sw_root_locus.png", "sw_stability.png"]
     for link in links:
         check_png(md.parent / link)
     assert "stability: stable -> unstable at dgs.*.m" in text
@@ -124,7 +124,7 @@ def test_md_and_csv_folder(tmp_path, capsys):
     assert run([*argv, "--report", str(csv)]) == 0
     assert csv.is_dir()
     files = sorted(p.name for p in csv.iterdir())
-    assert files == ["crossings.csv", "inputs.csv", "meta.csv", "root_locus.png", "sweep.csv", "sweep.png",
+    assert files == ["crossings.csv", "inputs.csv", "meta.csv", "root_locus.png", "stability.png", "sweep.csv",
                      "sweep_eigenvalues.csv"]
     pts = pd.read_csv(csv / "sweep.csv")
     assert pts.columns[0] == "dgs.*.m (rad/s/W)" and len(pts) == 6

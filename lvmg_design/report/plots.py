@@ -213,7 +213,7 @@ def render_plots(tables: dict, spec, outdir: Path) -> list[Plot]:
             crossings = pd.DataFrame(columns=[points.columns[0], "from", "to"])
         log = _is_log_grid(points.iloc[:, 0].to_numpy(float))
         p = sweep_curves(points, crossings, sigma, zeta_min, log,
-                         f"{spec.name}: stability over {points.columns[0]}", outdir / "sweep.png")
-        plots.append(Plot("sweep", p, "Sweep", "Spectral abscissa and smallest damping ratio against the "
+                         f"{spec.name}: stability over {points.columns[0]}", outdir / "stability.png")
+        plots.append(Plot("stability", p, "Sweep", "Spectral abscissa and smallest damping ratio against the "
                           "swept value; dotted: located crossings"))
     return plots
