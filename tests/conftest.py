@@ -7,13 +7,22 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 PROBLEMS = ROOT / "problems"
 DATA = Path(__file__).resolve().parent / "data"
+TWO_DG = PROBLEMS / "parametric_two_dg.yaml"
+PAPER = PROBLEMS / "paper_test_microgrid.yaml"
 
 
 @pytest.fixture
 def paper_spec():
     from lvmg_design.spec import load_spec
 
-    return load_spec(PROBLEMS / "paper_test_microgrid.yaml")
+    return load_spec(PAPER)
+
+
+@pytest.fixture
+def two_dg():
+    from lvmg_design.spec import load_spec
+
+    return load_spec(TWO_DG)
 
 
 @pytest.fixture
