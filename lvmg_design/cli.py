@@ -351,8 +351,10 @@ def sweep(spec: str, param: str, start: float, stop: float, steps: int, log: boo
 @click.option("--plot", "plot_path", type=click.Path(dir_okay=False), default=None,
               help="Write the frequency and active power of every DG versus time to this PNG.")
 @output_options
+@report_option
 def simulate(spec: str, model: str | None, scenario: str | None, t_end: float, events: tuple[str, ...],
-             dt: float, rtol: float, atol: float, plot_path: str | None, as_json: bool) -> None:
+             dt: float, rtol: float, atol: float, plot_path: str | None, as_json: bool,
+             report: str | None) -> None:
     """Nonlinear time-domain response from the equilibrium, with events; fitted mode vs eigenvalue."""
     from .simulate import simulate as run
 
@@ -369,8 +371,10 @@ def simulate(spec: str, model: str | None, scenario: str | None, t_end: float, e
         if bar is not None:
             bar.update(t - bar.n)
 
+    s = load(spec)
+    _report_target(report, s)
     try:
-        result = run(load(spec), model=model, scenario=scenario, events=events, t_end=t_end, dt=dt,
+        result = run(s, model=model, scenario=scenario, events=events, t_end=t_end, dt=dt,
                      rtol=rtol, atol=atol, progress=progress)
     finally:
         if bar is not None:
@@ -386,6 +390,7 @@ def simulate(spec: str, model: str | None, scenario: str | None, t_end: float, e
         emit_json(result.to_dict())
     else:
         print_simulation(result)
+    _write_report(report, s, result, as_json)
 
 
 def print_simulation(result) -> None:

@@ -205,3 +205,20 @@ def test_sheet_names_unique_and_short():
     names = [sheet_name("x" * 40, used), sheet_name("x" * 40, used), sheet_name("a/b:c", used)]
     assert names[0] != names[1] and all(len(n) <= EXCEL_SHEET_MAX for n in names)
     assert names[2] == "a_b_c"
+
+
+def test_simulate_xlsx_and_time_response_plot(tmp_path, capsys):
+    out = tmp_path / "sim.xlsx"
+    code = run(["simulate", str(PAPER), "--t-end", "0.3", "--event", "t=0.05 load_scale=1.05",
+                "--report", str(out)])
+    assert code == 0
+    sheets = read_all(out)
+    assert list(sheets) == ["Inputs", "Simulation", "Node voltages", "Events", "Agreement", "Final state", "Meta"]
+    sim = sheets["Simulation"]
+    assert {"time (s)", "DG", "frequency (Hz)", "P (W)", "Q (var)"} <= set(sim.columns)
+    assert set(sim["DG"]) == {"DG1", "DG2"}
+    md = tmp_path / "sim.md"
+    assert run(["simulate", str(PAPER), "--t-end", "0.3", "--event", "t=0.05 load_scale=1.05",
+                "--report", str(md)]) == 0
+    check_png(tmp_path / "sim_time_response.png")
+    assert "sim_time_response.png" in md.read_text()

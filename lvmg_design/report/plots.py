@@ -8,7 +8,9 @@ Chosen from the tables by name, so any result that provides them gets the plots:
   value;
 - ``Sweep`` (first column the swept parameter, ``critical Re λ (1/s)``,
   ``min damping ratio ζ (-)``) with ``Crossings``: spectral abscissa and smallest damping ratio
-  against the swept value, the located crossings marked.
+  against the swept value, the located crossings marked;
+- ``Simulation`` (``time (s)``, ``DG``, ``frequency (Hz)``, ``P (W)``) with ``Events``: the
+  frequency and active power of every DG versus time.
 """
 
 from __future__ import annotations
@@ -184,6 +186,29 @@ def _is_log_grid(values: np.ndarray) -> bool:
     return bool(np.allclose(r, r[0], rtol=1e-6) and not np.allclose(d, d[0], rtol=1e-6))
 
 
+def time_response(frame, events, title: str, path: Path) -> Path:
+    """Frequency (Hz) and active power (W) of every DG versus time (s), events dotted."""
+    fig = _figure(7.5, 5.2)
+    ax_f, ax_p = fig.subplots(2, 1, sharex=True)
+    for j, (unit, rows) in enumerate(frame.groupby("DG", sort=False)):
+        c = f"C{j % 10}"
+        ax_f.plot(rows["time (s)"], rows["frequency (Hz)"], color=c, lw=1.3, label=str(unit))
+        ax_p.plot(rows["time (s)"], rows["P (W)"], color=c, lw=1.3, label=str(unit))
+    times = sorted(set(events["time (s)"])) if events is not None and len(events) else []
+    for ax in (ax_f, ax_p):
+        for t in times:
+            ax.axvline(t, color="0.5", lw=0.8, ls=":")
+        ax.grid(True, alpha=0.3)
+    ax_f.set_title(title, fontsize=9)
+    ax_f.set_ylabel("frequency (Hz)")
+    ax_f.ticklabel_format(axis="y", useOffset=False)
+    ax_p.set_ylabel("P (W)")
+    ax_p.set_xlabel("time (s)")
+    ax_f.legend(fontsize=8, ncol=min(4, max(1, len(ax_f.lines))), loc="best")
+    fig.savefig(path, dpi=DPI)
+    return path
+
+
 def render_plots(tables: dict, spec, outdir: Path) -> list[Plot]:
     """Write every plot the tables allow into ``outdir``; return them in report order."""
     c = spec.constraints
@@ -216,4 +241,10 @@ def render_plots(tables: dict, spec, outdir: Path) -> list[Plot]:
                          f"{spec.name}: stability over {points.columns[0]}", outdir / "stability.png")
         plots.append(Plot("stability", p, "Sweep", "Spectral abscissa and smallest damping ratio against the "
                           "swept value; dotted: located crossings"))
+    sim = tables.get("Simulation")
+    if sim is not None and len(sim) and {"time (s)", "DG", "frequency (Hz)", "P (W)"} <= set(sim.columns):
+        p = time_response(sim, tables.get("Events"), f"{spec.name}: nonlinear time response",
+                          outdir / "time_response.png")
+        plots.append(Plot("time_response", p, "Simulation", "Frequency and active power of every DG; "
+                          "dotted: events"))
     return plots
