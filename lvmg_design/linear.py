@@ -90,3 +90,31 @@ class StateMatrix:
         r = D @ right + self.null_vector * s
         y = left @ C
         return r, y
+
+
+@dataclass(frozen=True)
+class SymbolicLinearisation:
+    """Equilibrium and reduced state matrix as CasADi expressions (the design NLP's input).
+
+    Attributes
+    ----------
+    unknowns
+        Equilibrium unknowns ``u`` (0x1 when the equilibrium is in closed form).
+    residual
+        ``g(u, params) = 0``, same length as ``u``.
+    guess
+        Numeric start for ``u`` at the spec's own parameters.
+    A_r
+        Reduced state matrix, an expression of ``(u, params)``.
+    inequalities
+        ``h(u, params) >= 0`` (may be 0x1).
+    outputs
+        ``"w_e"`` (scalar), ``"E"`` (per unit, droop voltage), ``"P"``, ``"Q"``.
+    """
+
+    unknowns: object
+    residual: object
+    guess: np.ndarray
+    A_r: object
+    inequalities: object
+    outputs: dict

@@ -1,0 +1,847 @@
+"""Network models: the microgrid as built (METHOD.md part B).
+
+Nodes, lines ``R + jωL`` (radial or meshed), DGs behind their coupling
+impedance at nodes, constant-impedance loads at nodes (series R–L; a P/Q load
+is the series impedance that draws P + jQ at nominal voltage). A spec without
+nodes is one common bus.
+
+Both fidelities come from ONE set of CasADi expressions (:func:`network_equations`),
+written in a dq frame rotating at the equilibrium frequency ``ω_e`` (phasors as
+``re + j·im`` pairs, peak phase-to-neutral):
+
+- branch ``b`` from ``a`` to ``c`` (a DG source, a node or ground):
+  ``drop_b = v_a − v_c − (R_b + jω_e·L_b)·i_b``;
+- Kirchhoff's current law at every node: ``Σ i_in − Σ i_out = 0``;
+- DG ``i`` (eqs. (3)-(7), (24)): ``dE_i/dt = w_fi·(E_s − n_i·Q_i − E_i)``,
+  ``dφ_i/dt = ω_i − ω_e``, ``dω_i/dt = w_fi·(ω_s − m_i·P_i − ω_i)``, with
+  ``P_i + jQ_i = p·e_i·conj(i_ci)`` measured at the DG terminal (the source
+  side of its coupling, where the inverter measures; ``power_at="node"`` takes
+  the node side instead, which is what the simplified method (8)-(9) uses).
+
+``network-static`` keeps every branch algebraic (``drop_b = 0``: the phasor
+network, Kron-reduced onto the DG states when the state matrix is formed);
+``network-dynamic`` makes every inductor current a state,
+``L_b·di_b/dt = drop_b``. So network-static is exactly the quasi-static limit
+of network-dynamic. A node whose branches are all inductive (more precisely:
+every node of a group joined by resistive lines that has no resistive path to
+ground or to a source) gets a large shunt resistance so that its voltage is
+defined; the shunt is part of both fidelities (they share one equilibrium), and
+the output states its value and its share of the load power.
+
+The equilibrium is the islanded droop power flow (no slack bus): unknowns the
+DG voltages and angles, the node voltages, the branch currents (auxiliary, one
+per branch equation) and the common frequency ``ω_e``; one angle reference (the
+first node's voltage is real). Newton with the exact CasADi Jacobian, started
+from the simplified analytic equilibrium (15)-(20). The state matrix is
+``A = f_x − f_z·g_z⁻¹·g_x`` with every block by CasADi's automatic
+differentiation.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..errors import InfeasibleOperatingPoint, SpecError
+from ..linear import StateMatrix, SymbolicLinearisation
+from ..spec import Spec
+from .simplified import CommonBus, OperatingPoint, analytic_equilibrium, initial_guess
+
+GROUND = -1
+DEFAULT_SHUNT_SHARE = 1e-5
+SHUNT_SHARE_RANGE = (1e-7, 1e-4)   # tested: results do not depend on the share within it
+COMMON_BUS = "bus"
+
+
+# -- topology ---------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Branch:
+    """A line, load or shunt: from node ``frm`` to node ``to`` (or :data:`GROUND`)."""
+
+    name: str
+    kind: str        # "line" | "load" | "shunt"
+    frm: int
+    to: int
+    R: float         # ohm
+    L: float         # H
+
+
+@dataclass(frozen=True)
+class Network:
+    """Numeric topology of one scenario.
+
+    Units (a DG with ``count = k`` appears k times, in :class:`CommonBus`
+    order) feed their node through a coupling branch; the branches of the
+    network equations are the N couplings first, then :attr:`branches`.
+    """
+
+    names: tuple[str, ...]
+    unit_node: tuple[int, ...]
+    R_c: np.ndarray
+    L_c: np.ndarray
+    m: np.ndarray
+    n: np.ndarray
+    w_f: np.ndarray
+    nodes: tuple[str, ...]
+    branches: tuple[Branch, ...]
+    p: float
+    V_n: float
+    E_s: float
+    w_s: float
+    w_n: float
+    scenario: str = "nominal"
+    merged: dict = field(default_factory=dict)   # node alias -> node kept (zero-impedance lines)
+
+    @property
+    def N(self) -> int:
+        return len(self.names)
+
+    @property
+    def K(self) -> int:
+        return len(self.nodes)
+
+    @property
+    def B(self) -> int:
+        """All branches: couplings first."""
+        return self.N + len(self.branches)
+
+    @property
+    def branch_names(self) -> list[str]:
+        return [f"coupling.{u}" for u in self.names] + [b.name for b in self.branches]
+
+    @property
+    def L_all(self) -> np.ndarray:
+        return np.concatenate([self.L_c, [b.L for b in self.branches]])
+
+    @property
+    def shunts(self) -> list[Branch]:
+        return [b for b in self.branches if b.kind == "shunt"]
+
+    def incidence(self) -> np.ndarray:
+        """``M`` (K × B): +1 where a branch enters a node, −1 where it leaves."""
+        M = np.zeros((self.K, self.B))
+        for j, k in enumerate(self.unit_node):
+            M[k, j] = 1.0
+        for b, br in enumerate(self.branches, start=self.N):
+            if br.frm != GROUND:
+                M[br.frm, b] -= 1.0
+            if br.to != GROUND:
+                M[br.to, b] += 1.0
+        return M
+
+    @classmethod
+    def from_spec(cls, spec: Spec, load_scale: float = 1.0, scenario: str = "nominal",
+                  shunt_share: float = DEFAULT_SHUNT_SHARE) -> Network:
+        s = spec.system
+        w_n = s.nominal_frequency
+        names_all = spec.nodes or [COMMON_BUS]
+        # zero-impedance lines merge their nodes (union-find)
+        parent = {k: k for k in names_all}
+
+        def root(k: str) -> str:
+            while parent[k] != k:
+                k = parent[k]
+            return k
+
+        for ln in spec.lines:
+            if ln.R == 0 and ln.inductance(w_n) == 0:
+                a, b = root(ln.from_), root(ln.to)
+                if a != b:
+                    parent[b] = a
+        nodes = [k for k in names_all if root(k) == k]
+        index = {k: nodes.index(root(k)) for k in names_all}
+        merged = {k: root(k) for k in names_all if root(k) != k}
+
+        def node_of(name: str | None) -> int:
+            return index[name or COMMON_BUS]
+
+        names, unit_node, R_c, L_c, m, n, w_f = [], [], [], [], [], [], []
+        for d in spec.dgs:
+            z = d.coupling.impedance(w_n)
+            for k in range(d.count):
+                names.append(d.name if d.count == 1 else f"{d.name}#{k + 1}")
+                unit_node.append(node_of(d.node))
+                R_c.append(z.real)
+                L_c.append(z.imag / w_n)
+                m.append(d.m)
+                n.append(d.n)
+                w_f.append(spec.w_f(d))
+        branches: list[Branch] = []
+        for i, ln in enumerate(spec.lines):
+            L = ln.inductance(w_n)
+            a, b = index[ln.from_], index[ln.to]
+            if a == b:
+                if ln.R == 0 and L == 0:
+                    continue
+                raise SpecError([(f"lines[{i}]", f"line {ln.name!r} closes a loop of zero-impedance lines")])
+            branches.append(Branch(ln.name, "line", a, b, ln.R, L))
+        P_load = 0.0
+        for i, ld in enumerate(spec.loads):
+            Y = ld.admittance(s) * load_scale
+            if Y == 0:
+                continue
+            Z = 1.0 / Y
+            X = Z.imag if abs(Z.imag) > 1e-12 * abs(Z) else 0.0
+            if X < 0:
+                raise SpecError([(f"loads[{i}]", f"load {ld.name!r} is capacitive; the network models take "
+                                  "series R-L loads only")])
+            branches.append(Branch(ld.name, "load", node_of(ld.node), GROUND, Z.real, X / w_n))
+            P_load += s.p * s.nominal_voltage**2 * Y.real
+        # shunts: every node of a group joined by resistive lines that has no resistive path to
+        # ground (a load with L = 0) or to a source (a coupling with L = 0)
+        group = list(range(len(nodes)))
+
+        def groot(k: int) -> int:
+            while group[k] != k:
+                k = group[k]
+            return k
+
+        for br in branches:
+            if br.kind == "line" and br.L == 0:
+                group[groot(br.to)] = groot(br.frm)
+        grounded = {groot(br.frm) for br in branches if br.kind == "load" and br.L == 0}
+        grounded |= {groot(k) for k, L in zip(unit_node, L_c, strict=True) if L == 0}
+        needs = [k for k in range(len(nodes)) if groot(k) not in grounded]
+        if needs:
+            if P_load <= 0:
+                full = sum((ld.admittance(s).real for ld in spec.loads), 0.0) * s.p * s.nominal_voltage**2
+                P_load = full if full > 0 else s.p * s.nominal_voltage**2 / min(abs(complex(r, w_n * x))
+                                                                              for r, x in zip(R_c, L_c, strict=True))
+            R_sh = s.p * s.nominal_voltage**2 / (shunt_share * P_load)
+            for k in needs:
+                branches.append(Branch(f"shunt.{nodes[k]}", "shunt", k, GROUND, R_sh, 0.0))
+        return cls(
+            names=tuple(names), unit_node=tuple(unit_node), R_c=np.array(R_c), L_c=np.array(L_c),
+            m=np.array(m), n=np.array(n), w_f=np.array(w_f), nodes=tuple(nodes), branches=tuple(branches),
+            p=s.p, V_n=s.nominal_voltage, E_s=s.E_s, w_s=s.w_s, w_n=w_n, scenario=scenario, merged=merged,
+        )
+
+
+# -- the equations, written once ----------------------------------------------------------------
+
+
+def network_equations(net: Network, x_dg, v_re, v_im, i_re, i_im, w_frame, *, R_c=None, L_c=None,
+                      m=None, n=None, power_at: str = "terminal", w_react=None, load_factor=1.0,
+                      E_s=None, w_s=None) -> dict[str, Any]:
+    """The nonlinear network-and-droop equations of both fidelities (CasADi expressions).
+
+    Parameters
+    ----------
+    x_dg
+        ``[E_1..E_N, φ_1..φ_N, ω_1..ω_N]`` (the states of (29)).
+    v_re, v_im
+        Node voltages (K each); ``i_re, i_im``: branch currents (B each, couplings first).
+    w_frame
+        Angular frequency of the dq frame (``ω_e`` at the equilibrium).
+    R_c, L_c, m, n
+        Coupling and droop parameters (numbers or SX vectors; default the spec's).
+    w_react
+        Frequency at which reactances ``X = w·L`` are taken (default ``w_frame``; ``w_n`` only
+        to compare with the simplified method, whose couplings are static at ``w_n``).
+    load_factor
+        Factor on every load admittance (``R/f``, ``L/f``), for simulation of load steps.
+
+    Returns
+    -------
+    dict
+        ``f_dg`` (3N: (3)-(7) with the filters of (24)), ``drop_re``, ``drop_im`` (B: the
+        branch equations ``v_from − v_to − (R + jX)·i``, equal to ``L·di/dt``), ``kcl_re``,
+        ``kcl_im`` (K), ``P``, ``Q`` (N, measured at ``power_at``), ``e_re``, ``e_im``.
+    """
+    import casadi as ca
+
+    N = net.N
+    R_c = net.R_c if R_c is None else R_c
+    L_c = net.L_c if L_c is None else L_c
+    m = net.m if m is None else m
+    n = net.n if n is None else n
+    E_s = net.E_s if E_s is None else E_s
+    w_s = net.w_s if w_s is None else w_s
+    w_react = w_frame if w_react is None else w_react
+    E, phi, w = x_dg[0:N], x_dg[N:2 * N], x_dg[2 * N:3 * N]
+    e_re, e_im = E * ca.cos(phi), E * ca.sin(phi)
+    scale = [1.0 if b.kind != "load" else load_factor for b in net.branches]
+    R = ca.vertcat(ca.DM(R_c) if isinstance(R_c, np.ndarray) else R_c,
+                   *[b.R / f for b, f in zip(net.branches, scale, strict=True)])
+    L = ca.vertcat(ca.DM(L_c) if isinstance(L_c, np.ndarray) else L_c,
+                   *[b.L / f for b, f in zip(net.branches, scale, strict=True)])
+    X = w_react * L
+    M = ca.DM(net.incidence())
+    S = ca.DM(np.vstack([np.eye(N), np.zeros((len(net.branches), N))]))
+    drop_re = ca.mtimes(S, e_re) - ca.mtimes(M.T, v_re) - (R * i_re - X * i_im)
+    drop_im = ca.mtimes(S, e_im) - ca.mtimes(M.T, v_im) - (R * i_im + X * i_re)
+    kcl_re, kcl_im = ca.mtimes(M, i_re), ca.mtimes(M, i_im)
+    ic_re, ic_im = i_re[0:N], i_im[0:N]
+    if power_at == "terminal":
+        a_re, a_im = e_re, e_im
+    elif power_at == "node":
+        U = ca.DM(np.eye(net.K)[list(net.unit_node)])
+        a_re, a_im = ca.mtimes(U, v_re), ca.mtimes(U, v_im)
+    else:
+        raise ValueError(f"power_at must be 'terminal' or 'node', got {power_at!r}")
+    P = net.p * (a_re * ic_re + a_im * ic_im)
+    Q = net.p * (a_im * ic_re - a_re * ic_im)
+    w_f = ca.DM(net.w_f)
+    f_dg = ca.vertcat(w_f * (E_s - n * Q - E), w - w_frame, w_f * (w_s - m * P - w))
+    return {"f_dg": f_dg, "drop_re": drop_re, "drop_im": drop_im, "kcl_re": kcl_re, "kcl_im": kcl_im,
+            "P": P, "Q": Q, "e_re": e_re, "e_im": e_im, "L": L, "R": R}
+
+
+@dataclass(frozen=True)
+class _Layout:
+    """Which branch currents are states (network-dynamic: those with L > 0) and which algebraic."""
+
+    N: int
+    K: int
+    B: int
+    dyn: tuple[int, ...]     # branch indices whose current is a state
+    alg: tuple[int, ...]     # branch indices whose current is algebraic
+
+    @property
+    def nx(self) -> int:
+        return 3 * self.N + 2 * len(self.dyn)
+
+    @property
+    def nz(self) -> int:
+        return 2 * self.K + 2 * len(self.alg)
+
+    @property
+    def nu(self) -> int:
+        """Power-flow unknowns ``[E, φ, ω_e, v_re, v_im (without the reference), i_re, i_im]``."""
+        return 2 * self.N + 2 * self.K + 2 * self.B
+
+
+def _layout(net: Network, dynamic: bool) -> _Layout:
+    L = net.L_all
+    dyn = tuple(b for b in range(net.B) if dynamic and L[b] > 0)
+    alg = tuple(b for b in range(net.B) if b not in dyn)
+    return _Layout(net.N, net.K, net.B, dyn, alg)
+
+
+def _split_u(u, lay: _Layout):
+    """Power-flow unknowns -> (E, φ, ω_e, v_re, v_im, i_re, i_im); Im v of node 0 is the reference."""
+    import casadi as ca
+
+    N, K, B = lay.N, lay.K, lay.B
+    E, phi, w_e = u[0:N], u[N:2 * N], u[2 * N]
+    o = 2 * N + 1
+    v_re = u[o:o + K]
+    v_im = ca.vertcat(0, u[o + K:o + 2 * K - 1])
+    o += 2 * K - 1
+    return E, phi, w_e, v_re, v_im, u[o:o + B], u[o + B:o + 2 * B]
+
+
+def _xz_of(E, phi, w, v_re, v_im, i_re, i_im, lay: _Layout):
+    """State ``x`` and algebraic ``z`` vectors of a fidelity from the network quantities."""
+    import casadi as ca
+
+    d, a = list(lay.dyn), list(lay.alg)
+    x = ca.vertcat(E, phi, w, i_re[d] if d else ca.SX(0, 1), i_im[d] if d else ca.SX(0, 1))
+    z = ca.vertcat(v_re, v_im, i_re[a] if a else ca.SX(0, 1), i_im[a] if a else ca.SX(0, 1))
+    return x, z
+
+
+def _unpack_xz(x, z, lay: _Layout):
+    """Inverse of :func:`_xz_of`: (x_dg, v_re, v_im, i_re, i_im) with currents in branch order."""
+    import casadi as ca
+
+    N, K = lay.N, lay.K
+    nd, na = len(lay.dyn), len(lay.alg)
+    x_dg = x[0:3 * N]
+    v_re, v_im = z[0:K], z[K:2 * K]
+    parts_re: list[Any] = [None] * lay.B
+    parts_im: list[Any] = [None] * lay.B
+    for j, b in enumerate(lay.dyn):
+        parts_re[b], parts_im[b] = x[3 * N + j], x[3 * N + nd + j]
+    for j, b in enumerate(lay.alg):
+        parts_re[b], parts_im[b] = z[2 * K + j], z[2 * K + na + j]
+    return x_dg, v_re, v_im, ca.vertcat(*parts_re), ca.vertcat(*parts_im)
+
+
+def _dae(eqs: dict, lay: _Layout, I_ref: float, V_ref: float):
+    """``(f, g)`` of a fidelity: ``dx/dt = f``, ``0 = g`` (scaled KCL in A, drops in V)."""
+    import casadi as ca
+
+    d, a = list(lay.dyn), list(lay.alg)
+    f = ca.vertcat(eqs["f_dg"], *(
+        [eqs["drop_re"][d] / eqs["L"][d], eqs["drop_im"][d] / eqs["L"][d]] if d else []))
+    g = ca.vertcat(eqs["kcl_re"] / I_ref, eqs["kcl_im"] / I_ref, *(
+        [eqs["drop_re"][a] / V_ref, eqs["drop_im"][a] / V_ref] if a else []))
+    return f, g
+
+
+def _pf_residual(eqs: dict, net: Network, lay: _Layout, I_ref: float):
+    """Power-flow residual: the equilibrium ``f = 0, g = 0`` of the static network, scaled.
+
+    ``(ω_s − m·P − ω_e)/ω_s`` (equal frequency), ``(E_s − n·Q − E)/E_s`` (voltage droop), KCL
+    (per ``I_ref``) and every branch equation (per ``V_n``). The φ rows of ``f`` vanish
+    identically at ``ω_i = ω_e``.
+    """
+    import casadi as ca
+
+    N = net.N
+    f = eqs["f_dg"]
+    w_f = ca.DM(net.w_f)
+    return ca.vertcat(f[2 * N:3 * N] / (w_f * net.w_s), f[0:N] / (w_f * net.E_s),
+                      eqs["kcl_re"] / I_ref, eqs["kcl_im"] / I_ref,
+                      eqs["drop_re"] / net.V_n, eqs["drop_im"] / net.V_n)
+
+
+def _scales(net: Network) -> tuple[float, float]:
+    Zc = np.abs(net.R_c + 1j * net.w_n * net.L_c)
+    S_ref = net.p * net.V_n**2 / float(np.min(Zc))
+    return S_ref / (net.p * net.V_n), net.V_n
+
+
+# -- the model ----------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class NetworkOperatingPoint(OperatingPoint):
+    """An :class:`OperatingPoint` that also keeps the full power-flow solution (not in the JSON).
+
+    ``V_L`` is the voltage magnitude of the reference node (the first); ``extra`` holds every
+    node voltage, the losses, the shunts and where the powers are measured.
+    """
+
+    power_flow: dict = field(default_factory=dict, repr=False, compare=False)
+
+
+
+@dataclass(frozen=True)
+class NonlinearModel:
+    """A CasADi ODE ``dx/dt = f(x, p)`` of a network model (algebraic variables eliminated).
+
+    ``p = [load_factor, m_1..m_N, n_1..n_N, E_s, w_s]``; ``x0``/``p0`` the equilibrium and
+    the spec's parameters (``f(x0, p0) = 0``). The frame rotates at ``w_frame`` (``ω_e``).
+    """
+
+    f: Any
+    x0: np.ndarray
+    p0: np.ndarray
+    states: tuple[str, ...]
+    params: tuple[str, ...]
+    w_frame: float
+    null_vector: np.ndarray
+
+
+class NetworkModel:
+    """``network-static`` / ``network-dynamic``: the interface of every model.
+
+    ``operating_point(scenario) -> OperatingPoint`` (the islanded droop power flow),
+    ``linearise(op) -> StateMatrix`` (AD Jacobian, Kron-reduced algebraic network),
+    ``symbolic(scenario, params) -> SymbolicLinearisation`` (design NLP),
+    ``nonlinear(scenario) -> NonlinearModel`` (simulation).
+
+    Parameters
+    ----------
+    power_at
+        ``"terminal"`` (default, where the inverter measures) or ``"node"`` (receiving end of
+        the coupling, as the simplified method (8)-(9)).
+    reactance_at
+        ``"w_e"`` (default) or ``"w_n"`` (static couplings as in the simplified method; only
+        with ``dynamic=False``, for comparison).
+    shunt_share
+        Shunt resistance at nodes without a non-inductive branch, as the share of the load
+        power it draws at nominal voltage (results are independent of it within
+        :data:`SHUNT_SHARE_RANGE`).
+    """
+
+    def __init__(self, spec: Spec, dynamic: bool, power_at: str = "terminal", reactance_at: str = "w_e",
+                 shunt_share: float = DEFAULT_SHUNT_SHARE):
+        if reactance_at not in ("w_e", "w_n"):
+            raise ValueError("reactance_at must be 'w_e' or 'w_n'")
+        if dynamic and reactance_at != "w_e":
+            raise ValueError("network-dynamic takes reactances at the frame frequency w_e")
+        self.spec = spec
+        self.dynamic = dynamic
+        self.name = "network-dynamic" if dynamic else "network-static"
+        self.power_at = power_at
+        self.reactance_at = reactance_at
+        self.shunt_share = shunt_share
+        self._cache: dict[str, Any] = {}
+
+    # -- building blocks ----------------------------------------------------------------------
+    def network(self, scenario) -> Network:
+        return Network.from_spec(self.spec, scenario.load_scale, scenario.name, self.shunt_share)
+
+    def _w_react(self, w_frame, net: Network):
+        return net.w_n if self.reactance_at == "w_n" else w_frame
+
+    def _pf_functions(self, net: Network, lay: _Layout):
+        key = f"pf:{net.scenario}"
+        if key not in self._cache:
+            import casadi as ca
+
+            u = ca.SX.sym("u", lay.nu)
+            E, phi, w_e, v_re, v_im, i_re, i_im = _split_u(u, lay)
+            x_dg = ca.vertcat(E, phi, w_e * ca.DM.ones(net.N))
+            eqs = network_equations(net, x_dg, v_re, v_im, i_re, i_im, w_e, power_at=self.power_at,
+                                    w_react=self._w_react(w_e, net))
+            I_ref, _ = _scales(net)
+            r = _pf_residual(eqs, net, lay, I_ref)
+            F = ca.Function("pf", [u], [r, ca.jacobian(r, u), eqs["P"], eqs["Q"]])
+            self._cache[key] = F
+        return self._cache[key]
+
+    def _lin_functions(self, net: Network, dynamic: bool):
+        lay = _layout(net, dynamic)
+        key = f"lin:{net.scenario}:{dynamic}"
+        if key not in self._cache:
+            import casadi as ca
+
+            x = ca.SX.sym("x", lay.nx)
+            z = ca.SX.sym("z", lay.nz)
+            w = ca.SX.sym("w_e")
+            x_dg, v_re, v_im, i_re, i_im = _unpack_xz(x, z, lay)
+            eqs = network_equations(net, x_dg, v_re, v_im, i_re, i_im, w, power_at=self.power_at,
+                                    w_react=self._w_react(w, net))
+            f, g = _dae(eqs, lay, *_scales(net))
+            F = ca.Function("dae_jacobians", [x, z, w], [f, g, ca.jacobian(f, x), ca.jacobian(f, z),
+                                                ca.jacobian(g, x), ca.jacobian(g, z)])
+            self._cache[key] = F
+        return self._cache[key]
+
+    # -- the islanded droop power flow --------------------------------------------------------
+    def _guesses(self, net: Network, lay: _Layout, scenario):
+        """Start points: the simplified analytic equilibrium (15)-(20), then E = E_s, φ = 0."""
+        bus = CommonBus.from_spec(self.spec, scenario.load_scale, scenario.name)
+        g0 = initial_guess(bus)     # [E, φ (φ_L = 0), V_L, w_e] from (15)-(20), clipped to (17)'s domain
+        N = net.N
+        yield g0[:N], g0[N:2 * N], float(g0[2 * N + 1])
+        eq = analytic_equilibrium(bus)
+        yield np.full(N, net.E_s), np.zeros(N), float(np.mean(eq["w_e"]))
+
+    def _network_solution(self, net: Network, E, phi, w_e) -> np.ndarray:
+        """Node voltages and branch currents of the linear static network fed by ``E∠φ``."""
+        lay = _layout(net, dynamic=False)
+        F = self._lin_functions(net, dynamic=False)
+        x = np.concatenate([E, phi, np.full(net.N, w_e)])
+        z0 = np.zeros(lay.nz)
+        _, g, _, _, _, gz = (np.array(a) for a in F(x, z0, w_e))
+        return np.linalg.solve(gz, -g.ravel())
+
+    def power_flow(self, scenario, tol: float = 1e-11, max_iter: int = 50) -> dict[str, Any]:
+        """The islanded droop power flow of one scenario (the equilibrium of both fidelities).
+
+        Raises
+        ------
+        InfeasibleOperatingPoint
+            Newton did not converge from any start point; the message gives the residual.
+        """
+        net = self.network(scenario)
+        lay = _layout(net, dynamic=False)
+        F = self._pf_functions(net, lay)
+        K, N = net.K, net.N
+        best = (math.inf, None)
+        for E0, phi0, w0 in self._guesses(net, lay, scenario):
+            z = self._network_solution(net, E0, phi0, w0)
+            v0 = z[0] + 1j * z[K]
+            rot = np.exp(-1j * np.angle(v0))            # angle reference: node 0 real
+            v = (z[0:K] + 1j * z[K:2 * K]) * rot
+            i = (z[2 * K:2 * K + net.B] + 1j * z[2 * K + net.B:]) * rot
+            u = np.concatenate([E0, phi0 + np.angle(rot), [w0], v.real, v.imag[1:], i.real, i.imag])
+            u, norm = _newton(F, u, tol, max_iter)
+            ok = norm < 1e-9 and np.all(u[:N] > 0) and np.all(np.isfinite(u))
+            if ok:
+                return self._pf_result(net, lay, F, u, norm)
+            if norm < best[0]:
+                best = (norm, u)
+        raise InfeasibleOperatingPoint(
+            f"scenario {scenario.name!r}: the islanded droop power flow of the network did not converge "
+            f"(largest relative residual {best[0]:.2e}); the load may exceed what the DGs can deliver "
+            f"through their couplings and the lines",
+            scenario=scenario.name,
+        )
+
+    def _pf_result(self, net, lay, F, u, norm) -> dict[str, Any]:
+        N, K, B = net.N, net.K, net.B
+        r, _, P, Q = (np.array(a).ravel() for a in F(u))
+        E, phi, w_e = u[:N], u[N:2 * N], float(u[2 * N])
+        o = 2 * N + 1
+        v = u[o:o + K] + 1j * np.concatenate([[0.0], u[o + K:o + 2 * K - 1]])
+        o += 2 * K - 1
+        i = u[o:o + B] + 1j * u[o + B:o + 2 * B]
+        return {"net": net, "E": E, "phi": phi, "w_e": w_e, "v": v, "i": i, "P": P, "Q": Q,
+                "residual": norm, "u": u}
+
+    def operating_point(self, scenario) -> OperatingPoint:
+        pf = self.power_flow(scenario)
+        net: Network = pf["net"]
+        v, i, w_e, p = pf["v"], pf["i"], pf["w_e"], net.p
+        R = np.concatenate([net.R_c, [b.R for b in net.branches]])
+        X = self._w_react(w_e, net) * net.L_all
+        S_branch = p * (R + 1j * X) * np.abs(i) ** 2      # power absorbed by each branch impedance
+        kinds = ["coupling"] * net.N + [b.kind for b in net.branches]
+        S_load = sum(S for S, k in zip(S_branch, kinds, strict=True) if k == "load")
+        S_shunt = sum(S for S, k in zip(S_branch, kinds, strict=True) if k == "shunt")
+        loss_c = sum(S for S, k in zip(S_branch, kinds, strict=True) if k == "coupling")
+        loss_l = sum(S for S, k in zip(S_branch, kinds, strict=True) if k == "line")
+        node_v = [{"name": name, "V": float(abs(v[k])), "angle": float(np.angle(v[k]))}
+                  for k, name in enumerate(net.nodes)]
+        theta = np.arctan2(self._w_react(w_e, net) * net.L_c, net.R_c)
+        ang_node = np.angle(v[list(net.unit_node)])
+        delta = theta + ang_node - pf["phi"]
+        warnings: list[str] = []
+        shunts = []
+        P_load = float(np.real(S_load))
+        for b, br in enumerate(net.branches, start=net.N):
+            if br.kind == "shunt":
+                P_sh = float(np.real(S_branch[b]))
+                share = P_sh / P_load if P_load > 0 else math.nan
+                shunts.append({"node": net.nodes[br.frm], "R": br.R, "P": P_sh, "share_of_load": share})
+        if shunts:
+            names = ", ".join(s["node"] for s in shunts)
+            share = float(np.real(S_shunt)) / P_load if P_load > 0 else math.nan
+            warnings.append(
+                f"shunt resistance {shunts[0]['R']:.4g} ohm added at node(s) {names} (every branch there is "
+                f"inductive); it draws {share:.2e} of the load power"
+            )
+        extra = {
+            "nodes": node_v,
+            "losses": {"P_couplings": float(np.real(loss_c)), "Q_couplings": float(np.imag(loss_c)),
+                       "P_lines": float(np.real(loss_l)), "Q_lines": float(np.imag(loss_l))},
+            "shunts": shunts,
+            "power_measured_at": self.power_at,
+        }
+        if net.merged:
+            extra["merged_nodes"] = dict(net.merged)
+        return NetworkOperatingPoint(
+            scenario=net.scenario, method="power-flow", names=net.names, w_e=w_e, V_L=float(abs(v[0])),
+            P=pf["P"], Q=pf["Q"], E=pf["E"], E_droop=net.E_s - net.n * pf["Q"], delta=delta,
+            P_L=P_load, Q_L=float(np.imag(S_load)), residual=pf["residual"], warnings=tuple(warnings),
+            extra=extra, power_flow=pf,
+        )
+
+    # -- the state matrix ---------------------------------------------------------------------
+    def state_names(self, net: Network, lay: _Layout) -> list[str]:
+        names = [f"{d}.E" for d in net.names] + [f"{d}.phi" for d in net.names] + [f"{d}.w" for d in net.names]
+        bn = net.branch_names
+        return names + [f"{bn[b]}.i_d" for b in lay.dyn] + [f"{bn[b]}.i_q" for b in lay.dyn]
+
+    def null_vector(self, lay: _Layout, i: np.ndarray) -> np.ndarray:
+        """``A·v = 0``: every angle +1 and every current state rotated, ``δi = j·i_e``."""
+        v = np.zeros(lay.nx)
+        N = lay.N
+        v[N:2 * N] = 1.0
+        d = list(lay.dyn)
+        nd = len(d)
+        v[3 * N:3 * N + nd] = -i[d].imag
+        v[3 * N + nd:3 * N + 2 * nd] = i[d].real
+        return v
+
+    def _equilibrium_xz(self, pf: dict, lay: _Layout) -> tuple[np.ndarray, np.ndarray]:
+        v, i, net = pf["v"], pf["i"], pf["net"]
+        d, a = list(lay.dyn), list(lay.alg)
+        x = np.concatenate([pf["E"], pf["phi"], np.full(net.N, pf["w_e"]), i[d].real, i[d].imag])
+        z = np.concatenate([v.real, v.imag, i[a].real, i[a].imag])
+        return x, z
+
+    def linearise(self, op: OperatingPoint) -> StateMatrix:
+        """``A = f_x − f_z·g_z⁻¹·g_x`` at the power-flow point, every block by CasADi AD."""
+        pf = op.power_flow
+        net = pf["net"]
+        lay = _layout(net, self.dynamic)
+        F = self._lin_functions(net, self.dynamic)
+        x, z = self._equilibrium_xz(pf, lay)
+        _, _, fx, fz, gx, gz = (np.array(a) for a in F(x, z, pf["w_e"]))
+        A = fx - fz @ np.linalg.solve(gz, gx) if lay.nz else fx
+        return StateMatrix.with_structural_zero(A, self.state_names(net, lay),
+                                                self.null_vector(lay, pf["i"]), ref=net.N)
+
+    # -- design and simulation interfaces -----------------------------------------------------
+    def symbolic(self, scenario, params: dict) -> SymbolicLinearisation:
+        """Equilibrium as residual and the reduced state matrix as CasADi expressions.
+
+        ``params``: ``"Z"``, ``"theta"``, ``"m"``, ``"n"`` per unit (CommonBus order); a
+        coupling ``Z∠θ`` is ``R = Z·cos θ``, ``L = Z·sin θ/w_n`` (its spec form). The unknowns are
+        the power-flow unknowns; ``A_r`` is the reduced AD Jacobian (symbolic Kron reduction by
+        ``ca.solve``: meant for the small systems of a design). ``inequalities``: every DG and
+        node voltage above half the nominal voltage (the high-voltage power-flow solution).
+        """
+        import casadi as ca
+
+        net = self.network(scenario)
+        lay_pf = _layout(net, dynamic=False)
+        lay = _layout(net, self.dynamic)
+        N = net.N
+
+        def col(v):
+            return v if isinstance(v, ca.SX | ca.MX) else ca.DM(np.broadcast_to(np.asarray(v, float), (N,)).copy())
+
+        Z, th, m, n = (col(params[k]) for k in ("Z", "theta", "m", "n"))
+        R_c, L_c = Z * ca.cos(th), Z * ca.sin(th) / net.w_n
+        kw = {"R_c": R_c, "L_c": L_c, "m": m, "n": n, "power_at": self.power_at}
+        u = ca.SX.sym("u", lay_pf.nu)
+        E, phi, w_e, v_re, v_im, i_re, i_im = _split_u(u, lay_pf)
+        x_dg = ca.vertcat(E, phi, w_e * ca.DM.ones(N))
+        eqs = network_equations(net, x_dg, v_re, v_im, i_re, i_im, w_e, w_react=self._w_react(w_e, net), **kw)
+        I_ref, V_ref = _scales(net)
+        residual = _pf_residual(eqs, net, lay_pf, I_ref)
+        # state matrix: DAE of the fidelity in its own symbols, evaluated at x(u), z(u)
+        xs, zs, ws = ca.SX.sym("x", lay.nx), ca.SX.sym("z", lay.nz), ca.SX.sym("w")
+        x_dg_s, vr, vi, ir, ii = _unpack_xz(xs, zs, lay)
+        eqs_s = network_equations(net, x_dg_s, vr, vi, ir, ii, ws, w_react=self._w_react(ws, net), **kw)
+        f, g = _dae(eqs_s, lay, I_ref, V_ref)
+        fx, fz, gx, gz = ca.jacobian(f, xs), ca.jacobian(f, zs), ca.jacobian(g, xs), ca.jacobian(g, zs)
+        A_s = fx - ca.mtimes(fz, ca.solve(gz, gx)) if lay.nz else fx
+        x_u, z_u = _xz_of(E, phi, w_e * ca.DM.ones(N), v_re, v_im, i_re, i_im, lay)
+        A = ca.substitute([A_s], [ca.vertcat(xs, zs, ws)], [ca.vertcat(x_u, z_u, w_e)])[0]
+        # null vector (angles and rotated currents) and the reduction of linear.py, symbolically
+        d = list(lay.dyn)
+        vnull = ca.vertcat(ca.DM.zeros(N), ca.DM.ones(N), ca.DM.zeros(N),
+                           -i_im[d] if d else ca.SX(0, 1), i_re[d] if d else ca.SX(0, 1))
+        k = N
+        keep = [j for j in range(lay.nx) if j != k]
+        AD = A[:, keep]
+        A_r = (AD - ca.mtimes(vnull, AD[k, :]))[keep, :]     # v_k = 1
+        V_min = 0.5 * net.V_n
+        ineq = ca.vertcat(E - V_min, v_re**2 + v_im**2 - V_min**2)
+        guess = self.power_flow(scenario)["u"] if _params_are_spec(params, net) else self._guess_u(net, scenario)
+        return SymbolicLinearisation(
+            unknowns=u, residual=residual, guess=np.asarray(guess, float), A_r=A_r, inequalities=ineq,
+            outputs={"w_e": w_e, "E": E, "P": eqs["P"], "Q": eqs["Q"]},
+        )
+
+    def _guess_u(self, net: Network, scenario) -> np.ndarray:
+        try:
+            return self.power_flow(scenario)["u"]
+        except InfeasibleOperatingPoint:
+            lay = _layout(net, False)
+            E0, phi0, w0 = next(iter(self._guesses(net, lay, scenario)))
+            z = self._network_solution(net, E0, phi0, w0)
+            K = net.K
+            return np.concatenate([E0, phi0, [w0], z[:K], z[K + 1:2 * K], z[2 * K:]])
+
+    def nonlinear(self, scenario) -> NonlinearModel:
+        """The ODE ``dx/dt = f(x, p)`` of this fidelity, algebraic network eliminated exactly.
+
+        ``g`` is affine in ``z`` with ``g_z`` independent of ``x``, so ``z = −g_z⁻¹·g(x, 0)``
+        (a linear solve inside the MX graph). Frame at the equilibrium ``ω_e``.
+        """
+        import casadi as ca
+
+        op = self.operating_point(scenario)
+        pf = op.power_flow
+        net: Network = pf["net"]
+        lay = _layout(net, self.dynamic)
+        N = net.N
+        w_e = pf["w_e"]
+        xs, zs = ca.SX.sym("x", lay.nx), ca.SX.sym("z", lay.nz)
+        ps = ca.SX.sym("p", 2 * N + 3)
+        x_dg, vr, vi, ir, ii = _unpack_xz(xs, zs, lay)
+        eqs = network_equations(net, x_dg, vr, vi, ir, ii, w_e, m=ps[1:N + 1], n=ps[N + 1:2 * N + 1],
+                                E_s=ps[2 * N + 1], w_s=ps[2 * N + 2], load_factor=ps[0],
+                                power_at=self.power_at, w_react=self._w_react(w_e, net))
+        f, g = _dae(eqs, lay, *_scales(net))
+        Fs = ca.Function("fxz", [xs, zs, ps], [f, g, ca.jacobian(g, zs)])
+        x, p = ca.MX.sym("x", lay.nx), ca.MX.sym("p", 2 * N + 3)
+        _, g0, gz = Fs(x, ca.MX.zeros(lay.nz), p)
+        z = ca.solve(gz, -g0, "csparse") if lay.nz else ca.MX(0, 1)
+        fx = Fs(x, z, p)[0]
+        fun = ca.Function("f", [x, p], [fx], ["x", "p"], ["dxdt"])
+        x0, _ = self._equilibrium_xz(pf, lay)
+        p0 = np.concatenate([[1.0], net.m, net.n, [net.E_s, net.w_s]])
+        pnames = ("load_factor", *[f"{u}.m" for u in net.names], *[f"{u}.n" for u in net.names], "E_s", "w_s")
+        return NonlinearModel(f=fun, x0=x0, p0=p0, states=tuple(self.state_names(net, lay)), params=pnames,
+                              w_frame=w_e, null_vector=self.null_vector(lay, pf["i"]))
+
+
+def _params_are_spec(params: dict, net: Network) -> bool:
+    try:
+        Z = np.asarray(params["Z"], float).ravel()
+        th = np.asarray(params["theta"], float).ravel()
+        m = np.asarray(params["m"], float).ravel()
+        n = np.asarray(params["n"], float).ravel()
+    except (TypeError, ValueError, RuntimeError, NotImplementedError):
+        return True      # symbolic parameters: the spec's own point is the guess
+    z = net.R_c + 1j * net.w_n * net.L_c
+    return (np.allclose(Z, np.abs(z)) and np.allclose(th, np.angle(z)) and np.allclose(m, net.m)
+            and np.allclose(n, net.n))
+
+
+def _newton(F, u: np.ndarray, tol: float, max_iter: int) -> tuple[np.ndarray, float]:
+    """Damped Newton on ``r(u) = 0`` with the exact CasADi Jacobian (Armijo backtracking)."""
+    r = np.array(F(u)[0]).ravel()
+    norm = float(np.max(np.abs(r)))
+    for _ in range(max_iter):
+        if norm < tol:
+            break
+        J = np.array(F(u)[1])
+        try:
+            step = np.linalg.solve(J, -r)
+        except np.linalg.LinAlgError:
+            break
+        t = 1.0
+        while t > 1e-6:
+            u_new = u + t * step
+            r_new = np.array(F(u_new)[0]).ravel()
+            n_new = float(np.max(np.abs(r_new)))
+            if np.isfinite(n_new) and (n_new < (1 - 1e-4 * t) * norm or n_new < tol):
+                break
+            t *= 0.5
+        else:
+            break
+        u, r, norm = u_new, r_new, n_new
+    return u, norm
+
+
+# -- cross-fidelity verification ----------------------------------------------------------------
+
+
+def verify_with_network(spec: Spec, designed_spec: Spec) -> dict:
+    """Re-check a design (made with the simplified model) with ``network-dynamic``.
+
+    Parameters
+    ----------
+    spec
+        The spec the design started from (tells whether the network is described: nodes
+        or lines; a spec with neither is still checked, as one common bus).
+    designed_spec
+        The spec with the designed couplings or droops written in.
+
+    Returns
+    -------
+    dict
+        ``model``, ``applicable``, ``stable`` (network-dynamic, every scenario), ``critical``
+        (the rightmost mode over scenarios, with its scenario), ``scenarios`` (per scenario:
+        ``stable``, ``critical``), ``simplified_stable``, ``agree`` and a plain-words
+        ``message``; where the power flow has no solution, ``stable`` is False and
+        ``reason`` says why.
+    """
+    from ..analysis import analyze
+
+    described = bool(spec.lines or spec.nodes)
+    out: dict[str, Any] = {"model": "network-dynamic", "applicable": True, "network_described": described}
+    simp = analyze(designed_spec, model="simplified", participation=False)
+    out["simplified_stable"] = simp.stable
+    try:
+        res = analyze(designed_spec, model="network-dynamic", participation=False)
+    except InfeasibleOperatingPoint as exc:
+        out.update(stable=False, critical=None, scenarios=[], agree=not simp.stable, reason=str(exc),
+                   message=f"network-dynamic finds no operating point for the design: {exc}")
+        return out
+    rows, worst = [], None
+    for s in res.scenarios:
+        c = s.modal.critical
+        item = {"name": s.name, "stable": s.stable,
+                "critical": {"re": c.re, "im": c.im, "damping_ratio": c.damping_ratio}}
+        rows.append(item)
+        if worst is None or c.re > worst["re"]:
+            worst = {"re": c.re, "im": c.im, "damping_ratio": c.damping_ratio, "scenario": s.name}
+    out.update(stable=res.stable, critical=worst, scenarios=rows, agree=res.stable == simp.stable)
+    if out["agree"]:
+        out["message"] = (f"network-dynamic confirms the simplified verdict: "
+                          f"{'stable' if res.stable else 'unstable'} (critical mode {worst['re']:.4g} "
+                          f"{worst['im']:+.4g}j 1/s in scenario {worst['scenario']})")
+    else:
+        out["message"] = (f"the models disagree: the simplified model calls the design "
+                          f"{'stable' if simp.stable else 'unstable'}, network-dynamic (lines and inductor "
+                          f"currents) calls it {'stable' if res.stable else 'UNSTABLE'} (critical mode "
+                          f"{worst['re']:.4g} {worst['im']:+.4g}j 1/s in scenario {worst['scenario']})")
+    return out
