@@ -511,10 +511,11 @@ class NetworkModel:
     def _guesses(self, net: Network, lay: _Layout, scenario):
         """Start points: the simplified analytic equilibrium (15)-(20), then E = E_s, φ = 0."""
         bus = CommonBus.from_spec(self.spec, scenario.load_scale, scenario.name)
-        g0 = initial_guess(bus)     # [E, φ (φ_L = 0), V_L, w_e] from (15)-(20), clipped to (17)'s domain
+        with np.errstate(invalid="ignore"):     # (17) outside its domain: initial_guess clips it
+            g0 = initial_guess(bus)
+            eq = analytic_equilibrium(bus)     # [E, φ (φ_L = 0), V_L, w_e] from (15)-(20), clipped to (17)'s domain
         N = net.N
         yield g0[:N], g0[N:2 * N], float(g0[2 * N + 1])
-        eq = analytic_equilibrium(bus)
         yield np.full(N, net.E_s), np.zeros(N), float(np.mean(eq["w_e"]))
 
     def _network_solution(self, net: Network, E, phi, w_e) -> np.ndarray:

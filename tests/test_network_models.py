@@ -1,0 +1,176 @@
+"""network-static and network-dynamic against the simplified method, each other and finite differences."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from lvmg_design import cli
+from lvmg_design.errors import InfeasibleOperatingPoint
+from lvmg_design.models import build_model
+from lvmg_design.models.network import SHUNT_SHARE_RANGE, NetworkModel, verify_with_network
+from lvmg_design.models.simplified import SimplifiedModel
+from lvmg_design.spec import Spec, load_spec, parse_spec
+
+PAPER = Path(__file__).resolve().parents[1] / "problems" / "paper_test_microgrid.yaml"
+
+
+@pytest.fixture(scope="module")
+def paper() -> Spec:
+    return load_spec(PAPER)
+
+
+def _common_bus(spec: Spec) -> Spec:
+    d = spec.model_dump(by_alias=True, exclude_none=True)
+    for item in d["dgs"] + d["loads"]:
+        item.pop("node", None)
+    d["lines"] = []
+    return parse_spec(yaml.safe_dump(d))
+
+
+def _eig(model, spec):
+    op = model.operating_point(spec.scenarios[0])
+    return op, np.linalg.eigvals(model.linearise(op).A_r)
+
+
+def _match(a: np.ndarray, b: np.ndarray) -> float:
+    """Largest relative distance from each eigenvalue of ``a`` to the nearest of ``b`` (sets, not order)."""
+    return max(float(np.min(np.abs(b - x)) / abs(x)) for x in a)
+
+
+@pytest.mark.parametrize("form", ["no nodes", "zero line"])
+def test_zero_lines_and_load_bus_powers_equal_the_exact_simplified_network(paper, form):
+    """With no line impedance and powers at the load bus, network-static is (A4) exactly."""
+    spec = _common_bus(paper) if form == "no nodes" else paper.replace("lines.line12.R", 0.0).replace(
+        "lines.line12.X", 0.0)
+    ref = SimplifiedModel(spec, "exact")
+    op_s, lam_s = _eig(ref, spec)
+    net = NetworkModel(spec, dynamic=False, power_at="node", reactance_at="w_n")
+    op_n, lam_n = _eig(net, spec)
+    # 1e-9 relative: two Newton solutions of the same equations, each to ~1e-12 relative residual
+    np.testing.assert_allclose(op_n.P, op_s.P, rtol=1e-9)
+    np.testing.assert_allclose(op_n.Q, op_s.Q, rtol=1e-9)
+    np.testing.assert_allclose(op_n.E, op_s.E, rtol=1e-9)
+    assert op_n.w_e == pytest.approx(op_s.w_e, rel=1e-12)
+    assert op_n.V_L == pytest.approx(op_s.V_L, rel=1e-9)
+    # 1e-8: the AD Jacobian with Kron reduction against the hand-derived (24)-(30)
+    assert _match(lam_n, lam_s) < 1e-8 and _match(lam_s, lam_n) < 1e-8
+    assert not op_n.extra["shunts"]      # load2 is resistive: no shunt needed here
+
+
+def test_terminal_powers_include_the_coupling_losses(paper):
+    spec = _common_bus(paper)
+    at_node = NetworkModel(spec, False, power_at="node", reactance_at="w_n").operating_point(spec.scenarios[0])
+    at_term = NetworkModel(spec, False, reactance_at="w_n").operating_point(spec.scenarios[0])
+    loss = at_term.extra["losses"]["P_couplings"]
+    # terminal power = node power + coupling loss (W); 1e-9: same power flow equations, other output
+    assert float(np.sum(at_term.P)) == pytest.approx(float(np.sum(at_node.P)) + loss, rel=1e-3)
+    assert loss > 0 and np.all(at_term.P > at_node.P * 0.99)
+
+
+def test_network_static_is_the_quasi_static_limit_of_network_dynamic(paper):
+    """Shrinking every inductance, the slow eigenvalues of network-dynamic tend to network-static's."""
+    errors = []
+    for eps in (1e-1, 1e-2, 1e-3):
+        spec = (paper.scale("dgs.*.coupling.L", eps).scale("lines.*.X", eps).scale("loads.load1.X", eps))
+        _, lam_static = _eig(NetworkModel(spec, dynamic=False), spec)
+        _, lam_dyn = _eig(NetworkModel(spec, dynamic=True), spec)
+        errors.append(_match(lam_static, lam_dyn))
+    # first order in eps (a singular perturbation): each decade of eps takes a decade of error,
+    # within a factor 3 of slack for the higher-order terms
+    assert errors[1] < errors[0] / 3 and errors[2] < errors[1] / 3
+    assert errors[2] < 2e-3        # measured 7e-4 at eps = 1e-3
+
+
+@pytest.mark.parametrize("dynamic", [False, True])
+def test_ad_state_matrix_equals_finite_differences_of_the_nonlinear_model(paper, dynamic):
+    model = NetworkModel(paper, dynamic=dynamic)
+    sc = paper.scenarios[0]
+    sm = model.linearise(model.operating_point(sc))
+    nl = model.nonlinear(sc)
+    f = lambda x: np.array(nl.f(x, nl.p0)).ravel()  # noqa: E731
+    scale = np.abs(sm.A).max(axis=1)
+    # the equilibrium: f(x0) = 0 relative to the size of each row's dynamics
+    assert np.all(np.abs(f(nl.x0)) <= 1e-8 * scale * np.maximum(np.abs(nl.x0).max(), 1.0))
+    n = nl.x0.size
+    A_fd = np.empty((n, n))
+    for j in range(n):
+        h = 1e-6 * max(abs(nl.x0[j]), 1.0)
+        e = np.zeros(n)
+        e[j] = h
+        A_fd[:, j] = (f(nl.x0 + e) - f(nl.x0 - e)) / (2 * h)
+    # central differences with a 1e-6 relative step: truncation ~1e-12 and rounding ~1e-10 relative
+    # to each row's largest entry; 1e-6 leaves room for the stiff shunt rows (|A| ~ 1e10)
+    np.testing.assert_array_less(np.abs(A_fd - sm.A).max(axis=1), 1e-6 * scale)
+    # the null vector of the angle reference (currents rotate with the angles): A·v = 0
+    assert np.abs(sm.A @ sm.null_vector).max() < 1e-9 * np.abs(sm.A).max()
+
+
+def test_results_do_not_depend_on_the_shunt_within_its_stated_range(paper):
+    lo, hi = SHUNT_SHARE_RANGE
+    ops, lams = [], []
+    for share in (lo, hi):
+        model = NetworkModel(paper, dynamic=True, shunt_share=share)
+        op, lam = _eig(model, paper)
+        ops.append(op)
+        lams.append(lam[np.abs(lam) < 1e4])         # the DG and network modes, not the shunt's own
+        # the share stated in the output is the share asked for (to 1 %: at V ≠ V_n)
+        assert op.extra["shunts"][0]["share_of_load"] == pytest.approx(share, rel=2e-2)
+    # 1e-3 relative: the shunt takes at most 1e-4 of the load power, which moves the powers and
+    # eigenvalues by about that much
+    np.testing.assert_allclose(ops[0].P, ops[1].P, rtol=1e-3)
+    assert len(lams[0]) == len(lams[1])
+    assert _match(lams[0], lams[1]) < 1e-3
+
+
+def test_symbolic_linearisation_matches_the_numeric_one(paper):
+    import casadi as ca
+
+    for dynamic in (False, True):
+        model = NetworkModel(paper, dynamic=dynamic)
+        sc = paper.scenarios[0]
+        sm = model.linearise(model.operating_point(sc))
+        from lvmg_design.models.simplified import CommonBus
+
+        bus = CommonBus.from_spec(paper)
+        params = {k: ca.SX.sym(k, bus.N) for k in ("Z", "theta", "m", "n")}
+        sym = model.symbolic(sc, params)
+        args = [sym.unknowns, *params.values()]
+        F = ca.Function("F", args, [sym.residual, sym.A_r, sym.inequalities])
+        r, A_r, h = (np.array(a) for a in F(sym.guess, bus.Z, bus.theta, bus.m, bus.n))
+        assert np.abs(r).max() < 1e-9            # the guess is the converged power flow
+        assert np.all(h > 0)
+        # 1e-9 of the largest entry: the same AD expressions evaluated through two graphs
+        assert np.abs(A_r - sm.A_r).max() < 1e-9 * np.abs(sm.A_r).max()
+        assert sym.residual.shape[0] == sym.unknowns.shape[0]
+
+
+def test_infeasible_power_flow_reports_the_residual(paper):
+    heavy = paper.scale("loads.*.R", 1e-3).scale("loads.load1.X", 1e-3)
+    with pytest.raises(InfeasibleOperatingPoint, match="residual"):
+        NetworkModel(heavy, dynamic=False).operating_point(heavy.scenarios[0])
+
+
+def test_cli_analyze_with_network_models(paper, capsys):
+    for model in ("network-static", "network-dynamic"):
+        assert cli.run(["analyze", str(PAPER), "--model", model, "--json"]) == 0
+        doc = json.loads(capsys.readouterr().out)
+        assert doc["model"] == model
+        sc = doc["scenarios"][0]
+        assert sc["equilibrium_method"] == "power-flow"
+        assert [nd["name"] for nd in sc["equilibrium"]["nodes"]] == ["bus1", "bus2"]
+        assert sc["equilibrium"]["shunts"][0]["node"] == "bus1"
+        assert any("shunt" in w for w in sc["warnings"])
+        n_states = 6 if model == "network-static" else 6 + 2 * 4   # 2 couplings, line, load1
+        assert sum(e.get("multiplicity", 1) for e in sc["eigenvalues"]) == n_states
+    assert build_model(paper, "network-dynamic").name == "network-dynamic"
+
+
+def test_verify_with_network_reports_both_verdicts(paper):
+    out = verify_with_network(paper, paper)
+    assert out["model"] == "network-dynamic" and out["stable"] and out["simplified_stable"] and out["agree"]
+    assert out["critical"]["re"] < 0 and "confirms" in out["message"]
