@@ -28,7 +28,8 @@ def independent_power_flow(spec: Spec, shunt_nodes: list[str], shunt_share: floa
     """Islanded droop power flow by fsolve on complex nodal equations (reactances at ω).
 
     Powers at the DG terminal: ``S_i = p·E_i∠φ_i·conj(I_i)``, ``I_i = (E_i∠φ_i − V_k)/(R_i + jωL_i)``.
-    Shunt resistors at ``shunt_nodes`` with ``R = p·V_n²/(share·P_load)`` (the model's documented rule).
+    Shunt resistors at ``shunt_nodes`` drawing together ``share`` of the load power at ``V_n``
+    (the model's documented rule).
     """
     from scipy.optimize import fsolve
 
@@ -43,7 +44,7 @@ def independent_power_flow(spec: Spec, shunt_nodes: list[str], shunt_share: floa
     n = np.array([d.n for d in spec.dgs])
     at = [k_of[d.node] for d in spec.dgs]
     P_load = sum(p * V_n**2 * ld.admittance(s).real for ld in spec.loads)
-    R_sh = p * V_n**2 / (shunt_share * P_load)
+    R_sh = p * V_n**2 * len(shunt_nodes) / (shunt_share * P_load)   # together: share of the load
 
     def Y_bus(w):
         Y = np.zeros((K, K), complex)

@@ -212,7 +212,8 @@ class Network:
                 full = sum((ld.admittance(s).real for ld in spec.loads), 0.0) * s.p * s.nominal_voltage**2
                 P_load = full if full > 0 else s.p * s.nominal_voltage**2 / min(abs(complex(r, w_n * x))
                                                                               for r, x in zip(R_c, L_c, strict=True))
-            R_sh = s.p * s.nominal_voltage**2 / (shunt_share * P_load)
+            # the shunts together draw ``shunt_share`` of the load power at nominal voltage
+            R_sh = s.p * s.nominal_voltage**2 * len(needs) / (shunt_share * P_load)
             for k in needs:
                 branches.append(Branch(f"shunt.{nodes[k]}", "shunt", k, GROUND, R_sh, 0.0))
         return cls(
@@ -447,8 +448,8 @@ class NetworkModel:
         ``"w_e"`` (default) or ``"w_n"`` (static couplings as in the simplified method; only
         with ``dynamic=False``, for comparison).
     shunt_share
-        Shunt resistance at nodes without a non-inductive branch, as the share of the load
-        power it draws at nominal voltage (results are independent of it within
+        Shunt resistances at nodes without a non-inductive branch, as the share of the load
+        power they draw together at nominal voltage (results are independent of it within
         :data:`SHUNT_SHARE_RANGE`).
     """
 

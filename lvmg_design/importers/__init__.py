@@ -1,0 +1,1 @@
+"""Importers: networks from other tools turned into lvmg-design specs."""
