@@ -63,13 +63,18 @@ def test_zero_lines_and_load_bus_powers_equal_the_exact_simplified_network(paper
 
 
 def test_terminal_powers_include_the_coupling_losses(paper):
+    """At one equilibrium, terminal power = node power + the coupling's p·R·|i|² (and the loss total agrees)."""
     spec = _common_bus(paper)
-    at_node = NetworkModel(spec, False, power_at="node", reactance_at="w_n").operating_point(spec.scenarios[0])
+    op = NetworkModel(spec, False, power_at="node", reactance_at="w_n").operating_point(spec.scenarios[0])
+    pf = op.power_flow
+    i_c = pf["i"][:2]
+    S_term = 1.5 * pf["E"] * np.exp(1j * pf["phi"]) * np.conj(i_c)
+    R = np.array([d.coupling.impedance(spec.system.nominal_frequency).real for d in spec.dgs])
+    # 1e-12: an identity of complex arithmetic on the converged currents
+    np.testing.assert_allclose(S_term.real, op.P + 1.5 * R * np.abs(i_c) ** 2, rtol=1e-12)
+    assert float(np.sum(1.5 * R * np.abs(i_c) ** 2)) == pytest.approx(op.extra["losses"]["P_couplings"], rel=1e-12)
     at_term = NetworkModel(spec, False, reactance_at="w_n").operating_point(spec.scenarios[0])
-    loss = at_term.extra["losses"]["P_couplings"]
-    # terminal power = node power + coupling loss (W); 1e-9: same power flow equations, other output
-    assert float(np.sum(at_term.P)) == pytest.approx(float(np.sum(at_node.P)) + loss, rel=1e-3)
-    assert loss > 0 and np.all(at_term.P > at_node.P * 0.99)
+    assert float(np.sum(at_term.P)) > float(np.sum(op.P))      # the inverter also supplies the coupling loss
 
 
 def test_network_static_is_the_quasi_static_limit_of_network_dynamic(paper):
