@@ -539,8 +539,9 @@ class NetworkModel:
         net = self.network(scenario)
         lay = _layout(net, dynamic=False)
         F = self._pf_functions(net, lay)
-        K, N = net.K, net.N
-        best = (math.inf, None)
+        K = net.K
+        best: tuple[float, Any] = (math.inf, None)
+        low = None
         for E0, phi0, w0 in self._guesses(net, lay, scenario):
             z = self._network_solution(net, E0, phi0, w0)
             v0 = z[0] + 1j * z[K]
@@ -549,11 +550,22 @@ class NetworkModel:
             i = (z[2 * K:2 * K + net.B] + 1j * z[2 * K + net.B:]) * rot
             u = np.concatenate([E0, phi0 + np.angle(rot), [w0], v.real, v.imag[1:], i.real, i.imag])
             u, norm = _newton(F, u, tol, max_iter)
-            ok = norm < 1e-9 and np.all(u[:N] > 0) and np.all(np.isfinite(u))
-            if ok:
-                return self._pf_result(net, lay, F, u, norm)
-            if norm < best[0]:
-                best = (norm, u)
+            if not (norm < 1e-9 and np.all(np.isfinite(u))):
+                if norm < best[0]:
+                    best = (norm, u)
+                continue
+            res = self._pf_result(net, lay, F, u, norm)
+            V_min = 0.5 * net.V_n        # the high-voltage solution (as the design NLP's inequalities)
+            if np.all(res["E"] > V_min) and np.all(np.abs(res["v"]) > V_min):
+                return res
+            low = res
+        if low is not None:
+            raise InfeasibleOperatingPoint(
+                f"scenario {scenario.name!r}: the islanded droop power flow converged only to a low-voltage "
+                f"solution (lowest node voltage {np.min(np.abs(low['v'])):.4g} V, below half the nominal "
+                f"{net.V_n:g} V); the load is too heavy for the DGs, couplings and lines",
+                scenario=scenario.name,
+            )
         raise InfeasibleOperatingPoint(
             f"scenario {scenario.name!r}: the islanded droop power flow of the network did not converge "
             f"(largest relative residual {best[0]:.2e}); the load may exceed what the DGs can deliver "
@@ -704,13 +716,14 @@ class NetworkModel:
         A_r = (AD - ca.mtimes(vnull, AD[k, :]))[keep, :]     # v_k = 1
         V_min = 0.5 * net.V_n
         ineq = ca.vertcat(E - V_min, v_re**2 + v_im**2 - V_min**2)
-        guess = self.power_flow(scenario)["u"] if _params_are_spec(params, net) else self._guess_u(net, scenario)
+        guess = self._guess_u(net, scenario)
         return SymbolicLinearisation(
             unknowns=u, residual=residual, guess=np.asarray(guess, float), A_r=A_r, inequalities=ineq,
             outputs={"w_e": w_e, "E": E, "P": eqs["P"], "Q": eqs["Q"]},
         )
 
     def _guess_u(self, net: Network, scenario) -> np.ndarray:
+        """The spec's own power flow; where it has none, the linear network fed by the analytic guess."""
         try:
             return self.power_flow(scenario)["u"]
         except InfeasibleOperatingPoint:
@@ -752,19 +765,6 @@ class NetworkModel:
         pnames = ("load_factor", *[f"{u}.m" for u in net.names], *[f"{u}.n" for u in net.names], "E_s", "w_s")
         return NonlinearModel(f=fun, x0=x0, p0=p0, states=tuple(self.state_names(net, lay)), params=pnames,
                               w_frame=w_e, null_vector=self.null_vector(lay, pf["i"]))
-
-
-def _params_are_spec(params: dict, net: Network) -> bool:
-    try:
-        Z = np.asarray(params["Z"], float).ravel()
-        th = np.asarray(params["theta"], float).ravel()
-        m = np.asarray(params["m"], float).ravel()
-        n = np.asarray(params["n"], float).ravel()
-    except (TypeError, ValueError, RuntimeError, NotImplementedError):
-        return True      # symbolic parameters: the spec's own point is the guess
-    z = net.R_c + 1j * net.w_n * net.L_c
-    return (np.allclose(Z, np.abs(z)) and np.allclose(th, np.angle(z)) and np.allclose(m, net.m)
-            and np.allclose(n, net.n))
 
 
 def _newton(F, u: np.ndarray, tol: float, max_iter: int) -> tuple[np.ndarray, float]:
