@@ -179,3 +179,11 @@ def test_verify_with_network_reports_both_verdicts(paper):
     out = verify_with_network(paper, paper)
     assert out["model"] == "network-dynamic" and out["stable"] and out["simplified_stable"] and out["agree"]
     assert out["critical"]["re"] < 0 and "confirms" in out["message"]
+
+
+def test_verify_with_network_says_when_the_models_disagree(paper):
+    # m x 3: past network-dynamic's boundary (x 2.89, README) but well inside the simplified one
+    designed = paper.scale("dgs.*.m", 3.0)
+    out = verify_with_network(paper, designed)
+    assert out["simplified_stable"] and not out["stable"] and not out["agree"]
+    assert out["critical"]["re"] > 0 and "disagree" in out["message"] and "UNSTABLE" in out["message"]
