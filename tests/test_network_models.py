@@ -187,3 +187,54 @@ def test_verify_with_network_says_when_the_models_disagree(paper):
     out = verify_with_network(paper, designed)
     assert out["simplified_stable"] and not out["stable"] and not out["agree"]
     assert out["critical"]["re"] > 0 and "disagree" in out["message"] and "UNSTABLE" in out["message"]
+
+
+def test_symbolic_parameters_are_wired_like_the_spec(paper):
+    """Solve the symbolic equilibrium at a changed coupling and droop: A_r equals that spec's numeric one."""
+    import casadi as ca
+
+    from lvmg_design.models.simplified import CommonBus
+
+    bus = CommonBus.from_spec(paper)
+    changed = paper.scale("dgs.DG1.coupling.Z", 1.3).scale("dgs.DG2.m", 0.8)
+    new = CommonBus.from_spec(changed)
+    for dynamic in (False, True):
+        model = NetworkModel(paper, dynamic=dynamic)
+        sc = paper.scenarios[0]
+        params = {k: ca.SX.sym(k, bus.N) for k in ("Z", "theta", "m", "n")}
+        sym = model.symbolic(sc, params)
+        pvec = ca.vertcat(*params.values())
+        G = ca.Function("G", [sym.unknowns, pvec], [sym.residual])
+        solve = ca.rootfinder("solve", "newton", G, {"abstol": 1e-12})
+        pnum = np.concatenate([new.Z, new.theta, new.m, new.n])
+        u = np.array(solve(sym.guess, pnum)).ravel()
+        A_r = np.array(ca.Function("A", [sym.unknowns, pvec], [sym.A_r])(u, pnum))
+        ref = NetworkModel(changed, dynamic=dynamic)
+        A_ref = ref.linearise(ref.operating_point(sc)).A_r
+        # 1e-8 of the largest entry: two Newton solutions (1e-12) of the same equations
+        assert np.abs(A_r - A_ref).max() < 1e-8 * np.abs(A_ref).max()
+
+
+def test_fleet_of_identical_units_equals_separate_units(paper):
+    d = paper.model_dump(by_alias=True, exclude_none=True)
+    d["dgs"][1]["count"] = 2
+    fleet = parse_spec(yaml.safe_dump(d))
+    d["dgs"][1]["count"] = 1
+    d["dgs"].append({**d["dgs"][1], "name": "DG2b"})
+    separate = parse_spec(yaml.safe_dump(d))
+    _, lam_f = _eig(NetworkModel(fleet, dynamic=True), fleet)
+    _, lam_s = _eig(NetworkModel(separate, dynamic=True), separate)
+    slow = lambda lam: lam[np.abs(lam) < 1e4]  # noqa: E731
+    # 1e-7: the same equations in the same order; only the shunt-dominated fast modes are left out,
+    # whose absolute rounding (~1e-16·1e10) is large
+    assert len(slow(lam_f)) == len(slow(lam_s)) and _match(slow(lam_f), slow(lam_s)) < 1e-7
+
+
+def test_capacitive_load_is_a_spec_error_naming_the_load(paper, tmp_path, capsys):
+    d = paper.model_dump(by_alias=True, exclude_none=True)
+    d["loads"][0]["X"] = -5.0
+    path = tmp_path / "cap.yaml"
+    path.write_text(yaml.safe_dump(d))
+    assert cli.run(["analyze", str(path), "--model", "network-static"]) == 2
+    err = capsys.readouterr().err
+    assert "loads[0]" in err and "capacitive" in err and len(err.strip().splitlines()) == 1
