@@ -238,3 +238,14 @@ def test_capacitive_load_is_a_spec_error_naming_the_load(paper, tmp_path, capsys
     assert cli.run(["analyze", str(path), "--model", "network-static"]) == 2
     err = capsys.readouterr().err
     assert "loads[0]" in err and "capacitive" in err and len(err.strip().splitlines()) == 1
+
+
+def test_resistive_coupling_and_line_need_no_shunt(paper):
+    spec = paper.replace("dgs.DG1.coupling.L", 0.0).replace("lines.line12.X", 0.0)
+    model = NetworkModel(spec, dynamic=True)
+    op = model.operating_point(spec.scenarios[0])
+    sm = model.linearise(op)
+    assert op.extra["shunts"] == [] and not op.warnings     # bus1 reaches DG1's source resistively
+    # states: 6 DG + DG2's coupling and load1 (d, q each); DG1's coupling and the line are algebraic
+    assert sm.n == 6 + 4
+    assert np.abs(sm.A @ sm.null_vector).max() < 1e-9 * np.abs(sm.A).max()

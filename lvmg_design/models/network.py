@@ -516,7 +516,11 @@ class NetworkModel:
             g0 = initial_guess(bus)
             eq = analytic_equilibrium(bus)     # [E, φ (φ_L = 0), V_L, w_e] from (15)-(20), clipped to (17)'s domain
         N = net.N
-        yield g0[:N], g0[N:2 * N], float(g0[2 * N + 1])
+        # where (19) breaks down (a purely resistive coupling gives sin δ = 0) fall back per entry
+        E0 = np.where(np.isfinite(g0[:N]), g0[:N], net.E_s)
+        phi0 = np.where(np.isfinite(g0[N:2 * N]), g0[N:2 * N], 0.0)
+        w0 = float(g0[2 * N + 1]) if np.isfinite(g0[2 * N + 1]) else net.w_s
+        yield E0, phi0, w0
         yield np.full(N, net.E_s), np.zeros(N), float(np.mean(eq["w_e"]))
 
     def _network_solution(self, net: Network, E, phi, w_e) -> np.ndarray:
