@@ -178,7 +178,8 @@ def test_cli_analyze_with_network_models(paper, capsys):
 def test_verify_with_network_reports_both_verdicts(paper):
     out = verify_with_network(paper, paper)
     assert out["model"] == "network-dynamic" and out["stable"] and out["simplified_stable"] and out["agree"]
-    assert out["critical"]["re"] < 0 and "confirms" in out["message"]
+    assert out["critical"]["re"] < 0 and "confirms" in out["message"] and out["meets_constraints"]
+    assert out["scenarios"][0]["margins"]["decay (1/s)"] == pytest.approx(-out["critical"]["re"], rel=1e-12)
 
 
 def test_verify_with_network_says_when_the_models_disagree(paper):
