@@ -250,3 +250,56 @@ def test_resistive_coupling_and_line_need_no_shunt(paper):
     # states: 6 DG + DG2's coupling and load1 (d, q each); DG1's coupling and the line are algebraic
     assert sm.n == 6 + 4
     assert np.abs(sm.A @ sm.null_vector).max() < 1e-9 * np.abs(sm.A).max()
+
+
+def test_network_dynamic_matches_an_independent_dq_model_of_the_paper_microgrid(paper):
+    """A hand-written dq model (explicit node voltages, numpy complex) linearised by finite differences.
+
+    bus1: DG1's coupling, load1 (47 + j56.5 ohm at w_n) and the line; every branch inductive, so
+    the shunt of the documented rule holds its voltage, v1 = R_sh·(i_c1 − i_line − i_load1);
+    bus2: DG2's coupling, the line and load2 (47 ohm), v2 = 47·(i_c2 + i_line).
+    """
+    share = 1e-4                                       # a softer shunt keeps the FD Jacobian accurate
+    model = NetworkModel(paper, dynamic=True, shunt_share=share)
+    op, lam = _eig(model, paper)
+    s = paper.system
+    p, w_n, V = s.p, s.nominal_frequency, s.nominal_voltage
+    w_e = op.w_e
+    R_sh = p * V**2 / (share * p * V**2 * (47 / (47**2 + 56.5**2) + 1 / 47))
+    Rc, Lc = np.array([0.11, 0.19]), np.array([0.77e-3, 1.57e-3])
+    Rl, Ll = 0.0815, 0.068 / w_n
+    Rd, Ld = 47.0, 56.5 / w_n
+    m, n, wf = np.array([0.005, 0.0025]), np.array([0.01, 0.005]), 31.85
+
+    def f(x):
+        E, phi, w = x[0:2], x[2:4], x[4:6]
+        i = x[6:10] + 1j * x[10:14]                    # coupling 1, coupling 2, line 1->2, load1
+        v1 = R_sh * (i[0] - i[2] - i[3])
+        v2 = 47.0 * (i[1] + i[2])
+        e = E * np.exp(1j * phi)
+        S = p * e * np.conj(i[:2])
+        di = np.array([
+            (e[0] - v1 - (Rc[0] + 1j * w_e * Lc[0]) * i[0]) / Lc[0],
+            (e[1] - v2 - (Rc[1] + 1j * w_e * Lc[1]) * i[1]) / Lc[1],
+            (v1 - v2 - (Rl + 1j * w_e * Ll) * i[2]) / Ll,
+            (v1 - (Rd + 1j * w_e * Ld) * i[3]) / Ld,
+        ])
+        return np.concatenate([wf * (s.E_s - n * S.imag - E), w - w_e, wf * (s.w_s - m * S.real - w),
+                               di.real, di.imag])
+
+    pf = op.power_flow
+    i_e = pf["i"][[0, 1, 2, 3]]                        # couplings, line12, load1 (load2 and shunt algebraic)
+    x0 = np.concatenate([pf["E"], pf["phi"], [w_e, w_e], i_e.real, i_e.imag])
+    assert np.abs(f(x0)[:6]).max() < 1e-6             # the power flow is this model's equilibrium too
+    A = np.empty((14, 14))
+    for j in range(14):
+        h = 1e-7 * max(abs(x0[j]), 1.0)
+        e = np.zeros(14)
+        e[j] = h
+        A[:, j] = (f(x0 + e) - f(x0 - e)) / (2 * h)
+    lam_ref = np.linalg.eigvals(A)
+    lam_ref = np.delete(lam_ref, np.argmin(np.abs(lam_ref)))          # the structural zero
+    slow = lam[np.abs(lam) < 1e4]
+    # 1e-6 relative (measured 4e-8): finite differences with a 1e-7 step of a Jacobian whose shunt
+    # rows reach 1e9; both directions, so no mode is missing on either side
+    assert _match(slow, lam_ref) < 1e-6 and _match(lam_ref[np.abs(lam_ref) < 1e4], slow) < 1e-6
