@@ -88,6 +88,11 @@ def _fmt(x: float, w: int = 10, d: int = 4) -> str:
     return f"{x:{w}.{d}g}"
 
 
+def _num(x: float) -> str:
+    """Fixed-point for table columns, scientific where a fast mode would overflow the column."""
+    return f"{x:.4f}" if abs(x) < 1e6 else f"{x:.4e}"
+
+
 def print_analysis(result) -> None:
     """Human-readable tables of the equilibrium and modes of every scenario."""
     click.echo(f"{result.name}: model {result.model}, equilibrium {result.equilibrium_method}")
@@ -113,7 +118,7 @@ def print_analysis(result) -> None:
             zeta = "" if m.structural else f"{m.damping_ratio:.4f}"
             mult = f" (x{m.multiplicity})" if m.multiplicity != 1 else ""
             pm = "±" if m.im > 0 else " "
-            click.echo(f"  {m.re:>12.4f}{pm}{abs(m.im):>13.4f}{zeta:>9}{m.frequency_hz:>9.3f}"
+            click.echo(f"  {_num(m.re):>12}{pm}{_num(abs(m.im)):>13}{zeta:>9}{m.frequency_hz:>9.3f}"
                        f"  {dom}{mult}")
         c = s.modal.critical
         verdict = "stable" if s.stable else "UNSTABLE"
