@@ -61,7 +61,11 @@ COMMON_BUS = "bus"
 
 @dataclass(frozen=True)
 class Branch:
-    """A line, load or shunt: from node ``frm`` to node ``to`` (or :data:`GROUND`)."""
+    """A line, load or shunt: from node ``frm`` to node ``to`` (or :data:`GROUND`).
+
+    A load's ``R``, ``L`` are its series impedance at ``load_scale = 1`` (``1/Y``); the
+    network equations scale its admittance by :attr:`Network.load_scale`.
+    """
 
     name: str
     kind: str        # "line" | "load" | "shunt"
@@ -95,6 +99,7 @@ class Network:
     w_s: float
     w_n: float
     scenario: str = "nominal"
+    load_scale: float = 1.0                      # factor on every load admittance
     merged: dict = field(default_factory=dict)   # node alias -> node kept (zero-impedance lines)
 
     @property
@@ -182,16 +187,16 @@ class Network:
             branches.append(Branch(ln.name, "line", a, b, ln.R, L))
         P_load = 0.0
         for i, ld in enumerate(spec.loads):
-            Y = ld.admittance(s) * load_scale
+            Y = ld.admittance(s)
             if Y == 0:
                 continue
-            Z = 1.0 / Y
+            Z = 1.0 / Y                  # at load_scale = 1; the equations scale the admittance
             X = Z.imag if abs(Z.imag) > 1e-12 * abs(Z) else 0.0
             if X < 0:
                 raise SpecError([(f"loads[{i}]", f"load {ld.name!r} is capacitive; the network models take "
                                   "series R-L loads only")])
             branches.append(Branch(ld.name, "load", node_of(ld.node), GROUND, Z.real, X / w_n))
-            P_load += s.p * s.nominal_voltage**2 * Y.real
+            P_load += s.p * s.nominal_voltage**2 * Y.real * load_scale
         # shunts: every node of a group joined by resistive lines that has no resistive path to
         # ground (a load with L = 0) or to a source (a coupling with L = 0)
         group = list(range(len(nodes)))
@@ -204,7 +209,7 @@ class Network:
         for br in branches:
             if br.kind == "line" and br.L == 0:
                 group[groot(br.to)] = groot(br.frm)
-        grounded = {groot(br.frm) for br in branches if br.kind == "load" and br.L == 0}
+        grounded = {groot(br.frm) for br in branches if br.kind == "load" and br.L == 0 and load_scale > 0}
         grounded |= {groot(k) for k, L in zip(unit_node, L_c, strict=True) if L == 0}
         needs = [k for k in range(len(nodes)) if groot(k) not in grounded]
         if needs:
@@ -219,7 +224,8 @@ class Network:
         return cls(
             names=tuple(names), unit_node=tuple(unit_node), R_c=np.array(R_c), L_c=np.array(L_c),
             m=np.array(m), n=np.array(n), w_f=np.array(w_f), nodes=tuple(nodes), branches=tuple(branches),
-            p=s.p, V_n=s.nominal_voltage, E_s=s.E_s, w_s=s.w_s, w_n=w_n, scenario=scenario, merged=merged,
+            p=s.p, V_n=s.nominal_voltage, E_s=s.E_s, w_s=s.w_s, w_n=w_n, scenario=scenario,
+            load_scale=float(load_scale), merged=merged,
         )
 
 
@@ -227,9 +233,20 @@ class Network:
 
 
 def network_equations(net: Network, x_dg, v_re, v_im, i_re, i_im, w_frame, *, R_c=None, L_c=None,
-                      m=None, n=None, power_at: str = "terminal", w_react=None, load_factor=1.0,
-                      E_s=None, w_s=None) -> dict[str, Any]:
+                      m=None, n=None, w_f=None, online=None, R_b=None, L_b=None, load_scale=None,
+                      E_s=None, w_s=None, power_at: str = "terminal", w_react=None) -> dict[str, Any]:
     """The nonlinear network-and-droop equations of both fidelities (CasADi expressions).
+
+    Every parameter defaults to the value in ``net`` and may be a CasADi expression instead
+    (the design NLP passes symbolic couplings and droops, the simulation every parameter of
+    the convention of :mod:`lvmg_design.dynamics`).
+
+    Branch ``b`` (couplings first, then ``net.branches``) carries ``i_b`` from ``a`` to ``c``:
+    ``drop_b = c_b·(v_a − v_c) − (R_b + jX_b)·i_b`` (``= L_b·di_b/dt``) with the connection factor
+    ``c_b``: the unit's online flag for a coupling (0: no current, no power), ``load_scale`` for a
+    load (``R_b``, ``L_b`` its impedance at scale 1, so ``c·Δv − Z·i`` is ``Δv − (Z/c)·i`` times
+    ``c`` and stays regular at ``c = 0``), 1 for lines and shunts. A coupling current enters its
+    node's KCL times the online flag (so a disconnection is instant in network-dynamic too).
 
     Parameters
     ----------
@@ -239,44 +256,58 @@ def network_equations(net: Network, x_dg, v_re, v_im, i_re, i_im, w_frame, *, R_
         Node voltages (K each); ``i_re, i_im``: branch currents (B each, couplings first).
     w_frame
         Angular frequency of the dq frame (``ω_e`` at the equilibrium).
-    R_c, L_c, m, n
-        Coupling and droop parameters (numbers or SX vectors; default the spec's).
+    R_c, L_c, m, n, w_f, online
+        Per unit (CommonBus order): coupling (ohm, H), droops, filter cut-off (rad/s),
+        connection flag (1 or 0).
+    R_b, L_b
+        Per entry of ``net.branches`` (ohm, H; loads at ``load_scale = 1``).
+    load_scale
+        Factor on every load admittance (default ``net.load_scale``).
+    E_s, w_s
+        Droop set-points (V, rad/s).
+    power_at
+        ``"terminal"`` (source side of the coupling) or ``"node"`` (node side, as (8)-(9)).
     w_react
         Frequency at which reactances ``X = w·L`` are taken (default ``w_frame``; ``w_n`` only
         to compare with the simplified method, whose couplings are static at ``w_n``).
-    load_factor
-        Factor on every load admittance (``R/f``, ``L/f``), for simulation of load steps.
 
     Returns
     -------
     dict
         ``f_dg`` (3N: (3)-(7) with the filters of (24)), ``drop_re``, ``drop_im`` (B: the
-        branch equations ``v_from − v_to − (R + jX)·i``, equal to ``L·di/dt``), ``kcl_re``,
-        ``kcl_im`` (K), ``P``, ``Q`` (N, measured at ``power_at``), ``e_re``, ``e_im``.
+        branch equations, equal to ``L·di/dt``), ``kcl_re``, ``kcl_im`` (K), ``P``, ``Q`` (N,
+        measured at ``power_at``, 0 offline), ``e_re``, ``e_im``, ``L``, ``R`` (B).
     """
     import casadi as ca
 
-    N = net.N
-    R_c = net.R_c if R_c is None else R_c
-    L_c = net.L_c if L_c is None else L_c
-    m = net.m if m is None else m
-    n = net.n if n is None else n
+    def vec(value, default):
+        value = default if value is None else value
+        if isinstance(value, ca.SX | ca.MX | ca.DM):
+            return value
+        return ca.DM(np.asarray(value, dtype=float).reshape(-1, 1))
+
+    N, nb = net.N, len(net.branches)
+    R_c = vec(R_c, net.R_c)
+    L_c = vec(L_c, net.L_c)
+    m, n, w_f = vec(m, net.m), vec(n, net.n), vec(w_f, net.w_f)
+    online = vec(online, np.ones(N))
+    R_b = vec(R_b, [b.R for b in net.branches]) if nb else ca.DM(0, 1)
+    L_b = vec(L_b, [b.L for b in net.branches]) if nb else ca.DM(0, 1)
+    load_scale = net.load_scale if load_scale is None else load_scale
     E_s = net.E_s if E_s is None else E_s
     w_s = net.w_s if w_s is None else w_s
     w_react = w_frame if w_react is None else w_react
     E, phi, w = x_dg[0:N], x_dg[N:2 * N], x_dg[2 * N:3 * N]
     e_re, e_im = E * ca.cos(phi), E * ca.sin(phi)
-    scale = [1.0 if b.kind != "load" else load_factor for b in net.branches]
-    R = ca.vertcat(ca.DM(R_c) if isinstance(R_c, np.ndarray) else R_c,
-                   *[b.R / f for b, f in zip(net.branches, scale, strict=True)])
-    L = ca.vertcat(ca.DM(L_c) if isinstance(L_c, np.ndarray) else L_c,
-                   *[b.L / f for b, f in zip(net.branches, scale, strict=True)])
+    R, L = ca.vertcat(R_c, R_b), ca.vertcat(L_c, L_b)
     X = w_react * L
+    c_v = ca.vertcat(online, *[load_scale if b.kind == "load" else 1.0 for b in net.branches])
+    c_i = ca.vertcat(online, ca.DM.ones(nb, 1))
     M = ca.DM(net.incidence())
-    S = ca.DM(np.vstack([np.eye(N), np.zeros((len(net.branches), N))]))
-    drop_re = ca.mtimes(S, e_re) - ca.mtimes(M.T, v_re) - (R * i_re - X * i_im)
-    drop_im = ca.mtimes(S, e_im) - ca.mtimes(M.T, v_im) - (R * i_im + X * i_re)
-    kcl_re, kcl_im = ca.mtimes(M, i_re), ca.mtimes(M, i_im)
+    S = ca.DM(np.vstack([np.eye(N), np.zeros((nb, N))]))
+    drop_re = c_v * (ca.mtimes(S, e_re) - ca.mtimes(M.T, v_re)) - (R * i_re - X * i_im)
+    drop_im = c_v * (ca.mtimes(S, e_im) - ca.mtimes(M.T, v_im)) - (R * i_im + X * i_re)
+    kcl_re, kcl_im = ca.mtimes(M, c_i * i_re), ca.mtimes(M, c_i * i_im)
     ic_re, ic_im = i_re[0:N], i_im[0:N]
     if power_at == "terminal":
         a_re, a_im = e_re, e_im
@@ -285,9 +316,8 @@ def network_equations(net: Network, x_dg, v_re, v_im, i_re, i_im, w_frame, *, R_
         a_re, a_im = ca.mtimes(U, v_re), ca.mtimes(U, v_im)
     else:
         raise ValueError(f"power_at must be 'terminal' or 'node', got {power_at!r}")
-    P = net.p * (a_re * ic_re + a_im * ic_im)
-    Q = net.p * (a_im * ic_re - a_re * ic_im)
-    w_f = ca.DM(net.w_f)
+    P = online * net.p * (a_re * ic_re + a_im * ic_im)
+    Q = online * net.p * (a_im * ic_re - a_re * ic_im)
     f_dg = ca.vertcat(w_f * (E_s - n * Q - E), w - w_frame, w_f * (w_s - m * P - w))
     return {"f_dg": f_dg, "drop_re": drop_re, "drop_im": drop_im, "kcl_re": kcl_re, "kcl_im": kcl_im,
             "P": P, "Q": Q, "e_re": e_re, "e_im": e_im, "L": L, "R": R}
@@ -413,23 +443,6 @@ class NetworkOperatingPoint(OperatingPoint):
     power_flow: dict = field(default_factory=dict, repr=False, compare=False)
 
 
-@dataclass(frozen=True)
-class NonlinearModel:
-    """A CasADi ODE ``dx/dt = f(x, p)`` of a network model (algebraic variables eliminated).
-
-    ``p = [load_factor, m_1..m_N, n_1..n_N, E_s, w_s]``; ``x0``/``p0`` the equilibrium and
-    the spec's parameters (``f(x0, p0) = 0``). The frame rotates at ``w_frame`` (``ω_e``).
-    """
-
-    f: Any
-    x0: np.ndarray
-    p0: np.ndarray
-    states: tuple[str, ...]
-    params: tuple[str, ...]
-    w_frame: float
-    null_vector: np.ndarray
-
-
 class NetworkModel:
     """``network-static`` / ``network-dynamic``: the interface of every model.
 
@@ -470,8 +483,25 @@ class NetworkModel:
     def network(self, scenario) -> Network:
         return Network.from_spec(self.spec, scenario.load_scale, scenario.name, self.shunt_share)
 
-    def _w_react(self, w_frame, net: Network):
-        return net.w_n if self.reactance_at == "w_n" else w_frame
+    def _w_react(self, w_frame, net: Network, x_dg=None, online=None):
+        """Frequency of the reactances ``X = w·L``.
+
+        network-dynamic: the frame's (its currents rotate with the frame, so at any equilibrium the
+        reactances act at the equilibrium frequency). network-static: the mean frequency of the
+        connected DGs of ``x_dg`` (``Σ o_i·ω_i / Σ o_i``): the common frequency ``ω_e`` at every
+        equilibrium, so the static time-domain model settles at the power flow after an event that
+        moves the frequency (reactances fixed at the frame's would miss it by ``Δω/ω``).
+        ``reactance_at="w_n"``: the nominal frequency (static couplings as in the simplified method).
+        """
+        if self.reactance_at == "w_n":
+            return net.w_n
+        if self.dynamic or x_dg is None:
+            return w_frame
+        import casadi as ca
+
+        N = net.N
+        o = ca.DM.ones(N) if online is None else online
+        return ca.dot(o, x_dg[2 * N:3 * N]) / ca.sum1(o)
 
     def _pf_functions(self, net: Network, lay: _Layout):
         key = f"pf:{net.scenario}"
@@ -482,7 +512,7 @@ class NetworkModel:
             E, phi, w_e, v_re, v_im, i_re, i_im = _split_u(u, lay)
             x_dg = ca.vertcat(E, phi, w_e * ca.DM.ones(net.N))
             eqs = network_equations(net, x_dg, v_re, v_im, i_re, i_im, w_e, power_at=self.power_at,
-                                    w_react=self._w_react(w_e, net))
+                                    w_react=self._w_react(w_e, net, x_dg))
             I_ref, _ = _scales(net)
             r = _pf_residual(eqs, net, lay, I_ref)
             F = ca.Function("pf", [u], [r, ca.jacobian(r, u), eqs["P"], eqs["Q"]])
@@ -500,7 +530,7 @@ class NetworkModel:
             w = ca.SX.sym("w_e")
             x_dg, v_re, v_im, i_re, i_im = _unpack_xz(x, z, lay)
             eqs = network_equations(net, x_dg, v_re, v_im, i_re, i_im, w, power_at=self.power_at,
-                                    w_react=self._w_react(w, net))
+                                    w_react=self._w_react(w, net, x_dg))
             f, g = _dae(eqs, lay, *_scales(net))
             F = ca.Function("dae_jacobians", [x, z, w], [f, g, ca.jacobian(f, x), ca.jacobian(f, z),
                                                 ca.jacobian(g, x), ca.jacobian(g, z)])
@@ -591,8 +621,11 @@ class NetworkModel:
         pf = self.power_flow(scenario)
         net: Network = pf["net"]
         v, i, w_e, p = pf["v"], pf["i"], pf["w_e"], net.p
-        R = np.concatenate([net.R_c, [b.R for b in net.branches]])
-        X = self._w_react(w_e, net) * net.L_all
+        ls = net.load_scale            # a load's impedance is Z/ls (no current at ls = 0)
+        c = np.array([1.0] * net.N + [(1.0 / ls if ls > 0 else 0.0) if b.kind == "load" else 1.0
+                                      for b in net.branches])
+        R = np.concatenate([net.R_c, [b.R for b in net.branches]]) * c
+        X = self._w_react(w_e, net) * net.L_all * c
         S_branch = p * (R + 1j * X) * np.abs(i) ** 2      # power absorbed by each branch impedance
         kinds = ["coupling"] * net.N + [b.kind for b in net.branches]
         S_load = sum(S for S, k in zip(S_branch, kinds, strict=True) if k == "load")
@@ -697,13 +730,13 @@ class NetworkModel:
         u = ca.SX.sym("u", lay_pf.nu)
         E, phi, w_e, v_re, v_im, i_re, i_im = _split_u(u, lay_pf)
         x_dg = ca.vertcat(E, phi, w_e * ca.DM.ones(N))
-        eqs = network_equations(net, x_dg, v_re, v_im, i_re, i_im, w_e, w_react=self._w_react(w_e, net), **kw)
+        eqs = network_equations(net, x_dg, v_re, v_im, i_re, i_im, w_e, w_react=self._w_react(w_e, net, x_dg), **kw)
         I_ref, V_ref = _scales(net)
         residual = _pf_residual(eqs, net, lay_pf, I_ref)
         # state matrix: DAE of the fidelity in its own symbols, evaluated at x(u), z(u)
         xs, zs, ws = ca.SX.sym("x", lay.nx), ca.SX.sym("z", lay.nz), ca.SX.sym("w")
         x_dg_s, vr, vi, ir, ii = _unpack_xz(xs, zs, lay)
-        eqs_s = network_equations(net, x_dg_s, vr, vi, ir, ii, ws, w_react=self._w_react(ws, net), **kw)
+        eqs_s = network_equations(net, x_dg_s, vr, vi, ir, ii, ws, w_react=self._w_react(ws, net, x_dg_s), **kw)
         f, g = _dae(eqs_s, lay, I_ref, V_ref)
         fx, fz, gx, gz = ca.jacobian(f, xs), ca.jacobian(f, zs), ca.jacobian(g, xs), ca.jacobian(g, zs)
         A_s = fx - ca.mtimes(fz, ca.solve(gz, gx)) if lay.nz else fx
@@ -736,38 +769,82 @@ class NetworkModel:
             K = net.K
             return np.concatenate([E0, phi0, [w0], z[:K], z[K + 1:2 * K], z[2 * K:]])
 
-    def nonlinear(self, scenario) -> NonlinearModel:
+    def parameter_names(self, net: Network) -> tuple[str, ...]:
+        """The parameters of :meth:`nonlinear` (names of :mod:`lvmg_design.dynamics`).
+
+        Every load and line branch and every unit; shunts are fixed (they are part of the model).
+        """
+        names = ["load_scale", "E_s", "w_s"]
+        names += [f"load.{b.name}.{k}" for b in net.branches if b.kind == "load" for k in ("R", "L")]
+        names += [f"line.{b.name}.{k}" for b in net.branches if b.kind == "line" for k in ("R", "L")]
+        names += [f"{u}.{k}" for k in ("R", "L", "m", "n", "w_f", "online") for u in net.names]
+        return tuple(names)
+
+    def nonlinear(self, scenario):
         """The ODE ``dx/dt = f(x, p)`` of this fidelity, algebraic network eliminated exactly.
 
-        ``g`` is affine in ``z`` with ``g_z`` independent of ``x``, so ``z = −g_z⁻¹·g(x, 0)``
-        (a linear solve inside the MX graph). Frame at the equilibrium ``ω_e``.
+        The same :func:`network_equations` as :meth:`linearise` and :meth:`power_flow`, with every
+        parameter of :meth:`parameter_names` symbolic. ``g`` (KCL and the algebraic branch
+        equations) is affine in the algebraic variables ``z`` with ``g_z`` independent of ``x``,
+        so ``z = −g_z⁻¹·g(x, 0, p)`` exactly (a sparse linear solve inside the MX graph). The frame
+        rotates at the equilibrium ``ω_e``; ``x0`` is the power flow of ``scenario`` in the
+        states of the fidelity, so ``f(x0, p0) = 0`` and ``∂f/∂x`` at ``x0`` is the state matrix
+        of :meth:`linearise`. Which branch currents are states is fixed by the spec (an
+        inductance that is 0 there stays a static branch when an event changes it).
+
+        Returns
+        -------
+        lvmg_design.dynamics.NonlinearModel
+            Outputs ``P``, ``Q`` measured where the droop measures (``power_at``, the DG terminal
+            by default), ``V`` the magnitude at every node of the network (merged nodes once).
         """
         import casadi as ca
+
+        from ..dynamics import NonlinearModel, parameter_vector
 
         op = self.operating_point(scenario)
         pf = op.power_flow
         net: Network = pf["net"]
         lay = _layout(net, self.dynamic)
-        N = net.N
-        w_e = pf["w_e"]
-        xs, zs = ca.SX.sym("x", lay.nx), ca.SX.sym("z", lay.nz)
-        ps = ca.SX.sym("p", 2 * N + 3)
+        N, w_e = net.N, pf["w_e"]
+        params = self.parameter_names(net)
+        xs, zs, ps = ca.SX.sym("x", lay.nx), ca.SX.sym("z", lay.nz), ca.SX.sym("p", len(params))
+        pv = {name: ps[k] for k, name in enumerate(params)}
+
+        def per_unit(kind):
+            return ca.vertcat(*[pv[f"{u}.{kind}"] for u in net.names])
+
+        def per_branch(kind):
+            return ca.vertcat(*[pv[f"{b.kind}.{b.name}.{kind}"] if b.kind in ("load", "line")
+                                else ca.SX(getattr(b, kind)) for b in net.branches])
+
         x_dg, vr, vi, ir, ii = _unpack_xz(xs, zs, lay)
-        eqs = network_equations(net, x_dg, vr, vi, ir, ii, w_e, m=ps[1:N + 1], n=ps[N + 1:2 * N + 1],
-                                E_s=ps[2 * N + 1], w_s=ps[2 * N + 2], load_factor=ps[0],
-                                power_at=self.power_at, w_react=self._w_react(w_e, net))
+        online = per_unit("online")
+        eqs = network_equations(
+            net, x_dg, vr, vi, ir, ii, w_e, R_c=per_unit("R"), L_c=per_unit("L"), m=per_unit("m"),
+            n=per_unit("n"), w_f=per_unit("w_f"), online=online,
+            R_b=per_branch("R") if net.branches else None, L_b=per_branch("L") if net.branches else None,
+            load_scale=pv["load_scale"], E_s=pv["E_s"], w_s=pv["w_s"], power_at=self.power_at,
+            w_react=self._w_react(w_e, net, x_dg, online))
         f, g = _dae(eqs, lay, *_scales(net))
-        Fs = ca.Function("fxz", [xs, zs, ps], [f, g, ca.jacobian(g, zs)])
-        x, p = ca.MX.sym("x", lay.nx), ca.MX.sym("p", 2 * N + 3)
-        _, g0, gz = Fs(x, ca.MX.zeros(lay.nz), p)
+        V = ca.sqrt(vr**2 + vi**2)
+        Fs = ca.Function("fxz", [xs, zs, ps], [f, g, ca.jacobian(g, zs), eqs["P"], eqs["Q"], V])
+        x, p = ca.MX.sym("x", lay.nx), ca.MX.sym("p", len(params))
+        _, g0, gz, _, _, _ = Fs(x, ca.MX.zeros(lay.nz), p)
         z = ca.solve(gz, -g0, "csparse") if lay.nz else ca.MX(0, 1)
-        fx = Fs(x, z, p)[0]
-        fun = ca.Function("f", [x, p], [fx], ["x", "p"], ["dxdt"])
+        dxdt, _, _, P, Q, Vn = Fs(x, z, p)
+        fun = ca.Function("f", [x, p], [dxdt], ["x", "p"], ["ode"])
+        outputs = ca.Function("outputs", [x, p], [x[2 * N:3 * N], x[0:N], P, Q, Vn], ["x", "p"],
+                              ["w", "E", "P", "Q", "V"])
         x0, _ = self._equilibrium_xz(pf, lay)
-        p0 = np.concatenate([[1.0], net.m, net.n, [net.E_s, net.w_s]])
-        pnames = ("load_factor", *[f"{u}.m" for u in net.names], *[f"{u}.n" for u in net.names], "E_s", "w_s")
-        return NonlinearModel(f=fun, x0=x0, p0=p0, states=tuple(self.state_names(net, lay)), params=pnames,
-                              w_frame=w_e, null_vector=self.null_vector(lay, pf["i"]))
+        notes = [f"{self.name}: lines, loads and couplings as built" + (
+            ", every inductor current a state" if self.dynamic else ", phasor (quasi-static) network")]
+        notes += [w for w in op.warnings if w.startswith("shunt")]
+        return NonlinearModel(
+            model=self.name, scenario=scenario.name, f=fun, outputs=outputs, x0=x0,
+            p0=parameter_vector(self.spec, params, scenario.load_scale), states=tuple(self.state_names(net, lay)),
+            params=params, units=net.names, nodes=net.nodes, w_e=float(w_e), notes=tuple(notes),
+        )
 
 
 def _newton(F, u: np.ndarray, tol: float, max_iter: int) -> tuple[np.ndarray, float]:
