@@ -664,10 +664,17 @@ def simulate(spec: Spec, model: str | None = None, scenario: str | None = None,
 
 
 def _check_equilibrium(nl: NonlinearModel) -> None:
-    """``f(x0, p0) = 0``: the simulation must start at rest (else the model is inconsistent)."""
+    """``f(x0, p0) = 0``: the simulation must start at rest (else the model is inconsistent).
+
+    Row ``i`` may be off by ``1e-6·max|x0|`` times ``max(1, max_j |∂f_i/∂x_j|)``: the residual
+    of a stiff row (a network-dynamic current behind a shunt, ``|∂f/∂x|`` up to 1e12 1/s) is
+    the round-off of ``x0`` times that rate, while the state it stands for is displaced by
+    ``|f_i|/|∂f_i/∂x|`` only (the criterion is on that displacement, per row).
+    """
     r = nl.rhs(nl.x0, nl.p0)
     scale = max(1.0, float(np.max(np.abs(nl.x0))))
-    if not np.all(np.isfinite(r)) or float(np.max(np.abs(r))) > 1e-6 * scale:
+    rate = np.maximum(1.0, np.max(np.abs(nl.jacobian()), axis=1)) if np.all(np.isfinite(r)) else 1.0
+    if not np.all(np.isfinite(r)) or float(np.max(np.abs(r) / rate)) > 1e-6 * scale:
         i = int(np.nanargmax(np.abs(r)))
         raise SolverFailure(f"the {nl.model} model is not at rest at its equilibrium: "
                             f"d{nl.states[i]}/dt = {r[i]:.3g}")

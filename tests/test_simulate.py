@@ -179,11 +179,7 @@ def test_bad_event_exits_2_naming_the_option(run_cli, event, fragment):
 @pytest.mark.parametrize("model", ["simplified", "network-static", "network-dynamic"])
 def test_each_fidelity_agrees_with_its_own_linearisation(paper, model):
     """Any model with ``nonlinear``: AD Jacobian spectrum = its linearisation; 2 % step: fit within
-    5 % of the critical eigenvalue, final state = its equilibrium after the step.
-
-    The network fidelities are skipped until ``models/network.py`` exists (issue 5)."""
-    if model != "simplified":
-        pytest.importorskip("lvmg_design.models.network")
+    5 % of the critical eigenvalue, final state = its equilibrium after the step."""
     from lvmg_design.analysis import analyze_scenario
     from lvmg_design.models import build_model
 
@@ -202,3 +198,61 @@ def test_each_fidelity_agrees_with_its_own_linearisation(paper, model):
     op = res.equilibrium_after
     # the slowest mode has decayed by ~1e-9 by t_end (as in the simplified case): 1e-6 relative
     assert np.allclose(res.P[-1], op.P, rtol=1e-6) and np.allclose(res.w[-1], op.w_e, rtol=1e-9)
+
+
+@pytest.mark.parametrize("model", ["network-static", "network-dynamic"])
+def test_network_trip_settles_at_the_power_flow_of_the_remaining_dg(paper, model):
+    """The online flag removes DG1's current: the final state is the power flow of a spec without DG1
+    (built from the text, independently of the simulation's own equilibrium after the events)."""
+    from lvmg_design.models import build_model
+    from lvmg_design.spec import parse_spec
+
+    res = simulate(paper, model=model, events=["t=0.05 trip=DG1"], t_end=1.0, dt=2e-3)
+    assert res.status == "completed" and res.P[-1, 0] == 0.0 and res.Q[-1, 0] == 0.0
+    text = PAPER.read_text()
+    alone = parse_spec(text[:text.index("  - name: DG1")] + text[text.index("  - name: DG2"):])
+    op = build_model(alone, model).operating_point(alone.scenarios[0])
+    # one DG: only real modes (-32/s and faster) remain, decayed by e^-30 by t = 1 s; 1e-8 relative
+    # leaves room for the shunt (1e-5 of the load power), equal in both specs to 1e-10
+    assert res.P[-1, 1] == pytest.approx(float(op.P[0]), rel=1e-8)
+    assert res.Q[-1, 1] == pytest.approx(float(op.Q[0]), rel=1e-8)
+    assert res.w[-1, 1] == pytest.approx(op.w_e, rel=1e-10)
+    # the tripped unit returns to its set-points (no power: (3)-(4) relax to w_s, E_s)
+    assert res.w[-1, 0] == pytest.approx(paper.system.w_s, rel=1e-10)
+
+
+def test_network_dynamic_unstable_case_grows_where_simplified_is_stable(paper):
+    """Both droops m × 3.3: network-dynamic has a growing mode (+3.3 ± j151), the simplified model not."""
+    from lvmg_design.analysis import analyze
+
+    spec = paper.scale("dgs.*.m", 3.3)
+    assert analyze(spec, model="simplified", participation=False).stable
+    res = simulate(spec, model="network-dynamic", events=["t=0.05 load_scale=1.01"], t_end=0.8, dt=1e-3)
+    lam = res.critical_after
+    assert lam.real > 0 and res.status == "completed"
+
+    def swing(a, b):
+        sel = (res.t > a) & (res.t < b)
+        return np.ptp(res.w[sel, 0])
+
+    # growth e^{3.3·0.3} = 2.7 between the windows; 1.8 leaves room for the decaying modes
+    assert swing(0.65, 0.75) > 1.8 * swing(0.35, 0.45)
+    fit = res.fit.eigenvalue
+    # the growing mode dominates the fit: the 5 % criterion of the stable case
+    assert abs(fit.real - lam.real) < 0.05 * abs(lam.real)
+    assert abs(fit.imag - lam.imag) < 0.05 * abs(lam.imag)
+
+
+def test_line_event_changes_the_network_models(run_cli):
+    """A line is a parameter of the network models (the simplified model rejects it)."""
+    code, out, err = run_cli("simulate", PAPER, "--model", "network-dynamic", "--t-end", "0.3",
+                             "--event", "t=0.05 lines.line12.R=0.1", "--json")
+    assert code == 0, err
+    doc = json.loads(out)
+    assert doc["model"] == "network-dynamic" and doc["status"] == "completed"
+    assert any("shunt" in n for n in doc["notes"])          # bus1 has only inductive branches
+    # the change excites the critical mode of network-dynamic after the event: the 5 % criterion
+    ag = doc["agreement"]
+    assert ag["relative_error"] < 0.05 and ag["small_disturbance"]
+    # more line resistance, more losses: the power flow after the event delivers more power
+    assert sum(d["P"] for d in doc["equilibrium_after"]["dgs"]) > sum(d["P"] for d in doc["equilibrium_before"]["dgs"])
