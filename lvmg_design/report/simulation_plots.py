@@ -56,7 +56,10 @@ def plot_simulation(results, path: str | Path, title: str | None = None, dpi: in
     ax_p.set_ylabel("P (W)")
     ax_p.set_xlabel("time (s)")
     ax_f.ticklabel_format(axis="y", useOffset=False)
-    ax_f.legend(fontsize=8, ncol=min(4, len(ax_f.lines)), loc="best")
+    if len(results) > 1:      # one column per model, clear of the drop after the event
+        ax_f.legend(fontsize=7.5, ncol=len(results), loc="upper right")
+    else:
+        ax_f.legend(fontsize=8, ncol=min(4, len(ax_f.lines)), loc="best")
     fig.tight_layout()
     path = Path(path)
     fig.savefig(path, dpi=dpi)
