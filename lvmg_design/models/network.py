@@ -10,7 +10,8 @@ written in a dq frame rotating at the equilibrium frequency ``ω_e`` (phasors as
 ``re + j·im`` pairs, peak phase-to-neutral):
 
 - branch ``b`` from ``a`` to ``c`` (a DG source, a node or ground):
-  ``drop_b = v_a − v_c − (R_b + jω_e·L_b)·i_b``;
+  ``drop_b = c_b·(v_a − v_c) − (R_b + jX_b)·i_b``, ``X_b = ω·L_b`` (``c_b`` a
+  connection factor: a DG's online flag, the load scale, 1 for lines);
 - Kirchhoff's current law at every node: ``Σ i_in − Σ i_out = 0``;
 - DG ``i`` (eqs. (3)-(7), (24)): ``dE_i/dt = w_fi·(E_s − n_i·Q_i − E_i)``,
   ``dφ_i/dt = ω_i − ω_e``, ``dω_i/dt = w_fi·(ω_s − m_i·P_i − ω_i)``, with
@@ -18,15 +19,16 @@ written in a dq frame rotating at the equilibrium frequency ``ω_e`` (phasors as
   side of its coupling, where the inverter measures; ``power_at="node"`` takes
   the node side instead, which is what the simplified method (8)-(9) uses).
 
-``network-static`` keeps every branch algebraic (``drop_b = 0``: the phasor
-network, Kron-reduced onto the DG states when the state matrix is formed);
-``network-dynamic`` makes every inductor current a state,
-``L_b·di_b/dt = drop_b``. So network-static is exactly the quasi-static limit
-of network-dynamic. A node whose branches are all inductive (more precisely:
-every node of a group joined by resistive lines that has no resistive path to
-ground or to a source) gets a large shunt resistance so that its voltage is
-defined; the shunt is part of both fidelities (they share one equilibrium), and
-the output states its value and its share of the load power.
+``network-static`` keeps every branch algebraic (``drop_b = 0``: the phasor network,
+Kron-reduced onto the DG states when the state matrix is formed), with reactances at the
+mean frequency of the connected DGs (``ω_e`` at any equilibrium); ``network-dynamic``
+makes every inductor current a state, ``L_b·di_b/dt = drop_b``. So network-static is the
+quasi-static limit of network-dynamic (its slow eigenvalues converge linearly as the
+inductances shrink). A node whose branches are all inductive (more precisely: every node
+of a group joined by resistive lines that has no resistive path to ground or to a
+source) gets a large shunt resistance so that its voltage is defined; the shunt is part
+of both fidelities (they share one equilibrium), and the output states its value and its
+share of the load power.
 
 The equilibrium is the islanded droop power flow (no slack bus): unknowns the
 DG voltages and angles, the node voltages, the branch currents (auxiliary, one
@@ -457,8 +459,9 @@ class NetworkModel:
         ``"terminal"`` (default, where the inverter measures) or ``"node"`` (receiving end of
         the coupling, as the simplified method (8)-(9)).
     reactance_at
-        ``"w_e"`` (default) or ``"w_n"`` (static couplings as in the simplified method; only
-        with ``dynamic=False``, for comparison).
+        ``"w_e"`` (default: the equilibrium frequency; in network-static's time response the mean
+        frequency of the connected DGs, see :meth:`_w_react`) or ``"w_n"`` (static couplings as
+        in the simplified method; only with ``dynamic=False``, for comparison).
     shunt_share
         Shunt resistances at nodes without a non-inductive branch, as the share of the load
         power they draw together at nominal voltage (results are independent of it within
