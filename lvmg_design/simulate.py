@@ -574,6 +574,10 @@ def simulate(spec: Spec, model: str | None = None, scenario: str | None = None,
                                          else ""))])
         if all(not st.online.get(u, True) for u in nl.units):
             raise SpecError([(OPTION, f"{e.text!r} disconnects every DG")])
+        if not _defined(nl, p):
+            raise SpecError([(OPTION, f"{e.text!r} leaves the {nl.model} model undefined (its right-hand side "
+                                      "is not finite: an inductance that is a state set to 0, or a node left "
+                                      "without a resistive path); use a small nonzero value instead")])
         states.append(st)
         p_segments.append(p)
 
@@ -661,6 +665,14 @@ def simulate(spec: Spec, model: str | None = None, scenario: str | None = None,
         eigenvalues_after=eig_after, equilibrium_after=op_after, equilibrium_after_error=after_error,
         fit=fit, excursion=excursion, notes=nl.notes, warnings=tuple(warnings),
     )
+
+
+def _defined(nl: NonlinearModel, p: np.ndarray) -> bool:
+    """``f(x0, p)`` is finite (the model's structure, fixed by the starting spec, admits ``p``)."""
+    try:
+        return bool(np.all(np.isfinite(nl.rhs(nl.x0, p))))
+    except RuntimeError:          # CasADi: a singular linear solve (the network's algebraic part)
+        return False
 
 
 def _check_equilibrium(nl: NonlinearModel) -> None:

@@ -256,3 +256,12 @@ def test_line_event_changes_the_network_models(run_cli):
     assert ag["relative_error"] < 0.05 and ag["small_disturbance"]
     # more line resistance, more losses: the power flow after the event delivers more power
     assert sum(d["P"] for d in doc["equilibrium_after"]["dgs"]) > sum(d["P"] for d in doc["equilibrium_before"]["dgs"])
+
+
+@pytest.mark.parametrize("event", ["t=0.1 load_scale=0", "t=0.1 dgs.DG1.coupling.L=0"])
+def test_event_that_breaks_the_network_dynamic_structure_exits_2(run_cli, event):
+    """load2 is bus2's only resistive path (no shunt there); DG1's coupling current is a state (÷ L)."""
+    code, out, err = run_cli("simulate", PAPER, "--model", "network-dynamic", "--t-end", "0.3", "--event", event)
+    assert code == 2 and out == ""
+    assert err.startswith("lvmg-design: --event:") and "undefined" in err
+    assert len(err.strip().splitlines()) == 1
