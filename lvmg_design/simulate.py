@@ -571,7 +571,7 @@ def simulate(spec: Spec, model: str | None = None, scenario: str | None = None,
         if np.array_equal(p, p_segments[-1]):
             raise SpecError([(OPTION, f"{e.text!r} changes nothing in the {nl.model} model"
                                       + (" (it neglects lines)" if any(k.startswith("lines.") for k, _ in e.changes)
-                                         else ""))])
+                                         and not any(n.startswith("line.") for n in nl.params) else ""))])
         if all(not st.online.get(u, True) for u in nl.units):
             raise SpecError([(OPTION, f"{e.text!r} disconnects every DG")])
         if not _defined(nl, p):
