@@ -571,9 +571,13 @@ def simulate(spec: Spec, model: str | None = None, scenario: str | None = None,
         if np.array_equal(p, p_segments[-1]):
             raise SpecError([(OPTION, f"{e.text!r} changes nothing in the {nl.model} model"
                                       + (" (it neglects lines)" if any(k.startswith("lines.") for k, _ in e.changes)
-                                         else ""))])
+                                         and not any(n.startswith("line.") for n in nl.params) else ""))])
         if all(not st.online.get(u, True) for u in nl.units):
             raise SpecError([(OPTION, f"{e.text!r} disconnects every DG")])
+        if not _defined(nl, p):
+            raise SpecError([(OPTION, f"{e.text!r} leaves the {nl.model} model undefined (its right-hand side "
+                                      "is not finite: an inductance that is a state set to 0, or a node left "
+                                      "without a resistive path); use a small nonzero value instead")])
         states.append(st)
         p_segments.append(p)
 
@@ -663,11 +667,26 @@ def simulate(spec: Spec, model: str | None = None, scenario: str | None = None,
     )
 
 
+def _defined(nl: NonlinearModel, p: np.ndarray) -> bool:
+    """``f(x0, p)`` is finite (the model's structure, fixed by the starting spec, admits ``p``)."""
+    try:
+        return bool(np.all(np.isfinite(nl.rhs(nl.x0, p))))
+    except RuntimeError:          # CasADi: a singular linear solve (the network's algebraic part)
+        return False
+
+
 def _check_equilibrium(nl: NonlinearModel) -> None:
-    """``f(x0, p0) = 0``: the simulation must start at rest (else the model is inconsistent)."""
+    """``f(x0, p0) = 0``: the simulation must start at rest (else the model is inconsistent).
+
+    Row ``i`` may be off by ``1e-6·max|x0|`` times ``max(1, max_j |∂f_i/∂x_j|)``: the residual
+    of a stiff row (a network-dynamic current behind a shunt, ``|∂f/∂x|`` up to 1e12 1/s) is
+    the round-off of ``x0`` times that rate, while the state it stands for is displaced by
+    ``|f_i|/|∂f_i/∂x|`` only (the criterion is on that displacement, per row).
+    """
     r = nl.rhs(nl.x0, nl.p0)
     scale = max(1.0, float(np.max(np.abs(nl.x0))))
-    if not np.all(np.isfinite(r)) or float(np.max(np.abs(r))) > 1e-6 * scale:
+    rate = np.maximum(1.0, np.max(np.abs(nl.jacobian()), axis=1)) if np.all(np.isfinite(r)) else 1.0
+    if not np.all(np.isfinite(r)) or float(np.max(np.abs(r) / rate)) > 1e-6 * scale:
         i = int(np.nanargmax(np.abs(r)))
         raise SolverFailure(f"the {nl.model} model is not at rest at its equilibrium: "
                             f"d{nl.states[i]}/dt = {r[i]:.3g}")
