@@ -128,7 +128,16 @@ def analyze_scenario(model, scenario, participation: bool = True) -> ScenarioRes
 
 def analyze(spec: Spec, model: str | None = None, equilibrium: str | None = None,
             participation: bool = True) -> AnalysisResult:
-    """Analyse every scenario of ``spec`` with the chosen model."""
+    """Analyse every scenario of ``spec`` with the chosen model.
+
+    The simplified model of a fleet with classes (``count > 1``) or many units takes the
+    structured path of :mod:`lvmg_design.aggregate` (exact class aggregation).
+    """
+    from .aggregate import analyze_fleet_scenario, uses_fleet_path
+
+    if uses_fleet_path(spec, model):
+        results = tuple(analyze_fleet_scenario(spec, sc, equilibrium, participation) for sc in spec.scenarios)
+        return AnalysisResult(name=spec.name, model="simplified", scenarios=results)
     mdl = build_model(spec, model, equilibrium)
     results = tuple(analyze_scenario(mdl, sc, participation) for sc in spec.scenarios)
     return AnalysisResult(name=spec.name, model=mdl.name, scenarios=results)

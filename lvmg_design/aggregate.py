@@ -1,0 +1,511 @@
+"""Fleets at scale: exact class aggregation and the structured (rank-2) state matrix.
+
+The simplified state matrix (24)-(30) has a structure that the dense form hides::
+
+    A = blkdiag(D_1, ..., D_N) + U · α⁻¹ · β
+
+Each ``D_i`` (3 × 3, states ``ΔE_i, Δφ_i, Δω_i``) is the unit's own dynamics at a
+frozen load bus, ``U`` (3N × 2) says how ``ΔV_L, Δφ_L`` enter every unit (through
+``k_i3, k_i4, k_i7, k_i8``), and ``β`` (2 × 3N, eq. (28)) how every unit moves the
+load bus. The load bus therefore couples the units only through a rank-2 term.
+
+**Exact class aggregation.** ``k`` identical units (a spec DG with ``count: k``) have
+identical ``D_c, U_c, β_c``. Any state vector whose ``k`` copies sum to zero is not
+seen by ``β`` (``β·x = β_c·Σ_j x_j = 0``), so on that ``3(k − 1)``-dimensional
+subspace ``A`` acts as ``D_c``: the *differential modes* are the three eigenvalues of
+``D_c``, each of multiplicity ``k − 1``. On the symmetric subspace (every copy equal)
+the class moves as one 3-state unit that loads the bus ``k`` times:
+
+    A_agg = blkdiag(D_c) + U · α⁻¹ · β · K,      K = diag(count_c)
+
+with ``α`` of (27) built from count-weighted sums. ``A_agg`` (3C states for C
+classes) and the differential blocks together give all 3N eigenvalues exactly; the
+structural zero (a common angle shift) is a mode of ``A_agg``.
+
+**Structured eigenvectors.** For an eigenvalue ``λ`` of ``A`` that is not one of
+``D``: ``x = (λ − D)⁻¹·U·w`` and ``yᵀ = zᵀ·α⁻¹·β·K·(λ − D)⁻¹``, where ``w`` and ``z``
+span the right and left null spaces of the 2 × 2 matrix
+``M(λ) = I − α⁻¹·Σ_c count_c·β_c·(λ − D_c)⁻¹·U_c``. That costs O(N) per mode, so
+participation factors of a large fleet cost O(N²) instead of a dense
+eigen-decomposition with vectors (and, see :mod:`lvmg_design.secular`, the
+eigenvalues themselves are the roots of ``det M(λ)·Π det(λ − D_c)``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from types import SimpleNamespace
+from typing import Any
+
+import numpy as np
+
+from .analysis import ScenarioResult
+from .errors import InfeasibleOperatingPoint
+from .linear import StateMatrix
+from .modal import ModalResult, Mode
+from .models.simplified import (
+    CommonBus,
+    OperatingPoint,
+    analytic_equilibrium,
+    check_feasible,
+    exact_residual,
+    k_coefficients,
+    powers,
+    state_names,
+    structural_vector,
+)
+from .ops import NP
+from .spec import Spec
+
+#: fleets with more units than this take the structured path even when every count is 1
+LARGE_FLEET = 100
+#: above this many states, participation factors come from the structured eigenvectors
+#: (O(N) per mode) and only the largest few per mode are reported
+DENSE_PARTICIPATION_LIMIT = 300
+#: participation factors kept per mode on the structured path
+TOP_PARTICIPATION = 5
+
+
+# -- the class-level common bus --------------------------------------------------------------
+
+
+def class_bus(spec: Spec, load_scale: float = 1.0, scenario: str = "nominal") -> tuple[CommonBus, np.ndarray]:
+    """The common bus with one entry per spec DG (class) and the class sizes.
+
+    Returns ``(bus, counts)``; ``bus.names`` are the spec DG names.
+    """
+    single = spec.model_copy(update={"dgs": [d.model_copy(update={"count": 1}) for d in spec.dgs]})
+    bus = CommonBus.from_spec(single, load_scale, scenario)
+    counts = np.array([d.count for d in spec.dgs], dtype=float)
+    return bus, counts
+
+
+def weighted(counts: np.ndarray, xp: Any = NP) -> SimpleNamespace:
+    """The back-end ``xp`` whose ``sum`` counts every class ``count`` times.
+
+    Every sum over units in (15)-(30) (``Σ 1/m_i``, ``Σ P_i``, ``Σ k_i3`` ...) runs over
+    identical units of a class, so with this back-end the published equations, written
+    per unit, evaluate the fleet per class. Works on batches: per-class arrays of shape
+    ``(..., C)`` sum over the last axis (kept as a length-1 axis for broadcasting).
+    """
+    w = counts
+
+    if xp is NP:
+        def wsum(v):
+            s = np.sum(np.asarray(v) * w, axis=-1)
+            return s[..., None] if np.ndim(s) else s
+    else:
+        def wsum(v):
+            return xp.sum(w * v)
+    return SimpleNamespace(**{**_namespace(xp), "sum": wsum})
+
+
+def _namespace(xp: Any) -> dict:
+    if isinstance(xp, SimpleNamespace):
+        return dict(vars(xp))
+    names = ("name", "cos", "sin", "arccos", "sqrt", "sum", "diag", "outer", "block", "zeros",
+             "eye", "mtimes", "vec")
+    return {k: getattr(xp, k) for k in names}
+
+
+# -- the structured state matrix ---------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class RankTwo:
+    """``A = blkdiag(D_c) + U·G·β·K`` of (24)-(30), per class ``c`` (leading batch axes allowed).
+
+    Attributes
+    ----------
+    D
+        ``(..., C, 3, 3)`` local blocks, states ``(ΔE, Δφ, Δω)`` of one unit, load bus frozen.
+    U
+        ``(..., C, 3, 2)`` how ``(ΔV_L, Δφ_L)`` drive one unit.
+    G
+        ``(..., 2, 2)`` ``α⁻¹`` of (26)-(27), count-weighted sums.
+    B
+        ``(..., C, 2, 3)`` ``β`` of (28) for one unit.
+    counts
+        ``(C,)`` units per class (``K``).
+    """
+
+    D: np.ndarray
+    U: np.ndarray
+    G: np.ndarray
+    B: np.ndarray
+    counts: np.ndarray
+
+    @property
+    def C(self) -> int:
+        return self.D.shape[-3]
+
+    def dense(self) -> np.ndarray:
+        """The class-level state matrix in the order of (29): ``[ΔE_1..C, Δφ_1..C, Δω_1..C]``."""
+        C = self.C
+        batch = self.D.shape[:-3]
+        A = np.zeros((*batch, 3 * C, 3 * C))
+        idx = np.arange(C)[:, None] + C * np.arange(3)[None, :]          # (C, 3) state indices
+        A[..., idx[:, :, None], idx[:, None, :]] = self.D
+        U = np.swapaxes(self.U, -3, -2).reshape(*batch, 3 * C, 2)        # rows in (29) order
+        BK = (self.B * self.counts[:, None, None])
+        BK = np.moveaxis(BK, -3, -1).reshape(*batch, 2, 3 * C)           # columns in (29) order
+        return A + U @ (self.G @ BK)
+
+    def differential_eigenvalues(self) -> np.ndarray:
+        """Eigenvalues of every ``D_c`` ``(..., C, 3)``: the differential modes of class ``c``."""
+        return np.linalg.eigvals(self.D)
+
+
+def rank_two(P, Q, E, V_L, bus: CommonBus, counts: np.ndarray) -> RankTwo:
+    """Structured form of (24)-(30) from the equilibrium of every class.
+
+    Per unit (24) with (10)-(11): ``dΔE/dt = −w_f·ΔE − n·w_f·ΔQ``, ``dΔφ/dt = Δω``,
+    ``dΔω/dt = −w_f·Δω − m·w_f·ΔP``. The terms in ``ΔE, Δφ`` of the unit itself form
+    ``D``; those in ``ΔV_L, Δφ_L`` form ``U``; (25)-(28) give ``[ΔV_L, Δφ_L]ᵀ =
+    α⁻¹·β·K·x`` with the count-weighted ``α`` of (27). Arrays may carry leading batch
+    axes ``(..., C)``.
+    """
+    xp = weighted(counts)
+    k1, k2, k3, k4, k5, k6, k7, k8 = k_coefficients(P, Q, E, V_L, bus.Z, bus.theta, bus.p)
+    P_L, Q_L = xp.sum(P), xp.sum(Q)
+    a11 = 2 * P_L / V_L - xp.sum(k3)                                     # (27)
+    a12 = -xp.sum(k4)
+    a21 = 2 * Q_L / V_L - xp.sum(k7)
+    a22 = -xp.sum(k8)
+    alpha = np.stack([np.stack(np.broadcast_arrays(a11, a12), -1),
+                      np.stack(np.broadcast_arrays(a21, a22), -1)], -2)
+    alpha = alpha[..., 0, :, :] if alpha.ndim > 2 and alpha.shape[-3] == 1 else alpha
+    G = np.linalg.inv(alpha)
+    w_f, nw, mw = bus.w_f, bus.n * bus.w_f, bus.m * bus.w_f
+    zero = np.zeros_like(np.asarray(k1, dtype=float))
+    one = zero + 1.0
+    wf = zero + w_f
+    D = np.stack([
+        np.stack([-wf - nw * k5, -nw * k6, zero], -1),
+        np.stack([zero, zero, one], -1),
+        np.stack([-mw * k1, -mw * k2, -wf], -1),
+    ], -2)
+    U = np.stack([
+        np.stack([-nw * k7, -nw * k8], -1),
+        np.stack([zero, zero], -1),
+        np.stack([-mw * k3, -mw * k4], -1),
+    ], -2)
+    B = np.stack([np.stack([k1, k2, zero], -1), np.stack([k5, k6, zero], -1)], -2)
+    return RankTwo(D=D, U=U, G=G, B=B, counts=np.asarray(counts, dtype=float))
+
+
+def reduce_batch(A: np.ndarray, v: np.ndarray, k: int) -> np.ndarray:
+    """:func:`lvmg_design.linear.reduce` on a stack of matrices ``(..., n, n)``."""
+    keep = np.array([i for i in range(v.size) if i != k])
+    AD = A[..., :, keep]
+    out = AD - v[:, None] * AD[..., k:k + 1, :] / v[k]
+    return out[..., keep, :]
+
+
+# -- structured eigenvectors and participation ------------------------------------------------
+
+
+def resolvent_products(lam: np.ndarray, rt: RankTwo) -> tuple[np.ndarray, np.ndarray]:
+    """``(λ − D_c)⁻¹·U_c`` and ``β_c·(λ − D_c)⁻¹`` for every mode and class.
+
+    ``lam`` has shape ``(M,)``; the results ``(M, C, 3, 2)`` and ``(M, C, 2, 3)``.
+    Uses the adjugate of the 3 × 3 pattern of ``D`` (O(1) per unit and mode).
+    """
+    D = rt.D
+    a, b, c, d, w = D[:, 0, 0], D[:, 0, 1], D[:, 2, 0], D[:, 2, 1], -D[:, 2, 2]
+    lam = np.asarray(lam, dtype=complex)[:, None]
+    p, s = lam - a, lam + w
+    det = p * (lam * s - d) - b * c
+    z = np.zeros_like(det)
+    # adj(λ − D) for λ − D = [[p, −b, 0], [0, λ, −1], [−c, −d, s]]
+    adj = np.stack([
+        np.stack([lam * s - d + z, b * s, b + z], -1),
+        np.stack([c + z, p * s, p], -1),
+        np.stack([lam * c, p * d + b * c, p * lam], -1),
+    ], -2) / det[..., None, None]
+    return adj @ rt.U, rt.B @ adj
+
+
+def structured_eigenvectors(lam: np.ndarray, rt: RankTwo) -> tuple[np.ndarray, np.ndarray]:
+    """Right and left eigenvectors of ``A_agg`` for eigenvalues ``lam`` (not eigenvalues of any D_c).
+
+    Returns ``(x, y)`` of shape ``(M, C, 3)``, component ``[mode, class, state]`` with states
+    ``(ΔE, Δφ, Δω)``; ``A·x = λ·x`` and ``yᵀ·A = λ·yᵀ`` up to normalisation.
+    """
+    RU, BR = resolvent_products(lam, rt)
+    K = rt.counts[None, :, None, None]
+    S = np.sum(K * (rt.B[None] @ RU), axis=1)                           # (M, 2, 2)
+    Mmat = np.eye(2) - rt.G[None] @ S
+    # null vectors of a (numerically) singular 2 × 2: the larger of the two cofactor columns
+    w1 = np.stack([-Mmat[:, 0, 1], Mmat[:, 0, 0]], -1)
+    w2 = np.stack([Mmat[:, 1, 1], -Mmat[:, 1, 0]], -1)
+    w = np.where((np.abs(w1).sum(-1) >= np.abs(w2).sum(-1))[:, None], w1, w2)
+    z1 = np.stack([-Mmat[:, 1, 0], Mmat[:, 0, 0]], -1)
+    z2 = np.stack([Mmat[:, 1, 1], -Mmat[:, 0, 1]], -1)
+    zz = np.where((np.abs(z1).sum(-1) >= np.abs(z2).sum(-1))[:, None], z1, z2)
+    x = np.einsum("mcij,mj->mci", RU, w)
+    zG = np.einsum("mi,ij->mj", zz, rt.G)
+    y = np.einsum("mj,mcjk->mck", zG, BR) * rt.counts[None, :, None]
+    return x, y
+
+
+def structured_participation(lam: np.ndarray, rt: RankTwo, chunk: int = 256) -> np.ndarray:
+    """Participation factors ``|y_k·x_k| / Σ|y·x|`` per mode ``(M, 3C)``, states in (29) order."""
+    out = np.empty((len(lam), 3 * rt.C))
+    for s in range(0, len(lam), chunk):
+        x, y = structured_eigenvectors(lam[s:s + chunk], rt)
+        wgt = np.abs(x * y)                                              # (m, C, 3)
+        wgt = np.swapaxes(wgt, 1, 2).reshape(len(wgt), -1)               # (29) order
+        total = wgt.sum(axis=1, keepdims=True)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            out[s:s + chunk] = np.where(total > 0, wgt / total, 0.0)
+    return np.nan_to_num(out, nan=0.0)
+
+
+# -- class-level equilibrium ---------------------------------------------------------------------
+
+
+def class_analytic(bus: CommonBus, counts: np.ndarray) -> dict[str, Any]:
+    """Analytic equilibrium (15)-(20) of a fleet of classes (count-weighted sums)."""
+    return analytic_equilibrium(bus, weighted(counts))
+
+
+_CLASS_RESIDUAL: dict[int, Any] = {}
+
+
+def _class_residual_functions(C: int):
+    """CasADi residual and Jacobian of (A4) for C classes with count-weighted balance."""
+    if C not in _CLASS_RESIDUAL:
+        import casadi as ca
+
+        from .ops import CA
+
+        u = ca.SX.sym("u", 2 * C + 2)
+        par = {k: ca.SX.sym(k, C) for k in ("Z", "theta", "m", "n", "counts")}
+        sc = {k: ca.SX.sym(k) for k in ("p", "V_n", "E_s", "w_s", "G_L", "B_L", "S_ref")}
+        bus = CommonBus(
+            names=tuple(str(i) for i in range(C)), Z=par["Z"], theta=par["theta"], m=par["m"],
+            n=par["n"], w_f=ca.DM.ones(C), p=sc["p"], V_n=sc["V_n"], E_s=sc["E_s"],
+            w_s=sc["w_s"], w_n=1.0, G_L=sc["G_L"], B_L=sc["B_L"],
+        )
+        r = ca.vertcat(*exact_residual(u, bus, weighted(par["counts"], CA), sc["S_ref"]))
+        args = [u, *par.values(), *sc.values()]
+        _CLASS_RESIDUAL[C] = (ca.Function("F", args, [r]), ca.Function("J", args, [ca.jacobian(r, u)]))
+    return _CLASS_RESIDUAL[C]
+
+
+def class_exact(bus: CommonBus, counts: np.ndarray, tol: float = 1e-12, max_iter: int = 60) -> dict[str, Any]:
+    """Exact equilibrium (A4) of a fleet of classes by damped Newton.
+
+    Identical units carry identical solutions (the equations are symmetric in them and
+    Newton from a symmetric start stays symmetric), so the unknowns are per class and the
+    load-bus balance counts every class ``count`` times.
+    """
+    C = bus.N
+    F, J = _class_residual_functions(C)
+    eq0 = class_analytic(bus, counts)
+    arg = np.asarray(eq0["acos_arg"], dtype=float)
+    phi0 = bus.theta - np.arccos(np.clip(arg, -1.0, 1.0))
+    E0 = np.where(np.abs(arg) <= 1.0, eq0["E_droop"], bus.E_s)
+    u = np.concatenate([E0, phi0, [bus.V_n, float(np.mean(eq0["w_e"]))]])
+    S_ref = bus.p * bus.V_n**2 / float(np.min(bus.Z))
+    args = [bus.Z, bus.theta, bus.m, bus.n, counts, bus.p, bus.V_n, bus.E_s, bus.w_s,
+            bus.G_L, bus.B_L, S_ref]
+    r = np.array(F(u, *args)).ravel()
+    norm = float(np.max(np.abs(r)))
+    for _ in range(max_iter):
+        if norm < tol:
+            break
+        try:
+            step = np.linalg.solve(np.array(J(u, *args)), -r)
+        except np.linalg.LinAlgError:
+            break
+        t = 1.0
+        while t > 1e-6:
+            u_new = u + t * step
+            r_new = np.array(F(u_new, *args)).ravel()
+            n_new = float(np.max(np.abs(r_new)))
+            if np.isfinite(n_new) and (n_new < (1 - 1e-4 * t) * norm or n_new < tol):
+                break
+            t *= 0.5
+        else:
+            break
+        u, r, norm = u_new, r_new, n_new
+    if not (norm < 1e-9) or np.any(u[:C] <= 0) or u[2 * C] <= 0:
+        raise InfeasibleOperatingPoint(
+            f"scenario {bus.scenario!r}: the exact equilibrium of the common-bus network did "
+            f"not converge (largest relative residual {norm:.2e}); the load may exceed what the "
+            f"DGs can deliver through their couplings",
+            scenario=bus.scenario,
+        )
+    E, phi, V_L, w_e = u[:C], u[C:2 * C], float(u[2 * C]), float(u[2 * C + 1])
+    P, Q = powers(E, phi, V_L, 0.0, bus.Z, bus.theta, bus.p)
+    return {
+        "P": P, "Q": Q, "E": E, "V_L": V_L, "phi": phi, "delta": bus.theta - phi,
+        "w_e": w_e + 0.0 * P, "P_L": bus.p * V_L**2 * bus.G_L, "Q_L": bus.p * V_L**2 * bus.B_L,
+        "residual": norm, "E_droop": E,
+    }
+
+
+def class_operating_point(spec: Spec, scenario, equilibrium: str) -> tuple[OperatingPoint, CommonBus, np.ndarray]:
+    """Equilibrium of one scenario per class (the same rules as ``SimplifiedModel.operating_point``)."""
+    bus, counts = class_bus(spec, scenario.load_scale, scenario.name)
+    warnings: list[str] = []
+    method = equilibrium
+    if method in ("analytic", "auto"):
+        eq = class_analytic(bus, counts)
+        try:
+            check_feasible(bus, eq)
+            method = "analytic"
+        except InfeasibleOperatingPoint as exc:
+            if method == "analytic":
+                raise
+            warnings.append(f"analytic equilibrium infeasible ({exc.dg} cannot deliver its share with "
+                            f"E = V = V_n); used the exact equilibrium")
+            method = "exact"
+    if method == "exact":
+        eq = class_exact(bus, counts)
+    op = OperatingPoint(
+        scenario=scenario.name, method=method, names=bus.names,
+        w_e=float(np.asarray(eq["w_e"]).ravel()[0]), V_L=float(eq["V_L"]),
+        P=np.asarray(eq["P"], float), Q=np.asarray(eq["Q"], float), E=np.asarray(eq["E"], float),
+        E_droop=np.asarray(eq["E_droop"], float), delta=np.asarray(eq["delta"], float),
+        P_L=float(np.asarray(eq["P_L"])), Q_L=float(np.asarray(eq["Q_L"])),
+        residual=eq.get("residual"), warnings=tuple(warnings),
+    )
+    return op, bus, counts
+
+
+# -- fleet analysis ------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class FleetStateMatrix(StateMatrix):
+    """Class-level state matrix ``A_agg`` (3C states) with its structured form.
+
+    ``A``/``A_r`` are those of the coupled class model; the differential modes of every
+    class with ``count > 1`` are the eigenvalues of ``structured.D[c]``.
+    """
+
+    structured: RankTwo | None = None
+    counts: np.ndarray = field(default_factory=lambda: np.ones(0))
+
+    def expanded(self) -> StateMatrix:
+        """The full 3N-state matrix of the expanded fleet (small fleets: tests, certificates)."""
+        rt = self.structured
+        reps = self.counts.astype(int)
+        idx = np.repeat(np.arange(rt.C), reps)
+        full = RankTwo(D=rt.D[idx], U=rt.U[idx], G=rt.G, B=rt.B[idx], counts=np.ones(idx.size))
+        classes = [s.split(".")[0] for s in self.states[:rt.C]]
+        names = tuple(c if k == 1 else f"{c}#{j + 1}" for c, k in zip(classes, reps, strict=True)
+                      for j in range(k))
+        return StateMatrix.with_structural_zero(full.dense(), state_names(names), structural_vector(idx.size),
+                                                ref=idx.size)
+
+
+@dataclass(frozen=True)
+class FleetScenarioResult(ScenarioResult):
+    """A scenario analysed per class; the JSON adds ``count`` per DG and the path's notes."""
+
+    counts: np.ndarray = field(default_factory=lambda: np.ones(0))
+    notes: tuple[str, ...] = ()
+
+    def to_dict(self, participation: bool = True) -> dict:
+        out = super().to_dict(participation)
+        for dg, k in zip(out["equilibrium"]["dgs"], self.counts, strict=True):
+            dg["count"] = int(k)
+        out["equilibrium"]["units"] = int(self.counts.sum())
+        out["notes"] = list(self.notes)
+        return out
+
+
+def _modes(lam: np.ndarray, part: np.ndarray | None, states: tuple[str, ...], top: int | None) -> list[Mode]:
+    modes = []
+    for i, lv in enumerate(lam):
+        p: dict[str, float] = {}
+        if part is not None:
+            row = part[i]
+            order = np.argsort(-row)[:top] if top else np.arange(row.size)
+            p = {states[j]: float(row[j]) for j in order}
+        modes.append(Mode(complex(lv), p))
+    return modes
+
+
+def _differential_modes(rt: RankTwo, names: tuple[str, ...], participation: bool) -> list[Mode]:
+    """Eigenvalues of ``D_c`` with multiplicity ``count_c − 1`` (classes with count > 1)."""
+    out = []
+    for c, name in enumerate(names):
+        k = int(rt.counts[c])
+        if k < 2:
+            continue
+        lam, vr = np.linalg.eig(rt.D[c])
+        vl = np.linalg.inv(vr)                                          # rows: left eigenvectors
+        for i in range(3):
+            p: dict[str, float] = {}
+            if participation:
+                w = np.abs(vl[i] * vr[:, i])
+                p = {f"{name}.{s}": float(x / w.sum()) for s, x in zip(("E", "phi", "w"), w, strict=True)}
+            out.append(Mode(complex(lam[i]), p, multiplicity=k - 1))
+    return out
+
+
+def modal_fleet(sm: FleetStateMatrix, participation: bool = True) -> tuple[ModalResult, tuple[str, ...]]:
+    """Modes of the coupled class model plus the differential modes (with multiplicity).
+
+    Small models: the foundation's dense analysis (:func:`lvmg_design.modal.analyse`).
+    Above :data:`DENSE_PARTICIPATION_LIMIT` states: LAPACK eigenvalues of ``A_r`` and, when
+    asked, participation factors from the structured eigenvectors, the
+    :data:`TOP_PARTICIPATION` largest per mode.
+    """
+    from .modal import analyse
+
+    rt, notes = sm.structured, []
+    names = tuple(s.split(".")[0] for s in sm.states[:rt.C])
+    if sm.A_r.shape[0] <= DENSE_PARTICIPATION_LIMIT:
+        base = analyse(sm, participation)
+        coupled = [m for m in base.eigenvalues if not m.structural]
+    else:
+        lam = np.linalg.eigvals(sm.A_r)
+        lam = lam[np.lexsort((-lam.imag, -lam.real))]
+        part = structured_participation(lam, rt) if participation else None
+        coupled = _modes(lam, part, sm.states, TOP_PARTICIPATION)
+        if participation:
+            notes.append(f"participation factors from the structured eigenvectors, the {TOP_PARTICIPATION} "
+                         f"largest per mode ({sm.A_r.shape[0]} states > {DENSE_PARTICIPATION_LIMIT})")
+    diff = _differential_modes(rt, names, participation)      # both members of a conjugate pair
+    if any(c > 1 for c in rt.counts):
+        notes.append("exact class aggregation: identical units of a class share their differential modes "
+                     "(multiplicity count − 1); the coupled model has 3 states per class")
+    structural = Mode(0j, {}, structural=True)
+    everything = [*coupled, *diff]
+    eigenvalues = tuple(sorted([*everything, structural], key=lambda m: (-m.re, -m.im)))
+    modes = tuple(m for m in everything if m.im >= 0)
+    critical = max(modes, key=lambda m: (m.re, -m.damping_ratio))
+    least = min(modes, key=lambda m: (m.damping_ratio, -m.re))
+    return ModalResult(eigenvalues=eigenvalues, modes=modes, critical=critical, least_damped=least,
+                       states=sm.states), tuple(notes)
+
+
+def fleet_state_matrix(op: OperatingPoint, bus: CommonBus, counts: np.ndarray) -> FleetStateMatrix:
+    rt = rank_two(op.P, op.Q, op.E, op.V_L, bus, counts)
+    A = rt.dense()
+    base = StateMatrix.with_structural_zero(A, state_names(bus.names), structural_vector(bus.N), ref=bus.N)
+    return FleetStateMatrix(A=base.A, A_r=base.A_r, states=base.states, reduced_states=base.reduced_states,
+                            null_vector=base.null_vector, ref=base.ref, structured=rt, counts=counts)
+
+
+def analyze_fleet_scenario(spec: Spec, scenario, equilibrium: str | None = None,
+                           participation: bool = True) -> FleetScenarioResult:
+    """One scenario of the simplified model, per class (exact aggregation, structured path)."""
+    op, bus, counts = class_operating_point(spec, scenario, equilibrium or spec.analysis.equilibrium)
+    sm = fleet_state_matrix(op, bus, counts)
+    modal, notes = modal_fleet(sm, participation)
+    return FleetScenarioResult(op=op, state_matrix=sm, modal=modal, counts=counts, notes=notes)
+
+
+def uses_fleet_path(spec: Spec, model: str | None = None) -> bool:
+    """The structured path serves the simplified model of fleets with classes or many units."""
+    if (model or spec.analysis.model) != "simplified":
+        return False
+    units = sum(d.count for d in spec.dgs)
+    return any(d.count > 1 for d in spec.dgs) or units > LARGE_FLEET
