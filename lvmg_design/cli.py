@@ -141,6 +141,66 @@ def analyze(spec: str, model: str | None, equilibrium: str | None, as_json: bool
         print_analysis(result)
 
 
+@cli.command()
+@spec_argument
+@click.option("--samples", type=click.IntRange(min=1), required=True, help="Number of Monte Carlo samples.")
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the draw (fixed seed, same numbers).")
+@click.option("--scheduler", default=None, metavar="ADDRESS",
+              help="Dask scheduler address (tcp://host:8786); default: batches on this machine.")
+@click.option("--equilibrium", type=click.Choice(EQUILIBRIUM_CHOICES), default=None,
+              help="Equilibrium of the simplified model (overrides analysis.equilibrium).")
+@click.option("--report", "report_path", default=None, metavar="PATH", help="Write a report (.xlsx, .md, csv folder).")
+@output_options
+def study(spec: str, samples: int, seed: int, scheduler: str | None, equilibrium: str | None,
+          report_path: str | None, as_json: bool) -> None:
+    """Monte Carlo over the spec's tolerances: probability of meeting the constraints, worst case."""
+    from .study import run_study
+
+    sp = load(spec)
+    bar = None
+    if not as_json and sys.stderr.isatty():
+        from tqdm import tqdm
+
+        bar = tqdm(total=samples, unit="sample", desc="study", file=sys.stderr)
+    try:
+        result = run_study(sp, samples, seed=seed, scheduler=scheduler, equilibrium=equilibrium,
+                           progress=bar.update if bar else None)
+    finally:
+        if bar:
+            bar.close()
+    if report_path:
+        try:
+            from .report import write_report
+        except ImportError:
+            raise SpecError([("--report", "the report writer is not available in this version")],
+                            source="option") from None
+        write_report(report_path, sp, result, "study", {"samples": samples, "seed": seed})
+    if as_json:
+        emit_json(result.to_dict())
+        return
+    d = result.to_dict(per_sample=False)
+    lo, hi = d["probability_ci95"]
+    click.echo(f"{d['name']}: {samples} samples (seed {seed}), tolerances "
+               + ", ".join(f"{k} ±{100 * v:g} %" for k, v in d["tolerances"].items()))
+    click.echo(f"  probability of meeting the constraints: {d['probability']:.4f} "
+               f"(95 % interval {lo:.4f} .. {hi:.4f}); {d['passed']} passed, {d['failed']} failed, "
+               f"{d['infeasible']} with an infeasible operating point")
+    w = d["worst"]
+    click.echo(f"  worst case: sample {w['sample']} (relative margin {w['relative_margin']:.4g})")
+    for k, v in w["factors"].items():
+        click.echo(f"    {k:<32} x {v:.4f}")
+    for sc in w["scenarios"]:
+        if not sc["feasible"]:
+            click.echo(f"    scenario {sc['name']}: infeasible operating point")
+            continue
+        c = sc["critical"]
+        margins = ", ".join(f"{k} {v:.4g}" for k, v in sc["margins"].items())
+        click.echo(f"    scenario {sc['name']}: critical {c['re']:.4f} ± {c['im']:.4f}j, "
+                   f"min ζ {sc['min_damping_ratio']:.4f}; margins {margins}")
+    for note in d["notes"]:
+        click.echo(f"  note: {note}")
+
+
 # -- entry point -----------------------------------------------------------------------------
 
 

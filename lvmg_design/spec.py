@@ -255,6 +255,12 @@ class Spec(_Base):
     analysis: Analysis = Analysis()
     constraints: Constraints = Constraints()
     design: Design = Design()
+    tolerances: dict[str, Annotated[float, Field(ge=0, lt=1)]] = Field(
+        default_factory=dict,
+        description="lvmg-design study: relative ± half-width of a uniform draw per parameter path "
+        "(e.g. dgs.*.coupling.Z: 0.1)",
+        json_schema_extra={"unit": "-"},
+    )
 
     # -- derived views ----------------------------------------------------------------------
     def w_f(self, dg: DG) -> float:
@@ -496,6 +502,14 @@ def _consistency(spec: Spec) -> list[tuple[str, str]]:
         for i, ln in enumerate(spec.lines):
             if ln.from_ not in reach:
                 problems.append((f"lines[{i}]", f"line {ln.name!r} is not connected to {nodes[0]!r}"))
+    for path in spec.tolerances:
+        try:
+            values = spec.get(path)
+        except SpecError as exc:
+            problems.extend((f"tolerances.{path}", msg) for _, msg in exc.problems)
+            continue
+        if any(v is None for v in values):
+            problems.append((f"tolerances.{path}", "the field is not set in the spec (nothing to vary)"))
     if spec.design.min_Z.vary is not None:
         for i, name in enumerate(spec.design.min_Z.vary):
             if name not in spec.dg_names:
