@@ -64,6 +64,9 @@ LARGE_FLEET = 100
 DENSE_PARTICIPATION_LIMIT = 300
 #: participation factors kept per mode on the structured path
 TOP_PARTICIPATION = 5
+#: from this many states on, eigenvalues come from the secular equation (:mod:`lvmg_design.secular`),
+#: verified, with LAPACK as the fallback; below it dense LAPACK is as fast
+SECULAR_MIN_STATES = 600
 
 
 # -- the class-level common bus --------------------------------------------------------------
@@ -465,7 +468,15 @@ def modal_fleet(sm: FleetStateMatrix, participation: bool = True) -> tuple[Modal
         base = analyse(sm, participation)
         coupled = [m for m in base.eigenvalues if not m.structural]
     else:
-        lam = np.linalg.eigvals(sm.A_r)
+        lam = None
+        if sm.A_r.shape[0] >= SECULAR_MIN_STATES:
+            from .secular import eigenvalues
+
+            lam = eigenvalues(rt, sm.A_r)
+            notes.append("eigenvalues from the rank-2 secular equation (Aberth), checked by power sums"
+                         if lam is not None else "secular solver did not verify; eigenvalues from LAPACK")
+        if lam is None:
+            lam = np.linalg.eigvals(sm.A_r)
         lam = lam[np.lexsort((-lam.imag, -lam.real))]
         part = structured_participation(lam, rt) if participation else None
         coupled = _modes(lam, part, sm.states, TOP_PARTICIPATION)

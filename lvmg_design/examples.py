@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 
-def synthetic_fleet(units: int, classes: int | None = None, seed: int = 0, spread: float = 0.5) -> dict:
+def synthetic_fleet(units: int, classes: int | None = None, seed: int = 0, spread: float = 0.2) -> dict:
     """A spec (as a plain dict, ready for YAML or ``spec.parse``) of a fleet on one bus.
 
     Parameters
@@ -37,8 +37,8 @@ def synthetic_fleet(units: int, classes: int | None = None, seed: int = 0, sprea
     for i, k in enumerate(counts):
         dg = {
             "name": f"DG{i + 1}",
-            "m": draw(0.005, 0.0025) * 2,
-            "n": draw(0.01, 0.005) * 2,
+            "m": draw(0.005, 0.0025),
+            "n": draw(0.01, 0.005),
             "coupling": {"R": draw(0.11, 0.19), "L": draw(0.77e-3, 1.57e-3)},
         }
         if k != 1:
