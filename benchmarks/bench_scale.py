@@ -99,7 +99,8 @@ def main() -> int:
     finally:
         ag.SECULAR_MIN_STATES = saved
     print(f"  in-process analyze (no process start): secular path {t_sec:.3f} s, LAPACK path {t_lap:.3f} s "
-          f"({t_lap / median(t_eig):.2f}x bare eigvals: structured participation and assembly are the rest)")
+          f"({t_lap / median(t_eig):.2f}x bare eigvals; the LAPACK path adds the equilibrium, the assembly "
+          f"and the structured participation factors to one eigvals call)")
 
     # 2. 100,000 units in 8 classes
     spec100k = tmp / "fleet100k.yaml"

@@ -90,9 +90,14 @@ def _repulsion(zi: np.ndarray, idx: np.ndarray, z: np.ndarray, chunk: int = 512)
     return out
 
 
-def solve(rt: RankTwo, tol: float = 1e-13, max_sweeps: int = 200) -> SecularResult:
+def solve(rt: RankTwo, tol: float = 1e-13, max_sweeps: int = 100) -> SecularResult:
     """All 3C − 1 eigenvalues of the reduced class model by Aberth–Ehrlich iteration."""
     poles = np.linalg.eigvals(rt.D).ravel()
+    ps = np.sort_complex(poles)
+    if ps.size > 1 and np.min(np.abs(np.diff(ps))) <= 1e-12 * max(float(np.max(np.abs(ps))), 1.0):
+        # identical units listed one by one: their differential modes are multiple roots, where
+        # Aberth converges only linearly; give way to LAPACK (or list them as a class: count)
+        return SecularResult(eigenvalues=poles[:-1], sweeps=0, converged=False, max_correction=np.inf)
     # 3C poles for 3C − 1 roots: drop the pole nearest the deflated structural zero; offset each
     # start by a small irrational rotation so that no start sits on a pole (where p'/p is infinite)
     poles = np.delete(poles, np.argmin(np.abs(poles)))

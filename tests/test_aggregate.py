@@ -126,3 +126,50 @@ def test_analyze_json_reports_multiplicity(tmp_path, capsys):
     assert [d["count"] for d in sc["equilibrium"]["dgs"]] == [250] * 4
     assert any(e.get("multiplicity") == 249 for e in sc["eigenvalues"])
     assert sc["equilibrium"]["units"] == 1000
+
+
+def _fleet_matrix(units: int, classes: int | None = None, seed: int = 0) -> ag.FleetStateMatrix:
+    spec = parse_spec(yaml.safe_dump(synthetic_fleet(units, classes=classes, seed=seed)))
+    op, bus, counts = ag.class_operating_point(spec, spec.scenarios[0], "auto")
+    return ag.fleet_state_matrix(op, bus, counts)
+
+
+@pytest.mark.parametrize("units, classes", [(60, None), (900, 30)])
+def test_secular_solver_matches_lapack(units, classes):
+    from lvmg_design import secular
+
+    sm = _fleet_matrix(units, classes)
+    lam = np.linalg.eigvals(sm.A_r)
+    # the log-derivative of det(λ − A_r) by structure equals Σ 1/(z − λ_i) from the dense spectrum
+    z = np.array([3.0 + 50j, -20.0 - 7j])
+    dense = np.array([np.sum(1.0 / (zz - lam)) for zz in z])
+    # both sides are sums of ~200 well-separated terms: agreement to rounding, 1e-10 relative
+    np.testing.assert_allclose(secular.log_derivative(z, sm.structured), dense, rtol=1e-10)
+    res = secular.solve(sm.structured)
+    assert res.converged and res.eigenvalues.size == sm.A_r.shape[0]
+    # Newton stops at 1e-13 relative correction; LAPACK is backward stable: far below 1e-10
+    assert _max_set_distance(res.eigenvalues, lam) < 1e-10 * np.abs(lam).max()
+    assert secular.power_sums_agree(res.eigenvalues, sm.A_r)
+    wrong = res.eigenvalues.copy()
+    wrong[np.argmax(wrong.real)] += 1.0                     # one eigenvalue 1/s off: must be caught
+    assert not secular.power_sums_agree(wrong, sm.A_r)
+
+
+def test_analyze_uses_the_secular_solver_for_large_fleets():
+    spec = parse_spec(yaml.safe_dump(synthetic_fleet(210, seed=4)))   # 629 reduced states
+    sr = analyze(spec).scenarios[0]
+    assert any("secular" in n for n in sr.notes)
+    got = np.array([m.eigenvalue for m in sr.modal.eigenvalues if not m.structural])
+    ref = np.linalg.eigvals(sr.state_matrix.A_r)
+    assert _max_set_distance(got, ref) < 1e-10 * np.abs(ref).max()    # as in the solver test
+    # real eigenvalues are reported as real (one mode per conjugate pair, as LAPACK's real Schur form)
+    assert sum(m.im == 0 for m in sr.modal.modes) == int(np.sum(ref.imag == 0))
+
+
+def test_identical_units_listed_one_by_one_fall_back_to_lapack():
+    doc = synthetic_fleet(210, seed=4)
+    doc["dgs"][1] = {**doc["dgs"][0], "name": "twin"}              # two identical units, not a class
+    sr = analyze(parse_spec(yaml.safe_dump(doc))).scenarios[0]
+    assert any("LAPACK" in n for n in sr.notes)
+    got = np.array([m.eigenvalue for m in sr.modal.eigenvalues if not m.structural])
+    assert _max_set_distance(got, np.linalg.eigvals(sr.state_matrix.A_r)) == 0.0   # the very same call
