@@ -208,25 +208,31 @@ def reduce_batch(A: np.ndarray, v: np.ndarray, k: int) -> np.ndarray:
 # -- structured eigenvectors and participation ------------------------------------------------
 
 
-def resolvent_products(lam: np.ndarray, rt: RankTwo) -> tuple[np.ndarray, np.ndarray]:
-    """``(λ − D_c)⁻¹·U_c`` and ``β_c·(λ − D_c)⁻¹`` for every mode and class.
+def resolvent_entries(lam: np.ndarray, rt: RankTwo) -> tuple[tuple[np.ndarray, ...], ...]:
+    """Entries ``r[i][j]`` (each ``(M, C)``) of ``(λ − D_c)⁻¹`` for every point and class.
 
-    ``lam`` has shape ``(M,)``; the results ``(M, C, 3, 2)`` and ``(M, C, 2, 3)``.
-    Uses the adjugate of the 3 × 3 pattern of ``D`` (O(1) per unit and mode).
+    The adjugate of the pattern ``λ − D = [[p, −b, 0], [0, λ, −1], [−c, −d, s]]``
+    (``p = λ − D_EE``, ``s = λ + w_f``) over its determinant: O(1) per unit and point.
     """
     D = rt.D
     a, b, c, d, w = D[:, 0, 0], D[:, 0, 1], D[:, 2, 0], D[:, 2, 1], -D[:, 2, 2]
     lam = np.asarray(lam, dtype=complex)[:, None]
     p, s = lam - a, lam + w
-    det = p * (lam * s - d) - b * c
-    z = np.zeros_like(det)
-    # adj(λ − D) for λ − D = [[p, −b, 0], [0, λ, −1], [−c, −d, s]]
-    adj = np.stack([
-        np.stack([lam * s - d + z, b * s, b + z], -1),
-        np.stack([c + z, p * s, p], -1),
-        np.stack([lam * c, p * d + b * c, p * lam], -1),
-    ], -2) / det[..., None, None]
-    return adj @ rt.U, rt.B @ adj
+    ls = lam * s - d
+    inv = 1.0 / (p * ls - b * c)
+    return ((ls * inv, b * s * inv, b * inv),
+            (c * inv, p * s * inv, p * inv),
+            (lam * c * inv, (p * d + b * c) * inv, p * lam * inv))
+
+
+def resolvent_products(lam: np.ndarray, rt: RankTwo) -> tuple[np.ndarray, np.ndarray]:
+    """``(λ − D_c)⁻¹·U_c`` and ``β_c·(λ − D_c)⁻¹`` for every point and class.
+
+    ``lam`` has shape ``(M,)``; the results ``(M, C, 3, 2)`` and ``(M, C, 2, 3)``.
+    """
+    r = resolvent_entries(lam, rt)
+    R = np.stack([np.stack(row, -1) for row in r], -2)
+    return R @ rt.U, rt.B @ R
 
 
 def structured_eigenvectors(lam: np.ndarray, rt: RankTwo) -> tuple[np.ndarray, np.ndarray]:
@@ -235,10 +241,12 @@ def structured_eigenvectors(lam: np.ndarray, rt: RankTwo) -> tuple[np.ndarray, n
     Returns ``(x, y)`` of shape ``(M, C, 3)``, component ``[mode, class, state]`` with states
     ``(ΔE, Δφ, Δω)``; ``A·x = λ·x`` and ``yᵀ·A = λ·yᵀ`` up to normalisation.
     """
-    RU, BR = resolvent_products(lam, rt)
-    K = rt.counts[None, :, None, None]
-    S = np.sum(K * (rt.B[None] @ RU), axis=1)                           # (M, 2, 2)
-    Mmat = np.eye(2) - rt.G[None] @ S
+    r = resolvent_entries(lam, rt)
+    uE, uW = rt.U[:, 0, :], rt.U[:, 2, :]                  # U has rows E and ω only
+    bE, bP = rt.B[:, :, 0], rt.B[:, :, 1]                  # β has columns E and φ only
+    RU = [r[i][0][..., None] * uE + r[i][2][..., None] * uW for i in range(3)]   # (M, C, 2) each
+    S = (rt.counts[:, None] * bE).T @ RU[0] + (rt.counts[:, None] * bP).T @ RU[1]   # Σ k·β·R·U
+    Mmat = np.eye(2) - rt.G @ S
     # null vectors of a (numerically) singular 2 × 2: the larger of the two cofactor columns
     w1 = np.stack([-Mmat[:, 0, 1], Mmat[:, 0, 0]], -1)
     w2 = np.stack([Mmat[:, 1, 1], -Mmat[:, 1, 0]], -1)
@@ -246,9 +254,10 @@ def structured_eigenvectors(lam: np.ndarray, rt: RankTwo) -> tuple[np.ndarray, n
     z1 = np.stack([-Mmat[:, 1, 0], Mmat[:, 0, 0]], -1)
     z2 = np.stack([Mmat[:, 1, 1], -Mmat[:, 0, 1]], -1)
     zz = np.where((np.abs(z1).sum(-1) >= np.abs(z2).sum(-1))[:, None], z1, z2)
-    x = np.einsum("mcij,mj->mci", RU, w)
-    zG = np.einsum("mi,ij->mj", zz, rt.G)
-    y = np.einsum("mj,mcjk->mck", zG, BR) * rt.counts[None, :, None]
+    x = np.stack([RU[i][..., 0] * w[:, None, 0] + RU[i][..., 1] * w[:, None, 1] for i in range(3)], -1)
+    zG = zz @ rt.G                                          # (M, 2)
+    fE, fP = (zG @ bE.T) * rt.counts, (zG @ bP.T) * rt.counts   # (M, C): zᵀ·G·β_c·count_c per column
+    y = np.stack([fE * r[0][k] + fP * r[1][k] for k in range(3)], -1)
     return x, y
 
 
@@ -428,7 +437,11 @@ def _modes(lam: np.ndarray, part: np.ndarray | None, states: tuple[str, ...], to
         p: dict[str, float] = {}
         if part is not None:
             row = part[i]
-            order = np.argsort(-row)[:top] if top else np.arange(row.size)
+            if top and row.size > top:
+                order = np.argpartition(-row, top)[:top]
+                order = order[np.argsort(-row[order])]
+            else:
+                order = np.argsort(-row)
             p = {states[j]: float(row[j]) for j in order}
         modes.append(Mode(complex(lv), p))
     return modes

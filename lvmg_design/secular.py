@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .aggregate import RankTwo
+from .aggregate import RankTwo, resolvent_entries
 
 
 @dataclass(frozen=True)
@@ -47,20 +47,13 @@ def _entries(rt: RankTwo):
 
 def log_derivative(z: np.ndarray, rt: RankTwo, deflate_zero: bool = True, chunk: int = 256) -> np.ndarray:
     """``d/dλ log det(λ − A)`` at the points ``z`` in O(C) per point (structure above)."""
-    a, b, c, d, w, uE, uW, bE, bP = _entries(rt)
+    _, _, _, _, _, uE, uW, bE, bP = _entries(rt)
     kbE, kbP = (rt.counts[:, None] * bE).T, (rt.counts[:, None] * bP).T    # (2, C)
     G = rt.G
     out = np.empty(z.shape, dtype=complex)
     for s in range(0, z.size, chunk):
         lam = z[s:s + chunk, None]
-        p = lam - a
-        sv = lam + w
-        ls = lam * sv - d
-        inv = 1.0 / (p * ls - b * c)
-        # adj(λ − D)/det for λ − D = [[p, −b, 0], [0, λ, −1], [−c, −d, s]]
-        r = ((ls * inv, b * sv * inv, b * inv),
-             (c * inv, p * sv * inv, p * inv),
-             (lam * c * inv, (p * d + b * c) * inv, p * lam * inv))
+        r = resolvent_entries(z[s:s + chunk], rt)                          # (λ − D_c)⁻¹ entries
         trace = (r[0][0] + r[1][1] + r[2][2]).sum(axis=1)
         # R·U, rows E, φ, ω (U has rows E and ω only): each (m, C, 2)
         RU = [r[i][0][..., None] * uE + r[i][2][..., None] * uW for i in range(3)]
