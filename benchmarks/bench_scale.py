@@ -79,28 +79,32 @@ def main() -> int:
     sp = parse_spec(spec400.read_text())
     op, bus, counts = ag.class_operating_point(sp, sp.scenarios[0], "auto")
     A = ag.fleet_state_matrix(op, bus, counts).A
-    t_cli, t_eig = [], []
-    for _ in range(REPEATS):                                   # interleaved: both see the same load
+    from lvmg_design.analysis import analyze
+
+    def lapack_path():
+        saved, ag.SECULAR_MIN_STATES = ag.SECULAR_MIN_STATES, 10**9
+        try:
+            return analyze(sp)
+        finally:
+            ag.SECULAR_MIN_STATES = saved
+
+    # every measurement next to its own baseline (the cores are shared: the load changes by the second)
+    t_cli, r_cli, r_sec, r_lap, t_eig = [], [], [], [], []
+    for _ in range(REPEATS):
         t_cli.append(wall([*CLI, "analyze", str(spec400), "--json"]))
         t_eig.append(timed(lambda: np.linalg.eigvals(A))[0])
-    ratio = median(t_cli) / median(t_eig)
+        r_cli.append(t_cli[-1] / t_eig[-1])
+        r_sec.append(timed(lambda: analyze(sp))[0] / t_eig[-1])
+        e = timed(lambda: np.linalg.eigvals(A))[0]
+        r_lap.append(timed(lapack_path)[0] / e)
+    ratio = median(r_cli)
     ok &= ratio <= 1.5
     print(f"analyze 400 heterogeneous DGs (1200 states), process start included: {median(t_cli):.3f} s; "
           f"numpy.linalg.eigvals on the same matrix: {median(t_eig):.3f} s; ratio {ratio:.2f}x "
-          f"(target <= 1.5x) {'OK' if ratio <= 1.5 else 'MISSED'}")
-
-    # the same analysis in-process, with the secular solver and with LAPACK eigenvalues
-    from lvmg_design.analysis import analyze
-
-    t_sec = median([timed(lambda: analyze(sp))[0] for _ in range(REPEATS)])
-    saved, ag.SECULAR_MIN_STATES = ag.SECULAR_MIN_STATES, 10**9
-    try:
-        t_lap = median([timed(lambda: analyze(sp))[0] for _ in range(REPEATS)])
-    finally:
-        ag.SECULAR_MIN_STATES = saved
-    print(f"  in-process analyze (no process start): secular path {t_sec:.3f} s, LAPACK path {t_lap:.3f} s "
-          f"({t_lap / median(t_eig):.2f}x bare eigvals; the LAPACK path adds the equilibrium, the assembly "
-          f"and the structured participation factors to one eigvals call)")
+          f"(median of {REPEATS} paired runs; target <= 1.5x) {'OK' if ratio <= 1.5 else 'MISSED'}")
+    print(f"  in-process analyze (no process start) / eigvals: secular path {median(r_sec):.2f}x, "
+          f"LAPACK path {median(r_lap):.2f}x (it adds the equilibrium, the assembly and the structured "
+          f"participation factors to one eigvals call)")
 
     # 2. 100,000 units in 8 classes
     spec100k = tmp / "fleet100k.yaml"
