@@ -6,7 +6,9 @@ determinant identity gives the characteristic polynomial as
     det(λ − A) = Π_c det(λ − D_c) · det(I₂ − G·Σ_c count_c·β_c·(λ − D_c)⁻¹·U_c)
 
 — a product of the units' own cubics and a 2 × 2 *secular* determinant. Its logarithmic
-derivative costs O(C) per point (3 × 3 adjugates, no matrix of size 3C is formed)::
+derivative costs O(C) per point (3 × 3 adjugates, or partial fractions over the 3C poles, which
+turn the evaluation at every root into one Cauchy-matrix product; no matrix of size 3C is
+factorised)::
 
     p'/p(λ) = Σ_c tr (λ − D_c)⁻¹ + tr(M⁻¹·M'),    M = I − G·S,  M' = G·Σ_c count_c·β_c·R_c²·U_c
 
@@ -73,6 +75,50 @@ def log_derivative(z: np.ndarray, rt: RankTwo, deflate_zero: bool = True, chunk:
     return out
 
 
+@dataclass(frozen=True)
+class PoleForm:
+    """``S(λ) = Σ_c count_c·β_c·(λ − D_c)⁻¹·U_c = Σ_p F_p/(λ − μ_p)`` in partial fractions.
+
+    ``μ_p`` are the 3C poles (eigenvalues of every ``D_c``), ``F_p = count_c·(β_c·v_p)(u_pᵀ·U_c)``
+    with right/left eigenvectors ``v_p, u_p`` of ``D_c`` (``u_pᵀ·v_p = 1``). Evaluating ``S`` and
+    ``S'`` at M points is then a Cauchy matrix ``1/(λ_m − μ_p)`` times ``F``: one BLAS product.
+    """
+
+    poles: np.ndarray                # (P,)
+    F: np.ndarray                    # (P, 4): F_p flattened row-major
+
+    @classmethod
+    def of(cls, rt: RankTwo) -> PoleForm:
+        mu, V = np.linalg.eig(rt.D)                                    # (C, 3), (C, 3, 3)
+        W = np.linalg.inv(V)                                           # rows: left eigenvectors
+        BV = rt.B @ V                                                  # (C, 2, 3): columns β·v_i
+        WU = W @ rt.U                                                  # (C, 3, 2): rows u_iᵀ·U
+        F = np.einsum("cri,ciq->cirq", BV, WU) * rt.counts[:, None, None, None]
+        return cls(poles=mu.reshape(-1), F=F.reshape(-1, 4))
+
+
+def log_derivative_poles(z: np.ndarray, pf: PoleForm, G: np.ndarray, deflate_zero: bool = True,
+                         chunk: int = 512) -> np.ndarray:
+    """:func:`log_derivative` through the partial fractions of :class:`PoleForm` (BLAS products)."""
+    out = np.empty(z.shape, dtype=complex)
+    for s in range(0, z.size, chunk):
+        lam = z[s:s + chunk]
+        cauchy = 1.0 / (lam[:, None] - pf.poles[None, :])              # (m, P)
+        trace = cauchy.sum(axis=1)                                     # Σ_c tr (λ − D_c)⁻¹
+        S = (cauchy @ pf.F).reshape(-1, 2, 2)
+        S2 = ((cauchy * cauchy) @ pf.F).reshape(-1, 2, 2)              # Σ F/(λ − μ)² = Σ k·β·R²·U
+        M = np.eye(2) - G @ S
+        Mp = G @ S2
+        det = M[:, 0, 0] * M[:, 1, 1] - M[:, 0, 1] * M[:, 1, 0]
+        tr = (M[:, 1, 1] * Mp[:, 0, 0] - M[:, 0, 1] * Mp[:, 1, 0]
+              - M[:, 1, 0] * Mp[:, 0, 1] + M[:, 0, 0] * Mp[:, 1, 1]) / det
+        val = trace + tr
+        if deflate_zero:
+            val = val - 1.0 / lam
+        out[s:s + chunk] = val
+    return out
+
+
 def _repulsion(zi: np.ndarray, idx: np.ndarray, z: np.ndarray, chunk: int = 512) -> np.ndarray:
     """``Σ_{j ≠ i} 1/(z_i − z_j)`` for the active roots, in chunks (O(M) memory per row)."""
     out = np.empty(zi.size, dtype=complex)
@@ -91,6 +137,7 @@ def solve(rt: RankTwo, tol: float = 1e-13, max_sweeps: int = 100) -> SecularResu
         # identical units listed one by one: their differential modes are multiple roots, where
         # Aberth converges only linearly; give way to LAPACK (or list them as a class: count)
         return SecularResult(eigenvalues=poles[:-1], sweeps=0, converged=False, max_correction=np.inf)
+    pf = PoleForm.of(rt)
     # 3C poles for 3C − 1 roots: drop the pole nearest the deflated structural zero; offset each
     # start by a small irrational rotation so that no start sits on a pole (where p'/p is infinite)
     poles = np.delete(poles, np.argmin(np.abs(poles)))
@@ -104,7 +151,7 @@ def solve(rt: RankTwo, tol: float = 1e-13, max_sweeps: int = 100) -> SecularResu
         idx = np.flatnonzero(active)
         zi = z[idx]
         with np.errstate(divide="ignore", invalid="ignore"):
-            newton = 1.0 / log_derivative(zi, rt)
+            newton = 1.0 / log_derivative_poles(zi, pf, rt.G)
             sigma = _repulsion(zi, idx, z)
             step = newton / (1.0 - newton * sigma)
         bad = ~np.isfinite(step)

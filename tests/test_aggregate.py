@@ -145,6 +145,9 @@ def test_secular_solver_matches_lapack(units, classes):
     dense = np.array([np.sum(1.0 / (zz - lam)) for zz in z])
     # both sides are sums of ~200 well-separated terms: agreement to rounding, 1e-10 relative
     np.testing.assert_allclose(secular.log_derivative(z, sm.structured), dense, rtol=1e-10)
+    # and so does the partial-fraction form the solver iterates with (eigenvectors of 3 x 3 blocks)
+    pf = secular.PoleForm.of(sm.structured)
+    np.testing.assert_allclose(secular.log_derivative_poles(z, pf, sm.structured.G), dense, rtol=1e-10)
     res = secular.solve(sm.structured)
     assert res.converged and res.eigenvalues.size == sm.A_r.shape[0]
     # Newton stops at 1e-13 relative correction; LAPACK is backward stable: far below 1e-10
