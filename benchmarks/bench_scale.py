@@ -10,7 +10,10 @@
    ``dask.distributed.LocalCluster`` (identical numbers required).
 5. Start-up: ``lvmg-design --help``, against a bare ``python -c pass``.
 
-Times are medians of a few repeats (the 2 cores are shared); run with ``make bench``.
+Times are medians of a few repeats (the 2 cores are shared); run with ``make bench``. Figures 1
+and 3 are measured twice: with numpy's default BLAS threads, and in a child process with
+``OPENBLAS_NUM_THREADS=1`` (on a loaded machine, threaded LAPACK can be several times slower than
+single-threaded, which would flatter the structured solver).
 """
 
 from __future__ import annotations
@@ -72,6 +75,9 @@ def main() -> int:
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
           f"Python {platform.python_version()}, numpy {np.__version__}")
     ok = True
+    child = os.environ.get("BENCH_CHILD") == "1"
+    if child:
+        print(f"-- again with OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}")
 
     # 1. analyze 400 heterogeneous DGs, process start included, vs bare eigvals on the same A
     spec400 = tmp / "fleet400.yaml"
@@ -106,14 +112,29 @@ def main() -> int:
           f"LAPACK path {median(r_lap):.2f}x (it adds the equilibrium, the assembly and the structured "
           f"participation factors to one eigvals call)")
 
+    if not child:
+        ok &= section_100k(tmp)
+    ok &= section_secular()
+    if not child:
+        ok &= section_study(tmp)
+        section_startup()
+        env = {**os.environ, "BENCH_CHILD": "1", "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
+        ok &= subprocess.run([sys.executable, __file__], env=env).returncode == 0
+        print("targets met" if ok else "some targets MISSED (see above)")
+    return 3 if child and not ok else 0          # make bench goes on to the other scripts
+
+
+def section_100k(tmp: Path) -> bool:
     # 2. 100,000 units in 8 classes
     spec100k = tmp / "fleet100k.yaml"
     spec100k.write_text(yaml.safe_dump(synthetic_fleet(100_000, classes=8, seed=0)))
     t_big = median([wall([*CLI, "analyze", str(spec100k), "--json"]) for _ in range(REPEATS)])
-    ok &= t_big < 3.0
     print(f"analyze 100,000 units in 8 classes, process start included: {t_big:.3f} s "
           f"(target < 3 s) {'OK' if t_big < 3.0 else 'MISSED'}")
+    return t_big < 3.0
 
+
+def section_secular() -> bool:
     # 3. secular solver vs LAPACK on the reduced matrix
     for units in (400, 1000):
         sm = matrices(units)
@@ -123,7 +144,11 @@ def main() -> int:
         print(f"secular solver, {units} DGs ({sm.A_r.shape[0]} states): {t_s:.3f} s in {res.sweeps} sweeps "
               f"vs numpy.linalg.eigvals {t_l:.3f} s: speed-up {t_l / t_s:.1f}x; largest eigenvalue "
               f"difference {err:.1e} x max|λ|; verified {res.converged}")
+    return True
 
+
+def section_study(tmp: Path) -> bool:
+    ok = True
     # 4. study of 10,000 samples, locally and on a LocalCluster
     paper = (Path(__file__).resolve().parents[1] / "problems" / "paper_test_microgrid.yaml").read_text()
     study_spec = tmp / "study.yaml"
@@ -155,13 +180,14 @@ def main() -> int:
         ok &= same
         print(f"study 10,000 samples on a 2-worker LocalCluster: {t_dask:.3f} s ({t_dask / t_local:.2f}x local); "
               f"identical numbers: {same}")
+    return ok
 
+
+def section_startup() -> None:
     # 5. start-up
     t_py = median([wall([sys.executable, "-c", "pass"]) for _ in range(REPEATS)])
     t_help = median([wall([*CLI, "--help"]) for _ in range(REPEATS)])
     print(f"start-up: lvmg-design --help {t_help:.3f} s vs bare python {t_py:.3f} s ({t_help / t_py:.1f}x)")
-    print("targets met" if ok else "some targets MISSED (see above)")
-    return 0
 
 
 if __name__ == "__main__":

@@ -432,19 +432,16 @@ class FleetScenarioResult(ScenarioResult):
 
 
 def _modes(lam: np.ndarray, part: np.ndarray | None, states: tuple[str, ...], top: int | None) -> list[Mode]:
-    modes = []
-    for i, lv in enumerate(lam):
-        p: dict[str, float] = {}
-        if part is not None:
-            row = part[i]
-            if top and row.size > top:
-                order = np.argpartition(-row, top)[:top]
-                order = order[np.argsort(-row[order])]
-            else:
-                order = np.argsort(-row)
-            p = {states[j]: float(row[j]) for j in order}
-        modes.append(Mode(complex(lv), p))
-    return modes
+    """Modes with their ``top`` largest participation factors (all of them when ``top`` is None)."""
+    if part is None:
+        return [Mode(complex(lv)) for lv in lam]
+    k = part.shape[1] if not top or top >= part.shape[1] else top
+    order = np.argpartition(-part, k - 1, axis=1)[:, :k] if k < part.shape[1] else np.tile(np.arange(k), (len(lam), 1))
+    vals = np.take_along_axis(part, order, axis=1)
+    srt = np.argsort(-vals, axis=1, kind="stable")
+    order, vals = np.take_along_axis(order, srt, axis=1), np.take_along_axis(vals, srt, axis=1)
+    return [Mode(complex(lv), {states[j]: float(v) for j, v in zip(o, vr, strict=True)})
+            for lv, o, vr in zip(lam, order.tolist(), vals.tolist(), strict=True)]
 
 
 def _differential_modes(rt: RankTwo, names: tuple[str, ...], participation: bool) -> list[Mode]:
