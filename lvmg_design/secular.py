@@ -20,8 +20,11 @@ common angle shift) is deflated exactly (``p'/p − 1/λ``), so the roots are th
 3C − 1 eigenvalues of the reduced model.
 
 The solver verifies itself: every root must converge (Newton correction below ``tol``
-relative) and no two roots may coincide; otherwise :func:`eigenvalues` returns ``None``
-and the caller uses LAPACK.
+relative), no two roots may coincide, and the power sums ``Σλ``, ``Σλ²`` must equal
+``tr A_r``, ``tr A_r²`` (Newton's identities, an independent check that no root is missing or
+spurious); otherwise :func:`eigenvalues` returns ``None`` and the caller uses LAPACK. Units
+with identical parameters listed one by one (multiple poles, where Aberth is only linear) go
+to LAPACK directly; as a class (``count``) they are aggregated exactly instead.
 """
 
 from __future__ import annotations
