@@ -141,10 +141,7 @@ def analytic_equilibrium(bus: CommonBus, xp=NP) -> dict[str, Any]:
     inv_m = 1.0 / bus.m
     P = P_L * inv_m / xp.sum(inv_m)                     # (15)
     arg = P * bus.Z / (bus.p * V**2) + xp.cos(bus.theta)  # (17)
-    if xp is NP:
-        with np.errstate(invalid="ignore"):  # outside [-1, 1]: NaN, reported by check_feasible
-            delta = np.arccos(arg)
-    else:
+    with np.errstate(invalid="ignore"):  # numeric: outside [-1, 1] gives NaN, reported by check_feasible
         delta = xp.arccos(arg)
     sin_d = xp.sin(delta)
     a = 1.0 / (bus.Z / (bus.p * V * sin_d) + bus.n)      # (19): Q_i = a_i·c + b_i
