@@ -19,6 +19,8 @@ demo: $(STAMP)
 	$(BIN)/lvmg-design analyze problems/paper_test_microgrid.yaml
 	$(BIN)/lvmg-design check problems/parametric_two_dg.yaml
 	$(BIN)/lvmg-design sweep problems/parametric_two_dg.yaml --param 'dgs.*.coupling.Z' --from 0.05 --to 1 --steps 40 --log --report default
+	$(BIN)/lvmg-design analyze problems/paper_test_microgrid.yaml --model network-dynamic
+	$(BIN)/lvmg-design study problems/paper_tolerance_study.yaml --samples 10000 --seed 1
 
 lint: $(STAMP)
 	$(BIN)/ruff check lvmg_design tests benchmarks
