@@ -15,6 +15,7 @@ construction rather than by a threshold on the full spectrum.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -90,3 +91,43 @@ class StateMatrix:
         r = D @ right + self.null_vector * s
         y = left @ C
         return r, y
+
+
+@dataclass(frozen=True)
+class SymbolicLinearisation:
+    """A model's reduced state matrix as a CasADi expression, for the design NLP.
+
+    The equilibrium is part of the expression: ``unknowns`` ``u`` (empty when
+    the equilibrium is in closed form) satisfy ``residual(u, params) = 0``,
+    and ``A_r`` is the reduced state matrix (structural zero removed, see
+    :func:`reduce`) as an expression of ``(u, params)``, where ``params`` are
+    the CasADi expressions the caller passed for ``Z``, ``theta``, ``m``, ``n``.
+
+    Attributes
+    ----------
+    unknowns
+        Equilibrium unknowns ``u`` (``ca.SX``, ``0×1`` for a closed form).
+    residual
+        ``g(u, params) = 0``, same length as ``u``.
+    guess
+        Numeric start for ``u`` at the spec's own parameters.
+    A_r
+        Reduced state matrix, expression of ``(u, params)``.
+    inequalities
+        ``h(u, params) ≥ 0`` (e.g. ``1 − acos_arg²`` of (17)); may be ``0×1``.
+    outputs
+        ``"w_e"`` (scalar, rad/s), ``"E"`` (droop voltage per unit, V), ``"P"`` (W), ``"Q"`` (var).
+    method
+        Equilibrium used (``"analytic"`` | ``"exact"``; empty if the model does not say).
+    inequality_names
+        One label per entry of ``inequalities`` (for infeasibility reasons).
+    """
+
+    unknowns: Any
+    residual: Any
+    guess: np.ndarray
+    A_r: Any
+    inequalities: Any
+    outputs: dict
+    method: str = ""
+    inequality_names: tuple[str, ...] = ()

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InfeasibleOperatingPoint
-from ..linear import StateMatrix
+from ..linear import StateMatrix, SymbolicLinearisation
 from ..ops import CA, NP
 from ..spec import Spec
 
@@ -417,6 +417,79 @@ class SimplifiedModel:
         A = state_matrix(op.P, op.Q, op.E, op.V_L, bus)
         return StateMatrix.with_structural_zero(
             A, state_names(bus.names), structural_vector(bus.N), ref=bus.N
+        )
+
+
+    def symbolic(self, scenario, params: dict) -> SymbolicLinearisation:
+        """The reduced state matrix of ``scenario`` as a CasADi expression of ``params``.
+
+        Built from the same xp-generic equations as the numeric path:
+        analytic equilibrium (15)-(20) in closed form (no unknowns; the
+        argument of (17) must stay in [−1, 1], given as the inequality
+        ``1 − acos_arg² ≥ 0``), or the exact equilibrium (A4) as equality
+        constraints ``residual(u) = 0`` in the unknowns
+        ``u = [E_1..E_N, φ_1..φ_N, V_L, w_e]``; then the state matrix
+        (24)-(30) and its reduction (A5).
+
+        ``equilibrium: auto`` picks analytic where (17) is feasible at the
+        spec's own parameters in this scenario, else exact.
+
+        Parameters
+        ----------
+        scenario
+            A scenario of the spec.
+        params
+            ``"Z"``, ``"theta"``, ``"m"``, ``"n"``: CasADi column vectors (or
+            numbers), one entry per unit in :class:`CommonBus` order; a key
+            left out keeps the spec's value.
+        """
+        import casadi as ca
+
+        from ..linear import reduce
+
+        base = self.bus(scenario)
+        N = base.N
+
+        def column(value):
+            if isinstance(value, ca.SX | ca.MX | ca.DM):
+                return value if value.shape != (1, 1) else value * ca.DM.ones(N)
+            return ca.DM(np.broadcast_to(np.asarray(value, dtype=float), (N,)).copy())
+
+        vals = {k: column(params.get(k, getattr(base, k))) for k in ("Z", "theta", "m", "n")}
+        bus = base.with_(w_f=ca.DM(np.asarray(base.w_f, float)), **vals)
+        method = self.equilibrium
+        if method == "auto":
+            eq = analytic_equilibrium(base)
+            feasible = bool(np.all(np.abs(np.asarray(eq["acos_arg"], float)) <= 1.0))
+            method = "analytic" if feasible else "exact"
+        if method == "analytic":
+            eq = analytic_equilibrium(bus, CA)
+            u = ca.SX.zeros(0, 1)
+            residual = ca.SX.zeros(0, 1)
+            guess = np.zeros(0)
+            P, Q, E, V_L = eq["P"], eq["Q"], eq["E"], eq["V_L"]
+            inequalities = 1.0 - eq["acos_arg"] ** 2
+            ineq_names = tuple(f"eq. (17) feasibility of {name}" for name in base.names)
+            outputs = {"w_e": eq["w_e"][0], "E": eq["E_droop"], "P": P, "Q": Q}
+        else:
+            u = ca.SX.sym("u", 2 * N + 2)
+            S_ref = base.p * base.V_n**2 / float(np.min(base.Z))
+            residual = ca.vertcat(*exact_residual(u, bus, CA, S_ref))
+            try:
+                sol = exact_equilibrium(base)
+                guess = np.concatenate([sol["E"], sol["phi"], [sol["V_L"], float(np.ravel(sol["w_e"])[0])]])
+            except InfeasibleOperatingPoint:
+                guess = initial_guess(base)
+            E, V_L = u[0:N], u[2 * N]
+            P, Q = powers(E, u[N:2 * N], V_L, 0.0, bus.Z, bus.theta, bus.p, CA)
+            inequalities = ca.vertcat(E, V_L)          # voltages stay positive
+            ineq_names = tuple(f"positive voltage of {name}" for name in base.names) + ("positive V_L",)
+            outputs = {"w_e": u[2 * N + 1], "E": E, "P": P, "Q": Q}
+        A = state_matrix(P, Q, E, V_L, bus, CA)
+        A_r = reduce(A, structural_vector(N), N, CA)
+        return SymbolicLinearisation(
+            unknowns=u, residual=residual, guess=guess, A_r=A_r, inequalities=inequalities,
+            outputs=outputs, method=method, inequality_names=ineq_names,
         )
 
 
