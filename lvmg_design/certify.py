@@ -1,0 +1,367 @@
+"""Verification of a design, independent of the NLP that produced it.
+
+A design answer is re-analysed from its spec with the numeric path of the
+model (operating point, linearisation, reduced ``A_r``; METHOD.md A5), and
+three independent pieces of evidence are gathered for every scenario:
+
+1. **Exact eigenvalues** of ``A_r`` (numpy/scipy): every one must satisfy
+   ``Re λ ≤ −σ_min`` and ``ζ ≥ ζ_min`` (:func:`lvmg_design.constraints.evaluate`,
+   with margins).
+2. **Lyapunov-equation certificates** for any size: ``M = A_b + σ_min·I`` (decay)
+   and the real form ``[[c·A_b, −s·A_b], [s·A_b, c·A_b]]``, ``c = √(1 − ζ_min²)``,
+   ``s = ζ_min`` (the Chilali–Gahinet conic sector: every ``ζ ≥ ζ_min`` ⇔ this
+   matrix is Hurwitz) are Hurwitz iff ``MᵀP + PM = −I`` has a solution
+   ``P ≻ 0``. ``P`` comes from :func:`scipy.linalg.solve_continuous_lyapunov`;
+   the certificate holds when a Cholesky factorisation succeeds both for ``P``
+   and for the recomputed ``−(MᵀP + PM)``, so round-off in the solver cannot
+   fake it. ``A_b = T⁻¹·A_r·T`` is ``A_r`` balanced by a diagonal similarity
+   (same eigenvalues, far better conditioned).
+3. **An SDP certificate** (cvxpy + Clarabel) of the same LMIs
+   ``P ⪰ I``, ``MᵀP + PM ⪯ −I`` where the matrix is small enough to be cheap
+   (:data:`SDP_MAX_STATES`); the solver's ``P`` is checked by Cholesky too.
+
+A one-parameter answer (a common scale, a proportional droop factor) is also
+bracketed with :func:`scipy.optimize.brentq` on the worst constraint margin
+(:func:`bracket`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+#: largest matrix (rows) for which the cvxpy/Clarabel SDP certificate is run; measured in
+#: benchmarks/bench_design.py (a balanced 10-state LMI takes a fraction of a second, the cost
+#: grows roughly with the sixth power of the size)
+SDP_MAX_STATES = 24
+
+
+# -- matrices ----------------------------------------------------------------------------------
+
+
+def balance(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(A_b, t)`` with ``A_b = T⁻¹·A·T``, ``T = diag(t)`` (no permutation); same eigenvalues."""
+    import scipy.linalg as sla
+
+    A_b, (t, _perm) = sla.matrix_balance(np.asarray(A, float), permute=False, separate=True)
+    return A_b, np.asarray(t, float)
+
+
+def decay_matrix(A: np.ndarray, sigma: float) -> np.ndarray:
+    """``A + σ·I``: Hurwitz ⇔ every eigenvalue of ``A`` has ``Re λ < −σ``."""
+    return np.asarray(A, float) + sigma * np.eye(A.shape[0])
+
+
+def sector_matrix(A: np.ndarray, zeta: float) -> np.ndarray:
+    """Real form of ``(√(1−ζ²) + j·ζ)·A``: Hurwitz ⇔ every eigenvalue of ``A`` has damping > ζ.
+
+    Rotating the plane by ``asin ζ`` maps the sector ``ζ(λ) > ζ_min`` onto the
+    open left half plane (Chilali–Gahinet); the real ``2n × 2n`` form
+    ``[[cA, −sA], [sA, cA]]`` has the eigenvalues of the rotated matrix and of
+    its conjugate.
+    """
+    c, s = math.sqrt(1.0 - zeta**2), zeta
+    A = np.asarray(A, float)
+    return np.block([[c * A, -s * A], [s * A, c * A]])
+
+
+# -- Lyapunov-equation certificate ------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class LyapunovCertificate:
+    """``MᵀP + PM = −I``: ``passed`` when ``P`` and ``−(MᵀP + PM)`` both pass Cholesky."""
+
+    passed: bool
+    min_eig_P: float          # smallest eigenvalue of P (P normalised to trace 1)
+    size: int
+
+
+def _is_pd(S: np.ndarray) -> bool:
+    try:
+        np.linalg.cholesky(0.5 * (S + S.T))
+    except np.linalg.LinAlgError:
+        return False
+    return True
+
+
+def lyapunov_certificate(M: np.ndarray) -> LyapunovCertificate:
+    """Certify that ``M`` is Hurwitz via the Lyapunov equation and two Cholesky tests."""
+    import scipy.linalg as sla
+
+    M = np.asarray(M, float)
+    scale = float(np.linalg.norm(M, 2)) or 1.0
+    Mn = M / scale                                   # Hurwitz-ness is scale invariant
+    n = Mn.shape[0]
+    try:
+        P = sla.solve_continuous_lyapunov(Mn.T, -np.eye(n))
+    except (np.linalg.LinAlgError, ValueError):
+        return LyapunovCertificate(False, float("nan"), n)
+    if not np.all(np.isfinite(P)):
+        return LyapunovCertificate(False, float("nan"), n)
+    P = 0.5 * (P + P.T)
+    R = -(Mn.T @ P + P @ Mn)
+    passed = _is_pd(P) and _is_pd(R)
+    tr = float(np.trace(P))
+    lam_min = float(np.linalg.eigvalsh(P)[0] / tr) if tr > 0 else float("nan")
+    return LyapunovCertificate(passed, lam_min, n)
+
+
+# -- SDP certificate ----------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class SdpCertificate:
+    """LMI ``P ⪰ I``, ``MᵀP + PM ⪯ −I`` solved by Clarabel; ``passed`` only if P checks out."""
+
+    passed: bool | None       # None: not run (too large)
+    status: str
+    seconds: float
+    size: int
+
+
+def sdp_certificate(M: np.ndarray, max_states: int = SDP_MAX_STATES) -> SdpCertificate:
+    """Solve the Lyapunov LMI of ``M`` (balanced first) with cvxpy/Clarabel and check its ``P``."""
+    import time
+
+    M = np.asarray(M, float)
+    n = M.shape[0]
+    if n > max_states:
+        return SdpCertificate(None, f"skipped (size {n} > {max_states})", 0.0, n)
+    import cvxpy as cp
+
+    Mb, _t = balance(M)
+    Mb = Mb / (float(np.linalg.norm(Mb, 2)) or 1.0)
+    P = cp.Variable((n, n), symmetric=True)
+    eye = np.eye(n)
+    prob = cp.Problem(cp.Minimize(cp.trace(P)), [P >> eye, Mb.T @ P + P @ Mb << -eye])
+    t0 = time.perf_counter()
+    try:
+        prob.solve(solver=cp.CLARABEL)
+    except cp.error.SolverError as exc:
+        return SdpCertificate(False, f"solver error: {exc}", time.perf_counter() - t0, n)
+    seconds = time.perf_counter() - t0
+    if P.value is None or prob.status not in ("optimal", "optimal_inaccurate"):
+        return SdpCertificate(False, str(prob.status), seconds, n)
+    Pv = np.asarray(P.value)
+    passed = _is_pd(Pv) and _is_pd(-(Mb.T @ Pv + Pv @ Mb))
+    return SdpCertificate(passed, str(prob.status), seconds, n)
+
+
+# -- one matrix against the floors -------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class MatrixCertificate:
+    """Certificates of one reduced state matrix against ``σ_min`` and ``ζ_min``."""
+
+    decay: LyapunovCertificate
+    damping: LyapunovCertificate | None        # None when ζ_min = 0 (implied by decay)
+    sdp_decay: SdpCertificate
+    sdp_damping: SdpCertificate | None
+
+    @property
+    def passed(self) -> bool:
+        return self.decay.passed and (self.damping is None or self.damping.passed)
+
+    @property
+    def sdp_passed(self) -> bool | None:
+        runs = [c.passed for c in (self.sdp_decay, self.sdp_damping) if c is not None]
+        if any(r is None for r in runs):
+            return None
+        return all(runs)
+
+
+def certify_matrix(A_r: np.ndarray, sigma: float, zeta: float, sdp: bool = True) -> MatrixCertificate:
+    """Lyapunov (and, where cheap, SDP) certificates that ``A_r`` meets ``σ_min``, ``ζ_min``."""
+    A_b, _t = balance(A_r)
+    Md = decay_matrix(A_b, sigma)
+    decay = lyapunov_certificate(Md)
+    limit = SDP_MAX_STATES if sdp else -1
+    sdp_decay = sdp_certificate(Md, limit)
+    damping = sdp_damping = None
+    if zeta > 0:
+        Ms = sector_matrix(A_b, zeta)
+        damping = lyapunov_certificate(Ms)
+        sdp_damping = sdp_certificate(Ms, limit)
+    return MatrixCertificate(decay, damping, sdp_decay, sdp_damping)
+
+
+# -- verification of a designed spec ----------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ScenarioVerification:
+    scenario: str
+    check: object                    # constraints.ScenarioCheck (exact eigenvalues, margins)
+    certificate: MatrixCertificate
+
+
+@dataclass(frozen=True)
+class Verification:
+    """Independent evidence that a designed spec meets its constraints in every scenario."""
+
+    analysis: object                 # analysis.AnalysisResult of the designed spec
+    scenarios: tuple[ScenarioVerification, ...]
+    bracket: BracketResult | None = None
+
+    @property
+    def eigenvalues(self) -> bool:
+        return all(s.check.passed for s in self.scenarios)
+
+    @property
+    def certificate(self) -> bool:
+        return all(s.certificate.passed for s in self.scenarios)
+
+    @property
+    def sdp(self) -> bool | None:
+        runs = [s.certificate.sdp_passed for s in self.scenarios]
+        if any(r is None for r in runs):
+            return None
+        return all(runs)
+
+    @property
+    def passed(self) -> bool:
+        ok = self.eigenvalues and self.certificate
+        if self.bracket is not None:
+            ok = ok and self.bracket.agrees
+        return ok
+
+    def to_dict(self) -> dict:
+        out: dict = {"eigenvalues": self.eigenvalues, "certificate": self.certificate, "sdp": self.sdp}
+        if self.bracket is not None:
+            out["bracketing"] = self.bracket.to_dict()
+        out["scenarios"] = [
+            {"name": s.scenario, "pass": s.check.passed, "margins": dict(s.check.margins),
+             "binding": s.check.binding, "critical": dict(s.check.critical),
+             "lyapunov_decay": s.certificate.decay.passed,
+             "lyapunov_damping": None if s.certificate.damping is None else s.certificate.damping.passed,
+             "sdp": s.certificate.sdp_passed}
+            for s in self.scenarios
+        ]
+        return out
+
+
+def verify(spec, model: str | None = None, equilibrium: str | None = None, sdp: bool = True,
+           bracket: BracketResult | None = None) -> Verification:
+    """Re-analyse ``spec`` numerically and certify every scenario against ``spec.constraints``."""
+    from .analysis import analyze
+    from .constraints import evaluate
+
+    result = analyze(spec, model=model, equilibrium=equilibrium, participation=False)
+    c = spec.constraints
+    out = []
+    for s in result.scenarios:
+        check = evaluate(s, c, spec.system.E_s, spec.system.w_s)
+        cert = certify_matrix(s.state_matrix.A_r, c.min_decay_rate, c.min_damping_ratio, sdp=sdp)
+        out.append(ScenarioVerification(s.name, check, cert))
+    return Verification(result, tuple(out), bracket)
+
+
+def worst_margin(spec, model: str | None = None, equilibrium: str | None = None) -> float:
+    """Smallest constraint margin over every scenario (negative: violated; each in its own unit).
+
+    An operating point that does not exist counts as ``−1`` (violated).
+    """
+    from .analysis import analyze
+    from .constraints import evaluate
+    from .errors import InfeasibleOperatingPoint
+
+    try:
+        result = analyze(spec, model=model, equilibrium=equilibrium, participation=False)
+    except InfeasibleOperatingPoint:
+        return -1.0
+    c = spec.constraints
+    worst = math.inf
+    for s in result.scenarios:
+        check = evaluate(s, c, spec.system.E_s, spec.system.w_s)
+        worst = min(worst, *check.margins.values())
+    return worst
+
+
+# -- bracketing of one-parameter answers ------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class BracketResult:
+    """brentq root of the worst margin along one parameter, compared with the NLP answer."""
+
+    answer: float                    # the NLP's value
+    root: float | None               # brentq's value (None: the answer sits on a bound)
+    at_bound: bool
+    relative_difference: float
+    tolerance: float
+    seconds: float
+    evaluations: int
+    note: str = ""
+    agrees: bool = field(default=False)
+
+    def to_dict(self) -> dict:
+        return {"answer": self.answer, "root": self.root, "at_bound": self.at_bound,
+                "relative_difference": self.relative_difference, "tolerance": self.tolerance,
+                "agrees": self.agrees, "seconds": self.seconds, "evaluations": self.evaluations,
+                "note": self.note}
+
+
+def bracket(margin: Callable[[float], float], answer: float, lower: float, upper: float,
+            feasible_above: bool, tolerance: float = 1e-3) -> BracketResult:
+    """Locate the constraint boundary along one parameter with brentq and compare with ``answer``.
+
+    Parameters
+    ----------
+    margin
+        Worst constraint margin as a function of the parameter (≥ 0 feasible).
+    answer
+        The NLP's optimal value of the parameter.
+    lower, upper
+        Bounds of the parameter.
+    feasible_above
+        True for a minimisation (feasible for values above the boundary, min-Z),
+        False for a maximisation (max-droop).
+    tolerance
+        Relative difference accepted between ``answer`` and the root.
+    """
+    import time
+
+    from scipy.optimize import brentq
+
+    t0 = time.perf_counter()
+    count = 0
+
+    def g(x: float) -> float:
+        nonlocal count
+        count += 1
+        return margin(x)
+
+    def done(root, at_bound, note=""):
+        rel = 0.0 if root is None else abs(answer - root) / abs(root)
+        agrees = (rel <= tolerance) if root is not None else at_bound
+        return BracketResult(answer, root, at_bound, rel, tolerance, time.perf_counter() - t0,
+                             count, note, agrees)
+
+    # the feasible side just beyond the answer, then step towards the infeasible side
+    inside = answer * (1 + 1e-4) if feasible_above else answer * (1 - 1e-4)
+    inside = min(max(inside, lower), upper)
+    if g(inside) < 0:
+        return done(None, False, "the answer (nudged 1e-4 into the feasible side) violates a constraint")
+    bound = lower if feasible_above else upper
+    if abs(answer - bound) <= 1e-6 * abs(bound):
+        return done(None, True, "the answer is on its bound")
+    outside = None
+    for f in (0.999, 0.99, 0.95, 0.8, 0.5, 0.25, 0.1):
+        x = answer * f if feasible_above else answer / f
+        x = max(x, lower) if feasible_above else min(x, upper)
+        if g(x) < 0:
+            outside = x
+            break
+        inside = x
+        if x == bound:
+            break
+    if outside is None:
+        return done(None, False, "no violation between the answer and its bound: the answer is not a boundary")
+    lo, hi = sorted((inside, outside))
+    root = brentq(g, lo, hi, xtol=1e-12, rtol=1e-10)
+    return done(root, False)

@@ -1,0 +1,12 @@
+"""Design problems (min-Z, max-droop): CasADi NLP, IPOPT, independent verification.
+
+``min_z(spec)`` and ``max_droop(spec)`` return a :class:`DesignResult`; the
+eigenvalue constraints are Lyapunov certificates on the reduced state matrix
+(:mod:`.lmi`), the equilibrium is part of the NLP (:mod:`.nlp`), and every
+answer is verified by :mod:`lvmg_design.certify`.
+"""
+
+from .problems import max_droop, min_z
+from .result import DesignResult
+
+__all__ = ["DesignResult", "max_droop", "min_z"]

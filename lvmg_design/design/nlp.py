@@ -1,0 +1,229 @@
+"""The design NLP: decision variables, equilibrium as constraints, eigenvalue certificates, IPOPT.
+
+One NLP covers every scenario of the spec:
+
+- design variables ``x`` (scaled to order one) give the per-unit parameters
+  ``Z, θ, m, n`` as CasADi expressions (:class:`Parametrisation`);
+- per scenario, the model's :meth:`symbolic` linearisation adds its
+  equilibrium unknowns ``u`` (scaled by their start values) with the
+  equations ``residual(u, x) = 0`` (analytic (15)-(20) in closed form, or the
+  exact A4) and ``h(u, x) ≥ 0`` (the feasibility of (17));
+- the reduced ``A_r(u, x)`` gets the Lyapunov certificates of
+  :mod:`lvmg_design.design.lmi` for ``Re λ ≤ −σ_min`` and ``ζ ≥ ζ_min``;
+- the optional limits ``|w_e − w_s| ≤ Δw`` and ``|E_i − E_s| ≤ ΔE``.
+
+Computation only: nothing is printed (IPOPT runs with ``print_level 0``).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from . import lmi
+
+
+@dataclass
+class Parametrisation:
+    """Design variables and how they set the per-unit parameters of the model.
+
+    Attributes
+    ----------
+    x
+        CasADi SX column of decision variables (scaled to order one).
+    lbx, ubx
+        Their bounds.
+    starts
+        Candidate start values ``[(label, x0)]``, tried in order.
+    params
+        ``{"Z", "theta", "m", "n"}``: per-unit CasADi expressions of ``x`` (or numbers).
+    objective
+        CasADi scalar to minimise (order one).
+    apply
+        ``apply(spec, x_value) -> Spec``: the designed spec (numeric values written back).
+    constraints
+        Extra scenario-independent constraints ``[(expr, lb, ub, label)]``.
+    one_parameter
+        ``(name, lower, upper, feasible_above)`` when ``x`` is one scalar factor that can
+        be bracketed; None otherwise.
+    """
+
+    x: Any
+    lbx: np.ndarray
+    ubx: np.ndarray
+    starts: list[tuple[str, np.ndarray]]
+    params: dict[str, Any]
+    objective: Any
+    apply: Callable[[Any, np.ndarray], Any]
+    constraints: list[tuple[Any, float, float, str]] = field(default_factory=list)
+    one_parameter: tuple[str, float, float, bool] | None = None
+
+
+@dataclass(frozen=True)
+class NlpOutcome:
+    """What IPOPT returned (no interpretation: :mod:`.problems` verifies it)."""
+
+    success: bool
+    return_status: str
+    x: np.ndarray                    # design variables at the last iterate
+    objective: float
+    iterations: int
+    seconds: float                   # IPOPT wall time
+    build_seconds: float             # building the NLP (symbolic linearisation, certificates)
+    variables: int
+    constraints: int
+    methods: dict[str, str]          # equilibrium used per scenario
+    certificates: tuple[str, ...]    # labels of the certificate blocks
+
+
+def newton(F: Callable, J: Callable, u0: np.ndarray, tol: float = 1e-12, max_iter: int = 50) -> np.ndarray:
+    """Damped Newton on ``F(u) = 0`` (used to put the equilibrium unknowns on the start design)."""
+    u = np.array(u0, float)
+    r = np.asarray(F(u), float).ravel()
+    norm = float(np.max(np.abs(r))) if r.size else 0.0
+    for _ in range(max_iter):
+        if norm < tol:
+            break
+        try:
+            step = np.linalg.solve(np.asarray(J(u), float), -r)
+        except np.linalg.LinAlgError:
+            break
+        t = 1.0
+        while t > 1e-6:
+            u_new = u + t * step
+            r_new = np.asarray(F(u_new), float).ravel()
+            n_new = float(np.max(np.abs(r_new)))
+            if np.isfinite(n_new) and n_new < (1 - 1e-4 * t) * norm:
+                break
+            t *= 0.5
+        else:
+            break
+        u, r, norm = u_new, r_new, n_new
+    return u
+
+
+def solve(spec, mdl, par: Parametrisation, x0: np.ndarray, ipopt: dict | None = None) -> NlpOutcome:
+    """Build the NLP for every scenario of ``spec`` and solve it with IPOPT from ``x0``."""
+    import casadi as ca
+
+    t_build = time.perf_counter()
+    c = spec.constraints
+    sigma, zeta = c.min_decay_rate, c.min_damping_ratio
+    w_s, E_s = spec.system.w_s, spec.system.E_s
+    xs = [par.x]
+    x_start = [np.asarray(x0, float)]
+    lbx, ubx = [par.lbx], [par.ubx]
+    g, lbg, ubg = [], [], []
+    labels: list[str] = []
+    methods: dict[str, str] = {}
+
+    def add(expr, lo, hi, label):
+        expr = ca.vec(ca.SX(expr))
+        k = expr.numel()
+        if k == 0:
+            return
+        g.append(expr)
+        lbg.append(np.broadcast_to(np.asarray(lo, float), (k,)))
+        ubg.append(np.broadcast_to(np.asarray(hi, float), (k,)))
+        labels.append(label)
+
+    for expr, lo, hi, label in par.constraints:
+        add(expr, lo, hi, label)
+
+    for sc in spec.scenarios:
+        sl = mdl.symbolic(sc, par.params)
+        methods[sc.name] = sl.method
+        u = sl.unknowns
+        nu = u.numel()
+        # equilibrium unknowns at the start design, scaled by their magnitude
+        if nu:
+            Fr = ca.Function("Fr", [u, par.x], [sl.residual])
+            Jr = ca.Function("Jr", [u, par.x], [ca.jacobian(sl.residual, u)])
+            u0 = newton(lambda v: Fr(v, x0), lambda v: Jr(v, x0), sl.guess)
+        else:
+            u0 = np.zeros(0)
+        u_scale = np.maximum(np.abs(u0), 1.0)
+        us = ca.SX.sym(f"u_{sc.name}", nu)
+        sub_u = us * ca.DM(u_scale)
+
+        def subs(e, u=u, sub_u=sub_u, nu=nu):
+            return ca.substitute(e, u, sub_u) if nu else e
+
+        A_r = subs(sl.A_r)
+        residual = subs(sl.residual)
+        ineq = subs(sl.inequalities)
+        xs.append(us)
+        x_start.append(u0 / u_scale)
+        lbx.append(-np.inf * np.ones(nu))
+        ubx.append(np.inf * np.ones(nu))
+        add(residual, 0.0, 0.0, f"equilibrium of scenario {sc.name!r}")
+        add(ineq, 1e-9, np.inf, f"operating-point feasibility in scenario {sc.name!r}")
+        if c.max_frequency_deviation is not None:
+            dw = subs(ca.SX(sl.outputs["w_e"])) - w_s
+            add(dw / c.max_frequency_deviation, -1.0, 1.0,
+                f"constraints.max_frequency_deviation in scenario {sc.name!r}")
+        if c.max_voltage_deviation is not None:
+            dE = subs(ca.SX(sl.outputs["E"])) - E_s
+            add(dE / c.max_voltage_deviation, -1.0, 1.0,
+                f"constraints.max_voltage_deviation in scenario {sc.name!r}")
+        # certificates on the balanced, normalised A_r
+        A0 = np.asarray(ca.Function("A0", [us, par.x], [A_r])(u0 / u_scale, x0), float)
+        A_n, A0_n, s = lmi.normalise(A_r, A0)
+        n = A0.shape[0]
+        blocks = []
+        if zeta == 0 or sigma > 0:
+            M = A_n + (sigma / s) * ca.DM.eye(n)
+            blocks.append(lmi.decay_block(M, A0_n + (sigma / s) * np.eye(n),
+                                          f"constraints.min_decay_rate in scenario {sc.name!r}"))
+        if zeta > 0:
+            blocks.append(lmi.sector_block(A_n, A0_n, zeta,
+                                           f"constraints.min_damping_ratio in scenario {sc.name!r}"))
+        for b in blocks:
+            xs.append(b.variables)
+            x_start.append(b.start)
+            lbx.append(-np.inf * np.ones(b.start.size))
+            ubx.append(np.inf * np.ones(b.start.size))
+            add(b.equalities, 0.0, 0.0, b.label)
+            add(b.trace, 0.0, 1.0, f"{b.label} (certificate size)")
+
+    X = ca.vertcat(*xs)
+    G = ca.vertcat(*g)
+    nlp = {"x": X, "f": par.objective, "g": G}
+    opts = {
+        "print_time": False,
+        "ipopt.print_level": 0,
+        "ipopt.sb": "yes",
+        "ipopt.tol": 1e-10,
+        "ipopt.constr_viol_tol": 1e-10,
+        "ipopt.max_iter": 1000,
+        "ipopt.mu_strategy": "adaptive",
+        # an "acceptable" stop may leave the certificate equalities violated by far more than ε
+        "ipopt.acceptable_constr_viol_tol": 1e-9,
+        "ipopt.acceptable_tol": 1e-8,
+    }
+    opts.update(ipopt or {})
+    solver = ca.nlpsol("design", "ipopt", nlp, opts)
+    build_seconds = time.perf_counter() - t_build
+    t0 = time.perf_counter()
+    sol = solver(x0=np.concatenate(x_start), lbx=np.concatenate(lbx), ubx=np.concatenate(ubx),
+                 lbg=np.concatenate(lbg), ubg=np.concatenate(ubg))
+    seconds = time.perf_counter() - t0
+    stats = solver.stats()
+    nx = par.x.numel()
+    return NlpOutcome(
+        success=bool(stats.get("success", False)),
+        return_status=str(stats.get("return_status", "unknown")),
+        x=np.asarray(sol["x"], float).ravel()[:nx],
+        objective=float(sol["f"]),
+        iterations=int(stats.get("iter_count", -1)),
+        seconds=seconds,
+        build_seconds=build_seconds,
+        variables=int(X.numel()),
+        constraints=int(G.numel()),
+        methods=methods,
+        certificates=tuple(labels),
+    )

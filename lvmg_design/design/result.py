@@ -1,0 +1,94 @@
+"""Result of a design command (min-Z, max-droop): JSON (``to_dict``) and tables (``tables``)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+
+@dataclass(frozen=True)
+class DesignResult:
+    """A verified design, or the reason why there is none.
+
+    ``status`` is ``"solved"`` only when IPOPT converged *and* the independent
+    verification (:mod:`lvmg_design.certify`) passed; ``"infeasible"`` comes
+    with ``reason`` naming the constraint and the scenario.
+    """
+
+    command: str                       # "min-Z" | "max-droop"
+    status: str                        # "solved" | "infeasible"
+    model: str
+    equilibrium_method: str
+    dgs: tuple[dict, ...]              # per spec DG: name, Z, theta, R, L, m, n, varied
+    scale: float | None
+    critical: dict | None              # binding mode of the verification {re, im, damping_ratio, scenario}
+    verification: Any | None           # certify.Verification
+    reason: str | None = None
+    solver: dict = field(default_factory=dict)
+    constraints: dict = field(default_factory=dict)
+    spec: Any = None                   # the designed spec (solved) or the best point (infeasible)
+    warnings: tuple[str, ...] = ()
+
+    @property
+    def solved(self) -> bool:
+        return self.status == "solved"
+
+    def to_dict(self) -> dict:
+        out: dict = {
+            "command": self.command,
+            "status": self.status,
+            "model": self.model,
+            "equilibrium_method": self.equilibrium_method,
+            "dgs": [dict(d) for d in self.dgs],
+            "scale": self.scale,
+            "critical": self.critical,
+            "verification": (self.verification.to_dict() if self.verification is not None
+                             else {"eigenvalues": False, "certificate": False}),
+            "constraints": dict(self.constraints),
+            "solver": dict(self.solver),
+            "warnings": list(self.warnings),
+        }
+        if self.reason is not None:
+            out["reason"] = self.reason
+        return out
+
+    # -- tables for the report layer ----------------------------------------------------------
+    def tables(self) -> dict:
+        """``{"Design", "Verification", "Modes"}`` DataFrames with units in the headers."""
+        import pandas as pd
+
+        design = pd.DataFrame([
+            {"DG": d["name"], "varied": d["varied"], "Z (ohm)": d["Z"], "theta (rad)": d["theta"],
+             "theta (deg)": math.degrees(d["theta"]), "R (ohm)": d["R"], "L (H)": d["L"],
+             "m (rad/s/W)": d["m"], "n (V/var)": d["n"]}
+            for d in self.dgs
+        ])
+        rows = []
+        modes = []
+        if self.verification is not None:
+            for s in self.verification.scenarios:
+                row = {"scenario": s.scenario, "pass": s.check.passed, "binding": s.check.binding}
+                for k, v in s.check.margins.items():
+                    row[f"margin {k}"] = v
+                cert = s.certificate
+                row["Lyapunov decay"] = cert.decay.passed
+                row["Lyapunov damping"] = None if cert.damping is None else cert.damping.passed
+                row["SDP"] = cert.sdp_passed
+                rows.append(row)
+            for sr in self.verification.analysis.scenarios:
+                f = sr.modal.to_frame()
+                f.insert(0, "scenario", sr.name)
+                modes.append(f)
+        verification = pd.DataFrame(rows)
+        out = {"Design": design, "Verification": verification}
+        if modes:
+            out["Modes"] = pd.concat(modes, ignore_index=True)
+        summary = {"status": self.status, "scale (-)": self.scale, "reason": self.reason,
+                   **{f"solver {k}": v for k, v in self.solver.items()}}
+        if self.verification is not None and self.verification.bracket is not None:
+            b = self.verification.bracket
+            summary.update({"bracketing root (-)": b.root, "bracketing relative difference (-)":
+                            b.relative_difference, "bracketing agrees": b.agrees})
+        out["Summary"] = pd.DataFrame([{"field": k, "value": v} for k, v in summary.items()])
+        return out
