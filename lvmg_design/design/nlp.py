@@ -204,7 +204,7 @@ def solve(spec, mdl, par: Parametrisation, x0: np.ndarray, ipopt: dict | None = 
         "ipopt.acceptable_tol": 1e-6,
         "ipopt.acceptable_constr_viol_tol": 1e-7,
         "ipopt.acceptable_iter": 10,
-        "ipopt.max_iter": 1000,
+        "ipopt.max_iter": 3000,          # the certificate equalities converge slowly near the optimum
         "ipopt.mu_strategy": "adaptive",
     }
     opts.update(ipopt or {})

@@ -302,8 +302,17 @@ def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | Non
     for label, x0 in par.starts:
         scored.append((label, x0, worst_margin(par.apply(spec, x0), model, method)))
     feasible = [s for s in scored if s[2] >= 0]
-    label, x0, _m = feasible[0] if feasible else max(scored, key=lambda s: s[2])
-    out = nlp.solve(spec, mdl, par, x0)
+    # IPOPT from the first feasible start; if it does not converge, once more from the next feasible
+    # start or with a monotone barrier (the certificate equalities can make IPOPT zigzag)
+    attempts = [(lbl, x0_, None) for lbl, x0_, _m in feasible]
+    if not attempts:
+        lbl, x0_, _m = max(scored, key=lambda s: s[2])
+        attempts = [(lbl, x0_, None)]
+    attempts.append((attempts[0][0], attempts[0][1], {"ipopt.mu_strategy": "monotone"}))
+    for label, x0, opts in attempts[:2] if feasible else attempts[:1]:
+        out = nlp.solve(spec, mdl, par, x0, ipopt=opts)
+        if out.success:
+            break
     solver = {"name": "ipopt", "return_status": out.return_status, "iterations": out.iterations,
               "seconds": out.seconds, "build_seconds": out.build_seconds, "variables": out.variables,
               "constraints": out.constraints, "start": label, "feasible_start": bool(feasible)}

@@ -1,0 +1,63 @@
+"""Cost of the design NLP: min-Z solve times for 2, 5, 10 and 20 DGs, and the bracketing cross-check.
+
+Fleets of distinct DGs (no count aggregation, so 3N - 1 reduced states) on one bus, each DG a
+perturbed copy of the published test microgrid's DGs, one scenario, damping floor 0.1 and decay
+floor 5 1/s, common scale (so brentq bracketing applies) and per-DG couplings. Prints wall times
+(total = start check + NLP build + IPOPT + verification) and ratios against the 2-DG solve measured in the same run (no absolute thresholds).
+
+Run: .venv/bin/python benchmarks/bench_design.py [N ...]
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+from lvmg_design.design import min_z
+from lvmg_design.spec import _validate
+
+
+def fleet(N: int, common_scale: bool) -> object:
+    dgs = []
+    for i in range(N):
+        f = 1.0 + 0.37 * ((i * 7) % 5) / 4          # deterministic spread of ratings
+        dgs.append({"name": f"DG{i + 1}", "m": 0.005 / f, "n": 0.01 / f,
+                    "coupling": {"R": 0.11 + 0.08 * (i % 3) / 2, "L": 0.77e-3 * (1 + 0.5 * (i % 4) / 3)}})
+    data = {
+        "name": f"fleet-{N}",
+        "system": {"phases": 3, "nominal_voltage": 130, "nominal_frequency": 377, "voltage_setpoint": 132,
+                   "frequency_setpoint": 380, "power_filter_cutoff": 31.85},
+        "dgs": dgs,
+        "loads": [{"name": "load", "R": 47.0 / (N / 2), "X": 56.5 / (N / 2)}],
+        "constraints": {"min_damping_ratio": 0.1, "min_decay_rate": 5.0},
+        "design": {"min_Z": {"common_scale": common_scale}},
+    }
+    return _validate(data, None)
+
+
+def main(sizes: list[int]) -> None:
+    print(f"{'N DGs':>6}{'states':>8}{'mode':>8}{'status':>11}{'vars':>8}{'iter':>6}{'build (s)':>11}"
+          f"{'IPOPT (s)':>11}{'total (s)':>11}{'ratio':>8}{'bracket (s)':>13}")
+    base = None
+    for N in sizes:
+        for common in (True, False):
+            spec = fleet(N, common)
+            t0 = time.perf_counter()
+            try:
+                r = min_z(spec)
+            except Exception as exc:  # noqa: BLE001 - a benchmark reports and goes on
+                print(f"{N:>6}{3 * N - 1:>8}{'common' if common else 'per-DG':>8}  failed: {exc}")
+                continue
+            total = time.perf_counter() - t0
+            base = base or total
+            s = r.solver
+            br = r.verification.bracket if r.verification is not None else None
+            b_s = f"{br.seconds:.3f}" if br is not None else "-"
+            print(f"{N:>6}{3 * N - 1:>8}{'common' if common else 'per-DG':>8}{r.status:>11}{s['variables']:>8}"
+                  f"{s['iterations']:>6}{s['build_seconds']:>11.3f}{s['seconds']:>11.3f}{total:>11.3f}"
+                  f"{total / base:>8.1f}{b_s:>13}")
+            sys.stdout.flush()
+
+
+if __name__ == "__main__":
+    main([int(a) for a in sys.argv[1:]] or [2, 5, 10, 20])
