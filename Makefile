@@ -17,6 +17,7 @@ $(STAMP): pyproject.toml | $(BIN)/python
 
 demo: $(STAMP)
 	$(BIN)/lvmg-design analyze problems/paper_test_microgrid.yaml
+	$(BIN)/lvmg-design min-Z problems/paper_min_z.yaml
 
 lint: $(STAMP)
 	$(BIN)/ruff check lvmg_design tests benchmarks
