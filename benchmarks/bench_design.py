@@ -3,7 +3,8 @@
 Fleets of distinct DGs (no count aggregation, so 3N - 1 reduced states) on one bus, each DG a
 perturbed copy of the published test microgrid's DGs, one scenario, damping floor 0.1 and decay
 floor 5 1/s, common scale (so brentq bracketing applies) and per-DG couplings. Prints wall times
-(total = start check + NLP build + IPOPT + verification) and ratios against the 2-DG solve measured in the same run (no absolute thresholds).
+(total = start check + NLP build + IPOPT + verification) and ratios against the 2-DG solve
+measured in the same run (no absolute thresholds).
 
 Run: .venv/bin/python benchmarks/bench_design.py [N ...]
 """

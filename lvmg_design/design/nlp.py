@@ -143,7 +143,7 @@ def solve(spec, mdl, par: Parametrisation, x0: np.ndarray, ipopt: dict | None = 
         if nu:
             Fr = ca.Function("Fr", [u, par.x], [sl.residual])
             Jr = ca.Function("Jr", [u, par.x], [ca.jacobian(sl.residual, u)])
-            u0 = newton(lambda v: Fr(v, x0), lambda v: Jr(v, x0), sl.guess)
+            u0 = newton(lambda v, F=Fr: F(v, x0), lambda v, J=Jr: J(v, x0), sl.guess)
         else:
             u0 = np.zeros(0)
         u_scale = np.maximum(np.abs(u0), 1.0)

@@ -309,7 +309,8 @@ def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | Non
         lbl, x0_, _m = max(scored, key=lambda s: s[2])
         attempts = [(lbl, x0_, None)]
     attempts.append((attempts[0][0], attempts[0][1], {"ipopt.mu_strategy": "monotone"}))
-    for label, x0, opts in attempts[:2] if feasible else attempts[:1]:
+    for attempt in attempts[:2] if feasible else attempts[:1]:
+        label, x0, opts = attempt
         out = nlp.solve(spec, mdl, par, x0, ipopt=opts)
         if out.success:
             break
