@@ -71,19 +71,35 @@ def test_symbolic_matches_numeric_linearisation(spec):
             assert np.allclose(A_r, ref, rtol=1e-9, atol=1e-9 * np.abs(ref).max())
 
 
-def test_common_scale_min_z_equals_bracketing(spec, common):
-    assert common.status == "solved"
+def _margin_along_scale(spec):
     Z0 = np.array(spec.get("dgs.*.coupling.Z"))
 
     def margin(s):
         return _worst(spec.replace("dgs.DG1.coupling.Z", s * Z0[0]).replace("dgs.DG2.coupling.Z", s * Z0[1]))
 
+    return margin
+
+
+def test_common_scale_min_z_equals_bracketing(spec, common):
+    assert common.status == "solved"
     # the damping floor binds between the lower bound and the spec's own couplings
-    root = brentq(margin, 0.05, 1.0, xtol=1e-12)
+    root = brentq(_margin_along_scale(spec), 0.05, 1.0, xtol=1e-12)
     # done-when criterion of the issue: 0.1 %; the certificate's built-in margin is ~1e-5 relative
     assert common.scale == pytest.approx(root, rel=1e-3)
     assert common.scale >= root                      # conservative side: the answer itself is feasible
     assert common.verification.bracket.agrees
+    assert common.critical["binding"] == "constraints.min_damping_ratio"
+
+
+def test_common_scale_min_z_decay_floor_equals_bracketing(spec):
+    # a decay floor is the flat case (Re λ moves ~0.7 1/s per unit of ln Z): the hardest for 0.1 %
+    sp = _with(spec, "min_Z", "common_scale", True).replace("constraints.min_damping_ratio", 0.0) \
+        .replace("constraints.min_decay_rate", 14.0)
+    r = min_z(sp)
+    assert r.status == "solved" and r.critical["binding"] == "constraints.min_decay_rate"
+    root = brentq(_margin_along_scale(sp), 0.1, 3.0, xtol=1e-12)
+    assert r.scale == pytest.approx(root, rel=1e-3)  # 0.1 %, the issue's criterion
+    assert _floors_hold(r.spec)
 
 
 def test_per_dg_min_z_is_feasible_and_minimal(spec, per_dg):

@@ -35,9 +35,11 @@ from typing import Any
 import numpy as np
 
 #: bound on ``trace P`` of the certificate (normalised matrix): the binding eigenvalue keeps a margin of
-#: about 1/(2κ) = 5e-6 relative to the median eigenvalue magnitude, far inside the 0.1 % that the
-#: bracketing cross-check allows, while P stays representable (entries ≤ κ).
-KAPPA = 1e5
+#: about 1/(2κ) = 5e-8 relative to the median eigenvalue magnitude. A decay floor is a flat constraint
+#: (Re λ moves ~0.7 1/s per unit of ln Z on the paper microgrid), so κ = 1e5 left the answer 0.1 %
+#: conservative there; 1e7 leaves it ~1e-5 (measured against brentq). An equality violation δ < 1 still
+#: leaves a valid certificate (the residual stays ⪰ (1 − δ)·I), so IPOPT's tolerance need not shrink with κ.
+KAPPA = 1e7
 
 
 @dataclass(frozen=True)

@@ -197,12 +197,12 @@ def solve(spec, mdl, par: Parametrisation, x0: np.ndarray, ipopt: dict | None = 
         "print_time": False,
         "ipopt.print_level": 0,
         "ipopt.sb": "yes",
-        # the certificate residual is normalised to ⪰ I, so 1e-8 on the equalities is far inside it;
-        # the independent verification (certify.py) is the judge of the answer anyway
+        # the certificate residual is normalised to ⪰ I: a violation δ < 1 of its equalities still leaves
+        # −(MᵀP + PM) ⪰ (1 − δ)I, so 1e-6 is far inside; the independent verification judges the answer
         "ipopt.tol": 1e-8,
-        "ipopt.constr_viol_tol": 1e-8,
+        "ipopt.constr_viol_tol": 1e-6,
         "ipopt.acceptable_tol": 1e-6,
-        "ipopt.acceptable_constr_viol_tol": 1e-7,
+        "ipopt.acceptable_constr_viol_tol": 1e-5,
         "ipopt.acceptable_iter": 10,
         "ipopt.max_iter": 3000,          # the certificate equalities converge slowly near the optimum
         "ipopt.mu_strategy": "adaptive",
