@@ -161,3 +161,23 @@ def test_impossible_damping_is_infeasible(spec):
     assert "constraints.min_damping_ratio" in r.reason
     assert "'full'" in r.reason or "'light'" in r.reason
     assert r.to_dict()["reason"] == r.reason
+
+
+def test_vary_subset_keeps_the_others(spec):
+    r = min_z(_with(spec, "min_Z", "vary", ["DG2"]))
+    assert r.status == "solved"
+    dg1, dg2 = r.dgs
+    assert not dg1["varied"] and dg2["varied"]
+    z1 = spec.dgs[0].coupling.impedance(spec.system.nominal_frequency)
+    assert dg1["Z"] == pytest.approx(abs(z1), rel=1e-12)           # untouched (round-off only)
+    assert dg2["theta"] == pytest.approx(np.angle(spec.dgs[1].coupling.impedance(377.0)), rel=1e-12)
+    assert _worst(r.spec) >= 0 and _worst(r.spec.scale("dgs.DG2.coupling.Z", 0.98)) < 0
+
+
+def test_keep_none_frees_the_angle(spec, per_dg):
+    r = min_z(_with(spec, "min_Z", "keep", "none"))
+    assert r.status == "solved" and _floors_hold(r.spec)
+    # R and X free contain every angle-kept design, so the optimum cannot be larger (0.1 %: IPOPT tolerance)
+    assert sum(d["Z"] for d in r.dgs) <= sum(d["Z"] for d in per_dg.dgs) * (1 + 1e-3)
+    lo, hi = spec.design.min_Z.bounds.Z
+    assert all(lo * (1 - 1e-6) <= d["Z"] <= hi * (1 + 1e-6) for d in r.dgs)   # bounds as constraints
