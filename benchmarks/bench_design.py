@@ -17,6 +17,9 @@ import time
 from lvmg_design.design import min_z
 from lvmg_design.spec import _validate
 
+#: IPOPT wall-time limit per solve (s), so that the largest fleets report instead of running for hours
+WALL = 300.0
+
 
 def fleet(N: int, common_scale: bool) -> object:
     dgs = []
@@ -45,7 +48,7 @@ def main(sizes: list[int]) -> None:
             spec = fleet(N, common)
             t0 = time.perf_counter()
             try:
-                r = min_z(spec)
+                r = min_z(spec, ipopt={"ipopt.max_wall_time": WALL})
             except Exception as exc:  # noqa: BLE001 - a benchmark reports and goes on
                 print(f"{N:>6}{3 * N - 1:>8}{'common' if common else 'per-DG':>8}  failed: {exc}")
                 continue

@@ -233,15 +233,19 @@ def max_droop_parametrisation(spec: Spec) -> nlp.Parametrisation:
 # -- the shared driver ------------------------------------------------------------------------
 
 
-def min_z(spec: Spec, model: str | None = None, equilibrium: str | None = None, sdp: bool = True) -> DesignResult:
-    """Smallest coupling impedances meeting ``spec.constraints`` in every scenario (``design.min_Z``)."""
-    return _design(spec, "min-Z", min_z_parametrisation(spec), model, equilibrium, sdp)
+def min_z(spec: Spec, model: str | None = None, equilibrium: str | None = None, sdp: bool = True,
+          ipopt: dict | None = None) -> DesignResult:
+    """Smallest coupling impedances meeting ``spec.constraints`` in every scenario (``design.min_Z``).
+
+    ``ipopt``: extra CasADi/IPOPT options (e.g. ``{"ipopt.max_wall_time": 60}``).
+    """
+    return _design(spec, "min-Z", min_z_parametrisation(spec), model, equilibrium, sdp, ipopt)
 
 
 def max_droop(spec: Spec, model: str | None = None, equilibrium: str | None = None,
-              sdp: bool = True) -> DesignResult:
+              sdp: bool = True, ipopt: dict | None = None) -> DesignResult:
     """Largest droop gains meeting ``spec.constraints`` in every scenario (``design.max_droop``)."""
-    return _design(spec, "max-droop", max_droop_parametrisation(spec), model, equilibrium, sdp)
+    return _design(spec, "max-droop", max_droop_parametrisation(spec), model, equilibrium, sdp, ipopt)
 
 
 def _dg_rows(spec: Spec, varied: set[str]) -> tuple[dict, ...]:
@@ -284,7 +288,7 @@ def _worst(spec: Spec, model, equilibrium) -> tuple[float, str, str, float]:
 
 
 def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | None,
-            equilibrium: str | None, sdp: bool) -> DesignResult:
+            equilibrium: str | None, sdp: bool, ipopt: dict | None = None) -> DesignResult:
     mdl_name = model or spec.analysis.model
     method = _resolve_equilibrium(spec, model, equilibrium)
     mdl = build_model(spec, model, method)
@@ -311,7 +315,7 @@ def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | Non
     attempts.append((attempts[0][0], attempts[0][1], {"ipopt.mu_strategy": "monotone"}))
     for attempt in attempts[:2] if feasible else attempts[:1]:
         label, x0, opts = attempt
-        out = nlp.solve(spec, mdl, par, x0, ipopt=opts)
+        out = nlp.solve(spec, mdl, par, x0, ipopt={**(opts or {}), **(ipopt or {})})
         if out.success:
             break
     solver = {"name": "ipopt", "return_status": out.return_status, "iterations": out.iterations,
