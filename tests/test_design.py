@@ -181,3 +181,11 @@ def test_keep_none_frees_the_angle(spec, per_dg):
     assert sum(d["Z"] for d in r.dgs) <= sum(d["Z"] for d in per_dg.dgs) * (1 + 1e-3)
     lo, hi = spec.design.min_Z.bounds.Z
     assert all(lo * (1 - 1e-6) <= d["Z"] <= hi * (1 + 1e-6) for d in r.dgs)   # bounds as constraints
+
+
+def test_tables_for_the_report_layer(per_dg):
+    t = per_dg.tables()
+    assert {"Design", "Verification", "Modes"} <= set(t)
+    assert {"scenario", "Re λ (1/s)", "Im λ (rad/s)", "damping ratio ζ (-)"} <= set(t["Modes"].columns)
+    assert {"Z (ohm)", "R (ohm)", "L (H)", "m (rad/s/W)", "n (V/var)"} <= set(t["Design"].columns)
+    assert list(t["Verification"]["scenario"]) == ["light", "full"]
