@@ -6,7 +6,8 @@ floor 5 1/s, common scale (so brentq bracketing applies) and per-DG couplings. P
 (total = start check + NLP build + IPOPT + verification) and ratios against the 2-DG solve
 measured in the same run (no absolute thresholds).
 
-Run: .venv/bin/python benchmarks/bench_design.py [N ...]
+It also prints the time of the Clarabel SDP certificate against the Lyapunov-equation one (where
+certify.SDP_MAX_STATES comes from). Run: .venv/bin/python benchmarks/bench_design.py [sdp] [N ...]
 """
 
 from __future__ import annotations
@@ -39,6 +40,25 @@ def fleet(N: int, common_scale: bool) -> object:
     return _validate(data, None)
 
 
+def sdp_times(sizes: list[int]) -> None:
+    """Clarabel SDP certificate time vs the Lyapunov-equation certificate, balanced A_r of each fleet."""
+    from lvmg_design import certify
+    from lvmg_design.analysis import analyze
+
+    print(f"{'N DGs':>6}{'matrix':>8}{'rows':>6}{'Lyapunov (s)':>14}{'SDP (s)':>10}{'ratio':>9}  SDP status")
+    for N in sizes:
+        A_r = analyze(fleet(N, True), participation=False).scenarios[0].state_matrix.A_r
+        A_b, _t = certify.balance(A_r)
+        for kind, M in (("decay", certify.decay_matrix(A_b, 5.0)), ("sector", certify.sector_matrix(A_b, 0.05))):
+            t0 = time.perf_counter()
+            lyap = certify.lyapunov_certificate(M)
+            t_l = time.perf_counter() - t0
+            sdp = certify.sdp_certificate(M, max_states=10**6)
+            print(f"{N:>6}{kind:>8}{M.shape[0]:>6}{t_l:>14.4f}{sdp.seconds:>10.3f}{sdp.seconds / t_l:>9.0f}  "
+                  f"{sdp.status} (passed: {sdp.passed}, Lyapunov: {lyap.passed})")
+            sys.stdout.flush()
+
+
 def main(sizes: list[int]) -> None:
     print(f"{'N DGs':>6}{'states':>8}{'mode':>8}{'status':>11}{'vars':>8}{'iter':>6}{'build (s)':>11}"
           f"{'IPOPT (s)':>11}{'total (s)':>11}{'ratio':>8}{'bracket (s)':>13}")
@@ -64,4 +84,9 @@ def main(sizes: list[int]) -> None:
 
 
 if __name__ == "__main__":
-    main([int(a) for a in sys.argv[1:]] or [2, 5, 10, 20])
+    if sys.argv[1:2] == ["sdp"]:
+        sdp_times([int(a) for a in sys.argv[2:]] or [2, 5, 10, 20])
+    else:
+        sizes = [int(a) for a in sys.argv[1:]] or [2, 5, 10, 20]
+        sdp_times(sizes)
+        main(sizes)

@@ -33,10 +33,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-#: largest matrix (rows) for which the cvxpy/Clarabel SDP certificate is run; measured in
-#: benchmarks/bench_design.py (a balanced 10-state LMI takes a fraction of a second, the cost
-#: grows roughly with the sixth power of the size)
-SDP_MAX_STATES = 24
+#: largest matrix (rows) for which the cvxpy/Clarabel SDP certificate is run. Measured on balanced
+#: matrices by benchmarks/bench_design.py: 0.25 s at 28-29 rows, 6.6 s at 58, 15 s at 59, 450 s at 118
+#: (the Lyapunov-equation certificate takes milliseconds at every size), so the SDP stops at 30 rows.
+SDP_MAX_STATES = 30
 
 
 # -- matrices ----------------------------------------------------------------------------------
