@@ -19,7 +19,7 @@ from lvmg_design.design import min_z
 from lvmg_design.spec import _validate
 
 #: IPOPT wall-time limit per solve (s), so that the largest fleets report instead of running for hours
-WALL = 300.0
+WALL = 120.0
 
 
 def fleet(N: int, common_scale: bool) -> object:

@@ -155,6 +155,15 @@ def test_max_droop_frequency_limit(spec):
         assert abs(s.op.w_e - spec.system.w_s) <= 3.0 + 1e-6
 
 
+def test_max_droop_voltage_limit(spec):
+    r = max_droop(_with(spec, "max_droop", "vary", "n").replace("constraints.max_voltage_deviation", 3.0))
+    assert r.status == "solved"
+    assert r.critical["binding"] == "constraints.max_voltage_deviation"
+    dev = max(np.max(np.abs(s.op.E_droop - spec.system.E_s)) for s in analyze(r.spec, participation=False).scenarios)
+    assert dev == pytest.approx(3.0, abs=1e-6)       # binds (1e-6 V: IPOPT's tolerance, scaled by the limit)
+    assert [d["m"] for d in r.dgs] == [0.005, 0.0025]  # only n varied
+
+
 def test_impossible_damping_is_infeasible(spec):
     r = min_z(spec.replace("constraints.min_damping_ratio", 0.9))
     assert r.status == "infeasible"
