@@ -65,7 +65,7 @@ def _resolve_equilibrium(spec: Spec, model: str | None, equilibrium: str | None)
 def min_z_parametrisation(spec: Spec) -> nlp.Parametrisation:
     """Variables of min-Z: coupling magnitudes of the varied DGs (``design.min_Z``).
 
-    - ``common_scale``: one factor ``s`` on every varied ``Z_i∠θ_i`` (angle kept);
+    - ``common_scale``: one factor ``s`` on every varied ``Z_i∠θ_i`` (angles kept whatever ``keep`` says);
     - ``keep: angle``: ``x_i = Z_i/Z_i⁰`` per varied DG;
     - ``keep: none``: ``R_i/Z_i⁰`` and ``X_i/Z_i⁰`` free (``R_i > 0``, ``X_i ≥ 0``).
 
