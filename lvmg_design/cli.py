@@ -625,18 +625,26 @@ def print_design(result) -> None:
     s = result.solver
     click.echo(f"  IPOPT: {s['return_status']}, {s['iterations']} iterations, {s['seconds']:.2f} s "
                f"({s['variables']} variables, {s['constraints']} constraints; start: {s['start']})")
+    cc = result.cross_check
+    if cc is not None:
+        click.echo(f"  cross-check with network-dynamic: {cc.get('message', '')}")
+    for w in result.warnings:
+        click.echo(f"  warning: {w}")
 
 
-def _run_design(which: str, spec: str, model, equilibrium, min_damping, min_decay, as_json: bool) -> None:
+def _run_design(which: str, spec: str, model, equilibrium, min_damping, min_decay, as_json: bool,
+                report: str | None = None) -> None:
     from .design import max_droop, min_z
 
     sp = load(spec, {"constraints.min_damping_ratio": min_damping, "constraints.min_decay_rate": min_decay})
+    _report_target(report, sp)
     fn = min_z if which == "min-Z" else max_droop
     result = fn(sp, model=model, equilibrium=equilibrium)
     if as_json:
         emit_json(result.to_dict())
     else:
         print_design(result)
+    _write_report(report, sp, result, as_json, meta={"solver": result.solver})
     if not result.solved:
         raise Failed()
 
@@ -646,9 +654,10 @@ def _run_design(which: str, spec: str, model, equilibrium, min_damping, min_deca
 @model_options
 @design_options
 @output_options
-def min_z_command(spec: str, model, equilibrium, min_damping, min_decay, as_json: bool) -> None:
+@report_option
+def min_z_command(spec: str, model, equilibrium, min_damping, min_decay, as_json: bool, report: str | None) -> None:
     """Smallest coupling impedances meeting the constraints in every scenario (design.min_Z)."""
-    _run_design("min-Z", spec, model, equilibrium, min_damping, min_decay, as_json)
+    _run_design("min-Z", spec, model, equilibrium, min_damping, min_decay, as_json, report)
 
 
 @cli.command("max-droop")
@@ -656,9 +665,10 @@ def min_z_command(spec: str, model, equilibrium, min_damping, min_decay, as_json
 @model_options
 @design_options
 @output_options
-def max_droop_command(spec: str, model, equilibrium, min_damping, min_decay, as_json: bool) -> None:
+@report_option
+def max_droop_command(spec: str, model, equilibrium, min_damping, min_decay, as_json: bool, report: str | None) -> None:
     """Largest droop gains meeting the constraints in every scenario (design.max_droop)."""
-    _run_design("max-droop", spec, model, equilibrium, min_damping, min_decay, as_json)
+    _run_design("max-droop", spec, model, equilibrium, min_damping, min_decay, as_json, report)
 
 
 # -- entry point -----------------------------------------------------------------------------

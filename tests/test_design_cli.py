@@ -34,3 +34,23 @@ def test_bad_override_exits_2(capsys):
     err = capsys.readouterr().err
     assert code == 2
     assert "constraints.min_damping_ratio" in err and len(err.strip().splitlines()) == 1
+
+
+def test_design_is_rechecked_with_network_dynamic_and_reported(tmp_path, capsys):
+    """A simplified design gets the network-dynamic verdict (JSON, warning, xlsx sheet)."""
+    import pandas as pd
+
+    out = tmp_path / "maxdroop.xlsx"
+    code = cli.run(["max-droop", PROBLEM, "--json", "--report", str(out)])
+    doc = json.loads(capsys.readouterr().out)
+    assert code == 0
+    cc = doc["cross_fidelity"]
+    assert cc["model"] == "network-dynamic" and cc["applicable"] is True
+    assert isinstance(cc["stable"], bool) and cc["message"]
+    assert doc["verification"]["network_dynamic"] == bool(cc["stable"] and cc["meets_constraints"])
+    if not doc["verification"]["network_dynamic"]:
+        assert any("network-dynamic" in w for w in doc["warnings"])   # said in plain words
+    sheets = pd.read_excel(out, sheet_name=None)
+    assert {"Inputs", "Design", "Verification", "Modes", "Cross-check", "Summary", "Meta"} <= set(sheets)
+    assert len(sheets["Cross-check"]) == 2                            # both scenarios of the spec
+    assert "critical Re λ (1/s)" in sheets["Cross-check"].columns

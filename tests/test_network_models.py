@@ -303,3 +303,21 @@ def test_network_dynamic_matches_an_independent_dq_model_of_the_paper_microgrid(
     # 1e-6 relative (measured 4e-8): finite differences with a 1e-7 step of a Jacobian whose shunt
     # rows reach 1e9; both directions, so no mode is missing on either side
     assert _match(slow, lam_ref) < 1e-6 and _match(lam_ref[np.abs(lam_ref) < 1e4], slow) < 1e-6
+
+
+def test_symbolic_keys_left_out_keep_the_spec_values(paper):
+    """min-Z passes only Z and theta: m and n must come from the spec (as SimplifiedModel.symbolic)."""
+    import casadi as ca
+
+    from lvmg_design.models.simplified import CommonBus
+
+    bus = CommonBus.from_spec(paper)
+    model = NetworkModel(paper, dynamic=False)
+    sc = paper.scenarios[0]
+    sm = model.linearise(model.operating_point(sc))
+    params = {k: ca.SX.sym(k, bus.N) for k in ("Z", "theta")}
+    sym = model.symbolic(sc, params)
+    F = ca.Function("F", [sym.unknowns, *params.values()], [sym.A_r])
+    A_r = np.array(F(sym.guess, bus.Z, bus.theta))
+    # same AD expressions through two graphs: 1e-9 of the largest entry
+    assert np.abs(A_r - sm.A_r).max() < 1e-9 * np.abs(sm.A_r).max()

@@ -20,6 +20,7 @@ from ..errors import InfeasibleOperatingPoint, SolverFailure, SpecError
 from ..models import build_model
 from ..spec import Spec
 from . import nlp
+from .crosscheck import cross_check
 from .result import DesignResult
 
 #: margin key of :func:`lvmg_design.constraints.evaluate` -> spec field it comes from
@@ -239,13 +240,14 @@ def min_z(spec: Spec, model: str | None = None, equilibrium: str | None = None, 
 
     ``ipopt``: extra CasADi/IPOPT options (e.g. ``{"ipopt.max_wall_time": 60}``).
     """
-    return _design(spec, "min-Z", min_z_parametrisation(spec), model, equilibrium, sdp, ipopt)
+    return cross_check(spec, _design(spec, "min-Z", min_z_parametrisation(spec), model, equilibrium, sdp, ipopt))
 
 
 def max_droop(spec: Spec, model: str | None = None, equilibrium: str | None = None,
               sdp: bool = True, ipopt: dict | None = None) -> DesignResult:
     """Largest droop gains meeting ``spec.constraints`` in every scenario (``design.max_droop``)."""
-    return _design(spec, "max-droop", max_droop_parametrisation(spec), model, equilibrium, sdp, ipopt)
+    return cross_check(spec, _design(spec, "max-droop", max_droop_parametrisation(spec), model, equilibrium, sdp,
+                                     ipopt))
 
 
 def _dg_rows(spec: Spec, varied: set[str]) -> tuple[dict, ...]:

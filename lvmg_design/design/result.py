@@ -29,6 +29,7 @@ class DesignResult:
     constraints: dict = field(default_factory=dict)
     spec: Any = None                   # the designed spec (solved) or the best point (infeasible)
     warnings: tuple[str, ...] = ()
+    cross_check: dict | None = None    # network-dynamic re-check of a simplified design (crosscheck.py)
 
     @property
     def solved(self) -> bool:
@@ -49,6 +50,11 @@ class DesignResult:
             "solver": dict(self.solver),
             "warnings": list(self.warnings),
         }
+        if self.cross_check is not None:
+            cc = self.cross_check
+            out["cross_fidelity"] = dict(cc)
+            out["verification"]["network_dynamic"] = (bool(cc.get("stable") and cc.get("meets_constraints"))
+                                                      if cc.get("applicable") else None)
         if self.reason is not None:
             out["reason"] = self.reason
         return out
@@ -84,11 +90,23 @@ class DesignResult:
         out = {"Design": design, "Verification": verification}
         if modes:
             out["Modes"] = pd.concat(modes, ignore_index=True)
+        if self.cross_check is not None and self.cross_check.get("applicable"):
+            cc = self.cross_check
+            out["Cross-check"] = pd.DataFrame([
+                {"model": cc["model"], "scenario": r["name"], "stable": r["stable"],
+                 "meets constraints": r["meets_constraints"], "critical Re λ (1/s)": r["critical"]["re"],
+                 "critical Im λ (rad/s)": r["critical"]["im"],
+                 "critical damping ratio ζ (-)": r["critical"]["damping_ratio"],
+                 **{f"margin {k}": v for k, v in r["margins"].items()}}
+                for r in cc.get("scenarios", [])
+            ] or [{"model": cc["model"], "scenario": "-", "stable": False, "meets constraints": False}])
         summary = {"status": self.status, "scale (-)": self.scale, "reason": self.reason,
                    **{f"solver {k}": v for k, v in self.solver.items()}}
         if self.verification is not None and self.verification.bracket is not None:
             b = self.verification.bracket
             summary.update({"bracketing root (-)": b.root, "bracketing relative difference (-)":
                             b.relative_difference, "bracketing agrees": b.agrees})
+        if self.cross_check is not None:
+            summary["cross-check (network-dynamic)"] = self.cross_check.get("message", "")
         out["Summary"] = pd.DataFrame([{"field": k, "value": v} for k, v in summary.items()])
         return out

@@ -727,7 +727,10 @@ class NetworkModel:
         def col(v):
             return v if isinstance(v, ca.SX | ca.MX) else ca.DM(np.broadcast_to(np.asarray(v, float), (N,)).copy())
 
-        Z, th, m, n = (col(params[k]) for k in ("Z", "theta", "m", "n"))
+        # a key left out keeps the spec's value (the agreed interface, as SimplifiedModel.symbolic)
+        spec_values = {"Z": np.hypot(net.R_c, net.w_n * net.L_c), "theta": np.arctan2(net.w_n * net.L_c, net.R_c),
+                       "m": net.m, "n": net.n}
+        Z, th, m, n = (col(params.get(k, spec_values[k])) for k in ("Z", "theta", "m", "n"))
         R_c, L_c = Z * ca.cos(th), Z * ca.sin(th) / net.w_n
         kw = {"R_c": R_c, "L_c": L_c, "m": m, "n": n, "power_at": self.power_at}
         u = ca.SX.sym("u", lay_pf.nu)

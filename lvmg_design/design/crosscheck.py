@@ -1,0 +1,38 @@
+"""Cross-fidelity re-check of a design (METHOD.md part B, issue "network models" item 4).
+
+A design made with the simplified model neglects the lines and the dynamics of the inductor
+currents, which can call an unstable system stable near the boundary, exactly where a design
+puts its answer. Every solved simplified design is therefore analysed again with
+``network-dynamic`` (:func:`lvmg_design.models.network.verify_with_network`); the result says in
+plain words whether the two fidelities agree.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+from ..spec import Spec
+from .result import DesignResult
+
+
+def cross_check(spec: Spec, result: DesignResult) -> DesignResult:
+    """``result`` with ``cross_check`` filled for a solved simplified design (else unchanged)."""
+    if not result.solved or result.model != "simplified" or result.spec is None:
+        return result
+    from ..models.network import verify_with_network
+
+    check = verify_with_network(spec, result.spec)
+    warnings = list(result.warnings)
+    if check.get("applicable", False) and not (check.get("stable") and check.get("meets_constraints")):
+        if check.get("stable") is False:
+            warnings.append("the simplified model calls this design stable, but network-dynamic finds it "
+                            "UNSTABLE: " + check.get("message", ""))
+        else:
+            violated = [
+                f"{k} margin {v:.3g} in scenario {r['name']!r}"
+                for r in check.get("scenarios", []) for k, v in r["margins"].items() if v < 0
+            ]
+            warnings.append("network-dynamic finds the design stable but outside the constraints ("
+                            + "; ".join(violated) + "): the simplified answer is optimistic here; "
+                            "redesign with --model network-dynamic or tighten the floors")
+    return replace(result, cross_check=check, warnings=tuple(warnings))
