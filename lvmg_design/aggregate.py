@@ -49,11 +49,12 @@ from .models.simplified import (
     analytic_equilibrium,
     check_feasible,
     exact_residual,
+    exact_result,
     k_coefficients,
-    powers,
     state_names,
     structural_vector,
 )
+from .newton import damped_newton
 from .ops import NP
 from .spec import Spec
 
@@ -323,40 +324,8 @@ def class_exact(bus: CommonBus, counts: np.ndarray, tol: float = 1e-12, max_iter
     S_ref = bus.p * bus.V_n**2 / float(np.min(bus.Z))
     args = [bus.Z, bus.theta, bus.m, bus.n, counts, bus.p, bus.V_n, bus.E_s, bus.w_s,
             bus.G_L, bus.B_L, S_ref]
-    r = np.array(F(u, *args)).ravel()
-    norm = float(np.max(np.abs(r)))
-    for _ in range(max_iter):
-        if norm < tol:
-            break
-        try:
-            step = np.linalg.solve(np.array(J(u, *args)), -r)
-        except np.linalg.LinAlgError:
-            break
-        t = 1.0
-        while t > 1e-6:
-            u_new = u + t * step
-            r_new = np.array(F(u_new, *args)).ravel()
-            n_new = float(np.max(np.abs(r_new)))
-            if np.isfinite(n_new) and (n_new < (1 - 1e-4 * t) * norm or n_new < tol):
-                break
-            t *= 0.5
-        else:
-            break
-        u, r, norm = u_new, r_new, n_new
-    if not (norm < 1e-9) or np.any(u[:C] <= 0) or u[2 * C] <= 0:
-        raise InfeasibleOperatingPoint(
-            f"scenario {bus.scenario!r}: the exact equilibrium of the common-bus network did "
-            f"not converge (largest relative residual {norm:.2e}); the load may exceed what the "
-            f"DGs can deliver through their couplings",
-            scenario=bus.scenario,
-        )
-    E, phi, V_L, w_e = u[:C], u[C:2 * C], float(u[2 * C]), float(u[2 * C + 1])
-    P, Q = powers(E, phi, V_L, 0.0, bus.Z, bus.theta, bus.p)
-    return {
-        "P": P, "Q": Q, "E": E, "V_L": V_L, "phi": phi, "delta": bus.theta - phi,
-        "w_e": w_e + 0.0 * P, "P_L": bus.p * V_L**2 * bus.G_L, "Q_L": bus.p * V_L**2 * bus.B_L,
-        "residual": norm, "E_droop": E,
-    }
+    u, norm = damped_newton(lambda v: F(v, *args), lambda v: J(v, *args), u, tol, max_iter)
+    return exact_result(bus, u, norm)
 
 
 def class_operating_point(spec: Spec, scenario, equilibrium: str) -> tuple[OperatingPoint, CommonBus, np.ndarray]:

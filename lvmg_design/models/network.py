@@ -49,6 +49,7 @@ import numpy as np
 
 from ..errors import InfeasibleOperatingPoint, SpecError
 from ..linear import StateMatrix, SymbolicLinearisation
+from ..newton import damped_newton
 from ..spec import Spec
 from .simplified import CommonBus, OperatingPoint, analytic_equilibrium, initial_guess
 
@@ -854,29 +855,8 @@ class NetworkModel:
 
 
 def _newton(F, u: np.ndarray, tol: float, max_iter: int) -> tuple[np.ndarray, float]:
-    """Damped Newton on ``r(u) = 0`` with the exact CasADi Jacobian (Armijo backtracking)."""
-    r = np.array(F(u)[0]).ravel()
-    norm = float(np.max(np.abs(r)))
-    for _ in range(max_iter):
-        if norm < tol:
-            break
-        J = np.array(F(u)[1])
-        try:
-            step = np.linalg.solve(J, -r)
-        except np.linalg.LinAlgError:
-            break
-        t = 1.0
-        while t > 1e-6:
-            u_new = u + t * step
-            r_new = np.array(F(u_new)[0]).ravel()
-            n_new = float(np.max(np.abs(r_new)))
-            if np.isfinite(n_new) and (n_new < (1 - 1e-4 * t) * norm or n_new < tol):
-                break
-            t *= 0.5
-        else:
-            break
-        u, r, norm = u_new, r_new, n_new
-    return u, norm
+    """Damped Newton on ``r(u) = 0`` with the exact CasADi Jacobian (``F(u) -> (r, J)``)."""
+    return damped_newton(lambda v: F(v)[0], lambda v: F(v)[1], u, tol, max_iter)
 
 
 # -- cross-fidelity verification ----------------------------------------------------------------

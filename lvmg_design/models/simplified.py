@@ -20,6 +20,7 @@ import numpy as np
 
 from ..errors import InfeasibleOperatingPoint
 from ..linear import StateMatrix, SymbolicLinearisation
+from ..newton import damped_newton
 from ..ops import CA, NP
 from ..spec import Spec
 
@@ -247,28 +248,19 @@ def exact_equilibrium(bus: CommonBus, guess: np.ndarray | None = None,
     S_ref = bus.p * bus.V_n**2 / float(np.min(bus.Z))
     args = [bus.Z, bus.theta, bus.m, bus.n, bus.p, bus.V_n, bus.E_s, bus.w_s,
             bus.G_L, bus.B_L, S_ref]
-    u = np.array(guess, dtype=float)
-    r = np.array(fun.F(u, *args)).ravel()
-    norm = float(np.max(np.abs(r)))
-    for _ in range(max_iter):
-        if norm < tol:
-            break
-        J = np.array(fun.J(u, *args))
-        try:
-            step = np.linalg.solve(J, -r)
-        except np.linalg.LinAlgError:
-            break
-        t = 1.0
-        while t > 1e-6:
-            u_new = u + t * step
-            r_new = np.array(fun.F(u_new, *args)).ravel()
-            n_new = float(np.max(np.abs(r_new)))
-            if np.isfinite(n_new) and n_new < (1 - 1e-4 * t) * norm or n_new < tol:
-                break
-            t *= 0.5
-        else:
-            break
-        u, r, norm = u_new, r_new, n_new
+    u, norm = damped_newton(lambda v: fun.F(v, *args), lambda v: fun.J(v, *args), guess, tol, max_iter)
+    return exact_result(bus, u, norm)
+
+
+def exact_result(bus: CommonBus, u: np.ndarray, norm: float) -> dict[str, Any]:
+    """The equilibrium dictionary of a Newton solution ``u`` of (A4), or the reason it is none.
+
+    Raises
+    ------
+    InfeasibleOperatingPoint
+        Not converged (relative residual ≥ 1e-9) or a non-physical root (a voltage ≤ 0).
+    """
+    N = bus.N
     if not (norm < 1e-9) or np.any(u[:N] <= 0) or u[2 * N] <= 0:
         raise InfeasibleOperatingPoint(
             f"scenario {bus.scenario!r}: the exact equilibrium of the common-bus network did "
