@@ -243,6 +243,9 @@ class MaxDroop(_Base):
 class Design(_Base):
     min_Z: MinZ = MinZ()
     max_droop: MaxDroop = MaxDroop()
+    formulation: Literal["auto", "lmi", "spectral"] = Field(
+        "auto", description="eigenvalue constraints of the design NLP: Lyapunov certificates (lmi), smoothed "
+        "spectral abscissa (spectral), or chosen by the reduced state count (auto)")
 
 
 class Spec(_Base):

@@ -106,9 +106,16 @@ def newton(F: Callable, J: Callable, u0: np.ndarray, tol: float = 1e-12, max_ite
     return u
 
 
-def solve(spec, mdl, par: Parametrisation, x0: np.ndarray, ipopt: dict | None = None) -> NlpOutcome:
-    """Build the NLP for every scenario of ``spec`` and solve it with IPOPT from ``x0``."""
+def solve(spec, mdl, par: Parametrisation, x0: np.ndarray, ipopt: dict | None = None,
+          formulation: str = "lmi") -> NlpOutcome:
+    """Build the NLP for every scenario of ``spec`` and solve it with IPOPT from ``x0``.
+
+    ``formulation``: ``"lmi"`` (Lyapunov/conic-sector certificates, :mod:`.lmi`) or ``"spectral"``
+    (smoothed spectral abscissa of the exact eigenvalues, :mod:`.spectral`).
+    """
     import casadi as ca
+
+    from . import spectral
 
     t_build = time.perf_counter()
     c = spec.constraints
@@ -120,6 +127,7 @@ def solve(spec, mdl, par: Parametrisation, x0: np.ndarray, ipopt: dict | None = 
     g, lbg, ubg = [], [], []
     labels: list[str] = []
     methods: dict[str, str] = {}
+    spectral_blocks: list = []
 
     def add(expr, lo, hi, label):
         expr = ca.vec(ca.SX(expr))
@@ -174,6 +182,11 @@ def solve(spec, mdl, par: Parametrisation, x0: np.ndarray, ipopt: dict | None = 
         A0 = np.asarray(ca.Function("A0", [us, par.x], [A_r])(u0 / u_scale, x0), float)
         A_n, A0_n, s = lmi.normalise(A_r, A0)
         n = A0.shape[0]
+        if formulation == "spectral":
+            rows = spectral.scenario_rows(sc.name, sigma / s, zeta, zeta == 0 or sigma > 0)
+            spectral_blocks.append((A_n, rows))
+            labels += [r.label for r in rows]
+            continue
         blocks = []
         if zeta == 0 or sigma > 0:
             M = A_n + (sigma / s) * ca.DM.eye(n)
@@ -192,6 +205,17 @@ def solve(spec, mdl, par: Parametrisation, x0: np.ndarray, ipopt: dict | None = 
 
     X = ca.vertcat(*xs)
     G = ca.vertcat(*g)
+    nx = par.x.numel()
+    if formulation == "spectral":
+        build_seconds = time.perf_counter() - t_build
+        Xv, ok, status, seconds, iterations = spectral.solve_stages(
+            X, par.objective, G, np.concatenate(lbg), np.concatenate(ubg), np.concatenate(lbx),
+            np.concatenate(ubx), np.concatenate(x_start), spectral_blocks, ipopt)
+        f_val = float(ca.Function("f", [X], [par.objective])(Xv))
+        return NlpOutcome(success=ok, return_status=status, x=Xv[:nx], objective=f_val, iterations=iterations,
+                          seconds=seconds, build_seconds=build_seconds, variables=int(X.numel()),
+                          constraints=int(G.numel()) + sum(len(r) for _a, r in spectral_blocks),
+                          methods=methods, certificates=tuple(labels))
     nlp = {"x": X, "f": par.objective, "g": G}
     opts = {
         "print_time": False,
@@ -215,7 +239,6 @@ def solve(spec, mdl, par: Parametrisation, x0: np.ndarray, ipopt: dict | None = 
                  lbg=np.concatenate(lbg), ubg=np.concatenate(ubg))
     seconds = time.perf_counter() - t0
     stats = solver.stats()
-    nx = par.x.numel()
     return NlpOutcome(
         success=bool(stats.get("success", False)),
         return_status=str(stats.get("return_status", "unknown")),

@@ -22,6 +22,10 @@ from ..spec import Spec
 from . import nlp
 from .result import DesignResult
 
+#: ``design.formulation: auto`` uses the Lyapunov-certificate NLP (exact, no smoothing) up to this many
+#: reduced states and the smoothed spectral abscissa above (benchmarks/bench_design.py; see README)
+LMI_MAX_STATES = 8
+
 #: margin key of :func:`lvmg_design.constraints.evaluate` -> spec field it comes from
 _CONSTRAINT_OF = {
     "decay (1/s)": "constraints.min_decay_rate",
@@ -234,18 +238,29 @@ def max_droop_parametrisation(spec: Spec) -> nlp.Parametrisation:
 
 
 def min_z(spec: Spec, model: str | None = None, equilibrium: str | None = None, sdp: bool = True,
-          ipopt: dict | None = None) -> DesignResult:
+          ipopt: dict | None = None, formulation: str | None = None) -> DesignResult:
     """Smallest coupling impedances meeting ``spec.constraints`` in every scenario (``design.min_Z``).
 
-    ``ipopt``: extra CasADi/IPOPT options (e.g. ``{"ipopt.max_wall_time": 60}``).
+    ``ipopt``: extra CasADi/IPOPT options (e.g. ``{"ipopt.max_wall_time": 60}``); ``formulation``:
+    ``auto|lmi|spectral``, overrides ``design.formulation``.
     """
-    return _design(spec, "min-Z", min_z_parametrisation(spec), model, equilibrium, sdp, ipopt)
+    return _design(spec, "min-Z", min_z_parametrisation(spec), model, equilibrium, sdp, ipopt, formulation)
 
 
 def max_droop(spec: Spec, model: str | None = None, equilibrium: str | None = None,
-              sdp: bool = True, ipopt: dict | None = None) -> DesignResult:
+              sdp: bool = True, ipopt: dict | None = None, formulation: str | None = None) -> DesignResult:
     """Largest droop gains meeting ``spec.constraints`` in every scenario (``design.max_droop``)."""
-    return _design(spec, "max-droop", max_droop_parametrisation(spec), model, equilibrium, sdp, ipopt)
+    return _design(spec, "max-droop", max_droop_parametrisation(spec), model, equilibrium, sdp, ipopt,
+                   formulation)
+
+
+def choose_formulation(requested: str, states: int) -> str:
+    """``lmi`` or ``spectral``: as requested, or by the reduced state count for ``auto`` (:data:`LMI_MAX_STATES`)."""
+    if requested not in ("auto", "lmi", "spectral"):
+        raise SpecError([("design.formulation", f"unknown formulation {requested!r} (auto, lmi or spectral)")])
+    if requested != "auto":
+        return requested
+    return "lmi" if states <= LMI_MAX_STATES else "spectral"
 
 
 def _dg_rows(spec: Spec, varied: set[str]) -> tuple[dict, ...]:
@@ -288,7 +303,8 @@ def _worst(spec: Spec, model, equilibrium) -> tuple[float, str, str, float]:
 
 
 def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | None,
-            equilibrium: str | None, sdp: bool, ipopt: dict | None = None) -> DesignResult:
+            equilibrium: str | None, sdp: bool, ipopt: dict | None = None,
+            formulation: str | None = None) -> DesignResult:
     mdl_name = model or spec.analysis.model
     method = _resolve_equilibrium(spec, model, equilibrium)
     mdl = build_model(spec, model, method)
@@ -296,6 +312,8 @@ def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | Non
         raise SpecError([("analysis.model", f"model {mdl_name!r} has no symbolic linearisation; "
                           "the design commands need one (use --model simplified)")])
     varied = _varied_names(spec, command)
+    states = max(mdl.symbolic(sc, par.params).A_r.shape[0] for sc in spec.scenarios)
+    form = choose_formulation(formulation or spec.design.formulation, states)
     c = spec.constraints
     constraints = {"min_decay_rate": c.min_decay_rate, "min_damping_ratio": c.min_damping_ratio,
                    "max_frequency_deviation": c.max_frequency_deviation,
@@ -315,10 +333,13 @@ def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | Non
     attempts.append((attempts[0][0], attempts[0][1], {"ipopt.mu_strategy": "monotone"}))
     for attempt in attempts[:2] if feasible else attempts[:1]:
         label, x0, opts = attempt
-        out = nlp.solve(spec, mdl, par, x0, ipopt={**(opts or {}), **(ipopt or {})})
+        if form == "spectral" and opts:
+            continue           # the monotone-barrier retry is for the certificate equalities
+        out = nlp.solve(spec, mdl, par, x0, ipopt={**(opts or {}), **(ipopt or {})}, formulation=form)
         if out.success:
             break
-    solver = {"name": "ipopt", "return_status": out.return_status, "iterations": out.iterations,
+    solver = {"name": "ipopt", "formulation": form, "states": states,
+              "return_status": out.return_status, "iterations": out.iterations,
               "seconds": out.seconds, "build_seconds": out.build_seconds, "variables": out.variables,
               "constraints": out.constraints, "start": label, "feasible_start": bool(feasible)}
     eq_method = "exact" if "exact" in out.methods.values() else (next(iter(out.methods.values()), "") or "")

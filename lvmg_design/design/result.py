@@ -68,7 +68,8 @@ class DesignResult:
         modes = []
         if self.verification is not None:
             for s in self.verification.scenarios:
-                row = {"scenario": s.scenario, "pass": s.check.passed, "binding": s.check.binding}
+                row = {"scenario": s.scenario, "formulation": self.solver.get("formulation"),
+                       "pass": s.check.passed, "binding": s.check.binding}
                 for k, v in s.check.margins.items():
                     row[f"margin {k}"] = v
                 cert = s.certificate

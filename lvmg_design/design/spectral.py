@@ -1,0 +1,260 @@
+"""Eigenvalue constraints as a smoothed spectral abscissa: a CasADi Callback with exact gradients.
+
+The alternative to the Lyapunov certificates of :mod:`lvmg_design.design.lmi` for larger state
+counts. Per scenario and per constraint, the eigenvalues ``λ_k`` of the (balanced, normalised)
+reduced matrix ``A_n = (T⁻¹·A_r·T)/s`` enter through one rotated real part
+
+- decay ``Re λ ≤ −σ_min``: ``v_k = Re λ_k + σ_min/s`` (rotation ``w = 1``);
+- damping ``ζ ≥ ζ_min``: ``v_k = Re(w·λ_k)``, ``w = c + j·ζ_min``, ``c = √(1−ζ_min²)``.
+  For ``λ = a + jb`` the conjugate pair gives ``c·a ∓ ζ_min·b``, whose larger value is
+  ``c·a + ζ_min·|b|``; ``c·a + ζ_min·|b| ≤ 0`` ⇔ ``|b|/(−a) ≤ c/ζ_min`` ⇔ ``ζ = −a/|λ| ≥ ζ_min``
+  (the same conic sector as the Chilali–Gahinet certificate, with no certificate unknowns).
+
+and the constraint is the smoothed maximum over all ``n`` eigenvalues (log-sum-exp)
+
+    ``g_t = t·log Σ_k exp(v_k / t) ≤ 0``,   ``max_k v_k ≤ g_t ≤ max_k v_k + t·log n``.
+
+Why log-sum-exp and not one constraint per eigenvalue: the number of constraints stays fixed while
+eigenvalues cross, pair up or split (a real pair becoming complex changes which ``v_k`` exist as
+distinct values), a conjugate pair's two equal real parts give no duplicate (linearly dependent)
+constraint rows, and ``g_t`` is smooth even where two modes tie (the per-DG optimum is typically such a
+tie). ``g_t ≥ max v_k``, so any point meeting ``g_t ≤ 0`` meets the exact constraints: the
+smoothing only makes the answer conservative, by at most ``t·log n`` (relative to the median
+eigenvalue magnitude ``s``). ``t`` is driven down by continuation (:data:`SMOOTHING`), each stage
+warm-started from the previous one; the last stage leaves the answer within ~1e-6 of the exact optimum,
+and :mod:`lvmg_design.certify` verifies it as for the LMI path.
+
+Gradients are exact: ``dλ_k = y_kᴴ·dA·x_k / (y_kᴴ·x_k)`` with left/right eigenvectors ``y_k``,
+``x_k`` of the numeric ``A_n`` (scipy), and ``dA`` the parameter Jacobian of the same CasADi
+expression ``A_r(u, x)`` that :meth:`symbolic` provides; ``dg_t = Σ_k p_k·Re(w·dλ_k)`` with
+``p = softmax(v/t)``. IPOPT runs with a limited-memory Hessian (only first derivatives are exact).
+Each NLP iteration costs one ``n × n`` eigen-decomposition and one ``n² × n_vars`` Jacobian per
+scenario, against ``O(n⁶)`` for the dense certificate KKT.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+#: smoothing parameters t of the log-sum-exp, in units of the median eigenvalue magnitude, one IPOPT
+#: stage each. The first stage is very smooth (conservative by ≤ t·log n ≈ 0.05 at n = 60), the last leaves
+#: the answer conservative by at most 1e-6·log n relative to the median |λ| (a conjugate pair alone at the
+#: boundary: 1e-6·log 2); measured on the 2-DG min-Z against brentq: 1e-5 relative on the scale.
+SMOOTHING = (1e-2, 1e-3, 1e-4, 1e-5, 1e-6)
+
+
+@dataclass(frozen=True)
+class SpectralRow:
+    """One smoothed-abscissa constraint: ``t·log Σ exp(Re(w·λ_k(A_n)) + shift)/t ≤ 0``."""
+
+    label: str
+    w: complex
+    shift: float
+
+
+def _lse(v: np.ndarray, t: float) -> tuple[float, np.ndarray]:
+    """``t·log Σ exp(v/t)`` and its softmax weights (stable)."""
+    vmax = float(np.max(v))
+    e = np.exp((v - vmax) / t)
+    s = float(e.sum())
+    return vmax + t * math.log(s), e / s
+
+
+class _Spectrum:
+    """Numeric eigen-decomposition of ``A_n(X)`` with a one-entry cache (value and Jacobian share it)."""
+
+    def __init__(self, A_fun, J_fun, n: int):
+        self.A_fun, self.J_fun, self.n = A_fun, J_fun, n
+        self._key: bytes | None = None
+
+    def at(self, X: np.ndarray):
+        key = X.tobytes()
+        if key != self._key:
+            import scipy.linalg as sla
+
+            A = np.asarray(self.A_fun(X), float).reshape((self.n, self.n), order="F")
+            lam, vl, vr = sla.eig(A, left=True, right=True)
+            self._key, self._eig = key, (lam, vl, vr)
+            self._J = None
+        return self._eig
+
+    def jacobian(self, X: np.ndarray) -> np.ndarray:
+        self.at(X)
+        if self._J is None:
+            self._J = np.asarray(self.J_fun(X), float)
+        return self._J
+
+
+def _values(spec_: _Spectrum, rows: list[SpectralRow], t: float, X: np.ndarray) -> np.ndarray:
+    lam, _vl, _vr = spec_.at(X)
+    return np.array([_lse((r.w * lam).real + r.shift, t)[0] for r in rows])
+
+
+def _jacobian(spec_: _Spectrum, rows: list[SpectralRow], t: float, X: np.ndarray) -> np.ndarray:
+    lam, vl, vr = spec_.at(X)
+    J = spec_.jacobian(X)                       # n² × nX, column-major vec(A)
+    denom = np.sum(vl.conj() * vr, axis=0)      # y_kᴴ x_k
+    out = np.zeros((len(rows), X.size))
+    for i, r in enumerate(rows):
+        _g, p = _lse((r.w * lam).real + r.shift, t)
+        # dg = Re Σ_k p_k w (y_kᴴ dA x_k)/(y_kᴴ x_k) = Re Σ_ij W_ij dA_ij, W = Σ_k c_k conj(y_k) x_kᵀ
+        coef = r.w * p / denom
+        W = (vl.conj() * coef) @ vr.T
+        out[i] = W.ravel(order="F").real @ J
+    return out
+
+
+def _callbacks(name: str, spec_: _Spectrum, rows: list[SpectralRow], t: float, nX: int):
+    """CasADi Callback ``g(X)`` (len(rows) values) with an exact Jacobian callback."""
+    import casadi as ca
+
+    m = len(rows)
+    keep: list = []
+
+    class Jac(ca.Callback):
+        def __init__(self):
+            ca.Callback.__init__(self)
+            self.construct(f"{name}_jac", {})
+
+        def get_n_in(self):
+            return 2
+
+        def get_n_out(self):
+            return 1
+
+        def get_sparsity_in(self, i):
+            return ca.Sparsity.dense(nX, 1) if i == 0 else ca.Sparsity.dense(m, 1)
+
+        def get_sparsity_out(self, i):
+            return ca.Sparsity.dense(m, nX)
+
+        def eval(self, arg):
+            return [_jacobian(spec_, rows, t, np.asarray(arg[0], float).ravel())]
+
+    class G(ca.Callback):
+        def __init__(self):
+            ca.Callback.__init__(self)
+            self.construct(name, {"enable_fd": False})
+
+        def get_n_in(self):
+            return 1
+
+        def get_n_out(self):
+            return 1
+
+        def get_sparsity_in(self, i):
+            return ca.Sparsity.dense(nX, 1)
+
+        def get_sparsity_out(self, i):
+            return ca.Sparsity.dense(m, 1)
+
+        def eval(self, arg):
+            return [_values(spec_, rows, t, np.asarray(arg[0], float).ravel())]
+
+        def has_jacobian(self):
+            return True
+
+        def get_jacobian(self, name_, inames, onames, opts):
+            jac = Jac()
+            keep.append(jac)                # CasADi may ask more than once: keep every one alive
+            return jac
+
+    g = G()
+    g._keep = keep
+    return g
+
+
+def scenario_rows(label: str, sigma_n: float, zeta: float, with_decay: bool) -> list[SpectralRow]:
+    """The rows of one scenario: decay (shift ``σ_min/s``) and/or damping sector (rotation ``c + jζ``)."""
+    rows = []
+    if with_decay:
+        rows.append(SpectralRow(f"constraints.min_decay_rate in scenario {label!r}", 1.0 + 0j, sigma_n))
+    if zeta > 0:
+        rows.append(SpectralRow(f"constraints.min_damping_ratio in scenario {label!r}",
+                                complex(math.sqrt(1.0 - zeta**2), zeta), 0.0))
+    return rows
+
+
+def solve_stages(X, f, G, lbg, ubg, lbx, ubx, x_start, blocks, ipopt: dict | None = None,
+                 smoothing: tuple[float, ...] = SMOOTHING) -> tuple[np.ndarray, bool, str, float, int]:
+    """IPOPT on ``min f(X)`` s.t. ``G(X)`` in bounds and every smoothed abscissa ``≤ 0``, by continuation in t.
+
+    ``blocks``: ``[(A_n expression of X, rows)]`` per scenario. Returns ``(X, success, status, seconds,
+    iterations)``: the last converged stage's solution (a later stage that does not converge leaves
+    the previous, more conservative but still feasible, answer), whether a stage converged, the
+    per-stage IPOPT statuses, the summed IPOPT seconds and iterations.
+    """
+    import casadi as ca
+
+    nX = X.numel()
+    spectra = []
+    for k, (A_n, rows) in enumerate(blocks):
+        n = A_n.shape[0]
+        vecA = ca.vec(A_n)
+        A_fun = ca.Function(f"A{k}", [X], [vecA])
+        J_fun = ca.Function(f"J{k}", [X], [ca.densify(ca.jacobian(vecA, X))])
+        spectra.append((_Spectrum(A_fun, J_fun, n), rows))
+    F_fun = ca.Function("f", [X], [f])
+    G_fun = ca.Function("g", [X], [G])
+    opts = {
+        "print_time": False,
+        "ipopt.print_level": 0,
+        "ipopt.sb": "yes",
+        "ipopt.hessian_approximation": "limited-memory",
+        # the smoothed abscissa is conservative by ≥ t·log 2 ≥ 7e-7 at a binding conjugate pair, above this
+        # violation tolerance, so IPOPT's accepted points meet the exact eigenvalue constraints
+        "ipopt.tol": 1e-8,
+        "ipopt.constr_viol_tol": 1e-9,
+        "ipopt.acceptable_tol": 1e-6,
+        "ipopt.acceptable_constr_viol_tol": 1e-8,
+        "ipopt.acceptable_iter": 5,
+        "ipopt.max_iter": 500,
+        "ipopt.mu_strategy": "adaptive",
+    }
+    opts.update(ipopt or {})
+    wall = opts.pop("ipopt.max_wall_time", None)
+    t_begin = time.perf_counter()
+    x = np.asarray(x_start, float)
+    seconds, iterations, statuses = 0.0, 0, []
+    ok = False
+    Xm = ca.MX.sym("X", nX)
+    lbg_all = np.concatenate([lbg] + [np.full(len(r), -np.inf) for _s, r in spectra])
+    ubg_all = np.concatenate([ubg] + [np.zeros(len(r)) for _s, r in spectra])
+    lam_g = lam_x = None
+    for stage, t in enumerate(smoothing):
+        cbs = [_callbacks(f"spectral{k}_{stage}", sp, rows, t, nX) for k, (sp, rows) in enumerate(spectra)]
+        g = ca.vertcat(G_fun(Xm), *[cb(Xm) for cb in cbs])
+        stage_opts = dict(opts)
+        if wall is not None:
+            left = float(wall) - (time.perf_counter() - t_begin)
+            if left <= 0:
+                statuses.append(f"t={t:g}: wall time")
+                break
+            stage_opts["ipopt.max_wall_time"] = left
+        if lam_g is not None:
+            stage_opts.update({"ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-9,
+                               "ipopt.warm_start_mult_bound_push": 1e-9, "ipopt.mu_init": 1e-6})
+        solver = ca.nlpsol(f"spectral_{stage}", "ipopt", {"x": Xm, "f": F_fun(Xm), "g": g}, stage_opts)
+        kw = {"x0": x, "lbx": lbx, "ubx": ubx, "lbg": lbg_all, "ubg": ubg_all}
+        if lam_g is not None:
+            kw.update({"lam_g0": lam_g, "lam_x0": lam_x})
+        t0 = time.perf_counter()
+        sol = solver(**kw)
+        seconds += time.perf_counter() - t0
+        stats = solver.stats()
+        iterations += int(stats.get("iter_count", 0))
+        statuses.append(f"t={t:g}: {stats.get('return_status', '?')}")
+        if not stats.get("success", False):
+            if not ok:
+                x = np.asarray(sol["x"], float).ravel()
+            break
+        ok = True
+        x = np.asarray(sol["x"], float).ravel()
+        lam_g, lam_x = np.asarray(sol["lam_g"], float).ravel(), np.asarray(sol["lam_x"], float).ravel()
+        del cbs, solver
+    return x, ok, "; ".join(statuses), seconds, iterations
+
