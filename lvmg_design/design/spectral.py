@@ -1,4 +1,4 @@
-"""Eigenvalue constraints as a smoothed spectral abscissa: a CasADi Callback with exact gradients.
+"""Eigenvalue constraints on the exact spectrum of A_r: a CasADi Callback with exact gradients.
 
 The alternative to the Lyapunov certificates of :mod:`lvmg_design.design.lmi` for larger state
 counts. Per scenario and per constraint, the eigenvalues ``λ_k`` of the (balanced, normalised)
@@ -10,19 +10,23 @@ reduced matrix ``A_n = (T⁻¹·A_r·T)/s`` enter through one rotated real part
   ``c·a + ζ_min·|b|``; ``c·a + ζ_min·|b| ≤ 0`` ⇔ ``|b|/(−a) ≤ c/ζ_min`` ⇔ ``ζ = −a/|λ| ≥ ζ_min``
   (the same conic sector as the Chilali–Gahinet certificate, with no certificate unknowns).
 
-and the constraint is the smoothed maximum over all ``n`` eigenvalues (log-sum-exp)
+and the constraints are, per row, the ``K = ⌈n/2⌉`` largest values ``v_k`` (one member of each
+conjugate pair, sorted) ``≤ 0``: one constraint per mode (:func:`_modes`). Sorting makes the k-th value a
+continuous function whatever the ordering of the eigenvalues, and since every row has the same bound
+the feasible set is that of "every ``v_k ≤ 0``": where two modes tie (the typical per-DG optimum, where
+several modes sit on the damping floor at once) IPOPT sees two active constraints with their own exact
+gradients, locally the same as the smooth constraints of the two modes, and the answer is exact with no
+smoothing to remove. Taking one member per conjugate pair keeps duplicate (linearly dependent) rows out;
+the count ``⌈n/2⌉`` is fixed because a real matrix always has at least that many such eigenvalues, and any
+one left out is below the ``K``-th kept one. What remains non-smooth is rare at an optimum: two real
+eigenvalues coalescing into a pair (the sensitivity below blows up) and ``|Im λ|`` at zero.
 
-    ``g_t = t·log Σ_k exp(v_k / t) ≤ 0``,   ``max_k v_k ≤ g_t ≤ max_k v_k + t·log n``.
-
-Why log-sum-exp and not one constraint per eigenvalue: the number of constraints stays fixed while
-eigenvalues cross, pair up or split (a real pair becoming complex changes which ``v_k`` exist as
-distinct values), a conjugate pair's two equal real parts give no duplicate (linearly dependent)
-constraint rows, and ``g_t`` is smooth even where two modes tie (the per-DG optimum is typically such a
-tie). ``g_t ≥ max v_k``, so any point meeting ``g_t ≤ 0`` meets the exact constraints: the
-smoothing only makes the answer conservative, by at most ``t·log n`` (relative to the median
-eigenvalue magnitude ``s``). ``t`` is driven down by continuation (:data:`SMOOTHING`), each stage
-warm-started from the previous one; the last stage leaves the answer within ~1e-6 of the exact optimum,
-and :mod:`lvmg_design.certify` verifies it as for the LMI path.
+The alternative, a smoothed spectral abscissa ``g_t = t·log Σ_k exp(v_k/t) ≤ 0`` per row
+(``max v ≤ g_t ≤ max v + t·log n``, conservative, driven to exactness by a continuation in ``t``),
+is kept (:data:`SMOOTHING` with ``t > 0``) but not used: measured on the 5-DG per-DG min-Z of
+``benchmarks/bench_design.py`` it stopped 1.4 % above the optimum (the blend of the tied modes'
+gradients into one constraint hides the active set from IPOPT), and at 10 DGs it did not converge in
+3000 iterations, while the per-mode rows solve both in 60-200 iterations.
 
 Gradients are exact: ``dλ_k = y_kᴴ·dA·x_k / (y_kᴴ·x_k)`` with left/right eigenvectors ``y_k``,
 ``x_k`` of the numeric ``A_n`` (scipy), and ``dA`` the parameter Jacobian of the same CasADi
@@ -40,11 +44,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-#: smoothing parameters t of the log-sum-exp, in units of the median eigenvalue magnitude, one IPOPT
-#: stage each. The first stage is very smooth (conservative by ≤ t·log n ≈ 0.05 at n = 60), the last leaves
-#: the answer conservative by at most 1e-6·log n relative to the median |λ| (a conjugate pair alone at the
-#: boundary: 1e-6·log 2); measured on the 2-DG min-Z against brentq: 1e-5 relative on the scale.
-SMOOTHING = (1e-2, 1e-3, 1e-4, 1e-5, 1e-6)
+#: IPOPT stages, one per entry: ``0`` is the exact per-mode formulation (the one used); ``t > 0`` a
+#: log-sum-exp stage of smoothing t (in units of the median |λ|), e.g. ``(1e-2, 1e-3, ..., 1e-6)`` for a
+#: continuation, each warm-started from the previous stage (measured and not chosen: see the module doc)
+SMOOTHING: tuple[float, ...] = (0.0,)
 
 
 @dataclass(frozen=True)
@@ -89,8 +92,24 @@ class _Spectrum:
         return self._J
 
 
+def _modes(lam: np.ndarray, r: SpectralRow, K: int) -> tuple[np.ndarray, np.ndarray]:
+    """Indices and values of the ``K`` largest ``Re(w·λ) + shift`` over one member of each conjugate pair.
+
+    For a rotation ``w = c + jζ`` the member with ``Im λ ≤ 0`` carries ``c·a + ζ·|b|`` (the larger of the
+    pair), for ``w = 1`` either member does. There are at least ``⌈n/2⌉`` such eigenvalues, and
+    every one left out is below the ``K``-th kept value, so ``top-K ≤ 0`` ⇔ all ``≤ 0``.
+    """
+    idx = np.flatnonzero(lam.imag <= 0) if r.w.imag > 0 else np.flatnonzero(lam.imag >= 0)
+    v = (r.w * lam[idx]).real + r.shift
+    order = np.argsort(-v, kind="stable")[:K]
+    return idx[order], v[order]
+
+
 def _values(spec_: _Spectrum, rows: list[SpectralRow], t: float, X: np.ndarray) -> np.ndarray:
     lam, _vl, _vr = spec_.at(X)
+    if t == 0:
+        K = (spec_.n + 1) // 2
+        return np.concatenate([_modes(lam, r, K)[1] for r in rows])
     return np.array([_lse((r.w * lam).real + r.shift, t)[0] for r in rows])
 
 
@@ -98,6 +117,16 @@ def _jacobian(spec_: _Spectrum, rows: list[SpectralRow], t: float, X: np.ndarray
     lam, vl, vr = spec_.at(X)
     J = spec_.jacobian(X)                       # n² × nX, column-major vec(A)
     denom = np.sum(vl.conj() * vr, axis=0)      # y_kᴴ x_k
+    if t == 0:
+        K = (spec_.n + 1) // 2
+        n = spec_.n
+        blocks = []
+        for r in rows:
+            k, _v = _modes(lam, r, K)
+            # d Re(w λ_k) = Re(w·vec_F(conj(y_k) x_kᵀ)/(y_kᴴ x_k))·dvec(A)
+            G = np.einsum("ik,jk->kji", vl[:, k].conj(), vr[:, k]).reshape(len(k), n * n)
+            blocks.append((G * (r.w / denom[k])[:, None]).real @ J)
+        return np.vstack(blocks)
     out = np.zeros((len(rows), X.size))
     for i, r in enumerate(rows):
         _g, p = _lse((r.w * lam).real + r.shift, t)
@@ -109,10 +138,10 @@ def _jacobian(spec_: _Spectrum, rows: list[SpectralRow], t: float, X: np.ndarray
 
 
 def _callbacks(name: str, spec_: _Spectrum, rows: list[SpectralRow], t: float, nX: int):
-    """CasADi Callback ``g(X)`` (len(rows) values) with an exact Jacobian callback."""
+    """CasADi Callback ``g(X)`` with an exact Jacobian callback: one value per row (``t > 0``) or ``⌈n/2⌉``."""
     import casadi as ca
 
-    m = len(rows)
+    m = len(rows) * ((spec_.n + 1) // 2 if t == 0 else 1)
     keep: list = []
 
     class Jac(ca.Callback):
@@ -180,7 +209,7 @@ def scenario_rows(label: str, sigma_n: float, zeta: float, with_decay: bool) -> 
 
 
 def solve_stages(X, f, G, lbg, ubg, lbx, ubx, x_start, blocks, ipopt: dict | None = None,
-                 smoothing: tuple[float, ...] = SMOOTHING) -> tuple[np.ndarray, bool, str, float, int]:
+                 smoothing: tuple[float, ...] | None = None) -> tuple[np.ndarray, bool, str, float, int]:
     """IPOPT on ``min f(X)`` s.t. ``G(X)`` in bounds and every smoothed abscissa ``≤ 0``, by continuation in t.
 
     ``blocks``: ``[(A_n expression of X, rows)]`` per scenario. Returns ``(X, success, status, seconds,
@@ -205,8 +234,8 @@ def solve_stages(X, f, G, lbg, ubg, lbx, ubx, x_start, blocks, ipopt: dict | Non
         "ipopt.print_level": 0,
         "ipopt.sb": "yes",
         "ipopt.hessian_approximation": "limited-memory",
-        # the smoothed abscissa is conservative by ≥ t·log 2 ≥ 7e-7 at a binding conjugate pair, above this
-        # violation tolerance, so IPOPT's accepted points meet the exact eigenvalue constraints
+        # the rows are normalised by the median |λ|: a violation below 1e-9 of it is below what the exact
+        # eigenvalue check resolves, and the verification (with its retreat) judges the answer anyway
         "ipopt.tol": 1e-8,
         "ipopt.constr_viol_tol": 1e-9,
         "ipopt.acceptable_tol": 1e-6,
@@ -222,10 +251,13 @@ def solve_stages(X, f, G, lbg, ubg, lbx, ubx, x_start, blocks, ipopt: dict | Non
     seconds, iterations, statuses = 0.0, 0, []
     ok = False
     Xm = ca.MX.sym("X", nX)
-    lbg_all = np.concatenate([lbg] + [np.full(len(r), -np.inf) for _s, r in spectra])
-    ubg_all = np.concatenate([ubg] + [np.zeros(len(r)) for _s, r in spectra])
     lam_g = lam_x = None
-    for stage, t in enumerate(smoothing):
+    for stage, t in enumerate(SMOOTHING if smoothing is None else smoothing):
+        m = [len(r) * ((sp.n + 1) // 2 if t == 0 else 1) for sp, r in spectra]
+        lbg_all = np.concatenate([lbg] + [np.full(k, -np.inf) for k in m])
+        ubg_all = np.concatenate([ubg] + [np.zeros(k) for k in m])
+        if lam_g is not None and lam_g.size != lbg_all.size:
+            lam_g = None            # a change of constraint count: no multiplier warm start
         cbs = [_callbacks(f"spectral{k}_{stage}", sp, rows, t, nX) for k, (sp, rows) in enumerate(spectra)]
         g = ca.vertcat(G_fun(Xm), *[cb(Xm) for cb in cbs])
         stage_opts = dict(opts)
