@@ -49,6 +49,12 @@ import numpy as np
 #: continuation, each warm-started from the previous stage (measured and not chosen: see the module doc)
 SMOOTHING: tuple[float, ...] = (0.0,)
 
+#: every row is held at ``≤ −MARGIN`` (units of the median |λ|), not ``≤ 0``: IPOPT relaxes constraint bounds by
+#: ~1e-8 and an answer exactly on the boundary fails the Lyapunov-equation check of the verification (P grows
+#: like 1/margin); measured on the 8-DG per-DG min-Z, ζ = 0.1 − 1e-9 without it. 1e-7 is twice the LMI
+#: certificate's own margin 1/(2κ), so the two formulations agree to ~1e-6 relative on the answer.
+MARGIN = 1e-7
+
 
 @dataclass(frozen=True)
 class SpectralRow:
@@ -255,7 +261,7 @@ def solve_stages(X, f, G, lbg, ubg, lbx, ubx, x_start, blocks, ipopt: dict | Non
     for stage, t in enumerate(SMOOTHING if smoothing is None else smoothing):
         m = [len(r) * ((sp.n + 1) // 2 if t == 0 else 1) for sp, r in spectra]
         lbg_all = np.concatenate([lbg] + [np.full(k, -np.inf) for k in m])
-        ubg_all = np.concatenate([ubg] + [np.zeros(k) for k in m])
+        ubg_all = np.concatenate([ubg] + [np.full(k, -MARGIN) for k in m])
         if lam_g is not None and lam_g.size != lbg_all.size:
             lam_g = None            # a change of constraint count: no multiplier warm start
         cbs = [_callbacks(f"spectral{k}_{stage}", sp, rows, t, nX) for k, (sp, rows) in enumerate(spectra)]
