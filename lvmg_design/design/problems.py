@@ -22,9 +22,11 @@ from ..spec import Spec
 from . import nlp
 from .result import DesignResult
 
-#: ``design.formulation: auto`` uses the Lyapunov-certificate NLP (exact, no smoothing) up to this many
-#: reduced states and the smoothed spectral abscissa above (benchmarks/bench_design.py; see README)
-LMI_MAX_STATES = 8
+#: ``design.formulation: auto`` uses the Lyapunov-certificate NLP up to this many reduced states and the
+#: per-mode spectral constraints above. Measured by benchmarks/bench_design.py: the LMI NLP takes ~1 s at
+#: 5 states (2 DGs) but 4-9 s at 8 and 15 s to over 60 s at 14, the spectral one 0.01-0.6 s of IPOPT up to
+#: 29 states; at 5 states both are about as fast and the certificates stay smooth where modes coalesce
+LMI_MAX_STATES = 5
 
 #: margin key of :func:`lvmg_design.constraints.evaluate` -> spec field it comes from
 _CONSTRAINT_OF = {
