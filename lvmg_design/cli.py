@@ -624,7 +624,8 @@ def print_design(result) -> None:
             click.echo(f"  bracketing: {b.note}")
     s = result.solver
     click.echo(f"  IPOPT: {s['return_status']}, {s['iterations']} iterations, {s['seconds']:.2f} s "
-               f"({s['variables']} variables, {s['constraints']} constraints; start: {s['start']})")
+               f"({s['variables']} variables, {s['constraints']} constraints; start: {s['start']}; "
+               f"{s.get('formulation')})")
 
 
 def _run_design(which: str, spec: str, model, equilibrium, min_damping, min_decay, as_json: bool) -> None:
