@@ -19,12 +19,15 @@ gradients, locally the same as the smooth constraints of the two modes, and the 
 smoothing to remove. Taking one member per conjugate pair keeps duplicate (linearly dependent) rows out;
 the count ``⌈n/2⌉`` is fixed because a real matrix always has at least that many such eigenvalues, and any
 one left out is below the ``K``-th kept one. What remains non-smooth is rare at an optimum: two real
-eigenvalues coalescing into a pair (the sensitivity below blows up) and ``|Im λ|`` at zero.
+eigenvalues coalescing into a pair (the sensitivity below blows up) and ``|Im λ|`` at zero. Where
+several nearly identical units put modes on the floor together they do coalesce: per-DG min-Z on
+20 such DGs stalls near the optimum (dual infeasibility 0.04-0.5 over 3000 iterations) and is
+reported as a solver failure; the certificates of :mod:`.lmi` are smooth there but far too slow.
 
 The alternative, a smoothed spectral abscissa ``g_t = t·log Σ_k exp(v_k/t) ≤ 0`` per row
 (``max v ≤ g_t ≤ max v + t·log n``, conservative, driven to exactness by a continuation in ``t``),
 is kept (:data:`SMOOTHING` with ``t > 0``) but not used: measured on the 5-DG per-DG min-Z of
-``benchmarks/bench_design.py`` it stopped 1.4 % above the optimum (the blend of the tied modes'
+``benchmarks/bench_design.py`` it stopped 1.4 % above the per-mode answer (the blend of the tied modes'
 gradients into one constraint hides the active set from IPOPT), and at 10 DGs it did not converge in
 3000 iterations, while the per-mode rows solve both in 60-200 iterations.
 
