@@ -624,7 +624,8 @@ def print_design(result) -> None:
             click.echo(f"  bracketing: {b.note}")
     s = result.solver
     click.echo(f"  IPOPT: {s['return_status']}, {s['iterations']} iterations, {s['seconds']:.2f} s "
-               f"({s['variables']} variables, {s['constraints']} constraints; start: {s['start']})")
+               f"({s['variables']} variables, {s['constraints']} constraints; start: {s['start']}; "
+               f"{s.get('formulation')})")
     cc = result.cross_check
     if cc is not None:
         click.echo(f"  cross-check with network-dynamic: {cc.get('message', '')}")
