@@ -140,7 +140,11 @@ def sdp_certificate(M: np.ndarray, max_states: int = SDP_MAX_STATES) -> SdpCerti
     prob = cp.Problem(cp.Minimize(cp.trace(P)), [P >> eye, Mb.T @ P + P @ Mb << -eye])
     t0 = time.perf_counter()
     try:
-        prob.solve(solver=cp.CLARABEL)
+        import warnings
+
+        with warnings.catch_warnings():   # "solution may be inaccurate" is judged below from P itself
+            warnings.simplefilter("ignore")
+            prob.solve(solver=cp.CLARABEL)
     except cp.error.SolverError as exc:
         return SdpCertificate(False, f"solver error: {exc}", time.perf_counter() - t0, n)
     seconds = time.perf_counter() - t0

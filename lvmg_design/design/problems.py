@@ -258,12 +258,17 @@ def max_droop(spec: Spec, model: str | None = None, equilibrium: str | None = No
                                      ipopt, formulation))
 
 
-def choose_formulation(requested: str, states: int) -> str:
-    """``lmi`` or ``spectral``: as requested, or by the reduced state count for ``auto`` (:data:`LMI_MAX_STATES`)."""
+def choose_formulation(requested: str, states: int, model: str = "simplified") -> str:
+    """``lmi`` or ``spectral``: as requested, or for ``auto`` by the reduced state count
+    (:data:`LMI_MAX_STATES`) with the simplified model and always ``spectral`` with a network model
+    (measured on the paper microgrid, 5 reduced states with network-static: the LMI NLP stops at
+    IPOPT's iteration limit after 24 s, the spectral one solves in 9 iterations, 0.03 s)."""
     if requested not in ("auto", "lmi", "spectral"):
         raise SpecError([("design.formulation", f"unknown formulation {requested!r} (auto, lmi or spectral)")])
     if requested != "auto":
         return requested
+    if model != "simplified":
+        return "spectral"
     return "lmi" if states <= LMI_MAX_STATES else "spectral"
 
 
@@ -317,7 +322,7 @@ def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | Non
                           "the design commands need one (use --model simplified)")])
     varied = _varied_names(spec, command)
     states = max(mdl.symbolic(sc, par.params).A_r.shape[0] for sc in spec.scenarios)
-    form = choose_formulation(formulation or spec.design.formulation, states)
+    form = choose_formulation(formulation or spec.design.formulation, states, mdl.name)
     c = spec.constraints
     constraints = {"min_decay_rate": c.min_decay_rate, "min_damping_ratio": c.min_damping_ratio,
                    "max_frequency_deviation": c.max_frequency_deviation,
@@ -347,6 +352,8 @@ def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | Non
               "seconds": out.seconds, "build_seconds": out.build_seconds, "variables": out.variables,
               "constraints": out.constraints, "start": label, "feasible_start": bool(feasible)}
     eq_method = "exact" if "exact" in out.methods.values() else (next(iter(out.methods.values()), "") or "")
+    if not eq_method and mdl.name != "simplified":
+        eq_method = "power-flow"          # the network models' equilibrium is the islanded droop power flow
 
     def result(status, sp, verification=None, reason=None, scale=None, critical=None):
         return DesignResult(
