@@ -82,28 +82,9 @@ class NlpOutcome:
 
 def newton(F: Callable, J: Callable, u0: np.ndarray, tol: float = 1e-12, max_iter: int = 50) -> np.ndarray:
     """Damped Newton on ``F(u) = 0`` (used to put the equilibrium unknowns on the start design)."""
-    u = np.array(u0, float)
-    r = np.asarray(F(u), float).ravel()
-    norm = float(np.max(np.abs(r))) if r.size else 0.0
-    for _ in range(max_iter):
-        if norm < tol:
-            break
-        try:
-            step = np.linalg.solve(np.asarray(J(u), float), -r)
-        except np.linalg.LinAlgError:
-            break
-        t = 1.0
-        while t > 1e-6:
-            u_new = u + t * step
-            r_new = np.asarray(F(u_new), float).ravel()
-            n_new = float(np.max(np.abs(r_new)))
-            if np.isfinite(n_new) and n_new < (1 - 1e-4 * t) * norm:
-                break
-            t *= 0.5
-        else:
-            break
-        u, r, norm = u_new, r_new, n_new
-    return u
+    from ..newton import damped_newton
+
+    return damped_newton(F, J, u0, tol, max_iter)[0]
 
 
 def solve(spec, mdl, par: Parametrisation, x0: np.ndarray, ipopt: dict | None = None,
