@@ -40,17 +40,16 @@ from typing import Any
 import numpy as np
 
 from .analysis import ScenarioResult
-from .errors import InfeasibleOperatingPoint
 from .linear import StateMatrix
 from .modal import ModalResult, Mode
 from .models.simplified import (
     CommonBus,
     OperatingPoint,
     analytic_equilibrium,
-    check_feasible,
     exact_residual,
     exact_result,
     k_coefficients,
+    solve_operating_point,
     state_names,
     structural_vector,
 )
@@ -331,29 +330,8 @@ def class_exact(bus: CommonBus, counts: np.ndarray, tol: float = 1e-12, max_iter
 def class_operating_point(spec: Spec, scenario, equilibrium: str) -> tuple[OperatingPoint, CommonBus, np.ndarray]:
     """Equilibrium of one scenario per class (the same rules as ``SimplifiedModel.operating_point``)."""
     bus, counts = class_bus(spec, scenario.load_scale, scenario.name)
-    warnings: list[str] = []
-    method = equilibrium
-    if method in ("analytic", "auto"):
-        eq = class_analytic(bus, counts)
-        try:
-            check_feasible(bus, eq)
-            method = "analytic"
-        except InfeasibleOperatingPoint as exc:
-            if method == "analytic":
-                raise
-            warnings.append(f"analytic equilibrium infeasible ({exc.dg} cannot deliver its share with "
-                            f"E = V = V_n); used the exact equilibrium")
-            method = "exact"
-    if method == "exact":
-        eq = class_exact(bus, counts)
-    op = OperatingPoint(
-        scenario=scenario.name, method=method, names=bus.names,
-        w_e=float(np.asarray(eq["w_e"]).ravel()[0]), V_L=float(eq["V_L"]),
-        P=np.asarray(eq["P"], float), Q=np.asarray(eq["Q"], float), E=np.asarray(eq["E"], float),
-        E_droop=np.asarray(eq["E_droop"], float), delta=np.asarray(eq["delta"], float),
-        P_L=float(np.asarray(eq["P_L"])), Q_L=float(np.asarray(eq["Q_L"])),
-        residual=eq.get("residual"), warnings=tuple(warnings),
-    )
+    op = solve_operating_point(bus, equilibrium, lambda: class_analytic(bus, counts),
+                               lambda: class_exact(bus, counts))
     return op, bus, counts
 
 

@@ -385,32 +385,8 @@ class SimplifiedModel:
 
     def operating_point(self, scenario) -> OperatingPoint:
         bus = self.bus(scenario)
-        warnings: list[str] = []
-        method = self.equilibrium
-        if method in ("analytic", "auto"):
-            with np.errstate(invalid="ignore"):  # acos outside [-1, 1] is checked just below
-                eq = analytic_equilibrium(bus)
-            try:
-                check_feasible(bus, eq)
-                method = "analytic"
-            except InfeasibleOperatingPoint as exc:
-                if method == "analytic":
-                    raise
-                warnings.append(
-                    f"analytic equilibrium infeasible ({exc.dg} cannot deliver its share with "
-                    f"E = V = V_n); used the exact equilibrium"
-                )
-                method = "exact"
-        if method == "exact":
-            eq = exact_equilibrium(bus)
-        w_e = float(np.asarray(eq["w_e"]).ravel()[0])
-        return OperatingPoint(
-            scenario=scenario.name, method=method, names=bus.names, w_e=w_e,
-            V_L=float(eq["V_L"]), P=np.asarray(eq["P"], float), Q=np.asarray(eq["Q"], float),
-            E=np.asarray(eq["E"], float), E_droop=np.asarray(eq["E_droop"], float),
-            delta=np.asarray(eq["delta"], float), P_L=float(eq["P_L"]), Q_L=float(eq["Q_L"]),
-            residual=eq.get("residual"), warnings=tuple(warnings),
-        )
+        return solve_operating_point(bus, self.equilibrium, lambda: analytic_equilibrium(bus),
+                                     lambda: exact_equilibrium(bus))
 
     def linearise(self, op: OperatingPoint) -> StateMatrix:
         bus = self.bus(_scenario_named(self.spec, op.scenario))
@@ -495,6 +471,40 @@ class SimplifiedModel:
             unknowns=u, residual=residual, guess=guess, A_r=A_r, inequalities=inequalities,
             outputs=outputs, method=method, inequality_names=ineq_names,
         )
+
+
+def solve_operating_point(bus: CommonBus, method: str, analytic, exact) -> OperatingPoint:
+    """The ``analysis.equilibrium`` policy: analytic (15)-(20), exact (A4), or ``auto``.
+
+    ``auto`` takes the analytic point where (17) is feasible and otherwise the exact one, with a
+    warning saying so. ``analytic`` and ``exact`` are callables returning the equilibrium
+    dictionary (per unit, or per class for an aggregated fleet).
+    """
+    warnings: list[str] = []
+    if method in ("analytic", "auto"):
+        with np.errstate(invalid="ignore"):  # acos outside [-1, 1] is checked just below
+            eq = analytic()
+        try:
+            check_feasible(bus, eq)
+            method = "analytic"
+        except InfeasibleOperatingPoint as exc:
+            if method == "analytic":
+                raise
+            warnings.append(
+                f"analytic equilibrium infeasible ({exc.dg} cannot deliver its share with "
+                f"E = V = V_n); used the exact equilibrium"
+            )
+            method = "exact"
+    if method == "exact":
+        eq = exact()
+    return OperatingPoint(
+        scenario=bus.scenario, method=method, names=bus.names,
+        w_e=float(np.asarray(eq["w_e"]).ravel()[0]), V_L=float(eq["V_L"]),
+        P=np.asarray(eq["P"], float), Q=np.asarray(eq["Q"], float), E=np.asarray(eq["E"], float),
+        E_droop=np.asarray(eq["E_droop"], float), delta=np.asarray(eq["delta"], float),
+        P_L=float(np.asarray(eq["P_L"])), Q_L=float(np.asarray(eq["Q_L"])),
+        residual=eq.get("residual"), warnings=tuple(warnings),
+    )
 
 
 def _scenario_named(spec: Spec, name: str):
