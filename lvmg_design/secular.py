@@ -44,6 +44,15 @@ class SecularResult:
     max_correction: float            # largest final |Newton correction| / max(|λ|, 1)
 
 
+def _coupling_log_derivative(G, S, S2):
+    """``tr(M⁻¹·M')`` for ``M = I − G·S`` and ``M' = G·S2`` (batched 2 × 2, by the adjugate):
+    the derivative of ``log det(I − α⁻¹ Σ β_c (λ − D_c)⁻¹ U_c)`` with respect to λ."""
+    M = np.eye(2) - G @ S
+    Mp = G @ S2
+    det = M[:, 0, 0] * M[:, 1, 1] - M[:, 0, 1] * M[:, 1, 0]
+    return (M[:, 1, 1] * Mp[:, 0, 0] - M[:, 0, 1] * Mp[:, 1, 0]
+            - M[:, 1, 0] * Mp[:, 0, 1] + M[:, 0, 0] * Mp[:, 1, 1]) / det
+
 def _entries(rt: RankTwo):
     D, U, B = rt.D, rt.U, rt.B
     return (D[:, 0, 0], D[:, 0, 1], D[:, 2, 0], D[:, 2, 1], -D[:, 2, 2],
@@ -65,13 +74,7 @@ def log_derivative(z: np.ndarray, rt: RankTwo, deflate_zero: bool = True, chunk:
         S = kbE @ RU[0] + kbP @ RU[1]                                          # Σ k·β·R·U
         S2 = sum(kbE @ (r[0][j][..., None] * RU[j]) + kbP @ (r[1][j][..., None] * RU[j])
                  for j in range(3))                                            # Σ k·β·R²·U
-        M = np.eye(2) - G @ S
-        Mp = G @ S2
-        det = M[:, 0, 0] * M[:, 1, 1] - M[:, 0, 1] * M[:, 1, 0]
-        # tr(M⁻¹·M') with the 2 × 2 adjugate
-        tr = (M[:, 1, 1] * Mp[:, 0, 0] - M[:, 0, 1] * Mp[:, 1, 0]
-              - M[:, 1, 0] * Mp[:, 0, 1] + M[:, 0, 0] * Mp[:, 1, 1]) / det
-        val = trace + tr
+        val = trace + _coupling_log_derivative(G, S, S2)
         if deflate_zero:
             val = val - 1.0 / lam[:, 0]
         out[s:s + chunk] = val
@@ -110,12 +113,7 @@ def log_derivative_poles(z: np.ndarray, pf: PoleForm, G: np.ndarray, deflate_zer
         trace = cauchy.sum(axis=1)                                     # Σ_c tr (λ − D_c)⁻¹
         S = (cauchy @ pf.F).reshape(-1, 2, 2)
         S2 = ((cauchy * cauchy) @ pf.F).reshape(-1, 2, 2)              # Σ F/(λ − μ)² = Σ k·β·R²·U
-        M = np.eye(2) - G @ S
-        Mp = G @ S2
-        det = M[:, 0, 0] * M[:, 1, 1] - M[:, 0, 1] * M[:, 1, 0]
-        tr = (M[:, 1, 1] * Mp[:, 0, 0] - M[:, 0, 1] * Mp[:, 1, 0]
-              - M[:, 1, 0] * Mp[:, 0, 1] + M[:, 0, 0] * Mp[:, 1, 1]) / det
-        val = trace + tr
+        val = trace + _coupling_log_derivative(G, S, S2)
         if deflate_zero:
             val = val - 1.0 / lam
         out[s:s + chunk] = val

@@ -76,3 +76,16 @@ def test_console_script_entry_point():
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert json.loads(proc.stdout)["scenarios"][0]["stable"] is True
+
+
+def test_bad_options_of_other_commands_exit_2_naming_the_option(run_cli):
+    cases = [
+        (["study", PROBLEMS / "paper_tolerance_study.yaml", "--samples", "0"], "--samples"),
+        (["min-Z", PROBLEMS / "paper_min_z.yaml", "--report", "x.pdf"], "--report"),
+        (["simulate", PAPER, "--plot", "x.jpg"], "--plot"),
+        (["simulate", PAPER, "--t-end", "-1"], "--t-end"),
+    ]
+    for argv, option in cases:
+        code, out, err = run_cli(*argv)
+        assert code == 2 and out == "", argv
+        assert option in err and len(err.strip().splitlines()) == 1, err
