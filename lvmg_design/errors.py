@@ -28,9 +28,36 @@ class SpecError(ValueError):
         super().__init__(self.one_line())
 
     def one_line(self) -> str:
-        parts = [f"{path}: {msg}" if path else msg for path, msg in self.problems]
-        head = f"{self.source}: " if self.source else ""
-        return head + "; ".join(parts)
+        """All problems on one line, each message and the whole line capped in length.
+
+        A value echoed back in a message (``repr`` of a 2 MB string or of an expanded alias
+        bomb) must not become a 2 MB error line: every message is cut at
+        :data:`MAX_MESSAGE` characters and the line at :data:`MAX_LINE`.
+        """
+        parts = [_cap(f"{path}: {msg}" if path else msg, MAX_MESSAGE) for path, msg in self.problems]
+        head = f"{_cap(self.source, 200)}: " if self.source else ""
+        line = head + "; ".join(parts)
+        if len(line) > MAX_LINE:
+            line = line[: MAX_LINE - 40].rstrip() + f" ... ({len(self.problems)} problems in all)"
+        return line
+
+
+MAX_MESSAGE = 300
+MAX_LINE = 1500
+
+
+def _cap(text: str, limit: int) -> str:
+    text = " ".join(str(text).split())
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def short_repr(value: object, limit: int = 60) -> str:
+    """``repr(value)`` cut to ``limit`` characters (for values echoed in error messages)."""
+    try:
+        text = repr(value)
+    except Exception:  # noqa: BLE001 - a repr that fails still needs a message
+        text = f"<{type(value).__name__}>"
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 class InfeasibleOperatingPoint(ValueError):

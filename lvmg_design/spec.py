@@ -19,8 +19,32 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, model_validator
 
-from .errors import SpecError
+from .errors import SpecError, short_repr
 from .units import KINDS, to_si
+
+# the largest count of identical units in one DG entry (the state budget of the chosen model
+# path is checked separately, before any work: lvmg_design.limits)
+MAX_COUNT = 1_000_000
+
+
+def _strict_int(value: Any) -> Any:
+    """Integers only: no booleans (``count: true``), no floats with a fraction, no 400-digit ints."""
+    if isinstance(value, bool):
+        raise ValueError(f"expected an integer, got {value!r}")
+    if isinstance(value, float) and value.is_integer():
+        return int(value)
+    if isinstance(value, int) and value.bit_length() > 64:
+        raise ValueError(f"expected an integer, got one of about {int(value.bit_length() * 0.30103)} digits")
+    return value
+
+
+def _strict_bool(value: Any) -> Any:
+    if not isinstance(value, bool):
+        raise ValueError(f"expected true or false, got {short_repr(value)}")
+    return value
+
+
+_Bool = Annotated[bool, BeforeValidator(_strict_bool)]
 
 
 def _q(kind: str, description: str, **bounds: Any) -> Any:
@@ -33,12 +57,13 @@ def _q(kind: str, description: str, **bounds: Any) -> Any:
 
 
 class _Base(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True, allow_inf_nan=False)
 
 
 class System(_Base):
     phases: Annotated[
         Literal[1, 3],
+        BeforeValidator(_strict_int),
         Field(description="1 -> p = 1/2, 3 -> p = 3/2", json_schema_extra={"unit": "-"}),
     ] = 3
     nominal_voltage: _q("voltage", "nominal voltage, peak phase-neutral (V_Le)", gt=0)
@@ -96,7 +121,8 @@ class Coupling(_Base):
 class DG(_Base):
     name: str = Field(min_length=1, description="unit name")
     node: str | None = Field(None, description="node of the DG terminal (omit: one common bus)")
-    count: int = Field(1, ge=1, description="identical units in parallel")
+    count: Annotated[int, BeforeValidator(_strict_int)] = Field(
+        1, ge=1, le=MAX_COUNT, description="identical units in parallel")
     m: _q("droop_m", "active-power droop gain (P-f)", gt=0)
     n: _q("droop_n", "reactive-power droop gain (Q-V)", gt=0)
     rating: _q("apparent_power", "rating (max-droop keeps m, n ∝ 1/rating)", gt=0) | None = None
@@ -174,9 +200,7 @@ class Line(_Base):
 
 class Scenario(_Base):
     name: str = Field(min_length=1, description="scenario name")
-    load_scale: float = Field(
-        1.0, ge=0, description="factor on every load's admittance", json_schema_extra={"unit": "-"}
-    )
+    load_scale: _q("dimensionless", "factor on every load's admittance", ge=0) = 1.0
 
 
 class Analysis(_Base):
@@ -190,9 +214,7 @@ class Analysis(_Base):
 
 class Constraints(_Base):
     min_decay_rate: _q("rate", "sigma_min: Re(lambda) <= -sigma_min", ge=0) = 0.0
-    min_damping_ratio: float = Field(
-        0.0, ge=0, lt=1, description="zeta_min", json_schema_extra={"unit": "-"}
-    )
+    min_damping_ratio: _q("dimensionless", "zeta_min", ge=0, lt=1) = 0.0
     max_frequency_deviation: _q(
         "angular_frequency", "|w_e - w_s| limit at every scenario", gt=0
     ) | None = None
@@ -228,15 +250,16 @@ class DroopBounds(_Base):
 
 
 class MinZ(_Base):
-    vary: list[str] | None = Field(None, description="DGs whose coupling is designed")
+    vary: list[str] | None = Field(None, min_length=1, description="DGs whose coupling is designed "
+                                   "(omit for every DG)")
     keep: Literal["angle", "none"] = "angle"
-    common_scale: bool = False
+    common_scale: _Bool = False
     bounds: ZBounds = ZBounds()
 
 
 class MaxDroop(_Base):
     vary: Literal["m", "n", "both"] = "m"
-    proportional: bool = True
+    proportional: _Bool = True
     bounds: DroopBounds = DroopBounds()
 
 
@@ -254,11 +277,12 @@ class Spec(_Base):
     dgs: list[DG] = Field(min_length=1)
     loads: list[Load] = Field(default_factory=list)
     lines: list[Line] = Field(default_factory=list)
-    scenarios: list[Scenario] = Field(default_factory=lambda: [Scenario(name="nominal")])
+    scenarios: list[Scenario] = Field(default_factory=lambda: [Scenario(name="nominal")], min_length=1)
     analysis: Analysis = Analysis()
     constraints: Constraints = Constraints()
     design: Design = Design()
-    tolerances: dict[str, Annotated[float, Field(ge=0, lt=1)]] = Field(
+    tolerances: dict[str, Annotated[float, BeforeValidator(partial(to_si, kind="dimensionless")),
+                                    Field(ge=0, lt=1)]] = Field(
         default_factory=dict,
         description="lvmg-design study: relative ± half-width of a uniform draw per parameter path "
         "(e.g. dgs.*.coupling.Z: 0.1)",
@@ -450,7 +474,11 @@ def _problems(err: ValidationError) -> list[tuple[str, str]]:
         elif e["type"] == "missing":
             msg = "required field is missing"
         elif e["type"] in ("float_parsing", "float_type"):
-            msg = f"expected a number, got {e.get('input')!r}"
+            msg = f"expected a number, got {short_repr(e.get('input'))}"
+        elif e["type"] == "finite_number":
+            msg = f"must be a finite number, got {short_repr(e.get('input'))}"
+        elif e["type"] == "too_short" and path in ("scenarios", "design.min_Z.vary"):
+            msg = "must list at least one item" + (" (omit the key for every DG)" if path.endswith("vary") else "")
         out.append((path, msg))
     # de-duplicate (unions report once per member)
     return list(dict.fromkeys(out))
@@ -545,27 +573,18 @@ def load_spec(path: str | Path) -> Spec:
         fields; the message lists every problem with its field path.
     """
 
+    from .yamlload import read_spec_text
+
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise SpecError([("", "file not found")], str(path)) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise SpecError([("", f"cannot read the file ({exc.__class__.__name__}: {exc})")], str(path)) from None
-    return parse_spec(text, source=str(path))
+    return parse_spec(read_spec_text(path), source=str(path))
 
 
 def parse_spec(text: str, source: str | None = "<spec>") -> Spec:
     """Validate a spec given as YAML text."""
-    import yaml
+    from .yamlload import load_yaml
 
-    try:
-        data = yaml.load(text, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))  # libyaml: 6x faster
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""
-        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-        raise SpecError([("", f"not valid YAML ({where}{problem})")], source) from None
+    # duplicate keys refused, aliases measured before they are expanded (lvmg_design.yamlload)
+    data = load_yaml(text, source)
     if data is None:
         raise SpecError([("", "the file is empty; a spec needs at least name, system and dgs")], source)
     return _validate(data, source)

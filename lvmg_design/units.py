@@ -26,6 +26,38 @@ KINDS: dict[str, tuple[str, str]] = {
 }
 
 
+# kind -> (smallest, largest) magnitude of a non-zero value, SI. Wide enough for every real LV
+# microgrid and for sweeps far past it (a droop gain of 1e6 rad/s/W is swept in README), narrow
+# enough that 1e-300 or 1e300 -- which overflow or underflow the eigenvalue problem into a zero or
+# non-finite spectrum -- are refused with this range in the message.
+RANGES: dict[str, tuple[float, float]] = {
+    "voltage": (1e-3, 1e7),
+    "angular_frequency": (1e-3, 1e8),
+    "resistance": (1e-9, 1e9),
+    "inductance": (1e-12, 1e4),
+    "angle": (1e-12, 10.0),
+    "power": (1e-6, 1e12),
+    "reactive_power": (1e-6, 1e12),
+    "apparent_power": (1e-6, 1e12),
+    "droop_m": (1e-12, 1e9),
+    "droop_n": (1e-12, 1e9),
+    "rate": (1e-9, 1e7),
+    "dimensionless": (1e-12, 1e6),
+}
+
+
+def in_range(value: float, kind: str) -> float:
+    """``value`` if it is finite and zero or within :data:`RANGES` in magnitude, else ``ValueError``."""
+    if not math.isfinite(value):
+        raise ValueError(f"must be a finite number, got {value!r}")
+    lo, hi = RANGES[kind]
+    if value != 0 and not lo <= abs(value) <= hi:
+        unit = KINDS[kind][1]
+        raise ValueError(f"{value:g} {unit} is outside the accepted magnitude {lo:g} .. {hi:g} {unit} "
+                         "(or 0 where the field allows it)")
+    return value
+
+
 @lru_cache(maxsize=1)
 def registry():
     import pint
@@ -48,13 +80,30 @@ def to_si(value: object, kind: str) -> float:
     ValueError
         With a message saying what unit was expected.
     """
+    return in_range(_to_si(value, kind), kind)
+
+
+def _expected(kind: str) -> str:
+    unit = KINDS[kind][1]
+    return "expected a number" + (f" in {unit}" if unit != "-" else "")
+
+
+def _to_si(value: object, kind: str) -> float:
     if isinstance(value, bool):
-        raise ValueError(f"expected a number in {KINDS[kind][1]}, got {value!r}")
+        raise ValueError(f"{_expected(kind)}, got {value!r}")
     if isinstance(value, int | float):
-        return float(value)
+        try:
+            return float(value)
+        except OverflowError:
+            raise ValueError(f"{_expected(kind)}, got an integer of about "
+                             f"{int(value.bit_length() * 0.30103)} digits") from None
     if not isinstance(value, str):
-        raise ValueError(f"expected a number in {KINDS[kind][1]}, got {value!r}")
+        from .errors import short_repr
+
+        raise ValueError(f"{_expected(kind)}, got {type(value).__name__} {short_repr(value)}")
     text = value.strip()
+    if len(text) > 200:
+        raise ValueError(f"{_expected(kind)}, got a string of {len(text)} characters")
     try:
         return float(text)
     except ValueError:
