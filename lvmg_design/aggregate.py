@@ -465,9 +465,13 @@ def fleet_state_matrix(op: OperatingPoint, bus: CommonBus, counts: np.ndarray) -
 def analyze_fleet_scenario(spec: Spec, scenario, equilibrium: str | None = None,
                            participation: bool = True) -> FleetScenarioResult:
     """One scenario of the simplified model, per class (exact aggregation, structured path)."""
+    from .safety import check_operating_point, check_spectrum
+
     op, bus, counts = class_operating_point(spec, scenario, equilibrium or spec.analysis.equilibrium)
+    check_operating_point(op, spec.system.nominal_voltage, counts)
     sm = fleet_state_matrix(op, bus, counts)
     modal, notes = modal_fleet(sm, participation)
+    check_spectrum([m.eigenvalue for m in modal.eigenvalues], None, op.scenario)
     return FleetScenarioResult(op=op, state_matrix=sm, modal=modal, counts=counts, notes=notes)
 
 

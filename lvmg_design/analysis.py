@@ -137,9 +137,14 @@ class AnalysisResult:
 
 
 def analyze_scenario(model, scenario, participation: bool = True) -> ScenarioResult:
+    from .safety import check_operating_point, check_spectrum
+
     op = model.operating_point(scenario)
+    check_operating_point(op, model.spec.system.nominal_voltage)      # no verdict on a trivial root
     sm = model.linearise(op)
-    return ScenarioResult(op=op, state_matrix=sm, modal=analyse(sm, participation))
+    modal = analyse(sm, participation)
+    check_spectrum([m.eigenvalue for m in modal.eigenvalues], sm.A, op.scenario)   # nor on a lost spectrum
+    return ScenarioResult(op=op, state_matrix=sm, modal=modal)
 
 
 def analyze(spec: Spec, model: str | None = None, equilibrium: str | None = None,

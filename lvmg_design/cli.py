@@ -59,6 +59,9 @@ def load(spec_path: str, overrides: dict[str, Any] | None = None):
                 spec = spec.replace(path, value)
             except SpecError as exc:
                 raise SpecError(exc.problems, source="option") from None
+    from .limits import before_work
+
+    before_work(spec)       # option ranges, work budgets, --report/--plot/--out paths: exit 2 before work
     return spec
 
 
@@ -640,7 +643,8 @@ def _run_design(which: str, spec: str, model, equilibrium, min_damping, min_deca
                 report: str | None = None) -> None:
     from .design import max_droop, min_z
 
-    sp = load(spec, {"constraints.min_damping_ratio": min_damping, "constraints.min_decay_rate": min_decay})
+    sp = _override(load(spec), "--min-damping", "constraints.min_damping_ratio", min_damping)
+    sp = _override(sp, "--min-decay", "constraints.min_decay_rate", min_decay)
     _report_target(report, sp)
     fn = min_z if which == "min-Z" else max_droop
     result = fn(sp, model=model, equilibrium=equilibrium)

@@ -542,8 +542,10 @@ def simulate(spec: Spec, model: str | None = None, scenario: str | None = None,
         raise SpecError([("--t-end", f"must be a positive time in s, got {t_end!r}")])
     if not (0 < dt <= t_end):
         raise SpecError([("--dt", f"must be in (0, t_end = {t_end:g}] s, got {dt!r}")])
-    if not (0 < rtol < 1 and 0 < atol):
-        raise SpecError([("--rtol", "tolerances must be positive (rtol < 1)")])
+    if not (0 < rtol < 1):
+        raise SpecError([("--rtol", f"must be in (0, 1), got {rtol!r}")])
+    if not (0 < atol and math.isfinite(atol)):
+        raise SpecError([("--atol", f"must be a positive finite number, got {atol!r}")])
     parsed = sorted((parse_event(e) if isinstance(e, str) else e for e in events), key=lambda e: e.t)
     for e in parsed:
         if not 0 < e.t < t_end:

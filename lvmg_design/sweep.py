@@ -8,8 +8,9 @@ reduced model (structural zero removed by construction, A5).
 
 Between grid points, the crossings of the spectral abscissa ``α = max Re λ`` through zero (and
 through ``−σ_min``, and of ``min ζ`` through ``ζ_min``, when the spec sets these floors) are
-located by Brent's method (:func:`scipy.optimize.brentq`) to 1e-6 relative, not just reported at
-the nearest grid point.
+located by Brent's method (:func:`scipy.optimize.brentq`) to 1e-6 relative of the root on any
+grid (the tolerance is relative to the root, not to the bracket), not just reported at the nearest
+grid point.
 
 Computation only: progress is reported through an optional callback; nothing is printed.
 """
@@ -27,9 +28,23 @@ from .errors import InfeasibleOperatingPoint, SolverFailure, SpecError
 from .models import build_model
 from .spec import Spec, input_rows
 
-# brentq stops when |x - x*| <= xtol + rtol·|x|; with both at 1e-7 relative to the bracket the
-# located value is well inside the 1e-6 relative accuracy that CONTRACT.md promises
+# brentq stops when |x - x*| <= xtol + rtol·|x|; rtol = 1e-7 and xtol = 1e-7 of the smaller
+# bracket end (a lower bound of |x*| when both ends have one sign) keep the located value within
+# 2e-7 relative of the root on any grid, well inside the 1e-6 relative that CONTRACT.md promises.
+# (A tolerance relative to the *larger* end let a root at 0.0089 in the bracket [1e-4, 25000] of a
+# wide linear grid come out as 0.0092.)
 _RTOL = 1e-7
+
+
+def _xtol(a: float, b: float) -> float:
+    """The absolute tolerance of brentq in the bracket [a, b]: relative to the root, not the bracket.
+
+    When the bracket holds zero (ends of opposite sign or one end 0) no positive lower bound of
+    |x*| exists; then 1e-13 of the bracket (absolute) is the best that can be promised.
+    """
+    if a * b > 0:
+        return _RTOL * min(abs(a), abs(b))
+    return 1e-13 * max(abs(a), abs(b))
 
 
 @dataclass(frozen=True)
@@ -280,8 +295,7 @@ def sweep(spec: Spec, param: str, start: float, stop: float, steps: int, log: bo
                 if fa == 0 or fb == 0:
                     root = a.value if fa == 0 else b.value
                 else:
-                    xtol = _RTOL * max(abs(a.value), abs(b.value))
-                    root = brentq(g, a.value, b.value, xtol=xtol, rtol=_RTOL)
+                    root = brentq(g, a.value, b.value, xtol=_xtol(a.value, b.value), rtol=_RTOL, maxiter=200)
             except InfeasibleOperatingPoint:
                 warnings.append(f"crossing between {a.value:g} and {b.value:g} not located: "
                                 "the operating point is infeasible inside the interval")

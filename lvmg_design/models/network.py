@@ -651,10 +651,13 @@ class NetworkModel:
                 shunts.append({"node": net.nodes[br.frm], "R": br.R, "P": P_sh, "share_of_load": share})
         if shunts:
             names = ", ".join(s["node"] for s in shunts)
-            share = float(np.real(S_shunt)) / P_load if P_load > 0 else math.nan
+            P_shunt = float(np.real(S_shunt))
+            # with no load (or a scenario at load_scale 0) there is no load power to compare with
+            drawn = (f"{P_shunt / P_load:.2e} of the load power" if P_load > 0
+                     else f"{P_shunt:.4g} W (there is no load power to compare with)")
             warnings.append(
                 f"shunt resistance {shunts[0]['R']:.4g} ohm added at node(s) {names} (every branch there is "
-                f"inductive); it draws {share:.2e} of the load power"
+                f"inductive); it draws {drawn}"
             )
         extra = {
             "nodes": node_v,

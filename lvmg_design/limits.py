@@ -1,0 +1,147 @@
+"""Budgets on the size of the work, checked before any of it starts (exit 2 with the estimate).
+
+A command that would build more states than a dense eigenvalue problem can take, sweep more grid
+points, draw more Monte Carlo samples or store more simulated values than the budget is refused at
+once, with the estimate and the environment variable that raises the budget, instead of running
+for an hour or past the machine's memory. Every budget is an environment variable (README "Input
+limits"):
+
+==========================  =========  ==================================================================
+variable                    default    what it bounds
+==========================  =========  ==================================================================
+``LVMG_MAX_STATES``         3000       states of the dense eigenvalue problem of the chosen model path
+``LVMG_MAX_GRID_POINTS``    10000      ``sweep --steps``
+``LVMG_MAX_SAMPLES``        1000000    ``study --samples``
+``LVMG_MAX_SIM_VALUES``     50000000   ``simulate``: output points (t_end/dt + 1) x states
+``LVMG_MAX_SPEC_BYTES``     16 MiB     size of the spec file (:mod:`lvmg_design.yamlload`)
+``LVMG_MAX_YAML_NODES``     2000000    YAML nodes after alias expansion (:mod:`lvmg_design.yamlload`)
+==========================  =========  ==================================================================
+
+A dense eigenproblem of 3000 states takes about 0.2 GB and some tens of seconds; the simplified
+model of a fleet with classes is served by the structured path (:mod:`lvmg_design.aggregate`),
+whose size is three states per class, not per unit.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from .errors import SpecError
+from .yamlload import _env_int
+
+DEFAULTS = {
+    "LVMG_MAX_STATES": 3000,
+    "LVMG_MAX_GRID_POINTS": 10_000,
+    "LVMG_MAX_SAMPLES": 1_000_000,
+    "LVMG_MAX_SIM_VALUES": 50_000_000,
+}
+
+# states per unit of each model path (an estimate where the model adds branch states)
+_PER_UNIT = {"simplified": 3, "network-static": 3, "network-dynamic": 5}
+_PER_UNIT_UNKNOWN = 15      # a model added later (inner loops, filters): a generous estimate
+
+
+@dataclass(frozen=True)
+class Limits:
+    """The budgets in force (environment variables over :data:`DEFAULTS`)."""
+
+    states: int
+    grid_points: int
+    samples: int
+    sim_values: int
+
+    @classmethod
+    def from_env(cls) -> Limits:
+        get = {k: _env_int(k, v) for k, v in DEFAULTS.items()}
+        return cls(states=get["LVMG_MAX_STATES"], grid_points=get["LVMG_MAX_GRID_POINTS"],
+                   samples=get["LVMG_MAX_SAMPLES"], sim_values=get["LVMG_MAX_SIM_VALUES"])
+
+
+def estimate_states(spec: Any, model: str | None = None) -> int:
+    """States of the largest dense matrix the chosen model path builds for ``spec`` (an estimate).
+
+    Simplified model: 3 per unit, or 3 per class where the structured fleet path serves it;
+    network-dynamic: also the currents of the coupling, line and load branches (2 states each).
+    """
+    name = model or spec.analysis.model
+    units = sum(d.count for d in spec.dgs)
+    if name == "simplified":
+        from .aggregate import uses_fleet_path
+
+        return 3 * (len(spec.dgs) if uses_fleet_path(spec, name) else units)
+    per = _PER_UNIT.get(name, _PER_UNIT_UNKNOWN)
+    extra = 2 * (len(spec.lines) + len(spec.loads)) if name == "network-dynamic" else 0
+    return per * units + extra
+
+
+def _refuse(option: str, what: str, estimate: float, budget: int, env: str, unit: str = "") -> SpecError:
+    return SpecError([(option, f"{what} {estimate:.4g}{unit} exceeds the limit of {budget}{unit} ({env}); "
+                               "refused before any work -- reduce it, or raise the limit if the machine can take it")])
+
+
+def check_budgets(spec: Any, params: dict[str, Any], limits: Limits | None = None) -> None:
+    """``SpecError`` (exit 2) naming the option when the work would exceed a budget.
+
+    ``params`` maps flags to values as typed (``--model``, ``--steps``, ``--samples``, ``--t-end``,
+    ``--dt``); absent flags are not checked.
+    """
+    lim = limits or Limits.from_env()
+    model = params.get("--model")
+    states = estimate_states(spec, model)
+    if states > lim.states:
+        raise _refuse("--model" if model else "dgs", f"the {model or spec.analysis.model} model would have "
+                      "about", states, lim.states, "LVMG_MAX_STATES", " states")
+    steps = params.get("--steps")
+    if steps is not None and steps > lim.grid_points:
+        raise _refuse("--steps", "a grid of", steps, lim.grid_points, "LVMG_MAX_GRID_POINTS")
+    samples = params.get("--samples")
+    if samples is not None and samples > lim.samples:
+        raise _refuse("--samples", "a study of", samples, lim.samples, "LVMG_MAX_SAMPLES")
+    t_end, dt = params.get("--t-end"), params.get("--dt")
+    if t_end is not None and dt is not None and t_end > 0 and dt > 0 and math.isfinite(t_end / dt):
+        values = (t_end / dt + 1.0) * states
+        if values > lim.sim_values:
+            raise _refuse("--t-end/--dt", f"t_end/dt + 1 = {t_end / dt + 1:.4g} output points x {states} "
+                          "states =", values, lim.sim_values, "LVMG_MAX_SIM_VALUES")
+
+
+def _params_from_click() -> tuple[dict[str, Any], Any]:
+    """The current click command's options as ``{flag: value}`` (longest ``--`` spelling)."""
+    import click
+
+    ctx = click.get_current_context(silent=True)
+    if ctx is None:
+        return {}, None
+    out: dict[str, Any] = {}
+    for param in ctx.command.params:
+        flags = [o for o in getattr(param, "opts", []) if o.startswith("--")]
+        if flags and param.name in ctx.params:
+            out[max(flags, key=len) if "--report" not in flags else "--report"] = ctx.params[param.name]
+    return out, ctx
+
+
+def before_work(spec: Any) -> None:
+    """Every check the CLI makes before computing: option ranges, budgets, output paths.
+
+    Called from :func:`lvmg_design.cli.load` (one hook) with the click context of the running
+    command; does nothing outside a click command (library use).
+    """
+    from .safety import check_options, check_report_target
+
+    params, ctx = _params_from_click()
+    if ctx is None:
+        return
+    check_options(params)
+    check_budgets(spec, params)
+    report = params.get("--report")
+    if report is not None:
+        from .report import resolve
+
+        target = resolve(report, spec.name)
+        check_report_target(target.path / "_" if target.kind == "folder" else target.path)
+    for flag in ("--plot", "--out"):
+        if params.get(flag):
+            check_report_target(Path(params[flag]), flag)
