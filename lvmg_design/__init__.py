@@ -6,6 +6,8 @@ Data flow: ``load_spec`` -> ``build_model`` -> ``model.operating_point`` ->
 
 from __future__ import annotations
 
+# first of all (import side effect): Ctrl-C during the imports below exits quietly (lvmg-design only)
+from . import _signals  # noqa: F401
 from .analysis import AnalysisResult, analyze
 from .errors import InfeasibleOperatingPoint, SolverFailure, SpecError
 from .models import build_model

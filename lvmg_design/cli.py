@@ -694,8 +694,8 @@ def run(argv: list[str] | None = None) -> int:
         return 0
     except click.exceptions.Exit as exc:
         return exc.exit_code
-    except click.exceptions.Abort:
-        return _error(1, "aborted")
+    except click.exceptions.Abort:          # Ctrl-C in-process (the console script exits via _signals)
+        return _error(130, "interrupted")
     except click.UsageError as exc:
         return _error(2, f"{exc.format_message()} (see lvmg-design {exc.ctx.info_name if exc.ctx else ''} --help)")
     except click.ClickException as exc:
@@ -718,6 +718,9 @@ def run(argv: list[str] | None = None) -> int:
 
 
 def main() -> None:
+    from ._signals import install
+
+    install()           # SIGINT/SIGTERM: one line, exit 130/143, staging folders cleaned (finally blocks)
     sys.exit(run(sys.argv[1:]))
 
 

@@ -16,10 +16,11 @@ Where the report goes (``path``):
   forms, named after the command: ``<command>.xlsx``, ``<command>.md`` (+ PNGs) and
   ``<command>_csv/``.
 
-Writing is atomic per artefact: everything is rendered into a staging folder next to the target
-first; only when all of it exists is it renamed into place (``os.replace`` for files, a swap for
-folders), so a failed run never leaves a half report and an existing report is replaced only by a
-complete one.
+Writing is atomic as a set (:mod:`lvmg_design.report.atomic`): everything is rendered into a
+staging folder next to the target first; only when all of it exists is it journalled and swapped
+into place with interrupts held back, the old artefacts kept until the new set is in and restored
+on an error. A failed or interrupted run never leaves a half report, an md beside PNGs of another
+run, or a staging folder (one left by SIGKILL is finished or removed by the next report write).
 """
 
 from __future__ import annotations
@@ -27,12 +28,12 @@ from __future__ import annotations
 import os
 import re
 import shutil
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from ..errors import SpecError
+from .atomic import Staging
 
 SUFFIXES = (".xlsx", ".md", ".csv")
 DEFAULT_ROOT = Path("reports")
@@ -99,34 +100,26 @@ def write_report(path: str | os.PathLike, spec, result: Any, command: str,
     words = command.split()
     verb = words[1] if len(words) > 1 and words[0] == "lvmg-design" else (words[0] if words else "report")
     parent = target.path.parent if target.kind != "folder" else target.path
-    parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(dir=parent, prefix=".lvmg-report-") as tmp:
-        stage = Path(tmp)
-        plot_dir = stage / "plots"
-        plot_dir.mkdir()
+    with Staging(parent) as st:       # the whole set is staged, then swapped in as one (report/atomic.py)
+        plot_dir = st.scratch()
         plots = render_plots(tables, spec, plot_dir)
-        staged: list[tuple[Path, Path]] = []     # (staged, final), committed in this order
 
         def add_md(final: Path) -> None:
             stem = final.stem
             links = []
             for plot in plots:
                 name = f"{stem}_{plot.path.name}"
-                shutil.copyfile(plot.path, stage / name)
-                staged.append((stage / name, final.parent / name))
+                shutil.copyfile(plot.path, st.path(name))
                 links.append((plot, name))
             summary = result.summary() if hasattr(result, "summary") else None
             text = render_md(f"{spec.name}: {verb}", result.to_dict(), tables, links, summary)
-            (stage / final.name).write_text(text, encoding="utf-8")
-            staged.append((stage / final.name, final))      # the md last: it links the PNGs
+            st.path(final.name).write_text(text, encoding="utf-8")      # the md last: it links the PNGs
 
         def add_xlsx(final: Path) -> None:
-            write_xlsx(stage / final.name, tables, plots)
-            staged.insert(0, (stage / final.name, final))
+            write_xlsx(st.path(final.name), tables, plots)
 
         def add_csv(final: Path) -> None:
-            write_csv_dir(stage / final.name, tables, plots)
-            staged.insert(0, (stage / final.name, final))
+            write_csv_dir(st.path(final.name), tables, plots)
 
         if target.kind == "xlsx":
             add_xlsx(target.path)
@@ -138,17 +131,5 @@ def write_report(path: str | os.PathLike, spec, result: Any, command: str,
             add_xlsx(target.path / f"{verb}.xlsx")
             add_csv(target.path / f"{verb}_csv")
             add_md(target.path / f"{verb}.md")
-        for src, final in staged:
-            _commit(src, final, stage)
-    return [final for _, final in staged]
+        return st.commit()
 
-
-def _commit(src: Path, final: Path, stage: Path) -> None:
-    """Move a complete artefact into place: ``os.replace`` for files, a swap for folders."""
-    if src.is_dir():
-        if final.exists():
-            old = stage / f"old-{final.name}"
-            os.replace(final, old)       # the stage is deleted afterwards, with the old folder
-        os.replace(src, final)
-    else:
-        os.replace(src, final)
