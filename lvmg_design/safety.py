@@ -148,6 +148,14 @@ def check_report_target(path: Path, option: str = "--report") -> None:
         raise SpecError([(option, f"{p} is under {probe}, which is a file, not a folder")])
     if not os.access(probe, os.W_OK | os.X_OK):
         raise SpecError([(option, f"cannot write in {probe} (permission denied)")])
+    # os.access trusts the mode bits; a read-only mount, /proc or a full quota only show on a real
+    # attempt: create and remove an empty folder there (the report's staging folder would go there)
+    import tempfile
+
+    try:
+        os.rmdir(tempfile.mkdtemp(prefix=".lvmg-probe-", dir=probe))
+    except OSError as exc:
+        raise SpecError([(option, f"cannot write in {probe} ({exc.strerror or exc})")]) from None
     if p.exists() and not os.access(p, os.W_OK):
         raise SpecError([(option, f"{p} exists and is not writable")])
 

@@ -113,12 +113,20 @@ def _loader_class():
     return StrictLoader
 
 
+class _Recursive(Exception):
+    """A node that contains itself (infinite once expanded)."""
+
+
 def expanded_size(node: Any, limit: int) -> int:
     """Number of nodes of ``node`` with every alias expanded, stopping once it exceeds ``limit``.
 
     Shared (aliased) nodes are measured once and memoised, so the cost is linear in the size of
-    the document as written even when its expansion is exponential. A node that contains itself
-    (a recursive alias) counts as over the limit.
+    the document as written even when its expansion is exponential.
+
+    Raises
+    ------
+    _Recursive
+        A node contains itself (a recursive alias).
     """
     import yaml
 
@@ -130,7 +138,7 @@ def expanded_size(node: Any, limit: int) -> int:
         if key in memo:
             return memo[key]
         if key in active:
-            return limit + 1          # recursive: infinite once expanded
+            raise _Recursive
         active.add(key)
         total = 1
         if isinstance(n, yaml.SequenceNode):
@@ -167,7 +175,10 @@ def load_yaml(text: str, source: str | None = "<spec>") -> Any:
         node = loader.get_single_node()
         if node is None:
             return None
-        n = expanded_size(node, budget)
+        try:
+            n = expanded_size(node, budget)
+        except _Recursive:
+            raise SpecError([("", "the YAML has a recursive alias (a node that contains itself)")], source) from None
         if n > budget:
             raise SpecError([("", f"the YAML expands to more than {budget} nodes through its aliases "
                                   "(LVMG_MAX_YAML_NODES); refused before expanding")], source)

@@ -166,7 +166,10 @@ def test_atomic_replacement(tmp_path, monkeypatch):
         raise OSError("disk full")
 
     monkeypatch.setattr(excel, "write_xlsx", half_then_fail)
-    with pytest.raises(OSError):
+    # an OSError while writing is a SpecError naming --report (exit 2, one line), not an internal error
+    from lvmg_design.errors import SpecError
+
+    with pytest.raises(SpecError, match="--report.*disk full"):
         write_report(out, spec, result, "lvmg-design analyze")
     assert out.read_bytes() == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["r.xlsx"]

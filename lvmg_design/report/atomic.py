@@ -142,10 +142,13 @@ class Staging:
         self.names: list[str] = []
 
     def __enter__(self) -> Staging:
-        self.parent.mkdir(parents=True, exist_ok=True)
-        recover(self.parent)
-        self.stage = self.parent / f"{PREFIX}{os.getpid()}-{secrets.token_hex(4)}"
-        (self.stage / "new").mkdir(parents=True)
+        try:
+            self.parent.mkdir(parents=True, exist_ok=True)
+            recover(self.parent)
+            self.stage = self.parent / f"{PREFIX}{os.getpid()}-{secrets.token_hex(4)}"
+            (self.stage / "new").mkdir(parents=True)
+        except OSError as exc:
+            raise _report_error(self.parent, exc) from None
         return self
 
     def path(self, name: str) -> Path:
@@ -169,6 +172,14 @@ class Staging:
             _commit(self.stage, self.parent, self.names)
         return [self.parent / n for n in self.names]
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, exc_type, exc, tb) -> None:
         with _signals_held():
             shutil.rmtree(self.stage, ignore_errors=True)
+        if isinstance(exc, OSError):   # disk full, permissions changed meanwhile: nothing was swapped in
+            raise _report_error(self.parent, exc) from None
+
+
+def _report_error(where: Path, exc: OSError):
+    from ..errors import SpecError
+
+    return SpecError([("--report", f"cannot write the report in {where} ({exc.strerror or exc})")])
