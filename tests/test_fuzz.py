@@ -6,19 +6,16 @@ numeric leaf of a spec that sets every field is replaced by each value of :data:
 field by wrong types; structures, YAML faults, special files and every numeric option by bad
 values. Each case must exit 2 (bad input) with exactly one stderr line that names the field or
 flag, print nothing on stdout and never say "internal error" or show a traceback. Every case
-runs under an alarm (a hang fails the case instead of blocking CI) and the process's peak memory
-is bounded at the end. Signals and special files that need a real process are in
+runs under an alarm (a hang fails the case instead of blocking CI); the memory of refusing the
+alias bombs and huge values is bounded with tracemalloc. Signals and special files that need a real process are in
 ``test_harden.py``.
 """
 
 from __future__ import annotations
 
 import copy
-import math
 import os
-import resource
 import signal
-import sys
 from contextlib import contextmanager
 
 import pytest
@@ -406,9 +403,20 @@ def test_non_physical_operating_point_is_refused_with_a_reason(label, change, ex
         assert "PASS" not in out and "stable" not in out
 
 
-def test_memory_bound_of_the_whole_module():
-    # the alias bombs and 2 MB strings above are refused without expanding: the process stays
-    # far below the 5 GB the unbounded loader reached (ru_maxrss is in KiB on Linux)
-    peak_mib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / (1024 if sys.platform != "darwin" else 1024**2)
-    assert peak_mib < 1500, peak_mib
-    assert math.isfinite(peak_mib)
+@pytest.mark.parametrize("label", ["alias bomb in a numeric field", "alias bomb in tolerances", "long string value"])
+def test_memory_bound_of_the_refusal(label, tmp_path, run_cli):
+    # the alias bombs and the 2 MB string are refused without expanding them: Python allocates a
+    # few MB (the file text, the YAML nodes as written) where the unbounded loader went to 5 GB
+    import tracemalloc
+
+    text = next(t for lab, t, _ in STRUCTURE if lab == label)
+    path = write_spec(tmp_path, text=text)
+    tracemalloc.start()
+    try:
+        with alarm(20):
+            code, out, err = run_cli("analyze", path)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert code == 2, err
+    assert peak < 64 * 2**20, peak       # 64 MiB: 30x the 2 MB input, 80x below the blow-up
