@@ -184,6 +184,10 @@ OPTION_RANGES: dict[str, tuple[float, float, bool, bool, str]] = {
 }
 
 
+#: flags that override a spec field: the message names both (the flag first)
+OVERRIDES = {"--min-damping": "constraints.min_damping_ratio", "--min-decay": "constraints.min_decay_rate"}
+
+
 def check_options(params: dict[str, Any]) -> None:
     """``SpecError`` naming the flag for a numeric option outside its range (``params``: flag -> value).
 
@@ -193,7 +197,8 @@ def check_options(params: dict[str, Any]) -> None:
     for opt, value in params.items():
         if opt in OPTION_RANGES and value is not None:
             lo, hi, lo_open, hi_open, unit = OPTION_RANGES[opt]
-            _number(opt, value, lo, hi, lo_open, hi_open, unit)
+            where = f" (the flag overrides {OVERRIDES[opt]})" if opt in OVERRIDES else ""
+            _number(opt, value, lo, hi, lo_open, hi_open, unit + where)
     seed = params.get("--seed")
     if seed is not None and not 0 <= int(seed) < 2**63:
         raise SpecError([("--seed", f"must be an integer in [0, 2**63), got {seed}")])
