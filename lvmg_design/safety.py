@@ -87,6 +87,17 @@ def check_operating_point(op: Any, V_n: float, counts: Any = None) -> None:
             "operating point", scenario=op.scenario)
 
 
+def in_voltage_band(V: Any, V_n: float, axis: int | None = None) -> Any:
+    """Whether every voltage of ``V`` (along ``axis``) is finite and within :data:`VOLTAGE_BAND` × ``V_n``.
+
+    The vectorised form of the voltage test of :func:`check_operating_point` (Monte Carlo batches).
+    """
+    V = np.asarray(V, float)
+    lo, hi = VOLTAGE_BAND
+    good = np.isfinite(V) & (V >= lo * V_n) & (V <= hi * V_n)
+    return np.all(good, axis=axis)
+
+
 def check_spectrum(eigenvalues: Any, A: Any = None, scenario: str = "") -> None:
     """Refuse a spectrum that cannot be trusted for a stability verdict.
 

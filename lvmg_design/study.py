@@ -229,6 +229,7 @@ def evaluate_batch(problem: Problem, factors: np.ndarray) -> dict[str, np.ndarra
 def _scenario(problem: Problem, par: dict, s: int, scen: str, load_scale: float, out: dict,
               has_diff: np.ndarray, v: np.ndarray) -> None:
     from .aggregate import class_analytic, class_exact, rank_two, reduce_batch
+    from .safety import in_voltage_band
 
     K, C = par["m"].shape
     rows = np.arange(K)
@@ -257,6 +258,8 @@ def _scenario(problem: Problem, par: dict, s: int, scen: str, load_scale: float,
         out["exact"][k, s] = True
         P[k], Q[k], E[k], E_droop[k] = ex["P"], ex["Q"], ex["E"], ex["E_droop"]
         V_L[k, 0], w_e[k] = ex["V_L"], float(np.asarray(ex["w_e"]).ravel()[0])
+    # a physical point only (lvmg_design.safety): the trivial root V_L ≈ 0 counts as infeasible
+    ok &= in_voltage_band(np.concatenate([V_L, E], axis=1), problem.V_n, axis=1)
     good = np.flatnonzero(ok)
     out["feasible"][:, s] = ok
     if good.size == 0:

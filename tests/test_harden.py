@@ -74,6 +74,16 @@ def test_trivial_root_refused_in_every_model_path():
         analyze(parse_spec(yaml.safe_dump(data)), equilibrium="exact")
 
 
+def test_trivial_root_is_infeasible_in_a_study():
+    from lvmg_design.study import run_study
+
+    data = yaml.safe_load(GOOD_TEXT)
+    data["loads"] = [{"name": "short", "R": 1e-4}]
+    data["tolerances"] = {"dgs.*.m": 0.1}
+    res = run_study(parse_spec(yaml.safe_dump(data)), 20, seed=0).to_dict(per_sample=False)
+    assert res["passed"] == 0 and res["infeasible"] == 20
+
+
 def test_zero_spectrum_never_stable():
     from lvmg_design.safety import check_spectrum
 
