@@ -34,6 +34,7 @@ import numpy as np
 
 from .dynamics import NonlinearModel, parameter_vector, unit_names
 from .errors import SolverFailure, SpecError
+from .units import RANGES
 from .spec import Scenario, Spec
 
 OPTION = "--event"
@@ -89,8 +90,9 @@ def parse_event(text: str) -> Event:
         else:
             if key == "load_scale":
                 s = _number(value, key, text)
-                if s is None or s < 0:
-                    raise SpecError([(OPTION, f"load_scale must be a number >= 0, got {value!r} in {text!r}")])
+                if s is None or s < 0 or s > RANGES["dimensionless"][1]:
+                    raise SpecError([(OPTION, f"load_scale must be a number in [0, {RANGES['dimensionless'][1]:g}], "
+                                              f"got {value!r} in {text!r}")])
             changes.append((key, value))
     if t is None:
         raise SpecError([(OPTION, f"no time t=... in {text!r} (e.g. \"t=0.5 load_scale=1.2\")")])
