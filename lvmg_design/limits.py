@@ -9,7 +9,7 @@ limits"):
 ==========================  =========  ==================================================================
 variable                    default    what it bounds
 ==========================  =========  ==================================================================
-``LVMG_MAX_STATES``         3000       states of the dense eigenvalue problem of the chosen model path
+``LVMG_MAX_STATES``         6000       states of the dense eigenvalue problem of the chosen model path
 ``LVMG_MAX_GRID_POINTS``    10000      ``sweep --steps``
 ``LVMG_MAX_SAMPLES``        1000000    ``study --samples``
 ``LVMG_MAX_SIM_VALUES``     50000000   ``simulate``: output points (t_end/dt + 1) x states
@@ -17,9 +17,11 @@ variable                    default    what it bounds
 ``LVMG_MAX_YAML_NODES``     2000000    YAML nodes after alias expansion (:mod:`lvmg_design.yamlload`)
 ==========================  =========  ==================================================================
 
-A dense eigenproblem of 3000 states takes about 0.2 GB and some tens of seconds; the simplified
-model of a fleet with classes is served by the structured path (:mod:`lvmg_design.aggregate`),
-whose size is three states per class, not per unit.
+A dense 6000-state matrix is 0.3 GB, each set of its complex eigenvectors (participation factors)
+0.6 GB, and its LAPACK eigenvalues take minutes on one core (O(N³)); 1000 heterogeneous DGs (2999
+states, README "Fleets at scale") stay inside the budget. The simplified model of a fleet with
+classes is served by the structured path (:mod:`lvmg_design.aggregate`), whose size is three states
+per class, not per unit.
 """
 
 from __future__ import annotations
@@ -33,7 +35,7 @@ from .errors import SpecError
 from .yamlload import _env_int
 
 DEFAULTS = {
-    "LVMG_MAX_STATES": 3000,
+    "LVMG_MAX_STATES": 6000,
     "LVMG_MAX_GRID_POINTS": 10_000,
     "LVMG_MAX_SAMPLES": 1_000_000,
     "LVMG_MAX_SIM_VALUES": 50_000_000,

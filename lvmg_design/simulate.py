@@ -34,8 +34,8 @@ import numpy as np
 
 from .dynamics import NonlinearModel, parameter_vector, unit_names
 from .errors import SolverFailure, SpecError
-from .units import RANGES
 from .spec import Scenario, Spec
+from .units import RANGES
 
 OPTION = "--event"
 RTOL = 1e-10         # CVODES relative tolerance (default): the fit needs noise far below the response
