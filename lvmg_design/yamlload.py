@@ -98,15 +98,19 @@ def _loader_class():
             for key_node, _ in node.value:
                 if key_node.tag == "tag:yaml.org,2002:merge":
                     continue
-                key = self.construct_object(key_node, deep=True)
-                try:
-                    hash(key)
-                except TypeError:
-                    continue          # PyYAML reports an unhashable key itself
+                if isinstance(key_node, yaml.ScalarNode):     # the usual case: compare as written
+                    key = (key_node.tag, key_node.value)
+                else:
+                    key = self.construct_object(key_node, deep=True)
+                    try:
+                        hash(key)
+                    except TypeError:
+                        continue      # PyYAML reports an unhashable key itself
                 if key in seen:
                     mark = key_node.start_mark
+                    shown = _short(key_node.value if isinstance(key_node, yaml.ScalarNode) else key)
                     raise yaml.constructor.ConstructorError(
-                        None, None, f"duplicate key {_short(key)} (also on line {seen[key].line + 1})", mark)
+                        None, None, f"duplicate key {shown} (also on line {seen[key].line + 1})", mark)
                 seen[key] = key_node.start_mark
             return super().construct_mapping(node, deep=deep)
 
