@@ -283,12 +283,24 @@ def test_sigterm_while_rendering_leaves_no_staging_folder(tmp_path):
     assert names == [] or "s.md" in names          # nothing, or (signal after the commit) the whole set
 
 
-@pytest.mark.parametrize("delay", [0.2, 0.4, 0.7])
-def test_ctrl_c_during_start_up_prints_no_traceback(delay):
+@pytest.fixture(scope="module")
+def interpreter_start():
+    """Seconds the bare interpreter needs to start (its own ``site`` import, before any package code).
+
+    An interrupt inside that window is Python's own (a traceback from ``site``) and not covered;
+    the delays below start after it, measured on the machine as loaded now.
+    """
+    t0 = time.monotonic()
+    subprocess.run([PY, "-c", "pass"], check=True)
+    return time.monotonic() - t0
+
+
+@pytest.mark.parametrize("delay", [0.05, 0.2, 0.5])
+def test_ctrl_c_during_start_up_prints_no_traceback(delay, interpreter_start):
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
     p = subprocess.Popen([str(Path(PY).parent / "lvmg-design"), "check", str(TWO_DG)], env=env,
                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    time.sleep(delay)
+    time.sleep(interpreter_start + delay)       # inside the imports of numpy, pydantic, click ...
     p.send_signal(signal.SIGINT)
     _, err = p.communicate(timeout=60)
     assert b"Traceback" not in err, err.decode()
