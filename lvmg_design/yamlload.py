@@ -16,12 +16,14 @@ Budgets (environment variables, see README "Input limits"):
 from __future__ import annotations
 
 import os
+import re
 import stat
 from pathlib import Path
 from typing import Any
 
 from .errors import SpecError
 
+_ALIAS = re.compile(r"(?:^|[\s\[{,:])\*[^\s,\]}]")
 DEFAULT_MAX_BYTES = 16 * 1024 * 1024
 DEFAULT_MAX_NODES = 2_000_000
 
@@ -180,7 +182,9 @@ def load_yaml(text: str, source: str | None = "<spec>") -> Any:
         if node is None:
             return None
         try:
-            n = expanded_size(node, budget)
+            # without an alias token (``*name`` after a blank, ``[``, ``{``, ``,`` or ``:``) the document is
+            # as large as written (the file size budget bounds it); only a document with one is measured
+            n = expanded_size(node, budget) if _ALIAS.search(text) else 0
         except _Recursive:
             raise SpecError([("", "the YAML has a recursive alias (a node that contains itself)")], source) from None
         if n > budget:
