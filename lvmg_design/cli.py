@@ -462,6 +462,9 @@ def print_simulation(result) -> None:
 def import_pandapower(source: str, dg: tuple[str, ...], name: str, m_pu: float, n_pu: float,
                       coupling_pu: str, scenario: tuple[str, ...], out: str | None, as_json: bool) -> None:
     """Turn a pandapower net (JSON file, or networks:FUNCTION) into a spec with DGs at named buses."""
+    from .limits import check_flags
+
+    check_flags()           # --m-pu, --n-pu ranges and the --out path, before any work
     import yaml
 
     from .importers.pandapower import DGPlacement, load_net, spec_from_pandapower

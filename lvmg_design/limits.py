@@ -125,6 +125,19 @@ def _params_from_click() -> tuple[dict[str, Any], Any]:
     return out, ctx
 
 
+def check_flags() -> None:
+    """The option-range part of :func:`before_work`, for commands without a spec (import-pandapower)."""
+    from .safety import check_options
+
+    params, ctx = _params_from_click()
+    if ctx is not None:
+        check_options(params)
+        if params.get("--out"):
+            from .safety import check_report_target
+
+            check_report_target(Path(params["--out"]), "--out")
+
+
 def before_work(spec: Any) -> None:
     """Every check the CLI makes before computing: option ranges, budgets, output paths.
 

@@ -190,6 +190,8 @@ OPTION_RANGES: dict[str, tuple[float, float, bool, bool, str]] = {
     "--dt": (0.0, 1e6, True, False, " s"),
     "--rtol": (0.0, 1.0, True, True, ""),
     "--atol": (0.0, 1e6, True, False, ""),
+    "--m-pu": (0.0, 1.0, True, False, ""),
+    "--n-pu": (0.0, 1.0, True, False, ""),
     "--from": (-1e300, 1e300, False, False, ""),
     "--to": (-1e300, 1e300, False, False, ""),
 }
