@@ -20,7 +20,7 @@ import click
 
 from .errors import InfeasibleOperatingPoint, SolverFailure, SpecError
 
-MODEL_CHOICES = ["simplified", "network-static", "network-dynamic"]
+MODEL_CHOICES = ["simplified", "network-static", "network-dynamic", "detailed"]
 EQUILIBRIUM_CHOICES = ["auto", "analytic", "exact"]
 
 

@@ -93,6 +93,56 @@ class Coupling(_Base):
         return complex(self.R, X)
 
 
+# Pogaku 2007, Table I: the coupling inductor (the other published values are Inner's defaults)
+POGAKU2007_LC, POGAKU2007_RLC = 0.35e-3, 0.03
+
+
+def _inner_preset(value: Any) -> Any:
+    """``inner: pogaku2007`` is ``inner: {preset: pogaku2007}``."""
+    return {"preset": value} if isinstance(value, str) else value
+
+
+def _gain(unit: str, description: str, **bounds: Any) -> Any:
+    return Annotated[float, Field(description=description, json_schema_extra={"unit": unit}, **bounds)]
+
+
+class Inner(_Base):
+    """Inner loops and output filter of a DG (``--model detailed``, :mod:`lvmg_design.models.detailed`).
+
+    Every field defaults to Pogaku, Prodanovic, Green (IEEE TPEL 22(2), 2007), Table I.
+    ``coupling`` says what the DG's ``coupling`` impedance is: ``physical`` (default) -- the
+    coupling inductor itself (``Lc``, ``rLc`` come from it and must not be given here);
+    ``virtual`` -- the impedance the droop sees, realised as the physical inductor ``Lc``,
+    ``rLc`` (given here) plus a virtual impedance in the voltage reference,
+    ``Rv = coupling.R - rLc``, ``Lv = coupling.L - Lc`` (min-Z then designs the virtual part).
+    """
+
+    preset: Literal["pogaku2007"] | None = Field(None, description="named parameter set (the defaults)")
+    coupling: Literal["physical", "virtual"] = Field(
+        "physical", description="the DG's coupling is the physical inductor, or physical + virtual impedance")
+    Lf: _q("inductance", "filter inductance Lf", gt=0) = 1.35e-3
+    rLf: _q("resistance", "filter inductor resistance rLf", ge=0) = 0.1
+    Cf: _q("capacitance", "filter capacitance Cf", gt=0) = 50e-6
+    Lc: _q("inductance", "coupling inductor Lc (coupling: virtual; else the DG's coupling)", gt=0) | None = None
+    rLc: _q("resistance", "coupling inductor resistance rLc (coupling: virtual)", ge=0) | None = None
+    Kpv: _gain("A/V", "voltage-loop proportional gain", ge=0) = 0.05
+    Kiv: _gain("A/(V s)", "voltage-loop integral gain", gt=0) = 390.0
+    Kpc: _gain("V/A", "current-loop proportional gain", ge=0) = 10.5
+    Kic: _gain("V/(A s)", "current-loop integral gain", gt=0) = 16000.0
+    F: _gain("-", "output-current feed-forward gain", ge=0) = 0.75
+    Rv: _q("resistance", "virtual resistance (coupling: virtual; follows from the coupling)") | None = None
+    Lv: _q("inductance", "virtual inductance (coupling: virtual; follows from the coupling)") | None = None
+
+    def physical(self, coupling: Coupling, w_n: float) -> tuple[float, float, float, float]:
+        """``(rLc, Lc, Rv, Lv)``: the coupling inductor and the virtual impedance (rule above)."""
+        z = coupling.impedance(w_n)
+        if self.coupling == "physical":
+            return z.real, z.imag / w_n, 0.0, 0.0
+        rLc = POGAKU2007_RLC if self.rLc is None else self.rLc
+        Lc = POGAKU2007_LC if self.Lc is None else self.Lc
+        return rLc, Lc, z.real - rLc, z.imag / w_n - Lc
+
+
 class DG(_Base):
     name: str = Field(min_length=1, description="unit name")
     node: str | None = Field(None, description="node of the DG terminal (omit: one common bus)")
@@ -102,6 +152,8 @@ class DG(_Base):
     rating: _q("apparent_power", "rating (max-droop keeps m, n ∝ 1/rating)", gt=0) | None = None
     power_filter_cutoff: _q("angular_frequency", "per-DG power filter cut-off w_f", gt=0) | None = None
     coupling: Coupling
+    inner: Annotated[Inner, BeforeValidator(_inner_preset)] | None = Field(
+        None, description="inner loops and LC filter (--model detailed); 'pogaku2007' for the published set")
 
 
 class Load(_Base):
@@ -180,7 +232,7 @@ class Scenario(_Base):
 
 
 class Analysis(_Base):
-    model: Literal["simplified", "network-static", "network-dynamic"] = Field(
+    model: Literal["simplified", "network-static", "network-dynamic", "detailed"] = Field(
         "simplified", description="model fidelity"
     )
     equilibrium: Literal["auto", "analytic", "exact"] = Field(
@@ -513,12 +565,36 @@ def _consistency(spec: Spec) -> list[tuple[str, str]]:
             continue
         if any(v is None for v in values):
             problems.append((f"tolerances.{path}", "the field is not set in the spec (nothing to vary)"))
+    problems.extend(_inner_consistency(spec))
     if spec.design.min_Z.vary is not None:
         for i, name in enumerate(spec.design.min_Z.vary):
             if name not in spec.dg_names:
                 problems.append(
                     (f"design.min_Z.vary[{i}]", f"no DG named {name!r} (known: {', '.join(spec.dg_names)})")
                 )
+    return problems
+
+
+def _inner_consistency(spec: Spec) -> list[tuple[str, str]]:
+    """The coupling rule of :class:`Inner`: Lc/rLc only for a virtual coupling, Rv/Lv follow from it."""
+    problems: list[tuple[str, str]] = []
+    w_n = spec.system.nominal_frequency
+    for i, d in enumerate(spec.dgs):
+        c = d.inner
+        if c is None:
+            continue
+        if c.coupling == "physical":
+            for k in ("Lc", "rLc", "Rv", "Lv"):
+                if getattr(c, k) is not None:
+                    problems.append((f"dgs[{i}].inner.{k}", f"the coupling is physical: it is dgs[{i}].coupling "
+                                     "(omit this field, or set inner.coupling: virtual)"))
+            continue
+        _, _, Rv, Lv = c.physical(d.coupling, w_n)
+        for k, derived in (("Rv", Rv), ("Lv", Lv)):
+            given = getattr(c, k)
+            if given is not None and not math.isclose(given, derived, rel_tol=1e-9, abs_tol=1e-12):
+                problems.append((f"dgs[{i}].inner.{k}", f"{given:g} contradicts the coupling: a virtual coupling "
+                                 f"gives {k} = coupling - physical inductor = {derived:.6g} (omit it)"))
     return problems
 
 

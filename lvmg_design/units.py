@@ -15,6 +15,7 @@ KINDS: dict[str, tuple[str, str]] = {
     "angular_frequency": ("radian / second", "rad/s"),
     "resistance": ("ohm", "ohm"),
     "inductance": ("henry", "H"),
+    "capacitance": ("farad", "F"),
     "angle": ("radian", "rad"),
     "power": ("watt", "W"),
     "reactive_power": ("var", "var"),

@@ -9,7 +9,7 @@ from __future__ import annotations
 from ..errors import SpecError
 from ..spec import Spec
 
-MODELS = ("simplified", "network-static", "network-dynamic")
+MODELS = ("simplified", "network-static", "network-dynamic", "detailed")
 
 
 def build_model(spec: Spec, model: str | None = None, equilibrium: str | None = None):
@@ -27,4 +27,8 @@ def build_model(spec: Spec, model: str | None = None, equilibrium: str | None = 
                 [("analysis.model", f"model {name!r} is not available in this version")]
             ) from None
         return NetworkModel(spec, dynamic=name == "network-dynamic")
+    if name == "detailed":
+        from .detailed import DetailedModel
+
+        return DetailedModel(spec)
     raise SpecError([("analysis.model", f"unknown model {name!r} (expected one of: {', '.join(MODELS)})")])

@@ -237,7 +237,8 @@ class Network:
 
 def network_equations(net: Network, x_dg, v_re, v_im, i_re, i_im, w_frame, *, R_c=None, L_c=None,
                       m=None, n=None, w_f=None, online=None, R_b=None, L_b=None, load_scale=None,
-                      E_s=None, w_s=None, power_at: str = "terminal", w_react=None) -> dict[str, Any]:
+                      E_s=None, w_s=None, power_at: str = "terminal", w_react=None,
+                      source=None) -> dict[str, Any]:
     """The nonlinear network-and-droop equations of both fidelities (CasADi expressions).
 
     Every parameter defaults to the value in ``net`` and may be a CasADi expression instead
@@ -273,6 +274,9 @@ def network_equations(net: Network, x_dg, v_re, v_im, i_re, i_im, w_frame, *, R_
     w_react
         Frequency at which reactances ``X = w·L`` are taken (default ``w_frame``; ``w_n`` only
         to compare with the simplified method, whose couplings are static at ``w_n``).
+    source
+        ``(re, im)`` of the voltages that feed the couplings (N each); default ``E_i∠φ_i`` of
+        ``x_dg`` (the ``detailed`` model feeds them from the filter capacitors).
 
     Returns
     -------
@@ -301,7 +305,7 @@ def network_equations(net: Network, x_dg, v_re, v_im, i_re, i_im, w_frame, *, R_
     w_s = net.w_s if w_s is None else w_s
     w_react = w_frame if w_react is None else w_react
     E, phi, w = x_dg[0:N], x_dg[N:2 * N], x_dg[2 * N:3 * N]
-    e_re, e_im = E * ca.cos(phi), E * ca.sin(phi)
+    e_re, e_im = (E * ca.cos(phi), E * ca.sin(phi)) if source is None else source
     R, L = ca.vertcat(R_c, R_b), ca.vertcat(L_c, L_b)
     X = w_react * L
     c_v = ca.vertcat(online, *[load_scale if b.kind == "load" else 1.0 for b in net.branches])
