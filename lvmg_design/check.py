@@ -56,6 +56,7 @@ class Factor:
 class ScenarioVerdict:
     check: ScenarioCheck
     factors: dict[str, Factor] = field(default_factory=dict)
+    binding_states: tuple[str, ...] = ()     # the states that participate most in the binding mode
 
     @property
     def name(self) -> str:
@@ -73,6 +74,7 @@ class ScenarioVerdict:
             "name": self.name, "pass": self.passed, "critical": dict(self.check.critical),
             "binding": self.check.binding, "violations": list(self.check.violations),
             "margins": margins, "factors": {k: f.to_dict() for k, f in self.factors.items()},
+            "binding_states": list(self.binding_states),
         }
 
 
@@ -129,6 +131,16 @@ class CheckResult:
         return {"Check": pd.DataFrame(rows), **self.analysis.tables()}
 
 
+def _binding_states(res, chk: ScenarioCheck, k: int = 3) -> tuple[str, ...]:
+    """The ``k`` states with the largest participation in the mode that binds."""
+    lam = complex(chk.critical["re"], abs(chk.critical["im"]))
+    modes = [m for m in res.modal.modes if m.participation]
+    if not modes:
+        return ()
+    mode = min(modes, key=lambda m: abs(complex(m.re, abs(m.im)) - lam))
+    return tuple(mode.dominant(k))
+
+
 def check(spec: Spec, model: str | None = None, equilibrium: str | None = None,
           factors: bool = True) -> CheckResult:
     """Check every scenario of ``spec`` against ``spec.constraints`` (with margins and factors)."""
@@ -143,7 +155,7 @@ def check(spec: Spec, model: str | None = None, equilibrium: str | None = None,
             for key, path in FACTOR_PATHS.items():
                 fac[key] = binding_factor(spec, path, sc_spec.name, model, equilibrium,
                                           rising=(key.startswith("m")) == chk.passed)
-        verdicts.append(ScenarioVerdict(check=chk, factors=fac))
+        verdicts.append(ScenarioVerdict(check=chk, factors=fac, binding_states=_binding_states(res, chk)))
     return CheckResult(analysis=analysis, constraints=spec.constraints.model_dump(),
                        scenarios=tuple(verdicts))
 

@@ -228,7 +228,8 @@ def print_check(result) -> None:
         verdict = "pass" if s.passed else "FAIL (" + ", ".join(chk.violations) + ")"
         click.echo("")
         click.echo(f"scenario {s.name}: {verdict}; binding {chk.binding}, mode "
-                   f"{cr['re']:.4f} ± {abs(cr['im']):.4f}j (ζ = {cr['damping_ratio']:.4f})")
+                   f"{cr['re']:.4f} ± {abs(cr['im']):.4f}j (ζ = {cr['damping_ratio']:.4f})"
+                   + (f", dominant states {', '.join(s.binding_states)}" if s.binding_states else ""))
         for k, v in chk.margins.items():
             click.echo(f"  margin {k:<20}{v:>12.4f}")
         for k, f in s.factors.items():

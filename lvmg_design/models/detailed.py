@@ -67,8 +67,8 @@ from .network import (
     Network,
     NetworkModel,
     _dae,
-    _layout,
     _Layout,
+    _layout,
     _scales,
     _split_u,
     _unpack_xz,
@@ -107,29 +107,34 @@ def inner_of(spec: Spec) -> list[tuple[str, dict[str, float]]]:
     return out
 
 
-def stiffened(spec: Spec, factor: float) -> Spec:
-    """The spec with every DG's inner loops ``factor`` times faster (the limit towards network-dynamic).
+def stiffened(spec: Spec, factor: float, time_scale: bool = False) -> Spec:
+    """The spec with every DG's inner loops ``factor`` times stiffer (the limit towards network-dynamic).
 
-    ``L_f``, ``C_f`` and ``r_Lf`` are divided by ``factor`` (filter resonance and current-loop
-    plant ``factor`` times faster at the same filter impedance ratio); the voltage-loop gains
-    ``K_pv``, ``K_iv·…`` are scaled so the closed voltage loop is ``factor`` times faster
-    (``K_pv`` as ``C_f``: unchanged product ``K_pv/C_f·…`` → ``K_pv/factor``·factor… see below),
-    the current-loop gains so the current loop is.
+    Default: every PI gain times ``factor`` (``K_pv``, ``K_iv``, ``K_pc``, ``K_ic``; ``F`` and the
+    filter kept). The loop gains then dominate the filter's own dynamics: the voltage error
+    ``v_o* − v_o`` falls as ``1/factor`` at the droop frequencies, so ``v_o → E∠φ − Z_v·i_o`` and the
+    droop modes converge to network-dynamic's as ``1/factor``. Proportional and integral gains must
+    rise together: raising only ``K_iv``, ``K_ic`` moves the PI zeros up and destabilises the inner
+    loops (their fast modes cross into the right half-plane already at ×10 on the paper microgrid,
+    although the droop modes still converge), so that limit is not a stable one.
 
-    Time scaling: with ``L_f → L_f/k``, ``C_f → C_f/k``, ``r_Lf → r_Lf/k`` (hmm: keeps ``r/L``·k)
-    the filter's own dynamics run k times faster. The current loop ``L_f·di/dt = K_pc·e + K_ic·∫e``
-    keeps its shape k times faster with ``K_pc`` unchanged·(L_f/k)/L_f·k = ``K_pc`` and
-    ``K_ic → K_ic·k``; the voltage loop ``C_f·dv/dt = K_pv·e + K_iv·∫e`` with ``K_pv`` unchanged and
-    ``K_iv → K_iv·k``. ``F`` and the decoupling terms are unchanged (dimensionless or scale with
-    ``L_f``, ``C_f`` themselves). So the whole inner system is ``s → s/k`` self-similar, and as
-    ``k → ∞`` its states follow their quasi-static values: ``v_o = v_o*``.
+    ``time_scale=True``: the inner system made self-similar ``factor`` times faster instead —
+    ``L_f``, ``C_f`` divided by ``factor``, ``K_iv``, ``K_ic`` multiplied (``K_pv``, ``K_pc``,
+    ``r_Lf``, ``F`` kept): with ``x'(t) = x(factor·t)`` the filter and loop equations map onto
+    themselves (``L_f/k·d/dt`` of the scaled state is ``L_f·d/dt`` of the original, an integral
+    gains a factor ``k``), except the ``jω·L_f``, ``jω·C_f`` terms, which vanish with the filter.
+    Every inner eigenvalue then scales by ``factor`` while the filter disappears.
     """
     def inner(d: dict) -> dict:
         d = dict(d)
-        for key in ("Lf", "Cf", "rLf"):
-            d[key] = d[key] / factor
-        for key in ("Kiv", "Kic"):
-            d[key] = d[key] * factor
+        if time_scale:
+            for key in ("Lf", "Cf"):
+                d[key] = d[key] / factor
+            for key in ("Kiv", "Kic"):
+                d[key] = d[key] * factor
+        else:
+            for key in ("Kpv", "Kiv", "Kpc", "Kic"):
+                d[key] = d[key] * factor
         return d
 
     data = spec.model_dump(by_alias=True, exclude_none=True)
@@ -137,16 +142,6 @@ def stiffened(spec: Spec, factor: float) -> Spec:
         if "inner" in dg:
             dg["inner"] = inner(dg["inner"])
     return Spec.model_validate(data)
-
-
-@dataclasses.dataclass(frozen=True)
-class _Inner:
-    """Per-unit parameters of the inner loops (CasADi columns or numbers)."""
-
-    values: dict[str, Any]
-
-    def __getitem__(self, key: str) -> Any:
-        return self.values[key]
 
 
 def _columns(units: list[tuple[str, dict[str, float]]]) -> dict[str, Any]:
