@@ -45,6 +45,3 @@ lines:
   - {name: line2, from: bus2, to: bus3, R: 0.35, X: 0.58}
 analysis:
   model: detailed
-tolerances:                     # lvmg-design study: the loop gains within +-30 %
-  dgs.*.inner.Kpv: 0.3
-  dgs.*.inner.Kiv: 0.3

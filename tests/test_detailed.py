@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from lvmg_design.analysis import analyze
 from lvmg_design.errors import SpecError
 from lvmg_design.models import build_model

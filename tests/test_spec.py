@@ -72,7 +72,7 @@ BAD = {
     "empty DG list": (GOOD.split("dgs:")[0] + "dgs: []\n", "dgs: List should have at least 1"),
     "non-numeric gain": (GOOD.replace("m: 0.005", "m: fast"), "dgs[0].m: cannot read 'fast'"),
     "zero gain": (GOOD.replace("m: 0.005", "m: 0"), "dgs[0].m: Input should be greater than 0"),
-    "unknown model": (GOOD + "analysis: {model: detailed}\n", "analysis.model: Input should be"),
+    "unknown model": (GOOD + "analysis: {model: quasi-static}\n", "analysis.model: Input should be"),
     "phases": (GOOD.replace("phases: 3", "phases: 2"), "system.phases"),
     "negative voltage": (GOOD.replace("nominal_voltage: 130", "nominal_voltage: -130"),
                          "system.nominal_voltage: Input should be greater than 0"),

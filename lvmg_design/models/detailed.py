@@ -287,7 +287,8 @@ class DetailedModel(NetworkModel):
         eff = Network.from_spec(self.spec, scenario.load_scale, scenario.name, self.shunt_share)
         return dataclasses.replace(phys, R_c=eff.R_c, L_c=eff.L_c)
 
-    def _q(self, net: Network | None = None) -> dict[str, Any]:
+    def _q(self) -> dict[str, Any]:
+        """Per-unit parameter columns of :func:`inverter_equations` (from the spec)."""
         return _columns(self.units)
 
     def _equations(self, net_phys: Network, x, z, w_frame, q: dict[str, Any], kw: dict | None = None):
@@ -421,10 +422,6 @@ class DetailedModel(NetworkModel):
         dg = unit.split("#")[0]
         d = self.spec.dg(dg)
         return d.inner is not None and d.inner.coupling == "virtual"
-
-    def parameter_names(self, net: Network) -> tuple[str, ...]:
-        """As network-dynamic's: ``UNIT.R``, ``UNIT.L`` are the spec's (effective) coupling."""
-        return super().parameter_names(net)
 
     def nonlinear(self, scenario):
         """The ODE ``dx/dt = f(x, p)`` of the detailed model (algebraic network eliminated exactly).
