@@ -121,7 +121,8 @@ class CheckResult:
             row = {"scenario": s.name, "pass": s.passed, "binding": c.binding,
                    "violations": ", ".join(c.violations),
                    "critical Re λ (1/s)": c.critical["re"], "critical Im λ (rad/s)": c.critical["im"],
-                   "critical ζ (-)": c.critical["damping_ratio"]}
+                   "critical ζ (-)": c.critical["damping_ratio"],
+                   "binding mode's dominant states": ", ".join(s.binding_states)}
             for k, v in c.margins.items():
                 row[f"margin {k}"] = v
             for k, f in s.factors.items():

@@ -260,3 +260,20 @@ def test_pogaku_microgrid_every_fidelity():
     assert all(c.real < 0 for c in crit.values())
     # the inner loops move the critical mode, but by less than the network does (measured 4 %)
     assert abs(crit["detailed"] - crit["network-dynamic"]) < 0.1 * abs(crit["network-dynamic"])
+
+
+def test_design_cross_check_with_the_inner_loops(run_cli):
+    """A simplified min-Z design of the paper microgrid (ζ >= 0.1) is unstable with its inner loops."""
+    code, out, _ = run_cli("min-Z", PAPER, "--model", "simplified", "--min-damping", "0.1", "--json")
+    assert code == 0
+    doc = json.loads(out)
+    det = doc["cross_fidelity"]["detailed"]
+    assert det["model"] == "detailed" and det["applicable"]
+    assert det["stable"] is False and det["critical"]["re"] > 0          # measured +33.3 ± j153
+    assert any("detailed" in w for w in doc["warnings"])
+    # the same design with the detailed model in the NLP meets the floor with its inner loops
+    code, out, _ = run_cli("min-Z", PAPER, "--model", "detailed", "--min-damping", "0.1", "--json")
+    assert code == 0
+    doc = json.loads(out)
+    assert doc["status"] == "solved" and doc["critical"]["damping_ratio"] == pytest.approx(0.1, abs=1e-4)
+    assert "detailed" not in (doc.get("cross_fidelity") or {})

@@ -16,6 +16,26 @@ from .result import DesignResult
 
 
 def cross_check(spec: Spec, result: DesignResult) -> DesignResult:
+    """``result`` re-checked with network-dynamic (a simplified design) and with ``detailed``.
+
+    The ``detailed`` re-check (:func:`lvmg_design.models.detailed.verify_with_detailed`) runs
+    where every DG has ``inner:`` loops and the design was not made with ``detailed``; it goes
+    into ``cross_check["detailed"]``, with a warning when it does not confirm the design.
+    """
+    result = _network_check(spec, result)
+    if not result.solved or result.spec is None or result.model == "detailed" or any(
+            d.inner is None for d in result.spec.dgs):
+        return result
+    from ..models.detailed import verify_with_detailed
+
+    det = verify_with_detailed(result.spec)
+    warnings = list(result.warnings)
+    if not (det.get("stable") and det.get("meets_constraints")):
+        warnings.append(det.get("message", "the detailed model does not confirm the design"))
+    return replace(result, cross_check={**(result.cross_check or {}), "detailed": det}, warnings=tuple(warnings))
+
+
+def _network_check(spec: Spec, result: DesignResult) -> DesignResult:
     """``result`` with ``cross_check`` filled for a solved simplified design (else unchanged)."""
     if not result.solved or result.model != "simplified" or result.spec is None:
         return result

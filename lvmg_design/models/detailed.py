@@ -495,3 +495,47 @@ class DetailedModel(NetworkModel):
 class _Scenario:
     name: str
     load_scale: float
+
+
+def verify_with_detailed(designed_spec: Spec) -> dict:
+    """Re-check a design with the ``detailed`` model (every DG of the spec has ``inner:``).
+
+    Returns
+    -------
+    dict
+        ``model`` ("detailed"), ``applicable`` (False with ``reason`` where a DG has no inner loops),
+        ``stable``, ``meets_constraints`` (the spec's constraints with the detailed model, every
+        scenario), ``critical`` (rightmost mode over scenarios, with its scenario and dominant
+        states) and a plain-words ``message``.
+    """
+    from ..analysis import analyze
+    from ..constraints import evaluate
+    from ..errors import InfeasibleOperatingPoint
+
+    out: dict[str, Any] = {"model": NAME, "applicable": True}
+    if any(d.inner is None for d in designed_spec.dgs):
+        out.update(applicable=False, reason="not every DG has inner: loops")
+        return out
+    try:
+        res = analyze(designed_spec, model=NAME)
+    except InfeasibleOperatingPoint as exc:
+        out.update(stable=False, meets_constraints=False, critical=None, reason=str(exc),
+                   message=f"detailed finds no operating point for the design: {exc}")
+        return out
+    worst, meets = None, True
+    s = designed_spec.system
+    for sc in res.scenarios:
+        c = sc.modal.critical
+        meets &= evaluate(sc, designed_spec.constraints, s.E_s, s.w_s).passed
+        if worst is None or c.re > worst["re"]:
+            mode = min(sc.modal.modes, key=lambda m: abs(m.eigenvalue - complex(c.re, abs(c.im))))
+            worst = {"re": c.re, "im": c.im, "damping_ratio": c.damping_ratio, "scenario": sc.name,
+                     "dominant": mode.dominant(3)}
+    assert worst is not None
+    verdict = "stable" if res.stable else "UNSTABLE"
+    out.update(stable=res.stable, meets_constraints=bool(meets), critical=worst,
+               message=f"with its inner loops (detailed) the design is {verdict}"
+               + ("" if meets or not res.stable else " but outside the constraints")
+               + f": critical mode {worst['re']:.4g} {worst['im']:+.4g}j 1/s in scenario {worst['scenario']} "
+               f"({', '.join(worst['dominant'])})")
+    return out
