@@ -23,6 +23,9 @@ name                        unit    meaning
 ``UNIT.online``             -       1 connected, 0 disconnected (its current is zero)
 ``E_s``, ``w_s``            V, rad/s droop set-points (system)
 ``line.NAME.R``, ``.L``     ohm, H  line NAME (network models)
+``UNIT.Kpv`` … ``UNIT.F``   ...     inner loops and LC filter of a DG with ``inner:`` (``Lf``,
+                                    ``rLf``, ``Cf``, ``Kpv``, ``Kiv``, ``Kpc``, ``Kic``, ``F``;
+                                    the ``detailed`` model)
 ==========================  ======  ===============================================================
 
 ``UNIT`` is the DG name, or ``NAME#k`` for the k-th unit of a DG with ``count > 1`` (as in
@@ -39,6 +42,7 @@ import numpy as np
 from .spec import Spec
 
 UNIT_KINDS = ("R", "L", "m", "n", "w_f", "online")
+INNER_KINDS = ("Lf", "rLf", "Cf", "Kpv", "Kiv", "Kpc", "Kic", "F")   # units with inner: only
 LOAD_KINDS = ("G", "B", "R", "L")
 LINE_KINDS = ("R", "L")
 GLOBAL_PARAMS = ("load_scale", "E_s", "w_s")
@@ -141,6 +145,8 @@ def parameter_values(spec: Spec, load_scale: float, online: dict[str, bool] | No
         values.update({f"{unit}.R": z.real, f"{unit}.L": z.imag / w_n, f"{unit}.m": d.m,
                        f"{unit}.n": d.n, f"{unit}.w_f": spec.w_f(d),
                        f"{unit}.online": 1.0 if online.get(unit, True) else 0.0})
+        if d.inner is not None:
+            values.update({f"{unit}.{k}": float(getattr(d.inner, k)) for k in INNER_KINDS})
     return values
 
 

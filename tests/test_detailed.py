@@ -277,3 +277,16 @@ def test_design_cross_check_with_the_inner_loops(run_cli):
     doc = json.loads(out)
     assert doc["status"] == "solved" and doc["critical"]["damping_ratio"] == pytest.approx(0.1, abs=1e-4)
     assert "detailed" not in (doc.get("cross_fidelity") or {})
+
+
+def test_an_event_may_change_a_loop_gain():
+    """``t=0.3 dgs.*.inner.Kiv=60``: the voltage loop made too slow while running; the response grows."""
+    from lvmg_design.simulate import simulate
+
+    spec = load_spec(PAPER)
+    res = simulate(spec, model="detailed", events=["t=0.3 dgs.*.inner.Kiv=60"], t_end=0.6, dt=1e-3)
+    assert res.critical_after.real > 0                        # measured +23.8 ± j82.8
+    before = res.t < 0.3
+    dev = np.max(np.abs(res.w - res.w_e), axis=1)
+    assert np.max(dev[before]) < 1e-6                        # at rest before the event
+    assert dev[-1] > 100 * np.max(dev[(res.t > 0.3) & (res.t < 0.35)])     # grows after it

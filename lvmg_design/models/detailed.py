@@ -60,6 +60,7 @@ from typing import Any
 
 import numpy as np
 
+from ..dynamics import INNER_KINDS
 from ..errors import SpecError
 from ..linear import StateMatrix, SymbolicLinearisation
 from ..spec import Spec
@@ -77,7 +78,7 @@ from .network import (
 from .simplified import OperatingPoint
 
 INNER_STATES = ("phi_d", "phi_q", "gamma_d", "gamma_q", "ild", "ilq", "vod", "voq")
-INNER_PARAMS = ("Lf", "rLf", "Cf", "Kpv", "Kiv", "Kpc", "Kic", "F")
+INNER_PARAMS = INNER_KINDS          # Lf, rLf, Cf, Kpv, Kiv, Kpc, Kic, F (the names of lvmg_design.dynamics)
 NAME = "detailed"
 
 
@@ -423,12 +424,17 @@ class DetailedModel(NetworkModel):
         d = self.spec.dg(dg)
         return d.inner is not None and d.inner.coupling == "virtual"
 
+    def parameter_names(self, net: Network) -> tuple[str, ...]:
+        """Network-dynamic's parameters and every unit's inner loops (``UNIT.Kpv`` …, :mod:`lvmg_design.dynamics`)."""
+        return super().parameter_names(net) + tuple(f"{u}.{k}" for k in INNER_PARAMS for u in net.names)
+
     def nonlinear(self, scenario):
         """The ODE ``dx/dt = f(x, p)`` of the detailed model (algebraic network eliminated exactly).
 
-        Parameters as :meth:`NetworkModel.nonlinear` (:mod:`lvmg_design.dynamics`); ``UNIT.R``,
-        ``UNIT.L`` are the spec's coupling: a physical coupling sets the inductor, a virtual one the
-        virtual impedance (``R_v = R − r_Lc``, ``L_v = L − L_c``). Inner-loop gains are fixed.
+        Parameters as :meth:`NetworkModel.nonlinear` (:mod:`lvmg_design.dynamics`) plus the inner
+        loops and filter of every unit (``UNIT.Kiv`` …: an event may change a loop gain);
+        ``UNIT.R``, ``UNIT.L`` are the spec's coupling: a physical coupling sets the inductor, a
+        virtual one the virtual impedance (``R_v = R − r_Lc``, ``L_v = L − L_c``).
         """
         import casadi as ca
 
@@ -452,6 +458,7 @@ class DetailedModel(NetworkModel):
                                 else ca.SX(getattr(b, kind)) for b in net_phys.branches])
 
         q = dict(self._q())
+        q.update({k: per_unit(k) for k in INNER_PARAMS})
         virtual = ca.DM([1.0 if self._is_virtual(u) else 0.0 for u in net_phys.names])
         R, L = per_unit("R"), per_unit("L")
         rLc0, Lc0 = q["rLc"], q["Lc"]
