@@ -429,6 +429,7 @@ def _apply_path(data: Any, parts: list[str], fn: Any, w_n: float, full: str) -> 
 _OPTIONAL_NUMERIC = {
     "voltage_setpoint", "frequency_setpoint", "power_filter_cutoff", "rating",
     "max_frequency_deviation", "max_voltage_deviation", "min_decay_rate", "min_damping_ratio",
+    "Lc", "rLc",        # inner: of a virtual coupling (None: Pogaku 2007's inductor)
 }
 
 
