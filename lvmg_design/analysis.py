@@ -96,6 +96,8 @@ class AnalysisResult:
         """Equilibrium of every DG and scenario, units in the headers."""
         import pandas as pd
 
+        from .report.network import v_l_definition
+
         rows = []
         for s in self.scenarios:
             op = s.op
@@ -105,6 +107,7 @@ class AnalysisResult:
                     "frequency (rad/s)": op.w_e, "V_L (V)": op.V_L,
                     "P (W)": float(op.P[i]), "Q (var)": float(op.Q[i]), "E (V)": float(op.E[i]),
                     "E droop (V)": float(op.E_droop[i]), "delta (rad)": float(op.delta[i]),
+                    "V_L is": v_l_definition(op, self.model),
                 })
         return pd.DataFrame(rows)
 
@@ -132,7 +135,9 @@ class AnalysisResult:
 
     def tables(self) -> dict:
         """Report tables (sheet name -> DataFrame, units in the headers)."""
-        return {"Equilibrium": self.equilibrium_frame(), "Modes": self.to_frame(),
+        from .report.network import network_tables
+
+        return {"Equilibrium": self.equilibrium_frame(), **network_tables(self), "Modes": self.to_frame(),
                 "Participation": self.participation_frame()}
 
 

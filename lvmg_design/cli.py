@@ -94,36 +94,11 @@ def _num(x: float) -> str:
 
 
 def print_analysis(result) -> None:
-    """Human-readable tables of the equilibrium and modes of every scenario."""
-    click.echo(f"{result.name}: model {result.model}, equilibrium {result.equilibrium_method}")
-    for w in result.warnings:
-        click.echo(f"warning: {w}")
-    for s in result.scenarios:
-        op = s.op
-        click.echo("")
-        click.echo(f"scenario {s.name} ({op.method} equilibrium): "
-                   f"w_e = {op.w_e:.4f} rad/s ({op.w_e / (2 * math.pi):.4f} Hz), "
-                   f"V_L = {op.V_L:.3f} V, P_L = {op.P_L:.1f} W, Q_L = {op.Q_L:.1f} var")
-        click.echo(f"  {'DG':<12}{'P (W)':>12}{'Q (var)':>12}{'E (V)':>10}{'E droop (V)':>13}"
-                   f"{'delta (deg)':>13}")
-        for i, name in enumerate(op.names):
-            click.echo(f"  {name:<12}{op.P[i]:>12.2f}{op.Q[i]:>12.2f}{op.E[i]:>10.3f}"
-                       f"{op.E_droop[i]:>13.3f}{math.degrees(op.delta[i]):>13.4f}")
-        click.echo(f"  {'Re λ (1/s)':>12}{'Im λ (rad/s)':>14}{'ζ (-)':>9}{'f (Hz)':>9}"
-                   f"  dominant states")
-        for m in s.modal.eigenvalues:
-            if m.im < 0:
-                continue
-            dom = "structural zero (angle reference)" if m.structural else ", ".join(m.dominant())
-            zeta = "" if m.structural else f"{m.damping_ratio:.4f}"
-            mult = f" (x{m.multiplicity})" if m.multiplicity != 1 else ""
-            pm = "±" if m.im > 0 else " "
-            click.echo(f"  {_num(m.re):>12}{pm}{_num(abs(m.im)):>13}{zeta:>9}{m.frequency_hz:>9.3f}"
-                       f"  {dom}{mult}")
-        c = s.modal.critical
-        verdict = "stable" if s.stable else "UNSTABLE"
-        click.echo(f"  critical mode {c.re:.4f} ± {abs(c.im):.4f}j (ζ = {c.damping_ratio:.4f}): "
-                   f"{verdict}")
+    """Human-readable tables of the equilibrium and modes of every scenario (:mod:`.report.text`)."""
+    from .report.text import analysis_lines
+
+    for line in analysis_lines(result):
+        click.echo(line)
 
 
 # -- the commands ----------------------------------------------------------------------------
@@ -292,13 +267,17 @@ def print_sweep(result) -> None:
         click.echo("no crossing in the range")
     for c in result.crossings:
         what = c.constraint or "stability"
-        click.echo(f"crossing ({what}) at {result.param} = {c.value:.7g} {result.unit}: {c.from_} -> {c.to}")
+        click.echo(f"crossing ({what}) at {result.quantity} = {c.value:.7g} {result.unit}: {c.from_} -> {c.to}")
 
 
 @cli.command()
 @spec_argument
-@click.option("--param", required=True, metavar="PATH",
-              help="Spec path of a numeric field: dgs.DG1.m, dgs.*.coupling.Z, system.nominal_voltage.")
+@click.option("--param", default=None, metavar="PATH",
+              help="Spec path of a numeric field: dgs.DG1.m, dgs.*.coupling.Z, system.nominal_voltage; "
+                   "quote names with spaces or dots: loads[\"Load R18\"].P.")
+@click.option("--scale", "scale_path", default=None, metavar="PATH",
+              help="Instead of --param: the grid values are a common factor multiplying every value at PATH "
+                   "(dgs.*.coupling.Z keeps each DG's own Z and angle).")
 @click.option("--from", "start", type=float, required=True, help="First grid value (SI).")
 @click.option("--to", "stop", type=float, required=True, help="Last grid value (SI).")
 @click.option("--steps", type=int, default=41, show_default=True, help="Grid points (>= 2).")
@@ -307,8 +286,9 @@ def print_sweep(result) -> None:
 @model_options
 @output_options
 @report_option
-def sweep(spec: str, param: str, start: float, stop: float, steps: int, log: bool, scenario: str | None,
-          model: str | None, equilibrium: str | None, as_json: bool, report: str | None) -> None:
+def sweep(spec: str, param: str | None, scale_path: str | None, start: float, stop: float, steps: int, log: bool,
+          scenario: str | None, model: str | None, equilibrium: str | None, as_json: bool,
+          report: str | None) -> None:
     """Eigenvalue trajectories as one parameter varies, with the stability crossings located.
 
     Every field matched by --param is set to each grid value (a coupling's Z keeps its angle).
@@ -317,11 +297,14 @@ def sweep(spec: str, param: str, start: float, stop: float, steps: int, log: boo
     """
     from .sweep import sweep as run
 
+    if (param is None) == (scale_path is None):
+        raise SpecError([("--param", "give exactly one of --param PATH (set) or --scale PATH (common factor)")])
+    option, param = ("--param", param) if scale_path is None else ("--scale", scale_path)
     s = load(spec)
     try:
         s.get(param)
     except SpecError as exc:
-        raise SpecError([(f"--param {param}", "; ".join(m for _, m in exc.problems))]) from None
+        raise SpecError([(f"{option} {param}", "; ".join(m for _, m in exc.problems))]) from None
     _report_target(report, s)
     bar = None
     if not as_json and sys.stderr.isatty():
@@ -330,7 +313,8 @@ def sweep(spec: str, param: str, start: float, stop: float, steps: int, log: boo
         bar = tqdm(total=steps, desc="sweep", unit="point", file=sys.stderr, leave=False)
     try:
         result = run(s, param, start, stop, steps, log=log, model=model, equilibrium=equilibrium,
-                     scenario=scenario, progress=bar.update if bar is not None else None)
+                     scenario=scenario, progress=bar.update if bar is not None else None,
+                     scale=scale_path is not None)
     finally:
         if bar is not None:
             bar.close()

@@ -15,7 +15,8 @@ with
 - ``load_scale=1.2``: factor on every load's admittance (absolute, as a scenario's load_scale);
 - a spec path of a numeric field, as in the spec: ``dgs.DG1.m=0.006``, ``dgs.*.n=0.02``,
   ``dgs.DG2.coupling.L=2mH``, ``loads.load1.R=30``, ``system.frequency_setpoint=381``,
-  ``lines.line12.R=0.1`` (network models); unit strings are accepted;
+  ``lines.line12.R=0.1`` (network models); unit strings are accepted; a name with spaces or
+  dots is quoted (:mod:`lvmg_design.paths`): ``"t=0.5 loads['Load R18'].P=50kW"``;
 - ``trip=DG2`` (every unit of DG2) or ``trip=DG2#1`` (one unit of a fleet): disconnection.
 
 An event must change the simulated model (a line change in the simplified model, which
@@ -34,6 +35,7 @@ import numpy as np
 
 from .dynamics import NonlinearModel, parameter_vector, unit_names
 from .errors import SolverFailure, SpecError
+from .paths import split_items, split_key_value
 from .spec import Scenario, Spec
 
 OPTION = "--event"
@@ -59,7 +61,7 @@ class Event:
         return ", ".join(f"{k}={v}" for k, v in self.changes)
 
 
-_KEY = re.compile(r"^(t|load_scale|trip|(dgs|loads|lines|system)\.[^=]+)$")
+_KEY = re.compile(r"^(t|load_scale|trip|(dgs|loads|lines|system)[.\[].+)$")
 
 
 def parse_event(text: str) -> Event:
@@ -70,13 +72,14 @@ def parse_event(text: str) -> Event:
     SpecError
         Field ``--event``: missing ``t``, a bad number, an unknown key.
     """
-    items = [s for s in re.split(r"[\s,]+", text.strip()) if s]
+    items = split_items(text, OPTION)
     t = None
     changes: list[tuple[str, str]] = []
     for item in items:
-        if "=" not in item:
+        kv = split_key_value(item)
+        if kv is None:
             raise SpecError([(OPTION, f"{item!r} in {text!r} is not KEY=VALUE")])
-        key, value = (s.strip() for s in item.split("=", 1))
+        key, value = kv
         if not _KEY.match(key):
             raise SpecError([(OPTION, f"unknown key {key!r} in {text!r} (expected t, load_scale, trip, or a spec "
                                       "path dgs.NAME.FIELD, loads.NAME.FIELD, lines.NAME.FIELD, system.FIELD)")])

@@ -20,6 +20,7 @@ from typing import Annotated, Any, Literal
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, model_validator
 
 from .errors import SpecError
+from .paths import split_path
 from .units import KINDS, to_si
 
 
@@ -306,7 +307,8 @@ class Spec(_Base):
 
         ``path`` is written as in the spec with names for list items:
         ``dgs.DG1.m``, ``dgs.*.coupling.Z`` (every DG), ``system.nominal_voltage``,
-        ``loads.load1.R``, ``constraints.min_damping_ratio``. Setting a coupling's
+        ``loads.load1.R``, ``constraints.min_damping_ratio``; a name with spaces or dots is
+        quoted, ``loads["Load R18"].P`` (:mod:`lvmg_design.paths`). Setting a coupling's
         ``Z`` or ``theta`` keeps the other of the two (the coupling is rewritten
         as {Z, theta}); setting ``R``, ``L`` or ``X`` rewrites it as {R, L} or
         {R, X} keeping the other.
@@ -326,13 +328,13 @@ class Spec(_Base):
             return old
 
         data = self.model_dump(by_alias=True, exclude_none=True)
-        _apply_path(data, path.split("."), record, self.system.nominal_frequency, path)
+        _apply_path(data, split_path(path), record, self.system.nominal_frequency, path)
         return found
 
     def apply(self, path: str, fn: Any) -> Spec:
         """A new, validated spec with ``fn(old)`` written at every field matched by ``path``."""
         data = self.model_dump(by_alias=True, exclude_none=True)
-        _apply_path(data, path.split("."), fn, self.system.nominal_frequency, path)
+        _apply_path(data, split_path(path), fn, self.system.nominal_frequency, path)
         return _validate(data, source=None)
 
 

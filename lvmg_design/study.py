@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from .errors import InfeasibleOperatingPoint, SpecError
+from .paths import join_path, split_path
 from .spec import Spec
 
 #: samples per batch (fixed, so that local and distributed runs cut the same batches)
@@ -58,7 +59,7 @@ def varied_fields(spec: Spec) -> list[Varied]:
     out: list[Varied] = []
     problems = []
     for path, tol in spec.tolerances.items():
-        parts = path.split(".")
+        parts = split_path(path)
         head, sel, rest = parts[0], parts[1] if len(parts) > 1 else "", ".".join(parts[2:])
         if head == "dgs" and rest in _DG_FIELDS:
             items = [(i, d.name) for i, d in enumerate(spec.dgs) if sel in ("*", d.name)]
@@ -71,7 +72,7 @@ def varied_fields(spec: Spec) -> list[Varied]:
                              + ",".join(_LOAD_FIELDS) + "}"))
             continue
         for i, name in items:
-            item_path = f"{head}.{name}.{rest}"
+            item_path = join_path([head, name, *parts[2:]])
             (value,) = spec.get(item_path)
             out.append(Varied(item_path, kind, i, rest, float(tol), float(value)))
     if problems:

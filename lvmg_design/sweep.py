@@ -25,6 +25,7 @@ import numpy as np
 from .analysis import analyze_scenario
 from .errors import InfeasibleOperatingPoint, SolverFailure, SpecError
 from .models import build_model
+from .paths import split_path
 from .spec import Spec, input_rows
 
 # brentq stops when |x - x*| <= xtol + rtol·|x|; with both at 1e-7 relative to the bracket the
@@ -97,14 +98,23 @@ class SweepResult:
     crossings: tuple[Crossing, ...]
     floors: dict = field(default_factory=dict)     # min_decay_rate, min_damping_ratio used
     warnings: tuple[str, ...] = ()
+    scale: bool = False                            # True: the grid values are factors on the spec's values
+
+    @property
+    def quantity(self) -> str:
+        """What the grid values are: the path, or ``factor on PATH`` for ``--scale``."""
+        return f"factor on {self.param}" if self.scale else self.param
 
     @property
     def param_label(self) -> str:
+        if self.scale:
+            return f"{self.quantity} (-)"
         return f"{self.param} ({self.unit})" if self.unit else self.param
 
     def to_dict(self) -> dict:
         return {
             "name": self.name, "param": self.param, "unit": self.unit, "model": self.model,
+            "mode": "scale" if self.scale else "set",
             "scenario": self.scenario, "grid": self.grid, "constraints": dict(self.floors),
             "points": [p.to_dict() for p in self.points],
             "crossings": [c.to_dict() for c in self.crossings],
@@ -115,7 +125,7 @@ class SweepResult:
         """One line per located crossing (the report's summary)."""
         if not self.crossings:
             return [f"no crossing between {self.points[0].value:g} and {self.points[-1].value:g}"]
-        return [f"{c.constraint or 'stability'}: {c.from_} -> {c.to} at {self.param} = {c.value:.7g} {self.unit}"
+        return [f"{c.constraint or 'stability'}: {c.from_} -> {c.to} at {self.quantity} = {c.value:.7g} {self.unit}"
                 for c in self.crossings]
 
     def tables(self) -> dict:
@@ -153,7 +163,7 @@ def _zeta(lam: complex) -> float:
 
 def param_unit(spec: Spec, path: str) -> str:
     """Unit of the field at ``path`` (``*`` matches any item name), from :func:`input_rows`."""
-    parts = path.split(".")
+    parts = split_path(path)
     for row in input_rows(spec):
         fp = row["field"].split(".")
         if len(fp) == len(parts) and all(p in ("*", f) for p, f in zip(parts, fp, strict=True)):
@@ -177,13 +187,14 @@ def grid(start: float, stop: float, steps: int, log: bool = False) -> np.ndarray
     return np.linspace(start, stop, steps)
 
 
-def _spec_at(spec: Spec, param: str, value: float) -> Spec:
-    return spec.replace(param, float(value))
+def _spec_at(spec: Spec, param: str, value: float, scale: bool = False) -> Spec:
+    """``spec`` with every field at ``param`` set to ``value`` (``scale``: multiplied by it)."""
+    return spec.scale(param, float(value)) if scale else spec.replace(param, float(value))
 
 
 def sweep(spec: Spec, param: str, start: float, stop: float, steps: int, log: bool = False,
           model: str | None = None, equilibrium: str | None = None, scenario: str | None = None,
-          progress: Callable[[int], None] | None = None) -> SweepResult:
+          progress: Callable[[int], None] | None = None, scale: bool = False) -> SweepResult:
     """Analyse ``scenario`` (default: the spec's first) on a grid of ``param`` and locate crossings.
 
     Parameters
@@ -196,6 +207,10 @@ def sweep(spec: Spec, param: str, start: float, stop: float, steps: int, log: bo
         Grid: ``steps`` points from ``start`` to ``stop``, geometric when ``log``.
     progress
         Called with 1 after every grid point (the CLI's progress bar); ``None``: silent.
+    scale
+        ``True`` (``sweep --scale PATH``): the grid values are a common factor multiplying every
+        value matched by ``param`` (different values keep their ratios; a coupling's ``Z``
+        keeps its angle); ``False``: every matched field is set to the grid value.
 
     Raises
     ------
@@ -204,10 +219,12 @@ def sweep(spec: Spec, param: str, start: float, stop: float, steps: int, log: bo
         that makes the spec invalid (names ``--from``/``--to`` and the field).
     """
     values = grid(start, stop, steps, log)
-    spec.get(param)  # a bad path raises SpecError naming it
+    current = spec.get(param)  # a bad path raises SpecError naming it
+    if scale and any(v is None for v in current):
+        raise SpecError([(f"--scale {param}", "a matched field is not set in the spec (nothing to scale)")])
     for opt, v in (("--from", start), ("--to", stop)):
         try:
-            _spec_at(spec, param, v)
+            _spec_at(spec, param, v, scale)
         except SpecError as exc:
             raise SpecError([(f"{opt} {v:g}", "; ".join(f"{p}: {m}" for p, m in exc.problems))]) from None
     sc_name = scenario or spec.scenarios[0].name
@@ -219,7 +236,7 @@ def sweep(spec: Spec, param: str, start: float, stop: float, steps: int, log: bo
     floors = {"min_decay_rate": c.min_decay_rate, "min_damping_ratio": c.min_damping_ratio}
 
     def evaluate(v: float) -> SweepPoint:
-        s = _spec_at(spec, param, v)
+        s = _spec_at(spec, param, v, scale)
         mdl = build_model(s, model, equilibrium)
         sc = next(x for x in s.scenarios if x.name == sc_name)
         try:
@@ -300,7 +317,8 @@ def sweep(spec: Spec, param: str, start: float, stop: float, steps: int, log: bo
             warnings.append(msg)
     crossings.sort(key=lambda c_: (c_.value, c_.constraint or ""))
     return SweepResult(
-        name=spec.name, param=param, unit=param_unit(spec, param), model=model_name, scenario=sc_name,
+        name=spec.name, param=param, unit="" if scale else param_unit(spec, param), model=model_name,
+        scenario=sc_name, scale=scale,
         grid="log" if log else "linear", points=tuple(points), crossings=tuple(crossings),
         floors=floors, warnings=tuple(dict.fromkeys(warnings)),
     )

@@ -657,7 +657,15 @@ class NetworkModel:
                 f"inductive); it draws {share:.2e} of the load power"
             )
         extra = {
+            "reference_node": net.nodes[0],
+            "nominal_voltage": net.V_n,
             "nodes": node_v,
+            "branches": _branch_flows(net, v, i, S_branch, kinds),
+            "coupling_angles": [
+                {"name": u, "node": net.nodes[k], "theta": float(theta[j]),
+                 "E_angle_to_node": float(pf["phi"][j] - ang_node[j]), "E_angle": float(pf["phi"][j])}
+                for j, (u, k) in enumerate(zip(net.names, net.unit_node, strict=True))
+            ],
             "losses": {"P_couplings": float(np.real(loss_c)), "Q_couplings": float(np.imag(loss_c)),
                        "P_lines": float(np.real(loss_l)), "Q_lines": float(np.imag(loss_l))},
             "shunts": shunts,
@@ -852,6 +860,37 @@ class NetworkModel:
             p0=parameter_vector(self.spec, params, scenario.load_scale), states=tuple(self.state_names(net, lay)),
             params=params, units=net.names, nodes=net.nodes, w_e=float(w_e), notes=tuple(notes),
         )
+
+
+def _branch_flows(net: Network, v: np.ndarray, i: np.ndarray, S_branch: np.ndarray, kinds: list[str]) -> list[dict]:
+    """Power into each branch at its sending end and out at its receiving end, current, losses.
+
+    A branch current flows from ``frm`` to ``to`` (:meth:`Network.incidence`); a coupling's
+    sending end is its DG's terminal (``S = p·E·conj(i)``, ``E`` behind the coupling), a load's
+    and a shunt's receiving end is ground. ``S_branch`` is ``p·Z·|i|²``, the power the branch
+    impedance absorbs: the loss of a coupling or line (``P_loss``, ``Q_loss``; ``None`` for a load
+    or shunt, whose absorbed power is its consumption ``P_from``).
+    """
+    p = net.p
+    rows = []
+    for b, name in enumerate(net.branch_names):
+        if b < net.N:
+            k = net.unit_node[b]
+            S_to = p * v[k] * np.conj(i[b])
+            S_from = S_to + S_branch[b]
+            frm, to = net.names[b], net.nodes[k]
+        else:
+            br = net.branches[b - net.N]
+            S_from = p * v[br.frm] * np.conj(i[b])
+            S_to = S_from - S_branch[b]
+            frm, to = net.nodes[br.frm], (net.nodes[br.to] if br.to != GROUND else "ground")
+        rows.append({"name": name.removeprefix("coupling.") if b < net.N else name, "kind": kinds[b],
+                     "from": frm, "to": to, "I": float(abs(i[b])),
+                     "P_from": float(S_from.real), "Q_from": float(S_from.imag),
+                     "P_to": float(S_to.real), "Q_to": float(S_to.imag),
+                     "P_loss": float(S_branch[b].real) if kinds[b] in ("coupling", "line") else None,
+                     "Q_loss": float(S_branch[b].imag) if kinds[b] in ("coupling", "line") else None})
+    return rows
 
 
 def _newton(F, u: np.ndarray, tol: float, max_iter: int) -> tuple[np.ndarray, float]:
