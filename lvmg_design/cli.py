@@ -510,10 +510,12 @@ def import_pandapower(source: str, dg: tuple[str, ...], name: str, m_pu: float, 
               help="Dask scheduler address (tcp://host:8786); default: batches on this machine.")
 @click.option("--equilibrium", type=click.Choice(EQUILIBRIUM_CHOICES), default=None,
               help="Equilibrium of the simplified model (overrides analysis.equilibrium).")
+@click.option("--model", type=click.Choice(MODEL_CHOICES), default=None,
+              help="Model fidelity (overrides analysis.model); network models are evaluated per sample.")
 @click.option("--report", "report_path", default=None, metavar="PATH", help="Write a report (.xlsx, .md, csv folder).")
 @output_options
 def study(spec: str, samples: int, seed: int, scheduler: str | None, equilibrium: str | None,
-          report_path: str | None, as_json: bool) -> None:
+          model: str | None, report_path: str | None, as_json: bool) -> None:
     """Monte Carlo over the spec's tolerances: probability of meeting the constraints, worst case."""
     from .study import run_study
 
@@ -525,7 +527,7 @@ def study(spec: str, samples: int, seed: int, scheduler: str | None, equilibrium
         bar = tqdm(total=samples, unit="sample", desc="study", file=sys.stderr)
     try:
         result = run_study(sp, samples, seed=seed, scheduler=scheduler, equilibrium=equilibrium,
-                           progress=bar.update if bar else None)
+                           progress=bar.update if bar else None, model=model)
     finally:
         if bar:
             bar.close()
@@ -541,7 +543,7 @@ def study(spec: str, samples: int, seed: int, scheduler: str | None, equilibrium
         return
     d = result.to_dict(per_sample=False)
     lo, hi = d["probability_ci95"]
-    click.echo(f"{d['name']}: {samples} samples (seed {seed}), tolerances "
+    click.echo(f"{d['name']}: {samples} samples (seed {seed}), model {d['model']}, tolerances "
                + ", ".join(f"{k} ±{100 * v:g} %" for k, v in d["tolerances"].items()))
     click.echo(f"  probability of meeting the constraints: {d['probability']:.4f} "
                f"(95 % interval {lo:.4f} .. {hi:.4f}); {d['passed']} passed, {d['failed']} failed, "

@@ -31,6 +31,8 @@ from .spec import Spec
 
 #: samples per batch (fixed, so that local and distributed runs cut the same batches)
 BATCH = 500
+#: samples per batch of a network model (evaluated one by one: smaller batches spread over workers)
+NETWORK_BATCH = 20
 
 _DG_FIELDS = ("m", "n", "coupling.Z", "coupling.theta", "coupling.R", "coupling.L", "coupling.X")
 _LOAD_FIELDS = ("R", "X", "L", "P", "Q")
@@ -107,13 +109,22 @@ class Problem:
     max_freq: float | None
     max_volt: float | None
     varied: tuple[Varied, ...]
+    model: str = "simplified"        # the fidelity evaluated
+    spec: Spec | None = None         # the nominal spec (network models: topology, start points)
 
 
-def problem_of(spec: Spec, equilibrium: str | None = None) -> Problem:
+#: the fidelities ``study`` evaluates (``--model``)
+STUDY_MODELS = ("simplified", "network-static", "network-dynamic")
+
+
+def problem_of(spec: Spec, equilibrium: str | None = None, model: str | None = None) -> Problem:
+    """The plain-array problem of a study of ``spec`` with ``model`` (default ``analysis.model``)."""
     from .aggregate import class_bus
 
-    if spec.analysis.model != "simplified":
-        raise SpecError([("analysis.model", "study evaluates the simplified model; set analysis.model: simplified")])
+    name = model or spec.analysis.model
+    if name not in STUDY_MODELS:
+        field = "--model" if model else "analysis.model"
+        raise SpecError([(field, f"study evaluates {', '.join(STUDY_MODELS)}; not {name!r}")])
     bus, counts = class_bus(spec)
     z = bus.Z * np.exp(1j * bus.theta)
     s = spec.system
@@ -132,6 +143,7 @@ def problem_of(spec: Spec, equilibrium: str | None = None) -> Problem:
         equilibrium=equilibrium or spec.analysis.equilibrium, min_decay=c.min_decay_rate,
         min_damping=c.min_damping_ratio, max_freq=c.max_frequency_deviation,
         max_volt=c.max_voltage_deviation, varied=tuple(varied_fields(spec)),
+        model=name, spec=spec if name != "simplified" else None,
     )
 
 
@@ -186,7 +198,7 @@ def _parameters(problem: Problem, factors: np.ndarray) -> dict[str, np.ndarray]:
     Y = np.zeros(K, dtype=complex)
     for kind, a, b in loads:
         Y += (a - 1j * b) / (problem.p * problem.V_n**2) if kind == "S" else 1.0 / (a + 1j * b)
-    return {"Z": np.hypot(R, X), "theta": np.arctan2(X, R), "m": m, "n": n, "Y": Y}
+    return {"Z": np.hypot(R, X), "theta": np.arctan2(X, R), "m": m, "n": n, "Y": Y, "loads": loads}
 
 
 def _bus(problem: Problem, par: dict, rows, load_scale: float, scenario: str):
@@ -212,6 +224,8 @@ def evaluate_batch(problem: Problem, factors: np.ndarray) -> dict[str, np.ndarra
     """
     from .models.simplified import structural_vector
 
+    if problem.model != "simplified":
+        return _network_batch(problem, factors)
     K, C = factors.shape[0], problem.counts.size
     S = len(problem.scenarios)
     par = _parameters(problem, factors)
@@ -282,6 +296,59 @@ def _scenario(problem: Problem, par: dict, s: int, scen: str, load_scale: float,
         out["voltage"][good, s] = problem.max_volt - np.max(np.abs(E_droop[good] - problem.E_s), axis=1)
 
 
+_NETWORK_CACHE: dict[int, tuple[Problem, Any]] = {}
+
+
+def _network_evaluator(problem: Problem):
+    """The :class:`NetworkBatch` of ``problem``, built once per process (local run or Dask worker)."""
+    from .models.network_batch import NetworkBatch
+
+    hit = _NETWORK_CACHE.get(id(problem))
+    if hit is None or hit[0] is not problem:
+        _NETWORK_CACHE.clear()
+        hit = (problem, NetworkBatch(problem.spec, problem.model))
+        _NETWORK_CACHE[id(problem)] = hit
+    return hit[1]
+
+
+def sample_spec(problem: Problem, factors: np.ndarray) -> Spec:
+    """The spec of one sample: every varied field times its factor, in the order of the tolerances."""
+    spec = problem.spec
+    for v, f in zip(problem.varied, factors, strict=True):
+        spec = spec.scale(v.path, float(f))
+    return spec
+
+
+def _network_batch(problem: Problem, factors: np.ndarray) -> dict[str, np.ndarray]:
+    """:func:`evaluate_batch` for the network models: compiled parametric functions per sample.
+
+    ``fallback`` counts the samples and scenarios the full model evaluated (Newton from the
+    nominal power flow did not reach the high-voltage solution).
+    """
+    from .models.network_batch import margins
+
+    ev = _network_evaluator(problem)
+    K, S = factors.shape[0], len(problem.scenarios)
+    keys = ("abscissa", "crit_im", "zeta", "decay", "damping", "frequency", "voltage", "w_e")
+    out = {k: np.full((K, S), np.nan) for k in keys}
+    out["feasible"] = np.zeros((K, S), dtype=bool)
+    out["exact"] = np.zeros((K, S), dtype=bool)
+    out["fallback"] = np.zeros((K, S), dtype=bool)
+    par = _parameters(problem, factors)
+    for k in range(K):
+        for s in range(S):
+            res = ev.evaluate(s, ev.parameter_vector(s, par, k))
+            if res is None:
+                out["fallback"][k, s] = True
+                res = ev.evaluate_spec(sample_spec(problem, factors[k]), s)
+            if res is None:
+                continue
+            out["feasible"][k, s] = True
+            for key, value in margins(res, problem).items():
+                out[key][k, s] = value
+    return out
+
+
 # -- the study ------------------------------------------------------------------------------------
 
 
@@ -326,8 +393,9 @@ class StudyResult:
                                "factors": factors, "scenarios": []}
         for s, (scen, _) in enumerate(self.problem.scenarios):
             feasible = bool(self.values["feasible"][k, s])
+            method = "exact" if self.values["exact"][k, s] else "analytic"
             row: dict[str, Any] = {"name": scen, "feasible": feasible,
-                                   "equilibrium_method": "exact" if self.values["exact"][k, s] else "analytic"}
+                                   "equilibrium_method": method if self.problem.model == "simplified" else "power-flow"}
             if feasible:
                 row["critical"] = {"re": float(self.values["abscissa"][k, s]),
                                    "im": float(self.values["crit_im"][k, s])}
@@ -340,7 +408,7 @@ class StudyResult:
     def to_dict(self, per_sample: bool = True) -> dict[str, Any]:
         lo, hi = self.interval()
         doc = {
-            "name": self.name, "model": "simplified", "samples": self.samples, "seed": self.seed,
+            "name": self.name, "model": self.problem.model, "samples": self.samples, "seed": self.seed,
             "scheduler": self.scheduler,
             "tolerances": {v.path: v.tolerance for v in self.problem.varied},
             "probability": self.probability, "probability_ci95": [lo, hi],
@@ -408,18 +476,22 @@ def _combine(problem: Problem, values: dict[str, np.ndarray]) -> tuple[np.ndarra
 
 
 def run_study(spec: Spec, samples: int, seed: int = 0, scheduler: str | None = None,
-              equilibrium: str | None = None, progress: Callable[[int], None] | None = None) -> StudyResult:
+              equilibrium: str | None = None, progress: Callable[[int], None] | None = None,
+              model: str | None = None) -> StudyResult:
     """Monte Carlo over ``spec.tolerances``: locally in batches, or on the Dask cluster at ``scheduler``.
 
-    ``progress(n)`` is called with the number of samples finished after every batch.
+    ``progress(n)`` is called with the number of samples finished after every batch. ``model``
+    (default ``analysis.model``): ``simplified`` (vectorised batches), ``network-static`` or
+    ``network-dynamic`` (per sample with functions compiled once, :mod:`.models.network_batch`).
     """
     if not spec.tolerances:
         raise SpecError([("tolerances", "the spec has no tolerances to sample (e.g. {dgs.*.coupling.Z: 0.1})")])
     if samples < 1:
         raise SpecError([("--samples", "give at least 1 sample")], source="option")
-    problem = problem_of(spec, equilibrium)
+    problem = problem_of(spec, equilibrium, model)
     factors = draw_factors(problem, samples, seed)
-    batches = [factors[i:i + BATCH] for i in range(0, samples, BATCH)]
+    size = BATCH if problem.model == "simplified" else NETWORK_BATCH
+    batches = [factors[i:i + size] for i in range(0, samples, size)]
     results: list[dict[str, np.ndarray] | None] = [None] * len(batches)
     if scheduler is None:
         for i, b in enumerate(batches):
@@ -435,6 +507,11 @@ def run_study(spec: Spec, samples: int, seed: int = 0, scheduler: str | None = N
         notes.append(f"{int(values['exact'].any(axis=1).sum())} samples used the exact equilibrium")
     if any(c > 1 for c in problem.counts):
         notes.append("a DG with count > 1 varies as a class: its units stay identical")
+    if "fallback" in values and values["fallback"].any():
+        notes.append(f"{int(values['fallback'].any(axis=1).sum())} samples needed the full power flow "
+                     "(Newton from the nominal point did not converge)")
+    if problem.model != "simplified":
+        notes.append(f"{problem.model}: the shunt resistances of inductive nodes keep their nominal values")
     return StudyResult(name=spec.name, samples=samples, seed=seed, scheduler=scheduler, problem=problem,
                        factors=factors, values=values, passed=passed, relative=relative, notes=tuple(notes))
 

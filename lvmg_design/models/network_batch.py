@@ -1,0 +1,203 @@
+"""Many samples of a network model with the CasADi functions compiled once (``study`` on networks).
+
+:class:`NetworkModel` bakes every parameter into its CasADi functions, so a Monte Carlo sample
+would rebuild (and re-differentiate) them. Here the same equations,
+:func:`lvmg_design.models.network.network_equations`, are built once per scenario with the
+varied parameters as a symbolic vector ``p = [R_c, L_c, m, n (per unit), R_b, L_b (per
+branch)]``: the power-flow residual with its Jacobian ``F(u, p)`` and the DAE Jacobians
+``G(x, z, w, p)``. A sample is then a damped Newton from the nominal power flow (at most a few
+iterations for tolerances of tens of percent), the Kron-reduced ``A = f_x − f_z·g_z⁻¹·g_x``, the
+structural-zero reduction of :mod:`lvmg_design.linear` and the eigenvalues.
+
+A sample whose Newton does not converge from the nominal point, or lands on the low-voltage
+solution, is evaluated by the full :class:`NetworkModel` on the sample's spec (its own start
+points); an infeasible power flow there is an infeasible sample. The shunt resistances that
+ground inductive nodes keep their nominal values (the results do not depend on them within
+:data:`lvmg_design.models.network.SHUNT_SHARE_RANGE`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..errors import InfeasibleOperatingPoint, SolverFailure
+from ..linear import reduce
+from ..newton import damped_newton
+from ..spec import Spec
+from .network import (
+    Network,
+    NetworkModel,
+    _dae,
+    _layout,
+    _pf_residual,
+    _scales,
+    _split_u,
+    _unpack_xz,
+    network_equations,
+)
+
+TOL = 1e-11          # Newton tolerance on the scaled residual (NetworkModel.power_flow's)
+CONVERGED = 1e-9     # accepted residual (NetworkModel.power_flow's)
+MAX_ITER = 30
+
+
+@dataclass
+class _Scenario:
+    net: Network
+    F: Any                    # F(u, p) -> (r, J, P, Q)
+    G: Any                    # G(x, z, w, p) -> (f, g, fx, fz, gx, gz)
+    u0: np.ndarray | None     # nominal power flow (start point), None if infeasible
+    lay_pf: Any
+    lay: Any
+    load_branch: dict         # spec load index -> branch index in net.branches
+
+
+class NetworkBatch:
+    """Evaluate samples of ``spec`` under ``model`` (``network-static`` | ``network-dynamic``).
+
+    Parameters
+    ----------
+    spec
+        The nominal spec (scenarios, topology, the fixed parameters).
+    model
+        ``"network-static"`` or ``"network-dynamic"``.
+    """
+
+    def __init__(self, spec: Spec, model: str):
+        import casadi as ca
+
+        self.spec = spec
+        self.dynamic = model == "network-dynamic"
+        self.model = NetworkModel(spec, dynamic=self.dynamic)
+        self.counts = np.array([d.count for d in spec.dgs], dtype=int)
+        self.scenarios: list[_Scenario] = []
+        for sc in spec.scenarios:
+            net = self.model.network(sc)
+            N, nb = net.N, len(net.branches)
+            p = ca.SX.sym("p", 4 * N + 2 * nb)
+            kw = {"R_c": p[0:N], "L_c": p[N:2 * N], "m": p[2 * N:3 * N], "n": p[3 * N:4 * N],
+                  "R_b": p[4 * N:4 * N + nb] if nb else None, "L_b": p[4 * N + nb:] if nb else None,
+                  "power_at": self.model.power_at}
+            lay_pf = _layout(net, dynamic=False)
+            u = ca.SX.sym("u", lay_pf.nu)
+            E, phi, w_e, v_re, v_im, i_re, i_im = _split_u(u, lay_pf)
+            x_dg = ca.vertcat(E, phi, w_e * ca.DM.ones(N))
+            eqs = network_equations(net, x_dg, v_re, v_im, i_re, i_im, w_e,
+                                    w_react=self.model._w_react(w_e, net, x_dg), **kw)
+            I_ref, V_ref = _scales(net)
+            r = _pf_residual(eqs, net, lay_pf, I_ref)
+            F = ca.Function("pf_p", [u, p], [r, ca.jacobian(r, u), eqs["P"], eqs["Q"]])
+            lay = _layout(net, self.dynamic)
+            xs, zs, ws = ca.SX.sym("x", lay.nx), ca.SX.sym("z", lay.nz), ca.SX.sym("w")
+            x_dg_s, vr, vi, ir, ii = _unpack_xz(xs, zs, lay)
+            eqs_s = network_equations(net, x_dg_s, vr, vi, ir, ii, ws,
+                                      w_react=self.model._w_react(ws, net, x_dg_s), **kw)
+            f, g = _dae(eqs_s, lay, I_ref, V_ref)
+            G = ca.Function("dae_p", [xs, zs, ws, p], [f, g, ca.jacobian(f, xs), ca.jacobian(f, zs),
+                                                       ca.jacobian(g, xs), ca.jacobian(g, zs)])
+            try:
+                u0 = np.asarray(self.model.power_flow(sc)["u"], float)
+            except InfeasibleOperatingPoint:
+                u0 = None
+            by_name = {b.name: j for j, b in enumerate(net.branches) if b.kind == "load"}
+            load_branch = {i: by_name[ld.name] for i, ld in enumerate(spec.loads) if ld.name in by_name}
+            self.scenarios.append(_Scenario(net, F, G, u0, lay_pf, lay, load_branch))
+
+    # -- parameters --------------------------------------------------------------------------
+    def parameter_vector(self, s: int, cls: dict, k: int) -> np.ndarray:
+        """``p`` of scenario ``s`` for sample ``k`` of the per-class arrays ``cls``.
+
+        ``cls`` is :func:`lvmg_design.study._parameters`' output: class ``Z``, ``theta`` (at
+        ``w_n``), ``m``, ``n`` of shape ``(K, C)`` and ``loads`` (kind, a, b) per spec load.
+        """
+        sc = self.scenarios[s]
+        net = sc.net
+        w_n = net.w_n
+        rep = self.counts
+        Z, th = np.repeat(cls["Z"][k], rep), np.repeat(cls["theta"][k], rep)
+        R_c, L_c = Z * np.cos(th), Z * np.sin(th) / w_n
+        m, n = np.repeat(cls["m"][k], rep), np.repeat(cls["n"][k], rep)
+        R_b = np.array([b.R for b in net.branches], float)
+        L_b = np.array([b.L for b in net.branches], float)
+        sysm = self.spec.system
+        for i, j in sc.load_branch.items():
+            kind, a, b = cls["loads"][i]
+            Y = (a[k] - 1j * b[k]) / (sysm.p * sysm.nominal_voltage**2) if kind == "S" else 1.0 / (a[k] + 1j * b[k])
+            Zl = 1.0 / Y
+            R_b[j], L_b[j] = Zl.real, max(Zl.imag, 0.0) / w_n
+        return np.concatenate([R_c, L_c, m, n, R_b, L_b])
+
+    # -- one sample ---------------------------------------------------------------------------
+    def evaluate(self, s: int, p: np.ndarray) -> dict[str, Any] | None:
+        """Eigenvalues of the reduced model and the equilibrium at parameters ``p``; ``None``: no start.
+
+        Returns ``None`` when Newton does not reach the high-voltage power flow from the nominal
+        point (the caller then uses the full model); raises nothing for a regular sample.
+        """
+        sc = self.scenarios[s]
+        if sc.u0 is None:
+            return None
+        net, lay = sc.net, sc.lay
+        memo: dict[bytes, Any] = {}
+
+        def both(u: np.ndarray):
+            key = u.tobytes()
+            if key not in memo:
+                memo.clear()
+                memo[key] = sc.F(u, p)
+            return memo[key]
+
+        u, norm = damped_newton(lambda u: np.asarray(both(u)[0]), lambda u: np.asarray(both(u)[1]),
+                                sc.u0, TOL, MAX_ITER)
+        if not (norm < CONVERGED and np.all(np.isfinite(u))):
+            return None
+        N, K, B = net.N, net.K, net.B
+        E, phi, w_e = u[:N], u[N:2 * N], float(u[2 * N])
+        o = 2 * N + 1
+        v = u[o:o + K] + 1j * np.concatenate([[0.0], u[o + K:o + 2 * K - 1]])
+        o += 2 * K - 1
+        i = u[o:o + B] + 1j * u[o + B:o + 2 * B]
+        V_min = 0.5 * net.V_n
+        if not (np.all(E > V_min) and np.all(np.abs(v) > V_min)):
+            return None
+        _, _, P, Q = (np.asarray(a).ravel() for a in both(u))
+        d, a = list(lay.dyn), list(lay.alg)
+        x = np.concatenate([E, phi, np.full(N, w_e), i[d].real, i[d].imag])
+        z = np.concatenate([v.real, v.imag, i[a].real, i[a].imag])
+        fx, fz, gx, gz = (np.asarray(t) for t in sc.G(x, z, w_e, p)[2:])
+        A = fx - fz @ np.linalg.solve(gz, gx) if lay.nz else fx
+        A_r = reduce(A, self.model.null_vector(lay, i), N)
+        n = p[3 * N:4 * N]
+        return {"lam": np.linalg.eigvals(A_r), "w_e": w_e, "E_droop": net.E_s - n * Q, "P": P, "Q": Q}
+
+    def evaluate_spec(self, spec: Spec, s: int) -> dict[str, Any] | None:
+        """The same quantities from the full model on ``spec`` (the fallback); ``None``: infeasible."""
+        model = NetworkModel(spec, dynamic=self.dynamic)
+        sc = spec.scenarios[s]
+        try:
+            op = model.operating_point(sc)
+            sm = model.linearise(op)
+        except (InfeasibleOperatingPoint, SolverFailure):
+            return None
+        return {"lam": np.linalg.eigvals(sm.A_r), "w_e": op.w_e, "E_droop": np.asarray(op.E_droop),
+                "P": np.asarray(op.P), "Q": np.asarray(op.Q)}
+
+
+def margins(res: dict[str, Any], problem: Any) -> dict[str, float]:
+    """Critical mode and constraint margins of one evaluated sample (as the simplified study)."""
+    lam = res["lam"]
+    crit = lam[int(np.argmax(lam.real))]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        zeta = float(np.min(-lam.real / np.abs(lam)))
+    out = {"abscissa": float(crit.real), "crit_im": float(abs(crit.imag)), "zeta": zeta,
+           "decay": float(-crit.real - problem.min_decay), "damping": zeta - problem.min_damping,
+           "w_e": float(res["w_e"]), "frequency": math.nan, "voltage": math.nan}
+    if problem.max_freq is not None:
+        out["frequency"] = problem.max_freq - abs(res["w_e"] - problem.w_s)
+    if problem.max_volt is not None:
+        out["voltage"] = problem.max_volt - float(np.max(np.abs(res["E_droop"] - problem.E_s)))
+    return out
