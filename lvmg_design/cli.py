@@ -255,13 +255,14 @@ def print_sweep(result) -> None:
     for w in result.warnings:
         click.echo(f"warning: {w}")
     head = result.param_label
-    click.echo(f"  {head:>24}{'max Re λ (1/s)':>16}{'Im λ (rad/s)':>14}{'min ζ (-)':>11}  verdict")
+    w = max(24, len(head))
+    click.echo(f"  {head:>{w}}{'max Re λ (1/s)':>16}{'Im λ (rad/s)':>14}{'min ζ (-)':>11}  verdict")
     for p in result.points:
         if not p.feasible:
-            click.echo(f"  {p.value:>24.6g}{'':>41}  no operating point")
+            click.echo(f"  {p.value:>{w}.6g}{'':>41}  no operating point")
             continue
         c = p.critical
-        click.echo(f"  {p.value:>24.6g}{c.real:>16.4f}{abs(c.imag):>14.4f}{p.min_damping:>11.4f}  "
+        click.echo(f"  {p.value:>{w}.6g}{c.real:>16.4f}{abs(c.imag):>14.4f}{p.min_damping:>11.4f}  "
                    f"{'stable' if p.stable else 'UNSTABLE'}")
     if not result.crossings:
         click.echo("no crossing in the range")

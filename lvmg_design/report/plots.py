@@ -93,45 +93,100 @@ def _constraint_region(ax, x0: float, x1: float, y: float, sigma: float, zeta_mi
     ax.grid(True, color="0.92", lw=0.5)
 
 
-def eigenvalue_map(modes, sigma: float, zeta_min: float, title: str, path: Path) -> Path:
-    """Eigenvalues of the reduced model of every scenario (conjugates mirrored from ``Modes``)."""
-    fig = _figure()
-    ax = fig.add_subplot()
+def slow_cutoff(spec) -> float:
+    """Decay rate (1/s) that separates the slow modes from the fast ones in the plots.
+
+    Ten times the largest power-filter cut-off ``w_f``: the droop and filter modes (the ones the
+    constraints are about) decay at most a few ``w_f``, while the line, load and coupling current
+    modes of the network models decay at ``R/L`` (hundreds to 1e12 1/s).
+    """
+    return 10.0 * max(float(spec.w_f(d)) for d in spec.dgs)
+
+
+def _fast_axis(ax, cut: float, re: np.ndarray, im: np.ndarray) -> None:
+    """The panel of fast modes: ``−Re λ`` on a log axis (they span decades), ``Im λ`` linear."""
+    ax.set_xscale("log")
+    ax.set_xlabel("−Re λ (1/s, log scale)")
+    ax.set_ylabel("Im λ (rad/s)")
+    ax.grid(True, color="0.92", lw=0.5, which="both")
+    zeta = float(np.min(-re / np.hypot(re, im))) if re.size else float("nan")
+    ax.set_title(f"fast modes: −Re λ > {cut:.4g} 1/s\n(network currents; smallest ζ {zeta:.3f})", fontsize=8)
+
+
+def _panels(re: np.ndarray, cut: float | None, width: float, height: float):
+    """One axis, or a main axis (slow modes) and a fast-mode panel when some ``−Re λ > cut``."""
+    fast = np.zeros(re.shape, bool) if cut is None else (-re > cut)
+    fig = _figure(width * (1.35 if fast.any() else 1.0), height)
+    if fast.any():
+        ax, ax_fast = fig.subplots(1, 2, width_ratios=[2.2, 1])
+    else:
+        ax, ax_fast = fig.add_subplot(), None
+    return fig, ax, ax_fast, fast
+
+
+def eigenvalue_map(modes, sigma: float, zeta_min: float, title: str, path: Path, cut: float | None = None) -> Path:
+    """Eigenvalues of the reduced model of every scenario (conjugates mirrored from ``Modes``).
+
+    With ``cut`` (:func:`slow_cutoff`), the main panel shows the modes with ``−Re λ <= cut`` (the
+    droop and filter modes with the constraint region) and a second panel the faster ones on a
+    log axis, so a 1e12 1/s line mode does not squash the modes that matter at the origin.
+    """
     re_all = modes[RE].to_numpy(float)
-    im_all = np.concatenate([modes[IM].to_numpy(float), -modes[IM].to_numpy(float)])
-    x0, x1, y = _limits(re_all, im_all, sigma)
+    fig, ax, ax_fast, fast = _panels(re_all, cut, 7.0, 5.0)
+    slow = ~fast
+    im_col = modes[IM].to_numpy(float)
+    im_all = np.concatenate([im_col[slow], -im_col[slow]])
+    x0, x1, y = _limits(re_all[slow], im_all, sigma)
     _constraint_region(ax, x0, x1, y, sigma, zeta_min)
     markers = "x+*1234"
     for k, (name, grp) in enumerate(modes.groupby("scenario", sort=False)):
         re, im = grp[RE].to_numpy(float), grp[IM].to_numpy(float)
         re, im = np.concatenate([re, re[im > 0]]), np.concatenate([im, -im[im > 0]])
-        ax.scatter(re, im, marker=markers[k % len(markers)], s=50, linewidths=1.5, color=f"C{k}", zorder=3,
-                   label=f"scenario {name}")
-    ax.set_title(title, fontsize=10)
+        f = fast.any() and cut is not None
+        sel = (-re <= cut) if f else np.ones(re.shape, bool)
+        ax.scatter(re[sel], im[sel], marker=markers[k % len(markers)], s=50, linewidths=1.5, color=f"C{k}",
+                   zorder=3, label=f"scenario {name}")
+        if f and ax_fast is not None:
+            ax_fast.scatter(-re[~sel], im[~sel], marker=markers[k % len(markers)], s=40, linewidths=1.2,
+                            color=f"C{k}", zorder=3)
+    if ax_fast is not None:
+        _fast_axis(ax_fast, cut, re_all[fast], im_col[fast])
+        ax.set_title(f"slow modes (droop and filters): −Re λ ≤ {cut:.4g} 1/s", fontsize=9)
+        fig.suptitle(title, fontsize=10)
+    else:
+        ax.set_title(title, fontsize=10)
     fig.legend(loc="outside lower center", ncols=3, fontsize=8, frameon=False)
     fig.savefig(path, dpi=DPI)
     return path
 
 
-def root_locus(eig, sigma: float, zeta_min: float, log: bool, title: str, path: Path) -> Path:
-    """Every eigenvalue at every grid point, coloured by the swept value."""
+def root_locus(eig, sigma: float, zeta_min: float, log: bool, title: str, path: Path,
+               cut: float | None = None) -> Path:
+    """Every eigenvalue at every grid point, coloured by the swept value (fast modes apart, as above)."""
     from matplotlib.colors import LogNorm, Normalize
 
     xcol = eig.columns[0]
-    fig = _figure(7.5, 5.0)
-    ax = fig.add_subplot()
     re, im, v = eig[RE].to_numpy(float), eig[IM].to_numpy(float), eig[xcol].to_numpy(float)
-    x0, x1, y = _limits(re, im, sigma)
+    fig, ax, ax_fast, fast = _panels(re, cut, 7.5, 5.0)
+    slow = ~fast
+    x0, x1, y = _limits(re[slow], im[slow], sigma)
     _constraint_region(ax, x0, x1, y, sigma, zeta_min)
     norm = LogNorm(v.min(), v.max()) if log else Normalize(v.min(), v.max())
-    sc = ax.scatter(re, im, c=v, cmap="viridis", norm=norm, s=12, zorder=3)
-    first, last = v == v.min(), v == v.max()
+    sc = ax.scatter(re[slow], im[slow], c=v[slow], cmap="viridis", norm=norm, s=12, zorder=3)
+    first, last = (v == v.min()) & slow, (v == v.max()) & slow
     ax.scatter(re[first], im[first], marker="o", s=60, facecolors="none", edgecolors="k", zorder=4,
                label=f"start ({v.min():.4g})")
     ax.scatter(re[last], im[last], marker="s", s=60, facecolors="none", edgecolors="k", zorder=4,
                label=f"end ({v.max():.4g})")
-    fig.colorbar(sc, ax=ax, label=xcol)
-    ax.set_title(title, fontsize=10)
+    if ax_fast is not None:
+        ax_fast.scatter(-re[fast], im[fast], c=v[fast], cmap="viridis", norm=norm, s=10, zorder=3)
+        _fast_axis(ax_fast, cut, re[fast], im[fast])
+        ax.set_title(f"slow modes (droop and filters): −Re λ ≤ {cut:.4g} 1/s", fontsize=9)
+        fig.suptitle(title, fontsize=10)
+        fig.colorbar(sc, ax=[ax, ax_fast], label=xcol)
+    else:
+        fig.colorbar(sc, ax=ax, label=xcol)
+        ax.set_title(title, fontsize=10)
     fig.legend(loc="outside lower center", ncols=3, fontsize=8, frameon=False)
     fig.savefig(path, dpi=DPI)
     return path
@@ -219,14 +274,14 @@ def render_plots(tables: dict, spec, outdir: Path) -> list[Plot]:
     if modes is not None and len(modes) and {"scenario", RE, IM} <= set(modes.columns):
         p = eigenvalue_map(modes, sigma, zeta_min,
                            f"{spec.name}: eigenvalues of the reduced model (structural zero omitted)",
-                           outdir / "eigenvalues.png")
+                           outdir / "eigenvalues.png", cut=slow_cutoff(spec))
         plots.append(Plot("eigenvalues", p, "Modes", "Eigenvalue map with damping-ratio lines; "
                           "shaded: the region that violates the constraints"))
     eig = tables.get("Sweep eigenvalues")
     if eig is not None and len(eig):
         log = _is_log_grid(eig.iloc[:, 0].to_numpy(float))
         p = root_locus(eig, sigma, zeta_min, log, f"{spec.name}: root locus over {eig.columns[0]}",
-                       outdir / "root_locus.png")
+                       outdir / "root_locus.png", cut=slow_cutoff(spec))
         plots.append(Plot("root_locus", p, "Sweep eigenvalues", "Root locus coloured by the swept value; "
                           "shaded: the region that violates the constraints"))
     points = tables.get("Sweep")
