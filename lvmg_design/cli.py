@@ -340,10 +340,12 @@ def sweep(spec: str, param: str | None, scale_path: str | None, start: float, st
 @click.option("--atol", type=float, default=1e-10, show_default=True, help="CVODES absolute tolerance.")
 @click.option("--plot", "plot_path", type=click.Path(dir_okay=False), default=None,
               help="Write the frequency and active power of every DG versus time to this PNG.")
+@click.option("--plot-units", type=click.Choice(["pu", "si"]), default="pu", show_default=True,
+              help="P in the plots: per unit of each DG's rating (watts where a DG has none) or SI (W).")
 @output_options
 @report_option
 def simulate(spec: str, model: str | None, scenario: str | None, t_end: float, events: tuple[str, ...],
-             dt: float, rtol: float, atol: float, plot_path: str | None, as_json: bool,
+             dt: float, rtol: float, atol: float, plot_path: str | None, plot_units: str, as_json: bool,
              report: str | None) -> None:
     """Nonlinear time-domain response from the equilibrium, with events; fitted mode vs eigenvalue."""
     from .simulate import simulate as run
@@ -373,14 +375,14 @@ def simulate(spec: str, model: str | None, scenario: str | None, t_end: float, e
         from .report.simulation_plots import plot_simulation
 
         try:
-            plot_simulation(result, plot_path)
+            plot_simulation(result, plot_path, per_unit=plot_units == "pu")
         except OSError as exc:
             raise SpecError([("--plot", f"cannot write {plot_path!r}: {exc.strerror or exc}")]) from None
     if as_json:
         emit_json(result.to_dict())
     else:
         print_simulation(result)
-    _write_report(report, s, result, as_json)
+    _write_report(report, s, result, as_json, meta={"plot_units": plot_units})
 
 
 def print_simulation(result) -> None:

@@ -229,6 +229,12 @@ class SimulationResult:
     excursion: float                 # largest relative power excursion after the first event
     notes: tuple[str, ...] = field(default_factory=tuple)
     warnings: tuple[str, ...] = field(default_factory=tuple)
+    ratings: tuple[float | None, ...] = ()   # VA per unit (its DG's rating), None where the spec has none
+
+    @property
+    def per_unit_ok(self) -> bool:
+        """Whether every unit has a rating (the plots can then show P per unit of rating)."""
+        return bool(self.ratings) and all(r is not None and r > 0 for r in self.ratings)
 
     # -- summary numbers ----------------------------------------------------------------------
     @property
@@ -359,6 +365,7 @@ class SimulationResult:
             "E (V)": self.E.ravel(),
             "P (W)": self.P.ravel(),
             "Q (var)": self.Q.ravel(),
+            **({"P (pu of rating)": (self.P / np.array(self.ratings, float)).ravel()} if self.per_unit_ok else {}),
         })
 
     def voltage_frame(self):
@@ -667,7 +674,14 @@ def simulate(spec: Spec, model: str | None = None, scenario: str | None = None,
         w_e=nl.w_e, critical_before=before.modal.critical.eigenvalue, critical_after=crit_after,
         eigenvalues_after=eig_after, equilibrium_after=op_after, equilibrium_after_error=after_error,
         fit=fit, excursion=excursion, notes=nl.notes, warnings=tuple(warnings),
+        ratings=tuple(_ratings(spec, nl.units)),
     )
+
+
+def _ratings(spec: Spec, units: tuple[str, ...]) -> list[float | None]:
+    """Each unit's rating (VA) from its DG (``None`` where the spec gives none)."""
+    dg_of = dict(unit_names(spec))
+    return [spec.dg(dg_of.get(u, u.split("#")[0])).rating for u in units]
 
 
 def _defined(nl: NonlinearModel, p: np.ndarray) -> bool:

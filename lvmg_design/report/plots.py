@@ -10,7 +10,9 @@ Chosen from the tables by name, so any result that provides them gets the plots:
   ``min damping ratio ζ (-)``) with ``Crossings``: spectral abscissa and smallest damping ratio
   against the swept value, the located crossings marked;
 - ``Simulation`` (``time (s)``, ``DG``, ``frequency (Hz)``, ``P (W)``) with ``Events``: the
-  frequency and active power of every DG versus time.
+  frequency and active power of every DG versus time, P per unit of each DG's rating where the
+  table has ``P (pu of rating)`` (``plot_units: si`` in Meta: watts); a tripped unit drawn dashed
+  and left out of the autoscale.
 """
 
 from __future__ import annotations
@@ -241,25 +243,75 @@ def _is_log_grid(values: np.ndarray) -> bool:
     return bool(np.allclose(r, r[0], rtol=1e-6) and not np.allclose(d, d[0], rtol=1e-6))
 
 
-def time_response(frame, events, title: str, path: Path) -> Path:
-    """Frequency (Hz) and active power (W) of every DG versus time (s), events dotted."""
+def _autoscale(ax, values: list[np.ndarray], pad: float = 0.06) -> None:
+    """Y limits from ``values`` only (the online parts of the curves), padded."""
+    v = np.concatenate([np.asarray(x, float).ravel() for x in values]) if values else np.array([])
+    v = v[np.isfinite(v)]
+    if not v.size:
+        return
+    lo, hi = float(v.min()), float(v.max())
+    span = hi - lo if hi > lo else max(abs(hi), 1e-9) * 1e-3
+    ax.set_ylim(lo - pad * span, hi + pad * span)
+
+
+def draw_response(ax_f, ax_p, series: list[dict], per_unit: bool) -> None:
+    """Frequency (Hz) and active power of every unit on two axes.
+
+    ``series``: per unit ``label``, ``t`` (s), ``f`` (Hz), ``P`` (W), ``online`` (bool per
+    sample), ``rating`` (VA or None), ``color``, ``style``. ``per_unit``: P in per unit of the
+    unit's rating (else W). A unit that goes offline (tripped) is drawn thin and dashed after
+    the trip and left out of the autoscale, so its drifting frequency does not flatten the others.
+    """
+    f_on, p_on = [], []
+    for s in series:
+        t, f, on = np.asarray(s["t"]), np.asarray(s["f"]), np.asarray(s["online"], bool)
+        P = np.asarray(s["P"]) / s["rating"] if per_unit else np.asarray(s["P"])
+        label = s["label"] + ("" if on.all() else " (tripped)")
+        f_line, p_line = np.where(on, f, np.nan), np.where(on, P, np.nan)
+        ax_f.plot(t, f_line, s["style"], color=s["color"], lw=1.3, label=label)
+        ax_p.plot(t, p_line, s["style"], color=s["color"], lw=1.3, label=label)
+        if not on.all():
+            # offline part: drawn (thin, dashed) from the last online sample on, not autoscaled
+            k = max(int(np.argmin(on)) - 1, 0)
+            ax_f.plot(t[k:], f[k:], "--", color=s["color"], lw=0.8, alpha=0.7, scalex=False, scaley=False)
+            ax_p.plot(t[k:], P[k:], "--", color=s["color"], lw=0.8, alpha=0.7, scalex=False, scaley=False)
+        f_on.append(f[on])
+        p_on.append(P[on])
+    _autoscale(ax_f, f_on)
+    _autoscale(ax_p, p_on)
+    ax_f.set_ylabel("frequency (Hz)")
+    ax_f.ticklabel_format(axis="y", useOffset=False)
+    ax_p.set_ylabel("P (pu of the DG's rating)" if per_unit else "P (W)")
+    ax_p.set_xlabel("time (s)")
+
+
+def time_response(frame, events, title: str, path: Path, per_unit: bool | None = None) -> Path:
+    """Frequency (Hz) and active power of every DG versus time (s), events dotted.
+
+    ``per_unit``: P per unit of each DG's rating (default where the table has ``P (pu of
+    rating)``, i.e. every DG has a rating), ``False``: watts.
+    """
     fig = _figure(7.5, 5.2)
     ax_f, ax_p = fig.subplots(2, 1, sharex=True)
+    pu = "P (pu of rating)" in frame.columns if per_unit is None else per_unit and "P (pu of rating)" in frame.columns
+    series = []
     for j, (unit, rows) in enumerate(frame.groupby("DG", sort=False)):
-        c = f"C{j % 10}"
-        ax_f.plot(rows["time (s)"], rows["frequency (Hz)"], color=c, lw=1.3, label=str(unit))
-        ax_p.plot(rows["time (s)"], rows["P (W)"], color=c, lw=1.3, label=str(unit))
+        P = rows["P (W)"].to_numpy(float)
+        with np.errstate(invalid="ignore", divide="ignore"):     # P = 0 offline: 0/0, left out
+            ratio = P / rows["P (pu of rating)"].to_numpy(float)
+        rating = float(np.nanmedian(np.where(np.isfinite(ratio), ratio, np.nan))) if pu else None
+        online = rows["online (-)"].to_numpy(bool) if "online (-)" in rows else np.ones(len(rows), bool)
+        series.append({"label": str(unit), "t": rows["time (s)"].to_numpy(float),
+                       "f": rows["frequency (Hz)"].to_numpy(float), "P": P, "online": online,
+                       "rating": rating, "color": f"C{j % 10}", "style": "-"})
+    draw_response(ax_f, ax_p, series, pu)
     times = sorted(set(events["time (s)"])) if events is not None and len(events) else []
     for ax in (ax_f, ax_p):
         for t in times:
             ax.axvline(t, color="0.5", lw=0.8, ls=":")
         ax.grid(True, alpha=0.3)
     ax_f.set_title(title, fontsize=9)
-    ax_f.set_ylabel("frequency (Hz)")
-    ax_f.ticklabel_format(axis="y", useOffset=False)
-    ax_p.set_ylabel("P (W)")
-    ax_p.set_xlabel("time (s)")
-    ax_f.legend(fontsize=8, ncol=min(4, max(1, len(ax_f.lines))), loc="best")
+    ax_f.legend(fontsize=8, ncol=min(4, max(1, len(series))), loc="best")
     fig.savefig(path, dpi=DPI)
     return path
 
@@ -298,8 +350,10 @@ def render_plots(tables: dict, spec, outdir: Path) -> list[Plot]:
                           "swept value; dotted: located crossings"))
     sim = tables.get("Simulation")
     if sim is not None and len(sim) and {"time (s)", "DG", "frequency (Hz)", "P (W)"} <= set(sim.columns):
+        meta = tables.get("Meta")
+        units = dict(zip(meta["key"], meta["value"], strict=True)).get("plot_units") if meta is not None else None
         p = time_response(sim, tables.get("Events"), f"{spec.name}: nonlinear time response",
-                          outdir / "time_response.png")
+                          outdir / "time_response.png", per_unit=None if units is None else units == "pu")
         plots.append(Plot("time_response", p, "Simulation", "Frequency and active power of every DG; "
                           "dotted: events"))
     return plots

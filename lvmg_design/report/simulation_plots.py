@@ -13,8 +13,9 @@ from pathlib import Path
 STYLES = ("-", "--", ":", "-.")
 
 
-def plot_simulation(results, path: str | Path, title: str | None = None, dpi: int = 110) -> Path:
-    """Write the frequency (Hz) and active power (W) of every DG versus time (s) to ``path``.
+def plot_simulation(results, path: str | Path, title: str | None = None, dpi: int = 110,
+                    per_unit: bool = True) -> Path:
+    """Write the frequency (Hz) and active power of every DG versus time (s) to ``path``.
 
     Parameters
     ----------
@@ -23,9 +24,15 @@ def plot_simulation(results, path: str | Path, title: str | None = None, dpi: in
         one line style per result, labelled by model).
     path
         PNG file to write.
+    per_unit
+        P per unit of each DG's rating (default; watts where a DG has no rating), ``False``: watts.
+        A tripped unit is drawn dashed after its trip and left out of the autoscale
+        (:func:`lvmg_design.report.plots.draw_response`).
     """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
+
+    from .plots import draw_response
 
     if not isinstance(results, Sequence):
         results = [results]
@@ -33,13 +40,16 @@ def plot_simulation(results, path: str | Path, title: str | None = None, dpi: in
     FigureCanvasAgg(fig)
     ax_f, ax_p = fig.subplots(2, 1, sharex=True)
     colours = [f"C{i}" for i in range(10)]
+    pu = per_unit and all(r.per_unit_ok for r in results)
+    series = []
     for k, r in enumerate(results):
         style = STYLES[k % len(STYLES)]
         suffix = f" ({r.model})" if len(results) > 1 else ""
         for j, unit in enumerate(r.units):
-            c = colours[j % len(colours)]
-            ax_f.plot(r.t, r.w[:, j] / (2 * math.pi), style, color=c, lw=1.3, label=f"{unit}{suffix}")
-            ax_p.plot(r.t, r.P[:, j], style, color=c, lw=1.3, label=f"{unit}{suffix}")
+            series.append({"label": f"{unit}{suffix}", "t": r.t, "f": r.w[:, j] / (2 * math.pi), "P": r.P[:, j],
+                           "online": r.online[:, j], "rating": r.ratings[j] if pu else None,
+                           "color": colours[j % len(colours)], "style": style})
+    draw_response(ax_f, ax_p, series, pu)
     events = sorted({e.t for r in results for e in r.events})
     for ax in (ax_f, ax_p):
         for t in events:
@@ -52,14 +62,10 @@ def plot_simulation(results, path: str | Path, title: str | None = None, dpi: in
         ax_f.set_title(title or f"{first.name} ({models} model): {what}", fontsize=9)
     elif title:
         ax_f.set_title(title, fontsize=9)
-    ax_f.set_ylabel("frequency (Hz)")
-    ax_p.set_ylabel("P (W)")
-    ax_p.set_xlabel("time (s)")
-    ax_f.ticklabel_format(axis="y", useOffset=False)
     if len(results) > 1:      # one column per model, clear of the drop after the event
         ax_f.legend(fontsize=7.5, ncol=len(results), loc="upper right")
     else:
-        ax_f.legend(fontsize=8, ncol=min(4, len(ax_f.lines)), loc="best")
+        ax_f.legend(fontsize=8, ncol=min(4, len(series)), loc="best")
     fig.tight_layout()
     path = Path(path)
     fig.savefig(path, dpi=dpi)
