@@ -42,6 +42,11 @@ OPTION = "--event"
 RTOL = 1e-10         # CVODES relative tolerance (default): the fit needs noise far below the response
 ATOL = 1e-10         # CVODES absolute tolerance on states in V, rad, rad/s (default)
 SMALL = 0.05         # largest relative power excursion still called a small disturbance
+# fitted mode vs critical eigenvalue, |λ_fit − λ_c|/|λ_c|, beyond which the agreement is flagged: one
+# dominant mode after a small step fits to about 1e-4 (README table, paper microgrid); 2 % leaves room
+# for the fit window while a blend of close modes or a nonlinear response (several %) stands out
+FIT_TOLERANCE = 0.02
+CLOSE_MODES = 0.3    # another eigenvalue within 30 % of |λ_c| of the critical one: closely spaced modes
 SYNC_BAND = 0.1      # a DG frequency beyond w_s ± 10 %: synchronism lost (warning)
 SETTLING_BAND = 0.02  # settling: within 2 % of the largest frequency excursion after the last event
 
@@ -188,6 +193,10 @@ class ModeFit:
         return abs(self.eigenvalue.imag) / (2 * math.pi)
 
 
+def _fmt_mode(lam: complex) -> str:
+    return f"{lam.real:.4g} ± {abs(lam.imag):.4g}j"
+
+
 def _mode_dict(lam: complex) -> dict:
     lam = complex(lam)
     return {"re": lam.real, "im": lam.imag, "damping_ratio": -lam.real / abs(lam) if abs(lam) else 0.0,
@@ -290,14 +299,48 @@ class SimulationResult:
             "frequency_error": abs(abs(lf.imag) - abs(le.imag)) / abs(le.imag) if le.imag else None,
             "decay_error": abs(lf.real - le.real) / abs(le.real) if le.real else None,
             "small_disturbance": self.small_disturbance,
+            "tolerance": FIT_TOLERANCE,
+            "mismatch": abs(lf - le) / abs(le) > FIT_TOLERANCE,
+            "likely_cause": self._mismatch_cause(),
             "regime": self._regime(),
         }
+
+    def _mismatch_cause(self) -> str | None:
+        """Why the fitted mode is more than :data:`FIT_TOLERANCE` off the critical eigenvalue, or None."""
+        if self.fit is None or self.critical_after is None:
+            return None
+        lf, le = self.fit.eigenvalue, self.critical_after
+        err = abs(lf - le) / abs(le)
+        if err <= FIT_TOLERANCE:
+            return None
+        upper = [z for z in self.eigenvalues_after if z.imag > 0]
+        near = min(upper, key=lambda z: abs(z - lf)) if upper else le
+        if abs(near - le) > 1e-9 * abs(le) and abs(lf - near) / abs(near) <= FIT_TOLERANCE:
+            return (f"a second mode: the fit follows {_fmt_mode(near)} ({100 * abs(lf - near) / abs(near):.2f} % "
+                    f"away), which this event excites more than the critical mode")
+        close = [z for z in upper if abs(z - le) > 1e-9 * abs(le) and abs(z - le) <= CLOSE_MODES * abs(le)]
+        if close:
+            what = ", ".join(_fmt_mode(z) for z in sorted(close, key=lambda z: abs(z - le))[:3])
+            return (f"a second mode: {what} lie(s) within {100 * CLOSE_MODES:g} % of the critical eigenvalue; "
+                    "the response is their sum, and one fitted pair of poles blends them")
+        if not self.small_disturbance:
+            return (f"nonlinearity: the power excursion ({100 * self.excursion:.1f} %) is beyond the small-signal "
+                    f"range ({100 * SMALL:g} %)")
+        return (f"nonlinearity or a weakly excited mode (relative residual of the fit {self.fit.residual:.2e}); "
+                "a smaller or longer disturbance tells them apart")
 
     def _regime(self) -> str:
         if self.critical_after is not None and self.critical_after.real > 0:
             return "unstable equilibrium after the events: the response grows (nonlinear response)"
+        cause = self._mismatch_cause()
+        if cause is not None:
+            err = abs(self.fit.eigenvalue - self.critical_after) / abs(self.critical_after)
+            size = "small" if self.small_disturbance else "large"
+            return (f"FIT MISMATCH: {100 * err:.2f} % apart, above the {100 * FIT_TOLERANCE:g} % tolerance "
+                    f"({size} disturbance); likely cause: {cause}")
         if self.small_disturbance:
-            return "small disturbance: the fit should match the eigenvalue"
+            return (f"small disturbance: the fit matches the eigenvalue within the {100 * FIT_TOLERANCE:g} % "
+                    "tolerance")
         return "large disturbance: nonlinear response, the fit may differ from the eigenvalue"
 
     def final(self) -> list[dict]:
