@@ -129,8 +129,11 @@ def sdp_certificate(M: np.ndarray, max_states: int = SDP_MAX_STATES) -> SdpCerti
 
     M = np.asarray(M, float)
     n = M.shape[0]
+    if max_states < 0:
+        return SdpCertificate(None, "skipped (the SDP certificate was not requested)", 0.0, n)
     if n > max_states:
-        return SdpCertificate(None, f"skipped (size {n} > {max_states})", 0.0, n)
+        return SdpCertificate(None, f"skipped ({n} states, above the {max_states} the SDP is run for: "
+                                    "its cost grows as n^6; the Lyapunov certificate decides)", 0.0, n)
     import cvxpy as cp
 
     Mb, _t = balance(M)
@@ -228,6 +231,17 @@ class Verification:
         return all(runs)
 
     @property
+    def sdp_note(self) -> str | None:
+        """Why the SDP certificate was skipped or did not confirm (per scenario), or ``None``."""
+        notes = []
+        for s in self.scenarios:
+            c = s.certificate
+            for what, run in (("decay", c.sdp_decay), ("damping", c.sdp_damping)):
+                if run is not None and run.passed is not True:
+                    notes.append(f"{s.scenario} ({what}): {run.status}")
+        return "; ".join(dict.fromkeys(notes)) or None
+
+    @property
     def passed(self) -> bool:
         ok = self.eigenvalues and self.certificate
         if self.bracket is not None:
@@ -235,7 +249,8 @@ class Verification:
         return ok
 
     def to_dict(self) -> dict:
-        out: dict = {"eigenvalues": self.eigenvalues, "certificate": self.certificate, "sdp": self.sdp}
+        out: dict = {"eigenvalues": self.eigenvalues, "certificate": self.certificate, "sdp": self.sdp,
+                     "sdp_note": self.sdp_note}
         if self.bracket is not None:
             out["bracketing"] = self.bracket.to_dict()
         out["scenarios"] = [

@@ -579,50 +579,11 @@ def design_options(f: Callable) -> Callable:
 
 
 def print_design(result) -> None:
-    """Human-readable summary of a design result."""
-    click.echo(f"{result.command}: {result.status} (model {result.model}, "
-               f"equilibrium {result.equilibrium_method})")
-    c = result.constraints
-    click.echo(f"  constraints: Re λ <= -{c['min_decay_rate']:g} 1/s, ζ >= {c['min_damping_ratio']:g}"
-               + (f", |Δw| <= {c['max_frequency_deviation']:g} rad/s" if c["max_frequency_deviation"] else "")
-               + (f", |ΔE| <= {c['max_voltage_deviation']:g} V" if c["max_voltage_deviation"] else ""))
-    if result.reason:
-        click.echo(f"  reason: {result.reason}")
-        return
-    click.echo(f"  {'DG':<10}{'Z (ohm)':>11}{'theta (deg)':>13}{'R (ohm)':>11}{'L (mH)':>10}"
-               f"{'m (rad/s/W)':>14}{'n (V/var)':>12}")
-    for d in result.dgs:
-        mark = "*" if d["varied"] else " "
-        click.echo(f"  {d['name'] + mark:<10}{d['Z']:>11.5g}{math.degrees(d['theta']):>13.4g}{d['R']:>11.5g}"
-                   f"{d['L'] * 1e3:>10.5g}{d['m']:>14.5g}{d['n']:>12.5g}")
-    if result.scale is not None:
-        click.echo(f"  common factor: {result.scale:.6g}")
-    cr = result.critical
-    click.echo(f"  binding: {cr['binding']} in scenario {cr['scenario']!r}: mode {cr['re']:.4f} ± "
-               f"{abs(cr['im']):.4f}j (ζ = {cr['damping_ratio']:.4f})")
-    v = result.verification
-    # the SDP is a second, optional certificate: where Clarabel is inaccurate (very stiff A_r) the
-    # Lyapunov-equation certificate above still decides
-    sdp = {True: "passed", False: "not confirmed (solver inaccurate)" if v.certificate else "FAILED",
-           None: "skipped"}[v.sdp]
-    click.echo(f"  verification: eigenvalues {'passed' if v.eigenvalues else 'FAILED'}, Lyapunov certificate "
-               f"{'passed' if v.certificate else 'FAILED'}, SDP certificate {sdp}")
-    if v.bracket is not None:
-        b = v.bracket
-        if b.root is not None:
-            click.echo(f"  bracketing (brentq): boundary at {b.root:.6g}, NLP answer {b.answer:.6g} "
-                       f"(relative difference {b.relative_difference:.1e})")
-        else:
-            click.echo(f"  bracketing: {b.note}")
-    s = result.solver
-    click.echo(f"  IPOPT: {s['return_status']}, {s['iterations']} iterations, {s['seconds']:.2f} s "
-               f"({s['variables']} variables, {s['constraints']} constraints; start: {s['start']}; "
-               f"{s.get('formulation')})")
-    cc = result.cross_check
-    if cc is not None:
-        click.echo(f"  cross-check with network-dynamic: {cc.get('message', '')}")
-    for w in result.warnings:
-        click.echo(f"  warning: {w}")
+    """Human-readable summary of a design result (:func:`.report.text.design_lines`)."""
+    from .report.text import design_lines
+
+    for line in design_lines(result):
+        click.echo(line)
 
 
 def _run_design(which: str, spec: str, model, equilibrium, min_damping, min_decay, as_json: bool,

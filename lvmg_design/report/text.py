@@ -90,3 +90,77 @@ def analysis_lines(result: Any) -> list[str]:
         verdict = "stable" if s.stable else "UNSTABLE"
         lines.append(f"  critical mode {c.re:.4f} ± {abs(c.im):.4f}j (ζ = {c.damping_ratio:.4f}): {verdict}")
     return lines
+
+
+def solver_status_text(status: str) -> str:
+    """IPOPT's return status in words: stage labels of a continuation (``t=0.1: ...; t=0: ...``) folded.
+
+    The spectral formulation solves a sequence of smoothed problems (smoothing ``t`` down to 0);
+    its raw status lists each stage. Shown as the final status and the number of stages.
+    """
+    parts = [p.strip() for p in status.split(";") if p.strip()]
+    stages = []
+    for p in parts:
+        label, sep, rest = p.partition(":")
+        stages.append(rest.strip() if sep and label.strip().startswith("t=") else p)
+    if len(stages) <= 1:
+        return stages[0] if stages else status
+    if len(set(stages)) == 1:
+        return f"{stages[-1]} (each of {len(stages)} smoothing stages)"
+    return f"{stages[-1]} (last of {len(stages)} smoothing stages; before: {', '.join(stages[:-1])})"
+
+
+def design_lines(result: Any) -> list[str]:
+    """Summary of a min-Z / max-droop result: status, design table, verification, solver."""
+    out: list[str] = []
+    out.append(f"{result.command}: {result.status} (model {result.model}, "
+               f"equilibrium {result.equilibrium_method})")
+    c = result.constraints
+    out.append(f"  constraints: Re λ <= -{c['min_decay_rate']:g} 1/s, ζ >= {c['min_damping_ratio']:g}"
+               + (f", |Δw| <= {c['max_frequency_deviation']:g} rad/s" if c["max_frequency_deviation"] else "")
+               + (f", |ΔE| <= {c['max_voltage_deviation']:g} V" if c["max_voltage_deviation"] else ""))
+    if result.reason:
+        out.append(f"  reason: {result.reason}")
+        return out
+    out.append(f"  {'DG':<10}{'Z (ohm)':>11}{'theta (deg)':>13}{'R (ohm)':>11}{'L (mH)':>10}"
+               f"{'m (rad/s/W)':>14}{'n (V/var)':>12}")
+    for d in result.dgs:
+        mark = "*" if d["varied"] else " "
+        out.append(f"  {d['name'] + mark:<10}{d['Z']:>11.5g}{math.degrees(d['theta']):>13.4g}{d['R']:>11.5g}"
+                   f"{d['L'] * 1e3:>10.5g}{d['m']:>14.5g}{d['n']:>12.5g}")
+    if result.scale is not None:
+        out.append(f"  common factor: {result.scale:.6g}")
+    cr = result.critical
+    out.append(f"  binding: {cr['binding']} in scenario {cr['scenario']!r}: mode {cr['re']:.4f} ± "
+               f"{abs(cr['im']):.4f}j (ζ = {cr['damping_ratio']:.4f})")
+    v = result.verification
+    # the SDP is a second, optional certificate: where Clarabel is inaccurate (very stiff A_r) the
+    # Lyapunov-equation certificate above still decides
+    sdp = {True: "passed", False: "not confirmed (solver inaccurate)" if v.certificate else "FAILED",
+           None: "skipped"}[v.sdp]
+    out.append(f"  verification: eigenvalues {'passed' if v.eigenvalues else 'FAILED'}, Lyapunov certificate "
+               f"{'passed' if v.certificate else 'FAILED'}, SDP certificate {sdp}")
+    note = getattr(v, "sdp_note", None)
+    if v.sdp is not True and note:
+        out.append(f"  SDP certificate {sdp.split(' (')[0]}: {note}")
+    if result.status == "solved" and v.sdp is not True:
+        out.append("  (solved = the exact eigenvalues and the Lyapunov certificate pass; the SDP is a second, "
+                   "optional check)")
+    if v.bracket is not None:
+        b = v.bracket
+        if b.root is not None:
+            out.append(f"  bracketing (brentq): boundary at {b.root:.6g}, NLP answer {b.answer:.6g} "
+                       f"(relative difference {b.relative_difference:.1e})")
+        else:
+            out.append(f"  bracketing: {b.note}")
+    s = result.solver
+    status = solver_status_text(str(s["return_status"]))
+    out.append(f"  IPOPT: {status}, {s['iterations']} iterations, {s['seconds']:.2f} s "
+               f"({s['variables']} variables, {s['constraints']} constraints; start: {s['start']}; "
+               f"{s.get('formulation')})")
+    cc = result.cross_check
+    if cc is not None:
+        out.append(f"  cross-check with network-dynamic: {cc.get('message', '')}")
+    for w in result.warnings:
+        out.append(f"  warning: {w}")
+    return out
