@@ -448,7 +448,7 @@ def import_pandapower(source: str, dg: tuple[str, ...], name: str, m_pu: float, 
     """Turn a pandapower net (JSON file, or networks:FUNCTION) into a spec with DGs at named buses."""
     import yaml
 
-    from .importers.pandapower import DGPlacement, load_net, spec_from_pandapower
+    from .importers.pandapower import DGPlacement, load_net, rating_warnings, spec_from_pandapower
     from .spec import parse_spec
     from .units import to_si
 
@@ -487,7 +487,10 @@ def import_pandapower(source: str, dg: tuple[str, ...], name: str, m_pu: float, 
     argv = ["lvmg-design", "import-pandapower", source, *[a for d in dg for a in ("--dg", d)],
             "--name", name, "--m-pu", str(m_pu), "--n-pu", str(n_pu), "--coupling-pu", coupling_pu,
             *[a for sc in scenario for a in ("--scenario", sc)]]
-    header = "".join(f"# note: {n}\n" for n in notes)
+    warnings = rating_warnings(data)
+    for w in warnings:
+        click.echo(f"lvmg-design: warning: {w}", err=True)
+    header = "".join(f"# warning: {w}\n" for w in warnings) + "".join(f"# note: {n}\n" for n in notes)
     header = f"# imported from pandapower by: {shlex.join(argv)}\n" + header
     if out:
         try:
@@ -496,7 +499,7 @@ def import_pandapower(source: str, dg: tuple[str, ...], name: str, m_pu: float, 
         except OSError as exc:
             raise SpecError([("--out", f"cannot write {out} ({exc.strerror})")]) from None
     if as_json:
-        emit_json({"spec": data, "notes": notes, "written": out})
+        emit_json({"spec": data, "notes": notes, "warnings": warnings, "written": out})
     elif out:
         click.echo(f"wrote {out}: {len(data['dgs'])} DGs, {len(data['loads'])} loads, {len(data['lines'])} lines")
         for n in notes:

@@ -221,3 +221,33 @@ def load_net(source: str):
         raise SpecError([("SOURCE", f"file not found: {source}")]) from None
     except Exception as exc:  # noqa: BLE001 - any reader failure is a bad input file
         raise SpecError([("SOURCE", f"cannot read a pandapower net from {source} ({type(exc).__name__})")]) from None
+
+
+def rating_warnings(spec: dict) -> list[str]:
+    """Plain-words warnings on an imported spec: DG ratings that cannot carry the feeder's load.
+
+    Compares the sum of the DG ratings (VA) with the apparent power of the total load
+    ``|ΣP + jΣQ|`` at nominal voltage; a rating is in VA unless it has a unit (``'Bus R11:30'``
+    is 30 VA, ``'Bus R11:30 kVA'`` 30 kVA).
+    """
+    P = sum(float(ld.get("P") or 0.0) for ld in spec.get("loads", []))
+    Q = sum(float(ld.get("Q") or 0.0) for ld in spec.get("loads", []))
+    S_load = math.hypot(P, Q)
+    ratings = [float(d["rating"]) for d in spec.get("dgs", []) if d.get("rating")]
+    S_dg = sum(ratings)
+    out = []
+    if S_load > 0 and S_dg < S_load:
+        smallest = min(spec["dgs"], key=lambda d: d.get("rating") or math.inf)
+        out.append(
+            f"the DG ratings sum to {S_dg / 1e3:.4g} kVA, below the feeder load of {S_load / 1e3:.4g} kVA "
+            f"(P {P / 1e3:.4g} kW, Q {Q / 1e3:.4g} kvar): the DGs cannot carry it, they would run at "
+            f"{S_load / max(S_dg, 1e-300):.3g} times their ratings; a rating without a unit is in VA "
+            f"({smallest['name']} has {smallest['rating']:g} VA; write e.g. '30 kVA')"
+        )
+    share = S_load / max(len(ratings), 1)
+    for d in spec.get("dgs", []):
+        S = float(d.get("rating") or 0.0)
+        if out == [] and 0 < S < 1e-2 * share:
+            out.append(f"{d['name']} is rated {S:g} VA, under 1 % of an even share of the load "
+                       f"({share / 1e3:.4g} kVA): a rating without a unit is in VA (write e.g. '{S:g} kVA')")
+    return out
