@@ -180,27 +180,37 @@ def binding_factor(spec: Spec, path: str, scenario: str, model: str | None = Non
     def g(k: float) -> tuple[float, str, str]:
         return _margin(spec.scale(path, k), scenario, model, equilibrium)
 
-    g1 = g(1.0)[0]
+    g1, key1, _ = g(1.0)
     step = _STEP if rising else 1.0 / _STEP
-    lo, g_lo = 1.0, g1
+    lo, g_lo, key_lo = 1.0, g1, key1
     k = 1.0
     while True:
         k *= step
         if not (_LIMITS[0] <= k <= _LIMITS[1]):
             side = "rises" if rising else "falls"
-            return Factor(path, None, None, f"no constraint binds as the factor {side} to {k / step:.3g}")
+            if g1 < 0:
+                what = "larger" if rising else "smaller"
+                return Factor(path, None, None,
+                              f"cannot help: the fleet still fails ({key_lo} binds) with the factor {side} to "
+                              f"{k / step:.3g}; a {what} common factor on {path} alone does not make it pass")
+            return Factor(path, None, None, f"no constraint binds as the factor {side} to {k / step:.3g}: "
+                                            "the fleet passes over that whole range")
         try:
-            gk = g(k)[0]
+            gk, key_k, _ = g(k)
         except (InfeasibleOperatingPoint, SolverFailure):
             k = _feasibility_limit(g, lo, k)
             gk = g(k)[0]
             if (gk >= 0) == (g_lo >= 0):
+                if g1 < 0:
+                    return Factor(path, float(k), "operating point",
+                                  f"cannot help: the fleet still fails ({key_lo} binds) up to this factor, and "
+                                  "beyond it the operating point ceases to exist")
                 return Factor(path, float(k), "operating point",
                               "the operating point ceases to exist beyond this factor")
             break
         if (gk >= 0) != (g_lo >= 0) or gk == 0:
             break
-        lo, g_lo = k, gk
+        lo, g_lo, key_lo = k, gk, key_k
     try:
         root = brentq(lambda x: g(x)[0], lo, k, xtol=_RTOL * max(lo, k), rtol=_RTOL)
     except (InfeasibleOperatingPoint, SolverFailure):  # infeasible inside the bracket
