@@ -297,9 +297,11 @@ def time_response(frame, events, title: str, path: Path, per_unit: bool | None =
     series = []
     for j, (unit, rows) in enumerate(frame.groupby("DG", sort=False)):
         P = rows["P (W)"].to_numpy(float)
-        with np.errstate(invalid="ignore", divide="ignore"):     # P = 0 offline: 0/0, left out
-            ratio = P / rows["P (pu of rating)"].to_numpy(float)
-        rating = float(np.nanmedian(np.where(np.isfinite(ratio), ratio, np.nan))) if pu else None
+        rating = None
+        if pu:
+            with np.errstate(invalid="ignore", divide="ignore"):     # P = 0 offline: 0/0, left out
+                ratio = P / rows["P (pu of rating)"].to_numpy(float)
+            rating = float(np.nanmedian(np.where(np.isfinite(ratio), ratio, np.nan)))
         online = rows["online (-)"].to_numpy(bool) if "online (-)" in rows else np.ones(len(rows), bool)
         series.append({"label": str(unit), "t": rows["time (s)"].to_numpy(float),
                        "f": rows["frequency (Hz)"].to_numpy(float), "P": P, "online": online,
