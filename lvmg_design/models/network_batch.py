@@ -45,6 +45,33 @@ CONVERGED = 1e-9     # accepted residual (NetworkModel.power_flow's)
 MAX_ITER = 30
 
 
+class _Dense:
+    """Calls a CasADi Function and returns its outputs as dense numpy arrays, fast.
+
+    ``DM.full()`` walks every entry in Python; the Jacobians here are sparse (a few entries per
+    row), so only the nonzeros are copied, into positions precomputed from the sparsity patterns.
+    """
+
+    def __init__(self, F: Any):
+        self.F = F
+        self.shape = [F.size_out(i) for i in range(F.n_out())]
+        self.index = []
+        for i in range(F.n_out()):
+            rows, cols = F.sparsity_out(i).get_triplet()
+            self.index.append((np.asarray(rows, int), np.asarray(cols, int)))
+
+    def __call__(self, *args: Any, outputs: tuple[int, ...] | None = None) -> list[np.ndarray]:
+        res = self.F(*args)
+        res = res if isinstance(res, list | tuple) else [res]
+        out = []
+        for i in outputs if outputs is not None else range(len(res)):
+            dense = np.zeros(self.shape[i])
+            rows, cols = self.index[i]
+            dense[rows, cols] = np.asarray(res[i].nonzeros(), float)
+            out.append(dense)
+        return out
+
+
 @dataclass
 class _Scenario:
     net: Network
@@ -90,15 +117,15 @@ class NetworkBatch:
                                     w_react=self.model._w_react(w_e, net, x_dg), **kw)
             I_ref, V_ref = _scales(net)
             r = _pf_residual(eqs, net, lay_pf, I_ref)
-            F = ca.Function("pf_p", [u, p], [r, ca.jacobian(r, u), eqs["P"], eqs["Q"]])
+            F = _Dense(ca.Function("pf_p", [u, p], [r, ca.jacobian(r, u), eqs["P"], eqs["Q"]]))
             lay = _layout(net, self.dynamic)
             xs, zs, ws = ca.SX.sym("x", lay.nx), ca.SX.sym("z", lay.nz), ca.SX.sym("w")
             x_dg_s, vr, vi, ir, ii = _unpack_xz(xs, zs, lay)
             eqs_s = network_equations(net, x_dg_s, vr, vi, ir, ii, ws,
                                       w_react=self.model._w_react(ws, net, x_dg_s), **kw)
             f, g = _dae(eqs_s, lay, I_ref, V_ref)
-            G = ca.Function("dae_p", [xs, zs, ws, p], [f, g, ca.jacobian(f, xs), ca.jacobian(f, zs),
-                                                       ca.jacobian(g, xs), ca.jacobian(g, zs)])
+            G = _Dense(ca.Function("dae_p", [xs, zs, ws, p], [f, g, ca.jacobian(f, xs), ca.jacobian(f, zs),
+                                                              ca.jacobian(g, xs), ca.jacobian(g, zs)]))
             try:
                 u0 = np.asarray(self.model.power_flow(sc)["u"], float)
             except InfeasibleOperatingPoint:
@@ -151,8 +178,7 @@ class NetworkBatch:
                 memo[key] = sc.F(u, p)
             return memo[key]
 
-        u, norm = damped_newton(lambda u: np.asarray(both(u)[0]), lambda u: np.asarray(both(u)[1]),
-                                sc.u0, TOL, MAX_ITER)
+        u, norm = damped_newton(lambda u: both(u)[0].ravel(), lambda u: both(u)[1], sc.u0, TOL, MAX_ITER)
         if not (norm < CONVERGED and np.all(np.isfinite(u))):
             return None
         N, K, B = net.N, net.K, net.B
@@ -164,11 +190,11 @@ class NetworkBatch:
         V_min = 0.5 * net.V_n
         if not (np.all(E > V_min) and np.all(np.abs(v) > V_min)):
             return None
-        _, _, P, Q = (np.asarray(a).ravel() for a in both(u))
+        _, _, P, Q = (a.ravel() for a in both(u))
         d, a = list(lay.dyn), list(lay.alg)
         x = np.concatenate([E, phi, np.full(N, w_e), i[d].real, i[d].imag])
         z = np.concatenate([v.real, v.imag, i[a].real, i[a].imag])
-        fx, fz, gx, gz = (np.asarray(t) for t in sc.G(x, z, w_e, p)[2:])
+        fx, fz, gx, gz = sc.G(x, z, w_e, p, outputs=(2, 3, 4, 5))
         A = fx - fz @ np.linalg.solve(gz, gx) if lay.nz else fx
         A_r = reduce(A, self.model.null_vector(lay, i), N)
         n = p[3 * N:4 * N]
