@@ -159,3 +159,9 @@ scenarios:
   load_scale: 0.25
 - name: full
   load_scale: 1.0
+# added by hand for `lvmg-design study`: relative ± half-widths of uniform draws; a name with a
+# space is quoted in a path (loads["Load R18"].P)
+tolerances:
+  dgs.*.coupling.Z: 0.3
+  dgs.*.m: 0.2
+  'loads["Load R18"].P': 0.3

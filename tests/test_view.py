@@ -362,3 +362,16 @@ def test_importer_warns_when_ratings_cannot_carry_the_load():
     assert "DG1 is rated 30 VA" in w
     spec["dgs"][0]["rating"] = 30e3
     assert rating_warnings(spec) == []
+
+
+def test_network_study_on_dask_gives_identical_numbers():
+    distributed = pytest.importorskip("distributed")
+    from lvmg_design.study import run_study
+
+    spec, _ = _paper_named(tolerances={"dgs.*.coupling.Z": 0.3, 'loads["Load R18"].R': 0.2})
+    local = run_study(spec, 25, seed=4, model="network-static")          # batches of 20 and 5
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster:
+        remote = run_study(spec, 25, seed=4, model="network-static", scheduler=cluster.scheduler_address)
+    for key, value in local.values.items():
+        assert np.array_equal(value, remote.values[key], equal_nan=value.dtype.kind == "f"), key
