@@ -318,14 +318,17 @@ class SimulationResult:
         if abs(near - le) > 1e-9 * abs(le) and abs(lf - near) / abs(near) <= FIT_TOLERANCE:
             return (f"a second mode: the fit follows {_fmt_mode(near)} ({100 * abs(lf - near) / abs(near):.2f} % "
                     f"away), which this event excites more than the critical mode")
+        causes = []
+        if not self.small_disturbance:
+            causes.append(f"nonlinearity: the power excursion ({100 * self.excursion:.1f} %) is beyond the "
+                          f"small-signal range ({100 * SMALL:g} %)")
         close = [z for z in upper if abs(z - le) > 1e-9 * abs(le) and abs(z - le) <= CLOSE_MODES * abs(le)]
         if close:
             what = ", ".join(_fmt_mode(z) for z in sorted(close, key=lambda z: abs(z - le))[:3])
-            return (f"a second mode: {what} lie(s) within {100 * CLOSE_MODES:g} % of the critical eigenvalue; "
-                    "the response is their sum, and one fitted pair of poles blends them")
-        if not self.small_disturbance:
-            return (f"nonlinearity: the power excursion ({100 * self.excursion:.1f} %) is beyond the small-signal "
-                    f"range ({100 * SMALL:g} %)")
+            causes.append(f"a second mode: {what} lie(s) within {100 * CLOSE_MODES:g} % of the critical "
+                          "eigenvalue; the response is their sum, and one fitted pair of poles blends them")
+        if causes:
+            return "; ".join(causes)
         return (f"nonlinearity or a weakly excited mode (relative residual of the fit {self.fit.residual:.2e}); "
                 "a smaller or longer disturbance tells them apart")
 
