@@ -82,6 +82,7 @@ class DesignResult:
                 row["Lyapunov decay"] = cert.decay.passed
                 row["Lyapunov damping"] = None if cert.damping is None else cert.damping.passed
                 row["SDP"] = cert.sdp_passed
+                row["SDP status"] = "; ".join(c.status for c in (cert.sdp_decay, cert.sdp_damping) if c is not None)
                 rows.append(row)
             for sr in self.verification.analysis.scenarios:
                 f = sr.modal.to_frame()
