@@ -443,7 +443,7 @@ class StudyResult:
 
         lo, hi = self.interval()
         summary = pd.DataFrame([{
-            "samples (-)": self.samples, "seed (-)": self.seed, "passed (-)": int(self.passed.sum()),
+            "model": self.problem.model, "samples (-)": self.samples, "seed (-)": self.seed, "passed (-)": int(self.passed.sum()),
             "probability (-)": self.probability, "95 % low (-)": lo, "95 % high (-)": hi,
             "worst sample (-)": self.worst, "worst relative margin (-)": float(self.relative[self.worst]),
         }])

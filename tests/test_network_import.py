@@ -80,7 +80,9 @@ def test_cigre_feeder_problem_is_what_the_importer_makes(tmp_path, capsys):
     out = tmp_path / "cigre.yaml"
     assert cli.run([*argv, "--out", str(out)]) == 0
     capsys.readouterr()
-    assert load_spec(out) == load_spec(CIGRE)
+    # the example is the importer's output plus the tolerances added by hand for `study`
+    example = load_spec(CIGRE)
+    assert example.tolerances and load_spec(out) == example.model_copy(update={"tolerances": {}})
     assert cli.run(["import-pandapower", "networks:create_cigre_network_lv", "--dg", "Bus R99:1 kVA"]) == 2
     assert "--dg[0]" in capsys.readouterr().err
 
