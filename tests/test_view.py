@@ -375,3 +375,15 @@ def test_network_study_on_dask_gives_identical_numbers():
         remote = run_study(spec, 25, seed=4, model="network-static", scheduler=cluster.scheduler_address)
     for key, value in local.values.items():
         assert np.array_equal(value, remote.values[key], equal_nan=value.dtype.kind == "f"), key
+
+
+def test_eigenvalue_plots_split_only_modes_decades_away():
+    from lvmg_design.report.plots import _panels, slow_cutoff
+    from lvmg_design.spec import load_spec
+
+    cut = slow_cutoff(load_spec(PAPER))
+    assert cut == pytest.approx(318.5)                       # 10 · w_f
+    _, _, fast_ax, fast = _panels(np.array([-14.0, -900.0]), cut, 7, 5)
+    assert fast_ax is None and not fast.any()                # within a decade: one panel
+    _, _, fast_ax, fast = _panels(np.array([-14.0, -900.0, -1e12]), cut, 7, 5)
+    assert fast_ax is not None and list(fast) == [False, True, True]

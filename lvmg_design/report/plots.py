@@ -112,12 +112,14 @@ def _fast_axis(ax, cut: float, re: np.ndarray, im: np.ndarray) -> None:
     ax.set_ylabel("Im λ (rad/s)")
     ax.grid(True, color="0.92", lw=0.5, which="both")
     zeta = float(np.min(-re / np.hypot(re, im))) if re.size else float("nan")
-    ax.set_title(f"fast modes: −Re λ > {cut:.4g} 1/s\n(network currents; smallest ζ {zeta:.3f})", fontsize=8)
+    ax.set_title(f"fast modes: −Re λ > {cut:.4g} 1/s\n(smallest ζ {zeta:.3f})", fontsize=8)
 
 
 def _panels(re: np.ndarray, cut: float | None, width: float, height: float):
-    """One axis, or a main axis (slow modes) and a fast-mode panel when some ``−Re λ > cut``."""
+    """One axis, or a main axis (slow modes) and a fast-mode panel when some ``−Re λ > 10·cut``."""
     fast = np.zeros(re.shape, bool) if cut is None else (-re > cut)
+    if fast.any() and float(np.max(-re)) <= 10 * cut:
+        fast[:] = False           # no mode far out (within a decade of the cut): one panel shows all
     fig = _figure(width * (1.35 if fast.any() else 1.0), height)
     if fast.any():
         ax, ax_fast = fig.subplots(1, 2, width_ratios=[2.2, 1])
