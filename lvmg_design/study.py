@@ -443,7 +443,8 @@ class StudyResult:
 
         lo, hi = self.interval()
         summary = pd.DataFrame([{
-            "model": self.problem.model, "samples (-)": self.samples, "seed (-)": self.seed, "passed (-)": int(self.passed.sum()),
+            "model": self.problem.model, "samples (-)": self.samples, "seed (-)": self.seed,
+            "passed (-)": int(self.passed.sum()),
             "probability (-)": self.probability, "95 % low (-)": lo, "95 % high (-)": hi,
             "worst sample (-)": self.worst, "worst relative margin (-)": float(self.relative[self.worst]),
         }])
