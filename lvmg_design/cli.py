@@ -292,7 +292,9 @@ def sweep(spec: str, param: str | None, scale_path: str | None, start: float, st
           report: str | None) -> None:
     """Eigenvalue trajectories as one parameter varies, with the stability crossings located.
 
-    Every field matched by --param is set to each grid value (a coupling's Z keeps its angle).
+    Every field matched by --param is set to each grid value (a coupling's Z keeps its angle); with
+    --scale PATH every value at PATH is multiplied by the grid value instead (different values keep
+    their ratios).
     Crossings of the spectral abscissa through zero (and through the constraint floors, when set)
     are located by bracketing to 1e-6 relative between the grid points.
     """

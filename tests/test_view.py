@@ -387,3 +387,12 @@ def test_eigenvalue_plots_split_only_modes_decades_away():
     assert fast_ax is None and not fast.any()                # within a decade: one panel
     _, _, fast_ax, fast = _panels(np.array([-14.0, -900.0, -1e12]), cut, 7, 5)
     assert fast_ax is not None and list(fast) == [False, True, True]
+
+
+def test_reasons_lose_stage_labels():
+    from lvmg_design.report.text import without_stage_labels
+
+    text = "min-Z: IPOPT reported t=0.1: Solve_Succeeded; t=0: Infeasible_Problem_Detected, but the answer failed"
+    assert without_stage_labels(text) == ("min-Z: IPOPT reported Infeasible_Problem_Detected (last of 2 smoothing "
+                                          "stages; before: Solve_Succeeded), but the answer failed")
+    assert without_stage_labels("no label here: fine") == "no label here: fine"

@@ -6,6 +6,7 @@ Pure formatting: no terminal, no files. The column layouts are the CLI's.
 from __future__ import annotations
 
 import math
+import re
 from typing import Any
 
 from .network import branch_rows, has_network, loss_rows, node_rows, v_l_definition
@@ -110,6 +111,14 @@ def solver_status_text(status: str) -> str:
     return f"{stages[-1]} (last of {len(stages)} smoothing stages; before: {', '.join(stages[:-1])})"
 
 
+_STAGES = re.compile(r"t=[^:;\s]+: [A-Za-z_ ]*[A-Za-z_](?:; t=[^:;\s]+: [A-Za-z_ ]*[A-Za-z_])*")
+
+
+def without_stage_labels(text: str) -> str:
+    """``text`` with every raw per-stage IPOPT status (``t=0.1: A; t=0: B``) folded as above."""
+    return _STAGES.sub(lambda m: solver_status_text(m.group(0)), text)
+
+
 def design_lines(result: Any) -> list[str]:
     """Summary of a min-Z / max-droop result: status, design table, verification, solver."""
     out: list[str] = []
@@ -120,7 +129,7 @@ def design_lines(result: Any) -> list[str]:
                + (f", |Δw| <= {c['max_frequency_deviation']:g} rad/s" if c["max_frequency_deviation"] else "")
                + (f", |ΔE| <= {c['max_voltage_deviation']:g} V" if c["max_voltage_deviation"] else ""))
     if result.reason:
-        out.append(f"  reason: {result.reason}")
+        out.append(f"  reason: {without_stage_labels(result.reason)}")
         return out
     out.append(f"  {'DG':<10}{'Z (ohm)':>11}{'theta (deg)':>13}{'R (ohm)':>11}{'L (mH)':>10}"
                f"{'m (rad/s/W)':>14}{'n (V/var)':>12}")
@@ -162,5 +171,5 @@ def design_lines(result: Any) -> list[str]:
     if cc is not None:
         out.append(f"  cross-check with network-dynamic: {cc.get('message', '')}")
     for w in result.warnings:
-        out.append(f"  warning: {w}")
+        out.append(f"  warning: {without_stage_labels(w)}")
     return out
