@@ -56,6 +56,7 @@ class Factor:
 class ScenarioVerdict:
     check: ScenarioCheck
     factors: dict[str, Factor] = field(default_factory=dict)
+    binding_states: tuple[str, ...] = ()     # the states that participate most in the binding mode
 
     @property
     def name(self) -> str:
@@ -73,6 +74,7 @@ class ScenarioVerdict:
             "name": self.name, "pass": self.passed, "critical": dict(self.check.critical),
             "binding": self.check.binding, "violations": list(self.check.violations),
             "margins": margins, "factors": {k: f.to_dict() for k, f in self.factors.items()},
+            "binding_states": list(self.binding_states),
         }
 
 
@@ -119,7 +121,8 @@ class CheckResult:
             row = {"scenario": s.name, "pass": s.passed, "binding": c.binding,
                    "violations": ", ".join(c.violations),
                    "critical Re λ (1/s)": c.critical["re"], "critical Im λ (rad/s)": c.critical["im"],
-                   "critical ζ (-)": c.critical["damping_ratio"]}
+                   "critical ζ (-)": c.critical["damping_ratio"],
+                   "binding mode's dominant states": ", ".join(s.binding_states)}
             for k, v in c.margins.items():
                 row[f"margin {k}"] = v
             for k, f in s.factors.items():
@@ -127,6 +130,16 @@ class CheckResult:
                 row[f"{k.split(' ')[0]} binds on"] = f.binding or f.note
             rows.append(row)
         return {"Check": pd.DataFrame(rows), **self.analysis.tables()}
+
+
+def _binding_states(res, chk: ScenarioCheck, k: int = 3) -> tuple[str, ...]:
+    """The ``k`` states with the largest participation in the mode that binds."""
+    lam = complex(chk.critical["re"], abs(chk.critical["im"]))
+    modes = [m for m in res.modal.modes if m.participation]
+    if not modes:
+        return ()
+    mode = min(modes, key=lambda m: abs(complex(m.re, abs(m.im)) - lam))
+    return tuple(mode.dominant(k))
 
 
 def check(spec: Spec, model: str | None = None, equilibrium: str | None = None,
@@ -143,7 +156,7 @@ def check(spec: Spec, model: str | None = None, equilibrium: str | None = None,
             for key, path in FACTOR_PATHS.items():
                 fac[key] = binding_factor(spec, path, sc_spec.name, model, equilibrium,
                                           rising=(key.startswith("m")) == chk.passed)
-        verdicts.append(ScenarioVerdict(check=chk, factors=fac))
+        verdicts.append(ScenarioVerdict(check=chk, factors=fac, binding_states=_binding_states(res, chk)))
     return CheckResult(analysis=analysis, constraints=spec.constraints.model_dump(),
                        scenarios=tuple(verdicts))
 
@@ -180,27 +193,37 @@ def binding_factor(spec: Spec, path: str, scenario: str, model: str | None = Non
     def g(k: float) -> tuple[float, str, str]:
         return _margin(spec.scale(path, k), scenario, model, equilibrium)
 
-    g1 = g(1.0)[0]
+    g1, key1, _ = g(1.0)
     step = _STEP if rising else 1.0 / _STEP
-    lo, g_lo = 1.0, g1
+    lo, g_lo, key_lo = 1.0, g1, key1
     k = 1.0
     while True:
         k *= step
         if not (_LIMITS[0] <= k <= _LIMITS[1]):
             side = "rises" if rising else "falls"
-            return Factor(path, None, None, f"no constraint binds as the factor {side} to {k / step:.3g}")
+            if g1 < 0:
+                what = "larger" if rising else "smaller"
+                return Factor(path, None, None,
+                              f"cannot help: the fleet still fails ({key_lo} binds) with the factor {side} to "
+                              f"{k / step:.3g}; a {what} common factor on {path} alone does not make it pass")
+            return Factor(path, None, None, f"no constraint binds as the factor {side} to {k / step:.3g}: "
+                                            "the fleet passes over that whole range")
         try:
-            gk = g(k)[0]
+            gk, key_k, _ = g(k)
         except (InfeasibleOperatingPoint, SolverFailure):
             k = _feasibility_limit(g, lo, k)
             gk = g(k)[0]
             if (gk >= 0) == (g_lo >= 0):
+                if g1 < 0:
+                    return Factor(path, float(k), "operating point",
+                                  f"cannot help: the fleet still fails ({key_lo} binds) up to this factor, and "
+                                  "beyond it the operating point ceases to exist")
                 return Factor(path, float(k), "operating point",
                               "the operating point ceases to exist beyond this factor")
             break
         if (gk >= 0) != (g_lo >= 0) or gk == 0:
             break
-        lo, g_lo = k, gk
+        lo, g_lo, key_lo = k, gk, key_k
     try:
         root = brentq(lambda x: g(x)[0], lo, k, xtol=_RTOL * max(lo, k), rtol=_RTOL)
     except (InfeasibleOperatingPoint, SolverFailure):  # infeasible inside the bracket

@@ -20,7 +20,7 @@ import click
 
 from .errors import InfeasibleOperatingPoint, SolverFailure, SpecError
 
-MODEL_CHOICES = ["simplified", "network-static", "network-dynamic"]
+MODEL_CHOICES = ["simplified", "network-static", "network-dynamic", "detailed"]
 EQUILIBRIUM_CHOICES = ["auto", "analytic", "exact"]
 
 
@@ -97,36 +97,11 @@ def _num(x: float) -> str:
 
 
 def print_analysis(result) -> None:
-    """Human-readable tables of the equilibrium and modes of every scenario."""
-    click.echo(f"{result.name}: model {result.model}, equilibrium {result.equilibrium_method}")
-    for w in result.warnings:
-        click.echo(f"warning: {w}")
-    for s in result.scenarios:
-        op = s.op
-        click.echo("")
-        click.echo(f"scenario {s.name} ({op.method} equilibrium): "
-                   f"w_e = {op.w_e:.4f} rad/s ({op.w_e / (2 * math.pi):.4f} Hz), "
-                   f"V_L = {op.V_L:.3f} V, P_L = {op.P_L:.1f} W, Q_L = {op.Q_L:.1f} var")
-        click.echo(f"  {'DG':<12}{'P (W)':>12}{'Q (var)':>12}{'E (V)':>10}{'E droop (V)':>13}"
-                   f"{'delta (deg)':>13}")
-        for i, name in enumerate(op.names):
-            click.echo(f"  {name:<12}{op.P[i]:>12.2f}{op.Q[i]:>12.2f}{op.E[i]:>10.3f}"
-                       f"{op.E_droop[i]:>13.3f}{math.degrees(op.delta[i]):>13.4f}")
-        click.echo(f"  {'Re λ (1/s)':>12}{'Im λ (rad/s)':>14}{'ζ (-)':>9}{'f (Hz)':>9}"
-                   f"  dominant states")
-        for m in s.modal.eigenvalues:
-            if m.im < 0:
-                continue
-            dom = "structural zero (angle reference)" if m.structural else ", ".join(m.dominant())
-            zeta = "" if m.structural else f"{m.damping_ratio:.4f}"
-            mult = f" (x{m.multiplicity})" if m.multiplicity != 1 else ""
-            pm = "±" if m.im > 0 else " "
-            click.echo(f"  {_num(m.re):>12}{pm}{_num(abs(m.im)):>13}{zeta:>9}{m.frequency_hz:>9.3f}"
-                       f"  {dom}{mult}")
-        c = s.modal.critical
-        verdict = "stable" if s.stable else "UNSTABLE"
-        click.echo(f"  critical mode {c.re:.4f} ± {abs(c.im):.4f}j (ζ = {c.damping_ratio:.4f}): "
-                   f"{verdict}")
+    """Human-readable tables of the equilibrium and modes of every scenario (:mod:`.report.text`)."""
+    from .report.text import analysis_lines
+
+    for line in analysis_lines(result):
+        click.echo(line)
 
 
 # -- the commands ----------------------------------------------------------------------------
@@ -231,7 +206,8 @@ def print_check(result) -> None:
         verdict = "pass" if s.passed else "FAIL (" + ", ".join(chk.violations) + ")"
         click.echo("")
         click.echo(f"scenario {s.name}: {verdict}; binding {chk.binding}, mode "
-                   f"{cr['re']:.4f} ± {abs(cr['im']):.4f}j (ζ = {cr['damping_ratio']:.4f})")
+                   f"{cr['re']:.4f} ± {abs(cr['im']):.4f}j (ζ = {cr['damping_ratio']:.4f})"
+                   + (f", dominant states {', '.join(s.binding_states)}" if s.binding_states else ""))
         for k, v in chk.margins.items():
             click.echo(f"  margin {k:<20}{v:>12.4f}")
         for k, f in s.factors.items():
@@ -283,25 +259,30 @@ def print_sweep(result) -> None:
     for w in result.warnings:
         click.echo(f"warning: {w}")
     head = result.param_label
-    click.echo(f"  {head:>24}{'max Re λ (1/s)':>16}{'Im λ (rad/s)':>14}{'min ζ (-)':>11}  verdict")
+    w = max(24, len(head))
+    click.echo(f"  {head:>{w}}{'max Re λ (1/s)':>16}{'Im λ (rad/s)':>14}{'min ζ (-)':>11}  verdict")
     for p in result.points:
         if not p.feasible:
-            click.echo(f"  {p.value:>24.6g}{'':>41}  no operating point")
+            click.echo(f"  {p.value:>{w}.6g}{'':>41}  no operating point")
             continue
         c = p.critical
-        click.echo(f"  {p.value:>24.6g}{c.real:>16.4f}{abs(c.imag):>14.4f}{p.min_damping:>11.4f}  "
+        click.echo(f"  {p.value:>{w}.6g}{c.real:>16.4f}{abs(c.imag):>14.4f}{p.min_damping:>11.4f}  "
                    f"{'stable' if p.stable else 'UNSTABLE'}")
     if not result.crossings:
         click.echo("no crossing in the range")
     for c in result.crossings:
         what = c.constraint or "stability"
-        click.echo(f"crossing ({what}) at {result.param} = {c.value:.7g} {result.unit}: {c.from_} -> {c.to}")
+        click.echo(f"crossing ({what}) at {result.quantity} = {c.value:.7g} {result.unit}: {c.from_} -> {c.to}")
 
 
 @cli.command()
 @spec_argument
-@click.option("--param", required=True, metavar="PATH",
-              help="Spec path of a numeric field: dgs.DG1.m, dgs.*.coupling.Z, system.nominal_voltage.")
+@click.option("--param", default=None, metavar="PATH",
+              help="Spec path of a numeric field: dgs.DG1.m, dgs.*.coupling.Z, system.nominal_voltage; "
+                   "quote names with spaces or dots: loads[\"Load R18\"].P.")
+@click.option("--scale", "scale_path", default=None, metavar="PATH",
+              help="Instead of --param: the grid values are a common factor multiplying every value at PATH "
+                   "(dgs.*.coupling.Z keeps each DG's own Z and angle).")
 @click.option("--from", "start", type=float, required=True, help="First grid value (SI).")
 @click.option("--to", "stop", type=float, required=True, help="Last grid value (SI).")
 @click.option("--steps", type=int, default=41, show_default=True, help="Grid points (>= 2).")
@@ -310,21 +291,27 @@ def print_sweep(result) -> None:
 @model_options
 @output_options
 @report_option
-def sweep(spec: str, param: str, start: float, stop: float, steps: int, log: bool, scenario: str | None,
-          model: str | None, equilibrium: str | None, as_json: bool, report: str | None) -> None:
+def sweep(spec: str, param: str | None, scale_path: str | None, start: float, stop: float, steps: int, log: bool,
+          scenario: str | None, model: str | None, equilibrium: str | None, as_json: bool,
+          report: str | None) -> None:
     """Eigenvalue trajectories as one parameter varies, with the stability crossings located.
 
-    Every field matched by --param is set to each grid value (a coupling's Z keeps its angle).
+    Every field matched by --param is set to each grid value (a coupling's Z keeps its angle); with
+    --scale PATH every value at PATH is multiplied by the grid value instead (different values keep
+    their ratios).
     Crossings of the spectral abscissa through zero (and through the constraint floors, when set)
     are located by bracketing to 1e-6 relative between the grid points.
     """
     from .sweep import sweep as run
 
+    if (param is None) == (scale_path is None):
+        raise SpecError([("--param", "give exactly one of --param PATH (set) or --scale PATH (common factor)")])
+    option, param = ("--param", param) if scale_path is None else ("--scale", scale_path)
     s = load(spec)
     try:
         s.get(param)
     except SpecError as exc:
-        raise SpecError([(f"--param {param}", "; ".join(m for _, m in exc.problems))]) from None
+        raise SpecError([(f"{option} {param}", "; ".join(m for _, m in exc.problems))]) from None
     _report_target(report, s)
     bar = None
     if not as_json and sys.stderr.isatty():
@@ -333,7 +320,8 @@ def sweep(spec: str, param: str, start: float, stop: float, steps: int, log: boo
         bar = tqdm(total=steps, desc="sweep", unit="point", file=sys.stderr, leave=False)
     try:
         result = run(s, param, start, stop, steps, log=log, model=model, equilibrium=equilibrium,
-                     scenario=scenario, progress=bar.update if bar is not None else None)
+                     scenario=scenario, progress=bar.update if bar is not None else None,
+                     scale=scale_path is not None)
     finally:
         if bar is not None:
             bar.close()
@@ -358,10 +346,12 @@ def sweep(spec: str, param: str, start: float, stop: float, steps: int, log: boo
 @click.option("--atol", type=float, default=1e-10, show_default=True, help="CVODES absolute tolerance.")
 @click.option("--plot", "plot_path", type=click.Path(dir_okay=False), default=None,
               help="Write the frequency and active power of every DG versus time to this PNG.")
+@click.option("--plot-units", type=click.Choice(["pu", "si"]), default="pu", show_default=True,
+              help="P in the plots: per unit of each DG's rating (watts where a DG has none) or SI (W).")
 @output_options
 @report_option
 def simulate(spec: str, model: str | None, scenario: str | None, t_end: float, events: tuple[str, ...],
-             dt: float, rtol: float, atol: float, plot_path: str | None, as_json: bool,
+             dt: float, rtol: float, atol: float, plot_path: str | None, plot_units: str, as_json: bool,
              report: str | None) -> None:
     """Nonlinear time-domain response from the equilibrium, with events; fitted mode vs eigenvalue."""
     from .simulate import simulate as run
@@ -391,14 +381,14 @@ def simulate(spec: str, model: str | None, scenario: str | None, t_end: float, e
         from .report.simulation_plots import plot_simulation
 
         try:
-            plot_simulation(result, plot_path)
+            plot_simulation(result, plot_path, per_unit=plot_units == "pu")
         except OSError as exc:
             raise SpecError([("--plot", f"cannot write {plot_path!r}: {exc.strerror or exc}")]) from None
     if as_json:
         emit_json(result.to_dict())
     else:
         print_simulation(result)
-    _write_report(report, s, result, as_json)
+    _write_report(report, s, result, as_json, meta={"plot_units": plot_units})
 
 
 def print_simulation(result) -> None:
@@ -467,7 +457,7 @@ def import_pandapower(source: str, dg: tuple[str, ...], name: str, m_pu: float, 
     check_flags()           # --m-pu, --n-pu ranges and the --out path, before any work
     import yaml
 
-    from .importers.pandapower import DGPlacement, load_net, spec_from_pandapower
+    from .importers.pandapower import DGPlacement, load_net, rating_warnings, spec_from_pandapower
     from .spec import parse_spec
     from .units import to_si
 
@@ -506,7 +496,10 @@ def import_pandapower(source: str, dg: tuple[str, ...], name: str, m_pu: float, 
     argv = ["lvmg-design", "import-pandapower", source, *[a for d in dg for a in ("--dg", d)],
             "--name", name, "--m-pu", str(m_pu), "--n-pu", str(n_pu), "--coupling-pu", coupling_pu,
             *[a for sc in scenario for a in ("--scenario", sc)]]
-    header = "".join(f"# note: {n}\n" for n in notes)
+    warnings = rating_warnings(data)
+    for w in warnings:
+        click.echo(f"lvmg-design: warning: {w}", err=True)
+    header = "".join(f"# warning: {w}\n" for w in warnings) + "".join(f"# note: {n}\n" for n in notes)
     header = f"# imported from pandapower by: {shlex.join(argv)}\n" + header
     if out:
         try:
@@ -515,7 +508,7 @@ def import_pandapower(source: str, dg: tuple[str, ...], name: str, m_pu: float, 
         except OSError as exc:
             raise SpecError([("--out", f"cannot write {out} ({exc.strerror})")]) from None
     if as_json:
-        emit_json({"spec": data, "notes": notes, "written": out})
+        emit_json({"spec": data, "notes": notes, "warnings": warnings, "written": out})
     elif out:
         click.echo(f"wrote {out}: {len(data['dgs'])} DGs, {len(data['loads'])} loads, {len(data['lines'])} lines")
         for n in notes:
@@ -532,10 +525,12 @@ def import_pandapower(source: str, dg: tuple[str, ...], name: str, m_pu: float, 
               help="Dask scheduler address (tcp://host:8786); default: batches on this machine.")
 @click.option("--equilibrium", type=click.Choice(EQUILIBRIUM_CHOICES), default=None,
               help="Equilibrium of the simplified model (overrides analysis.equilibrium).")
+@click.option("--model", type=click.Choice(MODEL_CHOICES), default=None,
+              help="Model fidelity (overrides analysis.model); network models are evaluated per sample.")
 @click.option("--report", "report_path", default=None, metavar="PATH", help="Write a report (.xlsx, .md, csv folder).")
 @output_options
 def study(spec: str, samples: int, seed: int, scheduler: str | None, equilibrium: str | None,
-          report_path: str | None, as_json: bool) -> None:
+          model: str | None, report_path: str | None, as_json: bool) -> None:
     """Monte Carlo over the spec's tolerances: probability of meeting the constraints, worst case."""
     from .study import run_study
 
@@ -547,7 +542,7 @@ def study(spec: str, samples: int, seed: int, scheduler: str | None, equilibrium
         bar = tqdm(total=samples, unit="sample", desc="study", file=sys.stderr)
     try:
         result = run_study(sp, samples, seed=seed, scheduler=scheduler, equilibrium=equilibrium,
-                           progress=bar.update if bar else None)
+                           progress=bar.update if bar else None, model=model)
     finally:
         if bar:
             bar.close()
@@ -563,7 +558,7 @@ def study(spec: str, samples: int, seed: int, scheduler: str | None, equilibrium
         return
     d = result.to_dict(per_sample=False)
     lo, hi = d["probability_ci95"]
-    click.echo(f"{d['name']}: {samples} samples (seed {seed}), tolerances "
+    click.echo(f"{d['name']}: {samples} samples (seed {seed}), model {d['model']}, tolerances "
                + ", ".join(f"{k} ±{100 * v:g} %" for k, v in d["tolerances"].items()))
     click.echo(f"  probability of meeting the constraints: {d['probability']:.4f} "
                f"(95 % interval {lo:.4f} .. {hi:.4f}); {d['passed']} passed, {d['failed']} failed, "
@@ -596,50 +591,11 @@ def design_options(f: Callable) -> Callable:
 
 
 def print_design(result) -> None:
-    """Human-readable summary of a design result."""
-    click.echo(f"{result.command}: {result.status} (model {result.model}, "
-               f"equilibrium {result.equilibrium_method})")
-    c = result.constraints
-    click.echo(f"  constraints: Re λ <= -{c['min_decay_rate']:g} 1/s, ζ >= {c['min_damping_ratio']:g}"
-               + (f", |Δw| <= {c['max_frequency_deviation']:g} rad/s" if c["max_frequency_deviation"] else "")
-               + (f", |ΔE| <= {c['max_voltage_deviation']:g} V" if c["max_voltage_deviation"] else ""))
-    if result.reason:
-        click.echo(f"  reason: {result.reason}")
-        return
-    click.echo(f"  {'DG':<10}{'Z (ohm)':>11}{'theta (deg)':>13}{'R (ohm)':>11}{'L (mH)':>10}"
-               f"{'m (rad/s/W)':>14}{'n (V/var)':>12}")
-    for d in result.dgs:
-        mark = "*" if d["varied"] else " "
-        click.echo(f"  {d['name'] + mark:<10}{d['Z']:>11.5g}{math.degrees(d['theta']):>13.4g}{d['R']:>11.5g}"
-                   f"{d['L'] * 1e3:>10.5g}{d['m']:>14.5g}{d['n']:>12.5g}")
-    if result.scale is not None:
-        click.echo(f"  common factor: {result.scale:.6g}")
-    cr = result.critical
-    click.echo(f"  binding: {cr['binding']} in scenario {cr['scenario']!r}: mode {cr['re']:.4f} ± "
-               f"{abs(cr['im']):.4f}j (ζ = {cr['damping_ratio']:.4f})")
-    v = result.verification
-    # the SDP is a second, optional certificate: where Clarabel is inaccurate (very stiff A_r) the
-    # Lyapunov-equation certificate above still decides
-    sdp = {True: "passed", False: "not confirmed (solver inaccurate)" if v.certificate else "FAILED",
-           None: "skipped"}[v.sdp]
-    click.echo(f"  verification: eigenvalues {'passed' if v.eigenvalues else 'FAILED'}, Lyapunov certificate "
-               f"{'passed' if v.certificate else 'FAILED'}, SDP certificate {sdp}")
-    if v.bracket is not None:
-        b = v.bracket
-        if b.root is not None:
-            click.echo(f"  bracketing (brentq): boundary at {b.root:.6g}, NLP answer {b.answer:.6g} "
-                       f"(relative difference {b.relative_difference:.1e})")
-        else:
-            click.echo(f"  bracketing: {b.note}")
-    s = result.solver
-    click.echo(f"  IPOPT: {s['return_status']}, {s['iterations']} iterations, {s['seconds']:.2f} s "
-               f"({s['variables']} variables, {s['constraints']} constraints; start: {s['start']}; "
-               f"{s.get('formulation')})")
-    cc = result.cross_check
-    if cc is not None:
-        click.echo(f"  cross-check with network-dynamic: {cc.get('message', '')}")
-    for w in result.warnings:
-        click.echo(f"  warning: {w}")
+    """Human-readable summary of a design result (:func:`.report.text.design_lines`)."""
+    from .report.text import design_lines
+
+    for line in design_lines(result):
+        click.echo(line)
 
 
 def _run_design(which: str, spec: str, model, equilibrium, min_damping, min_decay, as_json: bool,

@@ -15,6 +15,7 @@ KINDS: dict[str, tuple[str, str]] = {
     "angular_frequency": ("radian / second", "rad/s"),
     "resistance": ("ohm", "ohm"),
     "inductance": ("henry", "H"),
+    "capacitance": ("farad", "F"),
     "angle": ("radian", "rad"),
     "power": ("watt", "W"),
     "reactive_power": ("var", "var"),
@@ -35,6 +36,7 @@ RANGES: dict[str, tuple[float, float]] = {
     "angular_frequency": (1e-3, 1e8),
     "resistance": (1e-9, 1e9),
     "inductance": (1e-12, 1e4),
+    "capacitance": (1e-15, 1e3),
     "angle": (1e-12, 10.0),
     "power": (1e-6, 1e12),
     "reactive_power": (1e-6, 1e12),
@@ -50,7 +52,7 @@ def in_range(value: float, kind: str) -> float:
     """``value`` if it is finite and zero or within :data:`RANGES` in magnitude, else ``ValueError``."""
     if not math.isfinite(value):
         raise ValueError(f"must be a finite number, got {value!r}")
-    lo, hi = RANGES[kind]
+    lo, hi = RANGES.get(kind, (0.0, math.inf))      # a kind without a range: finite is enough
     if value != 0 and not lo <= abs(value) <= hi:
         unit = KINDS[kind][1]
         raise ValueError(f"{value:g} {unit} is outside the accepted magnitude {lo:g} .. {hi:g} {unit} "
