@@ -42,7 +42,8 @@ DEFAULTS = {
 }
 
 # states per unit of each model path (an estimate where the model adds branch states)
-_PER_UNIT = {"simplified": 3, "network-static": 3, "network-dynamic": 5}
+# (paper microgrid, 2 DGs, 2 loads, 1 line: network-dynamic 14 states, estimated 16; detailed 30, estimated 32)
+_PER_UNIT = {"simplified": 3, "network-static": 3, "network-dynamic": 5, "detailed": 13}
 _PER_UNIT_UNKNOWN = 15      # a model added later (inner loops, filters): a generous estimate
 
 
@@ -66,7 +67,7 @@ def estimate_states(spec: Any, model: str | None = None) -> int:
     """States of the largest dense matrix the chosen model path builds for ``spec`` (an estimate).
 
     Simplified model: 3 per unit, or 3 per class where the structured fleet path serves it;
-    network-dynamic: also the currents of the coupling, line and load branches (2 states each).
+    network-dynamic and detailed: also the currents of the line and load branches (2 states each).
     """
     name = model or spec.analysis.model
     units = sum(d.count for d in spec.dgs)
@@ -75,7 +76,7 @@ def estimate_states(spec: Any, model: str | None = None) -> int:
 
         return 3 * (len(spec.dgs) if uses_fleet_path(spec, name) else units)
     per = _PER_UNIT.get(name, _PER_UNIT_UNKNOWN)
-    extra = 2 * (len(spec.lines) + len(spec.loads)) if name == "network-dynamic" else 0
+    extra = 2 * (len(spec.lines) + len(spec.loads)) if name != "network-static" else 0
     return per * units + extra
 
 
