@@ -200,6 +200,7 @@ def solve(spec, mdl, par: Parametrisation, x0: np.ndarray, ipopt: dict | None = 
     nlp = {"x": X, "f": par.objective, "g": G}
     opts = {
         "print_time": False,
+        "show_eval_warnings": False,     # NaN at a trial point: IPOPT backtracks; computation never prints
         "ipopt.print_level": 0,
         "ipopt.sb": "yes",
         # the certificate residual is normalised to ⪰ I: a violation δ < 1 of its equalities still leaves

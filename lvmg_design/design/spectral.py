@@ -240,6 +240,7 @@ def solve_stages(X, f, G, lbg, ubg, lbx, ubx, x_start, blocks, ipopt: dict | Non
     G_fun = ca.Function("g", [X], [G])
     opts = {
         "print_time": False,
+        "show_eval_warnings": False,     # NaN at a trial point: IPOPT backtracks; computation never prints
         "ipopt.print_level": 0,
         "ipopt.sb": "yes",
         "ipopt.hessian_approximation": "limited-memory",
