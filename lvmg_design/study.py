@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from .dynamics import INNER_KINDS
 from .errors import InfeasibleOperatingPoint, SpecError
 from .paths import join_path, split_path
 from .spec import Spec
@@ -35,6 +36,8 @@ BATCH = 500
 NETWORK_BATCH = 20
 
 _DG_FIELDS = ("m", "n", "coupling.Z", "coupling.theta", "coupling.R", "coupling.L", "coupling.X")
+#: inner-loop fields (``--model detailed`` only; the names of :data:`lvmg_design.dynamics.INNER_KINDS`)
+_INNER_FIELDS = tuple(f"inner.{k}" for k in INNER_KINDS)
 _LOAD_FIELDS = ("R", "X", "L", "P", "Q")
 
 
@@ -63,15 +66,15 @@ def varied_fields(spec: Spec) -> list[Varied]:
     for path, tol in spec.tolerances.items():
         parts = split_path(path)
         head, sel, rest = parts[0], parts[1] if len(parts) > 1 else "", ".".join(parts[2:])
-        if head == "dgs" and rest in _DG_FIELDS:
+        if head == "dgs" and rest in _DG_FIELDS + _INNER_FIELDS:
             items = [(i, d.name) for i, d in enumerate(spec.dgs) if sel in ("*", d.name)]
             kind = "dg"
         elif head == "loads" and rest in _LOAD_FIELDS:
             items = [(i, ld.name) for i, ld in enumerate(spec.loads) if sel in ("*", ld.name)]
             kind = "load"
         else:
-            problems.append((f"tolerances.{path}", "study varies dgs.*.{" + ",".join(_DG_FIELDS) + "} and loads.*.{"
-                             + ",".join(_LOAD_FIELDS) + "}"))
+            problems.append((f"tolerances.{path}", "study varies dgs.*.{" + ",".join(_DG_FIELDS + _INNER_FIELDS)
+                             + "} and loads.*.{" + ",".join(_LOAD_FIELDS) + "}"))
             continue
         for i, name in items:
             item_path = join_path([head, name, *parts[2:]])
@@ -114,7 +117,7 @@ class Problem:
 
 
 #: the fidelities ``study`` evaluates (``--model``)
-STUDY_MODELS = ("simplified", "network-static", "network-dynamic")
+STUDY_MODELS = ("simplified", "network-static", "network-dynamic", "detailed")
 
 
 def problem_of(spec: Spec, equilibrium: str | None = None, model: str | None = None) -> Problem:
@@ -125,6 +128,11 @@ def problem_of(spec: Spec, equilibrium: str | None = None, model: str | None = N
     if name not in STUDY_MODELS:
         field = "--model" if model else "analysis.model"
         raise SpecError([(field, f"study evaluates {', '.join(STUDY_MODELS)}; not {name!r}")])
+    varied = tuple(varied_fields(spec))
+    inner = [v for v in varied if v.field.startswith("inner.")]
+    if inner and name != "detailed":
+        raise SpecError([(f"tolerances.{inner[0].path}", f"an inner-loop tolerance needs --model detailed "
+                          f"(the {name} model has no inner loops)")])
     bus, counts = class_bus(spec)
     z = bus.Z * np.exp(1j * bus.theta)
     s = spec.system
@@ -142,7 +150,7 @@ def problem_of(spec: Spec, equilibrium: str | None = None, model: str | None = N
         p=s.p, V_n=s.nominal_voltage, E_s=s.E_s, w_s=s.w_s, w_n=s.nominal_frequency,
         equilibrium=equilibrium or spec.analysis.equilibrium, min_decay=c.min_decay_rate,
         min_damping=c.min_damping_ratio, max_freq=c.max_frequency_deviation,
-        max_volt=c.max_voltage_deviation, varied=tuple(varied_fields(spec)),
+        max_volt=c.max_voltage_deviation, varied=varied,
         model=name, spec=spec if name != "simplified" else None,
     )
 
@@ -163,6 +171,7 @@ def _parameters(problem: Problem, factors: np.ndarray) -> dict[str, np.ndarray]:
 
     The factors act in the order of the tolerances, as :meth:`Spec.scale` would act on the
     spec: ``Z`` keeps θ, ``θ`` keeps ``Z``, ``R`` keeps ``L`` (``X``), ``L``/``X`` keep ``R``.
+    ``inner`` holds the factors of the inner-loop fields (``Kiv`` …, ``(K, C)``; only those varied).
     """
     K = factors.shape[0]
     R = np.tile(problem.R, (K, 1))
@@ -170,9 +179,13 @@ def _parameters(problem: Problem, factors: np.ndarray) -> dict[str, np.ndarray]:
     m = np.tile(problem.m, (K, 1))
     n = np.tile(problem.n, (K, 1))
     loads = [(kind, np.full(K, a), np.full(K, b)) for kind, a, b in problem.loads]
+    inner: dict[str, np.ndarray] = {}
     for j, v in enumerate(problem.varied):
         f = factors[:, j]
-        if v.kind == "dg":
+        if v.field.startswith("inner."):
+            key = v.field[len("inner."):]
+            inner.setdefault(key, np.ones((K, problem.counts.size)))[:, v.index] *= f
+        elif v.kind == "dg":
             i = v.index
             if v.field == "m":
                 m[:, i] *= f
@@ -198,7 +211,8 @@ def _parameters(problem: Problem, factors: np.ndarray) -> dict[str, np.ndarray]:
     Y = np.zeros(K, dtype=complex)
     for kind, a, b in loads:
         Y += (a - 1j * b) / (problem.p * problem.V_n**2) if kind == "S" else 1.0 / (a + 1j * b)
-    return {"Z": np.hypot(R, X), "theta": np.arctan2(X, R), "m": m, "n": n, "Y": Y, "loads": loads}
+    return {"Z": np.hypot(R, X), "theta": np.arctan2(X, R), "m": m, "n": n, "Y": Y, "loads": loads,
+            "inner": inner}
 
 
 def _bus(problem: Problem, par: dict, rows, load_scale: float, scenario: str):
@@ -301,12 +315,13 @@ _NETWORK_CACHE: dict[int, tuple[Problem, Any]] = {}
 
 def _network_evaluator(problem: Problem):
     """The :class:`NetworkBatch` of ``problem``, built once per process (local run or Dask worker)."""
-    from .models.network_batch import NetworkBatch
+    from .models.network_batch import DetailedBatch, NetworkBatch
 
     hit = _NETWORK_CACHE.get(id(problem))
     if hit is None or hit[0] is not problem:
         _NETWORK_CACHE.clear()
-        hit = (problem, NetworkBatch(problem.spec, problem.model))
+        ev = DetailedBatch(problem.spec) if problem.model == "detailed" else NetworkBatch(problem.spec, problem.model)
+        hit = (problem, ev)
         _NETWORK_CACHE[id(problem)] = hit
     return hit[1]
 
@@ -483,7 +498,8 @@ def run_study(spec: Spec, samples: int, seed: int = 0, scheduler: str | None = N
 
     ``progress(n)`` is called with the number of samples finished after every batch. ``model``
     (default ``analysis.model``): ``simplified`` (vectorised batches), ``network-static`` or
-    ``network-dynamic`` (per sample with functions compiled once, :mod:`.models.network_batch`).
+    ``network-dynamic`` or ``detailed`` (per sample with functions compiled once,
+    :mod:`.models.network_batch`; inner-loop tolerances ``dgs.*.inner.Kiv`` … need ``detailed``).
     """
     if not spec.tolerances:
         raise SpecError([("tolerances", "the spec has no tolerances to sample (e.g. {dgs.*.coupling.Z: 0.1})")])

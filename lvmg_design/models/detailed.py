@@ -393,13 +393,7 @@ class DetailedModel(NetworkModel):
         Z = col(params.get("Z"), np.hypot(net.R_c, net.w_n * net.L_c))
         th = col(params.get("theta"), np.arctan2(net.w_n * net.L_c, net.R_c))
         R, L = Z * ca.cos(th), Z * ca.sin(th) / net.w_n
-        q = dict(self._q())
-        virtual = ca.DM([1.0 if self._is_virtual(u_) else 0.0 for u_ in net.names])
-        rLc0, Lc0 = q["rLc"], q["Lc"]
-        q["rLc"] = virtual * rLc0 + (1 - virtual) * R
-        q["Lc"] = virtual * Lc0 + (1 - virtual) * L
-        q["Rv"] = virtual * (R - rLc0)
-        q["Lv"] = virtual * (L - Lc0)
+        q = self.with_coupling(self._q(), net.names, R, L)
         m = col(params.get("m"), net.m)
         n = col(params.get("n"), net.n)
         xs, zs, ws = ca.SX.sym("x", 8 * N + lay.nx), ca.SX.sym("z", lay.nz), ca.SX.sym("w")
@@ -418,6 +412,20 @@ class DetailedModel(NetworkModel):
         AD = A[:, keep]
         A_r = (AD - ca.mtimes(vnull, AD[k, :]))[keep, :]
         return dataclasses.replace(base, A_r=A_r)
+
+    def with_coupling(self, q: dict[str, Any], units, R, L) -> dict[str, Any]:
+        """``q`` with the coupling inductor and virtual impedance of the spec's couplings ``R``, ``L``.
+
+        A physical coupling is the inductor (``r_Lc = R``, ``L_c = L``, no virtual impedance); a
+        virtual one keeps ``q``'s inductor and takes ``R_v = R − r_Lc``, ``L_v = L − L_c`` (the
+        rule of the module docstring). ``R``, ``L`` per unit, CasADi expressions or numbers.
+        """
+        import casadi as ca
+
+        virtual = ca.DM([1.0 if self._is_virtual(u) else 0.0 for u in units])
+        rLc0, Lc0 = q["rLc"], q["Lc"]
+        return dict(q, rLc=virtual * rLc0 + (1 - virtual) * R, Lc=virtual * Lc0 + (1 - virtual) * L,
+                    Rv=virtual * (R - rLc0), Lv=virtual * (L - Lc0))
 
     def _is_virtual(self, unit: str) -> bool:
         dg = unit.split("#")[0]
@@ -459,11 +467,7 @@ class DetailedModel(NetworkModel):
 
         q = dict(self._q())
         q.update({k: per_unit(k) for k in INNER_PARAMS})
-        virtual = ca.DM([1.0 if self._is_virtual(u) else 0.0 for u in net_phys.names])
-        R, L = per_unit("R"), per_unit("L")
-        rLc0, Lc0 = q["rLc"], q["Lc"]
-        q.update(rLc=virtual * rLc0 + (1 - virtual) * R, Lc=virtual * Lc0 + (1 - virtual) * L,
-                 Rv=virtual * (R - rLc0), Lv=virtual * (L - Lc0))
+        q = self.with_coupling(q, net_phys.names, per_unit("R"), per_unit("L"))
         online = per_unit("online")
         kw = {"m": per_unit("m"), "n": per_unit("n"), "w_f": per_unit("w_f"), "online": online,
               "R_b": per_branch("R") if net_phys.branches else None,

@@ -28,6 +28,7 @@ from ..errors import InfeasibleOperatingPoint, SolverFailure
 from ..linear import reduce
 from ..newton import damped_newton
 from ..spec import Spec
+from .detailed import INNER_PARAMS, DetailedModel, inner_equilibrium
 from .network import (
     Network,
     NetworkModel,
@@ -81,6 +82,15 @@ class _Scenario:
     lay_pf: Any
     lay: Any
     load_branch: dict         # spec load index -> branch index in net.branches
+    X: Any = None             # X(u, p) -> extra equilibrium states (detailed: the inner loops)
+
+
+def _jacobians(f, g, xs, zs, ws, p) -> _Dense:
+    """``G(x, z, w, p) -> (f, g, f_x, f_z, g_x, g_z)``, compiled."""
+    import casadi as ca
+
+    return _Dense(ca.Function("dae_p", [xs, zs, ws, p], [f, g, ca.jacobian(f, xs), ca.jacobian(f, zs),
+                                                      ca.jacobian(g, xs), ca.jacobian(g, zs)]))
 
 
 class NetworkBatch:
@@ -98,16 +108,16 @@ class NetworkBatch:
         import casadi as ca
 
         self.spec = spec
-        self.dynamic = model == "network-dynamic"
-        self.model = NetworkModel(spec, dynamic=self.dynamic)
+        self.dynamic = model != "network-static"
+        self.model = self._full_model(spec)
         self.counts = np.array([d.count for d in spec.dgs], dtype=int)
         self.scenarios: list[_Scenario] = []
         for sc in spec.scenarios:
             net = self.model.network(sc)
             N, nb = net.N, len(net.branches)
-            p = ca.SX.sym("p", 4 * N + 2 * nb)
+            p = ca.SX.sym("p", 4 * N + 2 * nb + self._extra_size(N))
             kw = {"R_c": p[0:N], "L_c": p[N:2 * N], "m": p[2 * N:3 * N], "n": p[3 * N:4 * N],
-                  "R_b": p[4 * N:4 * N + nb] if nb else None, "L_b": p[4 * N + nb:] if nb else None,
+                  "R_b": p[4 * N:4 * N + nb] if nb else None, "L_b": p[4 * N + nb:4 * N + 2 * nb] if nb else None,
                   "power_at": self.model.power_at}
             lay_pf = _layout(net, dynamic=False)
             u = ca.SX.sym("u", lay_pf.nu)
@@ -115,24 +125,43 @@ class NetworkBatch:
             x_dg = ca.vertcat(E, phi, w_e * ca.DM.ones(N))
             eqs = network_equations(net, x_dg, v_re, v_im, i_re, i_im, w_e,
                                     w_react=self.model._w_react(w_e, net, x_dg), **kw)
-            I_ref, V_ref = _scales(net)
+            I_ref, _ = _scales(net)
             r = _pf_residual(eqs, net, lay_pf, I_ref)
             F = _Dense(ca.Function("pf_p", [u, p], [r, ca.jacobian(r, u), eqs["P"], eqs["Q"]]))
-            lay = _layout(net, self.dynamic)
-            xs, zs, ws = ca.SX.sym("x", lay.nx), ca.SX.sym("z", lay.nz), ca.SX.sym("w")
-            x_dg_s, vr, vi, ir, ii = _unpack_xz(xs, zs, lay)
-            eqs_s = network_equations(net, x_dg_s, vr, vi, ir, ii, ws,
-                                      w_react=self.model._w_react(ws, net, x_dg_s), **kw)
-            f, g = _dae(eqs_s, lay, I_ref, V_ref)
-            G = _Dense(ca.Function("dae_p", [xs, zs, ws, p], [f, g, ca.jacobian(f, xs), ca.jacobian(f, zs),
-                                                              ca.jacobian(g, xs), ca.jacobian(g, zs)]))
+            lay, G, X = self._dae_functions(sc, net, u, p, kw)
             try:
                 u0 = np.asarray(self.model.power_flow(sc)["u"], float)
             except InfeasibleOperatingPoint:
                 u0 = None
             by_name = {b.name: j for j, b in enumerate(net.branches) if b.kind == "load"}
             load_branch = {i: by_name[ld.name] for i, ld in enumerate(spec.loads) if ld.name in by_name}
-            self.scenarios.append(_Scenario(net, F, G, u0, lay_pf, lay, load_branch))
+            self.scenarios.append(_Scenario(net, F, G, u0, lay_pf, lay, load_branch, X))
+
+    # -- what a fidelity adds (overridden by DetailedBatch) ---------------------------------
+    def _full_model(self, spec: Spec) -> NetworkModel:
+        """The full model of ``spec`` (the nominal one, and the fallback on a sample's spec)."""
+        return NetworkModel(spec, dynamic=self.dynamic)
+
+    def _extra_size(self, N: int) -> int:
+        """Parameters after the network's ``[R_c, L_c, m, n, R_b, L_b]`` (none here)."""
+        return 0
+
+    def _dae_functions(self, scenario, net: Network, u: Any, p: Any, kw: dict) -> tuple[Any, Any, Any]:
+        """``(layout, G, X)``: the DAE Jacobians ``G(x, z, w, p)`` and the extra equilibrium states
+        ``X(u, p)`` (``None``: the state is the power flow's) of one scenario."""
+        import casadi as ca
+
+        lay = _layout(net, self.dynamic)
+        xs, zs, ws = ca.SX.sym("x", lay.nx), ca.SX.sym("z", lay.nz), ca.SX.sym("w")
+        x_dg_s, vr, vi, ir, ii = _unpack_xz(xs, zs, lay)
+        eqs = network_equations(net, x_dg_s, vr, vi, ir, ii, ws,
+                                w_react=self.model._w_react(ws, net, x_dg_s), **kw)
+        f, g = _dae(eqs, lay, *_scales(net))
+        return lay, _jacobians(f, g, xs, zs, ws, p), None
+
+    def _state(self, sc: _Scenario, u: np.ndarray, p: np.ndarray, x: np.ndarray) -> np.ndarray:
+        """The DAE state at the power flow ``u`` from network's state ``x = [E, φ, ω, i_dyn]``."""
+        return x
 
     # -- parameters --------------------------------------------------------------------------
     def parameter_vector(self, s: int, cls: dict, k: int) -> np.ndarray:
@@ -192,7 +221,7 @@ class NetworkBatch:
             return None
         _, _, P, Q = (a.ravel() for a in both(u))
         d, a = list(lay.dyn), list(lay.alg)
-        x = np.concatenate([E, phi, np.full(N, w_e), i[d].real, i[d].imag])
+        x = self._state(sc, u, p, np.concatenate([E, phi, np.full(N, w_e), i[d].real, i[d].imag]))
         z = np.concatenate([v.real, v.imag, i[a].real, i[a].imag])
         fx, fz, gx, gz = sc.G(x, z, w_e, p, outputs=(2, 3, 4, 5))
         A = fx - fz @ np.linalg.solve(gz, gx) if lay.nz else fx
@@ -202,7 +231,7 @@ class NetworkBatch:
 
     def evaluate_spec(self, spec: Spec, s: int) -> dict[str, Any] | None:
         """The same quantities from the full model on ``spec`` (the fallback); ``None``: infeasible."""
-        model = NetworkModel(spec, dynamic=self.dynamic)
+        model = self._full_model(spec)
         sc = spec.scenarios[s]
         try:
             op = model.operating_point(sc)
@@ -227,3 +256,60 @@ def margins(res: dict[str, Any], problem: Any) -> dict[str, float]:
     if problem.max_volt is not None:
         out["voltage"] = problem.max_volt - float(np.max(np.abs(res["E_droop"] - problem.E_s)))
     return out
+
+
+class DetailedBatch(NetworkBatch):
+    """:class:`NetworkBatch` for ``detailed`` (:mod:`lvmg_design.models.detailed`): inner loops too.
+
+    The equilibrium of the detailed model is network-dynamic's power flow plus the rest values of
+    the inner loops (:func:`~lvmg_design.models.detailed.inner_equilibrium`), so the compiled
+    power flow ``F(u, p)`` is the network's; the parameter vector appends every unit's inner-loop
+    parameters ``[L_f, r_Lf, C_f, K_pv, K_iv, K_pc, K_ic, F]`` (per unit, in blocks) and the DAE
+    Jacobians are the detailed model's own equations
+    (:meth:`~lvmg_design.models.detailed.DetailedModel._equations`) on the physical network. The
+    spec's coupling ``R_c, L_c`` is the inductor of a physical coupling, the inductor plus the
+    virtual impedance of a virtual one (:meth:`~lvmg_design.models.detailed.DetailedModel.with_coupling`).
+    """
+
+    def __init__(self, spec: Spec):
+        super().__init__(spec, "detailed")
+        self.inner_nominal = {k: np.array([v[k] for _, v in self.model.units], float) for k in INNER_PARAMS}
+
+    def _full_model(self, spec: Spec) -> DetailedModel:
+        return DetailedModel(spec)
+
+    def _extra_size(self, N: int) -> int:
+        return len(INNER_PARAMS) * N
+
+    def _inner_q(self, net: Network, p: Any, kw: dict) -> dict[str, Any]:
+        N, o = net.N, 4 * net.N + 2 * len(net.branches)
+        q = dict(self.model._q())
+        q.update({k: p[o + j * N:o + (j + 1) * N] for j, k in enumerate(INNER_PARAMS)})
+        return self.model.with_coupling(q, net.names, kw["R_c"], kw["L_c"])
+
+    def _dae_functions(self, scenario, net: Network, u: Any, p: Any, kw: dict) -> tuple[Any, Any, Any]:
+        import casadi as ca
+
+        net_phys = self.model.physical_network(scenario)
+        lay = _layout(net_phys, dynamic=True)
+        N = net.N
+        q = self._inner_q(net, p, kw)
+        xs, zs, ws = ca.SX.sym("x", 8 * N + lay.nx), ca.SX.sym("z", lay.nz), ca.SX.sym("w")
+        net_kw = {k: kw[k] for k in ("m", "n", "R_b", "L_b")}
+        f, g, *_ = self.model._equations(net_phys, xs, zs, ws, q, net_kw)
+        E, phi, w_e, _, _, i_re, i_im = _split_u(u, _layout(net, dynamic=False))
+        xin = inner_equilibrium(E, phi, w_e, i_re[0:N], i_im[0:N], q, net.w_n)
+        return lay, _jacobians(f, g, xs, zs, ws, p), _Dense(ca.Function("inner_p", [u, p], [xin]))
+
+    def _state(self, sc: _Scenario, u: np.ndarray, p: np.ndarray, x: np.ndarray) -> np.ndarray:
+        N = sc.net.N
+        (xin,) = sc.X(u, p)
+        return np.concatenate([x[:3 * N], xin.ravel(), x[3 * N:]])
+
+    def parameter_vector(self, s: int, cls: dict, k: int) -> np.ndarray:
+        """Network's ``p`` then the inner-loop parameters, nominal times the class factors ``cls["inner"]``."""
+        base = super().parameter_vector(s, cls, k)
+        f = cls.get("inner", {})
+        inner = [self.inner_nominal[key] * (np.repeat(f[key][k], self.counts) if key in f else 1.0)
+                 for key in INNER_PARAMS]
+        return np.concatenate([base, *inner])
