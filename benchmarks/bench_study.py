@@ -2,7 +2,8 @@
 
 The CIGRE LV residential feeder (``problems/cigre_lv_residential.yaml``: 4 DGs, 18 nodes, 17
 lines, 2 scenarios) with tolerances on every coupling Z, every droop m and one load (a name with
-a space, quoted). For each fidelity the study runs locally; the baseline, measured in the same
+a space, quoted); for ``detailed`` every DG gets ``inner: pogaku2007`` and a tolerance on every
+voltage-loop integral gain ``Kiv``. For each fidelity the study runs locally; the baseline, measured in the same
 run, is what a study did before: build the model for each sample's spec and analyse every
 scenario (``analyze_scenario`` without participation factors). Run with a small ``SAMPLES`` on the
 shared machine: ``python benchmarks/bench_study.py [SAMPLES]``.
@@ -50,8 +51,12 @@ def main() -> None:
     spec = parse_spec(json.dumps(data), source="bench")
     print(f"{SPEC.name}: {len(spec.dgs)} DGs, {len(spec.lines)} lines, {len(spec.scenarios)} scenarios, "
           f"{samples} samples")
-    for model in ("simplified", "network-static", "network-dynamic"):
-        sp = spec
+    data["tolerances"] = dict(TOLERANCES, **{"dgs.*.inner.Kiv": 0.3})
+    for dg in data["dgs"]:
+        dg["inner"] = "pogaku2007"
+    spec_detailed = parse_spec(json.dumps(data), source="bench")
+    for model in ("simplified", "network-static", "network-dynamic", "detailed"):
+        sp = spec_detailed if model == "detailed" else spec
         n = samples * (20 if model == "simplified" else 1)
         t0 = time.perf_counter()
         run_study(sp, n, seed=1, model=model)

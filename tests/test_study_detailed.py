@@ -75,6 +75,23 @@ def test_kiv_tolerance_near_the_stability_window():
     assert near.problem.model == "detailed"
 
 
+def test_fallback_to_the_full_model_is_counted():
+    """A sample the compiled path cannot start (no nominal power flow here) goes to DetailedModel."""
+    from lvmg_design.study import _network_batch
+
+    spec = _spec({"dgs.*.coupling.Z": 0.2, "dgs.*.inner.Kiv": 0.3})
+    pr = problem_of(spec, model="detailed")
+    F = draw_factors(pr, 3, 1)
+    fast = _network_batch(pr, F)
+    ev = _network_evaluator(pr)
+    ev.scenarios[0].u0 = None                   # as if Newton had no start point
+    slow = _network_batch(pr, F)
+    assert not fast["fallback"].any() and slow["fallback"].all()
+    # the same samples by the full model: the critical mode to the eigenvalue agreement above
+    np.testing.assert_allclose(slow["abscissa"], fast["abscissa"], rtol=1e-6)
+    assert slow["feasible"].all()
+
+
 def test_inner_tolerance_needs_the_detailed_model():
     spec = _spec({"dgs.*.inner.Kiv": 0.3})
     with pytest.raises(SpecError, match=r"tolerances\.dgs\.DG1\.inner\.Kiv"):
