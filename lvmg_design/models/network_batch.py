@@ -14,6 +14,10 @@ solution, is evaluated by the full :class:`NetworkModel` on the sample's spec (i
 points); an infeasible power flow there is an infeasible sample. The shunt resistances that
 ground inductive nodes keep their nominal values (the results do not depend on them within
 :data:`lvmg_design.models.network.SHUNT_SHARE_RANGE`).
+
+``detailed`` (:class:`DetailedBatch`) shares the power flow (its equilibrium is network-dynamic's
+plus the inner states at rest), appends the inner-loop parameters to ``p`` and compiles the
+detailed DAE Jacobians instead; the fallback is the full :class:`~.detailed.DetailedModel`.
 """
 
 from __future__ import annotations
@@ -101,7 +105,11 @@ class NetworkBatch:
     spec
         The nominal spec (scenarios, topology, the fixed parameters).
     model
-        ``"network-static"`` or ``"network-dynamic"``.
+        ``"network-static"`` or ``"network-dynamic"`` (``"detailed"``: use :class:`DetailedBatch`).
+
+    A fidelity with more than the network (:class:`DetailedBatch`) overrides the hooks
+    :meth:`_full_model`, :meth:`_extra_size`, :meth:`_dae_functions`, :meth:`_state` and
+    :meth:`parameter_vector`; the power flow, Newton, reduction and eigenvalues are shared.
     """
 
     def __init__(self, spec: Spec, model: str):
