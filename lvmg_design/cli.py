@@ -59,6 +59,9 @@ def load(spec_path: str, overrides: dict[str, Any] | None = None):
                 spec = spec.replace(path, value)
             except SpecError as exc:
                 raise SpecError(exc.problems, source="option") from None
+    from .limits import before_work
+
+    before_work(spec)       # option ranges, work budgets, --report/--plot/--out paths: exit 2 before work
     return spec
 
 
@@ -449,6 +452,9 @@ def print_simulation(result) -> None:
 def import_pandapower(source: str, dg: tuple[str, ...], name: str, m_pu: float, n_pu: float,
                       coupling_pu: str, scenario: tuple[str, ...], out: str | None, as_json: bool) -> None:
     """Turn a pandapower net (JSON file, or networks:FUNCTION) into a spec with DGs at named buses."""
+    from .limits import check_flags
+
+    check_flags()           # --m-pu, --n-pu ranges and the --out path, before any work
     import yaml
 
     from .importers.pandapower import DGPlacement, load_net, rating_warnings, spec_from_pandapower
@@ -596,7 +602,8 @@ def _run_design(which: str, spec: str, model, equilibrium, min_damping, min_deca
                 report: str | None = None) -> None:
     from .design import max_droop, min_z
 
-    sp = load(spec, {"constraints.min_damping_ratio": min_damping, "constraints.min_decay_rate": min_decay})
+    sp = _override(load(spec), "--min-damping", "constraints.min_damping_ratio", min_damping)
+    sp = _override(sp, "--min-decay", "constraints.min_decay_rate", min_decay)
     _report_target(report, sp)
     fn = min_z if which == "min-Z" else max_droop
     result = fn(sp, model=model, equilibrium=equilibrium)
@@ -646,8 +653,8 @@ def run(argv: list[str] | None = None) -> int:
         return 0
     except click.exceptions.Exit as exc:
         return exc.exit_code
-    except click.exceptions.Abort:
-        return _error(1, "aborted")
+    except click.exceptions.Abort:          # Ctrl-C in-process (the console script exits via _signals)
+        return _error(130, "interrupted")
     except click.UsageError as exc:
         return _error(2, f"{exc.format_message()} (see lvmg-design {exc.ctx.info_name if exc.ctx else ''} --help)")
     except click.ClickException as exc:
@@ -670,6 +677,9 @@ def run(argv: list[str] | None = None) -> int:
 
 
 def main() -> None:
+    from ._signals import install
+
+    install()           # SIGINT/SIGTERM: one line, exit 130/143, staging folders cleaned (finally blocks)
     sys.exit(run(sys.argv[1:]))
 
 

@@ -37,6 +37,7 @@ from .dynamics import NonlinearModel, parameter_vector, unit_names
 from .errors import SolverFailure, SpecError
 from .paths import split_items, split_key_value
 from .spec import Scenario, Spec
+from .units import RANGES
 
 OPTION = "--event"
 RTOL = 1e-10         # CVODES relative tolerance (default): the fit needs noise far below the response
@@ -97,8 +98,9 @@ def parse_event(text: str) -> Event:
         else:
             if key == "load_scale":
                 s = _number(value, key, text)
-                if s is None or s < 0:
-                    raise SpecError([(OPTION, f"load_scale must be a number >= 0, got {value!r} in {text!r}")])
+                if s is None or s < 0 or s > RANGES["dimensionless"][1]:
+                    raise SpecError([(OPTION, f"load_scale must be a number in [0, {RANGES['dimensionless'][1]:g}], "
+                                              f"got {value!r} in {text!r}")])
             changes.append((key, value))
     if t is None:
         raise SpecError([(OPTION, f"no time t=... in {text!r} (e.g. \"t=0.5 load_scale=1.2\")")])
@@ -598,8 +600,10 @@ def simulate(spec: Spec, model: str | None = None, scenario: str | None = None,
         raise SpecError([("--t-end", f"must be a positive time in s, got {t_end!r}")])
     if not (0 < dt <= t_end):
         raise SpecError([("--dt", f"must be in (0, t_end = {t_end:g}] s, got {dt!r}")])
-    if not (0 < rtol < 1 and 0 < atol):
-        raise SpecError([("--rtol", "tolerances must be positive (rtol < 1)")])
+    if not (0 < rtol < 1):
+        raise SpecError([("--rtol", f"must be in (0, 1), got {rtol!r}")])
+    if not (0 < atol and math.isfinite(atol)):
+        raise SpecError([("--atol", f"must be a positive finite number, got {atol!r}")])
     parsed = sorted((parse_event(e) if isinstance(e, str) else e for e in events), key=lambda e: e.t)
     for e in parsed:
         if not 0 < e.t < t_end:

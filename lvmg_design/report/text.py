@@ -37,8 +37,10 @@ def network_lines(op: Any) -> list[str]:
                    f"{_opt(r['Q loss (var)'], '.1f', 13)}")
     parts = []
     for r in loss_rows(op):
-        parts.append(f"{r['losses in']} {r['P (W)']:.1f} W / {r['Q (var)']:.1f} var "
-                     f"({r['P share of the load (%)']:.2f} % of the load)")
+        share = r["P share of the load (%)"]
+        # no load (or load_scale 0): no share to state, not "nan %"
+        of_load = f" ({share:.2f} % of the load)" if math.isfinite(share) else ""
+        parts.append(f"{r['losses in']} {r['P (W)']:.1f} W / {r['Q (var)']:.1f} var{of_load}")
     out.append("  losses: " + "; ".join(parts))
     out.append("  (|I| peak phase current; P from, Q from: power entering the branch at its sending end; "
                "a coupling's sending end is its DG's E)")
