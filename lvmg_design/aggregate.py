@@ -39,7 +39,6 @@ from typing import Any
 
 import numpy as np
 
-from .analysis import ScenarioResult
 from .linear import StateMatrix
 from .modal import ModalResult, Mode
 from .models.simplified import (
@@ -55,6 +54,8 @@ from .models.simplified import (
 )
 from .newton import damped_newton
 from .ops import NP
+from .rank2 import RankTwo, resolvent_entries, resolvent_products  # noqa: F401  (re-exported)
+from .results import FleetScenarioResult
 from .spec import Spec
 
 #: fleets with more units than this take the structured path even when every count is 1
@@ -114,51 +115,6 @@ def _namespace(xp: Any) -> dict:
 # -- the structured state matrix ---------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class RankTwo:
-    """``A = blkdiag(D_c) + U·G·β·K`` of (24)-(30), per class ``c`` (leading batch axes allowed).
-
-    Attributes
-    ----------
-    D
-        ``(..., C, 3, 3)`` local blocks, states ``(ΔE, Δφ, Δω)`` of one unit, load bus frozen.
-    U
-        ``(..., C, 3, 2)`` how ``(ΔV_L, Δφ_L)`` drive one unit.
-    G
-        ``(..., 2, 2)`` ``α⁻¹`` of (26)-(27), count-weighted sums.
-    B
-        ``(..., C, 2, 3)`` ``β`` of (28) for one unit.
-    counts
-        ``(C,)`` units per class (``K``).
-    """
-
-    D: np.ndarray
-    U: np.ndarray
-    G: np.ndarray
-    B: np.ndarray
-    counts: np.ndarray
-
-    @property
-    def C(self) -> int:
-        return self.D.shape[-3]
-
-    def dense(self) -> np.ndarray:
-        """The class-level state matrix in the order of (29): ``[ΔE_1..C, Δφ_1..C, Δω_1..C]``."""
-        C = self.C
-        batch = self.D.shape[:-3]
-        A = np.zeros((*batch, 3 * C, 3 * C))
-        idx = np.arange(C)[:, None] + C * np.arange(3)[None, :]          # (C, 3) state indices
-        A[..., idx[:, :, None], idx[:, None, :]] = self.D
-        U = np.swapaxes(self.U, -3, -2).reshape(*batch, 3 * C, 2)        # rows in (29) order
-        BK = (self.B * self.counts[:, None, None])
-        BK = np.moveaxis(BK, -3, -1).reshape(*batch, 2, 3 * C)           # columns in (29) order
-        return A + U @ (self.G @ BK)
-
-    def differential_eigenvalues(self) -> np.ndarray:
-        """Eigenvalues of every ``D_c`` ``(..., C, 3)``: the differential modes of class ``c``."""
-        return np.linalg.eigvals(self.D)
-
-
 def rank_two(P, Q, E, V_L, bus: CommonBus, counts: np.ndarray) -> RankTwo:
     """Structured form of (24)-(30) from the equilibrium of every class.
 
@@ -206,33 +162,6 @@ def reduce_batch(A: np.ndarray, v: np.ndarray, k: int) -> np.ndarray:
 
 
 # -- structured eigenvectors and participation ------------------------------------------------
-
-
-def resolvent_entries(lam: np.ndarray, rt: RankTwo) -> tuple[tuple[np.ndarray, ...], ...]:
-    """Entries ``r[i][j]`` (each ``(M, C)``) of ``(λ − D_c)⁻¹`` for every point and class.
-
-    The adjugate of the pattern ``λ − D = [[p, −b, 0], [0, λ, −1], [−c, −d, s]]``
-    (``p = λ − D_EE``, ``s = λ + w_f``) over its determinant: O(1) per unit and point.
-    """
-    D = rt.D
-    a, b, c, d, w = D[:, 0, 0], D[:, 0, 1], D[:, 2, 0], D[:, 2, 1], -D[:, 2, 2]
-    lam = np.asarray(lam, dtype=complex)[:, None]
-    p, s = lam - a, lam + w
-    ls = lam * s - d
-    inv = 1.0 / (p * ls - b * c)
-    return ((ls * inv, b * s * inv, b * inv),
-            (c * inv, p * s * inv, p * inv),
-            (lam * c * inv, (p * d + b * c) * inv, p * lam * inv))
-
-
-def resolvent_products(lam: np.ndarray, rt: RankTwo) -> tuple[np.ndarray, np.ndarray]:
-    """``(λ − D_c)⁻¹·U_c`` and ``β_c·(λ − D_c)⁻¹`` for every point and class.
-
-    ``lam`` has shape ``(M,)``; the results ``(M, C, 3, 2)`` and ``(M, C, 2, 3)``.
-    """
-    r = resolvent_entries(lam, rt)
-    R = np.stack([np.stack(row, -1) for row in r], -2)
-    return R @ rt.U, rt.B @ R
 
 
 def structured_eigenvectors(lam: np.ndarray, rt: RankTwo) -> tuple[np.ndarray, np.ndarray]:
@@ -362,22 +291,6 @@ class FleetStateMatrix(StateMatrix):
                                                 ref=idx.size)
 
 
-@dataclass(frozen=True)
-class FleetScenarioResult(ScenarioResult):
-    """A scenario analysed per class; the JSON adds ``count`` per DG and the path's notes."""
-
-    counts: np.ndarray = field(default_factory=lambda: np.ones(0))
-    notes: tuple[str, ...] = ()
-
-    def to_dict(self, participation: bool = True) -> dict:
-        out = super().to_dict(participation)
-        for dg, k in zip(out["equilibrium"]["dgs"], self.counts, strict=True):
-            dg["count"] = int(k)
-        out["equilibrium"]["units"] = int(self.counts.sum())
-        out["notes"] = list(self.notes)
-        return out
-
-
 def _modes(lam: np.ndarray, part: np.ndarray | None, states: tuple[str, ...], top: int | None) -> list[Mode]:
     """Modes with their ``top`` largest participation factors (all of them when ``top`` is None)."""
     if part is None:
@@ -451,7 +364,7 @@ def modal_fleet(sm: FleetStateMatrix, participation: bool = True) -> tuple[Modal
     critical = max(modes, key=lambda m: (m.re, -m.damping_ratio))
     least = min(modes, key=lambda m: (m.damping_ratio, -m.re))
     return ModalResult(eigenvalues=eigenvalues, modes=modes, critical=critical, least_damped=least,
-                       states=sm.states), tuple(notes)
+                       states=sm.states, notes=tuple(notes)), tuple(notes)
 
 
 def fleet_state_matrix(op: OperatingPoint, bus: CommonBus, counts: np.ndarray) -> FleetStateMatrix:
@@ -472,7 +385,10 @@ def analyze_fleet_scenario(spec: Spec, scenario, equilibrium: str | None = None,
 
 
 def uses_fleet_path(spec: Spec, model: str | None = None) -> bool:
-    """The structured path serves the simplified model of fleets with classes or many units."""
+    """The structured path serves the simplified model of fleets with classes or many units.
+
+    :func:`lvmg_design.models.build_model` then returns :class:`lvmg_design.models.fleet.FleetModel`.
+    """
     if (model or spec.analysis.model) != "simplified":
         return False
     units = sum(d.count for d in spec.dgs)

@@ -74,6 +74,7 @@ class ModalResult:
     critical: Mode
     least_damped: Mode
     states: tuple[str, ...]
+    notes: tuple[str, ...] = ()      # how the modes were computed, where a model says more
 
     @property
     def stable(self) -> bool:

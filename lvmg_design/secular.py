@@ -1,6 +1,6 @@
 """Structured eigenvalues of the rank-2 fleet model: the secular equation, solved by Aberth.
 
-With ``A = blkdiag(D_c) + U·G·β·K`` (:class:`lvmg_design.aggregate.RankTwo`), Sylvester's
+With ``A = blkdiag(D_c) + U·G·β·K`` (:class:`lvmg_design.rank2.RankTwo`), Sylvester's
 determinant identity gives the characteristic polynomial as
 
     det(λ − A) = Π_c det(λ − D_c) · det(I₂ − G·Σ_c count_c·β_c·(λ − D_c)⁻¹·U_c)
@@ -33,7 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .aggregate import RankTwo, resolvent_entries
+from .rank2 import RankTwo, resolvent_entries
 
 
 @dataclass(frozen=True)

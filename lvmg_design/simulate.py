@@ -590,13 +590,13 @@ def simulate(spec: Spec, model: str | None = None, scenario: str | None = None,
         try:
             after = analyze_scenario(build_model(_reduced_spec(after_state), model, "exact"), after_sc,
                                      participation=False)
-            op_after = after.op
+            op_after = after.unit_op
             crit_after = after.modal.critical.eigenvalue
             eig_after = tuple(m.eigenvalue for m in after.modal.modes)
         except (SolverFailure, ValueError) as exc:   # InfeasibleOperatingPoint is a ValueError
             after_error = str(exc)
     else:
-        op_after, crit_after = before.op, before.modal.critical.eigenvalue
+        op_after, crit_after = before.unit_op, before.modal.critical.eigenvalue
         eig_after = tuple(m.eigenvalue for m in before.modal.modes)
 
     # integrate segment by segment

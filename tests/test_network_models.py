@@ -10,9 +10,10 @@ import pytest
 import yaml
 
 from lvmg_design import cli
+from lvmg_design.design.netcheck import verify_with_network
 from lvmg_design.errors import InfeasibleOperatingPoint
 from lvmg_design.models import build_model
-from lvmg_design.models.network import SHUNT_SHARE_RANGE, NetworkModel, verify_with_network
+from lvmg_design.models.network import SHUNT_SHARE_RANGE, NetworkModel
 from lvmg_design.models.simplified import SimplifiedModel
 from lvmg_design.spec import Spec, load_spec, parse_spec
 

@@ -3,7 +3,7 @@
 A design made with the simplified model neglects the lines and the dynamics of the inductor
 currents, which can call an unstable system stable near the boundary, exactly where a design
 puts its answer. Every solved simplified design is therefore analysed again with
-``network-dynamic`` (:func:`lvmg_design.models.network.verify_with_network`); the result says in
+``network-dynamic`` (:func:`lvmg_design.design.netcheck.verify_with_network`); the result says in
 plain words whether the two fidelities agree.
 """
 
@@ -19,7 +19,7 @@ def cross_check(spec: Spec, result: DesignResult) -> DesignResult:
     """``result`` with ``cross_check`` filled for a solved simplified design (else unchanged)."""
     if not result.solved or result.model != "simplified" or result.spec is None:
         return result
-    from ..models.network import verify_with_network
+    from .netcheck import verify_with_network
 
     check = verify_with_network(spec, result.spec)
     warnings = list(result.warnings)

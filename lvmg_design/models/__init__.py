@@ -1,7 +1,9 @@
 """Models of the microgrid, one module per fidelity, all with the same interface.
 
-``model.operating_point(scenario) -> OperatingPoint`` and
-``model.linearise(op) -> StateMatrix``.
+Every model implements :class:`lvmg_design.core.Model`: ``operating_point(scenario) ->
+OperatingPoint``, ``linearise(op) -> StateMatrix``, ``modal(sm) -> ModalResult``, ``symbolic``
+and ``nonlinear``. :func:`build_model` returns the class model
+(:class:`lvmg_design.models.fleet.FleetModel`) for a simplified fleet with classes.
 """
 
 from __future__ import annotations
@@ -13,9 +15,27 @@ MODELS = ("simplified", "network-static", "network-dynamic")
 
 
 def build_model(spec: Spec, model: str | None = None, equilibrium: str | None = None):
-    """The model named by ``model`` (default: ``spec.analysis.model``)."""
+    """The model named by ``model`` (default: ``spec.analysis.model``).
+
+    Parameters
+    ----------
+    spec
+        The validated spec.
+    model
+        ``simplified`` | ``network-static`` | ``network-dynamic``. The simplified model of a
+        fleet with classes (``count > 1``) or many units is a
+        :class:`lvmg_design.models.fleet.FleetModel` (exact class aggregation).
+    equilibrium
+        ``auto`` | ``analytic`` | ``exact`` (simplified model only; default from the spec).
+    """
     name = model or spec.analysis.model
     if name == "simplified":
+        from ..aggregate import uses_fleet_path
+
+        if uses_fleet_path(spec, name):
+            from .fleet import FleetModel
+
+            return FleetModel(spec, equilibrium)
         from .simplified import SimplifiedModel
 
         return SimplifiedModel(spec, equilibrium)

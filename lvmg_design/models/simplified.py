@@ -13,11 +13,12 @@ or 1/2 (single-phase).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 
+from ..core import OperatingPoint  # noqa: F401  (re-exported: its old home)
 from ..errors import InfeasibleOperatingPoint
 from ..linear import StateMatrix, SymbolicLinearisation
 from ..newton import damped_newton
@@ -346,32 +347,13 @@ def structural_vector(N: int) -> np.ndarray:
 # -- the model -------------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class OperatingPoint:
-    """Equilibrium of one scenario (immutable)."""
-
-    scenario: str
-    method: str                      # "analytic" | "exact" (| "power-flow" for network models)
-    names: tuple[str, ...]
-    w_e: float                       # common angular frequency, rad/s
-    V_L: float                       # load-bus voltage, V
-    P: np.ndarray                    # W, per unit
-    Q: np.ndarray                    # var
-    E: np.ndarray                    # V, used in the linearisation
-    E_droop: np.ndarray              # V, E_s − n·Q (equals E for the exact equilibrium)
-    delta: np.ndarray                # rad
-    P_L: float
-    Q_L: float
-    residual: float | None = None
-    warnings: tuple[str, ...] = ()
-    extra: dict = field(default_factory=dict)
-
-
 class SimplifiedModel:
-    """Common-bus model of the published method; the interface every model offers.
+    """Common-bus model of the published method, one entry per unit (:class:`lvmg_design.core.Model`).
 
     ``operating_point(scenario)`` -> :class:`OperatingPoint`,
-    ``linearise(op)`` -> :class:`lvmg_design.linear.StateMatrix`.
+    ``linearise(op)`` -> :class:`lvmg_design.linear.StateMatrix`, ``modal(sm)`` ->
+    :class:`lvmg_design.modal.ModalResult`, ``symbolic`` and ``nonlinear``. Fleets with classes
+    take :class:`lvmg_design.models.fleet.FleetModel` (``build_model`` chooses).
     """
 
     name = "simplified"
@@ -395,10 +377,15 @@ class SimplifiedModel:
             A, state_names(bus.names), structural_vector(bus.N), ref=bus.N
         )
 
+    def modal(self, sm: StateMatrix, participation: bool = True):
+        """Dense modal analysis of ``sm`` (:func:`lvmg_design.modal.analyse`)."""
+        from ..modal import analyse
+
+        return analyse(sm, participation)
+
     def nonlinear(self, scenario):
         """The nonlinear ODE of eqs. (3)-(9) for simulation (:func:`nonlinear_model`)."""
         return nonlinear_model(self.spec, scenario)
-
 
     def symbolic(self, scenario, params: dict) -> SymbolicLinearisation:
         """The reduced state matrix of ``scenario`` as a CasADi expression of ``params``.

@@ -1,0 +1,115 @@
+"""Shared types at the bottom of the package: the operating point and the ``Model`` protocol.
+
+Every fidelity (:mod:`lvmg_design.models.simplified`, :mod:`lvmg_design.models.network`, the
+class fleet :class:`lvmg_design.models.fleet.FleetModel`) implements :class:`Model`, and every
+command (``analyze``, ``check``, ``sweep``, ``study``, ``simulate``, the design problems) reaches
+a model only through :func:`lvmg_design.models.build_model` and this interface::
+
+    op  = model.operating_point(scenario)      # OperatingPoint (typed equilibrium, scalar w_e)
+    sm  = model.linearise(op)                  # StateMatrix (A, A_r: structural zero removed, A5)
+    res = model.modal(sm, participation)       # ModalResult (eigenvalues, modes, multiplicities)
+    sl  = model.symbolic(scenario, params)     # SymbolicLinearisation (CasADi, for the design NLP)
+    nl  = model.nonlinear(scenario)            # NonlinearModel (CasADi ODE, for simulate)
+
+This module imports nothing of the package at run time (the annotations are strings), so any
+module may import it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
+
+import numpy as np
+
+if TYPE_CHECKING:  # annotations only: no run-time dependency
+    from .dynamics import NonlinearModel
+    from .linear import StateMatrix, SymbolicLinearisation
+    from .modal import ModalResult
+    from .spec import Scenario, Spec
+
+
+@dataclass(frozen=True)
+class OperatingPoint:
+    """Equilibrium of one scenario (immutable, the same record for every model).
+
+    Attributes
+    ----------
+    scenario
+        Name of the scenario.
+    method
+        ``"analytic"`` (15)-(20), ``"exact"`` (A4) or ``"power-flow"`` (network models).
+    names
+        One entry per unit (per class on the fleet path).
+    w_e
+        Common angular frequency, rad/s (a scalar for every model).
+    V_L
+        Load-bus voltage, V.
+    P, Q, E, E_droop, delta
+        Per unit: W, var, V (used in the linearisation), V (``E_s − n·Q``; equals ``E`` for the
+        exact equilibrium), rad.
+    P_L, Q_L
+        Total load power, W and var.
+    residual
+        Norm of the equilibrium residual where a solver computed one.
+    warnings
+        What the equilibrium policy did (e.g. the ``auto`` fallback to exact).
+    extra
+        Model-specific additions to the JSON equilibrium (network nodes, losses, shunts).
+    """
+
+    scenario: str
+    method: str
+    names: tuple[str, ...]
+    w_e: float
+    V_L: float
+    P: np.ndarray
+    Q: np.ndarray
+    E: np.ndarray
+    E_droop: np.ndarray
+    delta: np.ndarray
+    P_L: float
+    Q_L: float
+    residual: float | None = None
+    warnings: tuple[str, ...] = ()
+    extra: dict = field(default_factory=dict)
+
+
+#: the typed equilibrium record (one name for both uses)
+Equilibrium = OperatingPoint
+
+
+@runtime_checkable
+class Model(Protocol):
+    """What every model of the microgrid offers (see the module docstring).
+
+    Attributes
+    ----------
+    name
+        The fidelity (``simplified``, ``network-static``, ``network-dynamic``); the JSON ``model``.
+    spec
+        The spec the model was built from.
+    """
+
+    name: str
+    spec: Spec
+
+    def operating_point(self, scenario: Scenario) -> OperatingPoint:
+        """Equilibrium of ``scenario``; raises ``InfeasibleOperatingPoint`` where none exists."""
+        ...
+
+    def linearise(self, op: OperatingPoint) -> StateMatrix:
+        """State matrix at ``op`` (full ``A`` and the reduced ``A_r``)."""
+        ...
+
+    def modal(self, sm: StateMatrix, participation: bool = True) -> ModalResult:
+        """Eigenvalues, modes (with multiplicities) and critical mode of ``sm``."""
+        ...
+
+    def symbolic(self, scenario: Scenario, params: dict[str, Any]) -> SymbolicLinearisation:
+        """Reduced state matrix of ``scenario`` as a CasADi expression of ``params``."""
+        ...
+
+    def nonlinear(self, scenario: Scenario) -> NonlinearModel:
+        """The nonlinear ODE of ``scenario`` for time-domain simulation."""
+        ...
