@@ -90,10 +90,20 @@ class CheckResult:
 
     def to_dict(self) -> dict:
         a = self.analysis
+        scenarios = []
+        for verdict, res in zip(self.scenarios, a.scenarios, strict=True):
+            d = verdict.to_dict()
+            # the eigenvalues as analyze lists them (a class fleet: with multiplicities), and the
+            # multiplicity of the critical mode where it is not 1
+            d["eigenvalues"] = res.to_dict(participation=False)["eigenvalues"]
+            k = _multiplicity(res.modal, d["critical"])
+            if k != 1:
+                d["critical"]["multiplicity"] = k
+            scenarios.append(d)
         return {
             "pass": self.passed, "name": a.name, "model": a.model,
             "equilibrium_method": a.equilibrium_method, "constraints": dict(self.constraints),
-            "warnings": a.warnings, "scenarios": [s.to_dict() for s in self.scenarios],
+            "warnings": a.warnings, "scenarios": scenarios,
         }
 
     def summary(self) -> list[str]:
@@ -127,6 +137,14 @@ class CheckResult:
                 row[f"{k.split(' ')[0]} binds on"] = f.binding or f.note
             rows.append(row)
         return {"Check": pd.DataFrame(rows), **self.analysis.tables()}
+
+
+def _multiplicity(modal, critical: dict) -> int:
+    """Multiplicity of the mode of ``modal`` that ``critical`` (re, im) names (1 if none matches)."""
+    for m in modal.modes:
+        if m.re == critical["re"] and m.im == critical["im"]:
+            return m.multiplicity
+    return 1
 
 
 def check(spec: Spec, model: str | None = None, equilibrium: str | None = None,

@@ -43,10 +43,16 @@ class SweepPoint:
     min_damping: float | None = None                # smallest ζ of the reduced model
     equilibrium_method: str | None = None
     error: str | None = None
+    multiplicities: tuple[int, ...] = ()            # per eigenvalue (empty: every one is 1)
 
     @property
     def stable(self) -> bool:
         return self.feasible and self.critical is not None and self.critical.real < 0
+
+    @property
+    def multiplicity_list(self) -> tuple[int, ...]:
+        """Multiplicity of every entry of ``eigenvalues`` (1 where none is stored)."""
+        return self.multiplicities or (1,) * len(self.eigenvalues)
 
     def to_dict(self) -> dict:
         out: dict = {"value": self.value, "stable": self.stable, "feasible": self.feasible}
@@ -55,7 +61,8 @@ class SweepPoint:
             out["critical"] = {"re": c.real, "im": abs(c.imag), "damping_ratio": _zeta(c)}
             out["min_damping_ratio"] = self.min_damping
             out["eigenvalues"] = [{"re": 0.0, "im": 0.0, "structural": True}] + [
-                {"re": lam.real, "im": lam.imag} for lam in self.eigenvalues
+                {"re": lam.real, "im": lam.imag} | ({"multiplicity": k} if k != 1 else {})
+                for lam, k in zip(self.eigenvalues, self.multiplicity_list, strict=True)
             ]
             out["equilibrium_method"] = self.equilibrium_method
         else:
@@ -131,10 +138,10 @@ class SweepResult:
                 c = p.critical
                 row.update({"critical Re λ (1/s)": c.real, "critical Im λ (rad/s)": abs(c.imag),
                             "critical ζ (-)": _zeta(c), "min damping ratio ζ (-)": p.min_damping})
-                for lam in p.eigenvalues:
+                for lam, k in zip(p.eigenvalues, p.multiplicity_list, strict=True):
                     eig.append({x: p.value, "Re λ (1/s)": lam.real, "Im λ (rad/s)": lam.imag,
                                 "damping ratio ζ (-)": _zeta(lam),
-                                "frequency (Hz)": abs(lam.imag) / (2 * math.pi)})
+                                "frequency (Hz)": abs(lam.imag) / (2 * math.pi), "multiplicity (-)": k})
             else:
                 row["note"] = p.error
             rows.append(row)
@@ -227,11 +234,14 @@ def sweep(spec: Spec, param: str, start: float, stop: float, steps: int, log: bo
                 res = analyze_scenario(mdl, sc, participation=False)
         except (InfeasibleOperatingPoint, SolverFailure) as exc:
             return SweepPoint(value=float(v), feasible=False, error=str(exc))
-        eig = tuple(m.eigenvalue for m in res.modal.eigenvalues if not m.structural)
+        kept = [m for m in res.modal.eigenvalues if not m.structural]
+        eig = tuple(m.eigenvalue for m in kept)
+        mult = tuple(m.multiplicity for m in kept)
         crit = res.modal.critical.eigenvalue
         zmin = min(m.damping_ratio for m in res.modal.modes)
         return SweepPoint(value=float(v), feasible=True, eigenvalues=eig, critical=crit,
-                          min_damping=zmin, equilibrium_method=res.op.method)
+                          min_damping=zmin, equilibrium_method=res.op.method,
+                          multiplicities=mult if any(k != 1 for k in mult) else ())
 
     points = []
     for v in values:
