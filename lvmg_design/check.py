@@ -29,6 +29,7 @@ import numpy as np
 
 from .analysis import AnalysisResult, analyze, analyze_scenario
 from .constraints import ScenarioCheck, _scale, evaluate
+from .core import Result
 from .errors import InfeasibleOperatingPoint, SolverFailure
 from .models import build_model
 from .spec import Spec
@@ -76,13 +77,19 @@ class ScenarioVerdict:
         }
 
 
-@dataclass(frozen=True)
-class CheckResult:
+@dataclass(frozen=True, repr=False)
+class CheckResult(Result):
     """The verdict of every scenario and the analysis it is based on."""
+
+    main_table = "Check"
 
     analysis: AnalysisResult
     constraints: dict
     scenarios: tuple[ScenarioVerdict, ...]
+
+    def brief(self) -> dict:
+        return {"name": self.analysis.name, "model": self.analysis.model, "passed": self.passed,
+                "scenarios": {s.name: s.check.binding for s in self.scenarios}}
 
     @property
     def passed(self) -> bool:

@@ -113,3 +113,33 @@ class Model(Protocol):
     def nonlinear(self, scenario: Scenario) -> NonlinearModel:
         """The nonlinear ODE of ``scenario`` for time-domain simulation."""
         ...
+
+
+class Result:
+    """What every result of a command offers (mixed into the result dataclasses).
+
+    ``to_dict()`` (the JSON of ``--json``), ``tables()`` (report sheets: name -> DataFrame, units
+    in the headers), ``to_frame()`` (the main table), a short ``repr`` (a few fields, never the
+    arrays) and ``str`` (the text the CLI prints, where the result defines ``text()``).
+    Subclasses set :attr:`main_table` and :meth:`brief`; they are dataclasses with
+    ``repr=False`` so that this ``__repr__`` applies.
+    """
+
+    #: the sheet of ``tables()`` that ``to_frame()`` returns (default: the first)
+    main_table: str = ""
+
+    def brief(self) -> dict[str, Any]:
+        """The few fields the ``repr`` shows."""
+        return {}
+
+    def to_frame(self):
+        """The main table of :meth:`tables` as a pandas DataFrame."""
+        tables = self.tables()  # type: ignore[attr-defined]
+        return tables[self.main_table] if self.main_table in tables else next(iter(tables.values()))
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(" + ", ".join(f"{k}={v!r}" for k, v in self.brief().items()) + ")"
+
+    def __str__(self) -> str:
+        text = getattr(self, "text", None)
+        return text() if callable(text) else repr(self)

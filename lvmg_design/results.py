@@ -10,19 +10,25 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .core import OperatingPoint
+from .core import OperatingPoint, Result
 from .linear import StateMatrix
 from .modal import ModalResult
 
 
-@dataclass(frozen=True)
-class ScenarioResult:
+@dataclass(frozen=True, repr=False)
+class ScenarioResult(Result):
     """Analysis of one scenario: operating point, state matrix, modes."""
 
-    op: OperatingPoint
+    main_table = "Modes"
 
+    op: OperatingPoint
     state_matrix: StateMatrix
     modal: ModalResult
+
+    def brief(self) -> dict:
+        return {"name": self.name, "method": self.op.method, "stable": self.stable,
+                "critical": complex(round(self.modal.critical.re, 6), round(self.modal.critical.im, 6)),
+                "modes": len(self.modal.modes)}
 
     @classmethod
     def of(cls, op: OperatingPoint, sm: StateMatrix, modal: ModalResult) -> ScenarioResult:
@@ -41,6 +47,11 @@ class ScenarioResult:
     def unit_op(self) -> OperatingPoint:
         """The operating point with one entry per unit (as the nonlinear model numbers them)."""
         return self.op
+
+    def tables(self) -> dict:
+        """``Modes`` and ``Participation`` of this scenario (DataFrames, units in the headers)."""
+        return {"Modes": self.modal.to_frame(),
+                "Participation": self.modal.participation_frame().rename_axis("mode").reset_index()}
 
     def to_dict(self, participation: bool = True) -> dict:
         op = self.op
@@ -76,11 +87,19 @@ class ScenarioResult:
         }
 
 
-@dataclass(frozen=True)
-class AnalysisResult:
+@dataclass(frozen=True, repr=False)
+class AnalysisResult(Result):
+    """Every scenario of a spec analysed with one model (the result of :func:`lvmg_design.analyze`)."""
+
+    main_table = "Modes"
+
     name: str
     model: str
     scenarios: tuple[ScenarioResult, ...]
+
+    def brief(self) -> dict:
+        return {"name": self.name, "model": self.model, "equilibrium_method": self.equilibrium_method,
+                "scenarios": [s.name for s in self.scenarios], "stable": self.stable}
 
     @property
     def equilibrium_method(self) -> str:
@@ -149,7 +168,7 @@ class AnalysisResult:
                 "Participation": self.participation_frame()}
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class FleetScenarioResult(ScenarioResult):
     """A scenario analysed per class; the JSON adds ``count`` per DG and the path's notes."""
 

@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from .core import Result
 from .dynamics import NonlinearModel, parameter_vector, unit_names
 from .errors import SolverFailure, SpecError
 from .spec import Scenario, Spec
@@ -191,13 +192,15 @@ def _mode_dict(lam: complex) -> dict:
             "frequency_hz": abs(lam.imag) / (2 * math.pi)}
 
 
-@dataclass(frozen=True)
-class SimulationResult:
+@dataclass(frozen=True, repr=False)
+class SimulationResult(Result):
     """Trajectories and summary of one simulation (immutable).
 
     Arrays are (samples × units) for ``w`` (rad/s), ``E`` (V), ``P`` (W), ``Q`` (var),
     ``online`` (bool), and (samples × nodes) for ``V`` (V).
     """
+
+    main_table = "Simulation"
 
     name: str
     model: str
@@ -228,6 +231,10 @@ class SimulationResult:
     warnings: tuple[str, ...] = field(default_factory=tuple)
 
     # -- summary numbers ----------------------------------------------------------------------
+    def brief(self) -> dict:
+        return {"name": self.name, "model": self.model, "scenario": self.scenario, "status": self.status,
+                "t_end": self.t_end, "samples": int(self.t.size), "events": len(self.events)}
+
     @property
     def t_last_event(self) -> float | None:
         return max((e.t for e in self.events), default=None)

@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from .core import Result
 from .errors import InfeasibleOperatingPoint, SpecError
 from .spec import Spec
 
@@ -288,9 +289,11 @@ _MARGINS = {"decay": "decay (1/s)", "damping": "damping (-)", "frequency": "freq
             "voltage": "voltage (V)"}
 
 
-@dataclass(frozen=True)
-class StudyResult:
+@dataclass(frozen=True, repr=False)
+class StudyResult(Result):
     """A Monte Carlo study: per-sample factors and margins, the pass probability, the worst case."""
+
+    main_table = "Study"
 
     name: str
     samples: int
@@ -302,6 +305,10 @@ class StudyResult:
     passed: np.ndarray               # (K,) every scenario meets every constraint
     relative: np.ndarray             # (K,) smallest margin / its natural scale, over scenarios
     notes: tuple[str, ...] = field(default_factory=tuple)
+
+    def brief(self) -> dict:
+        return {"name": self.name, "samples": self.samples, "seed": self.seed,
+                "probability": round(self.probability, 6)}
 
     @property
     def probability(self) -> float:

@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .analysis import analyze_scenario
+from .core import Result
 from .errors import InfeasibleOperatingPoint, SolverFailure, SpecError
 from .models import build_model
 from .spec import Spec, input_rows
@@ -90,9 +91,11 @@ class Crossing:
         return out
 
 
-@dataclass(frozen=True)
-class SweepResult:
+@dataclass(frozen=True, repr=False)
+class SweepResult(Result):
     """Eigenvalue trajectories over a grid of one parameter, with located crossings."""
+
+    main_table = "Sweep"
 
     name: str
     param: str
@@ -104,6 +107,10 @@ class SweepResult:
     crossings: tuple[Crossing, ...]
     floors: dict = field(default_factory=dict)     # min_decay_rate, min_damping_ratio used
     warnings: tuple[str, ...] = ()
+
+    def brief(self) -> dict:
+        return {"name": self.name, "param": self.param, "points": len(self.points),
+                "crossings": [round(c.value, 7) for c in self.crossings]}
 
     @property
     def param_label(self) -> str:

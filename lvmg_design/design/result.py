@@ -6,15 +6,19 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+from ..core import Result
 
-@dataclass(frozen=True)
-class DesignResult:
+
+@dataclass(frozen=True, repr=False)
+class DesignResult(Result):
     """A verified design, or the reason why there is none.
 
     ``status`` is ``"solved"`` only when IPOPT converged *and* the independent
     verification (:mod:`lvmg_design.certify`) passed; ``"infeasible"`` comes
     with ``reason`` naming the constraint and the scenario.
     """
+
+    main_table = "Design"
 
     command: str                       # "min-Z" | "max-droop"
     status: str                        # "solved" | "infeasible"
@@ -30,6 +34,9 @@ class DesignResult:
     spec: Any = None                   # the designed spec (solved) or the best point (infeasible)
     warnings: tuple[str, ...] = ()
     cross_check: dict | None = None    # network-dynamic re-check of a simplified design (crosscheck.py)
+
+    def brief(self) -> dict:
+        return {"command": self.command, "status": self.status, "model": self.model, "scale": self.scale}
 
     @property
     def solved(self) -> bool:

@@ -71,7 +71,7 @@ def resolve(path: str | os.PathLike, spec_name: str) -> Target:
                       "a folder, or 'default'")])
 
 
-def write_report(path: str | os.PathLike, spec, result: Any, command: str,
+def write_report(path: str | os.PathLike, spec, result: Any, command: str = "",
                  meta: dict | None = None) -> list[Path]:
     """Write the report of ``result`` to ``path`` (see the module docstring); return what was written.
 
@@ -84,7 +84,8 @@ def write_report(path: str | os.PathLike, spec, result: Any, command: str,
     result
         Any object with ``to_dict()`` and ``tables()``.
     command
-        The command line (``lvmg-design check spec.yaml --min-damping 0.1``) for Meta and the title.
+        The command line (``lvmg-design check spec.yaml --min-damping 0.1``) for Meta and the title;
+        empty (the default, from Python): the title says "report".
     meta
         More provenance for Meta (solver statistics, ...); nested dicts are flattened.
     """

@@ -1,0 +1,67 @@
+"""The public Python API: the README's notebook example runs and uses only ``lvmg_design.*`` names;
+results print short and convert to frames."""
+
+from __future__ import annotations
+
+import ast
+import builtins
+import re
+from pathlib import Path
+
+import pytest
+
+import lvmg_design as lv
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _example() -> str:
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    m = re.search(r"<!-- api-example -->\s*```python\n(.*?)```", text, re.S)
+    assert m, "README has no <!-- api-example --> python block"
+    return m.group(1)
+
+
+def test_the_readme_example_uses_only_lvmg_design_names():
+    tree = ast.parse(_example())
+    imports = [n for n in ast.walk(tree) if isinstance(n, ast.Import | ast.ImportFrom)]
+    assert [(a.name, a.asname) for n in imports for a in n.names] == [("lvmg_design", "lv")]
+    used = {n.attr for n in ast.walk(tree)
+            if isinstance(n, ast.Attribute) and isinstance(n.value, ast.Name) and n.value.id == "lv"}
+    assert used and used <= set(lv.__all__), used - set(lv.__all__)
+    assigned = {t.id for n in ast.walk(tree) for t in ast.walk(n)
+                if isinstance(t, ast.Name) and isinstance(t.ctx, ast.Store)}
+    assigned |= {n.name for n in ast.walk(tree) if isinstance(n, ast.ExceptHandler) and n.name}
+    loaded = {n.id for n in ast.walk(tree) if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Load)}
+    # every free name is a builtin, the module alias or a variable of the example itself
+    assert loaded <= assigned | {"lv"} | set(dir(builtins))
+
+
+def test_the_readme_example_runs(tmp_path, monkeypatch, capsys):
+    code = _example().replace('"problems/', f'"{ROOT.as_posix()}/problems/')
+    monkeypatch.chdir(tmp_path)
+    exec(compile(code, "README.md example", "exec"), {})      # noqa: S102 - our own README
+    out = capsys.readouterr().out
+    assert "AnalysisResult(name='paper-test-microgrid'" in out
+    assert "'multiplicity': 299" in out                      # DG1's differential modes, 300 - 1
+    assert "stability: unstable -> stable" in out             # the located crossing
+    assert "solved" in out
+    assert "analysis.model: unknown model 'no-such-model'" in out
+    assert (tmp_path / "paper.xlsx").stat().st_size > 0
+
+
+@pytest.mark.parametrize("name", ["analyze", "check", "sweep", "simulate", "study", "min_z", "max_droop",
+                                  "write_report"])
+def test_the_package_exports_every_command(name):
+    assert callable(getattr(lv, name)) and name in lv.__all__
+
+
+def test_a_result_prints_short():
+    spec = lv.load_spec(ROOT / "problems" / "paper_test_microgrid.yaml")
+    result = lv.analyze(spec)
+    # the dataclass repr of a 2-DG analysis was 5.3 kB of raw arrays
+    assert len(repr(result)) < 300 and "array" not in repr(result)
+    assert len(repr(result.scenarios[0])) < 300
+    assert list(result.to_frame().columns)[:2] == ["scenario", "Re λ (1/s)"]
+    chk = lv.check(spec, factors=False)
+    assert "passed=True" in repr(chk) and "pass" in chk.to_frame().columns
