@@ -13,7 +13,8 @@ import json
 import math
 import os
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from typing import Any
 
 import click
@@ -41,6 +42,20 @@ def _jsonable(obj: Any) -> Any:
     if hasattr(obj, "tolist"):
         return _jsonable(obj.tolist())
     return obj
+
+
+@contextmanager
+def flags(**names: str) -> Iterator[None]:
+    """Errors of the library call inside name its parameters; show them as these flags."""
+    try:
+        yield
+    except SpecError as exc:
+        raise exc.with_flags(names) from None
+
+
+SWEEP_FLAGS = {"start": "--from", "stop": "--to", "steps": "--steps", "log": "--log", "scenario": "--scenario"}
+SIMULATE_FLAGS = {"events": "--event", "t_end": "--t-end", "dt": "--dt", "rtol": "--rtol",
+                  "scenario": "--scenario", "model": "--model"}
 
 
 def emit_json(doc: dict) -> None:
@@ -167,7 +182,8 @@ def _report_target(report: str | None, spec) -> None:
     if report is not None:
         from .report import resolve
 
-        resolve(report, spec.name)
+        with flags(path="--report"):
+            resolve(report, spec.name)
 
 
 def _command_line() -> str:
@@ -194,7 +210,8 @@ def _write_report(report: str | None, spec, result, as_json: bool, meta: dict | 
         return
     from .report import write_report
 
-    written = write_report(report, spec, result, _command_line(), meta)
+    with flags(path="--report"):
+        written = write_report(report, spec, result, _command_line(), meta)
     if not as_json:
         shown = sorted({str(p) for p in written if not str(p).endswith(".png")})
         click.echo(f"report: {', '.join(shown)}")
@@ -329,8 +346,9 @@ def sweep(spec: str, param: str, start: float, stop: float, steps: int, log: boo
 
         bar = tqdm(total=steps, desc="sweep", unit="point", file=sys.stderr, leave=False)
     try:
-        result = run(s, param, start, stop, steps, log=log, model=model, equilibrium=equilibrium,
-                     scenario=scenario, progress=bar.update if bar is not None else None)
+        with flags(**SWEEP_FLAGS):
+            result = run(s, param, start, stop, steps, log=log, model=model, equilibrium=equilibrium,
+                         scenario=scenario, progress=bar.update if bar is not None else None)
     finally:
         if bar is not None:
             bar.close()
@@ -379,8 +397,9 @@ def simulate(spec: str, model: str | None, scenario: str | None, t_end: float, e
     s = load(spec)
     _report_target(report, s)
     try:
-        result = run(s, model=model, scenario=scenario, events=events, t_end=t_end, dt=dt,
-                     rtol=rtol, atol=atol, progress=progress)
+        with flags(**SIMULATE_FLAGS):
+            result = run(s, model=model, scenario=scenario, events=events, t_end=t_end, dt=dt,
+                         rtol=rtol, atol=atol, progress=progress)
     finally:
         if bar is not None:
             bar.close()
@@ -540,8 +559,9 @@ def study(spec: str, samples: int, seed: int, scheduler: str | None, equilibrium
 
         bar = tqdm(total=samples, unit="sample", desc="study", file=sys.stderr)
     try:
-        result = run_study(sp, samples, seed=seed, scheduler=scheduler, equilibrium=equilibrium,
-                           progress=bar.update if bar else None)
+        with flags(samples="--samples", scheduler="--scheduler"):
+            result = run_study(sp, samples, seed=seed, scheduler=scheduler, equilibrium=equilibrium,
+                               progress=bar.update if bar else None)
     finally:
         if bar:
             bar.close()
@@ -551,7 +571,8 @@ def study(spec: str, samples: int, seed: int, scheduler: str | None, equilibrium
         except ImportError:
             raise SpecError([("--report", "the report writer is not available in this version")],
                             source="option") from None
-        write_report(report_path, sp, result, "study", {"samples": samples, "seed": seed})
+        with flags(path="--report"):
+            write_report(report_path, sp, result, "study", {"samples": samples, "seed": seed})
     if as_json:
         emit_json(result.to_dict())
         return
@@ -640,7 +661,9 @@ def _run_design(which: str, spec: str, model, equilibrium, min_damping, min_deca
                 report: str | None = None) -> None:
     from .design import max_droop, min_z
 
-    sp = load(spec, {"constraints.min_damping_ratio": min_damping, "constraints.min_decay_rate": min_decay})
+    sp = load(spec)
+    sp = _override(sp, "--min-damping", "constraints.min_damping_ratio", min_damping)
+    sp = _override(sp, "--min-decay", "constraints.min_decay_rate", min_decay)
     _report_target(report, sp)
     fn = min_z if which == "min-Z" else max_droop
     result = fn(sp, model=model, equilibrium=equilibrium)

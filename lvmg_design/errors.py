@@ -2,8 +2,10 @@
 
 They subclass built-ins (as python-control does) so that library users can
 catch them naturally; only :mod:`lvmg_design.cli` maps them to exit codes:
-``SpecError`` -> 2, ``InfeasibleOperatingPoint`` / ``SolverFailure`` /
-``CheckFailed`` -> 1.
+``SpecError`` -> 2, ``InfeasibleOperatingPoint`` / ``SolverFailure`` and a
+negative answer (a failed check, an infeasible design) -> 1. Library errors name the function's
+parameters (``t_end``, ``start``); the CLI renames them to its flags
+(:meth:`SpecError.with_flags`).
 """
 
 from __future__ import annotations
@@ -26,6 +28,32 @@ class SpecError(ValueError):
         self.problems = list(problems)
         self.source = source
         super().__init__(self.one_line())
+
+    def with_flags(self, flags: dict[str, str]) -> SpecError:
+        """The same error with function parameters named as command-line flags (the CLI's view).
+
+        A problem path equal to a key of ``flags`` (or starting with it, then ``[`` or a space),
+        a ``source`` equal to one, and a key written in backticks in a message (```start```)
+        are replaced by the flag.
+
+        Parameters
+        ----------
+        flags
+            Parameter name -> flag, e.g. ``{"start": "--from", "t_end": "--t-end"}``.
+        """
+        def path(p: str) -> str:
+            for key, flag in flags.items():
+                if p == key or p.startswith((key + "[", key + " ")):
+                    return flag + p[len(key):]
+            return p
+
+        def message(m: str) -> str:
+            for key, flag in flags.items():
+                m = m.replace(f"`{key}`", flag)
+            return m
+
+        source = flags.get(self.source, self.source) if self.source else self.source
+        return SpecError([(path(p), message(m)) for p, m in self.problems], source)
 
     def one_line(self) -> str:
         parts = [f"{path}: {msg}" if path else msg for path, msg in self.problems]

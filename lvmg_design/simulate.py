@@ -37,7 +37,7 @@ from .dynamics import NonlinearModel, parameter_vector, unit_names
 from .errors import SolverFailure, SpecError
 from .spec import Scenario, Spec
 
-OPTION = "--event"
+OPTION = "events"          # the parameter (the CLI calls it --event)
 RTOL = 1e-10         # CVODES relative tolerance (default): the fit needs noise far below the response
 ATOL = 1e-10         # CVODES absolute tolerance on states in V, rad, rad/s (default)
 SMALL = 0.05         # largest relative power excursion still called a small disturbance
@@ -69,7 +69,7 @@ def parse_event(text: str) -> Event:
     Raises
     ------
     SpecError
-        Field ``--event``: missing ``t``, a bad number, an unknown key.
+        Field ``events`` (the CLI shows ``--event``): missing ``t``, a bad number, an unknown key.
     """
     items = [s for s in re.split(r"[\s,]+", text.strip()) if s]
     t = None
@@ -540,17 +540,18 @@ def simulate(spec: Spec, model: str | None = None, scenario: str | None = None,
     Raises
     ------
     SpecError
-        A bad event, ``t_end`` or ``dt`` (field ``--event``, ``--t-end``, ``--dt``).
+        A bad event, ``t_end`` or ``dt`` (fields ``events``, ``t_end``, ``dt``; the CLI shows
+        ``--event``, ``--t-end``, ``--dt``).
     """
     from .analysis import analyze_scenario
     from .models import build_model
 
     if not (t_end > 0 and math.isfinite(t_end)):
-        raise SpecError([("--t-end", f"must be a positive time in s, got {t_end!r}")])
+        raise SpecError([("t_end", f"must be a positive time in s, got {t_end!r}")])
     if not (0 < dt <= t_end):
-        raise SpecError([("--dt", f"must be in (0, t_end = {t_end:g}] s, got {dt!r}")])
+        raise SpecError([("dt", f"must be in (0, t_end = {t_end:g}] s, got {dt!r}")])
     if not (0 < rtol < 1 and 0 < atol):
-        raise SpecError([("--rtol", "tolerances must be positive (rtol < 1)")])
+        raise SpecError([("rtol", "tolerances must be positive (rtol < 1)")])
     parsed = sorted((parse_event(e) if isinstance(e, str) else e for e in events), key=lambda e: e.t)
     for e in parsed:
         if not 0 < e.t < t_end:
@@ -561,11 +562,11 @@ def simulate(spec: Spec, model: str | None = None, scenario: str | None = None,
         sc = next((s for s in spec.scenarios if s.name == scenario), None)
         if sc is None:
             known = ", ".join(s.name for s in spec.scenarios)
-            raise SpecError([("--scenario", f"no scenario named {scenario!r} (known: {known})")])
+            raise SpecError([("scenario", f"no scenario named {scenario!r} (known: {known})")])
 
     mdl = build_model(spec, model, "exact")
     if not hasattr(mdl, "nonlinear"):
-        raise SpecError([("--model", f"model {mdl.name!r} has no nonlinear form in this version")])
+        raise SpecError([("model", f"model {mdl.name!r} has no nonlinear form in this version")])
     nl: NonlinearModel = mdl.nonlinear(sc)
     _check_equilibrium(nl)
 

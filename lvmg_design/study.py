@@ -422,7 +422,7 @@ def run_study(spec: Spec, samples: int, seed: int = 0, scheduler: str | None = N
     if not spec.tolerances:
         raise SpecError([("tolerances", "the spec has no tolerances to sample (e.g. {dgs.*.coupling.Z: 0.1})")])
     if samples < 1:
-        raise SpecError([("--samples", "give at least 1 sample")], source="option")
+        raise SpecError([("samples", "give at least 1 sample")], source="option")
     problem = problem_of(spec, equilibrium)
     factors = draw_factors(problem, samples, seed)
     batches = [factors[i:i + BATCH] for i in range(0, samples, BATCH)]
@@ -450,12 +450,12 @@ def _on_dask(address: str, problem: Problem, batches: list[np.ndarray],
     try:
         from distributed import Client, as_completed
     except ImportError:
-        raise SpecError([("--scheduler", "Dask is not installed (pip install 'lvmg-design[dask]')")],
+        raise SpecError([("scheduler", "Dask is not installed (pip install 'lvmg-design[dask]')")],
                         source="option") from None
     try:
         client = Client(address, timeout=10)
     except (OSError, TimeoutError, ValueError) as exc:
-        raise SpecError([("--scheduler", f"cannot reach the Dask scheduler at {address!r} ({exc})")],
+        raise SpecError([("scheduler", f"cannot reach the Dask scheduler at {address!r} ({exc})")],
                         source="option") from None
     try:
         shared = client.scatter(problem, broadcast=True)

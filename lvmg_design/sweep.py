@@ -178,15 +178,15 @@ def param_unit(spec: Spec, path: str) -> str:
 def grid(start: float, stop: float, steps: int, log: bool = False) -> np.ndarray:
     """The sweep grid; ``SpecError`` naming the option when it cannot be built."""
     if steps < 2:
-        raise SpecError([("--steps", f"need at least 2 grid points, got {steps}")])
+        raise SpecError([("steps", f"need at least 2 grid points, got {steps}")])
     if not (math.isfinite(start) and math.isfinite(stop)):
-        raise SpecError([("--from" if not math.isfinite(start) else "--to", "must be a finite number")])
+        raise SpecError([("start" if not math.isfinite(start) else "stop", "must be a finite number")])
     if start == stop:
-        raise SpecError([("--to", f"equals --from ({start:g}); give a range")])
+        raise SpecError([("stop", f"equals `start` ({start:g}); give a range")])
     if log:
         if start <= 0 or stop <= 0:
-            bad = "--from" if start <= 0 else "--to"
-            raise SpecError([(bad, "--log needs positive bounds")])
+            bad = "start" if start <= 0 else "stop"
+            raise SpecError([(bad, "`log` needs positive bounds")])
         return np.geomspace(start, stop, steps)
     return np.linspace(start, stop, steps)
 
@@ -214,12 +214,13 @@ def sweep(spec: Spec, param: str, start: float, stop: float, steps: int, log: bo
     Raises
     ------
     SpecError
-        Bad path (names it), bad grid (names ``--steps``, ``--from`` or ``--to``), or a grid bound
-        that makes the spec invalid (names ``--from``/``--to`` and the field).
+        Bad path (names it), bad grid (names ``steps``, ``start`` or ``stop``), or a grid bound
+        that makes the spec invalid (names ``start``/``stop`` and the field); the CLI shows
+        these as ``--steps``, ``--from``, ``--to``.
     """
     values = grid(start, stop, steps, log)
     spec.get(param)  # a bad path raises SpecError naming it
-    for opt, v in (("--from", start), ("--to", stop)):
+    for opt, v in (("start", start), ("stop", stop)):
         try:
             _spec_at(spec, param, v)
         except SpecError as exc:
@@ -227,7 +228,7 @@ def sweep(spec: Spec, param: str, start: float, stop: float, steps: int, log: bo
     sc_name = scenario or spec.scenarios[0].name
     if sc_name not in [s.name for s in spec.scenarios]:
         known = ", ".join(s.name for s in spec.scenarios)
-        raise SpecError([("--scenario", f"no scenario named {sc_name!r} (known: {known})")])
+        raise SpecError([("scenario", f"no scenario named {sc_name!r} (known: {known})")])
     model_name = build_model(spec, model, equilibrium).name
     c = spec.constraints
     floors = {"min_decay_rate": c.min_decay_rate, "min_damping_ratio": c.min_damping_ratio}

@@ -65,3 +65,21 @@ def test_a_result_prints_short():
     assert list(result.to_frame().columns)[:2] == ["scenario", "Re λ (1/s)"]
     chk = lv.check(spec, factors=False)
     assert "passed=True" in repr(chk) and "pass" in chk.to_frame().columns
+
+
+def test_library_errors_name_parameters_and_the_cli_names_flags(run_cli):
+    spec = lv.load_spec(ROOT / "problems" / "parametric_two_dg.yaml")
+    with pytest.raises(lv.SpecError) as exc:
+        lv.sweep(spec, "dgs.*.m", 1e-3, 1e-3, 3)
+    assert exc.value.problems[0][0] == "stop" and "--" not in str(exc.value)
+    code, _, err = run_cli("sweep", ROOT / "problems" / "parametric_two_dg.yaml", "--param", "dgs.*.m",
+                           "--from", "1e-3", "--to", "1e-3")
+    assert code == 2 and err.strip() == "lvmg-design: --to: equals --from (0.001); give a range"
+    with pytest.raises(lv.SpecError, match=r"^t_end: must be a positive time"):
+        lv.simulate(spec, t_end=-1.0)
+
+
+def test_the_same_bad_override_reads_the_same_in_check_and_min_z(run_cli):
+    path = ROOT / "problems" / "paper_min_z.yaml"
+    errors = {run_cli(cmd, path, "--min-damping", "-1")[2] for cmd in ("check", "min-Z", "max-droop")}
+    assert errors == {"lvmg-design: --min-damping: Input should be greater than or equal to 0\n"}

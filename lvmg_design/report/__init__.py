@@ -55,19 +55,19 @@ def resolve(path: str | os.PathLike, spec_name: str) -> Target:
     if text == "default":
         return Target("folder", DEFAULT_ROOT / slug(spec_name))
     if not text.strip():
-        raise SpecError([("--report", "empty path")])
+        raise SpecError([("path", "empty path")])
     p = Path(text)
     suffix = p.suffix.lower()
     if suffix in SUFFIXES:
         if p.exists() and (p.is_dir() != (suffix == ".csv")):
             what = "a folder" if p.is_dir() else "a file"
-            raise SpecError([("--report", f"{text} exists and is {what}")])
+            raise SpecError([("path", f"{text} exists and is {what}")])
         return Target(suffix[1:], p)
     if p.is_dir() or text.endswith(("/", os.sep)) or not suffix:
         if p.exists() and not p.is_dir():
-            raise SpecError([("--report", f"{text} exists and is not a folder")])
+            raise SpecError([("path", f"{text} exists and is not a folder")])
         return Target("folder", p / slug(spec_name))
-    raise SpecError([("--report", f"unknown report type {p.suffix!r}: give a .xlsx, .md or .csv path, "
+    raise SpecError([("path", f"unknown report type {p.suffix!r}: give a .xlsx, .md or .csv path, "
                       "a folder, or 'default'")])
 
 
