@@ -1,0 +1,1 @@
+"""Test package: makes ``from tests.conftest import ...`` work under plain ``pytest`` too."""
