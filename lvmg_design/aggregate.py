@@ -39,7 +39,7 @@ from typing import Any
 
 import numpy as np
 
-from .linear import StateMatrix
+from .linear import StateMatrix, reduce
 from .modal import ModalResult, Mode
 from .models.simplified import (
     CommonBus,
@@ -154,11 +154,8 @@ def rank_two(P, Q, E, V_L, bus: CommonBus, counts: np.ndarray) -> RankTwo:
 
 
 def reduce_batch(A: np.ndarray, v: np.ndarray, k: int) -> np.ndarray:
-    """:func:`lvmg_design.linear.reduce` on a stack of matrices ``(..., n, n)``."""
-    keep = np.array([i for i in range(v.size) if i != k])
-    AD = A[..., :, keep]
-    out = AD - v[:, None] * AD[..., k:k + 1, :] / v[k]
-    return out[..., keep, :]
+    """:func:`lvmg_design.linear.reduce` on a stack of matrices ``(..., n, n)`` (the same code)."""
+    return reduce(A, v, k)
 
 
 # -- structured eigenvectors and participation ------------------------------------------------

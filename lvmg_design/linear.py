@@ -31,17 +31,38 @@ def reduction_matrices(v: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
     return C, D
 
 
-def reduce(A, v: np.ndarray, k: int, xp=NP):
-    """Reduced state matrix ``A_r = C·A·D`` (works on numbers and CasADi expressions)."""
+def reduce(A, v, k: int, xp=NP):
+    """Reduced state matrix ``A_r = C·A·D``: the one implementation of the reduction (A5).
+
+    The cheap form of ``C·A·D``: drop column ``k``, subtract ``v·(row k)/v_k``, drop row ``k``.
+
+    Parameters
+    ----------
+    A
+        State matrix: a numpy array, a stack of them ``(..., n, n)`` (the batched Monte Carlo),
+        or a CasADi expression (``xp`` = :data:`lvmg_design.ops.CA`).
+    v
+        Null vector (``A·v = 0``): numbers, or a CasADi column (the network models' currents
+        rotate with the angles, so their null vector depends on the equilibrium).
+    k
+        Reference state removed (``v_k ≠ 0``).
+    xp
+        Back-end of ``A``.
+    """
     if xp is NP:
-        # cheap form of C·A·D: drop column k, subtract v·(row k)/v_k, drop row k
         A = np.asarray(A, dtype=float)
+        v = np.asarray(v, dtype=float)
         keep = np.array([i for i in range(v.size) if i != k])
-        AD = A[:, keep]
-        out = AD - np.outer(v, AD[k]) / v[k]
-        return out[keep]
-    C, D = reduction_matrices(v, k)
-    return xp.mtimes(xp.mtimes(C, A), D)
+        AD = A[..., :, keep]
+        out = AD - v[:, None] * AD[..., k:k + 1, :] / v[k]
+        return out[..., keep, :]
+    import casadi as ca
+
+    n = A.shape[0]
+    keep = [i for i in range(n) if i != k]
+    vc = v if isinstance(v, ca.SX | ca.MX | ca.DM) else ca.DM(np.asarray(v, dtype=float))
+    AD = A[:, keep]
+    return (AD - ca.mtimes(vc, AD[k, :]) / vc[k])[keep, :]
 
 
 @dataclass(frozen=True)

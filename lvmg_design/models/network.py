@@ -48,8 +48,9 @@ from typing import Any
 import numpy as np
 
 from ..errors import InfeasibleOperatingPoint, SpecError
-from ..linear import StateMatrix, SymbolicLinearisation
+from ..linear import StateMatrix, SymbolicLinearisation, reduce
 from ..newton import damped_newton
+from ..ops import CA
 from ..spec import Spec
 from .simplified import CommonBus, OperatingPoint, analytic_equilibrium, initial_guess
 
@@ -759,10 +760,7 @@ class NetworkModel:
         d = list(lay.dyn)
         vnull = ca.vertcat(ca.DM.zeros(N), ca.DM.ones(N), ca.DM.zeros(N),
                            -i_im[d] if d else ca.SX(0, 1), i_re[d] if d else ca.SX(0, 1))
-        k = N
-        keep = [j for j in range(lay.nx) if j != k]
-        AD = A[:, keep]
-        A_r = (AD - ca.mtimes(vnull, AD[k, :]))[keep, :]     # v_k = 1
+        A_r = reduce(A, vnull, N, CA)                          # reference: the first angle (v_N = 1)
         V_min = 0.5 * net.V_n
         ineq = ca.vertcat(E - V_min, v_re**2 + v_im**2 - V_min**2)
         guess = self._guess_u(net, scenario)
