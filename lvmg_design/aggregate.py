@@ -354,14 +354,7 @@ def modal_fleet(sm: FleetStateMatrix, participation: bool = True) -> tuple[Modal
     if any(c > 1 for c in rt.counts):
         notes.append("exact class aggregation: identical units of a class share their differential modes "
                      "(multiplicity count − 1); the coupled model has 3 states per class")
-    structural = Mode(0j, {}, structural=True)
-    everything = [*coupled, *diff]
-    eigenvalues = tuple(sorted([*everything, structural], key=lambda m: (-m.re, -m.im)))
-    modes = tuple(m for m in everything if m.im >= 0)
-    critical = max(modes, key=lambda m: (m.re, -m.damping_ratio))
-    least = min(modes, key=lambda m: (m.damping_ratio, -m.re))
-    return ModalResult(eigenvalues=eigenvalues, modes=modes, critical=critical, least_damped=least,
-                       states=sm.states, notes=tuple(notes)), tuple(notes)
+    return ModalResult.from_modes([*coupled, *diff], sm.states, tuple(notes)), tuple(notes)
 
 
 def fleet_state_matrix(op: OperatingPoint, bus: CommonBus, counts: np.ndarray) -> FleetStateMatrix:

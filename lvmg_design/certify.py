@@ -266,12 +266,15 @@ def verify(spec, model: str | None = None, equilibrium: str | None = None, sdp: 
 
 
 def worst_margin(spec, model: str | None = None, equilibrium: str | None = None) -> float:
-    """Smallest constraint margin over every scenario (negative: violated; each in its own unit).
+    """Smallest relative constraint margin over every scenario (negative: violated).
 
-    An operating point that does not exist counts as ``−1`` (violated).
+    Margins are compared relative to their natural sizes
+    (:func:`lvmg_design.constraints.relative_margins`, as ``check`` and the design problems do);
+    the sign, and so every zero crossing a bracketing search locates, is that of the smallest
+    margin in its own unit. An operating point that does not exist counts as ``−1`` (violated).
     """
     from .analysis import analyze
-    from .constraints import evaluate
+    from .constraints import evaluate, relative_margins
     from .errors import InfeasibleOperatingPoint
 
     try:
@@ -282,7 +285,7 @@ def worst_margin(spec, model: str | None = None, equilibrium: str | None = None)
     worst = math.inf
     for s in result.scenarios:
         check = evaluate(s, c, spec.system.E_s, spec.system.w_s)
-        worst = min(worst, *check.margins.values())
+        worst = min(worst, *relative_margins(check.margins, c).values())
     return worst
 
 

@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .analysis import AnalysisResult, analyze, analyze_scenario
-from .constraints import ScenarioCheck, _scale, evaluate
+from .constraints import ScenarioCheck, evaluate, relative_margins
 from .core import Result
 from .errors import InfeasibleOperatingPoint, SolverFailure
 from .models import build_model
@@ -192,7 +192,7 @@ def _margin(spec: Spec, scenario: str, model: str | None, equilibrium: str | Non
     with np.errstate(invalid="ignore"):
         res = analyze_scenario(mdl, sc, participation=False)
     chk = evaluate(res, spec.constraints, spec.system.E_s, spec.system.w_s)
-    rel = {k: v / _scale(k, spec.constraints) for k, v in chk.margins.items()}
+    rel = relative_margins(chk.margins, spec.constraints)
     key = min(rel, key=lambda k: rel[k])
     return rel[key], key, res.op.method
 

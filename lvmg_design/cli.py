@@ -218,13 +218,14 @@ def _write_report(report: str | None, spec, result, as_json: bool, meta: dict | 
 
 
 def _override(spec, option: str, path: str, value: Any):
-    """``spec`` with ``path`` set from a command-line option; errors name the option."""
+    """``spec`` with ``path`` set from a command-line option; errors name the option and the field
+    (``--min-damping: constraints.min_damping_ratio: ...``, the same in every command)."""
     if value is None:
         return spec
     try:
         return spec.replace(path, value)
     except SpecError as exc:
-        raise SpecError([(option, "; ".join(m for _, m in exc.problems))]) from None
+        raise SpecError([(option, "; ".join(f"{p}: {m}" if p else m for p, m in exc.problems))]) from None
 
 
 def print_check(result) -> None:

@@ -61,6 +61,23 @@ def evaluate(scenario_result, constraints: Constraints, E_s: float, w_s: float) 
     )
 
 
+def relative_margins(margins: dict[str, float], c: Constraints) -> dict[str, float]:
+    """Every margin over its natural size (:func:`_scale`): the one normalisation of the package.
+
+    The binding constraint of :func:`evaluate`, the margin of ``check``'s factor searches, the
+    worst margin of the design problems and of ``study`` all compare margins this way; the sign of
+    each is the sign of the margin, so the smallest one is negative exactly when a constraint fails.
+
+    Parameters
+    ----------
+    margins
+        ``ScenarioCheck.margins`` (each in its own unit).
+    c
+        The constraints they were measured against.
+    """
+    return {k: v / _scale(k, c) for k, v in margins.items()}
+
+
 def _scale(key: str, c: Constraints) -> float:
     """Natural size of each margin, to compare them (binding = smallest relative margin)."""
     return {

@@ -54,10 +54,18 @@ class Mode:
         return out
 
 
-def damping_ratio(lam: complex) -> float:
-    """``ζ = −Re λ/|λ|``; 1 for λ = 0 would be meaningless, so 0 is returned there."""
-    mag = abs(lam)
-    return float(-lam.real / mag) if mag > 0 else 0.0
+def damping_ratio(lam):
+    """``ζ = −Re λ/|λ|``, the one definition in the package; 0 at ``λ = 0`` (meaningless there).
+
+    Parameters
+    ----------
+    lam
+        An eigenvalue (returns a float) or an array of them (returns an array).
+    """
+    lam = np.asarray(lam, dtype=complex)
+    mag = np.abs(lam)
+    zeta = np.where(mag > 0, -lam.real / np.where(mag > 0, mag, 1.0), 0.0)
+    return float(zeta) if zeta.ndim == 0 else zeta
 
 
 @dataclass(frozen=True)
@@ -75,6 +83,31 @@ class ModalResult:
     least_damped: Mode
     states: tuple[str, ...]
     notes: tuple[str, ...] = ()      # how the modes were computed, where a model says more
+
+    @classmethod
+    def from_modes(cls, reduced: list[Mode], states: tuple[str, ...], notes: tuple[str, ...] = ()) -> ModalResult:
+        """The one selection of the critical and least-damped modes.
+
+        Parameters
+        ----------
+        reduced
+            Every eigenvalue of the reduced model (both members of a conjugate pair).
+        states
+            Names of the full model's states (participation keys).
+        notes
+            How the modes were computed.
+
+        ``eigenvalues`` adds the structural zero and sorts by ``(−Re, −Im)``; ``modes`` keeps one
+        per conjugate pair (``Im λ ≥ 0``); ``critical`` is the rightmost (ties: the less damped),
+        ``least_damped`` the one of smallest ζ (ties: the rightmost).
+        """
+        structural = Mode(0j, {}, structural=True)
+        eigenvalues = tuple(sorted([*reduced, structural], key=lambda m: (-m.re, -m.im)))
+        modes = tuple(m for m in reduced if m.im >= 0)
+        critical = max(modes, key=lambda m: (m.re, -m.damping_ratio))
+        least = min(modes, key=lambda m: (m.damping_ratio, -m.re))
+        return cls(eigenvalues=eigenvalues, modes=modes, critical=critical, least_damped=least,
+                   states=tuple(states), notes=tuple(notes))
 
     @property
     def stable(self) -> bool:
@@ -136,10 +169,4 @@ def analyse(sm: StateMatrix, participation: bool = True) -> ModalResult:
             if total > 0:
                 part = {s: float(x / total) for s, x in zip(sm.states, w, strict=True)}
         all_modes.append(Mode(lv, part))
-    structural = Mode(0j, {}, structural=True)
-    eigenvalues = tuple(sorted([*all_modes, structural], key=lambda m: (-m.re, -m.im)))
-    modes = tuple(m for m in all_modes if m.im >= 0)
-    critical = max(modes, key=lambda m: (m.re, -m.damping_ratio))
-    least = min(modes, key=lambda m: (m.damping_ratio, -m.re))
-    return ModalResult(eigenvalues=eigenvalues, modes=modes, critical=critical,
-                       least_damped=least, states=sm.states)
+    return ModalResult.from_modes(all_modes, sm.states)

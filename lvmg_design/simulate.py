@@ -35,6 +35,7 @@ import numpy as np
 from .core import Result
 from .dynamics import NonlinearModel, parameter_vector, unit_names
 from .errors import SolverFailure, SpecError
+from .modal import damping_ratio
 from .spec import Scenario, Spec
 
 OPTION = "events"          # the parameter (the CLI calls it --event)
@@ -179,7 +180,7 @@ class ModeFit:
 
     @property
     def damping_ratio(self) -> float:
-        return -self.eigenvalue.real / abs(self.eigenvalue)
+        return damping_ratio(self.eigenvalue)
 
     @property
     def frequency_hz(self) -> float:
@@ -188,7 +189,7 @@ class ModeFit:
 
 def _mode_dict(lam: complex) -> dict:
     lam = complex(lam)
-    return {"re": lam.real, "im": lam.imag, "damping_ratio": -lam.real / abs(lam) if abs(lam) else 0.0,
+    return {"re": lam.real, "im": lam.imag, "damping_ratio": damping_ratio(lam),
             "frequency_hz": abs(lam.imag) / (2 * math.pi)}
 
 

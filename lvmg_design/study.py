@@ -27,6 +27,7 @@ import numpy as np
 
 from .core import Result
 from .errors import InfeasibleOperatingPoint, SpecError
+from .modal import damping_ratio
 from .spec import Spec
 
 #: samples per batch (fixed, so that local and distributed runs cut the same batches)
@@ -269,7 +270,7 @@ def _scenario(problem: Problem, par: dict, s: int, scen: str, load_scale: float,
         lam = np.concatenate([lam, np.linalg.eigvals(rt.D[:, has_diff]).reshape(len(good), -1)], axis=1)
     idx = np.argmax(lam.real, axis=1)
     crit = lam[np.arange(len(good)), idx]
-    zeta = -lam.real / np.abs(lam)
+    zeta = damping_ratio(lam)
     out["abscissa"][good, s] = crit.real
     out["crit_im"][good, s] = np.abs(crit.imag)
     out["zeta"][good, s] = zeta.min(axis=1)

@@ -25,6 +25,7 @@ import numpy as np
 from .analysis import analyze_scenario
 from .core import Result
 from .errors import InfeasibleOperatingPoint, SolverFailure, SpecError
+from .modal import damping_ratio
 from .models import build_model
 from .spec import Spec, input_rows
 
@@ -160,9 +161,7 @@ class SweepResult(Result):
         return {"Sweep": pd.DataFrame(rows), "Sweep eigenvalues": pd.DataFrame(eig), "Crossings": cross}
 
 
-def _zeta(lam: complex) -> float:
-    mag = abs(lam)
-    return float(-lam.real / mag) if mag > 0 else 0.0
+_zeta = damping_ratio       # ζ of one eigenvalue (lvmg_design.modal.damping_ratio)
 
 
 def param_unit(spec: Spec, path: str) -> str:

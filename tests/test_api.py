@@ -82,4 +82,5 @@ def test_library_errors_name_parameters_and_the_cli_names_flags(run_cli):
 def test_the_same_bad_override_reads_the_same_in_check_and_min_z(run_cli):
     path = ROOT / "problems" / "paper_min_z.yaml"
     errors = {run_cli(cmd, path, "--min-damping", "-1")[2] for cmd in ("check", "min-Z", "max-droop")}
-    assert errors == {"lvmg-design: --min-damping: Input should be greater than or equal to 0\n"}
+    assert errors == {"lvmg-design: --min-damping: constraints.min_damping_ratio: Input should be greater than "
+                      "or equal to 0\n"}

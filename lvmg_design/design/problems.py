@@ -292,7 +292,7 @@ def _varied_names(spec: Spec, command: str) -> set[str]:
 def _worst(spec: Spec, model, equilibrium) -> tuple[float, str, str, float]:
     """(worst relative margin, constraint field, scenario, value reached) of a spec, numerically."""
     from ..analysis import analyze
-    from ..constraints import _scale, evaluate
+    from ..constraints import evaluate, relative_margins
 
     try:
         result = analyze(spec, model=model, equilibrium=equilibrium, participation=False)
@@ -302,8 +302,7 @@ def _worst(spec: Spec, model, equilibrium) -> tuple[float, str, str, float]:
     worst = (math.inf, "", "", math.nan)
     for s in result.scenarios:
         chk = evaluate(s, c, spec.system.E_s, spec.system.w_s)
-        for k, v in chk.margins.items():
-            rel = v / _scale(k, c)
+        for k, rel in relative_margins(chk.margins, c).items():
             if rel < worst[0]:
                 reached = {"decay (1/s)": -max(m.re for m in s.modal.modes),
                            "damping (-)": min(m.damping_ratio for m in s.modal.modes)}.get(k, math.nan)
