@@ -26,14 +26,26 @@ def test_lyapunov_certificate_separates_stable_from_unstable():
     assert not certify.lyapunov_certificate(_system(+0.5, 20.0)).passed
 
 
-@pytest.mark.parametrize("zeta_floor, expected", [(0.02, True), (0.03, False)])
-def test_sector_certificate_matches_damping_ratio(zeta_floor, expected):
+@pytest.mark.parametrize("zeta_floor", [0.02, 0.03])
+def test_sector_certificate_matches_damping_ratio(zeta_floor):
+    from lvmg_design.modal import damping_ratio
+
     A = _system(-0.5, 20.0)
-    zeta = 0.5 / np.hypot(0.5, 20.0)           # 0.0250, the least damped pair
-    assert bool(zeta > zeta_floor) is expected
+    # the truth from the spectrum of A itself (LAPACK), not from the parameters the matrix was
+    # built with: the least damped pair has ζ = 0.5/|−0.5 + 20j| ≈ 0.0250, between the two floors
+    zeta = float(np.min(damping_ratio(np.linalg.eigvals(A))))
+    expected = zeta > zeta_floor
     cert = certify.certify_matrix(A, sigma=0.0, zeta=zeta_floor)
     assert cert.passed is expected
     assert cert.sdp_passed is expected           # the SDP (Clarabel) agrees on this small case
+
+
+def test_the_two_sector_floors_straddle_the_damping_ratio():
+    # both outcomes of the test above are exercised: one floor below, one above the true ζ
+    from lvmg_design.modal import damping_ratio
+
+    zeta = float(np.min(damping_ratio(np.linalg.eigvals(_system(-0.5, 20.0)))))
+    assert 0.02 < zeta < 0.03
 
 
 @pytest.mark.parametrize("sigma, expected", [(0.4, True), (0.6, False)])

@@ -33,17 +33,23 @@ def test_eigenvalues_within_one_percent(paper_spec):
     because it is structural.
     """
     ref = [complex(re, im) for re, im in _reference()["eigenvalues"]]
+    assert len(ref) == 6 and sum(lam == 0 for lam in ref) == 1
     res = analyze(paper_spec, equilibrium="analytic").scenarios[0]
-    got = [complex(m.re, m.im) for m in res.modal.eigenvalues]
-    assert len(got) == len(ref) == 6
-    unmatched = list(got)
-    for lam in ref:
+    sm = res.state_matrix
+    # the five published non-zero eigenvalues against those of the reduced model A_r
+    unmatched = list(np.linalg.eigvals(sm.A_r))
+    assert len(unmatched) == 5
+    for lam in (x for x in ref if x != 0):
         best = min(unmatched, key=lambda g: abs(g - lam))
-        if lam == 0:
-            assert best == 0  # the structural zero is exact by construction
-        else:
-            assert abs(best - lam) <= 0.01 * abs(lam), (lam, best)
+        assert abs(best - lam) <= 0.01 * abs(lam), (lam, best)
         unmatched.remove(best)
+    # the published zero against the full, unreduced A (dense LAPACK, nothing appended): its
+    # smallest eigenvalue is zero to round-off (1e-9 of ‖A‖; LAPACK gives ~1e-13 here) and the
+    # angle-shift vector is its null vector, a property of the equations (24)-(30), not of the code
+    full = np.linalg.eigvals(sm.A)
+    scale = np.linalg.norm(sm.A)
+    assert np.min(np.abs(full)) <= 1e-9 * scale
+    assert np.linalg.norm(sm.A @ sm.null_vector) <= 1e-9 * scale
     assert res.stable
 
 
