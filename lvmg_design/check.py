@@ -156,7 +156,20 @@ def _multiplicity(modal, critical: dict) -> int:
 
 def check(spec: Spec, model: str | None = None, equilibrium: str | None = None,
           factors: bool = True) -> CheckResult:
-    """Check every scenario of ``spec`` against ``spec.constraints`` (with margins and factors)."""
+    """Check every scenario of ``spec`` against ``spec.constraints`` (with margins and factors).
+
+    Parameters
+    ----------
+    spec
+        The fleet to check; ``spec.constraints`` says what "stable enough" means.
+    model
+        ``simplified`` | ``network-static`` | ``network-dynamic`` (default: ``spec.analysis.model``).
+    equilibrium
+        ``auto`` | ``analytic`` | ``exact`` (default: ``spec.analysis.equilibrium``).
+    factors
+        Also locate the ``Z factor`` and ``m factor`` margins (the module docstring); without them
+        the check costs one analysis.
+    """
     with np.errstate(invalid="ignore"):     # acos outside [-1, 1] under auto: the exact fallback follows
         analysis = analyze(spec, model=model, equilibrium=equilibrium)
     s = spec.system

@@ -95,23 +95,58 @@ class Model(Protocol):
     spec: Spec
 
     def operating_point(self, scenario: Scenario) -> OperatingPoint:
-        """Equilibrium of ``scenario``; raises ``InfeasibleOperatingPoint`` where none exists."""
+        """Equilibrium of ``scenario``; raises ``InfeasibleOperatingPoint`` where none exists.
+
+        Parameters
+        ----------
+        scenario
+            A scenario of the model's spec (name and load scale).
+        """
         ...
 
     def linearise(self, op: OperatingPoint) -> StateMatrix:
-        """State matrix at ``op`` (full ``A`` and the reduced ``A_r``)."""
+        """State matrix at ``op`` (full ``A`` and the reduced ``A_r``).
+
+        Parameters
+        ----------
+        op
+            An operating point of this model.
+        """
         ...
 
     def modal(self, sm: StateMatrix, participation: bool = True) -> ModalResult:
-        """Eigenvalues, modes (with multiplicities) and critical mode of ``sm``."""
+        """Eigenvalues, modes (with multiplicities) and critical mode of ``sm``.
+
+        Parameters
+        ----------
+        sm
+            A state matrix of this model.
+        participation
+            Compute participation factors.
+        """
         ...
 
     def symbolic(self, scenario: Scenario, params: dict[str, Any]) -> SymbolicLinearisation:
-        """Reduced state matrix of ``scenario`` as a CasADi expression of ``params``."""
+        """Reduced state matrix of ``scenario`` as a CasADi expression of ``params``.
+
+        Parameters
+        ----------
+        scenario
+            A scenario of the model's spec.
+        params
+            ``"Z"``, ``"theta"``, ``"m"``, ``"n"``: CasADi expressions per unit; a key left out
+            keeps the spec's value.
+        """
         ...
 
     def nonlinear(self, scenario: Scenario) -> NonlinearModel:
-        """The nonlinear ODE of ``scenario`` for time-domain simulation."""
+        """The nonlinear ODE of ``scenario`` for time-domain simulation.
+
+        Parameters
+        ----------
+        scenario
+            The scenario whose equilibrium the simulation starts from.
+        """
         ...
 
 

@@ -538,6 +538,11 @@ def _validate(data: Any, source: str | None) -> Spec:
 def load_spec(path: str | Path) -> Spec:
     """Read and validate a YAML spec file.
 
+    Parameters
+    ----------
+    path
+        The spec file (YAML).
+
     Raises
     ------
     SpecError
@@ -556,7 +561,15 @@ def load_spec(path: str | Path) -> Spec:
 
 
 def parse_spec(text: str, source: str | None = "<spec>") -> Spec:
-    """Validate a spec given as YAML text."""
+    """Validate a spec given as YAML text.
+
+    Parameters
+    ----------
+    text
+        The YAML (JSON is YAML too).
+    source
+        Where the text came from, named in error messages.
+    """
     import yaml
 
     try:

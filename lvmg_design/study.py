@@ -418,7 +418,20 @@ def run_study(spec: Spec, samples: int, seed: int = 0, scheduler: str | None = N
               equilibrium: str | None = None, progress: Callable[[int], None] | None = None) -> StudyResult:
     """Monte Carlo over ``spec.tolerances``: locally in batches, or on the Dask cluster at ``scheduler``.
 
-    ``progress(n)`` is called with the number of samples finished after every batch.
+    Parameters
+    ----------
+    spec
+        The fleet; ``spec.tolerances`` gives the relative half-width of every varied field.
+    samples
+        Number of Monte Carlo samples (uniform draws within the tolerances).
+    seed
+        Seed of ``numpy.random.default_rng``: the same seed gives the same numbers.
+    scheduler
+        Address of a Dask scheduler (``tcp://host:8786``); ``None``: batches on this machine.
+    equilibrium
+        ``auto`` | ``analytic`` | ``exact`` (default: ``spec.analysis.equilibrium``).
+    progress
+        Called with the number of samples finished after every batch; ``None``: silent.
     """
     if not spec.tolerances:
         raise SpecError([("tolerances", "the spec has no tolerances to sample (e.g. {dgs.*.coupling.Z: 0.1})")])

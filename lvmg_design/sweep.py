@@ -207,6 +207,12 @@ def sweep(spec: Spec, param: str, start: float, stop: float, steps: int, log: bo
         Spec path of a numeric field (``dgs.DG1.m``, ``dgs.*.coupling.Z``, ``system.nominal_voltage``).
     start, stop, steps, log
         Grid: ``steps`` points from ``start`` to ``stop``, geometric when ``log``.
+    model
+        ``simplified`` | ``network-static`` | ``network-dynamic`` (default: ``spec.analysis.model``).
+    equilibrium
+        ``auto`` | ``analytic`` | ``exact`` (default: ``spec.analysis.equilibrium``).
+    scenario
+        Name of the scenario to sweep (default: the spec's first).
     progress
         Called with 1 after every grid point (the CLI's progress bar); ``None``: silent.
 

@@ -244,8 +244,20 @@ def min_z(spec: Spec, model: str | None = None, equilibrium: str | None = None, 
           ipopt: dict | None = None, formulation: str | None = None) -> DesignResult:
     """Smallest coupling impedances meeting ``spec.constraints`` in every scenario (``design.min_Z``).
 
-    ``ipopt``: extra CasADi/IPOPT options (e.g. ``{"ipopt.max_wall_time": 60}``); ``formulation``:
-    ``auto|lmi|spectral``, overrides ``design.formulation``.
+    Parameters
+    ----------
+    spec
+        The starting fleet; ``spec.design`` and ``spec.constraints`` define the problem.
+    model
+        ``simplified`` | ``network-static`` | ``network-dynamic`` (default: ``spec.analysis.model``).
+    equilibrium
+        ``auto`` | ``analytic`` | ``exact`` (default: ``spec.analysis.equilibrium``).
+    sdp
+        Also confirm the answer by the SDP certificate (cvxpy/Clarabel) besides the Lyapunov one.
+    ipopt
+        Extra CasADi/IPOPT options (e.g. ``{"ipopt.max_wall_time": 60}``).
+    formulation
+        ``auto`` | ``lmi`` | ``spectral`` (overrides ``design.formulation``).
     """
     return cross_check(spec, _design(spec, "min-Z", min_z_parametrisation(spec), model, equilibrium, sdp, ipopt,
                                      formulation))
@@ -253,7 +265,23 @@ def min_z(spec: Spec, model: str | None = None, equilibrium: str | None = None, 
 
 def max_droop(spec: Spec, model: str | None = None, equilibrium: str | None = None,
               sdp: bool = True, ipopt: dict | None = None, formulation: str | None = None) -> DesignResult:
-    """Largest droop gains meeting ``spec.constraints`` in every scenario (``design.max_droop``)."""
+    """Largest droop gains meeting ``spec.constraints`` in every scenario (``design.max_droop``).
+
+    Parameters
+    ----------
+    spec
+        The starting fleet; ``spec.design`` and ``spec.constraints`` define the problem.
+    model
+        ``simplified`` | ``network-static`` | ``network-dynamic`` (default: ``spec.analysis.model``).
+    equilibrium
+        ``auto`` | ``analytic`` | ``exact`` (default: ``spec.analysis.equilibrium``).
+    sdp
+        Also confirm the answer by the SDP certificate (cvxpy/Clarabel) besides the Lyapunov one.
+    ipopt
+        Extra CasADi/IPOPT options (e.g. ``{"ipopt.max_wall_time": 60}``).
+    formulation
+        ``auto`` | ``lmi`` | ``spectral`` (overrides ``design.formulation``).
+    """
     return cross_check(spec, _design(spec, "max-droop", max_droop_parametrisation(spec), model, equilibrium, sdp,
                                      ipopt, formulation))
 
