@@ -43,7 +43,6 @@ LOAD_KINDS = ("G", "B", "R", "L")
 LINE_KINDS = ("R", "L")
 GLOBAL_PARAMS = ("load_scale", "E_s", "w_s")
 PARAMETER_KINDS = {"unit": UNIT_KINDS, "load": LOAD_KINDS, "line": LINE_KINDS, "global": GLOBAL_PARAMS}
-OUTPUTS = ("w", "E", "P", "Q", "V")
 
 
 @dataclass(frozen=True)

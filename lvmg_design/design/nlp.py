@@ -92,7 +92,7 @@ def solve(spec, mdl, par: Parametrisation, x0: np.ndarray, ipopt: dict | None = 
     """Build the NLP for every scenario of ``spec`` and solve it with IPOPT from ``x0``.
 
     ``formulation``: ``"lmi"`` (Lyapunov/conic-sector certificates, :mod:`.lmi`) or ``"spectral"``
-    (smoothed spectral abscissa of the exact eigenvalues, :mod:`.spectral`).
+    (per-mode constraints on the exact eigenvalues with exact gradients, :mod:`.spectral`).
     """
     import casadi as ca
 
