@@ -106,11 +106,25 @@ class StateMatrix:
         ``y = u·C`` (``y·v = 0``). Used for participation factors in the
         full state set.
         """
-        C, D = reduction_matrices(self.null_vector, self.ref)
-        a = (self.A[self.ref] @ D) / self.null_vector[self.ref]
-        s = (a @ right) / lam
-        r = D @ right + self.null_vector * s
-        y = left @ C
+        r, y = self.lift_many(np.asarray(right)[:, None], np.asarray(left)[:, None], np.array([lam]))
+        return r[:, 0], y[:, 0]
+
+    def lift_many(self, right: np.ndarray, left: np.ndarray, lam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`lift` of many eigenvectors at once (columns of ``right``, ``left``), O(n) each.
+
+        ``D·z`` is ``z`` with a zero inserted at ``ref``; ``u·C`` is ``u`` at the kept positions
+        and ``−Σ u_i·v_i / v_k`` at ``ref`` (``C = (I − v·e_kᵀ/v_k)`` without row ``k``), so no
+        ``n × n`` matrix is formed.
+        """
+        v, k = self.null_vector, self.ref
+        keep = np.array([i for i in range(v.size) if i != k])
+        s = (self.A[k, keep] / v[k]) @ right / lam                       # (m,)
+        r = np.zeros((v.size, right.shape[1]), dtype=complex)
+        r[keep] = right
+        r += np.outer(v, s)
+        y = np.zeros((v.size, left.shape[1]), dtype=complex)
+        y[keep] = left
+        y[k] = -(v[keep] @ left) / v[k]
         return r, y
 
 

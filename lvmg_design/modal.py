@@ -149,7 +149,9 @@ def analyse(sm: StateMatrix, participation: bool = True) -> ModalResult:
 
     Participation factors ``p_ki = |y_ki·r_ki| / Σ_i |y_ki·r_ki|`` use right
     (``r``) and left (``y``) eigenvectors of the full ``A`` (lifted from
-    ``A_r``, see :meth:`StateMatrix.lift`), normalised to sum 1 per mode.
+    ``A_r``, see :meth:`StateMatrix.lift_many`), normalised to sum 1 per mode. They are computed
+    for the reported modes only (one per conjugate pair, ``Im λ ≥ 0``: the conjugate has the same
+    factors), all lifts in one vectorised step.
     """
     import scipy.linalg as sla
 
@@ -158,15 +160,14 @@ def analyse(sm: StateMatrix, participation: bool = True) -> ModalResult:
     else:
         lam = np.linalg.eigvals(sm.A_r)
     order = np.lexsort((-lam.imag, -lam.real))
-    all_modes: list[Mode] = []
-    for idx in order:
-        lv = complex(lam[idx])
-        part: dict[str, float] = {}
-        if participation:
-            r, y = sm.lift(right[:, idx], left[:, idx].conj(), lv)
-            w = np.abs(y * r)
-            total = w.sum()
-            if total > 0:
-                part = {s: float(x / total) for s, x in zip(sm.states, w, strict=True)}
-        all_modes.append(Mode(lv, part))
+    parts: dict[int, dict[str, float]] = {}
+    if participation:
+        shown = np.array([i for i in order if lam[i].imag >= 0], dtype=int)
+        r, y = sm.lift_many(right[:, shown], left[:, shown].conj(), lam[shown])
+        w = np.abs(y * r)                                               # (n, modes)
+        total = w.sum(axis=0)
+        for j, idx in enumerate(shown):
+            if total[j] > 0:
+                parts[int(idx)] = {s: float(x) for s, x in zip(sm.states, w[:, j] / total[j], strict=True)}
+    all_modes = [Mode(complex(lam[idx]), parts.get(int(idx), {})) for idx in order]
     return ModalResult.from_modes(all_modes, sm.states)

@@ -39,3 +39,24 @@ def test_the_reduced_spectrum_is_the_full_one_without_the_zero():
     red = np.sort_complex(np.concatenate([np.linalg.eigvals(reduce(A, v, 0)), [0.0]]))
     # eigenvalues of O(1) random matrices: LAPACK rounding ~1e-14, 1e-9 leaves room for conditioning
     np.testing.assert_allclose(red, full, atol=1e-9)
+
+
+def test_participation_from_the_reduced_model_equals_that_of_the_full_matrix():
+    """Lifted eigenvectors (O(n) each) against an independent dense eigen-decomposition of A."""
+    import scipy.linalg as sla
+
+    from lvmg_design.linear import StateMatrix
+    from lvmg_design.modal import analyse
+
+    A, v = _matrix_with_null_vector(8, seed=3)
+    sm = StateMatrix.with_structural_zero(A, [f"x{i}" for i in range(8)], v, ref=2)
+    modal = analyse(sm, participation=True)
+    lam, left, right = sla.eig(A, left=True, right=True)
+    for m in modal.modes:
+        i = int(np.argmin(np.abs(lam - m.eigenvalue)))
+        w = np.abs(left[:, i].conj() * right[:, i])
+        ref = w / w.sum()
+        got = np.array([m.participation[f"x{j}"] for j in range(8)])
+        # participation factors are ratios of O(1) products of unit eigenvectors; two LAPACK
+        # decompositions of a well-conditioned 8 x 8 matrix agree to ~1e-12, 1e-8 leaves margin
+        np.testing.assert_allclose(got, ref, atol=1e-8)
