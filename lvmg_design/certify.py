@@ -255,7 +255,8 @@ def verify(spec, model: str | None = None, equilibrium: str | None = None, sdp: 
     from .analysis import analyze
     from .constraints import evaluate
 
-    result = analyze(spec, model=model, equilibrium=equilibrium, participation=False)
+    # with participation factors: the design report shows them for the designed system
+    result = analyze(spec, model=model, equilibrium=equilibrium, participation=True)
     c = spec.constraints
     out = []
     for s in result.scenarios:

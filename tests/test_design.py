@@ -196,5 +196,13 @@ def test_tables_for_the_report_layer(per_dg):
     t = per_dg.tables()
     assert {"Design", "Verification", "Modes"} <= set(t)
     assert {"scenario", "Re λ (1/s)", "Im λ (rad/s)", "damping ratio ζ (-)"} <= set(t["Modes"].columns)
+    # the designed system's equilibrium and participation, as an analyze report has them
+    assert {"Equilibrium", "Participation"} <= set(t)
+    eq = t["Equilibrium"]
+    designed = {d["name"] for d in per_dg.dgs}
+    assert set(eq["DG"]) == designed and (eq["P (W)"] > 0).all()
+    part = t["Participation"].drop(columns=["scenario", "mode"])
+    # every mode's participation factors sum to 1 (normalised per mode; 1e-9 is round-off)
+    assert ((part.sum(axis=1) - 1).abs() < 1e-9).all()
     assert {"Z (ohm)", "R (ohm)", "L (H)", "m (rad/s/W)", "n (V/var)"} <= set(t["Design"].columns)
     assert list(t["Verification"]["scenario"]) == ["light", "full"]

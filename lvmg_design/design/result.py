@@ -68,7 +68,9 @@ class DesignResult(Result):
 
     # -- tables for the report layer ----------------------------------------------------------
     def tables(self) -> dict:
-        """``{"Design", "Verification", "Modes"}`` DataFrames with units in the headers."""
+        """``Design``, ``Verification``, ``Equilibrium``, ``Modes``, ``Participation`` (of the designed
+        system, from the verification's analysis), ``Cross-check``, ``Summary``: DataFrames with
+        units in the headers."""
         import pandas as pd
 
         design = pd.DataFrame([
@@ -96,8 +98,13 @@ class DesignResult(Result):
                 modes.append(f)
         verification = pd.DataFrame(rows)
         out = {"Design": design, "Verification": verification}
+        if self.verification is not None and self.verification.analysis.scenarios:
+            out["Equilibrium"] = self.verification.analysis.equilibrium_frame()
         if modes:
             out["Modes"] = pd.concat(modes, ignore_index=True)
+        if self.verification is not None and any(m.participation for s in self.verification.analysis.scenarios
+                                                 for m in s.modal.modes):
+            out["Participation"] = self.verification.analysis.participation_frame()
         if self.cross_check is not None and self.cross_check.get("applicable"):
             cc = self.cross_check
             out["Cross-check"] = pd.DataFrame([
