@@ -87,6 +87,12 @@ class CheckResult(Result):
     constraints: dict
     scenarios: tuple[ScenarioVerdict, ...]
 
+    def text(self) -> str:
+        """The text ``lvmg-design`` prints for this result (also ``str(result)``)."""
+        from .text import check_text
+
+        return check_text(self)
+
     def brief(self) -> dict:
         return {"name": self.analysis.name, "model": self.analysis.model, "passed": self.passed,
                 "scenarios": {s.name: s.check.binding for s in self.scenarios}}

@@ -97,6 +97,12 @@ class AnalysisResult(Result):
     model: str
     scenarios: tuple[ScenarioResult, ...]
 
+    def text(self) -> str:
+        """The text ``lvmg-design`` prints for this result (also ``str(result)``)."""
+        from .text import analysis_text
+
+        return analysis_text(self)
+
     def brief(self) -> dict:
         return {"name": self.name, "model": self.model, "equilibrium_method": self.equilibrium_method,
                 "scenarios": [s.name for s in self.scenarios], "stable": self.stable}

@@ -232,6 +232,12 @@ class SimulationResult(Result):
     warnings: tuple[str, ...] = field(default_factory=tuple)
 
     # -- summary numbers ----------------------------------------------------------------------
+    def text(self) -> str:
+        """The text ``lvmg-design`` prints for this result (also ``str(result)``)."""
+        from .text import simulation_text
+
+        return simulation_text(self)
+
     def brief(self) -> dict:
         return {"name": self.name, "model": self.model, "scenario": self.scenario, "status": self.status,
                 "t_end": self.t_end, "samples": int(self.t.size), "events": len(self.events)}

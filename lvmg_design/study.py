@@ -307,6 +307,12 @@ class StudyResult(Result):
     relative: np.ndarray             # (K,) smallest margin / its natural scale, over scenarios
     notes: tuple[str, ...] = field(default_factory=tuple)
 
+    def text(self) -> str:
+        """The text ``lvmg-design`` prints for this result (also ``str(result)``)."""
+        from .text import study_text
+
+        return study_text(self)
+
     def brief(self) -> dict:
         return {"name": self.name, "samples": self.samples, "seed": self.seed,
                 "probability": round(self.probability, 6)}

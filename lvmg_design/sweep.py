@@ -109,6 +109,12 @@ class SweepResult(Result):
     floors: dict = field(default_factory=dict)     # min_decay_rate, min_damping_ratio used
     warnings: tuple[str, ...] = ()
 
+    def text(self) -> str:
+        """The text ``lvmg-design`` prints for this result (also ``str(result)``)."""
+        from .text import sweep_text
+
+        return sweep_text(self)
+
     def brief(self) -> dict:
         return {"name": self.name, "param": self.param, "points": len(self.points),
                 "crossings": [round(c.value, 7) for c in self.crossings]}

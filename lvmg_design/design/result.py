@@ -35,6 +35,12 @@ class DesignResult(Result):
     warnings: tuple[str, ...] = ()
     cross_check: dict | None = None    # network-dynamic re-check of a simplified design (crosscheck.py)
 
+    def text(self) -> str:
+        """The text ``lvmg-design`` prints for this result (also ``str(result)``)."""
+        from ..text import design_text
+
+        return design_text(self)
+
     def brief(self) -> dict:
         return {"command": self.command, "status": self.status, "model": self.model, "scale": self.scale}
 

@@ -1,0 +1,230 @@
+"""The text every command prints, as plain strings: the CLI echoes them, ``str(result)`` shows them.
+
+One function per result type, no terminal or file access (:mod:`lvmg_design.cli` prints).
+"""
+
+from __future__ import annotations
+
+import math
+
+
+def _fmt(x: float, w: int = 10, d: int = 4) -> str:
+    return f"{x:{w}.{d}g}"
+
+
+def _num(x: float) -> str:
+    """Fixed-point for table columns, scientific where a fast mode would overflow the column."""
+    return f"{x:.4f}" if abs(x) < 1e6 else f"{x:.4e}"
+
+
+def analysis_text(result) -> str:
+    """Human-readable tables of the equilibrium and modes of every scenario."""
+    out: list[str] = []
+    out.append(f"{result.name}: model {result.model}, equilibrium {result.equilibrium_method}")
+    for w in result.warnings:
+        out.append(f"warning: {w}")
+    for s in result.scenarios:
+        op = s.op
+        out.append("")
+        out.append(f"scenario {s.name} ({op.method} equilibrium): "
+                   f"w_e = {op.w_e:.4f} rad/s ({op.w_e / (2 * math.pi):.4f} Hz), "
+                   f"V_L = {op.V_L:.3f} V, P_L = {op.P_L:.1f} W, Q_L = {op.Q_L:.1f} var")
+        out.append(f"  {'DG':<12}{'P (W)':>12}{'Q (var)':>12}{'E (V)':>10}{'E droop (V)':>13}"
+                   f"{'delta (deg)':>13}")
+        for i, name in enumerate(op.names):
+            out.append(f"  {name:<12}{op.P[i]:>12.2f}{op.Q[i]:>12.2f}{op.E[i]:>10.3f}"
+                       f"{op.E_droop[i]:>13.3f}{math.degrees(op.delta[i]):>13.4f}")
+        out.append(f"  {'Re λ (1/s)':>12}{'Im λ (rad/s)':>14}{'ζ (-)':>9}{'f (Hz)':>9}"
+                   f"  dominant states")
+        for m in s.modal.eigenvalues:
+            if m.im < 0:
+                continue
+            dom = "structural zero (angle reference)" if m.structural else ", ".join(m.dominant())
+            zeta = "" if m.structural else f"{m.damping_ratio:.4f}"
+            mult = f" (x{m.multiplicity})" if m.multiplicity != 1 else ""
+            pm = "±" if m.im > 0 else " "
+            out.append(f"  {_num(m.re):>12}{pm}{_num(abs(m.im)):>13}{zeta:>9}{m.frequency_hz:>9.3f}"
+                       f"  {dom}{mult}")
+        c = s.modal.critical
+        verdict = "stable" if s.stable else "UNSTABLE"
+        out.append(f"  critical mode {c.re:.4f} ± {abs(c.im):.4f}j (ζ = {c.damping_ratio:.4f}): "
+                   f"{verdict}")
+    return "\n".join(out)
+
+
+def check_text(result) -> str:
+    out: list[str] = []
+    a = result.analysis
+    c = result.constraints
+    floors = [f"Re λ <= -{c['min_decay_rate']:g} 1/s" if c["min_decay_rate"] > 0 else "Re λ < 0",
+              f"ζ >= {c['min_damping_ratio']:g}"]
+    if c.get("max_frequency_deviation") is not None:
+        floors.append(f"|w_e - w_s| <= {c['max_frequency_deviation']:g} rad/s")
+    if c.get("max_voltage_deviation") is not None:
+        floors.append(f"|E - E_s| <= {c['max_voltage_deviation']:g} V")
+    out.append(f"{a.name}: model {a.model}, equilibrium {a.equilibrium_method}; constraints {', '.join(floors)}")
+    for w in a.warnings:
+        out.append(f"warning: {w}")
+    for s in result.scenarios:
+        chk = s.check
+        cr = chk.critical
+        verdict = "pass" if s.passed else "FAIL (" + ", ".join(chk.violations) + ")"
+        out.append("")
+        out.append(f"scenario {s.name}: {verdict}; binding {chk.binding}, mode "
+                   f"{cr['re']:.4f} ± {abs(cr['im']):.4f}j (ζ = {cr['damping_ratio']:.4f})")
+        for k, v in chk.margins.items():
+            out.append(f"  margin {k:<20}{v:>12.4f}")
+        for k, f in s.factors.items():
+            what = {"Z": "every coupling Z", "m": "every droop m"}[k[0]]
+            if f.value is None:
+                out.append(f"  {k:<27}{'-':>12}  {f.note}")
+            else:
+                out.append(f"  {k:<27}{f.value:>12.4f}  {what} x {f.value:.4g}: {f.binding} binds"
+                           + (f" ({f.note})" if f.note else ""))
+    out.append("")
+    out.append("PASS" if result.passed else "FAIL")
+    return "\n".join(out)
+
+
+def sweep_text(result) -> str:
+    out: list[str] = []
+    out.append(f"{result.name}: sweep of {result.param_label} ({result.grid} grid, {len(result.points)} "
+               f"points), model {result.model}, scenario {result.scenario}")
+    for w in result.warnings:
+        out.append(f"warning: {w}")
+    head = result.param_label
+    out.append(f"  {head:>24}{'max Re λ (1/s)':>16}{'Im λ (rad/s)':>14}{'min ζ (-)':>11}  verdict")
+    for p in result.points:
+        if not p.feasible:
+            out.append(f"  {p.value:>24.6g}{'':>41}  no operating point")
+            continue
+        c = p.critical
+        out.append(f"  {p.value:>24.6g}{c.real:>16.4f}{abs(c.imag):>14.4f}{p.min_damping:>11.4f}  "
+                   f"{'stable' if p.stable else 'UNSTABLE'}")
+    if not result.crossings:
+        out.append("no crossing in the range")
+    for c in result.crossings:
+        what = c.constraint or "stability"
+        out.append(f"crossing ({what}) at {result.param} = {c.value:.7g} {result.unit}: {c.from_} -> {c.to}")
+    return "\n".join(out)
+
+
+def simulation_text(result) -> str:
+    """Human-readable summary of a simulation."""
+    out: list[str] = []
+    d = result.to_dict()
+    out.append(f"{result.name}: nonlinear response, model {result.model}, scenario {result.scenario}, "
+               f"t_end = {result.t_end:g} s ({d['status']}: {d['message']})")
+    s = d["solver"]
+    out.append(f"  solver {s['integrator']}, rtol {s['rtol']:g}, atol {s['atol']:g}, "
+               f"output step {s['output_step']:g} s")
+    for note in d["notes"]:
+        out.append(f"  note: {note}")
+    for w in d["warnings"]:
+        out.append(f"  warning: {w}")
+    out.append(f"  equilibrium before: w_e = {result.w_e:.4f} rad/s ({result.w_e / (2 * math.pi):.4f} Hz)")
+    for e in result.events:
+        out.append(f"  event at t = {e.t:g} s: {e.describe()}")
+    nad = d["frequency_nadir"]
+    if nad:
+        out.append(f"  frequency nadir {nad['frequency']:.4f} rad/s ({nad['frequency_hz']:.4f} Hz) at "
+                   f"t = {nad['time']:.4f} s ({nad['dg']}), {nad['drop']:.4g} rad/s below w_e")
+    st = d["settling_time"]
+    if result.events:
+        out.append(f"  settling time (2 % band) {'not settled by t_end' if st is None else f'{st:.4f} s'}"
+                   f" after the last event; largest power excursion {100 * d['max_power_excursion']:.2f} %")
+    out.append(f"  {'DG':<12}{'f (rad/s)':>12}{'E (V)':>10}{'P (W)':>11}{'Q (var)':>11}"
+               f"{'P eq. (W)':>12}{'Q eq. (var)':>13}")
+    for r in d["final"]["dgs"]:
+        eq = r.get("equilibrium")
+        tail = f"{eq['P']:>12.2f}{eq['Q']:>13.2f}" if eq else f"{'offline' if not r['online'] else '':>12}"
+        out.append(f"  {r['name']:<12}{r['frequency']:>12.4f}{r['E']:>10.3f}{r['P']:>11.2f}{r['Q']:>11.2f}{tail}")
+    if d["equilibrium_after_error"]:
+        out.append(f"  no equilibrium after the events: {d['equilibrium_after_error']}")
+    ag = d["agreement"]
+    if ag:
+        f, e = ag["fitted"], ag["eigenvalue"]
+        out.append(f"  fitted mode (matrix pencil) {f['re']:.4f} ± {abs(f['im']):.4f}j (ζ = {f['damping_ratio']:.4f}), "
+                   f"critical eigenvalue {e['re']:.4f} ± {abs(e['im']):.4f}j (ζ = {e['damping_ratio']:.4f}): "
+                   f"{100 * ag['relative_error']:.2f} % apart")
+        out.append(f"  {ag['regime']}")
+    elif result.events:
+        out.append("  no oscillation to fit after the last event")
+    return "\n".join(out)
+
+
+def study_text(result) -> str:
+    """Human-readable summary of a Monte Carlo study."""
+    out: list[str] = []
+    samples, seed = result.samples, result.seed
+    d = result.to_dict(per_sample=False)
+    lo, hi = d["probability_ci95"]
+    out.append(f"{d['name']}: {samples} samples (seed {seed}), tolerances "
+               + ", ".join(f"{k} ±{100 * v:g} %" for k, v in d["tolerances"].items()))
+    out.append(f"  probability of meeting the constraints: {d['probability']:.4f} "
+               f"(95 % interval {lo:.4f} .. {hi:.4f}); {d['passed']} passed, {d['failed']} failed, "
+               f"{d['infeasible']} with an infeasible operating point")
+    w = d["worst"]
+    out.append(f"  worst case: sample {w['sample']} (relative margin {w['relative_margin']:.4g})")
+    for k, v in w["factors"].items():
+        out.append(f"    {k:<32} x {v:.4f}")
+    for sc in w["scenarios"]:
+        if not sc["feasible"]:
+            out.append(f"    scenario {sc['name']}: infeasible operating point")
+            continue
+        c = sc["critical"]
+        margins = ", ".join(f"{k} {v:.4g}" for k, v in sc["margins"].items())
+        out.append(f"    scenario {sc['name']}: critical {c['re']:.4f} ± {c['im']:.4f}j, "
+                   f"min ζ {sc['min_damping_ratio']:.4f}; margins {margins}")
+    for note in d["notes"]:
+        out.append(f"  note: {note}")
+    return "\n".join(out)
+
+
+def design_text(result) -> str:
+    """Human-readable summary of a design result."""
+    out: list[str] = []
+    out.append(f"{result.command}: {result.status} (model {result.model}, "
+               f"equilibrium {result.equilibrium_method})")
+    c = result.constraints
+    out.append(f"  constraints: Re λ <= -{c['min_decay_rate']:g} 1/s, ζ >= {c['min_damping_ratio']:g}"
+               + (f", |Δw| <= {c['max_frequency_deviation']:g} rad/s" if c["max_frequency_deviation"] else "")
+               + (f", |ΔE| <= {c['max_voltage_deviation']:g} V" if c["max_voltage_deviation"] else ""))
+    if result.reason:
+        out.append(f"  reason: {result.reason}")
+        return "\n".join(out)
+    out.append(f"  {'DG':<10}{'Z (ohm)':>11}{'theta (deg)':>13}{'R (ohm)':>11}{'L (mH)':>10}"
+               f"{'m (rad/s/W)':>14}{'n (V/var)':>12}")
+    for d in result.dgs:
+        mark = "*" if d["varied"] else " "
+        out.append(f"  {d['name'] + mark:<10}{d['Z']:>11.5g}{math.degrees(d['theta']):>13.4g}{d['R']:>11.5g}"
+                   f"{d['L'] * 1e3:>10.5g}{d['m']:>14.5g}{d['n']:>12.5g}")
+    if result.scale is not None:
+        out.append(f"  common factor: {result.scale:.6g}")
+    cr = result.critical
+    out.append(f"  binding: {cr['binding']} in scenario {cr['scenario']!r}: mode {cr['re']:.4f} ± "
+               f"{abs(cr['im']):.4f}j (ζ = {cr['damping_ratio']:.4f})")
+    v = result.verification
+    # the SDP is a second, optional certificate: where Clarabel is inaccurate (very stiff A_r) the
+    # Lyapunov-equation certificate above still decides
+    sdp = {True: "passed", False: "not confirmed (solver inaccurate)" if v.certificate else "FAILED",
+           None: "skipped"}[v.sdp]
+    out.append(f"  verification: eigenvalues {'passed' if v.eigenvalues else 'FAILED'}, Lyapunov certificate "
+               f"{'passed' if v.certificate else 'FAILED'}, SDP certificate {sdp}")
+    if v.bracket is not None:
+        b = v.bracket
+        if b.root is not None:
+            out.append(f"  bracketing (brentq): boundary at {b.root:.6g}, NLP answer {b.answer:.6g} "
+                       f"(relative difference {b.relative_difference:.1e})")
+        else:
+            out.append(f"  bracketing: {b.note}")
+    s = result.solver
+    out.append(f"  IPOPT: {s['return_status']}, {s['iterations']} iterations, {s['seconds']:.2f} s "
+               f"({s['variables']} variables, {s['constraints']} constraints; start: {s['start']}; "
+               f"{s.get('formulation')})")
+    cc = result.cross_check
+    if cc is not None:
+        out.append(f"  cross-check with network-dynamic: {cc.get('message', '')}")
+    for w in result.warnings:
+        out.append(f"  warning: {w}")
+    return "\n".join(out)
