@@ -84,3 +84,13 @@ def test_the_same_bad_override_reads_the_same_in_check_and_min_z(run_cli):
     errors = {run_cli(cmd, path, "--min-damping", "-1")[2] for cmd in ("check", "min-Z", "max-droop")}
     assert errors == {"lvmg-design: --min-damping: constraints.min_damping_ratio: Input should be greater than "
                       "or equal to 0\n"}
+
+
+def test_str_of_a_result_is_what_the_cli_prints(run_cli):
+    path = ROOT / "problems" / "parametric_two_dg.yaml"
+    spec = lv.load_spec(path)
+    code, out, _ = run_cli("analyze", path)
+    assert code == 0 and out == str(lv.analyze(spec)) + "\n"
+    code, out, _ = run_cli("sweep", path, "--param", "dgs.*.coupling.Z", "--from", "0.05", "--to", "1",
+                           "--steps", "5", "--log")
+    assert code == 0 and out == str(lv.sweep(spec, "dgs.*.coupling.Z", 0.05, 1.0, 5, log=True)) + "\n"

@@ -1,0 +1,33 @@
+"""``lvmg-design analyze``."""
+
+from __future__ import annotations
+
+import click
+
+from .common import (
+    _report_target,
+    _write_report,
+    load,
+    model_options,
+    output_options,
+    report_option,
+    show,
+    spec_argument,
+)
+
+
+@click.command()
+@spec_argument
+@model_options
+@output_options
+@report_option
+def analyze(spec: str, model: str | None, equilibrium: str | None, as_json: bool,
+            report: str | None = None) -> None:
+    """Equilibrium, eigenvalues, modes and the critical mode of every scenario."""
+    from ..analysis import analyze as run
+
+    s = load(spec)
+    _report_target(report, s)
+    result = run(s, model=model, equilibrium=equilibrium)
+    show(result, as_json)
+    _write_report(report, s, result, as_json)

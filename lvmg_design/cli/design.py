@@ -1,0 +1,55 @@
+"""``lvmg-design min-Z`` and ``lvmg-design max-droop`` (exit 1 when infeasible)."""
+
+from __future__ import annotations
+
+import click
+
+from .common import (
+    Failed,
+    _report_target,
+    _write_report,
+    constraint_options,
+    load,
+    model_options,
+    output_options,
+    report_option,
+    show,
+    spec_argument,
+    with_constraints,
+)
+
+
+def _run_design(which: str, spec: str, model, equilibrium, min_damping, min_decay, as_json: bool,
+                report: str | None = None) -> None:
+    from ..design import max_droop, min_z
+
+    sp = with_constraints(load(spec), min_damping, min_decay)
+    _report_target(report, sp)
+    fn = min_z if which == "min-Z" else max_droop
+    result = fn(sp, model=model, equilibrium=equilibrium)
+    show(result, as_json)
+    _write_report(report, sp, result, as_json, meta={"solver": result.solver})
+    if not result.solved:
+        raise Failed()
+
+
+@click.command("min-Z")
+@spec_argument
+@model_options
+@constraint_options
+@output_options
+@report_option
+def min_z_command(spec: str, model, equilibrium, min_damping, min_decay, as_json: bool, report: str | None) -> None:
+    """Smallest coupling impedances meeting the constraints in every scenario (design.min_Z)."""
+    _run_design("min-Z", spec, model, equilibrium, min_damping, min_decay, as_json, report)
+
+
+@click.command("max-droop")
+@spec_argument
+@model_options
+@constraint_options
+@output_options
+@report_option
+def max_droop_command(spec: str, model, equilibrium, min_damping, min_decay, as_json: bool, report: str | None) -> None:
+    """Largest droop gains meeting the constraints in every scenario (design.max_droop)."""
+    _run_design("max-droop", spec, model, equilibrium, min_damping, min_decay, as_json, report)

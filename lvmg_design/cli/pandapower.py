@@ -1,0 +1,86 @@
+"""``lvmg-design import-pandapower``: a spec from a pandapower net."""
+
+from __future__ import annotations
+
+import click
+
+from ..errors import SpecError
+from .common import emit_json, output_options
+
+
+@click.command("import-pandapower")
+@click.argument("source")
+@click.option("--dg", "dg", multiple=True, required=True,
+              help="BUS:RATING, e.g. 'Bus R11:50 kVA' (repeat for every DG; BUS is a bus name or index).")
+@click.option("--name", default="pandapower-feeder", show_default=True, help="Spec name.")
+@click.option("--m-pu", type=float, default=0.01, show_default=True,
+              help="Frequency droop: per-unit drop of w_n at rated power.")
+@click.option("--n-pu", type=float, default=0.05, show_default=True,
+              help="Voltage droop: per-unit drop of V_n at rated reactive power.")
+@click.option("--coupling-pu", default="0.02,0.1", show_default=True,
+              help="Coupling r,x in per unit of each DG's base impedance p·V_n²/S.")
+@click.option("--scenario", "scenario", multiple=True,
+              help="NAME=LOAD_SCALE operating scenario (repeat; default one nominal scenario).")
+@click.option("--out", "out", type=click.Path(dir_okay=False), default=None,
+              help="Write the spec YAML here (default: print it).")
+@output_options
+def import_pandapower(source: str, dg: tuple[str, ...], name: str, m_pu: float, n_pu: float,
+                      coupling_pu: str, scenario: tuple[str, ...], out: str | None, as_json: bool) -> None:
+    """Turn a pandapower net (JSON file, or networks:FUNCTION) into a spec with DGs at named buses."""
+    import yaml
+
+    from ..importers.pandapower import DGPlacement, load_net, spec_from_pandapower
+    from ..spec import parse_spec
+    from ..units import to_si
+
+    placements = []
+    for i, item in enumerate(dg):
+        bus, sep, rating = item.rpartition(":")
+        if not sep or not bus:
+            raise SpecError([(f"--dg[{i}]", f"expected BUS:RATING, got {item!r}")])
+        try:
+            S = to_si(rating.strip(), "apparent_power")
+        except (ValueError, TypeError) as exc:
+            raise SpecError([(f"--dg[{i}]", f"rating {rating!r}: {exc}")]) from None
+        placements.append(DGPlacement(bus=bus.strip(), rating=S))
+    try:
+        r_pu, x_pu = (float(v) for v in coupling_pu.split(","))
+    except ValueError:
+        raise SpecError([("--coupling-pu", f"expected r,x (two numbers), got {coupling_pu!r}")]) from None
+    scenarios = []
+    for i, item in enumerate(scenario):
+        label, sep, value = item.partition("=")
+        try:
+            scenarios.append({"name": label.strip(), "load_scale": float(value)})
+        except ValueError:
+            raise SpecError([(f"--scenario[{i}]", f"expected NAME=LOAD_SCALE, got {item!r}")]) from None
+        if not sep or not label.strip():
+            raise SpecError([(f"--scenario[{i}]", f"expected NAME=LOAD_SCALE, got {item!r}")])
+    net = load_net(source)
+    data, notes = spec_from_pandapower(net, placements, name=name, m_pu=m_pu, n_pu=n_pu,
+                                       coupling_pu=(r_pu, x_pu))
+    if scenarios:
+        data["scenarios"] = scenarios
+    text = yaml.safe_dump(data, sort_keys=False, allow_unicode=True)
+    parse_spec(text, source="imported spec")          # the result must be a valid spec
+    import shlex
+
+    argv = ["lvmg-design", "import-pandapower", source, *[a for d in dg for a in ("--dg", d)],
+            "--name", name, "--m-pu", str(m_pu), "--n-pu", str(n_pu), "--coupling-pu", coupling_pu,
+            *[a for sc in scenario for a in ("--scenario", sc)]]
+    header = "".join(f"# note: {n}\n" for n in notes)
+    header = f"# imported from pandapower by: {shlex.join(argv)}\n" + header
+    if out:
+        try:
+            with open(out, "w", encoding="utf-8") as fh:
+                fh.write(header + text)
+        except OSError as exc:
+            raise SpecError([("--out", f"cannot write {out} ({exc.strerror})")]) from None
+    if as_json:
+        emit_json({"spec": data, "notes": notes, "written": out})
+    elif out:
+        click.echo(f"wrote {out}: {len(data['dgs'])} DGs, {len(data['loads'])} loads, {len(data['lines'])} lines")
+        for n in notes:
+            click.echo(f"note: {n}")
+    else:
+        click.echo(header + text, nl=False)

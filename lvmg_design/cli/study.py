@@ -1,0 +1,53 @@
+"""``lvmg-design study``: Monte Carlo over the spec's tolerances."""
+
+from __future__ import annotations
+
+import click
+
+from ..errors import SpecError
+from .common import (
+    EQUILIBRIUM_CHOICES,
+    _report_target,
+    emit_json,
+    flags,
+    load,
+    output_options,
+    progress_bar,
+    report_option,
+    spec_argument,
+)
+
+
+@click.command()
+@spec_argument
+@click.option("--samples", type=click.IntRange(min=1), required=True, help="Number of Monte Carlo samples.")
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the draw (fixed seed, same numbers).")
+@click.option("--scheduler", default=None, metavar="ADDRESS",
+              help="Dask scheduler address (tcp://host:8786); default: batches on this machine.")
+@click.option("--equilibrium", type=click.Choice(EQUILIBRIUM_CHOICES), default=None,
+              help="Equilibrium of the simplified model (overrides analysis.equilibrium).")
+@report_option
+@output_options
+def study(spec: str, samples: int, seed: int, scheduler: str | None, equilibrium: str | None,
+          report: str | None, as_json: bool) -> None:
+    """Monte Carlo over the spec's tolerances: probability of meeting the constraints, worst case."""
+    from ..study import run_study
+
+    sp = load(spec)
+    _report_target(report, sp)
+    with progress_bar(as_json, total=samples, unit="sample", desc="study") as bar, \
+            flags(samples="--samples", scheduler="--scheduler"):
+        result = run_study(sp, samples, seed=seed, scheduler=scheduler, equilibrium=equilibrium,
+                           progress=bar.update if bar else None)
+    if report:
+        try:
+            from ..report import write_report
+        except ImportError:
+            raise SpecError([("--report", "the report writer is not available in this version")],
+                            source="option") from None
+        with flags(path="--report"):
+            write_report(report, sp, result, "study", {"samples": samples, "seed": seed})
+    if as_json:
+        emit_json(result.to_dict())
+        return
+    click.echo(result.text())

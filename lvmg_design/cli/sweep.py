@@ -1,0 +1,57 @@
+"""``lvmg-design sweep``."""
+
+from __future__ import annotations
+
+import click
+
+from ..errors import SpecError
+from .common import (
+    _report_target,
+    _write_report,
+    flags,
+    load,
+    model_options,
+    output_options,
+    progress_bar,
+    report_option,
+    show,
+    spec_argument,
+)
+
+#: the library's parameter names -> this command's flags (errors name the flags)
+SWEEP_FLAGS = {"start": "--from", "stop": "--to", "steps": "--steps", "log": "--log", "scenario": "--scenario"}
+
+
+@click.command()
+@spec_argument
+@click.option("--param", required=True, metavar="PATH",
+              help="Spec path of a numeric field: dgs.DG1.m, dgs.*.coupling.Z, system.nominal_voltage.")
+@click.option("--from", "start", type=float, required=True, help="First grid value (SI).")
+@click.option("--to", "stop", type=float, required=True, help="Last grid value (SI).")
+@click.option("--steps", type=int, default=41, show_default=True, help="Grid points (>= 2).")
+@click.option("--log", is_flag=True, help="Geometric grid (positive bounds).")
+@click.option("--scenario", default=None, help="Scenario to sweep (default: the spec's first).")
+@model_options
+@output_options
+@report_option
+def sweep(spec: str, param: str, start: float, stop: float, steps: int, log: bool, scenario: str | None,
+          model: str | None, equilibrium: str | None, as_json: bool, report: str | None) -> None:
+    """Eigenvalue trajectories as one parameter varies, with the stability crossings located.
+
+    Every field matched by --param is set to each grid value (a coupling's Z keeps its angle).
+    Crossings of the spectral abscissa through zero (and through the constraint floors, when set)
+    are located by bracketing to 1e-6 relative between the grid points.
+    """
+    from ..sweep import sweep as run
+
+    s = load(spec)
+    try:
+        s.get(param)
+    except SpecError as exc:
+        raise SpecError([(f"--param {param}", "; ".join(m for _, m in exc.problems))]) from None
+    _report_target(report, s)
+    with progress_bar(as_json, total=steps, desc="sweep", unit="point", leave=False) as bar, flags(**SWEEP_FLAGS):
+        result = run(s, param, start, stop, steps, log=log, model=model, equilibrium=equilibrium,
+                     scenario=scenario, progress=bar.update if bar is not None else None)
+    show(result, as_json)
+    _write_report(report, s, result, as_json)
