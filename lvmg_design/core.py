@@ -74,6 +74,15 @@ class OperatingPoint:
     warnings: tuple[str, ...] = ()
     extra: dict = field(default_factory=dict)
 
+    def __post_init__(self) -> None:
+        # read-only per-unit arrays: an operating point is shared by results and never changed
+        for name in ("P", "Q", "E", "E_droop", "delta"):
+            value = getattr(self, name)
+            if isinstance(value, np.ndarray) and value.flags.writeable:
+                value = value.copy()
+                value.flags.writeable = False
+                object.__setattr__(self, name, value)
+
 
 #: the typed equilibrium record (one name for both uses)
 Equilibrium = OperatingPoint

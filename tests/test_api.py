@@ -94,3 +94,11 @@ def test_str_of_a_result_is_what_the_cli_prints(run_cli):
     code, out, _ = run_cli("sweep", path, "--param", "dgs.*.coupling.Z", "--from", "0.05", "--to", "1",
                            "--steps", "5", "--log")
     assert code == 0 and out == str(lv.sweep(spec, "dgs.*.coupling.Z", 0.05, 1.0, 5, log=True)) + "\n"
+
+
+def test_operating_point_arrays_are_read_only():
+    spec = lv.load_spec(ROOT / "problems" / "paper_test_microgrid.yaml")
+    op = lv.analyze(spec).scenarios[0].op
+    assert isinstance(op, lv.OperatingPoint) and isinstance(op.w_e, float)
+    with pytest.raises(ValueError, match="read-only"):
+        op.P[0] = 0.0
