@@ -44,6 +44,7 @@ from .modal import ModalResult, Mode
 from .models.simplified import (
     CommonBus,
     OperatingPoint,
+    Unknowns,
     analytic_equilibrium,
     exact_residual,
     exact_result,
@@ -218,7 +219,7 @@ def _class_residual_functions(C: int):
 
         from .ops import CA
 
-        u = ca.SX.sym("u", 2 * C + 2)
+        u = ca.SX.sym("u", Unknowns(C).size)
         par = {k: ca.SX.sym(k, C) for k in ("Z", "theta", "m", "n", "counts")}
         sc = {k: ca.SX.sym(k) for k in ("p", "V_n", "E_s", "w_s", "G_L", "B_L", "S_ref")}
         bus = CommonBus(
@@ -228,7 +229,9 @@ def _class_residual_functions(C: int):
         )
         r = ca.vertcat(*exact_residual(u, bus, weighted(par["counts"], CA), sc["S_ref"]))
         args = [u, *par.values(), *sc.values()]
-        _CLASS_RESIDUAL[C] = (ca.Function("F", args, [r]), ca.Function("J", args, [ca.jacobian(r, u)]))
+        names = ["u", *par, *sc]
+        _CLASS_RESIDUAL[C] = (ca.Function("F", args, [r], names, ["residual"]),
+                              ca.Function("J", args, [ca.jacobian(r, u)], names, ["jacobian"]))
     return _CLASS_RESIDUAL[C]
 
 
@@ -245,7 +248,7 @@ def class_exact(bus: CommonBus, counts: np.ndarray, tol: float = 1e-12, max_iter
     arg = np.asarray(eq0["acos_arg"], dtype=float)
     phi0 = bus.theta - np.arccos(np.clip(arg, -1.0, 1.0))
     E0 = np.where(np.abs(arg) <= 1.0, eq0["E_droop"], bus.E_s)
-    u = np.concatenate([E0, phi0, [bus.V_n, float(np.mean(eq0["w_e"]))]])
+    u = Unknowns(C).pack(E0, phi0, bus.V_n, np.mean(eq0["w_e"]))
     S_ref = bus.p * bus.V_n**2 / float(np.min(bus.Z))
     args = [bus.Z, bus.theta, bus.m, bus.n, counts, bus.p, bus.V_n, bus.E_s, bus.w_s,
             bus.G_L, bus.B_L, S_ref]

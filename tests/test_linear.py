@@ -60,3 +60,13 @@ def test_participation_from_the_reduced_model_equals_that_of_the_full_matrix():
         # participation factors are ratios of O(1) products of unit eigenvectors; two LAPACK
         # decompositions of a well-conditioned 8 x 8 matrix agree to ~1e-12, 1e-8 leaves margin
         np.testing.assert_allclose(got, ref, atol=1e-8)
+
+
+def test_the_unknowns_layout_round_trips():
+    from lvmg_design.models.simplified import Unknowns
+
+    lay = Unknowns(3)
+    u = lay.pack([1.0, 2.0, 3.0], [0.1, 0.2, 0.3], 130.0, 377.0)
+    assert u.size == lay.size == 8
+    E, phi, V_L, w_e = lay.unpack(u)
+    assert list(E) == [1.0, 2.0, 3.0] and list(phi) == [0.1, 0.2, 0.3] and (V_L, w_e) == (130.0, 377.0)

@@ -179,6 +179,36 @@ def check_feasible(bus: CommonBus, eq: dict[str, Any]) -> None:
 # -- A4: the exact equilibrium of the simplified network -------------------------------------
 
 
+@dataclass(frozen=True)
+class Unknowns:
+    """Layout of the unknowns of the exact equilibrium (A4): ``u = [E_1..E_N, φ_1..φ_N, V_L, w_e]``.
+
+    The one place that knows the order (``exact_residual``, ``exact_result``, ``initial_guess``,
+    the symbolic linearisation and the class equilibrium use it); works on numpy arrays and
+    CasADi columns.
+
+    Parameters
+    ----------
+    N
+        Units (or classes).
+    """
+
+    N: int
+
+    @property
+    def size(self) -> int:
+        return 2 * self.N + 2
+
+    def unpack(self, u) -> tuple[Any, Any, Any, Any]:
+        """``(E, φ, V_L, w_e)``: two vectors of length N and two scalars."""
+        N = self.N
+        return u[0:N], u[N:2 * N], u[2 * N], u[2 * N + 1]
+
+    def pack(self, E, phi, V_L, w_e) -> np.ndarray:
+        """The numeric vector ``u`` (scalars ``V_L``, ``w_e``)."""
+        return np.concatenate([np.asarray(E, float), np.asarray(phi, float), [float(V_L), float(w_e)]])
+
+
 def exact_residual(u, bus: CommonBus, xp=NP, S_ref=1.0):
     """Residual of the exact equilibrium of the common-bus network (A4).
 
@@ -189,8 +219,7 @@ def exact_residual(u, bus: CommonBus, xp=NP, S_ref=1.0):
     Each block is divided by its natural scale (``w_s``, ``E_s``, ``S_ref`` in VA)
     so that Newton's tolerance is relative.
     """
-    N = bus.N
-    E, phi, V_L, w_e = u[0:N], u[N:2 * N], u[2 * N], u[2 * N + 1]
+    E, phi, V_L, w_e = Unknowns(bus.N).unpack(u)
     P, Q = powers(E, phi, V_L, 0.0, bus.Z, bus.theta, bus.p, xp)
     r_w = (bus.w_s - bus.m * P - w_e) / bus.w_s
     r_E = (bus.E_s - bus.n * Q - E) / bus.E_s
@@ -214,7 +243,7 @@ def _residual_functions(N: int) -> _ResidualFunctions:
     if key not in _RESIDUAL_CACHE:
         import casadi as ca
 
-        u = ca.SX.sym("u", 2 * N + 2)
+        u = ca.SX.sym("u", Unknowns(N).size)
         par = {k: ca.SX.sym(k, N) for k in ("Z", "theta", "m", "n")}
         sc = {k: ca.SX.sym(k) for k in ("p", "V_n", "E_s", "w_s", "G_L", "B_L", "S_ref")}
         bus = CommonBus(
@@ -224,8 +253,9 @@ def _residual_functions(N: int) -> _ResidualFunctions:
         )
         r = ca.vertcat(*exact_residual(u, bus, CA, sc["S_ref"]))
         args = [u, *par.values(), *sc.values()]
-        F = ca.Function("F", args, [r])
-        J = ca.Function("J", args, [ca.jacobian(r, u)])
+        names = ["u", *par, *sc]                   # named inputs and outputs (do-mpc practice)
+        F = ca.Function("F", args, [r], names, ["residual"])
+        J = ca.Function("J", args, [ca.jacobian(r, u)], names, ["jacobian"])
         _RESIDUAL_CACHE[key] = _ResidualFunctions(F, J)
     return _RESIDUAL_CACHE[key]
 
@@ -261,15 +291,15 @@ def exact_result(bus: CommonBus, u: np.ndarray, norm: float) -> dict[str, Any]:
     InfeasibleOperatingPoint
         Not converged (relative residual ≥ 1e-9) or a non-physical root (a voltage ≤ 0).
     """
-    N = bus.N
-    if not (norm < 1e-9) or np.any(u[:N] <= 0) or u[2 * N] <= 0:
+    E, phi, V_L, w_e = Unknowns(bus.N).unpack(u)
+    if not (norm < 1e-9) or np.any(E <= 0) or V_L <= 0:
         raise InfeasibleOperatingPoint(
             f"scenario {bus.scenario!r}: the exact equilibrium of the common-bus network did "
             f"not converge (largest relative residual {norm:.2e}); the load may exceed what the "
             f"DGs can deliver through their couplings",
             scenario=bus.scenario,
         )
-    E, phi, V_L, w_e = u[:N], u[N:2 * N], float(u[2 * N]), float(u[2 * N + 1])
+    V_L, w_e = float(V_L), float(w_e)
     P, Q = powers(E, phi, V_L, 0.0, bus.Z, bus.theta, bus.p)
     return {
         "P": P, "Q": Q, "E": E, "V_L": V_L, "phi": phi, "delta": bus.theta - phi,
@@ -290,8 +320,7 @@ def initial_guess(bus: CommonBus) -> np.ndarray:
     phi = bus.theta - np.arccos(np.clip(arg, -1.0, 1.0))
     feasible = bool(np.all(np.abs(arg) <= 1.0))
     E = np.asarray(eq["E_droop"], dtype=float) if feasible else np.full(bus.N, bus.E_s)
-    w_e = float(np.mean(eq["w_e"]))
-    return np.concatenate([E, phi, [bus.V_n, w_e]])
+    return Unknowns(bus.N).pack(E, phi, bus.V_n, float(np.mean(eq["w_e"])))
 
 
 # -- eqs. (24)-(30): the state matrix --------------------------------------------------------
@@ -439,19 +468,20 @@ class SimplifiedModel:
             ineq_names = tuple(f"eq. (17) feasibility of {name}" for name in base.names)
             outputs = {"w_e": eq["w_e"][0], "E": eq["E_droop"], "P": P, "Q": Q}
         else:
-            u = ca.SX.sym("u", 2 * N + 2)
+            lay = Unknowns(N)
+            u = ca.SX.sym("u", lay.size)
             S_ref = base.p * base.V_n**2 / float(np.min(base.Z))
             residual = ca.vertcat(*exact_residual(u, bus, CA, S_ref))
             try:
                 sol = exact_equilibrium(base)
-                guess = np.concatenate([sol["E"], sol["phi"], [sol["V_L"], float(np.ravel(sol["w_e"])[0])]])
+                guess = lay.pack(sol["E"], sol["phi"], sol["V_L"], np.ravel(sol["w_e"])[0])
             except InfeasibleOperatingPoint:
                 guess = initial_guess(base)
-            E, V_L = u[0:N], u[2 * N]
-            P, Q = powers(E, u[N:2 * N], V_L, 0.0, bus.Z, bus.theta, bus.p, CA)
+            E, phi, V_L, w_e = lay.unpack(u)
+            P, Q = powers(E, phi, V_L, 0.0, bus.Z, bus.theta, bus.p, CA)
             inequalities = ca.vertcat(E, V_L)          # voltages stay positive
             ineq_names = tuple(f"positive voltage of {name}" for name in base.names) + ("positive V_L",)
-            outputs = {"w_e": u[2 * N + 1], "E": E, "P": P, "Q": Q}
+            outputs = {"w_e": w_e, "E": E, "P": P, "Q": Q}
         A = state_matrix(P, Q, E, V_L, bus, CA)
         A_r = reduce(A, structural_vector(N), N, CA)
         return SymbolicLinearisation(
