@@ -28,7 +28,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .analysis import AnalysisResult, analyze, analyze_scenario
-from .constraints import ScenarioCheck, _scale, evaluate
+from .constraints import ScenarioCheck, evaluate, relative_margins
+from .core import Result
 from .errors import InfeasibleOperatingPoint, SolverFailure
 from .models import build_model
 from .spec import Spec
@@ -78,13 +79,25 @@ class ScenarioVerdict:
         }
 
 
-@dataclass(frozen=True)
-class CheckResult:
+@dataclass(frozen=True, repr=False)
+class CheckResult(Result):
     """The verdict of every scenario and the analysis it is based on."""
+
+    main_table = "Check"
 
     analysis: AnalysisResult
     constraints: dict
     scenarios: tuple[ScenarioVerdict, ...]
+
+    def text(self) -> str:
+        """The text ``lvmg-design`` prints for this result (also ``str(result)``)."""
+        from .text import check_text
+
+        return check_text(self)
+
+    def brief(self) -> dict:
+        return {"name": self.analysis.name, "model": self.analysis.model, "passed": self.passed,
+                "scenarios": {s.name: s.check.binding for s in self.scenarios}}
 
     @property
     def passed(self) -> bool:
@@ -92,10 +105,20 @@ class CheckResult:
 
     def to_dict(self) -> dict:
         a = self.analysis
+        scenarios = []
+        for verdict, res in zip(self.scenarios, a.scenarios, strict=True):
+            d = verdict.to_dict()
+            # the eigenvalues as analyze lists them (a class fleet: with multiplicities), and the
+            # multiplicity of the critical mode where it is not 1
+            d["eigenvalues"] = res.to_dict(participation=False)["eigenvalues"]
+            k = _multiplicity(res.modal, d["critical"])
+            if k != 1:
+                d["critical"]["multiplicity"] = k
+            scenarios.append(d)
         return {
             "pass": self.passed, "name": a.name, "model": a.model,
             "equilibrium_method": a.equilibrium_method, "constraints": dict(self.constraints),
-            "warnings": a.warnings, "scenarios": [s.to_dict() for s in self.scenarios],
+            "warnings": a.warnings, "scenarios": scenarios,
         }
 
     def summary(self) -> list[str]:
@@ -142,9 +165,30 @@ def _binding_states(res, chk: ScenarioCheck, k: int = 3) -> tuple[str, ...]:
     return tuple(mode.dominant(k))
 
 
+def _multiplicity(modal, critical: dict) -> int:
+    """Multiplicity of the mode of ``modal`` that ``critical`` (re, im) names (1 if none matches)."""
+    for m in modal.modes:
+        if m.re == critical["re"] and m.im == critical["im"]:
+            return m.multiplicity
+    return 1
+
+
 def check(spec: Spec, model: str | None = None, equilibrium: str | None = None,
           factors: bool = True) -> CheckResult:
-    """Check every scenario of ``spec`` against ``spec.constraints`` (with margins and factors)."""
+    """Check every scenario of ``spec`` against ``spec.constraints`` (with margins and factors).
+
+    Parameters
+    ----------
+    spec
+        The fleet to check; ``spec.constraints`` says what "stable enough" means.
+    model
+        ``simplified`` | ``network-static`` | ``network-dynamic`` (default: ``spec.analysis.model``).
+    equilibrium
+        ``auto`` | ``analytic`` | ``exact`` (default: ``spec.analysis.equilibrium``).
+    factors
+        Also locate the ``Z factor`` and ``m factor`` margins (the module docstring); without them
+        the check costs one analysis.
+    """
     with np.errstate(invalid="ignore"):     # acos outside [-1, 1] under auto: the exact fallback follows
         analysis = analyze(spec, model=model, equilibrium=equilibrium)
     s = spec.system
@@ -180,7 +224,7 @@ def _margin(spec: Spec, scenario: str, model: str | None, equilibrium: str | Non
     with np.errstate(invalid="ignore"):
         res = analyze_scenario(mdl, sc, participation=False)
     chk = evaluate(res, spec.constraints, spec.system.E_s, spec.system.w_s)
-    rel = {k: v / _scale(k, spec.constraints) for k, v in chk.margins.items()}
+    rel = relative_margins(chk.margins, spec.constraints)
     key = min(rel, key=lambda k: rel[k])
     return rel[key], key, res.op.method
 

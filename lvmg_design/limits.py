@@ -154,9 +154,13 @@ def before_work(spec: Any) -> None:
     check_budgets(spec, params)
     report = params.get("--report")
     if report is not None:
+        from .errors import SpecError
         from .report import resolve
 
-        target = resolve(report, spec.name)
+        try:
+            target = resolve(report, spec.name)
+        except SpecError as exc:            # the report layer names its parameter ``path``
+            raise exc.with_flags({"path": "--report"}) from None
         check_report_target(target.path / "_" if target.kind == "folder" else target.path)
     for flag in ("--plot", "--out"):
         if params.get(flag):

@@ -31,17 +31,38 @@ def reduction_matrices(v: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
     return C, D
 
 
-def reduce(A, v: np.ndarray, k: int, xp=NP):
-    """Reduced state matrix ``A_r = C·A·D`` (works on numbers and CasADi expressions)."""
+def reduce(A, v, k: int, xp=NP):
+    """Reduced state matrix ``A_r = C·A·D``: the one implementation of the reduction (A5).
+
+    The cheap form of ``C·A·D``: drop column ``k``, subtract ``v·(row k)/v_k``, drop row ``k``.
+
+    Parameters
+    ----------
+    A
+        State matrix: a numpy array, a stack of them ``(..., n, n)`` (the batched Monte Carlo),
+        or a CasADi expression (``xp`` = :data:`lvmg_design.ops.CA`).
+    v
+        Null vector (``A·v = 0``): numbers, or a CasADi column (the network models' currents
+        rotate with the angles, so their null vector depends on the equilibrium).
+    k
+        Reference state removed (``v_k ≠ 0``).
+    xp
+        Back-end of ``A``.
+    """
     if xp is NP:
-        # cheap form of C·A·D: drop column k, subtract v·(row k)/v_k, drop row k
         A = np.asarray(A, dtype=float)
+        v = np.asarray(v, dtype=float)
         keep = np.array([i for i in range(v.size) if i != k])
-        AD = A[:, keep]
-        out = AD - np.outer(v, AD[k]) / v[k]
-        return out[keep]
-    C, D = reduction_matrices(v, k)
-    return xp.mtimes(xp.mtimes(C, A), D)
+        AD = A[..., :, keep]
+        out = AD - v[:, None] * AD[..., k:k + 1, :] / v[k]
+        return out[..., keep, :]
+    import casadi as ca
+
+    n = A.shape[0]
+    keep = [i for i in range(n) if i != k]
+    vc = v if isinstance(v, ca.SX | ca.MX | ca.DM) else ca.DM(np.asarray(v, dtype=float))
+    AD = A[:, keep]
+    return (AD - ca.mtimes(vc, AD[k, :]) / vc[k])[keep, :]
 
 
 @dataclass(frozen=True)
@@ -85,11 +106,25 @@ class StateMatrix:
         ``y = u·C`` (``y·v = 0``). Used for participation factors in the
         full state set.
         """
-        C, D = reduction_matrices(self.null_vector, self.ref)
-        a = (self.A[self.ref] @ D) / self.null_vector[self.ref]
-        s = (a @ right) / lam
-        r = D @ right + self.null_vector * s
-        y = left @ C
+        r, y = self.lift_many(np.asarray(right)[:, None], np.asarray(left)[:, None], np.array([lam]))
+        return r[:, 0], y[:, 0]
+
+    def lift_many(self, right: np.ndarray, left: np.ndarray, lam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`lift` of many eigenvectors at once (columns of ``right``, ``left``), O(n) each.
+
+        ``D·z`` is ``z`` with a zero inserted at ``ref``; ``u·C`` is ``u`` at the kept positions
+        and ``−Σ u_i·v_i / v_k`` at ``ref`` (``C = (I − v·e_kᵀ/v_k)`` without row ``k``), so no
+        ``n × n`` matrix is formed.
+        """
+        v, k = self.null_vector, self.ref
+        keep = np.array([i for i in range(v.size) if i != k])
+        s = (self.A[k, keep] / v[k]) @ right / lam                       # (m,)
+        r = np.zeros((v.size, right.shape[1]), dtype=complex)
+        r[keep] = right
+        r += np.outer(v, s)
+        y = np.zeros((v.size, left.shape[1]), dtype=complex)
+        y[keep] = left
+        y[k] = -(v[keep] @ left) / v[k]
         return r, y
 
 

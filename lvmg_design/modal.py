@@ -54,10 +54,18 @@ class Mode:
         return out
 
 
-def damping_ratio(lam: complex) -> float:
-    """``ζ = −Re λ/|λ|``; 1 for λ = 0 would be meaningless, so 0 is returned there."""
-    mag = abs(lam)
-    return float(-lam.real / mag) if mag > 0 else 0.0
+def damping_ratio(lam):
+    """``ζ = −Re λ/|λ|``, the one definition in the package; 0 at ``λ = 0`` (meaningless there).
+
+    Parameters
+    ----------
+    lam
+        An eigenvalue (returns a float) or an array of them (returns an array).
+    """
+    lam = np.asarray(lam, dtype=complex)
+    mag = np.abs(lam)
+    zeta = np.where(mag > 0, -lam.real / np.where(mag > 0, mag, 1.0), 0.0)
+    return float(zeta) if zeta.ndim == 0 else zeta
 
 
 @dataclass(frozen=True)
@@ -74,6 +82,32 @@ class ModalResult:
     critical: Mode
     least_damped: Mode
     states: tuple[str, ...]
+    notes: tuple[str, ...] = ()      # how the modes were computed, where a model says more
+
+    @classmethod
+    def from_modes(cls, reduced: list[Mode], states: tuple[str, ...], notes: tuple[str, ...] = ()) -> ModalResult:
+        """The one selection of the critical and least-damped modes.
+
+        Parameters
+        ----------
+        reduced
+            Every eigenvalue of the reduced model (both members of a conjugate pair).
+        states
+            Names of the full model's states (participation keys).
+        notes
+            How the modes were computed.
+
+        ``eigenvalues`` adds the structural zero and sorts by ``(−Re, −Im)``; ``modes`` keeps one
+        per conjugate pair (``Im λ ≥ 0``); ``critical`` is the rightmost (ties: the less damped),
+        ``least_damped`` the one of smallest ζ (ties: the rightmost).
+        """
+        structural = Mode(0j, {}, structural=True)
+        eigenvalues = tuple(sorted([*reduced, structural], key=lambda m: (-m.re, -m.im)))
+        modes = tuple(m for m in reduced if m.im >= 0)
+        critical = max(modes, key=lambda m: (m.re, -m.damping_ratio))
+        least = min(modes, key=lambda m: (m.damping_ratio, -m.re))
+        return cls(eigenvalues=eigenvalues, modes=modes, critical=critical, least_damped=least,
+                   states=tuple(states), notes=tuple(notes))
 
     @property
     def stable(self) -> bool:
@@ -115,7 +149,9 @@ def analyse(sm: StateMatrix, participation: bool = True) -> ModalResult:
 
     Participation factors ``p_ki = |y_ki·r_ki| / Σ_i |y_ki·r_ki|`` use right
     (``r``) and left (``y``) eigenvectors of the full ``A`` (lifted from
-    ``A_r``, see :meth:`StateMatrix.lift`), normalised to sum 1 per mode.
+    ``A_r``, see :meth:`StateMatrix.lift_many`), normalised to sum 1 per mode. They are computed
+    for the reported modes only (one per conjugate pair, ``Im λ ≥ 0``: the conjugate has the same
+    factors), all lifts in one vectorised step.
     """
     import scipy.linalg as sla
 
@@ -124,21 +160,14 @@ def analyse(sm: StateMatrix, participation: bool = True) -> ModalResult:
     else:
         lam = np.linalg.eigvals(sm.A_r)
     order = np.lexsort((-lam.imag, -lam.real))
-    all_modes: list[Mode] = []
-    for idx in order:
-        lv = complex(lam[idx])
-        part: dict[str, float] = {}
-        if participation:
-            r, y = sm.lift(right[:, idx], left[:, idx].conj(), lv)
-            w = np.abs(y * r)
-            total = w.sum()
-            if total > 0:
-                part = {s: float(x / total) for s, x in zip(sm.states, w, strict=True)}
-        all_modes.append(Mode(lv, part))
-    structural = Mode(0j, {}, structural=True)
-    eigenvalues = tuple(sorted([*all_modes, structural], key=lambda m: (-m.re, -m.im)))
-    modes = tuple(m for m in all_modes if m.im >= 0)
-    critical = max(modes, key=lambda m: (m.re, -m.damping_ratio))
-    least = min(modes, key=lambda m: (m.damping_ratio, -m.re))
-    return ModalResult(eigenvalues=eigenvalues, modes=modes, critical=critical,
-                       least_damped=least, states=sm.states)
+    parts: dict[int, dict[str, float]] = {}
+    if participation:
+        shown = np.array([i for i in order if lam[i].imag >= 0], dtype=int)
+        r, y = sm.lift_many(right[:, shown], left[:, shown].conj(), lam[shown])
+        w = np.abs(y * r)                                               # (n, modes)
+        total = w.sum(axis=0)
+        for j, idx in enumerate(shown):
+            if total[j] > 0:
+                parts[int(idx)] = {s: float(x) for s, x in zip(sm.states, w[:, j] / total[j], strict=True)}
+    all_modes = [Mode(complex(lam[idx]), parts.get(int(idx), {})) for idx in order]
+    return ModalResult.from_modes(all_modes, sm.states)

@@ -33,13 +33,15 @@ from typing import Any
 
 import numpy as np
 
+from .core import Result
 from .dynamics import NonlinearModel, parameter_vector, unit_names
 from .errors import SolverFailure, SpecError
+from .modal import damping_ratio
 from .paths import split_items, split_key_value
 from .spec import Scenario, Spec
 from .units import RANGES
 
-OPTION = "--event"
+OPTION = "events"          # the parameter (the CLI calls it --event)
 RTOL = 1e-10         # CVODES relative tolerance (default): the fit needs noise far below the response
 ATOL = 1e-10         # CVODES absolute tolerance on states in V, rad, rad/s (default)
 SMALL = 0.05         # largest relative power excursion still called a small disturbance
@@ -76,7 +78,7 @@ def parse_event(text: str) -> Event:
     Raises
     ------
     SpecError
-        Field ``--event``: missing ``t``, a bad number, an unknown key.
+        Field ``events`` (the CLI shows ``--event``): missing ``t``, a bad number, an unknown key.
     """
     items = split_items(text, OPTION)
     t = None
@@ -188,7 +190,7 @@ class ModeFit:
 
     @property
     def damping_ratio(self) -> float:
-        return -self.eigenvalue.real / abs(self.eigenvalue)
+        return damping_ratio(self.eigenvalue)
 
     @property
     def frequency_hz(self) -> float:
@@ -201,17 +203,19 @@ def _fmt_mode(lam: complex) -> str:
 
 def _mode_dict(lam: complex) -> dict:
     lam = complex(lam)
-    return {"re": lam.real, "im": lam.imag, "damping_ratio": -lam.real / abs(lam) if abs(lam) else 0.0,
+    return {"re": lam.real, "im": lam.imag, "damping_ratio": damping_ratio(lam),
             "frequency_hz": abs(lam.imag) / (2 * math.pi)}
 
 
-@dataclass(frozen=True)
-class SimulationResult:
+@dataclass(frozen=True, repr=False)
+class SimulationResult(Result):
     """Trajectories and summary of one simulation (immutable).
 
     Arrays are (samples × units) for ``w`` (rad/s), ``E`` (V), ``P`` (W), ``Q`` (var),
     ``online`` (bool), and (samples × nodes) for ``V`` (V).
     """
+
+    main_table = "Simulation"
 
     name: str
     model: str
@@ -248,6 +252,16 @@ class SimulationResult:
         return bool(self.ratings) and all(r is not None and r > 0 for r in self.ratings)
 
     # -- summary numbers ----------------------------------------------------------------------
+    def text(self) -> str:
+        """The text ``lvmg-design`` prints for this result (also ``str(result)``)."""
+        from .text import simulation_text
+
+        return simulation_text(self)
+
+    def brief(self) -> dict:
+        return {"name": self.name, "model": self.model, "scenario": self.scenario, "status": self.status,
+                "t_end": self.t_end, "samples": int(self.t.size), "events": len(self.events)}
+
     @property
     def t_last_event(self) -> float | None:
         return max((e.t for e in self.events), default=None)
@@ -591,19 +605,20 @@ def simulate(spec: Spec, model: str | None = None, scenario: str | None = None,
     Raises
     ------
     SpecError
-        A bad event, ``t_end`` or ``dt`` (field ``--event``, ``--t-end``, ``--dt``).
+        A bad event, ``t_end`` or ``dt`` (fields ``events``, ``t_end``, ``dt``; the CLI shows
+        ``--event``, ``--t-end``, ``--dt``).
     """
     from .analysis import analyze_scenario
     from .models import build_model
 
     if not (t_end > 0 and math.isfinite(t_end)):
-        raise SpecError([("--t-end", f"must be a positive time in s, got {t_end!r}")])
+        raise SpecError([("t_end", f"must be a positive time in s, got {t_end!r}")])
     if not (0 < dt <= t_end):
-        raise SpecError([("--dt", f"must be in (0, t_end = {t_end:g}] s, got {dt!r}")])
+        raise SpecError([("dt", f"must be in (0, t_end = {t_end:g}] s, got {dt!r}")])
     if not (0 < rtol < 1):
-        raise SpecError([("--rtol", f"must be in (0, 1), got {rtol!r}")])
+        raise SpecError([("rtol", f"must be in (0, 1), got {rtol!r}")])
     if not (0 < atol and math.isfinite(atol)):
-        raise SpecError([("--atol", f"must be a positive finite number, got {atol!r}")])
+        raise SpecError([("atol", f"must be a positive finite number, got {atol!r}")])
     parsed = sorted((parse_event(e) if isinstance(e, str) else e for e in events), key=lambda e: e.t)
     for e in parsed:
         if not 0 < e.t < t_end:
@@ -614,11 +629,11 @@ def simulate(spec: Spec, model: str | None = None, scenario: str | None = None,
         sc = next((s for s in spec.scenarios if s.name == scenario), None)
         if sc is None:
             known = ", ".join(s.name for s in spec.scenarios)
-            raise SpecError([("--scenario", f"no scenario named {scenario!r} (known: {known})")])
+            raise SpecError([("scenario", f"no scenario named {scenario!r} (known: {known})")])
 
     mdl = build_model(spec, model, "exact")
     if not hasattr(mdl, "nonlinear"):
-        raise SpecError([("--model", f"model {mdl.name!r} has no nonlinear form in this version")])
+        raise SpecError([("model", f"model {mdl.name!r} has no nonlinear form in this version")])
     nl: NonlinearModel = mdl.nonlinear(sc)
     _check_equilibrium(nl)
 
@@ -650,13 +665,13 @@ def simulate(spec: Spec, model: str | None = None, scenario: str | None = None,
         try:
             after = analyze_scenario(build_model(_reduced_spec(after_state), model, "exact"), after_sc,
                                      participation=False)
-            op_after = after.op
+            op_after = after.unit_op
             crit_after = after.modal.critical.eigenvalue
             eig_after = tuple(m.eigenvalue for m in after.modal.modes)
         except (SolverFailure, ValueError) as exc:   # InfeasibleOperatingPoint is a ValueError
             after_error = str(exc)
     else:
-        op_after, crit_after = before.op, before.modal.critical.eigenvalue
+        op_after, crit_after = before.unit_op, before.modal.critical.eigenvalue
         eig_after = tuple(m.eigenvalue for m in before.modal.modes)
 
     # integrate segment by segment

@@ -673,6 +673,11 @@ def _validate(data: Any, source: str | None) -> Spec:
 def load_spec(path: str | Path) -> Spec:
     """Read and validate a YAML spec file.
 
+    Parameters
+    ----------
+    path
+        The spec file (YAML).
+
     Raises
     ------
     SpecError
@@ -687,7 +692,15 @@ def load_spec(path: str | Path) -> Spec:
 
 
 def parse_spec(text: str, source: str | None = "<spec>") -> Spec:
-    """Validate a spec given as YAML text."""
+    """Validate a spec given as YAML text.
+
+    Parameters
+    ----------
+    text
+        The YAML (JSON is YAML too).
+    source
+        Where the text came from, named in error messages.
+    """
     from .yamlload import load_yaml
 
     # duplicate keys refused, aliases measured before they are expanded (lvmg_design.yamlload)

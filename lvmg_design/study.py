@@ -25,8 +25,10 @@ from typing import Any
 
 import numpy as np
 
+from .core import Result
 from .dynamics import INNER_KINDS
 from .errors import InfeasibleOperatingPoint, SpecError
+from .modal import damping_ratio
 from .paths import join_path, split_path
 from .spec import Spec
 
@@ -126,7 +128,7 @@ def problem_of(spec: Spec, equilibrium: str | None = None, model: str | None = N
 
     name = model or spec.analysis.model
     if name not in STUDY_MODELS:
-        field = "--model" if model else "analysis.model"
+        field = "model" if model else "analysis.model"
         raise SpecError([(field, f"study evaluates {', '.join(STUDY_MODELS)}; not {name!r}")])
     varied = tuple(varied_fields(spec))
     inner = [v for v in varied if v.field.startswith("inner.")]
@@ -300,7 +302,7 @@ def _scenario(problem: Problem, par: dict, s: int, scen: str, load_scale: float,
         lam = np.concatenate([lam, np.linalg.eigvals(rt.D[:, has_diff]).reshape(len(good), -1)], axis=1)
     idx = np.argmax(lam.real, axis=1)
     crit = lam[np.arange(len(good)), idx]
-    zeta = -lam.real / np.abs(lam)
+    zeta = damping_ratio(lam)
     out["abscissa"][good, s] = crit.real
     out["crit_im"][good, s] = np.abs(crit.imag)
     out["zeta"][good, s] = zeta.min(axis=1)
@@ -374,9 +376,11 @@ _MARGINS = {"decay": "decay (1/s)", "damping": "damping (-)", "frequency": "freq
             "voltage": "voltage (V)"}
 
 
-@dataclass(frozen=True)
-class StudyResult:
+@dataclass(frozen=True, repr=False)
+class StudyResult(Result):
     """A Monte Carlo study: per-sample factors and margins, the pass probability, the worst case."""
+
+    main_table = "Study"
 
     name: str
     samples: int
@@ -388,6 +392,16 @@ class StudyResult:
     passed: np.ndarray               # (K,) every scenario meets every constraint
     relative: np.ndarray             # (K,) smallest margin / its natural scale, over scenarios
     notes: tuple[str, ...] = field(default_factory=tuple)
+
+    def text(self) -> str:
+        """The text ``lvmg-design`` prints for this result (also ``str(result)``)."""
+        from .text import study_text
+
+        return study_text(self)
+
+    def brief(self) -> dict:
+        return {"name": self.name, "samples": self.samples, "seed": self.seed,
+                "probability": round(self.probability, 6)}
 
     @property
     def probability(self) -> float:
@@ -499,15 +513,29 @@ def run_study(spec: Spec, samples: int, seed: int = 0, scheduler: str | None = N
               model: str | None = None) -> StudyResult:
     """Monte Carlo over ``spec.tolerances``: locally in batches, or on the Dask cluster at ``scheduler``.
 
-    ``progress(n)`` is called with the number of samples finished after every batch. ``model``
-    (default ``analysis.model``): ``simplified`` (vectorised batches), ``network-static`` or
-    ``network-dynamic`` or ``detailed`` (per sample with functions compiled once,
-    :mod:`.models.network_batch`; inner-loop tolerances ``dgs.*.inner.Kiv`` … need ``detailed``).
+    Parameters
+    ----------
+    spec
+        The fleet; ``spec.tolerances`` gives the relative half-width of every varied field.
+    samples
+        Number of Monte Carlo samples (uniform draws within the tolerances).
+    seed
+        Seed of ``numpy.random.default_rng``: the same seed gives the same numbers.
+    scheduler
+        Address of a Dask scheduler (``tcp://host:8786``); ``None``: batches on this machine.
+    equilibrium
+        ``auto`` | ``analytic`` | ``exact`` (default: ``spec.analysis.equilibrium``).
+    progress
+        Called with the number of samples finished after every batch; ``None``: silent.
+    model
+        ``simplified`` (vectorised batches), ``network-static``, ``network-dynamic`` or ``detailed``
+        (per sample with functions compiled once, :mod:`.models.network_batch`; inner-loop tolerances
+        ``dgs.*.inner.Kiv`` … need ``detailed``); default ``analysis.model``.
     """
     if not spec.tolerances:
         raise SpecError([("tolerances", "the spec has no tolerances to sample (e.g. {dgs.*.coupling.Z: 0.1})")])
     if samples < 1:
-        raise SpecError([("--samples", "give at least 1 sample")], source="option")
+        raise SpecError([("samples", "give at least 1 sample")], source="option")
     problem = problem_of(spec, equilibrium, model)
     factors = draw_factors(problem, samples, seed)
     size = BATCH if problem.model == "simplified" else NETWORK_BATCH
@@ -541,12 +569,12 @@ def _on_dask(address: str, problem: Problem, batches: list[np.ndarray],
     try:
         from distributed import Client, as_completed
     except ImportError:
-        raise SpecError([("--scheduler", "Dask is not installed (pip install 'lvmg-design[dask]')")],
+        raise SpecError([("scheduler", "Dask is not installed (pip install 'lvmg-design[dask]')")],
                         source="option") from None
     try:
         client = Client(address, timeout=10)
     except (OSError, TimeoutError, ValueError) as exc:
-        raise SpecError([("--scheduler", f"cannot reach the Dask scheduler at {address!r} ({exc})")],
+        raise SpecError([("scheduler", f"cannot reach the Dask scheduler at {address!r} ({exc})")],
                         source="option") from None
     try:
         shared = client.scatter(problem, broadcast=True)

@@ -24,7 +24,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .analysis import analyze_scenario
+from .core import Result
 from .errors import InfeasibleOperatingPoint, SolverFailure, SpecError
+from .modal import damping_ratio
 from .models import build_model
 from .paths import split_path
 from .spec import Spec, input_rows
@@ -59,10 +61,16 @@ class SweepPoint:
     min_damping: float | None = None                # smallest ζ of the reduced model
     equilibrium_method: str | None = None
     error: str | None = None
+    multiplicities: tuple[int, ...] = ()            # per eigenvalue (empty: every one is 1)
 
     @property
     def stable(self) -> bool:
         return self.feasible and self.critical is not None and self.critical.real < 0
+
+    @property
+    def multiplicity_list(self) -> tuple[int, ...]:
+        """Multiplicity of every entry of ``eigenvalues`` (1 where none is stored)."""
+        return self.multiplicities or (1,) * len(self.eigenvalues)
 
     def to_dict(self) -> dict:
         out: dict = {"value": self.value, "stable": self.stable, "feasible": self.feasible}
@@ -71,7 +79,8 @@ class SweepPoint:
             out["critical"] = {"re": c.real, "im": abs(c.imag), "damping_ratio": _zeta(c)}
             out["min_damping_ratio"] = self.min_damping
             out["eigenvalues"] = [{"re": 0.0, "im": 0.0, "structural": True}] + [
-                {"re": lam.real, "im": lam.imag} for lam in self.eigenvalues
+                {"re": lam.real, "im": lam.imag} | ({"multiplicity": k} if k != 1 else {})
+                for lam, k in zip(self.eigenvalues, self.multiplicity_list, strict=True)
             ]
             out["equilibrium_method"] = self.equilibrium_method
         else:
@@ -99,9 +108,11 @@ class Crossing:
         return out
 
 
-@dataclass(frozen=True)
-class SweepResult:
+@dataclass(frozen=True, repr=False)
+class SweepResult(Result):
     """Eigenvalue trajectories over a grid of one parameter, with located crossings."""
+
+    main_table = "Sweep"
 
     name: str
     param: str
@@ -119,6 +130,16 @@ class SweepResult:
     def quantity(self) -> str:
         """What the grid values are: the path, or ``factor on PATH`` for ``--scale``."""
         return f"factor on {self.param}" if self.scale else self.param
+
+    def text(self) -> str:
+        """The text ``lvmg-design`` prints for this result (also ``str(result)``)."""
+        from .text import sweep_text
+
+        return sweep_text(self)
+
+    def brief(self) -> dict:
+        return {"name": self.name, "param": self.param, "points": len(self.points),
+                "crossings": [round(c.value, 7) for c in self.crossings]}
 
     @property
     def param_label(self) -> str:
@@ -156,10 +177,10 @@ class SweepResult:
                 c = p.critical
                 row.update({"critical Re λ (1/s)": c.real, "critical Im λ (rad/s)": abs(c.imag),
                             "critical ζ (-)": _zeta(c), "min damping ratio ζ (-)": p.min_damping})
-                for lam in p.eigenvalues:
+                for lam, k in zip(p.eigenvalues, p.multiplicity_list, strict=True):
                     eig.append({x: p.value, "Re λ (1/s)": lam.real, "Im λ (rad/s)": lam.imag,
                                 "damping ratio ζ (-)": _zeta(lam),
-                                "frequency (Hz)": abs(lam.imag) / (2 * math.pi)})
+                                "frequency (Hz)": abs(lam.imag) / (2 * math.pi), "multiplicity (-)": k})
             else:
                 row["note"] = p.error
             rows.append(row)
@@ -171,9 +192,7 @@ class SweepResult:
         return {"Sweep": pd.DataFrame(rows), "Sweep eigenvalues": pd.DataFrame(eig), "Crossings": cross}
 
 
-def _zeta(lam: complex) -> float:
-    mag = abs(lam)
-    return float(-lam.real / mag) if mag > 0 else 0.0
+_zeta = damping_ratio       # ζ of one eigenvalue (lvmg_design.modal.damping_ratio)
 
 
 def param_unit(spec: Spec, path: str) -> str:
@@ -189,15 +208,15 @@ def param_unit(spec: Spec, path: str) -> str:
 def grid(start: float, stop: float, steps: int, log: bool = False) -> np.ndarray:
     """The sweep grid; ``SpecError`` naming the option when it cannot be built."""
     if steps < 2:
-        raise SpecError([("--steps", f"need at least 2 grid points, got {steps}")])
+        raise SpecError([("steps", f"need at least 2 grid points, got {steps}")])
     if not (math.isfinite(start) and math.isfinite(stop)):
-        raise SpecError([("--from" if not math.isfinite(start) else "--to", "must be a finite number")])
+        raise SpecError([("start" if not math.isfinite(start) else "stop", "must be a finite number")])
     if start == stop:
-        raise SpecError([("--to", f"equals --from ({start:g}); give a range")])
+        raise SpecError([("stop", f"equals `start` ({start:g}); give a range")])
     if log:
         if start <= 0 or stop <= 0:
-            bad = "--from" if start <= 0 else "--to"
-            raise SpecError([(bad, "--log needs positive bounds")])
+            bad = "start" if start <= 0 else "stop"
+            raise SpecError([(bad, "`log` needs positive bounds")])
         return np.geomspace(start, stop, steps)
     return np.linspace(start, stop, steps)
 
@@ -220,6 +239,12 @@ def sweep(spec: Spec, param: str, start: float, stop: float, steps: int, log: bo
         Spec path of a numeric field (``dgs.DG1.m``, ``dgs.*.coupling.Z``, ``system.nominal_voltage``).
     start, stop, steps, log
         Grid: ``steps`` points from ``start`` to ``stop``, geometric when ``log``.
+    model
+        ``simplified`` | ``network-static`` | ``network-dynamic`` (default: ``spec.analysis.model``).
+    equilibrium
+        ``auto`` | ``analytic`` | ``exact`` (default: ``spec.analysis.equilibrium``).
+    scenario
+        Name of the scenario to sweep (default: the spec's first).
     progress
         Called with 1 after every grid point (the CLI's progress bar); ``None``: silent.
     scale
@@ -230,14 +255,15 @@ def sweep(spec: Spec, param: str, start: float, stop: float, steps: int, log: bo
     Raises
     ------
     SpecError
-        Bad path (names it), bad grid (names ``--steps``, ``--from`` or ``--to``), or a grid bound
-        that makes the spec invalid (names ``--from``/``--to`` and the field).
+        Bad path (names it), bad grid (names ``steps``, ``start`` or ``stop``), or a grid bound
+        that makes the spec invalid (names ``start``/``stop`` and the field); the CLI shows
+        these as ``--steps``, ``--from``, ``--to``.
     """
     values = grid(start, stop, steps, log)
     current = spec.get(param)  # a bad path raises SpecError naming it
     if scale and any(v is None for v in current):
-        raise SpecError([(f"--scale {param}", "a matched field is not set in the spec (nothing to scale)")])
-    for opt, v in (("--from", start), ("--to", stop)):
+        raise SpecError([(f"scale {param}", "a matched field is not set in the spec (nothing to scale)")])
+    for opt, v in (("start", start), ("stop", stop)):
         try:
             _spec_at(spec, param, v, scale)
         except SpecError as exc:
@@ -245,7 +271,7 @@ def sweep(spec: Spec, param: str, start: float, stop: float, steps: int, log: bo
     sc_name = scenario or spec.scenarios[0].name
     if sc_name not in [s.name for s in spec.scenarios]:
         known = ", ".join(s.name for s in spec.scenarios)
-        raise SpecError([("--scenario", f"no scenario named {sc_name!r} (known: {known})")])
+        raise SpecError([("scenario", f"no scenario named {sc_name!r} (known: {known})")])
     model_name = build_model(spec, model, equilibrium).name
     c = spec.constraints
     floors = {"min_decay_rate": c.min_decay_rate, "min_damping_ratio": c.min_damping_ratio}
@@ -259,11 +285,14 @@ def sweep(spec: Spec, param: str, start: float, stop: float, steps: int, log: bo
                 res = analyze_scenario(mdl, sc, participation=False)
         except (InfeasibleOperatingPoint, SolverFailure) as exc:
             return SweepPoint(value=float(v), feasible=False, error=str(exc))
-        eig = tuple(m.eigenvalue for m in res.modal.eigenvalues if not m.structural)
+        kept = [m for m in res.modal.eigenvalues if not m.structural]
+        eig = tuple(m.eigenvalue for m in kept)
+        mult = tuple(m.multiplicity for m in kept)
         crit = res.modal.critical.eigenvalue
         zmin = min(m.damping_ratio for m in res.modal.modes)
         return SweepPoint(value=float(v), feasible=True, eigenvalues=eig, critical=crit,
-                          min_damping=zmin, equilibrium_method=res.op.method)
+                          min_damping=zmin, equilibrium_method=res.op.method,
+                          multiplicities=mult if any(k != 1 for k in mult) else ())
 
     points = []
     for v in values:

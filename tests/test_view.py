@@ -166,8 +166,8 @@ def test_branch_flows_balance_power(paper_network):
 
 def test_analyze_text_and_report_show_nodes_and_losses(paper_network, tmp_path):
     from lvmg_design.report import write_report
-    from lvmg_design.report.text import analysis_lines
     from lvmg_design.spec import load_spec
+    from lvmg_design.text import analysis_lines
 
     text = "\n".join(analysis_lines(paper_network))
     assert "V_L: |V| at the reference node bus1" in text
@@ -183,7 +183,7 @@ def test_analyze_text_and_report_show_nodes_and_losses(paper_network, tmp_path):
 
 def test_simplified_text_defines_v_l_without_network_tables(paper_spec):
     from lvmg_design.analysis import analyze
-    from lvmg_design.report.text import analysis_lines
+    from lvmg_design.text import analysis_lines
 
     res = analyze(paper_spec)
     text = "\n".join(analysis_lines(res))
@@ -334,7 +334,7 @@ def test_cli_simulate_plot_units(run_cli, tmp_path):
 
 
 def test_solver_status_folds_stage_labels():
-    from lvmg_design.report.text import solver_status_text
+    from lvmg_design.text import solver_status_text
 
     assert solver_status_text("t=0.1: Solve_Succeeded; t=0: Solve_Succeeded") == \
         "Solve_Succeeded (each of 2 smoothing stages)"
@@ -390,7 +390,7 @@ def test_eigenvalue_plots_split_only_modes_decades_away():
 
 
 def test_reasons_lose_stage_labels():
-    from lvmg_design.report.text import without_stage_labels
+    from lvmg_design.text import without_stage_labels
 
     text = "min-Z: IPOPT reported t=0.1: Solve_Succeeded; t=0: Infeasible_Problem_Detected, but the answer failed"
     assert without_stage_labels(text) == ("min-Z: IPOPT reported Infeasible_Problem_Detected (last of 2 smoothing "

@@ -244,8 +244,20 @@ def min_z(spec: Spec, model: str | None = None, equilibrium: str | None = None, 
           ipopt: dict | None = None, formulation: str | None = None) -> DesignResult:
     """Smallest coupling impedances meeting ``spec.constraints`` in every scenario (``design.min_Z``).
 
-    ``ipopt``: extra CasADi/IPOPT options (e.g. ``{"ipopt.max_wall_time": 60}``); ``formulation``:
-    ``auto|lmi|spectral``, overrides ``design.formulation``.
+    Parameters
+    ----------
+    spec
+        The starting fleet; ``spec.design`` and ``spec.constraints`` define the problem.
+    model
+        ``simplified`` | ``network-static`` | ``network-dynamic`` (default: ``spec.analysis.model``).
+    equilibrium
+        ``auto`` | ``analytic`` | ``exact`` (default: ``spec.analysis.equilibrium``).
+    sdp
+        Also confirm the answer by the SDP certificate (cvxpy/Clarabel) besides the Lyapunov one.
+    ipopt
+        Extra CasADi/IPOPT options (e.g. ``{"ipopt.max_wall_time": 60}``).
+    formulation
+        ``auto`` | ``lmi`` | ``spectral`` (overrides ``design.formulation``).
     """
     return cross_check(spec, _design(spec, "min-Z", min_z_parametrisation(spec), model, equilibrium, sdp, ipopt,
                                      formulation))
@@ -253,7 +265,23 @@ def min_z(spec: Spec, model: str | None = None, equilibrium: str | None = None, 
 
 def max_droop(spec: Spec, model: str | None = None, equilibrium: str | None = None,
               sdp: bool = True, ipopt: dict | None = None, formulation: str | None = None) -> DesignResult:
-    """Largest droop gains meeting ``spec.constraints`` in every scenario (``design.max_droop``)."""
+    """Largest droop gains meeting ``spec.constraints`` in every scenario (``design.max_droop``).
+
+    Parameters
+    ----------
+    spec
+        The starting fleet; ``spec.design`` and ``spec.constraints`` define the problem.
+    model
+        ``simplified`` | ``network-static`` | ``network-dynamic`` (default: ``spec.analysis.model``).
+    equilibrium
+        ``auto`` | ``analytic`` | ``exact`` (default: ``spec.analysis.equilibrium``).
+    sdp
+        Also confirm the answer by the SDP certificate (cvxpy/Clarabel) besides the Lyapunov one.
+    ipopt
+        Extra CasADi/IPOPT options (e.g. ``{"ipopt.max_wall_time": 60}``).
+    formulation
+        ``auto`` | ``lmi`` | ``spectral`` (overrides ``design.formulation``).
+    """
     return cross_check(spec, _design(spec, "max-droop", max_droop_parametrisation(spec), model, equilibrium, sdp,
                                      ipopt, formulation))
 
@@ -292,7 +320,7 @@ def _varied_names(spec: Spec, command: str) -> set[str]:
 def _worst(spec: Spec, model, equilibrium) -> tuple[float, str, str, float]:
     """(worst relative margin, constraint field, scenario, value reached) of a spec, numerically."""
     from ..analysis import analyze
-    from ..constraints import _scale, evaluate
+    from ..constraints import evaluate, relative_margins
 
     try:
         result = analyze(spec, model=model, equilibrium=equilibrium, participation=False)
@@ -302,8 +330,7 @@ def _worst(spec: Spec, model, equilibrium) -> tuple[float, str, str, float]:
     worst = (math.inf, "", "", math.nan)
     for s in result.scenarios:
         chk = evaluate(s, c, spec.system.E_s, spec.system.w_s)
-        for k, v in chk.margins.items():
-            rel = v / _scale(k, c)
+        for k, rel in relative_margins(chk.margins, c).items():
             if rel < worst[0]:
                 reached = {"decay (1/s)": -max(m.re for m in s.modal.modes),
                            "damping (-)": min(m.damping_ratio for m in s.modal.modes)}.get(k, math.nan)

@@ -6,15 +6,19 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+from ..core import Result
 
-@dataclass(frozen=True)
-class DesignResult:
+
+@dataclass(frozen=True, repr=False)
+class DesignResult(Result):
     """A verified design, or the reason why there is none.
 
     ``status`` is ``"solved"`` only when IPOPT converged *and* the independent
     verification (:mod:`lvmg_design.certify`) passed; ``"infeasible"`` comes
     with ``reason`` naming the constraint and the scenario.
     """
+
+    main_table = "Design"
 
     command: str                       # "min-Z" | "max-droop"
     status: str                        # "solved" | "infeasible"
@@ -30,6 +34,15 @@ class DesignResult:
     spec: Any = None                   # the designed spec (solved) or the best point (infeasible)
     warnings: tuple[str, ...] = ()
     cross_check: dict | None = None    # network-dynamic re-check of a simplified design (crosscheck.py)
+
+    def text(self) -> str:
+        """The text ``lvmg-design`` prints for this result (also ``str(result)``)."""
+        from ..text import design_text
+
+        return design_text(self)
+
+    def brief(self) -> dict:
+        return {"command": self.command, "status": self.status, "model": self.model, "scale": self.scale}
 
     @property
     def solved(self) -> bool:
@@ -61,7 +74,9 @@ class DesignResult:
 
     # -- tables for the report layer ----------------------------------------------------------
     def tables(self) -> dict:
-        """``{"Design", "Verification", "Modes"}`` DataFrames with units in the headers."""
+        """``Design``, ``Verification``, ``Equilibrium``, ``Modes``, ``Participation`` (of the designed
+        system, from the verification's analysis), ``Cross-check``, ``Summary``: DataFrames with
+        units in the headers."""
         import pandas as pd
 
         design = pd.DataFrame([
@@ -90,8 +105,13 @@ class DesignResult:
                 modes.append(f)
         verification = pd.DataFrame(rows)
         out = {"Design": design, "Verification": verification}
+        if self.verification is not None and self.verification.analysis.scenarios:
+            out["Equilibrium"] = self.verification.analysis.equilibrium_frame()
         if modes:
             out["Modes"] = pd.concat(modes, ignore_index=True)
+        if self.verification is not None and any(m.participation for s in self.verification.analysis.scenarios
+                                                 for m in s.modal.modes):
+            out["Participation"] = self.verification.analysis.participation_frame()
         if self.cross_check is not None and self.cross_check.get("applicable"):
             cc = self.cross_check
             out["Cross-check"] = pd.DataFrame([

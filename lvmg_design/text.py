@@ -1,6 +1,6 @@
-"""Plain-text summaries of results, one line per list item (the CLI echoes them, a notebook prints).
+"""The text every command prints, as plain strings: the CLI echoes them, ``str(result)`` shows them.
 
-Pure formatting: no terminal, no files. The column layouts are the CLI's.
+One function per result type, no terminal or file access (:mod:`lvmg_design.cli` prints).
 """
 
 from __future__ import annotations
@@ -9,7 +9,11 @@ import math
 import re
 from typing import Any
 
-from .network import branch_rows, has_network, loss_rows, node_rows, v_l_definition
+from .report.network import branch_rows, has_network, loss_rows, node_rows, v_l_definition
+
+
+def _fmt(x: float, w: int = 10, d: int = 4) -> str:
+    return f"{x:{w}.{d}g}"
 
 
 def _num(x: float) -> str:
@@ -95,6 +99,143 @@ def analysis_lines(result: Any) -> list[str]:
     return lines
 
 
+
+def analysis_text(result) -> str:
+    """Human-readable tables of the equilibrium and modes of every scenario."""
+    return "\n".join(analysis_lines(result))
+
+
+def check_text(result) -> str:
+    out: list[str] = []
+    a = result.analysis
+    c = result.constraints
+    floors = [f"Re λ <= -{c['min_decay_rate']:g} 1/s" if c["min_decay_rate"] > 0 else "Re λ < 0",
+              f"ζ >= {c['min_damping_ratio']:g}"]
+    if c.get("max_frequency_deviation") is not None:
+        floors.append(f"|w_e - w_s| <= {c['max_frequency_deviation']:g} rad/s")
+    if c.get("max_voltage_deviation") is not None:
+        floors.append(f"|E - E_s| <= {c['max_voltage_deviation']:g} V")
+    out.append(f"{a.name}: model {a.model}, equilibrium {a.equilibrium_method}; constraints {', '.join(floors)}")
+    for w in a.warnings:
+        out.append(f"warning: {w}")
+    for s in result.scenarios:
+        chk = s.check
+        cr = chk.critical
+        verdict = "pass" if s.passed else "FAIL (" + ", ".join(chk.violations) + ")"
+        out.append("")
+        out.append(f"scenario {s.name}: {verdict}; binding {chk.binding}, mode "
+                   f"{cr['re']:.4f} ± {abs(cr['im']):.4f}j (ζ = {cr['damping_ratio']:.4f})"
+                   + (f", dominant states {', '.join(s.binding_states)}" if getattr(s, "binding_states", None)
+                      else ""))
+        for k, v in chk.margins.items():
+            out.append(f"  margin {k:<20}{v:>12.4f}")
+        for k, f in s.factors.items():
+            what = {"Z": "every coupling Z", "m": "every droop m"}[k[0]]
+            if f.value is None:
+                out.append(f"  {k:<27}{'-':>12}  {f.note}")
+            else:
+                out.append(f"  {k:<27}{f.value:>12.4f}  {what} x {f.value:.4g}: {f.binding} binds"
+                           + (f" ({f.note})" if f.note else ""))
+    out.append("")
+    out.append("PASS" if result.passed else "FAIL")
+    return "\n".join(out)
+
+
+def sweep_text(result) -> str:
+    out: list[str] = []
+    out.append(f"{result.name}: sweep of {result.param_label} ({result.grid} grid, {len(result.points)} "
+               f"points), model {result.model}, scenario {result.scenario}")
+    for w in result.warnings:
+        out.append(f"warning: {w}")
+    head = result.param_label
+    out.append(f"  {head:>24}{'max Re λ (1/s)':>16}{'Im λ (rad/s)':>14}{'min ζ (-)':>11}  verdict")
+    for p in result.points:
+        if not p.feasible:
+            out.append(f"  {p.value:>24.6g}{'':>41}  no operating point")
+            continue
+        c = p.critical
+        out.append(f"  {p.value:>24.6g}{c.real:>16.4f}{abs(c.imag):>14.4f}{p.min_damping:>11.4f}  "
+                   f"{'stable' if p.stable else 'UNSTABLE'}")
+    if not result.crossings:
+        out.append("no crossing in the range")
+    for c in result.crossings:
+        what = c.constraint or "stability"
+        out.append(f"crossing ({what}) at {result.param} = {c.value:.7g} {result.unit}: {c.from_} -> {c.to}")
+    return "\n".join(out)
+
+
+def simulation_text(result) -> str:
+    """Human-readable summary of a simulation."""
+    out: list[str] = []
+    d = result.to_dict()
+    out.append(f"{result.name}: nonlinear response, model {result.model}, scenario {result.scenario}, "
+               f"t_end = {result.t_end:g} s ({d['status']}: {d['message']})")
+    s = d["solver"]
+    out.append(f"  solver {s['integrator']}, rtol {s['rtol']:g}, atol {s['atol']:g}, "
+               f"output step {s['output_step']:g} s")
+    for note in d["notes"]:
+        out.append(f"  note: {note}")
+    for w in d["warnings"]:
+        out.append(f"  warning: {w}")
+    out.append(f"  equilibrium before: w_e = {result.w_e:.4f} rad/s ({result.w_e / (2 * math.pi):.4f} Hz)")
+    for e in result.events:
+        out.append(f"  event at t = {e.t:g} s: {e.describe()}")
+    nad = d["frequency_nadir"]
+    if nad:
+        out.append(f"  frequency nadir {nad['frequency']:.4f} rad/s ({nad['frequency_hz']:.4f} Hz) at "
+                   f"t = {nad['time']:.4f} s ({nad['dg']}), {nad['drop']:.4g} rad/s below w_e")
+    st = d["settling_time"]
+    if result.events:
+        out.append(f"  settling time (2 % band) {'not settled by t_end' if st is None else f'{st:.4f} s'}"
+                   f" after the last event; largest power excursion {100 * d['max_power_excursion']:.2f} %")
+    out.append(f"  {'DG':<12}{'f (rad/s)':>12}{'E (V)':>10}{'P (W)':>11}{'Q (var)':>11}"
+               f"{'P eq. (W)':>12}{'Q eq. (var)':>13}")
+    for r in d["final"]["dgs"]:
+        eq = r.get("equilibrium")
+        tail = f"{eq['P']:>12.2f}{eq['Q']:>13.2f}" if eq else f"{'offline' if not r['online'] else '':>12}"
+        out.append(f"  {r['name']:<12}{r['frequency']:>12.4f}{r['E']:>10.3f}{r['P']:>11.2f}{r['Q']:>11.2f}{tail}")
+    if d["equilibrium_after_error"]:
+        out.append(f"  no equilibrium after the events: {d['equilibrium_after_error']}")
+    ag = d["agreement"]
+    if ag:
+        f, e = ag["fitted"], ag["eigenvalue"]
+        out.append(f"  fitted mode (matrix pencil) {f['re']:.4f} ± {abs(f['im']):.4f}j (ζ = {f['damping_ratio']:.4f}), "
+                   f"critical eigenvalue {e['re']:.4f} ± {abs(e['im']):.4f}j (ζ = {e['damping_ratio']:.4f}): "
+                   f"{100 * ag['relative_error']:.2f} % apart")
+        out.append(f"  {ag['regime']}")
+    elif result.events:
+        out.append("  no oscillation to fit after the last event")
+    return "\n".join(out)
+
+
+def study_text(result) -> str:
+    """Human-readable summary of a Monte Carlo study."""
+    out: list[str] = []
+    samples, seed = result.samples, result.seed
+    d = result.to_dict(per_sample=False)
+    lo, hi = d["probability_ci95"]
+    out.append(f"{d['name']}: {samples} samples (seed {seed}), model {d['model']}, tolerances "
+               + ", ".join(f"{k} ±{100 * v:g} %" for k, v in d["tolerances"].items()))
+    out.append(f"  probability of meeting the constraints: {d['probability']:.4f} "
+               f"(95 % interval {lo:.4f} .. {hi:.4f}); {d['passed']} passed, {d['failed']} failed, "
+               f"{d['infeasible']} with an infeasible operating point")
+    w = d["worst"]
+    out.append(f"  worst case: sample {w['sample']} (relative margin {w['relative_margin']:.4g})")
+    for k, v in w["factors"].items():
+        out.append(f"    {k:<32} x {v:.4f}")
+    for sc in w["scenarios"]:
+        if not sc["feasible"]:
+            out.append(f"    scenario {sc['name']}: infeasible operating point")
+            continue
+        c = sc["critical"]
+        margins = ", ".join(f"{k} {v:.4g}" for k, v in sc["margins"].items())
+        out.append(f"    scenario {sc['name']}: critical {c['re']:.4f} ± {c['im']:.4f}j, "
+                   f"min ζ {sc['min_damping_ratio']:.4f}; margins {margins}")
+    for note in d["notes"]:
+        out.append(f"  note: {note}")
+    return "\n".join(out)
+
+
 def solver_status_text(status: str) -> str:
     """IPOPT's return status in words: stage labels of a continuation (``t=0.1: ...; t=0: ...``) folded.
 
@@ -175,3 +316,8 @@ def design_lines(result: Any) -> list[str]:
     for w in result.warnings:
         out.append(f"  warning: {without_stage_labels(w)}")
     return out
+
+
+def design_text(result) -> str:
+    """Human-readable summary of a design result."""
+    return "\n".join(design_lines(result))
