@@ -73,6 +73,7 @@ class ScenarioVerdict:
             "name": self.name, "pass": self.passed, "critical": dict(self.check.critical),
             "binding": self.check.binding, "violations": list(self.check.violations),
             "margins": margins, "factors": {k: f.to_dict() for k, f in self.factors.items()},
+            "damping_rule": self.check.damping_rule, "damping_exempt": [dict(m) for m in self.check.exempt],
         }
 
 

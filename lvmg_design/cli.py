@@ -220,6 +220,10 @@ def print_check(result) -> None:
     if c.get("max_voltage_deviation") is not None:
         floors.append(f"|E - E_s| <= {c['max_voltage_deviation']:g} V")
     click.echo(f"{a.name}: model {a.model}, equilibrium {a.equilibrium_method}; constraints {', '.join(floors)}")
+    if c.get("min_damping_ratio", 0) > 0 and any(s.check.exempt for s in result.scenarios):
+        from .constraints import damping_rule_text
+
+        click.echo(f"  {damping_rule_text(c.get('damping_modes', 'droop'))}")
     for w in a.warnings:
         click.echo(f"warning: {w}")
     for s in result.scenarios:
@@ -231,6 +235,9 @@ def print_check(result) -> None:
                    f"{cr['re']:.4f} ± {abs(cr['im']):.4f}j (ζ = {cr['damping_ratio']:.4f})")
         for k, v in chk.margins.items():
             click.echo(f"  margin {k:<20}{v:>12.4f}")
+        if chk.exempt and c.get("min_damping_ratio", 0) > 0:
+            click.echo("  exempt from the damping floor (network current modes): " + ", ".join(
+                f"{m['re']:.4g} ± {abs(m['im']):.4g}j (dq ζ = {m['damping_ratio']:.3f})" for m in chk.exempt))
         for k, f in s.factors.items():
             what = {"Z": "every coupling Z", "m": "every droop m"}[k[0]]
             if f.value is None:

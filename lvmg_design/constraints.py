@@ -4,6 +4,19 @@ Every non-structural eigenvalue of the reduced model must satisfy
 ``Re λ ≤ −σ_min`` and ``ζ ≥ ζ_min``; optionally ``|w_e − w_s|`` and
 ``|E_e − E_s|`` are limited at every scenario. Margins are positive when a
 constraint holds (units in the names: 1/s, -, rad/s, V).
+
+Which modes the damping floor applies to (``constraints.damping_modes``) is decided here, in
+:func:`damping_modes`, for every caller (check, sweep, study, design verification, bracketing):
+
+- ``droop`` (default): the modes dominated by the DGs' droop states ``E, φ, ω`` (participation
+  share ≥ :data:`DROOP_SHARE`). In the network models every inductor current is a state in a dq
+  frame rotating at ``ω_e``; an RL decay ``−R/L`` of the stationary frame appears there at
+  ``−R/L ± jω_e`` and its "damping ratio" ``(R/L)/|λ|`` is an artefact of the frame, not an
+  oscillation (an X/R = 20 coupling shows ζ = 0.05 for a current that simply decays). Those modes
+  must still meet the decay floor ``Re λ ≤ −σ_min``, which is frame invariant (the rotation only
+  shifts ``Im λ``). With the simplified model every state is a droop state, so the rule is the
+  published one (every mode).
+- ``all``: every mode, as the published method states it.
 """
 
 from __future__ import annotations
@@ -14,6 +27,63 @@ import numpy as np
 
 from .spec import Constraints
 
+#: a mode is a droop mode when at least this share of its participation lies in droop states
+#: (a majority: the mode is seen mostly in the powers, voltages and frequencies of the DGs)
+DROOP_SHARE = 0.5
+#: the power-controller (droop) states of a DG, the last component of a state name (``DG1.phi``)
+DROOP_STATES = ("E", "phi", "w")
+
+
+def is_droop_state(name: str) -> bool:
+    """``DG1.phi`` yes, ``coupling.DG1.i_d`` / ``line12.i_q`` no."""
+    return name.rsplit(".", 1)[-1] in DROOP_STATES
+
+
+def droop_share(mode) -> float:
+    """Share of a mode's participation in droop states (1 where no participation is known)."""
+    total = sum(mode.participation.values())
+    if not mode.participation or total <= 0:
+        return 1.0
+    return sum(v for k, v in mode.participation.items() if is_droop_state(k)) / total
+
+
+def damping_rule_text(rule: str) -> str:
+    """The rule in plain words, for output."""
+    if rule == "all":
+        return "damping floor on every mode (constraints.damping_modes: all)"
+    return (f"damping floor on the droop modes (participation in the DGs' E, phi, w >= {DROOP_SHARE:.0%}); "
+            "network current modes meet the decay floor only (constraints.damping_modes: droop)")
+
+
+def damping_modes(modal, state_matrix=None, rule: str = "droop") -> tuple[tuple, tuple]:
+    """``(modes the damping floor applies to, modes exempt from it)`` of one modal analysis.
+
+    The one definition of the rule (module docstring). Where every state is a droop state (the
+    simplified model, classes) or ``rule == "all"``, every mode is subject to the floor. Otherwise
+    the participation factors decide; when ``modal`` was computed without them they are computed
+    here from ``state_matrix`` (same eigenvalues, same order).
+    """
+    modes = tuple(modal.modes)
+    if rule == "all" or all(is_droop_state(s) for s in modal.states):
+        return modes, ()
+    if any(not m.participation for m in modes):
+        if state_matrix is None:
+            return modes, ()              # no way to tell: the conservative choice
+        from .modal import analyse
+
+        modes = tuple(analyse(state_matrix, participation=True).modes)
+    subject = tuple(m for m in modes if droop_share(m) >= DROOP_SHARE)
+    exempt = tuple(m for m in modes if droop_share(m) < DROOP_SHARE)
+    if not subject:                       # nothing droop-dominated: keep the floor on every mode
+        return modes, ()
+    return subject, exempt
+
+
+def floor_on_every_mode(states, rule: str = "droop") -> bool:
+    """True when the rule puts the damping floor on every mode of a model with these states
+    (then a batch evaluation may take ``min ζ`` over all eigenvalues, as ``study`` does)."""
+    return rule == "all" or all(is_droop_state(s) for s in states)
+
 
 @dataclass(frozen=True)
 class ScenarioCheck:
@@ -23,6 +93,8 @@ class ScenarioCheck:
     binding: str                     # the constraint with the smallest margin
     critical: dict[str, float]       # the mode that binds (decay or damping)
     violations: tuple[str, ...] = field(default_factory=tuple)
+    damping_rule: str = "droop"
+    exempt: tuple[dict, ...] = ()    # modes the damping floor does not apply to (constraints.damping_modes)
 
 
 def evaluate(scenario_result, constraints: Constraints, E_s: float, w_s: float) -> ScenarioCheck:
@@ -30,13 +102,16 @@ def evaluate(scenario_result, constraints: Constraints, E_s: float, w_s: float) 
 
     ``decay``: ``min(−Re λ) − σ_min`` (1/s); ``damping``: ``min ζ − ζ_min``;
     ``frequency``: ``limit − |w_e − w_s|`` (rad/s); ``voltage``:
-    ``limit − max|E_e − E_s|`` (V, with the droop value ``E_s − n·Q``).
+    ``limit − max|E_e − E_s|`` (V, with the droop value ``E_s − n·Q``). The damping margin is
+    taken over the modes :func:`damping_modes` selects (``constraints.damping_modes``).
     """
     modal = scenario_result.modal
     op = scenario_result.op
     modes = modal.modes
     decay = min(-m.re for m in modes)
-    damping_mode = min(modes, key=lambda m: m.damping_ratio)
+    rule = getattr(constraints, "damping_modes", "droop")
+    subject, exempt = damping_modes(modal, getattr(scenario_result, "state_matrix", None), rule)
+    damping_mode = min(subject, key=lambda m: m.damping_ratio)
     margins = {
         "decay (1/s)": decay - constraints.min_decay_rate,
         "damping (-)": damping_mode.damping_ratio - constraints.min_damping_ratio,
@@ -57,7 +132,8 @@ def evaluate(scenario_result, constraints: Constraints, E_s: float, w_s: float) 
     return ScenarioCheck(
         scenario=scenario_result.name, passed=passed, margins=margins, binding=binding,
         critical={"re": crit.re, "im": crit.im, "damping_ratio": crit.damping_ratio},
-        violations=violations,
+        violations=violations, damping_rule=rule,
+        exempt=tuple({"re": m.re, "im": m.im, "damping_ratio": m.damping_ratio} for m in exempt),
     )
 
 

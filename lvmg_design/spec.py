@@ -197,6 +197,10 @@ class Constraints(_Base):
         "angular_frequency", "|w_e - w_s| limit at every scenario", gt=0
     ) | None = None
     max_voltage_deviation: _q("voltage", "|E_e - E_s| limit at every scenario", gt=0) | None = None
+    damping_modes: Literal["droop", "all"] = Field(
+        "droop", description="modes the damping floor applies to: droop (modes dominated, by participation, "
+        "by the DGs' droop states E, phi, w; network current modes, whose dq-frame damping ratio is a frame "
+        "artefact, only have to meet the decay floor) or all (every mode, as the published method)")
 
 
 def _pair(kind: str) -> Any:
@@ -246,6 +250,9 @@ class Design(_Base):
     formulation: Literal["auto", "lmi", "spectral"] = Field(
         "auto", description="eigenvalue constraints of the design NLP: Lyapunov certificates (lmi), smoothed "
         "spectral abscissa (spectral), or chosen by the reduced state count (auto)")
+    verify_model: Literal["simplified", "network-static", "network-dynamic"] = Field(
+        "network-dynamic", description="model a design must meet the constraints in to be solved or feasible "
+        "(designs made with a lower fidelity are continued in it); simplified: the published method alone")
 
 
 class Spec(_Base):

@@ -110,9 +110,14 @@ class Problem:
 
 def problem_of(spec: Spec, equilibrium: str | None = None) -> Problem:
     from .aggregate import class_bus
+    from .constraints import DROOP_STATES, floor_on_every_mode
 
     if spec.analysis.model != "simplified":
         raise SpecError([("analysis.model", "study evaluates the simplified model; set analysis.model: simplified")])
+    # the batches take min ζ over every eigenvalue: right by the one damping rule of
+    # constraints.damping_modes, since the simplified model's states are all droop states
+    if not floor_on_every_mode([f"unit.{x}" for x in DROOP_STATES], spec.constraints.damping_modes):
+        raise SpecError([("constraints.damping_modes", "study's batches need every mode under the damping floor")])
     bus, counts = class_bus(spec)
     z = bus.Z * np.exp(1j * bus.theta)
     s = spec.system

@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .analysis import analyze_scenario
+from .constraints import damping_modes
 from .errors import InfeasibleOperatingPoint, SolverFailure, SpecError
 from .models import build_model
 from .spec import Spec, input_rows
@@ -229,7 +230,8 @@ def sweep(spec: Spec, param: str, start: float, stop: float, steps: int, log: bo
             return SweepPoint(value=float(v), feasible=False, error=str(exc))
         eig = tuple(m.eigenvalue for m in res.modal.eigenvalues if not m.structural)
         crit = res.modal.critical.eigenvalue
-        zmin = min(m.damping_ratio for m in res.modal.modes)
+        # the damping floor's modes by the one rule of constraints.damping_modes (check, design alike)
+        zmin = min(m.damping_ratio for m in damping_modes(res.modal, res.state_matrix, c.damping_modes)[0])
         return SweepPoint(value=float(v), feasible=True, eigenvalues=eig, critical=crit,
                           min_damping=zmin, equilibrium_method=res.op.method)
 
