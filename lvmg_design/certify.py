@@ -179,8 +179,35 @@ class MatrixCertificate:
         return all(runs)
 
 
-def certify_matrix(A_r: np.ndarray, sigma: float, zeta: float, sdp: bool = True) -> MatrixCertificate:
-    """Lyapunov (and, where cheap, SDP) certificates that ``A_r`` meets ``σ_min``, ``ζ_min``."""
+def damped_subspace(A: np.ndarray, damped) -> np.ndarray:
+    """The block of ``A`` on the invariant subspace of the eigenvalues ``damped`` (ordered real Schur form).
+
+    ``A = Z·T·Zᵀ`` with the selected eigenvalues first; ``T[:k, :k]`` has exactly those eigenvalues,
+    so a certificate of the damping sector on it certifies the modes the damping floor applies to
+    (:func:`lvmg_design.constraints.damping_modes`) and no others.
+    """
+    import scipy.linalg as sla
+
+    targets = np.array([complex(v.real, abs(v.imag)) for v in damped])
+    # eigenvalues of the same matrix from two factorisations differ by ~eps·‖A‖ (stiff network models)
+    floor = 1e-12 * float(np.linalg.norm(A, 1))
+
+    def pick(x, y=0.0):
+        lam = complex(x, abs(y))
+        return bool(targets.size and np.min(np.abs(targets - lam)) <= 1e-6 * abs(lam) + floor)
+
+    T, _Z, k = sla.schur(np.asarray(A, float), output="real", sort=pick)
+    return T[:k, :k]
+
+
+def certify_matrix(A_r: np.ndarray, sigma: float, zeta: float, sdp: bool = True,
+                   damped=None) -> MatrixCertificate:
+    """Lyapunov (and, where cheap, SDP) certificates that ``A_r`` meets ``σ_min``, ``ζ_min``.
+
+    ``damped``: the eigenvalues (``Im ≥ 0`` members) the damping floor applies to, when the rule of
+    ``constraints.damping_modes`` exempts some; the sector certificate is then taken on their
+    invariant subspace (:func:`damped_subspace`). None: every mode.
+    """
     A_b, _t = balance(A_r)
     Md = decay_matrix(A_b, sigma)
     decay = lyapunov_certificate(Md)
@@ -188,7 +215,8 @@ def certify_matrix(A_r: np.ndarray, sigma: float, zeta: float, sdp: bool = True)
     sdp_decay = sdp_certificate(Md, limit)
     damping = sdp_damping = None
     if zeta > 0:
-        Ms = sector_matrix(A_b, zeta)
+        A_s = A_b if damped is None else damped_subspace(A_b, damped)
+        Ms = sector_matrix(A_s, zeta)
         damping = lyapunov_certificate(Ms)
         sdp_damping = sdp_certificate(Ms, limit)
     return MatrixCertificate(decay, damping, sdp_decay, sdp_damping)
@@ -253,14 +281,19 @@ def verify(spec, model: str | None = None, equilibrium: str | None = None, sdp: 
            bracket: BracketResult | None = None) -> Verification:
     """Re-analyse ``spec`` numerically and certify every scenario against ``spec.constraints``."""
     from .analysis import analyze
-    from .constraints import evaluate
+    from .constraints import damping_modes, evaluate
 
     result = analyze(spec, model=model, equilibrium=equilibrium, participation=False)
     c = spec.constraints
     out = []
     for s in result.scenarios:
         check = evaluate(s, c, spec.system.E_s, spec.system.w_s)
-        cert = certify_matrix(s.state_matrix.A_r, c.min_decay_rate, c.min_damping_ratio, sdp=sdp)
+        damped = None
+        if c.min_damping_ratio > 0:
+            subject, exempt = damping_modes(s.modal, s.state_matrix, c.damping_modes)
+            if exempt:
+                damped = [m.eigenvalue for m in subject]
+        cert = certify_matrix(s.state_matrix.A_r, c.min_decay_rate, c.min_damping_ratio, sdp=sdp, damped=damped)
         out.append(ScenarioVerification(s.name, check, cert))
     return Verification(result, tuple(out), bracket)
 

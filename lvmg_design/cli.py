@@ -604,8 +604,18 @@ def print_design(result) -> None:
     click.echo(f"  constraints: Re λ <= -{c['min_decay_rate']:g} 1/s, ζ >= {c['min_damping_ratio']:g}"
                + (f", |Δw| <= {c['max_frequency_deviation']:g} rad/s" if c["max_frequency_deviation"] else "")
                + (f", |ΔE| <= {c['max_voltage_deviation']:g} V" if c["max_voltage_deviation"] else ""))
+    if result.verify_model and (result.verify_model != result.design_model or result.verify_model == "simplified"):
+        click.echo(f"  designed with {result.design_model}, verified with {result.verify_model} "
+                   "(design.verify_model)")
+    if c.get("min_damping_ratio", 0) > 0 and result.model != "simplified":
+        from .constraints import damping_rule_text
+
+        click.echo(f"  {damping_rule_text(c.get('damping_modes', 'droop'))}")
     if result.reason:
         click.echo(f"  reason: {result.reason}")
+        _print_continuation(result)
+        for w in result.warnings:
+            click.echo(f"  warning: {w}")
         return
     click.echo(f"  {'DG':<10}{'Z (ohm)':>11}{'theta (deg)':>13}{'R (ohm)':>11}{'L (mH)':>10}"
                f"{'m (rad/s/W)':>14}{'n (V/var)':>12}")
@@ -616,8 +626,9 @@ def print_design(result) -> None:
     if result.scale is not None:
         click.echo(f"  common factor: {result.scale:.6g}")
     cr = result.critical
-    click.echo(f"  binding: {cr['binding']} in scenario {cr['scenario']!r}: mode {cr['re']:.4f} ± "
-               f"{abs(cr['im']):.4f}j (ζ = {cr['damping_ratio']:.4f})")
+    if cr is not None:
+        click.echo(f"  binding: {cr['binding']} in scenario {cr['scenario']!r}: mode {cr['re']:.4f} ± "
+                   f"{abs(cr['im']):.4f}j (ζ = {cr['damping_ratio']:.4f})")
     v = result.verification
     # the SDP is a second, optional certificate: where Clarabel is inaccurate (very stiff A_r) the
     # Lyapunov-equation certificate above still decides
@@ -633,14 +644,56 @@ def print_design(result) -> None:
         else:
             click.echo(f"  bracketing: {b.note}")
     s = result.solver
-    click.echo(f"  IPOPT: {s['return_status']}, {s['iterations']} iterations, {s['seconds']:.2f} s "
-               f"({s['variables']} variables, {s['constraints']} constraints; start: {s['start']}; "
-               f"{s.get('formulation')})")
+    if s.get("name") == "bracketing":
+        click.echo(f"  bracketing: {s['method']}, {s['evaluations']} evaluations, {s['seconds']:.2f} s")
+    else:
+        click.echo(f"  IPOPT: {s['return_status']}, {s['iterations']} iterations, {s['seconds']:.2f} s "
+                   f"({s['variables']} variables, {s['constraints']} constraints; start: {s['start']}; "
+                   f"{s.get('formulation')})")
+    _print_continuation(result)
+    op = result.optimality
+    if op:
+        parts = []
+        for st in op.get("steps", []):
+            if st["at_bound"]:
+                parts.append(f"{st['dg']} at its bound")
+            else:
+                verdict = "breaks a constraint" if st["breaks"] else "still FEASIBLE"
+                margin = "" if st["margin"] is None else f" (margin {st['margin']:.3g})"
+                parts.append(f"{st['dg']} {verdict}{margin}")
+        click.echo(f"  optimality ({result.verify_model}): a {100 * op['step']:g} % better step on one DG alone: "
+                   + "; ".join(parts))
+        if op.get("multipliers"):
+            click.echo("  multipliers of the binding constraints: " + ", ".join(
+                f"{k} {v:.3g}" for k, v in list(op["multipliers"].items())[:4]))
+        cmp_ = op.get("common_scale_comparison")
+        if cmp_ and cmp_.get("common_scale") is not None:
+            click.echo(f"  per DG Σ Z/Σ Z⁰ = {cmp_['per_dg']:.6g} vs common scale {cmp_['common_scale']:.6g}")
     cc = result.cross_check
     if cc is not None:
         click.echo(f"  cross-check with network-dynamic: {cc.get('message', '')}")
     for w in result.warnings:
         click.echo(f"  warning: {w}")
+
+
+def _print_continuation(result) -> None:
+    """The stages of the continuation side by side (model, objective, Z or m of the varied DGs, verdict)."""
+    stages = result.continuation
+    if len(stages) < 2:
+        return
+    vm = result.verify_model
+    varied = [d["name"] for d in result.dgs if d["varied"]]
+    key = "Z" if result.command == "min-Z" else "m"
+    click.echo(f"  continuation ({key} of the varied DGs; verdict in {vm}):")
+    for st in stages:
+        vals = {d["name"]: d[key] for d in st.get("dgs", [])}
+        shown = " ".join(f"{nm} {vals[nm]:.5g}" for nm in varied[:6] if nm in vals)
+        more = " ..." if len(varied) > 6 else ""
+        verdict = st.get(f"meets_constraints_in_{vm}", st.get("verified"))
+        verdict_txt = {True: "meets", False: "VIOLATES", None: "-"}[verdict]
+        obj = st.get("objective")
+        click.echo(f"    {st['model']:<16} {st.get('source', ''):<40} objective "
+                   f"{obj if obj is None else format(obj, '.6g'):>10}  {shown}{more}  [{verdict_txt}]")
 
 
 def _run_design(which: str, spec: str, model, equilibrium, min_damping, min_decay, as_json: bool,
@@ -650,13 +703,21 @@ def _run_design(which: str, spec: str, model, equilibrium, min_damping, min_deca
     sp = load(spec, {"constraints.min_damping_ratio": min_damping, "constraints.min_decay_rate": min_decay})
     _report_target(report, sp)
     fn = min_z if which == "min-Z" else max_droop
-    result = fn(sp, model=model, equilibrium=equilibrium)
+    try:
+        result = fn(sp, model=model, equilibrium=equilibrium)
+    except (SolverFailure, InfeasibleOperatingPoint) as exc:
+        if not as_json:
+            raise
+        # --json always prints the document, with status and reason (issue 10, point 6)
+        emit_json({"command": which, "status": "failed", "reason": " ".join(str(exc).split()),
+                   "model": model or sp.analysis.model, "verify_model": sp.design.verify_model})
+        raise Failed() from None
     if as_json:
         emit_json(result.to_dict())
     else:
         print_design(result)
     _write_report(report, sp, result, as_json, meta={"solver": result.solver})
-    if not result.solved:
+    if not result.ok:
         raise Failed()
 
 

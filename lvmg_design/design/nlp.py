@@ -50,6 +50,11 @@ class Parametrisation:
     one_parameter
         ``(name, lower, upper, feasible_above)`` when ``x`` is one scalar factor that can
         be bracketed; None otherwise.
+    groups
+        Per variable, the name of the DG (or factor) it belongs to: the optimality check steps
+        each group alone. None: every variable its own group.
+    better_down
+        True when decreasing ``x`` improves the objective (min-Z), False when increasing does.
     """
 
     x: Any
@@ -61,6 +66,8 @@ class Parametrisation:
     apply: Callable[[Any, np.ndarray], Any]
     constraints: list[tuple[Any, float, float, str]] = field(default_factory=list)
     one_parameter: tuple[str, float, float, bool] | None = None
+    groups: list[str] | None = None     # per variable, the DG (or factor) it belongs to (optimality steps)
+    better_down: bool = True            # a smaller x is a better objective (min-Z); False for max-droop
 
 
 @dataclass(frozen=True)
@@ -78,6 +85,16 @@ class NlpOutcome:
     constraints: int
     methods: dict[str, str]          # equilibrium used per scenario
     certificates: tuple[str, ...]    # labels of the certificate blocks
+    multipliers: dict[str, float] = field(default_factory=dict)   # largest |λ_g| per constraint label
+    bound_multipliers: np.ndarray | None = None                    # λ_x of the design variables
+
+
+def multipliers_by_label(lam_g: np.ndarray, row_labels: list[str]) -> dict[str, float]:
+    """Largest ``|λ|`` of the rows of each constraint label (0 where none is active)."""
+    out: dict[str, float] = {}
+    for lab, v in zip(row_labels, np.abs(np.asarray(lam_g, float).ravel()), strict=False):
+        out[lab] = max(out.get(lab, 0.0), float(v))
+    return out
 
 
 def newton(F: Callable, J: Callable, u0: np.ndarray, tol: float = 1e-12, max_iter: int = 50) -> np.ndarray:
@@ -107,6 +124,7 @@ def solve(spec, mdl, par: Parametrisation, x0: np.ndarray, ipopt: dict | None = 
     lbx, ubx = [par.lbx], [par.ubx]
     g, lbg, ubg = [], [], []
     labels: list[str] = []
+    row_labels: list[str] = []       # one label per row of G (for the multipliers)
     methods: dict[str, str] = {}
     spectral_blocks: list = []
 
@@ -119,6 +137,7 @@ def solve(spec, mdl, par: Parametrisation, x0: np.ndarray, ipopt: dict | None = 
         lbg.append(np.broadcast_to(np.asarray(lo, float), (k,)))
         ubg.append(np.broadcast_to(np.asarray(hi, float), (k,)))
         labels.append(label)
+        row_labels.extend([label] * k)
 
     for expr, lo, hi, label in par.constraints:
         add(expr, lo, hi, label)
@@ -189,14 +208,24 @@ def solve(spec, mdl, par: Parametrisation, x0: np.ndarray, ipopt: dict | None = 
     nx = par.x.numel()
     if formulation == "spectral":
         build_seconds = time.perf_counter() - t_build
+        info: dict = {}
         Xv, ok, status, seconds, iterations = spectral.solve_stages(
             X, par.objective, G, np.concatenate(lbg), np.concatenate(ubg), np.concatenate(lbx),
-            np.concatenate(ubx), np.concatenate(x_start), spectral_blocks, ipopt)
+            np.concatenate(ubx), np.concatenate(x_start), spectral_blocks, ipopt, info=info)
         f_val = float(ca.Function("f", [X], [par.objective])(Xv))
+        mult, lam_x = {}, None
+        if "lam_g" in info:
+            rl = list(row_labels)
+            for (_a, rows), k in zip(spectral_blocks, info["rows_per_block"], strict=True):
+                per = k // max(len(rows), 1)
+                rl += [r.label for r in rows for _ in range(per)]
+            mult = multipliers_by_label(info["lam_g"], rl)
+            lam_x = info["lam_x"][:nx]
         return NlpOutcome(success=ok, return_status=status, x=Xv[:nx], objective=f_val, iterations=iterations,
                           seconds=seconds, build_seconds=build_seconds, variables=int(X.numel()),
                           constraints=int(G.numel()) + sum(len(r) for _a, r in spectral_blocks),
-                          methods=methods, certificates=tuple(labels))
+                          methods=methods, certificates=tuple(labels), multipliers=mult,
+                          bound_multipliers=lam_x)
     nlp = {"x": X, "f": par.objective, "g": G}
     opts = {
         "print_time": False,
@@ -232,4 +261,6 @@ def solve(spec, mdl, par: Parametrisation, x0: np.ndarray, ipopt: dict | None = 
         constraints=int(G.numel()),
         methods=methods,
         certificates=tuple(labels),
+        multipliers=multipliers_by_label(np.asarray(sol["lam_g"], float), row_labels),
+        bound_multipliers=np.asarray(sol["lam_x"], float).ravel()[:nx],
     )

@@ -12,10 +12,11 @@ certificates, and brentq bracketing for one-parameter answers). A design is
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..certify import bracket, verify, worst_margin
+from ..certify import BracketResult, verify, worst_margin
 from ..errors import InfeasibleOperatingPoint, SolverFailure, SpecError
 from ..models import build_model
 from ..spec import Spec
@@ -107,6 +108,7 @@ def min_z_parametrisation(spec: Spec) -> nlp.Parametrisation:
         starts = [("spec", np.clip([1.0], s_lo, s_hi)), ("upper bound", np.array([s_hi]))]
         objective = x
         one = ("scale", s_lo, s_hi, True)
+        groups = ["common scale"]
 
         def values(xv):
             return {i: (float(xv[0]) * Z0[i], th0[i]) for i in varied}
@@ -118,6 +120,7 @@ def min_z_parametrisation(spec: Spec) -> nlp.Parametrisation:
         ubx = np.array([hi / Z0[i] for i in varied])
         starts = [("spec", np.clip(np.ones(len(varied)), lbx, ubx)), ("upper bound", ubx.copy())]
         objective = ca.sum1(x * ca.DM(Z0[varied])) / Zsum
+        groups = [spec.dgs[i].name for i in varied]
 
         def values(xv):
             return {i: (float(xv[k]) * Z0[i], th0[i]) for k, i in enumerate(varied)}
@@ -139,6 +142,7 @@ def min_z_parametrisation(spec: Spec) -> nlp.Parametrisation:
         f_hi = min(hi / Z0[i] for i in varied)
         starts = [("spec", base * f_spec), ("upper bound", base * f_hi)]
         objective = sum(Zs) / Zsum
+        groups = [spec.dgs[i].name for i in varied] * 2
 
         def values(xv):
             out = {}
@@ -155,7 +159,8 @@ def min_z_parametrisation(spec: Spec) -> nlp.Parametrisation:
 
     params = {"Z": _per_unit(spec, Z_dg), "theta": _per_unit(spec, th_dg)}
     return nlp.Parametrisation(x=x, lbx=lbx, ubx=ubx, starts=starts, params=params, objective=objective,
-                               apply=apply, constraints=constraints, one_parameter=one)
+                               apply=apply, constraints=constraints, one_parameter=one, groups=groups,
+                               better_down=True)
 
 
 # -- max-droop ----------------------------------------------------------------------------------
@@ -207,6 +212,7 @@ def max_droop_parametrisation(spec: Spec) -> nlp.Parametrisation:
         starts = [("spec", np.array([k_spec])), ("lower bound", np.array([lo]))]
         objective = -x
         one = ("k", lo, hi, False)
+        groups = ["droop factor"]
 
         def values(xv):
             return {g: [float(xv[0]) * base[g][i] for i in range(D)] for g in which}
@@ -222,6 +228,7 @@ def max_droop_parametrisation(spec: Spec) -> nlp.Parametrisation:
         lbx, ubx = np.array(lbx_l), np.array(ubx_l)
         starts = [("spec", np.clip(start, lbx, ubx)), ("lower bound", lbx.copy())]
         objective = -ca.sum1(x) / x.numel()
+        groups = [f"{spec.dgs[i].name}.{g}" for g in which for i in range(D)]
 
         def values(xv):
             return {g: [float(xv[a * D + i]) * base[g][i] for i in range(D)] for a, g in enumerate(which)}
@@ -234,10 +241,18 @@ def max_droop_parametrisation(spec: Spec) -> nlp.Parametrisation:
 
     params = {"m": _per_unit(spec, gains["m"]), "n": _per_unit(spec, gains["n"])}
     return nlp.Parametrisation(x=x, lbx=lbx, ubx=ubx, starts=starts, params=params, objective=objective,
-                               apply=apply, one_parameter=one)
+                               apply=apply, one_parameter=one, groups=groups, better_down=False)
 
 
 # -- the shared driver ------------------------------------------------------------------------
+
+#: fidelity order of the models: a design is verified in the highest of its own and ``design.verify_model``
+FIDELITY = {"simplified": 0, "network-static": 1, "network-dynamic": 2}
+#: geometric step of the one-parameter search (as ``check``) and brentq's relative tolerance
+_STEP = 1.25
+_RTOL = 1e-9
+#: relative size of the optimality step of point 7 (issue 10): a 1 % move of one DG toward a better objective
+OPTIMALITY_STEP = 0.01
 
 
 def min_z(spec: Spec, model: str | None = None, equilibrium: str | None = None, sdp: bool = True,
@@ -245,10 +260,13 @@ def min_z(spec: Spec, model: str | None = None, equilibrium: str | None = None, 
     """Smallest coupling impedances meeting ``spec.constraints`` in every scenario (``design.min_Z``).
 
     ``ipopt``: extra CasADi/IPOPT options (e.g. ``{"ipopt.max_wall_time": 60}``); ``formulation``:
-    ``auto|lmi|spectral``, overrides ``design.formulation``.
+    ``auto|lmi|spectral``, overrides ``design.formulation``. The answer is verified in
+    ``design.verify_model`` (network-dynamic by default; :func:`_design`).
     """
-    return cross_check(spec, _design(spec, "min-Z", min_z_parametrisation(spec), model, equilibrium, sdp, ipopt,
-                                     formulation))
+    result = _design(spec, "min-Z", min_z_parametrisation(spec), model, equilibrium, sdp, ipopt, formulation)
+    if result.ok and not spec.design.min_Z.common_scale:
+        result = _not_worse_than_common_scale(spec, result, model, equilibrium, sdp)
+    return cross_check(spec, result)
 
 
 def max_droop(spec: Spec, model: str | None = None, equilibrium: str | None = None,
@@ -292,12 +310,12 @@ def _varied_names(spec: Spec, command: str) -> set[str]:
 def _worst(spec: Spec, model, equilibrium) -> tuple[float, str, str, float]:
     """(worst relative margin, constraint field, scenario, value reached) of a spec, numerically."""
     from ..analysis import analyze
-    from ..constraints import _scale, evaluate
+    from ..constraints import _scale, damping_modes, evaluate
 
     try:
         result = analyze(spec, model=model, equilibrium=equilibrium, participation=False)
-    except InfeasibleOperatingPoint as exc:
-        return -math.inf, f"operating point ({exc})", exc.scenario or "?", math.nan
+    except (InfeasibleOperatingPoint, SolverFailure) as exc:
+        return -math.inf, f"operating point ({exc})", getattr(exc, "scenario", None) or "?", math.nan
     c = spec.constraints
     worst = (math.inf, "", "", math.nan)
     for s in result.scenarios:
@@ -305,36 +323,217 @@ def _worst(spec: Spec, model, equilibrium) -> tuple[float, str, str, float]:
         for k, v in chk.margins.items():
             rel = v / _scale(k, c)
             if rel < worst[0]:
-                reached = {"decay (1/s)": -max(m.re for m in s.modal.modes),
-                           "damping (-)": min(m.damping_ratio for m in s.modal.modes)}.get(k, math.nan)
+                if k == "damping (-)":
+                    reached = min(m.damping_ratio for m in damping_modes(s.modal, s.state_matrix,
+                                                                           c.damping_modes)[0])
+                else:
+                    reached = {"decay (1/s)": -max(m.re for m in s.modal.modes)}.get(k, math.nan)
                 worst = (rel, _CONSTRAINT_OF[k], s.name, reached)
     return worst
 
 
-def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | None,
-            equilibrium: str | None, sdp: bool, ipopt: dict | None = None,
-            formulation: str | None = None) -> DesignResult:
-    mdl_name = model or spec.analysis.model
+def _rel_margin(spec: Spec, model: str, equilibrium: str | None) -> float | None:
+    """Smallest relative constraint margin over every scenario (as ``check``); None: no operating point."""
+    rel = _worst(spec, model, equilibrium)[0]
+    return None if rel == -math.inf else rel
+
+
+def verification_model(spec: Spec, design_model: str) -> tuple[str, list[str]]:
+    """The model a design must meet the constraints in (``design.verify_model``), and notes for the output.
+
+    The higher fidelity of the design's own model and ``design.verify_model``; a network model that
+    cannot represent the spec falls back to the design model, and says so.
+    """
+    notes: list[str] = []
+    vm = spec.design.verify_model
+    if FIDELITY[vm] < FIDELITY[design_model]:
+        notes.append(f"design.verify_model is {vm}, below the design model: verified with {design_model}")
+        vm = design_model
+    if vm != design_model and vm != "simplified":
+        from ..models.network import Network
+
+        try:
+            Network.from_spec(spec)
+        except SpecError as exc:
+            notes.append(f"{vm} cannot represent this spec ({exc.one_line()}): verified with {design_model}")
+            vm = design_model
+    if vm == "simplified":
+        notes.append("verified with the simplified model alone (design.verify_model: simplified): the "
+                     "published method, lines and inductor currents neglected")
+    return vm, notes
+
+
+@dataclass
+class _Boundary:
+    """Answer of a one-parameter search: the best feasible value (or None: none within the bounds)."""
+
+    value: float | None
+    at_bound: bool
+    root: float | None
+    evaluations: int
+    seconds: float
+    best: float                   # the best value tried when none is feasible
+    note: str = ""
+
+
+def bracket_boundary(margin, start: float, lower: float, upper: float, better_down: bool) -> _Boundary:
+    """The best feasible value of one parameter by bracketing the exact margin (point 4 of issue 10).
+
+    ``margin(v)``: smallest relative constraint margin (``≥ 0`` feasible; None where no operating
+    point exists). ``better_down``: smaller values are better (min-Z), else larger (max-droop). From
+    ``start`` the search steps geometrically (×1.25, as ``check``) toward better values while
+    feasible, or toward worse ones until feasible, then locates the boundary with brentq (or by
+    bisection where the operating point ceases to exist) to 1e-9 relative and returns the feasible
+    end of the final bracket, so the answer itself meets the constraints.
+    """
+    import time
+
+    from scipy.optimize import brentq
+
+    t0 = time.perf_counter()
+    count = 0
+    cache: dict[float, float | None] = {}
+
+    def g(v: float) -> float | None:
+        nonlocal count
+        if v not in cache:
+            count += 1
+            cache[v] = margin(v)
+        return cache[v]
+
+    def ok(v: float) -> bool:
+        val = g(v)
+        return val is not None and val >= 0
+
+    def move(v: float, better: bool) -> float:
+        up = (not better_down) if better else better_down
+        return min(max(v * _STEP if up else v / _STEP, lower), upper)
+
+    best_end = lower if better_down else upper
+    worst_end = upper if better_down else lower
+    v = min(max(start, lower), upper)
+
+    def done(value, at_bound, root=None, note=""):
+        return _Boundary(value, at_bound, root, count, time.perf_counter() - t0, v, note)
+
+    if ok(v):
+        good = v
+        while True:
+            if good == best_end:
+                return done(good, True, note="the answer is on its bound")
+            nv = move(good, True)
+            if not ok(nv):
+                bad = nv
+                break
+            good = nv
+    else:
+        bad = v
+        while True:
+            if bad == worst_end:
+                return done(None, False, note="no value within the bounds meets the constraints")
+            nv = move(bad, False)
+            if ok(nv):
+                good = nv
+                break
+            bad = nv
+    root = None
+    if g(bad) is not None:
+        try:
+            lo_, hi_ = sorted((good, bad))
+            root = brentq(lambda x: g(x) if g(x) is not None else -1.0, lo_, hi_,
+                          xtol=_RTOL * hi_, rtol=_RTOL)
+        except ValueError:
+            root = None
+        if root is not None:
+            if ok(root):
+                good = root
+            else:                      # a hair on the violating side: step back toward the feasible end
+                for k in (1, 10, 100, 1000):
+                    cand = root + (good - root) * min(1.0, k * _RTOL * abs(root) / max(abs(good - root), 1e-300))
+                    if ok(cand):
+                        good = cand
+                        break
+            bad = root if not ok(root) else bad
+    # the operating point ceases to exist between them (or brentq left a wide bracket): bisect
+    while abs(math.log(bad / good)) > 1e-8 and (root is None or not ok(good)):
+        mid = math.sqrt(good * bad)
+        if ok(mid):
+            good = mid
+        else:
+            bad = mid
+    return done(good, False, root=root if root is not None else good)
+
+
+@dataclass
+class _Stage:
+    """One stage of the continuation: a design made (and verified) in one model."""
+
+    model: str
+    method: str | None
+    x: np.ndarray | None
+    spec: Spec | None
+    converged: bool                      # IPOPT converged, or the bracketing found the boundary
+    verified: bool                       # verified in this stage's model
+    solver: dict
+    verification: object | None = None
+    boundary: _Boundary | None = None
+    outcome: object | None = None
+    source: str = ""
+    reason: str = ""
+    feasible_starts: list = field(default_factory=list)
+    repaired: _Stage | None = None
+
+
+def _objective(par: nlp.Parametrisation):
+    import casadi as ca
+
+    f = ca.Function("objective", [par.x], [par.objective])
+    return lambda xv: float(f(np.asarray(xv, float)))
+
+
+def _eq_label(out_methods: dict[str, str], model: str) -> str:
+    eq = "exact" if "exact" in out_methods.values() else (next(iter(out_methods.values()), "") or "")
+    if not eq and model != "simplified":
+        eq = "power-flow"          # the network models' equilibrium is the islanded droop power flow
+    return eq
+
+
+def _one_parameter_stage(spec, command, par, model, equilibrium, sdp, start) -> _Stage:
+    """Bracketing of the one design parameter in ``model`` (common scale, proportional droop)."""
+    name, lo, hi, above = par.one_parameter
+    method = _resolve_equilibrium(spec, model, equilibrium)
+    b = bracket_boundary(lambda v: _rel_margin(par.apply(spec, np.array([v])), model, method),
+                         float(start), lo, hi, better_down=above)
+    solver = {"name": "bracketing", "method": "brentq on the smallest relative constraint margin",
+              "parameter": name, "evaluations": b.evaluations, "seconds": b.seconds, "start": float(start),
+              "return_status": "boundary located" if b.value is not None else "no feasible value",
+              "iterations": b.evaluations, "variables": 1, "constraints": 0, "formulation": "bracketing"}
+    if b.value is None:
+        return _Stage(model, method, np.array([b.best]), par.apply(spec, np.array([b.best])), False, False,
+                      solver, boundary=b, source="bracketing", reason=b.note)
+    x = np.array([b.value])
+    designed = par.apply(spec, x)
+    rel = 0.0 if b.root is None else abs(b.value - b.root) / abs(b.root)
+    br = BracketResult(answer=b.value, root=None if b.at_bound else b.root, at_bound=b.at_bound,
+                       relative_difference=rel, tolerance=1e-6, seconds=b.seconds, evaluations=b.evaluations,
+                       note=b.note or "the answer is the feasible end of the brentq bracket", agrees=True)
+    ver = verify(designed, model, method, sdp=sdp, bracket=br)
+    return _Stage(model, method, x, designed, True, ver.passed, solver, verification=ver, boundary=b,
+                  source="bracketing")
+
+
+def _nlp_stage(spec, command, par, model, equilibrium, sdp, ipopt, formulation, start=None) -> _Stage:
+    """IPOPT in ``model`` from the first feasible start (or ``start``, the previous stage's answer)."""
     method = _resolve_equilibrium(spec, model, equilibrium)
     mdl = build_model(spec, model, method)
     if not hasattr(mdl, "symbolic"):
-        raise SpecError([("analysis.model", f"model {mdl_name!r} has no symbolic linearisation; "
+        raise SpecError([("analysis.model", f"model {model!r} has no symbolic linearisation; "
                           "the design commands need one (use --model simplified)")])
-    varied = _varied_names(spec, command)
     states = max(mdl.symbolic(sc, par.params).A_r.shape[0] for sc in spec.scenarios)
     form = choose_formulation(formulation or spec.design.formulation, states, mdl.name)
-    c = spec.constraints
-    constraints = {"min_decay_rate": c.min_decay_rate, "min_damping_ratio": c.min_damping_ratio,
-                   "max_frequency_deviation": c.max_frequency_deviation,
-                   "max_voltage_deviation": c.max_voltage_deviation}
-
-    # start: the first candidate that meets the constraints (checked numerically), else the best one
-    scored = []
-    for label, x0 in par.starts:
-        scored.append((label, x0, worst_margin(par.apply(spec, x0), model, method)))
+    starts = ([start] if start is not None else []) + list(par.starts)
+    scored = [(label, x0, worst_margin(par.apply(spec, x0), model, method)) for label, x0 in starts]
     feasible = [s for s in scored if s[2] >= 0]
-    # IPOPT from the first feasible start; if it does not converge, once more from the next feasible
-    # start or with a monotone barrier (the certificate equalities can make IPOPT zigzag)
     attempts = [(lbl, x0_, None) for lbl, x0_, _m in feasible]
     if not attempts:
         lbl, x0_, _m = max(scored, key=lambda s: s[2])
@@ -351,57 +550,305 @@ def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | Non
               "return_status": out.return_status, "iterations": out.iterations,
               "seconds": out.seconds, "build_seconds": out.build_seconds, "variables": out.variables,
               "constraints": out.constraints, "start": label, "feasible_start": bool(feasible)}
-    eq_method = "exact" if "exact" in out.methods.values() else (next(iter(out.methods.values()), "") or "")
-    if not eq_method and mdl.name != "simplified":
-        eq_method = "power-flow"          # the network models' equilibrium is the islanded droop power flow
-
-    def result(status, sp, verification=None, reason=None, scale=None, critical=None):
-        return DesignResult(
-            command=command, status=status, model=mdl.name, equilibrium_method=eq_method,
-            dgs=_dg_rows(sp, varied), scale=scale, critical=critical, verification=verification,
-            reason=reason, solver=solver, constraints=constraints, spec=sp,
-        )
-
     x = np.clip(out.x, par.lbx, par.ubx)
-    if out.success:
-        # retreat towards a verified feasible start if round-off leaves the answer a hair outside
-        ver = None
-        for t in (0.0, 1e-7, 1e-6, 1e-5, 1e-4):
-            xt = x + t * (x0 - x) if feasible else x
-            designed = par.apply(spec, xt)
-            br = None
-            if par.one_parameter is not None:
-                _n, lo, hi, above = par.one_parameter
-                br = bracket(lambda v: worst_margin(par.apply(spec, np.array([v])), model, method),
-                             float(xt[0]), lo, hi, above)
-            ver = verify(designed, model, method, sdp=sdp, bracket=br)
-            if ver.passed or not feasible:
-                break
-        if ver.passed:
-            solver["retreat"] = t
-            return result("solved", designed, ver, scale=float(xt[0]) if par.one_parameter else None,
-                          critical=_critical(ver, c))
-        raise SolverFailure(
-            f"{command}: IPOPT reported {out.return_status}, but the answer failed the independent "
-            f"verification ({_failed(ver)}); not reporting it as solved"
+    ver, designed, verified = None, par.apply(spec, x), False
+    # retreat towards a verified feasible start if round-off leaves the answer a hair outside
+    for t in (0.0, 1e-7, 1e-6, 1e-5, 1e-4):
+        xt = x + t * (x0 - x) if feasible else x
+        designed = par.apply(spec, xt)
+        ver = verify(designed, model, method, sdp=sdp)
+        if ver.passed or not feasible:
+            break
+    if ver.passed:
+        solver["retreat"] = t
+        x, verified = xt, True
+    stage = _Stage(model, method, x, designed, out.success, verified, solver, verification=ver, outcome=out,
+                   source="IPOPT")
+    stage.solver["equilibrium"] = _eq_label(out.methods, mdl.name)
+    stage.feasible_starts = [(lbl, x0_) for lbl, x0_, _m in feasible]
+    return stage
+
+
+def _repair(spec, par, x, model, method) -> np.ndarray | None:
+    """A design along the ray ``f·x`` that meets the constraints in ``model`` (``f ≥ 1`` for min-Z, ``f ≤ 1``
+    for max-droop, the smallest such move, by :func:`bracket_boundary`): the continuation's verified start."""
+    x = np.asarray(x, float)
+    pos = x > 0
+    if not np.any(pos):
+        return None
+    lo_f = max(float(np.max(par.lbx[pos] / x[pos])), 1e-9)
+    hi_f = float(np.min(par.ubx[pos] / x[pos]))
+    if lo_f > hi_f:
+        return None
+    b = bracket_boundary(lambda f: _rel_margin(par.apply(spec, np.clip(x * f, par.lbx, par.ubx)), model, method),
+                         1.0, lo_f, hi_f, better_down=par.better_down)
+    return None if b.value is None else np.clip(x * b.value, par.lbx, par.ubx)
+
+
+def _optimality(spec, par, stage: _Stage, vm: str, method) -> dict:
+    """Evidence that a design is optimal (point 7 of issue 10), in the verification model.
+
+    Per varied DG (its variables together) not at a bound: a step of :data:`OPTIMALITY_STEP` toward a
+    better objective on that DG alone must break a constraint (exact eigenvalues, smallest relative
+    margin < 0); plus the IPOPT multipliers of the binding constraints, or the bracketing evidence
+    for a one-parameter answer.
+    """
+    x = np.asarray(stage.x, float)
+    down = par.better_down
+    groups = list(par.groups) if par.groups is not None else [f"x{k}" for k in range(x.size)]
+    steps = []
+    for grp in dict.fromkeys(groups):
+        idx = [j for j, g in enumerate(groups) if g == grp]
+        if down:
+            at_bound = all(x[j] <= par.lbx[j] * (1 + 1e-9) + 1e-12 for j in idx)
+        else:
+            at_bound = all(x[j] >= par.ubx[j] * (1 - 1e-9) for j in idx)
+        if at_bound:
+            steps.append({"dg": grp, "at_bound": True, "breaks": None, "margin": None})
+            continue
+        xs = x.copy()
+        for j in idx:
+            xs[j] = x[j] * (1 - OPTIMALITY_STEP) if down else x[j] * (1 + OPTIMALITY_STEP)
+        xs = np.clip(xs, par.lbx, par.ubx)
+        m = _rel_margin(par.apply(spec, xs), vm, method)
+        steps.append({"dg": grp, "at_bound": False, "breaks": m is None or m < 0,
+                      "margin": None if m is None else float(m)})
+    out: dict = {"step": OPTIMALITY_STEP, "model": vm, "steps": steps,
+                 "holds": all(s["breaks"] is not False for s in steps)}
+    if stage.outcome is not None and getattr(stage.outcome, "multipliers", None):
+        # inequality constraints only (floors, limits, bounds of keep: none): equilibrium equalities never "bind"
+        mult = {k: v for k, v in stage.outcome.multipliers.items()
+                if v > 1e-8 and not k.startswith("equilibrium of")}
+        out["multipliers"] = dict(sorted(mult.items(), key=lambda kv: -kv[1]))
+        lam_x = stage.outcome.bound_multipliers
+        if lam_x is not None:
+            out["bound_multipliers"] = {g: float(v) for g, v in zip(groups, lam_x, strict=False) if abs(v) > 1e-8}
+    elif stage.boundary is not None:
+        out["bracketing"] = {"root": stage.boundary.root, "at_bound": stage.boundary.at_bound,
+                             "evaluations": stage.boundary.evaluations}
+    return out
+
+
+def _stage_summary(st: _Stage, par, vm: str, vm_check: dict | None, objective) -> dict:
+    d = {"model": st.model, "source": st.source, "converged": st.converged, "verified": st.verified,
+         "objective": objective(st.x) if st.x is not None else None,
+         "x": [float(v) for v in st.x] if st.x is not None else None,
+         "solver_status": st.solver.get("return_status"), "seconds": st.solver.get("seconds")}
+    if st.spec is not None:
+        d["dgs"] = [{"name": r["name"], "Z": r["Z"], "m": r["m"], "n": r["n"]} for r in _dg_rows(st.spec, set())]
+    if st.verification is not None:
+        crit = _critical(st.verification, st.spec.constraints)
+        d["critical"] = crit
+    if vm_check is not None:
+        d[f"meets_constraints_in_{vm}"] = vm_check["passed"]
+        d[f"worst_margin_in_{vm}"] = vm_check["margin"]
+    if st.reason:
+        d["reason"] = st.reason
+    return d
+
+
+def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | None,
+            equilibrium: str | None, sdp: bool, ipopt: dict | None = None,
+            formulation: str | None = None) -> DesignResult:
+    """Continuation over the models (point 3 of issue 10), statuses ``solved|feasible|optimistic|infeasible``.
+
+    1. solve in the design model (``--model`` / ``analysis.model``): brentq bracketing for one
+       parameter, IPOPT otherwise;
+    2. where the verification model (:func:`verification_model`) is of higher fidelity, solve again
+       in it, warm-started from the first answer (for IPOPT: from that answer moved along its ray
+       until it meets the constraints there, a verified start);
+    3. ``solved`` = verified in the verification model, optimal (IPOPT converged or the boundary
+       bracketed) and the 1 % steps of :func:`_optimality` break a constraint; ``feasible`` =
+       verified there, not proven optimal (warning); ``optimistic`` = meets the constraints only in
+       the lower-fidelity design model; ``infeasible`` = no design found meets them (reason).
+    """
+    design_model = model or spec.analysis.model
+    vm, notes = verification_model(spec, design_model)
+    models = [design_model] if vm == design_model else [design_model, vm]
+    varied = _varied_names(spec, command)
+    objective = _objective(par)
+    c = spec.constraints
+    constraints = {"min_decay_rate": c.min_decay_rate, "min_damping_ratio": c.min_damping_ratio,
+                   "max_frequency_deviation": c.max_frequency_deviation,
+                   "max_voltage_deviation": c.max_voltage_deviation, "damping_modes": c.damping_modes}
+    warnings = list(notes)
+    stages: list[_Stage] = []
+    if par.one_parameter is not None:
+        start = float(par.starts[0][1][0])
+        for mname in models:
+            st = _one_parameter_stage(spec, command, par, mname, equilibrium, sdp, start)
+            stages.append(st)
+            if st.x is not None and st.converged:
+                start = float(st.x[0])
+    else:
+        st = _nlp_stage(spec, command, par, design_model, equilibrium, sdp, ipopt, formulation)
+        stages.append(st)
+        if vm != design_model:
+            method_vm = _resolve_equilibrium(spec, vm, equilibrium)
+            x_from = st.x
+            x_start = None
+            if x_from is not None:
+                if worst_margin(par.apply(spec, x_from), vm, method_vm) >= 0:
+                    x_start = x_from
+                else:
+                    x_start = _repair(spec, par, x_from, vm, method_vm)
+            repaired = None
+            if x_start is not None and x_start is not x_from:
+                repaired = _Stage(vm, method_vm, x_start, par.apply(spec, x_start), False, False,
+                                  {"return_status": "moved along the ray of the previous answer"},
+                                  source=f"{design_model} answer moved along its ray")
+            start = (f"continued from {design_model}", x_start) if x_start is not None else None
+            st2 = _nlp_stage(spec, command, par, vm, equilibrium, sdp, ipopt, formulation, start=start)
+            if repaired is not None:
+                repaired.verification = verify(repaired.spec, vm, method_vm, sdp=sdp)
+                repaired.verified = repaired.verification.passed
+                st2.repaired = repaired
+            stages.append(st2)
+
+    final = stages[-1]
+    method_vm = final.method
+    # candidates verified in the verification model, best objective first
+    candidates: list[_Stage] = []
+    if final.verified:
+        candidates.append(final)
+    rep = final.repaired
+    if rep is not None and rep.verified:
+        candidates.append(rep)
+    for lbl, x0 in final.feasible_starts:
+        sp0 = par.apply(spec, x0)
+        v0 = verify(sp0, vm, method_vm, sdp=sdp)
+        if v0.passed:
+            candidates.append(_Stage(vm, method_vm, np.asarray(x0, float), sp0, False, True,
+                                     {"return_status": "start"}, verification=v0, source=f"start ({lbl})"))
+    vm_checks = {}
+    for st in stages:
+        if st.x is not None and st.model != vm:
+            w = _worst(par.apply(spec, st.x), vm, method_vm)
+            vm_checks[id(st)] = {"passed": w[0] >= 0, "margin": w[0] if math.isfinite(w[0]) else None,
+                                 "binding": w[1], "scenario": w[2]}
+    continuation = [_stage_summary(st, par, vm, vm_checks.get(id(st)), objective) for st in stages]
+    if rep is not None:
+        continuation.insert(len(continuation) - 1, _stage_summary(rep, par, vm, None, objective))
+
+    def result(status, st: _Stage | None, reason=None, optimality=None, extra_warnings=()):
+        sp = st.spec if st is not None and st.spec is not None else spec
+        solver = dict(final.solver)
+        solver["stages"] = [s.solver.get("return_status") for s in stages]
+        crit = None
+        if st is not None and st.verification is not None and status in ("solved", "feasible", "optimistic"):
+            crit = _critical(st.verification, c)
+            if st.boundary is not None and st.boundary.at_bound:
+                crit["binding"] = _bound_field(command, par)
+        eq = solver.get("equilibrium") or (
+            "power-flow" if (st.model if st else vm) != "simplified" else (st.method if st else "") or "")
+        scale = float(st.x[0]) if (st is not None and st.x is not None and par.one_parameter) else None
+        return DesignResult(
+            command=command, status=status, model=st.model if st is not None else vm,
+            equilibrium_method=eq, dgs=_dg_rows(sp, varied), scale=scale, critical=crit,
+            verification=st.verification if st is not None else None, reason=reason, solver=solver,
+            constraints=constraints, spec=sp, warnings=tuple(warnings + list(extra_warnings)),
+            design_model=design_model, verify_model=vm, continuation=tuple(continuation),
+            optimality=optimality,
         )
-    if feasible:
-        raise SolverFailure(
-            f"{command}: IPOPT stopped with {out.return_status} although the start ({label}) meets the "
-            f"constraints; no verified optimum"
-        )
-    # no feasible start and no converged answer: the design is infeasible; say which constraint binds
-    candidates = [(lbl, x0_) for lbl, x0_, _ in scored] + [("last IPOPT iterate", x)]
-    best = max(((lbl, xv, _worst(par.apply(spec, xv), model, method)) for lbl, xv in candidates),
-               key=lambda item: item[2][0])
-    lbl, xb, (rel, field, scen, reached) = best
-    bounds_note = "within design bounds"
+
+    if candidates:
+        best = min(candidates, key=lambda s: objective(s.x))
+        opt = _optimality(spec, par, best, vm, method_vm)
+        if best is final and final.converged and opt["holds"]:
+            return result("solved", best, optimality=opt)
+        why = []
+        if best is not final:
+            why.append(f"{final.source} in {vm} stopped ({final.solver.get('return_status')}) without a "
+                       f"verified optimum; returning the best verified design: {best.source}")
+        elif not final.converged:
+            why.append(f"IPOPT stopped ({final.solver.get('return_status')}); its last iterate is verified")
+        if not opt["holds"]:
+            loose = [s["variable"] for s in opt["steps"] if s["breaks"] is False]
+            why.append(f"a {OPTIMALITY_STEP:.0%} step on {', '.join(loose)} alone still meets the constraints: "
+                       "not proven optimal")
+        return result("feasible", best, optimality=opt,
+                      extra_warnings=[f"status feasible (verified in {vm}, not proven optimal): " + "; ".join(why)])
+    # nothing verified in the verification model
+    lower = [s for s in stages if s.model != vm and s.verified]
+    if lower:
+        st = lower[-1]
+        chk = vm_checks.get(id(st), {})
+        reason = (f"the design meets the constraints only in {st.model}; {vm} finds {chk.get('binding', '?')} "
+                  f"violated in scenario {chk.get('scenario', '?')!r} (relative margin "
+                  f"{chk.get('margin') if chk.get('margin') is not None else float('nan'):.3g}) and no "
+                  f"{vm} design was found ({final.solver.get('return_status')})")
+        return result("optimistic", st, reason=reason)
+    # infeasible: say which constraint binds at the best point tried
+    tried = [(f"{s.source} in {s.model}", s.x) for s in stages if s.x is not None]
+    tried += [(lbl, x0) for lbl, x0 in par.starts]
+    scored = [(lbl, xv, _worst(par.apply(spec, xv), vm, method_vm)) for lbl, xv in tried]
+    lbl, xb, (rel, field_, scen, reached) = max(scored, key=lambda item: item[2][0])
     reached_txt = f"; the best design found ({lbl}) reaches {reached:.4g}" if math.isfinite(reached) else ""
-    reason = (f"{field} cannot be met in scenario {scen!r} {bounds_note}{reached_txt} "
-              f"(IPOPT: {out.return_status})")
-    if field.startswith("operating point"):
-        reason = f"no feasible operating point in scenario {scen!r}: {field} (IPOPT: {out.return_status})"
-    return result("infeasible", par.apply(spec, xb), reason=reason)
+    status_txt = final.solver.get("return_status")
+    reason = (f"{field_} cannot be met in scenario {scen!r} within design bounds ({_bound_field(command, par)})"
+              f"{reached_txt} ({final.solver.get('name', 'solver')}: {status_txt})")
+    if field_.startswith("operating point"):
+        reason = f"no feasible operating point in scenario {scen!r}: {field_} ({status_txt})"
+    sp_b = par.apply(spec, xb)
+    return DesignResult(
+        command=command, status="infeasible", model=vm,
+        equilibrium_method="power-flow" if vm != "simplified" else (method_vm or ""),
+        dgs=_dg_rows(sp_b, varied), scale=None, critical=None, verification=None, reason=reason,
+        solver={**final.solver, "stages": [s.solver.get("return_status") for s in stages]},
+        constraints=constraints, spec=sp_b, warnings=tuple(warnings), design_model=design_model,
+        verify_model=vm, continuation=tuple(continuation), binding=field_,
+    )
+
+
+def _bound_field(command: str, par) -> str:
+    return "design.min_Z.bounds.Z" if command == "min-Z" else "design.max_droop.bounds"
+
+
+def _not_worse_than_common_scale(spec: Spec, result: DesignResult, model, equilibrium, sdp) -> DesignResult:
+    """Per-DG min-Z is never worse than common-scale min-Z on the same spec (point 7 of issue 10).
+
+    The common scale (every varied coupling × s) is a special case of the per-DG problem; its
+    answer (by bracketing, in the verification model) is compared with the per-DG objective
+    ``Σ Z_i / Σ Z_i⁰``, which equals ``s`` for it. Where the per-DG answer is worse (a local
+    minimum, or a stopped solver), the common-scale design is returned with a warning.
+    """
+    from dataclasses import replace as dc_replace
+
+    data = spec.model_dump(by_alias=True, exclude_none=True)
+    data["design"]["min_Z"]["common_scale"] = True
+    try:
+        from ..spec import _validate
+
+        common_spec = _validate(data, None)
+        par = min_z_parametrisation(common_spec)
+    except SpecError:
+        return result                 # no common scale fits the bounds: nothing to compare
+    vm = result.verify_model or result.model
+    st = _one_parameter_stage(common_spec, "min-Z", par, vm, equilibrium, sdp, float(par.starts[0][1][0]))
+    per = min_z_parametrisation(spec)
+    w_n = spec.system.nominal_frequency
+    names = _varied_names(spec, "min-Z")
+    Z0 = sum(abs(d.coupling.impedance(w_n)) for d in spec.dgs if d.name in names)
+    Z_per = sum(d["Z"] for d in result.dgs if d["name"] in names)
+    obj_per = Z_per / Z0
+    del per
+    compare = {"common_scale": float(st.x[0]) if st.verified else None, "per_dg": obj_per,
+               "seconds": st.solver.get("seconds")}
+    opt = dict(result.optimality or {})
+    opt["common_scale_comparison"] = compare
+    if st.verified and float(st.x[0]) < obj_per * (1 - 1e-6):
+        common = DesignResult(
+            command="min-Z", status="feasible", model=vm, equilibrium_method=result.equilibrium_method,
+            dgs=_dg_rows(st.spec, names), scale=float(st.x[0]), critical=_critical(st.verification, spec.constraints),
+            verification=st.verification, solver={**result.solver, "replaced_by": "common-scale bracketing"},
+            constraints=result.constraints, spec=st.spec,
+            warnings=(*result.warnings, f"the per-DG answer (Σ Z/Σ Z⁰ = {obj_per:.6g}) is worse than the common "
+                      f"scale {float(st.x[0]):.6g} (bracketing in {vm}); returning the common-scale design"),
+            design_model=result.design_model, verify_model=vm, continuation=result.continuation,
+            optimality=opt,
+        )
+        return common
+    return dc_replace(result, optimality=opt)
 
 
 def _critical(ver, c) -> dict:

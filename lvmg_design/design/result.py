@@ -11,9 +11,16 @@ from typing import Any
 class DesignResult:
     """A verified design, or the reason why there is none.
 
-    ``status`` is ``"solved"`` only when IPOPT converged *and* the independent
-    verification (:mod:`lvmg_design.certify`) passed; ``"infeasible"`` comes
-    with ``reason`` naming the constraint and the scenario.
+    ``status``:
+
+    - ``solved``: verified in the verification model (``verify_model``) by the independent
+      verification (:mod:`lvmg_design.certify`), optimal (IPOPT converged, or the boundary of a
+      one-parameter problem bracketed) and a 1 % step of each varied DG toward a better objective
+      breaks a constraint (``optimality``);
+    - ``feasible``: verified in the verification model, not proven optimal (a warning says why);
+    - ``optimistic``: meets the constraints only in the lower-fidelity design model (``reason``);
+    - ``infeasible``: no design found meets them, with ``reason`` naming the constraint, the
+      scenario and, where a bound decides, the bound (``binding``).
     """
 
     command: str                       # "min-Z" | "max-droop"
@@ -30,6 +37,16 @@ class DesignResult:
     spec: Any = None                   # the designed spec (solved) or the best point (infeasible)
     warnings: tuple[str, ...] = ()
     cross_check: dict | None = None    # network-dynamic re-check of a simplified design (crosscheck.py)
+    design_model: str | None = None    # the model of the first stage (--model / analysis.model)
+    verify_model: str | None = None    # the model the design is verified in (design.verify_model)
+    continuation: tuple[dict, ...] = ()   # every stage: model, answer, verdict in the verification model
+    optimality: dict | None = None     # multipliers, 1 % steps per DG, common-scale comparison
+    binding: str | None = None         # infeasible: the constraint (or bound) that decides
+
+    @property
+    def ok(self) -> bool:
+        """A design that meets the constraints in the verification model (exit 0)."""
+        return self.status in ("solved", "feasible")
 
     @property
     def solved(self) -> bool:
@@ -49,7 +66,15 @@ class DesignResult:
             "constraints": dict(self.constraints),
             "solver": dict(self.solver),
             "warnings": list(self.warnings),
+            "design_model": self.design_model or self.model,
+            "verify_model": self.verify_model or self.model,
+            "continuation": [dict(s) for s in self.continuation],
         }
+        out["verification"]["model"] = self.verify_model or self.model
+        if self.optimality is not None:
+            out["optimality"] = dict(self.optimality)
+        if self.binding is not None:
+            out["binding"] = self.binding
         if self.cross_check is not None:
             cc = self.cross_check
             out["cross_fidelity"] = dict(cc)
@@ -101,7 +126,23 @@ class DesignResult:
                  **{f"margin {k}": v for k, v in r["margins"].items()}}
                 for r in cc.get("scenarios", [])
             ] or [{"model": cc["model"], "scenario": "-", "stable": False, "meets constraints": False}])
-        summary = {"status": self.status, "scale (-)": self.scale, "reason": self.reason,
+        if self.continuation:
+            out["Continuation"] = pd.DataFrame([_stage_row(s, self.dgs) for s in self.continuation])
+        if self.optimality is not None:
+            op = self.optimality
+            rows_o = [{"DG": s["dg"], "at bound": s["at_bound"],
+                       f"{100 * op['step']:g} % step breaks a constraint": s["breaks"],
+                       "relative margin after the step (-)": s["margin"]} for s in op.get("steps", [])]
+            rows_o += [{"DG": f"multiplier: {k}", "relative margin after the step (-)": v}
+                       for k, v in op.get("multipliers", {}).items()]
+            if "common_scale_comparison" in op:
+                cmp_ = op["common_scale_comparison"]
+                rows_o.append({"DG": "common scale vs per DG (Σ Z/Σ Z⁰)",
+                               "relative margin after the step (-)": cmp_.get("common_scale"),
+                               "at bound": cmp_.get("per_dg")})
+            out["Optimality"] = pd.DataFrame(rows_o)
+        summary = {"status": self.status, "design model": self.design_model, "verification model":
+                   self.verify_model, "scale (-)": self.scale, "reason": self.reason,
                    **{f"solver {k}": v for k, v in self.solver.items()}}
         if self.verification is not None and self.verification.bracket is not None:
             b = self.verification.bracket
@@ -111,3 +152,24 @@ class DesignResult:
             summary["cross-check (network-dynamic)"] = self.cross_check.get("message", "")
         out["Summary"] = pd.DataFrame([{"field": k, "value": v} for k, v in summary.items()])
         return out
+
+
+def _stage_row(stage: dict, dgs) -> dict:
+    """One continuation stage as a report row (design values side by side)."""
+    row = {"model": stage["model"], "source": stage.get("source"), "converged": stage.get("converged"),
+           "verified in own model": stage.get("verified"), "objective (-)": stage.get("objective")}
+    for k, v in stage.items():
+        if k.startswith("meets_constraints_in_"):
+            row[f"meets constraints in {k[len('meets_constraints_in_'):]}"] = v
+        if k.startswith("worst_margin_in_"):
+            row[f"worst relative margin in {k[len('worst_margin_in_'):]} (-)"] = v
+    varied = {d["name"] for d in dgs if d.get("varied")}
+    for d in stage.get("dgs", []):
+        if d["name"] in varied:
+            row[f"{d['name']} Z (ohm)"] = d["Z"]
+            row[f"{d['name']} m (rad/s/W)"] = d["m"]
+    cr = stage.get("critical")
+    if cr:
+        row["binding"] = cr.get("binding")
+        row["critical ζ (-)"] = cr.get("damping_ratio")
+    return row

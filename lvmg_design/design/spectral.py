@@ -218,13 +218,16 @@ def scenario_rows(label: str, sigma_n: float, zeta: float, with_decay: bool) -> 
 
 
 def solve_stages(X, f, G, lbg, ubg, lbx, ubx, x_start, blocks, ipopt: dict | None = None,
-                 smoothing: tuple[float, ...] | None = None) -> tuple[np.ndarray, bool, str, float, int]:
+                 smoothing: tuple[float, ...] | None = None,
+                 info: dict | None = None) -> tuple[np.ndarray, bool, str, float, int]:
     """IPOPT on ``min f(X)`` s.t. ``G(X)`` in bounds and every smoothed abscissa ``≤ 0``, by continuation in t.
 
     ``blocks``: ``[(A_n expression of X, rows)]`` per scenario. Returns ``(X, success, status, seconds,
     iterations)``: the last converged stage's solution (a later stage that does not converge leaves
     the previous, more conservative but still feasible, answer), whether a stage converged, the
-    per-stage IPOPT statuses, the summed IPOPT seconds and iterations.
+    per-stage IPOPT statuses, the summed IPOPT seconds and iterations. ``info``, when given,
+    receives ``lam_g`` (multipliers of ``G`` then of the spectral rows, last converged stage) and
+    ``rows_per_block`` (values per block: ``len(rows)·⌈n/2⌉`` at ``t = 0``).
     """
     import casadi as ca
 
@@ -296,6 +299,8 @@ def solve_stages(X, f, G, lbg, ubg, lbx, ubx, x_start, blocks, ipopt: dict | Non
         ok = True
         x = np.asarray(sol["x"], float).ravel()
         lam_g, lam_x = np.asarray(sol["lam_g"], float).ravel(), np.asarray(sol["lam_x"], float).ravel()
+        if info is not None:
+            info.update(lam_g=lam_g.copy(), lam_x=lam_x.copy(), rows_per_block=list(m), smoothing=t)
         del cbs, solver
     return x, ok, "; ".join(statuses), seconds, iterations
 
