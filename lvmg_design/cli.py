@@ -691,6 +691,8 @@ def _print_continuation(result) -> None:
         more = " ..." if len(varied) > 6 else ""
         verdict = st.get(f"meets_constraints_in_{vm}", st.get("verified"))
         verdict_txt = {True: "meets", False: "VIOLATES", None: "-"}[verdict]
+        if not st.get("converged") and st.get("source") == "IPOPT":
+            verdict_txt += f", IPOPT stopped: {st.get('solver_status')}"
         obj = st.get("objective")
         click.echo(f"    {st['model']:<16} {st.get('source', ''):<40} objective "
                    f"{obj if obj is None else format(obj, '.6g'):>10}  {shown}{more}  [{verdict_txt}]")

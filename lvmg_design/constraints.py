@@ -47,6 +47,18 @@ def droop_share(mode) -> float:
     return sum(v for k, v in mode.participation.items() if is_droop_state(k)) / total
 
 
+def droop_shares(left: np.ndarray, right: np.ndarray, droop: np.ndarray) -> np.ndarray:
+    """Droop share of each eigenvector pair (columns): ``Σ_droop |y·x| / Σ |y·x|`` (participation, (numpy)).
+
+    The same participation measure as :func:`lvmg_design.modal.analyse`; invariant under the diagonal
+    balancing of the design NLP, so the spectral rows can select the droop modes of ``A_n`` directly.
+    """
+    w = np.abs(np.asarray(left).conj() * np.asarray(right))
+    total = w.sum(axis=0)
+    share = np.where(total > 0, w[np.asarray(droop, bool)].sum(axis=0) / np.where(total > 0, total, 1.0), 1.0)
+    return share
+
+
 def damping_rule_text(rule: str) -> str:
     """The rule in plain words, for output."""
     if rule == "all":

@@ -22,7 +22,11 @@ PROBLEM = Path(__file__).resolve().parents[1] / "problems" / "paper_min_z.yaml"
 
 @pytest.fixture(scope="module")
 def spec():
-    return load_spec(PROBLEM)
+    # the simplified method against simplified analyses: verified in the simplified model alone
+    # (design.verify_model; the continuation to network-dynamic is tested in test_design_continuation.py)
+    data = load_spec(PROBLEM).model_dump(by_alias=True, exclude_none=True)
+    data["design"]["verify_model"] = "simplified"
+    return _validate(data, None)
 
 
 def _with(sp, section: str, key: str, value):
@@ -160,7 +164,8 @@ def test_max_droop_voltage_limit(spec):
     assert r.status == "solved"
     assert r.critical["binding"] == "constraints.max_voltage_deviation"
     dev = max(np.max(np.abs(s.op.E_droop - spec.system.E_s)) for s in analyze(r.spec, participation=False).scenarios)
-    assert dev == pytest.approx(3.0, abs=1e-6)       # binds (1e-6 V: IPOPT's tolerance, scaled by the limit)
+    # binds: the bracketed answer stops at a relative margin of TARGET_MARGIN = 1e-6 of the 3 V limit (3e-6 V)
+    assert dev <= 3.0 and dev == pytest.approx(3.0, abs=5e-6)
     assert [d["m"] for d in r.dgs] == [0.005, 0.0025]  # only n varied
 
 

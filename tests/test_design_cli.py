@@ -13,7 +13,9 @@ def test_max_droop_json_contract(capsys):
     out = capsys.readouterr()
     assert code == 0, out.err
     doc = json.loads(out.out)
-    assert doc["status"] == "solved" and doc["model"] == "simplified"
+    # designed with the simplified model, continued in and verified with network-dynamic (design.verify_model)
+    assert doc["status"] == "solved" and doc["model"] == "network-dynamic" and doc["design_model"] == "simplified"
+    assert [s["model"] for s in doc["continuation"]] == ["simplified", "network-dynamic"]
     for d in doc["dgs"]:
         assert {"name", "Z", "theta", "R", "L", "m", "n"} <= set(d)
     assert {"re", "im", "damping_ratio"} <= set(doc["critical"])
@@ -21,8 +23,12 @@ def test_max_droop_json_contract(capsys):
     assert doc["scale"] > 1.0                 # the spec's own droop is not the largest one allowed
 
 
-def test_infeasible_exits_1_with_reason(capsys):
-    code = cli.run(["min-Z", PROBLEM, "--json", "--min-damping", "0.9"])
+def test_infeasible_exits_1_with_reason(tmp_path, capsys):
+    # the simplified model alone: zeta >= 0.9 is out of reach there (network-dynamic, whose current modes meet
+    # the decay floor only, has a design at that floor: see test_design_continuation.py)
+    spec = tmp_path / "simplified_only.yaml"
+    spec.write_text(Path(PROBLEM).read_text().replace("\ndesign:", "\ndesign:\n  verify_model: simplified", 1))
+    code = cli.run(["min-Z", str(spec), "--json", "--min-damping", "0.9"])
     doc = json.loads(capsys.readouterr().out)
     assert code == 1
     assert doc["status"] == "infeasible"
@@ -41,7 +47,9 @@ def test_design_is_rechecked_with_network_dynamic_and_reported(tmp_path, capsys)
     import pandas as pd
 
     out = tmp_path / "maxdroop.xlsx"
-    code = cli.run(["max-droop", PROBLEM, "--json", "--report", str(out)])
+    spec = tmp_path / "simplified_only.yaml"        # verified with the simplified model alone: then re-checked
+    spec.write_text(Path(PROBLEM).read_text().replace("\ndesign:", "\ndesign:\n  verify_model: simplified", 1))
+    code = cli.run(["max-droop", str(spec), "--json", "--report", str(out)])
     doc = json.loads(capsys.readouterr().out)
     assert code == 0
     cc = doc["cross_fidelity"]

@@ -19,8 +19,16 @@ def _passes(spec, model):
     return all(evaluate(s, spec.constraints, spec.system.E_s, spec.system.w_s).passed for s in res.scenarios)
 
 
+def _verified_in(spec, model):
+    from lvmg_design.spec import _validate
+
+    data = spec.model_dump(by_alias=True, exclude_none=True)
+    data["design"]["verify_model"] = model
+    return _validate(data, None)
+
+
 def test_network_static_min_z_is_a_verified_minimum():
-    spec = load_spec(MIN_Z)
+    spec = _verified_in(load_spec(MIN_Z), "network-static")
     result = min_z(spec, model="network-static", sdp=False)
     assert result.status == "solved", result.reason
     assert result.solver["formulation"] == "spectral"       # auto picks it for network models
@@ -32,7 +40,7 @@ def test_network_static_min_z_is_a_verified_minimum():
     smaller = designed.replace("dgs.DG2.coupling.Z", 0.98 * dg2["Z"])
     assert not _passes(smaller, "network-static")             # 2 % smaller violates a floor: a minimum
     # the simplified method is optimistic here: it asks for less coupling on DG2
-    simplified = min_z(spec, sdp=False)
+    simplified = min_z(_verified_in(spec, "simplified"), sdp=False)
     dg2_s = next(d for d in simplified.dgs if d["name"] == "DG2")
     assert dg2["Z"] > dg2_s["Z"]
 

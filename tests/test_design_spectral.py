@@ -22,7 +22,10 @@ PROBLEM = Path(__file__).resolve().parents[1] / "problems" / "paper_min_z.yaml"
 
 @pytest.fixture(scope="module")
 def spec():
-    return load_spec(PROBLEM)
+    # the formulations compared in the simplified model alone (design.verify_model)
+    data = load_spec(PROBLEM).model_dump(by_alias=True, exclude_none=True)
+    data["design"]["verify_model"] = "simplified"
+    return _validate(data, None)
 
 
 def _with(sp, section: str | None, key: str, value):
@@ -86,6 +89,7 @@ def _fleet(N: int) -> object:
         "dgs": dgs,
         "loads": [{"name": "load", "R": 47.0 / (N / 2), "X": 56.5 / (N / 2)}],
         "constraints": {"min_damping_ratio": 0.1, "min_decay_rate": 5.0},
+        "design": {"verify_model": "simplified"},
     }, None)
 
 

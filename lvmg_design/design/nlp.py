@@ -104,6 +104,20 @@ def newton(F: Callable, J: Callable, u0: np.ndarray, tol: float = 1e-12, max_ite
     return damped_newton(F, J, u0, tol, max_iter)[0]
 
 
+def _droop_mask(spec, mdl, sc, n: int) -> tuple[bool, ...] | None:
+    """Per reduced state of ``mdl`` in scenario ``sc``, whether it is a droop state; None where the rule of
+    ``constraints.damping_modes`` puts the damping floor on every mode (simplified model, or ``all``)."""
+    from ..constraints import floor_on_every_mode, is_droop_state
+
+    rule = spec.constraints.damping_modes
+    if rule == "all" or mdl.name == "simplified":
+        return None
+    states = mdl.linearise(mdl.operating_point(sc)).reduced_states
+    if len(states) != n or floor_on_every_mode(states, rule):
+        return None
+    return tuple(is_droop_state(x) for x in states)
+
+
 def solve(spec, mdl, par: Parametrisation, x0: np.ndarray, ipopt: dict | None = None,
           formulation: str = "lmi") -> NlpOutcome:
     """Build the NLP for every scenario of ``spec`` and solve it with IPOPT from ``x0``.
@@ -184,6 +198,11 @@ def solve(spec, mdl, par: Parametrisation, x0: np.ndarray, ipopt: dict | None = 
         n = A0.shape[0]
         if formulation == "spectral":
             rows = spectral.scenario_rows(sc.name, sigma / s, zeta, zeta == 0 or sigma > 0)
+            mask = _droop_mask(spec, mdl, sc, n) if zeta > 0 else None
+            if mask is not None:          # the damping floor on the droop modes only (constraints.damping_modes)
+                from dataclasses import replace as _replace
+
+                rows = [_replace(r, droop_mask=mask) if r.w.imag > 0 else r for r in rows]
             spectral_blocks.append((A_n, rows))
             labels += [r.label for r in rows]
             continue

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..certify import BracketResult, verify, worst_margin
+from ..certify import BracketResult, bracket, verify, worst_margin
 from ..errors import InfeasibleOperatingPoint, SolverFailure, SpecError
 from ..models import build_model
 from ..spec import Spec
@@ -121,6 +121,8 @@ def min_z_parametrisation(spec: Spec) -> nlp.Parametrisation:
         starts = [("spec", np.clip(np.ones(len(varied)), lbx, ubx)), ("upper bound", ubx.copy())]
         objective = ca.sum1(x * ca.DM(Z0[varied])) / Zsum
         groups = [spec.dgs[i].name for i in varied]
+        if len(varied) == 1:            # one coupling varied: a one-parameter problem, bracketed
+            one = ("z", float(lbx[0]), float(ubx[0]), True)
 
         def values(xv):
             return {i: (float(xv[k]) * Z0[i], th0[i]) for k, i in enumerate(varied)}
@@ -251,8 +253,17 @@ FIDELITY = {"simplified": 0, "network-static": 1, "network-dynamic": 2}
 #: geometric step of the one-parameter search (as ``check``) and brentq's relative tolerance
 _STEP = 1.25
 _RTOL = 1e-9
+#: the one-parameter answer is where the smallest relative margin reaches this (not 0): exactly on the
+#: boundary the Lyapunov-equation certificate fails (P grows like 1/margin; measured: ζ − ζ_min = 1.6e-10
+#: fails it on the paper microgrid in network-dynamic); 1e-6 of the natural size moves the answer ~1e-6 relative
+TARGET_MARGIN = 1e-6
 #: relative size of the optimality step of point 7 (issue 10): a 1 % move of one DG toward a better objective
 OPTIMALITY_STEP = 0.01
+#: per-DG min-Z counts as worse than the common scale only beyond this relative difference: the LMI
+#: certificate keeps its answer ~1e-5 relative inside the boundary, the bracketing ~1e-6
+COMMON_SCALE_SLACK = 1e-4
+#: a variable this close (relative) to the bound on its better side is "at its bound" for the optimality step
+AT_BOUND = 1e-4
 
 
 def min_z(spec: Spec, model: str | None = None, equilibrium: str | None = None, sdp: bool = True,
@@ -403,7 +414,7 @@ def bracket_boundary(margin, start: float, lower: float, upper: float, better_do
 
     def ok(v: float) -> bool:
         val = g(v)
-        return val is not None and val >= 0
+        return val is not None and val >= TARGET_MARGIN
 
     def move(v: float, better: bool) -> float:
         up = (not better_down) if better else better_down
@@ -440,7 +451,7 @@ def bracket_boundary(margin, start: float, lower: float, upper: float, better_do
     if g(bad) is not None:
         try:
             lo_, hi_ = sorted((good, bad))
-            root = brentq(lambda x: g(x) if g(x) is not None else -1.0, lo_, hi_,
+            root = brentq(lambda x: g(x) - TARGET_MARGIN if g(x) is not None else -1.0, lo_, hi_,
                           xtol=_RTOL * hi_, rtol=_RTOL)
         except ValueError:
             root = None
@@ -517,7 +528,14 @@ def _one_parameter_stage(spec, command, par, model, equilibrium, sdp, start) -> 
     br = BracketResult(answer=b.value, root=None if b.at_bound else b.root, at_bound=b.at_bound,
                        relative_difference=rel, tolerance=1e-6, seconds=b.seconds, evaluations=b.evaluations,
                        note=b.note or "the answer is the feasible end of the brentq bracket", agrees=True)
-    ver = verify(designed, model, method, sdp=sdp, bracket=br)
+    for retreat in (0.0, 1e-6, 1e-5, 1e-4):       # round-off at the boundary: step to the feasible side
+        xv = b.value * (1 + retreat) if above else b.value * (1 - retreat)
+        x = np.array([min(max(xv, lo), hi)])
+        designed = par.apply(spec, x)
+        ver = verify(designed, model, method, sdp=sdp, bracket=br)
+        if ver.passed:
+            break
+    solver["retreat"] = retreat
     return _Stage(model, method, x, designed, True, ver.passed, solver, verification=ver, boundary=b,
                   source="bracketing")
 
@@ -556,7 +574,12 @@ def _nlp_stage(spec, command, par, model, equilibrium, sdp, ipopt, formulation, 
     for t in (0.0, 1e-7, 1e-6, 1e-5, 1e-4):
         xt = x + t * (x0 - x) if feasible else x
         designed = par.apply(spec, xt)
-        ver = verify(designed, model, method, sdp=sdp)
+        br = None
+        if par.one_parameter is not None:     # an NLP answer of one parameter: brentq confirms it
+            _n, lo, hi, above = par.one_parameter
+            br = bracket(lambda v: worst_margin(par.apply(spec, np.array([v])), model, method),
+                         float(xt[0]), lo, hi, above)
+        ver = verify(designed, model, method, sdp=sdp, bracket=br)
         if ver.passed or not feasible:
             break
     if ver.passed:
@@ -599,10 +622,11 @@ def _optimality(spec, par, stage: _Stage, vm: str, method) -> dict:
     steps = []
     for grp in dict.fromkeys(groups):
         idx = [j for j, g in enumerate(groups) if g == grp]
+        # at its bound: within 1e-4 relative (IPOPT's interior point stops a hair inside, ~1e-8)
         if down:
-            at_bound = all(x[j] <= par.lbx[j] * (1 + 1e-9) + 1e-12 for j in idx)
+            at_bound = all(x[j] <= par.lbx[j] * (1 + AT_BOUND) + 1e-12 for j in idx)
         else:
-            at_bound = all(x[j] >= par.ubx[j] * (1 - 1e-9) for j in idx)
+            at_bound = all(x[j] >= par.ubx[j] * (1 - AT_BOUND) for j in idx)
         if at_bound:
             steps.append({"dg": grp, "at_bound": True, "breaks": None, "margin": None})
             continue
@@ -673,7 +697,8 @@ def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | Non
                    "max_voltage_deviation": c.max_voltage_deviation, "damping_modes": c.damping_modes}
     warnings = list(notes)
     stages: list[_Stage] = []
-    if par.one_parameter is not None:
+    # one parameter: bracketing (seconds at any size); an explicit lmi/spectral request keeps the NLP
+    if par.one_parameter is not None and (formulation or spec.design.formulation) == "auto":
         start = float(par.starts[0][1][0])
         for mname in models:
             st = _one_parameter_stage(spec, command, par, mname, equilibrium, sdp, start)
@@ -763,7 +788,7 @@ def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | Non
         elif not final.converged:
             why.append(f"IPOPT stopped ({final.solver.get('return_status')}); its last iterate is verified")
         if not opt["holds"]:
-            loose = [s["variable"] for s in opt["steps"] if s["breaks"] is False]
+            loose = [s["dg"] for s in opt["steps"] if s["breaks"] is False]
             why.append(f"a {OPTIMALITY_STEP:.0%} step on {', '.join(loose)} alone still meets the constraints: "
                        "not proven optimal")
         return result("feasible", best, optimality=opt,
@@ -836,7 +861,7 @@ def _not_worse_than_common_scale(spec: Spec, result: DesignResult, model, equili
                "seconds": st.solver.get("seconds")}
     opt = dict(result.optimality or {})
     opt["common_scale_comparison"] = compare
-    if st.verified and float(st.x[0]) < obj_per * (1 - 1e-6):
+    if st.verified and float(st.x[0]) < obj_per * (1 - COMMON_SCALE_SLACK):
         common = DesignResult(
             command="min-Z", status="feasible", model=vm, equilibrium_method=result.equilibrium_method,
             dgs=_dg_rows(st.spec, names), scale=float(st.x[0]), critical=_critical(st.verification, spec.constraints),

@@ -66,6 +66,9 @@ class SpectralRow:
     label: str
     w: complex
     shift: float
+    #: per reduced state, whether it is a droop state: a damping row then covers only the droop modes
+    #: (``constraints.damping_modes: droop``, :func:`lvmg_design.constraints.damping_modes`); None: every mode
+    droop_mask: tuple[bool, ...] | None = None
 
 
 def _lse(v: np.ndarray, t: float) -> tuple[float, np.ndarray]:
@@ -101,7 +104,12 @@ class _Spectrum:
         return self._J
 
 
-def _modes(lam: np.ndarray, r: SpectralRow, K: int) -> tuple[np.ndarray, np.ndarray]:
+#: value of the rows a damping row does not need (fewer droop modes than ``K``): far inside, zero gradient
+_PAD = -1.0
+
+
+def _modes(lam: np.ndarray, r: SpectralRow, K: int, vl: np.ndarray | None = None,
+           vr: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Indices and values of the ``K`` largest ``Re(w·λ) + shift`` over one member of each conjugate pair.
 
     For a rotation ``w = c + jζ`` the member with ``Im λ ≤ 0`` carries ``c·a + ζ·|b|`` (the larger of the
@@ -109,16 +117,30 @@ def _modes(lam: np.ndarray, r: SpectralRow, K: int) -> tuple[np.ndarray, np.ndar
     every one left out is below the ``K``-th kept value, so ``top-K ≤ 0`` ⇔ all ``≤ 0``.
     """
     idx = np.flatnonzero(lam.imag <= 0) if r.w.imag > 0 else np.flatnonzero(lam.imag >= 0)
+    if r.droop_mask is not None and vl is not None and r.w.imag > 0:
+        from ..constraints import droop_shares
+
+        idx = idx[droop_shares(vl[:, idx], vr[:, idx], np.asarray(r.droop_mask, bool)) >= _droop_share()]
     v = (r.w * lam[idx]).real + r.shift
     order = np.argsort(-v, kind="stable")[:K]
-    return idx[order], v[order]
+    idx, v = idx[order], v[order]
+    if idx.size < K:                      # padded: the rows the droop modes do not fill
+        idx = np.concatenate([idx, np.full(K - idx.size, -1)])
+        v = np.concatenate([v, np.full(K - v.size, _PAD)])
+    return idx, v
+
+
+def _droop_share() -> float:
+    from ..constraints import DROOP_SHARE
+
+    return DROOP_SHARE
 
 
 def _values(spec_: _Spectrum, rows: list[SpectralRow], t: float, X: np.ndarray) -> np.ndarray:
     lam, _vl, _vr = spec_.at(X)
     if t == 0:
         K = (spec_.n + 1) // 2
-        return np.concatenate([_modes(lam, r, K)[1] for r in rows])
+        return np.concatenate([_modes(lam, r, K, _vl, _vr)[1] for r in rows])
     return np.array([_lse((r.w * lam).real + r.shift, t)[0] for r in rows])
 
 
@@ -131,10 +153,14 @@ def _jacobian(spec_: _Spectrum, rows: list[SpectralRow], t: float, X: np.ndarray
         n = spec_.n
         blocks = []
         for r in rows:
-            k, _v = _modes(lam, r, K)
+            k, _v = _modes(lam, r, K, vl, vr)
+            pad = k < 0
+            k = np.where(pad, 0, k)
             # d Re(w λ_k) = Re(w·vec_F(conj(y_k) x_kᵀ)/(y_kᴴ x_k))·dvec(A)
             G = np.einsum("ik,jk->kji", vl[:, k].conj(), vr[:, k]).reshape(len(k), n * n)
-            blocks.append((G * (r.w / denom[k])[:, None]).real @ J)
+            rows_J = (G * (r.w / denom[k])[:, None]).real @ J
+            rows_J[pad] = 0.0
+            blocks.append(rows_J)
         return np.vstack(blocks)
     out = np.zeros((len(rows), X.size))
     for i, r in enumerate(rows):
