@@ -564,10 +564,23 @@ def _nlp_stage(spec, command, par, model, equilibrium, sdp, ipopt, formulation, 
         out = nlp.solve(spec, mdl, par, x0, ipopt={**(opts or {}), **(ipopt or {})}, formulation=form)
         if out.success:
             break
+    restarted = None
+    if not out.success and (ipopt or {}).get("ipopt.max_iter") is None:
+        # IPOPT stopped (restoration failure, iteration limit): once more from its last iterate when that
+        # meets the constraints (a fresh barrier from a feasible point; measured on a 10-DG fleet: stopped
+        # with Infeasible_Problem_Detected after 345 iterations, then converged from the stopped iterate)
+        x_last = np.clip(out.x, par.lbx, par.ubx)
+        if worst_margin(par.apply(spec, x_last), model, method) >= 0:
+            out2 = nlp.solve(spec, mdl, par, x_last, ipopt=dict(ipopt or {}), formulation=form)
+            restarted = out.return_status
+            if out2.success or worst_margin(par.apply(spec, np.clip(out2.x, par.lbx, par.ubx)), model, method) >= 0:
+                out, x0, label = out2, x_last, f"{label}, restarted from the stopped iterate"
     solver = {"name": "ipopt", "formulation": form, "states": states,
               "return_status": out.return_status, "iterations": out.iterations,
               "seconds": out.seconds, "build_seconds": out.build_seconds, "variables": out.variables,
               "constraints": out.constraints, "start": label, "feasible_start": bool(feasible)}
+    if restarted is not None:
+        solver["first_attempt"] = restarted
     x = np.clip(out.x, par.lbx, par.ubx)
     ver, designed, verified = None, par.apply(spec, x), False
     # retreat towards a verified feasible start if round-off leaves the answer a hair outside
