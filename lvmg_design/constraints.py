@@ -72,20 +72,29 @@ def damping_modes(modal, state_matrix=None, rule: str = "droop") -> tuple[tuple,
 
     The one definition of the rule (module docstring). Where every state is a droop state (the
     simplified model, classes) or ``rule == "all"``, every mode is subject to the floor. Otherwise
-    the participation factors decide; when ``modal`` was computed without them they are computed
-    here from ``state_matrix`` (same eigenvalues, same order).
+    the droop share of each mode decides, computed by :func:`droop_shares` from the left and right
+    eigenvectors of the reduced ``A_r`` (the very measure the design NLP's spectral rows use; one
+    eigen-decomposition, no lifting to the full state set); without a state matrix, from the
+    modes' participation factors.
     """
     modes = tuple(modal.modes)
     if rule == "all" or all(is_droop_state(s) for s in modal.states):
         return modes, ()
-    if any(not m.participation for m in modes):
-        if state_matrix is None:
-            return modes, ()              # no way to tell: the conservative choice
-        from .modal import analyse
+    if state_matrix is not None:
+        import scipy.linalg as sla
 
-        modes = tuple(analyse(state_matrix, participation=True).modes)
-    subject = tuple(m for m in modes if droop_share(m) >= DROOP_SHARE)
-    exempt = tuple(m for m in modes if droop_share(m) < DROOP_SHARE)
+        lam, vl, vr = sla.eig(state_matrix.A_r, left=True, right=True)
+        mask = np.array([is_droop_state(s) for s in state_matrix.reduced_states])
+        shares = droop_shares(vl, vr, mask)
+        ev = np.array([m.eigenvalue for m in modes])
+        nearest = np.argmin(np.abs(ev[:, None] - lam[None, :]), axis=1)
+        share_of = dict(zip(range(len(modes)), shares[nearest], strict=True))
+    elif any(not m.participation for m in modes):
+        return modes, ()                  # no way to tell: the conservative choice
+    else:
+        share_of = {k: droop_share(m) for k, m in enumerate(modes)}
+    subject = tuple(m for k, m in enumerate(modes) if share_of[k] >= DROOP_SHARE)
+    exempt = tuple(m for k, m in enumerate(modes) if share_of[k] < DROOP_SHARE)
     if not subject:                       # nothing droop-dominated: keep the floor on every mode
         return modes, ()
     return subject, exempt
