@@ -281,7 +281,7 @@ def verify(spec, model: str | None = None, equilibrium: str | None = None, sdp: 
            bracket: BracketResult | None = None) -> Verification:
     """Re-analyse ``spec`` numerically and certify every scenario against ``spec.constraints``."""
     from .analysis import analyze
-    from .constraints import damping_modes, evaluate
+    from .constraints import damping_modes, evaluate, floor_on_every_mode
 
     result = analyze(spec, model=model, equilibrium=equilibrium, participation=False)
     c = spec.constraints
@@ -291,8 +291,12 @@ def verify(spec, model: str | None = None, equilibrium: str | None = None, sdp: 
         damped = None
         if c.min_damping_ratio > 0:
             subject, exempt = damping_modes(s.modal, s.state_matrix, c.damping_modes)
-            if exempt:
-                damped = [m.eigenvalue for m in subject]
+            if exempt or not floor_on_every_mode(s.state_matrix.reduced_states, "droop"):
+                # network models: the sector certificate on the invariant subspace of the oscillatory subject
+                # modes. Modes with ζ ≥ 0.99 are inside every sector ζ_min < 0.99 by their exact eigenvalues, and
+                # the stiff ones (|λ| ~ 1e10 in network-dynamic) make a whole-matrix certificate fail at small
+                # margins (measured: ζ − ζ_min = 9e-8 fails it on the paper microgrid, the subspace one passes)
+                damped = [m.eigenvalue for m in subject if m.damping_ratio < max(0.99, c.min_damping_ratio)]
         cert = certify_matrix(s.state_matrix.A_r, c.min_decay_rate, c.min_damping_ratio, sdp=sdp, damped=damped)
         out.append(ScenarioVerification(s.name, check, cert))
     return Verification(result, tuple(out), bracket)

@@ -636,7 +636,7 @@ def print_design(result) -> None:
            None: "skipped"}[v.sdp]
     click.echo(f"  verification: eigenvalues {'passed' if v.eigenvalues else 'FAILED'}, Lyapunov certificate "
                f"{'passed' if v.certificate else 'FAILED'}, SDP certificate {sdp}")
-    if v.bracket is not None:
+    if v.bracket is not None and result.solver.get("name") != "bracketing":
         b = v.bracket
         if b.root is not None:
             click.echo(f"  bracketing (brentq): boundary at {b.root:.6g}, NLP answer {b.answer:.6g} "

@@ -67,37 +67,64 @@ def damping_rule_text(rule: str) -> str:
             "network current modes meet the decay floor only (constraints.damping_modes: droop)")
 
 
+def mode_droop_share(A: np.ndarray, lam: complex, droop: np.ndarray) -> float:
+    """Droop share of the mode ``lam`` of ``A`` (:func:`droop_shares` of its left/right eigenvectors).
+
+    The eigenvectors come from two steps of inverse iteration with one LU factorisation of
+    ``A − (λ + δ)I`` (``δ`` ~1e-10·|λ| keeps it regular): one mode at the cost of one solve, where a
+    full eigen-decomposition with vectors of a stiff 1000-state network model takes seconds.
+    """
+    import scipy.linalg as sla
+
+    n = A.shape[0]
+    shift = complex(lam) + (1e-10 * max(abs(lam), 1.0)) * (1 + 1j)
+    lu = sla.lu_factor(np.asarray(A, complex) - shift * np.eye(n), check_finite=False)
+    rng = np.random.default_rng(0)                # deterministic start vectors
+    x = rng.standard_normal(n) + 0j
+    y = rng.standard_normal(n) + 0j
+    for _ in range(2):
+        x = sla.lu_solve(lu, x, check_finite=False)
+        x /= np.linalg.norm(x)
+        y = sla.lu_solve(lu, y, trans=2, check_finite=False)   # (A − sI)ᴴ y = b: the left eigenvector
+        y /= np.linalg.norm(y)
+    return float(droop_shares(y[:, None], x[:, None], droop)[0])
+
+
 def damping_modes(modal, state_matrix=None, rule: str = "droop") -> tuple[tuple, tuple]:
     """``(modes the damping floor applies to, modes exempt from it)`` of one modal analysis.
 
     The one definition of the rule (module docstring). Where every state is a droop state (the
     simplified model, classes) or ``rule == "all"``, every mode is subject to the floor. Otherwise
-    the droop share of each mode decides, computed by :func:`droop_shares` from the left and right
-    eigenvectors of the reduced ``A_r`` (the very measure the design NLP's spectral rows use; one
-    eigen-decomposition, no lifting to the full state set); without a state matrix, from the
-    modes' participation factors.
+    the modes are taken in the order of rising damping ratio and classified by their droop share
+    (:func:`mode_droop_share`, the measure the design NLP's spectral rows use) until the first
+    droop mode: the non-droop modes less damped than it are exempt, every other mode is kept
+    under the floor. The smallest damping ratio over the subject modes (the damping margin) is
+    exactly that of the least-damped droop mode, and the modes kept without classification all
+    have at least its damping ratio. Without a state matrix, the modes' participation factors
+    decide (every mode subject where there are none).
     """
     modes = tuple(modal.modes)
     if rule == "all" or all(is_droop_state(s) for s in modal.states):
         return modes, ()
     if state_matrix is not None:
-        import scipy.linalg as sla
-
-        lam, vl, vr = sla.eig(state_matrix.A_r, left=True, right=True)
+        A = np.asarray(state_matrix.A_r, float)
         mask = np.array([is_droop_state(s) for s in state_matrix.reduced_states])
-        shares = droop_shares(vl, vr, mask)
-        ev = np.array([m.eigenvalue for m in modes])
-        nearest = np.argmin(np.abs(ev[:, None] - lam[None, :]), axis=1)
-        share_of = dict(zip(range(len(modes)), shares[nearest], strict=True))
+
+        def share(m) -> float:
+            return mode_droop_share(A, m.eigenvalue, mask)
     elif any(not m.participation for m in modes):
         return modes, ()                  # no way to tell: the conservative choice
     else:
-        share_of = {k: droop_share(m) for k, m in enumerate(modes)}
-    subject = tuple(m for k, m in enumerate(modes) if share_of[k] >= DROOP_SHARE)
-    exempt = tuple(m for k, m in enumerate(modes) if share_of[k] < DROOP_SHARE)
-    if not subject:                       # nothing droop-dominated: keep the floor on every mode
+        share = droop_share
+    exempt = []
+    for m in sorted(modes, key=lambda m: m.damping_ratio):
+        if share(m) >= DROOP_SHARE:
+            break
+        exempt.append(m)
+    else:                                 # nothing droop-dominated: keep the floor on every mode
         return modes, ()
-    return subject, exempt
+    ids = {id(m) for m in exempt}
+    return tuple(m for m in modes if id(m) not in ids), tuple(exempt)
 
 
 def floor_on_every_mode(states, rule: str = "droop") -> bool:
