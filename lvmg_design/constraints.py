@@ -193,3 +193,21 @@ def _scale(key: str, c: Constraints) -> float:
         "frequency (rad/s)": c.max_frequency_deviation or 1.0,
         "voltage (V)": c.max_voltage_deviation or 1.0,
     }[key]
+
+
+def least_damping_ratio(A_r: np.ndarray, lam: np.ndarray, droop: np.ndarray, rule: str = "droop") -> float:
+    """Smallest damping ratio over the modes the damping floor applies to, from numeric arrays.
+
+    The rule of :func:`damping_modes` for batch evaluations (``study`` on the network models):
+    ``lam`` the eigenvalues of ``A_r``, ``droop`` per reduced state whether it is a droop state.
+    """
+    lam = np.asarray(lam)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        zeta = -lam.real / np.abs(lam)
+    if rule == "all" or bool(np.all(droop)):
+        return float(np.min(zeta))
+    keep = lam.imag >= 0
+    for k in np.flatnonzero(keep)[np.argsort(zeta[keep], kind="stable")]:
+        if mode_droop_share(A_r, complex(lam[k]), droop) >= DROOP_SHARE:
+            return float(zeta[k])
+    return float(np.min(zeta))            # nothing droop-dominated: every mode (as damping_modes)

@@ -15,7 +15,8 @@ with
 - ``load_scale=1.2``: factor on every load's admittance (absolute, as a scenario's load_scale);
 - a spec path of a numeric field, as in the spec: ``dgs.DG1.m=0.006``, ``dgs.*.n=0.02``,
   ``dgs.DG2.coupling.L=2mH``, ``loads.load1.R=30``, ``system.frequency_setpoint=381``,
-  ``lines.line12.R=0.1`` (network models); unit strings are accepted;
+  ``lines.line12.R=0.1`` (network models); unit strings are accepted; a name with spaces or
+  dots is quoted (:mod:`lvmg_design.paths`): ``"t=0.5 loads['Load R18'].P=50kW"``;
 - ``trip=DG2`` (every unit of DG2) or ``trip=DG2#1`` (one unit of a fleet): disconnection.
 
 An event must change the simulated model (a line change in the simplified model, which
@@ -34,12 +35,18 @@ import numpy as np
 
 from .dynamics import NonlinearModel, parameter_vector, unit_names
 from .errors import SolverFailure, SpecError
+from .paths import split_items, split_key_value
 from .spec import Scenario, Spec
 
 OPTION = "--event"
 RTOL = 1e-10         # CVODES relative tolerance (default): the fit needs noise far below the response
 ATOL = 1e-10         # CVODES absolute tolerance on states in V, rad, rad/s (default)
 SMALL = 0.05         # largest relative power excursion still called a small disturbance
+# fitted mode vs critical eigenvalue, |λ_fit − λ_c|/|λ_c|, beyond which the agreement is flagged: one
+# dominant mode after a small step fits to about 1e-4 (README table, paper microgrid); 2 % leaves room
+# for the fit window while a blend of close modes or a nonlinear response (several %) stands out
+FIT_TOLERANCE = 0.02
+CLOSE_MODES = 0.3    # another eigenvalue within 30 % of |λ_c| of the critical one: closely spaced modes
 SYNC_BAND = 0.1      # a DG frequency beyond w_s ± 10 %: synchronism lost (warning)
 SETTLING_BAND = 0.02  # settling: within 2 % of the largest frequency excursion after the last event
 
@@ -59,7 +66,7 @@ class Event:
         return ", ".join(f"{k}={v}" for k, v in self.changes)
 
 
-_KEY = re.compile(r"^(t|load_scale|trip|(dgs|loads|lines|system)\.[^=]+)$")
+_KEY = re.compile(r"^(t|load_scale|trip|(dgs|loads|lines|system)[.\[].+)$")
 
 
 def parse_event(text: str) -> Event:
@@ -70,13 +77,14 @@ def parse_event(text: str) -> Event:
     SpecError
         Field ``--event``: missing ``t``, a bad number, an unknown key.
     """
-    items = [s for s in re.split(r"[\s,]+", text.strip()) if s]
+    items = split_items(text, OPTION)
     t = None
     changes: list[tuple[str, str]] = []
     for item in items:
-        if "=" not in item:
+        kv = split_key_value(item)
+        if kv is None:
             raise SpecError([(OPTION, f"{item!r} in {text!r} is not KEY=VALUE")])
-        key, value = (s.strip() for s in item.split("=", 1))
+        key, value = kv
         if not _KEY.match(key):
             raise SpecError([(OPTION, f"unknown key {key!r} in {text!r} (expected t, load_scale, trip, or a spec "
                                       "path dgs.NAME.FIELD, loads.NAME.FIELD, lines.NAME.FIELD, system.FIELD)")])
@@ -185,6 +193,10 @@ class ModeFit:
         return abs(self.eigenvalue.imag) / (2 * math.pi)
 
 
+def _fmt_mode(lam: complex) -> str:
+    return f"{lam.real:.4g} ± {abs(lam.imag):.4g}j"
+
+
 def _mode_dict(lam: complex) -> dict:
     lam = complex(lam)
     return {"re": lam.real, "im": lam.imag, "damping_ratio": -lam.real / abs(lam) if abs(lam) else 0.0,
@@ -226,6 +238,12 @@ class SimulationResult:
     excursion: float                 # largest relative power excursion after the first event
     notes: tuple[str, ...] = field(default_factory=tuple)
     warnings: tuple[str, ...] = field(default_factory=tuple)
+    ratings: tuple[float | None, ...] = ()   # VA per unit (its DG's rating), None where the spec has none
+
+    @property
+    def per_unit_ok(self) -> bool:
+        """Whether every unit has a rating (the plots can then show P per unit of rating)."""
+        return bool(self.ratings) and all(r is not None and r > 0 for r in self.ratings)
 
     # -- summary numbers ----------------------------------------------------------------------
     @property
@@ -281,14 +299,51 @@ class SimulationResult:
             "frequency_error": abs(abs(lf.imag) - abs(le.imag)) / abs(le.imag) if le.imag else None,
             "decay_error": abs(lf.real - le.real) / abs(le.real) if le.real else None,
             "small_disturbance": self.small_disturbance,
+            "tolerance": FIT_TOLERANCE,
+            "mismatch": abs(lf - le) / abs(le) > FIT_TOLERANCE,
+            "likely_cause": self._mismatch_cause(),
             "regime": self._regime(),
         }
+
+    def _mismatch_cause(self) -> str | None:
+        """Why the fitted mode is more than :data:`FIT_TOLERANCE` off the critical eigenvalue, or None."""
+        if self.fit is None or self.critical_after is None:
+            return None
+        lf, le = self.fit.eigenvalue, self.critical_after
+        err = abs(lf - le) / abs(le)
+        if err <= FIT_TOLERANCE:
+            return None
+        upper = [z for z in self.eigenvalues_after if z.imag > 0]
+        near = min(upper, key=lambda z: abs(z - lf)) if upper else le
+        if abs(near - le) > 1e-9 * abs(le) and abs(lf - near) / abs(near) <= FIT_TOLERANCE:
+            return (f"a second mode: the fit follows {_fmt_mode(near)} ({100 * abs(lf - near) / abs(near):.2f} % "
+                    f"away), which this event excites more than the critical mode")
+        causes = []
+        if not self.small_disturbance:
+            causes.append(f"nonlinearity: the power excursion ({100 * self.excursion:.1f} %) is beyond the "
+                          f"small-signal range ({100 * SMALL:g} %)")
+        close = [z for z in upper if abs(z - le) > 1e-9 * abs(le) and abs(z - le) <= CLOSE_MODES * abs(le)]
+        if close:
+            what = ", ".join(_fmt_mode(z) for z in sorted(close, key=lambda z: abs(z - le))[:3])
+            causes.append(f"a second mode: {what} lie(s) within {100 * CLOSE_MODES:g} % of the critical "
+                          "eigenvalue; the response is their sum, and one fitted pair of poles blends them")
+        if causes:
+            return "; ".join(causes)
+        return (f"nonlinearity or a weakly excited mode (relative residual of the fit {self.fit.residual:.2e}); "
+                "a smaller or longer disturbance tells them apart")
 
     def _regime(self) -> str:
         if self.critical_after is not None and self.critical_after.real > 0:
             return "unstable equilibrium after the events: the response grows (nonlinear response)"
+        cause = self._mismatch_cause()
+        if cause is not None:
+            err = abs(self.fit.eigenvalue - self.critical_after) / abs(self.critical_after)
+            size = "small" if self.small_disturbance else "large"
+            return (f"FIT MISMATCH: {100 * err:.2f} % apart, above the {100 * FIT_TOLERANCE:g} % tolerance "
+                    f"({size} disturbance); likely cause: {cause}")
         if self.small_disturbance:
-            return "small disturbance: the fit should match the eigenvalue"
+            return (f"small disturbance: the fit matches the eigenvalue within the {100 * FIT_TOLERANCE:g} % "
+                    "tolerance")
         return "large disturbance: nonlinear response, the fit may differ from the eigenvalue"
 
     def final(self) -> list[dict]:
@@ -356,6 +411,7 @@ class SimulationResult:
             "E (V)": self.E.ravel(),
             "P (W)": self.P.ravel(),
             "Q (var)": self.Q.ravel(),
+            **({"P (pu of rating)": (self.P / np.array(self.ratings, float)).ravel()} if self.per_unit_ok else {}),
         })
 
     def voltage_frame(self):
@@ -664,7 +720,14 @@ def simulate(spec: Spec, model: str | None = None, scenario: str | None = None,
         w_e=nl.w_e, critical_before=before.modal.critical.eigenvalue, critical_after=crit_after,
         eigenvalues_after=eig_after, equilibrium_after=op_after, equilibrium_after_error=after_error,
         fit=fit, excursion=excursion, notes=nl.notes, warnings=tuple(warnings),
+        ratings=tuple(_ratings(spec, nl.units)),
     )
+
+
+def _ratings(spec: Spec, units: tuple[str, ...]) -> list[float | None]:
+    """Each unit's rating (VA) from its DG (``None`` where the spec gives none)."""
+    dg_of = dict(unit_names(spec))
+    return [spec.dg(dg_of.get(u, u.split("#")[0])).rating for u in units]
 
 
 def _defined(nl: NonlinearModel, p: np.ndarray) -> bool:

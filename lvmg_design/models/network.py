@@ -237,7 +237,8 @@ class Network:
 
 def network_equations(net: Network, x_dg, v_re, v_im, i_re, i_im, w_frame, *, R_c=None, L_c=None,
                       m=None, n=None, w_f=None, online=None, R_b=None, L_b=None, load_scale=None,
-                      E_s=None, w_s=None, power_at: str = "terminal", w_react=None) -> dict[str, Any]:
+                      E_s=None, w_s=None, power_at: str = "terminal", w_react=None,
+                      source=None) -> dict[str, Any]:
     """The nonlinear network-and-droop equations of both fidelities (CasADi expressions).
 
     Every parameter defaults to the value in ``net`` and may be a CasADi expression instead
@@ -273,6 +274,9 @@ def network_equations(net: Network, x_dg, v_re, v_im, i_re, i_im, w_frame, *, R_
     w_react
         Frequency at which reactances ``X = w·L`` are taken (default ``w_frame``; ``w_n`` only
         to compare with the simplified method, whose couplings are static at ``w_n``).
+    source
+        ``(re, im)`` of the voltages that feed the couplings (N each); default ``E_i∠φ_i`` of
+        ``x_dg`` (the ``detailed`` model feeds them from the filter capacitors).
 
     Returns
     -------
@@ -301,7 +305,7 @@ def network_equations(net: Network, x_dg, v_re, v_im, i_re, i_im, w_frame, *, R_
     w_s = net.w_s if w_s is None else w_s
     w_react = w_frame if w_react is None else w_react
     E, phi, w = x_dg[0:N], x_dg[N:2 * N], x_dg[2 * N:3 * N]
-    e_re, e_im = E * ca.cos(phi), E * ca.sin(phi)
+    e_re, e_im = (E * ca.cos(phi), E * ca.sin(phi)) if source is None else source
     R, L = ca.vertcat(R_c, R_b), ca.vertcat(L_c, L_b)
     X = w_react * L
     c_v = ca.vertcat(online, *[load_scale if b.kind == "load" else 1.0 for b in net.branches])
@@ -657,7 +661,15 @@ class NetworkModel:
                 f"inductive); it draws {share:.2e} of the load power"
             )
         extra = {
+            "reference_node": net.nodes[0],
+            "nominal_voltage": net.V_n,
             "nodes": node_v,
+            "branches": _branch_flows(net, v, i, S_branch, kinds),
+            "coupling_angles": [
+                {"name": u, "node": net.nodes[k], "theta": float(theta[j]),
+                 "E_angle_to_node": float(pf["phi"][j] - ang_node[j]), "E_angle": float(pf["phi"][j])}
+                for j, (u, k) in enumerate(zip(net.names, net.unit_node, strict=True))
+            ],
             "losses": {"P_couplings": float(np.real(loss_c)), "Q_couplings": float(np.imag(loss_c)),
                        "P_lines": float(np.real(loss_l)), "Q_lines": float(np.imag(loss_l))},
             "shunts": shunts,
@@ -852,6 +864,37 @@ class NetworkModel:
             p0=parameter_vector(self.spec, params, scenario.load_scale), states=tuple(self.state_names(net, lay)),
             params=params, units=net.names, nodes=net.nodes, w_e=float(w_e), notes=tuple(notes),
         )
+
+
+def _branch_flows(net: Network, v: np.ndarray, i: np.ndarray, S_branch: np.ndarray, kinds: list[str]) -> list[dict]:
+    """Power into each branch at its sending end and out at its receiving end, current, losses.
+
+    A branch current flows from ``frm`` to ``to`` (:meth:`Network.incidence`); a coupling's
+    sending end is its DG's terminal (``S = p·E·conj(i)``, ``E`` behind the coupling), a load's
+    and a shunt's receiving end is ground. ``S_branch`` is ``p·Z·|i|²``, the power the branch
+    impedance absorbs: the loss of a coupling or line (``P_loss``, ``Q_loss``; ``None`` for a load
+    or shunt, whose absorbed power is its consumption ``P_from``).
+    """
+    p = net.p
+    rows = []
+    for b, name in enumerate(net.branch_names):
+        if b < net.N:
+            k = net.unit_node[b]
+            S_to = p * v[k] * np.conj(i[b])
+            S_from = S_to + S_branch[b]
+            frm, to = net.names[b], net.nodes[k]
+        else:
+            br = net.branches[b - net.N]
+            S_from = p * v[br.frm] * np.conj(i[b])
+            S_to = S_from - S_branch[b]
+            frm, to = net.nodes[br.frm], (net.nodes[br.to] if br.to != GROUND else "ground")
+        rows.append({"name": name.removeprefix("coupling.") if b < net.N else name, "kind": kinds[b],
+                     "from": frm, "to": to, "I": float(abs(i[b])),
+                     "P_from": float(S_from.real), "Q_from": float(S_from.imag),
+                     "P_to": float(S_to.real), "Q_to": float(S_to.imag),
+                     "P_loss": float(S_branch[b].real) if kinds[b] in ("coupling", "line") else None,
+                     "Q_loss": float(S_branch[b].imag) if kinds[b] in ("coupling", "line") else None})
+    return rows
 
 
 def _newton(F, u: np.ndarray, tol: float, max_iter: int) -> tuple[np.ndarray, float]:
