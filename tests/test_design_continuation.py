@@ -212,3 +212,21 @@ def test_spectral_rows_select_the_same_modes():
     least = min(subject, key=lambda m: m.damping_ratio)
     assert zeta.min() == pytest.approx(least.damping_ratio, rel=1e-6)
     assert np.min(np.abs(picked - least.eigenvalue)) <= 1e-6 * abs(least.eigenvalue)
+
+
+def test_batch_rule_equals_damping_modes():
+    """study's batch helper (network fidelities) gives the damping ratio damping_modes gives."""
+    from lvmg_design.constraints import is_droop_state, least_damping_ratio
+
+    spec = load_spec(PAPER).scale("dgs.*.m", 0.3)     # the coupling current mode is then the least damped
+    s = analyze(spec, model="network-dynamic", participation=False).scenarios[0]
+    sm = s.state_matrix
+    lam = np.linalg.eigvals(sm.A_r)
+    mask = np.array([is_droop_state(x) for x in sm.reduced_states])
+    subject, exempt = damping_modes(s.modal, sm, "droop")
+    assert exempt
+    # same matrix, two eigen-decompositions: 1e-9 relative
+    assert least_damping_ratio(sm.A_r, lam, mask, "droop") == pytest.approx(
+        min(m.damping_ratio for m in subject), rel=1e-9)
+    assert least_damping_ratio(sm.A_r, lam, mask, "all") == pytest.approx(
+        min(m.damping_ratio for m in s.modal.modes), rel=1e-9)

@@ -262,9 +262,15 @@ def test_pogaku_microgrid_every_fidelity():
     assert abs(crit["detailed"] - crit["network-dynamic"]) < 0.1 * abs(crit["network-dynamic"])
 
 
-def test_design_cross_check_with_the_inner_loops(run_cli):
+def test_design_cross_check_with_the_inner_loops(run_cli, tmp_path):
     """A simplified min-Z design of the paper microgrid (ζ >= 0.1) is unstable with its inner loops."""
-    code, out, _ = run_cli("min-Z", PAPER, "--model", "simplified", "--min-damping", "0.1", "--json")
+    # the published method alone (design.verify_model: simplified), then re-checked with the other models
+    simplified_only = tmp_path / "simplified_only.yaml"
+    text = Path(PAPER).read_text()
+    text = text.replace("\ndesign:", "\ndesign:\n  verify_model: simplified", 1) if "\ndesign:" in text else \
+        text + "\ndesign:\n  verify_model: simplified\n"
+    simplified_only.write_text(text)
+    code, out, _ = run_cli("min-Z", simplified_only, "--model", "simplified", "--min-damping", "0.1", "--json")
     assert code == 0
     doc = json.loads(out)
     det = doc["cross_fidelity"]["detailed"]

@@ -23,7 +23,7 @@ def cross_check(spec: Spec, result: DesignResult) -> DesignResult:
     into ``cross_check["detailed"]``, with a warning when it does not confirm the design.
     """
     result = _network_check(spec, result)
-    if not result.solved or result.spec is None or result.model == "detailed" or any(
+    if not result.ok or result.spec is None or result.model == "detailed" or any(
             d.inner is None for d in result.spec.dgs):
         return result
     from ..models.detailed import verify_with_detailed
@@ -37,7 +37,7 @@ def cross_check(spec: Spec, result: DesignResult) -> DesignResult:
 
 def _network_check(spec: Spec, result: DesignResult) -> DesignResult:
     """``result`` with ``cross_check`` filled for a solved simplified design (else unchanged)."""
-    if not result.solved or result.model != "simplified" or result.spec is None:
+    if not result.ok or result.model != "simplified" or result.spec is None:
         return result
     from ..models.network import verify_with_network
 

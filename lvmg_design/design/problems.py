@@ -249,7 +249,7 @@ def max_droop_parametrisation(spec: Spec) -> nlp.Parametrisation:
 # -- the shared driver ------------------------------------------------------------------------
 
 #: fidelity order of the models: a design is verified in the highest of its own and ``design.verify_model``
-FIDELITY = {"simplified": 0, "network-static": 1, "network-dynamic": 2}
+FIDELITY = {"simplified": 0, "network-static": 1, "network-dynamic": 2, "detailed": 3}
 #: geometric step of the one-parameter search (as ``check``) and brentq's relative tolerance
 _STEP = 1.25
 _RTOL = 1e-9
