@@ -230,3 +230,13 @@ def test_batch_rule_equals_damping_modes():
         min(m.damping_ratio for m in subject), rel=1e-9)
     assert least_damping_ratio(sm.A_r, lam, mask, "all") == pytest.approx(
         min(m.damping_ratio for m in s.modal.modes), rel=1e-9)
+
+
+def test_binding_names_the_bound_when_a_bound_decides():
+    # no floor beyond stability: with the simplified model the couplings fall to their lower bound, which then
+    # decides (network-dynamic loses stability first, at a common scale 0.176)
+    spec = _set(load_spec(MIN_Z), constraints__min_damping_ratio=0.0, constraints__min_decay_rate=0.0,
+                design__min_Z__common_scale=True, design__verify_model="simplified")
+    r = min_z(spec, sdp=False)
+    assert r.ok and r.critical["binding"] == "design.min_Z.bounds.Z"
+    assert min(d["Z"] for d in r.dgs) == pytest.approx(spec.design.min_Z.bounds.Z[0], rel=1e-9)

@@ -777,6 +777,8 @@ def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | Non
             crit = _critical(st.verification, c)
             if st.boundary is not None and st.boundary.at_bound:
                 crit["binding"] = _bound_field(command, par)
+            elif optimality and optimality.get("steps") and all(s_["at_bound"] for s_ in optimality["steps"]):
+                crit["binding"] = _bound_field(command, par)     # every varied DG on its bound: the bound decides
         eq = solver.get("equilibrium") or (
             "power-flow" if (st.model if st else vm) != "simplified" else (st.method if st else "") or "")
         scale = float(st.x[0]) if (st is not None and st.x is not None and par.one_parameter) else None
