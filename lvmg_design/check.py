@@ -76,6 +76,7 @@ class ScenarioVerdict:
             "binding": self.check.binding, "violations": list(self.check.violations),
             "margins": margins, "factors": {k: f.to_dict() for k, f in self.factors.items()},
             "binding_states": list(self.binding_states),
+            "damping_rule": self.check.damping_rule, "damping_exempt": [dict(m) for m in self.check.exempt],
         }
 
 

@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .analysis import analyze_scenario
+from .constraints import damping_modes
 from .core import Result
 from .errors import InfeasibleOperatingPoint, SolverFailure, SpecError
 from .modal import damping_ratio
@@ -289,7 +290,8 @@ def sweep(spec: Spec, param: str, start: float, stop: float, steps: int, log: bo
         eig = tuple(m.eigenvalue for m in kept)
         mult = tuple(m.multiplicity for m in kept)
         crit = res.modal.critical.eigenvalue
-        zmin = min(m.damping_ratio for m in res.modal.modes)
+        # the damping floor's modes by the one rule of constraints.damping_modes (check, design alike)
+        zmin = min(m.damping_ratio for m in damping_modes(res.modal, res.state_matrix, c.damping_modes)[0])
         return SweepPoint(value=float(v), feasible=True, eigenvalues=eig, critical=crit,
                           min_damping=zmin, equilibrium_method=res.op.method,
                           multiplicities=mult if any(k != 1 for k in mult) else ())

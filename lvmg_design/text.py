@@ -116,6 +116,10 @@ def check_text(result) -> str:
     if c.get("max_voltage_deviation") is not None:
         floors.append(f"|E - E_s| <= {c['max_voltage_deviation']:g} V")
     out.append(f"{a.name}: model {a.model}, equilibrium {a.equilibrium_method}; constraints {', '.join(floors)}")
+    if c.get("min_damping_ratio", 0) > 0 and any(s.check.exempt for s in result.scenarios):
+        from .constraints import damping_rule_text
+
+        out.append(f"  {damping_rule_text(c.get('damping_modes', 'droop'))}")
     for w in a.warnings:
         out.append(f"warning: {w}")
     for s in result.scenarios:
@@ -129,6 +133,9 @@ def check_text(result) -> str:
                       else ""))
         for k, v in chk.margins.items():
             out.append(f"  margin {k:<20}{v:>12.4f}")
+        if chk.exempt and c.get("min_damping_ratio", 0) > 0:
+            out.append("  exempt from the damping floor (network current modes): " + ", ".join(
+                f"{m['re']:.4g} ± {abs(m['im']):.4g}j (dq ζ = {m['damping_ratio']:.3f})" for m in chk.exempt))
         for k, f in s.factors.items():
             what = {"Z": "every coupling Z", "m": "every droop m"}[k[0]]
             if f.value is None:
@@ -263,7 +270,7 @@ def without_stage_labels(text: str) -> str:
 
 
 def design_lines(result: Any) -> list[str]:
-    """Summary of a min-Z / max-droop result: status, design table, verification, solver."""
+    """Summary of a min-Z / max-droop result: status, design table, verification, solver, continuation."""
     out: list[str] = []
     out.append(f"{result.command}: {result.status} (model {result.model}, "
                f"equilibrium {result.equilibrium_method})")
@@ -271,8 +278,18 @@ def design_lines(result: Any) -> list[str]:
     out.append(f"  constraints: Re λ <= -{c['min_decay_rate']:g} 1/s, ζ >= {c['min_damping_ratio']:g}"
                + (f", |Δw| <= {c['max_frequency_deviation']:g} rad/s" if c["max_frequency_deviation"] else "")
                + (f", |ΔE| <= {c['max_voltage_deviation']:g} V" if c["max_voltage_deviation"] else ""))
+    vm, dm = getattr(result, "verify_model", None), getattr(result, "design_model", None)
+    if vm and (vm != dm or vm == "simplified"):
+        out.append(f"  designed with {dm}, verified with {vm} (design.verify_model)")
+    if c.get("min_damping_ratio", 0) > 0 and result.model != "simplified":
+        from ..constraints import damping_rule_text
+
+        out.append(f"  {damping_rule_text(c.get('damping_modes', 'droop'))}")
     if result.reason:
         out.append(f"  reason: {without_stage_labels(result.reason)}")
+        out += continuation_lines(result)
+        for w in result.warnings:
+            out.append(f"  warning: {without_stage_labels(w)}")
         return out
     out.append(f"  {'DG':<10}{'Z (ohm)':>11}{'theta (deg)':>13}{'R (ohm)':>11}{'L (mH)':>10}"
                f"{'m (rad/s/W)':>14}{'n (V/var)':>12}")
@@ -283,8 +300,9 @@ def design_lines(result: Any) -> list[str]:
     if result.scale is not None:
         out.append(f"  common factor: {result.scale:.6g}")
     cr = result.critical
-    out.append(f"  binding: {cr['binding']} in scenario {cr['scenario']!r}: mode {cr['re']:.4f} ± "
-               f"{abs(cr['im']):.4f}j (ζ = {cr['damping_ratio']:.4f})")
+    if cr is not None:
+        out.append(f"  binding: {cr['binding']} in scenario {cr['scenario']!r}: mode {cr['re']:.4f} ± "
+                   f"{abs(cr['im']):.4f}j (ζ = {cr['damping_ratio']:.4f})")
     v = result.verification
     # the SDP is a second, optional certificate: where Clarabel is inaccurate (very stiff A_r) the
     # Lyapunov-equation certificate above still decides
@@ -298,23 +316,75 @@ def design_lines(result: Any) -> list[str]:
     if result.status == "solved" and v.sdp is not True:
         out.append("  (solved = the exact eigenvalues and the Lyapunov certificate pass; the SDP is a second, "
                    "optional check)")
-    if v.bracket is not None:
+    s = result.solver
+    if v.bracket is not None and s.get("name") != "bracketing":
         b = v.bracket
         if b.root is not None:
             out.append(f"  bracketing (brentq): boundary at {b.root:.6g}, NLP answer {b.answer:.6g} "
                        f"(relative difference {b.relative_difference:.1e})")
         else:
             out.append(f"  bracketing: {b.note}")
-    s = result.solver
-    status = solver_status_text(str(s["return_status"]))
-    out.append(f"  IPOPT: {status}, {s['iterations']} iterations, {s['seconds']:.2f} s "
-               f"({s['variables']} variables, {s['constraints']} constraints; start: {s['start']}; "
-               f"{s.get('formulation')})")
+    if s.get("name") == "bracketing":
+        out.append(f"  bracketing: {s['method']}, {s['evaluations']} evaluations, {s['seconds']:.2f} s")
+    else:
+        status = solver_status_text(str(s["return_status"]))
+        out.append(f"  IPOPT: {status}, {s['iterations']} iterations, {s['seconds']:.2f} s "
+                   f"({s['variables']} variables, {s['constraints']} constraints; start: {s['start']}; "
+                   f"{s.get('formulation')})")
+    out += continuation_lines(result)
+    out += optimality_lines(result)
     cc = result.cross_check
     if cc is not None:
         out.append(f"  cross-check with network-dynamic: {cc.get('message', '')}")
     for w in result.warnings:
         out.append(f"  warning: {without_stage_labels(w)}")
+    return out
+
+
+def continuation_lines(result: Any) -> list[str]:
+    """The stages of the continuation side by side (model, objective, Z or m of the varied DGs, verdict)."""
+    stages = getattr(result, "continuation", ()) or ()
+    if len(stages) < 2:
+        return []
+    vm = result.verify_model
+    varied = [d["name"] for d in result.dgs if d["varied"]]
+    key = "Z" if result.command == "min-Z" else "m"
+    out = [f"  continuation ({key} of the varied DGs; verdict in {vm}):"]
+    for st in stages:
+        vals = {d["name"]: d[key] for d in st.get("dgs", [])}
+        shown = " ".join(f"{nm} {vals[nm]:.5g}" for nm in varied[:6] if nm in vals)
+        more = " ..." if len(varied) > 6 else ""
+        verdict = st.get(f"meets_constraints_in_{vm}", st.get("verified"))
+        verdict_txt = {True: "meets", False: "VIOLATES", None: "-"}[verdict]
+        if not st.get("converged") and st.get("source") == "IPOPT":
+            verdict_txt += f", IPOPT stopped: {solver_status_text(str(st.get('solver_status')))}"
+        obj = st.get("objective")
+        out.append(f"    {st['model']:<16} {st.get('source', ''):<40} objective "
+                   f"{obj if obj is None else format(obj, '.6g'):>10}  {shown}{more}  [{verdict_txt}]")
+    return out
+
+
+def optimality_lines(result: Any) -> list[str]:
+    """The evidence of optimality: 1 % steps per DG, multipliers, the common-scale comparison."""
+    op = getattr(result, "optimality", None)
+    if not op:
+        return []
+    parts = []
+    for st in op.get("steps", []):
+        if st["at_bound"]:
+            parts.append(f"{st['dg']} at its bound")
+        else:
+            verdict = "breaks a constraint" if st["breaks"] else "still FEASIBLE"
+            margin = "" if st["margin"] is None else f" (margin {st['margin']:.3g})"
+            parts.append(f"{st['dg']} {verdict}{margin}")
+    out = [f"  optimality ({result.verify_model}): a {100 * op['step']:g} % better step on one DG alone: "
+           + "; ".join(parts)]
+    if op.get("multipliers"):
+        out.append("  multipliers of the binding constraints: " + ", ".join(
+            f"{k} {v:.3g}" for k, v in list(op["multipliers"].items())[:4]))
+    cmp_ = op.get("common_scale_comparison")
+    if cmp_ and cmp_.get("common_scale") is not None:
+        out.append(f"  per DG Σ Z/Σ Z⁰ = {cmp_['per_dg']:.6g} vs common scale {cmp_['common_scale']:.6g}")
     return out
 
 

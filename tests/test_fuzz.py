@@ -46,11 +46,11 @@ FULL = {
     "scenarios": [{"name": "nominal", "load_scale": 1.0}],
     "analysis": {"model": "simplified", "equilibrium": "auto"},
     "constraints": {"min_decay_rate": 0.1, "min_damping_ratio": 0.01, "max_frequency_deviation": 5.0,
-                    "max_voltage_deviation": 10.0},
+                    "max_voltage_deviation": 10.0, "damping_modes": "droop"},
     "design": {"min_Z": {"vary": ["DG1"], "keep": "angle", "common_scale": False, "bounds": {"Z": [0.01, 10.0]}},
                "max_droop": {"vary": "m", "proportional": True,
                              "bounds": {"m": [1e-5, 1.0], "n": [1e-5, 1.0]}},
-               "formulation": "auto"},
+               "formulation": "auto", "verify_model": "simplified"},
     "tolerances": {"dgs.*.m": 0.1},
 }
 
@@ -205,6 +205,8 @@ CATEGORICAL = [
     (("design", "max_droop", "proportional"), ["no", 2]),
     (("design", "max_droop", "vary"), ["q", 1]),
     (("design", "formulation"), ["sdp", 1]),
+    (("design", "verify_model"), ["exact", 1, True]),
+    (("constraints", "damping_modes"), ["some", 0, True]),
     (("design", "min_Z", "vary"), [[], ["DGX"], "DG1", 3]),
     (("dgs", 0, "count"), [True, 0, -1, 1.5, 10**400, 10**7, "two"]),
     (("dgs", 0, "name"), ["", 5, None]),

@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import click
 
+from ..errors import InfeasibleOperatingPoint, SolverFailure
 from .common import (
     Failed,
     _report_target,
     _write_report,
     constraint_options,
+    emit_json,
     load,
     model_options,
     output_options,
@@ -26,10 +28,18 @@ def _run_design(which: str, spec: str, model, equilibrium, min_damping, min_deca
     sp = with_constraints(load(spec), min_damping, min_decay)
     _report_target(report, sp)
     fn = min_z if which == "min-Z" else max_droop
-    result = fn(sp, model=model, equilibrium=equilibrium)
+    try:
+        result = fn(sp, model=model, equilibrium=equilibrium)
+    except (SolverFailure, InfeasibleOperatingPoint) as exc:
+        if not as_json:
+            raise
+        # --json always prints the document, with status and reason (issue 10, point 6)
+        emit_json({"command": which, "status": "failed", "reason": " ".join(str(exc).split()),
+                   "model": model or sp.analysis.model, "verify_model": sp.design.verify_model})
+        raise Failed() from None
     show(result, as_json)
     _write_report(report, sp, result, as_json, meta={"solver": result.solver})
-    if not result.solved:
+    if not result.ok:
         raise Failed()
 
 

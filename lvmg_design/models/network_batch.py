@@ -235,7 +235,10 @@ class NetworkBatch:
         A = fx - fz @ np.linalg.solve(gz, gx) if lay.nz else fx
         A_r = reduce(A, self.model.null_vector(lay, i), N)
         n = p[3 * N:4 * N]
-        return {"lam": np.linalg.eigvals(A_r), "w_e": w_e, "E_droop": net.E_s - n * Q, "P": P, "Q": Q}
+        # reduced states: E, phi (the reference angle N removed), w, then the inductor currents
+        droop = np.concatenate([np.ones(3 * N - 1, bool), np.zeros(A_r.shape[0] - (3 * N - 1), bool)])
+        return {"lam": np.linalg.eigvals(A_r), "w_e": w_e, "E_droop": net.E_s - n * Q, "P": P, "Q": Q,
+                "A_r": A_r, "droop": droop}
 
     def evaluate_spec(self, spec: Spec, s: int) -> dict[str, Any] | None:
         """The same quantities from the full model on ``spec`` (the fallback); ``None``: infeasible."""
@@ -246,16 +249,26 @@ class NetworkBatch:
             sm = model.linearise(op)
         except (InfeasibleOperatingPoint, SolverFailure):
             return None
+        from ..constraints import is_droop_state
+
         return {"lam": np.linalg.eigvals(sm.A_r), "w_e": op.w_e, "E_droop": np.asarray(op.E_droop),
-                "P": np.asarray(op.P), "Q": np.asarray(op.Q)}
+                "P": np.asarray(op.P), "Q": np.asarray(op.Q), "A_r": sm.A_r,
+                "droop": np.array([is_droop_state(x) for x in sm.reduced_states])}
 
 
 def margins(res: dict[str, Any], problem: Any) -> dict[str, float]:
     """Critical mode and constraint margins of one evaluated sample (as the simplified study)."""
     lam = res["lam"]
     crit = lam[int(np.argmax(lam.real))]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        zeta = float(np.min(-lam.real / np.abs(lam)))
+    if "A_r" in res:        # the damping floor's modes by the one rule of constraints.damping_modes
+        from ..constraints import least_damping_ratio
+
+        spec = getattr(problem, "spec", None)
+        rule = spec.constraints.damping_modes if spec is not None else "droop"
+        zeta = least_damping_ratio(res["A_r"], lam, res["droop"], rule)
+    else:
+        with np.errstate(invalid="ignore", divide="ignore"):
+            zeta = float(np.min(-lam.real / np.abs(lam)))
     out = {"abscissa": float(crit.real), "crit_im": float(abs(crit.imag)), "zeta": zeta,
            "decay": float(-crit.real - problem.min_decay), "damping": zeta - problem.min_damping,
            "w_e": float(res["w_e"]), "frequency": math.nan, "voltage": math.nan}
