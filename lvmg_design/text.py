@@ -282,7 +282,7 @@ def design_lines(result: Any) -> list[str]:
     if vm and (vm != dm or vm == "simplified"):
         out.append(f"  designed with {dm}, verified with {vm} (design.verify_model)")
     if c.get("min_damping_ratio", 0) > 0 and result.model != "simplified":
-        from ..constraints import damping_rule_text
+        from .constraints import damping_rule_text
 
         out.append(f"  {damping_rule_text(c.get('damping_modes', 'droop'))}")
     if result.reason:

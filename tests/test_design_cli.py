@@ -62,3 +62,14 @@ def test_design_is_rechecked_with_network_dynamic_and_reported(tmp_path, capsys)
     assert {"Inputs", "Design", "Verification", "Modes", "Cross-check", "Summary", "Meta"} <= set(sheets)
     assert len(sheets["Cross-check"]) == 2                            # both scenarios of the spec
     assert "critical Re λ (1/s)" in sheets["Cross-check"].columns
+
+
+def test_text_output_of_a_solved_design(capsys):
+    # the text path (not --json) formats every section: the continuation, the optimality evidence and the
+    # damping rule line (a formatting error there once surfaced only as an internal error)
+    code = cli.run(["max-droop", PROBLEM])
+    out = capsys.readouterr()
+    assert code == 0, out.err
+    assert out.out.startswith("max-droop: solved (model network-dynamic")
+    for part in ("continuation", "optimality (network-dynamic)", "constraints.damping_modes"):
+        assert part in out.out, part
