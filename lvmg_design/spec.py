@@ -357,6 +357,12 @@ class Design(_Base):
     verify_model: Literal["simplified", "network-static", "network-dynamic"] = Field(
         "network-dynamic", description="model a design must meet the constraints in to be solved or feasible "
         "(designs made with a lower fidelity are continued in it); simplified: the published method alone")
+    robust: _Bool = Field(
+        False, description="min-Z / max-droop meet the constraints at every point of the tolerances box "
+        "(scenario approach with a worst-case search over the box; lvmg_design/design/robust.py)")
+    certificate_samples: Annotated[int, BeforeValidator(_strict_int)] = Field(
+        10000, ge=1, le=1_000_000, description="samples of the Monte Carlo certificate of a robust design "
+        "(study of the robust design, seed fixed)")
 
 
 class Spec(_Base):

@@ -302,7 +302,8 @@ def design_lines(result: Any) -> list[str]:
     cr = result.critical
     if cr is not None:
         out.append(f"  binding: {cr['binding']} in scenario {cr['scenario']!r}: mode {cr['re']:.4f} ± "
-                   f"{abs(cr['im']):.4f}j (ζ = {cr['damping_ratio']:.4f})")
+                   f"{abs(cr['im']):.4f}j (ζ = {cr['damping_ratio']:.4f})"
+                   + (f", at the {cr['at']}" if cr.get("at") else ""))
     v = result.verification
     # the SDP is a second, optional certificate: where Clarabel is inaccurate (very stiff A_r) the
     # Lyapunov-equation certificate above still decides
@@ -333,6 +334,8 @@ def design_lines(result: Any) -> list[str]:
                    f"{s.get('formulation')})")
     out += continuation_lines(result)
     out += optimality_lines(result)
+    if getattr(result, "robust", None) is not None:
+        out += robust_lines(result.robust, result.command)
     cc = result.cross_check
     if cc is not None:
         out.append(f"  cross-check with network-dynamic: {cc.get('message', '')}")
@@ -391,3 +394,27 @@ def optimality_lines(result: Any) -> list[str]:
 def design_text(result) -> str:
     """Human-readable summary of a design result."""
     return "\n".join(design_lines(result))
+
+
+def robust_lines(block: dict, command: str) -> list[str]:
+    """Text lines of the ``robust`` block (the design text)."""
+    nom = block["nominal"]
+    lines = [f"  robust over the tolerances box ({block['model']}, {block['ray']}): "
+             f"{'yes' if block['robust'] else 'NO'}; {block['iterations']} iterations, "
+             f"{block['evaluations']} exact evaluations, {block['seconds']:.2f} s"]
+    what = "sum Z of the varied DGs" if command == "min-Z" else "mean m of the DGs"
+    if block.get("cost") is not None:
+        lines.append(f"  cost of robustness: {what} {block['objective']:.6g} vs nominal {nom['objective']:.6g} "
+                     f"(x{block['cost']:.4f})")
+    w = block["worst"]
+    if w["margin"] is not None:
+        pts = ", ".join(f"{p} x{f:.3f}" for p, f in w["factors"].items())
+        lines.append(f"  worst point found: relative margin {w['margin']:.3g} at {pts}")
+    for label, c in (("robust design", block.get("certificate")), ("nominal design", nom.get("certificate"))):
+        if c:
+            lines.append(f"  certificate ({label}): study of {c['samples']} samples (seed {c['seed']}, {c['model']}): "
+                         f"probability {c['probability']:.4f} (95 % interval {c['interval'][0]:.4f} .. "
+                         f"{c['interval'][1]:.4f}), {c['failed']} failed")
+    if block.get("certificate_note"):
+        lines.append(f"  note: {block['certificate_note']}")
+    return lines

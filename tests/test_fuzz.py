@@ -50,7 +50,8 @@ FULL = {
     "design": {"min_Z": {"vary": ["DG1"], "keep": "angle", "common_scale": False, "bounds": {"Z": [0.01, 10.0]}},
                "max_droop": {"vary": "m", "proportional": True,
                              "bounds": {"m": [1e-5, 1.0], "n": [1e-5, 1.0]}},
-               "formulation": "auto", "verify_model": "simplified"},
+               "formulation": "auto", "verify_model": "simplified", "robust": False,
+               "certificate_samples": 10000},
     "tolerances": {"dgs.*.m": 0.1},
 }
 
@@ -206,6 +207,7 @@ CATEGORICAL = [
     (("design", "max_droop", "vary"), ["q", 1]),
     (("design", "formulation"), ["sdp", 1]),
     (("design", "verify_model"), ["exact", 1, True]),
+    (("design", "robust"), ["yes", 2, 0.5]),
     (("constraints", "damping_modes"), ["some", 0, True]),
     (("design", "min_Z", "vary"), [[], ["DGX"], "DG1", 3]),
     (("dgs", 0, "count"), [True, 0, -1, 1.5, 10**400, 10**7, "two"]),

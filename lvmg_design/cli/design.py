@@ -11,6 +11,7 @@ from .common import (
     _write_report,
     constraint_options,
     emit_json,
+    flags,
     load,
     model_options,
     output_options,
@@ -21,11 +22,29 @@ from .common import (
 )
 
 
+def robust_options(f):
+    """``--robust`` and ``--certificate-samples`` of the design commands (issue 15)."""
+    f = click.option("--certificate-samples", type=int, default=None, metavar="N",
+                     help="Samples of the Monte Carlo certificate of a robust design (design.certificate_samples).")(f)
+    return click.option("--robust", is_flag=True, default=False,
+                        help="Meet the constraints at every point of the tolerances box (design.robust).")(f)
+
+
 def _run_design(which: str, spec: str, model, equilibrium, min_damping, min_decay, as_json: bool,
-                report: str | None = None) -> None:
+                report: str | None = None, robust: bool = False, certificate_samples: int | None = None) -> None:
     from ..design import max_droop, min_z
 
     sp = with_constraints(load(spec), min_damping, min_decay)
+    if robust:
+        sp = sp.model_copy(update={"design": sp.design.model_copy(update={"robust": True})})
+    if certificate_samples is not None:
+        with flags(**{"design.certificate_samples": "--certificate-samples"}):
+            sp = sp.replace("design.certificate_samples", certificate_samples)
+    if sp.design.robust:
+        from ..design.robust import check_robust
+
+        with flags(**{"design.certificate_samples": "--certificate-samples"} if certificate_samples else {}):
+            check_robust(sp)
     _report_target(report, sp)
     fn = min_z if which == "min-Z" else max_droop
     try:
@@ -49,9 +68,12 @@ def _run_design(which: str, spec: str, model, equilibrium, min_damping, min_deca
 @constraint_options
 @output_options
 @report_option
-def min_z_command(spec: str, model, equilibrium, min_damping, min_decay, as_json: bool, report: str | None) -> None:
+@robust_options
+def min_z_command(spec: str, model, equilibrium, min_damping, min_decay, as_json: bool, report: str | None,
+                  robust: bool, certificate_samples: int | None) -> None:
     """Smallest coupling impedances meeting the constraints in every scenario (design.min_Z)."""
-    _run_design("min-Z", spec, model, equilibrium, min_damping, min_decay, as_json, report)
+    _run_design("min-Z", spec, model, equilibrium, min_damping, min_decay, as_json, report, robust,
+                certificate_samples)
 
 
 @click.command("max-droop")
@@ -60,6 +82,9 @@ def min_z_command(spec: str, model, equilibrium, min_damping, min_decay, as_json
 @constraint_options
 @output_options
 @report_option
-def max_droop_command(spec: str, model, equilibrium, min_damping, min_decay, as_json: bool, report: str | None) -> None:
+@robust_options
+def max_droop_command(spec: str, model, equilibrium, min_damping, min_decay, as_json: bool, report: str | None,
+                      robust: bool, certificate_samples: int | None) -> None:
     """Largest droop gains meeting the constraints in every scenario (design.max_droop)."""
-    _run_design("max-droop", spec, model, equilibrium, min_damping, min_decay, as_json, report)
+    _run_design("max-droop", spec, model, equilibrium, min_damping, min_decay, as_json, report, robust,
+                certificate_samples)

@@ -46,6 +46,7 @@ class DesignResult(Result):
     continuation: tuple[dict, ...] = ()   # every stage: model, answer, verdict in the verification model
     optimality: dict | None = None     # multipliers, 1 % steps per DG, common-scale comparison
     binding: str | None = None         # infeasible: the constraint (or bound) that decides
+    robust: dict | None = None         # design.robust: worst case, cost, certificate (design/robust.py)
 
     @property
     def ok(self) -> bool:
@@ -95,6 +96,8 @@ class DesignResult(Result):
                                                       if cc.get("applicable") else None)
         if self.reason is not None:
             out["reason"] = self.reason
+        if self.robust is not None:
+            out["robust"] = dict(self.robust)
         return out
 
     # -- tables for the report layer ----------------------------------------------------------
@@ -162,6 +165,8 @@ class DesignResult(Result):
                                "relative margin after the step (-)": cmp_.get("common_scale"),
                                "at bound": cmp_.get("per_dg")})
             out["Optimality"] = pd.DataFrame(rows_o)
+        if self.robust is not None:
+            out["Robust"] = _robust_table(self.robust)
         summary = {"status": self.status, "design model": self.design_model, "verification model":
                    self.verify_model, "scale (-)": self.scale, "reason": self.reason,
                    **{f"solver {k}": v for k, v in self.solver.items()}}
@@ -173,6 +178,33 @@ class DesignResult(Result):
             summary["cross-check (network-dynamic)"] = self.cross_check.get("message", "")
         out["Summary"] = pd.DataFrame([{"field": k, "value": v} for k, v in summary.items()])
         return out
+
+
+def _robust_table(block: dict):
+    """The ``Robust`` sheet: nominal vs robust design, the worst point, the certificates."""
+    import pandas as pd
+
+    nom = block["nominal"]
+    rows = [{"item": "robust", "nominal design": None, "robust design": block["robust"]},
+            {"item": "objective (sum Z of the varied DGs, ohm, or mean m)", "nominal design": nom["objective"],
+             "robust design": block.get("objective")},
+            {"item": "cost of robustness (robust / nominal)", "nominal design": 1.0,
+             "robust design": block.get("cost")},
+            {"item": "design factor along the ray (-)", "nominal design": 1.0, "robust design": block["factor"]}]
+    for label, key in (("probability (certificate)", "probability"), ("samples", "samples"),
+                       ("failed samples", "failed"), ("model", "model")):
+        rows.append({"item": label, "nominal design": (nom.get("certificate") or {}).get(key),
+                     "robust design": (block.get("certificate") or {}).get(key)})
+    for which, c in (("nominal design", nom.get("certificate")), ("robust design", block.get("certificate"))):
+        if c:
+            rows.append({"item": f"95 % interval ({which})",
+                         which: f"{c['interval'][0]:.4f} .. {c['interval'][1]:.4f}"})
+    w = block["worst"]
+    rows.append({"item": "worst point found: relative margin (-)", "robust design": w["margin"]})
+    rows += [{"item": f"worst point: factor of {p}", "robust design": f} for p, f in w["factors"].items()]
+    rows += [{"item": f"iteration {h['iteration']}: factor, worst margin", "robust design":
+              f"{h['k']}, {h['worst_margin']}"} for h in block["history"]]
+    return pd.DataFrame(rows)
 
 
 def _stage_row(stage: dict, dgs) -> dict:
