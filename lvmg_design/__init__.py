@@ -35,6 +35,7 @@ from .spec import Spec, load_spec, parse_spec
 from .study import StudyResult
 from .study import run_study as study
 from .sweep import SweepResult, sweep
+from .tradeoff import TradeoffResult, tradeoff
 
 __version__ = "0.1.0"
 
@@ -51,6 +52,7 @@ __all__ = [
     "SpecError",
     "StudyResult",
     "SweepResult",
+    "TradeoffResult",
     "analyze",
     "build_model",
     "check",
@@ -61,6 +63,7 @@ __all__ = [
     "simulate",
     "study",
     "sweep",
+    "tradeoff",
     "write_report",
     "__version__",
 ]

@@ -211,7 +211,8 @@ def check_options(params: dict[str, Any]) -> None:
         if opt in OPTION_RANGES and value is not None:
             lo, hi, lo_open, hi_open, unit = OPTION_RANGES[opt]
             where = f" (the flag overrides {OVERRIDES[opt]})" if opt in OVERRIDES else ""
-            _number(opt, value, lo, hi, lo_open, hi_open, unit + where)
+            for v in value if isinstance(value, tuple | list) else (value,):    # a repeated flag: each value
+                _number(opt, v, lo, hi, lo_open, hi_open, unit + where)
     seed = params.get("--seed")
     if seed is not None and not 0 <= int(seed) < 2**63:
         raise SpecError([("--seed", f"must be an integer in [0, 2**63), got {seed}")])

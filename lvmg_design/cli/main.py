@@ -16,6 +16,7 @@ from .pandapower import import_pandapower
 from .simulate import simulate
 from .study import study
 from .sweep import sweep
+from .tradeoff import tradeoff
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
@@ -24,7 +25,8 @@ def cli() -> None:
     """Parameter design of islanded droop-controlled low-voltage microgrids."""
 
 
-for _command in (analyze, check, sweep, simulate, import_pandapower, study, min_z_command, max_droop_command):
+for _command in (analyze, check, sweep, simulate, import_pandapower, study, min_z_command, max_droop_command,
+                 tradeoff):
     cli.add_command(_command)
 
 

@@ -12,7 +12,9 @@ Chosen from the tables by name, so any result that provides them gets the plots:
 - ``Simulation`` (``time (s)``, ``DG``, ``frequency (Hz)``, ``P (W)``) with ``Events``: the
   frequency and active power of every DG versus time, P per unit of each DG's rating where the
   table has ``P (pu of rating)`` (``plot_units: si`` in Meta: watts); a tripped unit drawn dashed
-  and left out of the autoscale.
+  and left out of the autoscale;
+- ``Trade-off`` (``droop factor (-)``, ``sum Z of the varied DGs (ohm)``, ``min damping ratio ζ_min (-)``):
+  the min-Z boundary against the droop factor, one curve per damping floor.
 """
 
 from __future__ import annotations
@@ -236,6 +238,31 @@ def sweep_curves(points, crossings, sigma: float, zeta_min: float, log: bool, ti
     return path
 
 
+def tradeoff_curve(points, title: str, path: Path) -> Path:
+    """The min-Z boundary against the droop factor (one curve per damping floor); below: infeasible."""
+    fig = _figure(7.0, 4.8)
+    ax = fig.subplots()
+    xcol, ycol, zcol = "droop factor (-)", "sum Z of the varied DGs (ohm)", "min damping ratio ζ_min (-)"
+    for i, (zeta, grp) in enumerate(points.groupby(zcol, sort=True)):
+        ok = grp[grp[ycol].notna()].sort_values(xcol)
+        x, y = ok[xcol].to_numpy(float), ok[ycol].to_numpy(float)
+        ax.plot(x, y, "o-", ms=4, color=f"C{i}", label=f"min-Z boundary, ζ ≥ {zeta:g}")
+        if i == 0 and len(x):
+            ax.fill_between(x, 0, y, **SHADE, label=f"below the ζ ≥ {zeta:g} boundary: a constraint violated")
+        bad = grp[grp[ycol].isna()]
+        if len(bad):
+            ax.plot(bad[xcol].to_numpy(float), np.zeros(len(bad)), "x", color=f"C{i}",
+                    label=f"no design (ζ ≥ {zeta:g})")
+    ax.set_xlabel("droop factor (× the spec's droop gains)")
+    ax.set_ylabel("Σ Z of the varied DGs (ohm)")
+    ax.set_ylim(bottom=0)
+    ax.grid(True, color="0.92", lw=0.5)
+    ax.legend(loc="upper left", fontsize=8, framealpha=0.9)
+    ax.set_title(title, fontsize=10)
+    fig.savefig(path, dpi=DPI)
+    return path
+
+
 def _is_log_grid(values: np.ndarray) -> bool:
     """A geometric grid (``--log``): positive, equal ratios, unequal differences."""
     v = np.unique(values)
@@ -352,6 +379,12 @@ def render_plots(tables: dict, spec, outdir: Path) -> list[Plot]:
                          f"{spec.name}: stability over {points.columns[0]}", outdir / "stability.png")
         plots.append(Plot("stability", p, "Sweep", "Spectral abscissa and smallest damping ratio against the "
                           "swept value; dotted: located crossings"))
+    trade = tables.get("Trade-off")
+    if trade is not None and len(trade):
+        p = tradeoff_curve(trade, f"{spec.name}: smallest coupling impedance against the droop gain",
+                           outdir / "tradeoff.png")
+        plots.append(Plot("tradeoff", p, "Trade-off", "Min-Z boundary over the droop factor: each point a "
+                          "verified min-Z design; shaded: too little coupling for that droop"))
     sim = tables.get("Simulation")
     if sim is not None and len(sim) and {"time (s)", "DG", "frequency (Hz)", "P (W)"} <= set(sim.columns):
         meta = tables.get("Meta")
