@@ -185,7 +185,7 @@ def _robust_table(block: dict):
     import pandas as pd
 
     nom = block["nominal"]
-    rows = [{"item": "robust", "nominal design": None, "robust design": block["robust"]},
+    rows = [{"item": "robust", "nominal design": None, "robust design": "yes" if block["robust"] else "no"},
             {"item": "objective (sum Z of the varied DGs, ohm, or mean m)", "nominal design": nom["objective"],
              "robust design": block.get("objective")},
             {"item": "cost of robustness (robust / nominal)", "nominal design": 1.0,

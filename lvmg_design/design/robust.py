@@ -390,6 +390,7 @@ def make_robust(spec: Spec, nominal, model: str | None, equilibrium: str | None,
         "scenarios": [{p: float(1.0 + u * t) for p, u, t in zip(box.paths, row, box.tol, strict=True)}
                       for row in search.scenarios],
         "worst": worst, "evaluations": box.evaluations, "seconds": seconds,
+        "rate": box.rate if math.isfinite(box.rate) else None,
         "nominal": {"status": nominal.status, "objective": _objective_value(nominal, command) if nominal.ok else None,
                     "scale": nominal.scale, "probability": cert_nominal["probability"] if cert_nominal else None,
                     "certificate": cert_nominal},
