@@ -64,11 +64,12 @@ class TradeoffResult(Result):
     def text(self) -> str:
         head = (f"tradeoff: {self.name}, min-Z ({'per DG' if self.per_dg else 'common scale'}) against the "
                 f"droop factor on {self.vary}, verified with {self.model}")
-        lines = [head, f"  {'droop factor':>12} {'zeta_min':>9} {'sum Z (ohm)':>12} {'scale':>10}  status"]
+        lines = [head, f"  {'droop factor':>12} {'zeta_min':>9} {'sum Z (ohm)':>12} {'scale':>10}  status   binding"]
         for p in self.points:
             z = f"{p['sum_Z']:.6g}" if p["sum_Z"] is not None else "-"
             s = f"{p['scale']:.5g}" if p["scale"] is not None else "-"
-            lines.append(f"  {p['droop_factor']:>12.5g} {p['min_damping_ratio']:>9.3g} {z:>12} {s:>10}  {p['status']}")
+            lines.append(f"  {p['droop_factor']:>12.5g} {p['min_damping_ratio']:>9.3g} {z:>12} {s:>10}  "
+                         f"{p['status']:<8} {p['binding'] or ''}")
         return "\n".join(lines)
 
 
