@@ -285,7 +285,9 @@ def design_lines(result: Any) -> list[str]:
         from .constraints import damping_rule_text
 
         out.append(f"  {damping_rule_text(c.get('damping_modes', 'droop'))}")
-    if result.reason:
+    if result.reason and result.status == "not-robust":    # the design is shown, with its worst point
+        out.append(f"  reason: {without_stage_labels(result.reason)}")
+    elif result.reason:
         out.append(f"  reason: {without_stage_labels(result.reason)}")
         out += continuation_lines(result)
         for w in result.warnings:

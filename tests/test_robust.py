@@ -172,3 +172,19 @@ def test_tradeoff_cli_json_and_report(tmp_path, run_cli):
     assert code == 2 and "--steps" in err
     code, out, err = run_cli("tradeoff", path, "--min-damping", "1.5")
     assert code == 2 and "--min-damping" in err
+
+
+def test_iteration_cap_gives_not_robust(tmp_path, run_cli, monkeypatch):
+    # on this box the first candidate still fails at an interior load (the local search finds it),
+    # so one iteration cannot prove robustness: status not-robust, exit 1, the reason says why
+    import lvmg_design.design.robust as rob
+
+    monkeypatch.setattr(rob, "ROBUST_ITERATIONS", 1)
+    path = tmp_path / "s.yaml"
+    path.write_text(SPEC + "tolerances: {dgs.*.coupling.Z: 0.3, dgs.*.m: 0.3, loads.load1.R: 0.2}\n")
+    code, out, err = run_cli("min-Z", path, "--robust", "--json", "--certificate-samples", "500")
+    doc = json.loads(out)
+    assert code == 1 and doc["status"] == "not-robust" and not doc["robust"]["robust"]
+    assert doc["robust"]["worst"]["margin"] < 0 and "after 1 iterations" in doc["reason"]
+    code, out, err = run_cli("min-Z", path, "--robust", "--certificate-samples", "500")
+    assert code == 1 and "min-Z: not-robust" in out and "robust over the tolerances box" in out

@@ -22,7 +22,9 @@ class DesignResult(Result):
     - ``feasible``: verified in the verification model, not proven optimal (a warning says why);
     - ``optimistic``: meets the constraints only in the lower-fidelity design model (``reason``);
     - ``infeasible``: no design found meets them, with ``reason`` naming the constraint, the
-      scenario and, where a bound decides, the bound (``binding``).
+      scenario and, where a bound decides, the bound (``binding``);
+    - ``not-robust`` (``design.robust``): the worst-case search or the Monte Carlo certificate still
+      finds a violated point of the tolerances box (``robust``, ``reason``).
     """
 
     main_table = "Design"

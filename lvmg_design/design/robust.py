@@ -220,9 +220,12 @@ class RobustSearch:
 
 
 def robust_ray(box: Box, bounds: tuple[float, float], better_down: bool,
-               iterations: int = ROBUST_ITERATIONS, initial: np.ndarray | None = None) -> RobustSearch:
-    """The best design factor ``k`` whose worst margin over the box is ``≥ 0`` (scenario loop of the module)."""
+               iterations: int | None = None, initial: np.ndarray | None = None) -> RobustSearch:
+    """The best design factor ``k`` whose worst margin over the box is ``≥ 0`` (scenario loop of the module;
+    ``iterations`` default :data:`ROBUST_ITERATIONS`)."""
     from .problems import TARGET_MARGIN, bracket_boundary
+
+    iterations = ROBUST_ITERATIONS if iterations is None else iterations
 
     lower, upper = bounds
     k0 = min(max(1.0, lower), upper)
