@@ -6,7 +6,7 @@ eigenvalue constraints are Lyapunov certificates on the reduced state matrix
 answer is verified by :mod:`lvmg_design.certify`.
 """
 
-from .problems import max_droop, min_z
 from .result import DesignResult
+from .robust import max_droop, min_z  # problems.min_z/max_droop, robust with design.robust
 
 __all__ = ["DesignResult", "max_droop", "min_z"]

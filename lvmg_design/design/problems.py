@@ -290,10 +290,6 @@ def min_z(spec: Spec, model: str | None = None, equilibrium: str | None = None, 
     result = _design(spec, "min-Z", min_z_parametrisation(spec), model, equilibrium, sdp, ipopt, formulation)
     if result.ok and not spec.design.min_Z.common_scale:
         result = _not_worse_than_common_scale(spec, result, model, equilibrium, sdp)
-    if spec.design.robust:            # issue 15: meet the constraints over the tolerances box
-        from .robust import make_robust
-
-        result = make_robust(spec, result, model, equilibrium, sdp)
     return cross_check(spec, result)
 
 
@@ -316,12 +312,8 @@ def max_droop(spec: Spec, model: str | None = None, equilibrium: str | None = No
     formulation
         ``auto`` | ``lmi`` | ``spectral`` (overrides ``design.formulation``).
     """
-    result = _design(spec, "max-droop", max_droop_parametrisation(spec), model, equilibrium, sdp, ipopt, formulation)
-    if spec.design.robust:            # issue 15: meet the constraints over the tolerances box
-        from .robust import make_robust
-
-        result = make_robust(spec, result, model, equilibrium, sdp)
-    return cross_check(spec, result)
+    return cross_check(spec, _design(spec, "max-droop", max_droop_parametrisation(spec), model, equilibrium, sdp,
+                                     ipopt, formulation))
 
 
 def choose_formulation(requested: str, states: int, model: str = "simplified") -> str:

@@ -339,6 +339,41 @@ def _objective_value(result, command: str) -> float:
     return float(np.mean([d["m"] for d in rows]))
 
 
+def min_z(spec: Spec, model: str | None = None, equilibrium: str | None = None, sdp: bool = True,
+          ipopt: dict | None = None, formulation: str | None = None):
+    """:func:`lvmg_design.design.problems.min_z`, made robust over the tolerances box with ``design.robust``.
+
+    Parameters are those of :func:`lvmg_design.design.problems.min_z`; with ``spec.design.robust``
+    the nominal answer is passed to :func:`make_robust` (the result carries a ``robust`` block).
+    """
+    from . import problems
+
+    result = problems.min_z(spec, model, equilibrium, sdp, ipopt, formulation)
+    return _robust_result(spec, result, model, equilibrium, sdp)
+
+
+def max_droop(spec: Spec, model: str | None = None, equilibrium: str | None = None, sdp: bool = True,
+              ipopt: dict | None = None, formulation: str | None = None):
+    """:func:`lvmg_design.design.problems.max_droop`, made robust over the tolerances box with ``design.robust``.
+
+    Parameters are those of :func:`lvmg_design.design.problems.max_droop`.
+    """
+    from . import problems
+
+    result = problems.max_droop(spec, model, equilibrium, sdp, ipopt, formulation)
+    return _robust_result(spec, result, model, equilibrium, sdp)
+
+
+def _robust_result(spec: Spec, result, model, equilibrium, sdp):
+    if not spec.design.robust:
+        return result
+    from .crosscheck import cross_check
+
+    robust = make_robust(spec, result, model, equilibrium, sdp)
+    # the network-dynamic / detailed re-check of a simplified design: of the robust design now
+    return cross_check(spec, dataclasses.replace(robust, cross_check=None)) if robust.cross_check else robust
+
+
 def make_robust(spec: Spec, nominal, model: str | None, equilibrium: str | None, sdp: bool):
     """The robust design of ``spec`` from its nominal design result ``nominal`` (a :class:`DesignResult`).
 
