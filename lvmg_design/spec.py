@@ -243,9 +243,10 @@ class MaxDroop(_Base):
 class Design(_Base):
     min_Z: MinZ = MinZ()
     max_droop: MaxDroop = MaxDroop()
-    formulation: Literal["auto", "lmi", "spectral"] = Field(
-        "auto", description="eigenvalue constraints of the design NLP: Lyapunov certificates (lmi), smoothed "
-        "spectral abscissa (spectral), or chosen by the reduced state count (auto)")
+    formulation: Literal["auto", "lmi", "spectral", "ssa"] = Field(
+        "auto", description="eigenvalue constraints of the design NLP: Lyapunov certificates (lmi), per-mode "
+        "exact eigenvalues (spectral), smoothed spectral abscissa via Lyapunov equations (ssa), or chosen "
+        "by measurement (auto)")
 
 
 class Spec(_Base):

@@ -91,12 +91,13 @@ def solve(spec, mdl, par: Parametrisation, x0: np.ndarray, ipopt: dict | None = 
           formulation: str = "lmi") -> NlpOutcome:
     """Build the NLP for every scenario of ``spec`` and solve it with IPOPT from ``x0``.
 
-    ``formulation``: ``"lmi"`` (Lyapunov/conic-sector certificates, :mod:`.lmi`) or ``"spectral"``
-    (smoothed spectral abscissa of the exact eigenvalues, :mod:`.spectral`).
+    ``formulation``: ``"lmi"`` (Lyapunov/conic-sector certificates, :mod:`.lmi`), ``"spectral"``
+    (per-mode rows on the exact eigenvalues, :mod:`.spectral`) or ``"ssa"`` (smoothed spectral
+    abscissa through Lyapunov equations, with the fast-mode projection, :mod:`.ssa`).
     """
     import casadi as ca
 
-    from . import spectral
+    from . import classes, spectral, ssa
 
     t_build = time.perf_counter()
     c = spec.constraints
@@ -109,6 +110,7 @@ def solve(spec, mdl, par: Parametrisation, x0: np.ndarray, ipopt: dict | None = 
     labels: list[str] = []
     methods: dict[str, str] = {}
     spectral_blocks: list = []
+    ssa_blocks: list = []
 
     def add(expr, lo, hi, label):
         expr = ca.vec(ca.SX(expr))
@@ -142,7 +144,6 @@ def solve(spec, mdl, par: Parametrisation, x0: np.ndarray, ipopt: dict | None = 
         def subs(e, u=u, sub_u=sub_u, nu=nu):
             return ca.substitute(e, u, sub_u) if nu else e
 
-        A_r = subs(sl.A_r)
         residual = subs(sl.residual)
         ineq = subs(sl.inequalities)
         xs.append(us)
@@ -159,34 +160,54 @@ def solve(spec, mdl, par: Parametrisation, x0: np.ndarray, ipopt: dict | None = 
             dE = subs(ca.SX(sl.outputs["E"])) - E_s
             add(dE / c.max_voltage_deviation, -1.0, 1.0,
                 f"constraints.max_voltage_deviation in scenario {sc.name!r}")
-        # certificates on the balanced, normalised A_r
-        A0 = np.asarray(ca.Function("A0", [us, par.x], [A_r])(u0 / u_scale, x0), float)
-        A_n, A0_n, s = lmi.normalise(A_r, A0)
-        n = A0.shape[0]
-        if formulation == "spectral":
-            rows = spectral.scenario_rows(sc.name, sigma / s, zeta, zeta == 0 or sigma > 0)
-            spectral_blocks.append((A_n, rows))
-            labels += [r.label for r in rows]
-            continue
-        blocks = []
-        if zeta == 0 or sigma > 0:
-            M = A_n + (sigma / s) * ca.DM.eye(n)
-            blocks.append(lmi.decay_block(M, A0_n + (sigma / s) * np.eye(n),
-                                          f"constraints.min_decay_rate in scenario {sc.name!r}"))
-        if zeta > 0:
-            blocks.append(lmi.sector_block(A_n, A0_n, zeta,
-                                           f"constraints.min_damping_ratio in scenario {sc.name!r}"))
-        for b in blocks:
-            xs.append(b.variables)
-            x_start.append(b.start)
-            lbx.append(-np.inf * np.ones(b.start.size))
-            ubx.append(np.inf * np.ones(b.start.size))
-            add(b.equalities, 0.0, 0.0, b.label)
-            add(b.trace, 0.0, 1.0, f"{b.label} (certificate size)")
+        # certificates on the balanced, normalised A_r (and, for classes, on every differential block D_c)
+        for tag, A_mat in classes.blocks_of(sl):
+            A_mat = subs(A_mat)
+            where = sc.name + tag
+            A0 = np.asarray(ca.Function("A0", [us, par.x], [A_mat])(u0 / u_scale, x0), float)
+            if formulation == "ssa":
+                A_n, _A0_n, s, cut = ssa.normalise(A_mat, A0)
+                rows = ssa.scenario_rows(where, sigma / s, zeta, zeta == 0 or sigma > 0)
+                ssa_blocks.append((A_n, rows, cut))
+                labels += [r.label for r in rows]
+                continue
+            A_n, A0_n, s = lmi.normalise(A_mat, A0)
+            n = A0.shape[0]
+            if formulation == "spectral":
+                rows = spectral.scenario_rows(where, sigma / s, zeta, zeta == 0 or sigma > 0)
+                spectral_blocks.append((A_n, rows))
+                labels += [r.label for r in rows]
+                continue
+            blocks = []
+            if zeta == 0 or sigma > 0:
+                M = A_n + (sigma / s) * ca.DM.eye(n)
+                blocks.append(lmi.decay_block(M, A0_n + (sigma / s) * np.eye(n),
+                                              f"constraints.min_decay_rate in scenario {where!r}"))
+            if zeta > 0:
+                blocks.append(lmi.sector_block(A_n, A0_n, zeta,
+                                               f"constraints.min_damping_ratio in scenario {where!r}"))
+            for b in blocks:
+                xs.append(b.variables)
+                x_start.append(b.start)
+                lbx.append(-np.inf * np.ones(b.start.size))
+                ubx.append(np.inf * np.ones(b.start.size))
+                add(b.equalities, 0.0, 0.0, b.label)
+                add(b.trace, 0.0, 1.0, f"{b.label} (certificate size)")
 
     X = ca.vertcat(*xs)
     G = ca.vertcat(*g)
     nx = par.x.numel()
+    if formulation == "ssa":
+        blocks_ = [ssa.make_block(X, A_n, rows, cut, k) for k, (A_n, rows, cut) in enumerate(ssa_blocks)]
+        build_seconds = time.perf_counter() - t_build
+        Xv, ok, status, seconds, iterations = ssa.solve_stages(
+            X, par.objective, G, np.concatenate(lbg), np.concatenate(ubg), np.concatenate(lbx),
+            np.concatenate(ubx), np.concatenate(x_start), blocks_, ipopt, n_log=nx)
+        f_val = float(ca.Function("f", [X], [par.objective])(Xv))
+        return NlpOutcome(success=ok, return_status=status, x=Xv[:nx], objective=f_val, iterations=iterations,
+                          seconds=seconds, build_seconds=build_seconds, variables=int(X.numel()),
+                          constraints=int(G.numel()) + sum(len(r) for _a, r, _c in ssa_blocks),
+                          methods=methods, certificates=tuple(labels))
     if formulation == "spectral":
         build_seconds = time.perf_counter() - t_build
         Xv, ok, status, seconds, iterations = spectral.solve_stages(

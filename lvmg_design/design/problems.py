@@ -19,7 +19,7 @@ from ..certify import bracket, verify, worst_margin
 from ..errors import InfeasibleOperatingPoint, SolverFailure, SpecError
 from ..models import build_model
 from ..spec import Spec
-from . import nlp
+from . import classes, nlp
 from .crosscheck import cross_check
 from .result import DesignResult
 
@@ -263,8 +263,8 @@ def choose_formulation(requested: str, states: int, model: str = "simplified") -
     (:data:`LMI_MAX_STATES`) with the simplified model and always ``spectral`` with a network model
     (measured on the paper microgrid, 5 reduced states with network-static: the LMI NLP stops at
     IPOPT's iteration limit after 24 s, the spectral one solves in 9 iterations, 0.03 s)."""
-    if requested not in ("auto", "lmi", "spectral"):
-        raise SpecError([("design.formulation", f"unknown formulation {requested!r} (auto, lmi or spectral)")])
+    if requested not in ("auto", "lmi", "spectral", "ssa"):
+        raise SpecError([("design.formulation", f"unknown formulation {requested!r} (auto, lmi, spectral or ssa)")])
     if requested != "auto":
         return requested
     if model != "simplified":
@@ -317,6 +317,8 @@ def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | Non
     mdl_name = model or spec.analysis.model
     method = _resolve_equilibrium(spec, model, equilibrium)
     mdl = build_model(spec, model, method)
+    if classes.applies(spec, mdl.name):
+        mdl = classes.ClassModel(spec, method)       # one variable and 3 states per class, exact
     if not hasattr(mdl, "symbolic"):
         raise SpecError([("analysis.model", f"model {mdl_name!r} has no symbolic linearisation; "
                           "the design commands need one (use --model simplified)")])
@@ -333,6 +335,13 @@ def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | Non
     for label, x0 in par.starts:
         scored.append((label, x0, worst_margin(par.apply(spec, x0), model, method)))
     feasible = [s for s in scored if s[2] >= 0]
+    if form == "ssa" and feasible and par.one_parameter is None:
+        from .starts import line_start
+
+        x_line, t_line = line_start(spec, par, feasible[0][1], model, method)
+        if t_line > 0:
+            feasible.insert(0, (f"{feasible[0][0]}, moved towards the better bounds (t = {t_line:.3g})",
+                                x_line, 0.0))
     # IPOPT from the first feasible start; if it does not converge, once more from the next feasible
     # start or with a monotone barrier (the certificate equalities can make IPOPT zigzag)
     attempts = [(lbl, x0_, None) for lbl, x0_, _m in feasible]
@@ -342,7 +351,7 @@ def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | Non
     attempts.append((attempts[0][0], attempts[0][1], {"ipopt.mu_strategy": "monotone"}))
     for attempt in attempts[:2] if feasible else attempts[:1]:
         label, x0, opts = attempt
-        if form == "spectral" and opts:
+        if form in ("spectral", "ssa") and opts:
             continue           # the monotone-barrier retry is for the certificate equalities
         out = nlp.solve(spec, mdl, par, x0, ipopt={**(opts or {}), **(ipopt or {})}, formulation=form)
         if out.success:

@@ -1,0 +1,472 @@
+"""Smoothed spectral abscissa constraints (Vanbiervliet, Vandereycken, Michiels, Vandewalle 2009).
+
+For a square matrix ``M`` and ``s > α(M)`` (``α`` the spectral abscissa) let ``P(s)`` solve the
+Lyapunov equation
+
+    (M − sI)·P + P·(M − sI)ᴴ = −I,                 f(M, s) = trace P(s) = ‖(sI − M)⁻¹‖²_H2.
+
+``f`` falls strictly from ``+∞`` (``s ↓ α``) to ``0`` (``s → ∞``), so ``f(M, s) = 1/ε`` has one
+root ``α_ε(M)``: the *smoothed spectral abscissa*. Properties used here (all checked in
+``tests/test_design_ssa.py``):
+
+- an upper bound: ``α_ε(M) > α(M)`` (``f`` is finite only right of the spectrum), and
+  ``α_ε(M) → α(M)`` as ``ε → 0``; for a normal ``M`` with one dominant mode ``α_ε − α ≈ ε/2``;
+- smooth in ``M`` wherever it is defined, *also where eigenvalues coalesce*: ``P`` is an analytic
+  function of the entries of ``M`` and ``s`` (no eigenvectors are involved), which is what the
+  per-mode rows of :mod:`.spectral` lose when nearly identical units put their modes on the floor;
+- an exact gradient from one adjoint Lyapunov equation ``(M − sI)ᴴ·Q + Q·(M − sI) = −I``:
+  by the implicit function theorem on ``f(M, α_ε) = 1/ε``,
+
+      dα_ε = Re trace(P·Q·dM) / trace(Q·P).
+
+The constraints of one scenario, on the balanced, normalised reduced matrix ``A_n``:
+
+- decay ``Re λ ≤ −σ_min``: ``α_ε(A_n) + σ_min/s ≤ 0`` (the shift commutes with ``α_ε``);
+- damping ``ζ ≥ ζ_min``: ``α_ε(w·A_n) ≤ 0`` with ``w = √(1−ζ_min²) + j·ζ_min`` (rotation by
+  ``asin ζ_min``, the Chilali–Gahinet sector of :mod:`.lmi` and :mod:`.spectral`; for
+  ``λ = a + jb`` the pair gives ``Re(wλ) = c·a ∓ ζ_min·b``, the larger ``c·a + ζ_min|b| ≤ 0`` ⇔
+  ``ζ ≥ ζ_min``). The complex ``n × n`` form has the spectrum of the real ``2n × 2n`` sector
+  matrix of :func:`lvmg_design.certify.sector_matrix` at a quarter of its cost.
+
+``ε`` is set per state: ``f/k = 1/ε_rel`` for ``k`` kept states, so one dominant mode sits
+``≈ ε_rel/(2k)`` (in units of the median slow |λ|) below the constraint value whatever the size;
+:data:`STAGES` is a continuation in ``ε_rel``, each stage warm-started from the previous one.
+
+**Fast-mode projection.** Network-dynamic models carry shunt and line modes far left of the droop
+modes (down to ``−1e10 1/s``) that no floor can bind. At the start point, the modes beyond the
+widest gap of ``|Re λ|`` above :data:`FAST_MIN` (ratio at least :data:`FAST_GAP`, all of them well
+damped) are split off by an ordered real Schur form ``A = Z·[[T11, T12], [0, T22]]·Zᵀ``; the
+constraints use ``α_ε(T11)``, the restriction of ``A`` to its slow invariant subspace in an
+orthonormal basis. ``α_ε`` with ``trace`` weighting is invariant under unitary similarity, so this
+is independent of the basis, and smooth while the gap stays open. Its gradient: with
+``G = ∂α_ε/∂T11`` and ``Y`` the solution of the Sylvester equation ``T22ᵀY − YT11ᵀ = T12ᵀG``,
+
+    ∂α_ε/∂A = Z_s·G·Z_sᵀ − Z_f·Y·Z_sᵀ
+
+(first-order perturbation of the invariant subspace, ``dT11 = Z_sᵀ·dA·Z_s + T12·X`` with
+``T22X − XT11 = −Z_fᵀ·dA·Z_s``). The fast modes are still checked by the exact verification.
+
+**Cost.** Per scenario and evaluation: one real Schur form (``n³``), one complex Schur form of
+``T11``, and for each row a few triangular Lyapunov solves (LAPACK ``ztrsyl``, ``k³``) for the
+root in ``s`` (safeguarded Newton, warm-started from the previous root) plus one adjoint solve;
+the parameter gradient is one reverse-mode sweep of CasADi through ``A_n(X)`` per row.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+#: IPOPT stages in ε_rel (``trace P / k = 1/ε_rel``), each warm-started from the previous one. One stage at
+#: 1e-3 is what is used: measured on the per-DG min-Z of benchmarks/bench_design.py's fleets (start at the
+#: upper bound), 1e-3 solves 5 DGs in 105 iterations (ΣZ 1.1962, the per-mode rows 1.1976: another local
+#: minimum) and 10 DGs in 187; 1e-4 alone stalls at 10 DGs, and the continuation (1e-2, 1e-4) needs 246
+#: iterations at 5 DGs and stalls at 10 in its second stage; 1e-2 alone is 3 % conservative at 5 DGs
+STAGES: tuple[float, ...] = (1e-1, 3e-2, 1e-2, 3e-3, 1e-3)
+
+#: a later stage starts from the previous stage's x with its multipliers and a small barrier (True) or
+#: from its x alone (False)
+WARM_MULTIPLIERS = False
+
+#: modes faster than this (1/s) may be split off as fast modes (network shunt and line modes)
+FAST_MIN = 1e4
+#: ... when a gap of at least this ratio in |Re λ| separates them from the rest
+FAST_GAP = 10.0
+#: ... and every one of them has at least this damping ratio (a floor could not bind on it)
+FAST_ZETA = 0.5
+
+
+# -- the smoothed abscissa of a triangular matrix -----------------------------------------------
+
+
+def _lyap(Tm: np.ndarray, adjoint: bool) -> np.ndarray:
+    """``Tm·X + X·Tmᴴ = −I`` (or ``Tmᴴ·X + X·Tm = −I``) for upper-triangular complex ``Tm``."""
+    from scipy.linalg import lapack
+
+    n = Tm.shape[0]
+    x, scale, info = lapack.ztrsyl(Tm, Tm, -np.eye(n, dtype=complex), trana="C" if adjoint else "N",
+                                   tranb="N" if adjoint else "C")
+    if info < 0:
+        raise ValueError(f"ztrsyl argument {-info}")
+    return x / scale
+
+
+def _trace_p(Tc: np.ndarray, s: float) -> tuple[float, np.ndarray]:
+    P = _lyap(Tc - s * np.eye(Tc.shape[0]), adjoint=False)
+    return float(np.trace(P).real), P
+
+
+def abscissa_triangular(Tc: np.ndarray, eps: float, s0: float | None = None, tol: float = 1e-10
+                        ) -> tuple[float, np.ndarray, np.ndarray]:
+    """``α_ε`` of an upper-triangular complex ``Tc`` (its Schur form), with ``P`` and ``Q`` at the root.
+
+    Safeguarded Newton on ``φ(s) = 1/trace P(s) − ε`` (``φ`` rises from ``−ε`` at ``s = α``; for one
+    normal mode it is exactly linear), bracketed in ``(α, hi]``; ``s0`` a warm start.
+    """
+    n = Tc.shape[0]
+    alpha = float(np.max(Tc.diagonal().real))
+    # the last diagonal entry of P in a Schur form ending in α is 1/(2(s − α)) ≤ trace P: φ(lo) ≤ 0
+    lo, hi = alpha + 0.5 * eps, math.inf
+    s = s0 if s0 is not None and s0 > lo else alpha + 0.5 * eps * n
+    for _ in range(100):
+        tr, P = _trace_p(Tc, s)
+        phi = 1.0 / tr - eps
+        if phi > 0:
+            hi = s
+        else:
+            lo = s
+        Q = _lyap(Tc - s * np.eye(n), adjoint=True)
+        if abs(phi) <= tol * eps or hi - lo <= tol * (s - alpha):
+            break
+        tqp = float(np.real(np.sum(Q.T * P)))              # trace(QP) > 0
+        step = s - phi / (2.0 * tqp / tr**2)
+        if hi == math.inf:
+            step = min(step, alpha + 10.0 * (s - alpha))   # φ < 0 here: the step goes right, capped
+        elif not lo < step < hi:
+            step = 0.5 * (lo + hi)
+        s = step
+    return s, P, Q
+
+
+def abscissa(M: np.ndarray, eps: float) -> float:
+    """``α_ε(M)`` of a square (real or complex) matrix: ``trace P = 1/ε`` (no per-state scaling)."""
+    import scipy.linalg as sla
+
+    Tc, _U = sla.schur(np.asarray(M, complex), output="complex")
+    return abscissa_triangular(Tc, eps)[0]
+
+
+def abscissa_gradient(M: np.ndarray, eps: float) -> tuple[float, np.ndarray]:
+    """``α_ε(M)`` and ``∂α_ε/∂M`` (real ``M``: ``dα = Σ G_ij·dM_ij``) via the adjoint Lyapunov equation."""
+    import scipy.linalg as sla
+
+    Tc, U = sla.schur(np.asarray(M, complex), output="complex")
+    s, P, Q = abscissa_triangular(Tc, eps)
+    PQ = U @ (P @ Q) @ U.conj().T
+    return s, (PQ.T / np.real(np.trace(PQ))).real
+
+
+# -- the fast/slow split --------------------------------------------------------------------------
+
+
+def fast_cut(lam: np.ndarray) -> float | None:
+    """``|Re λ|`` threshold splitting off the fast, well-damped modes, or None when there are none.
+
+    The widest gap (ratio ≥ :data:`FAST_GAP`) between consecutive ``|Re λ|`` with the faster side
+    above :data:`FAST_MIN`; every mode faster than the cut must have ``ζ ≥`` :data:`FAST_ZETA`.
+    """
+    r = np.sort(-np.asarray(lam).real)
+    if r.size < 2 or r[-1] < FAST_MIN:
+        return None
+    zeta = -lam.real / np.maximum(np.abs(lam), 1e-300)
+    best, cut = FAST_GAP, None
+    for i in range(r.size - 1):
+        lo, hi = max(r[i], 1e-300), r[i + 1]
+        if hi < FAST_MIN or hi / lo < best:
+            continue
+        c = math.sqrt(lo * hi)
+        if np.all(zeta[-lam.real > c] >= FAST_ZETA):
+            best, cut = hi / lo, c
+    return cut
+
+
+@dataclass
+class _Split:
+    """Schur split of one ``A_n``: ``T11`` (slow) with its complex Schur form, the coupling pieces."""
+
+    k: int
+    Zs: np.ndarray
+    Zf: np.ndarray
+    T11: np.ndarray
+    T12: np.ndarray
+    T22: np.ndarray
+    Tc: np.ndarray
+    U: np.ndarray
+
+
+def split(A: np.ndarray, cut: float | None) -> _Split:
+    """Ordered real Schur form: the modes with ``Re λ > −cut`` first (all of them when ``cut`` is None)."""
+    import scipy.linalg as sla
+
+    n = A.shape[0]
+    if cut is None:
+        T11, Zs = A, np.eye(n)
+        k = n
+        Zf = np.zeros((n, 0))
+        T12, T22 = np.zeros((n, 0)), np.zeros((0, 0))
+    else:
+        T, Z, k = sla.schur(A, output="real", sort=lambda re, im: re > -cut)
+        Zs, Zf = Z[:, :k], Z[:, k:]
+        T11, T12, T22 = T[:k, :k], T[:k, k:], T[k:, k:]
+    Tc, U = sla.schur(np.asarray(T11, complex), output="complex")
+    return _Split(k=int(k), Zs=Zs, Zf=Zf, T11=T11, T12=T12, T22=T22, Tc=Tc, U=U)
+
+
+def lift(sp: _Split, G: np.ndarray) -> np.ndarray:
+    """``∂/∂A`` from ``G = ∂/∂T11``: ``Z_s·G·Z_sᵀ − Z_f·Y·Z_sᵀ`` with ``T22ᵀY − YT11ᵀ = T12ᵀG``."""
+    out = sp.Zs @ G @ sp.Zs.T
+    if sp.Zf.shape[1]:
+        from scipy.linalg import lapack
+
+        # dtrsyl: op(A)·Y + isgn·Y·op(B) = scale·C with A = T22 (trans), B = T11 (trans), isgn = −1
+        Y, scale, info = lapack.dtrsyl(sp.T22, sp.T11, sp.T12.T @ G, trana="T", tranb="T", isgn=-1)
+        if info < 0:
+            raise ValueError(f"dtrsyl argument {-info}")
+        out = out - sp.Zf @ (Y / scale) @ sp.Zs.T
+    return out
+
+
+# -- rows, evaluation, CasADi callbacks -----------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class SsaRow:
+    """One constraint ``α_ε(w·T11) + shift ≤ 0`` (``w = 1`` for the decay floor)."""
+
+    label: str
+    w: complex
+    shift: float
+
+
+def scenario_rows(label: str, sigma_n: float, zeta: float, with_decay: bool) -> list[SsaRow]:
+    """Decay (shift ``σ_min/s``) and/or damping sector (rotation ``√(1−ζ²) + jζ``) rows of one scenario."""
+    rows = []
+    if with_decay:
+        rows.append(SsaRow(f"constraints.min_decay_rate in scenario {label!r}", 1.0 + 0j, sigma_n))
+    if zeta > 0:
+        rows.append(SsaRow(f"constraints.min_damping_ratio in scenario {label!r}",
+                           complex(math.sqrt(1.0 - zeta**2), zeta), 0.0))
+    return rows
+
+
+@dataclass
+class Block:
+    """One scenario's normalised matrix ``A_n(X)`` (CasADi functions), its rows and fast-mode cut."""
+
+    A_fun: object
+    vjp_fun: object
+    n: int
+    rows: list[SsaRow]
+    cut: float | None
+    _key: bytes | None = None
+    _vals: np.ndarray | None = None
+    _grads: list = field(default_factory=list)
+    _warm: dict = field(default_factory=dict)
+
+    def evaluate(self, X: np.ndarray, eps_rel: float) -> tuple[np.ndarray, list[np.ndarray]]:
+        """Row values and their gradients with respect to ``A_n`` (cached per ``X`` and ``ε``)."""
+        key = X.tobytes() + np.float64(eps_rel).tobytes()
+        if key == self._key:
+            return self._vals, self._grads
+        A = np.asarray(self.A_fun(X), float).reshape((self.n, self.n), order="F")
+        sp = split(A, self.cut)
+        eps = eps_rel / sp.k
+        vals, grads = [], []
+        for i, r in enumerate(self.rows):
+            Tc = r.w * sp.Tc
+            s, P, Q = abscissa_triangular(Tc, eps, self._warm.get((i, eps_rel)))
+            self._warm[(i, eps_rel)] = s
+            PQ = sp.U @ (P @ Q) @ sp.U.conj().T
+            G = (r.w * PQ.T).real / float(np.real(np.trace(PQ)))
+            vals.append(s + r.shift)
+            grads.append(lift(sp, G))
+        self._key, self._vals, self._grads = key, np.array(vals), grads
+        return self._vals, self._grads
+
+    def jacobian(self, X: np.ndarray, eps_rel: float) -> np.ndarray:
+        _v, grads = self.evaluate(X, eps_rel)
+        return np.vstack([np.asarray(self.vjp_fun(X, g.ravel(order="F")), float).ravel() for g in grads])
+
+
+def _callback(name: str, blocks: list[Block], eps_rel: float, nX: int):
+    """CasADi Callback ``g(X)`` (every row of every block) with an exact Jacobian callback."""
+    import casadi as ca
+
+    m = sum(len(b.rows) for b in blocks)
+    keep: list = []
+
+    def values(x):
+        return np.concatenate([b.evaluate(x, eps_rel)[0] for b in blocks])
+
+    def jac(x):
+        return np.vstack([b.jacobian(x, eps_rel) for b in blocks])
+
+    class Jac(ca.Callback):
+        def __init__(self):
+            ca.Callback.__init__(self)
+            self.construct(f"{name}_jac", {})
+
+        def get_n_in(self):
+            return 2
+
+        def get_n_out(self):
+            return 1
+
+        def get_sparsity_in(self, i):
+            return ca.Sparsity.dense(nX, 1) if i == 0 else ca.Sparsity.dense(m, 1)
+
+        def get_sparsity_out(self, i):
+            return ca.Sparsity.dense(m, nX)
+
+        def eval(self, arg):
+            return [jac(np.asarray(arg[0], float).ravel())]
+
+    class G(ca.Callback):
+        def __init__(self):
+            ca.Callback.__init__(self)
+            self.construct(name, {"enable_fd": False})
+
+        def get_n_in(self):
+            return 1
+
+        def get_n_out(self):
+            return 1
+
+        def get_sparsity_in(self, i):
+            return ca.Sparsity.dense(nX, 1)
+
+        def get_sparsity_out(self, i):
+            return ca.Sparsity.dense(m, 1)
+
+        def eval(self, arg):
+            return [values(np.asarray(arg[0], float).ravel())]
+
+        def has_jacobian(self):
+            return True
+
+        def get_jacobian(self, name_, inames, onames, opts):
+            j = Jac()
+            keep.append(j)                 # CasADi may ask more than once: keep every one alive
+            return j
+
+    g = G()
+    g._keep = keep
+    return g
+
+
+def normalise(A_r, A0: np.ndarray) -> tuple[object, np.ndarray, float, float | None]:
+    """Balanced ``(T⁻¹·A_r·T)/s`` with ``s`` the median |λ| of the *slow* modes, and the normalised cut.
+
+    Returns ``(A_n expression, A_n at the start, s, cut/s or None)``.
+    """
+    import casadi as ca
+
+    from ..certify import balance
+
+    A0b, t = balance(A0)
+    lam = np.linalg.eigvals(A0b)
+    cut = fast_cut(lam)
+    slow = lam if cut is None else lam[-lam.real <= cut]
+    s = float(np.median(np.abs(slow[np.abs(slow) > 0]))) if np.any(np.abs(slow) > 0) else 1.0
+    W = np.outer(1.0 / t, t) / s
+    return A_r * ca.DM(W), A0 * W, s, None if cut is None else cut / s
+
+
+def make_block(X, A_n, rows: list[SsaRow], cut: float | None, k: int) -> Block:
+    """CasADi functions of one block: ``vec A_n(X)`` and its reverse-mode product ``Jᵀ·v``."""
+    import casadi as ca
+
+    vecA = ca.vec(A_n)
+    v = ca.SX.sym("v", vecA.numel())
+    A_fun = ca.Function(f"A{k}", [X], [vecA])
+    vjp_fun = ca.Function(f"vjp{k}", [X, v], [ca.jtimes(vecA, X, v, True)])
+    return Block(A_fun=A_fun, vjp_fun=vjp_fun, n=A_n.shape[0], rows=rows, cut=cut)
+
+
+def solve_stages(X, f, G, lbg, ubg, lbx, ubx, x_start, blocks: list[Block], ipopt: dict | None = None,
+                 stages: tuple[float, ...] | None = None, n_log: int = 0) -> tuple[np.ndarray, bool, str, float, int]:
+    """IPOPT on ``min f(X)`` s.t. ``G(X)`` in bounds and every ``α_ε`` row ``≤ 0``, by continuation in ε.
+
+    ``n_log``: the first ``n_log`` variables (the design factors, positive bounds) are given to IPOPT
+    as ``y = ln x``: impedances and gains span decades between their bounds, and a quasi-Newton model
+    of the constraints is far better in the logarithm (measured: per-DG min-Z of 20 DGs from the upper
+    bound hits the iteration limit in ``x`` and solves in ``ln x``).
+
+    Returns ``(X, success, statuses, seconds, iterations)``: the last converged stage's answer (a later
+    stage that fails leaves the previous, more conservative and still feasible one), whether a stage
+    converged, the per-stage IPOPT statuses, the summed IPOPT seconds and iterations.
+    """
+    import casadi as ca
+
+    nX = X.numel()
+    F_fun = ca.Function("f", [X], [f])
+    G_fun = ca.Function("g", [X], [G])
+    lbx, ubx = np.asarray(lbx, float).copy(), np.asarray(ubx, float).copy()
+    if n_log and not (np.all(lbx[:n_log] > 0) and np.all(np.isfinite(ubx[:n_log]))):
+        n_log = 0
+
+    def to_y(xv):
+        yv = np.asarray(xv, float).copy()
+        yv[:n_log] = np.log(yv[:n_log])
+        return yv
+
+    def to_x(yv):
+        xv = np.asarray(yv, float).ravel().copy()
+        xv[:n_log] = np.exp(xv[:n_log])
+        return xv
+
+    opts = {
+        "print_time": False,
+        "ipopt.print_level": 0,
+        "ipopt.sb": "yes",
+        "ipopt.hessian_approximation": "limited-memory",
+        # the rows are in units of the median slow |λ| (order one): 1e-9 is far below what the exact
+        # eigenvalue check resolves, and every α_ε row is an upper bound of the abscissa it limits
+        "ipopt.tol": 1e-8,
+        "ipopt.constr_viol_tol": 1e-9,
+        "ipopt.acceptable_tol": 1e-6,
+        "ipopt.acceptable_constr_viol_tol": 1e-8,
+        "ipopt.acceptable_iter": 5,
+        "ipopt.max_iter": 500,
+        # measured on the 10-DG per-DG min-Z: adaptive μ with the default 6-pair L-BFGS memory hits the
+        # iteration limit; a monotone barrier with 30 pairs solves it in 149 iterations at ε_rel = 1e-2
+        "ipopt.mu_strategy": "monotone",
+        "ipopt.limited_memory_max_history": 30,
+    }
+    opts.update(ipopt or {})
+    wall = opts.pop("ipopt.max_wall_time", None)
+    t_begin = time.perf_counter()
+    x = to_y(np.clip(x_start, lbx, ubx))
+    lby, uby = to_y(lbx), to_y(ubx)
+    seconds, iterations, statuses, ok = 0.0, 0, [], False
+    Ym = ca.MX.sym("Y", nX)
+    Xm = ca.vertcat(ca.exp(Ym[:n_log]), Ym[n_log:]) if n_log else Ym
+    m = sum(len(b.rows) for b in blocks)
+    lbg_all = np.concatenate([lbg, np.full(m, -np.inf)])
+    ubg_all = np.concatenate([ubg, np.zeros(m)])
+    lam_g = lam_x = None
+    for stage, eps_rel in enumerate(STAGES if stages is None else stages):
+        cb = _callback(f"ssa_{stage}", blocks, eps_rel, nX)
+        g = ca.vertcat(G_fun(Xm), cb(Xm))
+        stage_opts = dict(opts)
+        if wall is not None:
+            left = float(wall) - (time.perf_counter() - t_begin)
+            if left <= 0:
+                statuses.append(f"eps={eps_rel:g}: wall time")
+                break
+            stage_opts["ipopt.max_wall_time"] = left
+        if lam_g is not None and WARM_MULTIPLIERS:
+            stage_opts.update({"ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-9,
+                               "ipopt.warm_start_mult_bound_push": 1e-9, "ipopt.mu_init": 1e-6})
+        solver = ca.nlpsol(f"ssa_{stage}", "ipopt", {"x": Ym, "f": F_fun(Xm), "g": g}, stage_opts)
+        kw = {"x0": x, "lbx": lby, "ubx": uby, "lbg": lbg_all, "ubg": ubg_all}
+        if lam_g is not None and WARM_MULTIPLIERS:
+            kw.update({"lam_g0": lam_g, "lam_x0": lam_x})
+        t0 = time.perf_counter()
+        sol = solver(**kw)
+        seconds += time.perf_counter() - t0
+        stats = solver.stats()
+        iterations += int(stats.get("iter_count", 0))
+        statuses.append(f"eps={eps_rel:g}: {stats.get('return_status', '?')}")
+        if not stats.get("success", False):
+            if not ok:
+                x = np.asarray(sol["x"], float).ravel()
+            break
+        ok = True
+        x = np.asarray(sol["x"], float).ravel()
+        lam_g, lam_x = np.asarray(sol["lam_g"], float).ravel(), np.asarray(sol["lam_x"], float).ravel()
+        del cb, solver
+    return np.clip(to_x(x), lbx, ubx), ok, "; ".join(statuses), seconds, iterations

@@ -1,0 +1,49 @@
+"""A start close to the optimum for the many-variable design NLP: bisection along a line of designs.
+
+From a verified feasible start ``x_f`` the objective improves towards one corner of the bounds
+(``lbx`` or ``ubx``, whichever has the smaller objective). The designs on the geometric path
+``x(t) = x_f^(1−t)·corner^t`` (factors are positive and span decades) are checked by exact
+eigenvalues (:func:`lvmg_design.certify.worst_margin`), and the last feasible one of a bisection in
+``t`` is the start. For per-DG min-Z it is the common-scale answer when the feasible start is the
+upper bound (every coupling scaled by the same factor), so per-DG IPOPT starts where the
+one-parameter problem ends and can only improve on it.
+
+Why: measured on per-DG min-Z of 20 DGs (``benchmarks/bench_design.py`` fleet), IPOPT from the
+upper bound with the smoothed-abscissa rows dives far into the unstable region (constraint
+violation ~1 in units of the median |λ|) and does not come back within 500 iterations.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: bisection steps in t (2⁻²⁰ of the path: far below the NLP's own accuracy)
+STEPS = 20
+
+
+def line_start(spec, par, x_f: np.ndarray, model: str | None, method: str | None) -> tuple[np.ndarray, float]:
+    """The last feasible design on the path from ``x_f`` to the better corner of the bounds, and its ``t``."""
+    import casadi as ca
+
+    from ..certify import worst_margin
+
+    lbx, ubx = np.asarray(par.lbx, float), np.asarray(par.ubx, float)
+    x_f = np.asarray(x_f, float)
+    if not (np.all(lbx > 0) and np.all(np.isfinite(ubx)) and np.all(x_f > 0)):
+        return x_f, 0.0
+    f = ca.Function("f", [par.x], [par.objective])
+    corner = lbx if float(f(lbx)) <= float(f(ubx)) else ubx
+
+    def at(t: float) -> np.ndarray:
+        return np.clip(np.exp((1 - t) * np.log(x_f) + t * np.log(corner)), lbx, ubx)
+
+    if worst_margin(par.apply(spec, at(1.0)), model, method) >= 0:
+        return at(1.0), 1.0
+    lo, hi = 0.0, 1.0
+    for _ in range(STEPS):
+        mid = 0.5 * (lo + hi)
+        if worst_margin(par.apply(spec, at(mid)), model, method) >= 0:
+            lo = mid
+        else:
+            hi = mid
+    return at(lo), lo
