@@ -19,7 +19,7 @@ from ..certify import bracket, verify, worst_margin
 from ..errors import InfeasibleOperatingPoint, SolverFailure, SpecError
 from ..models import build_model
 from ..spec import Spec
-from . import classes, nlp
+from . import classes, nlp, starts
 from .crosscheck import cross_check
 from .result import DesignResult
 
@@ -258,17 +258,29 @@ def max_droop(spec: Spec, model: str | None = None, equilibrium: str | None = No
                                      ipopt, formulation))
 
 
-def choose_formulation(requested: str, states: int, model: str = "simplified") -> str:
-    """``lmi`` or ``spectral``: as requested, or for ``auto`` by the reduced state count
-    (:data:`LMI_MAX_STATES`) with the simplified model and always ``spectral`` with a network model
-    (measured on the paper microgrid, 5 reduced states with network-static: the LMI NLP stops at
-    IPOPT's iteration limit after 24 s, the spectral one solves in 9 iterations, 0.03 s)."""
+def choose_formulation(requested: str, states: int, model: str = "simplified", variables: int = 1) -> str:
+    """``lmi``, ``spectral`` or ``ssa``: as requested, or for ``auto`` by measurement.
+
+    - simplified model, at most :data:`LMI_MAX_STATES` reduced states: ``lmi`` (the certificates are
+      smooth where modes coalesce and as fast as anything at that size);
+    - simplified model, larger: ``spectral`` (per-mode rows: 0.01-0.6 s of IPOPT up to 29 states,
+      21 iterations for 1000 units in 10 classes), and when its IPOPT does not converge, the design
+      is solved again with ``ssa`` (:func:`_design`): the per-mode rows stall where nearly identical
+      units put their modes on the floor together (per-DG min-Z of 10 and 20 DGs, benchmarks/
+      bench_design_scale.py), the smoothed spectral abscissa of :mod:`.ssa` is smooth there;
+    - a network model with one design variable: ``spectral`` (measured on the paper microgrid,
+      5 reduced states with network-static: the LMI NLP stops at IPOPT's iteration limit after 24 s,
+      the spectral one solves in 9 iterations, 0.03 s);
+    - a network model with several variables: ``ssa`` (per-DG min-Z of 5 DGs in network-dynamic:
+      the per-mode rows end in Infeasible_Problem_Detected from a feasible start, ssa with its
+      fast-mode projection solves it in 7 s).
+    """
     if requested not in ("auto", "lmi", "spectral", "ssa"):
         raise SpecError([("design.formulation", f"unknown formulation {requested!r} (auto, lmi, spectral or ssa)")])
     if requested != "auto":
         return requested
     if model != "simplified":
-        return "spectral"
+        return "spectral" if variables <= 1 else "ssa"
     return "lmi" if states <= LMI_MAX_STATES else "spectral"
 
 
@@ -324,7 +336,7 @@ def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | Non
                           "the design commands need one (use --model simplified)")])
     varied = _varied_names(spec, command)
     states = max(mdl.symbolic(sc, par.params).A_r.shape[0] for sc in spec.scenarios)
-    form = choose_formulation(formulation or spec.design.formulation, states, mdl.name)
+    form = choose_formulation(formulation or spec.design.formulation, states, mdl.name, par.x.numel())
     c = spec.constraints
     constraints = {"min_decay_rate": c.min_decay_rate, "min_damping_ratio": c.min_damping_ratio,
                    "max_frequency_deviation": c.max_frequency_deviation,
@@ -335,13 +347,8 @@ def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | Non
     for label, x0 in par.starts:
         scored.append((label, x0, worst_margin(par.apply(spec, x0), model, method)))
     feasible = [s for s in scored if s[2] >= 0]
-    if form == "ssa" and feasible and par.one_parameter is None:
-        from .starts import line_start
-
-        x_line, t_line = line_start(spec, par, feasible[0][1], model, method)
-        if t_line > 0:
-            feasible.insert(0, (f"{feasible[0][0]}, moved towards the better bounds (t = {t_line:.3g})",
-                                x_line, 0.0))
+    if form == "ssa":
+        feasible = starts.with_line_start(spec, par, feasible, model, method)
     # IPOPT from the first feasible start; if it does not converge, once more from the next feasible
     # start or with a monotone barrier (the certificate equalities can make IPOPT zigzag)
     attempts = [(lbl, x0_, None) for lbl, x0_, _m in feasible]
@@ -356,10 +363,20 @@ def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | Non
         out = nlp.solve(spec, mdl, par, x0, ipopt={**(opts or {}), **(ipopt or {})}, formulation=form)
         if out.success:
             break
+    fallback = None
+    if not out.success and form == "spectral" and (formulation or spec.design.formulation) == "auto":
+        # the per-mode rows stall where modes coalesce (see choose_formulation): the smoothed abscissa
+        fallback = f"spectral: {out.return_status}"
+        form = "ssa"
+        feasible = starts.with_line_start(spec, par, feasible, model, method)
+        label, x0 = (feasible[0][0], feasible[0][1]) if feasible else (label, x0)
+        out = nlp.solve(spec, mdl, par, x0, ipopt=ipopt, formulation=form)
     solver = {"name": "ipopt", "formulation": form, "states": states,
               "return_status": out.return_status, "iterations": out.iterations,
               "seconds": out.seconds, "build_seconds": out.build_seconds, "variables": out.variables,
               "constraints": out.constraints, "start": label, "feasible_start": bool(feasible)}
+    if fallback:
+        solver["fallback_from"] = fallback
     eq_method = "exact" if "exact" in out.methods.values() else (next(iter(out.methods.values()), "") or "")
     if not eq_method and mdl.name != "simplified":
         eq_method = "power-flow"          # the network models' equilibrium is the islanded droop power flow

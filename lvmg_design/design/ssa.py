@@ -71,6 +71,10 @@ STAGES: tuple[float, ...] = (1e-1, 3e-2, 1e-2, 3e-3, 1e-3)
 #: from its x alone (False)
 WARM_MULTIPLIERS = False
 
+#: iteration limit of every stage after the first (a refinement: when it stops, the previous stage's
+#: answer, conservative and feasible, is kept)
+REFINE_MAX_ITER = 100
+
 #: modes faster than this (1/s) may be split off as fast modes (network shunt and line modes)
 FAST_MIN = 1e4
 #: ... when a gap of at least this ratio in |Re λ| separates them from the rest
@@ -448,6 +452,8 @@ def solve_stages(X, f, G, lbg, ubg, lbx, ubx, x_start, blocks: list[Block], ipop
                 statuses.append(f"eps={eps_rel:g}: wall time")
                 break
             stage_opts["ipopt.max_wall_time"] = left
+        if stage > 0:
+            stage_opts["ipopt.max_iter"] = min(int(stage_opts["ipopt.max_iter"]), REFINE_MAX_ITER)
         if lam_g is not None and WARM_MULTIPLIERS:
             stage_opts.update({"ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-9,
                                "ipopt.warm_start_mult_bound_push": 1e-9, "ipopt.mu_init": 1e-6})
@@ -460,7 +466,7 @@ def solve_stages(X, f, G, lbg, ubg, lbx, ubx, x_start, blocks: list[Block], ipop
         seconds += time.perf_counter() - t0
         stats = solver.stats()
         iterations += int(stats.get("iter_count", 0))
-        statuses.append(f"eps={eps_rel:g}: {stats.get('return_status', '?')}")
+        statuses.append(f"eps={eps_rel:g}: {stats.get('return_status', '?')} ({int(stats.get('iter_count', 0))} it)")
         if not stats.get("success", False):
             if not ok:
                 x = np.asarray(sol["x"], float).ravel()

@@ -47,3 +47,17 @@ def line_start(spec, par, x_f: np.ndarray, model: str | None, method: str | None
         else:
             hi = mid
     return at(lo), lo
+
+
+def with_line_start(spec, par, feasible: list, model: str | None, method: str | None) -> list:
+    """``feasible`` starts ``[(label, x, margin)]`` with the line start of the first one put in front.
+
+    One-parameter problems and problems without a feasible start are left as they are.
+    """
+    if not feasible or par.one_parameter is not None:
+        return feasible
+    x_line, t_line = line_start(spec, par, feasible[0][1], model, method)
+    if t_line <= 0:
+        return feasible
+    label = f"{feasible[0][0]}, moved towards the better bounds (t = {t_line:.3g})"
+    return [(label, x_line, 0.0), *feasible]

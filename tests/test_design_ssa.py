@@ -1,0 +1,187 @@
+"""Smoothed spectral abscissa (design.formulation: ssa) and classes in the design NLP.
+
+Checked against independent things: exact eigenvalues (the abscissa it bounds), central finite
+differences (its gradient, also through the fast-mode projection), the expanded fleet (classes),
+and exact eigenvalues of the designed spec and of a 1 % smaller one (a verified, binding design).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from lvmg_design.analysis import analyze
+from lvmg_design.constraints import evaluate
+from lvmg_design.design import min_z, ssa
+from lvmg_design.design.problems import choose_formulation
+from lvmg_design.spec import _validate
+
+
+def _worst(sp) -> float:
+    """Smallest margin (decay 1/s, damping -) over every scenario, exact eigenvalues of the model."""
+    res = analyze(sp, participation=False)
+    return min(min(evaluate(s, sp.constraints, sp.system.E_s, sp.system.w_s).margins.values())
+               for s in res.scenarios)
+
+
+def _spec(dgs: list[dict], units: int) -> object:
+    return _validate({
+        "name": "fleet",
+        "system": {"phases": 3, "nominal_voltage": 130, "nominal_frequency": 377, "voltage_setpoint": 132,
+                   "frequency_setpoint": 380, "power_filter_cutoff": 31.85},
+        "dgs": dgs,
+        "loads": [{"name": "load", "R": 47.0 / (units / 2), "X": 56.5 / (units / 2)}],
+        "constraints": {"min_damping_ratio": 0.1, "min_decay_rate": 5.0},
+    }, None)
+
+
+def _matrix(n: int = 10, seed: int = 0) -> np.ndarray:
+    """A stable, mildly non-normal real matrix with complex pairs (balanced design matrices are alike)."""
+    rng = np.random.default_rng(seed)
+    return rng.standard_normal((n, n)) / np.sqrt(n) - 1.5 * np.eye(n)
+
+
+def test_upper_bound_of_the_abscissa_and_its_limit():
+    A = _matrix()
+    alpha = float(np.max(np.linalg.eigvals(A).real))
+    gaps = [ssa.abscissa(A, eps) - alpha for eps in (1e-1, 1e-2, 1e-3, 1e-4, 1e-5)]
+    assert all(g > 0 for g in gaps)                               # an upper bound at every ε
+    assert all(b < a for a, b in zip(gaps, gaps[1:], strict=False))   # decreasing as ε falls
+    # → α: at ε = 1e-5 the bound is within 1e-3 of |α| ~ 1 (measured 2e-5; the approach is ~ε/2 per
+    # dominant mode times its eigenvector condition, so 1e-3 leaves a factor ~50 for the non-normality)
+    assert gaps[-1] < 1e-3
+    # a normal matrix with one isolated slowest mode: α_ε − α ≈ ε/2 (the other modes add ≈ ε²·Σ 1/(2d))
+    D = np.diag([-1.0, -3.0, -4.0])
+    assert ssa.abscissa(D, 1e-4) + 1.0 == pytest.approx(0.5e-4, rel=1e-3)
+
+
+def test_smooth_where_identical_blocks_coalesce():
+    # two identical oscillatory blocks: a double pair, where per-mode eigenvalue rows are not smooth
+    B = np.array([[-1.0, 5.0], [-5.0, -1.0]])
+    A = np.kron(np.eye(2), B)
+    v, G = ssa.abscissa_gradient(A, 1e-2)
+    E = np.random.default_rng(1).standard_normal(A.shape)
+    h = 1e-6
+    fd = (ssa.abscissa(A + h * E, 1e-2) - ssa.abscissa(A - h * E, 1e-2)) / (2 * h)
+    # central differences of a smooth function: error ~h²·f''' plus the root tolerance 1e-10/h ~ 1e-4·|G|
+    assert np.sum(G * E) == pytest.approx(fd, rel=1e-5, abs=1e-6)
+    assert v > -1.0
+
+
+def test_gradient_equals_finite_differences():
+    A = _matrix(8, seed=2)
+    for w in (1.0, complex(np.sqrt(1 - 0.1**2), 0.1)):
+        Tc_fun = lambda M, w=w: ssa.abscissa(w * M, 1e-3)       # noqa: E731
+        _v, G = ssa.abscissa_gradient(A, 1e-3)
+        if w != 1.0:
+            import scipy.linalg as sla
+
+            Tc, U = sla.schur(np.asarray(w * A, complex), output="complex")
+            s, P, Q = ssa.abscissa_triangular(Tc, 1e-3, tol=1e-14)
+            PQ = U @ (P @ Q) @ U.conj().T
+            G = (w * PQ.T).real / np.real(np.trace(PQ))
+        h = 1e-6
+        fd = np.zeros_like(A)
+        for i in range(A.shape[0]):
+            for j in range(A.shape[1]):
+                E = np.zeros_like(A)
+                E[i, j] = h
+                fd[i, j] = (Tc_fun(A + E) - Tc_fun(A - E)) / (2 * h)
+        # h = 1e-6 central differences: truncation ~h²·|f'''| and the root tolerance (1e-10 relative,
+        # divided by h) give ~1e-6 absolute against entries of size ~0.1-1
+        assert np.max(np.abs(G - fd)) < 1e-5 * max(1.0, np.max(np.abs(G)))
+
+
+def test_fast_mode_projection_keeps_the_slow_abscissa_and_its_gradient():
+    rng = np.random.default_rng(3)
+    slow = _matrix(6, seed=4)
+    fast = -1e6 * (np.eye(4) + 0.1 * rng.standard_normal((4, 4)))      # well-damped modes near −1e6
+    A = np.block([[slow, rng.standard_normal((6, 4))], [1e3 * rng.standard_normal((4, 6)), fast]])
+    lam = np.linalg.eigvals(A)
+    cut = ssa.fast_cut(lam)
+    assert cut is not None and np.sum(-lam.real > cut) == 4
+    sp = ssa.split(A, cut)
+    assert sp.k == 6
+    slow_lam = np.sort_complex(np.linalg.eigvals(sp.T11))
+    assert np.allclose(slow_lam, np.sort_complex(lam[-lam.real <= cut]), rtol=1e-8)   # the same slow modes
+
+    def f(M):
+        s = ssa.split(M, cut)
+        return ssa.abscissa_triangular(s.Tc, 1e-3 / s.k, tol=1e-14)[0]
+
+    s_, P, Q = ssa.abscissa_triangular(sp.Tc, 1e-3 / sp.k, tol=1e-14)
+    PQ = sp.U @ (P @ Q) @ sp.U.conj().T
+    G = ssa.lift(sp, PQ.T.real / np.real(np.trace(PQ)))
+    h = 1e-4
+    for rows, cols in ((slice(0, 6), slice(0, 6)), (slice(6, 10), slice(0, 6))):
+        E = np.zeros_like(A)
+        E[rows, cols] = rng.standard_normal(E[rows, cols].shape)
+        fd = (f(A + h * E) - f(A - h * E)) / (2 * h)
+        # h = 1e-4 on entries of size 1-1e6: truncation (h² times the third derivative) and round-off of
+        # the Schur forms of a matrix of norm 1e6 (~1e-16·1e6/h) are both ~1e-8 (measured 2e-7 at worst)
+        assert np.sum(G * E) == pytest.approx(fd, abs=1e-6)
+    # in the fast-to-slow coupling block the Sylvester term of the lift is the whole answer: without it
+    # the gradient is off by ~1e-3 (measured), more than 100 times the tolerance above
+    G_naive = sp.Zs @ (PQ.T.real / np.real(np.trace(PQ))) @ sp.Zs.T
+    assert abs(np.sum(G_naive * E) - fd) > 1e-4
+    assert ssa.fast_cut(np.linalg.eigvals(slow)) is None            # nothing to split in a droop model
+
+
+def test_coalescing_fleet_of_twenty_nearly_identical_dgs_solves():
+    # 20 DGs equal up to 1e-4 in m: their droop modes sit on the damping floor together (the per-mode
+    # rows of design.formulation spectral stall here, see the issue's table)
+    dgs = [{"name": f"DG{i + 1}", "m": 0.005 * (1 + 1e-4 * i), "n": 0.01,
+            "coupling": {"R": 0.11, "L": 0.77e-3}} for i in range(20)]
+    sp = _spec(dgs, 20)
+    r = min_z(sp, formulation="ssa")
+    assert r.status == "solved" and r.solver["formulation"] == "ssa"
+    assert r.verification.eigenvalues
+    assert _worst(r.spec) >= 0                                    # exact eigenvalues meet the floors
+    assert _worst(r.spec.scale("dgs.*.coupling.Z", 0.99)) < 0     # and 1 % smaller does not: binding
+    # the smoothing is conservative: the binding damping is above 0.1 by ≲ 1 % (measured 0.10058)
+    assert 0.1 <= r.critical["damping_ratio"] < 0.101
+
+
+def _classes(counts: list[int]) -> list[dict]:
+    return [{"name": f"C{i}", "count": k, "m": 0.005 / (1 + 0.3 * i), "n": 0.01 / (1 + 0.3 * i),
+             "coupling": {"R": 0.11 + 0.02 * i, "L": 0.77e-3 * (1 + 0.2 * i)}} for i, k in enumerate(counts)]
+
+
+def _expand(dgs: list[dict]) -> list[dict]:
+    return [{**d, "count": 1, "name": f"{d['name']}_{j}"} for d in dgs for j in range(d["count"])]
+
+
+@pytest.mark.parametrize("form", ["ssa", "spectral"])
+def test_classes_against_the_expanded_fleet(form):
+    dgs = _classes([3, 3])
+    sp = _spec(dgs, 6)
+    r = min_z(sp, formulation=form)
+    assert r.status == "solved"
+    assert r.solver["states"] == 5 and r.solver["variables"] == 2       # 3 states and 1 variable per class
+    Z = {d["name"]: d["Z"] for d in r.dgs}
+    # the design's values on the expanded fleet (6 distinct DGs, dense eigenvalues, no aggregation)
+    w = 377.0
+
+    def expanded(scale: float):
+        out = []
+        for d in _expand(dgs):
+            z = complex(d["coupling"]["R"], w * d["coupling"]["L"])
+            f = scale * Z[d["name"].split("_")[0]] / abs(z)
+            out.append({**d, "coupling": {"R": f * z.real, "L": f * z.imag / w}})
+        return _spec(out, 6)
+
+    assert _worst(expanded(1.0)) >= 0                 # every one of the 17 modes meets the floors
+    assert _worst(expanded(0.99)) < 0                 # 1 % smaller breaks one: the class answer binds
+    # and it is the expanded per-DG optimum: 6 free couplings do not beat 2 class couplings by more
+    # than the smoothing of ssa (≲ 0.5 % in ΣZ, measured 0.3 %) or the spectral rows' 1e-7 margin
+    free = min_z(_spec(_expand(dgs), 6), formulation=form)
+    total = 3 * sum(Z.values())
+    assert sum(d["Z"] for d in free.dgs) == pytest.approx(total, rel=5e-3)
+
+
+def test_auto_chooses_by_measurement():
+    assert choose_formulation("auto", 5) == "lmi"
+    assert choose_formulation("auto", 29) == "spectral"                  # with ssa as the fallback
+    assert choose_formulation("auto", 14, "network-dynamic", variables=1) == "spectral"
+    assert choose_formulation("auto", 14, "network-dynamic", variables=5) == "ssa"
+    assert choose_formulation("ssa", 5) == "ssa"
