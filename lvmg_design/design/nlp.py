@@ -166,9 +166,9 @@ def solve(spec, mdl, par: Parametrisation, x0: np.ndarray, ipopt: dict | None = 
             where = sc.name + tag
             A0 = np.asarray(ca.Function("A0", [us, par.x], [A_mat])(u0 / u_scale, x0), float)
             if formulation == "ssa":
-                A_n, _A0_n, s, cut = ssa.normalise(A_mat, A0)
+                A_n, _A0_n, s, cut, fast = ssa.normalise(A_mat, A0)
                 rows = ssa.scenario_rows(where, sigma / s, zeta, zeta == 0 or sigma > 0)
-                ssa_blocks.append((A_n, rows, cut))
+                ssa_blocks.append((A_n, rows, cut, fast))
                 labels += [r.label for r in rows]
                 continue
             A_n, A0_n, s = lmi.normalise(A_mat, A0)
@@ -198,7 +198,7 @@ def solve(spec, mdl, par: Parametrisation, x0: np.ndarray, ipopt: dict | None = 
     G = ca.vertcat(*g)
     nx = par.x.numel()
     if formulation == "ssa":
-        blocks_ = [ssa.make_block(X, A_n, rows, cut, k) for k, (A_n, rows, cut) in enumerate(ssa_blocks)]
+        blocks_ = [ssa.make_block(X, A_n, rows, cut, k, fast) for k, (A_n, rows, cut, fast) in enumerate(ssa_blocks)]
         build_seconds = time.perf_counter() - t_build
         Xv, ok, status, seconds, iterations = ssa.solve_stages(
             X, par.objective, G, np.concatenate(lbg), np.concatenate(ubg), np.concatenate(lbx),
@@ -206,7 +206,7 @@ def solve(spec, mdl, par: Parametrisation, x0: np.ndarray, ipopt: dict | None = 
         f_val = float(ca.Function("f", [X], [par.objective])(Xv))
         return NlpOutcome(success=ok, return_status=status, x=Xv[:nx], objective=f_val, iterations=iterations,
                           seconds=seconds, build_seconds=build_seconds, variables=int(X.numel()),
-                          constraints=int(G.numel()) + sum(len(r) for _a, r, _c in ssa_blocks),
+                          constraints=int(G.numel()) + sum(len(b[1]) for b in ssa_blocks),
                           methods=methods, certificates=tuple(labels))
     if formulation == "spectral":
         build_seconds = time.perf_counter() - t_build

@@ -75,6 +75,11 @@ WARM_MULTIPLIERS = False
 #: answer, conservative and feasible, is kept)
 REFINE_MAX_ITER = 100
 
+#: states whose diagonal entry exceeds this (1/s) may be eliminated before any Schur form (shunt capacitors)
+QSS_MIN = 1e8
+#: ... when a gap of at least this ratio separates their diagonal entries from the others
+QSS_GAP = 1e3
+
 #: modes faster than this (1/s) may be split off as fast modes (network shunt and line modes)
 FAST_MIN = 1e4
 #: ... when a gap of at least this ratio in |Re λ| separates them from the rest
@@ -223,6 +228,55 @@ def lift(sp: _Split, G: np.ndarray) -> np.ndarray:
     return out
 
 
+class _Qss:
+    """Elimination of the very fast states: ``A_s = A11 − A12·A22⁻¹·A21`` (``A22``: the fast states).
+
+    A network-dynamic matrix carries shunt-capacitor states with entries near ``1e12`` of the slow
+    scale; any Schur form of the whole matrix then has a backward error ``~1e-16·‖A‖`` that swamps the
+    droop modes (measured: central differences of the projected ``α_ε`` jump by 1e3 between steps
+    1e-6 and 1e-8 on a 5-DG bus). Eliminating these states first is exact up to
+    ``|λ_slow|/|λ_fast|`` (below 1e-8 for the states :func:`qss_states` picks) and well conditioned.
+    Gradient: with ``H = A12·A22⁻¹``, ``K = A22⁻¹·A21`` and ``G = ∂/∂A_s``:
+    ``∂/∂A11 = G``, ``∂/∂A12 = −G·Kᵀ``, ``∂/∂A21 = −Hᵀ·G``, ``∂/∂A22 = Hᵀ·G·Kᵀ``.
+    """
+
+    def __init__(self, A: np.ndarray, fast: np.ndarray):
+        self.f, self.s = fast, ~fast
+        A11, A12 = A[np.ix_(self.s, self.s)], A[np.ix_(self.s, self.f)]
+        A21, A22 = A[np.ix_(self.f, self.s)], A[np.ix_(self.f, self.f)]
+        self.K = np.linalg.solve(A22, A21)
+        self.H = np.linalg.solve(A22.T, A12.T).T
+        self.A = A11 - A12 @ self.K
+        self.n = A.shape[0]
+
+    def lift(self, G: np.ndarray) -> np.ndarray:
+        out = np.zeros((self.n, self.n))
+        out[np.ix_(self.s, self.s)] = G
+        out[np.ix_(self.s, self.f)] = -G @ self.K.T
+        out[np.ix_(self.f, self.s)] = -self.H.T @ G
+        out[np.ix_(self.f, self.f)] = self.H.T @ G @ self.K.T
+        return out
+
+
+def qss_states(A: np.ndarray) -> np.ndarray | None:
+    """States to eliminate: diagonal entries beyond :data:`QSS_MIN` (1/s) and a gap of :data:`QSS_GAP` below.
+
+    The highest gap (ratio ≥ QSS_GAP) in the sorted ``|A_ii|`` above QSS_MIN splits them (only the
+    fastest cluster goes: the elimination changes a mode λ by ~|λ|/|A22|, so the states just above a
+    lower gap, e.g. line currents at 6e7 1/s, stay); None if there is none.
+    """
+    d = np.abs(np.diag(A))
+    r = np.sort(d)
+    cut = None
+    for i in range(r.size - 1):
+        if r[i + 1] >= QSS_MIN and r[i + 1] / max(r[i], 1e-300) >= QSS_GAP:
+            cut = math.sqrt(max(r[i], 1e-300) * r[i + 1])
+    if cut is None:
+        return None
+    mask = d > cut
+    return mask if 0 < mask.sum() < d.size else None
+
+
 # -- rows, evaluation, CasADi callbacks -----------------------------------------------------------
 
 
@@ -255,6 +309,7 @@ class Block:
     n: int
     rows: list[SsaRow]
     cut: float | None
+    fast_states: np.ndarray | None = None
     _key: bytes | None = None
     _vals: np.ndarray | None = None
     _grads: list = field(default_factory=list)
@@ -266,7 +321,8 @@ class Block:
         if key == self._key:
             return self._vals, self._grads
         A = np.asarray(self.A_fun(X), float).reshape((self.n, self.n), order="F")
-        sp = split(A, self.cut)
+        q = _Qss(A, self.fast_states) if self.fast_states is not None else None
+        sp = split(q.A if q is not None else A, self.cut)
         eps = eps_rel / sp.k
         vals, grads = [], []
         for i, r in enumerate(self.rows):
@@ -276,7 +332,7 @@ class Block:
             PQ = sp.U @ (P @ Q) @ sp.U.conj().T
             G = (r.w * PQ.T).real / float(np.real(np.trace(PQ)))
             vals.append(s + r.shift)
-            grads.append(lift(sp, G))
+            grads.append(q.lift(lift(sp, G)) if q is not None else lift(sp, G))
         self._key, self._vals, self._grads = key, np.array(vals), grads
         return self._vals, self._grads
 
@@ -354,22 +410,24 @@ def _callback(name: str, blocks: list[Block], eps_rel: float, nX: int):
 def normalise(A_r, A0: np.ndarray) -> tuple[object, np.ndarray, float, float | None]:
     """Balanced ``(T⁻¹·A_r·T)/s`` with ``s`` the median |λ| of the *slow* modes, and the normalised cut.
 
-    Returns ``(A_n expression, A_n at the start, s, cut/s or None)``.
+    Returns ``(A_n expression, A_n at the start, s, cut/s or None, states to eliminate or None)``
+    (:func:`qss_states`; the fast-mode cut is taken on the matrix after that elimination).
     """
     import casadi as ca
 
     from ..certify import balance
 
     A0b, t = balance(A0)
-    lam = np.linalg.eigvals(A0b)
+    fast = qss_states(A0b)
+    lam = np.linalg.eigvals(_Qss(A0b, fast).A if fast is not None else A0b)
     cut = fast_cut(lam)
     slow = lam if cut is None else lam[-lam.real <= cut]
     s = float(np.median(np.abs(slow[np.abs(slow) > 0]))) if np.any(np.abs(slow) > 0) else 1.0
     W = np.outer(1.0 / t, t) / s
-    return A_r * ca.DM(W), A0 * W, s, None if cut is None else cut / s
+    return A_r * ca.DM(W), A0 * W, s, None if cut is None else cut / s, fast
 
 
-def make_block(X, A_n, rows: list[SsaRow], cut: float | None, k: int) -> Block:
+def make_block(X, A_n, rows: list[SsaRow], cut: float | None, k: int, fast_states=None) -> Block:
     """CasADi functions of one block: ``vec A_n(X)`` and its reverse-mode product ``Jᵀ·v``."""
     import casadi as ca
 
@@ -377,7 +435,7 @@ def make_block(X, A_n, rows: list[SsaRow], cut: float | None, k: int) -> Block:
     v = ca.SX.sym("v", vecA.numel())
     A_fun = ca.Function(f"A{k}", [X], [vecA])
     vjp_fun = ca.Function(f"vjp{k}", [X, v], [ca.jtimes(vecA, X, v, True)])
-    return Block(A_fun=A_fun, vjp_fun=vjp_fun, n=A_n.shape[0], rows=rows, cut=cut)
+    return Block(A_fun=A_fun, vjp_fun=vjp_fun, n=A_n.shape[0], rows=rows, cut=cut, fast_states=fast_states)
 
 
 def solve_stages(X, f, G, lbg, ubg, lbx, ubx, x_start, blocks: list[Block], ipopt: dict | None = None,
