@@ -182,6 +182,5 @@ def test_classes_against_the_expanded_fleet(form):
 def test_auto_chooses_by_measurement():
     assert choose_formulation("auto", 5) == "lmi"
     assert choose_formulation("auto", 29) == "spectral"                  # with ssa as the fallback
-    assert choose_formulation("auto", 14, "network-dynamic", variables=1) == "spectral"
-    assert choose_formulation("auto", 14, "network-dynamic", variables=5) == "ssa"
+    assert choose_formulation("auto", 14, "network-dynamic") == "spectral"   # with ssa as the fallback
     assert choose_formulation("ssa", 5) == "ssa"

@@ -258,29 +258,26 @@ def max_droop(spec: Spec, model: str | None = None, equilibrium: str | None = No
                                      ipopt, formulation))
 
 
-def choose_formulation(requested: str, states: int, model: str = "simplified", variables: int = 1) -> str:
+def choose_formulation(requested: str, states: int, model: str = "simplified") -> str:
     """``lmi``, ``spectral`` or ``ssa``: as requested, or for ``auto`` by measurement.
 
     - simplified model, at most :data:`LMI_MAX_STATES` reduced states: ``lmi`` (the certificates are
       smooth where modes coalesce and as fast as anything at that size);
     - simplified model, larger: ``spectral`` (per-mode rows: 0.01-0.6 s of IPOPT up to 29 states,
-      21 iterations for 1000 units in 10 classes), and when its IPOPT does not converge, the design
+      about 1 s of IPOPT for 1000 units in 10 classes), and when its IPOPT does not converge, the design
       is solved again with ``ssa`` (:func:`_design`): the per-mode rows stall where nearly identical
       units put their modes on the floor together (per-DG min-Z of 10 and 20 DGs, benchmarks/
       bench_design_scale.py), the smoothed spectral abscissa of :mod:`.ssa` is smooth there;
-    - a network model with one design variable: ``spectral`` (measured on the paper microgrid,
-      5 reduced states with network-static: the LMI NLP stops at IPOPT's iteration limit after 24 s,
-      the spectral one solves in 9 iterations, 0.03 s);
-    - a network model with several variables: ``ssa`` (per-DG min-Z of 5 DGs in network-dynamic:
-      the per-mode rows end in Infeasible_Problem_Detected from a feasible start, ssa with its
-      fast-mode projection solves it in 7 s).
+    - a network model: ``spectral`` (measured on the paper microgrid, 5 reduced states with
+      network-static: the LMI NLP stops at IPOPT's iteration limit after 24 s, the spectral one solves
+      in 9 iterations, 0.03 s), with the same ``ssa`` fallback when its IPOPT does not converge.
     """
     if requested not in ("auto", "lmi", "spectral", "ssa"):
         raise SpecError([("design.formulation", f"unknown formulation {requested!r} (auto, lmi, spectral or ssa)")])
     if requested != "auto":
         return requested
     if model != "simplified":
-        return "spectral" if variables <= 1 else "ssa"
+        return "spectral"
     return "lmi" if states <= LMI_MAX_STATES else "spectral"
 
 
@@ -336,7 +333,7 @@ def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | Non
                           "the design commands need one (use --model simplified)")])
     varied = _varied_names(spec, command)
     states = max(mdl.symbolic(sc, par.params).A_r.shape[0] for sc in spec.scenarios)
-    form = choose_formulation(formulation or spec.design.formulation, states, mdl.name, par.x.numel())
+    form = choose_formulation(formulation or spec.design.formulation, states, mdl.name)
     c = spec.constraints
     constraints = {"min_decay_rate": c.min_decay_rate, "min_damping_ratio": c.min_damping_ratio,
                    "max_frequency_deviation": c.max_frequency_deviation,
