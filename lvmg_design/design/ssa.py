@@ -60,11 +60,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-#: IPOPT stages in ε_rel (``trace P / k = 1/ε_rel``), each warm-started from the previous one. One stage at
-#: 1e-3 is what is used: measured on the per-DG min-Z of benchmarks/bench_design.py's fleets (start at the
-#: upper bound), 1e-3 solves 5 DGs in 105 iterations (ΣZ 1.1962, the per-mode rows 1.1976: another local
-#: minimum) and 10 DGs in 187; 1e-4 alone stalls at 10 DGs, and the continuation (1e-2, 1e-4) needs 246
-#: iterations at 5 DGs and stalls at 10 in its second stage; 1e-2 alone is 3 % conservative at 5 DGs
+#: IPOPT stages in ε_rel (``trace P / k = 1/ε_rel``), each started from the previous stage's answer (x only,
+#: :data:`WARM_MULTIPLIERS`); a stage that stops leaves the previous, conservative and feasible, answer.
+#: Measured (per-DG min-Z, benchmarks/bench_design.py fleets and 20 nearly identical DGs): one stage at 1e-3
+#: from the upper bound solves 5 and 10 DGs but not 20; 1e-4 alone stalls at 10; 1e-1 alone solves the 20
+#: identical DGs in 9 iterations but leaves ζ = 0.13 for a floor of 0.1. The continuation below solves all
+#: of them, 20 identical DGs ending at ζ = 0.1006 (its 1e-3 stage stalls there: kept 3e-3)
 STAGES: tuple[float, ...] = (1e-1, 3e-2, 1e-2, 3e-3, 1e-3)
 
 #: a later stage starts from the previous stage's x with its multipliers and a small barrier (True) or
@@ -72,8 +73,10 @@ STAGES: tuple[float, ...] = (1e-1, 3e-2, 1e-2, 3e-3, 1e-3)
 WARM_MULTIPLIERS = False
 
 #: iteration limit of every stage after the first (a refinement: when it stops, the previous stage's
-#: answer, conservative and feasible, is kept)
-REFINE_MAX_ITER = 100
+#: answer, conservative and feasible, is kept). Measured on the 20 nearly identical DGs of
+#: tests/test_design_ssa.py: the stages 0.1 ... 3e-3 converge in 9-18 iterations each, the 1e-3 stage
+#: stalls (modes coalesce within its smoothing band) and would spend 500 iterations for nothing
+REFINE_MAX_ITER = 60
 
 #: states whose diagonal entry exceeds this (1/s) may be eliminated before any Schur form (shunt capacitors)
 QSS_MIN = 1e8
