@@ -29,6 +29,11 @@ from .result import DesignResult
 #: 29 states; at 5 states both are about as fast and the certificates stay smooth where modes coalesce
 LMI_MAX_STATES = 5
 
+#: IPOPT iteration limit of the per-mode spectral rows under ``design.formulation: auto`` with several
+#: design variables, before the ssa fallback: they converge in 25-300 iterations where they converge
+#: (benchmarks/bench_design_scale.py, 5-10 DGs) and stall where modes coalesce
+AUTO_SPECTRAL_MAX_ITER = 300
+
 #: margin key of :func:`lvmg_design.constraints.evaluate` -> spec field it comes from
 _CONSTRAINT_OF = {
     "decay (1/s)": "constraints.min_decay_rate",
@@ -357,8 +362,12 @@ def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | Non
         label, x0, opts = attempt
         if form in ("spectral", "ssa") and opts:
             continue           # the monotone-barrier retry is for the certificate equalities
-        out = nlp.solve(spec, mdl, par, x0, ipopt={**(opts or {}), **(ipopt or {})}, formulation=form)
-        if out.success:
+        auto_spectral = form == "spectral" and (formulation or spec.design.formulation) == "auto"
+        # under auto the per-mode rows get one short try before the smoothed abscissa takes over (where they
+        # stall, they stall for every start: measured 500 iterations at 50 DGs, then 500 more from the next)
+        first = {"ipopt.max_iter": AUTO_SPECTRAL_MAX_ITER} if auto_spectral and par.x.numel() > 1 else {}
+        out = nlp.solve(spec, mdl, par, x0, ipopt={**first, **(opts or {}), **(ipopt or {})}, formulation=form)
+        if out.success or first:
             break
     fallback = None
     if not out.success and form == "spectral" and (formulation or spec.design.formulation) == "auto":
