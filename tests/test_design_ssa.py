@@ -183,4 +183,6 @@ def test_auto_chooses_by_measurement():
     assert choose_formulation("auto", 5) == "lmi"
     assert choose_formulation("auto", 29) == "spectral"                  # with ssa as the fallback
     assert choose_formulation("auto", 14, "network-dynamic") == "spectral"   # with ssa as the fallback
+    assert choose_formulation("auto", 59, variables=20) == "ssa"             # per-DG from 20 DGs on
+    assert choose_formulation("auto", 59, variables=1) == "spectral"         # one parameter: per-mode rows
     assert choose_formulation("ssa", 5) == "ssa"

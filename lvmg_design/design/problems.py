@@ -29,6 +29,9 @@ from .result import DesignResult
 #: 29 states; at 5 states both are about as fast and the certificates stay smooth where modes coalesce
 LMI_MAX_STATES = 5
 
+#: ``auto`` takes ``ssa`` directly from this many reduced states on (20 DGs) when there are several variables
+SSA_MIN_STATES = 59
+
 #: IPOPT iteration limit of the per-mode spectral rows under ``design.formulation: auto`` with several
 #: design variables, before the ssa fallback: they converge in 25-300 iterations where they converge
 #: (benchmarks/bench_design_scale.py, 5-10 DGs) and stall where modes coalesce
@@ -263,7 +266,7 @@ def max_droop(spec: Spec, model: str | None = None, equilibrium: str | None = No
                                      ipopt, formulation))
 
 
-def choose_formulation(requested: str, states: int, model: str = "simplified") -> str:
+def choose_formulation(requested: str, states: int, model: str = "simplified", variables: int = 1) -> str:
     """``lmi``, ``spectral`` or ``ssa``: as requested, or for ``auto`` by measurement.
 
     - simplified model, at most :data:`LMI_MAX_STATES` reduced states: ``lmi`` (the certificates are
@@ -273,6 +276,9 @@ def choose_formulation(requested: str, states: int, model: str = "simplified") -
       is solved again with ``ssa`` (:func:`_design`): the per-mode rows stall where nearly identical
       units put their modes on the floor together (per-DG min-Z of 10 and 20 DGs, benchmarks/
       bench_design_scale.py), the smoothed spectral abscissa of :mod:`.ssa` is smooth there;
+    - several design variables and at least :data:`SSA_MIN_STATES` reduced states: ``ssa`` directly
+      (per-DG min-Z of 20 and 50 DGs: the per-mode rows did not converge in any run, and their try
+      cost 45 s of the 225 s at 50 DGs);
     - a network model: ``spectral`` (measured on the paper microgrid, 5 reduced states with
       network-static: the LMI NLP stops at IPOPT's iteration limit after 24 s, the spectral one solves
       in 9 iterations, 0.03 s), with the same ``ssa`` fallback when its IPOPT does not converge.
@@ -281,6 +287,8 @@ def choose_formulation(requested: str, states: int, model: str = "simplified") -
         raise SpecError([("design.formulation", f"unknown formulation {requested!r} (auto, lmi, spectral or ssa)")])
     if requested != "auto":
         return requested
+    if variables > 1 and states >= SSA_MIN_STATES:
+        return "ssa"
     if model != "simplified":
         return "spectral"
     return "lmi" if states <= LMI_MAX_STATES else "spectral"
@@ -338,7 +346,7 @@ def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | Non
                           "the design commands need one (use --model simplified)")])
     varied = _varied_names(spec, command)
     states = max(mdl.symbolic(sc, par.params).A_r.shape[0] for sc in spec.scenarios)
-    form = choose_formulation(formulation or spec.design.formulation, states, mdl.name)
+    form = choose_formulation(formulation or spec.design.formulation, states, mdl.name, par.x.numel())
     c = spec.constraints
     constraints = {"min_decay_rate": c.min_decay_rate, "min_damping_ratio": c.min_damping_ratio,
                    "max_frequency_deviation": c.max_frequency_deviation,
