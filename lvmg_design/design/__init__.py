@@ -2,8 +2,10 @@
 
 ``min_z(spec)`` and ``max_droop(spec)`` return a :class:`DesignResult`; the
 eigenvalue constraints are Lyapunov certificates on the reduced state matrix
-(:mod:`.lmi`), the equilibrium is part of the NLP (:mod:`.nlp`), and every
-answer is verified by :mod:`lvmg_design.certify`.
+(:mod:`.lmi`), per-mode exact eigenvalues (:mod:`.spectral`) or the smoothed
+spectral abscissa (:mod:`.ssa`), the equilibrium is part of the NLP
+(:mod:`.nlp`), classes of identical units stay aggregated (:mod:`.classes`),
+and every answer is verified by :mod:`lvmg_design.certify`.
 """
 
 from .problems import max_droop, min_z

@@ -4,9 +4,9 @@ From a verified feasible start ``x_f`` the objective improves towards one corner
 (``lbx`` or ``ubx``, whichever has the smaller objective). The designs on the geometric path
 ``x(t) = x_f^(1−t)·corner^t`` (factors are positive and span decades) are checked by exact
 eigenvalues (:func:`lvmg_design.certify.worst_margin`), and the last feasible one of a bisection in
-``t`` is the start. For per-DG min-Z it is the common-scale answer when the feasible start is the
-upper bound (every coupling scaled by the same factor), so per-DG IPOPT starts where the
-one-parameter problem ends and can only improve on it.
+``t`` is the start. For per-DG min-Z from the upper bound (``Z_i = Z_max``, so ``Z_i(t) =
+Z_max^(1−t)·Z_min^t``) it is the smallest feasible design with every varied coupling of the same
+magnitude, a one-parameter answer that per-DG IPOPT can only improve on.
 
 Why: measured on per-DG min-Z of 20 DGs (``benchmarks/bench_design.py`` fleet), IPOPT from the
 upper bound with the smoothed-abscissa rows dives far into the unstable region (constraint
