@@ -330,12 +330,18 @@ class Block:
         vals, grads = [], []
         for i, r in enumerate(self.rows):
             Tc = r.w * sp.Tc
-            s, P, Q = abscissa_triangular(Tc, eps, self._warm.get((i, eps_rel)))
-            self._warm[(i, eps_rel)] = s
+            # warm start: the previous root moved to first order by its gradient (error second order in
+            # the step; measured: 2 Newton steps instead of 4-8 along IPOPT's iterates)
+            warm = self._warm.get((i, eps_rel))
+            if warm is not None:
+                A_prev, G_prev, s_prev = warm
+                warm = s_prev + float(np.sum(G_prev * (A - A_prev)))
+            s, P, Q = abscissa_triangular(Tc, eps, warm, tol=1e-9)
             PQ = sp.U @ (P @ Q) @ sp.U.conj().T
             G = (r.w * PQ.T).real / float(np.real(np.trace(PQ)))
             vals.append(s + r.shift)
             grads.append(q.lift(lift(sp, G)) if q is not None else lift(sp, G))
+            self._warm[(i, eps_rel)] = (A, grads[-1], s)
         self._key, self._vals, self._grads = key, np.array(vals), grads
         return self._vals, self._grads
 
