@@ -448,7 +448,8 @@ def make_block(X, A_n, rows: list[SsaRow], cut: float | None, k: int, fast_state
 
 
 def solve_stages(X, f, G, lbg, ubg, lbx, ubx, x_start, blocks: list[Block], ipopt: dict | None = None,
-                 stages: tuple[float, ...] | None = None, n_log: int = 0) -> tuple[np.ndarray, bool, str, float, int]:
+                 stages: tuple[float, ...] | None = None, n_log: int = 0,
+                 info: dict | None = None) -> tuple[np.ndarray, bool, str, float, int]:
     """IPOPT on ``min f(X)`` s.t. ``G(X)`` in bounds and every ``α_ε`` row ``≤ 0``, by continuation in ε.
 
     ``n_log``: the first ``n_log`` variables (the design factors, positive bounds) are given to IPOPT
@@ -541,5 +542,10 @@ def solve_stages(X, f, G, lbg, ubg, lbx, ubx, x_start, blocks: list[Block], ipop
         ok = True
         x = np.asarray(sol["x"], float).ravel()
         lam_g, lam_x = np.asarray(sol["lam_g"], float).ravel(), np.asarray(sol["lam_x"], float).ravel()
+        if info is not None:
+            # multipliers of y = ln x are x·(those of x): report them for x
+            lx = lam_x.copy()
+            lx[:n_log] = lx[:n_log] / np.maximum(to_x(x)[:n_log], 1e-300)
+            info.update(lam_g=lam_g.copy(), lam_x=lx, eps_rel=eps_rel)
         del cb, solver
     return np.clip(to_x(x), lbx, ubx), ok, "; ".join(statuses), seconds, iterations
