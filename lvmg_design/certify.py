@@ -129,8 +129,11 @@ def sdp_certificate(M: np.ndarray, max_states: int = SDP_MAX_STATES) -> SdpCerti
 
     M = np.asarray(M, float)
     n = M.shape[0]
+    if max_states < 0:
+        return SdpCertificate(None, "skipped (the SDP certificate was not requested)", 0.0, n)
     if n > max_states:
-        return SdpCertificate(None, f"skipped (size {n} > {max_states})", 0.0, n)
+        return SdpCertificate(None, f"skipped ({n} states, above the {max_states} the SDP is run for: "
+                                    "its cost grows as n^6; the Lyapunov certificate decides)", 0.0, n)
     import cvxpy as cp
 
     Mb, _t = balance(M)
@@ -179,8 +182,35 @@ class MatrixCertificate:
         return all(runs)
 
 
-def certify_matrix(A_r: np.ndarray, sigma: float, zeta: float, sdp: bool = True) -> MatrixCertificate:
-    """Lyapunov (and, where cheap, SDP) certificates that ``A_r`` meets ``σ_min``, ``ζ_min``."""
+def damped_subspace(A: np.ndarray, damped) -> np.ndarray:
+    """The block of ``A`` on the invariant subspace of the eigenvalues ``damped`` (ordered real Schur form).
+
+    ``A = Z·T·Zᵀ`` with the selected eigenvalues first; ``T[:k, :k]`` has exactly those eigenvalues,
+    so a certificate of the damping sector on it certifies the modes the damping floor applies to
+    (:func:`lvmg_design.constraints.damping_modes`) and no others.
+    """
+    import scipy.linalg as sla
+
+    targets = np.array([complex(v.real, abs(v.imag)) for v in damped])
+    # eigenvalues of the same matrix from two factorisations differ by ~eps·‖A‖ (stiff network models)
+    floor = 1e-12 * float(np.linalg.norm(A, 1))
+
+    def pick(x, y=0.0):
+        lam = complex(x, abs(y))
+        return bool(targets.size and np.min(np.abs(targets - lam)) <= 1e-6 * abs(lam) + floor)
+
+    T, _Z, k = sla.schur(np.asarray(A, float), output="real", sort=pick)
+    return T[:k, :k]
+
+
+def certify_matrix(A_r: np.ndarray, sigma: float, zeta: float, sdp: bool = True,
+                   damped=None) -> MatrixCertificate:
+    """Lyapunov (and, where cheap, SDP) certificates that ``A_r`` meets ``σ_min``, ``ζ_min``.
+
+    ``damped``: the eigenvalues (``Im ≥ 0`` members) the damping floor applies to, when the rule of
+    ``constraints.damping_modes`` exempts some; the sector certificate is then taken on their
+    invariant subspace (:func:`damped_subspace`). None: every mode.
+    """
     A_b, _t = balance(A_r)
     Md = decay_matrix(A_b, sigma)
     decay = lyapunov_certificate(Md)
@@ -188,7 +218,8 @@ def certify_matrix(A_r: np.ndarray, sigma: float, zeta: float, sdp: bool = True)
     sdp_decay = sdp_certificate(Md, limit)
     damping = sdp_damping = None
     if zeta > 0:
-        Ms = sector_matrix(A_b, zeta)
+        A_s = A_b if damped is None else damped_subspace(A_b, damped)
+        Ms = sector_matrix(A_s, zeta)
         damping = lyapunov_certificate(Ms)
         sdp_damping = sdp_certificate(Ms, limit)
     return MatrixCertificate(decay, damping, sdp_decay, sdp_damping)
@@ -228,6 +259,17 @@ class Verification:
         return all(runs)
 
     @property
+    def sdp_note(self) -> str | None:
+        """Why the SDP certificate was skipped or did not confirm (per scenario), or ``None``."""
+        notes = []
+        for s in self.scenarios:
+            c = s.certificate
+            for what, run in (("decay", c.sdp_decay), ("damping", c.sdp_damping)):
+                if run is not None and run.passed is not True:
+                    notes.append(f"{s.scenario} ({what}): {run.status}")
+        return "; ".join(dict.fromkeys(notes)) or None
+
+    @property
     def passed(self) -> bool:
         ok = self.eigenvalues and self.certificate
         if self.bracket is not None:
@@ -235,7 +277,8 @@ class Verification:
         return ok
 
     def to_dict(self) -> dict:
-        out: dict = {"eigenvalues": self.eigenvalues, "certificate": self.certificate, "sdp": self.sdp}
+        out: dict = {"eigenvalues": self.eigenvalues, "certificate": self.certificate, "sdp": self.sdp,
+                     "sdp_note": self.sdp_note}
         if self.bracket is not None:
             out["bracketing"] = self.bracket.to_dict()
         out["scenarios"] = [
@@ -253,25 +296,38 @@ def verify(spec, model: str | None = None, equilibrium: str | None = None, sdp: 
            bracket: BracketResult | None = None) -> Verification:
     """Re-analyse ``spec`` numerically and certify every scenario against ``spec.constraints``."""
     from .analysis import analyze
-    from .constraints import evaluate
+    from .constraints import damping_modes, evaluate, floor_on_every_mode
 
-    result = analyze(spec, model=model, equilibrium=equilibrium, participation=False)
+    # with participation factors: the design report shows them for the designed system
+    result = analyze(spec, model=model, equilibrium=equilibrium, participation=True)
     c = spec.constraints
     out = []
     for s in result.scenarios:
         check = evaluate(s, c, spec.system.E_s, spec.system.w_s)
-        cert = certify_matrix(s.state_matrix.A_r, c.min_decay_rate, c.min_damping_ratio, sdp=sdp)
+        damped = None
+        if c.min_damping_ratio > 0:
+            subject, exempt = damping_modes(s.modal, s.state_matrix, c.damping_modes)
+            if exempt or not floor_on_every_mode(s.state_matrix.reduced_states, "droop"):
+                # network models: the sector certificate on the invariant subspace of the oscillatory subject
+                # modes. Modes with ζ ≥ 0.99 are inside every sector ζ_min < 0.99 by their exact eigenvalues, and
+                # the stiff ones (|λ| ~ 1e10 in network-dynamic) make a whole-matrix certificate fail at small
+                # margins (measured: ζ − ζ_min = 9e-8 fails it on the paper microgrid, the subspace one passes)
+                damped = [m.eigenvalue for m in subject if m.damping_ratio < max(0.99, c.min_damping_ratio)]
+        cert = certify_matrix(s.state_matrix.A_r, c.min_decay_rate, c.min_damping_ratio, sdp=sdp, damped=damped)
         out.append(ScenarioVerification(s.name, check, cert))
     return Verification(result, tuple(out), bracket)
 
 
 def worst_margin(spec, model: str | None = None, equilibrium: str | None = None) -> float:
-    """Smallest constraint margin over every scenario (negative: violated; each in its own unit).
+    """Smallest relative constraint margin over every scenario (negative: violated).
 
-    An operating point that does not exist counts as ``−1`` (violated).
+    Margins are compared relative to their natural sizes
+    (:func:`lvmg_design.constraints.relative_margins`, as ``check`` and the design problems do);
+    the sign, and so every zero crossing a bracketing search locates, is that of the smallest
+    margin in its own unit. An operating point that does not exist counts as ``−1`` (violated).
     """
     from .analysis import analyze
-    from .constraints import evaluate
+    from .constraints import evaluate, relative_margins
     from .errors import InfeasibleOperatingPoint
 
     try:
@@ -282,7 +338,7 @@ def worst_margin(spec, model: str | None = None, equilibrium: str | None = None)
     worst = math.inf
     for s in result.scenarios:
         check = evaluate(s, c, spec.system.E_s, spec.system.w_s)
-        worst = min(worst, *check.margins.values())
+        worst = min(worst, *relative_margins(check.margins, c).values())
     return worst
 
 

@@ -28,7 +28,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .analysis import AnalysisResult, analyze, analyze_scenario
-from .constraints import ScenarioCheck, _scale, evaluate
+from .constraints import ScenarioCheck, evaluate, relative_margins
+from .core import Result
 from .errors import InfeasibleOperatingPoint, SolverFailure
 from .models import build_model
 from .spec import Spec
@@ -56,6 +57,7 @@ class Factor:
 class ScenarioVerdict:
     check: ScenarioCheck
     factors: dict[str, Factor] = field(default_factory=dict)
+    binding_states: tuple[str, ...] = ()     # the states that participate most in the binding mode
 
     @property
     def name(self) -> str:
@@ -73,16 +75,30 @@ class ScenarioVerdict:
             "name": self.name, "pass": self.passed, "critical": dict(self.check.critical),
             "binding": self.check.binding, "violations": list(self.check.violations),
             "margins": margins, "factors": {k: f.to_dict() for k, f in self.factors.items()},
+            "binding_states": list(self.binding_states),
+            "damping_rule": self.check.damping_rule, "damping_exempt": [dict(m) for m in self.check.exempt],
         }
 
 
-@dataclass(frozen=True)
-class CheckResult:
+@dataclass(frozen=True, repr=False)
+class CheckResult(Result):
     """The verdict of every scenario and the analysis it is based on."""
+
+    main_table = "Check"
 
     analysis: AnalysisResult
     constraints: dict
     scenarios: tuple[ScenarioVerdict, ...]
+
+    def text(self) -> str:
+        """The text ``lvmg-design`` prints for this result (also ``str(result)``)."""
+        from .text import check_text
+
+        return check_text(self)
+
+    def brief(self) -> dict:
+        return {"name": self.analysis.name, "model": self.analysis.model, "passed": self.passed,
+                "scenarios": {s.name: s.check.binding for s in self.scenarios}}
 
     @property
     def passed(self) -> bool:
@@ -90,10 +106,20 @@ class CheckResult:
 
     def to_dict(self) -> dict:
         a = self.analysis
+        scenarios = []
+        for verdict, res in zip(self.scenarios, a.scenarios, strict=True):
+            d = verdict.to_dict()
+            # the eigenvalues as analyze lists them (a class fleet: with multiplicities), and the
+            # multiplicity of the critical mode where it is not 1
+            d["eigenvalues"] = res.to_dict(participation=False)["eigenvalues"]
+            k = _multiplicity(res.modal, d["critical"])
+            if k != 1:
+                d["critical"]["multiplicity"] = k
+            scenarios.append(d)
         return {
             "pass": self.passed, "name": a.name, "model": a.model,
             "equilibrium_method": a.equilibrium_method, "constraints": dict(self.constraints),
-            "warnings": a.warnings, "scenarios": [s.to_dict() for s in self.scenarios],
+            "warnings": a.warnings, "scenarios": scenarios,
         }
 
     def summary(self) -> list[str]:
@@ -119,7 +145,8 @@ class CheckResult:
             row = {"scenario": s.name, "pass": s.passed, "binding": c.binding,
                    "violations": ", ".join(c.violations),
                    "critical Re λ (1/s)": c.critical["re"], "critical Im λ (rad/s)": c.critical["im"],
-                   "critical ζ (-)": c.critical["damping_ratio"]}
+                   "critical ζ (-)": c.critical["damping_ratio"],
+                   "binding mode's dominant states": ", ".join(s.binding_states)}
             for k, v in c.margins.items():
                 row[f"margin {k}"] = v
             for k, f in s.factors.items():
@@ -129,9 +156,40 @@ class CheckResult:
         return {"Check": pd.DataFrame(rows), **self.analysis.tables()}
 
 
+def _binding_states(res, chk: ScenarioCheck, k: int = 3) -> tuple[str, ...]:
+    """The ``k`` states with the largest participation in the mode that binds."""
+    lam = complex(chk.critical["re"], abs(chk.critical["im"]))
+    modes = [m for m in res.modal.modes if m.participation]
+    if not modes:
+        return ()
+    mode = min(modes, key=lambda m: abs(complex(m.re, abs(m.im)) - lam))
+    return tuple(mode.dominant(k))
+
+
+def _multiplicity(modal, critical: dict) -> int:
+    """Multiplicity of the mode of ``modal`` that ``critical`` (re, im) names (1 if none matches)."""
+    for m in modal.modes:
+        if m.re == critical["re"] and m.im == critical["im"]:
+            return m.multiplicity
+    return 1
+
+
 def check(spec: Spec, model: str | None = None, equilibrium: str | None = None,
           factors: bool = True) -> CheckResult:
-    """Check every scenario of ``spec`` against ``spec.constraints`` (with margins and factors)."""
+    """Check every scenario of ``spec`` against ``spec.constraints`` (with margins and factors).
+
+    Parameters
+    ----------
+    spec
+        The fleet to check; ``spec.constraints`` says what "stable enough" means.
+    model
+        ``simplified`` | ``network-static`` | ``network-dynamic`` (default: ``spec.analysis.model``).
+    equilibrium
+        ``auto`` | ``analytic`` | ``exact`` (default: ``spec.analysis.equilibrium``).
+    factors
+        Also locate the ``Z factor`` and ``m factor`` margins (the module docstring); without them
+        the check costs one analysis.
+    """
     with np.errstate(invalid="ignore"):     # acos outside [-1, 1] under auto: the exact fallback follows
         analysis = analyze(spec, model=model, equilibrium=equilibrium)
     s = spec.system
@@ -143,7 +201,7 @@ def check(spec: Spec, model: str | None = None, equilibrium: str | None = None,
             for key, path in FACTOR_PATHS.items():
                 fac[key] = binding_factor(spec, path, sc_spec.name, model, equilibrium,
                                           rising=(key.startswith("m")) == chk.passed)
-        verdicts.append(ScenarioVerdict(check=chk, factors=fac))
+        verdicts.append(ScenarioVerdict(check=chk, factors=fac, binding_states=_binding_states(res, chk)))
     return CheckResult(analysis=analysis, constraints=spec.constraints.model_dump(),
                        scenarios=tuple(verdicts))
 
@@ -167,7 +225,7 @@ def _margin(spec: Spec, scenario: str, model: str | None, equilibrium: str | Non
     with np.errstate(invalid="ignore"):
         res = analyze_scenario(mdl, sc, participation=False)
     chk = evaluate(res, spec.constraints, spec.system.E_s, spec.system.w_s)
-    rel = {k: v / _scale(k, spec.constraints) for k, v in chk.margins.items()}
+    rel = relative_margins(chk.margins, spec.constraints)
     key = min(rel, key=lambda k: rel[k])
     return rel[key], key, res.op.method
 
@@ -180,27 +238,37 @@ def binding_factor(spec: Spec, path: str, scenario: str, model: str | None = Non
     def g(k: float) -> tuple[float, str, str]:
         return _margin(spec.scale(path, k), scenario, model, equilibrium)
 
-    g1 = g(1.0)[0]
+    g1, key1, _ = g(1.0)
     step = _STEP if rising else 1.0 / _STEP
-    lo, g_lo = 1.0, g1
+    lo, g_lo, key_lo = 1.0, g1, key1
     k = 1.0
     while True:
         k *= step
         if not (_LIMITS[0] <= k <= _LIMITS[1]):
             side = "rises" if rising else "falls"
-            return Factor(path, None, None, f"no constraint binds as the factor {side} to {k / step:.3g}")
+            if g1 < 0:
+                what = "larger" if rising else "smaller"
+                return Factor(path, None, None,
+                              f"cannot help: the fleet still fails ({key_lo} binds) with the factor {side} to "
+                              f"{k / step:.3g}; a {what} common factor on {path} alone does not make it pass")
+            return Factor(path, None, None, f"no constraint binds as the factor {side} to {k / step:.3g}: "
+                                            "the fleet passes over that whole range")
         try:
-            gk = g(k)[0]
+            gk, key_k, _ = g(k)
         except (InfeasibleOperatingPoint, SolverFailure):
             k = _feasibility_limit(g, lo, k)
             gk = g(k)[0]
             if (gk >= 0) == (g_lo >= 0):
+                if g1 < 0:
+                    return Factor(path, float(k), "operating point",
+                                  f"cannot help: the fleet still fails ({key_lo} binds) up to this factor, and "
+                                  "beyond it the operating point ceases to exist")
                 return Factor(path, float(k), "operating point",
                               "the operating point ceases to exist beyond this factor")
             break
         if (gk >= 0) != (g_lo >= 0) or gk == 0:
             break
-        lo, g_lo = k, gk
+        lo, g_lo, key_lo = k, gk, key_k
     try:
         root = brentq(lambda x: g(x)[0], lo, k, xtol=_RTOL * max(lo, k), rtol=_RTOL)
     except (InfeasibleOperatingPoint, SolverFailure):  # infeasible inside the bracket

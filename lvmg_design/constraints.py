@@ -4,6 +4,19 @@ Every non-structural eigenvalue of the reduced model must satisfy
 ``Re λ ≤ −σ_min`` and ``ζ ≥ ζ_min``; optionally ``|w_e − w_s|`` and
 ``|E_e − E_s|`` are limited at every scenario. Margins are positive when a
 constraint holds (units in the names: 1/s, -, rad/s, V).
+
+Which modes the damping floor applies to (``constraints.damping_modes``) is decided here, in
+:func:`damping_modes`, for every caller (check, sweep, study, design verification, bracketing):
+
+- ``droop`` (default): the modes dominated by the DGs' droop states ``E, φ, ω`` (participation
+  share ≥ :data:`DROOP_SHARE`). In the network models every inductor current is a state in a dq
+  frame rotating at ``ω_e``; an RL decay ``−R/L`` of the stationary frame appears there at
+  ``−R/L ± jω_e`` and its "damping ratio" ``(R/L)/|λ|`` is an artefact of the frame, not an
+  oscillation (an X/R = 20 coupling shows ζ = 0.05 for a current that simply decays). Those modes
+  must still meet the decay floor ``Re λ ≤ −σ_min``, which is frame invariant (the rotation only
+  shifts ``Im λ``). With the simplified model every state is a droop state, so the rule is the
+  published one (every mode).
+- ``all``: every mode, as the published method states it.
 """
 
 from __future__ import annotations
@@ -14,6 +27,111 @@ import numpy as np
 
 from .spec import Constraints
 
+#: a mode is a droop mode when at least this share of its participation lies in droop states
+#: (a majority: the mode is seen mostly in the powers, voltages and frequencies of the DGs)
+DROOP_SHARE = 0.5
+#: the power-controller (droop) states of a DG, the last component of a state name (``DG1.phi``)
+DROOP_STATES = ("E", "phi", "w")
+
+
+def is_droop_state(name: str) -> bool:
+    """``DG1.phi`` yes, ``coupling.DG1.i_d`` / ``line12.i_q`` no."""
+    return name.rsplit(".", 1)[-1] in DROOP_STATES
+
+
+def droop_share(mode) -> float:
+    """Share of a mode's participation in droop states (1 where no participation is known)."""
+    total = sum(mode.participation.values())
+    if not mode.participation or total <= 0:
+        return 1.0
+    return sum(v for k, v in mode.participation.items() if is_droop_state(k)) / total
+
+
+def droop_shares(left: np.ndarray, right: np.ndarray, droop: np.ndarray) -> np.ndarray:
+    """Droop share of each eigenvector pair (columns): ``Σ_droop |y·x| / Σ |y·x|`` (participation, (numpy)).
+
+    The same participation measure as :func:`lvmg_design.modal.analyse`; invariant under the diagonal
+    balancing of the design NLP, so the spectral rows can select the droop modes of ``A_n`` directly.
+    """
+    w = np.abs(np.asarray(left).conj() * np.asarray(right))
+    total = w.sum(axis=0)
+    share = np.where(total > 0, w[np.asarray(droop, bool)].sum(axis=0) / np.where(total > 0, total, 1.0), 1.0)
+    return share
+
+
+def damping_rule_text(rule: str) -> str:
+    """The rule in plain words, for output."""
+    if rule == "all":
+        return "damping floor on every mode (constraints.damping_modes: all)"
+    return (f"damping floor on the droop modes (participation in the DGs' E, phi, w >= {DROOP_SHARE:.0%}); "
+            "network current modes meet the decay floor only (constraints.damping_modes: droop)")
+
+
+def mode_droop_share(A: np.ndarray, lam: complex, droop: np.ndarray) -> float:
+    """Droop share of the mode ``lam`` of ``A`` (:func:`droop_shares` of its left/right eigenvectors).
+
+    The eigenvectors come from two steps of inverse iteration with one LU factorisation of
+    ``A − (λ + δ)I`` (``δ`` ~1e-10·|λ| keeps it regular): one mode at the cost of one solve, where a
+    full eigen-decomposition with vectors of a stiff 1000-state network model takes seconds.
+    """
+    import scipy.linalg as sla
+
+    n = A.shape[0]
+    shift = complex(lam) + (1e-10 * max(abs(lam), 1.0)) * (1 + 1j)
+    lu = sla.lu_factor(np.asarray(A, complex) - shift * np.eye(n), check_finite=False)
+    rng = np.random.default_rng(0)                # deterministic start vectors
+    x = rng.standard_normal(n) + 0j
+    y = rng.standard_normal(n) + 0j
+    for _ in range(2):
+        x = sla.lu_solve(lu, x, check_finite=False)
+        x /= np.linalg.norm(x)
+        y = sla.lu_solve(lu, y, trans=2, check_finite=False)   # (A − sI)ᴴ y = b: the left eigenvector
+        y /= np.linalg.norm(y)
+    return float(droop_shares(y[:, None], x[:, None], droop)[0])
+
+
+def damping_modes(modal, state_matrix=None, rule: str = "droop") -> tuple[tuple, tuple]:
+    """``(modes the damping floor applies to, modes exempt from it)`` of one modal analysis.
+
+    The one definition of the rule (module docstring). Where every state is a droop state (the
+    simplified model, classes) or ``rule == "all"``, every mode is subject to the floor. Otherwise
+    the modes are taken in the order of rising damping ratio and classified by their droop share
+    (:func:`mode_droop_share`, the measure the design NLP's spectral rows use) until the first
+    droop mode: the non-droop modes less damped than it are exempt, every other mode is kept
+    under the floor. The smallest damping ratio over the subject modes (the damping margin) is
+    exactly that of the least-damped droop mode, and the modes kept without classification all
+    have at least its damping ratio. Without a state matrix, the modes' participation factors
+    decide (every mode subject where there are none).
+    """
+    modes = tuple(modal.modes)
+    if rule == "all" or all(is_droop_state(s) for s in modal.states):
+        return modes, ()
+    if state_matrix is not None:
+        A = np.asarray(state_matrix.A_r, float)
+        mask = np.array([is_droop_state(s) for s in state_matrix.reduced_states])
+
+        def share(m) -> float:
+            return mode_droop_share(A, m.eigenvalue, mask)
+    elif any(not m.participation for m in modes):
+        return modes, ()                  # no way to tell: the conservative choice
+    else:
+        share = droop_share
+    exempt = []
+    for m in sorted(modes, key=lambda m: m.damping_ratio):
+        if share(m) >= DROOP_SHARE:
+            break
+        exempt.append(m)
+    else:                                 # nothing droop-dominated: keep the floor on every mode
+        return modes, ()
+    ids = {id(m) for m in exempt}
+    return tuple(m for m in modes if id(m) not in ids), tuple(exempt)
+
+
+def floor_on_every_mode(states, rule: str = "droop") -> bool:
+    """True when the rule puts the damping floor on every mode of a model with these states
+    (then a batch evaluation may take ``min ζ`` over all eigenvalues, as ``study`` does)."""
+    return rule == "all" or all(is_droop_state(s) for s in states)
+
 
 @dataclass(frozen=True)
 class ScenarioCheck:
@@ -23,6 +141,8 @@ class ScenarioCheck:
     binding: str                     # the constraint with the smallest margin
     critical: dict[str, float]       # the mode that binds (decay or damping)
     violations: tuple[str, ...] = field(default_factory=tuple)
+    damping_rule: str = "droop"
+    exempt: tuple[dict, ...] = ()    # modes the damping floor does not apply to (constraints.damping_modes)
 
 
 def evaluate(scenario_result, constraints: Constraints, E_s: float, w_s: float) -> ScenarioCheck:
@@ -30,13 +150,16 @@ def evaluate(scenario_result, constraints: Constraints, E_s: float, w_s: float) 
 
     ``decay``: ``min(−Re λ) − σ_min`` (1/s); ``damping``: ``min ζ − ζ_min``;
     ``frequency``: ``limit − |w_e − w_s|`` (rad/s); ``voltage``:
-    ``limit − max|E_e − E_s|`` (V, with the droop value ``E_s − n·Q``).
+    ``limit − max|E_e − E_s|`` (V, with the droop value ``E_s − n·Q``). The damping margin is
+    taken over the modes :func:`damping_modes` selects (``constraints.damping_modes``).
     """
     modal = scenario_result.modal
     op = scenario_result.op
     modes = modal.modes
     decay = min(-m.re for m in modes)
-    damping_mode = min(modes, key=lambda m: m.damping_ratio)
+    rule = getattr(constraints, "damping_modes", "droop")
+    subject, exempt = damping_modes(modal, getattr(scenario_result, "state_matrix", None), rule)
+    damping_mode = min(subject, key=lambda m: m.damping_ratio)
     margins = {
         "decay (1/s)": decay - constraints.min_decay_rate,
         "damping (-)": damping_mode.damping_ratio - constraints.min_damping_ratio,
@@ -57,8 +180,26 @@ def evaluate(scenario_result, constraints: Constraints, E_s: float, w_s: float) 
     return ScenarioCheck(
         scenario=scenario_result.name, passed=passed, margins=margins, binding=binding,
         critical={"re": crit.re, "im": crit.im, "damping_ratio": crit.damping_ratio},
-        violations=violations,
+        violations=violations, damping_rule=rule,
+        exempt=tuple({"re": m.re, "im": m.im, "damping_ratio": m.damping_ratio} for m in exempt),
     )
+
+
+def relative_margins(margins: dict[str, float], c: Constraints) -> dict[str, float]:
+    """Every margin over its natural size (:func:`_scale`): the one normalisation of the package.
+
+    The binding constraint of :func:`evaluate`, the margin of ``check``'s factor searches, the
+    worst margin of the design problems and of ``study`` all compare margins this way; the sign of
+    each is the sign of the margin, so the smallest one is negative exactly when a constraint fails.
+
+    Parameters
+    ----------
+    margins
+        ``ScenarioCheck.margins`` (each in its own unit).
+    c
+        The constraints they were measured against.
+    """
+    return {k: v / _scale(k, c) for k, v in margins.items()}
 
 
 def _scale(key: str, c: Constraints) -> float:
@@ -69,3 +210,21 @@ def _scale(key: str, c: Constraints) -> float:
         "frequency (rad/s)": c.max_frequency_deviation or 1.0,
         "voltage (V)": c.max_voltage_deviation or 1.0,
     }[key]
+
+
+def least_damping_ratio(A_r: np.ndarray, lam: np.ndarray, droop: np.ndarray, rule: str = "droop") -> float:
+    """Smallest damping ratio over the modes the damping floor applies to, from numeric arrays.
+
+    The rule of :func:`damping_modes` for batch evaluations (``study`` on the network models):
+    ``lam`` the eigenvalues of ``A_r``, ``droop`` per reduced state whether it is a droop state.
+    """
+    lam = np.asarray(lam)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        zeta = -lam.real / np.abs(lam)
+    if rule == "all" or bool(np.all(droop)):
+        return float(np.min(zeta))
+    keep = lam.imag >= 0
+    for k in np.flatnonzero(keep)[np.argsort(zeta[keep], kind="stable")]:
+        if mode_droop_share(A_r, complex(lam[k]), droop) >= DROOP_SHARE:
+            return float(zeta[k])
+    return float(np.min(zeta))            # nothing droop-dominated: every mode (as damping_modes)

@@ -2,8 +2,10 @@
 
 They subclass built-ins (as python-control does) so that library users can
 catch them naturally; only :mod:`lvmg_design.cli` maps them to exit codes:
-``SpecError`` -> 2, ``InfeasibleOperatingPoint`` / ``SolverFailure`` /
-``CheckFailed`` -> 1.
+``SpecError`` -> 2, ``InfeasibleOperatingPoint`` / ``SolverFailure`` and a
+negative answer (a failed check, an infeasible design) -> 1. Library errors name the function's
+parameters (``t_end``, ``start``); the CLI renames them to its flags
+(:meth:`SpecError.with_flags`).
 """
 
 from __future__ import annotations
@@ -27,10 +29,63 @@ class SpecError(ValueError):
         self.source = source
         super().__init__(self.one_line())
 
+    def with_flags(self, flags: dict[str, str]) -> SpecError:
+        """The same error with function parameters named as command-line flags (the CLI's view).
+
+        A problem path equal to a key of ``flags`` (or starting with it, then ``[`` or a space),
+        a ``source`` equal to one, and a key written in backticks in a message (```start```)
+        are replaced by the flag.
+
+        Parameters
+        ----------
+        flags
+            Parameter name -> flag, e.g. ``{"start": "--from", "t_end": "--t-end"}``.
+        """
+        def path(p: str) -> str:
+            for key, flag in flags.items():
+                if p == key or p.startswith((key + "[", key + " ")):
+                    return flag + p[len(key):]
+            return p
+
+        def message(m: str) -> str:
+            for key, flag in flags.items():
+                m = m.replace(f"`{key}`", flag)
+            return m
+
+        source = flags.get(self.source, self.source) if self.source else self.source
+        return SpecError([(path(p), message(m)) for p, m in self.problems], source)
+
     def one_line(self) -> str:
-        parts = [f"{path}: {msg}" if path else msg for path, msg in self.problems]
-        head = f"{self.source}: " if self.source else ""
-        return head + "; ".join(parts)
+        """All problems on one line, each message and the whole line capped in length.
+
+        A value echoed back in a message (``repr`` of a 2 MB string or of an expanded alias
+        bomb) must not become a 2 MB error line: every message is cut at
+        :data:`MAX_MESSAGE` characters and the line at :data:`MAX_LINE`.
+        """
+        parts = [_cap(f"{path}: {msg}" if path else msg, MAX_MESSAGE) for path, msg in self.problems]
+        head = f"{_cap(self.source, 200)}: " if self.source else ""
+        line = head + "; ".join(parts)
+        if len(line) > MAX_LINE:
+            line = line[: MAX_LINE - 40].rstrip() + f" ... ({len(self.problems)} problems in all)"
+        return line
+
+
+MAX_MESSAGE = 300
+MAX_LINE = 1500
+
+
+def _cap(text: str, limit: int) -> str:
+    text = " ".join(str(text).split())
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def short_repr(value: object, limit: int = 60) -> str:
+    """``repr(value)`` cut to ``limit`` characters (for values echoed in error messages)."""
+    try:
+        text = repr(value)
+    except Exception:  # noqa: BLE001 - a repr that fails still needs a message
+        text = f"<{type(value).__name__}>"
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 class InfeasibleOperatingPoint(ValueError):

@@ -19,8 +19,33 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, model_validator
 
-from .errors import SpecError
+from .errors import SpecError, short_repr
+from .paths import split_path
 from .units import KINDS, to_si
+
+# the largest count of identical units in one DG entry (the state budget of the chosen model
+# path is checked separately, before any work: lvmg_design.limits)
+MAX_COUNT = 1_000_000
+
+
+def _strict_int(value: Any) -> Any:
+    """Integers only: no booleans (``count: true``), no floats with a fraction, no 400-digit ints."""
+    if isinstance(value, bool):
+        raise ValueError(f"expected an integer, got {value!r}")
+    if isinstance(value, float) and value.is_integer():
+        return int(value)
+    if isinstance(value, int) and value.bit_length() > 64:
+        raise ValueError(f"expected an integer, got one of about {int(value.bit_length() * 0.30103)} digits")
+    return value
+
+
+def _strict_bool(value: Any) -> Any:
+    if not isinstance(value, bool):
+        raise ValueError(f"expected true or false, got {short_repr(value)}")
+    return value
+
+
+_Bool = Annotated[bool, BeforeValidator(_strict_bool)]
 
 
 def _q(kind: str, description: str, **bounds: Any) -> Any:
@@ -33,12 +58,13 @@ def _q(kind: str, description: str, **bounds: Any) -> Any:
 
 
 class _Base(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True, allow_inf_nan=False)
 
 
 class System(_Base):
     phases: Annotated[
         Literal[1, 3],
+        BeforeValidator(_strict_int),
         Field(description="1 -> p = 1/2, 3 -> p = 3/2", json_schema_extra={"unit": "-"}),
     ] = 3
     nominal_voltage: _q("voltage", "nominal voltage, peak phase-neutral (V_Le)", gt=0)
@@ -93,15 +119,96 @@ class Coupling(_Base):
         return complex(self.R, X)
 
 
+# Pogaku 2007, Table I: the coupling inductor (the other published values are Inner's defaults)
+POGAKU2007_LC, POGAKU2007_RLC = 0.35e-3, 0.03
+
+
+def _inner_preset(value: Any) -> Any:
+    """``inner: pogaku2007`` is ``inner: {preset: pogaku2007}``."""
+    return {"preset": value} if isinstance(value, str) else value
+
+
+#: accepted magnitude of a controller gain (when not zero): the fields of Inner (Kpv, Kiv, ...)
+GAIN_RANGE = (1e-12, 1e12)
+
+
+def _finite_gain(value: Any) -> Any:
+    """A plain number: no booleans, finite, within :data:`GAIN_RANGE` in magnitude when not zero."""
+    if isinstance(value, bool):
+        raise ValueError(f"expected a number, got {value!r}")
+    if isinstance(value, str):
+        try:
+            value = float(value.strip()) if len(value) <= 200 else value
+        except ValueError:
+            return value                  # pydantic's own message names what was expected
+    if isinstance(value, int | float):
+        try:
+            v = float(value)
+        except OverflowError:
+            raise ValueError("expected a number, got an integer too large for a float") from None
+        if not math.isfinite(v):
+            raise ValueError(f"must be a finite number, got {v!r}")
+        lo, hi = GAIN_RANGE
+        if v != 0 and not lo <= abs(v) <= hi:
+            raise ValueError(f"{v:g} is outside the accepted magnitude {lo:g} .. {hi:g} (or 0 where allowed)")
+        return v
+    return value
+
+
+def _gain(unit: str, description: str, **bounds: Any) -> Any:
+    return Annotated[float, BeforeValidator(_finite_gain),
+                     Field(description=description, json_schema_extra={"unit": unit}, **bounds)]
+
+
+class Inner(_Base):
+    """Inner loops and output filter of a DG (``--model detailed``, :mod:`lvmg_design.models.detailed`).
+
+    Every field defaults to Pogaku, Prodanovic, Green (IEEE TPEL 22(2), 2007), Table I.
+    ``coupling`` says what the DG's ``coupling`` impedance is: ``physical`` (default) -- the
+    coupling inductor itself (``Lc``, ``rLc`` come from it and must not be given here);
+    ``virtual`` -- the impedance the droop sees, realised as the physical inductor ``Lc``,
+    ``rLc`` (given here) plus a virtual impedance in the voltage reference,
+    ``Rv = coupling.R - rLc``, ``Lv = coupling.L - Lc`` (min-Z then designs the virtual part).
+    """
+
+    preset: Literal["pogaku2007"] | None = Field(None, description="named parameter set (the defaults)")
+    coupling: Literal["physical", "virtual"] = Field(
+        "physical", description="the DG's coupling is the physical inductor, or physical + virtual impedance")
+    Lf: _q("inductance", "filter inductance Lf", gt=0) = 1.35e-3
+    rLf: _q("resistance", "filter inductor resistance rLf", ge=0) = 0.1
+    Cf: _q("capacitance", "filter capacitance Cf", gt=0) = 50e-6
+    Lc: _q("inductance", "coupling inductor Lc (coupling: virtual; else the DG's coupling)", gt=0) | None = None
+    rLc: _q("resistance", "coupling inductor resistance rLc (coupling: virtual)", ge=0) | None = None
+    Kpv: _gain("A/V", "voltage-loop proportional gain", ge=0) = 0.05
+    Kiv: _gain("A/(V s)", "voltage-loop integral gain", gt=0) = 390.0
+    Kpc: _gain("V/A", "current-loop proportional gain", ge=0) = 10.5
+    Kic: _gain("V/(A s)", "current-loop integral gain", gt=0) = 16000.0
+    F: _gain("-", "output-current feed-forward gain", ge=0) = 0.75
+    Rv: _q("resistance", "virtual resistance (coupling: virtual; follows from the coupling)") | None = None
+    Lv: _q("inductance", "virtual inductance (coupling: virtual; follows from the coupling)") | None = None
+
+    def physical(self, coupling: Coupling, w_n: float) -> tuple[float, float, float, float]:
+        """``(rLc, Lc, Rv, Lv)``: the coupling inductor and the virtual impedance (rule above)."""
+        z = coupling.impedance(w_n)
+        if self.coupling == "physical":
+            return z.real, z.imag / w_n, 0.0, 0.0
+        rLc = POGAKU2007_RLC if self.rLc is None else self.rLc
+        Lc = POGAKU2007_LC if self.Lc is None else self.Lc
+        return rLc, Lc, z.real - rLc, z.imag / w_n - Lc
+
+
 class DG(_Base):
     name: str = Field(min_length=1, description="unit name")
     node: str | None = Field(None, description="node of the DG terminal (omit: one common bus)")
-    count: int = Field(1, ge=1, description="identical units in parallel")
+    count: Annotated[int, BeforeValidator(_strict_int)] = Field(
+        1, ge=1, le=MAX_COUNT, description="identical units in parallel")
     m: _q("droop_m", "active-power droop gain (P-f)", gt=0)
     n: _q("droop_n", "reactive-power droop gain (Q-V)", gt=0)
     rating: _q("apparent_power", "rating (max-droop keeps m, n ∝ 1/rating)", gt=0) | None = None
     power_filter_cutoff: _q("angular_frequency", "per-DG power filter cut-off w_f", gt=0) | None = None
     coupling: Coupling
+    inner: Annotated[Inner, BeforeValidator(_inner_preset)] | None = Field(
+        None, description="inner loops and LC filter (--model detailed); 'pogaku2007' for the published set")
 
 
 class Load(_Base):
@@ -174,13 +281,11 @@ class Line(_Base):
 
 class Scenario(_Base):
     name: str = Field(min_length=1, description="scenario name")
-    load_scale: float = Field(
-        1.0, ge=0, description="factor on every load's admittance", json_schema_extra={"unit": "-"}
-    )
+    load_scale: _q("dimensionless", "factor on every load's admittance", ge=0) = 1.0
 
 
 class Analysis(_Base):
-    model: Literal["simplified", "network-static", "network-dynamic"] = Field(
+    model: Literal["simplified", "network-static", "network-dynamic", "detailed"] = Field(
         "simplified", description="model fidelity"
     )
     equilibrium: Literal["auto", "analytic", "exact"] = Field(
@@ -190,13 +295,15 @@ class Analysis(_Base):
 
 class Constraints(_Base):
     min_decay_rate: _q("rate", "sigma_min: Re(lambda) <= -sigma_min", ge=0) = 0.0
-    min_damping_ratio: float = Field(
-        0.0, ge=0, lt=1, description="zeta_min", json_schema_extra={"unit": "-"}
-    )
+    min_damping_ratio: _q("dimensionless", "zeta_min", ge=0, lt=1) = 0.0
     max_frequency_deviation: _q(
         "angular_frequency", "|w_e - w_s| limit at every scenario", gt=0
     ) | None = None
     max_voltage_deviation: _q("voltage", "|E_e - E_s| limit at every scenario", gt=0) | None = None
+    damping_modes: Literal["droop", "all"] = Field(
+        "droop", description="modes the damping floor applies to: droop (modes dominated, by participation, "
+        "by the DGs' droop states E, phi, w; network current modes, whose dq-frame damping ratio is a frame "
+        "artefact, only have to meet the decay floor) or all (every mode, as the published method)")
 
 
 def _pair(kind: str) -> Any:
@@ -228,15 +335,16 @@ class DroopBounds(_Base):
 
 
 class MinZ(_Base):
-    vary: list[str] | None = Field(None, description="DGs whose coupling is designed")
+    vary: list[str] | None = Field(None, min_length=1, description="DGs whose coupling is designed "
+                                   "(omit for every DG)")
     keep: Literal["angle", "none"] = "angle"
-    common_scale: bool = False
+    common_scale: _Bool = False
     bounds: ZBounds = ZBounds()
 
 
 class MaxDroop(_Base):
     vary: Literal["m", "n", "both"] = "m"
-    proportional: bool = True
+    proportional: _Bool = True
     bounds: DroopBounds = DroopBounds()
 
 
@@ -247,6 +355,9 @@ class Design(_Base):
         "auto", description="eigenvalue constraints of the design NLP: Lyapunov certificates (lmi), per-mode "
         "exact eigenvalues (spectral), smoothed spectral abscissa via Lyapunov equations (ssa), or chosen "
         "by measurement (auto)")
+    verify_model: Literal["simplified", "network-static", "network-dynamic"] = Field(
+        "network-dynamic", description="model a design must meet the constraints in to be solved or feasible "
+        "(designs made with a lower fidelity are continued in it); simplified: the published method alone")
 
 
 class Spec(_Base):
@@ -255,11 +366,12 @@ class Spec(_Base):
     dgs: list[DG] = Field(min_length=1)
     loads: list[Load] = Field(default_factory=list)
     lines: list[Line] = Field(default_factory=list)
-    scenarios: list[Scenario] = Field(default_factory=lambda: [Scenario(name="nominal")])
+    scenarios: list[Scenario] = Field(default_factory=lambda: [Scenario(name="nominal")], min_length=1)
     analysis: Analysis = Analysis()
     constraints: Constraints = Constraints()
     design: Design = Design()
-    tolerances: dict[str, Annotated[float, Field(ge=0, lt=1)]] = Field(
+    tolerances: dict[str, Annotated[float, BeforeValidator(partial(to_si, kind="dimensionless")),
+                                    Field(ge=0, lt=1)]] = Field(
         default_factory=dict,
         description="lvmg-design study: relative ± half-width of a uniform draw per parameter path "
         "(e.g. dgs.*.coupling.Z: 0.1)",
@@ -307,7 +419,8 @@ class Spec(_Base):
 
         ``path`` is written as in the spec with names for list items:
         ``dgs.DG1.m``, ``dgs.*.coupling.Z`` (every DG), ``system.nominal_voltage``,
-        ``loads.load1.R``, ``constraints.min_damping_ratio``. Setting a coupling's
+        ``loads.load1.R``, ``constraints.min_damping_ratio``; a name with spaces or dots is
+        quoted, ``loads["Load R18"].P`` (:mod:`lvmg_design.paths`). Setting a coupling's
         ``Z`` or ``theta`` keeps the other of the two (the coupling is rewritten
         as {Z, theta}); setting ``R``, ``L`` or ``X`` rewrites it as {R, L} or
         {R, X} keeping the other.
@@ -327,13 +440,13 @@ class Spec(_Base):
             return old
 
         data = self.model_dump(by_alias=True, exclude_none=True)
-        _apply_path(data, path.split("."), record, self.system.nominal_frequency, path)
+        _apply_path(data, split_path(path), record, self.system.nominal_frequency, path)
         return found
 
     def apply(self, path: str, fn: Any) -> Spec:
         """A new, validated spec with ``fn(old)`` written at every field matched by ``path``."""
         data = self.model_dump(by_alias=True, exclude_none=True)
-        _apply_path(data, path.split("."), fn, self.system.nominal_frequency, path)
+        _apply_path(data, split_path(path), fn, self.system.nominal_frequency, path)
         return _validate(data, source=None)
 
 
@@ -378,6 +491,7 @@ def _apply_path(data: Any, parts: list[str], fn: Any, w_n: float, full: str) -> 
 _OPTIONAL_NUMERIC = {
     "voltage_setpoint", "frequency_setpoint", "power_filter_cutoff", "rating",
     "max_frequency_deviation", "max_voltage_deviation", "min_decay_rate", "min_damping_ratio",
+    "Lc", "rLc",        # inner: of a virtual coupling (None: Pogaku 2007's inductor)
 }
 
 
@@ -451,7 +565,11 @@ def _problems(err: ValidationError) -> list[tuple[str, str]]:
         elif e["type"] == "missing":
             msg = "required field is missing"
         elif e["type"] in ("float_parsing", "float_type"):
-            msg = f"expected a number, got {e.get('input')!r}"
+            msg = f"expected a number, got {short_repr(e.get('input'))}"
+        elif e["type"] == "finite_number":
+            msg = f"must be a finite number, got {short_repr(e.get('input'))}"
+        elif e["type"] == "too_short" and path in ("scenarios", "design.min_Z.vary"):
+            msg = "must list at least one item" + (" (omit the key for every DG)" if path.endswith("vary") else "")
         out.append((path, msg))
     # de-duplicate (unions report once per member)
     return list(dict.fromkeys(out))
@@ -514,12 +632,36 @@ def _consistency(spec: Spec) -> list[tuple[str, str]]:
             continue
         if any(v is None for v in values):
             problems.append((f"tolerances.{path}", "the field is not set in the spec (nothing to vary)"))
+    problems.extend(_inner_consistency(spec))
     if spec.design.min_Z.vary is not None:
         for i, name in enumerate(spec.design.min_Z.vary):
             if name not in spec.dg_names:
                 problems.append(
                     (f"design.min_Z.vary[{i}]", f"no DG named {name!r} (known: {', '.join(spec.dg_names)})")
                 )
+    return problems
+
+
+def _inner_consistency(spec: Spec) -> list[tuple[str, str]]:
+    """The coupling rule of :class:`Inner`: Lc/rLc only for a virtual coupling, Rv/Lv follow from it."""
+    problems: list[tuple[str, str]] = []
+    w_n = spec.system.nominal_frequency
+    for i, d in enumerate(spec.dgs):
+        c = d.inner
+        if c is None:
+            continue
+        if c.coupling == "physical":
+            for k in ("Lc", "rLc", "Rv", "Lv"):
+                if getattr(c, k) is not None:
+                    problems.append((f"dgs[{i}].inner.{k}", f"the coupling is physical: it is dgs[{i}].coupling "
+                                     "(omit this field, or set inner.coupling: virtual)"))
+            continue
+        _, _, Rv, Lv = c.physical(d.coupling, w_n)
+        for k, derived in (("Rv", Rv), ("Lv", Lv)):
+            given = getattr(c, k)
+            if given is not None and not math.isclose(given, derived, rel_tol=1e-9, abs_tol=1e-12):
+                problems.append((f"dgs[{i}].inner.{k}", f"{given:g} contradicts the coupling: a virtual coupling "
+                                 f"gives {k} = coupling - physical inductor = {derived:.6g} (omit it)"))
     return problems
 
 
@@ -539,6 +681,11 @@ def _validate(data: Any, source: str | None) -> Spec:
 def load_spec(path: str | Path) -> Spec:
     """Read and validate a YAML spec file.
 
+    Parameters
+    ----------
+    path
+        The spec file (YAML).
+
     Raises
     ------
     SpecError
@@ -546,27 +693,26 @@ def load_spec(path: str | Path) -> Spec:
         fields; the message lists every problem with its field path.
     """
 
+    from .yamlload import read_spec_text
+
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise SpecError([("", "file not found")], str(path)) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise SpecError([("", f"cannot read the file ({exc.__class__.__name__}: {exc})")], str(path)) from None
-    return parse_spec(text, source=str(path))
+    return parse_spec(read_spec_text(path), source=str(path))
 
 
 def parse_spec(text: str, source: str | None = "<spec>") -> Spec:
-    """Validate a spec given as YAML text."""
-    import yaml
+    """Validate a spec given as YAML text.
 
-    try:
-        data = yaml.load(text, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))  # libyaml: 6x faster
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""
-        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-        raise SpecError([("", f"not valid YAML ({where}{problem})")], source) from None
+    Parameters
+    ----------
+    text
+        The YAML (JSON is YAML too).
+    source
+        Where the text came from, named in error messages.
+    """
+    from .yamlload import load_yaml
+
+    # duplicate keys refused, aliases measured before they are expanded (lvmg_design.yamlload)
+    data = load_yaml(text, source)
     if data is None:
         raise SpecError([("", "the file is empty; a spec needs at least name, system and dgs")], source)
     return _validate(data, source)

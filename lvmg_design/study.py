@@ -25,13 +25,21 @@ from typing import Any
 
 import numpy as np
 
+from .core import Result
+from .dynamics import INNER_KINDS
 from .errors import InfeasibleOperatingPoint, SpecError
+from .modal import damping_ratio
+from .paths import join_path, split_path
 from .spec import Spec
 
 #: samples per batch (fixed, so that local and distributed runs cut the same batches)
 BATCH = 500
+#: samples per batch of a network model (evaluated one by one: smaller batches spread over workers)
+NETWORK_BATCH = 20
 
 _DG_FIELDS = ("m", "n", "coupling.Z", "coupling.theta", "coupling.R", "coupling.L", "coupling.X")
+#: inner-loop fields (``--model detailed`` only; the names of :data:`lvmg_design.dynamics.INNER_KINDS`)
+_INNER_FIELDS = tuple(f"inner.{k}" for k in INNER_KINDS)
 _LOAD_FIELDS = ("R", "X", "L", "P", "Q")
 
 
@@ -58,20 +66,20 @@ def varied_fields(spec: Spec) -> list[Varied]:
     out: list[Varied] = []
     problems = []
     for path, tol in spec.tolerances.items():
-        parts = path.split(".")
+        parts = split_path(path)
         head, sel, rest = parts[0], parts[1] if len(parts) > 1 else "", ".".join(parts[2:])
-        if head == "dgs" and rest in _DG_FIELDS:
+        if head == "dgs" and rest in _DG_FIELDS + _INNER_FIELDS:
             items = [(i, d.name) for i, d in enumerate(spec.dgs) if sel in ("*", d.name)]
             kind = "dg"
         elif head == "loads" and rest in _LOAD_FIELDS:
             items = [(i, ld.name) for i, ld in enumerate(spec.loads) if sel in ("*", ld.name)]
             kind = "load"
         else:
-            problems.append((f"tolerances.{path}", "study varies dgs.*.{" + ",".join(_DG_FIELDS) + "} and loads.*.{"
-                             + ",".join(_LOAD_FIELDS) + "}"))
+            problems.append((f"tolerances.{path}", "study varies dgs.*.{" + ",".join(_DG_FIELDS + _INNER_FIELDS)
+                             + "} and loads.*.{" + ",".join(_LOAD_FIELDS) + "}"))
             continue
         for i, name in items:
-            item_path = f"{head}.{name}.{rest}"
+            item_path = join_path([head, name, *parts[2:]])
             (value,) = spec.get(item_path)
             out.append(Varied(item_path, kind, i, rest, float(tol), float(value)))
     if problems:
@@ -106,13 +114,27 @@ class Problem:
     max_freq: float | None
     max_volt: float | None
     varied: tuple[Varied, ...]
+    model: str = "simplified"        # the fidelity evaluated
+    spec: Spec | None = None         # the nominal spec (network models: topology, start points)
 
 
-def problem_of(spec: Spec, equilibrium: str | None = None) -> Problem:
+#: the fidelities ``study`` evaluates (``--model``)
+STUDY_MODELS = ("simplified", "network-static", "network-dynamic", "detailed")
+
+
+def problem_of(spec: Spec, equilibrium: str | None = None, model: str | None = None) -> Problem:
+    """The plain-array problem of a study of ``spec`` with ``model`` (default ``analysis.model``)."""
     from .aggregate import class_bus
 
-    if spec.analysis.model != "simplified":
-        raise SpecError([("analysis.model", "study evaluates the simplified model; set analysis.model: simplified")])
+    name = model or spec.analysis.model
+    if name not in STUDY_MODELS:
+        field = "model" if model else "analysis.model"
+        raise SpecError([(field, f"study evaluates {', '.join(STUDY_MODELS)}; not {name!r}")])
+    varied = tuple(varied_fields(spec))
+    inner = [v for v in varied if v.field.startswith("inner.")]
+    if inner and name != "detailed":
+        raise SpecError([(f"tolerances.{inner[0].path}", f"an inner-loop tolerance needs --model detailed "
+                          f"(the {name} model has no inner loops)")])
     bus, counts = class_bus(spec)
     z = bus.Z * np.exp(1j * bus.theta)
     s = spec.system
@@ -130,7 +152,8 @@ def problem_of(spec: Spec, equilibrium: str | None = None) -> Problem:
         p=s.p, V_n=s.nominal_voltage, E_s=s.E_s, w_s=s.w_s, w_n=s.nominal_frequency,
         equilibrium=equilibrium or spec.analysis.equilibrium, min_decay=c.min_decay_rate,
         min_damping=c.min_damping_ratio, max_freq=c.max_frequency_deviation,
-        max_volt=c.max_voltage_deviation, varied=tuple(varied_fields(spec)),
+        max_volt=c.max_voltage_deviation, varied=varied,
+        model=name, spec=spec if name != "simplified" else None,
     )
 
 
@@ -150,6 +173,7 @@ def _parameters(problem: Problem, factors: np.ndarray) -> dict[str, np.ndarray]:
 
     The factors act in the order of the tolerances, as :meth:`Spec.scale` would act on the
     spec: ``Z`` keeps θ, ``θ`` keeps ``Z``, ``R`` keeps ``L`` (``X``), ``L``/``X`` keep ``R``.
+    ``inner`` holds the factors of the inner-loop fields (``Kiv`` …, ``(K, C)``; only those varied).
     """
     K = factors.shape[0]
     R = np.tile(problem.R, (K, 1))
@@ -157,9 +181,13 @@ def _parameters(problem: Problem, factors: np.ndarray) -> dict[str, np.ndarray]:
     m = np.tile(problem.m, (K, 1))
     n = np.tile(problem.n, (K, 1))
     loads = [(kind, np.full(K, a), np.full(K, b)) for kind, a, b in problem.loads]
+    inner: dict[str, np.ndarray] = {}
     for j, v in enumerate(problem.varied):
         f = factors[:, j]
-        if v.kind == "dg":
+        if v.field.startswith("inner."):
+            key = v.field[len("inner."):]
+            inner.setdefault(key, np.ones((K, problem.counts.size)))[:, v.index] *= f
+        elif v.kind == "dg":
             i = v.index
             if v.field == "m":
                 m[:, i] *= f
@@ -185,7 +213,8 @@ def _parameters(problem: Problem, factors: np.ndarray) -> dict[str, np.ndarray]:
     Y = np.zeros(K, dtype=complex)
     for kind, a, b in loads:
         Y += (a - 1j * b) / (problem.p * problem.V_n**2) if kind == "S" else 1.0 / (a + 1j * b)
-    return {"Z": np.hypot(R, X), "theta": np.arctan2(X, R), "m": m, "n": n, "Y": Y}
+    return {"Z": np.hypot(R, X), "theta": np.arctan2(X, R), "m": m, "n": n, "Y": Y, "loads": loads,
+            "inner": inner}
 
 
 def _bus(problem: Problem, par: dict, rows, load_scale: float, scenario: str):
@@ -211,6 +240,8 @@ def evaluate_batch(problem: Problem, factors: np.ndarray) -> dict[str, np.ndarra
     """
     from .models.simplified import structural_vector
 
+    if problem.model != "simplified":
+        return _network_batch(problem, factors)
     K, C = factors.shape[0], problem.counts.size
     S = len(problem.scenarios)
     par = _parameters(problem, factors)
@@ -229,6 +260,7 @@ def evaluate_batch(problem: Problem, factors: np.ndarray) -> dict[str, np.ndarra
 def _scenario(problem: Problem, par: dict, s: int, scen: str, load_scale: float, out: dict,
               has_diff: np.ndarray, v: np.ndarray) -> None:
     from .aggregate import class_analytic, class_exact, rank_two, reduce_batch
+    from .safety import in_voltage_band
 
     K, C = par["m"].shape
     rows = np.arange(K)
@@ -257,6 +289,8 @@ def _scenario(problem: Problem, par: dict, s: int, scen: str, load_scale: float,
         out["exact"][k, s] = True
         P[k], Q[k], E[k], E_droop[k] = ex["P"], ex["Q"], ex["E"], ex["E_droop"]
         V_L[k, 0], w_e[k] = ex["V_L"], float(np.asarray(ex["w_e"]).ravel()[0])
+    # a physical point only (lvmg_design.safety): the trivial root V_L ≈ 0 counts as infeasible
+    ok &= in_voltage_band(np.concatenate([V_L, E], axis=1), problem.V_n, axis=1)
     good = np.flatnonzero(ok)
     out["feasible"][:, s] = ok
     if good.size == 0:
@@ -268,7 +302,7 @@ def _scenario(problem: Problem, par: dict, s: int, scen: str, load_scale: float,
         lam = np.concatenate([lam, np.linalg.eigvals(rt.D[:, has_diff]).reshape(len(good), -1)], axis=1)
     idx = np.argmax(lam.real, axis=1)
     crit = lam[np.arange(len(good)), idx]
-    zeta = -lam.real / np.abs(lam)
+    zeta = damping_ratio(lam)
     out["abscissa"][good, s] = crit.real
     out["crit_im"][good, s] = np.abs(crit.imag)
     out["zeta"][good, s] = zeta.min(axis=1)
@@ -281,6 +315,60 @@ def _scenario(problem: Problem, par: dict, s: int, scen: str, load_scale: float,
         out["voltage"][good, s] = problem.max_volt - np.max(np.abs(E_droop[good] - problem.E_s), axis=1)
 
 
+_NETWORK_CACHE: dict[int, tuple[Problem, Any]] = {}
+
+
+def _network_evaluator(problem: Problem):
+    """The :class:`NetworkBatch` of ``problem``, built once per process (local run or Dask worker)."""
+    from .models.network_batch import DetailedBatch, NetworkBatch
+
+    hit = _NETWORK_CACHE.get(id(problem))
+    if hit is None or hit[0] is not problem:
+        _NETWORK_CACHE.clear()
+        ev = DetailedBatch(problem.spec) if problem.model == "detailed" else NetworkBatch(problem.spec, problem.model)
+        hit = (problem, ev)
+        _NETWORK_CACHE[id(problem)] = hit
+    return hit[1]
+
+
+def sample_spec(problem: Problem, factors: np.ndarray) -> Spec:
+    """The spec of one sample: every varied field times its factor, in the order of the tolerances."""
+    spec = problem.spec
+    for v, f in zip(problem.varied, factors, strict=True):
+        spec = spec.scale(v.path, float(f))
+    return spec
+
+
+def _network_batch(problem: Problem, factors: np.ndarray) -> dict[str, np.ndarray]:
+    """:func:`evaluate_batch` for the network models: compiled parametric functions per sample.
+
+    ``fallback`` counts the samples and scenarios the full model evaluated (Newton from the
+    nominal power flow did not reach the high-voltage solution).
+    """
+    from .models.network_batch import margins
+
+    ev = _network_evaluator(problem)
+    K, S = factors.shape[0], len(problem.scenarios)
+    keys = ("abscissa", "crit_im", "zeta", "decay", "damping", "frequency", "voltage", "w_e")
+    out = {k: np.full((K, S), np.nan) for k in keys}
+    out["feasible"] = np.zeros((K, S), dtype=bool)
+    out["exact"] = np.zeros((K, S), dtype=bool)
+    out["fallback"] = np.zeros((K, S), dtype=bool)
+    par = _parameters(problem, factors)
+    for k in range(K):
+        for s in range(S):
+            res = ev.evaluate(s, ev.parameter_vector(s, par, k))
+            if res is None:
+                out["fallback"][k, s] = True
+                res = ev.evaluate_spec(sample_spec(problem, factors[k]), s)
+            if res is None:
+                continue
+            out["feasible"][k, s] = True
+            for key, value in margins(res, problem).items():
+                out[key][k, s] = value
+    return out
+
+
 # -- the study ------------------------------------------------------------------------------------
 
 
@@ -288,9 +376,11 @@ _MARGINS = {"decay": "decay (1/s)", "damping": "damping (-)", "frequency": "freq
             "voltage": "voltage (V)"}
 
 
-@dataclass(frozen=True)
-class StudyResult:
+@dataclass(frozen=True, repr=False)
+class StudyResult(Result):
     """A Monte Carlo study: per-sample factors and margins, the pass probability, the worst case."""
+
+    main_table = "Study"
 
     name: str
     samples: int
@@ -302,6 +392,16 @@ class StudyResult:
     passed: np.ndarray               # (K,) every scenario meets every constraint
     relative: np.ndarray             # (K,) smallest margin / its natural scale, over scenarios
     notes: tuple[str, ...] = field(default_factory=tuple)
+
+    def text(self) -> str:
+        """The text ``lvmg-design`` prints for this result (also ``str(result)``)."""
+        from .text import study_text
+
+        return study_text(self)
+
+    def brief(self) -> dict:
+        return {"name": self.name, "samples": self.samples, "seed": self.seed,
+                "probability": round(self.probability, 6)}
 
     @property
     def probability(self) -> float:
@@ -325,8 +425,9 @@ class StudyResult:
                                "factors": factors, "scenarios": []}
         for s, (scen, _) in enumerate(self.problem.scenarios):
             feasible = bool(self.values["feasible"][k, s])
+            method = "exact" if self.values["exact"][k, s] else "analytic"
             row: dict[str, Any] = {"name": scen, "feasible": feasible,
-                                   "equilibrium_method": "exact" if self.values["exact"][k, s] else "analytic"}
+                                   "equilibrium_method": method if self.problem.model == "simplified" else "power-flow"}
             if feasible:
                 row["critical"] = {"re": float(self.values["abscissa"][k, s]),
                                    "im": float(self.values["crit_im"][k, s])}
@@ -339,7 +440,7 @@ class StudyResult:
     def to_dict(self, per_sample: bool = True) -> dict[str, Any]:
         lo, hi = self.interval()
         doc = {
-            "name": self.name, "model": "simplified", "samples": self.samples, "seed": self.seed,
+            "name": self.name, "model": self.problem.model, "samples": self.samples, "seed": self.seed,
             "scheduler": self.scheduler,
             "tolerances": {v.path: v.tolerance for v in self.problem.varied},
             "probability": self.probability, "probability_ci95": [lo, hi],
@@ -374,7 +475,8 @@ class StudyResult:
 
         lo, hi = self.interval()
         summary = pd.DataFrame([{
-            "samples (-)": self.samples, "seed (-)": self.seed, "passed (-)": int(self.passed.sum()),
+            "model": self.problem.model, "samples (-)": self.samples, "seed (-)": self.seed,
+            "passed (-)": int(self.passed.sum()),
             "probability (-)": self.probability, "95 % low (-)": lo, "95 % high (-)": hi,
             "worst sample (-)": self.worst, "worst relative margin (-)": float(self.relative[self.worst]),
         }])
@@ -407,18 +509,37 @@ def _combine(problem: Problem, values: dict[str, np.ndarray]) -> tuple[np.ndarra
 
 
 def run_study(spec: Spec, samples: int, seed: int = 0, scheduler: str | None = None,
-              equilibrium: str | None = None, progress: Callable[[int], None] | None = None) -> StudyResult:
+              equilibrium: str | None = None, progress: Callable[[int], None] | None = None,
+              model: str | None = None) -> StudyResult:
     """Monte Carlo over ``spec.tolerances``: locally in batches, or on the Dask cluster at ``scheduler``.
 
-    ``progress(n)`` is called with the number of samples finished after every batch.
+    Parameters
+    ----------
+    spec
+        The fleet; ``spec.tolerances`` gives the relative half-width of every varied field.
+    samples
+        Number of Monte Carlo samples (uniform draws within the tolerances).
+    seed
+        Seed of ``numpy.random.default_rng``: the same seed gives the same numbers.
+    scheduler
+        Address of a Dask scheduler (``tcp://host:8786``); ``None``: batches on this machine.
+    equilibrium
+        ``auto`` | ``analytic`` | ``exact`` (default: ``spec.analysis.equilibrium``).
+    progress
+        Called with the number of samples finished after every batch; ``None``: silent.
+    model
+        ``simplified`` (vectorised batches), ``network-static``, ``network-dynamic`` or ``detailed``
+        (per sample with functions compiled once, :mod:`.models.network_batch`; inner-loop tolerances
+        ``dgs.*.inner.Kiv`` … need ``detailed``); default ``analysis.model``.
     """
     if not spec.tolerances:
         raise SpecError([("tolerances", "the spec has no tolerances to sample (e.g. {dgs.*.coupling.Z: 0.1})")])
     if samples < 1:
-        raise SpecError([("--samples", "give at least 1 sample")], source="option")
-    problem = problem_of(spec, equilibrium)
+        raise SpecError([("samples", "give at least 1 sample")], source="option")
+    problem = problem_of(spec, equilibrium, model)
     factors = draw_factors(problem, samples, seed)
-    batches = [factors[i:i + BATCH] for i in range(0, samples, BATCH)]
+    size = BATCH if problem.model == "simplified" else NETWORK_BATCH
+    batches = [factors[i:i + size] for i in range(0, samples, size)]
     results: list[dict[str, np.ndarray] | None] = [None] * len(batches)
     if scheduler is None:
         for i, b in enumerate(batches):
@@ -434,6 +555,11 @@ def run_study(spec: Spec, samples: int, seed: int = 0, scheduler: str | None = N
         notes.append(f"{int(values['exact'].any(axis=1).sum())} samples used the exact equilibrium")
     if any(c > 1 for c in problem.counts):
         notes.append("a DG with count > 1 varies as a class: its units stay identical")
+    if "fallback" in values and values["fallback"].any():
+        notes.append(f"{int(values['fallback'].any(axis=1).sum())} samples needed the full power flow "
+                     "(Newton from the nominal point did not converge)")
+    if problem.model != "simplified":
+        notes.append(f"{problem.model}: the shunt resistances of inductive nodes keep their nominal values")
     return StudyResult(name=spec.name, samples=samples, seed=seed, scheduler=scheduler, problem=problem,
                        factors=factors, values=values, passed=passed, relative=relative, notes=tuple(notes))
 
@@ -443,12 +569,12 @@ def _on_dask(address: str, problem: Problem, batches: list[np.ndarray],
     try:
         from distributed import Client, as_completed
     except ImportError:
-        raise SpecError([("--scheduler", "Dask is not installed (pip install 'lvmg-design[dask]')")],
+        raise SpecError([("scheduler", "Dask is not installed (pip install 'lvmg-design[dask]')")],
                         source="option") from None
     try:
         client = Client(address, timeout=10)
     except (OSError, TimeoutError, ValueError) as exc:
-        raise SpecError([("--scheduler", f"cannot reach the Dask scheduler at {address!r} ({exc})")],
+        raise SpecError([("scheduler", f"cannot reach the Dask scheduler at {address!r} ({exc})")],
                         source="option") from None
     try:
         shared = client.scatter(problem, broadcast=True)

@@ -8,8 +8,9 @@ reduced model (structural zero removed by construction, A5).
 
 Between grid points, the crossings of the spectral abscissa ``α = max Re λ`` through zero (and
 through ``−σ_min``, and of ``min ζ`` through ``ζ_min``, when the spec sets these floors) are
-located by Brent's method (:func:`scipy.optimize.brentq`) to 1e-6 relative, not just reported at
-the nearest grid point.
+located by Brent's method (:func:`scipy.optimize.brentq`) to 1e-6 relative of the root on any
+grid (the tolerance is relative to the root, not to the bracket), not just reported at the nearest
+grid point.
 
 Computation only: progress is reported through an optional callback; nothing is printed.
 """
@@ -23,13 +24,31 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .analysis import analyze_scenario
+from .constraints import damping_modes
+from .core import Result
 from .errors import InfeasibleOperatingPoint, SolverFailure, SpecError
+from .modal import damping_ratio
 from .models import build_model
+from .paths import split_path
 from .spec import Spec, input_rows
 
-# brentq stops when |x - x*| <= xtol + rtol·|x|; with both at 1e-7 relative to the bracket the
-# located value is well inside the 1e-6 relative accuracy that CONTRACT.md promises
+# brentq stops when |x - x*| <= xtol + rtol·|x|; rtol = 1e-7 and xtol = 1e-7 of the smaller
+# bracket end (a lower bound of |x*| when both ends have one sign) keep the located value within
+# 2e-7 relative of the root on any grid, well inside the 1e-6 relative that CONTRACT.md promises.
+# (A tolerance relative to the *larger* end let a root at 0.0089 in the bracket [1e-4, 25000] of a
+# wide linear grid come out as 0.0092.)
 _RTOL = 1e-7
+
+
+def _xtol(a: float, b: float) -> float:
+    """The absolute tolerance of brentq in the bracket [a, b]: relative to the root, not the bracket.
+
+    When the bracket holds zero (ends of opposite sign or one end 0) no positive lower bound of
+    |x*| exists; then 1e-13 of the bracket (absolute) is the best that can be promised.
+    """
+    if a * b > 0:
+        return _RTOL * min(abs(a), abs(b))
+    return 1e-13 * max(abs(a), abs(b))
 
 
 @dataclass(frozen=True)
@@ -43,10 +62,16 @@ class SweepPoint:
     min_damping: float | None = None                # smallest ζ of the reduced model
     equilibrium_method: str | None = None
     error: str | None = None
+    multiplicities: tuple[int, ...] = ()            # per eigenvalue (empty: every one is 1)
 
     @property
     def stable(self) -> bool:
         return self.feasible and self.critical is not None and self.critical.real < 0
+
+    @property
+    def multiplicity_list(self) -> tuple[int, ...]:
+        """Multiplicity of every entry of ``eigenvalues`` (1 where none is stored)."""
+        return self.multiplicities or (1,) * len(self.eigenvalues)
 
     def to_dict(self) -> dict:
         out: dict = {"value": self.value, "stable": self.stable, "feasible": self.feasible}
@@ -55,7 +80,8 @@ class SweepPoint:
             out["critical"] = {"re": c.real, "im": abs(c.imag), "damping_ratio": _zeta(c)}
             out["min_damping_ratio"] = self.min_damping
             out["eigenvalues"] = [{"re": 0.0, "im": 0.0, "structural": True}] + [
-                {"re": lam.real, "im": lam.imag} for lam in self.eigenvalues
+                {"re": lam.real, "im": lam.imag} | ({"multiplicity": k} if k != 1 else {})
+                for lam, k in zip(self.eigenvalues, self.multiplicity_list, strict=True)
             ]
             out["equilibrium_method"] = self.equilibrium_method
         else:
@@ -83,9 +109,11 @@ class Crossing:
         return out
 
 
-@dataclass(frozen=True)
-class SweepResult:
+@dataclass(frozen=True, repr=False)
+class SweepResult(Result):
     """Eigenvalue trajectories over a grid of one parameter, with located crossings."""
+
+    main_table = "Sweep"
 
     name: str
     param: str
@@ -97,14 +125,33 @@ class SweepResult:
     crossings: tuple[Crossing, ...]
     floors: dict = field(default_factory=dict)     # min_decay_rate, min_damping_ratio used
     warnings: tuple[str, ...] = ()
+    scale: bool = False                            # True: the grid values are factors on the spec's values
+
+    @property
+    def quantity(self) -> str:
+        """What the grid values are: the path, or ``factor on PATH`` for ``--scale``."""
+        return f"factor on {self.param}" if self.scale else self.param
+
+    def text(self) -> str:
+        """The text ``lvmg-design`` prints for this result (also ``str(result)``)."""
+        from .text import sweep_text
+
+        return sweep_text(self)
+
+    def brief(self) -> dict:
+        return {"name": self.name, "param": self.param, "points": len(self.points),
+                "crossings": [round(c.value, 7) for c in self.crossings]}
 
     @property
     def param_label(self) -> str:
+        if self.scale:
+            return f"{self.quantity} (-)"
         return f"{self.param} ({self.unit})" if self.unit else self.param
 
     def to_dict(self) -> dict:
         return {
             "name": self.name, "param": self.param, "unit": self.unit, "model": self.model,
+            "mode": "scale" if self.scale else "set",
             "scenario": self.scenario, "grid": self.grid, "constraints": dict(self.floors),
             "points": [p.to_dict() for p in self.points],
             "crossings": [c.to_dict() for c in self.crossings],
@@ -115,7 +162,7 @@ class SweepResult:
         """One line per located crossing (the report's summary)."""
         if not self.crossings:
             return [f"no crossing between {self.points[0].value:g} and {self.points[-1].value:g}"]
-        return [f"{c.constraint or 'stability'}: {c.from_} -> {c.to} at {self.param} = {c.value:.7g} {self.unit}"
+        return [f"{c.constraint or 'stability'}: {c.from_} -> {c.to} at {self.quantity} = {c.value:.7g} {self.unit}"
                 for c in self.crossings]
 
     def tables(self) -> dict:
@@ -131,10 +178,10 @@ class SweepResult:
                 c = p.critical
                 row.update({"critical Re λ (1/s)": c.real, "critical Im λ (rad/s)": abs(c.imag),
                             "critical ζ (-)": _zeta(c), "min damping ratio ζ (-)": p.min_damping})
-                for lam in p.eigenvalues:
+                for lam, k in zip(p.eigenvalues, p.multiplicity_list, strict=True):
                     eig.append({x: p.value, "Re λ (1/s)": lam.real, "Im λ (rad/s)": lam.imag,
                                 "damping ratio ζ (-)": _zeta(lam),
-                                "frequency (Hz)": abs(lam.imag) / (2 * math.pi)})
+                                "frequency (Hz)": abs(lam.imag) / (2 * math.pi), "multiplicity (-)": k})
             else:
                 row["note"] = p.error
             rows.append(row)
@@ -146,14 +193,12 @@ class SweepResult:
         return {"Sweep": pd.DataFrame(rows), "Sweep eigenvalues": pd.DataFrame(eig), "Crossings": cross}
 
 
-def _zeta(lam: complex) -> float:
-    mag = abs(lam)
-    return float(-lam.real / mag) if mag > 0 else 0.0
+_zeta = damping_ratio       # ζ of one eigenvalue (lvmg_design.modal.damping_ratio)
 
 
 def param_unit(spec: Spec, path: str) -> str:
     """Unit of the field at ``path`` (``*`` matches any item name), from :func:`input_rows`."""
-    parts = path.split(".")
+    parts = split_path(path)
     for row in input_rows(spec):
         fp = row["field"].split(".")
         if len(fp) == len(parts) and all(p in ("*", f) for p, f in zip(parts, fp, strict=True)):
@@ -164,26 +209,27 @@ def param_unit(spec: Spec, path: str) -> str:
 def grid(start: float, stop: float, steps: int, log: bool = False) -> np.ndarray:
     """The sweep grid; ``SpecError`` naming the option when it cannot be built."""
     if steps < 2:
-        raise SpecError([("--steps", f"need at least 2 grid points, got {steps}")])
+        raise SpecError([("steps", f"need at least 2 grid points, got {steps}")])
     if not (math.isfinite(start) and math.isfinite(stop)):
-        raise SpecError([("--from" if not math.isfinite(start) else "--to", "must be a finite number")])
+        raise SpecError([("start" if not math.isfinite(start) else "stop", "must be a finite number")])
     if start == stop:
-        raise SpecError([("--to", f"equals --from ({start:g}); give a range")])
+        raise SpecError([("stop", f"equals `start` ({start:g}); give a range")])
     if log:
         if start <= 0 or stop <= 0:
-            bad = "--from" if start <= 0 else "--to"
-            raise SpecError([(bad, "--log needs positive bounds")])
+            bad = "start" if start <= 0 else "stop"
+            raise SpecError([(bad, "`log` needs positive bounds")])
         return np.geomspace(start, stop, steps)
     return np.linspace(start, stop, steps)
 
 
-def _spec_at(spec: Spec, param: str, value: float) -> Spec:
-    return spec.replace(param, float(value))
+def _spec_at(spec: Spec, param: str, value: float, scale: bool = False) -> Spec:
+    """``spec`` with every field at ``param`` set to ``value`` (``scale``: multiplied by it)."""
+    return spec.scale(param, float(value)) if scale else spec.replace(param, float(value))
 
 
 def sweep(spec: Spec, param: str, start: float, stop: float, steps: int, log: bool = False,
           model: str | None = None, equilibrium: str | None = None, scenario: str | None = None,
-          progress: Callable[[int], None] | None = None) -> SweepResult:
+          progress: Callable[[int], None] | None = None, scale: bool = False) -> SweepResult:
     """Analyse ``scenario`` (default: the spec's first) on a grid of ``param`` and locate crossings.
 
     Parameters
@@ -194,32 +240,45 @@ def sweep(spec: Spec, param: str, start: float, stop: float, steps: int, log: bo
         Spec path of a numeric field (``dgs.DG1.m``, ``dgs.*.coupling.Z``, ``system.nominal_voltage``).
     start, stop, steps, log
         Grid: ``steps`` points from ``start`` to ``stop``, geometric when ``log``.
+    model
+        ``simplified`` | ``network-static`` | ``network-dynamic`` (default: ``spec.analysis.model``).
+    equilibrium
+        ``auto`` | ``analytic`` | ``exact`` (default: ``spec.analysis.equilibrium``).
+    scenario
+        Name of the scenario to sweep (default: the spec's first).
     progress
         Called with 1 after every grid point (the CLI's progress bar); ``None``: silent.
+    scale
+        ``True`` (``sweep --scale PATH``): the grid values are a common factor multiplying every
+        value matched by ``param`` (different values keep their ratios; a coupling's ``Z``
+        keeps its angle); ``False``: every matched field is set to the grid value.
 
     Raises
     ------
     SpecError
-        Bad path (names it), bad grid (names ``--steps``, ``--from`` or ``--to``), or a grid bound
-        that makes the spec invalid (names ``--from``/``--to`` and the field).
+        Bad path (names it), bad grid (names ``steps``, ``start`` or ``stop``), or a grid bound
+        that makes the spec invalid (names ``start``/``stop`` and the field); the CLI shows
+        these as ``--steps``, ``--from``, ``--to``.
     """
     values = grid(start, stop, steps, log)
-    spec.get(param)  # a bad path raises SpecError naming it
-    for opt, v in (("--from", start), ("--to", stop)):
+    current = spec.get(param)  # a bad path raises SpecError naming it
+    if scale and any(v is None for v in current):
+        raise SpecError([(f"scale {param}", "a matched field is not set in the spec (nothing to scale)")])
+    for opt, v in (("start", start), ("stop", stop)):
         try:
-            _spec_at(spec, param, v)
+            _spec_at(spec, param, v, scale)
         except SpecError as exc:
             raise SpecError([(f"{opt} {v:g}", "; ".join(f"{p}: {m}" for p, m in exc.problems))]) from None
     sc_name = scenario or spec.scenarios[0].name
     if sc_name not in [s.name for s in spec.scenarios]:
         known = ", ".join(s.name for s in spec.scenarios)
-        raise SpecError([("--scenario", f"no scenario named {sc_name!r} (known: {known})")])
+        raise SpecError([("scenario", f"no scenario named {sc_name!r} (known: {known})")])
     model_name = build_model(spec, model, equilibrium).name
     c = spec.constraints
     floors = {"min_decay_rate": c.min_decay_rate, "min_damping_ratio": c.min_damping_ratio}
 
     def evaluate(v: float) -> SweepPoint:
-        s = _spec_at(spec, param, v)
+        s = _spec_at(spec, param, v, scale)
         mdl = build_model(s, model, equilibrium)
         sc = next(x for x in s.scenarios if x.name == sc_name)
         try:
@@ -227,11 +286,15 @@ def sweep(spec: Spec, param: str, start: float, stop: float, steps: int, log: bo
                 res = analyze_scenario(mdl, sc, participation=False)
         except (InfeasibleOperatingPoint, SolverFailure) as exc:
             return SweepPoint(value=float(v), feasible=False, error=str(exc))
-        eig = tuple(m.eigenvalue for m in res.modal.eigenvalues if not m.structural)
+        kept = [m for m in res.modal.eigenvalues if not m.structural]
+        eig = tuple(m.eigenvalue for m in kept)
+        mult = tuple(m.multiplicity for m in kept)
         crit = res.modal.critical.eigenvalue
-        zmin = min(m.damping_ratio for m in res.modal.modes)
+        # the damping floor's modes by the one rule of constraints.damping_modes (check, design alike)
+        zmin = min(m.damping_ratio for m in damping_modes(res.modal, res.state_matrix, c.damping_modes)[0])
         return SweepPoint(value=float(v), feasible=True, eigenvalues=eig, critical=crit,
-                          min_damping=zmin, equilibrium_method=res.op.method)
+                          min_damping=zmin, equilibrium_method=res.op.method,
+                          multiplicities=mult if any(k != 1 for k in mult) else ())
 
     points = []
     for v in values:
@@ -280,8 +343,7 @@ def sweep(spec: Spec, param: str, start: float, stop: float, steps: int, log: bo
                 if fa == 0 or fb == 0:
                     root = a.value if fa == 0 else b.value
                 else:
-                    xtol = _RTOL * max(abs(a.value), abs(b.value))
-                    root = brentq(g, a.value, b.value, xtol=xtol, rtol=_RTOL)
+                    root = brentq(g, a.value, b.value, xtol=_xtol(a.value, b.value), rtol=_RTOL, maxiter=200)
             except InfeasibleOperatingPoint:
                 warnings.append(f"crossing between {a.value:g} and {b.value:g} not located: "
                                 "the operating point is infeasible inside the interval")
@@ -300,7 +362,8 @@ def sweep(spec: Spec, param: str, start: float, stop: float, steps: int, log: bo
             warnings.append(msg)
     crossings.sort(key=lambda c_: (c_.value, c_.constraint or ""))
     return SweepResult(
-        name=spec.name, param=param, unit=param_unit(spec, param), model=model_name, scenario=sc_name,
+        name=spec.name, param=param, unit="" if scale else param_unit(spec, param), model=model_name,
+        scenario=sc_name, scale=scale,
         grid="log" if log else "linear", points=tuple(points), crossings=tuple(crossings),
         floors=floors, warnings=tuple(dict.fromkeys(warnings)),
     )

@@ -22,7 +22,11 @@ PROBLEM = Path(__file__).resolve().parents[1] / "problems" / "paper_min_z.yaml"
 
 @pytest.fixture(scope="module")
 def spec():
-    return load_spec(PROBLEM)
+    # the simplified method against simplified analyses: verified in the simplified model alone
+    # (design.verify_model; the continuation to network-dynamic is tested in test_design_continuation.py)
+    data = load_spec(PROBLEM).model_dump(by_alias=True, exclude_none=True)
+    data["design"]["verify_model"] = "simplified"
+    return _validate(data, None)
 
 
 def _with(sp, section: str, key: str, value):
@@ -160,7 +164,8 @@ def test_max_droop_voltage_limit(spec):
     assert r.status == "solved"
     assert r.critical["binding"] == "constraints.max_voltage_deviation"
     dev = max(np.max(np.abs(s.op.E_droop - spec.system.E_s)) for s in analyze(r.spec, participation=False).scenarios)
-    assert dev == pytest.approx(3.0, abs=1e-6)       # binds (1e-6 V: IPOPT's tolerance, scaled by the limit)
+    # binds: the bracketed answer stops at a relative margin of TARGET_MARGIN = 1e-6 of the 3 V limit (3e-6 V)
+    assert dev <= 3.0 and dev == pytest.approx(3.0, abs=5e-6)
     assert [d["m"] for d in r.dgs] == [0.005, 0.0025]  # only n varied
 
 
@@ -196,5 +201,13 @@ def test_tables_for_the_report_layer(per_dg):
     t = per_dg.tables()
     assert {"Design", "Verification", "Modes"} <= set(t)
     assert {"scenario", "Re λ (1/s)", "Im λ (rad/s)", "damping ratio ζ (-)"} <= set(t["Modes"].columns)
+    # the designed system's equilibrium and participation, as an analyze report has them
+    assert {"Equilibrium", "Participation"} <= set(t)
+    eq = t["Equilibrium"]
+    designed = {d["name"] for d in per_dg.dgs}
+    assert set(eq["DG"]) == designed and (eq["P (W)"] > 0).all()
+    part = t["Participation"].drop(columns=["scenario", "mode"])
+    # every mode's participation factors sum to 1 (normalised per mode; 1e-9 is round-off)
+    assert ((part.sum(axis=1) - 1).abs() < 1e-9).all()
     assert {"Z (ohm)", "R (ohm)", "L (H)", "m (rad/s/W)", "n (V/var)"} <= set(t["Design"].columns)
     assert list(t["Verification"]["scenario"]) == ["light", "full"]

@@ -32,6 +32,9 @@ def _spec(dgs: list[dict], units: int) -> object:
         "dgs": dgs,
         "loads": [{"name": "load", "R": 47.0 / (units / 2), "X": 56.5 / (units / 2)}],
         "constraints": {"min_damping_ratio": 0.1, "min_decay_rate": 5.0},
+        # the formulation is tested here, in the model it is built on (the continuation to network-dynamic
+        # of design.verify_model is tested in tests/test_design_continuation.py)
+        "design": {"verify_model": "simplified"},
     }, None)
 
 
@@ -134,12 +137,18 @@ def test_coalescing_fleet_of_twenty_nearly_identical_dgs_solves():
             "coupling": {"R": 0.11, "L": 0.77e-3}} for i in range(20)]
     sp = _spec(dgs, 20)
     r = min_z(sp, formulation="ssa")
-    assert r.status == "solved" and r.solver["formulation"] == "ssa"
-    assert r.verification.eigenvalues
+    ipopt = r.continuation[0]
+    assert r.solver["formulation"] == "ssa" and ipopt["source"] == "IPOPT"
+    assert ipopt["converged"] and ipopt["verified"]               # ssa converged, exact eigenvalues agree
+    # the smoothing is conservative: the binding damping is above 0.1 by ≲ 1 % (measured 0.10058)
+    assert 0.1 <= ipopt["critical"]["damping_ratio"] < 0.101
+    # the returned design (the ssa answer or, when better, the verified line start on the exact boundary)
+    assert r.status in ("solved", "feasible") and r.verification.eigenvalues
     assert _worst(r.spec) >= 0                                    # exact eigenvalues meet the floors
     assert _worst(r.spec.scale("dgs.*.coupling.Z", 0.99)) < 0     # and 1 % smaller does not: binding
-    # the smoothing is conservative: the binding damping is above 0.1 by ≲ 1 % (measured 0.10058)
-    assert 0.1 <= r.critical["damping_ratio"] < 0.101
+    # ssa's ΣZ is within 1 % of the best verified design (measured 0.9 %: its conservatism)
+    z_ssa, z_best = sum(d["Z"] for d in ipopt["dgs"]), sum(d["Z"] for d in r.dgs)
+    assert z_best <= z_ssa * (1 + 1e-9) and z_ssa <= 1.01 * z_best
 
 
 def _classes(counts: list[int]) -> list[dict]:

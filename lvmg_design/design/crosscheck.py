@@ -3,7 +3,7 @@
 A design made with the simplified model neglects the lines and the dynamics of the inductor
 currents, which can call an unstable system stable near the boundary, exactly where a design
 puts its answer. Every solved simplified design is therefore analysed again with
-``network-dynamic`` (:func:`lvmg_design.models.network.verify_with_network`); the result says in
+``network-dynamic`` (:func:`lvmg_design.design.netcheck.verify_with_network`); the result says in
 plain words whether the two fidelities agree.
 """
 
@@ -16,10 +16,30 @@ from .result import DesignResult
 
 
 def cross_check(spec: Spec, result: DesignResult) -> DesignResult:
-    """``result`` with ``cross_check`` filled for a solved simplified design (else unchanged)."""
-    if not result.solved or result.model != "simplified" or result.spec is None:
+    """``result`` re-checked with network-dynamic (a simplified design) and with ``detailed``.
+
+    The ``detailed`` re-check (:func:`lvmg_design.models.detailed.verify_with_detailed`) runs
+    where every DG has ``inner:`` loops and the design was not made with ``detailed``; it goes
+    into ``cross_check["detailed"]``, with a warning when it does not confirm the design.
+    """
+    result = _network_check(spec, result)
+    if not result.ok or result.spec is None or result.model == "detailed" or any(
+            d.inner is None for d in result.spec.dgs):
         return result
-    from ..models.network import verify_with_network
+    from .netcheck import verify_with_detailed
+
+    det = verify_with_detailed(result.spec)
+    warnings = list(result.warnings)
+    if not (det.get("stable") and det.get("meets_constraints")):
+        warnings.append(det.get("message", "the detailed model does not confirm the design"))
+    return replace(result, cross_check={**(result.cross_check or {}), "detailed": det}, warnings=tuple(warnings))
+
+
+def _network_check(spec: Spec, result: DesignResult) -> DesignResult:
+    """``result`` with ``cross_check`` filled for a solved simplified design (else unchanged)."""
+    if not result.ok or result.model != "simplified" or result.spec is None:
+        return result
+    from .netcheck import verify_with_network
 
     check = verify_with_network(spec, result.spec)
     warnings = list(result.warnings)

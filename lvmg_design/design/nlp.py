@@ -50,6 +50,11 @@ class Parametrisation:
     one_parameter
         ``(name, lower, upper, feasible_above)`` when ``x`` is one scalar factor that can
         be bracketed; None otherwise.
+    groups
+        Per variable, the name of the DG (or factor) it belongs to: the optimality check steps
+        each group alone. None: every variable its own group.
+    better_down
+        True when decreasing ``x`` improves the objective (min-Z), False when increasing does.
     """
 
     x: Any
@@ -61,6 +66,8 @@ class Parametrisation:
     apply: Callable[[Any, np.ndarray], Any]
     constraints: list[tuple[Any, float, float, str]] = field(default_factory=list)
     one_parameter: tuple[str, float, float, bool] | None = None
+    groups: list[str] | None = None     # per variable, the DG (or factor) it belongs to (optimality steps)
+    better_down: bool = True            # a smaller x is a better objective (min-Z); False for max-droop
 
 
 @dataclass(frozen=True)
@@ -78,6 +85,16 @@ class NlpOutcome:
     constraints: int
     methods: dict[str, str]          # equilibrium used per scenario
     certificates: tuple[str, ...]    # labels of the certificate blocks
+    multipliers: dict[str, float] = field(default_factory=dict)   # largest |λ_g| per constraint label
+    bound_multipliers: np.ndarray | None = None                    # λ_x of the design variables
+
+
+def multipliers_by_label(lam_g: np.ndarray, row_labels: list[str]) -> dict[str, float]:
+    """Largest ``|λ|`` of the rows of each constraint label (0 where none is active)."""
+    out: dict[str, float] = {}
+    for lab, v in zip(row_labels, np.abs(np.asarray(lam_g, float).ravel()), strict=False):
+        out[lab] = max(out.get(lab, 0.0), float(v))
+    return out
 
 
 def newton(F: Callable, J: Callable, u0: np.ndarray, tol: float = 1e-12, max_iter: int = 50) -> np.ndarray:
@@ -87,13 +104,28 @@ def newton(F: Callable, J: Callable, u0: np.ndarray, tol: float = 1e-12, max_ite
     return damped_newton(F, J, u0, tol, max_iter)[0]
 
 
+def _droop_mask(spec, mdl, sc, n: int) -> tuple[bool, ...] | None:
+    """Per reduced state of ``mdl`` in scenario ``sc``, whether it is a droop state; None where the rule of
+    ``constraints.damping_modes`` puts the damping floor on every mode (simplified model, or ``all``)."""
+    from ..constraints import floor_on_every_mode, is_droop_state
+
+    rule = spec.constraints.damping_modes
+    if rule == "all" or mdl.name == "simplified":
+        return None
+    states = mdl.linearise(mdl.operating_point(sc)).reduced_states
+    if len(states) != n or floor_on_every_mode(states, rule):
+        return None
+    return tuple(is_droop_state(x) for x in states)
+
+
 def solve(spec, mdl, par: Parametrisation, x0: np.ndarray, ipopt: dict | None = None,
           formulation: str = "lmi") -> NlpOutcome:
     """Build the NLP for every scenario of ``spec`` and solve it with IPOPT from ``x0``.
 
     ``formulation``: ``"lmi"`` (Lyapunov/conic-sector certificates, :mod:`.lmi`), ``"spectral"``
-    (per-mode rows on the exact eigenvalues, :mod:`.spectral`) or ``"ssa"`` (smoothed spectral
-    abscissa through Lyapunov equations, with the fast-mode projection, :mod:`.ssa`).
+    (per-mode constraints on the exact eigenvalues with exact gradients, :mod:`.spectral`) or ``"ssa"``
+    (smoothed spectral abscissa through Lyapunov equations, with the fast-mode projection, :mod:`.ssa`).
+    Classes of identical units (:mod:`.classes`) add their differential blocks as matrices of their own.
     """
     import casadi as ca
 
@@ -108,6 +140,7 @@ def solve(spec, mdl, par: Parametrisation, x0: np.ndarray, ipopt: dict | None = 
     lbx, ubx = [par.lbx], [par.ubx]
     g, lbg, ubg = [], [], []
     labels: list[str] = []
+    row_labels: list[str] = []       # one label per row of G (for the multipliers)
     methods: dict[str, str] = {}
     spectral_blocks: list = []
     ssa_blocks: list = []
@@ -121,6 +154,7 @@ def solve(spec, mdl, par: Parametrisation, x0: np.ndarray, ipopt: dict | None = 
         lbg.append(np.broadcast_to(np.asarray(lo, float), (k,)))
         ubg.append(np.broadcast_to(np.asarray(hi, float), (k,)))
         labels.append(label)
+        row_labels.extend([label] * k)
 
     for expr, lo, hi, label in par.constraints:
         add(expr, lo, hi, label)
@@ -166,6 +200,7 @@ def solve(spec, mdl, par: Parametrisation, x0: np.ndarray, ipopt: dict | None = 
             where = sc.name + tag
             A0 = np.asarray(ca.Function("A0", [us, par.x], [A_mat])(u0 / u_scale, x0), float)
             if formulation == "ssa":
+                # the damping floor acts on every slow mode here (constraints.damping_modes is not applied)
                 A_n, _A0_n, s, cut, fast = ssa.normalise(A_mat, A0)
                 rows = ssa.scenario_rows(where, sigma / s, zeta, zeta == 0 or sigma > 0)
                 ssa_blocks.append((A_n, rows, cut, fast))
@@ -175,6 +210,11 @@ def solve(spec, mdl, par: Parametrisation, x0: np.ndarray, ipopt: dict | None = 
             n = A0.shape[0]
             if formulation == "spectral":
                 rows = spectral.scenario_rows(where, sigma / s, zeta, zeta == 0 or sigma > 0)
+                mask = _droop_mask(spec, mdl, sc, n) if zeta > 0 and not tag else None
+                if mask is not None:          # the damping floor on the droop modes only (constraints.damping_modes)
+                    from dataclasses import replace as _replace
+
+                    rows = [_replace(r, droop_mask=mask) if r.w.imag > 0 else r for r in rows]
                 spectral_blocks.append((A_n, rows))
                 labels += [r.label for r in rows]
                 continue
@@ -200,27 +240,45 @@ def solve(spec, mdl, par: Parametrisation, x0: np.ndarray, ipopt: dict | None = 
     if formulation == "ssa":
         blocks_ = [ssa.make_block(X, A_n, rows, cut, k, fast) for k, (A_n, rows, cut, fast) in enumerate(ssa_blocks)]
         build_seconds = time.perf_counter() - t_build
+        info = {}
         Xv, ok, status, seconds, iterations = ssa.solve_stages(
             X, par.objective, G, np.concatenate(lbg), np.concatenate(ubg), np.concatenate(lbx),
-            np.concatenate(ubx), np.concatenate(x_start), blocks_, ipopt, n_log=nx)
+            np.concatenate(ubx), np.concatenate(x_start), blocks_, ipopt, n_log=nx, info=info)
         f_val = float(ca.Function("f", [X], [par.objective])(Xv))
+        mult, lam_x = {}, None
+        if "lam_g" in info:
+            rl = list(row_labels) + [r.label for b in ssa_blocks for r in b[1]]
+            mult = multipliers_by_label(info["lam_g"], rl)
+            lam_x = info["lam_x"][:nx]
         return NlpOutcome(success=ok, return_status=status, x=Xv[:nx], objective=f_val, iterations=iterations,
                           seconds=seconds, build_seconds=build_seconds, variables=int(X.numel()),
                           constraints=int(G.numel()) + sum(len(b[1]) for b in ssa_blocks),
-                          methods=methods, certificates=tuple(labels))
+                          methods=methods, certificates=tuple(labels), multipliers=mult,
+                          bound_multipliers=lam_x)
     if formulation == "spectral":
         build_seconds = time.perf_counter() - t_build
+        info: dict = {}
         Xv, ok, status, seconds, iterations = spectral.solve_stages(
             X, par.objective, G, np.concatenate(lbg), np.concatenate(ubg), np.concatenate(lbx),
-            np.concatenate(ubx), np.concatenate(x_start), spectral_blocks, ipopt)
+            np.concatenate(ubx), np.concatenate(x_start), spectral_blocks, ipopt, info=info)
         f_val = float(ca.Function("f", [X], [par.objective])(Xv))
+        mult, lam_x = {}, None
+        if "lam_g" in info:
+            rl = list(row_labels)
+            for (_a, rows), k in zip(spectral_blocks, info["rows_per_block"], strict=True):
+                per = k // max(len(rows), 1)
+                rl += [r.label for r in rows for _ in range(per)]
+            mult = multipliers_by_label(info["lam_g"], rl)
+            lam_x = info["lam_x"][:nx]
         return NlpOutcome(success=ok, return_status=status, x=Xv[:nx], objective=f_val, iterations=iterations,
                           seconds=seconds, build_seconds=build_seconds, variables=int(X.numel()),
                           constraints=int(G.numel()) + sum(len(r) for _a, r in spectral_blocks),
-                          methods=methods, certificates=tuple(labels))
+                          methods=methods, certificates=tuple(labels), multipliers=mult,
+                          bound_multipliers=lam_x)
     nlp = {"x": X, "f": par.objective, "g": G}
     opts = {
         "print_time": False,
+        "show_eval_warnings": False,     # NaN at a trial point: IPOPT backtracks; computation never prints
         "ipopt.print_level": 0,
         "ipopt.sb": "yes",
         # the certificate residual is normalised to ⪰ I: a violation δ < 1 of its equalities still leaves
@@ -253,4 +311,6 @@ def solve(spec, mdl, par: Parametrisation, x0: np.ndarray, ipopt: dict | None = 
         constraints=int(G.numel()),
         methods=methods,
         certificates=tuple(labels),
+        multipliers=multipliers_by_label(np.asarray(sol["lam_g"], float), row_labels),
+        bound_multipliers=np.asarray(sol["lam_x"], float).ravel()[:nx],
     )

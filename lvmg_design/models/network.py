@@ -48,8 +48,9 @@ from typing import Any
 import numpy as np
 
 from ..errors import InfeasibleOperatingPoint, SpecError
-from ..linear import StateMatrix, SymbolicLinearisation
+from ..linear import StateMatrix, SymbolicLinearisation, reduce
 from ..newton import damped_newton
+from ..ops import CA
 from ..spec import Spec
 from .simplified import CommonBus, OperatingPoint, analytic_equilibrium, initial_guess
 
@@ -237,7 +238,8 @@ class Network:
 
 def network_equations(net: Network, x_dg, v_re, v_im, i_re, i_im, w_frame, *, R_c=None, L_c=None,
                       m=None, n=None, w_f=None, online=None, R_b=None, L_b=None, load_scale=None,
-                      E_s=None, w_s=None, power_at: str = "terminal", w_react=None) -> dict[str, Any]:
+                      E_s=None, w_s=None, power_at: str = "terminal", w_react=None,
+                      source=None) -> dict[str, Any]:
     """The nonlinear network-and-droop equations of both fidelities (CasADi expressions).
 
     Every parameter defaults to the value in ``net`` and may be a CasADi expression instead
@@ -273,6 +275,9 @@ def network_equations(net: Network, x_dg, v_re, v_im, i_re, i_im, w_frame, *, R_
     w_react
         Frequency at which reactances ``X = w·L`` are taken (default ``w_frame``; ``w_n`` only
         to compare with the simplified method, whose couplings are static at ``w_n``).
+    source
+        ``(re, im)`` of the voltages that feed the couplings (N each); default ``E_i∠φ_i`` of
+        ``x_dg`` (the ``detailed`` model feeds them from the filter capacitors).
 
     Returns
     -------
@@ -301,7 +306,7 @@ def network_equations(net: Network, x_dg, v_re, v_im, i_re, i_im, w_frame, *, R_
     w_s = net.w_s if w_s is None else w_s
     w_react = w_frame if w_react is None else w_react
     E, phi, w = x_dg[0:N], x_dg[N:2 * N], x_dg[2 * N:3 * N]
-    e_re, e_im = E * ca.cos(phi), E * ca.sin(phi)
+    e_re, e_im = (E * ca.cos(phi), E * ca.sin(phi)) if source is None else source
     R, L = ca.vertcat(R_c, R_b), ca.vertcat(L_c, L_b)
     X = w_react * L
     c_v = ca.vertcat(online, *[load_scale if b.kind == "load" else 1.0 for b in net.branches])
@@ -651,13 +656,24 @@ class NetworkModel:
                 shunts.append({"node": net.nodes[br.frm], "R": br.R, "P": P_sh, "share_of_load": share})
         if shunts:
             names = ", ".join(s["node"] for s in shunts)
-            share = float(np.real(S_shunt)) / P_load if P_load > 0 else math.nan
+            P_shunt = float(np.real(S_shunt))
+            # with no load (or a scenario at load_scale 0) there is no load power to compare with
+            drawn = (f"{P_shunt / P_load:.2e} of the load power" if P_load > 0
+                     else f"{P_shunt:.4g} W (there is no load power to compare with)")
             warnings.append(
                 f"shunt resistance {shunts[0]['R']:.4g} ohm added at node(s) {names} (every branch there is "
-                f"inductive); it draws {share:.2e} of the load power"
+                f"inductive); it draws {drawn}"
             )
         extra = {
+            "reference_node": net.nodes[0],
+            "nominal_voltage": net.V_n,
             "nodes": node_v,
+            "branches": _branch_flows(net, v, i, S_branch, kinds),
+            "coupling_angles": [
+                {"name": u, "node": net.nodes[k], "theta": float(theta[j]),
+                 "E_angle_to_node": float(pf["phi"][j] - ang_node[j]), "E_angle": float(pf["phi"][j])}
+                for j, (u, k) in enumerate(zip(net.names, net.unit_node, strict=True))
+            ],
             "losses": {"P_couplings": float(np.real(loss_c)), "Q_couplings": float(np.imag(loss_c)),
                        "P_lines": float(np.real(loss_l)), "Q_lines": float(np.imag(loss_l))},
             "shunts": shunts,
@@ -709,6 +725,12 @@ class NetworkModel:
                                                 self.null_vector(lay, pf["i"]), ref=net.N)
 
     # -- design and simulation interfaces -----------------------------------------------------
+    def modal(self, sm: StateMatrix, participation: bool = True):
+        """Dense modal analysis of ``sm`` (:func:`lvmg_design.modal.analyse`)."""
+        from ..modal import analyse
+
+        return analyse(sm, participation)
+
     def symbolic(self, scenario, params: dict) -> SymbolicLinearisation:
         """Equilibrium as residual and the reduced state matrix as CasADi expressions.
 
@@ -753,10 +775,7 @@ class NetworkModel:
         d = list(lay.dyn)
         vnull = ca.vertcat(ca.DM.zeros(N), ca.DM.ones(N), ca.DM.zeros(N),
                            -i_im[d] if d else ca.SX(0, 1), i_re[d] if d else ca.SX(0, 1))
-        k = N
-        keep = [j for j in range(lay.nx) if j != k]
-        AD = A[:, keep]
-        A_r = (AD - ca.mtimes(vnull, AD[k, :]))[keep, :]     # v_k = 1
+        A_r = reduce(A, vnull, N, CA)                          # reference: the first angle (v_N = 1)
         V_min = 0.5 * net.V_n
         ineq = ca.vertcat(E - V_min, v_re**2 + v_im**2 - V_min**2)
         guess = self._guess_u(net, scenario)
@@ -854,79 +873,50 @@ class NetworkModel:
         )
 
 
+def _branch_flows(net: Network, v: np.ndarray, i: np.ndarray, S_branch: np.ndarray, kinds: list[str]) -> list[dict]:
+    """Power into each branch at its sending end and out at its receiving end, current, losses.
+
+    A branch current flows from ``frm`` to ``to`` (:meth:`Network.incidence`); a coupling's
+    sending end is its DG's terminal (``S = p·E·conj(i)``, ``E`` behind the coupling), a load's
+    and a shunt's receiving end is ground. ``S_branch`` is ``p·Z·|i|²``, the power the branch
+    impedance absorbs: the loss of a coupling or line (``P_loss``, ``Q_loss``; ``None`` for a load
+    or shunt, whose absorbed power is its consumption ``P_from``).
+    """
+    p = net.p
+    rows = []
+    for b, name in enumerate(net.branch_names):
+        if b < net.N:
+            k = net.unit_node[b]
+            S_to = p * v[k] * np.conj(i[b])
+            S_from = S_to + S_branch[b]
+            frm, to = net.names[b], net.nodes[k]
+        else:
+            br = net.branches[b - net.N]
+            S_from = p * v[br.frm] * np.conj(i[b])
+            S_to = S_from - S_branch[b]
+            frm, to = net.nodes[br.frm], (net.nodes[br.to] if br.to != GROUND else "ground")
+        rows.append({"name": name.removeprefix("coupling.") if b < net.N else name, "kind": kinds[b],
+                     "from": frm, "to": to, "I": float(abs(i[b])),
+                     "P_from": float(S_from.real), "Q_from": float(S_from.imag),
+                     "P_to": float(S_to.real), "Q_to": float(S_to.imag),
+                     "P_loss": float(S_branch[b].real) if kinds[b] in ("coupling", "line") else None,
+                     "Q_loss": float(S_branch[b].imag) if kinds[b] in ("coupling", "line") else None})
+    return rows
+
+
 def _newton(F, u: np.ndarray, tol: float, max_iter: int) -> tuple[np.ndarray, float]:
     """Damped Newton on ``r(u) = 0`` with the exact CasADi Jacobian (``F(u) -> (r, J)``)."""
     return damped_newton(lambda v: F(v)[0], lambda v: F(v)[1], u, tol, max_iter)
 
 
-# -- cross-fidelity verification ----------------------------------------------------------------
+# -- moved ----------------------------------------------------------------------------------------
 
 
-def verify_with_network(spec: Spec, designed_spec: Spec) -> dict:
-    """Re-check a design (made with the simplified model) with ``network-dynamic``.
+def __getattr__(name: str):
+    """``verify_with_network`` lives in :mod:`lvmg_design.design.netcheck` now (a design workflow,
+    not part of the model); the old name still resolves, without an import edge upward."""
+    if name == "verify_with_network":
+        import importlib
 
-    Parameters
-    ----------
-    spec
-        The spec the design started from (tells whether the network is described: nodes
-        or lines; a spec with neither is still checked, as one common bus).
-    designed_spec
-        The spec with the designed couplings or droops written in.
-
-    Returns
-    -------
-    dict
-        ``model``, ``applicable`` (False, with ``reason``, where the network models cannot
-        represent the spec), ``network_described`` (nodes or lines given), ``stable``
-        (network-dynamic, every scenario), ``critical`` (the rightmost mode over scenarios, with
-        its scenario), ``meets_constraints`` (the spec's decay/damping/deviation constraints with
-        network-dynamic), ``scenarios`` (per scenario: ``stable``, ``critical``,
-        ``meets_constraints``, ``margins``), ``simplified_stable`` (None where the simplified
-        model has no operating point), ``agree`` and a plain-words ``message``; where the power
-        flow has no solution, ``stable`` is False and ``reason`` says why.
-    """
-    from ..analysis import analyze
-    from ..constraints import evaluate
-
-    described = bool(spec.lines or spec.nodes)
-    out: dict[str, Any] = {"model": "network-dynamic", "applicable": True, "network_described": described}
-    try:
-        Network.from_spec(designed_spec)
-    except SpecError as exc:
-        out.update(applicable=False, reason=exc.one_line(),
-                   message=f"network-dynamic cannot represent this spec: {exc.one_line()}")
-        return out
-    try:
-        simplified_stable: bool | None = analyze(designed_spec, model="simplified", participation=False).stable
-    except InfeasibleOperatingPoint:
-        simplified_stable = None          # the simplified model has no operating point for the design
-    out["simplified_stable"] = simplified_stable
-    try:
-        res = analyze(designed_spec, model="network-dynamic", participation=False)
-    except InfeasibleOperatingPoint as exc:
-        out.update(stable=False, critical=None, scenarios=[], agree=simplified_stable is False, reason=str(exc),
-                   message=f"network-dynamic finds no operating point for the design: {exc}")
-        return out
-    rows, worst = [], None
-    for s in res.scenarios:
-        c = s.modal.critical
-        item = {"name": s.name, "stable": s.stable,
-                "critical": {"re": c.re, "im": c.im, "damping_ratio": c.damping_ratio}}
-        check = evaluate(s, designed_spec.constraints, designed_spec.system.E_s, designed_spec.system.w_s)
-        item.update(meets_constraints=check.passed, margins=check.margins)
-        rows.append(item)
-        if worst is None or c.re > worst["re"]:
-            worst = {"re": c.re, "im": c.im, "damping_ratio": c.damping_ratio, "scenario": s.name}
-    out.update(stable=res.stable, critical=worst, scenarios=rows, agree=res.stable == simplified_stable,
-               meets_constraints=all(r["meets_constraints"] for r in rows))
-    if out["agree"]:
-        out["message"] = (f"network-dynamic confirms the simplified verdict: "
-                          f"{'stable' if res.stable else 'unstable'} (critical mode {worst['re']:.4g} "
-                          f"{worst['im']:+.4g}j 1/s in scenario {worst['scenario']})")
-    else:
-        verdict = {True: "stable", False: "unstable", None: "infeasible (no operating point)"}[simplified_stable]
-        out["message"] = (f"the models disagree: the simplified model calls the design "
-                          f"{verdict}, network-dynamic (lines and inductor "
-                          f"currents) calls it {'stable' if res.stable else 'UNSTABLE'} (critical mode "
-                          f"{worst['re']:.4g} {worst['im']:+.4g}j 1/s in scenario {worst['scenario']})")
-    return out
+        return importlib.import_module("lvmg_design.design.netcheck").verify_with_network
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -16,10 +16,11 @@ Where the report goes (``path``):
   forms, named after the command: ``<command>.xlsx``, ``<command>.md`` (+ PNGs) and
   ``<command>_csv/``.
 
-Writing is atomic per artefact: everything is rendered into a staging folder next to the target
-first; only when all of it exists is it renamed into place (``os.replace`` for files, a swap for
-folders), so a failed run never leaves a half report and an existing report is replaced only by a
-complete one.
+Writing is atomic as a set (:mod:`lvmg_design.report.atomic`): everything is rendered into a
+staging folder next to the target first; only when all of it exists is it journalled and swapped
+into place with interrupts held back, the old artefacts kept until the new set is in and restored
+on an error. A failed or interrupted run never leaves a half report, an md beside PNGs of another
+run, or a staging folder (one left by SIGKILL is finished or removed by the next report write).
 """
 
 from __future__ import annotations
@@ -27,12 +28,12 @@ from __future__ import annotations
 import os
 import re
 import shutil
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from ..errors import SpecError
+from .atomic import Staging
 
 SUFFIXES = (".xlsx", ".md", ".csv")
 DEFAULT_ROOT = Path("reports")
@@ -55,23 +56,23 @@ def resolve(path: str | os.PathLike, spec_name: str) -> Target:
     if text == "default":
         return Target("folder", DEFAULT_ROOT / slug(spec_name))
     if not text.strip():
-        raise SpecError([("--report", "empty path")])
+        raise SpecError([("path", "empty path")])
     p = Path(text)
     suffix = p.suffix.lower()
     if suffix in SUFFIXES:
         if p.exists() and (p.is_dir() != (suffix == ".csv")):
             what = "a folder" if p.is_dir() else "a file"
-            raise SpecError([("--report", f"{text} exists and is {what}")])
+            raise SpecError([("path", f"{text} exists and is {what}")])
         return Target(suffix[1:], p)
     if p.is_dir() or text.endswith(("/", os.sep)) or not suffix:
         if p.exists() and not p.is_dir():
-            raise SpecError([("--report", f"{text} exists and is not a folder")])
+            raise SpecError([("path", f"{text} exists and is not a folder")])
         return Target("folder", p / slug(spec_name))
-    raise SpecError([("--report", f"unknown report type {p.suffix!r}: give a .xlsx, .md or .csv path, "
+    raise SpecError([("path", f"unknown report type {p.suffix!r}: give a .xlsx, .md or .csv path, "
                       "a folder, or 'default'")])
 
 
-def write_report(path: str | os.PathLike, spec, result: Any, command: str,
+def write_report(path: str | os.PathLike, spec, result: Any, command: str = "",
                  meta: dict | None = None) -> list[Path]:
     """Write the report of ``result`` to ``path`` (see the module docstring); return what was written.
 
@@ -84,7 +85,8 @@ def write_report(path: str | os.PathLike, spec, result: Any, command: str,
     result
         Any object with ``to_dict()`` and ``tables()``.
     command
-        The command line (``lvmg-design check spec.yaml --min-damping 0.1``) for Meta and the title.
+        The command line (``lvmg-design check spec.yaml --min-damping 0.1``) for Meta and the title;
+        empty (the default, from Python): the title says "report".
     meta
         More provenance for Meta (solver statistics, ...); nested dicts are flattened.
     """
@@ -99,34 +101,26 @@ def write_report(path: str | os.PathLike, spec, result: Any, command: str,
     words = command.split()
     verb = words[1] if len(words) > 1 and words[0] == "lvmg-design" else (words[0] if words else "report")
     parent = target.path.parent if target.kind != "folder" else target.path
-    parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(dir=parent, prefix=".lvmg-report-") as tmp:
-        stage = Path(tmp)
-        plot_dir = stage / "plots"
-        plot_dir.mkdir()
+    with Staging(parent) as st:       # the whole set is staged, then swapped in as one (report/atomic.py)
+        plot_dir = st.scratch()
         plots = render_plots(tables, spec, plot_dir)
-        staged: list[tuple[Path, Path]] = []     # (staged, final), committed in this order
 
         def add_md(final: Path) -> None:
             stem = final.stem
             links = []
             for plot in plots:
                 name = f"{stem}_{plot.path.name}"
-                shutil.copyfile(plot.path, stage / name)
-                staged.append((stage / name, final.parent / name))
+                shutil.copyfile(plot.path, st.path(name))
                 links.append((plot, name))
             summary = result.summary() if hasattr(result, "summary") else None
             text = render_md(f"{spec.name}: {verb}", result.to_dict(), tables, links, summary)
-            (stage / final.name).write_text(text, encoding="utf-8")
-            staged.append((stage / final.name, final))      # the md last: it links the PNGs
+            st.path(final.name).write_text(text, encoding="utf-8")      # the md last: it links the PNGs
 
         def add_xlsx(final: Path) -> None:
-            write_xlsx(stage / final.name, tables, plots)
-            staged.insert(0, (stage / final.name, final))
+            write_xlsx(st.path(final.name), tables, plots)
 
         def add_csv(final: Path) -> None:
-            write_csv_dir(stage / final.name, tables, plots)
-            staged.insert(0, (stage / final.name, final))
+            write_csv_dir(st.path(final.name), tables, plots)
 
         if target.kind == "xlsx":
             add_xlsx(target.path)
@@ -138,17 +132,5 @@ def write_report(path: str | os.PathLike, spec, result: Any, command: str,
             add_xlsx(target.path / f"{verb}.xlsx")
             add_csv(target.path / f"{verb}_csv")
             add_md(target.path / f"{verb}.md")
-        for src, final in staged:
-            _commit(src, final, stage)
-    return [final for _, final in staged]
+        return st.commit()
 
-
-def _commit(src: Path, final: Path, stage: Path) -> None:
-    """Move a complete artefact into place: ``os.replace`` for files, a swap for folders."""
-    if src.is_dir():
-        if final.exists():
-            old = stage / f"old-{final.name}"
-            os.replace(final, old)       # the stage is deleted afterwards, with the old folder
-        os.replace(src, final)
-    else:
-        os.replace(src, final)

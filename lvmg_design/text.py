@@ -1,0 +1,393 @@
+"""The text every command prints, as plain strings: the CLI echoes them, ``str(result)`` shows them.
+
+One function per result type, no terminal or file access (:mod:`lvmg_design.cli` prints).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from typing import Any
+
+from .report.network import branch_rows, has_network, loss_rows, node_rows, v_l_definition
+
+
+def _fmt(x: float, w: int = 10, d: int = 4) -> str:
+    return f"{x:{w}.{d}g}"
+
+
+def _num(x: float) -> str:
+    """Fixed-point for table columns, scientific where a fast mode would overflow the column."""
+    return f"{x:.4f}" if abs(x) < 1e6 else f"{x:.4e}"
+
+
+def _opt(x: float | None, fmt: str, w: int) -> str:
+    return f"{'':>{w}}" if x is None else f"{x:>{w}{fmt}}"
+
+
+def network_lines(op: Any) -> list[str]:
+    """Node voltages, branch flows and losses of a network operating point (indented two spaces)."""
+    out: list[str] = []
+    nodes = node_rows(op)
+    ang = next(k for k in nodes[0] if k.startswith("angle"))
+    out.append(f"  {'node':<14}{'|V| (V)':>10}{'|V| (pu)':>10}{ang:>26}")
+    for r in nodes:
+        out.append(f"  {r['node']:<14}{r['|V| (V)']:>10.3f}{r.get('|V| (pu of V_n)', math.nan):>10.4f}{r[ang]:>26.4f}")
+    out.append(f"  {'branch':<14}{'kind':<9}{'from':<9}{'to':<9}{'|I| (A)':>9}{'P from (W)':>12}{'Q from (var)':>13}"
+               f"{'P loss (W)':>11}{'Q loss (var)':>13}")
+    for r in branch_rows(op, shunts=False):
+        out.append(f"  {r['branch']:<14}{r['kind']:<9}{r['from']:<9}{r['to']:<9}{r['|I| (A, peak)']:>9.2f}"
+                   f"{r['P from (W)']:>12.1f}{r['Q from (var)']:>13.1f}{_opt(r['P loss (W)'], '.1f', 11)}"
+                   f"{_opt(r['Q loss (var)'], '.1f', 13)}")
+    parts = []
+    for r in loss_rows(op):
+        share = r["P share of the load (%)"]
+        # no load (or load_scale 0): no share to state, not "nan %"
+        of_load = f" ({share:.2f} % of the load)" if math.isfinite(share) else ""
+        parts.append(f"{r['losses in']} {r['P (W)']:.1f} W / {r['Q (var)']:.1f} var{of_load}")
+    out.append("  losses: " + "; ".join(parts))
+    out.append("  (|I| peak phase current; P from, Q from: power entering the branch at its sending end; "
+               "a coupling's sending end is its DG's E)")
+    return out
+
+
+def analysis_lines(result: Any) -> list[str]:
+    """Equilibrium (with the network's nodes, branches and losses), modes and verdict per scenario."""
+    lines = [f"{result.name}: model {result.model}, equilibrium {result.equilibrium_method}"]
+    lines += [f"warning: {w}" for w in result.warnings]
+    for s in result.scenarios:
+        op = s.op
+        net = has_network(op)
+        lines.append("")
+        lines.append(f"scenario {s.name} ({op.method} equilibrium): "
+                     f"w_e = {op.w_e:.4f} rad/s ({op.w_e / (2 * math.pi):.4f} Hz), "
+                     f"V_L = {op.V_L:.3f} V, P_L = {op.P_L:.1f} W, Q_L = {op.Q_L:.1f} var")
+        lines.append(f"  V_L: {v_l_definition(op, result.model)}")
+        ca = {c["name"]: c for c in (op.extra or {}).get("coupling_angles", [])} if net else {}
+        head = (f"  {'DG':<12}{'P (W)':>12}{'Q (var)':>12}{'E (V)':>10}{'E droop (V)':>13}"
+                f"{'delta (deg)':>13}")
+        if ca:
+            head += f"{'theta (deg)':>13}{'E∠node (deg)':>14}"
+        lines.append(head)
+        for i, name in enumerate(op.names):
+            row = (f"  {name:<12}{op.P[i]:>12.2f}{op.Q[i]:>12.2f}{op.E[i]:>10.3f}"
+                   f"{op.E_droop[i]:>13.3f}{math.degrees(op.delta[i]):>13.4f}")
+            if name in ca:
+                row += f"{math.degrees(ca[name]['theta']):>13.4f}{math.degrees(ca[name]['E_angle_to_node']):>14.4f}"
+            lines.append(row)
+        if ca:
+            lines.append("  delta = theta - E∠node: the coupling angle theta (at w_e) minus the angle of E to "
+                         "the DG's node voltage, as in eq. (8)")
+        else:
+            lines.append("  delta = theta + phi_L - phi: includes the coupling angle theta (eq. (8)); "
+                         "the angle of E to V_L is theta - delta")
+        if net:
+            lines += network_lines(op)
+        lines.append(f"  {'Re λ (1/s)':>12}{'Im λ (rad/s)':>14}{'ζ (-)':>9}{'f (Hz)':>9}  dominant states")
+        for m in s.modal.eigenvalues:
+            if m.im < 0:
+                continue
+            dom = "structural zero (angle reference)" if m.structural else ", ".join(m.dominant())
+            zeta = "" if m.structural else f"{m.damping_ratio:.4f}"
+            mult = f" (x{m.multiplicity})" if m.multiplicity != 1 else ""
+            pm = "±" if m.im > 0 else " "
+            lines.append(f"  {_num(m.re):>12}{pm}{_num(abs(m.im)):>13}{zeta:>9}{m.frequency_hz:>9.3f}"
+                         f"  {dom}{mult}")
+        c = s.modal.critical
+        verdict = "stable" if s.stable else "UNSTABLE"
+        lines.append(f"  critical mode {c.re:.4f} ± {abs(c.im):.4f}j (ζ = {c.damping_ratio:.4f}): {verdict}")
+    return lines
+
+
+
+def analysis_text(result) -> str:
+    """Human-readable tables of the equilibrium and modes of every scenario."""
+    return "\n".join(analysis_lines(result))
+
+
+def check_text(result) -> str:
+    out: list[str] = []
+    a = result.analysis
+    c = result.constraints
+    floors = [f"Re λ <= -{c['min_decay_rate']:g} 1/s" if c["min_decay_rate"] > 0 else "Re λ < 0",
+              f"ζ >= {c['min_damping_ratio']:g}"]
+    if c.get("max_frequency_deviation") is not None:
+        floors.append(f"|w_e - w_s| <= {c['max_frequency_deviation']:g} rad/s")
+    if c.get("max_voltage_deviation") is not None:
+        floors.append(f"|E - E_s| <= {c['max_voltage_deviation']:g} V")
+    out.append(f"{a.name}: model {a.model}, equilibrium {a.equilibrium_method}; constraints {', '.join(floors)}")
+    if c.get("min_damping_ratio", 0) > 0 and any(s.check.exempt for s in result.scenarios):
+        from .constraints import damping_rule_text
+
+        out.append(f"  {damping_rule_text(c.get('damping_modes', 'droop'))}")
+    for w in a.warnings:
+        out.append(f"warning: {w}")
+    for s in result.scenarios:
+        chk = s.check
+        cr = chk.critical
+        verdict = "pass" if s.passed else "FAIL (" + ", ".join(chk.violations) + ")"
+        out.append("")
+        out.append(f"scenario {s.name}: {verdict}; binding {chk.binding}, mode "
+                   f"{cr['re']:.4f} ± {abs(cr['im']):.4f}j (ζ = {cr['damping_ratio']:.4f})"
+                   + (f", dominant states {', '.join(s.binding_states)}" if getattr(s, "binding_states", None)
+                      else ""))
+        for k, v in chk.margins.items():
+            out.append(f"  margin {k:<20}{v:>12.4f}")
+        if chk.exempt and c.get("min_damping_ratio", 0) > 0:
+            out.append("  exempt from the damping floor (network current modes): " + ", ".join(
+                f"{m['re']:.4g} ± {abs(m['im']):.4g}j (dq ζ = {m['damping_ratio']:.3f})" for m in chk.exempt))
+        for k, f in s.factors.items():
+            what = {"Z": "every coupling Z", "m": "every droop m"}[k[0]]
+            if f.value is None:
+                out.append(f"  {k:<27}{'-':>12}  {f.note}")
+            else:
+                out.append(f"  {k:<27}{f.value:>12.4f}  {what} x {f.value:.4g}: {f.binding} binds"
+                           + (f" ({f.note})" if f.note else ""))
+    out.append("")
+    out.append("PASS" if result.passed else "FAIL")
+    return "\n".join(out)
+
+
+def sweep_text(result) -> str:
+    out: list[str] = []
+    out.append(f"{result.name}: sweep of {result.param_label} ({result.grid} grid, {len(result.points)} "
+               f"points), model {result.model}, scenario {result.scenario}")
+    for w in result.warnings:
+        out.append(f"warning: {w}")
+    head = result.param_label
+    out.append(f"  {head:>24}{'max Re λ (1/s)':>16}{'Im λ (rad/s)':>14}{'min ζ (-)':>11}  verdict")
+    for p in result.points:
+        if not p.feasible:
+            out.append(f"  {p.value:>24.6g}{'':>41}  no operating point")
+            continue
+        c = p.critical
+        out.append(f"  {p.value:>24.6g}{c.real:>16.4f}{abs(c.imag):>14.4f}{p.min_damping:>11.4f}  "
+                   f"{'stable' if p.stable else 'UNSTABLE'}")
+    if not result.crossings:
+        out.append("no crossing in the range")
+    for c in result.crossings:
+        what = c.constraint or "stability"
+        out.append(f"crossing ({what}) at {result.param} = {c.value:.7g} {result.unit}: {c.from_} -> {c.to}")
+    return "\n".join(out)
+
+
+def simulation_text(result) -> str:
+    """Human-readable summary of a simulation."""
+    out: list[str] = []
+    d = result.to_dict()
+    out.append(f"{result.name}: nonlinear response, model {result.model}, scenario {result.scenario}, "
+               f"t_end = {result.t_end:g} s ({d['status']}: {d['message']})")
+    s = d["solver"]
+    out.append(f"  solver {s['integrator']}, rtol {s['rtol']:g}, atol {s['atol']:g}, "
+               f"output step {s['output_step']:g} s")
+    for note in d["notes"]:
+        out.append(f"  note: {note}")
+    for w in d["warnings"]:
+        out.append(f"  warning: {w}")
+    out.append(f"  equilibrium before: w_e = {result.w_e:.4f} rad/s ({result.w_e / (2 * math.pi):.4f} Hz)")
+    for e in result.events:
+        out.append(f"  event at t = {e.t:g} s: {e.describe()}")
+    nad = d["frequency_nadir"]
+    if nad:
+        out.append(f"  frequency nadir {nad['frequency']:.4f} rad/s ({nad['frequency_hz']:.4f} Hz) at "
+                   f"t = {nad['time']:.4f} s ({nad['dg']}), {nad['drop']:.4g} rad/s below w_e")
+    st = d["settling_time"]
+    if result.events:
+        out.append(f"  settling time (2 % band) {'not settled by t_end' if st is None else f'{st:.4f} s'}"
+                   f" after the last event; largest power excursion {100 * d['max_power_excursion']:.2f} %")
+    out.append(f"  {'DG':<12}{'f (rad/s)':>12}{'E (V)':>10}{'P (W)':>11}{'Q (var)':>11}"
+               f"{'P eq. (W)':>12}{'Q eq. (var)':>13}")
+    for r in d["final"]["dgs"]:
+        eq = r.get("equilibrium")
+        tail = f"{eq['P']:>12.2f}{eq['Q']:>13.2f}" if eq else f"{'offline' if not r['online'] else '':>12}"
+        out.append(f"  {r['name']:<12}{r['frequency']:>12.4f}{r['E']:>10.3f}{r['P']:>11.2f}{r['Q']:>11.2f}{tail}")
+    if d["equilibrium_after_error"]:
+        out.append(f"  no equilibrium after the events: {d['equilibrium_after_error']}")
+    ag = d["agreement"]
+    if ag:
+        f, e = ag["fitted"], ag["eigenvalue"]
+        out.append(f"  fitted mode (matrix pencil) {f['re']:.4f} ± {abs(f['im']):.4f}j (ζ = {f['damping_ratio']:.4f}), "
+                   f"critical eigenvalue {e['re']:.4f} ± {abs(e['im']):.4f}j (ζ = {e['damping_ratio']:.4f}): "
+                   f"{100 * ag['relative_error']:.2f} % apart")
+        out.append(f"  {ag['regime']}")
+    elif result.events:
+        out.append("  no oscillation to fit after the last event")
+    return "\n".join(out)
+
+
+def study_text(result) -> str:
+    """Human-readable summary of a Monte Carlo study."""
+    out: list[str] = []
+    samples, seed = result.samples, result.seed
+    d = result.to_dict(per_sample=False)
+    lo, hi = d["probability_ci95"]
+    out.append(f"{d['name']}: {samples} samples (seed {seed}), model {d['model']}, tolerances "
+               + ", ".join(f"{k} ±{100 * v:g} %" for k, v in d["tolerances"].items()))
+    out.append(f"  probability of meeting the constraints: {d['probability']:.4f} "
+               f"(95 % interval {lo:.4f} .. {hi:.4f}); {d['passed']} passed, {d['failed']} failed, "
+               f"{d['infeasible']} with an infeasible operating point")
+    w = d["worst"]
+    out.append(f"  worst case: sample {w['sample']} (relative margin {w['relative_margin']:.4g})")
+    for k, v in w["factors"].items():
+        out.append(f"    {k:<32} x {v:.4f}")
+    for sc in w["scenarios"]:
+        if not sc["feasible"]:
+            out.append(f"    scenario {sc['name']}: infeasible operating point")
+            continue
+        c = sc["critical"]
+        margins = ", ".join(f"{k} {v:.4g}" for k, v in sc["margins"].items())
+        out.append(f"    scenario {sc['name']}: critical {c['re']:.4f} ± {c['im']:.4f}j, "
+                   f"min ζ {sc['min_damping_ratio']:.4f}; margins {margins}")
+    for note in d["notes"]:
+        out.append(f"  note: {note}")
+    return "\n".join(out)
+
+
+def solver_status_text(status: str) -> str:
+    """IPOPT's return status in words: stage labels of a continuation (``t=0.1: ...; t=0: ...``) folded.
+
+    The spectral formulation solves a sequence of smoothed problems (smoothing ``t`` down to 0);
+    its raw status lists each stage. Shown as the final status and the number of stages.
+    """
+    parts = [p.strip() for p in status.split(";") if p.strip()]
+    stages = []
+    for p in parts:
+        label, sep, rest = p.partition(":")
+        stages.append(rest.strip() if sep and label.strip().startswith("t=") else p)
+    if len(stages) <= 1:
+        return stages[0] if stages else status
+    if len(set(stages)) == 1:
+        return f"{stages[-1]} (each of {len(stages)} smoothing stages)"
+    return f"{stages[-1]} (last of {len(stages)} smoothing stages; before: {', '.join(stages[:-1])})"
+
+
+_STAGES = re.compile(r"t=[^:;\s]+: [A-Za-z_ ]*[A-Za-z_](?:; t=[^:;\s]+: [A-Za-z_ ]*[A-Za-z_])*")
+
+
+def without_stage_labels(text: str) -> str:
+    """``text`` with every raw per-stage IPOPT status (``t=0.1: A; t=0: B``) folded as above."""
+    return _STAGES.sub(lambda m: solver_status_text(m.group(0)), text)
+
+
+def design_lines(result: Any) -> list[str]:
+    """Summary of a min-Z / max-droop result: status, design table, verification, solver, continuation."""
+    out: list[str] = []
+    out.append(f"{result.command}: {result.status} (model {result.model}, "
+               f"equilibrium {result.equilibrium_method})")
+    c = result.constraints
+    out.append(f"  constraints: Re λ <= -{c['min_decay_rate']:g} 1/s, ζ >= {c['min_damping_ratio']:g}"
+               + (f", |Δw| <= {c['max_frequency_deviation']:g} rad/s" if c["max_frequency_deviation"] else "")
+               + (f", |ΔE| <= {c['max_voltage_deviation']:g} V" if c["max_voltage_deviation"] else ""))
+    vm, dm = getattr(result, "verify_model", None), getattr(result, "design_model", None)
+    if vm and (vm != dm or vm == "simplified"):
+        out.append(f"  designed with {dm}, verified with {vm} (design.verify_model)")
+    if c.get("min_damping_ratio", 0) > 0 and result.model != "simplified":
+        from .constraints import damping_rule_text
+
+        out.append(f"  {damping_rule_text(c.get('damping_modes', 'droop'))}")
+    if result.reason:
+        out.append(f"  reason: {without_stage_labels(result.reason)}")
+        out += continuation_lines(result)
+        for w in result.warnings:
+            out.append(f"  warning: {without_stage_labels(w)}")
+        return out
+    out.append(f"  {'DG':<10}{'Z (ohm)':>11}{'theta (deg)':>13}{'R (ohm)':>11}{'L (mH)':>10}"
+               f"{'m (rad/s/W)':>14}{'n (V/var)':>12}")
+    for d in result.dgs:
+        mark = "*" if d["varied"] else " "
+        out.append(f"  {d['name'] + mark:<10}{d['Z']:>11.5g}{math.degrees(d['theta']):>13.4g}{d['R']:>11.5g}"
+                   f"{d['L'] * 1e3:>10.5g}{d['m']:>14.5g}{d['n']:>12.5g}")
+    if result.scale is not None:
+        out.append(f"  common factor: {result.scale:.6g}")
+    cr = result.critical
+    if cr is not None:
+        out.append(f"  binding: {cr['binding']} in scenario {cr['scenario']!r}: mode {cr['re']:.4f} ± "
+                   f"{abs(cr['im']):.4f}j (ζ = {cr['damping_ratio']:.4f})")
+    v = result.verification
+    # the SDP is a second, optional certificate: where Clarabel is inaccurate (very stiff A_r) the
+    # Lyapunov-equation certificate above still decides
+    sdp = {True: "passed", False: "not confirmed (solver inaccurate)" if v.certificate else "FAILED",
+           None: "skipped"}[v.sdp]
+    out.append(f"  verification: eigenvalues {'passed' if v.eigenvalues else 'FAILED'}, Lyapunov certificate "
+               f"{'passed' if v.certificate else 'FAILED'}, SDP certificate {sdp}")
+    note = getattr(v, "sdp_note", None)
+    if v.sdp is not True and note:
+        out.append(f"  SDP certificate {sdp.split(' (')[0]}: {note}")
+    if result.status == "solved" and v.sdp is not True:
+        out.append("  (solved = the exact eigenvalues and the Lyapunov certificate pass; the SDP is a second, "
+                   "optional check)")
+    s = result.solver
+    if v.bracket is not None and s.get("name") != "bracketing":
+        b = v.bracket
+        if b.root is not None:
+            out.append(f"  bracketing (brentq): boundary at {b.root:.6g}, NLP answer {b.answer:.6g} "
+                       f"(relative difference {b.relative_difference:.1e})")
+        else:
+            out.append(f"  bracketing: {b.note}")
+    if s.get("name") == "bracketing":
+        out.append(f"  bracketing: {s['method']}, {s['evaluations']} evaluations, {s['seconds']:.2f} s")
+    else:
+        status = solver_status_text(str(s["return_status"]))
+        out.append(f"  IPOPT: {status}, {s['iterations']} iterations, {s['seconds']:.2f} s "
+                   f"({s['variables']} variables, {s['constraints']} constraints; start: {s['start']}; "
+                   f"{s.get('formulation')})")
+    out += continuation_lines(result)
+    out += optimality_lines(result)
+    cc = result.cross_check
+    if cc is not None:
+        out.append(f"  cross-check with network-dynamic: {cc.get('message', '')}")
+    for w in result.warnings:
+        out.append(f"  warning: {without_stage_labels(w)}")
+    return out
+
+
+def continuation_lines(result: Any) -> list[str]:
+    """The stages of the continuation side by side (model, objective, Z or m of the varied DGs, verdict)."""
+    stages = getattr(result, "continuation", ()) or ()
+    if len(stages) < 2:
+        return []
+    vm = result.verify_model
+    varied = [d["name"] for d in result.dgs if d["varied"]]
+    key = "Z" if result.command == "min-Z" else "m"
+    out = [f"  continuation ({key} of the varied DGs; verdict in {vm}):"]
+    for st in stages:
+        vals = {d["name"]: d[key] for d in st.get("dgs", [])}
+        shown = " ".join(f"{nm} {vals[nm]:.5g}" for nm in varied[:6] if nm in vals)
+        more = " ..." if len(varied) > 6 else ""
+        verdict = st.get(f"meets_constraints_in_{vm}", st.get("verified"))
+        verdict_txt = {True: "meets", False: "VIOLATES", None: "-"}[verdict]
+        if not st.get("converged") and st.get("source") == "IPOPT":
+            verdict_txt += f", IPOPT stopped: {solver_status_text(str(st.get('solver_status')))}"
+        obj = st.get("objective")
+        out.append(f"    {st['model']:<16} {st.get('source', ''):<40} objective "
+                   f"{obj if obj is None else format(obj, '.6g'):>10}  {shown}{more}  [{verdict_txt}]")
+    return out
+
+
+def optimality_lines(result: Any) -> list[str]:
+    """The evidence of optimality: 1 % steps per DG, multipliers, the common-scale comparison."""
+    op = getattr(result, "optimality", None)
+    if not op:
+        return []
+    parts = []
+    for st in op.get("steps", []):
+        if st["at_bound"]:
+            parts.append(f"{st['dg']} at its bound")
+        else:
+            verdict = "breaks a constraint" if st["breaks"] else "still FEASIBLE"
+            margin = "" if st["margin"] is None else f" (margin {st['margin']:.3g})"
+            parts.append(f"{st['dg']} {verdict}{margin}")
+    out = [f"  optimality ({result.verify_model}): a {100 * op['step']:g} % better step on one DG alone: "
+           + "; ".join(parts)]
+    if op.get("multipliers"):
+        out.append("  multipliers of the binding constraints: " + ", ".join(
+            f"{k} {v:.3g}" for k, v in list(op["multipliers"].items())[:4]))
+    cmp_ = op.get("common_scale_comparison")
+    if cmp_ and cmp_.get("common_scale") is not None:
+        out.append(f"  per DG Σ Z/Σ Z⁰ = {cmp_['per_dg']:.6g} vs common scale {cmp_['common_scale']:.6g}")
+    return out
+
+
+def design_text(result) -> str:
+    """Human-readable summary of a design result."""
+    return "\n".join(design_lines(result))
