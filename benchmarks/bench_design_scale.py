@@ -11,7 +11,8 @@ Cases (each in its own subprocess with a hard timeout, so one slow solve cannot 
 - classes: 100 units in 4 classes and 1000 units in 10 classes (per-class min-Z, simplified),
   against the 10-DG problem with the same 10 class parameters (count 1) measured in the same run.
 
-Each row prints the status, the formulation ``auto`` chose (and a fallback), IPOPT iterations, the
+Every design is verified in its own model (``design.verify_model`` set to it). Each row prints the
+status, the formulation ``auto`` chose (and a fallback), IPOPT iterations, the
 wall time of the whole design (start check, NLP build, IPOPT, verification) and the ratio against
 the 5-DG row of the same problem (classes: against the 10-DG problem). The network-dynamic
 cross-check of a simplified design (:mod:`lvmg_design.design.crosscheck`) is left out of the
@@ -115,6 +116,9 @@ def run_case(case: dict) -> dict:
         data = bus_fleet(case["N"], case["problem"])
     else:
         data = feeder(case["N"], case["problem"])
+    # the design in its own model, verified there (design.verify_model): the NLP at scale is what is timed;
+    # the continuation of a simplified design into network-dynamic is a separate stage (README)
+    data["design"]["verify_model"] = case["model"]
     spec = _validate(data, None)
     fn = min_z if case["problem"].startswith("min-Z") else max_droop
     t0 = time.perf_counter()

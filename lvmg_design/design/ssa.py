@@ -46,6 +46,11 @@ is independent of the basis, and smooth while the gap stays open. Its gradient: 
 (first-order perturbation of the invariant subspace, ``dT11 = Z_sᵀ·dA·Z_s + T12·X`` with
 ``T22X − XT11 = −Z_fᵀ·dA·Z_s``). The fast modes are still checked by the exact verification.
 
+**Limits.** The damping floor acts on every slow mode: ``constraints.damping_modes`` (the floor on the
+droop modes only, :func:`lvmg_design.constraints.is_droop_state`) is applied by :mod:`.spectral`, not here
+(``α_ε`` is a function of the whole matrix). With ``network-dynamic`` the designs converge but are not
+yet confirmed by the verification (README, "Design at fleet scale").
+
 **Cost.** Per scenario and evaluation: one real Schur form (``n³``), one complex Schur form of
 ``T11``, and for each row a few triangular Lyapunov solves (LAPACK ``ztrsyl``, ``k³``) for the
 root in ``s`` (safeguarded Newton, warm-started from the previous root) plus one adjoint solve;
@@ -455,7 +460,8 @@ def solve_stages(X, f, G, lbg, ubg, lbx, ubx, x_start, blocks: list[Block], ipop
     ``n_log``: the first ``n_log`` variables (the design factors, positive bounds) are given to IPOPT
     as ``y = ln x``: impedances and gains span decades between their bounds, and a quasi-Newton model
     of the constraints is far better in the logarithm (measured: per-DG min-Z of 20 DGs from the upper
-    bound hits the iteration limit in ``x`` and solves in ``ln x``).
+    bound hits the iteration limit in ``x`` and solves in ``ln x``). ``info``, when given, receives the
+    multipliers ``lam_g`` (rows of ``G``, then the α_ε rows) and ``lam_x`` (for ``x``) of the last converged stage.
 
     Returns ``(X, success, statuses, seconds, iterations)``: the last converged stage's answer (a later
     stage that fails leaves the previous, more conservative and still feasible one), whether a stage
