@@ -338,7 +338,7 @@ def choose_formulation(requested: str, states: int, model: str = "simplified", v
     - several design variables and at least :data:`SSA_MIN_STATES` reduced states: ``ssa`` directly
       (per-DG min-Z of 20 and 50 DGs: the per-mode rows did not converge in any run, and their try
       cost 45 s of the 225 s at 50 DGs);
-    - a network model: ``spectral`` (measured on the paper microgrid, 5 reduced states with
+    - a network model (below that): ``spectral`` (measured on the paper microgrid, 5 reduced states with
       network-static: the LMI NLP stops at IPOPT's iteration limit after 24 s, the spectral one solves
       in 9 iterations, 0.03 s), with the same ``ssa`` fallback when its IPOPT does not converge.
     """
