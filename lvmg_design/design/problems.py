@@ -748,6 +748,8 @@ def _stage_summary(st: _Stage, par, vm: str, vm_check: dict | None, objective) -
     if vm_check is not None:
         d[f"meets_constraints_in_{vm}"] = vm_check["passed"]
         d[f"worst_margin_in_{vm}"] = vm_check["margin"]
+    elif st.model == vm and st.verified is not None:
+        d[f"meets_constraints_in_{vm}"] = bool(st.verified)   # a stage in the verification model: its own check
     if st.reason:
         d["reason"] = st.reason
     return d

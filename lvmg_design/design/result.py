@@ -181,7 +181,7 @@ def _stage_row(stage: dict, dgs) -> dict:
            "verified in own model": stage.get("verified"), "objective (-)": stage.get("objective")}
     for k, v in stage.items():
         if k.startswith("meets_constraints_in_"):
-            row[f"meets constraints in {k[len('meets_constraints_in_'):]}"] = v
+            row[f"meets constraints in {k[len('meets_constraints_in_'):]}"] = bool(v)
         if k.startswith("worst_margin_in_"):
             row[f"worst relative margin in {k[len('worst_margin_in_'):]} (-)"] = v
     varied = {d["name"] for d in dgs if d.get("varied")}
