@@ -20,15 +20,24 @@ from ..certify import BracketResult, bracket, verify, worst_margin
 from ..errors import InfeasibleOperatingPoint, SolverFailure, SpecError
 from ..models import build_model
 from ..spec import Spec
-from . import nlp
+from . import classes, nlp
 from .crosscheck import cross_check
 from .result import DesignResult
+from .starts import with_line_start
 
 #: ``design.formulation: auto`` uses the Lyapunov-certificate NLP up to this many reduced states and the
 #: per-mode spectral constraints above. Measured by benchmarks/bench_design.py: the LMI NLP takes ~1 s at
 #: 5 states (2 DGs) but 4-9 s at 8 and 15 s to over 60 s at 14, the spectral one 0.01-0.6 s of IPOPT up to
 #: 29 states; at 5 states both are about as fast and the certificates stay smooth where modes coalesce
 LMI_MAX_STATES = 5
+
+#: ``auto`` takes ``ssa`` directly from this many reduced states on (20 DGs) when there are several variables
+SSA_MIN_STATES = 59
+
+#: IPOPT iteration limit of the per-mode spectral rows under ``design.formulation: auto`` with several
+#: design variables, before the ssa fallback: they converge in 25-300 iterations where they converge
+#: (benchmarks/bench_design_scale.py, 5-10 DGs) and stall where modes coalesce
+AUTO_SPECTRAL_MAX_ITER = 300
 
 #: margin key of :func:`lvmg_design.constraints.evaluate` -> spec field it comes from
 _CONSTRAINT_OF = {
@@ -283,7 +292,7 @@ def min_z(spec: Spec, model: str | None = None, equilibrium: str | None = None, 
     ipopt
         Extra CasADi/IPOPT options (e.g. ``{"ipopt.max_wall_time": 60}``).
     formulation
-        ``auto`` | ``lmi`` | ``spectral`` (overrides ``design.formulation``).
+        ``auto`` | ``lmi`` | ``spectral`` | ``ssa`` (overrides ``design.formulation``).
 
     The answer is verified in ``design.verify_model`` (network-dynamic by default; :func:`_design`).
     """
@@ -310,21 +319,35 @@ def max_droop(spec: Spec, model: str | None = None, equilibrium: str | None = No
     ipopt
         Extra CasADi/IPOPT options (e.g. ``{"ipopt.max_wall_time": 60}``).
     formulation
-        ``auto`` | ``lmi`` | ``spectral`` (overrides ``design.formulation``).
+        ``auto`` | ``lmi`` | ``spectral`` | ``ssa`` (overrides ``design.formulation``).
     """
     return cross_check(spec, _design(spec, "max-droop", max_droop_parametrisation(spec), model, equilibrium, sdp,
                                      ipopt, formulation))
 
 
-def choose_formulation(requested: str, states: int, model: str = "simplified") -> str:
-    """``lmi`` or ``spectral``: as requested, or for ``auto`` by the reduced state count
-    (:data:`LMI_MAX_STATES`) with the simplified model and always ``spectral`` with a network model
-    (measured on the paper microgrid, 5 reduced states with network-static: the LMI NLP stops at
-    IPOPT's iteration limit after 24 s, the spectral one solves in 9 iterations, 0.03 s)."""
-    if requested not in ("auto", "lmi", "spectral"):
-        raise SpecError([("design.formulation", f"unknown formulation {requested!r} (auto, lmi or spectral)")])
+def choose_formulation(requested: str, states: int, model: str = "simplified", variables: int = 1) -> str:
+    """``lmi``, ``spectral`` or ``ssa``: as requested, or for ``auto`` by measurement.
+
+    - simplified model, at most :data:`LMI_MAX_STATES` reduced states: ``lmi`` (the certificates are
+      smooth where modes coalesce and as fast as anything at that size);
+    - simplified model, larger: ``spectral`` (per-mode rows: 0.01-0.6 s of IPOPT up to 29 states,
+      about 1 s of IPOPT for 1000 units in 10 classes), and when its IPOPT does not converge, the design
+      is solved again with ``ssa`` (:func:`_design`): the per-mode rows stall where nearly identical
+      units put their modes on the floor together (per-DG min-Z of 10 and 20 DGs, benchmarks/
+      bench_design_scale.py), the smoothed spectral abscissa of :mod:`.ssa` is smooth there;
+    - several design variables and at least :data:`SSA_MIN_STATES` reduced states: ``ssa`` directly
+      (per-DG min-Z of 20 and 50 DGs: the per-mode rows did not converge in any run, and their try
+      cost 45 s of the 225 s at 50 DGs);
+    - a network model (below that): ``spectral`` (measured on the paper microgrid, 5 reduced states with
+      network-static: the LMI NLP stops at IPOPT's iteration limit after 24 s, the spectral one solves
+      in 9 iterations, 0.03 s), with the same ``ssa`` fallback when its IPOPT does not converge.
+    """
+    if requested not in ("auto", "lmi", "spectral", "ssa"):
+        raise SpecError([("design.formulation", f"unknown formulation {requested!r} (auto, lmi, spectral or ssa)")])
     if requested != "auto":
         return requested
+    if variables > 1 and states >= SSA_MIN_STATES:
+        return "ssa"
     if model != "simplified":
         return "spectral"
     return "lmi" if states <= LMI_MAX_STATES else "spectral"
@@ -572,14 +595,18 @@ def _nlp_stage(spec, command, par, model, equilibrium, sdp, ipopt, formulation, 
     """IPOPT in ``model`` from the first feasible start (or ``start``, the previous stage's answer)."""
     method = _resolve_equilibrium(spec, model, equilibrium)
     mdl = build_model(spec, model, method)
+    if classes.applies(spec, mdl.name):
+        mdl = classes.ClassModel(spec, method)       # one variable and 3 states per class, exact
     if not hasattr(mdl, "symbolic"):
         raise SpecError([("analysis.model", f"model {model!r} has no symbolic linearisation; "
                           "the design commands need one (use --model simplified)")])
     states = max(mdl.symbolic(sc, par.params).A_r.shape[0] for sc in spec.scenarios)
-    form = choose_formulation(formulation or spec.design.formulation, states, mdl.name)
-    starts = ([start] if start is not None else []) + list(par.starts)
-    scored = [(label, x0, worst_margin(par.apply(spec, x0), model, method)) for label, x0 in starts]
+    form = choose_formulation(formulation or spec.design.formulation, states, mdl.name, par.x.numel())
+    starts_ = ([start] if start is not None else []) + list(par.starts)
+    scored = [(label, x0, worst_margin(par.apply(spec, x0), model, method)) for label, x0 in starts_]
     feasible = [s for s in scored if s[2] >= 0]
+    if form == "ssa":
+        feasible = with_line_start(spec, par, feasible, model, method)
     attempts = [(lbl, x0_, None) for lbl, x0_, _m in feasible]
     if not attempts:
         lbl, x0_, _m = max(scored, key=lambda s: s[2])
@@ -587,11 +614,23 @@ def _nlp_stage(spec, command, par, model, equilibrium, sdp, ipopt, formulation, 
     attempts.append((attempts[0][0], attempts[0][1], {"ipopt.mu_strategy": "monotone"}))
     for attempt in attempts[:2] if feasible else attempts[:1]:
         label, x0, opts = attempt
-        if form == "spectral" and opts:
+        if form in ("spectral", "ssa") and opts:
             continue           # the monotone-barrier retry is for the certificate equalities
-        out = nlp.solve(spec, mdl, par, x0, ipopt={**(opts or {}), **(ipopt or {})}, formulation=form)
-        if out.success:
+        auto_spectral = form == "spectral" and (formulation or spec.design.formulation) == "auto"
+        # under auto the per-mode rows get one short try before the smoothed abscissa takes over (where they
+        # stall, they stall for every start: measured 500 iterations at 50 DGs, then 500 more from the next)
+        first = {"ipopt.max_iter": AUTO_SPECTRAL_MAX_ITER} if auto_spectral and par.x.numel() > 1 else {}
+        out = nlp.solve(spec, mdl, par, x0, ipopt={**first, **(opts or {}), **(ipopt or {})}, formulation=form)
+        if out.success or first:
             break
+    fallback = None
+    if not out.success and form == "spectral" and (formulation or spec.design.formulation) == "auto":
+        # the per-mode rows stall where modes coalesce (see choose_formulation): the smoothed abscissa
+        fallback = f"spectral: {out.return_status}"
+        form = "ssa"
+        feasible = with_line_start(spec, par, feasible, model, method)
+        label, x0 = (feasible[0][0], feasible[0][1]) if feasible else (label, x0)
+        out = nlp.solve(spec, mdl, par, x0, ipopt=ipopt, formulation=form)
     restarted = None
     if not out.success and (ipopt or {}).get("ipopt.max_iter") is None:
         # IPOPT stopped (restoration failure, iteration limit): once more from its last iterate when that
@@ -609,6 +648,8 @@ def _nlp_stage(spec, command, par, model, equilibrium, sdp, ipopt, formulation, 
               "constraints": out.constraints, "start": label, "feasible_start": bool(feasible)}
     if restarted is not None:
         solver["first_attempt"] = restarted
+    if fallback:
+        solver["fallback_from"] = fallback
     x = np.clip(out.x, par.lbx, par.ubx)
     ver, designed, verified = None, par.apply(spec, x), False
     # retreat towards a verified feasible start if round-off leaves the answer a hair outside
@@ -707,6 +748,8 @@ def _stage_summary(st: _Stage, par, vm: str, vm_check: dict | None, objective) -
     if vm_check is not None:
         d[f"meets_constraints_in_{vm}"] = vm_check["passed"]
         d[f"worst_margin_in_{vm}"] = vm_check["margin"]
+    elif st.model == vm and st.verified is not None:
+        d[f"meets_constraints_in_{vm}"] = bool(st.verified)   # a stage in the verification model: its own check
     if st.reason:
         d["reason"] = st.reason
     return d
