@@ -343,8 +343,24 @@ def min_z(spec: Spec, model: str | None = None, equilibrium: str | None = None, 
           ipopt: dict | None = None, formulation: str | None = None):
     """:func:`lvmg_design.design.problems.min_z`, made robust over the tolerances box with ``design.robust``.
 
-    Parameters are those of :func:`lvmg_design.design.problems.min_z`; with ``spec.design.robust``
-    the nominal answer is passed to :func:`make_robust` (the result carries a ``robust`` block).
+    With ``spec.design.robust`` the nominal answer is passed to :func:`make_robust` (the result
+    carries a ``robust`` block, status ``not-robust`` where the box is not met).
+
+    Parameters
+    ----------
+    spec
+        The starting fleet; ``spec.design`` and ``spec.constraints`` define the problem,
+        ``spec.design.robust`` asks for the robust design over ``spec.tolerances``.
+    model
+        ``simplified`` | ``network-static`` | ``network-dynamic`` (default: ``spec.analysis.model``).
+    equilibrium
+        ``auto`` | ``analytic`` | ``exact`` (default: ``spec.analysis.equilibrium``).
+    sdp
+        Also confirm the answer by the SDP certificate (cvxpy/Clarabel) besides the Lyapunov one.
+    ipopt
+        Extra CasADi/IPOPT options (e.g. ``{"ipopt.max_wall_time": 60}``).
+    formulation
+        ``auto`` | ``lmi`` | ``spectral`` | ``ssa`` (overrides ``design.formulation``).
     """
     from . import problems
 
@@ -356,7 +372,23 @@ def max_droop(spec: Spec, model: str | None = None, equilibrium: str | None = No
               ipopt: dict | None = None, formulation: str | None = None):
     """:func:`lvmg_design.design.problems.max_droop`, made robust over the tolerances box with ``design.robust``.
 
-    Parameters are those of :func:`lvmg_design.design.problems.max_droop`.
+    With ``spec.design.robust`` the nominal answer is passed to :func:`make_robust`.
+
+    Parameters
+    ----------
+    spec
+        The starting fleet; ``spec.design`` and ``spec.constraints`` define the problem,
+        ``spec.design.robust`` asks for the robust design over ``spec.tolerances``.
+    model
+        ``simplified`` | ``network-static`` | ``network-dynamic`` (default: ``spec.analysis.model``).
+    equilibrium
+        ``auto`` | ``analytic`` | ``exact`` (default: ``spec.analysis.equilibrium``).
+    sdp
+        Also confirm the answer by the SDP certificate (cvxpy/Clarabel) besides the Lyapunov one.
+    ipopt
+        Extra CasADi/IPOPT options (e.g. ``{"ipopt.max_wall_time": 60}``).
+    formulation
+        ``auto`` | ``lmi`` | ``spectral`` | ``ssa`` (overrides ``design.formulation``).
     """
     from . import problems
 
