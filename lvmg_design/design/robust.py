@@ -23,8 +23,8 @@ loop in the manner of Blankenship & Falk's semi-infinite programming algorithm):
 
 The certificate (point 2) is a Monte Carlo ``study`` of the robust design (fixed seed) in the
 verification model: ``design.certificate_samples`` samples where the simplified model is the
-verification model, or as many as :data:`CERTIFICATE_SECONDS` allow at the rate measured in the
-worst-case search (network models evaluate ~25-80 samples/s); the output says which. A failing
+verification model, or as many as :data:`CERTIFICATE_SECONDS` allow at the rate a pilot study
+measures (network models evaluate ~25-600 samples/s); the output says which. A failing
 sample joins ``S`` as well; a design is called robust only with the certificate at 1.0.
 
 The margin is :func:`lvmg_design.study._combine`'s smallest relative constraint margin (as ``check``,
@@ -286,6 +286,29 @@ def apply_factor(base: Spec, command: str, k: float) -> Spec:
     return sp
 
 
+#: samples of the pilot study that measures the certificate's rate (network models)
+PILOT_SAMPLES = 40
+
+
+def study_rate(spec: Spec, model: str, equilibrium: str | None) -> float:
+    """Samples per second of a ``study`` of ``spec`` in ``model``, ``inf`` for the simplified model.
+
+    Two pilots (``PILOT_SAMPLES // 4`` and ``PILOT_SAMPLES`` samples): the difference of their
+    times is the per-sample cost without the compilation each study does once.
+    """
+    from ..study import run_study
+
+    if model == "simplified":
+        return math.inf
+    times = []
+    for n in (PILOT_SAMPLES // 4, PILOT_SAMPLES):
+        t0 = time.perf_counter()
+        run_study(spec, n, seed=CERTIFICATE_SEED + 1, equilibrium=equilibrium, model=model)
+        times.append(time.perf_counter() - t0)
+    per_sample = max((times[1] - times[0]) / (PILOT_SAMPLES - PILOT_SAMPLES // 4), times[1] / PILOT_SAMPLES / 10)
+    return 1.0 / per_sample
+
+
 def certificate_plan(model: str, requested: int, rate: float) -> tuple[int, str]:
     """Samples of the certificate in ``model`` and the sentence saying why that many."""
     if model == "simplified":
@@ -294,9 +317,9 @@ def certificate_plan(model: str, requested: int, rate: float) -> tuple[int, str]
     n = min(requested, affordable)
     if n == requested:
         return n, ""
-    return n, (f"{model}: {n} of the {requested} requested samples (measured {rate:.0f} samples/s in the "
-               f"worst-case search, a {CERTIFICATE_SECONDS:.0f} s budget; raise design.certificate_samples "
-               "only with time to spare, or certify with verify_model: simplified)")
+    return n, (f"{model}: {n} of the {requested} requested samples (a pilot study measured {rate:.0f} "
+               f"samples/s, a {CERTIFICATE_SECONDS:.0f} s budget per certificate; certify with more using "
+               "lvmg-design study on the design, or design with verify_model: simplified)")
 
 
 def certificate(spec: Spec, model: str, samples: int, equilibrium: str | None) -> tuple[dict, object]:
@@ -436,7 +459,8 @@ def make_robust(spec: Spec, nominal, model: str | None, equilibrium: str | None,
     if search.k is not None and search.robust:
         for _ in range(2):                 # a failing certificate sample joins the scenarios once
             designed = apply_factor(base, command, search.k)
-            n, cert_note = certificate_plan(vm, requested, box.rate)
+            rate = study_rate(designed, vm, method)
+            n, cert_note = certificate_plan(vm, requested, rate)
             cert, st = certificate(designed, vm, n, method)
             if cert["failed"] == 0:
                 break
@@ -445,7 +469,7 @@ def make_robust(spec: Spec, nominal, model: str | None, equilibrium: str | None,
             if search.k is None or not search.robust:
                 break
     if nominal.ok:
-        n_nom, _ = certificate_plan(vm, requested, box.rate)
+        n_nom, _ = certificate_plan(vm, requested, study_rate(nominal.spec, vm, method))
         cert_nominal, _ = certificate(nominal.spec, vm, n_nom, method)
     seconds = time.perf_counter() - t0
     varied = _varied_names(spec, command)
