@@ -449,8 +449,10 @@ def make_robust(spec: Spec, nominal, model: str | None, equilibrium: str | None,
     method = _resolve_equilibrium(spec, vm, equilibrium)
     t0 = time.perf_counter()
     base = nominal.spec if nominal.ok else spec
-    one_parameter = (spec.design.min_Z.common_scale or spec.design.min_Z.vary is not None
-                     and len(spec.design.min_Z.vary) == 1) if command == "min-Z" else spec.design.max_droop.proportional
+    # one parameter: the spec asks for it, or the per-DG answer was replaced by the common scale (scale set)
+    one_parameter = (spec.design.min_Z.common_scale or nominal.scale is not None or spec.design.min_Z.vary
+                     is not None and len(spec.design.min_Z.vary) == 1) if command == "min-Z" else (
+        spec.design.max_droop.proportional or nominal.scale is not None)
     box = make_box(base, command, vm, method)
     bounds, better_down = _ray_bounds(base, command)
     search = robust_ray(box, bounds, better_down)
