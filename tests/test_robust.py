@@ -115,8 +115,12 @@ def test_robust_cli_json_fields(tmp_path, run_cli):
     assert set(rb["worst"]["factors"]) == {"dgs.DG1.coupling.Z", "dgs.DG2.coupling.Z", "dgs.DG1.m", "dgs.DG2.m",
                                            "loads.load1.R"}
     assert doc["critical"]["at"] == "worst point of the tolerances box"
-    code, out, err = run_cli("min-Z", path, "--robust")
+    code, out, err = run_cli("min-Z", path, "--robust", "--certificate-samples", "1000",
+                             "--report", tmp_path / "r.xlsx")
     assert code == 0 and "cost of robustness" in out and "certificate (robust design)" in out
+    import openpyxl
+
+    assert "Robust" in openpyxl.load_workbook(tmp_path / "r.xlsx", read_only=True).sheetnames
     # no tolerances: exit 2 naming the field, before any work
     bare = tmp_path / "bare.yaml"
     bare.write_text(SPEC)
