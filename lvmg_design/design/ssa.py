@@ -117,15 +117,66 @@ def _trace_p(Tc: np.ndarray, s: float) -> tuple[float, np.ndarray]:
     return float(np.trace(P).real), P
 
 
-def abscissa_triangular(Tc: np.ndarray, eps: float, s0: float | None = None, tol: float = 1e-10
+class ModalTrace:
+    """``trace P(s)`` in ``O(n²)`` per ``s`` from an eigendecomposition ``T = X·Λ·X⁻¹`` (for the root search).
+
+    With ``P = X·P̃·Xᴴ``: ``P̃_ij = C_ij/(2s − λ_i − λ̄_j)``, ``C = X⁻¹X⁻ᴴ``, so
+    ``trace P(s) = Σ_ij M_ij/(2s − λ_i − λ̄_j)`` with ``M = C ∘ (XᴴX)ᵀ``, and its derivative in ``s``
+    in closed form. Its accuracy falls with the condition of ``X`` (nearly defective modes), so it only
+    proposes the root: :func:`abscissa_triangular` accepts it by the exact triangular Lyapunov solve.
+    The eigenvectors of ``w·T`` are those of ``T``: one decomposition serves every row of a block.
+    """
+
+    def __init__(self, T: np.ndarray):
+        lam, X = np.linalg.eig(T)
+        Xi = np.linalg.inv(X)
+        self.lam = lam
+        self.M = (Xi @ Xi.conj().T) * (X.conj().T @ X).T
+        self.cond = float(np.linalg.norm(X, 2) * np.linalg.norm(Xi, 2))
+
+    def root(self, w: complex, eps: float, s: float, alpha: float) -> float | None:
+        """Newton on ``1/trace P − ε`` for ``w·T`` from ``s`` (None when it does not converge)."""
+        lam = w * self.lam
+        mu = lam[:, None] + lam.conj()[None, :]
+        for _ in range(60):
+            d = 2.0 * s - mu
+            f = float(np.real(np.sum(self.M / d)))
+            df = float(np.real(np.sum(-2.0 * self.M / d**2)))
+            if not (f > 0 and df < 0 and math.isfinite(f)):
+                return None
+            phi, dphi = 1.0 / f - eps, -df / f**2
+            step = s - phi / dphi
+            if step <= alpha:
+                step = 0.5 * (s + alpha)
+            if abs(step - s) <= 1e-13 * max(abs(s - alpha), 1e-300):
+                return step
+            s = step
+        return None
+
+
+#: the modal root search (:class:`ModalTrace`) proposes the root when the eigenvector matrix of the block
+#: is conditioned better than this (its trace then has ~1e-16·cond² ≤ 1e-8 relative error, near the
+#: 1e-9 root tolerance); the exact solves accept or refine it either way, so this only decides cost
+MODAL_MAX_COND = 1e4
+
+
+def abscissa_triangular(Tc: np.ndarray, eps: float, s0: float | None = None, tol: float = 1e-10,
+                        modal: tuple[ModalTrace, complex] | None = None
                         ) -> tuple[float, np.ndarray, np.ndarray]:
     """``α_ε`` of an upper-triangular complex ``Tc`` (its Schur form), with ``P`` and ``Q`` at the root.
 
     Safeguarded Newton on ``φ(s) = 1/trace P(s) − ε`` (``φ`` rises from ``−ε`` at ``s = α``; for one
-    normal mode it is exactly linear), bracketed in ``(α, hi]``; ``s0`` a warm start.
+    normal mode it is exactly linear), bracketed in ``(α, hi]``; ``s0`` a warm start. ``modal``
+    (the :class:`ModalTrace` of the unrotated block and the rotation ``w``) proposes the start: the
+    root of the modal trace, then the exact triangular solves check it (usually one ``P`` and one ``Q``).
     """
     n = Tc.shape[0]
     alpha = float(np.max(Tc.diagonal().real))
+    if modal is not None and modal[0].cond <= MODAL_MAX_COND:
+        guess = s0 if s0 is not None and s0 > alpha else alpha + 0.5 * eps * n
+        r = modal[0].root(modal[1], eps, guess, alpha)
+        if r is not None and r > alpha:
+            s0 = r
     # the last diagonal entry of P in a Schur form ending in α is 1/(2(s − α)) ≤ trace P: φ(lo) ≤ 0
     lo, hi = alpha + 0.5 * eps, math.inf
     s = s0 if s0 is not None and s0 > lo else alpha + 0.5 * eps * n
@@ -165,6 +216,10 @@ def abscissa_gradient(M: np.ndarray, eps: float) -> tuple[float, np.ndarray]:
     s, P, Q = abscissa_triangular(Tc, eps)
     PQ = U @ (P @ Q) @ U.conj().T
     return s, (PQ.T / np.real(np.trace(PQ))).real
+
+
+#: propose each root by the modal trace (:class:`ModalTrace`) before the exact solves (False: exact Newton alone)
+MODAL = True
 
 
 # -- the fast/slow split --------------------------------------------------------------------------
@@ -397,6 +452,7 @@ class Block:
         sp = split(q.A if q is not None else A, self.cut)
         eps = eps_rel / sp.k
         vals, grads = [], []
+        modal = ModalTrace(sp.Tc) if MODAL else None
         for i, r in enumerate(self.rows):
             Tc = r.w * sp.Tc
             # warm start: the previous root moved to first order by its gradient (error second order in
@@ -405,7 +461,7 @@ class Block:
             if warm is not None:
                 A_prev, G_prev, s_prev = warm
                 warm = s_prev + float(np.sum(G_prev * (A - A_prev)))
-            s, P, Q = abscissa_triangular(Tc, eps, warm, tol=1e-9)
+            s, P, Q = abscissa_triangular(Tc, eps, warm, tol=1e-9, modal=None if modal is None else (modal, r.w))
             PQ = sp.U @ (P @ Q) @ sp.U.conj().T
             G = (r.w * PQ.T).real / float(np.real(np.trace(PQ)))
             vals.append(s + r.shift)
