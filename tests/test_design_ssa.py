@@ -195,3 +195,79 @@ def test_auto_chooses_by_measurement():
     assert choose_formulation("auto", 59, variables=20) == "ssa"             # per-DG from 20 DGs on
     assert choose_formulation("auto", 59, variables=1) == "spectral"         # one parameter: per-mode rows
     assert choose_formulation("ssa", 5) == "ssa"
+
+
+def test_modal_root_search_equals_the_exact_one():
+    # the modal trace only proposes the root; the exact triangular solves accept it: both paths end on
+    # the same root to the solve tolerance (1e-13 relative to s − α here, so 1e-12 absolute on |s| ~ 1)
+    import scipy.linalg as sla
+
+    for seed in (0, 5):
+        Tc, _U = sla.schur(_matrix(30, seed).astype(complex), output="complex")
+        m = ssa.ModalTrace(Tc)
+        for w in (1.0 + 0j, complex(np.sqrt(1 - 0.1**2), 0.1)):
+            s_ex = ssa.abscissa_triangular(w * Tc, 1e-2 / 30, tol=1e-13)[0]
+            s_mo = ssa.abscissa_triangular(w * Tc, 1e-2 / 30, tol=1e-13, modal=(m, w))[0]
+            assert s_mo == pytest.approx(s_ex, abs=1e-12)
+            # the modal trace itself equals the exact trace P(s) (cond(X) ~ 10 here: round-off ~1e-14)
+            lam = w * m.lam
+            d = 2 * (s_ex + 0.1) - (lam[:, None] + lam.conj()[None, :])
+            assert float(np.real(np.sum(m.M / d))) == pytest.approx(ssa._trace_p(w * Tc, s_ex + 0.1)[0], rel=1e-10)
+    # a nearly defective block (a 2 × 2 Jordan-like pair, cond(X) ~ 1e8): the modal search is skipped and
+    # the exact Newton alone gives the root
+    J = np.array([[-1.0, 1.0], [0.0, -1.0 - 1e-8]], complex)
+    m = ssa.ModalTrace(J)
+    assert m.cond > ssa.MODAL_MAX_COND
+    assert ssa.abscissa_triangular(J, 0.1, tol=1e-13, modal=(m, 1.0 + 0j))[0] == pytest.approx(
+        ssa.abscissa_triangular(J, 0.1, tol=1e-13)[0], abs=1e-12)
+
+
+def _bus_network_matrix() -> np.ndarray:
+    """The balanced network-dynamic state matrix of 3 DGs on one bus, 35 m of cable each (light load)."""
+    from lvmg_design.certify import balance
+    from lvmg_design.models import build_model
+
+    dgs, lines = [], []
+    for i in range(3):
+        dgs.append({"name": f"DG{i + 1}", "node": f"n{i + 1}", "m": 0.005, "n": 0.01,
+                    "coupling": {"R": 0.11 + 0.04 * i, "L": 0.77e-3}})
+        lines.append({"name": f"l{i + 1}", "from": f"n{i + 1}", "to": "load", "R": 0.162 * 0.035,
+                      "X": 0.0832 * 0.035})
+    sp = _validate({
+        "name": "bus3",
+        "system": {"phases": 3, "nominal_voltage": 130, "nominal_frequency": 377, "voltage_setpoint": 132,
+                   "frequency_setpoint": 380, "power_filter_cutoff": 31.85},
+        "dgs": dgs, "lines": lines,
+        "loads": [{"name": "load", "node": "load", "R": 47.0 / 1.5, "X": 56.5 / 1.5}],
+    }, None)
+    mdl = build_model(sp, "network-dynamic")
+    A = np.asarray(mdl.linearise(mdl.operating_point(sp.scenarios[0])).A, float)
+    return balance(A)[0]
+
+
+def test_fast_state_elimination_keeps_every_slow_mode_and_its_gradient():
+    A = _bus_network_matrix()
+    lam = np.linalg.eigvals(A)
+    fast = ssa.qss_states(A)
+    assert fast is not None
+    q = ssa._Qss(A, fast)
+    ls = np.linalg.eigvals(q.A)
+    # every mode that a floor could bind (|λ| below 1e6 1/s: droop, line and coupling modes near ±jω) is
+    # kept, to the backward error of the eigenvalues of the whole stiff matrix (~1e-16·max|λ| ~ 1e-4 1/s;
+    # the quasi-steady elimination alone moved the line modes by 2 1/s, measured)
+    slow = lam[np.abs(lam) < 1e6]
+    assert ls.size >= slow.size
+    assert max(np.min(np.abs(ls - z)) for z in slow) < 1e-3
+    # what is eliminated is faster than all that is kept (the decoupled fast block F), and nothing is lost
+    assert ls.size + int(fast.sum()) == A.shape[0]
+    assert np.min(np.abs(np.linalg.eigvals(q.F))) > np.max(np.abs(ls))
+    # the modes of 100-400 1/s near ±jω (series inductances) are among them: the diagonal criterion lost them
+    assert np.any((np.abs(slow.imag) > 300) & (np.abs(slow.imag) < 450) & (slow.real > -400))
+    # the adjoint gradient of a smooth function of A_s equals central differences (h = 1e-7 relative on
+    # each entry: truncation ~1e-14, round-off of the Riccati fixed point ~1e-16/1e-7 relative: 1e-6 is safe)
+    rng = np.random.default_rng(2)
+    Wt = rng.standard_normal(q.A.shape)
+    E = rng.standard_normal(A.shape) * np.abs(A)
+    h = 1e-7
+    fd = (np.sum(Wt * ssa._Qss(A + h * E, fast).A) - np.sum(Wt * ssa._Qss(A - h * E, fast).A)) / (2 * h)
+    assert np.sum(q.lift(Wt) * E) == pytest.approx(fd, rel=1e-6)
