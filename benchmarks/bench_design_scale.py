@@ -105,8 +105,10 @@ def _with_problem(data: dict, problem: str) -> dict:
 
 def run_case(case: dict) -> dict:
     """One design in this process (called in the subprocess): status, formulation, times."""
-    from lvmg_design.design import max_droop, min_z, problems
+    from lvmg_design.design import max_droop, min_z, problems, ssa
     from lvmg_design.spec import _validate
+
+    ssa.MODAL = case.get("modal", True)                 # --baseline-exact: the exact Newton root search alone
 
     if not case.get("cross_check"):
         problems.cross_check = lambda spec, result: result        # timed: the design, not the re-check
@@ -156,6 +158,9 @@ def main() -> None:
     ap.add_argument("--topology", choices=("bus", "feeder"), nargs="*", default=["bus", "feeder"])
     ap.add_argument("--problems", nargs="*", choices=PROBLEMS, default=list(PROBLEMS))
     ap.add_argument("--cross-check", action="store_true", help="include the network-dynamic re-check")
+    ap.add_argument("--baseline-exact", action="store_true",
+                    help="before each row, the same design with the exact root search alone (ssa.MODAL off): "
+                         "the baseline of the modal root search, measured in the same run")
     ap.add_argument("--case", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.case:
@@ -177,7 +182,13 @@ def main() -> None:
                         continue
                     case = {"topology": topo, "model": model, "problem": problem, "N": N, "wall": wall,
                             "cross_check": args.cross_check}
+                    if args.baseline_exact:
+                        r0 = in_subprocess({**case, "modal": False}, args.timeout)
+                        print(_row(topo, model, problem, N, r0, None) + " [baseline: exact root search]")
                     r = in_subprocess(case, args.timeout)
+                    if args.baseline_exact and r["status"] in ("solved", "feasible") and r0["seconds"] > 0:
+                        print(f"{'':>9} modal root search: {r['seconds']:.2f} s against {r0['seconds']:.2f} s, "
+                              f"x{r0['seconds'] / r['seconds']:.2f} faster")
                     base = base or (r["seconds"] if r["status"] in ("solved", "feasible") else None)
                     dead = r["status"] not in ("solved", "feasible")
                     print(_row(topo, model, problem, N, r, base))

@@ -48,12 +48,14 @@ is independent of the basis, and smooth while the gap stays open. Its gradient: 
 
 **Limits.** The damping floor acts on every slow mode: ``constraints.damping_modes`` (the floor on the
 droop modes only, :func:`lvmg_design.constraints.is_droop_state`) is applied by :mod:`.spectral`, not here
-(``α_ε`` is a function of the whole matrix). With ``network-dynamic`` the designs converge but are not
-yet confirmed by the verification (README, "Design at fleet scale").
+(``α_ε`` is a function of the whole matrix). With ``network-dynamic`` the fast states are first
+decoupled exactly (:class:`_Qss`, chosen by :func:`qss_states`), so the slow block carries every mode
+a floor can bind (README, "Design at fleet scale").
 
 **Cost.** Per scenario and evaluation: one real Schur form (``n³``), one complex Schur form of
 ``T11``, and for each row a few triangular Lyapunov solves (LAPACK ``ztrsyl``, ``k³``) for the
-root in ``s`` (safeguarded Newton, warm-started from the previous root) plus one adjoint solve;
+root in ``s`` (safeguarded Newton, warm-started from the previous root and proposed by the modal
+trace of :class:`ModalTrace`, ``O(n²)`` per step, so usually one ``P`` and one ``Q`` solve);
 the parameter gradient is one reverse-mode sweep of CasADi through ``A_n(X)`` per row.
 """
 
