@@ -271,3 +271,19 @@ def test_fast_state_elimination_keeps_every_slow_mode_and_its_gradient():
     h = 1e-7
     fd = (np.sum(Wt * ssa._Qss(A + h * E, fast).A) - np.sum(Wt * ssa._Qss(A - h * E, fast).A)) / (2 * h)
     assert np.sum(q.lift(Wt) * E) == pytest.approx(fd, rel=1e-6)
+
+
+def test_replace_many_equals_chained_replace():
+    # the design's apply writes every varied field in one validation: the same spec as one replace per field
+    from lvmg_design.design.problems import replace_many
+
+    sp = _spec([{"name": f"DG{i}", "m": 0.005, "n": 0.01, "coupling": {"R": 0.11, "L": 0.77e-3}} for i in range(4)], 4)
+    items = []
+    for i, d in enumerate(sp.dgs):
+        items += [(f"dgs.{d.name}.coupling.Z", 0.1 + 0.01 * i), (f"dgs.{d.name}.coupling.theta", 0.9 + 0.02 * i)]
+    items.append(("dgs.DG0.m", 0.004))
+    chained = sp
+    for path, v in items:
+        chained = chained.replace(path, v)
+    assert replace_many(sp, items).model_dump() == chained.model_dump()
+    assert replace_many(sp, []) is sp

@@ -163,15 +163,33 @@ def min_z_parametrisation(spec: Spec) -> nlp.Parametrisation:
             return out
 
     def apply(sp: Spec, xv) -> Spec:
+        items = []
         for i, (Z, th) in values(np.asarray(xv, float)).items():
             name = sp.dgs[i].name
-            sp = sp.replace(f"dgs.{name}.coupling.Z", float(Z)).replace(f"dgs.{name}.coupling.theta", float(th))
-        return sp
+            items += [(f"dgs.{name}.coupling.Z", float(Z)), (f"dgs.{name}.coupling.theta", float(th))]
+        return replace_many(sp, items)
 
     params = {"Z": _per_unit(spec, Z_dg), "theta": _per_unit(spec, th_dg)}
     return nlp.Parametrisation(x=x, lbx=lbx, ubx=ubx, starts=starts, params=params, objective=objective,
                                apply=apply, constraints=constraints, one_parameter=one, groups=groups,
                                better_down=True)
+
+
+def replace_many(sp: Spec, items: list[tuple[str, float]]) -> Spec:
+    """``sp.replace(path, value)`` for every item in turn, with one dump and one validation.
+
+    The same spec as the chained :meth:`Spec.replace` (tested); chained, a design of N DGs validated
+    2N specs of N DGs per point (measured: 4400 validations, 4.3 s of a 20-DG per-DG min-Z of 11.6 s).
+    """
+    from ..paths import split_path
+    from ..spec import _apply_path, _validate
+
+    if not items:
+        return sp
+    data = sp.model_dump(by_alias=True, exclude_none=True)
+    for path, value in items:
+        _apply_path(data, split_path(path), lambda _old, v=value: v, sp.system.nominal_frequency, path)
+    return _validate(data, source=None)
 
 
 # -- max-droop ----------------------------------------------------------------------------------
@@ -245,10 +263,8 @@ def max_droop_parametrisation(spec: Spec) -> nlp.Parametrisation:
             return {g: [float(xv[a * D + i]) * base[g][i] for i in range(D)] for a, g in enumerate(which)}
 
     def apply(sp: Spec, xv) -> Spec:
-        for g, vals in values(np.asarray(xv, float)).items():
-            for i, v in enumerate(vals):
-                sp = sp.replace(f"dgs.{sp.dgs[i].name}.{g}", float(v))
-        return sp
+        return replace_many(sp, [(f"dgs.{sp.dgs[i].name}.{g}", float(v))
+                                 for g, vals in values(np.asarray(xv, float)).items() for i, v in enumerate(vals)])
 
     params = {"m": _per_unit(spec, gains["m"]), "n": _per_unit(spec, gains["n"])}
     return nlp.Parametrisation(x=x, lbx=lbx, ubx=ubx, starts=starts, params=params, objective=objective,

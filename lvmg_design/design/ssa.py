@@ -134,7 +134,8 @@ class ModalTrace:
         Xi = np.linalg.inv(X)
         self.lam = lam
         self.M = (Xi @ Xi.conj().T) * (X.conj().T @ X).T
-        self.cond = float(np.linalg.norm(X, 2) * np.linalg.norm(Xi, 2))
+        # ‖X‖_F·‖X⁻¹‖_F ≥ cond₂(X): a bound without an SVD (measured 10 % of the 20-DG NLP with it)
+        self.cond = float(np.linalg.norm(X) * np.linalg.norm(Xi))
 
     def root(self, w: complex, eps: float, s: float, alpha: float) -> float | None:
         """Newton on ``1/trace P − ε`` for ``w·T`` from ``s`` (None when it does not converge)."""
