@@ -48,12 +48,14 @@ is independent of the basis, and smooth while the gap stays open. Its gradient: 
 
 **Limits.** The damping floor acts on every slow mode: ``constraints.damping_modes`` (the floor on the
 droop modes only, :func:`lvmg_design.constraints.is_droop_state`) is applied by :mod:`.spectral`, not here
-(``α_ε`` is a function of the whole matrix). With ``network-dynamic`` the designs converge but are not
-yet confirmed by the verification (README, "Design at fleet scale").
+(``α_ε`` is a function of the whole matrix). With ``network-dynamic`` the fast states are first
+decoupled exactly (:class:`_Qss`, chosen by :func:`qss_states`), so the slow block carries every mode
+a floor can bind (README, "Design at fleet scale").
 
 **Cost.** Per scenario and evaluation: one real Schur form (``n³``), one complex Schur form of
 ``T11``, and for each row a few triangular Lyapunov solves (LAPACK ``ztrsyl``, ``k³``) for the
-root in ``s`` (safeguarded Newton, warm-started from the previous root) plus one adjoint solve;
+root in ``s`` (safeguarded Newton, warm-started from the previous root and proposed by the modal
+trace of :class:`ModalTrace`, ``O(n²)`` per step, so usually one ``P`` and one ``Q`` solve);
 the parameter gradient is one reverse-mode sweep of CasADi through ``A_n(X)`` per row.
 """
 
@@ -83,10 +85,11 @@ WARM_MULTIPLIERS = False
 #: stalls (modes coalesce within its smoothing band) and would spend 500 iterations for nothing
 REFINE_MAX_ITER = 60
 
-#: states whose diagonal entry exceeds this (1/s) may be eliminated before any Schur form (shunt capacitors)
+#: modes faster than this (1/s) may be eliminated with their states before any Schur form (shunt capacitors)
 QSS_MIN = 1e8
-#: ... when a gap of at least this ratio separates their diagonal entries from the others
-QSS_GAP = 1e3
+#: ... when a gap of at least this ratio in |λ| separates their modes from the others (candidates; the
+#: elimination is accepted only when it is accurate, see :func:`qss_states`)
+QSS_CAND_GAP = 10.0
 
 #: modes faster than this (1/s) may be split off as fast modes (network shunt and line modes)
 FAST_MIN = 1e4
@@ -116,15 +119,67 @@ def _trace_p(Tc: np.ndarray, s: float) -> tuple[float, np.ndarray]:
     return float(np.trace(P).real), P
 
 
-def abscissa_triangular(Tc: np.ndarray, eps: float, s0: float | None = None, tol: float = 1e-10
+class ModalTrace:
+    """``trace P(s)`` in ``O(n²)`` per ``s`` from an eigendecomposition ``T = X·Λ·X⁻¹`` (for the root search).
+
+    With ``P = X·P̃·Xᴴ``: ``P̃_ij = C_ij/(2s − λ_i − λ̄_j)``, ``C = X⁻¹X⁻ᴴ``, so
+    ``trace P(s) = Σ_ij M_ij/(2s − λ_i − λ̄_j)`` with ``M = C ∘ (XᴴX)ᵀ``, and its derivative in ``s``
+    in closed form. Its accuracy falls with the condition of ``X`` (nearly defective modes), so it only
+    proposes the root: :func:`abscissa_triangular` accepts it by the exact triangular Lyapunov solve.
+    The eigenvectors of ``w·T`` are those of ``T``: one decomposition serves every row of a block.
+    """
+
+    def __init__(self, T: np.ndarray):
+        lam, X = np.linalg.eig(T)
+        Xi = np.linalg.inv(X)
+        self.lam = lam
+        self.M = (Xi @ Xi.conj().T) * (X.conj().T @ X).T
+        # ‖X‖_F·‖X⁻¹‖_F ≥ cond₂(X): a bound without an SVD (measured 10 % of the 20-DG NLP with it)
+        self.cond = float(np.linalg.norm(X) * np.linalg.norm(Xi))
+
+    def root(self, w: complex, eps: float, s: float, alpha: float) -> float | None:
+        """Newton on ``1/trace P − ε`` for ``w·T`` from ``s`` (None when it does not converge)."""
+        lam = w * self.lam
+        mu = lam[:, None] + lam.conj()[None, :]
+        for _ in range(60):
+            d = 2.0 * s - mu
+            f = float(np.real(np.sum(self.M / d)))
+            df = float(np.real(np.sum(-2.0 * self.M / d**2)))
+            if not (f > 0 and df < 0 and math.isfinite(f)):
+                return None
+            phi, dphi = 1.0 / f - eps, -df / f**2
+            step = s - phi / dphi
+            if step <= alpha:
+                step = 0.5 * (s + alpha)
+            if abs(step - s) <= 1e-13 * max(abs(s - alpha), 1e-300):
+                return step
+            s = step
+        return None
+
+
+#: the modal root search (:class:`ModalTrace`) proposes the root when the eigenvector matrix of the block
+#: is conditioned better than this (its trace then has ~1e-16·cond² ≤ 1e-8 relative error, near the
+#: 1e-9 root tolerance); the exact solves accept or refine it either way, so this only decides cost
+MODAL_MAX_COND = 1e4
+
+
+def abscissa_triangular(Tc: np.ndarray, eps: float, s0: float | None = None, tol: float = 1e-10,
+                        modal: tuple[ModalTrace, complex] | None = None
                         ) -> tuple[float, np.ndarray, np.ndarray]:
     """``α_ε`` of an upper-triangular complex ``Tc`` (its Schur form), with ``P`` and ``Q`` at the root.
 
     Safeguarded Newton on ``φ(s) = 1/trace P(s) − ε`` (``φ`` rises from ``−ε`` at ``s = α``; for one
-    normal mode it is exactly linear), bracketed in ``(α, hi]``; ``s0`` a warm start.
+    normal mode it is exactly linear), bracketed in ``(α, hi]``; ``s0`` a warm start. ``modal``
+    (the :class:`ModalTrace` of the unrotated block and the rotation ``w``) proposes the start: the
+    root of the modal trace, then the exact triangular solves check it (usually one ``P`` and one ``Q``).
     """
     n = Tc.shape[0]
     alpha = float(np.max(Tc.diagonal().real))
+    if modal is not None and modal[0].cond <= MODAL_MAX_COND:
+        guess = s0 if s0 is not None and s0 > alpha else alpha + 0.5 * eps * n
+        r = modal[0].root(modal[1], eps, guess, alpha)
+        if r is not None and r > alpha:
+            s0 = r
     # the last diagonal entry of P in a Schur form ending in α is 1/(2(s − α)) ≤ trace P: φ(lo) ≤ 0
     lo, hi = alpha + 0.5 * eps, math.inf
     s = s0 if s0 is not None and s0 > lo else alpha + 0.5 * eps * n
@@ -164,6 +219,10 @@ def abscissa_gradient(M: np.ndarray, eps: float) -> tuple[float, np.ndarray]:
     s, P, Q = abscissa_triangular(Tc, eps)
     PQ = U @ (P @ Q) @ U.conj().T
     return s, (PQ.T / np.real(np.trace(PQ))).real
+
+
+#: propose each root by the modal trace (:class:`ModalTrace`) before the exact solves (False: exact Newton alone)
+MODAL = True
 
 
 # -- the fast/slow split --------------------------------------------------------------------------
@@ -237,52 +296,115 @@ def lift(sp: _Split, G: np.ndarray) -> np.ndarray:
 
 
 class _Qss:
-    """Elimination of the very fast states: ``A_s = A11 − A12·A22⁻¹·A21`` (``A22``: the fast states).
+    """Exact decoupling of the very fast states: ``A_s = A11 + A12·L`` on the slow invariant subspace.
 
     A network-dynamic matrix carries shunt-capacitor states with entries near ``1e12`` of the slow
     scale; any Schur form of the whole matrix then has a backward error ``~1e-16·‖A‖`` that swamps the
     droop modes (measured: central differences of the projected ``α_ε`` jump by 1e3 between steps
-    1e-6 and 1e-8 on a 5-DG bus). Eliminating these states first is exact up to
-    ``|λ_slow|/|λ_fast|`` (below 1e-8 for the states :func:`qss_states` picks) and well conditioned.
-    Gradient: with ``H = A12·A22⁻¹``, ``K = A22⁻¹·A21`` and ``G = ∂/∂A_s``:
-    ``∂/∂A11 = G``, ``∂/∂A12 = −G·Kᵀ``, ``∂/∂A21 = −Hᵀ·G``, ``∂/∂A22 = Hᵀ·G·Kᵀ``.
+    1e-6 and 1e-8 on a 5-DG bus). These states are decoupled first: the slow invariant subspace is
+    ``x_f = L·x_s`` with ``L`` the solution of the Riccati equation (Chang transformation)
+
+        A22·L − L·A11 − L·A12·L + A21 = 0,        A_s = A11 + A12·L,
+
+    by the fixed point ``L ← A22⁻¹·(L·A_s − A21)`` from the quasi-steady state ``L₀ = −A22⁻¹·A21`` (each
+    step gains about ``|λ_slow|/|λ_fast|``). ``A_s`` has exactly the slow eigenvalues of ``A``. (The
+    quasi-steady state ``A11 − A12·A22⁻¹·A21`` alone is not accurate enough: measured on the 5-DG bus, it
+    moves the droop modes by 0.02 1/s and the line modes near ±jω by 2.2 1/s.)
+
+    Gradient (adjoint of the Sylvester equation of ``dL``): with ``G = ∂/∂A_s``, ``F = A22 − L·A12``
+    and ``Y`` from ``Fᵀ·Y − Y·A_sᵀ = A12ᵀ·G``: ``∂/∂A11 = G + Lᵀ·Y``, ``∂/∂A12 = (G + Lᵀ·Y)·Lᵀ``,
+    ``∂/∂A21 = −Y``, ``∂/∂A22 = −Y·Lᵀ``.
     """
 
+    #: fixed-point steps at most, and the relative change of ``L`` that ends them
+    MAX_STEPS = 60
+    TOL = 1e-14
+
     def __init__(self, A: np.ndarray, fast: np.ndarray):
+        import scipy.linalg as sla
+
         self.f, self.s = fast, ~fast
         A11, A12 = A[np.ix_(self.s, self.s)], A[np.ix_(self.s, self.f)]
         A21, A22 = A[np.ix_(self.f, self.s)], A[np.ix_(self.f, self.f)]
-        self.K = np.linalg.solve(A22, A21)
-        self.H = np.linalg.solve(A22.T, A12.T).T
-        self.A = A11 - A12 @ self.K
+        lu = sla.lu_factor(A22)
+        L = -sla.lu_solve(lu, A21)
+        self.converged = False
+        for _ in range(self.MAX_STEPS):
+            L_new = sla.lu_solve(lu, L @ (A11 + A12 @ L) - A21)
+            change = np.max(np.abs(L_new - L)) / max(np.max(np.abs(L_new)), 1e-300)
+            L = L_new
+            if change <= self.TOL:
+                self.converged = True
+                break
+        self.L, self.A12 = L, A12
+        self.A = A11 + A12 @ L
+        self.F = A22 - L @ A12
         self.n = A.shape[0]
 
     def lift(self, G: np.ndarray) -> np.ndarray:
+        import scipy.linalg as sla
+
+        Y = sla.solve_sylvester(self.F.T, -self.A.T, self.A12.T @ G)
         out = np.zeros((self.n, self.n))
-        out[np.ix_(self.s, self.s)] = G
-        out[np.ix_(self.s, self.f)] = -G @ self.K.T
-        out[np.ix_(self.f, self.s)] = -self.H.T @ G
-        out[np.ix_(self.f, self.f)] = self.H.T @ G @ self.K.T
+        G11 = G + self.L.T @ Y
+        out[np.ix_(self.s, self.s)] = G11
+        out[np.ix_(self.s, self.f)] = G11 @ self.L.T
+        out[np.ix_(self.f, self.s)] = -Y
+        out[np.ix_(self.f, self.f)] = -Y @ self.L.T
         return out
 
 
 def qss_states(A: np.ndarray) -> np.ndarray | None:
-    """States to eliminate: diagonal entries beyond :data:`QSS_MIN` (1/s) and a gap of :data:`QSS_GAP` below.
+    """States to eliminate: those that carry the modes beyond a gap of ``|λ|`` above :data:`QSS_MIN` (1/s).
 
-    The highest gap (ratio ≥ QSS_GAP) in the sorted ``|A_ii|`` above QSS_MIN splits them (only the
-    fastest cluster goes: the elimination changes a mode λ by ~|λ|/|A22|, so the states just above a
-    lower gap, e.g. line currents at 6e7 1/s, stay); None if there is none.
+    Candidate cuts are the gaps (ratio ≥ :data:`QSS_CAND_GAP`) of the sorted ``|λ|`` whose upper side
+    is above QSS_MIN, from the fastest down. For a cut, the states eliminated are those whose
+    participation in the modes above it (``Σ_fast Re(V_ik·V⁻¹_ki)``, participation factors of the
+    eigenvector matrix ``V``: each state's sum over all modes is 1) exceeds 1/2. A cut is accepted only
+    when this is a singular perturbation of the matrix: as many states as modes above the cut, every
+    eigenvalue of the decoupled fast block ``F = A22 − L·A12`` above the cut and every one of the eliminated matrix
+    ``A_s`` below it, the decoupling of :class:`_Qss` converged, and each slow eigenvalue of ``A``
+    matched by one of ``A_s`` (and back) to 1e-6 relative plus 1e-12 of the largest |λ|. The fastest accepted cut is
+    used (it removes the stiffest states); None when no cut is accepted.
+
+    (A choice by the size of the diagonal entries alone was wrong on a network-dynamic bus: the line and
+    coupling currents have diagonal entries as large as the shunt-capacitor voltages, but they carry the
+    slow modes near ``±jω`` of the series inductances; eliminating them removed these modes from the
+    constraints, and the design made one of them unstable, measured on the 5-DG bus of
+    benchmarks/bench_design_scale.py. ``tests/test_design_ssa.py`` checks that no mode below the cut is lost.)
     """
-    d = np.abs(np.diag(A))
-    r = np.sort(d)
-    cut = None
-    for i in range(r.size - 1):
-        if r[i + 1] >= QSS_MIN and r[i + 1] / max(r[i], 1e-300) >= QSS_GAP:
-            cut = math.sqrt(max(r[i], 1e-300) * r[i + 1])
-    if cut is None:
+    n = A.shape[0]
+    if n < 2 or not np.all(np.isfinite(A)):
         return None
-    mask = d > cut
-    return mask if 0 < mask.sum() < d.size else None
+    try:
+        lam, V = np.linalg.eig(A)
+        W = np.linalg.inv(V)
+    except np.linalg.LinAlgError:
+        return None
+    mag = np.abs(lam)
+    r = np.sort(mag)
+    cuts = [math.sqrt(max(r[i], 1e-300) * r[i + 1]) for i in range(r.size - 1)
+            if r[i + 1] >= QSS_MIN and r[i + 1] / max(r[i], 1e-300) >= QSS_CAND_GAP]
+    for cut in reversed(cuts):
+        fast_modes = mag > cut
+        part = np.real(V[:, fast_modes] * W[fast_modes, :].T).sum(axis=1)
+        mask = part > 0.5
+        if not 0 < int(mask.sum()) < n or int(mask.sum()) != int(fast_modes.sum()):
+            continue
+        try:
+            q = _Qss(A, mask)
+            l22, ls = np.linalg.eigvals(q.F), np.linalg.eigvals(q.A)
+        except (np.linalg.LinAlgError, ValueError):
+            continue
+        if not q.converged or np.min(np.abs(l22)) <= cut or np.max(np.abs(ls)) >= cut:
+            continue
+        slow = lam[~fast_modes]
+        err = np.array([np.min(np.abs(ls - z)) for z in slow] + [np.min(np.abs(slow - z)) for z in ls])
+        # A_s has the slow eigenvalues of A exactly; what is compared is limited by the backward error of the
+        # eigenvalues of the whole A (~1e-16·‖A‖, ‖A‖ ≥ max |λ|): 1e-6 relative plus 1e-12 of max |λ|
+        if np.all(err <= 1e-6 * np.concatenate([np.abs(slow), np.abs(ls)]) + 1e-12 * float(np.max(mag))):
+            return mask
+    return None
 
 
 # -- rows, evaluation, CasADi callbacks -----------------------------------------------------------
@@ -333,6 +455,7 @@ class Block:
         sp = split(q.A if q is not None else A, self.cut)
         eps = eps_rel / sp.k
         vals, grads = [], []
+        modal = ModalTrace(sp.Tc) if MODAL else None
         for i, r in enumerate(self.rows):
             Tc = r.w * sp.Tc
             # warm start: the previous root moved to first order by its gradient (error second order in
@@ -341,7 +464,7 @@ class Block:
             if warm is not None:
                 A_prev, G_prev, s_prev = warm
                 warm = s_prev + float(np.sum(G_prev * (A - A_prev)))
-            s, P, Q = abscissa_triangular(Tc, eps, warm, tol=1e-9)
+            s, P, Q = abscissa_triangular(Tc, eps, warm, tol=1e-9, modal=None if modal is None else (modal, r.w))
             PQ = sp.U @ (P @ Q) @ sp.U.conj().T
             G = (r.w * PQ.T).real / float(np.real(np.trace(PQ)))
             vals.append(s + r.shift)
