@@ -287,3 +287,27 @@ def test_replace_many_equals_chained_replace():
         chained = chained.replace(path, v)
     assert replace_many(sp, items).model_dump() == chained.model_dump()
     assert replace_many(sp, []) is sp
+
+
+def test_class_fleet_beyond_the_network_nlp_budget_is_verified_in_network_dynamic(monkeypatch):
+    # above NETWORK_NLP_MAX_UNITS expanded units a class fleet is not re-optimised in network-dynamic (no class
+    # aggregation there); the simplified class design moved along its ray must then hold in network-dynamic
+    from lvmg_design.analysis import analyze
+    from lvmg_design.constraints import evaluate
+    from lvmg_design.design import problems
+
+    monkeypatch.setattr(problems, "NETWORK_NLP_MAX_UNITS", 4)
+    dgs = _classes([3, 3])
+    base = _spec(dgs, 6)
+    sp = base.model_copy(update={"design": base.design.model_copy(update={"verify_model": "network-dynamic"})})
+    r = min_z(sp)
+    assert r.status == "feasible" and r.verify_model == "network-dynamic" and r.model == "network-dynamic"
+    assert any("no class aggregation" in w for w in r.warnings)
+    assert [s["model"] for s in r.continuation] == ["simplified", "network-dynamic"]
+    # independent check: exact eigenvalues of the designed fleet in network-dynamic meet the floors
+    res = analyze(r.spec, model="network-dynamic", participation=False)
+    s = r.spec.system
+    assert all(evaluate(sc, r.spec.constraints, s.E_s, s.w_s).passed for sc in res.scenarios)
+    # and it is the boundary along the ray: 1 % smaller couplings fail there
+    res = analyze(r.spec.scale("dgs.*.coupling.Z", 0.99), model="network-dynamic", participation=False)
+    assert not all(evaluate(sc, r.spec.constraints, s.E_s, s.w_s).passed for sc in res.scenarios)
