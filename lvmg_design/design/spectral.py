@@ -174,62 +174,10 @@ def _jacobian(spec_: _Spectrum, rows: list[SpectralRow], t: float, X: np.ndarray
 
 def _callbacks(name: str, spec_: _Spectrum, rows: list[SpectralRow], t: float, nX: int):
     """CasADi Callback ``g(X)`` with an exact Jacobian callback: one value per row (``t > 0``) or ``⌈n/2⌉``."""
-    import casadi as ca
+    from .callback import vector_callback
 
     m = len(rows) * ((spec_.n + 1) // 2 if t == 0 else 1)
-    keep: list = []
-
-    class Jac(ca.Callback):
-        def __init__(self):
-            ca.Callback.__init__(self)
-            self.construct(f"{name}_jac", {})
-
-        def get_n_in(self):
-            return 2
-
-        def get_n_out(self):
-            return 1
-
-        def get_sparsity_in(self, i):
-            return ca.Sparsity.dense(nX, 1) if i == 0 else ca.Sparsity.dense(m, 1)
-
-        def get_sparsity_out(self, i):
-            return ca.Sparsity.dense(m, nX)
-
-        def eval(self, arg):
-            return [_jacobian(spec_, rows, t, np.asarray(arg[0], float).ravel())]
-
-    class G(ca.Callback):
-        def __init__(self):
-            ca.Callback.__init__(self)
-            self.construct(name, {"enable_fd": False})
-
-        def get_n_in(self):
-            return 1
-
-        def get_n_out(self):
-            return 1
-
-        def get_sparsity_in(self, i):
-            return ca.Sparsity.dense(nX, 1)
-
-        def get_sparsity_out(self, i):
-            return ca.Sparsity.dense(m, 1)
-
-        def eval(self, arg):
-            return [_values(spec_, rows, t, np.asarray(arg[0], float).ravel())]
-
-        def has_jacobian(self):
-            return True
-
-        def get_jacobian(self, name_, inames, onames, opts):
-            jac = Jac()
-            keep.append(jac)                # CasADi may ask more than once: keep every one alive
-            return jac
-
-    g = G()
-    g._keep = keep
-    return g
+    return vector_callback(name, nX, m, lambda x: _values(spec_, rows, t, x), lambda x: _jacobian(spec_, rows, t, x))
 
 
 def scenario_rows(label: str, sigma_n: float, zeta: float, with_decay: bool) -> list[SpectralRow]:

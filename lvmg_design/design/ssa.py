@@ -480,10 +480,9 @@ class Block:
 
 def _callback(name: str, blocks: list[Block], eps_rel: float, nX: int):
     """CasADi Callback ``g(X)`` (every row of every block) with an exact Jacobian callback."""
-    import casadi as ca
+    from .callback import vector_callback
 
     m = sum(len(b.rows) for b in blocks)
-    keep: list = []
 
     def values(x):
         return np.concatenate([b.evaluate(x, eps_rel)[0] for b in blocks])
@@ -491,57 +490,7 @@ def _callback(name: str, blocks: list[Block], eps_rel: float, nX: int):
     def jac(x):
         return np.vstack([b.jacobian(x, eps_rel) for b in blocks])
 
-    class Jac(ca.Callback):
-        def __init__(self):
-            ca.Callback.__init__(self)
-            self.construct(f"{name}_jac", {})
-
-        def get_n_in(self):
-            return 2
-
-        def get_n_out(self):
-            return 1
-
-        def get_sparsity_in(self, i):
-            return ca.Sparsity.dense(nX, 1) if i == 0 else ca.Sparsity.dense(m, 1)
-
-        def get_sparsity_out(self, i):
-            return ca.Sparsity.dense(m, nX)
-
-        def eval(self, arg):
-            return [jac(np.asarray(arg[0], float).ravel())]
-
-    class G(ca.Callback):
-        def __init__(self):
-            ca.Callback.__init__(self)
-            self.construct(name, {"enable_fd": False})
-
-        def get_n_in(self):
-            return 1
-
-        def get_n_out(self):
-            return 1
-
-        def get_sparsity_in(self, i):
-            return ca.Sparsity.dense(nX, 1)
-
-        def get_sparsity_out(self, i):
-            return ca.Sparsity.dense(m, 1)
-
-        def eval(self, arg):
-            return [values(np.asarray(arg[0], float).ravel())]
-
-        def has_jacobian(self):
-            return True
-
-        def get_jacobian(self, name_, inames, onames, opts):
-            j = Jac()
-            keep.append(j)                 # CasADi may ask more than once: keep every one alive
-            return j
-
-    g = G()
-    g._keep = keep
-    return g
+    return vector_callback(name, nX, m, values, jac)
 
 
 def normalise(A_r, A0: np.ndarray) -> tuple[object, np.ndarray, float, float | None]:
