@@ -76,9 +76,9 @@ class TradeoffResult(Result):
 def droop_grid(start: float, stop: float, steps: int, log: bool = False) -> np.ndarray:
     """The droop factors (``steps`` points from ``start`` to ``stop``; geometric with ``log``)."""
     if not (start > 0 and stop > 0):
-        raise SpecError([("--from/--to", "droop factors must be positive")], source="option")
+        raise SpecError([("start", "droop factors must be positive (`start` and `stop`)")])
     if steps < 2:
-        raise SpecError([("--steps", "give at least 2 steps")], source="option")
+        raise SpecError([("steps", "give at least 2 steps")])
     return np.geomspace(start, stop, steps) if log else np.linspace(start, stop, steps)
 
 
@@ -106,7 +106,7 @@ def tradeoff(spec: Spec, start: float = 0.5, stop: float = 2.0, steps: int = 7,
     zetas = list(min_damping) if min_damping else [spec.constraints.min_damping_ratio]
     for z in zetas:
         if not 0 <= z < 1:
-            raise SpecError([("--min-damping", f"damping floors lie in [0, 1), not {z:g}")], source="option")
+            raise SpecError([("min_damping", f"damping floors lie in [0, 1), not {z:g}")])
     which = {"m": ["m"], "n": ["n"], "both": ["m", "n"]}[spec.design.max_droop.vary]
     base = spec.model_copy(update={"design": spec.design.model_copy(update={
         "robust": False,

@@ -62,29 +62,25 @@ def _run_design(which: str, spec: str, model, equilibrium, min_damping, min_deca
         raise Failed()
 
 
-@click.command("min-Z")
-@spec_argument
-@model_options
-@constraint_options
-@output_options
-@report_option
-@robust_options
-def min_z_command(spec: str, model, equilibrium, min_damping, min_decay, as_json: bool, report: str | None,
-                  robust: bool, certificate_samples: int | None) -> None:
-    """Smallest coupling impedances meeting the constraints in every scenario (design.min_Z)."""
-    _run_design("min-Z", spec, model, equilibrium, min_damping, min_decay, as_json, report, robust,
-                certificate_samples)
+def _design_command(which: str, doc: str):
+    """The click command of one design problem: every option shared, only the name and help differ."""
+
+    @click.command(which, help=doc)
+    @spec_argument
+    @model_options
+    @constraint_options
+    @output_options
+    @report_option
+    @robust_options
+    def command(spec: str, model, equilibrium, min_damping, min_decay, as_json: bool, report: str | None,
+                robust: bool, certificate_samples: int | None) -> None:
+        _run_design(which, spec, model, equilibrium, min_damping, min_decay, as_json, report, robust,
+                    certificate_samples)
+
+    return command
 
 
-@click.command("max-droop")
-@spec_argument
-@model_options
-@constraint_options
-@output_options
-@report_option
-@robust_options
-def max_droop_command(spec: str, model, equilibrium, min_damping, min_decay, as_json: bool, report: str | None,
-                      robust: bool, certificate_samples: int | None) -> None:
-    """Largest droop gains meeting the constraints in every scenario (design.max_droop)."""
-    _run_design("max-droop", spec, model, equilibrium, min_damping, min_decay, as_json, report, robust,
-                certificate_samples)
+min_z_command = _design_command(
+    "min-Z", "Smallest coupling impedances meeting the constraints in every scenario (design.min_Z).")
+max_droop_command = _design_command(
+    "max-droop", "Largest droop gains meeting the constraints in every scenario (design.max_droop).")

@@ -1,14 +1,58 @@
-"""One CasADi Callback for a vector of constraint values with an exact Jacobian (numpy inside).
+"""CasADi glue shared by the spectral and ssa formulations.
 
-The spectral and ssa formulations both evaluate their stability rows outside CasADi (eigenvalues,
-Lyapunov equations) and hand IPOPT the values and the exact Jacobian through this wrapper.
+Both evaluate their stability rows outside CasADi (eigenvalues, Lyapunov equations) and hand IPOPT
+the values and the exact Jacobian through :func:`vector_callback`; both solve a sequence of
+smoothed problems, each stage one warm-started IPOPT solve (:func:`ipopt_stage`).
 """
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
+
+#: IPOPT options of a stage warm-started from the previous stage's primal-dual point
+WARM_START = {"ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-9,
+              "ipopt.warm_start_mult_bound_push": 1e-9, "ipopt.mu_init": 1e-6}
+
+
+def ipopt_stage(name: str, x: Any, f: Any, g: Any, opts: dict, bounds: dict,
+                warm: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[dict, dict, float]:
+    """One IPOPT solve of ``min f(x) s.t. g(x)``, warm-started from ``warm = (lam_g, lam_x)`` if given.
+
+    Parameters
+    ----------
+    name
+        Name of the CasADi solver.
+    x, f, g
+        The decision variables (MX symbol) and the objective and constraint expressions.
+    opts
+        CasADi/IPOPT options of this stage (the warm-start options are added when ``warm``).
+    bounds
+        ``x0``, ``lbx``, ``ubx``, ``lbg``, ``ubg``.
+    warm
+        Multipliers of the previous stage, or ``None`` for a cold start.
+
+    Returns
+    -------
+    tuple
+        ``(solution, stats, seconds)``: the solution as numpy arrays (``x``, ``lam_g``, ``lam_x``),
+        IPOPT's statistics and the wall seconds of the solve.
+    """
+    import casadi as ca
+
+    stage_opts = {**opts, **(WARM_START if warm is not None else {})}
+    solver = ca.nlpsol(name, "ipopt", {"x": x, "f": f, "g": g}, stage_opts)
+    kw = dict(bounds)
+    if warm is not None:
+        kw.update({"lam_g0": warm[0], "lam_x0": warm[1]})
+    t0 = time.perf_counter()
+    sol = solver(**kw)
+    seconds = time.perf_counter() - t0
+    out = {k: np.asarray(sol[k], float).ravel() for k in ("x", "lam_g", "lam_x")}
+    return out, solver.stats(), seconds
 
 
 def vector_callback(name: str, nX: int, m: int, values: Callable[[np.ndarray], np.ndarray],

@@ -47,6 +47,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .callback import ipopt_stage, vector_callback
+
 #: IPOPT stages, one per entry: ``0`` is the exact per-mode formulation (the one used); ``t > 0`` a
 #: log-sum-exp stage of smoothing t (in units of the median |λ|), e.g. ``(1e-2, 1e-3, ..., 1e-6)`` for a
 #: continuation, each warm-started from the previous stage (measured and not chosen: see the module doc)
@@ -174,8 +176,6 @@ def _jacobian(spec_: _Spectrum, rows: list[SpectralRow], t: float, X: np.ndarray
 
 def _callbacks(name: str, spec_: _Spectrum, rows: list[SpectralRow], t: float, nX: int):
     """CasADi Callback ``g(X)`` with an exact Jacobian callback: one value per row (``t > 0``) or ``⌈n/2⌉``."""
-    from .callback import vector_callback
-
     m = len(rows) * ((spec_.n + 1) // 2 if t == 0 else 1)
     return vector_callback(name, nX, m, lambda x: _values(spec_, rows, t, x), lambda x: _jacobian(spec_, rows, t, x))
 
@@ -254,28 +254,20 @@ def solve_stages(X, f, G, lbg, ubg, lbx, ubx, x_start, blocks, ipopt: dict | Non
                 statuses.append(f"t={t:g}: wall time")
                 break
             stage_opts["ipopt.max_wall_time"] = left
-        if lam_g is not None:
-            stage_opts.update({"ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-9,
-                               "ipopt.warm_start_mult_bound_push": 1e-9, "ipopt.mu_init": 1e-6})
-        solver = ca.nlpsol(f"spectral_{stage}", "ipopt", {"x": Xm, "f": F_fun(Xm), "g": g}, stage_opts)
-        kw = {"x0": x, "lbx": lbx, "ubx": ubx, "lbg": lbg_all, "ubg": ubg_all}
-        if lam_g is not None:
-            kw.update({"lam_g0": lam_g, "lam_x0": lam_x})
-        t0 = time.perf_counter()
-        sol = solver(**kw)
-        seconds += time.perf_counter() - t0
-        stats = solver.stats()
+        warm = (lam_g, lam_x) if lam_g is not None else None
+        sol, stats, secs = ipopt_stage(f"spectral_{stage}", Xm, F_fun(Xm), g, stage_opts,
+                                       {"x0": x, "lbx": lbx, "ubx": ubx, "lbg": lbg_all, "ubg": ubg_all}, warm)
+        seconds += secs
         iterations += int(stats.get("iter_count", 0))
         statuses.append(f"t={t:g}: {stats.get('return_status', '?')}")
         if not stats.get("success", False):
             if not ok:
-                x = np.asarray(sol["x"], float).ravel()
+                x = sol["x"]
             break
         ok = True
-        x = np.asarray(sol["x"], float).ravel()
-        lam_g, lam_x = np.asarray(sol["lam_g"], float).ravel(), np.asarray(sol["lam_x"], float).ravel()
+        x, lam_g, lam_x = sol["x"], sol["lam_g"], sol["lam_x"]
         if info is not None:
             info.update(lam_g=lam_g.copy(), lam_x=lam_x.copy(), rows_per_block=list(m), smoothing=t)
-        del cbs, solver
+        del cbs
     return x, ok, "; ".join(statuses), seconds, iterations
 

@@ -67,6 +67,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .callback import ipopt_stage, vector_callback
+
 #: IPOPT stages in ε_rel (``trace P / k = 1/ε_rel``), each started from the previous stage's answer (x only,
 #: :data:`WARM_MULTIPLIERS`); a stage that stops leaves the previous, conservative and feasible, answer.
 #: Measured (per-DG min-Z, benchmarks/bench_design.py fleets and 20 nearly identical DGs): one stage at 1e-3
@@ -480,8 +482,6 @@ class Block:
 
 def _callback(name: str, blocks: list[Block], eps_rel: float, nX: int):
     """CasADi Callback ``g(X)`` (every row of every block) with an exact Jacobian callback."""
-    from .callback import vector_callback
-
     m = sum(len(b.rows) for b in blocks)
 
     def values(x):
@@ -600,30 +600,22 @@ def solve_stages(X, f, G, lbg, ubg, lbx, ubx, x_start, blocks: list[Block], ipop
             stage_opts["ipopt.max_wall_time"] = left
         if stage > 0:
             stage_opts["ipopt.max_iter"] = min(int(stage_opts["ipopt.max_iter"]), REFINE_MAX_ITER)
-        if lam_g is not None and WARM_MULTIPLIERS:
-            stage_opts.update({"ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-9,
-                               "ipopt.warm_start_mult_bound_push": 1e-9, "ipopt.mu_init": 1e-6})
-        solver = ca.nlpsol(f"ssa_{stage}", "ipopt", {"x": Ym, "f": F_fun(Xm), "g": g}, stage_opts)
-        kw = {"x0": x, "lbx": lby, "ubx": uby, "lbg": lbg_all, "ubg": ubg_all}
-        if lam_g is not None and WARM_MULTIPLIERS:
-            kw.update({"lam_g0": lam_g, "lam_x0": lam_x})
-        t0 = time.perf_counter()
-        sol = solver(**kw)
-        seconds += time.perf_counter() - t0
-        stats = solver.stats()
+        warm = (lam_g, lam_x) if lam_g is not None and WARM_MULTIPLIERS else None
+        sol, stats, secs = ipopt_stage(f"ssa_{stage}", Ym, F_fun(Xm), g, stage_opts,
+                                       {"x0": x, "lbx": lby, "ubx": uby, "lbg": lbg_all, "ubg": ubg_all}, warm)
+        seconds += secs
         iterations += int(stats.get("iter_count", 0))
         statuses.append(f"eps={eps_rel:g}: {stats.get('return_status', '?')} ({int(stats.get('iter_count', 0))} it)")
         if not stats.get("success", False):
             if not ok:
-                x = np.asarray(sol["x"], float).ravel()
+                x = sol["x"]
             break
         ok = True
-        x = np.asarray(sol["x"], float).ravel()
-        lam_g, lam_x = np.asarray(sol["lam_g"], float).ravel(), np.asarray(sol["lam_x"], float).ravel()
+        x, lam_g, lam_x = sol["x"], sol["lam_g"], sol["lam_x"]
         if info is not None:
             # multipliers of y = ln x are x·(those of x): report them for x
             lx = lam_x.copy()
             lx[:n_log] = lx[:n_log] / np.maximum(to_x(x)[:n_log], 1e-300)
             info.update(lam_g=lam_g.copy(), lam_x=lx, eps_rel=eps_rel)
-        del cb, solver
+        del cb
     return np.clip(to_x(x), lbx, ubx), ok, "; ".join(statuses), seconds, iterations
