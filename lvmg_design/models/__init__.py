@@ -3,7 +3,9 @@
 Every model implements :class:`lvmg_design.core.Model`: ``operating_point(scenario) ->
 OperatingPoint``, ``linearise(op) -> StateMatrix``, ``modal(sm) -> ModalResult``, ``symbolic``
 and ``nonlinear``. :func:`build_model` returns the class model
-(:class:`lvmg_design.models.fleet.FleetModel`) for a simplified fleet with classes.
+(:class:`lvmg_design.models.fleet.FleetModel`) for a simplified fleet with classes, and the
+class-aggregated network model (:class:`lvmg_design.models.network_fleet.NetworkFleetModel`) for a
+network fidelity with classes.
 """
 
 from __future__ import annotations
@@ -46,6 +48,10 @@ def build_model(spec: Spec, model: str | None = None, equilibrium: str | None = 
             raise SpecError(
                 [("analysis.model", f"model {name!r} is not available in this version")]
             ) from None
+        from .network_fleet import NetworkFleetModel, applies
+
+        if applies(spec, name):          # classes: exact class aggregation (one unit per class + differential modes)
+            return NetworkFleetModel(spec, dynamic=name == "network-dynamic")
         return NetworkModel(spec, dynamic=name == "network-dynamic")
     if name == "detailed":
         from .detailed import DetailedModel
