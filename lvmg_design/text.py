@@ -36,7 +36,8 @@ def network_lines(op: Any) -> list[str]:
     out.append(f"  {'branch':<14}{'kind':<9}{'from':<9}{'to':<9}{'|I| (A)':>9}{'P from (W)':>12}{'Q from (var)':>13}"
                f"{'P loss (W)':>11}{'Q loss (var)':>13}")
     for r in branch_rows(op, shunts=False):
-        out.append(f"  {r['branch']:<14}{r['kind']:<9}{r['from']:<9}{r['to']:<9}{r['|I| (A, peak)']:>9.2f}"
+        name = r["branch"] if r.get("units", 1) == 1 else f"{r['branch']} (x{r['units']})"
+        out.append(f"  {name:<14}{r['kind']:<9}{r['from']:<9}{r['to']:<9}{r['|I| (A, peak)']:>9.2f}"
                    f"{r['P from (W)']:>12.1f}{r['Q from (var)']:>13.1f}{_opt(r['P loss (W)'], '.1f', 11)}"
                    f"{_opt(r['Q loss (var)'], '.1f', 13)}")
     parts = []
@@ -48,6 +49,9 @@ def network_lines(op: Any) -> list[str]:
     out.append("  losses: " + "; ".join(parts))
     out.append("  (|I| peak phase current; P from, Q from: power entering the branch at its sending end; "
                "a coupling's sending end is its DG's E)")
+    if any(r.get("units", 1) > 1 for r in branch_rows(op, shunts=False)):
+        out.append("  (a class's coupling (xk) carries its k units together: current, power and losses of all "
+                   "of them; the DG table is per unit)")
     return out
 
 

@@ -35,7 +35,6 @@ when a DG has ``count > 1``; ``nonlinear`` (``simulate``) stays the expanded mod
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from typing import Any
 
 import numpy as np
 

@@ -55,6 +55,9 @@ def branch_rows(op: Any, shunts: bool = True) -> list[dict]:
             "P from (W)": b["P_from"], "Q from (var)": b["Q_from"], "P to (W)": b["P_to"], "Q to (var)": b["Q_to"],
             "P loss (W)": b["P_loss"], "Q loss (var)": b["Q_loss"],
         })
+        if "units" in b:              # a class's coupling (class-aggregated network model): its units together
+            rows[-1]["units"] = b["units"]
+            rows[-1]["|I| per unit (A, peak)"] = b["I_unit"]
     return rows
 
 

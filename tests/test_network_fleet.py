@@ -1,0 +1,199 @@
+"""Class fleets in the network models (lvmg_design.models.network_fleet) against the expanded fleet.
+
+The expanded fleet is the same spec through :class:`NetworkModel` (every unit of a class a unit of its
+own). Exactness is tested twice: on the matrices (the expanded state matrix in common/differential
+coordinates is block diagonal with exactly the class network's matrix and the differential blocks)
+and on the eigenvalues (as sets, with the accuracy LAPACK has on each matrix).
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import scipy.linalg as sla
+from scipy.optimize import linear_sum_assignment
+
+from lvmg_design import build_model, load_spec
+from lvmg_design.core import Model
+from lvmg_design.models.network import NetworkModel
+from lvmg_design.models.network_fleet import NetworkFleetModel
+
+from .conftest import PAPER, PROBLEMS, TWO_DG
+
+CIGRE = PROBLEMS / "cigre_lv_residential.yaml"
+# bus: two classes on one common bus; feeder: the paper's two-node microgrid with the classes at different nodes
+CASES = {"bus": (TWO_DG, (3, 2)), "feeder": (PAPER, (2, 3))}
+
+
+def _classes(path, counts):
+    spec = load_spec(path)
+    return spec.model_copy(update={"dgs": [d.model_copy(update={"count": k}) for d, k in zip(spec.dgs, counts,
+                                                                                              strict=True)]})
+
+
+def _pair(spec, dynamic: bool, power_at: str, scenario=None):
+    sc = scenario or spec.scenarios[-1]
+    mf = NetworkFleetModel(spec, dynamic, power_at=power_at)
+    me = NetworkModel(spec, dynamic, power_at=power_at)
+    opf, ope = mf.operating_point(sc), me.operating_point(sc)
+    return mf, opf, mf.linearise(opf), me, ope, me.linearise(ope)
+
+
+def _coordinates(spec, sm, sme) -> np.ndarray:
+    """Columns: the class network's states lifted to the expanded fleet (every copy equal, a coupling
+    current split k ways), then per class and copy j = 2..k the differential direction unit 1 − unit j."""
+    st, k = list(sme.states), {d.name: d.count for d in spec.dgs}
+    cols = []
+    for s in sm.states:
+        cls = s.split(".")[1] if s.startswith("coupling.") else s.split(".")[0]
+        x = np.zeros(len(st))
+        for u in range(k.get(cls, 1)):
+            name = s.replace(cls, f"{cls}#{u + 1}") if k.get(cls, 1) > 1 else s
+            x[st.index(name)] = 1.0 / k[cls] if s.startswith("coupling.") else 1.0
+        cols.append(x)
+    for blk in sm.differential:
+        for j in range(2, blk.count + 1):
+            for s in blk.states:
+                x = np.zeros(len(st))
+                x[st.index(s.replace(blk.name, f"{blk.name}#1"))] = 1.0
+                x[st.index(s.replace(blk.name, f"{blk.name}#{j}"))] = -1.0
+                cols.append(x)
+    return np.array(cols).T
+
+
+def _set_distance(a: np.ndarray, b: np.ndarray) -> float:
+    """Largest relative distance |a − b| / max(|b|, 1) of the best one-to-one matching."""
+    assert a.size == b.size
+    cost = np.abs(a[:, None] - b[None, :]) / np.maximum(np.abs(b), 1.0)[None, :]
+    r, c = linear_sum_assignment(cost)
+    return float(cost[r, c].max())
+
+
+def _all_eigenvalues(modal) -> np.ndarray:
+    return np.concatenate([[m.eigenvalue] * m.multiplicity for m in modal.eigenvalues if not m.structural])
+
+
+@pytest.mark.parametrize("case", ["bus", "feeder", "cigre"])
+@pytest.mark.parametrize("dynamic", [False, True], ids=["static", "dynamic"])
+@pytest.mark.parametrize("power_at", ["terminal", "node"])
+def test_expanded_matrix_is_block_diagonal_with_the_class_blocks(case, dynamic, power_at):
+    path, counts = CASES.get(case, (CIGRE, (2, 3, 1, 2)))
+    if case == "cigre" and power_at == "node":
+        pytest.skip("the radial CIGRE feeder is covered with power_at=terminal (runtime)")
+    spec = _classes(path, counts)
+    _mf, _opf, sm, _me, _ope, sme = _pair(spec, dynamic, power_at)
+    T = _coordinates(spec, sm, sme)
+    M = np.linalg.solve(T, sme.A @ T)
+    B = sla.block_diag(sm.A, *[blk.A for blk in sm.differential for _ in range(blk.count - 1)])
+    scale = np.abs(sme.A).max()
+    # the change of coordinates is exact (entries 0, ±1, 1/k): what differs is round-off of the two AD
+    # Jacobians and of the solve, ~1e-16 of the largest entry (measured ≤ 1.4e-15 over these cases,
+    # largest entries from 2e3 in network-static to 2e11 in network-dynamic with shunts)
+    assert np.abs(M - B).max() <= 1e-12 * scale
+    # and entry by entry where an entry is not negligible (measured ≤ 1.2e-13 relative)
+    big = np.abs(B) > 1e-6 * scale
+    assert np.max(np.abs(M - B)[big] / np.abs(B)[big]) <= 1e-10
+
+
+@pytest.mark.parametrize("case", ["bus", "feeder"])
+@pytest.mark.parametrize("dynamic", [False, True], ids=["static", "dynamic"])
+@pytest.mark.parametrize("power_at", ["terminal", "node"])
+def test_coupled_and_differential_modes_are_the_expanded_fleets_eigenvalues(case, dynamic, power_at):
+    spec = _classes(*CASES[case])
+    mf, _opf, sm, _me, _ope, sme = _pair(spec, dynamic, power_at)
+    res = mf.modal(sm, participation=True)
+    assert any(m.multiplicity > 1 for m in res.eigenvalues)
+    la, le = _all_eigenvalues(res), np.linalg.eigvals(sme.A_r)
+    assert la.size == le.size
+    # network-static: well conditioned (‖A_r‖ ~ 1e4), measured ≤ 3e-15 relative. network-dynamic: the branch
+    # currents make A_r stiff (‖A_r‖ ~ 1e10, shunt modes near −1e10), LAPACK's eigenvalues of the expanded
+    # matrix are accurate to ~eps·‖A_r‖ times their condition, and the repeated (differential) ones are worse
+    # conditioned: measured ≤ 1.5e-8 relative with power_at=terminal and ≤ 8.3e-7 with power_at=node
+    # (the node-side power has the shunt resistance in its Jacobian); the block test above is the exact one
+    tol = 1e-10 if not dynamic else 1e-5
+    assert _set_distance(la, le) <= tol
+
+
+@pytest.mark.parametrize("dynamic", [False, True], ids=["static", "dynamic"])
+def test_operating_point_per_unit_and_network_tables_equal_the_expanded_fleet(dynamic):
+    spec = _classes(*CASES["feeder"])
+    mf, opf, _sm, _me, ope, _sme = _pair(spec, dynamic, "terminal")
+    k = np.array([d.count for d in spec.dgs])
+    first = np.concatenate([[0], np.cumsum(k)[:-1]])
+    assert opf.names == tuple(d.name for d in spec.dgs)
+    assert np.array_equal(mf.unit_counts(opf), k)
+    # two Newton solutions of the same power flow to 1e-11 (scaled residual): agree to ~1e-9 relative
+    for name in ("P", "Q", "E", "E_droop", "delta"):
+        np.testing.assert_allclose(getattr(opf, name), getattr(ope, name)[first], rtol=1e-9, atol=1e-9)
+    assert opf.w_e == pytest.approx(ope.w_e, rel=1e-12)
+    assert float(np.sum(k * opf.P)) == pytest.approx(float(np.sum(ope.P)), rel=1e-9)
+    for a, b in zip(opf.extra["nodes"], ope.extra["nodes"], strict=True):
+        assert a["V"] == pytest.approx(b["V"], rel=1e-10)
+    # a class's coupling carries its k units together; lines and loads are the expanded network's
+    rows_e = {r["name"]: r for r in ope.extra["branches"]}
+    for r in opf.extra["branches"]:
+        if r["kind"] == "coupling":
+            c = [d.name for d in spec.dgs].index(r["name"])
+            unit = rows_e[r["name"] + "#1"]
+            assert r["units"] == k[c]
+            assert r["I"] == pytest.approx(k[c] * unit["I"], rel=1e-9)
+            assert r["I_unit"] == pytest.approx(unit["I"], rel=1e-9)
+            assert r["P_loss"] == pytest.approx(k[c] * unit["P_loss"], rel=1e-8)
+            assert r["P_from"] == pytest.approx(k[c] * unit["P_from"], rel=1e-9)
+        else:
+            assert r["I"] == pytest.approx(rows_e[r["name"]]["I"], rel=1e-9)
+    for key, value in ope.extra["losses"].items():
+        assert opf.extra["losses"][key] == pytest.approx(value, rel=1e-8, abs=1e-12)
+
+
+def test_build_model_returns_the_class_network_model_for_classes():
+    spec = _classes(*CASES["feeder"])
+    for fid in ("network-static", "network-dynamic"):
+        mdl = build_model(spec, fid)
+        assert isinstance(mdl, NetworkFleetModel) and isinstance(mdl, Model) and mdl.name == fid
+    single = load_spec(PAPER)
+    assert type(build_model(single, "network-dynamic")) is NetworkModel
+
+
+def test_network_static_reactances_take_the_count_weighted_mean_frequency():
+    """network-static's reactances act at the mean DG frequency; a class counts k times in that mean, so
+    a model that weighted every class once would get the common-mode eigenvalues wrong. The two classes'
+    counts differ (2 and 3), so the test sees the weighting."""
+    spec = _classes(*CASES["feeder"])
+    mf, _opf, sm, _me, _ope, sme = _pair(spec, False, "terminal")
+    la, le = _all_eigenvalues(mf.modal(sm, False)), np.linalg.eigvals(sme.A_r)
+
+    class Unweighted(NetworkFleetModel):
+        def _w_react(self, w_frame, net, x_dg=None, online=None):
+            return NetworkModel._w_react(self, w_frame, net, x_dg, online)
+
+    mu = Unweighted(spec, False)
+    lu = _all_eigenvalues(mu.modal(mu.linearise(mu.operating_point(spec.scenarios[-1])), False))
+    assert _set_distance(la, le) <= 1e-10          # as the test above (network-static, measured 3e-15)
+    assert _set_distance(lu, le) > 1e-6            # the unweighted mean is measurably off
+
+
+def test_cli_analyze_of_a_class_spec_in_network_dynamic(tmp_path, run_cli):
+    text = PAPER.read_text()
+    text = text.replace("  - name: DG1\n", "  - name: DG1\n    count: 2\n").replace(
+        "  - name: DG2\n", "  - name: DG2\n    count: 3\n")
+    path = tmp_path / "classes.yaml"
+    path.write_text(text)
+    code, out, err = run_cli("analyze", path, "--model", "network-dynamic", "--json")
+    assert code == 0, err
+    doc = json.loads(out)
+    assert doc["model"] == "network-dynamic"
+    sc = doc["scenarios"][0]
+    assert [d["count"] for d in sc["equilibrium"]["dgs"]] == [2, 3]
+    assert sc["equilibrium"]["units"] == 5
+    assert any(e.get("multiplicity", 1) == 2 for e in sc["eigenvalues"])
+    units = {b["name"]: b.get("units") for b in sc["equilibrium"]["branches"] if b["kind"] == "coupling"}
+    assert units == {"DG1": 2, "DG2": 3}
+    # all eigenvalues of the expanded fleet: 5 units x (3 droop + 2 coupling current) + line + load1 currents
+    # (load2 is resistive: algebraic), structural zero included
+    n = sum(e.get("multiplicity", 1) for e in sc["eigenvalues"])
+    assert n == 5 * 5 + 2 + 2
+    code, out, err = run_cli("analyze", path, "--model", "network-dynamic")
+    assert code == 0 and "DG2 (x3)" in out and "(x2)" in out and not err.strip().startswith("Traceback")
