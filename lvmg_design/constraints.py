@@ -106,7 +106,9 @@ def damping_modes(modal, state_matrix=None, rule: str = "droop") -> tuple[tuple,
     modes = tuple(modal.modes)
     if rule == "all" or all(is_droop_state(s) for s in modal.states):
         return modes, ()
-    if state_matrix is not None:
+    if getattr(state_matrix, "mode_droop_share", None) is not None:
+        share = state_matrix.mode_droop_share     # class networks: the block the mode belongs to (network_fleet)
+    elif state_matrix is not None:
         A = np.asarray(state_matrix.A_r, float)
         mask = np.array([is_droop_state(s) for s in state_matrix.reduced_states])
 

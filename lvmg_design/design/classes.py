@@ -32,10 +32,13 @@ from ..models.simplified import SimplifiedModel
 class ClassLinearisation(SymbolicLinearisation):
     """:class:`SymbolicLinearisation` of the coupled class model plus the differential blocks.
 
-    ``differential``: ``[(class name, D_c expression 3 × 3)]`` for every class with ``count > 1``.
+    ``differential``: ``[(class name, D_c expression 3 × 3)]`` for every class with ``count > 1``;
+    ``differential_states``: the state names of each block where they are not all droop states (the
+    network models' blocks, :mod:`lvmg_design.models.network_fleet`, carry the coupling current).
     """
 
     differential: tuple = ()
+    differential_states: tuple = ()
 
 
 def applies(spec, model: str) -> bool:
@@ -172,3 +175,16 @@ def blocks_of(sl: Any) -> list[tuple[str, Any]]:
     """The matrices to constrain: ``("", A_r)`` and ``(class, D_c)`` per class with ``count > 1``."""
     diff = getattr(sl, "differential", ())
     return [("", sl.A_r)] + [(f" (differential modes of class {name})", D) for name, D in diff]
+
+
+def differential_mask(spec, sl: Any, tag: str) -> tuple[bool, ...] | None:
+    """Per state of the differential block ``tag`` (of :func:`blocks_of`), whether it is a droop state; None
+    where the damping floor applies to every mode of it (all droop states, or ``constraints.damping_modes: all``)."""
+    from ..constraints import floor_on_every_mode, is_droop_state
+
+    rule = spec.constraints.damping_modes
+    for (name, _D), states in zip(getattr(sl, "differential", ()), getattr(sl, "differential_states", ()),
+                                  strict=False):
+        if tag == f" (differential modes of class {name})":
+            return None if floor_on_every_mode(states, rule) else tuple(is_droop_state(x) for x in states)
+    return None

@@ -210,7 +210,8 @@ def solve(spec, mdl, par: Parametrisation, x0: np.ndarray, ipopt: dict | None = 
             n = A0.shape[0]
             if formulation == "spectral":
                 rows = spectral.scenario_rows(where, sigma / s, zeta, zeta == 0 or sigma > 0)
-                mask = _droop_mask(spec, mdl, sc, n) if zeta > 0 and not tag else None
+                mask = None if zeta == 0 else (classes.differential_mask(spec, sl, tag) if tag
+                                               else _droop_mask(spec, mdl, sc, n))
                 if mask is not None:          # the damping floor on the droop modes only (constraints.damping_modes)
                     from dataclasses import replace as _replace
 

@@ -19,7 +19,7 @@ import numpy as np
 
 from ..certify import BracketResult, bracket, verify, worst_margin
 from ..errors import InfeasibleOperatingPoint, SolverFailure, SpecError
-from ..models import build_model
+from ..models import build_model, network_fleet
 from ..spec import Spec
 from . import classes, nlp
 from .crosscheck import cross_check
@@ -288,10 +288,11 @@ OPTIMALITY_STEP = 0.01
 #: per-DG min-Z counts as worse than the common scale only beyond this relative difference: the LMI
 #: certificate keeps its answer ~1e-5 relative inside the boundary, the bracketing ~1e-6
 COMMON_SCALE_SLACK = 1e-4
-#: class fleets: above this many expanded units the NLP is not run again in a network verification model
-#: (the network models have no class aggregation, so that NLP is over every unit: measured on 4 classes of
-#: 25 units, network-dynamic, it did not finish in 400 s, while the per-DG network-dynamic NLP of 20 DGs
-#: takes ~12 s); the class design is then moved along its ray until the verification model confirms it
+#: class fleets: above this many expanded units the NLP is not run again in a verification model without
+#: class aggregation (``detailed``; network-static and network-dynamic aggregate classes exactly,
+#: :mod:`lvmg_design.models.network_fleet`, so their NLP is per class at any count: measured before that, on
+#: 4 classes of 25 units the expanded network-dynamic NLP did not finish in 400 s); the class design is then
+#: moved along its ray until the verification model confirms it
 NETWORK_NLP_MAX_UNITS = 20
 
 #: a variable this close (relative) to the bound on its better side is "at its bound" for the optimality step
@@ -832,7 +833,7 @@ def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | Non
             start = (f"continued from {design_model}", x_start) if x_start is not None else None
             units = sum(d.count for d in spec.dgs)
             if (x_start is not None and vm != "simplified" and units > NETWORK_NLP_MAX_UNITS
-                    and any(d.count > 1 for d in spec.dgs)):
+                    and any(d.count > 1 for d in spec.dgs) and not network_fleet.applies(spec, vm)):
                 warnings.append(f"{units} units in classes: the {vm} model has no class aggregation, so the "
                                 f"NLP is not re-run in it (over {NETWORK_NLP_MAX_UNITS} expanded units); the "
                                 f"{design_model} class design moved along its ray is what {vm} verifies")

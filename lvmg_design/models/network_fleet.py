@@ -146,9 +146,13 @@ class NetworkFleetStateMatrix(StateMatrix):
         from ..constraints import is_droop_state, mode_droop_share
 
         lam = complex(mode.eigenvalue)
-        best = (_distance(np.linalg.eigvals(self.A_r), lam), np.asarray(self.A_r), self.reduced_states)
-        for blk in self.differential:
-            d = _distance(np.linalg.eigvals(blk.A), lam)
+        eigs = self.__dict__.get("_eigs")
+        if eigs is None:                      # eigenvalues of every block, once per state matrix
+            eigs = [np.linalg.eigvals(self.A_r)] + [np.linalg.eigvals(blk.A) for blk in self.differential]
+            object.__setattr__(self, "_eigs", eigs)
+        best = (_distance(eigs[0], lam), np.asarray(self.A_r), self.reduced_states)
+        for blk, e in zip(self.differential, eigs[1:], strict=True):
+            d = _distance(e, lam)
             if d < best[0]:
                 best = (d, blk.A, blk.states)
         _d, A, states = best
@@ -344,7 +348,7 @@ class NetworkFleetModel(NetworkModel):
         Zk = cp.get("Z", ca.DM(spec_Z))
         th = cp.get("theta", ca.DM(spec_th))
         mk, nk = cp.get("m", ca.DM(net.m)), cp.get("n", ca.DM(net.n))
-        diff = []
+        diff, diff_states = [], []
         for c in range(C):
             if k[c] < 2:
                 continue
@@ -363,12 +367,16 @@ class NetworkFleetModel(NetworkModel):
             p_val = ca.vertcat(R, L, mk[c] * k[c], nk[c] * k[c], float(net.w_f[c]), v_re[node], v_im[node], w_e)
             A_d = ca.substitute([A_s], [ca.vertcat(xs, z, ps)], [ca.vertcat(x_val, z_val, p_val)])[0]
             diff.append((net.names[c], A_d))
+            names = [f"{net.names[c]}.{x}" for x in ("E", "phi", "w")]
+            diff_states.append(tuple(names + ([f"coupling.{net.names[c]}.i_d", f"coupling.{net.names[c]}.i_q"]
+                                              if current_state else [])))
         outputs = dict(sl.outputs)
         outputs["P"] = sl.outputs["P"] / ca.DM(k)
         outputs["Q"] = sl.outputs["Q"] / ca.DM(k)
         return ClassLinearisation(unknowns=sl.unknowns, residual=sl.residual, guess=sl.guess, A_r=sl.A_r,
                                   inequalities=sl.inequalities, outputs=outputs, method=sl.method,
-                                  inequality_names=sl.inequality_names, differential=tuple(diff))
+                                  inequality_names=sl.inequality_names, differential=tuple(diff),
+                                  differential_states=tuple(diff_states))
 
 
 __all__ = ["DifferentialBlock", "NetworkFleetModel", "NetworkFleetStateMatrix", "applies", "class_network"]
