@@ -290,8 +290,9 @@ def test_replace_many_equals_chained_replace():
 
 
 def test_class_fleet_beyond_the_network_nlp_budget_is_verified_in_network_dynamic(monkeypatch):
-    # above NETWORK_NLP_MAX_UNITS expanded units a class fleet is not re-optimised in network-dynamic (no class
-    # aggregation there); the simplified class design moved along its ray must then hold in network-dynamic
+    # above NETWORK_NLP_MAX_UNITS expanded units a class fleet used to be only moved along its ray in
+    # network-dynamic; the network models aggregate classes exactly now (models/network_fleet.py), so the NLP
+    # is re-run there per class at any count and the answer must hold in network-dynamic
     from lvmg_design.analysis import analyze
     from lvmg_design.constraints import evaluate
     from lvmg_design.design import problems
@@ -301,9 +302,10 @@ def test_class_fleet_beyond_the_network_nlp_budget_is_verified_in_network_dynami
     base = _spec(dgs, 6)
     sp = base.model_copy(update={"design": base.design.model_copy(update={"verify_model": "network-dynamic"})})
     r = min_z(sp)
-    assert r.status == "feasible" and r.verify_model == "network-dynamic" and r.model == "network-dynamic"
-    assert any("no class aggregation" in w for w in r.warnings)
-    assert [s["model"] for s in r.continuation] == ["simplified", "network-dynamic"]
+    assert r.status == "solved" and r.verify_model == "network-dynamic" and r.model == "network-dynamic"
+    assert not any("no class aggregation" in w for w in r.warnings)
+    assert [s["model"] for s in r.continuation][0] == "simplified"
+    assert r.continuation[-1]["model"] == "network-dynamic" and r.continuation[-1]["source"] == "IPOPT"
     # independent check: exact eigenvalues of the designed fleet in network-dynamic meet the floors
     res = analyze(r.spec, model="network-dynamic", participation=False)
     s = r.spec.system

@@ -197,3 +197,38 @@ def test_cli_analyze_of_a_class_spec_in_network_dynamic(tmp_path, run_cli):
     assert n == 5 * 5 + 2 + 2
     code, out, err = run_cli("analyze", path, "--model", "network-dynamic")
     assert code == 0 and "DG2 (x3)" in out and "(x2)" in out and not err.strip().startswith("Traceback")
+
+
+def _expanded(spec):
+    """The same fleet with every unit listed as a DG of its own (count 1)."""
+    units = [d.model_copy(update={"name": f"{d.name}u{j}", "count": 1}) for d in spec.dgs for j in range(d.count)]
+    return spec.model_copy(update={"dgs": units})
+
+
+def test_class_design_in_network_dynamic_holds_on_the_expanded_fleet():
+    """min-Z of a class fleet under the default config (network-dynamic verification): the NLP is re-run in
+    network-dynamic per class and the answer meets the constraints, with the margin the class model reports,
+    in the expanded fleet's exact eigenvalues."""
+    from lvmg_design import check
+    from lvmg_design.design import min_z
+
+    spec = _classes(*CASES["feeder"])
+    r = min_z(spec)
+    assert r.status == "solved" and r.verify_model == "network-dynamic"
+    assert r.continuation[-1]["source"] == "IPOPT" and r.continuation[-1]["model"] == "network-dynamic"
+    designed = r.spec
+    assert [d.count for d in designed.dgs] == [2, 3]
+    ca, ce = check(designed, model="network-dynamic"), check(_expanded(designed), model="network-dynamic")
+    assert ca.passed and ce.passed
+    for sa, se in zip(ca.to_dict()["scenarios"], ce.to_dict()["scenarios"], strict=True):
+        assert sa["binding"] == se["binding"]
+        for key, m in se["margins"].items():
+            # the same eigenvalues (tests above: ≤ 1e-5 relative in network-dynamic through LAPACK's accuracy on
+            # the stiff expanded matrix), the margins are differences of them: 1e-6 of the natural size
+            size = {"decay": 5.0, "damping": 0.1}.get(key.split(" ")[0], 1.0)
+            assert sa["margins"][key] == pytest.approx(m, abs=1e-6 * max(size, abs(m)))
+    # it is a boundary design: 1 % smaller couplings on every class break a constraint in the expanded fleet
+    from lvmg_design.check import scenario_margin
+
+    smaller = _expanded(designed.scale("dgs.*.coupling.Z", 0.99))
+    assert min(scenario_margin(smaller, s.name, "network-dynamic")[0] for s in smaller.scenarios) < 0
