@@ -80,8 +80,6 @@ def _all_eigenvalues(modal) -> np.ndarray:
 @pytest.mark.parametrize("power_at", ["terminal", "node"])
 def test_expanded_matrix_is_block_diagonal_with_the_class_blocks(case, dynamic, power_at):
     path, counts = CASES.get(case, (CIGRE, (2, 3, 1, 2)))
-    if case == "cigre" and power_at == "node":
-        pytest.skip("the radial CIGRE feeder is covered with power_at=terminal (runtime)")
     spec = _classes(path, counts)
     _mf, _opf, sm, _me, _ope, sme = _pair(spec, dynamic, power_at)
     T = _coordinates(spec, sm, sme)
@@ -112,6 +110,8 @@ def test_coupled_and_differential_modes_are_the_expanded_fleets_eigenvalues(case
     # matrix are accurate to ~eps·‖A_r‖ times their condition, and the repeated (differential) ones are worse
     # conditioned: measured ≤ 1.5e-8 relative with power_at=terminal and ≤ 8.3e-7 with power_at=node
     # (the node-side power has the shunt resistance in its Jacobian); the block test above is the exact one
+    # (and the only one on the CIGRE feeder, whose expanded network-dynamic eigenvalues LAPACK gets to only
+    # ~4e-3 relative with power_at=node, measured)
     tol = 1e-10 if not dynamic else 1e-5
     assert _set_distance(la, le) <= tol
 

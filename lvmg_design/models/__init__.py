@@ -26,7 +26,9 @@ def build_model(spec: Spec, model: str | None = None, equilibrium: str | None = 
     model
         ``simplified`` | ``network-static`` | ``network-dynamic``. The simplified model of a
         fleet with classes (``count > 1``) or many units is a
-        :class:`lvmg_design.models.fleet.FleetModel` (exact class aggregation).
+        :class:`lvmg_design.models.fleet.FleetModel` (exact class aggregation); a network model
+        of a fleet with classes is a :class:`lvmg_design.models.network_fleet.NetworkFleetModel`
+        (one unit per class plus the differential modes, exact).
     equilibrium
         ``auto`` | ``analytic`` | ``exact`` (simplified model only; default from the spec).
     """
