@@ -8,7 +8,9 @@ A spec DG with ``count: k`` is a class of k identical units. Rows:
   ``build_model`` returns) against the expanded fleet (:class:`NetworkModel`, every unit a unit of
   its own: the baseline, measured in the same run, in a subprocess with a hard timeout);
 - ``min-Z`` per class under the default config (design model simplified, verification
-  network-dynamic, so the NLP is re-run in network-dynamic per class): status and time.
+  network-dynamic, so the NLP is re-run in network-dynamic per class): status and time, with the ratio
+  against the 10-DG problem of the same class parameters (every count 1) measured in the same run
+  (the issue's target: 1000 units in 10 classes within 2x the 10-DG problem).
 
     .venv/bin/python benchmarks/bench_network_classes.py                 # 100/4 and 1000/10
     .venv/bin/python benchmarks/bench_network_classes.py --quick         # 20/4 and 100/10, baseline included
@@ -120,6 +122,7 @@ def main() -> None:
     ap.add_argument("--timeout", type=float, default=300.0, help="hard limit per row (s)")
     ap.add_argument("--no-baseline", action="store_true", help="skip the expanded-fleet analyze rows")
     ap.add_argument("--topology", nargs="*", choices=("bus", "feeder"), default=["bus", "feeder"])
+    ap.add_argument("--what", nargs="*", choices=("analyze", "check", "min-Z"), default=["analyze", "check", "min-Z"])
     ap.add_argument("--case", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.case:
@@ -131,10 +134,17 @@ def main() -> None:
         fleets = [[5] * 4, [10] * 10] if args.quick else [[25] * 4, [100] * 10]
     print(f"{'topology':>9} {'units':>6} {'classes':>7} {'what':>17} {'status':>10} {'seconds':>9} {'ratio':>7}  note")
     for topo in args.topology:
+        design_base: dict[int, float | None] = {}
         for counts in fleets:
             base = None
-            whats = ["analyze expanded"] * (not args.no_baseline) + ["analyze", "check", "min-Z"]
+            whats = ["analyze expanded"] * (not args.no_baseline and "analyze" in args.what) + list(args.what)
             for what in whats:
+                if what == "min-Z" and len(counts) not in design_base:
+                    # the reference: the same class parameters, every count 1 (the C-DG problem)
+                    r0 = in_subprocess({"topology": topo, "counts": [1] * len(counts), "what": what}, args.timeout)
+                    design_base[len(counts)] = r0["seconds"] if r0["status"] in ("solved", "feasible") else None
+                    print(f"{topo:>9} {len(counts):>6} {len(counts):>7} {what:>17} {r0['status']:>10} "
+                          f"{r0['seconds']:>9.2f} {'1.00':>7}  {r0.get('note', '')} [the {len(counts)}-DG reference]")
                 r = in_subprocess({"topology": topo, "counts": counts, "what": what}, args.timeout)
                 if what == "analyze expanded":
                     base = r["seconds"] if r["status"] in ("stable", "unstable") else None
@@ -143,6 +153,8 @@ def main() -> None:
                 if what == "analyze" and not args.no_baseline:
                     ratio = (f"{base / r['seconds']:.1f}x" if base else
                              (f">{args.timeout / r['seconds']:.0f}x" if base_to else "-"))
+                if what == "min-Z" and design_base.get(len(counts)) and r["status"] in ("solved", "feasible"):
+                    ratio = f"{r['seconds'] / design_base[len(counts)]:.2f}"
                 print(f"{topo:>9} {sum(counts):>6} {len(counts):>7} {what:>17} {r['status']:>10} "
                       f"{r['seconds']:>9.2f} {ratio:>7}  {r.get('note', '')}")
                 sys.stdout.flush()
