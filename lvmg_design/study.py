@@ -325,7 +325,14 @@ def _network_evaluator(problem: Problem):
     hit = _NETWORK_CACHE.get(id(problem))
     if hit is None or hit[0] is not problem:
         _NETWORK_CACHE.clear()
-        ev = DetailedBatch(problem.spec) if problem.model == "detailed" else NetworkBatch(problem.spec, problem.model)
+        if problem.model == "detailed":
+            ev = DetailedBatch(problem.spec)
+        elif any(c > 1 for c in problem.counts):      # classes: the class network (models/network_fleet_batch.py)
+            from .models.network_fleet_batch import ClassNetworkBatch
+
+            ev = ClassNetworkBatch(problem.spec, problem.model)
+        else:
+            ev = NetworkBatch(problem.spec, problem.model)
         hit = (problem, ev)
         _NETWORK_CACHE[id(problem)] = hit
     return hit[1]

@@ -232,3 +232,46 @@ def test_class_design_in_network_dynamic_holds_on_the_expanded_fleet():
 
     smaller = _expanded(designed.scale("dgs.*.coupling.Z", 0.99))
     assert min(scenario_margin(smaller, s.name, "network-dynamic")[0] for s in smaller.scenarios) < 0
+
+
+@pytest.mark.parametrize("model", ["network-static", "network-dynamic"])
+def test_study_batch_of_classes_equals_the_expanded_batch(model):
+    """study varies a class as one field: the class batch (class network + differential blocks) gives every
+    sample's margins of the expanded batch (every unit in the compiled functions)."""
+    from lvmg_design.models.network_batch import NetworkBatch, margins
+    from lvmg_design.models.network_fleet_batch import ClassNetworkBatch
+    from lvmg_design.study import _parameters, draw_factors, problem_of, sample_spec
+
+    spec = _classes(PROBLEMS / "paper_tolerance_study.yaml", (2, 3))
+    spec = spec.model_copy(update={"constraints": spec.constraints.model_copy(
+        update={"max_voltage_deviation": 5.0, "max_frequency_deviation": 3.0})})
+    pr = problem_of(spec, model=model)
+    factors = draw_factors(pr, 4, 1)
+    par = _parameters(pr, factors)
+    ec, ee = ClassNetworkBatch(spec, model), NetworkBatch(spec, model)
+    for k in range(factors.shape[0]):
+        rc, re_ = ec.evaluate(0, ec.parameter_vector(0, par, k)), ee.evaluate(0, ee.parameter_vector(0, par, k))
+        assert rc is not None and re_ is not None
+        assert rc["lam"].size == re_["lam"].size
+        # every eigenvalue of the expanded fleet (network-static: ≤ 1e-10 relative as above; network-dynamic
+        # through LAPACK on the stiff expanded matrix ≤ 1e-5)
+        assert _set_distance(rc["lam"], re_["lam"]) <= (1e-5 if model == "network-dynamic" else 1e-10)
+        mc, me = margins(rc, pr), margins(re_, pr)
+        # the same eigenvalues and equilibrium from two Newton solves (1e-11) and two LAPACK calls
+        # (≤ 1e-5 relative in network-dynamic, see above): margins to 1e-6 of their natural size
+        for key, size in (("abscissa", 10.0), ("zeta", 0.1), ("voltage", 5.0), ("frequency", 3.0)):
+            assert mc[key] == pytest.approx(me[key], abs=1e-6 * size)
+    # the fallback (the full class model on the sample's spec) gives the same numbers too
+    sp = sample_spec(pr, factors[0])
+    mc, me = margins(ec.evaluate_spec(sp, 0), pr), margins(ee.evaluate_spec(sp, 0), pr)
+    assert mc["zeta"] == pytest.approx(me["zeta"], abs=1e-7) and mc["abscissa"] == pytest.approx(me["abscissa"],
+                                                                                                abs=1e-5)
+
+
+def test_study_of_a_class_spec_in_network_dynamic_runs_per_class():
+    from lvmg_design.study import _network_evaluator, problem_of, run_study
+
+    spec = _classes(PROBLEMS / "paper_tolerance_study.yaml", (2, 3))
+    res = run_study(spec, samples=4, seed=0, model="network-dynamic")
+    assert res.samples == 4 and 0.0 <= res.probability <= 1.0
+    assert type(_network_evaluator(problem_of(spec, model="network-dynamic"))).__name__ == "ClassNetworkBatch"

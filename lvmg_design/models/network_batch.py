@@ -238,7 +238,7 @@ class NetworkBatch:
         # reduced states: E, phi (the reference angle N removed), w, then the inductor currents
         droop = np.concatenate([np.ones(3 * N - 1, bool), np.zeros(A_r.shape[0] - (3 * N - 1), bool)])
         return {"lam": np.linalg.eigvals(A_r), "w_e": w_e, "E_droop": net.E_s - n * Q, "P": P, "Q": Q,
-                "A_r": A_r, "droop": droop}
+                "A_r": A_r, "droop": droop, "E": E, "phi": phi, "v": v, "i": i}
 
     def evaluate_spec(self, spec: Spec, s: int) -> dict[str, Any] | None:
         """The same quantities from the full model on ``spec`` (the fallback); ``None``: infeasible."""
@@ -253,14 +253,20 @@ class NetworkBatch:
 
         return {"lam": np.linalg.eigvals(sm.A_r), "w_e": op.w_e, "E_droop": np.asarray(op.E_droop),
                 "P": np.asarray(op.P), "Q": np.asarray(op.Q), "A_r": sm.A_r,
-                "droop": np.array([is_droop_state(x) for x in sm.reduced_states])}
+                "droop": np.array([is_droop_state(x) for x in sm.reduced_states]), "state_matrix": sm}
 
 
 def margins(res: dict[str, Any], problem: Any) -> dict[str, float]:
     """Critical mode and constraint margins of one evaluated sample (as the simplified study)."""
     lam = res["lam"]
     crit = lam[int(np.argmax(lam.real))]
-    if "A_r" in res:        # the damping floor's modes by the one rule of constraints.damping_modes
+    if "blocks" in res:     # a class fleet (network_fleet_batch): the rule over the coupled and differential blocks
+        from .network_fleet_batch import least_damping_ratio_blocks
+
+        spec = getattr(problem, "spec", None)
+        zeta = least_damping_ratio_blocks(res["blocks"], spec.constraints.damping_modes if spec is not None
+                                          else "droop")
+    elif "A_r" in res:      # the damping floor's modes by the one rule of constraints.damping_modes
         from ..constraints import least_damping_ratio
 
         spec = getattr(problem, "spec", None)
