@@ -313,7 +313,13 @@ def verify(spec, model: str | None = None, equilibrium: str | None = None, sdp: 
                 # the stiff ones (|λ| ~ 1e10 in network-dynamic) make a whole-matrix certificate fail at small
                 # margins (measured: ζ − ζ_min = 9e-8 fails it on the paper microgrid, the subspace one passes)
                 damped = [m.eigenvalue for m in subject if m.damping_ratio < max(0.99, c.min_damping_ratio)]
-        cert = certify_matrix(s.state_matrix.A_r, c.min_decay_rate, c.min_damping_ratio, sdp=sdp, damped=damped)
+        A_cert = s.state_matrix.A_r
+        blocks = [b.A for b in getattr(s.state_matrix, "differential", ())]
+        if blocks:          # a class network (models/network_fleet.py): the differential blocks are certified too
+            import scipy.linalg as sla
+
+            A_cert = sla.block_diag(A_cert, *blocks)
+        cert = certify_matrix(A_cert, c.min_decay_rate, c.min_damping_ratio, sdp=sdp, damped=damped)
         out.append(ScenarioVerification(s.name, check, cert))
     return Verification(result, tuple(out), bracket)
 
