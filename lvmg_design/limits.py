@@ -63,11 +63,13 @@ class Limits:
                    samples=get["LVMG_MAX_SAMPLES"], sim_values=get["LVMG_MAX_SIM_VALUES"])
 
 
-def estimate_states(spec: Any, model: str | None = None) -> int:
+def estimate_states(spec: Any, model: str | None = None, expanded: bool = False) -> int:
     """States of the largest dense matrix the chosen model path builds for ``spec`` (an estimate).
 
     Simplified model: 3 per unit, or 3 per class where the structured fleet path serves it;
     network-dynamic and detailed: also the currents of the line and load branches (2 states each).
+    The network models of a fleet with classes count one unit per class
+    (:mod:`lvmg_design.models.network_fleet`) unless ``expanded`` (``simulate``: every unit).
     """
     name = model or spec.analysis.model
     units = sum(d.count for d in spec.dgs)
@@ -75,6 +77,8 @@ def estimate_states(spec: Any, model: str | None = None) -> int:
         from .aggregate import uses_fleet_path
 
         return 3 * (len(spec.dgs) if uses_fleet_path(spec, name) else units)
+    if not expanded and name in ("network-static", "network-dynamic") and any(d.count > 1 for d in spec.dgs):
+        units = len(spec.dgs)
     per = _PER_UNIT.get(name, _PER_UNIT_UNKNOWN)
     extra = 2 * (len(spec.lines) + len(spec.loads)) if name != "network-static" else 0
     return per * units + extra
@@ -93,7 +97,7 @@ def check_budgets(spec: Any, params: dict[str, Any], limits: Limits | None = Non
     """
     lim = limits or Limits.from_env()
     model = params.get("--model")
-    states = estimate_states(spec, model)
+    states = estimate_states(spec, model, expanded=params.get("--t-end") is not None)
     if states > lim.states:
         raise _refuse("--model" if model else "dgs", f"the {model or spec.analysis.model} model would have "
                       "about", states, lim.states, "LVMG_MAX_STATES", " states")

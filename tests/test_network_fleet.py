@@ -275,3 +275,21 @@ def test_study_of_a_class_spec_in_network_dynamic_runs_per_class():
     res = run_study(spec, samples=4, seed=0, model="network-dynamic")
     assert res.samples == 4 and 0.0 <= res.probability <= 1.0
     assert type(_network_evaluator(problem_of(spec, model="network-dynamic"))).__name__ == "ClassNetworkBatch"
+
+
+def test_state_budget_counts_one_unit_per_class_in_the_network_models(tmp_path, run_cli):
+    from lvmg_design.limits import estimate_states
+
+    spec = _classes(*CASES["feeder"]).model_copy()
+    big = spec.model_copy(update={"dgs": [d.model_copy(update={"count": 1500}) for d in spec.dgs]})
+    assert estimate_states(big, "network-dynamic") == 5 * 2 + 2 * 3           # 2 classes, 1 line + 2 loads
+    assert estimate_states(big, "network-dynamic", expanded=True) == 5 * 3000 + 2 * 3   # simulate: every unit
+    text = PAPER.read_text().replace("  - name: DG1\n", "  - name: DG1\n    count: 1500\n").replace(
+        "  - name: DG2\n", "  - name: DG2\n    count: 1500\n")
+    path = tmp_path / "big.yaml"
+    path.write_text(text)
+    code, out, err = run_cli("analyze", path, "--model", "network-dynamic", "--json")
+    assert code == 0, err
+    assert json.loads(out)["scenarios"][0]["equilibrium"]["units"] == 3000
+    code, out, err = run_cli("simulate", path, "--model", "network-dynamic")
+    assert code == 2 and "LVMG_MAX_STATES" in err and len(err.strip().splitlines()) == 1
