@@ -230,3 +230,28 @@ def least_damping_ratio(A_r: np.ndarray, lam: np.ndarray, droop: np.ndarray, rul
         if mode_droop_share(A_r, complex(lam[k]), droop) >= DROOP_SHARE:
             return float(zeta[k])
     return float(np.min(zeta))            # nothing droop-dominated: every mode (as damping_modes)
+
+
+def least_damping_ratio_blocks(blocks: list[tuple[np.ndarray, np.ndarray, np.ndarray]], rule: str = "droop") -> float:
+    """:func:`lvmg_design.constraints.least_damping_ratio` over several invariant blocks ``(A, λ, droop)``.
+
+    The smallest damping ratio of a droop-dominated mode over every block (every mode where the rule is
+    ``all``, where every state is a droop state, or where no mode is droop-dominated): the same number as the
+    rule applied to the union of the blocks' spectra, each mode classified in the block it belongs to.
+    """
+    lam_all = np.concatenate([b[1] for b in blocks])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        zeta_all = -lam_all.real / np.abs(lam_all)
+    if rule == "all" or all(bool(np.all(b[2])) for b in blocks):
+        return float(np.min(zeta_all))
+    found = []
+    for A, lam, droop in blocks:
+        with np.errstate(invalid="ignore", divide="ignore"):
+            zeta = -lam.real / np.abs(lam)
+        keep = lam.imag >= 0
+        for k in np.flatnonzero(keep)[np.argsort(zeta[keep], kind="stable")]:
+            if bool(np.all(droop)) or mode_droop_share(A, complex(lam[k]), droop) >= DROOP_SHARE:
+                found.append(float(zeta[k]))
+                break
+    return min(found) if found else float(np.min(zeta_all))
+

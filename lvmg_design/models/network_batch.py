@@ -261,7 +261,7 @@ def margins(res: dict[str, Any], problem: Any) -> dict[str, float]:
     lam = res["lam"]
     crit = lam[int(np.argmax(lam.real))]
     if "blocks" in res:     # a class fleet (network_fleet_batch): the rule over the coupled and differential blocks
-        from .network_fleet_batch import least_damping_ratio_blocks
+        from ..constraints import least_damping_ratio_blocks
 
         spec = getattr(problem, "spec", None)
         zeta = least_damping_ratio_blocks(res["blocks"], spec.constraints.damping_modes if spec is not None

@@ -7,7 +7,7 @@ one field (its units stay identical), so every sample is again a class fleet, an
 coupled class network's plus each class's differential block (one unit against its fixed node voltage,
 :meth:`NetworkFleetModel.differential_blocks`), exactly those of the expanded fleet. The damping floor's
 modes follow the one rule of :func:`lvmg_design.constraints.damping_modes` over all blocks
-(:func:`least_damping_ratio_blocks`).
+(:func:`lvmg_design.constraints.least_damping_ratio_blocks`).
 """
 
 from __future__ import annotations
@@ -19,32 +19,6 @@ import numpy as np
 from ..spec import Spec
 from .network_batch import NetworkBatch
 from .network_fleet import NetworkFleetModel
-
-
-def least_damping_ratio_blocks(blocks: list[tuple[np.ndarray, np.ndarray, np.ndarray]], rule: str = "droop") -> float:
-    """:func:`lvmg_design.constraints.least_damping_ratio` over several invariant blocks ``(A, λ, droop)``.
-
-    The smallest damping ratio of a droop-dominated mode over every block (every mode where the rule is
-    ``all``, where every state is a droop state, or where no mode is droop-dominated): the same number as the
-    rule applied to the union of the blocks' spectra, each mode classified in the block it belongs to.
-    """
-    from ..constraints import DROOP_SHARE, mode_droop_share
-
-    lam_all = np.concatenate([b[1] for b in blocks])
-    with np.errstate(invalid="ignore", divide="ignore"):
-        zeta_all = -lam_all.real / np.abs(lam_all)
-    if rule == "all" or all(bool(np.all(b[2])) for b in blocks):
-        return float(np.min(zeta_all))
-    found = []
-    for A, lam, droop in blocks:
-        with np.errstate(invalid="ignore", divide="ignore"):
-            zeta = -lam.real / np.abs(lam)
-        keep = lam.imag >= 0
-        for k in np.flatnonzero(keep)[np.argsort(zeta[keep], kind="stable")]:
-            if bool(np.all(droop)) or mode_droop_share(A, complex(lam[k]), droop) >= DROOP_SHARE:
-                found.append(float(zeta[k]))
-                break
-    return min(found) if found else float(np.min(zeta_all))
 
 
 class ClassNetworkBatch(NetworkBatch):
