@@ -4,7 +4,9 @@
 # Inverter 1 and load 1 at bus1, inverter 2 at bus2, inverter 3 and load 2 at bus3.
 # Sources of the numbers: the inverter values (Lf, rLf, Cf, Lc, rLc, m_p, n_q) agree with an
 # independent reproduction script (github.com/VoBerlin/MPC_Microgrid, MPC_MG_script.m); the line
-# and load values are Table II as recalled and were not re-read from the paper for this example.
+# values (0.23 + j0.1, 0.35 + j0.58 ohm) agree with ORNL GridKit's examples/Microgrid/Microgrid.cpp,
+# modelled after the same paper; the load values are Table II as recalled (GridKit's 4-inverter
+# variant uses other loads), not confirmed by a second source.
 # Droop as in the paper: w = w_n - m_p P, v_od* = V_n - n_q Q (set-points = nominal values).
 # The LC filter, coupling inductor and loop gains are the paper's (inner: pogaku2007, the
 # defaults of the inner: block). The network models add a large shunt at bus2 (all its branches
