@@ -14,6 +14,23 @@ from dataclasses import replace
 from ..spec import Spec
 from .result import DesignResult
 
+#: how the warnings of :func:`cross_check` begin (a redesign, e.g. robust, drops the old design's ones)
+WARNING_PREFIXES = ("the simplified model calls this design stable, but network-dynamic",
+                    "network-dynamic finds the design stable but outside the constraints",
+                    "the detailed model does not confirm", "with its inner loops (detailed)",
+                    "detailed finds no operating point")
+
+
+def recheck(spec: Spec, result: DesignResult) -> DesignResult:
+    """:func:`cross_check` of a redesigned ``result`` whose warnings came from an earlier design.
+
+    The earlier design's cross-check warnings are dropped (they are about another design) and the
+    warnings are kept once each, in order.
+    """
+    kept = tuple(w for w in result.warnings if not w.startswith(WARNING_PREFIXES))
+    out = cross_check(spec, replace(result, cross_check=None, warnings=kept))
+    return replace(out, warnings=tuple(dict.fromkeys(out.warnings)))
+
 
 def cross_check(spec: Spec, result: DesignResult) -> DesignResult:
     """``result`` re-checked with network-dynamic (a simplified design) and with ``detailed``.

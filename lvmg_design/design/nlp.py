@@ -119,8 +119,12 @@ def _droop_mask(spec, mdl, sc, n: int) -> tuple[bool, ...] | None:
 
 
 def solve(spec, mdl, par: Parametrisation, x0: np.ndarray, ipopt: dict | None = None,
-          formulation: str = "lmi") -> NlpOutcome:
+          formulation: str = "lmi", cases: list | None = None) -> NlpOutcome:
     """Build the NLP for every scenario of ``spec`` and solve it with IPOPT from ``x0``.
+
+    ``cases``: parameter scenarios sharing the decision variables ``par.x`` (the robust NLP of
+    :mod:`.robust`), ``[(spec_k, mdl_k, params_k, tag_k)]``, each with every scenario of its own spec;
+    default ``[(spec, mdl, par.params, "")]``.
 
     ``formulation``: ``"lmi"`` (Lyapunov/conic-sector certificates, :mod:`.lmi`), ``"spectral"``
     (per-mode constraints on the exact eigenvalues with exact gradients, :mod:`.spectral`) or ``"ssa"``
@@ -159,9 +163,11 @@ def solve(spec, mdl, par: Parametrisation, x0: np.ndarray, ipopt: dict | None = 
     for expr, lo, hi, label in par.constraints:
         add(expr, lo, hi, label)
 
-    for sc in spec.scenarios:
-        sl = mdl.symbolic(sc, par.params)
-        methods[sc.name] = sl.method
+    cases = [(spec, mdl, par.params, "")] if cases is None else cases
+    for sc_spec, sc_mdl, sc_params, sc_tag, sc in [(*c, sc) for c in cases for sc in c[0].scenarios]:
+        sc_name = sc.name + sc_tag        # a parameter scenario's rows carry its tag
+        sl = sc_mdl.symbolic(sc, sc_params)
+        methods[sc_name] = sl.method
         u = sl.unknowns
         nu = u.numel()
         # equilibrium unknowns at the start design, scaled by their magnitude
@@ -172,7 +178,7 @@ def solve(spec, mdl, par: Parametrisation, x0: np.ndarray, ipopt: dict | None = 
         else:
             u0 = np.zeros(0)
         u_scale = np.maximum(np.abs(u0), 1.0)
-        us = ca.SX.sym(f"u_{sc.name}", nu)
+        us = ca.SX.sym(f"u_{sc_name}", nu)
         sub_u = us * ca.DM(u_scale)
 
         def subs(e, u=u, sub_u=sub_u, nu=nu):
@@ -184,20 +190,20 @@ def solve(spec, mdl, par: Parametrisation, x0: np.ndarray, ipopt: dict | None = 
         x_start.append(u0 / u_scale)
         lbx.append(-np.inf * np.ones(nu))
         ubx.append(np.inf * np.ones(nu))
-        add(residual, 0.0, 0.0, f"equilibrium of scenario {sc.name!r}")
-        add(ineq, 1e-9, np.inf, f"operating-point feasibility in scenario {sc.name!r}")
+        add(residual, 0.0, 0.0, f"equilibrium of scenario {sc_name!r}")
+        add(ineq, 1e-9, np.inf, f"operating-point feasibility in scenario {sc_name!r}")
         if c.max_frequency_deviation is not None:
             dw = subs(ca.SX(sl.outputs["w_e"])) - w_s
             add(dw / c.max_frequency_deviation, -1.0, 1.0,
-                f"constraints.max_frequency_deviation in scenario {sc.name!r}")
+                f"constraints.max_frequency_deviation in scenario {sc_name!r}")
         if c.max_voltage_deviation is not None:
             dE = subs(ca.SX(sl.outputs["E"])) - E_s
             add(dE / c.max_voltage_deviation, -1.0, 1.0,
-                f"constraints.max_voltage_deviation in scenario {sc.name!r}")
+                f"constraints.max_voltage_deviation in scenario {sc_name!r}")
         # certificates on the balanced, normalised A_r (and, for classes, on every differential block D_c)
         for tag, A_mat in classes.blocks_of(sl):
             A_mat = subs(A_mat)
-            where = sc.name + tag
+            where = sc_name + tag
             A0 = np.asarray(ca.Function("A0", [us, par.x], [A_mat])(u0 / u_scale, x0), float)
             if formulation == "ssa":
                 # the damping floor acts on every slow mode here (constraints.damping_modes is not applied)
@@ -210,7 +216,7 @@ def solve(spec, mdl, par: Parametrisation, x0: np.ndarray, ipopt: dict | None = 
             n = A0.shape[0]
             if formulation == "spectral":
                 rows = spectral.scenario_rows(where, sigma / s, zeta, zeta == 0 or sigma > 0)
-                mask = _droop_mask(spec, mdl, sc, n) if zeta > 0 and not tag else None
+                mask = _droop_mask(sc_spec, sc_mdl, sc, n) if zeta > 0 and not tag else None
                 if mask is not None:          # the damping floor on the droop modes only (constraints.damping_modes)
                     from dataclasses import replace as _replace
 

@@ -53,6 +53,8 @@ DRAW = {"simplified": 500, "network": 20}
 #: local searches per worst-case search, L-BFGS-B iterations per search
 STARTS = 3
 LOCAL_ITERATIONS = 25
+#: L-BFGS-B function evaluations per local search (each one batch of ``p + 1`` exact margins)
+LOCAL_EVALUATIONS = 2 * LOCAL_ITERATIONS
 #: forward-difference step of the gradient in the normalised box coordinate ``u``
 FD_STEP = 1e-5
 #: seconds of network-model study the certificate may take at the measured rate
@@ -197,7 +199,7 @@ def worst_case(box: Box, k: float, extra: np.ndarray | None = None, seed: int = 
 
     for u0 in starts:
         res = minimize(fun, u0, jac=True, method="L-BFGS-B", bounds=list(zip(lo, hi, strict=True)),
-                       options={"maxiter": LOCAL_ITERATIONS})
+                       options={"maxiter": LOCAL_ITERATIONS, "maxfun": LOCAL_EVALUATIONS})
         u = np.clip(res.x, lo, hi)
         val = float(box.margins(u[None, :], k)[0])
         if val < best:
@@ -263,6 +265,182 @@ def robust_ray(box: Box, bounds: tuple[float, float], better_down: bool,
         S.append(worst_u)
     return RobustSearch(k, False, iterations, np.vstack(S), worst_u, worst, history,
                         note=f"the worst-case search still finds a violation after {iterations} iterations")
+
+
+# -- the per-DG robust NLP (issue 15 point 1) ------------------------------------------------------
+
+#: cap of the robust NLP's scenario loop (NLP, scenario check, worst-case search); hitting it: the ray answer
+NLP_ITERATIONS = ROBUST_ITERATIONS
+#: retreat of an NLP answer toward the (robust) ray answer when round-off leaves a scenario a hair outside
+RETREAT = (0.0, 1e-7, 1e-6, 1e-5, 1e-4, 1e-3)
+#: the NLP answer replaces the ray answer only when better by more than this (relative, in the NLP objective
+#: normalised to the ray answer: the spectral rows stop ~1e-8 inside the boundary, brentq ~1e-9)
+BETTER_THAN_RAY = 1e-6
+#: a toleranced coupling field of a DG, and the NLP parameter it acts on (``params`` of the parametrisation)
+_PARAM_OF = {"coupling.Z": "Z", "coupling.theta": "theta", "m": "m", "n": "n"}
+
+
+def scenario_case(spec: Spec, par, fields: list, u: np.ndarray, model: str, method: str | None, tag: str):
+    """One parameter scenario of the robust NLP: the tolerance point ``u ∈ [−1, 1]^p`` of the box.
+
+    Every toleranced field ``j`` is multiplied by ``1 + t_j·u_j``: a field the NLP sets through its
+    parameters (``par.params``: the couplings ``Z, θ`` for min-Z, the droops ``m, n`` for max-droop)
+    as a fixed multiplier on that parameter expression (``Z_eff,i = Z_i(x)·(1 + t·u_i)``, so a
+    designed field keeps its decision variable; ``R``/``X``/``L`` of such a coupling through
+    ``R = Z cos θ``, ``X = Z sin θ``), every other field (loads, lines, the droops of min-Z …)
+    in the scenario's own spec and model. Returns ``(spec_u, model_u, params_u, tag)`` for
+    :func:`.nlp.solve`'s ``cases``.
+    """
+    import casadi as ca
+
+    from ..models import build_model
+    from .problems import _units
+
+    units = _units(spec)
+    params = {k: [ca.SX(v)[j] for j in range(ca.SX(v).numel())] for k, v in par.params.items()}
+    sp = spec
+    for v, t, ui in zip(fields, [f.tolerance for f in fields], u, strict=True):
+        f = 1.0 + t * float(ui)
+        if f == 1.0:
+            continue
+        js = [j for j, i in enumerate(units) if i == v.index] if v.kind == "dg" else []
+        key = _PARAM_OF.get(v.field)
+        if v.kind == "dg" and key is not None and key in params:
+            for j in js:
+                params[key][j] = params[key][j] * f
+        elif v.kind == "dg" and v.field in ("coupling.R", "coupling.X", "coupling.L") and "Z" in params:
+            for j in js:
+                Z, th = params["Z"][j], params["theta"][j]
+                R, X = Z * ca.cos(th), Z * ca.sin(th)
+                R, X = (R * f, X) if v.field == "coupling.R" else (R, X * f)
+                params["Z"][j], params["theta"][j] = ca.sqrt(R ** 2 + X ** 2), ca.atan2(X, R)
+        else:
+            sp = sp.scale(v.path, f)
+    return sp, build_model(sp, model, method), {k: ca.vertcat(*vals) for k, vals in params.items()}, tag
+
+
+@dataclasses.dataclass
+class NlpSearch:
+    """Outcome of the per-DG robust NLP loop (the scenario set, its last NLP, the worst point)."""
+
+    x: np.ndarray | None              # design variables of the last robust-checked candidate
+    spec: Spec | None                 # the candidate design
+    robust: bool                      # the last worst-case search found no violation
+    converged: bool                   # the last NLP converged (IPOPT success)
+    iterations: int
+    scenarios: np.ndarray             # (|S|, p) points of u
+    worst_u: np.ndarray
+    worst_margin: float
+    history: list                     # per iteration: objective, worst margin, scenarios, IPOPT status
+    formulation: str = ""
+    objective: float | None = None    # NLP objective (normalised: 1 = the ray answer for min-Z)
+    ray_objective: float | None = None
+    scenario_margin: float | None = None    # smallest exact margin over the scenario set
+    evaluations: int = 0
+    seconds: float = 0.0
+    note: str = ""
+
+
+def _parametrisation(spec: Spec, command: str):
+    from .problems import max_droop_parametrisation, min_z_parametrisation
+
+    return min_z_parametrisation(spec) if command == "min-Z" else max_droop_parametrisation(spec)
+
+
+def robust_nlp(ray_spec: Spec, command: str, model: str, method: str | None, scenarios: np.ndarray,
+               formulation: str | None = None, ipopt: dict | None = None,
+               iterations: int | None = None) -> NlpSearch:
+    """Per-DG robust design: one NLP over the tolerance points ``scenarios`` with shared decision variables.
+
+    The variables are those of the per-DG problem (:func:`.problems.min_z_parametrisation` /
+    :func:`.problems.max_droop_parametrisation`) on ``ray_spec``, the robust ray answer, which is the
+    warm start (it meets the constraints at every point of the box). Loop (Blankenship & Falk): solve
+    the NLP with every point of ``S`` as a parameter scenario (:func:`scenario_case`) in ``model``;
+    check every scenario with exact eigenvalues (the study evaluator; a hair outside: retreat toward
+    the ray answer, :data:`RETREAT`); search the box for the worst point of the candidate
+    (:func:`worst_case`); a violated worst point joins ``S`` and the NLP is solved again from the
+    candidate; no violation: robust. The cap :data:`NLP_ITERATIONS` ends it without a robust claim.
+    """
+    import casadi as ca
+
+    from ..study import varied_fields
+    from . import nlp
+    from .problems import AUTO_SPECTRAL_MAX_ITER, choose_formulation
+
+    t0 = time.perf_counter()
+    iterations = NLP_ITERATIONS if iterations is None else iterations
+    par = _parametrisation(ray_spec, command)
+    fields = varied_fields(ray_spec)
+    f_obj = ca.Function("objective", [par.x], [par.objective])
+
+    def objective(xv):
+        return float(f_obj(np.asarray(xv, float)))
+
+    x_ray = np.clip(np.asarray(par.starts[0][1], float), par.lbx, par.ubx)
+    S = [np.asarray(r, float) for r in np.atleast_2d(scenarios)]
+    p = len(fields)
+    out = NlpSearch(None, None, False, False, 0, np.vstack(S), np.zeros(p), -math.inf, [],
+                    ray_objective=objective(x_ray))
+    nominal_mdl = scenario_case(ray_spec, par, fields, np.zeros(p), model, method, "")[1]
+    states = max(nominal_mdl.symbolic(sc, par.params).A_r.shape[0] for sc in ray_spec.scenarios)
+    requested = formulation or ray_spec.design.formulation
+    # auto: the per-mode spectral rows (ssa where they stall), never the LMI certificates: measured on the
+    # per-DG tolerance example (simplified, 5 parameter scenarios x 2 spec scenarios) the LMI NLP stopped at
+    # IPOPT's 3000-iteration limit after 82 s, the spectral one converged in 9 iterations, 0.15 s
+    form = choose_formulation(requested, states, "network" if requested == "auto" else nominal_mdl.name,
+                              par.x.numel())
+    x = x_ray
+    evaluations = 0
+    for it in range(1, iterations + 1):
+        cases = [scenario_case(ray_spec, par, fields, u, model, method, "" if k == 0 else f" @ point {k}")
+                 for k, u in enumerate(S)]
+        first = ({"ipopt.max_iter": AUTO_SPECTRAL_MAX_ITER}
+                 if form == "spectral" and requested == "auto" and par.x.numel() > 1 else {})
+        try:
+            res = nlp.solve(ray_spec, cases[0][1], par, x, ipopt={**first, **(ipopt or {})}, formulation=form,
+                            cases=cases)
+            if not res.success and form == "spectral" and requested == "auto":
+                form = "ssa"           # the per-mode rows stall where modes coalesce (as problems._nlp_stage)
+                res = nlp.solve(ray_spec, cases[0][1], par, x, ipopt=ipopt, formulation=form, cases=cases)
+        except (InfeasibleOperatingPoint, SolverFailure, RuntimeError) as exc:
+            out.note = f"the robust NLP could not be built or solved at iteration {it}: {exc}"
+            break
+        xc = np.clip(res.x, par.lbx, par.ubx)
+        cand = box = None
+        mS = -math.inf
+        for t in RETREAT:              # every scenario must hold exactly (the ray answer does)
+            xt = xc + t * (x_ray - xc)
+            cand = par.apply(ray_spec, xt)
+            box = make_box(cand, command, model, method)
+            mS = float(np.min(box.margins(np.vstack(S), 1.0)))
+            if mS >= 0.0:
+                break
+        n_check = box.evaluations
+        evaluations += n_check
+        if mS < 0.0:
+            out.history.append({"iteration": it, "objective": objective(xc), "worst_margin": None,
+                                "scenario_margin": mS, "scenarios": len(S), "ipopt": res.return_status})
+            out.note = (f"the robust NLP's answer at iteration {it} ({res.return_status}) violates its own "
+                        f"scenarios in {model} (smallest relative margin {mS:.3g})")
+            break
+        u_w, m_w = worst_case(box, 1.0, extra=np.vstack(S), seed=it)
+        evaluations += box.evaluations - n_check
+        out.history.append({"iteration": it, "objective": objective(xt), "worst_margin": m_w,
+                            "scenario_margin": mS, "scenarios": len(S), "ipopt": res.return_status,
+                            "nlp_iterations": res.iterations, "nlp_seconds": res.seconds})
+        out.x, out.spec, out.converged, out.iterations = xt, cand, bool(res.success), it
+        out.worst_u, out.worst_margin, out.scenario_margin = u_w, m_w, mS
+        out.objective, out.formulation = objective(xt), form
+        if m_w >= 0.0:
+            out.robust = True
+            break
+        S.append(np.asarray(u_w, float))
+        x = xt
+    else:
+        out.note = f"the worst-case search still finds a violation after {iterations} robust NLPs"
+    out.scenarios = np.vstack(S)
+    out.evaluations, out.seconds = evaluations, time.perf_counter() - t0
+    return out
 
 
 def _ray_bounds(base: Spec, command: str) -> tuple[tuple[float, float], bool]:
@@ -341,8 +519,10 @@ def check_robust(spec: Spec) -> None:
                           "{dgs.*.coupling.Z: 0.1}): the box the design must meet the constraints on")])
     from ..study import varied_fields
 
-    varied_fields(spec)
+    p = len(varied_fields(spec))
     _check_budget(spec.design.certificate_samples)
+    network = (spec.design.verify_model != "simplified" or spec.analysis.model != "simplified")
+    _check_search_budget(p, network)
 
 
 def _check_budget(samples: int) -> None:
@@ -352,6 +532,40 @@ def _check_budget(samples: int) -> None:
     if samples > lim.samples:
         raise SpecError([("design.certificate_samples", f"a certificate of {samples} samples exceeds the limit "
                           f"of {lim.samples} (LVMG_MAX_SAMPLES); refused before any work")])
+
+
+def search_evaluations(p: int, network: bool, scenarios: int | None = None) -> int:
+    """Upper estimate of the exact evaluations of one :func:`worst_case` over ``p`` toleranced fields.
+
+    The candidates (the nominal point, every vertex up to :data:`MAX_VERTICES` / :data:`MAX_VERTICES_NETWORK`
+    or the ``2p`` axis points, sign vertex and ``p`` neighbours, the study draw, the scenario points) and
+    :data:`STARTS` L-BFGS-B searches of at most :data:`LOCAL_EVALUATIONS` batches of ``p + 1`` each
+    (doubled: L-BFGS-B may finish its last line search past ``maxfun``), plus one check per search.
+    """
+    limit = MAX_VERTICES_NETWORK if network else MAX_VERTICES
+    corners = 2 ** p if p < 63 and 2 ** p <= limit else 3 * p + 1
+    scenarios = (1 + STARTS + ROBUST_ITERATIONS + 1) if scenarios is None else scenarios
+    draw = DRAW["network" if network else "simplified"]
+    return 1 + corners + draw + scenarios + STARTS * (2 * LOCAL_EVALUATIONS * (p + 1) + 1)
+
+
+def robust_evaluations(p: int, network: bool) -> int:
+    """Upper estimate of the worst-case evaluations of a robust design: the ray loop and the per-DG NLP
+    loop (:data:`ROBUST_ITERATIONS`, :data:`NLP_ITERATIONS` searches each), each run again once after a
+    failing certificate."""
+    return 2 * (ROBUST_ITERATIONS + NLP_ITERATIONS) * search_evaluations(p, network)
+
+
+def _check_search_budget(p: int, network: bool) -> None:
+    """``SpecError`` (exit 2) when the worst-case searches could evaluate more than ``LVMG_MAX_SAMPLES``."""
+    from ..limits import Limits
+
+    lim = Limits.from_env()
+    n = robust_evaluations(p, network)
+    if n > lim.samples:
+        raise SpecError([("tolerances", f"a robust design over {p} toleranced fields may take {n} exact "
+                          f"evaluations in its worst-case searches, over the limit of {lim.samples} "
+                          "(LVMG_MAX_SAMPLES); refused before any work")])
 
 
 def _objective_value(result, command: str) -> float:
@@ -388,7 +602,7 @@ def min_z(spec: Spec, model: str | None = None, equilibrium: str | None = None, 
     from . import problems
 
     result = problems.min_z(spec, model, equilibrium, sdp, ipopt, formulation)
-    return _robust_result(spec, result, model, equilibrium, sdp)
+    return _robust_result(spec, result, model, equilibrium, sdp, formulation, ipopt)
 
 
 def max_droop(spec: Spec, model: str | None = None, equilibrium: str | None = None, sdp: bool = True,
@@ -416,28 +630,35 @@ def max_droop(spec: Spec, model: str | None = None, equilibrium: str | None = No
     from . import problems
 
     result = problems.max_droop(spec, model, equilibrium, sdp, ipopt, formulation)
-    return _robust_result(spec, result, model, equilibrium, sdp)
+    return _robust_result(spec, result, model, equilibrium, sdp, formulation, ipopt)
 
 
-def _robust_result(spec: Spec, result, model, equilibrium, sdp):
+def _robust_result(spec: Spec, result, model, equilibrium, sdp, formulation=None, ipopt=None):
     if not spec.design.robust:
         return result
-    from .crosscheck import cross_check
+    from .crosscheck import recheck
 
-    robust = make_robust(spec, result, model, equilibrium, sdp)
-    # the network-dynamic / detailed re-check of a simplified design: of the robust design now
-    return cross_check(spec, dataclasses.replace(robust, cross_check=None)) if robust.cross_check else robust
+    robust = make_robust(spec, result, model, equilibrium, sdp, formulation, ipopt)
+    # the network-dynamic / detailed re-check of a simplified design: of the robust design now (once each)
+    return recheck(spec, robust) if robust.cross_check else robust
 
 
-def make_robust(spec: Spec, nominal, model: str | None, equilibrium: str | None, sdp: bool):
+def make_robust(spec: Spec, nominal, model: str | None, equilibrium: str | None, sdp: bool,
+                formulation: str | None = None, ipopt: dict | None = None):
     """The robust design of ``spec`` from its nominal design result ``nominal`` (a :class:`DesignResult`).
 
     Returns a new :class:`DesignResult` with a ``robust`` block: ``robust`` (bool), ``factor``
     (robust design factor along the nominal design's ray), ``cost`` (robust ΣZ / nominal ΣZ for
     min-Z, robust droop / nominal droop for max-droop), ``nominal`` (status, objective, probability),
     ``worst`` (the worst point found: factor per toleranced field, relative margin), ``scenarios``,
-    ``iterations``, ``history``, ``certificate`` (study of the robust design), ``method``, ``model``.
+    ``iterations``, ``history``, ``certificate`` (study of the robust design), ``method``, ``model``,
+    ``design`` (``nlp``: the per-DG robust NLP's answer, ``ray``: the ray's) and ``nlp`` (the per-DG
+    robust NLP: status, objective against the ray answer's, scenario count, iterations, history).
     Status ``not-robust`` (exit 1) when the worst-case search or the certificate finds a violation.
+
+    Per DG, the ray answer is the start of :func:`robust_nlp`; its answer replaces the ray answer when
+    it is robust (worst-case search), certified (1.0) and better than the ray answer
+    (:data:`BETTER_THAN_RAY`); else the ray answer is returned and ``nlp.reason`` says why.
     """
     from ..certify import verify
     from .problems import _critical, _dg_rows, _resolve_equilibrium, _varied_names
@@ -458,7 +679,14 @@ def make_robust(spec: Spec, nominal, model: str | None, equilibrium: str | None,
     search = robust_ray(box, bounds, better_down)
     cert = cert_nominal = None
     cert_note = ""
-    if search.k is not None and search.robust:
+    nlp_block = None
+    nlp_search = None
+    if not one_parameter and search.k is not None and search.robust:
+        nlp_search, nlp_block, cert, cert_note = _per_dg(base, command, vm, method, search, requested,
+                                                         formulation, ipopt)
+        if not nlp_block["accepted"]:
+            cert = None
+    if cert is None and search.k is not None and search.robust:
         for _ in range(2):                 # a failing certificate sample joins the scenarios once
             designed = apply_factor(base, command, search.k)
             rate = study_rate(designed, vm, method)
@@ -470,34 +698,42 @@ def make_robust(spec: Spec, nominal, model: str | None, equilibrium: str | None,
             search = robust_ray(box, bounds, better_down, initial=np.vstack([search.scenarios[1:], u_bad]))
             if search.k is None or not search.robust:
                 break
+    use_nlp = nlp_block is not None and nlp_block["accepted"]
     if nominal.ok:
         n_nom, _ = certificate_plan(vm, requested, study_rate(nominal.spec, vm, method))
         cert_nominal, _ = certificate(nominal.spec, vm, n_nom, method)
     seconds = time.perf_counter() - t0
     varied = _varied_names(spec, command)
-    worst = {"factors": {p: float(1.0 + u * t) for p, u, t in zip(box.paths, search.worst_u, box.tol, strict=True)},
-             "margin": search.worst_margin if math.isfinite(search.worst_margin) else None}
+    final = nlp_search if use_nlp else search
+    worst = {"factors": {p: float(1.0 + u * t) for p, u, t in zip(box.paths, final.worst_u, box.tol, strict=True)},
+             "margin": final.worst_margin if math.isfinite(final.worst_margin) else None}
     block = {
         "robust": False, "method": "scenario approach with adversarial worst-case search (vertices, study "
-        "draw, L-BFGS-B over the box; exact eigenvalues)", "model": vm,
+        "draw, L-BFGS-B over the box; exact eigenvalues)" + (
+            "; per-DG robust NLP over the worst points as parameter scenarios" if use_nlp else ""), "model": vm,
         "ray": "common scale" if command == "min-Z" and one_parameter else (
             "proportional droop" if one_parameter else "the nominal per-DG design's ray"),
-        "factor": search.k, "iterations": search.iterations, "history": search.history,
+        "design": "nlp" if use_nlp else "ray",
+        "factor": search.k, "iterations": search.iterations + (nlp_search.iterations if use_nlp else 0),
+        "history": search.history + (nlp_search.history if use_nlp else []),
         "scenarios": [{p: float(1.0 + u * t) for p, u, t in zip(box.paths, row, box.tol, strict=True)}
-                      for row in search.scenarios],
-        "worst": worst, "evaluations": box.evaluations, "seconds": seconds,
+                      for row in final.scenarios],
+        "worst": worst, "evaluations": box.evaluations + (nlp_search.evaluations if nlp_search else 0),
+        "seconds": seconds,
         "rate": box.rate if math.isfinite(box.rate) else None,
         "nominal": {"status": nominal.status, "objective": _objective_value(nominal, command) if nominal.ok else None,
                     "scale": nominal.scale, "probability": cert_nominal["probability"] if cert_nominal else None,
                     "certificate": cert_nominal},
         "certificate": cert, "certificate_note": cert_note, "tolerances": dict(spec.tolerances),
     }
+    if nlp_block is not None:
+        block["nlp"] = nlp_block
     if search.k is None:
         return dataclasses.replace(nominal, status="infeasible", robust=block,
                                    reason=f"robust design: {search.note}")
-    designed = apply_factor(base, command, search.k)
+    designed = nlp_search.spec if use_nlp else apply_factor(base, command, search.k)
     ver = verify(designed, vm, method, sdp=sdp)
-    robust = bool(search.robust and ver.passed and cert is not None and cert["failed"] == 0)
+    robust = bool(final.robust and ver.passed and cert is not None and cert["failed"] == 0)
     block["robust"] = robust
     scale = (nominal.scale * search.k) if nominal.scale is not None else None
     rows = _dg_rows(designed, varied)
@@ -517,15 +753,81 @@ def make_robust(spec: Spec, nominal, model: str | None, equilibrium: str | None,
     block["objective"] = _objective_value(res, command)
     block["cost"] = (block["objective"] / block["nominal"]["objective"]
                      if block["nominal"]["objective"] else None)
+    if nlp_block is not None:
+        ray_res = dataclasses.replace(nominal, dgs=_dg_rows(apply_factor(base, command, search.k), varied))
+        nlp_block["ray_objective_value"] = _objective_value(ray_res, command)
     warnings = list(nominal.warnings)
     if not robust:
-        why = search.note or ("the nominal point fails the verification" if not ver.passed else
-                              f"the certificate fails {cert['failed']} of {cert['samples']} samples"
-                              if cert else "no certificate")
+        why = final.note or ("the nominal point fails the verification" if not ver.passed else
+                             f"the certificate fails {cert['failed']} of {cert['samples']} samples"
+                             if cert else "no certificate")
         return dataclasses.replace(res, status="not-robust", reason=f"robust design: {why}")
     status = nominal.status
-    if not one_parameter:
+    if use_nlp:
+        solved = nlp_search.converged and nlp_search.scenario_margin is not None and nlp_search.scenario_margin >= 0
+        status = "solved" if solved and ver.passed else "feasible"
+        if status != "solved":
+            warnings.append(f"per-DG robust NLP: IPOPT stopped ({nlp_block['return_status']}) in the last of "
+                            f"{nlp_search.iterations} NLPs; its answer is robust and certified, not proven optimal")
+    elif not one_parameter:
         status = "feasible"
+        why = f" (the per-DG robust NLP: {nlp_block['reason']})" if nlp_block is not None else ""
         warnings.append("robust along the ray of the nominal per-DG design (a common factor on it): "
-                        "robust and verified, not a per-DG robust optimum")
+                        f"robust and verified, not a per-DG robust optimum{why}")
     return dataclasses.replace(res, status=status, warnings=tuple(warnings))
+
+
+def _per_dg(base: Spec, command: str, vm: str, method: str | None, search: RobustSearch, requested: int,
+            formulation: str | None, ipopt: dict | None) -> tuple[NlpSearch | None, dict, dict | None, str]:
+    """The per-DG robust NLP from the robust ray answer, certified; the block says whether it is accepted.
+
+    A failing certificate sample joins the scenarios once (as for the ray). Not accepted: the NLP did not
+    end robust, the certificate fails, or its objective is not better than the ray answer's.
+    """
+    ray_spec = apply_factor(base, command, search.k)
+    block: dict = {"accepted": False, "reason": "", "status": "not run"}
+    if any(d.count > 1 for d in base.dgs):
+        block["reason"] = "not built for class fleets (count > 1): the ray answer"
+        return None, block, None, ""
+    t0 = time.perf_counter()
+    try:
+        out = robust_nlp(ray_spec, command, vm, method, search.scenarios, formulation, ipopt)
+    except (SpecError, InfeasibleOperatingPoint, SolverFailure) as exc:
+        block["reason"] = f"the robust NLP failed: {exc}"
+        return None, block, None, ""
+    cert, cert_note = None, ""
+    for attempt in range(2):
+        if not out.robust or out.spec is None:
+            break
+        n, cert_note = certificate_plan(vm, requested, study_rate(out.spec, vm, method))
+        cert, st = certificate(out.spec, vm, n, method)
+        if cert["failed"] == 0 or attempt == 1:
+            break
+        box = make_box(out.spec, command, vm, method)
+        u_bad = (st.factors[st.worst][: box.p] - 1.0) / np.where(box.tol > 0, box.tol, 1.0)
+        out = robust_nlp(ray_spec, command, vm, method, np.vstack([out.scenarios, u_bad]), formulation, ipopt)
+        cert = None
+    better = out.objective is not None and out.objective < out.ray_objective - BETTER_THAN_RAY * abs(out.ray_objective)
+    block.update({
+        "status": ("converged" if out.converged else "stopped") if out.robust else "not robust",
+        "formulation": out.formulation, "iterations": out.iterations, "scenario_count": int(len(out.scenarios)),
+        "objective": out.objective, "ray_objective": out.ray_objective,
+        "objective_meaning": "NLP objective of the per-DG problem on the ray answer (the ray answer: "
+                             + ("1; sum Z / sum Z of the ray)" if command == "min-Z" else "its value; minus the mean "
+                                "droop factor)"),
+        "worst_margin": out.worst_margin if math.isfinite(out.worst_margin) else None,
+        "scenario_margin": out.scenario_margin, "evaluations": out.evaluations,
+        "seconds": time.perf_counter() - t0, "history": out.history,
+        "return_status": out.history[-1]["ipopt"] if out.history else None,
+        "certificate": {k: cert[k] for k in ("samples", "probability", "failed")} if cert else None,
+    })
+    if not out.robust:
+        block["reason"] = out.note or "the robust NLP did not end robust"
+    elif cert is None or cert["failed"]:
+        block["reason"] = "its certificate fails" + (f" {cert['failed']} of {cert['samples']} samples" if cert else "")
+    elif not better:
+        block["reason"] = (f"its objective {out.objective:.8g} is not better than the ray answer's "
+                           f"{out.ray_objective:.8g}: the ray answer is kept")
+    else:
+        block["accepted"] = True
+    return out, block, cert, cert_note
