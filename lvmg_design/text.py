@@ -408,6 +408,13 @@ def robust_lines(block: dict, command: str) -> list[str]:
     if block.get("cost") is not None:
         lines.append(f"  cost of robustness: {what} {block['objective']:.6g} vs nominal {nom['objective']:.6g} "
                      f"(x{block['cost']:.4f})")
+    nlp = block.get("nlp")
+    if nlp and nlp.get("accepted"):
+        lines.append(f"  per-DG robust NLP: {nlp['scenario_count']} parameter scenarios with shared variables, "
+                     f"{nlp['iterations']} NLP(s) ({nlp['formulation']}, {nlp['status']}); {what} "
+                     f"{block['objective']:.6g} vs {nlp['ray_objective_value']:.6g} along the nominal design's ray")
+    elif nlp:
+        lines.append(f"  per-DG robust NLP not taken ({nlp['status']}): {nlp['reason']}")
     w = block["worst"]
     if w["margin"] is not None:
         pts = ", ".join(f"{p} x{f:.3f}" for p, f in w["factors"].items())

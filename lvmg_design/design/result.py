@@ -206,6 +206,15 @@ def _robust_table(block: dict):
     rows += [{"item": f"worst point: factor of {p}", "robust design": f} for p, f in w["factors"].items()]
     rows += [{"item": f"iteration {h['iteration']}: factor, worst margin", "robust design":
               f"{h['k']}, {h['worst_margin']}"} for h in block["history"]]
+    nlp = block.get("nlp")
+    if nlp:
+        rows += [{"item": "per-DG robust NLP taken", "robust design": "yes" if nlp["accepted"] else "no"},
+                 {"item": "per-DG robust NLP: why not" if not nlp["accepted"] else "per-DG robust NLP: status",
+                  "robust design": nlp["reason"] or nlp["status"]},
+                 {"item": "per-DG robust NLP: parameter scenarios", "robust design": nlp.get("scenario_count")},
+                 {"item": "objective of the ray answer (same unit)", "robust design": nlp.get("ray_objective_value")}]
+        rows += [{"item": f"NLP {h['iteration']}: objective, worst margin", "robust design":
+                  f"{h['objective']}, {h['worst_margin']}"} for h in nlp.get("history", [])]
     return pd.DataFrame(rows)
 
 

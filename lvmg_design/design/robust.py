@@ -715,7 +715,7 @@ def make_robust(spec: Spec, nominal, model: str | None, equilibrium: str | None,
             "proportional droop" if one_parameter else "the nominal per-DG design's ray"),
         "design": "nlp" if use_nlp else "ray",
         "factor": search.k, "iterations": search.iterations + (nlp_search.iterations if use_nlp else 0),
-        "history": search.history + (nlp_search.history if use_nlp else []),
+        "history": search.history,       # the ray's loop (the NLP's: nlp.history)
         "scenarios": [{p: float(1.0 + u * t) for p, u, t in zip(box.paths, row, box.tol, strict=True)}
                       for row in final.scenarios],
         "worst": worst, "evaluations": box.evaluations + (nlp_search.evaluations if nlp_search else 0),
