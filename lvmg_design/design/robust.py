@@ -347,19 +347,42 @@ def _parametrisation(spec: Spec, command: str):
     return min_z_parametrisation(spec) if command == "min-Z" else max_droop_parametrisation(spec)
 
 
+def design_variables(spec: Spec, command: str, designed: Spec) -> np.ndarray:
+    """The per-DG design variables of ``spec``'s parametrisation that give ``designed`` (inverse of ``apply``)."""
+    from .problems import droop_profile
+
+    w_n = spec.system.nominal_frequency
+    if command == "min-Z":
+        cfg = spec.design.min_Z
+        names = cfg.vary if cfg.vary is not None else spec.dg_names
+        idx = [spec.dg_names.index(nm) for nm in names]
+        z0 = np.array([abs(spec.dgs[i].coupling.impedance(w_n)) for i in idx])
+        z = np.array([designed.dgs[i].coupling.impedance(w_n) for i in idx])
+        return np.abs(z) / z0 if cfg.keep == "angle" else np.concatenate([z.real / z0, z.imag / z0])
+    m0, n0 = droop_profile(spec)
+    base = {"m": m0, "n": n0}
+    which = {"m": ["m"], "n": ["n"], "both": ["m", "n"]}[spec.design.max_droop.vary]
+    return np.array([getattr(designed.dgs[i], g) / base[g][i] for g in which for i in range(len(spec.dgs))])
+
+
 def robust_nlp(ray_spec: Spec, command: str, model: str, method: str | None, scenarios: np.ndarray,
                formulation: str | None = None, ipopt: dict | None = None,
-               iterations: int | None = None) -> NlpSearch:
+               iterations: int | None = None, problem: Spec | None = None) -> NlpSearch:
     """Per-DG robust design: one NLP over the tolerance points ``scenarios`` with shared decision variables.
 
     The variables are those of the per-DG problem (:func:`.problems.min_z_parametrisation` /
-    :func:`.problems.max_droop_parametrisation`) on ``ray_spec``, the robust ray answer, which is the
-    warm start (it meets the constraints at every point of the box). Loop (Blankenship & Falk): solve
+    :func:`.problems.max_droop_parametrisation`) on ``ray_spec``, the warm start: the robust ray answer
+    (it meets the constraints at every point of the box), or the nominal design where the ray finds no
+    robust factor (e.g. a droop already on its bound: the ray cannot lower it, the per-DG NLP can move
+    the others). Loop (Blankenship & Falk): solve
     the NLP with every point of ``S`` as a parameter scenario (:func:`scenario_case`) in ``model``;
     check every scenario with exact eigenvalues (the study evaluator; a hair outside: retreat toward
     the ray answer, :data:`RETREAT`); search the box for the worst point of the candidate
     (:func:`worst_case`); a violated worst point joins ``S`` and the NLP is solved again from the
     candidate; no violation: robust. The cap :data:`NLP_ITERATIONS` ends it without a robust claim.
+
+    ``problem``: the spec whose per-DG problem is solved (its variables, bounds and objective: ``ΣZ/ΣZ⁰``,
+    minus the mean droop factor against its gains); default ``ray_spec``.
     """
     import casadi as ca
 
@@ -369,14 +392,15 @@ def robust_nlp(ray_spec: Spec, command: str, model: str, method: str | None, sce
 
     t0 = time.perf_counter()
     iterations = NLP_ITERATIONS if iterations is None else iterations
-    par = _parametrisation(ray_spec, command)
+    problem = ray_spec if problem is None else problem
+    par = _parametrisation(problem, command)
     fields = varied_fields(ray_spec)
     f_obj = ca.Function("objective", [par.x], [par.objective])
 
     def objective(xv):
         return float(f_obj(np.asarray(xv, float)))
 
-    x_ray = np.clip(np.asarray(par.starts[0][1], float), par.lbx, par.ubx)
+    x_ray = np.clip(design_variables(problem, command, ray_spec), par.lbx, par.ubx)
     S = [np.asarray(r, float) for r in np.atleast_2d(scenarios)]
     p = len(fields)
     out = NlpSearch(None, None, False, False, 0, np.vstack(S), np.zeros(p), -math.inf, [],
@@ -681,8 +705,8 @@ def make_robust(spec: Spec, nominal, model: str | None, equilibrium: str | None,
     cert_note = ""
     nlp_block = None
     nlp_search = None
-    if not one_parameter and search.k is not None and search.robust:
-        nlp_search, nlp_block, cert, cert_note = _per_dg(base, command, vm, method, search, requested,
+    if not one_parameter and (nominal.ok or search.k is not None):
+        nlp_search, nlp_block, cert, cert_note = _per_dg(spec, base, command, vm, method, search, requested,
                                                          formulation, ipopt)
         if not nlp_block["accepted"]:
             cert = None
@@ -728,7 +752,7 @@ def make_robust(spec: Spec, nominal, model: str | None, equilibrium: str | None,
     }
     if nlp_block is not None:
         block["nlp"] = nlp_block
-    if search.k is None:
+    if search.k is None and not use_nlp:
         return dataclasses.replace(nominal, status="infeasible", robust=block,
                                    reason=f"robust design: {search.note}")
     designed = nlp_search.spec if use_nlp else apply_factor(base, command, search.k)
@@ -753,7 +777,7 @@ def make_robust(spec: Spec, nominal, model: str | None, equilibrium: str | None,
     block["objective"] = _objective_value(res, command)
     block["cost"] = (block["objective"] / block["nominal"]["objective"]
                      if block["nominal"]["objective"] else None)
-    if nlp_block is not None:
+    if nlp_block is not None and search.k is not None and search.robust:
         ray_res = dataclasses.replace(nominal, dgs=_dg_rows(apply_factor(base, command, search.k), varied))
         nlp_block["ray_objective_value"] = _objective_value(ray_res, command)
     warnings = list(nominal.warnings)
@@ -777,21 +801,23 @@ def make_robust(spec: Spec, nominal, model: str | None, equilibrium: str | None,
     return dataclasses.replace(res, status=status, warnings=tuple(warnings))
 
 
-def _per_dg(base: Spec, command: str, vm: str, method: str | None, search: RobustSearch, requested: int,
-            formulation: str | None, ipopt: dict | None) -> tuple[NlpSearch | None, dict, dict | None, str]:
+def _per_dg(spec: Spec, base: Spec, command: str, vm: str, method: str | None, search: RobustSearch,
+            requested: int, formulation: str | None,
+            ipopt: dict | None) -> tuple[NlpSearch | None, dict, dict | None, str]:
     """The per-DG robust NLP from the robust ray answer, certified; the block says whether it is accepted.
 
     A failing certificate sample joins the scenarios once (as for the ray). Not accepted: the NLP did not
     end robust, the certificate fails, or its objective is not better than the ray answer's.
     """
-    ray_spec = apply_factor(base, command, search.k)
-    block: dict = {"accepted": False, "reason": "", "status": "not run"}
+    ray_ok = search.k is not None and search.robust
+    ray_spec = apply_factor(base, command, search.k) if ray_ok else base
+    block: dict = {"accepted": False, "reason": "", "status": "not run", "start": "ray" if ray_ok else "nominal"}
     if any(d.count > 1 for d in base.dgs):
         block["reason"] = "not built for class fleets (count > 1): the ray answer"
         return None, block, None, ""
     t0 = time.perf_counter()
     try:
-        out = robust_nlp(ray_spec, command, vm, method, search.scenarios, formulation, ipopt)
+        out = robust_nlp(ray_spec, command, vm, method, search.scenarios, formulation, ipopt, problem=spec)
     except (SpecError, InfeasibleOperatingPoint, SolverFailure) as exc:
         block["reason"] = f"the robust NLP failed: {exc}"
         return None, block, None, ""
@@ -805,16 +831,18 @@ def _per_dg(base: Spec, command: str, vm: str, method: str | None, search: Robus
             break
         box = make_box(out.spec, command, vm, method)
         u_bad = (st.factors[st.worst][: box.p] - 1.0) / np.where(box.tol > 0, box.tol, 1.0)
-        out = robust_nlp(ray_spec, command, vm, method, np.vstack([out.scenarios, u_bad]), formulation, ipopt)
+        out = robust_nlp(ray_spec, command, vm, method, np.vstack([out.scenarios, u_bad]), formulation, ipopt,
+                         problem=spec)
         cert = None
-    better = out.objective is not None and out.objective < out.ray_objective - BETTER_THAN_RAY * abs(out.ray_objective)
+    better = out.objective is not None and (not ray_ok or out.objective < out.ray_objective
+                                            - BETTER_THAN_RAY * abs(out.ray_objective))
     block.update({
         "status": ("converged" if out.converged else "stopped") if out.robust else "not robust",
         "formulation": out.formulation, "iterations": out.iterations, "scenario_count": int(len(out.scenarios)),
-        "objective": out.objective, "ray_objective": out.ray_objective,
-        "objective_meaning": "NLP objective of the per-DG problem on the ray answer (the ray answer: "
-                             + ("1; sum Z / sum Z of the ray)" if command == "min-Z" else "its value; minus the mean "
-                                "droop factor)"),
+        "objective": out.objective, "ray_objective": out.ray_objective if ray_ok else None,
+        "objective_meaning": "objective of the per-DG NLP: " + (
+            "sum Z / sum Z of the spec's couplings" if command == "min-Z" else
+            "minus the mean droop factor against the spec's gains"),
         "worst_margin": out.worst_margin if math.isfinite(out.worst_margin) else None,
         "scenario_margin": out.scenario_margin, "evaluations": out.evaluations,
         "seconds": time.perf_counter() - t0, "history": out.history,
