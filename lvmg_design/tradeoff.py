@@ -7,6 +7,12 @@ the couplings by bracketing the exact margin (:func:`lvmg_design.design.min_z` w
 verified (exact eigenvalues, Lyapunov certificates) in ``design.verify_model`` like ``min-Z`` itself.
 The boundary answers "how much droop can I afford for this much virtual impedance": a design at
 droop ``k`` needs at least ``Σ Z(k)`` of coupling; below the curve a constraint is violated.
+
+Monotonicity (:func:`check_monotone`): where ``Σ Z`` falls from one droop factor to the next, the next
+point's design is verified at this droop factor. If it meets the constraints there, this point was not
+the minimum (a solver artefact): it is replaced by that verified, smaller design. If not, the fall is
+physical (on the tolerance example in network-dynamic, where the decay floor binds, a network mode
+decays faster with more droop) and the point says so (``monotone: false``, ``monotone_note``).
 """
 
 from __future__ import annotations
@@ -55,7 +61,8 @@ class TradeoffResult(Result):
             row = {"droop factor (-)": p["droop_factor"], "min damping ratio ζ_min (-)": p["min_damping_ratio"],
                    "status": p["status"], "sum Z of the varied DGs (ohm)": p["sum_Z"],
                    "coupling scale (-)": p["scale"], "m of the first DG (rad/s/W)": p["m_first"],
-                   "verified (exact eigenvalues)": p["verified"], "binding": p["binding"]}
+                   "verified (exact eigenvalues)": p["verified"], "binding": p["binding"],
+                   "monotone (-)": p.get("monotone"), "note": p.get("monotone_note") or p.get("repaired")}
             for d in p["dgs"]:
                 row[f"{d['name']} Z (ohm)"] = d["Z"]
             rows.append(row)
@@ -69,7 +76,9 @@ class TradeoffResult(Result):
             z = f"{p['sum_Z']:.6g}" if p["sum_Z"] is not None else "-"
             s = f"{p['scale']:.5g}" if p["scale"] is not None else "-"
             lines.append(f"  {p['droop_factor']:>12.5g} {p['min_damping_ratio']:>9.3g} {z:>12} {s:>10}  "
-                         f"{p['status']:<8} {p['binding'] or ''}")
+                         f"{p['status']:<8} {p['binding'] or ''}"
+                         + ("  (sum Z falls with more droop: physical)" if p.get("monotone") is False else "")
+                         + ("  (repaired: the next design holds here)" if p.get("repaired") else ""))
         return "\n".join(lines)
 
 
@@ -112,6 +121,7 @@ def tradeoff(spec: Spec, start: float = 0.5, stop: float = 2.0, steps: int = 7,
         "robust": False,
         "min_Z": spec.design.min_Z.model_copy(update={"common_scale": not per_dg})})})
     points = []
+    designs = []
     vm = spec.design.verify_model
     for z in zetas:
         sp_z = base.replace("constraints.min_damping_ratio", float(z))
@@ -132,5 +142,68 @@ def tradeoff(spec: Spec, start: float = 0.5, stop: float = 2.0, steps: int = 7,
                 "dgs": [{"name": d["name"], "Z": d["Z"]} for d in varied] if ok else [],
                 "reason": res.reason,
             })
+            designs.append(res.spec if ok else None)
+    points = check_monotone(points, designs, which, vm, equilibrium)
     return TradeoffResult(name=spec.name, model=vm, vary=spec.design.max_droop.vary, per_dg=per_dg,
                           points=tuple(points))
+
+
+#: a fall of ``Σ Z`` with more droop smaller than this (relative) is round-off of the boundary search
+#: (brentq to 1e-9, the answer 1e-6 of the natural margin inside the boundary), not a fall
+MONOTONE_RTOL = 1e-6
+
+
+def check_monotone(points: list[dict], designs: list, which: list[str], model: str,
+                   equilibrium: str | None) -> list[dict]:
+    """Every curve non-decreasing in the droop factor, or each fall shown to be physical.
+
+    For consecutive points ``a`` (droop ``k_a``) and ``b`` (``k_b > k_a``) of one damping floor with
+    ``Σ Z_b < Σ Z_a``: ``b``'s couplings at droop ``k_a`` are verified (:func:`lvmg_design.certify.verify`:
+    exact eigenvalues, Lyapunov certificate, in ``model``). Passing, ``a`` was no minimum: it takes that
+    design (``repaired``), and the check runs again from the start; failing, ``a`` gets ``monotone: false``
+    and the reason. Every other point with a design gets ``monotone: true``.
+    """
+    import math
+
+    from .certify import verify
+    from .design.problems import _critical, _resolve_equilibrium, replace_many
+
+    points = [dict(p) for p in points]
+    for p in points:
+        p.setdefault("monotone", True if p["sum_Z"] is not None else None)
+    order: dict[float, list[int]] = {}
+    for j, p in enumerate(points):
+        order.setdefault(p["min_damping_ratio"], []).append(j)
+    for idx in order.values():
+        idx = sorted(idx, key=lambda j: points[j]["droop_factor"])
+        changed = True
+        while changed:
+            changed = False
+            for a, b in zip(idx, idx[1:], strict=False):
+                pa, pb = points[a], points[b]
+                if pa["sum_Z"] is None or pb["sum_Z"] is None or designs[a] is None or designs[b] is None:
+                    continue
+                if pb["sum_Z"] >= pa["sum_Z"] * (1 - MONOTONE_RTOL):
+                    continue
+                w_n = designs[b].system.nominal_frequency
+                zs = [(d.name, d.coupling.impedance(w_n)) for d in designs[b].dgs]
+                # b's couplings, a's droop gains (and everything else)
+                trial = replace_many(designs[a], [item for nm, z in zs for item in (
+                    (f"dgs.{nm}.coupling.Z", abs(z)), (f"dgs.{nm}.coupling.theta", math.atan2(z.imag, z.real)))])
+                method = _resolve_equilibrium(trial, model, equilibrium)
+                ver = verify(trial, model, method, sdp=False)
+                if ver.passed:                # a solver artefact: the smaller design holds at a's droop
+                    designs[a] = trial
+                    pa.update({"sum_Z": pb["sum_Z"], "scale": pb["scale"], "dgs": [dict(d) for d in pb["dgs"]],
+                               "binding": _critical(ver, trial.constraints).get("binding"),
+                               "verified": bool(ver.eigenvalues), "monotone": True,
+                               "repaired": f"the design at droop factor {pb['droop_factor']:g} meets the "
+                                           f"constraints here too (smaller sum Z): taken"})
+                    pa["status"] = "feasible" if pa["status"] == "solved" else pa["status"]
+                    changed = True
+                    break
+                pa["monotone"] = False
+                pa["monotone_note"] = (f"sum Z falls to {pb['sum_Z']:.6g} at droop factor {pb['droop_factor']:g}, "
+                                       f"whose design violates the constraints at this droop factor ({model}, "
+                                       "exact eigenvalues): physical, not a solver artefact")
+    return points

@@ -169,3 +169,23 @@ def test_robust_nlp_json(tmp_path, run_cli):
             "iterations", "history", "reason"} <= set(rb["nlp"])
     code, out, err = run_cli("min-Z", path, "--certificate-samples", "500")
     assert code == 0 and "per-DG robust NLP" in out
+
+
+def test_per_dg_max_droop_where_the_ray_has_no_room():
+    # per-DG max-droop puts DG1's droop on its lower bound: the ray (one factor below 1 on both gains)
+    # leaves the bounds at once, so only the per-DG NLP (from the nominal design) makes it robust; the
+    # droop tolerance is a multiplier on the decision variables
+    from lvmg_design.design import max_droop
+
+    per_dg = SPEC.replace("certificate_samples: 2000", "certificate_samples: 2000, max_droop: {proportional: false}")
+    sp = parse_spec(per_dg + "tolerances: {dgs.*.coupling.Z: 0.3, dgs.*.m: 0.3, loads.load1.R: 0.2}\n")
+    res = max_droop(sp, sdp=False)
+    rb = res.robust
+    assert rb["factor"] is None and rb["nlp"]["start"] == "nominal"         # the ray found no factor
+    assert res.status == "solved" and rb["robust"] and rb["design"] == "nlp"
+    assert rb["certificate"]["probability"] == 1.0 and rb["nominal"]["probability"] < 1.0
+    assert 0 < rb["cost"] < 1.0                                               # robustness costs droop
+    for point in [*rb["scenarios"], rb["worst"]["factors"]]:
+        assert worst_margin(at(res.spec, point), "simplified") >= 0
+    lo, hi = sp.design.max_droop.bounds.m
+    assert all(lo <= d["m"] <= hi for d in res.dgs)
