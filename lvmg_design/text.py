@@ -401,7 +401,8 @@ def design_text(result) -> str:
 def robust_lines(block: dict, command: str) -> list[str]:
     """Text lines of the ``robust`` block (the design text)."""
     nom = block["nominal"]
-    lines = [f"  robust over the tolerances box ({block['model']}, {block['ray']}): "
+    how = "per-DG robust NLP from " + block["ray"] if block.get("design") == "nlp" else block["ray"]
+    lines = [f"  robust over the tolerances box ({block['model']}, {how}): "
              f"{'yes' if block['robust'] else 'NO'}; {block['iterations']} iterations, "
              f"{block['evaluations']} exact evaluations, {block['seconds']:.2f} s"]
     what = "sum Z of the varied DGs" if command == "min-Z" else "mean m of the DGs"

@@ -8,8 +8,9 @@ loop in the manner of Blankenship & Falk's semi-infinite programming algorithm):
 
 1. the nominal design (``min_z``/``max_droop`` as usual) fixes the direction of the design: its
    varied couplings (min-Z) or droop gains (max-droop) are multiplied by one factor ``k``; for the
-   one-parameter problems (common scale, proportional droop) this ray *is* the problem, per DG it is
-   the ray of the nominal per-DG answer (a feasible robust design, not a per-DG robust optimum);
+   one-parameter problems (common scale, proportional droop) this ray *is* the problem (a robust
+   optimum by bracketing), per DG it is the ray of the nominal per-DG answer (a feasible robust
+   design, the start of the per-DG robust NLP below);
 2. the scenario set ``S`` starts with the nominal point and the box vertices that matter (the worst
    vertices of the nominal design);
 3. ``k`` is bracketed on ``g_S(k) = min_{u ∈ S} margin(k, u)`` (brentq, as the one-parameter
@@ -20,6 +21,19 @@ loop in the manner of Blankenship & Falk's semi-infinite programming algorithm):
    every margin is the exact one (eigenvalues of the study's evaluator in the verification model);
 5. a violated worst point joins ``S``, back to 3; no violation: robust. An iteration cap gives the
    status ``not-robust`` (exit 1), never a robust claim.
+
+Per DG (min-Z with several varied couplings, max-droop without ``proportional``) the ray answer is
+then improved by the **per-DG robust NLP** (:func:`robust_nlp`): the points of ``S`` become parameter
+scenarios of ONE NLP of :mod:`.nlp` with the shared decision variables of the per-DG problem (every
+spec scenario of every point, :func:`scenario_case`: a tolerance on a designed field is a fixed
+multiplier on its decision variable, ``Z_eff,i = Z_i·(1 + t·u_i)``; every other toleranced field
+enters that scenario's own spec and model). Loop: solve (warm-started from the ray answer, then from
+the last candidate), check every scenario with exact eigenvalues, search the box for the candidate's
+worst point (:func:`worst_case`), add it, until no violation (robust) or :data:`NLP_ITERATIONS`. Its
+answer is taken only when robust, certified (1.0) and better than the ray answer; otherwise the ray
+answer is returned, ``feasible`` with the reason. Where the ray finds no robust factor (a gain on its
+bound), the NLP starts from the nominal design. Status ``solved`` needs the last NLP converged, every
+scenario met, no violation found in the box and the certificate at 1.0.
 
 The certificate (point 2) is a Monte Carlo ``study`` of the robust design (fixed seed) in the
 verification model: ``design.certificate_samples`` samples where the simplified model is the
@@ -339,6 +353,8 @@ class NlpSearch:
     evaluations: int = 0
     seconds: float = 0.0
     note: str = ""
+    outcome: object | None = None     # the last NLP's :class:`.nlp.NlpOutcome`
+    par: object | None = None         # the parametrisation (of the spec's per-DG problem)
 
 
 def _parametrisation(spec: Spec, command: str):
@@ -453,6 +469,7 @@ def robust_nlp(ray_spec: Spec, command: str, model: str, method: str | None, sce
                             "scenario_margin": mS, "scenarios": len(S), "ipopt": res.return_status,
                             "nlp_iterations": res.iterations, "nlp_seconds": res.seconds})
         out.x, out.spec, out.converged, out.iterations = xt, cand, bool(res.success), it
+        out.outcome, out.par = res, par
         out.worst_u, out.worst_margin, out.scenario_margin = u_w, m_w, mS
         out.objective, out.formulation = objective(xt), form
         if m_w >= 0.0:
@@ -788,17 +805,70 @@ def make_robust(spec: Spec, nominal, model: str | None, equilibrium: str | None,
         return dataclasses.replace(res, status="not-robust", reason=f"robust design: {why}")
     status = nominal.status
     if use_nlp:
+        opt = robust_optimality(spec, command, nlp_search, vm, method)
+        o = nlp_search.outcome
+        solver = {"name": "ipopt", "formulation": nlp_search.formulation, "return_status": o.return_status,
+                  "iterations": o.iterations, "seconds": o.seconds, "build_seconds": o.build_seconds,
+                  "variables": o.variables, "constraints": o.constraints,
+                  "start": f"robust NLP over {len(nlp_search.scenarios)} parameter scenarios, from the "
+                           + ("robust ray answer" if nlp_block["start"] == "ray" else "nominal design"),
+                  "equilibrium": nominal.solver.get("equilibrium"), "nominal": dict(nominal.solver)}
+        res = dataclasses.replace(res, solver=solver, optimality=opt)
         solved = nlp_search.converged and nlp_search.scenario_margin is not None and nlp_search.scenario_margin >= 0
-        status = "solved" if solved and ver.passed else "feasible"
-        if status != "solved":
+        status = "solved" if solved and ver.passed and opt["holds"] else "feasible"
+        if not solved:
             warnings.append(f"per-DG robust NLP: IPOPT stopped ({nlp_block['return_status']}) in the last of "
                             f"{nlp_search.iterations} NLPs; its answer is robust and certified, not proven optimal")
+        elif not opt["holds"]:
+            loose = [st["dg"] for st in opt["steps"] if st["breaks"] is False]
+            warnings.append(f"per-DG robust NLP: a {opt['step']:.0%} step on {', '.join(loose)} alone still meets "
+                            "the constraints over the box: robust and certified, not proven optimal")
     elif not one_parameter:
         status = "feasible"
         why = f" (the per-DG robust NLP: {nlp_block['reason']})" if nlp_block is not None else ""
         warnings.append("robust along the ray of the nominal per-DG design (a common factor on it): "
                         f"robust and verified, not a per-DG robust optimum{why}")
     return dataclasses.replace(res, status=status, warnings=tuple(warnings))
+
+
+def robust_optimality(spec: Spec, command: str, out: NlpSearch, model: str, method: str | None) -> dict:
+    """Evidence that the robust NLP answer is a robust optimum, as :func:`.problems._optimality` per DG.
+
+    Per varied DG (its variables together) not at its bound: a step of ``OPTIMALITY_STEP`` toward a better
+    objective on that DG alone must break a constraint somewhere in the box: at a point of the scenario
+    set (exact eigenvalues), else at the worst point :func:`worst_case` finds for the stepped design.
+    """
+    from .problems import AT_BOUND, OPTIMALITY_STEP
+
+    par, x = out.par, np.asarray(out.x, float)
+    groups = list(par.groups) if par.groups is not None else [f"x{k}" for k in range(x.size)]
+    steps = []
+    for grp in dict.fromkeys(groups):
+        idx = [j for j, g in enumerate(groups) if g == grp]
+        if par.better_down:
+            at_bound = all(x[j] <= par.lbx[j] * (1 + AT_BOUND) + 1e-12 for j in idx)
+        else:
+            at_bound = all(x[j] >= par.ubx[j] * (1 - AT_BOUND) for j in idx)
+        if at_bound:
+            steps.append({"dg": grp, "at_bound": True, "breaks": None, "margin": None})
+            continue
+        xs = x.copy()
+        for j in idx:
+            xs[j] = x[j] * (1 - OPTIMALITY_STEP) if par.better_down else x[j] * (1 + OPTIMALITY_STEP)
+        box = make_box(par.apply(spec, np.clip(xs, par.lbx, par.ubx)), command, model, method)
+        m = float(np.min(box.margins(out.scenarios, 1.0)))
+        where = "scenario set"
+        if m >= 0:
+            m = worst_case(box, 1.0, extra=out.scenarios)[1]
+            where = "worst-case search"
+        steps.append({"dg": grp, "at_bound": False, "breaks": bool(m < 0), "where": where,
+                      "margin": float(m) if math.isfinite(m) else None})
+    res: dict = {"step": OPTIMALITY_STEP, "model": model, "steps": steps, "robust": True,
+                 "holds": all(st["breaks"] is not False for st in steps)}
+    if out.outcome is not None and getattr(out.outcome, "multipliers", None):
+        mult = {k: v for k, v in out.outcome.multipliers.items() if v > 1e-8 and not k.startswith("equilibrium of")}
+        res["multipliers"] = dict(sorted(mult.items(), key=lambda kv: -kv[1]))
+    return res
 
 
 def _per_dg(spec: Spec, base: Spec, command: str, vm: str, method: str | None, search: RobustSearch,
