@@ -72,8 +72,9 @@ def run(command: str, vm: str) -> None:
                   f"worst point margin {rb['worst']['margin']:.3g}: "
                   + ", ".join(f"{p} x{f:.3f}" for p, f in rb["worst"]["factors"].items()))
         if label == "NLP" and nlp:
-            print(f"    NLP: {nlp['status']}, {nlp['iterations']} NLP(s), {nlp['scenario_count']} parameter scenarios, "
-                  f"{nlp['formulation']}, {nlp['seconds']:.2f} s (with its certificate); start {nlp['start']}")
+            print(f"    NLP: {nlp['status']}, {nlp['iterations']} NLP(s), {nlp['scenario_count']} parameter "
+                  f"scenarios, {nlp['formulation']}, loop {nlp['loop_seconds']:.2f} s, {nlp['seconds']:.2f} s with "
+                  f"its certificate; start {nlp['start']}")
 
 
 def main() -> None:

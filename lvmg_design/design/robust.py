@@ -915,7 +915,7 @@ def _per_dg(spec: Spec, base: Spec, command: str, vm: str, method: str | None, s
             "minus the mean droop factor against the spec's gains"),
         "worst_margin": out.worst_margin if math.isfinite(out.worst_margin) else None,
         "scenario_margin": out.scenario_margin, "evaluations": out.evaluations,
-        "seconds": time.perf_counter() - t0, "history": out.history,
+        "seconds": time.perf_counter() - t0, "loop_seconds": out.seconds, "history": out.history,
         "return_status": out.history[-1]["ipopt"] if out.history else None,
         "certificate": {k: cert[k] for k in ("samples", "probability", "failed")} if cert else None,
     })
