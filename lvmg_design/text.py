@@ -401,7 +401,9 @@ def design_text(result) -> str:
 def robust_lines(block: dict, command: str) -> list[str]:
     """Text lines of the ``robust`` block (the design text)."""
     nom = block["nominal"]
-    how = "per-DG robust NLP from " + block["ray"] if block.get("design") == "nlp" else block["ray"]
+    how = block["ray"]
+    if block.get("design") == "nlp":
+        how = "per-DG robust NLP from " + (how if block["nlp"].get("start") == "ray" else "the nominal design")
     lines = [f"  robust over the tolerances box ({block['model']}, {how}): "
              f"{'yes' if block['robust'] else 'NO'}; {block['iterations']} iterations, "
              f"{block['evaluations']} exact evaluations, {block['seconds']:.2f} s"]
@@ -411,9 +413,12 @@ def robust_lines(block: dict, command: str) -> list[str]:
                      f"(x{block['cost']:.4f})")
     nlp = block.get("nlp")
     if nlp and nlp.get("accepted"):
+        ray = nlp.get("ray_objective_value")
         lines.append(f"  per-DG robust NLP: {nlp['scenario_count']} parameter scenarios with shared variables, "
                      f"{nlp['iterations']} NLP(s) ({nlp['formulation']}, {nlp['status']}); {what} "
-                     f"{block['objective']:.6g} vs {nlp['ray_objective_value']:.6g} along the nominal design's ray")
+                     f"{block['objective']:.6g} vs " + (f"{ray:.6g} along the nominal design's ray" if ray is not None
+                                                        else "none along the nominal design's ray (started "
+                                                        "from the nominal design)"))
     elif nlp:
         lines.append(f"  per-DG robust NLP not taken ({nlp['status']}): {nlp['reason']}")
     w = block["worst"]

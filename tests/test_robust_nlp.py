@@ -171,7 +171,7 @@ def test_robust_nlp_json(tmp_path, run_cli):
     assert code == 0 and "per-DG robust NLP" in out
 
 
-def test_per_dg_max_droop_where_the_ray_has_no_room():
+def test_per_dg_max_droop_where_the_ray_has_no_room(tmp_path, run_cli):
     # per-DG max-droop puts DG1's droop on its lower bound: the ray (one factor below 1 on both gains)
     # leaves the bounds at once, so only the per-DG NLP (from the nominal design) makes it robust; the
     # droop tolerance is a multiplier on the decision variables
@@ -189,3 +189,9 @@ def test_per_dg_max_droop_where_the_ray_has_no_room():
         assert worst_margin(at(res.spec, point), "simplified") >= 0
     lo, hi = sp.design.max_droop.bounds.m
     assert all(lo <= d["m"] <= hi for d in res.dgs)
+    # the command line: text and report of a design the ray could not make
+    path = tmp_path / "md.yaml"
+    path.write_text(per_dg + "tolerances: {dgs.*.coupling.Z: 0.3, dgs.*.m: 0.3, loads.load1.R: 0.2}\n")
+    code, out, err = run_cli("max-droop", path, "--certificate-samples", "300", "--report", tmp_path / "r.xlsx")
+    assert code == 0, err
+    assert "per-DG robust NLP from the nominal design" in out and (tmp_path / "r.xlsx").is_file()

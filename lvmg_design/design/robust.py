@@ -881,7 +881,8 @@ def _per_dg(spec: Spec, base: Spec, command: str, vm: str, method: str | None, s
     """
     ray_ok = search.k is not None and search.robust
     ray_spec = apply_factor(base, command, search.k) if ray_ok else base
-    block: dict = {"accepted": False, "reason": "", "status": "not run", "start": "ray" if ray_ok else "nominal"}
+    block: dict = {"accepted": False, "reason": "", "status": "not run", "start": "ray" if ray_ok else "nominal",
+                   "ray_objective_value": None}
     if any(d.count > 1 for d in base.dgs):
         block["reason"] = "not built for class fleets (count > 1): the ray answer"
         return None, block, None, ""
