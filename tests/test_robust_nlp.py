@@ -195,3 +195,45 @@ def test_per_dg_max_droop_where_the_ray_has_no_room(tmp_path, run_cli):
     code, out, err = run_cli("max-droop", path, "--certificate-samples", "300", "--report", tmp_path / "r.xlsx")
     assert code == 0, err
     assert "per-DG robust NLP from the nominal design" in out and (tmp_path / "r.xlsx").is_file()
+
+
+@pytest.mark.parametrize("model", ["simplified", "network-dynamic"])
+def test_a_parameter_scenario_is_the_perturbed_spec(model):
+    # one definition: the NLP's parameter scenario (multipliers on the decision variables, the rest in its
+    # own spec) has the same reduced state matrix as the spec with every toleranced field scaled by
+    # Spec.scale (the study's way), here with R of a designed coupling (through Z, theta) and its Z, a
+    # droop (not designed in min-Z) and a load
+    import casadi as ca
+
+    from lvmg_design.design import nlp
+    from lvmg_design.design.problems import min_z_parametrisation
+    from lvmg_design.design.robust import scenario_case
+    from lvmg_design.models import build_model
+    from lvmg_design.study import varied_fields
+
+    sp = spec_with("{dgs.*.coupling.R: 0.2, dgs.DG2.coupling.Z: 0.1, dgs.DG1.m: 0.3, loads.load1.R: 0.2}")
+    par = min_z_parametrisation(sp)
+    x = np.array([1.3, 0.8])
+    fields = varied_fields(sp)
+    u = np.array([0.7, -0.4, -0.9, 0.5, 1.0])
+    assert len(fields) == u.size
+    case_spec, mdl, params, _ = scenario_case(sp, par, fields, u, model, "exact", " @ point 1")
+    perturbed = par.apply(sp, x)
+    for v, ui in zip(fields, u, strict=True):
+        perturbed = perturbed.scale(v.path, 1.0 + v.tolerance * ui)
+    ref = build_model(perturbed, model, "exact")
+    for sc in sp.scenarios:
+        sl = mdl.symbolic(sc, params)
+        if sl.unknowns.numel():
+            F = ca.Function("F", [sl.unknowns, par.x], [sl.residual])
+            J = ca.Function("J", [sl.unknowns, par.x], [ca.jacobian(sl.residual, sl.unknowns)])
+            u0 = nlp.newton(lambda w, F=F: F(w, x), lambda w, J=J: J(w, x), sl.guess)
+        else:
+            u0 = np.zeros(0)
+        A = np.asarray(ca.Function("A", [sl.unknowns, par.x], [sl.A_r])(u0, x), float)
+        A_ref = ref.linearise(ref.operating_point(sc)).A_r
+        lam = np.sort_complex(np.linalg.eigvals(A))
+        lam_ref = np.sort_complex(np.linalg.eigvals(A_ref))
+        # 1e-7 of the spectral radius: two Newton solves of the same equilibrium to 1e-12, eigenvalues of
+        # matrices with entries up to ~1e5 (the fast line modes in network-dynamic)
+        assert np.max(np.abs(lam - lam_ref)) <= 1e-7 * np.max(np.abs(lam_ref))
