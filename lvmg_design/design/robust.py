@@ -715,6 +715,11 @@ def make_robust(spec: Spec, nominal, model: str | None, equilibrium: str | None,
     one_parameter = (spec.design.min_Z.common_scale or nominal.scale is not None or spec.design.min_Z.vary
                      is not None and len(spec.design.min_Z.vary) == 1) if command == "min-Z" else (
         spec.design.max_droop.proportional or nominal.scale is not None)
+    # the spec's problem has several variables (the per-DG robust NLP runs, also where the nominal per-DG answer
+    # was replaced by the common scale)
+    per_dg_problem = (not spec.design.min_Z.common_scale and len(
+        spec.design.min_Z.vary if spec.design.min_Z.vary is not None else spec.dg_names) > 1
+    ) if command == "min-Z" else not spec.design.max_droop.proportional
     box = make_box(base, command, vm, method)
     bounds, better_down = _ray_bounds(base, command)
     search = robust_ray(box, bounds, better_down)
@@ -722,7 +727,7 @@ def make_robust(spec: Spec, nominal, model: str | None, equilibrium: str | None,
     cert_note = ""
     nlp_block = None
     nlp_search = None
-    if not one_parameter and (nominal.ok or search.k is not None):
+    if per_dg_problem and (nominal.ok or search.k is not None):
         nlp_search, nlp_block, cert, cert_note = _per_dg(spec, base, command, vm, method, search, requested,
                                                          formulation, ipopt)
         if not nlp_block["accepted"]:
@@ -776,7 +781,7 @@ def make_robust(spec: Spec, nominal, model: str | None, equilibrium: str | None,
     ver = verify(designed, vm, method, sdp=sdp)
     robust = bool(final.robust and ver.passed and cert is not None and cert["failed"] == 0)
     block["robust"] = robust
-    scale = (nominal.scale * search.k) if nominal.scale is not None else None
+    scale = (nominal.scale * search.k) if nominal.scale is not None and not use_nlp else None
     rows = _dg_rows(designed, varied)
     critical = _critical(ver, spec.constraints) if ver.passed else nominal.critical
     at_worst = designed
