@@ -14,6 +14,10 @@ from typing import Any
 import numpy as np
 
 #: IPOPT options of a stage warm-started from the previous stage's primal-dual point
+#: numerical failures of a formulation's numpy evaluation at an IPOPT trial point (a Schur/Riccati solve
+#: that overflows far from the start): the callback answers NaN instead, so IPOPT backtracks
+_TRIAL_POINT_ERRORS = (ValueError, ZeroDivisionError, FloatingPointError, np.linalg.LinAlgError)
+
 WARM_START = {"ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-9,
               "ipopt.warm_start_mult_bound_push": 1e-9, "ipopt.mu_init": 1e-6}
 
@@ -94,7 +98,10 @@ def vector_callback(name: str, nX: int, m: int, values: Callable[[np.ndarray], n
             return ca.Sparsity.dense(m, nX)
 
         def eval(self, arg):
-            return [jacobian(np.asarray(arg[0], float).ravel())]
+            try:
+                return [jacobian(np.asarray(arg[0], float).ravel())]
+            except _TRIAL_POINT_ERRORS:    # a trial point the formulation cannot evaluate: NaN, IPOPT backtracks
+                return [np.full((m, nX), np.nan)]
 
     class G(ca.Callback):
         def __init__(self):
@@ -114,7 +121,10 @@ def vector_callback(name: str, nX: int, m: int, values: Callable[[np.ndarray], n
             return ca.Sparsity.dense(m, 1)
 
         def eval(self, arg):
-            return [values(np.asarray(arg[0], float).ravel())]
+            try:
+                return [values(np.asarray(arg[0], float).ravel())]
+            except _TRIAL_POINT_ERRORS:    # (CasADi would print the traceback and stop the solve)
+                return [np.full(m, np.nan)]
 
         def has_jacobian(self):
             return True

@@ -290,6 +290,9 @@ RETREAT = (0.0, 1e-7, 1e-6, 1e-5, 1e-4, 1e-3)
 #: the NLP answer replaces the ray answer only when better by more than this (relative, in the NLP objective
 #: normalised to the ray answer: the spectral rows stop ~1e-8 inside the boundary, brentq ~1e-9)
 BETTER_THAN_RAY = 1e-6
+#: IPOPT wall time per robust NLP solve (``ipopt.max_wall_time``, unless the caller sets it): the NLP improves a
+#: robust answer that exists already, it must not cost more than the certificate (~30 s with a network model)
+NLP_WALL_SECONDS = 60.0
 #: a toleranced coupling field of a DG, and the NLP parameter it acts on (``params`` of the parametrisation)
 _PARAM_OF = {"coupling.Z": "Z", "coupling.theta": "theta", "m": "m", "n": "n"}
 
@@ -431,6 +434,7 @@ def robust_nlp(ray_spec: Spec, command: str, model: str, method: str | None, sce
                               par.x.numel())
     x = x_ray
     evaluations = 0
+    ipopt = {"ipopt.max_wall_time": NLP_WALL_SECONDS, **(ipopt or {})}
     for it in range(1, iterations + 1):
         cases = [scenario_case(ray_spec, par, fields, u, model, method, "" if k == 0 else f" @ point {k}")
                  for k, u in enumerate(S)]
@@ -727,11 +731,17 @@ def make_robust(spec: Spec, nominal, model: str | None, equilibrium: str | None,
     cert_note = ""
     nlp_block = None
     nlp_search = None
-    if per_dg_problem and (nominal.ok or search.k is not None):
+    if per_dg_problem and not one_parameter and (nominal.ok or search.k is not None):
         nlp_search, nlp_block, cert, cert_note = _per_dg(spec, base, command, vm, method, search, requested,
                                                          formulation, ipopt)
         if not nlp_block["accepted"]:
             cert = None
+    elif per_dg_problem and nominal.scale is not None:
+        # measured on the CIGRE feeder (4 DGs, network-dynamic): where the nominal per-DG NLP lost to the common
+        # scale, the robust one (9 scenarios) stopped in restoration after 55 s, worse than the ray again
+        nlp_block = {"accepted": False, "status": "not run", "start": "ray", "ray_objective_value": None,
+                     "reason": "the nominal per-DG answer was worse than the common scale (replaced by it), so "
+                               "the per-DG robust NLP is not tried: the robust common scale"}
     if cert is None and search.k is not None and search.robust:
         for _ in range(2):                 # a failing certificate sample joins the scenarios once
             designed = apply_factor(base, command, search.k)
