@@ -21,6 +21,7 @@ demo: $(STAMP)
 	$(BIN)/lvmg-design sweep problems/parametric_two_dg.yaml --param 'dgs.*.coupling.Z' --from 0.05 --to 1 --steps 40 --log --report default
 	$(BIN)/lvmg-design analyze problems/paper_test_microgrid.yaml --model network-dynamic
 	$(BIN)/lvmg-design check problems/paper_detailed.yaml --model detailed
+	$(BIN)/lvmg-design check problems/fleet_1000_classes.yaml --model network-dynamic
 	$(BIN)/lvmg-design study problems/paper_tolerance_study.yaml --samples 10000 --seed 1
 	$(BIN)/lvmg-design min-Z problems/paper_min_z.yaml --report default
 
