@@ -388,8 +388,11 @@ def optimality_lines(result: Any) -> list[str]:
         out.append("  multipliers of the binding constraints: " + ", ".join(
             f"{k} {v:.3g}" for k, v in list(op["multipliers"].items())[:4]))
     cmp_ = op.get("common_scale_comparison")
-    if cmp_ and cmp_.get("common_scale") is not None:
+    if cmp_ and cmp_.get("common_scale") is not None and cmp_.get("per_dg") is not None:
         out.append(f"  per DG Σ Z/Σ Z⁰ = {cmp_['per_dg']:.6g} vs common scale {cmp_['common_scale']:.6g}")
+    cmp_ = op.get("proportional_comparison")
+    if cmp_ and cmp_.get("proportional") is not None and cmp_.get("per_dg") is not None:
+        out.append(f"  per DG mean droop factor = {cmp_['per_dg']:.6g} vs proportional {cmp_['proportional']:.6g}")
     return out
 
 

@@ -320,7 +320,7 @@ def min_z(spec: Spec, model: str | None = None, equilibrium: str | None = None, 
     The answer is verified in ``design.verify_model`` (network-dynamic by default; :func:`_design`).
     """
     result = _design(spec, "min-Z", min_z_parametrisation(spec), model, equilibrium, sdp, ipopt, formulation)
-    if result.ok and not spec.design.min_Z.common_scale:
+    if not spec.design.min_Z.common_scale:         # also when per-DG found nothing: never a dead end (point 6)
         result = _not_worse_than_common_scale(spec, result, model, equilibrium, sdp)
     return cross_check(spec, result)
 
@@ -344,8 +344,87 @@ def max_droop(spec: Spec, model: str | None = None, equilibrium: str | None = No
     formulation
         ``auto`` | ``lmi`` | ``spectral`` | ``ssa`` (overrides ``design.formulation``).
     """
-    return cross_check(spec, _design(spec, "max-droop", max_droop_parametrisation(spec), model, equilibrium, sdp,
-                                     ipopt, formulation))
+    par = max_droop_parametrisation(spec)
+    prop = None
+    if not spec.design.max_droop.proportional:
+        # per-DG max-droop is never worse than proportional (point 6/7 of issue 10): its answer, by bracketing
+        # (seconds), is the first start of the per-DG NLP and a candidate answer (_not_worse_than_proportional)
+        prop = _proportional_max_droop(spec, model, equilibrium, sdp)
+        x_p = _proportional_start(prop, par, model or spec.analysis.model)
+        if x_p is not None:
+            par.starts.insert(0, ("proportional answer", x_p))
+    result = _design(spec, "max-droop", par, model, equilibrium, sdp, ipopt, formulation)
+    if prop is not None:
+        result = _not_worse_than_proportional(spec, result, prop)
+    return cross_check(spec, result)
+
+
+def _proportional_max_droop(spec: Spec, model, equilibrium, sdp) -> DesignResult | None:
+    """Proportional max-droop of ``spec`` by bracketing (None: no common factor fits the bounds)."""
+    from ..spec import _validate
+
+    data = spec.model_dump(by_alias=True, exclude_none=True)
+    data["design"]["max_droop"]["proportional"] = True
+    try:
+        prop_spec = _validate(data, None)
+        par = max_droop_parametrisation(prop_spec)
+    except SpecError:
+        return None
+    return _design(prop_spec, "max-droop", par, model, equilibrium, sdp, None, "auto")
+
+
+def _proportional_start(prop: DesignResult | None, par: nlp.Parametrisation, design_model: str) -> np.ndarray | None:
+    """The proportional factor ``k`` as per-DG variables (every ``x_i = k``), from its verified stage in the
+    design model (the per-DG factors share the base gains of :func:`droop_profile`)."""
+    if prop is None:
+        return None
+    for st in prop.continuation or ():
+        if st.get("model") == design_model and st.get("verified") and st.get("x"):
+            x = np.full(par.lbx.size, float(st["x"][0]))
+            return np.clip(x, par.lbx, par.ubx)
+    return None
+
+
+def _mean_factor(spec: Spec, dgs) -> float:
+    """Per-DG max-droop objective ``mean(m_i/m_i⁰)`` (and/or ``n``) of the design rows ``dgs``."""
+    m0, n0 = droop_profile(spec)
+    which = {"m": ["m"], "n": ["n"], "both": ["m", "n"]}[spec.design.max_droop.vary]
+    base = {"m": m0, "n": n0}
+    vals = [row[g] / base[g][i] for g in which for i, row in enumerate(dgs)]
+    return float(np.mean(vals))
+
+
+def _not_worse_than_proportional(spec: Spec, result: DesignResult, prop: DesignResult | None) -> DesignResult:
+    """Per-DG max-droop is never worse than proportional max-droop on the same spec (points 6, 7 of issue 10).
+
+    Proportional droop (every factor ``k``) is a special case of the per-DG problem, with objective
+    ``mean(k_i) = k``. Where the per-DG answer is worse (a local optimum, a stopped solver) or there is
+    none (``infeasible``, ``optimistic``), the verified proportional design is returned with status
+    ``feasible`` and a warning saying so.
+    """
+    from dataclasses import replace as dc_replace
+
+    if prop is None:
+        return result
+    k = prop.scale if prop.ok else None
+    per = _mean_factor(spec, result.dgs) if result.ok else None
+    compare = {"proportional": k, "per_dg": per, "proportional_status": prop.status}
+    opt = dict(result.optimality or {})
+    opt["proportional_comparison"] = compare
+    if k is not None and (per is None or k > per * (1 + COMMON_SCALE_SLACK)):
+        why = (f"the per-DG answer (mean factor {per:.6g}) is worse than the proportional factor {k:.6g}"
+               if per is not None else
+               f"the per-DG design found none ({result.status}: {result.reason or 'no verified design'})")
+        sp = replace_many(prop.spec, [("design.max_droop.proportional", False)]) if prop.spec is not None else None
+        return dc_replace(
+            prop, status="feasible", spec=sp, scale=None, optimality={**(prop.optimality or {}), **opt},
+            solver={**prop.solver, "replaced": result.solver, "replaced_by": "proportional bracketing"},
+            warnings=(*result.warnings, f"{why}; returning the proportional design (bracketing in "
+                      f"{prop.verify_model}), verified, not proven optimal among per-DG designs"),
+            continuation=tuple(result.continuation or ()) + tuple(
+                {**c, "source": f"proportional {c.get('source', '')}"} for c in prop.continuation or ()),
+            dgs=_dg_rows(sp, set(spec.dg_names)) if sp is not None else prop.dgs)
+    return dc_replace(result, optimality=opt)
 
 
 def choose_formulation(requested: str, states: int, model: str = "simplified", variables: int = 1) -> str:
@@ -614,7 +693,8 @@ def _one_parameter_stage(spec, command, par, model, equilibrium, sdp, start) -> 
                   source="bracketing")
 
 
-def _nlp_stage(spec, command, par, model, equilibrium, sdp, ipopt, formulation, start=None) -> _Stage:
+def _nlp_stage(spec, command, par, model, equilibrium, sdp, ipopt, formulation, start=None,
+               polish: bool = True) -> _Stage:
     """IPOPT in ``model`` from the first feasible start (or ``start``, the previous stage's answer)."""
     method = _resolve_equilibrium(spec, model, equilibrium)
     mdl = build_model(spec, model, method)
@@ -690,11 +770,46 @@ def _nlp_stage(spec, command, par, model, equilibrium, sdp, ipopt, formulation, 
     if ver.passed:
         solver["retreat"] = t
         x, verified = xt, True
+    if verified and polish and form == "ssa" and par.one_parameter is None:
+        x, designed, ver = _polish_stage(spec, par, x, designed, ver, model, method, sdp, solver, out.seconds)
     stage = _Stage(model, method, x, designed, out.success, verified, solver, verification=ver, outcome=out,
                    source="IPOPT")
     stage.solver["equilibrium"] = _eq_label(out.methods, mdl.name)
     stage.feasible_starts = [(lbl, x0_) for lbl, x0_, _m in feasible]
     return stage
+
+
+#: time budget of the exact-boundary polish of an ``ssa`` answer (:mod:`.polish`): at least this many seconds,
+#: else as long as IPOPT took (the polish then at most doubles the design's solver time)
+POLISH_MIN_SECONDS = 20.0
+
+
+def _polish_stage(spec, par, x, designed, ver, model, method, sdp, solver: dict, ipopt_seconds: float):
+    """An ``ssa`` answer moved onto the exact boundary (:func:`lvmg_design.design.polish.polish`), verified.
+
+    The smoothed abscissa is conservative, so its answer sits inside the exact feasible set; the polish
+    closes the gap on the exact margins. The polished design replaces the ``ssa`` answer only when the
+    verification passes (else a retreat toward the ``ssa`` answer, as :func:`_nlp_stage` does); the
+    summary goes into ``solver["polish"]``.
+    """
+    from .polish import polish
+
+    budget = max(POLISH_MIN_SECONDS, float(ipopt_seconds or 0.0))
+    x_p, info = polish(spec, par, x, model, method, TARGET_MARGIN, budget)
+    f = _objective(par)
+    info["objective_before"], info["objective_after"] = f(x), f(x_p)
+    info["accepted"] = False
+    if not np.array_equal(x_p, x):
+        for t in (0.0, 1e-6, 1e-5, 1e-4, 1e-3):
+            xt = x_p + t * (x - x_p)
+            sp = par.apply(spec, xt)
+            v = verify(sp, model, method, sdp=sdp)
+            if v.passed:
+                info.update(accepted=True, retreat=t)
+                x, designed, ver = xt, sp, v
+                break
+    solver["polish"] = info
+    return x, designed, ver
 
 
 def _repair(spec, par, x, model, method) -> np.ndarray | None:
@@ -813,7 +928,8 @@ def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | Non
             if st.x is not None and st.converged:
                 start = float(st.x[0])
     else:
-        st = _nlp_stage(spec, command, par, design_model, equilibrium, sdp, ipopt, formulation)
+        st = _nlp_stage(spec, command, par, design_model, equilibrium, sdp, ipopt, formulation,
+                        polish=vm == design_model)      # the exact polish of an ssa answer: in the final model
         stages.append(st)
         if vm != design_model:
             method_vm = _resolve_equilibrium(spec, vm, equilibrium)
@@ -995,20 +1111,21 @@ def _not_worse_than_common_scale(spec: Spec, result: DesignResult, model, equili
     names = _varied_names(spec, "min-Z")
     Z0 = sum(abs(d.coupling.impedance(w_n)) for d in spec.dgs if d.name in names)
     Z_per = sum(d["Z"] for d in result.dgs if d["name"] in names)
-    obj_per = Z_per / Z0
+    obj_per = Z_per / Z0 if result.ok else None      # no verified per-DG design: the common scale is the answer
     del per
     compare = {"common_scale": float(st.x[0]) if st.verified else None, "per_dg": obj_per,
                "seconds": st.solver.get("seconds")}
     opt = dict(result.optimality or {})
     opt["common_scale_comparison"] = compare
-    if st.verified and float(st.x[0]) < obj_per * (1 - COMMON_SCALE_SLACK):
+    if st.verified and (obj_per is None or float(st.x[0]) < obj_per * (1 - COMMON_SCALE_SLACK)):
+        why = (f"the per-DG answer (Σ Z/Σ Z⁰ = {obj_per:.6g}) is worse than the common scale {float(st.x[0]):.6g}"
+               if obj_per is not None else f"the per-DG design found none ({result.status}: {result.reason})")
         common = DesignResult(
             command="min-Z", status="feasible", model=vm, equilibrium_method=result.equilibrium_method,
             dgs=_dg_rows(st.spec, names), scale=float(st.x[0]), critical=_critical(st.verification, spec.constraints),
             verification=st.verification, solver={**result.solver, "replaced_by": "common-scale bracketing"},
             constraints=result.constraints, spec=st.spec,
-            warnings=(*result.warnings, f"the per-DG answer (Σ Z/Σ Z⁰ = {obj_per:.6g}) is worse than the common "
-                      f"scale {float(st.x[0]):.6g} (bracketing in {vm}); returning the common-scale design"),
+            warnings=(*result.warnings, f"{why} (bracketing in {vm}); returning the common-scale design"),
             design_model=result.design_model, verify_model=vm, continuation=result.continuation,
             optimality=opt,
         )
