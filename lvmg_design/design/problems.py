@@ -359,6 +359,12 @@ def max_droop(spec: Spec, model: str | None = None, equilibrium: str | None = No
     return cross_check(spec, result)
 
 
+#: the per-DG max-droop NLP starts from the proportional answer times this (strictly inside the feasible set:
+#: from the boundary point itself IPOPT's first steps leave the set; measured on the 5-DG bus fleet in
+#: network-dynamic: the spectral rows stopped with Infeasible_Problem_Detected from it)
+PROPORTIONAL_START = 0.95
+
+
 def _proportional_max_droop(spec: Spec, model, equilibrium, sdp) -> DesignResult | None:
     """Proportional max-droop of ``spec`` by bracketing (None: no common factor fits the bounds)."""
     from ..spec import _validate
@@ -380,7 +386,7 @@ def _proportional_start(prop: DesignResult | None, par: nlp.Parametrisation, des
         return None
     for st in prop.continuation or ():
         if st.get("model") == design_model and st.get("verified") and st.get("x"):
-            x = np.full(par.lbx.size, float(st["x"][0]))
+            x = np.full(par.lbx.size, PROPORTIONAL_START * float(st["x"][0]))
             return np.clip(x, par.lbx, par.ubx)
     return None
 
@@ -415,7 +421,13 @@ def _not_worse_than_proportional(spec: Spec, result: DesignResult, prop: DesignR
         why = (f"the per-DG answer (mean factor {per:.6g}) is worse than the proportional factor {k:.6g}"
                if per is not None else
                f"the per-DG design found none ({result.status}: {result.reason or 'no verified design'})")
-        sp = replace_many(prop.spec, [("design.max_droop.proportional", False)]) if prop.spec is not None else None
+        sp = None
+        if prop.spec is not None:                  # the designed spec, with the per-DG problem it answers
+            from ..spec import _validate
+
+            data = prop.spec.model_dump(by_alias=True, exclude_none=True)
+            data["design"]["max_droop"]["proportional"] = False
+            sp = _validate(data, None)
         return dc_replace(
             prop, status="feasible", spec=sp, scale=None, optimality={**(prop.optimality or {}), **opt},
             solver={**prop.solver, "replaced": result.solver, "replaced_by": "proportional bracketing"},
@@ -726,10 +738,11 @@ def _nlp_stage(spec, command, par, model, equilibrium, sdp, ipopt, formulation, 
         out = nlp.solve(spec, mdl, par, x0, ipopt={**first, **(opts or {}), **(ipopt or {})}, formulation=form)
         if out.success or first:
             break
-    fallback = None
+    fallback = stopped = None
     if not out.success and form == "spectral" and (formulation or spec.design.formulation) == "auto":
         # the per-mode rows stall where modes coalesce (see choose_formulation): the smoothed abscissa
         fallback = f"spectral: {out.return_status}"
+        stopped = (out, label, x0)
         form = "ssa"
         feasible = with_line_start(spec, par, feasible, model, method)
         label, x0 = (feasible[0][0], feasible[0][1]) if feasible else (label, x0)
@@ -745,6 +758,17 @@ def _nlp_stage(spec, command, par, model, equilibrium, sdp, ipopt, formulation, 
             restarted = out.return_status
             if out2.success or worst_margin(par.apply(spec, np.clip(out2.x, par.lbx, par.ubx)), model, method) >= 0:
                 out, x0, label = out2, x_last, f"{label}, restarted from the stopped iterate"
+    kept = None
+    if stopped is not None and not out.success:
+        # neither converged: keep the better verified iterate (measured on the 5-DG bus, per-DG max-droop in
+        # network-dynamic: the stopped spectral iterate meets the constraints with mean factor 1.06, the
+        # ssa one, from a fast-state split fixed at the start, ends unstable)
+        f_obj = _objective(par)
+        x_sp, x_ss = np.clip(stopped[0].x, par.lbx, par.ubx), np.clip(out.x, par.lbx, par.ubx)
+        if worst_margin(par.apply(spec, x_sp), model, method) >= 0 and (
+                f_obj(x_sp) < f_obj(x_ss) or worst_margin(par.apply(spec, x_ss), model, method) < 0):
+            kept = f"ssa: {out.return_status}"
+            (out, label, x0), form = stopped, "spectral"
     solver = {"name": "ipopt", "formulation": form, "states": states,
               "return_status": out.return_status, "iterations": out.iterations,
               "seconds": out.seconds, "build_seconds": out.build_seconds, "variables": out.variables,
@@ -753,6 +777,8 @@ def _nlp_stage(spec, command, par, model, equilibrium, sdp, ipopt, formulation, 
         solver["first_attempt"] = restarted
     if fallback:
         solver["fallback_from"] = fallback
+    if kept:
+        solver["kept_over"] = kept
     x = np.clip(out.x, par.lbx, par.ubx)
     ver, designed, verified = None, par.apply(spec, x), False
     # retreat towards a verified feasible start if round-off leaves the answer a hair outside
@@ -770,7 +796,7 @@ def _nlp_stage(spec, command, par, model, equilibrium, sdp, ipopt, formulation, 
     if ver.passed:
         solver["retreat"] = t
         x, verified = xt, True
-    if verified and polish and form == "ssa" and par.one_parameter is None:
+    if verified and polish and (form == "ssa" or not out.success) and par.one_parameter is None:
         x, designed, ver = _polish_stage(spec, par, x, designed, ver, model, method, sdp, solver, out.seconds)
     stage = _Stage(model, method, x, designed, out.success, verified, solver, verification=ver, outcome=out,
                    source="IPOPT")
