@@ -199,11 +199,35 @@ def check(spec: Spec, model: str | None = None, equilibrium: str | None = None,
         fac = {}
         if factors:
             for key, path in FACTOR_PATHS.items():
-                fac[key] = binding_factor(spec, path, sc_spec.name, model, equilibrium,
-                                          rising=(key.startswith("m")) == chk.passed)
+                sp_f, note = _free_virtual(spec) if key.startswith("Z") else (spec, "")
+                f = binding_factor(sp_f, path, sc_spec.name, model, equilibrium,
+                                   rising=(key.startswith("m")) == chk.passed)
+                fac[key] = Factor(f.path, f.value, f.binding, "; ".join(x for x in (f.note, note) if x))
         verdicts.append(ScenarioVerdict(check=chk, factors=fac, binding_states=_binding_states(res, chk)))
     return CheckResult(analysis=analysis, constraints=spec.constraints.model_dump(),
                        scenarios=tuple(verdicts))
+
+
+def _free_virtual(spec: Spec) -> tuple[Spec, str]:
+    """``spec`` without explicit ``inner.Rv``/``inner.Lv`` (for the Z factor search), and a note saying so.
+
+    A virtual coupling's ``Rv = coupling.R − rLc`` and ``Lv = coupling.L − Lc`` follow from the coupling
+    (:class:`lvmg_design.spec.Inner`); given explicitly, they must equal those values, so a common factor
+    on the coupling would contradict them (a spec error at the first step). Dropped, the same fleet is
+    scaled with the virtual impedance following the coupling (the physical inductor kept).
+    """
+    fixed = [d.name for d in spec.dgs if d.inner is not None and (d.inner.Rv is not None or d.inner.Lv is not None)]
+    if not fixed:
+        return spec, ""
+    from .spec import _validate
+
+    data = spec.model_dump(by_alias=True, exclude_none=True)
+    for d in data["dgs"]:
+        if d.get("name") in fixed and isinstance(d.get("inner"), dict):
+            d["inner"].pop("Rv", None)
+            d["inner"].pop("Lv", None)
+    return _validate(data, None), (f"inner.Rv/Lv of {', '.join(fixed)} follow the scaled coupling in this search "
+                                   "(the virtual impedance absorbs the factor, the physical inductor kept)")
 
 
 def scenario_margin(spec: Spec, scenario: str, model: str | None = None,

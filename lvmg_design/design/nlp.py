@@ -200,9 +200,13 @@ def solve(spec, mdl, par: Parametrisation, x0: np.ndarray, ipopt: dict | None = 
             where = sc.name + tag
             A0 = np.asarray(ca.Function("A0", [us, par.x], [A_mat])(u0 / u_scale, x0), float)
             if formulation == "ssa":
-                # the damping floor acts on every slow mode here (constraints.damping_modes is not applied)
                 A_n, _A0_n, s, cut, fast = ssa.normalise(A_mat, A0)
                 rows = ssa.scenario_rows(where, sigma / s, zeta, zeta == 0 or sigma > 0)
+                mask = _droop_mask(spec, mdl, sc, A0.shape[0]) if zeta > 0 and not tag else None
+                if mask is not None:          # the damping floor on the droop modes only (constraints.damping_modes)
+                    from dataclasses import replace as _replace
+
+                    rows = [_replace(r, droop_mask=mask) if r.w.imag > 0 else r for r in rows]
                 ssa_blocks.append((A_n, rows, cut, fast))
                 labels += [r.label for r in rows]
                 continue

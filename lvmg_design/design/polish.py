@@ -135,7 +135,7 @@ def polish(spec, par, x: np.ndarray, model: str, method: str | None, target: flo
             break
         idx = np.array([j for j, g_ in enumerate(groups) if g_ == grp])
         info["groups_visited"] += 1
-        f, m_f, _n = _search(lambda v, idx=idx: m_of(moved(x, idx, v)), target, f_limit(x, idx), m_now)
+        f, m_f, _n = _search(lambda v, idx=idx, base=x: m_of(moved(base, idx, v)), target, f_limit(x, idx), m_now)
         if f > 1.0:
             x, m_now = moved(x, idx, f), m_f
             info["groups_moved"] += 1

@@ -796,6 +796,16 @@ def _nlp_stage(spec, command, par, model, equilibrium, sdp, ipopt, formulation, 
     if ver.passed:
         solver["retreat"] = t
         x, verified = xt, True
+    elif feasible and not out.success and par.one_parameter is None:
+        # a stopped iterate outside the constraints: moved back along its ray onto the boundary (_repair), a
+        # candidate when it verifies (the best verified design is chosen by _design among the candidates)
+        x_rep = _repair(spec, par, x, model, method)
+        if x_rep is not None:
+            sp_rep = par.apply(spec, x_rep)
+            v_rep = verify(sp_rep, model, method, sdp=sdp)
+            if v_rep.passed and _objective(par)(x_rep) < _objective(par)(x0):
+                x, designed, ver, verified = x_rep, sp_rep, v_rep, True
+                solver["repaired"] = "the stopped iterate moved along its ray onto the boundary"
     if verified and polish and (form == "ssa" or not out.success) and par.one_parameter is None:
         x, designed, ver = _polish_stage(spec, par, x, designed, ver, model, method, sdp, solver, out.seconds)
     stage = _Stage(model, method, x, designed, out.success, verified, solver, verification=ver, outcome=out,

@@ -24,17 +24,16 @@ several nearly identical units put modes on the floor together they do coalesce:
 20 such DGs stalls near the optimum (dual infeasibility 0.04-0.5 over 3000 iterations) and is
 reported as a solver failure; the certificates of :mod:`.lmi` are smooth there but far too slow.
 
-The alternative, a smoothed spectral abscissa ``g_t = t·log Σ_k exp(v_k/t) ≤ 0`` per row
-(``max v ≤ g_t ≤ max v + t·log n``, conservative, driven to exactness by a continuation in ``t``),
-is kept (:data:`SMOOTHING` with ``t > 0``) but not used: measured on the 5-DG per-DG min-Z of
-``benchmarks/bench_design.py`` it stopped 1.4 % above the per-mode answer (the blend of the tied modes'
-gradients into one constraint hides the active set from IPOPT), and at 10 DGs it did not converge in
-3000 iterations, while the per-mode rows solve both in 60-200 iterations.
+A log-sum-exp smoothing ``g_t = t·log Σ_k exp(v_k/t) ≤ 0`` per row (``max v ≤ g_t ≤ max v + t·log n``)
+was measured and removed: on the 5-DG per-DG min-Z of ``benchmarks/bench_design.py`` it stopped 1.4 %
+above the per-mode answer (the blend of the tied modes' gradients into one constraint hides the active
+set from IPOPT), and at 10 DGs it did not converge in 3000 iterations, while the per-mode rows solve
+both in 60-200 iterations. The smooth formulation where modes coalesce is :mod:`.ssa`.
 
 Gradients are exact: ``dλ_k = y_kᴴ·dA·x_k / (y_kᴴ·x_k)`` with left/right eigenvectors ``y_k``,
 ``x_k`` of the numeric ``A_n`` (scipy), and ``dA`` the parameter Jacobian of the same CasADi
-expression ``A_r(u, x)`` that :meth:`symbolic` provides; ``dg_t = Σ_k p_k·Re(w·dλ_k)`` with
-``p = softmax(v/t)``. IPOPT runs with a limited-memory Hessian (only first derivatives are exact).
+expression ``A_r(u, x)`` that :meth:`symbolic` provides. IPOPT runs with a limited-memory Hessian
+(only first derivatives are exact).
 Each NLP iteration costs one ``n × n`` eigen-decomposition and one ``n² × n_vars`` Jacobian per
 scenario, against ``O(n⁶)`` for the dense certificate KKT.
 """
@@ -42,17 +41,11 @@ scenario, against ``O(n⁶)`` for the dense certificate KKT.
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass
 
 import numpy as np
 
 from .callback import ipopt_stage, vector_callback
-
-#: IPOPT stages, one per entry: ``0`` is the exact per-mode formulation (the one used); ``t > 0`` a
-#: log-sum-exp stage of smoothing t (in units of the median |λ|), e.g. ``(1e-2, 1e-3, ..., 1e-6)`` for a
-#: continuation, each warm-started from the previous stage (measured and not chosen: see the module doc)
-SMOOTHING: tuple[float, ...] = (0.0,)
 
 #: every row is held at ``≤ −MARGIN`` (units of the median |λ|), not ``≤ 0``: IPOPT relaxes constraint bounds by
 #: ~1e-8 and an answer exactly on the boundary fails the Lyapunov-equation check of the verification (P grows
@@ -63,7 +56,7 @@ MARGIN = 1e-7
 
 @dataclass(frozen=True)
 class SpectralRow:
-    """One smoothed-abscissa constraint: ``t·log Σ exp(Re(w·λ_k(A_n)) + shift)/t ≤ 0``."""
+    """One constraint per mode: the ``⌈n/2⌉`` largest ``Re(w·λ_k(A_n)) + shift ≤ 0`` (:func:`_modes`)."""
 
     label: str
     w: complex
@@ -71,14 +64,6 @@ class SpectralRow:
     #: per reduced state, whether it is a droop state: a damping row then covers only the droop modes
     #: (``constraints.damping_modes: droop``, :func:`lvmg_design.constraints.damping_modes`); None: every mode
     droop_mask: tuple[bool, ...] | None = None
-
-
-def _lse(v: np.ndarray, t: float) -> tuple[float, np.ndarray]:
-    """``t·log Σ exp(v/t)`` and its softmax weights (stable)."""
-    vmax = float(np.max(v))
-    e = np.exp((v - vmax) / t)
-    s = float(e.sum())
-    return vmax + t * math.log(s), e / s
 
 
 class _Spectrum:
@@ -138,46 +123,35 @@ def _droop_share() -> float:
     return DROOP_SHARE
 
 
-def _values(spec_: _Spectrum, rows: list[SpectralRow], t: float, X: np.ndarray) -> np.ndarray:
+def _values(spec_: _Spectrum, rows: list[SpectralRow], X: np.ndarray) -> np.ndarray:
     lam, _vl, _vr = spec_.at(X)
-    if t == 0:
-        K = (spec_.n + 1) // 2
-        return np.concatenate([_modes(lam, r, K, _vl, _vr)[1] for r in rows])
-    return np.array([_lse((r.w * lam).real + r.shift, t)[0] for r in rows])
+    K = (spec_.n + 1) // 2
+    return np.concatenate([_modes(lam, r, K, _vl, _vr)[1] for r in rows])
 
 
-def _jacobian(spec_: _Spectrum, rows: list[SpectralRow], t: float, X: np.ndarray) -> np.ndarray:
+def _jacobian(spec_: _Spectrum, rows: list[SpectralRow], X: np.ndarray) -> np.ndarray:
     lam, vl, vr = spec_.at(X)
     J = spec_.jacobian(X)                       # n² × nX, column-major vec(A)
     denom = np.sum(vl.conj() * vr, axis=0)      # y_kᴴ x_k
-    if t == 0:
-        K = (spec_.n + 1) // 2
-        n = spec_.n
-        blocks = []
-        for r in rows:
-            k, _v = _modes(lam, r, K, vl, vr)
-            pad = k < 0
-            k = np.where(pad, 0, k)
-            # d Re(w λ_k) = Re(w·vec_F(conj(y_k) x_kᵀ)/(y_kᴴ x_k))·dvec(A)
-            G = np.einsum("ik,jk->kji", vl[:, k].conj(), vr[:, k]).reshape(len(k), n * n)
-            rows_J = (G * (r.w / denom[k])[:, None]).real @ J
-            rows_J[pad] = 0.0
-            blocks.append(rows_J)
-        return np.vstack(blocks)
-    out = np.zeros((len(rows), X.size))
-    for i, r in enumerate(rows):
-        _g, p = _lse((r.w * lam).real + r.shift, t)
-        # dg = Re Σ_k p_k w (y_kᴴ dA x_k)/(y_kᴴ x_k) = Re Σ_ij W_ij dA_ij, W = Σ_k c_k conj(y_k) x_kᵀ
-        coef = r.w * p / denom
-        W = (vl.conj() * coef) @ vr.T
-        out[i] = W.ravel(order="F").real @ J
-    return out
+    K = (spec_.n + 1) // 2
+    n = spec_.n
+    blocks = []
+    for r in rows:
+        k, _v = _modes(lam, r, K, vl, vr)
+        pad = k < 0
+        k = np.where(pad, 0, k)
+        # d Re(w λ_k) = Re(w·vec_F(conj(y_k) x_kᵀ)/(y_kᴴ x_k))·dvec(A)
+        G = np.einsum("ik,jk->kji", vl[:, k].conj(), vr[:, k]).reshape(len(k), n * n)
+        rows_J = (G * (r.w / denom[k])[:, None]).real @ J
+        rows_J[pad] = 0.0
+        blocks.append(rows_J)
+    return np.vstack(blocks)
 
 
-def _callbacks(name: str, spec_: _Spectrum, rows: list[SpectralRow], t: float, nX: int):
-    """CasADi Callback ``g(X)`` with an exact Jacobian callback: one value per row (``t > 0``) or ``⌈n/2⌉``."""
-    m = len(rows) * ((spec_.n + 1) // 2 if t == 0 else 1)
-    return vector_callback(name, nX, m, lambda x: _values(spec_, rows, t, x), lambda x: _jacobian(spec_, rows, t, x))
+def _callbacks(name: str, spec_: _Spectrum, rows: list[SpectralRow], nX: int):
+    """CasADi Callback ``g(X)`` (``⌈n/2⌉`` values per row) with an exact Jacobian callback."""
+    m = len(rows) * ((spec_.n + 1) // 2)
+    return vector_callback(name, nX, m, lambda x: _values(spec_, rows, x), lambda x: _jacobian(spec_, rows, x))
 
 
 def scenario_rows(label: str, sigma_n: float, zeta: float, with_decay: bool) -> list[SpectralRow]:
@@ -192,16 +166,14 @@ def scenario_rows(label: str, sigma_n: float, zeta: float, with_decay: bool) -> 
 
 
 def solve_stages(X, f, G, lbg, ubg, lbx, ubx, x_start, blocks, ipopt: dict | None = None,
-                 smoothing: tuple[float, ...] | None = None,
                  info: dict | None = None) -> tuple[np.ndarray, bool, str, float, int]:
-    """IPOPT on ``min f(X)`` s.t. ``G(X)`` in bounds and every smoothed abscissa ``≤ 0``, by continuation in t.
+    """IPOPT on ``min f(X)`` s.t. ``G(X)`` in bounds and every per-mode row ``≤ −MARGIN`` (one stage).
 
     ``blocks``: ``[(A_n expression of X, rows)]`` per scenario. Returns ``(X, success, status, seconds,
-    iterations)``: the last converged stage's solution (a later stage that does not converge leaves
-    the previous, more conservative but still feasible, answer), whether a stage converged, the
-    per-stage IPOPT statuses, the summed IPOPT seconds and iterations. ``info``, when given,
-    receives ``lam_g`` (multipliers of ``G`` then of the spectral rows, last converged stage) and
-    ``rows_per_block`` (values per block: ``len(rows)·⌈n/2⌉`` at ``t = 0``).
+    iterations)``: the solution (or last iterate), whether IPOPT converged, its status (labelled
+    ``t=0:``, the label of the stage, as the status text of :mod:`lvmg_design.text` expects), the IPOPT
+    seconds and iterations. ``info``, when given, receives ``lam_g`` (multipliers of ``G`` then of the
+    spectral rows) and ``rows_per_block`` (values per block: ``len(rows)·⌈n/2⌉``) when IPOPT converged.
     """
     import casadi as ca
 
@@ -232,42 +204,17 @@ def solve_stages(X, f, G, lbg, ubg, lbx, ubx, x_start, blocks, ipopt: dict | Non
         "ipopt.mu_strategy": "adaptive",
     }
     opts.update(ipopt or {})
-    wall = opts.pop("ipopt.max_wall_time", None)
-    t_begin = time.perf_counter()
-    x = np.asarray(x_start, float)
-    seconds, iterations, statuses = 0.0, 0, []
-    ok = False
     Xm = ca.MX.sym("X", nX)
-    lam_g = lam_x = None
-    for stage, t in enumerate(SMOOTHING if smoothing is None else smoothing):
-        m = [len(r) * ((sp.n + 1) // 2 if t == 0 else 1) for sp, r in spectra]
-        lbg_all = np.concatenate([lbg] + [np.full(k, -np.inf) for k in m])
-        ubg_all = np.concatenate([ubg] + [np.full(k, -MARGIN) for k in m])
-        if lam_g is not None and lam_g.size != lbg_all.size:
-            lam_g = None            # a change of constraint count: no multiplier warm start
-        cbs = [_callbacks(f"spectral{k}_{stage}", sp, rows, t, nX) for k, (sp, rows) in enumerate(spectra)]
-        g = ca.vertcat(G_fun(Xm), *[cb(Xm) for cb in cbs])
-        stage_opts = dict(opts)
-        if wall is not None:
-            left = float(wall) - (time.perf_counter() - t_begin)
-            if left <= 0:
-                statuses.append(f"t={t:g}: wall time")
-                break
-            stage_opts["ipopt.max_wall_time"] = left
-        warm = (lam_g, lam_x) if lam_g is not None else None
-        sol, stats, secs = ipopt_stage(f"spectral_{stage}", Xm, F_fun(Xm), g, stage_opts,
-                                       {"x0": x, "lbx": lbx, "ubx": ubx, "lbg": lbg_all, "ubg": ubg_all}, warm)
-        seconds += secs
-        iterations += int(stats.get("iter_count", 0))
-        statuses.append(f"t={t:g}: {stats.get('return_status', '?')}")
-        if not stats.get("success", False):
-            if not ok:
-                x = sol["x"]
-            break
-        ok = True
-        x, lam_g, lam_x = sol["x"], sol["lam_g"], sol["lam_x"]
-        if info is not None:
-            info.update(lam_g=lam_g.copy(), lam_x=lam_x.copy(), rows_per_block=list(m), smoothing=t)
-        del cbs
-    return x, ok, "; ".join(statuses), seconds, iterations
-
+    m = [len(r) * ((sp.n + 1) // 2) for sp, r in spectra]
+    lbg_all = np.concatenate([lbg] + [np.full(k, -np.inf) for k in m])
+    ubg_all = np.concatenate([ubg] + [np.full(k, -MARGIN) for k in m])
+    cbs = [_callbacks(f"spectral{k}", sp, rows, nX) for k, (sp, rows) in enumerate(spectra)]
+    g = ca.vertcat(G_fun(Xm), *[cb(Xm) for cb in cbs])
+    sol, stats, seconds = ipopt_stage("spectral", Xm, F_fun(Xm), g, opts,
+                                      {"x0": np.asarray(x_start, float), "lbx": lbx, "ubx": ubx, "lbg": lbg_all,
+                                       "ubg": ubg_all}, None)
+    ok = bool(stats.get("success", False))
+    if ok and info is not None:
+        info.update(lam_g=sol["lam_g"].copy(), lam_x=sol["lam_x"].copy(), rows_per_block=list(m), smoothing=0.0)
+    del cbs
+    return sol["x"], ok, f"t=0: {stats.get('return_status', '?')}", seconds, int(stats.get("iter_count", 0))

@@ -46,9 +46,12 @@ is independent of the basis, and smooth while the gap stays open. Its gradient: 
 (first-order perturbation of the invariant subspace, ``dT11 = Z_sᵀ·dA·Z_s + T12·X`` with
 ``T22X − XT11 = −Z_fᵀ·dA·Z_s``). The fast modes are still checked by the exact verification.
 
-**Limits.** The damping floor acts on every slow mode: ``constraints.damping_modes`` (the floor on the
-droop modes only, :func:`lvmg_design.constraints.is_droop_state`) is applied by :mod:`.spectral`, not here
-(``α_ε`` is a function of the whole matrix). With ``network-dynamic`` the fast states are first
+**Damping rule.** With ``constraints.damping_modes: droop`` (the default) on a network model, a damping
+row acts on the droop modes only, as in :mod:`.spectral` and the numeric check: ``α_ε`` of the restriction
+of the slow matrix to the invariant subspace of the modes selected by participation (:func:`droop_split`,
+an ordered Schur form, with the gradient of :func:`lift`); the decay row keeps every slow mode. With
+``all``, or the simplified model (every state a droop state), the damping row covers every slow mode.
+With ``network-dynamic`` the fast states are first
 decoupled exactly (:class:`_Qss`, chosen by :func:`qss_states`), so the slow block carries every mode
 a floor can bind (README, "Design at fleet scale").
 
@@ -419,6 +422,51 @@ class SsaRow:
     label: str
     w: complex
     shift: float
+    #: per reduced state, whether it is a droop state: a damping row then acts on the droop modes' invariant
+    #: subspace only (``constraints.damping_modes: droop``, :func:`droop_split`); None: on every slow mode
+    droop_mask: tuple[bool, ...] | None = None
+
+
+def droop_split(S: np.ndarray, mask: np.ndarray, cut: float | None) -> _Split | None:
+    """Ordered real Schur split of ``S`` with the droop modes first (``constraints.damping_modes: droop``).
+
+    The droop modes are those whose droop share (:func:`lvmg_design.constraints.droop_shares`, the
+    participation measure of the numeric rule and of :mod:`.spectral`) is at least
+    :data:`lvmg_design.constraints.DROOP_SHARE`, slower than ``cut``. ``T11`` of the split is the
+    restriction of ``S`` to their invariant subspace, so ``α_ε(w·T11)`` bounds the damping of exactly the
+    modes the rule puts the floor on, and :func:`lift` gives its gradient (a spectral projection, smooth
+    while the selected set stays separated from the rest; the selection is redone at every point, as
+    the spectral rows do). None when no mode is selected (the row is then inactive); where the ordered
+    Schur form does not reproduce the selection, the split of every slow mode (conservative).
+    """
+    import scipy.linalg as sla
+
+    from ..constraints import DROOP_SHARE, droop_shares
+
+    lam, vl, vr = sla.eig(S, left=True, right=True)
+    share = droop_shares(vl, vr, mask)
+    sel = share >= DROOP_SHARE
+    if cut is not None:
+        sel &= -lam.real <= cut
+    picked = lam[sel]
+    if picked.size == 0:
+        return None
+    scale = max(float(np.max(np.abs(lam))), 1e-300)
+
+    def chosen(re, im=0.0):
+        return bool(np.min(np.abs(picked - complex(re, im))) <= 1e-8 * scale)
+
+    T, Z, k = sla.schur(S, output="real", sort=chosen)
+    if k != picked.size:
+        return split(S, cut)
+    Zs, Zf = Z[:, :k], Z[:, k:]
+    T11, T12, T22 = T[:k, :k], T[:k, k:], T[k:, k:]
+    Tc, U = sla.schur(np.asarray(T11, complex), output="complex")
+    return _Split(k=int(k), Zs=Zs, Zf=Zf, T11=T11, T12=T12, T22=T22, Tc=Tc, U=U)
+
+
+#: value of a damping row whose droop block is empty (no droop mode): far inside, zero gradient (as spectral)
+_PAD = -1.0
 
 
 def scenario_rows(label: str, sigma_n: float, zeta: float, with_decay: bool) -> list[SsaRow]:
@@ -454,23 +502,33 @@ class Block:
             return self._vals, self._grads
         A = np.asarray(self.A_fun(X), float).reshape((self.n, self.n), order="F")
         q = _Qss(A, self.fast_states) if self.fast_states is not None else None
-        sp = split(q.A if q is not None else A, self.cut)
+        S = q.A if q is not None else A
+        sp = split(S, self.cut)
         eps = eps_rel / sp.k
         vals, grads = [], []
         modal = ModalTrace(sp.Tc) if MODAL else None
         for i, r in enumerate(self.rows):
-            Tc = r.w * sp.Tc
+            sp_r, modal_r = sp, modal
+            if r.droop_mask is not None and r.w.imag > 0:
+                mask = np.asarray(r.droop_mask, bool)
+                sp_d = droop_split(S, mask[~self.fast_states] if self.fast_states is not None else mask, self.cut)
+                if sp_d is None:          # no droop mode: the row is inactive (constant, zero gradient)
+                    vals.append(_PAD)
+                    grads.append(np.zeros((self.n, self.n)))
+                    continue
+                sp_r, modal_r = sp_d, (ModalTrace(sp_d.Tc) if MODAL else None)
+            Tc = r.w * sp_r.Tc
             # warm start: the previous root moved to first order by its gradient (error second order in
             # the step; measured: 2 Newton steps instead of 4-8 along IPOPT's iterates)
             warm = self._warm.get((i, eps_rel))
             if warm is not None:
                 A_prev, G_prev, s_prev = warm
                 warm = s_prev + float(np.sum(G_prev * (A - A_prev)))
-            s, P, Q = abscissa_triangular(Tc, eps, warm, tol=1e-9, modal=None if modal is None else (modal, r.w))
-            PQ = sp.U @ (P @ Q) @ sp.U.conj().T
+            s, P, Q = abscissa_triangular(Tc, eps, warm, tol=1e-9, modal=None if modal_r is None else (modal_r, r.w))
+            PQ = sp_r.U @ (P @ Q) @ sp_r.U.conj().T
             G = (r.w * PQ.T).real / float(np.real(np.trace(PQ)))
             vals.append(s + r.shift)
-            grads.append(q.lift(lift(sp, G)) if q is not None else lift(sp, G))
+            grads.append(q.lift(lift(sp_r, G)) if q is not None else lift(sp_r, G))
             self._warm[(i, eps_rel)] = (A, grads[-1], s)
         self._key, self._vals, self._grads = key, np.array(vals), grads
         return self._vals, self._grads
