@@ -192,12 +192,25 @@ def damped_subspace(A: np.ndarray, damped) -> np.ndarray:
     import scipy.linalg as sla
 
     targets = np.array([complex(v.real, abs(v.imag)) for v in damped])
-    # eigenvalues of the same matrix from two factorisations differ by ~eps·‖A‖ (stiff network models)
-    floor = 1e-12 * float(np.linalg.norm(A, 1))
+    # eigenvalues of the same matrix from two factorisations differ by ~eps·‖A‖ (stiff network models), so
+    # an absolute tolerance of that size can also take an exempt mode close to a target (measured on a
+    # 10-DG bus in network-dynamic: ‖A‖ ~ 1e13 made it 30 1/s and took the exempt network mode at
+    # −28 ± j374 with a subject one at −57 ± j370). Instead each target marks the nearest eigenvalue of
+    # this matrix, and the Schur form takes an eigenvalue when its nearest one is marked.
+    ev = np.linalg.eigvals(np.asarray(A, float))
+    ev = ev[ev.imag >= 0]                            # one member of each pair, as the targets
+    marked = np.zeros(ev.size, bool)
+    for t in targets:                                # nearest unmarked: coalescing modes mark one each
+        d = np.where(marked, np.inf, np.abs(ev - t))
+        if np.isfinite(d).any():
+            marked[int(np.argmin(d))] = True
 
     def pick(x, y=0.0):
         lam = complex(x, abs(y))
-        return bool(targets.size and np.min(np.abs(targets - lam)) <= 1e-6 * abs(lam) + floor)
+        if not marked.any():
+            return False
+        d = np.abs(ev - lam)
+        return bool(np.min(d[marked]) <= (np.min(d[~marked]) if (~marked).any() else np.inf))
 
     T, _Z, k = sla.schur(np.asarray(A, float), output="real", sort=pick)
     return T[:k, :k]

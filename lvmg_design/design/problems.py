@@ -1047,6 +1047,8 @@ def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | Non
         sp = st.spec if st is not None and st.spec is not None else spec
         solver = dict(final.solver)
         solver["stages"] = [s.solver.get("return_status") for s in stages]
+        if st is not None and st is not final and "polish" in st.solver:
+            solver["polish"] = st.solver["polish"]          # the returned design's own polish
         crit = None
         if st is not None and st.verification is not None and status in ("solved", "feasible", "optimistic"):
             crit = _critical(st.verification, c)
@@ -1069,6 +1071,18 @@ def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | Non
     if candidates:
         best = min(candidates, key=lambda s: objective(s.x))
         opt = _optimality(spec, par, best, vm, method_vm)
+        if not opt["holds"] and par.one_parameter is None and best.x is not None:
+            # not proven optimal (an ssa answer inside the exact set, a start, a stopped iterate): moved onto
+            # the exact boundary one DG at a time (:mod:`.polish`), then the same evidence again
+            x_old = best.x
+            best.x, best.spec, best.verification = _polish_stage(
+                spec, par, best.x, best.spec, best.verification, vm, method_vm, sdp, best.solver,
+                float(best.solver.get("seconds") or 0.0))
+            if best.x is not x_old:
+                best.source = f"{best.source}, polished onto the exact boundary"
+                opt = _optimality(spec, par, best, vm, method_vm)
+                if best is final:
+                    continuation[-1] = _stage_summary(final, par, vm, None, objective)
         if best is final and final.converged and opt["holds"]:
             return result("solved", best, optimality=opt)
         why = []
