@@ -216,6 +216,34 @@ def damped_subspace(A: np.ndarray, damped) -> np.ndarray:
     return T[:k, :k]
 
 
+def decoupled_decay_certificate(A: np.ndarray, sigma: float) -> LyapunovCertificate | None:
+    """The decay certificate of a stiff matrix on its exactly decoupled slow and fast blocks (or None).
+
+    In network-dynamic the shunt-capacitor modes sit near ``−1e10 1/s`` and the droop modes near
+    ``−10``: the Lyapunov solution ``P`` of the whole ``A + σI`` then spans ~18 decades and fails its
+    Cholesky test by round-off alone (measured on a 10-DG bus: ``λ_min(P)/trace P`` of 1e-18 to −7e-21 at
+    designs whose exact eigenvalues meet the floor with relative margin 1e-5 to 1e-4). With the Chang
+    decoupling of :class:`lvmg_design.design.ssa._Qss` (the fast states chosen by
+    :func:`lvmg_design.design.ssa.qss_states`, converged to 1e-14), ``A`` is similar to the block
+    triangle ``[[A_s, A12], [0, F]]``, whose spectrum is that of ``A_s`` and of ``F``: one certificate
+    per block is the certificate of ``A`` (up to the decoupling's residual). None where no such
+    split is found (the whole-matrix result stands).
+    """
+    from .design.ssa import _Qss, qss_states
+
+    try:
+        fast = qss_states(A)
+        if fast is None:
+            return None
+        q = _Qss(A, fast)
+    except (np.linalg.LinAlgError, ValueError):
+        return None
+    if not q.converged:
+        return None
+    parts = [lyapunov_certificate(decay_matrix(q.A, sigma)), lyapunov_certificate(decay_matrix(q.F, sigma))]
+    return LyapunovCertificate(all(c.passed for c in parts), min(c.min_eig_P for c in parts), A.shape[0])
+
+
 def certify_matrix(A_r: np.ndarray, sigma: float, zeta: float, sdp: bool = True,
                    damped=None) -> MatrixCertificate:
     """Lyapunov (and, where cheap, SDP) certificates that ``A_r`` meets ``σ_min``, ``ζ_min``.
@@ -227,6 +255,8 @@ def certify_matrix(A_r: np.ndarray, sigma: float, zeta: float, sdp: bool = True,
     A_b, _t = balance(A_r)
     Md = decay_matrix(A_b, sigma)
     decay = lyapunov_certificate(Md)
+    if not decay.passed:
+        decay = decoupled_decay_certificate(A_b, sigma) or decay
     limit = SDP_MAX_STATES if sdp else -1
     sdp_decay = sdp_certificate(Md, limit)
     damping = sdp_damping = None

@@ -818,6 +818,11 @@ def _nlp_stage(spec, command, par, model, equilibrium, sdp, ipopt, formulation, 
 #: time budget of the exact-boundary polish of an ``ssa`` answer (:mod:`.polish`): at least this many seconds,
 #: else as long as IPOPT took (the polish then at most doubles the design's solver time)
 POLISH_MIN_SECONDS = 20.0
+#: the polish ends where the smallest relative margin is this (ζ − ζ_min ≈ 1e-6 for a floor of 0.1): at
+#: TARGET_MARGIN = 1e-6 the network-dynamic Lyapunov certificates failed by round-off (measured on the
+#: 10-DG bus: decay certificate P not positive at margin 6.9e-6, passed at 2.7e-5), and 1e-5 is still far
+#: inside the 1 % optimality step (which moves the margin by ~1e-2)
+POLISH_TARGET = 1e-5
 
 
 def _polish_stage(spec, par, x, designed, ver, model, method, sdp, solver: dict, ipopt_seconds: float):
@@ -831,17 +836,20 @@ def _polish_stage(spec, par, x, designed, ver, model, method, sdp, solver: dict,
     from .polish import polish
 
     budget = max(POLISH_MIN_SECONDS, float(ipopt_seconds or 0.0))
-    x_p, info = polish(spec, par, x, model, method, TARGET_MARGIN, budget)
+    x_p, info = polish(spec, par, x, model, method, POLISH_TARGET, budget)
     f = _objective(par)
     info["objective_before"], info["objective_after"] = f(x), f(x_p)
     info["accepted"] = False
     if not np.array_equal(x_p, x):
-        for t in (0.0, 1e-6, 1e-5, 1e-4, 1e-3):
-            xt = x_p + t * (x - x_p)
+        # round-off at the boundary: retreat along the polished design's own ray (a uniform margin gain)
+        for t in (0.0, 1e-5, 1e-4, 1e-3):
+            xt = np.clip(x_p * (1 + t) if par.better_down else x_p * (1 - t), par.lbx, par.ubx)
+            if f(xt) > f(x):
+                break
             sp = par.apply(spec, xt)
             v = verify(sp, model, method, sdp=sdp)
             if v.passed:
-                info.update(accepted=True, retreat=t)
+                info.update(accepted=True, retreat=t, objective_after=f(xt))
                 x, designed, ver = xt, sp, v
                 break
     solver["polish"] = info
