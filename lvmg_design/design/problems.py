@@ -773,6 +773,7 @@ def _nlp_stage(spec, command, par, model, equilibrium, sdp, ipopt, formulation, 
               "return_status": out.return_status, "iterations": out.iterations,
               "seconds": out.seconds, "build_seconds": out.build_seconds, "variables": out.variables,
               "constraints": out.constraints, "start": label, "feasible_start": bool(feasible)}
+    solver["damping_rule"] = _damping_rule_of(spec, mdl.name, form)
     if restarted is not None:
         solver["first_attempt"] = restarted
     if fallback:
@@ -823,6 +824,25 @@ POLISH_MIN_SECONDS = 20.0
 #: 10-DG bus: decay certificate P not positive at margin 6.9e-6, passed at 2.7e-5), and 1e-5 is still far
 #: inside the 1 % optimality step (which moves the margin by ~1e-2)
 POLISH_TARGET = 1e-5
+
+
+def _damping_rule_of(spec: Spec, model: str, form: str) -> str:
+    """Which modes the NLP's damping rows cover (``solver["damping_rule"]``), in words.
+
+    ``spectral`` and ``ssa`` express ``constraints.damping_modes: droop`` (the droop modes by participation,
+    :func:`lvmg_design.nlp._droop_mask`); the ``lmi`` sector certificate is one matrix inequality on the
+    whole ``A_r`` and cannot select modes, so it holds every mode to the floor: conservative, and the
+    verification (which applies the rule) decides. The simplified model has droop states only.
+    """
+    c = spec.constraints
+    if c.min_damping_ratio <= 0:
+        return "no damping floor"
+    if c.damping_modes == "all" or model == "simplified":
+        return "every mode"
+    if form == "lmi":
+        return ("every mode: the lmi certificate cannot select the droop modes of constraints.damping_modes: "
+                "droop (conservative; the verification applies the rule)")
+    return "droop modes by participation (constraints.damping_modes: droop)"
 
 
 def _polish_stage(spec, par, x, designed, ver, model, method, sdp, solver: dict, ipopt_seconds: float):
@@ -1028,6 +1048,10 @@ def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | Non
 
     final = stages[-1]
     method_vm = final.method
+    for st_ in stages:
+        rule = st_.solver.get("damping_rule", "")
+        if rule.startswith("every mode: the lmi") and f"{st_.model}: {rule}" not in warnings:
+            warnings.append(f"{st_.model}: {rule}")
     # candidates verified in the verification model, best objective first
     candidates: list[_Stage] = []
     if final.verified:
