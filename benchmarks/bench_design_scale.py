@@ -127,9 +127,21 @@ def run_case(case: dict) -> dict:
     try:
         r = fn(spec, model=case["model"], ipopt={"ipopt.max_wall_time": case["wall"]})
         s = r.solver or {}
+        # how close the answer sits to the damping floor, and what the exact-boundary polish of an ssa answer
+        # (lvmg_design.design.polish) cost; "<- prop." where per-DG max-droop returned the proportional design
+        crit = r.critical or {}
+        kind = {"constraints.min_damping_ratio": "damping", "constraints.min_decay_rate": "decay"}.get(
+            crit.get("binding", ""), crit.get("binding", ""))
+        note = (f"{kind} binds, zeta {crit['damping_ratio']:.7f}, Re {crit['re']:.4f}"
+                if crit.get("damping_ratio") is not None else "")
+        pol = s.get("polish")
+        if pol:
+            note += f", polish {pol['seconds']:.2f} s {'accepted' if pol.get('accepted') else 'rejected'}"
+        if s.get("replaced_by"):
+            note += f", <- {s['replaced_by']}"
         return {"status": r.status, "form": s.get("formulation", "") + ("*" if s.get("fallback_from") else ""),
                 "iter": s.get("iterations", 0), "ipopt": s.get("seconds", 0.0), "states": s.get("states", 0),
-                "vars": s.get("variables", 0), "seconds": time.perf_counter() - t0}
+                "vars": s.get("variables", 0), "seconds": time.perf_counter() - t0, "note": note.strip(", ")}
     except Exception as exc:  # noqa: BLE001 - a benchmark reports and goes on
         return {"status": "failed", "note": f"{type(exc).__name__}: {str(exc)[:90]}",
                 "seconds": time.perf_counter() - t0}

@@ -819,11 +819,12 @@ def _nlp_stage(spec, command, par, model, equilibrium, sdp, ipopt, formulation, 
 #: time budget of the exact-boundary polish of an ``ssa`` answer (:mod:`.polish`): at least this many seconds,
 #: else as long as IPOPT took (the polish then at most doubles the design's solver time)
 POLISH_MIN_SECONDS = 20.0
-#: the polish ends where the smallest relative margin is this (ζ − ζ_min ≈ 1e-6 for a floor of 0.1): at
-#: TARGET_MARGIN = 1e-6 the network-dynamic Lyapunov certificates failed by round-off (measured on the
-#: 10-DG bus: decay certificate P not positive at margin 6.9e-6, passed at 2.7e-5), and 1e-5 is still far
-#: inside the 1 % optimality step (which moves the margin by ~1e-2)
-POLISH_TARGET = 1e-5
+#: the polish ends where the smallest relative margin is this (ζ − ζ_min ≈ 1e-7 for a floor of 0.1), as the
+#: one-parameter answers: the 1 % step test needs the margin below each DG's 1 % sensitivity (measured on the
+#: 10-DG bus max-droop: 1.4e-6 for the least sensitive DG, so a target of 1e-5 left three DGs unproven).
+#: Where the Lyapunov certificates fail by round-off there (network-dynamic: measured on the 10-DG bus at
+#: 6.9e-6, passed at 2.7e-5), :func:`_polish_stage` retreats along the design's ray
+POLISH_TARGET = TARGET_MARGIN
 
 
 def _damping_rule_of(spec: Spec, model: str, form: str) -> str:
@@ -860,6 +861,8 @@ def _polish_stage(spec, par, x, designed, ver, model, method, sdp, solver: dict,
     f = _objective(par)
     info["objective_before"], info["objective_after"] = f(x), f(x_p)
     info["accepted"] = False
+    if np.array_equal(x_p, x) and "polish" in solver:
+        return x, designed, ver                  # polished before and still where it was: keep that summary
     if not np.array_equal(x_p, x):
         # round-off at the boundary: retreat along the polished design's own ray (a uniform margin gain)
         for t in (0.0, 1e-5, 1e-4, 1e-3):
