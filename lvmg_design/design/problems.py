@@ -727,6 +727,15 @@ def _nlp_stage(spec, command, par, model, equilibrium, sdp, ipopt, formulation, 
         lbl, x0_, _m = max(scored, key=lambda s: s[2])
         attempts = [(lbl, x0_, None)]
     attempts.append((attempts[0][0], attempts[0][1], {"ipopt.mu_strategy": "monotone"}))
+    t_nlp = time.perf_counter()
+    wall = (ipopt or {}).get("ipopt.max_wall_time")
+
+    def left(opts: dict | None) -> dict:
+        """``ipopt`` with ``max_wall_time`` cut to what is left of it: one budget for the whole stage."""
+        if wall is None:
+            return dict(opts or {})
+        return {**(opts or {}), "ipopt.max_wall_time": max(1.0, float(wall) - (time.perf_counter() - t_nlp))}
+
     for attempt in attempts[:2] if feasible else attempts[:1]:
         label, x0, opts = attempt
         if form in ("spectral", "ssa") and opts:
@@ -735,7 +744,7 @@ def _nlp_stage(spec, command, par, model, equilibrium, sdp, ipopt, formulation, 
         # under auto the per-mode rows get one short try before the smoothed abscissa takes over (where they
         # stall, they stall for every start: measured 500 iterations at 50 DGs, then 500 more from the next)
         first = {"ipopt.max_iter": AUTO_SPECTRAL_MAX_ITER} if auto_spectral and par.x.numel() > 1 else {}
-        out = nlp.solve(spec, mdl, par, x0, ipopt={**first, **(opts or {}), **(ipopt or {})}, formulation=form)
+        out = nlp.solve(spec, mdl, par, x0, ipopt={**first, **(opts or {}), **left(ipopt)}, formulation=form)
         if out.success or first:
             break
     fallback = stopped = None
@@ -746,7 +755,7 @@ def _nlp_stage(spec, command, par, model, equilibrium, sdp, ipopt, formulation, 
         form = "ssa"
         feasible = with_line_start(spec, par, feasible, model, method)
         label, x0 = (feasible[0][0], feasible[0][1]) if feasible else (label, x0)
-        out = nlp.solve(spec, mdl, par, x0, ipopt=ipopt, formulation=form)
+        out = nlp.solve(spec, mdl, par, x0, ipopt=left(ipopt), formulation=form)
     restarted = None
     if not out.success and (ipopt or {}).get("ipopt.max_iter") is None:
         # IPOPT stopped (restoration failure, iteration limit): once more from its last iterate when that
@@ -754,7 +763,7 @@ def _nlp_stage(spec, command, par, model, equilibrium, sdp, ipopt, formulation, 
         # with Infeasible_Problem_Detected after 345 iterations, then converged from the stopped iterate)
         x_last = np.clip(out.x, par.lbx, par.ubx)
         if worst_margin(par.apply(spec, x_last), model, method) >= 0:
-            out2 = nlp.solve(spec, mdl, par, x_last, ipopt=dict(ipopt or {}), formulation=form)
+            out2 = nlp.solve(spec, mdl, par, x_last, ipopt=left(ipopt), formulation=form)
             restarted = out.return_status
             if out2.success or worst_margin(par.apply(spec, np.clip(out2.x, par.lbx, par.ubx)), model, method) >= 0:
                 out, x0, label = out2, x_last, f"{label}, restarted from the stopped iterate"
