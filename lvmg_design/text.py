@@ -334,6 +334,13 @@ def design_lines(result: Any) -> list[str]:
         out.append(f"  IPOPT: {status}, {s['iterations']} iterations, {s['seconds']:.2f} s "
                    f"({s['variables']} variables, {s['constraints']} constraints; start: {s['start']}; "
                    f"{s.get('formulation')})")
+    pol = s.get("polish")
+    if pol and pol.get("accepted"):
+        out.append(f"  polish onto the exact boundary: objective {pol['objective_before']:.6g} -> "
+                   f"{pol['objective_after']:.6g} (along the ray x{pol['ray_factor']:.6g}, {pol['groups_moved']} "
+                   f"DG(s) moved alone; {pol['evaluations']} exact evaluations, {pol['seconds']:.2f} s)")
+    if s.get("damping_rule") not in (None, "every mode", "no damping floor"):
+        out.append(f"  damping rows of the NLP: {s['damping_rule']}")
     out += continuation_lines(result)
     out += optimality_lines(result)
     if getattr(result, "robust", None) is not None:
