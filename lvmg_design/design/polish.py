@@ -13,6 +13,7 @@ margins (:func:`lvmg_design.certify.worst_margin`: eigenvalues of every scenario
 2. **coordinates**: per DG (its variables together, as the optimality step moves them), the same 1-D
    search on that DG's factor alone. A DG whose 1 % step already breaks a constraint from the current point
    costs one evaluation and is left where it is (it is at the boundary of its own direction to 1 %).
+   Sweeps repeat (at most :data:`SWEEPS`) until one moves no DG.
 
 Each accepted point meets the exact constraints with relative margin at least
 :data:`lvmg_design.design.problems.TARGET_MARGIN` (the feasible end of each bracket), so the
@@ -31,6 +32,10 @@ import numpy as np
 
 #: brentq's relative tolerance on the factor: far below the 1 % optimality step (the evidence it must pass)
 RTOL = 1e-7
+#: coordinate sweeps at most: a later DG's move can loosen an earlier one's 1 % step (measured on the 20-DG
+#: feeder min-Z: after one sweep that moved 4 DGs, 6 others' 1 % steps met the constraints again); a sweep
+#: in which no DG moves ends them (it costs one evaluation per DG)
+SWEEPS = 4
 #: the first trial factor of a 1-D search: the 1 % optimality step of problems._optimality (the step test)
 FIRST_STEP = 0.01
 
@@ -129,16 +134,24 @@ def polish(spec, par, x: np.ndarray, model: str, method: str | None, target: flo
         x, m_now = moved(x, all_idx, f), m_f
     info["ray_factor"] = f
     x_ray = x.copy()
-    for grp in dict.fromkeys(groups):
-        if time.perf_counter() - t0 > budget_seconds:
-            info["budget_exhausted"] = True
+    info["sweeps"] = 0
+    for _sweep in range(SWEEPS):
+        moved_now = 0
+        info["sweeps"] += 1
+        for grp in dict.fromkeys(groups):
+            if time.perf_counter() - t0 > budget_seconds:
+                info["budget_exhausted"] = True
+                break
+            idx = np.array([j for j, g_ in enumerate(groups) if g_ == grp])
+            info["groups_visited"] += 1
+            f, m_f, _n = _search(lambda v, idx=idx, base=x: m_of(moved(base, idx, v)), target, f_limit(x, idx),
+                                 m_now)
+            if f > 1.0:
+                x, m_now = moved(x, idx, f), m_f
+                moved_now += 1
+        info["groups_moved"] += moved_now
+        if moved_now == 0 or info["budget_exhausted"]:
             break
-        idx = np.array([j for j, g_ in enumerate(groups) if g_ == grp])
-        info["groups_visited"] += 1
-        f, m_f, _n = _search(lambda v, idx=idx, base=x: m_of(moved(base, idx, v)), target, f_limit(x, idx), m_now)
-        if f > 1.0:
-            x, m_now = moved(x, idx, f), m_f
-            info["groups_moved"] += 1
     info.update(evaluations=evals, seconds=time.perf_counter() - t0, final_margin=m_now,
                 coordinate_change=float(np.max(np.abs(np.log(x / x_ray)))) if np.all(x_ray > 0) else None)
     return x, info
