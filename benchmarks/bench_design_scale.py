@@ -139,6 +139,13 @@ def run_case(case: dict) -> dict:
             note += f", polish {pol['seconds']:.2f} s {'accepted' if pol.get('accepted') else 'rejected'}"
         if s.get("replaced_by"):
             note += f", <- {s['replaced_by']}"
+        op = r.optimality or {}
+        cmp_ = op.get("proportional_comparison") or {}
+        if cmp_.get("per_dg") and cmp_.get("proportional"):
+            note += f", mean factor {cmp_['per_dg']:.4g} vs proportional {cmp_['proportional']:.4g}"
+        cmp_ = op.get("common_scale_comparison") or {}
+        if cmp_.get("per_dg") and cmp_.get("common_scale"):
+            note += f", sum Z/Z0 {cmp_['per_dg']:.4g} vs common {cmp_['common_scale']:.4g}"
         return {"status": r.status, "form": s.get("formulation", "") + ("*" if s.get("fallback_from") else ""),
                 "iter": s.get("iterations", 0), "ipopt": s.get("seconds", 0.0), "states": s.get("states", 0),
                 "vars": s.get("variables", 0), "seconds": time.perf_counter() - t0, "note": note.strip(", ")}
