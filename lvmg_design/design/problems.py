@@ -1115,7 +1115,8 @@ def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | Non
     if candidates:
         best = min(candidates, key=lambda s: objective(s.x))
         opt = _optimality(spec, par, best, vm, method_vm)
-        if not opt["holds"] and par.one_parameter is None and best.x is not None:
+        if (not opt["holds"] and par.one_parameter is None and best.x is not None
+                and best.solver.get("name") != "bracketing"):      # not the class design along its ray
             # not proven optimal (an ssa answer inside the exact set, a start, a stopped iterate): moved onto
             # the exact boundary one DG at a time (:mod:`.polish`), then the same evidence again
             x_old = best.x
