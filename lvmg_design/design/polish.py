@@ -15,6 +15,10 @@ margins (:func:`lvmg_design.certify.worst_margin`: eigenvalues of every scenario
    costs one evaluation and is left where it is (it is at the boundary of its own direction to 1 %).
    Sweeps repeat (at most :data:`SWEEPS`) until one moves no DG.
 
+What it cannot do: a DG so weakly coupled to the binding mode that a 1 % step moves the margin by less
+than the target stays unproven (measured on the 50-DG bus min-Z: 35 of 50 DGs); an optimum would trade
+margin between DGs, which a one-DG search does not.
+
 Each accepted point meets the exact constraints with relative margin at least
 :data:`lvmg_design.design.problems.TARGET_MARGIN` (the feasible end of each bracket), so the
 polish never leaves the feasible set and never worsens the objective. It is a coordinate-wise
@@ -34,8 +38,8 @@ import numpy as np
 RTOL = 1e-7
 #: coordinate sweeps at most: a later DG's move can loosen an earlier one's 1 % step (measured on the 20-DG
 #: feeder min-Z: after one sweep that moved 4 DGs, 6 others' 1 % steps met the constraints again); a sweep
-#: in which no DG moves ends them (it costs one evaluation per DG)
-SWEEPS = 4
+#: in which no DG moves ends them (it costs one evaluation per DG; measured: 3 sweeps on the 50-DG bus min-Z)
+SWEEPS = 10
 #: the first trial factor of a 1-D search: the 1 % optimality step of problems._optimality (the step test)
 FIRST_STEP = 0.01
 
