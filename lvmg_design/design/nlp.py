@@ -208,7 +208,7 @@ def solve(spec, mdl, par: Parametrisation, x0: np.ndarray, ipopt: dict | None = 
             if formulation == "ssa":
                 A_n, _A0_n, s, cut, fast = ssa.normalise(A_mat, A0)
                 rows = ssa.scenario_rows(where, sigma / s, zeta, zeta == 0 or sigma > 0)
-                mask = _droop_mask(spec, mdl, sc, A0.shape[0]) if zeta > 0 and not tag else None
+                mask = _droop_mask(sc_spec, sc_mdl, sc, A0.shape[0]) if zeta > 0 and not tag else None
                 if mask is not None:          # the damping floor on the droop modes only (constraints.damping_modes)
                     from dataclasses import replace as _replace
 
