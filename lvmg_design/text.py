@@ -338,6 +338,13 @@ def design_lines(result: Any) -> list[str]:
         out.append(f"  IPOPT: {status}, {s['iterations']} iterations, {s['seconds']:.2f} s "
                    f"({s['variables']} variables, {s['constraints']} constraints; start: {s['start']}; "
                    f"{s.get('formulation')})")
+    pol = s.get("polish")
+    if pol and pol.get("accepted"):
+        out.append(f"  polish onto the exact boundary: objective {pol['objective_before']:.6g} -> "
+                   f"{pol['objective_after']:.6g} (along the ray x{pol['ray_factor']:.6g}, {pol['groups_moved']} "
+                   f"DG(s) moved alone; {pol['evaluations']} exact evaluations, {pol['seconds']:.2f} s)")
+    if s.get("damping_rule") not in (None, "every mode", "no damping floor"):
+        out.append(f"  damping rows of the NLP: {s['damping_rule']}")
     out += continuation_lines(result)
     out += optimality_lines(result)
     if getattr(result, "robust", None) is not None:
@@ -392,8 +399,11 @@ def optimality_lines(result: Any) -> list[str]:
         out.append("  multipliers of the binding constraints: " + ", ".join(
             f"{k} {v:.3g}" for k, v in list(op["multipliers"].items())[:4]))
     cmp_ = op.get("common_scale_comparison")
-    if cmp_ and cmp_.get("common_scale") is not None:
+    if cmp_ and cmp_.get("common_scale") is not None and cmp_.get("per_dg") is not None:
         out.append(f"  per DG Σ Z/Σ Z⁰ = {cmp_['per_dg']:.6g} vs common scale {cmp_['common_scale']:.6g}")
+    cmp_ = op.get("proportional_comparison")
+    if cmp_ and cmp_.get("proportional") is not None and cmp_.get("per_dg") is not None:
+        out.append(f"  per DG mean droop factor = {cmp_['per_dg']:.6g} vs proportional {cmp_['proportional']:.6g}")
     return out
 
 

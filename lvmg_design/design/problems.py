@@ -321,7 +321,7 @@ def min_z(spec: Spec, model: str | None = None, equilibrium: str | None = None, 
     The answer is verified in ``design.verify_model`` (network-dynamic by default; :func:`_design`).
     """
     result = _design(spec, "min-Z", min_z_parametrisation(spec), model, equilibrium, sdp, ipopt, formulation)
-    if result.ok and not spec.design.min_Z.common_scale:
+    if not spec.design.min_Z.common_scale:         # also when per-DG found nothing: never a dead end (point 6)
         result = _not_worse_than_common_scale(spec, result, model, equilibrium, sdp)
     return cross_check(spec, result)
 
@@ -345,8 +345,99 @@ def max_droop(spec: Spec, model: str | None = None, equilibrium: str | None = No
     formulation
         ``auto`` | ``lmi`` | ``spectral`` | ``ssa`` (overrides ``design.formulation``).
     """
-    return cross_check(spec, _design(spec, "max-droop", max_droop_parametrisation(spec), model, equilibrium, sdp,
-                                     ipopt, formulation))
+    par = max_droop_parametrisation(spec)
+    prop = None
+    if not spec.design.max_droop.proportional:
+        # per-DG max-droop is never worse than proportional (point 6/7 of issue 10): its answer, by bracketing
+        # (seconds), is the first start of the per-DG NLP and a candidate answer (_not_worse_than_proportional)
+        prop = _proportional_max_droop(spec, model, equilibrium, sdp)
+        x_p = _proportional_start(prop, par, model or spec.analysis.model)
+        if x_p is not None:
+            par.starts.insert(0, ("proportional answer", x_p))
+    result = _design(spec, "max-droop", par, model, equilibrium, sdp, ipopt, formulation)
+    if prop is not None:
+        result = _not_worse_than_proportional(spec, result, prop)
+    return cross_check(spec, result)
+
+
+#: the per-DG max-droop NLP starts from the proportional answer times this (strictly inside the feasible set:
+#: from the boundary point itself IPOPT's first steps leave the set; measured on the 5-DG bus fleet in
+#: network-dynamic: the spectral rows stopped with Infeasible_Problem_Detected from it)
+PROPORTIONAL_START = 0.95
+
+
+def _proportional_max_droop(spec: Spec, model, equilibrium, sdp) -> DesignResult | None:
+    """Proportional max-droop of ``spec`` by bracketing (None: no common factor fits the bounds)."""
+    from ..spec import _validate
+
+    data = spec.model_dump(by_alias=True, exclude_none=True)
+    data["design"]["max_droop"]["proportional"] = True
+    try:
+        prop_spec = _validate(data, None)
+        par = max_droop_parametrisation(prop_spec)
+    except SpecError:
+        return None
+    return _design(prop_spec, "max-droop", par, model, equilibrium, sdp, None, "auto")
+
+
+def _proportional_start(prop: DesignResult | None, par: nlp.Parametrisation, design_model: str) -> np.ndarray | None:
+    """The proportional factor ``k`` as per-DG variables (every ``x_i = k``), from its verified stage in the
+    design model (the per-DG factors share the base gains of :func:`droop_profile`)."""
+    if prop is None:
+        return None
+    for st in prop.continuation or ():
+        if st.get("model") == design_model and st.get("verified") and st.get("x"):
+            x = np.full(par.lbx.size, PROPORTIONAL_START * float(st["x"][0]))
+            return np.clip(x, par.lbx, par.ubx)
+    return None
+
+
+def _mean_factor(spec: Spec, dgs) -> float:
+    """Per-DG max-droop objective ``mean(m_i/m_i⁰)`` (and/or ``n``) of the design rows ``dgs``."""
+    m0, n0 = droop_profile(spec)
+    which = {"m": ["m"], "n": ["n"], "both": ["m", "n"]}[spec.design.max_droop.vary]
+    base = {"m": m0, "n": n0}
+    vals = [row[g] / base[g][i] for g in which for i, row in enumerate(dgs)]
+    return float(np.mean(vals))
+
+
+def _not_worse_than_proportional(spec: Spec, result: DesignResult, prop: DesignResult | None) -> DesignResult:
+    """Per-DG max-droop is never worse than proportional max-droop on the same spec (points 6, 7 of issue 10).
+
+    Proportional droop (every factor ``k``) is a special case of the per-DG problem, with objective
+    ``mean(k_i) = k``. Where the per-DG answer is worse (a local optimum, a stopped solver) or there is
+    none (``infeasible``, ``optimistic``), the verified proportional design is returned with status
+    ``feasible`` and a warning saying so.
+    """
+    from dataclasses import replace as dc_replace
+
+    if prop is None:
+        return result
+    k = prop.scale if prop.ok else None
+    per = _mean_factor(spec, result.dgs) if result.ok else None
+    compare = {"proportional": k, "per_dg": per, "proportional_status": prop.status}
+    opt = dict(result.optimality or {})
+    opt["proportional_comparison"] = compare
+    if k is not None and (per is None or k > per * (1 + COMMON_SCALE_SLACK)):
+        why = (f"the per-DG answer (mean factor {per:.6g}) is worse than the proportional factor {k:.6g}"
+               if per is not None else
+               f"the per-DG design found none ({result.status}: {result.reason or 'no verified design'})")
+        sp = None
+        if prop.spec is not None:                  # the designed spec, with the per-DG problem it answers
+            from ..spec import _validate
+
+            data = prop.spec.model_dump(by_alias=True, exclude_none=True)
+            data["design"]["max_droop"]["proportional"] = False
+            sp = _validate(data, None)
+        return dc_replace(
+            prop, status="feasible", spec=sp, scale=None, optimality={**(prop.optimality or {}), **opt},
+            solver={**prop.solver, "replaced": result.solver, "replaced_by": "proportional bracketing"},
+            warnings=(*result.warnings, f"{why}; returning the proportional design (bracketing in "
+                      f"{prop.verify_model}), verified, not proven optimal among per-DG designs"),
+            continuation=tuple(result.continuation or ()) + tuple(
+                {**c, "source": f"proportional {c.get('source', '')}"} for c in prop.continuation or ()),
+            dgs=_dg_rows(sp, set(spec.dg_names)) if sp is not None else prop.dgs)
+    return dc_replace(result, optimality=opt)
 
 
 def choose_formulation(requested: str, states: int, model: str = "simplified", variables: int = 1) -> str:
@@ -615,7 +706,8 @@ def _one_parameter_stage(spec, command, par, model, equilibrium, sdp, start) -> 
                   source="bracketing")
 
 
-def _nlp_stage(spec, command, par, model, equilibrium, sdp, ipopt, formulation, start=None) -> _Stage:
+def _nlp_stage(spec, command, par, model, equilibrium, sdp, ipopt, formulation, start=None,
+               polish: bool = True) -> _Stage:
     """IPOPT in ``model`` from the first feasible start (or ``start``, the previous stage's answer)."""
     method = _resolve_equilibrium(spec, model, equilibrium)
     mdl = build_model(spec, model, method)
@@ -636,6 +728,15 @@ def _nlp_stage(spec, command, par, model, equilibrium, sdp, ipopt, formulation, 
         lbl, x0_, _m = max(scored, key=lambda s: s[2])
         attempts = [(lbl, x0_, None)]
     attempts.append((attempts[0][0], attempts[0][1], {"ipopt.mu_strategy": "monotone"}))
+    t_nlp = time.perf_counter()
+    wall = (ipopt or {}).get("ipopt.max_wall_time")
+
+    def left(opts: dict | None) -> dict:
+        """``ipopt`` with ``max_wall_time`` cut to what is left of it: one budget for the whole stage."""
+        if wall is None:
+            return dict(opts or {})
+        return {**(opts or {}), "ipopt.max_wall_time": max(1.0, float(wall) - (time.perf_counter() - t_nlp))}
+
     for attempt in attempts[:2] if feasible else attempts[:1]:
         label, x0, opts = attempt
         if form in ("spectral", "ssa") and opts:
@@ -644,17 +745,18 @@ def _nlp_stage(spec, command, par, model, equilibrium, sdp, ipopt, formulation, 
         # under auto the per-mode rows get one short try before the smoothed abscissa takes over (where they
         # stall, they stall for every start: measured 500 iterations at 50 DGs, then 500 more from the next)
         first = {"ipopt.max_iter": AUTO_SPECTRAL_MAX_ITER} if auto_spectral and par.x.numel() > 1 else {}
-        out = nlp.solve(spec, mdl, par, x0, ipopt={**first, **(opts or {}), **(ipopt or {})}, formulation=form)
+        out = nlp.solve(spec, mdl, par, x0, ipopt={**first, **(opts or {}), **left(ipopt)}, formulation=form)
         if out.success or first:
             break
-    fallback = None
+    fallback = stopped = None
     if not out.success and form == "spectral" and (formulation or spec.design.formulation) == "auto":
         # the per-mode rows stall where modes coalesce (see choose_formulation): the smoothed abscissa
         fallback = f"spectral: {out.return_status}"
+        stopped = (out, label, x0)
         form = "ssa"
         feasible = with_line_start(spec, par, feasible, model, method)
         label, x0 = (feasible[0][0], feasible[0][1]) if feasible else (label, x0)
-        out = nlp.solve(spec, mdl, par, x0, ipopt=ipopt, formulation=form)
+        out = nlp.solve(spec, mdl, par, x0, ipopt=left(ipopt), formulation=form)
     restarted = None
     if not out.success and (ipopt or {}).get("ipopt.max_iter") is None:
         # IPOPT stopped (restoration failure, iteration limit): once more from its last iterate when that
@@ -662,18 +764,32 @@ def _nlp_stage(spec, command, par, model, equilibrium, sdp, ipopt, formulation, 
         # with Infeasible_Problem_Detected after 345 iterations, then converged from the stopped iterate)
         x_last = np.clip(out.x, par.lbx, par.ubx)
         if worst_margin(par.apply(spec, x_last), model, method) >= 0:
-            out2 = nlp.solve(spec, mdl, par, x_last, ipopt=dict(ipopt or {}), formulation=form)
+            out2 = nlp.solve(spec, mdl, par, x_last, ipopt=left(ipopt), formulation=form)
             restarted = out.return_status
             if out2.success or worst_margin(par.apply(spec, np.clip(out2.x, par.lbx, par.ubx)), model, method) >= 0:
                 out, x0, label = out2, x_last, f"{label}, restarted from the stopped iterate"
+    kept = None
+    if stopped is not None and not out.success:
+        # neither converged: keep the better verified iterate (measured on the 5-DG bus, per-DG max-droop in
+        # network-dynamic: the stopped spectral iterate meets the constraints with mean factor 1.06, the
+        # ssa one, from a fast-state split fixed at the start, ends unstable)
+        f_obj = _objective(par)
+        x_sp, x_ss = np.clip(stopped[0].x, par.lbx, par.ubx), np.clip(out.x, par.lbx, par.ubx)
+        if worst_margin(par.apply(spec, x_sp), model, method) >= 0 and (
+                f_obj(x_sp) < f_obj(x_ss) or worst_margin(par.apply(spec, x_ss), model, method) < 0):
+            kept = f"ssa: {out.return_status}"
+            (out, label, x0), form = stopped, "spectral"
     solver = {"name": "ipopt", "formulation": form, "states": states,
               "return_status": out.return_status, "iterations": out.iterations,
               "seconds": out.seconds, "build_seconds": out.build_seconds, "variables": out.variables,
               "constraints": out.constraints, "start": label, "feasible_start": bool(feasible)}
+    solver["damping_rule"] = _damping_rule_of(spec, mdl.name, form)
     if restarted is not None:
         solver["first_attempt"] = restarted
     if fallback:
         solver["fallback_from"] = fallback
+    if kept:
+        solver["kept_over"] = kept
     x = np.clip(out.x, par.lbx, par.ubx)
     ver, designed, verified = None, par.apply(spec, x), False
     # retreat towards a verified feasible start if round-off leaves the answer a hair outside
@@ -691,11 +807,86 @@ def _nlp_stage(spec, command, par, model, equilibrium, sdp, ipopt, formulation, 
     if ver.passed:
         solver["retreat"] = t
         x, verified = xt, True
+    elif feasible and not out.success and par.one_parameter is None:
+        # a stopped iterate outside the constraints: moved back along its ray onto the boundary (_repair), a
+        # candidate when it verifies (the best verified design is chosen by _design among the candidates)
+        x_rep = _repair(spec, par, x, model, method)
+        if x_rep is not None:
+            sp_rep = par.apply(spec, x_rep)
+            v_rep = verify(sp_rep, model, method, sdp=sdp)
+            if v_rep.passed and _objective(par)(x_rep) < _objective(par)(x0):
+                x, designed, ver, verified = x_rep, sp_rep, v_rep, True
+                solver["repaired"] = "the stopped iterate moved along its ray onto the boundary"
+    if verified and polish and (form == "ssa" or not out.success) and par.one_parameter is None:
+        x, designed, ver = _polish_stage(spec, par, x, designed, ver, model, method, sdp, solver, out.seconds)
     stage = _Stage(model, method, x, designed, out.success, verified, solver, verification=ver, outcome=out,
                    source="IPOPT")
     stage.solver["equilibrium"] = _eq_label(out.methods, mdl.name)
     stage.feasible_starts = [(lbl, x0_) for lbl, x0_, _m in feasible]
     return stage
+
+
+#: time budget of the exact-boundary polish of an ``ssa`` answer (:mod:`.polish`): at least this many seconds,
+#: else as long as IPOPT took (the polish then at most doubles the design's solver time)
+POLISH_MIN_SECONDS = 20.0
+#: the polish ends where the smallest relative margin is this (ζ − ζ_min ≈ 1e-7 for a floor of 0.1), as the
+#: one-parameter answers: the 1 % step test needs the margin below each DG's 1 % sensitivity (measured on the
+#: 10-DG bus max-droop: 1.4e-6 for the least sensitive DG, so a target of 1e-5 left three DGs unproven).
+#: Where the Lyapunov certificates fail by round-off there (network-dynamic: measured on the 10-DG bus at
+#: 6.9e-6, passed at 2.7e-5), :func:`_polish_stage` retreats along the design's ray
+POLISH_TARGET = TARGET_MARGIN
+
+
+def _damping_rule_of(spec: Spec, model: str, form: str) -> str:
+    """Which modes the NLP's damping rows cover (``solver["damping_rule"]``), in words.
+
+    ``spectral`` and ``ssa`` express ``constraints.damping_modes: droop`` (the droop modes by participation,
+    :func:`lvmg_design.nlp._droop_mask`); the ``lmi`` sector certificate is one matrix inequality on the
+    whole ``A_r`` and cannot select modes, so it holds every mode to the floor: conservative, and the
+    verification (which applies the rule) decides. The simplified model has droop states only.
+    """
+    c = spec.constraints
+    if c.min_damping_ratio <= 0:
+        return "no damping floor"
+    if c.damping_modes == "all" or model == "simplified":
+        return "every mode"
+    if form == "lmi":
+        return ("every mode: the lmi certificate cannot select the droop modes of constraints.damping_modes: "
+                "droop (conservative; the verification applies the rule)")
+    return "droop modes by participation (constraints.damping_modes: droop)"
+
+
+def _polish_stage(spec, par, x, designed, ver, model, method, sdp, solver: dict, ipopt_seconds: float):
+    """An ``ssa`` answer moved onto the exact boundary (:func:`lvmg_design.design.polish.polish`), verified.
+
+    The smoothed abscissa is conservative, so its answer sits inside the exact feasible set; the polish
+    closes the gap on the exact margins. The polished design replaces the ``ssa`` answer only when the
+    verification passes (else a retreat toward the ``ssa`` answer, as :func:`_nlp_stage` does); the
+    summary goes into ``solver["polish"]``.
+    """
+    from .polish import polish
+
+    budget = max(POLISH_MIN_SECONDS, float(ipopt_seconds or 0.0))
+    x_p, info = polish(spec, par, x, model, method, POLISH_TARGET, budget)
+    f = _objective(par)
+    info["objective_before"], info["objective_after"] = f(x), f(x_p)
+    info["accepted"] = False
+    if np.array_equal(x_p, x) and "polish" in solver:
+        return x, designed, ver                  # polished before and still where it was: keep that summary
+    if not np.array_equal(x_p, x):
+        # round-off at the boundary: retreat along the polished design's own ray (a uniform margin gain)
+        for t in (0.0, 1e-5, 1e-4, 1e-3):
+            xt = np.clip(x_p * (1 + t) if par.better_down else x_p * (1 - t), par.lbx, par.ubx)
+            if f(xt) > f(x):
+                break
+            sp = par.apply(spec, xt)
+            v = verify(sp, model, method, sdp=sdp)
+            if v.passed:
+                info.update(accepted=True, retreat=t, objective_after=f(xt))
+                x, designed, ver = xt, sp, v
+                break
+    solver["polish"] = info
+    return x, designed, ver
 
 
 def _repair(spec, par, x, model, method) -> np.ndarray | None:
@@ -814,7 +1005,8 @@ def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | Non
             if st.x is not None and st.converged:
                 start = float(st.x[0])
     else:
-        st = _nlp_stage(spec, command, par, design_model, equilibrium, sdp, ipopt, formulation)
+        st = _nlp_stage(spec, command, par, design_model, equilibrium, sdp, ipopt, formulation,
+                        polish=vm == design_model)      # the exact polish of an ssa answer: in the final model
         stages.append(st)
         if vm != design_model:
             method_vm = _resolve_equilibrium(spec, vm, equilibrium)
@@ -869,6 +1061,10 @@ def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | Non
 
     final = stages[-1]
     method_vm = final.method
+    for st_ in stages:
+        rule = st_.solver.get("damping_rule", "")
+        if rule.startswith("every mode: the lmi") and f"{st_.model}: {rule}" not in warnings:
+            warnings.append(f"{st_.model}: {rule}")
     # candidates verified in the verification model, best objective first
     candidates: list[_Stage] = []
     if final.verified:
@@ -896,6 +1092,8 @@ def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | Non
         sp = st.spec if st is not None and st.spec is not None else spec
         solver = dict(final.solver)
         solver["stages"] = [s.solver.get("return_status") for s in stages]
+        if st is not None and st is not final and "polish" in st.solver:
+            solver["polish"] = st.solver["polish"]          # the returned design's own polish
         crit = None
         if st is not None and st.verification is not None and status in ("solved", "feasible", "optimistic"):
             crit = _critical(st.verification, c)
@@ -918,6 +1116,19 @@ def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | Non
     if candidates:
         best = min(candidates, key=lambda s: objective(s.x))
         opt = _optimality(spec, par, best, vm, method_vm)
+        if (not opt["holds"] and par.one_parameter is None and best.x is not None
+                and best.solver.get("name") != "bracketing"):      # not the class design along its ray
+            # not proven optimal (an ssa answer inside the exact set, a start, a stopped iterate): moved onto
+            # the exact boundary one DG at a time (:mod:`.polish`), then the same evidence again
+            x_old = best.x
+            best.x, best.spec, best.verification = _polish_stage(
+                spec, par, best.x, best.spec, best.verification, vm, method_vm, sdp, best.solver,
+                float(best.solver.get("seconds") or 0.0))
+            if best.x is not x_old:
+                best.source = f"{best.source}, polished onto the exact boundary"
+                opt = _optimality(spec, par, best, vm, method_vm)
+                if best is final:
+                    continuation[-1] = _stage_summary(final, par, vm, None, objective)
         if best is final and final.converged and opt["holds"]:
             return result("solved", best, optimality=opt)
         why = []
@@ -996,20 +1207,21 @@ def _not_worse_than_common_scale(spec: Spec, result: DesignResult, model, equili
     names = _varied_names(spec, "min-Z")
     Z0 = sum(abs(d.coupling.impedance(w_n)) for d in spec.dgs if d.name in names)
     Z_per = sum(d["Z"] for d in result.dgs if d["name"] in names)
-    obj_per = Z_per / Z0
+    obj_per = Z_per / Z0 if result.ok else None      # no verified per-DG design: the common scale is the answer
     del per
     compare = {"common_scale": float(st.x[0]) if st.verified else None, "per_dg": obj_per,
                "seconds": st.solver.get("seconds")}
     opt = dict(result.optimality or {})
     opt["common_scale_comparison"] = compare
-    if st.verified and float(st.x[0]) < obj_per * (1 - COMMON_SCALE_SLACK):
+    if st.verified and (obj_per is None or float(st.x[0]) < obj_per * (1 - COMMON_SCALE_SLACK)):
+        why = (f"the per-DG answer (Σ Z/Σ Z⁰ = {obj_per:.6g}) is worse than the common scale {float(st.x[0]):.6g}"
+               if obj_per is not None else f"the per-DG design found none ({result.status}: {result.reason})")
         common = DesignResult(
             command="min-Z", status="feasible", model=vm, equilibrium_method=result.equilibrium_method,
             dgs=_dg_rows(st.spec, names), scale=float(st.x[0]), critical=_critical(st.verification, spec.constraints),
             verification=st.verification, solver={**result.solver, "replaced_by": "common-scale bracketing"},
             constraints=result.constraints, spec=st.spec,
-            warnings=(*result.warnings, f"the per-DG answer (Σ Z/Σ Z⁰ = {obj_per:.6g}) is worse than the common "
-                      f"scale {float(st.x[0]):.6g} (bracketing in {vm}); returning the common-scale design"),
+            warnings=(*result.warnings, f"{why} (bracketing in {vm}); returning the common-scale design"),
             design_model=result.design_model, verify_model=vm, continuation=result.continuation,
             optimality=opt,
         )

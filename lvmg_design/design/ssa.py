@@ -46,9 +46,12 @@ is independent of the basis, and smooth while the gap stays open. Its gradient: 
 (first-order perturbation of the invariant subspace, ``dT11 = Z_sᵀ·dA·Z_s + T12·X`` with
 ``T22X − XT11 = −Z_fᵀ·dA·Z_s``). The fast modes are still checked by the exact verification.
 
-**Limits.** The damping floor acts on every slow mode: ``constraints.damping_modes`` (the floor on the
-droop modes only, :func:`lvmg_design.constraints.is_droop_state`) is applied by :mod:`.spectral`, not here
-(``α_ε`` is a function of the whole matrix). With ``network-dynamic`` the fast states are first
+**Damping rule.** With ``constraints.damping_modes: droop`` (the default) on a network model, a damping
+row acts on the droop modes only, as in :mod:`.spectral` and the numeric check: ``α_ε`` of the restriction
+of the slow matrix to the invariant subspace of the modes selected by participation (:func:`droop_split`,
+an ordered Schur form, with the gradient of :func:`lift`); the decay row keeps every slow mode. With
+``all``, or the simplified model (every state a droop state), the damping row covers every slow mode.
+With ``network-dynamic`` the fast states are first
 decoupled exactly (:class:`_Qss`, chosen by :func:`qss_states`), so the slow block carries every mode
 a floor can bind (README, "Design at fleet scale").
 
@@ -67,6 +70,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..decouple import QSS_CAND_GAP, QSS_MIN, _Qss, qss_states  # noqa: F401 (re-exported)
 from .callback import ipopt_stage, vector_callback
 
 #: IPOPT stages in ε_rel (``trace P / k = 1/ε_rel``), each started from the previous stage's answer (x only,
@@ -86,12 +90,6 @@ WARM_MULTIPLIERS = False
 #: tests/test_design_ssa.py: the stages 0.1 ... 3e-3 converge in 9-18 iterations each, the 1e-3 stage
 #: stalls (modes coalesce within its smoothing band) and would spend 500 iterations for nothing
 REFINE_MAX_ITER = 60
-
-#: modes faster than this (1/s) may be eliminated with their states before any Schur form (shunt capacitors)
-QSS_MIN = 1e8
-#: ... when a gap of at least this ratio in |λ| separates their modes from the others (candidates; the
-#: elimination is accepted only when it is accurate, see :func:`qss_states`)
-QSS_CAND_GAP = 10.0
 
 #: modes faster than this (1/s) may be split off as fast modes (network shunt and line modes)
 FAST_MIN = 1e4
@@ -297,118 +295,6 @@ def lift(sp: _Split, G: np.ndarray) -> np.ndarray:
     return out
 
 
-class _Qss:
-    """Exact decoupling of the very fast states: ``A_s = A11 + A12·L`` on the slow invariant subspace.
-
-    A network-dynamic matrix carries shunt-capacitor states with entries near ``1e12`` of the slow
-    scale; any Schur form of the whole matrix then has a backward error ``~1e-16·‖A‖`` that swamps the
-    droop modes (measured: central differences of the projected ``α_ε`` jump by 1e3 between steps
-    1e-6 and 1e-8 on a 5-DG bus). These states are decoupled first: the slow invariant subspace is
-    ``x_f = L·x_s`` with ``L`` the solution of the Riccati equation (Chang transformation)
-
-        A22·L − L·A11 − L·A12·L + A21 = 0,        A_s = A11 + A12·L,
-
-    by the fixed point ``L ← A22⁻¹·(L·A_s − A21)`` from the quasi-steady state ``L₀ = −A22⁻¹·A21`` (each
-    step gains about ``|λ_slow|/|λ_fast|``). ``A_s`` has exactly the slow eigenvalues of ``A``. (The
-    quasi-steady state ``A11 − A12·A22⁻¹·A21`` alone is not accurate enough: measured on the 5-DG bus, it
-    moves the droop modes by 0.02 1/s and the line modes near ±jω by 2.2 1/s.)
-
-    Gradient (adjoint of the Sylvester equation of ``dL``): with ``G = ∂/∂A_s``, ``F = A22 − L·A12``
-    and ``Y`` from ``Fᵀ·Y − Y·A_sᵀ = A12ᵀ·G``: ``∂/∂A11 = G + Lᵀ·Y``, ``∂/∂A12 = (G + Lᵀ·Y)·Lᵀ``,
-    ``∂/∂A21 = −Y``, ``∂/∂A22 = −Y·Lᵀ``.
-    """
-
-    #: fixed-point steps at most, and the relative change of ``L`` that ends them
-    MAX_STEPS = 60
-    TOL = 1e-14
-
-    def __init__(self, A: np.ndarray, fast: np.ndarray):
-        import scipy.linalg as sla
-
-        self.f, self.s = fast, ~fast
-        A11, A12 = A[np.ix_(self.s, self.s)], A[np.ix_(self.s, self.f)]
-        A21, A22 = A[np.ix_(self.f, self.s)], A[np.ix_(self.f, self.f)]
-        lu = sla.lu_factor(A22)
-        L = -sla.lu_solve(lu, A21)
-        self.converged = False
-        for _ in range(self.MAX_STEPS):
-            L_new = sla.lu_solve(lu, L @ (A11 + A12 @ L) - A21)
-            change = np.max(np.abs(L_new - L)) / max(np.max(np.abs(L_new)), 1e-300)
-            L = L_new
-            if change <= self.TOL:
-                self.converged = True
-                break
-        self.L, self.A12 = L, A12
-        self.A = A11 + A12 @ L
-        self.F = A22 - L @ A12
-        self.n = A.shape[0]
-
-    def lift(self, G: np.ndarray) -> np.ndarray:
-        import scipy.linalg as sla
-
-        Y = sla.solve_sylvester(self.F.T, -self.A.T, self.A12.T @ G)
-        out = np.zeros((self.n, self.n))
-        G11 = G + self.L.T @ Y
-        out[np.ix_(self.s, self.s)] = G11
-        out[np.ix_(self.s, self.f)] = G11 @ self.L.T
-        out[np.ix_(self.f, self.s)] = -Y
-        out[np.ix_(self.f, self.f)] = -Y @ self.L.T
-        return out
-
-
-def qss_states(A: np.ndarray) -> np.ndarray | None:
-    """States to eliminate: those that carry the modes beyond a gap of ``|λ|`` above :data:`QSS_MIN` (1/s).
-
-    Candidate cuts are the gaps (ratio ≥ :data:`QSS_CAND_GAP`) of the sorted ``|λ|`` whose upper side
-    is above QSS_MIN, from the fastest down. For a cut, the states eliminated are those whose
-    participation in the modes above it (``Σ_fast Re(V_ik·V⁻¹_ki)``, participation factors of the
-    eigenvector matrix ``V``: each state's sum over all modes is 1) exceeds 1/2. A cut is accepted only
-    when this is a singular perturbation of the matrix: as many states as modes above the cut, every
-    eigenvalue of the decoupled fast block ``F = A22 − L·A12`` above the cut and every one of the eliminated matrix
-    ``A_s`` below it, the decoupling of :class:`_Qss` converged, and each slow eigenvalue of ``A``
-    matched by one of ``A_s`` (and back) to 1e-6 relative plus 1e-12 of the largest |λ|. The fastest accepted cut is
-    used (it removes the stiffest states); None when no cut is accepted.
-
-    (A choice by the size of the diagonal entries alone was wrong on a network-dynamic bus: the line and
-    coupling currents have diagonal entries as large as the shunt-capacitor voltages, but they carry the
-    slow modes near ``±jω`` of the series inductances; eliminating them removed these modes from the
-    constraints, and the design made one of them unstable, measured on the 5-DG bus of
-    benchmarks/bench_design_scale.py. ``tests/test_design_ssa.py`` checks that no mode below the cut is lost.)
-    """
-    n = A.shape[0]
-    if n < 2 or not np.all(np.isfinite(A)):
-        return None
-    try:
-        lam, V = np.linalg.eig(A)
-        W = np.linalg.inv(V)
-    except np.linalg.LinAlgError:
-        return None
-    mag = np.abs(lam)
-    r = np.sort(mag)
-    cuts = [math.sqrt(max(r[i], 1e-300) * r[i + 1]) for i in range(r.size - 1)
-            if r[i + 1] >= QSS_MIN and r[i + 1] / max(r[i], 1e-300) >= QSS_CAND_GAP]
-    for cut in reversed(cuts):
-        fast_modes = mag > cut
-        part = np.real(V[:, fast_modes] * W[fast_modes, :].T).sum(axis=1)
-        mask = part > 0.5
-        if not 0 < int(mask.sum()) < n or int(mask.sum()) != int(fast_modes.sum()):
-            continue
-        try:
-            q = _Qss(A, mask)
-            l22, ls = np.linalg.eigvals(q.F), np.linalg.eigvals(q.A)
-        except (np.linalg.LinAlgError, ValueError):
-            continue
-        if not q.converged or np.min(np.abs(l22)) <= cut or np.max(np.abs(ls)) >= cut:
-            continue
-        slow = lam[~fast_modes]
-        err = np.array([np.min(np.abs(ls - z)) for z in slow] + [np.min(np.abs(slow - z)) for z in ls])
-        # A_s has the slow eigenvalues of A exactly; what is compared is limited by the backward error of the
-        # eigenvalues of the whole A (~1e-16·‖A‖, ‖A‖ ≥ max |λ|): 1e-6 relative plus 1e-12 of max |λ|
-        if np.all(err <= 1e-6 * np.concatenate([np.abs(slow), np.abs(ls)]) + 1e-12 * float(np.max(mag))):
-            return mask
-    return None
-
-
 # -- rows, evaluation, CasADi callbacks -----------------------------------------------------------
 
 
@@ -419,6 +305,51 @@ class SsaRow:
     label: str
     w: complex
     shift: float
+    #: per reduced state, whether it is a droop state: a damping row then acts on the droop modes' invariant
+    #: subspace only (``constraints.damping_modes: droop``, :func:`droop_split`); None: on every slow mode
+    droop_mask: tuple[bool, ...] | None = None
+
+
+def droop_split(S: np.ndarray, mask: np.ndarray, cut: float | None) -> _Split | None:
+    """Ordered real Schur split of ``S`` with the droop modes first (``constraints.damping_modes: droop``).
+
+    The droop modes are those whose droop share (:func:`lvmg_design.constraints.droop_shares`, the
+    participation measure of the numeric rule and of :mod:`.spectral`) is at least
+    :data:`lvmg_design.constraints.DROOP_SHARE`, slower than ``cut``. ``T11`` of the split is the
+    restriction of ``S`` to their invariant subspace, so ``α_ε(w·T11)`` bounds the damping of exactly the
+    modes the rule puts the floor on, and :func:`lift` gives its gradient (a spectral projection, smooth
+    while the selected set stays separated from the rest; the selection is redone at every point, as
+    the spectral rows do). None when no mode is selected (the row is then inactive); where the ordered
+    Schur form does not reproduce the selection, the split of every slow mode (conservative).
+    """
+    import scipy.linalg as sla
+
+    from ..constraints import DROOP_SHARE, droop_shares
+
+    lam, vl, vr = sla.eig(S, left=True, right=True)
+    share = droop_shares(vl, vr, mask)
+    sel = share >= DROOP_SHARE
+    if cut is not None:
+        sel &= -lam.real <= cut
+    picked = lam[sel]
+    if picked.size == 0:
+        return None
+    scale = max(float(np.max(np.abs(lam))), 1e-300)
+
+    def chosen(re, im=0.0):
+        return bool(np.min(np.abs(picked - complex(re, im))) <= 1e-8 * scale)
+
+    T, Z, k = sla.schur(S, output="real", sort=chosen)
+    if k != picked.size:
+        return split(S, cut)
+    Zs, Zf = Z[:, :k], Z[:, k:]
+    T11, T12, T22 = T[:k, :k], T[:k, k:], T[k:, k:]
+    Tc, U = sla.schur(np.asarray(T11, complex), output="complex")
+    return _Split(k=int(k), Zs=Zs, Zf=Zf, T11=T11, T12=T12, T22=T22, Tc=Tc, U=U)
+
+
+#: value of a damping row whose droop block is empty (no droop mode): far inside, zero gradient (as spectral)
+_PAD = -1.0
 
 
 def scenario_rows(label: str, sigma_n: float, zeta: float, with_decay: bool) -> list[SsaRow]:
@@ -454,23 +385,33 @@ class Block:
             return self._vals, self._grads
         A = np.asarray(self.A_fun(X), float).reshape((self.n, self.n), order="F")
         q = _Qss(A, self.fast_states) if self.fast_states is not None else None
-        sp = split(q.A if q is not None else A, self.cut)
+        S = q.A if q is not None else A
+        sp = split(S, self.cut)
         eps = eps_rel / sp.k
         vals, grads = [], []
         modal = ModalTrace(sp.Tc) if MODAL else None
         for i, r in enumerate(self.rows):
-            Tc = r.w * sp.Tc
+            sp_r, modal_r = sp, modal
+            if r.droop_mask is not None and r.w.imag > 0:
+                mask = np.asarray(r.droop_mask, bool)
+                sp_d = droop_split(S, mask[~self.fast_states] if self.fast_states is not None else mask, self.cut)
+                if sp_d is None:          # no droop mode: the row is inactive (constant, zero gradient)
+                    vals.append(_PAD)
+                    grads.append(np.zeros((self.n, self.n)))
+                    continue
+                sp_r, modal_r = sp_d, (ModalTrace(sp_d.Tc) if MODAL else None)
+            Tc = r.w * sp_r.Tc
             # warm start: the previous root moved to first order by its gradient (error second order in
             # the step; measured: 2 Newton steps instead of 4-8 along IPOPT's iterates)
             warm = self._warm.get((i, eps_rel))
             if warm is not None:
                 A_prev, G_prev, s_prev = warm
                 warm = s_prev + float(np.sum(G_prev * (A - A_prev)))
-            s, P, Q = abscissa_triangular(Tc, eps, warm, tol=1e-9, modal=None if modal is None else (modal, r.w))
-            PQ = sp.U @ (P @ Q) @ sp.U.conj().T
+            s, P, Q = abscissa_triangular(Tc, eps, warm, tol=1e-9, modal=None if modal_r is None else (modal_r, r.w))
+            PQ = sp_r.U @ (P @ Q) @ sp_r.U.conj().T
             G = (r.w * PQ.T).real / float(np.real(np.trace(PQ)))
             vals.append(s + r.shift)
-            grads.append(q.lift(lift(sp, G)) if q is not None else lift(sp, G))
+            grads.append(q.lift(lift(sp_r, G)) if q is not None else lift(sp_r, G))
             self._warm[(i, eps_rel)] = (A, grads[-1], s)
         self._key, self._vals, self._grads = key, np.array(vals), grads
         return self._vals, self._grads
