@@ -166,6 +166,6 @@ def before_work(spec: Any) -> None:
         except SpecError as exc:            # the report layer names its parameter ``path``
             raise exc.with_flags({"path": "--report"}) from None
         check_report_target(target.path / "_" if target.kind == "folder" else target.path)
-    for flag in ("--plot", "--out"):
+    for flag in ("--plot", "--out", "--write-spec"):
         if params.get(flag):
             check_report_target(Path(params[flag]), flag)

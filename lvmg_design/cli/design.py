@@ -30,10 +30,60 @@ def robust_options(f):
                         help="Meet the constraints at every point of the tolerances box (design.robust).")(f)
 
 
+def write_spec_option(f):
+    """``--write-spec PATH``: the designed spec as YAML, ready for check, study and simulate."""
+    return click.option("--write-spec", "write_spec", default=None, metavar="PATH",
+                        help="Also write the designed spec (the input with the designed values written in) "
+                             "to PATH (.yaml/.yml), ready for check, study and simulate; only for a "
+                             "verified design (solved or feasible).")(f)
+
+
+def _check_spec_target(path: str | None) -> None:
+    """A ``--write-spec`` path must name a YAML file (the folder is checked by ``before_work``)."""
+    from pathlib import Path
+
+    from ..errors import SpecError
+    from ..report.spec_file import SPEC_SUFFIXES
+
+    if path is None:
+        return
+    p = Path(path)
+    if p.suffix.lower() not in SPEC_SUFFIXES:
+        raise SpecError([("--write-spec", f"give a .yaml or .yml file, got {path!r}")])
+    if p.is_dir():
+        raise SpecError([("--write-spec", f"{path} is a folder")])
+
+
+def _write_designed_spec(path: str | None, which: str, result, as_json: bool) -> None:
+    """Write the designed spec of a verified design to ``path`` (atomic); say so, or why not."""
+    if path is None:
+        return
+    if not result.ok or result.spec is None:
+        click.echo(f"designed spec not written to {path}: status {result.status} (only a verified design "
+                   "is written)", err=True)
+        return
+    import datetime
+
+    from ..report.spec_file import spec_yaml, write_spec_file
+    from .common import _command_line
+
+    d = result.to_dict()
+    when = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    header = [f"Designed by: {_command_line()}  ({when})",
+              f"{which}: status {result.status}, verified in {d.get('verify_model') or d.get('model')}; "
+              "values in SI (ohm, H, rad/s per W, V per var)",
+              "Check it: lvmg-design check THIS_FILE --model network-dynamic"]
+    written = write_spec_file(path, spec_yaml(result.spec, header))
+    if not as_json:
+        click.echo(f"designed spec: {written}")
+
+
 def _run_design(which: str, spec: str, model, equilibrium, min_damping, min_decay, as_json: bool,
-                report: str | None = None, robust: bool = False, certificate_samples: int | None = None) -> None:
+                report: str | None = None, robust: bool = False, certificate_samples: int | None = None,
+                write_spec: str | None = None) -> None:
     from ..design import max_droop, min_z
 
+    _check_spec_target(write_spec)
     sp = with_constraints(load(spec), min_damping, min_decay)
     if robust:
         sp = sp.model_copy(update={"design": sp.design.model_copy(update={"robust": True})})
@@ -58,6 +108,7 @@ def _run_design(which: str, spec: str, model, equilibrium, min_damping, min_deca
         raise Failed() from None
     show(result, as_json)
     _write_report(report, sp, result, as_json, meta={"solver": result.solver})
+    _write_designed_spec(write_spec, which, result, as_json)
     if not result.ok:
         raise Failed()
 
@@ -72,10 +123,11 @@ def _design_command(which: str, doc: str):
     @output_options
     @report_option
     @robust_options
+    @write_spec_option
     def command(spec: str, model, equilibrium, min_damping, min_decay, as_json: bool, report: str | None,
-                robust: bool, certificate_samples: int | None) -> None:
+                robust: bool, certificate_samples: int | None, write_spec: str | None) -> None:
         _run_design(which, spec, model, equilibrium, min_damping, min_decay, as_json, report, robust,
-                    certificate_samples)
+                    certificate_samples, write_spec)
 
     return command
 

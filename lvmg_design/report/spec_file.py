@@ -1,0 +1,49 @@
+"""The designed spec as a YAML file (``min-Z`` / ``max-droop --write-spec PATH``).
+
+A design ends where the engineer's next question starts: ``check`` it in another fidelity,
+``study`` it over the tolerances, ``simulate`` a load step. :func:`spec_yaml` renders the designed
+spec (the input spec with the designed couplings or droops written in, every value in SI, as
+:meth:`lvmg_design.spec.Spec.model_dump` gives it) as YAML that :func:`lvmg_design.spec.load_spec`
+reads back to the same spec; a comment header says where it came from. :func:`write_spec_file`
+writes it atomically (a temporary file beside the target, then one rename), so a target is either
+the old file or the whole new one.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+#: suffixes a spec file may have (what ``load_spec`` reads)
+SPEC_SUFFIXES = (".yaml", ".yml")
+
+
+def spec_yaml(spec: Any, header: list[str]) -> str:
+    """YAML text of ``spec`` (SI values, the spec's own keys) after ``header`` as ``#`` comments."""
+    import yaml
+
+    data = spec.model_dump(by_alias=True, exclude_none=True, mode="json")
+    body = yaml.safe_dump(data, sort_keys=False, allow_unicode=True, width=100)
+    lines = [f"# {h}" if h else "#" for h in header]
+    return "\n".join(lines) + ("\n" if lines else "") + body
+
+
+def write_spec_file(path: str | os.PathLike, text: str) -> Path:
+    """Write ``text`` to ``path`` atomically (temporary file in the same folder, then ``os.replace``)."""
+    target = Path(path)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, target)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+    return target
