@@ -9,6 +9,7 @@ and on the eigenvalues (as sets, with the accuracy LAPACK has on each matrix).
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -293,3 +294,32 @@ def test_state_budget_counts_one_unit_per_class_in_the_network_models(tmp_path, 
     assert json.loads(out)["scenarios"][0]["equilibrium"]["units"] == 3000
     code, out, err = run_cli("simulate", path, "--model", "network-dynamic")
     assert code == 2 and "LVMG_MAX_STATES" in err and len(err.strip().splitlines()) == 1
+
+
+def test_an_ssa_answer_beaten_by_a_verified_start_gets_the_exact_rows_from_there():
+    """auto on 20 units in 10 classes (bus, network-dynamic verification): ssa converges to a worse local
+    optimum (1.120) than the simplified answer moved along its ray (1.096); the exact per-mode rows from
+    that design go lower (1.022 measured). The returned design is the best row of the continuation and
+    holds in the expanded fleet's exact eigenvalues."""
+    import sys
+
+    from lvmg_design import check
+    from lvmg_design.design import min_z
+    from lvmg_design.spec import _validate
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    from bench_design_scale import bus_fleet
+
+    data = bus_fleet(10, "min-Z per-DG", [2] * 10)
+    data["design"].pop("verify_model", None)
+    r = min_z(_validate(data, None))
+    assert r.ok and r.verify_model == "network-dynamic"
+    rows = [c for c in r.continuation if c["model"] == "network-dynamic" and c.get("objective") is not None]
+    sources = [c["source"] for c in rows]
+    assert "IPOPT, exact rows from the best verified design" in sources, sources
+    exact = rows[sources.index("IPOPT, exact rows from the best verified design")]
+    others = [c["objective"] for c in rows if c is not exact]
+    assert exact["objective"] < min(others)
+    # the returned design is that row's (the same numbers, passed through; 1e-9 for the float round trip)
+    assert [d["Z"] for d in exact["dgs"]] == pytest.approx([d["Z"] for d in r.to_dict()["dgs"]], rel=1e-9)
+    assert check(_expanded(r.spec), model="network-dynamic").passed

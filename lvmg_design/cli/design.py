@@ -68,7 +68,7 @@ def _write_designed_spec(path: str | None, which: str, result, as_json: bool) ->
     from .common import _command_line
 
     d = result.to_dict()
-    when = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    when = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC")
     header = [f"Designed by: {_command_line()}  ({when})",
               f"{which}: status {result.status}, verified in {d.get('verify_model') or d.get('model')}; "
               "values in SI (ohm, H, rad/s per W, V per var)",

@@ -1070,6 +1070,7 @@ def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | Non
     if final.verified:
         candidates.append(final)
     rep = final.repaired
+    rep_at = len(stages) - 1          # the continuation row of the stage this repair belongs to
     if rep is not None and rep.verified:
         candidates.append(rep)
     for lbl, x0 in final.feasible_starts:
@@ -1078,6 +1079,24 @@ def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | Non
         if v0.passed:
             candidates.append(_Stage(vm, method_vm, np.asarray(x0, float), sp0, False, True,
                                      {"return_status": "start"}, verification=v0, source=f"start ({lbl})"))
+    # auto: an ssa answer that lost to a verified candidate (its conservative bound kept it off the exact
+    # boundary, into a worse local optimum) gets one try of the exact per-mode rows from the best candidate.
+    # Measured on 100 units in 10 classes (bus, network-dynamic): ssa 1.12005 against the simplified answer
+    # moved along its ray 1.09592; the exact rows from there 1.02167
+    if (candidates and par.one_parameter is None and (formulation or spec.design.formulation) == "auto"
+            and final.model == vm and final.solver.get("formulation") == "ssa" and final.x is not None):
+        best0 = min(candidates, key=lambda s: objective(s.x))
+        if best0 is not final and best0.x is not None:
+            try:
+                st3 = _nlp_stage(spec, command, par, vm, equilibrium, sdp, ipopt, "spectral",
+                                 start=(f"the best verified design ({best0.source})", best0.x))
+            except (SolverFailure, InfeasibleOperatingPoint):
+                st3 = None
+            if st3 is not None and st3.verified and objective(st3.x) < objective(best0.x):
+                st3.source = "IPOPT, exact rows from the best verified design"
+                stages.append(st3)
+                final = st3
+                candidates.insert(0, st3)
     vm_checks = {}
     for st in stages:
         if st.x is not None and st.model != vm:
@@ -1086,7 +1105,7 @@ def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | Non
                                  "binding": w[1], "scenario": w[2]}
     continuation = [_stage_summary(st, par, vm, vm_checks.get(id(st)), objective) for st in stages]
     if rep is not None:
-        continuation.insert(len(continuation) - 1, _stage_summary(rep, par, vm, None, objective))
+        continuation.insert(rep_at, _stage_summary(rep, par, vm, None, objective))
 
     def result(status, st: _Stage | None, reason=None, optimality=None, extra_warnings=()):
         sp = st.spec if st is not None and st.spec is not None else spec
@@ -1132,7 +1151,13 @@ def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | Non
         if best is final and final.converged and opt["holds"]:
             return result("solved", best, optimality=opt)
         why = []
-        if best is not final:
+        if best is not final and final.converged and final.verified and final.x is not None:
+            # IPOPT converged, to a local optimum worse than a verified candidate (e.g. the conservative ssa
+            # bound pushed it off the exact boundary): the better design is returned, without a KKT proof
+            why.append(f"{final.source} in {vm} converged ({final.solver.get('return_status')}) to a worse "
+                       f"design (objective {objective(final.x):.6g}) than {best.source} "
+                       f"({objective(best.x):.6g}); returning the better one")
+        elif best is not final:
             why.append(f"{final.source} in {vm} stopped ({final.solver.get('return_status')}) without a "
                        f"verified optimum; returning the best verified design: {best.source}")
         elif not final.converged and final.solver.get("name") == "bracketing" and len(final.x) > 1:
