@@ -708,7 +708,13 @@ def _one_parameter_stage(spec, command, par, model, equilibrium, sdp, start) -> 
 
 def _nlp_stage(spec, command, par, model, equilibrium, sdp, ipopt, formulation, start=None,
                polish: bool = True) -> _Stage:
-    """IPOPT in ``model`` from the first feasible start (or ``start``, the previous stage's answer)."""
+    """IPOPT in ``model`` from the first feasible start (or ``start``, the previous stage's answer).
+
+    In a network model the stage has a wall-time budget of :data:`NETWORK_NLP_WALL_SECONDS` unless the
+    caller sets ``ipopt.max_wall_time``: past it the best verified design is returned (``feasible``).
+    """
+    if model != "simplified" and not (ipopt or {}).get("ipopt.max_wall_time"):
+        ipopt = {**(ipopt or {}), "ipopt.max_wall_time": NETWORK_NLP_WALL_SECONDS}
     method = _resolve_equilibrium(spec, model, equilibrium)
     mdl = build_model(spec, model, method)
     if classes.applies(spec, mdl.name):
@@ -818,13 +824,22 @@ def _nlp_stage(spec, command, par, model, equilibrium, sdp, ipopt, formulation, 
                 x, designed, ver, verified = x_rep, sp_rep, v_rep, True
                 solver["repaired"] = "the stopped iterate moved along its ray onto the boundary"
     if verified and polish and (form == "ssa" or not out.success) and par.one_parameter is None:
-        x, designed, ver = _polish_stage(spec, par, x, designed, ver, model, method, sdp, solver, out.seconds)
+        # the polish may take as long as the NLP stage did, callbacks included (IPOPT's own seconds leave out
+        # the ssa callbacks: 1.5 s of 120 s measured at 40 DGs in network-dynamic, and 20 s moved 4 of 40 DGs)
+        x, designed, ver = _polish_stage(spec, par, x, designed, ver, model, method, sdp, solver,
+                                         max(out.seconds, time.perf_counter() - t_nlp))
     stage = _Stage(model, method, x, designed, out.success, verified, solver, verification=ver, outcome=out,
                    source="IPOPT")
     stage.solver["equilibrium"] = _eq_label(out.methods, mdl.name)
     stage.feasible_starts = [(lbl, x0_) for lbl, x0_, _m in feasible]
     return stage
 
+
+#: wall time (s) of one NLP stage in a network model (spectral try, ssa fallback and restart together) when
+#: the caller sets no ``ipopt.max_wall_time``: the stage starts from a verified design (the previous model's
+#: answer moved along its ray), so stopping there still returns a verified ``feasible`` design. Measured: the
+#: per-DG network-dynamic stages of 20 DGs take 10-20 s; of 40 DGs (bus, two scenarios) they ran past 900 s
+NETWORK_NLP_WALL_SECONDS = 120.0
 
 #: time budget of the exact-boundary polish of an ``ssa`` answer (:mod:`.polish`): at least this many seconds,
 #: else as long as IPOPT took (the polish then at most doubles the design's solver time)
@@ -1079,12 +1094,13 @@ def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | Non
         if v0.passed:
             candidates.append(_Stage(vm, method_vm, np.asarray(x0, float), sp0, False, True,
                                      {"return_status": "start"}, verification=v0, source=f"start ({lbl})"))
-    # auto: an ssa answer that lost to a verified candidate (its conservative bound kept it off the exact
-    # boundary, into a worse local optimum) gets one try of the exact per-mode rows from the best candidate.
+    # auto: a converged ssa answer that lost to a verified candidate (its conservative bound kept it off the
+    # exact boundary, into a worse local optimum) gets one try of the exact per-mode rows from the best candidate.
     # Measured on 100 units in 10 classes (bus, network-dynamic): ssa 1.12005 against the simplified answer
     # moved along its ray 1.09592; the exact rows from there 1.02167
     if (candidates and par.one_parameter is None and (formulation or spec.design.formulation) == "auto"
-            and final.model == vm and final.solver.get("formulation") == "ssa" and final.x is not None):
+            and final.model == vm and final.solver.get("formulation") == "ssa" and final.converged
+            and final.x is not None):
         best0 = min(candidates, key=lambda s: objective(s.x))
         if best0 is not final and best0.x is not None:
             try:
