@@ -36,3 +36,24 @@ def run_cli(capsys):
         return code, out.out, out.err
 
     return _run
+
+
+def bus_fleet_spec(N: int, constraints: dict | None = None, design: dict | None = None, name: str = "fleet"):
+    """N distinct heterogeneous DGs on one bus (the spread of benchmarks/bench_design_scale.py), verified
+    with the simplified model alone unless ``design`` says otherwise; ζ ≥ 0.1 and Re λ ≤ −5 by default."""
+    from lvmg_design.spec import _validate
+
+    dgs = []
+    for i in range(N):
+        f = 1.0 + 0.37 * ((i * 7) % 5) / 4
+        dgs.append({"name": f"DG{i + 1}", "m": 0.005 / f, "n": 0.01 / f,
+                    "coupling": {"R": 0.11 + 0.08 * (i % 3) / 2, "L": 0.77e-3 * (1 + 0.5 * (i % 4) / 3)}})
+    return _validate({
+        "name": f"{name}-{N}",
+        "system": {"phases": 3, "nominal_voltage": 130, "nominal_frequency": 377, "voltage_setpoint": 132,
+                   "frequency_setpoint": 380, "power_filter_cutoff": 31.85},
+        "dgs": dgs,
+        "loads": [{"name": "load", "R": 47.0 / (N / 2), "X": 56.5 / (N / 2)}],
+        "constraints": constraints if constraints is not None else {"min_damping_ratio": 0.1, "min_decay_rate": 5.0},
+        "design": {"verify_model": "simplified", **(design or {})},
+    }, None)

@@ -23,7 +23,7 @@ from lvmg_design.constraints import DROOP_SHARE, damping_modes, droop_share, eva
 from lvmg_design.design import max_droop, min_z
 from lvmg_design.errors import SolverFailure
 from lvmg_design.spec import _validate, load_spec
-from tests.conftest import PAPER, PROBLEMS
+from tests.conftest import PAPER, PROBLEMS, bus_fleet_spec
 
 MIN_Z = PROBLEMS / "paper_min_z.yaml"
 
@@ -120,20 +120,7 @@ def _fleet(N: int):
     (With the decay floor Re <= -5 as well, the per-DG NLP of this 10-DG fleet stops at IPOPT's
     iteration limit, where modes coalesce on the floors, and the answer is honestly ``feasible``.)
     """
-    dgs = []
-    for i in range(N):
-        f = 1.0 + 0.37 * ((i * 7) % 5) / 4
-        dgs.append({"name": f"DG{i + 1}", "m": 0.005 / f, "n": 0.01 / f,
-                    "coupling": {"R": 0.11 + 0.08 * (i % 3) / 2, "L": 0.77e-3 * (1 + 0.5 * (i % 4) / 3)}})
-    return _validate({
-        "name": f"fleet-{N}",
-        "system": {"phases": 3, "nominal_voltage": 130, "nominal_frequency": 377, "voltage_setpoint": 132,
-                   "frequency_setpoint": 380, "power_filter_cutoff": 31.85},
-        "dgs": dgs,
-        "loads": [{"name": "load", "R": 47.0 / (N / 2), "X": 56.5 / (N / 2)}],
-        "constraints": {"min_damping_ratio": 0.1},
-        "design": {"verify_model": "simplified"},
-    }, None)
+    return bus_fleet_spec(N, constraints={"min_damping_ratio": 0.1})
 
 
 def _worst(sp) -> float:

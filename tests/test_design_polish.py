@@ -21,26 +21,13 @@ from lvmg_design.certify import (
 )
 from lvmg_design.constraints import damping_modes
 from lvmg_design.design import max_droop, min_z, problems, ssa
-from lvmg_design.spec import _validate, load_spec
-from tests.conftest import PAPER
+from lvmg_design.spec import load_spec
+from tests.conftest import PAPER, bus_fleet_spec
 
 
 def _fleet(N: int, proportional: bool = False, **extra) -> object:
     """N heterogeneous DGs on one bus (the spread of benchmarks/bench_design_scale.py), simplified model."""
-    dgs = []
-    for i in range(N):
-        f = 1.0 + 0.37 * ((i * 7) % 5) / 4
-        dgs.append({"name": f"DG{i + 1}", "m": 0.005 / f, "n": 0.01 / f,
-                    "coupling": {"R": 0.11 + 0.08 * (i % 3) / 2, "L": 0.77e-3 * (1 + 0.5 * (i % 4) / 3)}})
-    return _validate({
-        "name": f"bus-{N}",
-        "system": {"phases": 3, "nominal_voltage": 130, "nominal_frequency": 377, "voltage_setpoint": 132,
-                   "frequency_setpoint": 380, "power_filter_cutoff": 31.85},
-        "dgs": dgs,
-        "loads": [{"name": "load", "R": 47.0 / (N / 2), "X": 56.5 / (N / 2)}],
-        "constraints": {"min_damping_ratio": 0.1, "min_decay_rate": 5.0},
-        "design": {"verify_model": "simplified", "max_droop": {"proportional": proportional}, **extra},
-    }, None)
+    return bus_fleet_spec(N, design={"max_droop": {"proportional": proportional}, **extra}, name="bus")
 
 
 def _least_damping(spec) -> float:

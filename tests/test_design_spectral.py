@@ -16,6 +16,7 @@ from lvmg_design.constraints import evaluate
 from lvmg_design.design import max_droop, min_z
 from lvmg_design.design.problems import LMI_MAX_STATES, choose_formulation
 from lvmg_design.spec import _validate, load_spec
+from tests.conftest import bus_fleet_spec
 
 PROBLEM = Path(__file__).resolve().parents[1] / "problems" / "paper_min_z.yaml"
 
@@ -77,20 +78,7 @@ def test_max_droop_same_as_lmi_and_brentq(spec):
 
 def _fleet(N: int) -> object:
     """N distinct DGs on one bus (no count aggregation): 3N - 1 reduced states, damping floor 0.1."""
-    dgs = []
-    for i in range(N):
-        f = 1.0 + 0.37 * ((i * 7) % 5) / 4
-        dgs.append({"name": f"DG{i + 1}", "m": 0.005 / f, "n": 0.01 / f,
-                    "coupling": {"R": 0.11 + 0.08 * (i % 3) / 2, "L": 0.77e-3 * (1 + 0.5 * (i % 4) / 3)}})
-    return _validate({
-        "name": f"fleet-{N}",
-        "system": {"phases": 3, "nominal_voltage": 130, "nominal_frequency": 377, "voltage_setpoint": 132,
-                   "frequency_setpoint": 380, "power_filter_cutoff": 31.85},
-        "dgs": dgs,
-        "loads": [{"name": "load", "R": 47.0 / (N / 2), "X": 56.5 / (N / 2)}],
-        "constraints": {"min_damping_ratio": 0.1, "min_decay_rate": 5.0},
-        "design": {"verify_model": "simplified"},
-    }, None)
+    return bus_fleet_spec(N)
 
 
 def test_per_dg_min_z_on_eight_dgs_is_a_verified_minimum():

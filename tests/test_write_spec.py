@@ -53,3 +53,11 @@ def test_no_spec_written_for_a_design_that_is_not_verified(run_cli, tmp_path):
     assert code == 1
     assert not out.exists()
     assert "not written" in err
+
+
+def test_write_spec_under_a_file_is_refused_before_work(run_cli, tmp_path):
+    blocker = tmp_path / "not-a-folder"
+    blocker.write_text("x", encoding="utf-8")
+    code, _, err = run_cli("min-Z", PAPER, "--write-spec", blocker / "designed.yaml")
+    assert code == 2
+    assert err.strip().count("\n") == 0 and "--write-spec" in err and "not a folder" in err

@@ -64,16 +64,19 @@ def _write_designed_spec(path: str | None, which: str, result, as_json: bool) ->
         return
     import datetime
 
+    from ..errors import SpecError
     from ..report.spec_file import spec_yaml, write_spec_file
     from .common import _command_line
 
-    d = result.to_dict()
     when = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC")
     header = [f"Designed by: {_command_line()}  ({when})",
-              f"{which}: status {result.status}, verified in {d.get('verify_model') or d.get('model')}; "
+              f"{which}: status {result.status}, verified in {result.verify_model or result.model}; "
               "values in SI (ohm, H, rad/s per W, V per var)",
               "Check it: lvmg-design check THIS_FILE --model network-dynamic"]
-    written = write_spec_file(path, spec_yaml(result.spec, header))
+    try:
+        written = write_spec_file(path, spec_yaml(result.spec, header))
+    except OSError as exc:            # disk full, permissions changed since the check before work
+        raise SpecError([("--write-spec", f"cannot write {path} ({exc.strerror or exc})")]) from None
     if not as_json:
         click.echo(f"designed spec: {written}")
 

@@ -30,9 +30,8 @@ def import_pandapower(source: str, dg: tuple[str, ...], name: str, m_pu: float, 
     from ..limits import check_flags
 
     check_flags()           # --m-pu, --n-pu ranges and the --out path, before any work
-    import yaml
-
     from ..importers.pandapower import DGPlacement, load_net, rating_warnings, spec_from_pandapower
+    from ..report.spec_file import spec_yaml, write_spec_file
     from ..spec import parse_spec
     from ..units import to_si
 
@@ -64,7 +63,7 @@ def import_pandapower(source: str, dg: tuple[str, ...], name: str, m_pu: float, 
                                        coupling_pu=(r_pu, x_pu))
     if scenarios:
         data["scenarios"] = scenarios
-    text = yaml.safe_dump(data, sort_keys=False, allow_unicode=True)
+    text = spec_yaml(data, [])
     parse_spec(text, source="imported spec")          # the result must be a valid spec
     import shlex
 
@@ -78,8 +77,7 @@ def import_pandapower(source: str, dg: tuple[str, ...], name: str, m_pu: float, 
     header = f"# imported from pandapower by: {shlex.join(argv)}\n" + header
     if out:
         try:
-            with open(out, "w", encoding="utf-8") as fh:
-                fh.write(header + text)
+            write_spec_file(out, header + text)        # atomic: the old file or the whole new one
         except OSError as exc:
             raise SpecError([("--out", f"cannot write {out} ({exc.strerror})")]) from None
     if as_json:

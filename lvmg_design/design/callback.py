@@ -13,11 +13,22 @@ from typing import Any
 
 import numpy as np
 
-#: IPOPT options of a stage warm-started from the previous stage's primal-dual point
 #: numerical failures of a formulation's numpy evaluation at an IPOPT trial point (a Schur/Riccati solve
 #: that overflows far from the start): the callback answers NaN instead, so IPOPT backtracks
 _TRIAL_POINT_ERRORS = (ValueError, ZeroDivisionError, FloatingPointError, np.linalg.LinAlgError)
 
+#: IPOPT and CasADi silent (computation never prints; a NaN at a trial point makes IPOPT backtrack)
+QUIET = {"print_time": False, "show_eval_warnings": False, "ipopt.print_level": 0, "ipopt.sb": "yes"}
+
+#: the options the spectral and ssa rows share: a quasi-Newton Hessian (the rows come from a callback with
+#: an exact Jacobian only) and tolerances for rows normalised to order one (by the median slow |λ|): a
+#: violation below 1e-9 is far below what the exact eigenvalue check resolves, and the verification (with
+#: its retreat) judges the answer anyway
+CALLBACK_ROWS = {**QUIET, "ipopt.hessian_approximation": "limited-memory", "ipopt.tol": 1e-8,
+                 "ipopt.constr_viol_tol": 1e-9, "ipopt.acceptable_tol": 1e-6,
+                 "ipopt.acceptable_constr_viol_tol": 1e-8, "ipopt.acceptable_iter": 5, "ipopt.max_iter": 500}
+
+#: IPOPT options of a stage warm-started from the previous stage's primal-dual point
 WARM_START = {"ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-9,
               "ipopt.warm_start_mult_bound_push": 1e-9, "ipopt.mu_init": 1e-6}
 

@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from . import lmi
+from .callback import QUIET
 
 
 @dataclass
@@ -288,10 +289,7 @@ def solve(spec, mdl, par: Parametrisation, x0: np.ndarray, ipopt: dict | None = 
                           bound_multipliers=lam_x)
     nlp = {"x": X, "f": par.objective, "g": G}
     opts = {
-        "print_time": False,
-        "show_eval_warnings": False,     # NaN at a trial point: IPOPT backtracks; computation never prints
-        "ipopt.print_level": 0,
-        "ipopt.sb": "yes",
+        **QUIET,
         # the certificate residual is normalised to ⪰ I: a violation δ < 1 of its equalities still leaves
         # −(MᵀP + PM) ⪰ (1 − δ)I, so 1e-6 is far inside; the independent verification judges the answer
         "ipopt.tol": 1e-8,

@@ -920,6 +920,38 @@ def _repair(spec, par, x, model, method) -> np.ndarray | None:
     return None if b.value is None else np.clip(x * b.value, par.lbx, par.ubx)
 
 
+def optimality_steps(par, x: np.ndarray):
+    """The 1 % steps of the optimality evidence: ``(group, stepped x or None at its bound)`` per varied DG.
+
+    A DG's variables move together by :data:`OPTIMALITY_STEP` toward the better objective, clipped to the
+    bounds; a DG at its bound (within :data:`AT_BOUND` relative: IPOPT's interior point stops a hair
+    inside, ~1e-8) has no step.
+    """
+    groups = list(par.groups) if par.groups is not None else [f"x{k}" for k in range(x.size)]
+    down = par.better_down
+    for grp in dict.fromkeys(groups):
+        idx = [j for j, g in enumerate(groups) if g == grp]
+        if down:
+            at_bound = all(x[j] <= par.lbx[j] * (1 + AT_BOUND) + 1e-12 for j in idx)
+        else:
+            at_bound = all(x[j] >= par.ubx[j] * (1 - AT_BOUND) for j in idx)
+        if at_bound:
+            yield grp, None
+            continue
+        xs = x.copy()
+        for j in idx:
+            xs[j] = x[j] * (1 - OPTIMALITY_STEP) if down else x[j] * (1 + OPTIMALITY_STEP)
+        yield grp, np.clip(xs, par.lbx, par.ubx)
+
+
+def binding_multipliers(outcome) -> dict[str, float] | None:
+    """IPOPT multipliers of the binding inequality rows, largest first (equilibrium equalities never bind)."""
+    if outcome is None or not getattr(outcome, "multipliers", None):
+        return None
+    mult = {k: v for k, v in outcome.multipliers.items() if v > 1e-8 and not k.startswith("equilibrium of")}
+    return dict(sorted(mult.items(), key=lambda kv: -kv[1]))
+
+
 def _optimality(spec, par, stage: _Stage, vm: str, method) -> dict:
     """Evidence that a design is optimal (point 7 of issue 10), in the verification model.
 
@@ -929,35 +961,22 @@ def _optimality(spec, par, stage: _Stage, vm: str, method) -> dict:
     for a one-parameter answer.
     """
     x = np.asarray(stage.x, float)
-    down = par.better_down
-    groups = list(par.groups) if par.groups is not None else [f"x{k}" for k in range(x.size)]
     steps = []
-    for grp in dict.fromkeys(groups):
-        idx = [j for j, g in enumerate(groups) if g == grp]
-        # at its bound: within 1e-4 relative (IPOPT's interior point stops a hair inside, ~1e-8)
-        if down:
-            at_bound = all(x[j] <= par.lbx[j] * (1 + AT_BOUND) + 1e-12 for j in idx)
-        else:
-            at_bound = all(x[j] >= par.ubx[j] * (1 - AT_BOUND) for j in idx)
-        if at_bound:
+    for grp, xs in optimality_steps(par, x):
+        if xs is None:
             steps.append({"dg": grp, "at_bound": True, "breaks": None, "margin": None})
             continue
-        xs = x.copy()
-        for j in idx:
-            xs[j] = x[j] * (1 - OPTIMALITY_STEP) if down else x[j] * (1 + OPTIMALITY_STEP)
-        xs = np.clip(xs, par.lbx, par.ubx)
         m = _rel_margin(par.apply(spec, xs), vm, method)
         steps.append({"dg": grp, "at_bound": False, "breaks": m is None or m < 0,
                       "margin": None if m is None else float(m)})
     out: dict = {"step": OPTIMALITY_STEP, "model": vm, "steps": steps,
                  "holds": all(s["breaks"] is not False for s in steps)}
-    if stage.outcome is not None and getattr(stage.outcome, "multipliers", None):
-        # inequality constraints only (floors, limits, bounds of keep: none): equilibrium equalities never "bind"
-        mult = {k: v for k, v in stage.outcome.multipliers.items()
-                if v > 1e-8 and not k.startswith("equilibrium of")}
-        out["multipliers"] = dict(sorted(mult.items(), key=lambda kv: -kv[1]))
+    mult = binding_multipliers(stage.outcome)
+    if mult is not None:
+        out["multipliers"] = mult
         lam_x = stage.outcome.bound_multipliers
         if lam_x is not None:
+            groups = list(par.groups) if par.groups is not None else [f"x{k}" for k in range(x.size)]
             out["bound_multipliers"] = {g: float(v) for g, v in zip(groups, lam_x, strict=False) if abs(v) > 1e-8}
     elif stage.boundary is not None:
         out["bracketing"] = {"root": stage.boundary.root, "at_bound": stage.boundary.at_bound,

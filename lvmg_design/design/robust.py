@@ -853,24 +853,15 @@ def robust_optimality(spec: Spec, command: str, out: NlpSearch, model: str, meth
     objective on that DG alone must break a constraint somewhere in the box: at a point of the scenario
     set (exact eigenvalues), else at the worst point :func:`worst_case` finds for the stepped design.
     """
-    from .problems import AT_BOUND, OPTIMALITY_STEP
+    from .problems import OPTIMALITY_STEP, binding_multipliers, optimality_steps
 
     par, x = out.par, np.asarray(out.x, float)
-    groups = list(par.groups) if par.groups is not None else [f"x{k}" for k in range(x.size)]
     steps = []
-    for grp in dict.fromkeys(groups):
-        idx = [j for j, g in enumerate(groups) if g == grp]
-        if par.better_down:
-            at_bound = all(x[j] <= par.lbx[j] * (1 + AT_BOUND) + 1e-12 for j in idx)
-        else:
-            at_bound = all(x[j] >= par.ubx[j] * (1 - AT_BOUND) for j in idx)
-        if at_bound:
+    for grp, xs in optimality_steps(par, x):
+        if xs is None:
             steps.append({"dg": grp, "at_bound": True, "breaks": None, "margin": None})
             continue
-        xs = x.copy()
-        for j in idx:
-            xs[j] = x[j] * (1 - OPTIMALITY_STEP) if par.better_down else x[j] * (1 + OPTIMALITY_STEP)
-        box = make_box(par.apply(spec, np.clip(xs, par.lbx, par.ubx)), command, model, method)
+        box = make_box(par.apply(spec, xs), command, model, method)
         m = float(np.min(box.margins(out.scenarios, 1.0)))
         where = "scenario set"
         if m >= 0:
@@ -880,9 +871,9 @@ def robust_optimality(spec: Spec, command: str, out: NlpSearch, model: str, meth
                       "margin": float(m) if math.isfinite(m) else None})
     res: dict = {"step": OPTIMALITY_STEP, "model": model, "steps": steps, "robust": True,
                  "holds": all(st["breaks"] is not False for st in steps)}
-    if out.outcome is not None and getattr(out.outcome, "multipliers", None):
-        mult = {k: v for k, v in out.outcome.multipliers.items() if v > 1e-8 and not k.startswith("equilibrium of")}
-        res["multipliers"] = dict(sorted(mult.items(), key=lambda kv: -kv[1]))
+    mult = binding_multipliers(out.outcome)
+    if mult is not None:
+        res["multipliers"] = mult
     return res
 
 

@@ -45,7 +45,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .callback import ipopt_stage, vector_callback
+from .callback import CALLBACK_ROWS, ipopt_stage, vector_callback
 
 #: every row is held at ``≤ −MARGIN`` (units of the median |λ|), not ``≤ 0``: IPOPT relaxes constraint bounds by
 #: ~1e-8 and an answer exactly on the boundary fails the Lyapunov-equation check of the verification (P grows
@@ -187,22 +187,7 @@ def solve_stages(X, f, G, lbg, ubg, lbx, ubx, x_start, blocks, ipopt: dict | Non
         spectra.append((_Spectrum(A_fun, J_fun, n), rows))
     F_fun = ca.Function("f", [X], [f])
     G_fun = ca.Function("g", [X], [G])
-    opts = {
-        "print_time": False,
-        "show_eval_warnings": False,     # NaN at a trial point: IPOPT backtracks; computation never prints
-        "ipopt.print_level": 0,
-        "ipopt.sb": "yes",
-        "ipopt.hessian_approximation": "limited-memory",
-        # the rows are normalised by the median |λ|: a violation below 1e-9 of it is below what the exact
-        # eigenvalue check resolves, and the verification (with its retreat) judges the answer anyway
-        "ipopt.tol": 1e-8,
-        "ipopt.constr_viol_tol": 1e-9,
-        "ipopt.acceptable_tol": 1e-6,
-        "ipopt.acceptable_constr_viol_tol": 1e-8,
-        "ipopt.acceptable_iter": 5,
-        "ipopt.max_iter": 500,
-        "ipopt.mu_strategy": "adaptive",
-    }
+    opts = {**CALLBACK_ROWS, "ipopt.mu_strategy": "adaptive"}
     opts.update(ipopt or {})
     Xm = ca.MX.sym("X", nX)
     m = [len(r) * ((sp.n + 1) // 2) for sp, r in spectra]

@@ -71,7 +71,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..decouple import QSS_CAND_GAP, QSS_MIN, _Qss, qss_states  # noqa: F401 (re-exported)
-from .callback import ipopt_stage, vector_callback
+from .callback import CALLBACK_ROWS, ipopt_stage, vector_callback
 
 #: IPOPT stages in ε_rel (``trace P / k = 1/ε_rel``), each started from the previous stage's answer (x only,
 #: :data:`WARM_MULTIPLIERS`); a stage that stops leaves the previous, conservative and feasible, answer.
@@ -500,18 +500,7 @@ def solve_stages(X, f, G, lbg, ubg, lbx, ubx, x_start, blocks: list[Block], ipop
         return xv
 
     opts = {
-        "print_time": False,
-        "ipopt.print_level": 0,
-        "ipopt.sb": "yes",
-        "ipopt.hessian_approximation": "limited-memory",
-        # the rows are in units of the median slow |λ| (order one): 1e-9 is far below what the exact
-        # eigenvalue check resolves, and every α_ε row is an upper bound of the abscissa it limits
-        "ipopt.tol": 1e-8,
-        "ipopt.constr_viol_tol": 1e-9,
-        "ipopt.acceptable_tol": 1e-6,
-        "ipopt.acceptable_constr_viol_tol": 1e-8,
-        "ipopt.acceptable_iter": 5,
-        "ipopt.max_iter": 500,
+        **CALLBACK_ROWS,           # every α_ε row is moreover an upper bound of the abscissa it limits
         # measured on the 10-DG per-DG min-Z: adaptive μ with the default 6-pair L-BFGS memory hits the
         # iteration limit; a monotone barrier with 30 pairs solves it in 149 iterations at ε_rel = 1e-2
         "ipopt.mu_strategy": "monotone",

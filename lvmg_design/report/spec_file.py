@@ -22,10 +22,11 @@ SPEC_SUFFIXES = (".yaml", ".yml")
 
 
 def spec_yaml(spec: Any, header: list[str]) -> str:
-    """YAML text of ``spec`` (SI values, the spec's own keys) after ``header`` as ``#`` comments."""
+    """YAML text of ``spec`` (a Spec: SI values, the spec's own keys; or its data as a dict) after
+    ``header`` as ``#`` comments."""
     import yaml
 
-    data = spec.model_dump(by_alias=True, exclude_none=True, mode="json")
+    data = spec if isinstance(spec, dict) else spec.model_dump(by_alias=True, exclude_none=True, mode="json")
     body = yaml.safe_dump(data, sort_keys=False, allow_unicode=True, width=100)
     lines = [f"# {h}" if h else "#" for h in header]
     return "\n".join(lines) + ("\n" if lines else "") + body
