@@ -831,6 +831,7 @@ def _nlp_stage(spec, command, par, model, equilibrium, sdp, ipopt, formulation, 
     stage = _Stage(model, method, x, designed, out.success, verified, solver, verification=ver, outcome=out,
                    source="IPOPT")
     stage.solver["equilibrium"] = _eq_label(out.methods, mdl.name)
+    stage.solver["wall_seconds"] = time.perf_counter() - t_nlp      # IPOPT with its callbacks, and the polish
     stage.feasible_starts = [(lbl, x0_) for lbl, x0_, _m in feasible]
     return stage
 
@@ -1122,8 +1123,12 @@ def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | Non
             and final.x is not None):
         best0 = min(candidates, key=lambda s: objective(s.x))
         if best0 is not final and best0.x is not None:
+            # a second opinion, not a second stage: at most as long as the ssa stage took (10 s at least)
+            wall = (ipopt or {}).get("ipopt.max_wall_time") or min(
+                NETWORK_NLP_WALL_SECONDS, max(10.0, float(final.solver.get("wall_seconds") or 0.0)))
             try:
-                st3 = _nlp_stage(spec, command, par, vm, equilibrium, sdp, ipopt, "spectral",
+                st3 = _nlp_stage(spec, command, par, vm, equilibrium, sdp,
+                                 {**(ipopt or {}), "ipopt.max_wall_time": wall}, "spectral",
                                  start=(f"the best verified design ({best0.source})", best0.x))
             except (SolverFailure, InfeasibleOperatingPoint):
                 st3 = None
