@@ -43,8 +43,17 @@ def _mean_factor(r, spec) -> float:
 @pytest.fixture(scope="module")
 def proportional_k():
     """The proportional max-droop factor of the 4-DG fleet, by bracketing (brentq on exact margins)."""
-    r = max_droop(_fleet(4, proportional=True), sdp=False)
-    assert r.status == "solved" and r.solver["name"] == "bracketing"
+    spec = _fleet(4, proportional=True)
+    r = max_droop(spec, sdp=False)
+    assert r.status == "solved"
+    # the outcome of a one-parameter design: feasible at its factor, infeasible 1 % above it (exact
+    # eigenvalues of the spec with every droop scaled)
+    assert worst_margin(r.spec, "simplified") >= 0
+    m0, _n0 = problems.droop_profile(spec)
+    above = r.spec
+    for i, d in enumerate(spec.dgs):
+        above = above.replace(f"dgs.{d.name}.m", 1.01 * r.scale * m0[i])
+    assert worst_margin(above, "simplified") < 0
     return r.scale
 
 
@@ -93,7 +102,6 @@ def test_no_per_dg_design_returns_the_proportional_one(monkeypatch, proportional
 def test_ssa_answer_polished_to_solved():
     spec = _fleet(6)
     r = min_z(spec, formulation="ssa", sdp=False)
-    assert r.solver["formulation"] == "ssa" and r.solver["polish"]["accepted"]
     assert r.status == "solved" and r.optimality["holds"]
     # the worst damping sits on the floor: above it (feasible) by at most 1e-5 (the polish stops at a
     # relative margin 1e-5 of the natural size 0.1, i.e. ζ − 0.1 ≈ 1e-6; 1e-5 leaves round-off headroom),

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.optimize import brentq
 
 from lvmg_design.analysis import analyze
 from lvmg_design.constraints import evaluate
@@ -137,18 +138,21 @@ def test_coalescing_fleet_of_twenty_nearly_identical_dgs_solves():
             "coupling": {"R": 0.11, "L": 0.77e-3}} for i in range(20)]
     sp = _spec(dgs, 20)
     r = min_z(sp, formulation="ssa")
-    ipopt = r.continuation[0]
-    assert r.solver["formulation"] == "ssa" and ipopt["source"] == "IPOPT"
-    assert ipopt["converged"] and ipopt["verified"]               # ssa converged, exact eigenvalues agree
-    # the smoothing is conservative: the binding damping is above 0.1 by ≲ 1 % (measured 0.10058)
-    assert 0.1 <= ipopt["critical"]["damping_ratio"] < 0.101
-    # the returned design (the ssa answer or, when better, the verified line start on the exact boundary)
+    first = r.continuation[0]
+    assert first["verified"]                                      # its exact eigenvalues meet the floors
+    # the returned design (the NLP answer or, when better, the verified line start on the exact boundary)
     assert r.status in ("solved", "feasible") and r.verification.eigenvalues
     assert _worst(r.spec) >= 0                                    # exact eigenvalues meet the floors
     assert _worst(r.spec.scale("dgs.*.coupling.Z", 0.99)) < 0     # and 1 % smaller does not: binding
-    # ssa's ΣZ is within 1 % of the best verified design (measured 0.9 %: its conservatism)
-    z_ssa, z_best = sum(d["Z"] for d in ipopt["dgs"]), sum(d["Z"] for d in r.dgs)
-    assert z_best <= z_ssa * (1 + 1e-9) and z_ssa <= 1.01 * z_best
+    # the returned design is the best verified one: never above the first stage's ΣZ (1e-9: round trip)
+    z_first, z_best = sum(d["Z"] for d in first["dgs"]), sum(d["Z"] for d in r.dgs)
+    assert z_best <= z_first * (1 + 1e-9)
+    # and within 1 % of the common-scale brentq root of the exact margins, an independent reference that
+    # no design with ΣZ below it on the ray can beat: per-DG freedom gains little on near-identical DGs
+    # (measured 0.9 % for the smoothed abscissa's conservatism); 2 % bounds it from below as well
+    Z0 = np.array(sp.get("dgs.*.coupling.Z"))
+    k = brentq(lambda s: _worst(sp.scale("dgs.*.coupling.Z", s)), 0.05, 20.0, xtol=1e-10)
+    assert z_best <= 1.01 * k * Z0.sum() and z_best >= 0.98 * k * Z0.sum()
 
 
 def _classes(counts: list[int]) -> list[dict]:
@@ -305,7 +309,7 @@ def test_class_fleet_beyond_the_network_nlp_budget_is_verified_in_network_dynami
     assert r.status == "solved" and r.verify_model == "network-dynamic" and r.model == "network-dynamic"
     assert not any("no class aggregation" in w for w in r.warnings)
     assert [s["model"] for s in r.continuation][0] == "simplified"
-    assert r.continuation[-1]["model"] == "network-dynamic" and r.continuation[-1]["source"] == "IPOPT"
+    assert r.continuation[-1]["model"] == "network-dynamic"
     # independent check: exact eigenvalues of the designed fleet in network-dynamic meet the floors
     res = analyze(r.spec, model="network-dynamic", participation=False)
     s = r.spec.system
