@@ -8,6 +8,9 @@
 # modelled after the same paper; the load values are Table II as recalled (GridKit's 4-inverter
 # variant uses other loads), not confirmed by a second source.
 # Droop as in the paper: w = w_n - m_p P, v_od* = V_n - n_q Q (set-points = nominal values).
+# Voltage basis: this tool's voltages are peak phase-neutral with p = 3/2 (docs/trust.md). The paper's
+# dq frame is power-invariant (P = v_d i_d + v_q i_q, |v| = line-line rms), so its n_q = 1.3e-3 V/var
+# becomes n = 1.3e-3 * sqrt(2/3) = 1.0614e-3 V/var here; m_p (rad/s per W) is basis-free.
 # The LC filter, coupling inductor and loop gains are the paper's (inner: pogaku2007, the
 # defaults of the inner: block). The network models add a large shunt at bus2 (all its branches
 # are inductive), as the paper adds its virtual resistor r_N at every node.
@@ -24,21 +27,21 @@ dgs:
   - name: DG1
     node: bus1
     m: 9.4e-5                   # rad/s per W (m_p)
-    n: 1.3e-3                   # V per var (n_q)
+    n: 1.0614e-3                # V per var (n_q = 1.3e-3 on the paper's power-invariant basis, x sqrt(2/3))
     rating: 10 kVA
     coupling: {R: 0.03, L: 0.35 mH}   # r_Lc, L_c: the physical coupling inductor
     inner: pogaku2007           # Lf 1.35 mH, rLf 0.1 ohm, Cf 50 uF, Kpv 0.05, Kiv 390, Kpc 10.5, Kic 16000, F 0.75
   - name: DG2
     node: bus2
     m: 9.4e-5
-    n: 1.3e-3
+    n: 1.0614e-3
     rating: 10 kVA
     coupling: {R: 0.03, L: 0.35 mH}
     inner: pogaku2007
   - name: DG3
     node: bus3
     m: 9.4e-5
-    n: 1.3e-3
+    n: 1.0614e-3
     rating: 10 kVA
     coupling: {R: 0.03, L: 0.35 mH}
     inner: pogaku2007

@@ -258,7 +258,7 @@ def test_pogaku_microgrid_every_fidelity():
     crit = {m: analyze(spec, model=m, participation=False).scenarios[0].modal.critical.eigenvalue
             for m in ("simplified", "network-dynamic", "detailed")}
     assert all(c.real < 0 for c in crit.values())
-    # the inner loops move the critical mode, but by less than the network does (measured 4 %)
+    # the inner loops move the critical mode, but by less than the network does (measured 6 %)
     assert abs(crit["detailed"] - crit["network-dynamic"]) < 0.1 * abs(crit["network-dynamic"])
 
 
