@@ -92,23 +92,40 @@ class System(_Base):
 
 
 class Coupling(_Base):
-    """Coupling impedance Z∠θ = R + jω_nL (physical or virtual): {R, L}, {R, X} or {Z, theta}."""
+    """Coupling impedance Z∠θ = R + jω_nL (physical or virtual): {R, L}, {R, X} or {Z, theta} in SI,
+    or {R_pu, X_pu} in per unit of the DG's base impedance p·V_n²/S (its rating S; converted to
+    {R, X} when the spec is loaded, :mod:`lvmg_design.perunit`)."""
 
     R: _q("resistance", "coupling resistance", ge=0) | None = None
     L: _q("inductance", "coupling inductance", ge=0) | None = None
     X: _q("resistance", "coupling reactance at w_n", ge=0) | None = None
     Z: _q("resistance", "coupling impedance magnitude", gt=0) | None = None
     theta: _q("angle", "coupling impedance angle", ge=0, le=math.pi / 2) | None = None
+    R_pu: _q("dimensionless", "coupling resistance in per unit of p·V_n²/rating (instead of R)",
+             ge=0) | None = None
+    X_pu: _q("dimensionless", "coupling reactance at w_n in per unit of p·V_n²/rating (instead of X)",
+             ge=0) | None = None
 
     @model_validator(mode="after")
     def _one_form(self) -> Coupling:
         given = {k for k in ("R", "L", "X", "Z", "theta") if getattr(self, k) is not None}
+        pu = {k for k in ("R_pu", "X_pu") if getattr(self, k) is not None}
+        if pu:
+            if given:
+                raise ValueError(f"give the coupling in SI ({', '.join(sorted(given))}) or in per unit "
+                                 f"({', '.join(sorted(pu))}), not both")
+            if pu != {"R_pu", "X_pu"}:
+                raise ValueError(f"a per-unit coupling is {{R_pu, X_pu}} (got {sorted(pu)})")
+            if self.R_pu == 0 and self.X_pu == 0:
+                raise ValueError("coupling impedance is zero; give R_pu > 0 or X_pu > 0")
+            return self
         if given in ({"R", "L"}, {"R", "X"}, {"Z", "theta"}):
             if given != {"Z", "theta"} and self.R == 0 and (self.L or self.X or 0) == 0:
                 raise ValueError("coupling impedance is zero; give R > 0 or L > 0")
             return self
         raise ValueError(
-            f"give the coupling as {{R, L}}, {{R, X}} or {{Z, theta}} (got {sorted(given) or 'nothing'})"
+            f"give the coupling as {{R, L}}, {{R, X}}, {{Z, theta}} or {{R_pu, X_pu}} "
+            f"(got {sorted(given) or 'nothing'})"
         )
 
     def impedance(self, w_n: float) -> complex:
@@ -202,8 +219,12 @@ class DG(_Base):
     node: str | None = Field(None, description="node of the DG terminal (omit: one common bus)")
     count: Annotated[int, BeforeValidator(_strict_int)] = Field(
         1, ge=1, le=MAX_COUNT, description="identical units in parallel")
-    m: _q("droop_m", "active-power droop gain (P-f)", gt=0)
-    n: _q("droop_n", "reactive-power droop gain (Q-V)", gt=0)
+    m: _q("droop_m", "active-power droop gain (P-f)", gt=0) | None = None
+    n: _q("droop_n", "reactive-power droop gain (Q-V), on the peak phase-neutral basis", gt=0) | None = None
+    m_pu: _q("dimensionless", "P-f droop in per unit: frequency drop m_pu·w_n at rated power "
+             "(instead of m; needs rating)", gt=0) | None = None
+    n_pu: _q("dimensionless", "Q-V droop in per unit: voltage drop n_pu·V_n at rated reactive power "
+             "(instead of n; needs rating)", gt=0) | None = None
     rating: _q("apparent_power", "rating (max-droop keeps m, n ∝ 1/rating)", gt=0) | None = None
     power_filter_cutoff: _q("angular_frequency", "per-DG power filter cut-off w_f", gt=0) | None = None
     coupling: Coupling
@@ -671,6 +692,70 @@ def _inner_consistency(spec: Spec) -> list[tuple[str, str]]:
     return problems
 
 
+def _per_unit(spec: Spec) -> tuple[Spec, list[tuple[str, str]]]:
+    """Per-unit droops and couplings (``m_pu``, ``n_pu``, ``coupling: {R_pu, X_pu}``) turned into SI.
+
+    Exclusive with the SI fields; they need the DG's ``rating`` (the base power). The conversion is
+    :mod:`lvmg_design.perunit`'s, the one the pandapower importer writes its SI values with. The
+    returned spec holds SI values only (``m``, ``n``, ``coupling: {R, X}``).
+    """
+    from .perunit import coupling_si, droop_si
+
+    problems: list[tuple[str, str]] = []
+    sysm = spec.system
+    changed: dict[int, dict] = {}
+    for i, d in enumerate(spec.dgs):
+        c = d.coupling
+        coupling_pu = c.R_pu is not None
+        for si, pu, what in (("m", "m_pu", "rad/s per W"), ("n", "n_pu", "V per var")):
+            if getattr(d, si) is not None and getattr(d, pu) is not None:
+                problems.append((f"dgs[{i}].{pu}", f"give {si} ({what}) or {pu} (per unit of the rating), not both"))
+            elif getattr(d, si) is None and getattr(d, pu) is None:
+                problems.append((f"dgs[{i}].{si}", f"required field is missing (or give {pu} with a rating)"))
+        pu_fields = [f"dgs[{i}].{k}" for k in ("m_pu", "n_pu") if getattr(d, k) is not None]
+        pu_fields += [f"dgs[{i}].coupling.R_pu"] if coupling_pu else []
+        if pu_fields and d.rating is None:
+            problems.extend((f, f"a per-unit value needs dgs[{i}].rating (its base power, VA)") for f in pu_fields)
+            continue
+        if not pu_fields:
+            continue
+        upd: dict = {"m_pu": None, "n_pu": None}
+        m, n = droop_si(d.m_pu, d.n_pu, d.rating, sysm.nominal_frequency, sysm.nominal_voltage)
+        if m is not None:
+            upd["m"] = m
+        if n is not None:
+            upd["n"] = n
+        if coupling_pu:
+            R, X = coupling_si(c.R_pu, c.X_pu, d.rating, sysm.nominal_voltage, sysm.phases)
+            upd["coupling"] = {"R": R, "X": X}
+        changed[i] = upd
+    if problems or not changed:
+        return spec, problems
+    data = spec.model_dump(by_alias=True, exclude_none=True)
+    for i, upd in changed.items():
+        dg = data["dgs"][i]
+        for k, v in upd.items():
+            if v is None:
+                dg.pop(k, None)
+            else:
+                dg[k] = v
+    try:
+        return Spec.model_validate(data), []
+    except ValidationError as err:
+        # a converted value out of its SI range: named by the per-unit field it came from
+        out = []
+        for path, msg in _problems(err):
+            for i, upd in changed.items():
+                for si, pu in (("m", "m_pu"), ("n", "n_pu"), ("coupling.R", "coupling.R_pu"),
+                               ("coupling.X", "coupling.X_pu"), ("coupling", "coupling.R_pu")):
+                    key = si.split(".")[0]
+                    if key in upd and path == f"dgs[{i}].{si}":
+                        path, msg = f"dgs[{i}].{pu}", f"{msg} (converted from per unit)"
+                        break
+            out.append((path, msg))
+        return spec, out
+
+
 def _validate(data: Any, source: str | None) -> Spec:
     if not isinstance(data, dict):
         raise SpecError([("", f"the spec must be a mapping of keys, got {type(data).__name__}")], source)
@@ -678,6 +763,9 @@ def _validate(data: Any, source: str | None) -> Spec:
         spec = Spec.model_validate(data)
     except ValidationError as err:
         raise SpecError(_problems(err), source) from None
+    spec, problems = _per_unit(spec)
+    if problems:
+        raise SpecError(problems, source)
     problems = _consistency(spec)
     if problems:
         raise SpecError(problems, source)
@@ -749,6 +837,9 @@ def _field_doc(field: Any) -> tuple[str, str]:
     return unit, description
 
 
+_PER_UNIT_INPUTS = {"m_pu", "n_pu", "R_pu", "X_pu"}
+
+
 def input_rows(spec: Spec) -> list[dict[str, Any]]:
     """Every spec field as ``{"field", "value", "unit", "description"}`` rows (Inputs sheet)."""
     rows: list[dict[str, Any]] = []
@@ -763,6 +854,8 @@ def input_rows(spec: Spec) -> list[dict[str, Any]]:
             elif isinstance(value, list) and value and isinstance(value[0], BaseModel):
                 for item in value:
                     walk(item, f"{path}.{getattr(item, 'name', '?')}")
+            elif value is None and name in _PER_UNIT_INPUTS:
+                continue            # converted to SI when the spec was loaded (_per_unit): the SI rows show it
             else:
                 unit, description = _field_doc(field)
                 rows.append({"field": path, "value": value, "unit": unit, "description": description})

@@ -37,6 +37,9 @@ FULL = {
          # a virtual coupling: Rv, Lv as the coupling minus the physical inductor (else a contradiction)
          "inner": {"coupling": "virtual", "Lc": 0.35e-3, "rLc": 0.03, "Rv": 0.19 - 0.03, "Lv": 0.59 / 377 - 0.35e-3}},
         {"name": "DG3", "node": "b2", "m": 0.0025, "n": 0.005, "coupling": {"Z": 0.6, "theta": 1.2}},
+        # per-unit droops and coupling on the rating (lvmg_design.perunit)
+        {"name": "DG4", "node": "b1", "m_pu": 0.01, "n_pu": 0.05, "rating": 5000,
+         "coupling": {"R_pu": 0.02, "X_pu": 0.1}},
     ],
     "loads": [{"name": "load1", "node": "b1", "R": 47, "X": 56.5},
               {"name": "load2", "node": "b2", "R": 40, "L": 0.1},

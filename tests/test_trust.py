@@ -2,6 +2,8 @@
 
 - the Pogaku 2007 microgrid (problems/pogaku2007_microgrid.yaml, n on the tool's peak phase-neutral
   basis) against an independent port of a public Pogaku state-matrix script (tests/data);
+- per-unit spec inputs (``m_pu``, ``n_pu``, ``coupling: {R_pu, X_pu}``) against the SI spec the
+  pandapower importer writes for the same per-unit values, and against a hand conversion;
 """
 
 from __future__ import annotations
@@ -9,12 +11,15 @@ from __future__ import annotations
 import json
 import math
 
+import numpy as np
 import pytest
+import yaml
 from scipy.optimize import brentq
 
 from lvmg_design.analysis import analyze
-from lvmg_design.spec import load_spec
+from lvmg_design.spec import load_spec, parse_spec
 from tests.conftest import PROBLEMS
+from tests.test_network_import import hand_made_net
 
 DATA = PROBLEMS.parent / "tests" / "data"
 POGAKU = PROBLEMS / "pogaku2007_microgrid.yaml"
@@ -52,3 +57,85 @@ def test_pogaku_mp_stability_limit(pogaku_ref):
     # 0.5 %: the same bound as the critical mode (the reference printed to 5 figures; measured 1.836498e-4);
     # the old n gave 3.5 % off
     assert limit == pytest.approx(pogaku_ref["mp_stability_limit"]["value"], rel=5e-3)
+
+
+# -- per-unit inputs -------------------------------------------------------------------------------
+
+PU = {"m_pu": 0.01, "n_pu": 0.05, "coupling_pu": (0.02, 0.1)}
+
+
+def _imported() -> dict:
+    from lvmg_design.importers.pandapower import DGPlacement, spec_from_pandapower
+
+    data, _ = spec_from_pandapower(hand_made_net(), [DGPlacement("A", 50e3), DGPlacement("C", 30e3)], **PU)
+    return data
+
+
+def _as_per_unit(data: dict) -> dict:
+    """The importer's spec with every DG's droops and coupling given in per unit instead of SI."""
+    out = json.loads(json.dumps(data))
+    for d in out["dgs"]:
+        del d["m"], d["n"]
+        d["m_pu"], d["n_pu"] = PU["m_pu"], PU["n_pu"]
+        d["coupling"] = {"R_pu": PU["coupling_pu"][0], "X_pu": PU["coupling_pu"][1]}
+    return out
+
+
+def _eigenvalues(spec, model: str) -> np.ndarray:
+    s = analyze(spec, model=model, participation=False).scenarios[0]
+    return np.sort_complex(np.array([m.eigenvalue for m in s.modal.eigenvalues]))
+
+
+@pytest.mark.parametrize("model", ["simplified", "network-dynamic"])
+def test_per_unit_spec_equals_the_importers_si_spec(model):
+    si = parse_spec(yaml.safe_dump(_imported()))
+    pu = parse_spec(yaml.safe_dump(_as_per_unit(_imported())))
+    for a, b in zip(si.dgs, pu.dgs, strict=True):
+        # 1e-12: one conversion (lvmg_design.perunit) on both sides, only the YAML round trip between
+        assert (b.m, b.n) == pytest.approx((a.m, a.n), rel=1e-12)
+        assert b.coupling.impedance(1.0) == pytest.approx(a.coupling.impedance(1.0), rel=1e-12)
+    ea, eb = _eigenvalues(si, model), _eigenvalues(pu, model)
+    # 1e-9 (the issue's bound) relative to the largest eigenvalue: equal inputs to round-off
+    assert np.max(np.abs(ea - eb)) <= 1e-9 * np.max(np.abs(ea))
+
+
+def test_per_unit_values_by_hand():
+    # the definitions written out (not lvmg_design.perunit): 0.4 kV line-line, 50 Hz, 30 kVA
+    spec = parse_spec(yaml.safe_dump(_as_per_unit(_imported())))
+    dg = spec.dg("DG2")
+    V_n = 400 * math.sqrt(2 / 3)                       # peak phase-neutral
+    Z_base = 400**2 / 30e3                             # = p·V_n²/S with p = 3/2: the usual V_LL²/S
+    assert dg.m == pytest.approx(0.01 * 2 * math.pi * 50 / 30e3, rel=1e-12)
+    assert dg.n == pytest.approx(0.05 * V_n / 30e3, rel=1e-12)
+    z = dg.coupling.impedance(spec.system.nominal_frequency)
+    assert (z.real, z.imag) == pytest.approx((0.02 * Z_base, 0.1 * Z_base), rel=1e-12)
+
+
+BAD_PU = [
+    # (edit of DG2 in the per-unit spec, field the message must name)
+    ({"m": 0.001}, "dgs[1].m_pu"),                                   # both SI and per unit
+    ({"n": 0.001}, "dgs[1].n_pu"),
+    ({"coupling": {"R_pu": 0.02, "X_pu": 0.1, "X": 0.3}}, "dgs[1].coupling"),
+    ({"coupling": {"R_pu": 0.02}}, "dgs[1].coupling"),               # half a per-unit coupling
+    ({"rating": None}, "dgs[1].m_pu"),                               # per unit without a rating
+    ({"m_pu": None}, "dgs[1].m"),                                    # neither m nor m_pu
+    ({"m_pu": -0.01}, "dgs[1].m_pu"),
+    ({"m_pu": 1e-11}, "dgs[1].m_pu"),                                # converts below m's accepted range
+]
+
+
+@pytest.mark.parametrize("edit,field", BAD_PU, ids=[f for _, f in BAD_PU])
+def test_bad_per_unit_combinations_exit_2_naming_the_field(edit, field, tmp_path, run_cli):
+    data = _as_per_unit(_imported())
+    dg = data["dgs"][1]
+    for k, v in edit.items():
+        if v is None:
+            dg.pop(k)
+        else:
+            dg[k] = v
+    path = tmp_path / "pu.yaml"
+    path.write_text(yaml.safe_dump(data))
+    code, out, err = run_cli("analyze", path)
+    assert code == 2 and out == ""
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and field in lines[0] and "Traceback" not in err, err

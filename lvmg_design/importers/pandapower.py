@@ -12,7 +12,8 @@ lines and closed bus-bus switches (transformers, external grids and generators e
 become constant-impedance P/Q loads at nominal voltage; line shunt capacitance is neglected (the
 output says so where it is non-zero). Each DG gets droops in per unit of its rating
 (``m = m_pu·ω_n/S``, ``n = n_pu·V_n/S``: the frequency and voltage drop at rated power) and a
-coupling impedance in per unit of its base ``Z_base = p·V_n²/S``. The set-points sit half a
+coupling impedance in per unit of its base ``Z_base = p·V_n²/S`` (:mod:`lvmg_design.perunit`, the
+conversion the spec's ``m_pu``, ``n_pu``, ``coupling: {R_pu, X_pu}`` use too). The set-points sit half a
 droop above nominal (``E_s = V_n·(1 + n_pu/2)``, ``ω_s = ω_n·(1 + m_pu/2)``), so that frequency
 and voltage are near nominal at half load.
 """
@@ -24,6 +25,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from ..errors import SpecError
+from ..perunit import coupling_si, droop_si
 
 
 @dataclass(frozen=True)
@@ -134,7 +136,6 @@ def spec_from_pandapower(net: Any, dgs: list[DGPlacement], *, name: str = "panda
     if len(vn) != 1:
         raise SpecError([("--dg", f"the feeder reached from the DG buses mixes nominal voltages {sorted(vn)} kV")])
     vn_kv = vn.pop()
-    p = 1.5 if phases == 3 else 0.5
     V_n = vn_kv * 1e3 * math.sqrt(2) / (math.sqrt(3) if phases == 3 else 1.0)   # peak phase-neutral
     f_hz = float(getattr(net, "f_hz", 50.0) or 50.0)
     w_n = 2 * math.pi * f_hz
@@ -186,11 +187,11 @@ def spec_from_pandapower(net: Any, dgs: list[DGPlacement], *, name: str = "panda
         S = float(d.rating)
         if not S > 0:
             raise SpecError([(f"--dg[{i}]", f"rating must be positive, got {d.rating!r}")])
-        Z_base = p * V_n**2 / S
+        m, n = droop_si(m_pu, n_pu, S, w_n, V_n)          # the spec's m_pu, n_pu: the same conversion
+        R, X = coupling_si(r_pu, x_pu, S, V_n, phases)
         spec_dgs.append({
             "name": d.name or f"DG{i + 1}", "node": names[b], "rating": S,
-            "m": m_pu * w_n / S, "n": n_pu * V_n / S,
-            "coupling": {"R": r_pu * Z_base, "X": x_pu * Z_base},
+            "m": m, "n": n, "coupling": {"R": R, "X": X},
         })
     spec = {
         "name": name,
