@@ -63,6 +63,9 @@ def analyze(spec: Spec, model: str | None = None, equilibrium: str | None = None
     participation
         Compute participation factors.
     """
+    from .perunit import voltage_basis
+
     mdl = build_model(spec, model, equilibrium)
     results = tuple(analyze_scenario(mdl, sc, participation) for sc in spec.scenarios)
-    return AnalysisResult(name=spec.name, model=mdl.name, scenarios=results)
+    return AnalysisResult(name=spec.name, model=mdl.name, scenarios=results,
+                          voltage_basis=voltage_basis(spec.system.phases, spec.system.nominal_voltage))

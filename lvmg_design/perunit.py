@@ -64,6 +64,7 @@ def voltage_basis(phases: int, V_n: float) -> dict:
     """The voltage basis of every number the tool reads and prints (``voltage_basis`` in JSON)."""
     out = {
         "voltage": "peak phase-neutral",
+        "phases": phases,
         "p": phase_factor(phases),
         "power": f"p·(v_d·i_d + v_q·i_q) with p = {'3/2' if phases == 3 else '1/2'}, total over the phases",
         "nominal_voltage": V_n,
@@ -78,7 +79,7 @@ def voltage_basis(phases: int, V_n: float) -> dict:
 
 
 def basis_line(phases: int, V_n: float) -> str:
-    """One line stating the basis and the conversions (text output and report headers)."""
+    """One line stating the basis and the conversions (text output, report Meta and headers)."""
     if phases == 3:
         return (f"voltages peak phase-neutral, P = 3/2·(v_d·i_d + v_q·i_q); V_n = {V_n:.6g} V "
                 f"({V_n * math.sqrt(1.5):.6g} V line-line rms). A droop n from a power-invariant or "

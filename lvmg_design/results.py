@@ -96,6 +96,7 @@ class AnalysisResult(Result):
     name: str
     model: str
     scenarios: tuple[ScenarioResult, ...]
+    voltage_basis: dict | None = None      # lvmg_design.perunit.voltage_basis of the spec's system
 
     def text(self) -> str:
         """The text ``lvmg-design`` prints for this result (also ``str(result)``)."""
@@ -127,6 +128,7 @@ class AnalysisResult(Result):
             "equilibrium_method": self.equilibrium_method,
             "stable": self.stable,
             "warnings": self.warnings,
+            **({"voltage_basis": dict(self.voltage_basis)} if self.voltage_basis else {}),
             "scenarios": [s.to_dict(participation) for s in self.scenarios],
         }
 

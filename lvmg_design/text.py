@@ -58,6 +58,11 @@ def network_lines(op: Any) -> list[str]:
 def analysis_lines(result: Any) -> list[str]:
     """Equilibrium (with the network's nodes, branches and losses), modes and verdict per scenario."""
     lines = [f"{result.name}: model {result.model}, equilibrium {result.equilibrium_method}"]
+    vb = getattr(result, "voltage_basis", None)
+    if vb:
+        from .perunit import basis_line
+
+        lines.append(f"basis: {basis_line(vb['phases'], vb['nominal_voltage'])}")
     lines += [f"warning: {w}" for w in result.warnings]
     for s in result.scenarios:
         op = s.op

@@ -139,3 +139,43 @@ def test_bad_per_unit_combinations_exit_2_naming_the_field(edit, field, tmp_path
     assert code == 2 and out == ""
     lines = err.strip().splitlines()
     assert len(lines) == 1 and field in lines[0] and "Traceback" not in err, err
+
+
+def test_design_json_and_report_give_si_and_per_unit(tmp_path):
+    from lvmg_design.design import min_z
+    from lvmg_design.report import write_report
+
+    data = load_spec(PROBLEMS / "paper_min_z.yaml").model_dump(by_alias=True, exclude_none=True)
+    data["design"]["verify_model"] = "simplified"
+    data["design"]["min_Z"]["common_scale"] = True
+    data["dgs"][0]["rating"] = 5e3                  # DG2 without a rating: SI only
+    spec = parse_spec(yaml.safe_dump(data))
+    r = min_z(spec, sdp=False)
+    assert r.ok
+    doc = r.to_dict()
+    dg1, dg2 = doc["dgs"]
+    w_n, V_n = spec.system.nominal_frequency, spec.system.nominal_voltage
+    Z_base = 1.5 * V_n**2 / 5e3
+    # by hand (the definitions of docs/trust.md), 1e-12: the same arithmetic in another order
+    assert dg1["m_pu"] == pytest.approx(dg1["m"] * 5e3 / w_n, rel=1e-12)
+    assert dg1["n_pu"] == pytest.approx(dg1["n"] * 5e3 / V_n, rel=1e-12)
+    assert dg1["R_pu"] == pytest.approx(dg1["R"] / Z_base, rel=1e-12)
+    assert dg1["X_pu"] == pytest.approx(dg1["L"] * w_n / Z_base, rel=1e-12)
+    assert "m_pu" not in dg2
+    assert doc["voltage_basis"]["voltage"] == "peak phase-neutral" and doc["voltage_basis"]["p"] == 1.5
+    out = tmp_path / "design.md"
+    write_report(out, spec, r, "lvmg-design min-Z x.yaml")
+    text = out.read_text()
+    assert "R (pu)" in text and "m (pu)" in text and "peak phase-neutral" in text and "√(2/3)" in text
+
+
+def test_analyze_states_the_voltage_basis(run_cli):
+    code, out, _ = run_cli("analyze", PROBLEMS / "paper_test_microgrid.yaml", "--json")
+    vb = json.loads(out)["voltage_basis"]
+    assert vb["voltage"] == "peak phase-neutral" and vb["p"] == 1.5
+    # 130 V peak phase-neutral is 130·√(3/2) V line-line rms (1e-12: float arithmetic)
+    assert vb["nominal_voltage_line_rms"] == pytest.approx(130 * math.sqrt(1.5), rel=1e-12)
+    assert "√(2/3)" in vb["n_from_power_invariant"]
+    code, out, _ = run_cli("analyze", PROBLEMS / "paper_test_microgrid.yaml")
+    basis = [ln for ln in out.splitlines() if ln.startswith("basis:")]
+    assert len(basis) == 1 and "peak phase-neutral" in basis[0] and "√(2/3)" in basis[0]

@@ -469,12 +469,17 @@ def choose_formulation(requested: str, states: int, model: str = "simplified", v
 
 
 def _dg_rows(spec: Spec, varied: set[str]) -> tuple[dict, ...]:
-    w_n = spec.system.nominal_frequency
+    """One row per spec DG: SI values, and per unit of its rating where it has one (m_pu, n_pu, R_pu, X_pu)."""
+    from ..perunit import dg_per_unit
+
+    sysm = spec.system
+    w_n = sysm.nominal_frequency
     rows = []
     for d in spec.dgs:
         z = d.coupling.impedance(w_n)
         rows.append({"name": d.name, "Z": abs(z), "theta": math.atan2(z.imag, z.real), "R": z.real,
-                     "L": z.imag / w_n, "m": d.m, "n": d.n, "varied": d.name in varied})
+                     "L": z.imag / w_n, "m": d.m, "n": d.n, "varied": d.name in varied,
+                     **dg_per_unit(d.m, d.n, z.real, z.imag, d.rating, w_n, sysm.nominal_voltage, sysm.phases)})
     return tuple(rows)
 
 

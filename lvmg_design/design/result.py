@@ -100,6 +100,10 @@ class DesignResult(Result):
             out["reason"] = self.reason
         if self.robust is not None:
             out["robust"] = dict(self.robust)
+        if self.spec is not None:
+            from ..perunit import voltage_basis
+
+            out["voltage_basis"] = voltage_basis(self.spec.system.phases, self.spec.system.nominal_voltage)
         return out
 
     # -- tables for the report layer ----------------------------------------------------------
@@ -112,7 +116,10 @@ class DesignResult(Result):
         design = pd.DataFrame([
             {"DG": d["name"], "varied": d["varied"], "Z (ohm)": d["Z"], "theta (rad)": d["theta"],
              "theta (deg)": math.degrees(d["theta"]), "R (ohm)": d["R"], "L (H)": d["L"],
-             "m (rad/s/W)": d["m"], "n (V/var)": d["n"]}
+             "m (rad/s/W)": d["m"], "n (V/var)": d["n"],
+             # per unit of the DG's rating (lvmg_design.perunit), where it has one
+             **({"m (pu)": d["m_pu"], "n (pu)": d["n_pu"], "R (pu)": d["R_pu"], "X (pu)": d["X_pu"]}
+                if "m_pu" in d else {})}
             for d in self.dgs
         ])
         rows = []

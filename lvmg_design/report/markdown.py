@@ -52,6 +52,8 @@ def render_md(title: str, doc: dict, tables: dict, plots: list[tuple[Plot, str]]
     if info:
         lines += [f"`{info.get('command', '')}` · {info.get('date (UTC)', '')} · lvmg-design "
                   f"{info.get('tool version', '')} · spec hash `{str(info.get('spec hash (sha256)', ''))[:12]}`", ""]
+        if info.get("voltage basis"):
+            lines += [f"Basis: {info['voltage basis']}.", ""]
     lines += ["## Summary", "", *_summary(doc), *(f"- {_cell(x)}" for x in summary or []), ""]
     by_sheet: dict[str, list[tuple[Plot, str]]] = {}
     for plot, link in plots:

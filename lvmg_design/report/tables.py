@@ -14,6 +14,7 @@ from datetime import UTC, datetime
 from importlib import metadata
 from typing import Any
 
+from ..perunit import basis_line
 from ..spec import Spec, input_rows
 
 EXCEL_SHEET_MAX = 31
@@ -83,6 +84,7 @@ def meta_table(spec: Spec, command: str, meta: dict | None = None, date: datetim
         ("spec hash (sha256)", spec_hash(spec)),
         ("date (UTC)", date.strftime("%Y-%m-%dT%H:%M:%SZ")),
         ("python", platform.python_version()),
+        ("voltage basis", basis_line(spec.system.phases, spec.system.nominal_voltage)),
     ]
     rows += [(f"{lib} version", _version(lib)) for lib in ("numpy", "scipy", "casadi", "pandas")]
     if meta:
