@@ -38,6 +38,12 @@ def analyze_scenario(model, scenario, participation: bool = True) -> ScenarioRes
         modal = analyse(sm, participation)
     # nor a verdict on a lost spectrum; Σλ = tr A is checked where the spectrum is A's own (a class
     # fleet's list carries multiplicities of blocks that are not in the coupled class matrix)
+    shunts = (getattr(op, "extra", None) or {}).get("shunts") or []
+    # the shunt adds modes only where branch currents are states (network-dynamic, detailed)
+    if shunts and any(st.endswith(".i_d") for st in getattr(sm, "states", ())):
+        from .modal import label_shunt_modes
+
+        modal = label_shunt_modes(modal, [sh["node"] for sh in shunts])
     eig = [m.eigenvalue for m in modal.eigenvalues]
     A = getattr(sm, "A", None)
     same = A is not None and all(m.multiplicity == 1 for m in modal.eigenvalues) and len(eig) == A.shape[0]
@@ -67,5 +73,42 @@ def analyze(spec: Spec, model: str | None = None, equilibrium: str | None = None
 
     mdl = build_model(spec, model, equilibrium)
     results = tuple(analyze_scenario(mdl, sc, participation) for sc in spec.scenarios)
+    warnings, notes = merged_lines(spec) if mdl.name == "simplified" else ((), ())
     return AnalysisResult(name=spec.name, model=mdl.name, scenarios=results,
-                          voltage_basis=voltage_basis(spec.system.phases, spec.system.nominal_voltage))
+                          voltage_basis=voltage_basis(spec.system.phases, spec.system.nominal_voltage),
+                          model_warnings=warnings, model_notes=notes)
+
+
+def merged_lines(spec: Spec) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """What the simplified model does with the spec's lines: ``(warnings, notes)``.
+
+    The simplified model merges every node into one common bus and neglects the lines (eq. (1)).
+    Where the lines form a mesh (a loop: more lines than the nodes they join minus the connected
+    groups) that is a warning, since the loop's circulating flows and the nodes' separate voltages
+    are lost and identical DGs show as duplicate modes; a radial feeder merged as the published
+    method does gets a note. Either names the fidelities that represent the lines.
+    """
+    if not spec.lines:
+        return (), ()
+    nodes = sorted({n for ln in spec.lines for n in (ln.from_, ln.to)})
+    parent = {n: n for n in nodes}
+
+    def root(n: str) -> str:
+        while parent[n] != n:
+            n = parent[n]
+        return n
+
+    loops = 0
+    for ln in spec.lines:
+        a, b = root(ln.from_), root(ln.to)
+        if a == b:
+            loops += 1
+        else:
+            parent[a] = b
+    shown = ", ".join(nodes[:8]) + (", ..." if len(nodes) > 8 else "")
+    what = (f"the simplified model merges the {len(nodes)} nodes joined by lines ({shown}; {len(spec.lines)} "
+            "line(s)) into one common bus and neglects the lines (eq. (1))")
+    fix = "network-static and network-dynamic (and detailed) represent them: --model network-dynamic"
+    if loops:
+        return (f"{what}, including {loops} loop(s) of a meshed network; {fix}",), ()
+    return (), (f"{what}; {fix}",)

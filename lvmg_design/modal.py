@@ -24,6 +24,7 @@ class Mode:
     participation: dict[str, float] = field(default_factory=dict)
     structural: bool = False
     multiplicity: int = 1
+    artefact: str | None = None       # e.g. "numerical shunt": a mode of the model's numerics, not physical
 
     @property
     def re(self) -> float:
@@ -49,6 +50,8 @@ class Mode:
                "frequency_hz": self.frequency_hz}
         if self.multiplicity != 1:
             out["multiplicity"] = self.multiplicity
+        if self.artefact:
+            out["artefact"] = self.artefact
         if participation and self.participation:
             out["participation"] = dict(self.participation)
         return out
@@ -104,8 +107,10 @@ class ModalResult:
         structural = Mode(0j, {}, structural=True)
         eigenvalues = tuple(sorted([*reduced, structural], key=lambda m: (-m.re, -m.im)))
         modes = tuple(m for m in reduced if m.im >= 0)
-        critical = max(modes, key=lambda m: (m.re, -m.damping_ratio))
-        least = min(modes, key=lambda m: (m.damping_ratio, -m.re))
+        # artefacts (a numerical shunt's modes, label_shunt_modes) are never the critical or least-damped mode
+        physical = tuple(m for m in modes if not m.artefact) or modes
+        critical = max(physical, key=lambda m: (m.re, -m.damping_ratio))
+        least = min(physical, key=lambda m: (m.damping_ratio, -m.re))
         return cls(eigenvalues=eigenvalues, modes=modes, critical=critical, least_damped=least,
                    states=tuple(states), notes=tuple(notes))
 
@@ -129,7 +134,7 @@ class ModalResult:
                 "damping ratio ζ (-)": m.damping_ratio,
                 "frequency (Hz)": m.frequency_hz,
                 "multiplicity (-)": m.multiplicity,
-                "dominant states": ", ".join(m.dominant()),
+                "dominant states": (f"[{m.artefact}: artefact] " if m.artefact else "") + ", ".join(m.dominant()),
             }
             for m in self.modes
         ]
@@ -171,3 +176,49 @@ def analyse(sm: StateMatrix, participation: bool = True) -> ModalResult:
                 parts[int(idx)] = {s: float(x) for s, x in zip(sm.states, w[:, j] / total[j], strict=True)}
     all_modes = [Mode(complex(lam[idx]), parts.get(int(idx), {})) for idx in order]
     return ModalResult.from_modes(all_modes, sm.states)
+
+
+#: how many times faster than every other mode a numerical shunt's modes must be to be labelled: the
+#: shunt draws DEFAULT_SHUNT_SHARE = 1e-5 of the load power (models/network.py), so its R/L is ~1e5 times
+#: that of any load at the same inductance (measured 6e4 on the Pogaku microgrid, 3e5 on the paper's);
+#: without such a gap nothing is labelled (and a note says so)
+SHUNT_GAP = 1e3
+
+
+def label_shunt_modes(modal: ModalResult, shunt_nodes: list[str]) -> ModalResult:
+    """The modes of the network models' numerical shunts labelled ``artefact: "numerical shunt"``.
+
+    A node where every branch is inductive gets a large shunt resistance ``R_sh`` (METHOD.md B), which
+    adds one mode per shunt node (a conjugate pair in the dq frame) at ``Re λ ≈ −R_sh·Σ 1/L`` of the
+    branches there (−7e9 1/s on the Pogaku microgrid): a property of the numerics, not of the
+    microgrid. They are the ``2·len(shunt_nodes)`` fastest eigenvalues, and are labelled only where
+    they sit :data:`SHUNT_GAP` times faster than the next one. Labelled modes stay in the lists
+    (their count in ``notes``) and are never the critical or least-damped mode.
+    """
+    import dataclasses
+
+    k = 2 * len(shunt_nodes)
+    if k == 0:
+        return modal
+    reduced = [m for m in modal.eigenvalues if not m.structural]
+    by_re = sorted(range(len(reduced)), key=lambda i: reduced[i].re)
+    picked, count = [], 0
+    for i in by_re:
+        if count >= k:
+            break
+        picked.append(i)
+        count += reduced[i].multiplicity
+    rest = [reduced[i].re for i in by_re[len(picked):]]
+    slowest_picked = max(reduced[i].re for i in picked)
+    nodes = ", ".join(shunt_nodes)
+    if count != k or not rest or not slowest_picked < SHUNT_GAP * min(rest[0], -1.0):
+        note = (f"the modes of the numerical shunt(s) at {nodes} are not separated from the others by "
+                f"{SHUNT_GAP:g} times: not labelled")
+        return dataclasses.replace(modal, notes=(*modal.notes, note))
+    chosen = set(picked)
+    labelled = [dataclasses.replace(m, artefact="numerical shunt") if i in chosen else m
+                for i, m in enumerate(reduced)]
+    lam = reduced[picked[0]].eigenvalue
+    note = (f"{k} eigenvalue(s) of the numerical shunt(s) at {nodes} (Re λ ≈ {lam.real:.2g} 1/s, R_shunt/L: not "
+            "physical) are labelled artefacts and never taken as the critical mode")
+    return ModalResult.from_modes(labelled, modal.states, (*modal.notes, note))

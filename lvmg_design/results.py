@@ -71,6 +71,8 @@ class ScenarioResult(Result):
                 item["structural"] = True
             if m.multiplicity != 1:
                 item["multiplicity"] = m.multiplicity
+            if m.artefact:
+                item["artefact"] = m.artefact
             eig.append(item)
         c = self.modal.critical
         return {
@@ -84,6 +86,7 @@ class ScenarioResult(Result):
                              "damping_ratio": self.modal.least_damped.damping_ratio},
             "stable": self.stable,
             "warnings": list(op.warnings),
+            **({"notes": list(self.modal.notes)} if self.modal.notes else {}),
         }
 
 
@@ -97,6 +100,8 @@ class AnalysisResult(Result):
     model: str
     scenarios: tuple[ScenarioResult, ...]
     voltage_basis: dict | None = None      # lvmg_design.perunit.voltage_basis of the spec's system
+    model_warnings: tuple[str, ...] = ()   # about the model as a whole (once, not per scenario)
+    model_notes: tuple[str, ...] = ()
 
     def text(self) -> str:
         """The text ``lvmg-design`` prints for this result (also ``str(result)``)."""
@@ -115,7 +120,7 @@ class AnalysisResult(Result):
 
     @property
     def warnings(self) -> list[str]:
-        return [f"{s.name}: {w}" for s in self.scenarios for w in s.op.warnings]
+        return [*self.model_warnings, *(f"{s.name}: {w}" for s in self.scenarios for w in s.op.warnings)]
 
     @property
     def stable(self) -> bool:
@@ -129,6 +134,7 @@ class AnalysisResult(Result):
             "stable": self.stable,
             "warnings": self.warnings,
             **({"voltage_basis": dict(self.voltage_basis)} if self.voltage_basis else {}),
+            **({"notes": list(self.model_notes)} if self.model_notes else {}),
             "scenarios": [s.to_dict(participation) for s in self.scenarios],
         }
 

@@ -96,7 +96,8 @@ def analysis_lines(result: Any) -> list[str]:
         for m in s.modal.eigenvalues:
             if m.im < 0:
                 continue
-            dom = "structural zero (angle reference)" if m.structural else ", ".join(m.dominant())
+            dom = ("structural zero (angle reference)" if m.structural
+                   else f"{m.artefact} (artefact, not physical)" if m.artefact else ", ".join(m.dominant()))
             zeta = "" if m.structural else f"{m.damping_ratio:.4f}"
             mult = f" (x{m.multiplicity})" if m.multiplicity != 1 else ""
             pm = "±" if m.im > 0 else " "
@@ -252,6 +253,33 @@ def study_text(result) -> str:
     return "\n".join(out)
 
 
+def verification_lines(v) -> list[str]:
+    """The verification of a design: one line, plus one short note where the optional SDP check
+    could not conclude.
+
+    The SDP is a second, optional certificate: where its solver is inaccurate (very stiff ``A_r``)
+    the exact eigenvalues and the Lyapunov-equation certificate still decide, so an inconclusive SDP
+    is a note (its per-scenario statuses are in JSON ``verification.sdp_note``), not a verdict.
+    """
+    lines = [f"  verification: eigenvalues {'passed' if v.eigenvalues else 'FAILED'}, Lyapunov certificate "
+             f"{'passed' if v.certificate else 'FAILED'}"]
+    note = getattr(v, "sdp_note", None)
+    if v.sdp is True:
+        lines[0] += ", SDP certificate passed"
+    elif v.sdp is None:
+        lines[0] += ", SDP certificate skipped" + (f" ({note})" if note else "")
+    elif v.certificate:
+        from collections import Counter
+
+        counts = Counter(item.rsplit(": ", 1)[-1] for item in (note or "").split("; ") if item)
+        why = ", ".join(f"{k} x{c}" if c > 1 else k for k, c in counts.items()) or "no status"
+        lines.append(f"  note: the optional SDP check did not conclude ({why}); the eigenvalues and the "
+                     "Lyapunov certificate decide")
+    else:
+        lines[0] += ", SDP certificate FAILED" + (f" ({note})" if note else "")
+    return lines
+
+
 def solver_status_text(status: str) -> str:
     """IPOPT's return status in words: stage labels of a continuation (``t=0.1: ...; t=0: ...``) folded.
 
@@ -316,18 +344,7 @@ def design_lines(result: Any) -> list[str]:
                    f"{abs(cr['im']):.4f}j (ζ = {cr['damping_ratio']:.4f})"
                    + (f", at the {cr['at']}" if cr.get("at") else ""))
     v = result.verification
-    # the SDP is a second, optional certificate: where Clarabel is inaccurate (very stiff A_r) the
-    # Lyapunov-equation certificate above still decides
-    sdp = {True: "passed", False: "not confirmed (solver inaccurate)" if v.certificate else "FAILED",
-           None: "skipped"}[v.sdp]
-    out.append(f"  verification: eigenvalues {'passed' if v.eigenvalues else 'FAILED'}, Lyapunov certificate "
-               f"{'passed' if v.certificate else 'FAILED'}, SDP certificate {sdp}")
-    note = getattr(v, "sdp_note", None)
-    if v.sdp is not True and note:
-        out.append(f"  SDP certificate {sdp.split(' (')[0]}: {note}")
-    if result.status == "solved" and v.sdp is not True:
-        out.append("  (solved = the exact eigenvalues and the Lyapunov certificate pass; the SDP is a second, "
-                   "optional check)")
+    out += verification_lines(v)
     s = result.solver
     if v.bracket is not None and s.get("name") != "bracketing":
         b = v.bracket

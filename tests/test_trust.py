@@ -4,6 +4,9 @@
   basis) against an independent port of a public Pogaku state-matrix script (tests/data);
 - per-unit spec inputs (``m_pu``, ``n_pu``, ``coupling: {R_pu, X_pu}``) against the SI spec the
   pandapower importer writes for the same per-unit values, and against a hand conversion;
+- honest, quiet output: an inconclusive optional SDP check is one note; the numerical shunt's modes
+  are labelled (checked against their closed form −R_sh·Σ 1/L) and never critical; the simplified
+  model warns when it merges a meshed network.
 """
 
 from __future__ import annotations
@@ -179,3 +182,101 @@ def test_analyze_states_the_voltage_basis(run_cli):
     code, out, _ = run_cli("analyze", PROBLEMS / "paper_test_microgrid.yaml")
     basis = [ln for ln in out.splitlines() if ln.startswith("basis:")]
     assert len(basis) == 1 and "peak phase-neutral" in basis[0] and "√(2/3)" in basis[0]
+
+
+# -- honest, quiet output --------------------------------------------------------------------------
+
+
+def _verification(sdp, certificate=True, note="light (decay): infeasible_inaccurate; full (decay): "
+                  "infeasible_inaccurate"):
+    from types import SimpleNamespace
+
+    return SimpleNamespace(eigenvalues=True, certificate=certificate, sdp=sdp, sdp_note=note)
+
+
+def test_an_inconclusive_sdp_check_is_one_short_note():
+    from lvmg_design.text import verification_lines
+
+    lines = verification_lines(_verification(False))
+    sdp = [ln for ln in lines if "SDP" in ln]
+    assert len(sdp) == 1 and sdp[0].strip().startswith("note:") and "warning" not in sdp[0]
+    assert "infeasible_inaccurate x2" in sdp[0] and "Lyapunov certificate decide" in sdp[0]
+    assert lines[0] == "  verification: eigenvalues passed, Lyapunov certificate passed"
+    assert verification_lines(_verification(True, note=None)) == [
+        "  verification: eigenvalues passed, Lyapunov certificate passed, SDP certificate passed"]
+    # where the Lyapunov certificate fails too, the SDP's failure is stated in the verdict line
+    failed = verification_lines(_verification(False, certificate=False))
+    assert len(failed) == 1 and "Lyapunov certificate FAILED, SDP certificate FAILED" in failed[0]
+
+
+def _pogaku_shunt_case():
+    spec = load_spec(POGAKU)
+    s = analyze(spec, model="network-dynamic", participation=False).scenarios[0]
+    return spec, s
+
+
+def test_shunt_modes_are_labelled_and_match_their_closed_form():
+    spec, s = _pogaku_shunt_case()
+    shunts = s.op.extra["shunts"]
+    assert [sh["node"] for sh in shunts] == ["bus2"]
+    art = [m for m in s.modal.eigenvalues if m.artefact]
+    assert len(art) == 2 and all(m.artefact == "numerical shunt" for m in art)       # one dq pair
+    # closed form of the stiff node (the shunt pins bus2's voltage): λ ≈ −R_sh·Σ 1/L over the branches
+    # there (DG2's coupling, line1, line2); 1 %: the neighbouring nodes' R/L (~1e5 1/s) against 7e9
+    w = spec.system.nominal_frequency
+    L = [spec.dg("DG2").coupling.L, *(ln.inductance(w) for ln in spec.lines)]
+    predicted = -shunts[0]["R"] * sum(1 / x for x in L)
+    assert all(m.re == pytest.approx(predicted, rel=1e-2) for m in art)
+    assert not s.modal.critical.artefact and not s.modal.least_damped.artefact
+    # the physical critical mode is unchanged: the rightmost of every non-artefact eigenvalue
+    assert s.modal.critical.re == max(m.re for m in s.modal.eigenvalues if not m.structural and not m.artefact)
+    doc = s.to_dict(participation=False)
+    assert sum("artefact" in e for e in doc["eigenvalues"]) == 2
+    assert any("numerical shunt" in n for n in doc["notes"])
+
+
+def test_no_shunt_label_without_current_states():
+    # network-static has the shunt in its algebra but no mode of it: nothing labelled, no note
+    s = analyze(load_spec(POGAKU), model="network-static", participation=False).scenarios[0]
+    assert s.op.extra["shunts"] and not any(m.artefact for m in s.modal.eigenvalues)
+    assert "notes" not in s.to_dict(participation=False)
+
+
+def test_an_artefact_is_never_the_critical_mode():
+    from lvmg_design.modal import ModalResult, Mode
+
+    modes = [Mode(complex(-1.0, 5.0)), Mode(complex(-1.0, -5.0)), Mode(complex(2.0, 0.0), artefact="numerical shunt")]
+    modal = ModalResult.from_modes(modes, ())
+    assert modal.critical.eigenvalue == complex(-1.0, 5.0) and modal.stable
+
+
+MESH = """
+name: mesh3
+system: {phases: 3, nominal_voltage: 130, nominal_frequency: 377, voltage_setpoint: 132,
+         frequency_setpoint: 380, power_filter_cutoff: 31.85}
+dgs:
+  - {name: DG1, node: b1, m: 0.005, n: 0.01, coupling: {R: 0.11, L: 0.77e-3}}
+  - {name: DG2, node: b2, m: 0.005, n: 0.01, coupling: {R: 0.11, L: 0.77e-3}}
+  - {name: DG3, node: b3, m: 0.005, n: 0.01, coupling: {R: 0.11, L: 0.77e-3}}
+loads:
+  - {name: l1, node: b1, R: 47, X: 20}
+  - {name: l3, node: b3, R: 47}
+lines:
+  - {name: l12, from: b1, to: b2, R: 0.08, X: 0.07}
+  - {name: l23, from: b2, to: b3, R: 0.08, X: 0.07}
+  - {name: l31, from: b3, to: b1, R: 0.08, X: 0.07}
+"""
+
+
+def test_simplified_model_warns_when_it_merges_a_meshed_network():
+    mesh = parse_spec(MESH)
+    res = analyze(mesh, participation=False)
+    merged = [w for w in res.warnings if "merges" in w]
+    assert len(merged) == 1 and "b1, b2, b3" in merged[0] and "loop" in merged[0]
+    assert "network-dynamic" in merged[0]
+    # the network models represent the lines: no such warning there
+    assert not any("merges" in w for w in analyze(mesh, model="network-static", participation=False).warnings)
+    # a radial feeder merged as the published method does: a note, not a warning
+    radial = analyze(load_spec(PROBLEMS / "paper_test_microgrid.yaml"), participation=False).to_dict()
+    assert not any("merges" in w for w in radial["warnings"])
+    assert any("merges the 2 nodes" in n for n in radial["notes"])
