@@ -346,7 +346,7 @@ def verify(spec, model: str | None = None, equilibrium: str | None = None, sdp: 
     c = spec.constraints
     out = []
     for s in result.scenarios:
-        check = evaluate(s, c, spec.system.E_s, spec.system.w_s)
+        check = evaluate(s, c, spec.system.E_s, spec.system.w_s, spec=spec)
         damped = None
         if c.min_damping_ratio > 0:
             subject, exempt = damping_modes(s.modal, s.state_matrix, c.damping_modes)
@@ -386,7 +386,7 @@ def worst_margin(spec, model: str | None = None, equilibrium: str | None = None)
     c = spec.constraints
     worst = math.inf
     for s in result.scenarios:
-        check = evaluate(s, c, spec.system.E_s, spec.system.w_s)
+        check = evaluate(s, c, spec.system.E_s, spec.system.w_s, spec=spec)
         worst = min(worst, *relative_margins(check.margins, c).values())
     return worst
 

@@ -77,6 +77,8 @@ class ScenarioVerdict:
             "margins": margins, "factors": {k: f.to_dict() for k, f in self.factors.items()},
             "binding_states": list(self.binding_states),
             "damping_rule": self.check.damping_rule, "damping_exempt": [dict(m) for m in self.check.exempt],
+            "limits": {k: lm.to_dict() for k, lm in self.check.limits.items()},
+            "observed": dict(self.check.observed),
         }
 
 
@@ -104,6 +106,12 @@ class CheckResult(Result):
     def passed(self) -> bool:
         return all(s.passed for s in self.scenarios)
 
+    @property
+    def warnings(self) -> list[str]:
+        """The analysis's warnings and the operating limits' (a rated DG overloaded, a node out of band,
+        with no limit set: :func:`lvmg_design.oplimits.protective_warnings`)."""
+        return list(self.analysis.warnings) + [w for s in self.scenarios for w in s.check.warnings]
+
     def to_dict(self) -> dict:
         a = self.analysis
         scenarios = []
@@ -119,7 +127,7 @@ class CheckResult(Result):
         return {
             "pass": self.passed, "name": a.name, "model": a.model,
             "equilibrium_method": a.equilibrium_method, "constraints": dict(self.constraints),
-            "warnings": a.warnings, "scenarios": scenarios,
+            "warnings": self.warnings, "scenarios": scenarios,
         }
 
     def summary(self) -> list[str]:
@@ -149,6 +157,14 @@ class CheckResult(Result):
                    "binding mode's dominant states": ", ".join(s.binding_states)}
             for k, v in c.margins.items():
                 row[f"margin {k}"] = v
+            for k, lm in c.limits.items():
+                row[f"{k.split(' (')[0]} binds at"] = lm.text()
+            for r in c.observed.get("loading", []):
+                row[f"{r['dg']} loading |S|/rating (-)"] = r["loading"]
+            if c.observed:
+                row["lowest node voltage (pu)"] = c.observed["node_voltage_min"]["V_pu"]
+                row["lowest node"] = c.observed["node_voltage_min"]["node"]
+                row["load served (-)"] = c.observed["load_served"]
             for k, f in s.factors.items():
                 row[k] = f.value
                 row[f"{k.split(' ')[0]} binds on"] = f.binding or f.note
@@ -195,7 +211,7 @@ def check(spec: Spec, model: str | None = None, equilibrium: str | None = None,
     s = spec.system
     verdicts = []
     for sc_spec, res in zip(spec.scenarios, analysis.scenarios, strict=True):
-        chk = evaluate(res, spec.constraints, s.E_s, s.w_s)
+        chk = evaluate(res, spec.constraints, s.E_s, s.w_s, spec=spec)
         fac = {}
         if factors:
             for key, path in FACTOR_PATHS.items():
@@ -248,7 +264,7 @@ def _margin(spec: Spec, scenario: str, model: str | None, equilibrium: str | Non
     sc = next(x for x in spec.scenarios if x.name == scenario)
     with np.errstate(invalid="ignore"):
         res = analyze_scenario(mdl, sc, participation=False)
-    chk = evaluate(res, spec.constraints, spec.system.E_s, spec.system.w_s)
+    chk = evaluate(res, spec.constraints, spec.system.E_s, spec.system.w_s, spec=spec)
     rel = relative_margins(chk.margins, spec.constraints)
     key = min(rel, key=lambda k: rel[k])
     return rel[key], key, res.op.method

@@ -145,15 +145,24 @@ class ScenarioCheck:
     violations: tuple[str, ...] = field(default_factory=tuple)
     damping_rule: str = "droop"
     exempt: tuple[dict, ...] = ()    # modes the damping floor does not apply to (constraints.damping_modes)
+    limits: dict = field(default_factory=dict)     # operating limits: key -> oplimits.LimitMargin (where, value)
+    observed: dict = field(default_factory=dict)   # oplimits.observed: loading, node voltage range (no verdict)
+    warnings: tuple[str, ...] = ()                 # oplimits.protective_warnings (no limit set, DG/node named)
 
 
-def evaluate(scenario_result, constraints: Constraints, E_s: float, w_s: float) -> ScenarioCheck:
+def evaluate(scenario_result, constraints: Constraints, E_s: float, w_s: float, spec=None) -> ScenarioCheck:
     """Margins of one analysed scenario against ``constraints``.
 
     ``decay``: ``min(−Re λ) − σ_min`` (1/s); ``damping``: ``min ζ − ζ_min``;
-    ``frequency``: ``limit − |w_e − w_s|`` (rad/s); ``voltage``:
+    ``frequency``: ``limit − |w_e − w_s|`` (rad/s, the deviation from the set-point); ``voltage``:
     ``limit − max|E_e − E_s|`` (V, with the droop value ``E_s − n·Q``). The damping margin is
-    taken over the modes :func:`damping_modes` selects (``constraints.damping_modes``).
+    taken over the modes :func:`damping_modes` selects (``constraints.damping_modes``). With
+    ``spec`` (its ratings, loads and nominal voltage), also the operating limits of
+    :mod:`lvmg_design.oplimits` (node voltage band, DG loading, frequency band, load served); a
+    constraint set with an operating limit needs ``spec``.
+
+    ``critical`` is the critical mode (the decay or damping margin that is smaller relative to its
+    size), whatever limit binds; ``binding`` is the constraint with the smallest relative margin.
     """
     modal = scenario_result.modal
     op = scenario_result.op
@@ -171,6 +180,18 @@ def evaluate(scenario_result, constraints: Constraints, E_s: float, w_s: float) 
     if constraints.max_voltage_deviation is not None:
         dev = float(np.max(np.abs(np.asarray(op.E_droop) - E_s)))
         margins["voltage (V)"] = constraints.max_voltage_deviation - dev
+    limits, observed, warns = {}, {}, ()
+    if spec is not None:
+        from . import oplimits
+
+        limits = oplimits.limit_margins(op, spec, constraints)
+        observed = oplimits.observed(op, spec)
+        warns = tuple(oplimits.protective_warnings(op, spec))
+    elif _any_limit(constraints):
+        raise ValueError("constraints with operating limits (node_voltage, max_loading, frequency_band, "
+                         "min_load_served) need the spec: evaluate(..., spec=spec)")
+    for k, lm in limits.items():
+        margins[k] = lm.margin
     # a stable system must also be strictly stable: with σ_min = 0 and ζ_min = 0 a mode on the
     # imaginary axis has margin 0, which fails (the check needs Re λ < 0)
     violations = tuple(k for k, v in margins.items() if v < 0)
@@ -178,13 +199,25 @@ def evaluate(scenario_result, constraints: Constraints, E_s: float, w_s: float) 
     if not modal.stable and "decay (1/s)" not in violations:
         violations = ("decay (1/s)", *violations)
     binding = min(margins, key=lambda k: margins[k] / _scale(k, constraints))
-    crit = modal.critical if binding != "damping (-)" else damping_mode
+    mode_key = min(("decay (1/s)", "damping (-)"), key=lambda k: margins[k] / _scale(k, constraints))
+    crit = modal.critical if mode_key != "damping (-)" else damping_mode
     return ScenarioCheck(
         scenario=scenario_result.name, passed=passed, margins=margins, binding=binding,
         critical={"re": crit.re, "im": crit.im, "damping_ratio": crit.damping_ratio},
         violations=violations, damping_rule=rule,
         exempt=tuple({"re": m.re, "im": m.im, "damping_ratio": m.damping_ratio} for m in exempt),
+        limits=limits, observed=observed, warnings=warns,
     )
+
+
+def _any_limit(c) -> bool:
+    from .oplimits import any_limit
+
+    return any_limit(c)
+
+
+#: the margins of the modes (the others are limits on the operating point)
+MODE_MARGINS = ("decay (1/s)", "damping (-)")
 
 
 def relative_margins(margins: dict[str, float], c: Constraints) -> dict[str, float]:
@@ -206,6 +239,10 @@ def relative_margins(margins: dict[str, float], c: Constraints) -> dict[str, flo
 
 def _scale(key: str, c: Constraints) -> float:
     """Natural size of each margin, to compare them (binding = smallest relative margin)."""
+    from .oplimits import FIELDS, scale
+
+    if key in FIELDS:
+        return scale(key, c)
     return {
         "decay (1/s)": max(c.min_decay_rate, 1.0),
         "damping (-)": max(c.min_damping_ratio, 0.05),

@@ -293,13 +293,30 @@ class Analysis(_Base):
     )
 
 
+def _band(kind: str, description: str) -> Any:
+    """A ``[min, max]`` pair of physical ``kind`` (unit strings accepted), both positive."""
+    item = Annotated[float, BeforeValidator(partial(to_si, kind=kind)), Field(gt=0)]
+    return Annotated[tuple[item, item], Field(description=description,
+                                              json_schema_extra={"unit": KINDS[kind][1]})]
+
+
 class Constraints(_Base):
     min_decay_rate: _q("rate", "sigma_min: Re(lambda) <= -sigma_min", ge=0) = 0.0
     min_damping_ratio: _q("dimensionless", "zeta_min", ge=0, lt=1) = 0.0
     max_frequency_deviation: _q(
         "angular_frequency", "|w_e - w_s| limit at every scenario", gt=0
     ) | None = None
-    max_voltage_deviation: _q("voltage", "|E_e - E_s| limit at every scenario", gt=0) | None = None
+    max_voltage_deviation: _q(
+        "voltage", "|E_e - E_s| limit at every scenario: the DGs' droop voltage against the set-point E_s "
+        "(not the node voltages against nominal: constraints.node_voltage)", gt=0) | None = None
+    node_voltage: _band("dimensionless", "node voltage band [min, max] in pu of the nominal voltage, every node "
+                        "and DG terminal, every scenario (EN 50160: [0.9, 1.1])") | None = None
+    max_loading: _q("dimensionless", "|S| over rating of every rated DG (per unit of a class), every scenario",
+                    gt=0) | None = None
+    frequency_band: _band("angular_frequency", "band [min, max] of the equilibrium frequency w_e against "
+                          "nominal, every scenario (rad/s; '49.5 Hz' converts)") | None = None
+    min_load_served: _q("dimensionless", "share of the load served at the operating point: P drawn over P at "
+                        "nominal voltage, every scenario", gt=0, le=1) | None = None
     damping_modes: Literal["droop", "all"] = Field(
         "droop", description="modes the damping floor applies to: droop (modes dominated, by participation, "
         "by the DGs' droop states E, phi, w; network current modes, whose dq-frame damping ratio is a frame "
@@ -639,12 +656,37 @@ def _consistency(spec: Spec) -> list[tuple[str, str]]:
         if any(v is None for v in values):
             problems.append((f"tolerances.{path}", "the field is not set in the spec (nothing to vary)"))
     problems.extend(_inner_consistency(spec))
+    problems.extend(_limits_consistency(spec))
     if spec.design.min_Z.vary is not None:
         for i, name in enumerate(spec.design.min_Z.vary):
             if name not in spec.dg_names:
                 problems.append(
                     (f"design.min_Z.vary[{i}]", f"no DG named {name!r} (known: {', '.join(spec.dg_names)})")
                 )
+    return problems
+
+
+def _limits_consistency(spec: Spec) -> list[tuple[str, str]]:
+    """The operating limits of ``constraints`` (:mod:`lvmg_design.oplimits`): ordered bands in their units."""
+    problems: list[tuple[str, str]] = []
+    c = spec.constraints
+    for key in ("node_voltage", "frequency_band"):
+        band = getattr(c, key)
+        if band is not None and not band[0] < band[1]:
+            problems.append((f"constraints.{key}", f"min {band[0]:g} must be below max {band[1]:g}"))
+    if c.node_voltage is not None and c.node_voltage[0] < c.node_voltage[1] and not (
+            c.node_voltage[0] < 1.0 < c.node_voltage[1]):
+        problems.append(("constraints.node_voltage", f"[{c.node_voltage[0]:g}, {c.node_voltage[1]:g}] does not "
+                         "contain 1: the band is in per unit of system.nominal_voltage (e.g. [0.9, 1.1])"))
+    band = c.frequency_band
+    w_n = spec.system.nominal_frequency
+    if band is not None and band[0] < band[1] and not band[0] < w_n < band[1]:
+        problems.append(("constraints.frequency_band", f"[{band[0]:g}, {band[1]:g}] rad/s does not contain the "
+                         f"nominal frequency {w_n:g} rad/s: numbers are rad/s, as every angular frequency of the "
+                         "spec; write hertz with the unit ('49.5 Hz')"))
+    if c.max_loading is not None and not any(d.rating is not None for d in spec.dgs):
+        problems.append(("constraints.max_loading", "no DG has a rating: give dgs[].rating (kVA) for the DGs whose "
+                         "loading is limited, or drop the limit"))
     return problems
 
 

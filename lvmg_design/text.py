@@ -119,12 +119,15 @@ def check_text(result) -> str:
         floors.append(f"|w_e - w_s| <= {c['max_frequency_deviation']:g} rad/s")
     if c.get("max_voltage_deviation") is not None:
         floors.append(f"|E - E_s| <= {c['max_voltage_deviation']:g} V")
+    from .oplimits import constraint_phrases, observed_lines
+
+    floors += constraint_phrases(c)
     out.append(f"{a.name}: model {a.model}, equilibrium {a.equilibrium_method}; constraints {', '.join(floors)}")
     if c.get("min_damping_ratio", 0) > 0 and any(s.check.exempt for s in result.scenarios):
         from .constraints import damping_rule_text
 
         out.append(f"  {damping_rule_text(c.get('damping_modes', 'droop'))}")
-    for w in a.warnings:
+    for w in result.warnings:
         out.append(f"warning: {w}")
     for s in result.scenarios:
         chk = s.check
@@ -136,7 +139,8 @@ def check_text(result) -> str:
                    + (f", dominant states {', '.join(s.binding_states)}" if getattr(s, "binding_states", None)
                       else ""))
         for k, v in chk.margins.items():
-            out.append(f"  margin {k:<20}{v:>12.4f}")
+            out.append(f"  margin {k:<24}{v:>12.4f}" + (f"  {chk.limits[k].text()}" if k in chk.limits else ""))
+        out += observed_lines(chk.observed)
         if chk.exempt and c.get("min_damping_ratio", 0) > 0:
             out.append("  exempt from the damping floor (network current modes): " + ", ".join(
                 f"{m['re']:.4g} ± {abs(m['im']):.4g}j (dq ζ = {m['damping_ratio']:.3f})" for m in chk.exempt))

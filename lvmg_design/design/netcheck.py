@@ -62,7 +62,8 @@ def verify_with_network(spec: Spec, designed_spec: Spec) -> dict:
         c = s.modal.critical
         item = {"name": s.name, "stable": s.stable,
                 "critical": {"re": c.re, "im": c.im, "damping_ratio": c.damping_ratio}}
-        check = evaluate(s, designed_spec.constraints, designed_spec.system.E_s, designed_spec.system.w_s)
+        check = evaluate(s, designed_spec.constraints, designed_spec.system.E_s, designed_spec.system.w_s,
+                         spec=designed_spec)
         item.update(meets_constraints=check.passed, margins=check.margins)
         rows.append(item)
         if worst is None or c.re > worst["re"]:
@@ -109,7 +110,7 @@ def verify_with_detailed(designed_spec: Spec) -> dict:
     s = designed_spec.system
     for sc in res.scenarios:
         c = sc.modal.critical
-        meets &= evaluate(sc, designed_spec.constraints, s.E_s, s.w_s).passed
+        meets &= evaluate(sc, designed_spec.constraints, s.E_s, s.w_s, spec=designed_spec).passed
         if worst is None or c.re > worst["re"]:
             mode = min(sc.modal.modes, key=lambda m: abs(m.eigenvalue - complex(c.re, abs(c.im))))
             worst = {"re": c.re, "im": c.im, "damping_ratio": c.damping_ratio, "scenario": sc.name,

@@ -47,6 +47,9 @@ _CONSTRAINT_OF = {
     "frequency (rad/s)": "constraints.max_frequency_deviation",
     "voltage (V)": "constraints.max_voltage_deviation",
 }
+from ..oplimits import FIELDS as _LIMIT_FIELDS  # noqa: E402  (the operating limits, lvmg_design.oplimits)
+
+_CONSTRAINT_OF.update(_LIMIT_FIELDS)
 
 
 def _units(spec: Spec) -> list[int]:
@@ -497,12 +500,14 @@ def _worst(spec: Spec, model, equilibrium) -> tuple[float, str, str, float]:
     c = spec.constraints
     worst = (math.inf, "", "", math.nan)
     for s in result.scenarios:
-        chk = evaluate(s, c, spec.system.E_s, spec.system.w_s)
+        chk = evaluate(s, c, spec.system.E_s, spec.system.w_s, spec=spec)
         for k, rel in relative_margins(chk.margins, c).items():
             if rel < worst[0]:
                 if k == "damping (-)":
                     reached = min(m.damping_ratio for m in damping_modes(s.modal, s.state_matrix,
                                                                            c.damping_modes)[0])
+                elif k in chk.limits:
+                    reached = chk.limits[k].value
                 else:
                     reached = {"decay (1/s)": -max(m.re for m in s.modal.modes)}.get(k, math.nan)
                 worst = (rel, _CONSTRAINT_OF[k], s.name, reached)
