@@ -331,3 +331,89 @@ def observed_lines(obs: dict) -> list[str]:
         out.append(f"  node voltages {lo['V_pu']:.4g} pu ({lo['node']}) .. {hi['V_pu']:.4g} pu ({hi['node']}); "
                    f"load served {obs['load_served']:.4g}; frequency {obs['frequency']['hz']:.5g} Hz")
     return out
+
+
+# -- the binding limit of a verified design ------------------------------------------------------------
+
+#: the kind of each margin of :func:`lvmg_design.constraints.evaluate`, as the outputs name it
+KIND = {"decay (1/s)": "mode", "damping (-)": "mode", "frequency (rad/s)": "frequency deviation",
+        "voltage (V)": "voltage deviation", "node voltage (pu)": "node voltage", "loading (-)": "loading",
+        "frequency band (rad/s)": "frequency", "load served (-)": "load served"}
+
+
+def _dgs_of_states(states, dg_names) -> list[str]:
+    """The DGs a list of state names belongs to (``DG1.phi``, ``coupling.DG1.i_d``, a unit ``DG1#2.w``)."""
+    out: list[str] = []
+    for s in states:
+        for part in s.split("."):
+            name = part.split("#", 1)[0]
+            if name in dg_names and name not in out:
+                out.append(name)
+    return out
+
+
+def _mode_of(analysis_scenario, critical: dict):
+    """The mode of an analysed scenario that a ``critical`` dict (re, im) names (nearest)."""
+    lam = complex(critical["re"], abs(critical["im"]))
+    modes = list(analysis_scenario.modal.modes)
+    return min(modes, key=lambda m: abs(complex(m.re, abs(m.im)) - lam)) if modes else None
+
+
+def binding_detail(check, analysis_scenario, spec, c, constraint_of: dict) -> dict:
+    """What binds in one verified scenario, named: a mode (its DGs and dominant states), a node voltage
+    (the node), a loading (the DG), the frequency (band or deviation), the load served.
+
+    ``check``: the scenario's :class:`lvmg_design.constraints.ScenarioCheck`; ``constraint_of``: margin key
+    -> spec field.
+    """
+    key = check.binding
+    out: dict = {"constraint": constraint_of.get(key, key), "kind": KIND.get(key, key), "scenario": check.scenario,
+                 "margin": check.margins[key]}
+    if key in check.limits:
+        lm = check.limits[key]
+        out.update({**lm.where, "value": lm.value, "limit": lm.bound})
+        out["text"] = lm.text()
+    elif KIND.get(key) == "mode":
+        cr = check.critical
+        out["mode"] = {k: cr[k] for k in ("re", "im", "damping_ratio")}
+        mode = _mode_of(analysis_scenario, cr) if analysis_scenario is not None else None
+        states = mode.dominant(3) if mode is not None and mode.participation else []
+        out["states"] = list(states)
+        out["dgs"] = _dgs_of_states(states, set(spec.dg_names))
+        what = "damping ratio" if key == "damping (-)" else "decay rate"
+        out["text"] = (f"mode {cr['re']:.4g} ± {abs(cr['im']):.4g}j ({what}"
+                       + (f"; DG {', '.join(out['dgs'])}" if out["dgs"] else "")
+                       + (f"; states {', '.join(states)}" if states else "") + ")")
+    elif key == "voltage (V)" and analysis_scenario is not None:
+        op = analysis_scenario.op
+        dev = np.abs(np.asarray(op.E_droop, float) - spec.system.E_s)
+        j = int(np.argmax(dev))
+        out.update(dg=op.names[j], value=float(dev[j]), limit=c.max_voltage_deviation)
+        out["text"] = f"{op.names[j]} |E - E_s| {dev[j]:.4g} V (limit {c.max_voltage_deviation:g} V)"
+    elif key == "frequency (rad/s)" and analysis_scenario is not None:
+        dw = abs(float(analysis_scenario.op.w_e) - spec.system.w_s)
+        out.update(value=dw, limit=c.max_frequency_deviation)
+        out["text"] = f"|w_e - w_s| {dw:.4g} rad/s (limit {c.max_frequency_deviation:g} rad/s)"
+    return out
+
+
+def critical_and_binding(ver, spec, c, constraint_of: dict) -> dict:
+    """``critical`` of a design answer: the critical mode over every scenario (smallest decay or damping
+    margin relative to its size) with its scenario, plus ``binding`` (the spec field of the constraint with
+    the smallest relative margin over every scenario) and ``binding_limit`` (:func:`binding_detail`)."""
+    from .constraints import MODE_MARGINS, _scale
+
+    def rel(s, keys) -> float:
+        return min(s.check.margins[k] / _scale(k, c) for k in keys)
+
+    s_b = min(ver.scenarios, key=lambda s: rel(s, [s.check.binding]))
+    s_c = min(ver.scenarios, key=lambda s: rel(s, MODE_MARGINS))
+    by_name = {a.name: a for a in getattr(ver.analysis, "scenarios", ())}
+    detail = binding_detail(s_b.check, by_name.get(s_b.scenario), spec, c, constraint_of)
+    return {**s_c.check.critical, "scenario": s_c.scenario, "binding": detail["constraint"],
+            "binding_limit": detail}
+
+
+def design_warnings(ver) -> list[str]:
+    """The protective warnings of a verification's scenarios (:func:`protective_warnings`), once each."""
+    return list(dict.fromkeys(w for s in ver.scenarios for w in getattr(s.check, "warnings", ())))

@@ -283,9 +283,12 @@ def design_lines(result: Any) -> list[str]:
     out.append(f"{result.command}: {result.status} (model {result.model}, "
                f"equilibrium {result.equilibrium_method})")
     c = result.constraints
+    from .oplimits import constraint_phrases
+
     out.append(f"  constraints: Re λ <= -{c['min_decay_rate']:g} 1/s, ζ >= {c['min_damping_ratio']:g}"
                + (f", |Δw| <= {c['max_frequency_deviation']:g} rad/s" if c["max_frequency_deviation"] else "")
-               + (f", |ΔE| <= {c['max_voltage_deviation']:g} V" if c["max_voltage_deviation"] else ""))
+               + (f", |ΔE| <= {c['max_voltage_deviation']:g} V" if c["max_voltage_deviation"] else "")
+               + "".join(f", {p}" for p in constraint_phrases(c)))
     vm, dm = getattr(result, "verify_model", None), getattr(result, "design_model", None)
     if vm and (vm != dm or vm == "simplified"):
         out.append(f"  designed with {dm}, verified with {vm} (design.verify_model)")
@@ -311,9 +314,15 @@ def design_lines(result: Any) -> list[str]:
         out.append(f"  common factor: {result.scale:.6g}")
     cr = result.critical
     if cr is not None:
-        out.append(f"  binding: {cr['binding']} in scenario {cr['scenario']!r}: mode {cr['re']:.4f} ± "
-                   f"{abs(cr['im']):.4f}j (ζ = {cr['damping_ratio']:.4f})"
-                   + (f", at the {cr['at']}" if cr.get("at") else ""))
+        bl = cr.get("binding_limit") or {}
+        where = bl.get("nearest_constraint", bl) if bl.get("kind") == "design bound" else bl
+        out.append(f"  binding: {cr['binding']}"
+                   + (f" in scenario {where['scenario']!r}" if where.get("scenario") else "")
+                   + (f": {where['text']}" if where.get("text") and bl.get("kind") != "design bound" else "")
+                   + (f" (nearest constraint: {where['constraint']}, {where.get('text', '')})"
+                      if bl.get("kind") == "design bound" and where.get("constraint") else ""))
+        out.append(f"  critical mode: {cr['re']:.4f} ± {abs(cr['im']):.4f}j (ζ = {cr['damping_ratio']:.4f}) in "
+                   f"scenario {cr['scenario']!r}" + (f", at the {cr['at']}" if cr.get("at") else ""))
     v = result.verification
     # the SDP is a second, optional certificate: where Clarabel is inaccurate (very stiff A_r) the
     # Lyapunov-equation certificate above still decides

@@ -195,7 +195,7 @@ def check_monotone(points: list[dict], designs: list, which: list[str], model: s
                 if ver.passed:                # a solver artefact: the smaller design holds at a's droop
                     designs[a] = trial
                     pa.update({"sum_Z": pb["sum_Z"], "scale": pb["scale"], "dgs": [dict(d) for d in pb["dgs"]],
-                               "binding": _critical(ver, trial.constraints).get("binding"),
+                               "binding": _critical(ver, trial.constraints, trial).get("binding"),
                                "verified": bool(ver.eigenvalues), "monotone": True,
                                "repaired": f"the design at droop factor {pb['droop_factor']:g} meets the "
                                            f"constraints here too (smaller sum Z): taken"})

@@ -149,7 +149,7 @@ class ClassModel(SimplifiedModel):
             P, Q, E, V_L = eq["P"], eq["Q"], eq["E"], eq["V_L"]
             inequalities = 1.0 - eq["acos_arg"] ** 2
             ineq_names = tuple(f"eq. (17) feasibility of {name}" for name in base.names)
-            outputs = {"w_e": eq["w_e"][0], "E": eq["E_droop"], "P": P, "Q": Q}
+            outputs = {"w_e": eq["w_e"][0], "E": eq["E_droop"], "P": P, "Q": Q, "V_L": V_L}
         else:
             u = ca.SX.sym("u", 2 * C + 2)
             S_ref = base.p * base.V_n**2 / float(np.min(base.Z))
@@ -163,7 +163,8 @@ class ClassModel(SimplifiedModel):
             P, Q = powers(E, u[C:2 * C], V_L, 0.0, bus.Z, bus.theta, bus.p, CA)
             inequalities = ca.vertcat(E, V_L)
             ineq_names = tuple(f"positive voltage of {name}" for name in base.names) + ("positive V_L",)
-            outputs = {"w_e": u[2 * C + 1], "E": E, "P": P, "Q": Q}
+            outputs = {"w_e": u[2 * C + 1], "E": E, "P": P, "Q": Q, "V_L": V_L}
+        outputs["P_L"] = bus.p * V_L**2 * bus.G_L        # the constant-impedance load (21)
         A = coupled_matrix(P, Q, E, V_L, bus, counts)
         A_r = reduce(A, structural_vector(C), C, CA)
         diff = tuple((base.names[c], differential_block(P, Q, E, V_L, bus, c)) for c in range(C) if counts[c] > 1)

@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from .. import oplimits
 from . import lmi
 from .callback import QUIET
 
@@ -201,6 +202,9 @@ def solve(spec, mdl, par: Parametrisation, x0: np.ndarray, ipopt: dict | None = 
             dE = subs(ca.SX(sl.outputs["E"])) - E_s
             add(dE / c.max_voltage_deviation, -1.0, 1.0,
                 f"constraints.max_voltage_deviation in scenario {sc_name!r}")
+        # the operating limits (node voltage band, DG loading, frequency band, load served): lvmg_design.oplimits
+        for expr, lo, hi, label in oplimits.nlp_rows(sc_spec, sc, sl.outputs, subs):
+            add(expr, lo, hi, f"{label} in scenario {sc_name!r}")
         # certificates on the balanced, normalised A_r (and, for classes, on every differential block D_c)
         for tag, A_mat in classes.blocks_of(sl):
             A_mat = subs(A_mat)

@@ -326,7 +326,7 @@ def min_z(spec: Spec, model: str | None = None, equilibrium: str | None = None, 
     result = _design(spec, "min-Z", min_z_parametrisation(spec), model, equilibrium, sdp, ipopt, formulation)
     if not spec.design.min_Z.common_scale:         # also when per-DG found nothing: never a dead end (point 6)
         result = _not_worse_than_common_scale(spec, result, model, equilibrium, sdp)
-    return cross_check(spec, result)
+    return _limit_warnings(cross_check(spec, result))
 
 
 def max_droop(spec: Spec, model: str | None = None, equilibrium: str | None = None,
@@ -360,7 +360,20 @@ def max_droop(spec: Spec, model: str | None = None, equilibrium: str | None = No
     result = _design(spec, "max-droop", par, model, equilibrium, sdp, ipopt, formulation)
     if prop is not None:
         result = _not_worse_than_proportional(spec, result, prop)
-    return cross_check(spec, result)
+    return _limit_warnings(cross_check(spec, result))
+
+
+def _limit_warnings(result: DesignResult) -> DesignResult:
+    """The design's protective warnings (a rated DG overloaded, a node out of the EN 50160 band, where no limit
+    is set: :func:`lvmg_design.oplimits.protective_warnings`) added to its warnings."""
+    from dataclasses import replace as dc_replace
+
+    from ..oplimits import design_warnings
+
+    if result.verification is None or not result.ok:
+        return result
+    extra = [w for w in design_warnings(result.verification) if w not in result.warnings]
+    return dc_replace(result, warnings=(*result.warnings, *extra)) if extra else result
 
 
 #: the per-DG max-droop NLP starts from the proportional answer times this (strictly inside the feasible set:
@@ -998,7 +1011,7 @@ def _stage_summary(st: _Stage, par, vm: str, vm_check: dict | None, objective) -
     if st.spec is not None:
         d["dgs"] = [{"name": r["name"], "Z": r["Z"], "m": r["m"], "n": r["n"]} for r in _dg_rows(st.spec, set())]
     if st.verification is not None:
-        crit = _critical(st.verification, st.spec.constraints)
+        crit = _critical(st.verification, st.spec.constraints, st.spec)
         d["critical"] = crit
     if vm_check is not None:
         d[f"meets_constraints_in_{vm}"] = vm_check["passed"]
@@ -1033,7 +1046,9 @@ def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | Non
     c = spec.constraints
     constraints = {"min_decay_rate": c.min_decay_rate, "min_damping_ratio": c.min_damping_ratio,
                    "max_frequency_deviation": c.max_frequency_deviation,
-                   "max_voltage_deviation": c.max_voltage_deviation, "damping_modes": c.damping_modes}
+                   "max_voltage_deviation": c.max_voltage_deviation, "damping_modes": c.damping_modes,
+                   "node_voltage": c.node_voltage, "max_loading": c.max_loading,
+                   "frequency_band": c.frequency_band, "min_load_served": c.min_load_served}
     warnings = list(notes)
     stages: list[_Stage] = []
     # one parameter: bracketing (seconds at any size); an explicit lmi/spectral request keeps the NLP
@@ -1160,11 +1175,14 @@ def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | Non
             solver["polish"] = st.solver["polish"]          # the returned design's own polish
         crit = None
         if st is not None and st.verification is not None and status in ("solved", "feasible", "optimistic"):
-            crit = _critical(st.verification, c)
+            crit = _critical(st.verification, c, sp)
             if st.boundary is not None and st.boundary.at_bound:
                 crit["binding"] = _bound_field(command, par)
             elif optimality and optimality.get("steps") and all(s_["at_bound"] for s_ in optimality["steps"]):
                 crit["binding"] = _bound_field(command, par)     # every varied DG on its bound: the bound decides
+            if crit["binding"] == _bound_field(command, par):
+                crit["binding_limit"] = {"constraint": crit["binding"], "kind": "design bound",
+                                         "nearest_constraint": crit["binding_limit"]}
         eq = solver.get("equilibrium") or (
             "power-flow" if (st.model if st else vm) != "simplified" else (st.method if st else "") or "")
         scale = float(st.x[0]) if (st is not None and st.x is not None and par.one_parameter) else None
@@ -1288,7 +1306,8 @@ def _not_worse_than_common_scale(spec: Spec, result: DesignResult, model, equili
                if obj_per is not None else f"the per-DG design found none ({result.status}: {result.reason})")
         common = DesignResult(
             command="min-Z", status="feasible", model=vm, equilibrium_method=result.equilibrium_method,
-            dgs=_dg_rows(st.spec, names), scale=float(st.x[0]), critical=_critical(st.verification, spec.constraints),
+            dgs=_dg_rows(st.spec, names), scale=float(st.x[0]),
+            critical=_critical(st.verification, spec.constraints, st.spec),
             verification=st.verification, solver={**result.solver, "replaced_by": "common-scale bracketing"},
             constraints=result.constraints, spec=st.spec,
             warnings=(*result.warnings, f"{why} (bracketing in {vm}); returning the common-scale design"),
@@ -1299,13 +1318,13 @@ def _not_worse_than_common_scale(spec: Spec, result: DesignResult, model, equili
     return dc_replace(result, optimality=opt)
 
 
-def _critical(ver, c) -> dict:
-    """The binding mode over every scenario (smallest margin relative to its natural size)."""
-    from ..constraints import _scale
+def _critical(ver, c, spec: Spec) -> dict:
+    """The critical mode over every scenario, and the binding constraint named (which limit, where):
+    :func:`lvmg_design.oplimits.critical_and_binding`."""
+    from ..oplimits import critical_and_binding
 
-    s = min(ver.scenarios, key=lambda s: s.check.margins[s.check.binding] / _scale(s.check.binding, c))
-    return {**s.check.critical, "scenario": s.scenario,
-            "binding": _CONSTRAINT_OF.get(s.check.binding, s.check.binding)}
+    return critical_and_binding(ver, spec, c, _CONSTRAINT_OF)
+
 
 
 def _failed(ver) -> str:

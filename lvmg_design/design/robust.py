@@ -793,13 +793,13 @@ def make_robust(spec: Spec, nominal, model: str | None, equilibrium: str | None,
     block["robust"] = robust
     scale = (nominal.scale * search.k) if nominal.scale is not None and not use_nlp else None
     rows = _dg_rows(designed, varied)
-    critical = _critical(ver, spec.constraints) if ver.passed else nominal.critical
+    critical = _critical(ver, spec.constraints, designed) if ver.passed else nominal.critical
     at_worst = designed
     for p, f in worst["factors"].items():
         at_worst = at_worst.scale(p, f)
     try:                                 # the binding mode is the worst point's (exact eigenvalues)
         ver_w = verify(at_worst, vm, method, sdp=False)
-        critical = {**_critical(ver_w, spec.constraints), "at": "worst point of the tolerances box"}
+        critical = {**_critical(ver_w, spec.constraints, at_worst), "at": "worst point of the tolerances box"}
         worst["passed"] = bool(ver_w.passed)
     except (InfeasibleOperatingPoint, SolverFailure) as exc:
         worst["passed"] = False

@@ -431,6 +431,18 @@ def _pf_residual(eqs: dict, net: Network, lay: _Layout, I_ref: float):
                       eqs["drop_re"] / net.V_n, eqs["drop_im"] / net.V_n)
 
 
+def load_power(net: Network, i_abs2):
+    """``P_L = p·Σ_loads R_b/ls·|i_b|²``: the active power the loads absorb (the load part of
+    :meth:`NetworkModel.operating_point`'s branch powers), from the squared branch currents (couplings
+    first, as the power-flow unknowns), numpy or CasADi."""
+    ls = net.load_scale
+    total = 0.0
+    for b, br in enumerate(net.branches, start=net.N):
+        if br.kind == "load" and ls > 0:
+            total = total + net.p * br.R / ls * i_abs2[b]
+    return total
+
+
 def _scales(net: Network) -> tuple[float, float]:
     Zc = np.abs(net.R_c + 1j * net.w_n * net.L_c)
     S_ref = net.p * net.V_n**2 / float(np.min(Zc))
@@ -779,9 +791,12 @@ class NetworkModel:
         V_min = 0.5 * net.V_n
         ineq = ca.vertcat(E - V_min, v_re**2 + v_im**2 - V_min**2)
         guess = self._guess_u(net, scenario)
+        # the operating limits' quantities (lvmg_design.oplimits.nlp_rows): node magnitudes, load power
+        outputs = {"w_e": w_e, "E": E, "P": eqs["P"], "Q": eqs["Q"], "V_nodes": ca.sqrt(v_re**2 + v_im**2),
+                   "P_L": load_power(net, i_re**2 + i_im**2)}
         return SymbolicLinearisation(
             unknowns=u, residual=residual, guess=np.asarray(guess, float), A_r=A_r, inequalities=ineq,
-            outputs={"w_e": w_e, "E": E, "P": eqs["P"], "Q": eqs["Q"]},
+            outputs=outputs,
         )
 
     def _guess_u(self, net: Network, scenario) -> np.ndarray:

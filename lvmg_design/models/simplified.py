@@ -466,7 +466,7 @@ class SimplifiedModel:
             P, Q, E, V_L = eq["P"], eq["Q"], eq["E"], eq["V_L"]
             inequalities = 1.0 - eq["acos_arg"] ** 2
             ineq_names = tuple(f"eq. (17) feasibility of {name}" for name in base.names)
-            outputs = {"w_e": eq["w_e"][0], "E": eq["E_droop"], "P": P, "Q": Q}
+            outputs = {"w_e": eq["w_e"][0], "E": eq["E_droop"], "P": P, "Q": Q, "V_L": V_L}
         else:
             lay = Unknowns(N)
             u = ca.SX.sym("u", lay.size)
@@ -481,7 +481,8 @@ class SimplifiedModel:
             P, Q = powers(E, phi, V_L, 0.0, bus.Z, bus.theta, bus.p, CA)
             inequalities = ca.vertcat(E, V_L)          # voltages stay positive
             ineq_names = tuple(f"positive voltage of {name}" for name in base.names) + ("positive V_L",)
-            outputs = {"w_e": w_e, "E": E, "P": P, "Q": Q}
+            outputs = {"w_e": w_e, "E": E, "P": P, "Q": Q, "V_L": V_L}
+        outputs["P_L"] = bus.p * V_L**2 * bus.G_L        # the constant-impedance load (21)
         A = state_matrix(P, Q, E, V_L, bus, CA)
         A_r = reduce(A, structural_vector(N), N, CA)
         return SymbolicLinearisation(
