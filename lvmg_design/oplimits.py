@@ -382,18 +382,18 @@ def binding_detail(check, analysis_scenario, spec, c, constraint_of: dict) -> di
         out["dgs"] = _dgs_of_states(states, set(spec.dg_names))
         what = "damping ratio" if key == "damping (-)" else "decay rate"
         out["text"] = (f"mode {cr['re']:.4g} ± {abs(cr['im']):.4g}j ({what}"
-                       + (f"; DG {', '.join(out['dgs'])}" if out["dgs"] else "")
+                       + (f"; {', '.join(out['dgs'])}" if out["dgs"] else "")
                        + (f"; states {', '.join(states)}" if states else "") + ")")
     elif key == "voltage (V)" and analysis_scenario is not None:
         op = analysis_scenario.op
         dev = np.abs(np.asarray(op.E_droop, float) - spec.system.E_s)
         j = int(np.argmax(dev))
         out.update(dg=op.names[j], value=float(dev[j]), limit=c.max_voltage_deviation)
-        out["text"] = f"{op.names[j]} |E - E_s| {dev[j]:.4g} V (limit {c.max_voltage_deviation:g} V)"
+        out["text"] = f"{op.names[j]} |E - E_s| {dev[j]:.6g} V (limit {c.max_voltage_deviation:.6g} V)"
     elif key == "frequency (rad/s)" and analysis_scenario is not None:
         dw = abs(float(analysis_scenario.op.w_e) - spec.system.w_s)
         out.update(value=dw, limit=c.max_frequency_deviation)
-        out["text"] = f"|w_e - w_s| {dw:.4g} rad/s (limit {c.max_frequency_deviation:g} rad/s)"
+        out["text"] = f"|w_e - w_s| {dw:.6g} rad/s (limit {c.max_frequency_deviation:.6g} rad/s)"
     return out
 
 

@@ -62,6 +62,8 @@ class TradeoffResult(Result):
                    "status": p["status"], "sum Z of the varied DGs (ohm)": p["sum_Z"],
                    "coupling scale (-)": p["scale"], "m of the first DG (rad/s/W)": p["m_first"],
                    "verified (exact eigenvalues)": p["verified"], "binding": p["binding"],
+                   "binds at": binding_where(p), "scenario of the binding limit":
+                       (p.get("binding_limit") or {}).get("scenario"),
                    "monotone (-)": p.get("monotone"), "note": p.get("monotone_note") or p.get("repaired")}
             for d in p["dgs"]:
                 row[f"{d['name']} Z (ohm)"] = d["Z"]
@@ -77,6 +79,7 @@ class TradeoffResult(Result):
             s = f"{p['scale']:.5g}" if p["scale"] is not None else "-"
             lines.append(f"  {p['droop_factor']:>12.5g} {p['min_damping_ratio']:>9.3g} {z:>12} {s:>10}  "
                          f"{p['status']:<8} {p['binding'] or ''}"
+                         + (f" ({binding_where(p)})" if binding_where(p) else "")
                          + ("  (sum Z falls with more droop: physical)" if p.get("monotone") is False else "")
                          + ("  (repaired: the next design holds here)" if p.get("repaired") else ""))
         return "\n".join(lines)
@@ -139,13 +142,29 @@ def tradeoff(spec: Spec, start: float = 0.5, stop: float = 2.0, steps: int = 7,
                 "scale": res.scale if ok else None, "m_first": float(sp.dgs[0].m),
                 "verified": bool(ok and res.verification is not None and res.verification.eigenvalues),
                 "binding": (res.critical or {}).get("binding") if ok else res.binding,
+                "binding_limit": (res.critical or {}).get("binding_limit") if ok else None,
                 "dgs": [{"name": d["name"], "Z": d["Z"]} for d in varied] if ok else [],
                 "reason": res.reason,
+                "warnings": _limit_warnings(res.warnings),
             })
             designs.append(res.spec if ok else None)
     points = check_monotone(points, designs, which, vm, equilibrium)
     return TradeoffResult(name=spec.name, model=vm, vary=spec.design.max_droop.vary, per_dg=per_dg,
                           points=tuple(points))
+
+
+def _limit_warnings(warnings) -> list[str]:
+    """The operating-limit warnings of a point's design (a rated DG overloaded, a node out of band)."""
+    return [w for w in warnings if "no constraints.max_loading set" in w or "no constraints.node_voltage set" in w]
+
+
+def binding_where(p: dict) -> str:
+    """Where the point's binding limit binds, in words (``node Bus R16 voltage 0.9 pu (limit 0.9 pu)``)."""
+    bl = p.get("binding_limit") or {}
+    if bl.get("kind") == "design bound":
+        bl = bl.get("nearest_constraint") or {}
+        return f"at the design bound; nearest {bl.get('constraint', '?')}: {bl.get('text', '')}".rstrip(": ")
+    return bl.get("text", "")
 
 
 #: a fall of ``Σ Z`` with more droop smaller than this (relative) is round-off of the boundary search
@@ -194,8 +213,9 @@ def check_monotone(points: list[dict], designs: list, which: list[str], model: s
                 ver = verify(trial, model, method, sdp=False)
                 if ver.passed:                # a solver artefact: the smaller design holds at a's droop
                     designs[a] = trial
+                    crit = _critical(ver, trial.constraints, trial)
                     pa.update({"sum_Z": pb["sum_Z"], "scale": pb["scale"], "dgs": [dict(d) for d in pb["dgs"]],
-                               "binding": _critical(ver, trial.constraints, trial).get("binding"),
+                               "binding": crit.get("binding"), "binding_limit": crit.get("binding_limit"),
                                "verified": bool(ver.eigenvalues), "monotone": True,
                                "repaired": f"the design at droop factor {pb['droop_factor']:g} meets the "
                                            f"constraints here too (smaller sum Z): taken"})

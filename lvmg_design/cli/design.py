@@ -54,7 +54,7 @@ def _check_spec_target(path: str | None) -> None:
         raise SpecError([("--write-spec", f"{path} is a folder")])
 
 
-def _write_designed_spec(path: str | None, which: str, result, as_json: bool) -> None:
+def _write_designed_spec(path: str | None, which: str, result, as_json: bool, like=None) -> None:
     """Write the designed spec of a verified design to ``path`` (atomic); say so, or why not."""
     if path is None:
         return
@@ -71,10 +71,10 @@ def _write_designed_spec(path: str | None, which: str, result, as_json: bool) ->
     when = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC")
     header = [f"Designed by: {_command_line()}  ({when})",
               f"{which}: status {result.status}, verified in {result.verify_model or result.model}; "
-              "values in SI (ohm, H, rad/s per W, V per var)",
+              "values in SI (ohm, H, rad/s per W, V per var), couplings in the input's form, angles in degrees",
               "Check it: lvmg-design check THIS_FILE --model network-dynamic"]
     try:
-        written = write_spec_file(path, spec_yaml(result.spec, header))
+        written = write_spec_file(path, spec_yaml(result.spec, header, like=like))
     except OSError as exc:            # disk full, permissions changed since the check before work
         raise SpecError([("--write-spec", f"cannot write {path} ({exc.strerror or exc})")]) from None
     if not as_json:
@@ -111,7 +111,7 @@ def _run_design(which: str, spec: str, model, equilibrium, min_damping, min_deca
         raise Failed() from None
     show(result, as_json)
     _write_report(report, sp, result, as_json, meta={"solver": result.solver})
-    _write_designed_spec(write_spec, which, result, as_json)
+    _write_designed_spec(write_spec, which, result, as_json, like=sp)
     if not result.ok:
         raise Failed()
 

@@ -238,6 +238,21 @@ def sweep_curves(points, crossings, sigma: float, zeta_min: float, log: bool, ti
     return path
 
 
+_BIND_MARKERS = ("s", "^", "D", "v", "P", "*")
+
+
+def _binding_label(what: str, rows) -> str:
+    """Legend text of the points a constraint binds at: the field, and the nodes / DGs named there."""
+    short = str(what).replace("constraints.", "")
+    where = []
+    if "binds at" in rows:
+        for t in rows["binds at"].dropna():
+            head = str(t).split(" voltage")[0].split(" loading")[0] if t else ""
+            if head and head not in where and len(head) < 40 and not head.startswith(("mode", "frequency", "load")):
+                where.append(head)
+    return f"{short} binds" + (f" ({', '.join(where[:3])})" if where else "")
+
+
 def tradeoff_curve(points, title: str, path: Path) -> Path:
     """The min-Z boundary against the droop factor (one curve per damping floor); below: infeasible."""
     fig = _figure(7.0, 4.8)
@@ -249,6 +264,10 @@ def tradeoff_curve(points, title: str, path: Path) -> Path:
         ax.plot(x, y, "o-", ms=4, color=f"C{i}", label=f"min-Z boundary, ζ ≥ {zeta:g}")
         if i == 0 and len(x):
             ax.fill_between(x, 0, y, **SHADE, label=f"below the ζ ≥ {zeta:g} boundary: a constraint violated")
+        if "binding" in ok:          # which limit binds at each point: one marker per constraint
+            for j, (what, b) in enumerate(ok.groupby(ok["binding"].fillna("?"), sort=True)):
+                ax.plot(b[xcol].to_numpy(float), b[ycol].to_numpy(float), _BIND_MARKERS[j % len(_BIND_MARKERS)],
+                        ms=8, mfc="none", color=f"C{i}", label=f"ζ ≥ {zeta:g}: {_binding_label(what, b)}")
         bad = grp[grp[ycol].isna()]
         if len(bad):
             ax.plot(bad[xcol].to_numpy(float), np.zeros(len(bad)), "x", color=f"C{i}",

@@ -21,12 +21,41 @@ from typing import Any
 SPEC_SUFFIXES = (".yaml", ".yml")
 
 
-def spec_yaml(spec: Any, header: list[str]) -> str:
+def in_users_form(spec: Any, like: Any) -> dict:
+    """The data of ``spec`` with every DG coupling in the form ``like`` (the user's input spec) gave it.
+
+    A design writes couplings as ``{Z, theta}`` (min-Z varies magnitudes, angles kept); a coupling the user
+    gave as ``{R, L}`` stays ``{R, L}`` and one given as ``{R, X}`` stays ``{R, X}``, with the designed values
+    (``R = Z·cos θ``, ``L = Z·sin θ/w_n``, ``X = Z·sin θ``); a ``{Z, theta}`` coupling keeps its form with the
+    angle in degrees and its unit (``"22.5 deg"``). A form this function does not know is left as designed.
+    """
+    import math
+
+    data = spec.model_dump(by_alias=True, exclude_none=True, mode="json")
+    w_n = spec.system.nominal_frequency
+    given = {d.name: d.coupling.model_dump(exclude_none=True) for d in like.dgs}
+    for row, d in zip(data["dgs"], spec.dgs, strict=True):
+        form = set(given.get(d.name, {}))
+        z = d.coupling.impedance(w_n)
+        if form == {"R", "L"}:
+            row["coupling"] = {"R": z.real, "L": z.imag / w_n}
+        elif form == {"R", "X"}:
+            row["coupling"] = {"R": z.real, "X": z.imag}
+        elif form == {"Z", "theta"} or set(row.get("coupling", {})) == {"Z", "theta"}:
+            row["coupling"] = {"Z": abs(z), "theta": f"{math.degrees(math.atan2(z.imag, z.real)):.12g} deg"}
+    return data
+
+
+def spec_yaml(spec: Any, header: list[str], like: Any = None) -> str:
     """YAML text of ``spec`` (a Spec: SI values, the spec's own keys; or its data as a dict) after
-    ``header`` as ``#`` comments."""
+    ``header`` as ``#`` comments; with ``like`` (the input spec), couplings in the user's form
+    (:func:`in_users_form`)."""
     import yaml
 
-    data = spec if isinstance(spec, dict) else spec.model_dump(by_alias=True, exclude_none=True, mode="json")
+    if like is not None and not isinstance(spec, dict):
+        data = in_users_form(spec, like)
+    else:
+        data = spec if isinstance(spec, dict) else spec.model_dump(by_alias=True, exclude_none=True, mode="json")
     body = yaml.safe_dump(data, sort_keys=False, allow_unicode=True, width=100)
     lines = [f"# {h}" if h else "#" for h in header]
     return "\n".join(lines) + ("\n" if lines else "") + body
