@@ -216,9 +216,6 @@ def _any_limit(c) -> bool:
     return any_limit(c)
 
 
-#: the margins of the modes (the others are limits on the operating point)
-MODE_MARGINS = ("decay (1/s)", "damping (-)")
-
 
 def relative_margins(margins: dict[str, float], c: Constraints) -> dict[str, float]:
     """Every margin over its natural size (:func:`_scale`): the one normalisation of the package.

@@ -397,14 +397,20 @@ def binding_detail(check, analysis_scenario, spec, c, constraint_of: dict) -> di
     return out
 
 
-def critical_and_binding(ver, spec, c, constraint_of: dict) -> dict:
+#: the margins of the modes (the others are limits on the operating point)
+MODE_MARGINS = ("decay (1/s)", "damping (-)")
+
+
+def critical_and_binding(ver, spec, c, constraint_of: dict, scale_of) -> dict:
     """``critical`` of a design answer: the critical mode over every scenario (smallest decay or damping
     margin relative to its size) with its scenario, plus ``binding`` (the spec field of the constraint with
-    the smallest relative margin over every scenario) and ``binding_limit`` (:func:`binding_detail`)."""
-    from .constraints import MODE_MARGINS, _scale
+    the smallest relative margin over every scenario) and ``binding_limit`` (:func:`binding_detail`).
+
+    ``scale_of(key, c)``: the natural size of each margin (:func:`lvmg_design.constraints._scale`).
+    """
 
     def rel(s, keys) -> float:
-        return min(s.check.margins[k] / _scale(k, c) for k in keys)
+        return min(s.check.margins[k] / scale_of(k, c) for k in keys)
 
     s_b = min(ver.scenarios, key=lambda s: rel(s, [s.check.binding]))
     s_c = min(ver.scenarios, key=lambda s: rel(s, MODE_MARGINS))

@@ -1321,9 +1321,10 @@ def _not_worse_than_common_scale(spec: Spec, result: DesignResult, model, equili
 def _critical(ver, c, spec: Spec) -> dict:
     """The critical mode over every scenario, and the binding constraint named (which limit, where):
     :func:`lvmg_design.oplimits.critical_and_binding`."""
+    from ..constraints import _scale
     from ..oplimits import critical_and_binding
 
-    return critical_and_binding(ver, spec, c, _CONSTRAINT_OF)
+    return critical_and_binding(ver, spec, c, _CONSTRAINT_OF, _scale)
 
 
 
