@@ -567,6 +567,13 @@ def run_study(spec: Spec, samples: int, seed: int = 0, scheduler: str | None = N
                      "(Newton from the nominal point did not converge)")
     if problem.model != "simplified":
         notes.append(f"{problem.model}: the shunt resistances of inductive nodes keep their nominal values")
+    from .oplimits import FIELDS, any_limit
+
+    if any_limit(spec.constraints):      # the batch evaluation covers the mode and deviation margins only
+        given = [f for f in FIELDS.values() if getattr(spec.constraints, f.split(".")[1]) is not None]
+        notes.append(f"the operating limits ({', '.join(given)}) are not part of this probability (the batch "
+                     "evaluation covers the modes and the deviation limits); check the worst sample with "
+                     "`lvmg-design check`")
     return StudyResult(name=spec.name, samples=samples, seed=seed, scheduler=scheduler, problem=problem,
                        factors=factors, values=values, passed=passed, relative=relative, notes=tuple(notes))
 
