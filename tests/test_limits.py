@@ -269,6 +269,8 @@ def test_cigre_tradeoff_with_a_node_voltage_band(tmp_path, run_cli):
     for p in pts:
         assert p["binding"], p                        # named at every point, solved or not
         if p["sum_Z"] is None:
+            # no coupling scale meets the frequency limit inside the band: the reason names the conflict
+            assert "constraints.node_voltage" in p["reason"], p["reason"]
             continue
         bl = p["binding_limit"]
         assert bl["constraint"] == p["binding"] or bl["kind"] == "design bound"

@@ -609,7 +609,10 @@ def bracket_boundary(margin, start: float, lower: float, upper: float, better_do
     v = min(max(start, lower), upper)
 
     def done(value, at_bound, root=None, note=""):
-        return _Boundary(value, at_bound, root, count, time.perf_counter() - t0, v, note)
+        # none feasible: the value tried with the largest margin (where the constraints come closest)
+        tried = [x for x, m in cache.items() if m is not None]
+        best = max(tried, key=lambda x: cache[x]) if value is None and tried else v
+        return _Boundary(value, at_bound, root, count, time.perf_counter() - t0, best, note)
 
     if ok(v):
         good = v
@@ -1254,6 +1257,19 @@ def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | Non
               f"{reached_txt} ({final.solver.get('name', 'solver')}: {status_txt})")
     if field_.startswith("operating point"):
         reason = f"no feasible operating point in scenario {scen!r}: {field_} ({status_txt})"
+    else:                     # limits in conflict: another point tried is worst on another constraint
+        near = []
+        if par.one_parameter is not None:     # the neighbours of the best value (one bracketing step away)
+            for f in (_STEP, 1 / _STEP):
+                xn = np.clip(np.asarray(xb, float) * f, par.lbx, par.ubx)
+                if not np.allclose(xn, xb):
+                    near.append((f"{par.one_parameter[0]} = {float(xn[0]):.4g}", xn,
+                                 _worst(par.apply(spec, xn), vm, method_vm)))
+        other = [(lb, w) for lb, _x, w in scored + near if w[1] != field_ and math.isfinite(w[0])]
+        if other:
+            lb, w = max(other, key=lambda item: item[1][0])
+            reason += (f"; at {lb} the worst constraint is {w[1]} instead (relative margin {w[0]:.3g} in scenario "
+                       f"{w[2]!r}): the constraints conflict there")
     sp_b = par.apply(spec, xb)
     return DesignResult(
         command=command, status="infeasible", model=vm,

@@ -123,6 +123,10 @@ class DesignResult(Result):
                        "pass": s.check.passed, "binding": s.check.binding}
                 for k, v in s.check.margins.items():
                     row[f"margin {k}"] = v
+                for k, lm in getattr(s.check, "limits", {}).items():
+                    row[f"{k.split(' (')[0]} binds at"] = lm.text()
+                for r in getattr(s.check, "observed", {}).get("loading", []):
+                    row[f"{r['dg']} loading |S|/rating (-)"] = r["loading"]
                 cert = s.certificate
                 row["Lyapunov decay"] = cert.decay.passed
                 row["Lyapunov damping"] = None if cert.damping is None else cert.damping.passed
@@ -176,6 +180,12 @@ class DesignResult(Result):
             b = self.verification.bracket
             summary.update({"bracketing root (-)": b.root, "bracketing relative difference (-)":
                             b.relative_difference, "bracketing agrees": b.agrees})
+        if self.critical is not None:
+            bl = self.critical.get("binding_limit") or {}
+            summary["binding constraint"] = self.critical.get("binding")
+            summary["binding limit (where)"] = bl.get("text") or (bl.get("nearest_constraint") or {}).get("text")
+            summary["binding limit scenario"] = bl.get("scenario")
+            summary["critical mode scenario"] = self.critical.get("scenario")
         if self.cross_check is not None:
             summary["cross-check (network-dynamic)"] = self.cross_check.get("message", "")
         out["Summary"] = pd.DataFrame([{"field": k, "value": v} for k, v in summary.items()])
@@ -235,5 +245,6 @@ def _stage_row(stage: dict, dgs) -> dict:
     cr = stage.get("critical")
     if cr:
         row["binding"] = cr.get("binding")
+        row["binds at"] = (cr.get("binding_limit") or {}).get("text")
         row["critical ζ (-)"] = cr.get("damping_ratio")
     return row
