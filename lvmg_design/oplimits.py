@@ -51,6 +51,12 @@ FIELDS = {
     "load served (-)": "constraints.min_load_served",
 }
 
+#: the NLP rows hold every limit this far inside (relative to its natural size, :func:`scale`): IPOPT relaxes
+#: bounds by ~1e-8 and the verification needs a margin ≥ 0 (measured: a network-static min-Z with node_voltage
+#: [0.9, 1.008] ended on 1.008 + 1e-10 and failed it); the one-parameter answers keep the same 1e-6
+#: (design.problems.TARGET_MARGIN)
+ROW_MARGIN = 1e-6
+
 #: without ``constraints.node_voltage`` a design or check warns when a node leaves this band (pu): the EN 50160
 #: band. (The physics guard, lvmg_design.safety.VOLTAGE_BAND = 0.5-1.5 pu, already refuses points beyond it.)
 ADVISORY_VOLTAGE_BAND = (0.9, 1.1)
@@ -273,7 +279,7 @@ def nlp_rows(spec: Any, scenario: Any, outputs: dict, subs: Any) -> list[tuple[A
             parts.append(ca.SX(outputs["V_L"]))
         v = subs(ca.vertcat(*parts)) / V_n
         mid, half = (lo + hi) / 2, (hi - lo) / 2
-        rows.append(((v - mid) / half, -1.0, 1.0, "constraints.node_voltage"))
+        rows.append(((v - mid) / half, -1.0 + ROW_MARGIN, 1.0 - ROW_MARGIN, "constraints.node_voltage"))
     if c.max_loading is not None and outputs.get("P") is not None:
         P, Q = subs(ca.SX(outputs["P"])), subs(ca.SX(outputs["Q"]))
         ratings = _entry_ratings(spec, P.numel())
@@ -281,17 +287,18 @@ def nlp_rows(spec: Any, scenario: Any, outputs: dict, subs: Any) -> list[tuple[A
         if idx:
             r = ca.DM([ratings[k] for k in idx])
             ld2 = (P[idx] ** 2 + Q[idx] ** 2) / (r**2)              # (|S|/rating)², smooth at S = 0
-            rows.append((ld2 / c.max_loading**2, -np.inf, 1.0, "constraints.max_loading"))
+            rows.append((ld2 / c.max_loading**2, -np.inf, (1.0 - ROW_MARGIN) ** 2, "constraints.max_loading"))
     if c.frequency_band is not None:
         lo, hi = c.frequency_band
         w = subs(ca.SX(outputs["w_e"]))
         mid, half = (lo + hi) / 2, (hi - lo) / 2
-        rows.append(((w - mid) / half, -1.0, 1.0, "constraints.frequency_band"))
+        rows.append(((w - mid) / half, -1.0 + ROW_MARGIN, 1.0 - ROW_MARGIN, "constraints.frequency_band"))
     if c.min_load_served is not None and outputs.get("P_L") is not None:
         P_nom = nominal_load_power(spec, scenario.load_scale)
         if P_nom > 0:
             share = subs(ca.SX(outputs["P_L"])) / P_nom
-            rows.append((share, c.min_load_served, np.inf, "constraints.min_load_served"))
+            lo = c.min_load_served + ROW_MARGIN * scale("load served (-)", c)
+            rows.append((share, lo, np.inf, "constraints.min_load_served"))
     return rows
 
 
