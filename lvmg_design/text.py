@@ -125,12 +125,15 @@ def check_text(result) -> str:
         floors.append(f"|w_e - w_s| <= {c['max_frequency_deviation']:g} rad/s")
     if c.get("max_voltage_deviation") is not None:
         floors.append(f"|E - E_s| <= {c['max_voltage_deviation']:g} V")
+    from .oplimits import constraint_phrases, observed_lines
+
+    floors += constraint_phrases(c)
     out.append(f"{a.name}: model {a.model}, equilibrium {a.equilibrium_method}; constraints {', '.join(floors)}")
     if c.get("min_damping_ratio", 0) > 0 and any(s.check.exempt for s in result.scenarios):
         from .constraints import damping_rule_text
 
         out.append(f"  {damping_rule_text(c.get('damping_modes', 'droop'))}")
-    for w in a.warnings:
+    for w in result.warnings:
         out.append(f"warning: {w}")
     for s in result.scenarios:
         chk = s.check
@@ -142,7 +145,8 @@ def check_text(result) -> str:
                    + (f", dominant states {', '.join(s.binding_states)}" if getattr(s, "binding_states", None)
                       else ""))
         for k, v in chk.margins.items():
-            out.append(f"  margin {k:<20}{v:>12.4f}")
+            out.append(f"  margin {k:<24}{v:>12.4f}" + (f"  {chk.limits[k].text()}" if k in chk.limits else ""))
+        out += observed_lines(chk.observed)
         if chk.exempt and c.get("min_damping_ratio", 0) > 0:
             out.append("  exempt from the damping floor (network current modes): " + ", ".join(
                 f"{m['re']:.4g} ± {abs(m['im']):.4g}j (dq ζ = {m['damping_ratio']:.3f})" for m in chk.exempt))
@@ -312,9 +316,12 @@ def design_lines(result: Any) -> list[str]:
     out.append(f"{result.command}: {result.status} (model {result.model}, "
                f"equilibrium {result.equilibrium_method})")
     c = result.constraints
+    from .oplimits import constraint_phrases
+
     out.append(f"  constraints: Re λ <= -{c['min_decay_rate']:g} 1/s, ζ >= {c['min_damping_ratio']:g}"
                + (f", |Δw| <= {c['max_frequency_deviation']:g} rad/s" if c["max_frequency_deviation"] else "")
-               + (f", |ΔE| <= {c['max_voltage_deviation']:g} V" if c["max_voltage_deviation"] else ""))
+               + (f", |ΔE| <= {c['max_voltage_deviation']:g} V" if c["max_voltage_deviation"] else "")
+               + "".join(f", {p}" for p in constraint_phrases(c)))
     vm, dm = getattr(result, "verify_model", None), getattr(result, "design_model", None)
     if vm and (vm != dm or vm == "simplified"):
         out.append(f"  designed with {dm}, verified with {vm} (design.verify_model)")
@@ -340,9 +347,15 @@ def design_lines(result: Any) -> list[str]:
         out.append(f"  common factor: {result.scale:.6g}")
     cr = result.critical
     if cr is not None:
-        out.append(f"  binding: {cr['binding']} in scenario {cr['scenario']!r}: mode {cr['re']:.4f} ± "
-                   f"{abs(cr['im']):.4f}j (ζ = {cr['damping_ratio']:.4f})"
-                   + (f", at the {cr['at']}" if cr.get("at") else ""))
+        bl = cr.get("binding_limit") or {}
+        where = bl.get("nearest_constraint", bl) if bl.get("kind") == "design bound" else bl
+        out.append(f"  binding: {cr['binding']}"
+                   + (f" in scenario {where['scenario']!r}" if where.get("scenario") else "")
+                   + (f": {where['text']}" if where.get("text") and bl.get("kind") != "design bound" else "")
+                   + (f" (nearest constraint: {where['constraint']}, {where.get('text', '')})"
+                      if bl.get("kind") == "design bound" and where.get("constraint") else ""))
+        out.append(f"  critical mode: {cr['re']:.4f} ± {abs(cr['im']):.4f}j (ζ = {cr['damping_ratio']:.4f}) in "
+                   f"scenario {cr['scenario']!r}" + (f", at the {cr['at']}" if cr.get("at") else ""))
     v = result.verification
     out += verification_lines(v)
     s = result.solver
