@@ -351,10 +351,11 @@ class MaxDroop(_Base):
 class Design(_Base):
     min_Z: MinZ = MinZ()
     max_droop: MaxDroop = MaxDroop()
-    formulation: Literal["auto", "lmi", "spectral", "ssa"] = Field(
+    formulation: Literal["auto", "lmi", "spectral", "ssa", "modal"] = Field(
         "auto", description="eigenvalue constraints of the design NLP: Lyapunov certificates (lmi), per-mode "
-        "exact eigenvalues (spectral), smoothed spectral abscissa via Lyapunov equations (ssa), or chosen "
-        "by measurement (auto)")
+        "exact eigenvalues (spectral), smoothed spectral abscissa via Lyapunov equations (ssa), per-mode rows "
+        "on the verification network model itself with exact eigenvalue derivatives (modal, fleet scale), "
+        "or chosen by measurement (auto)")
     verify_model: Literal["simplified", "network-static", "network-dynamic"] = Field(
         "network-dynamic", description="model a design must meet the constraints in to be solved or feasible "
         "(designs made with a lower fidelity are continued in it); simplified: the published method alone")

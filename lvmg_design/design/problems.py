@@ -21,7 +21,7 @@ from ..certify import BracketResult, bracket, verify, worst_margin
 from ..errors import InfeasibleOperatingPoint, SolverFailure, SpecError
 from ..models import build_model, network_fleet
 from ..spec import Spec
-from . import classes, nlp
+from . import classes, modal, nlp
 from .crosscheck import cross_check
 from .result import DesignResult
 from .starts import with_line_start
@@ -457,8 +457,9 @@ def choose_formulation(requested: str, states: int, model: str = "simplified", v
       network-static: the LMI NLP stops at IPOPT's iteration limit after 24 s, the spectral one solves
       in 9 iterations, 0.03 s), with the same ``ssa`` fallback when its IPOPT does not converge.
     """
-    if requested not in ("auto", "lmi", "spectral", "ssa"):
-        raise SpecError([("design.formulation", f"unknown formulation {requested!r} (auto, lmi, spectral or ssa)")])
+    if requested not in ("auto", "lmi", "spectral", "ssa", "modal"):
+        raise SpecError([("design.formulation",
+                          f"unknown formulation {requested!r} (auto, lmi, spectral, ssa or modal)")])
     if requested != "auto":
         return requested
     if variables > 1 and states >= SSA_MIN_STATES:
@@ -722,8 +723,11 @@ def _nlp_stage(spec, command, par, model, equilibrium, sdp, ipopt, formulation, 
     if not hasattr(mdl, "symbolic"):
         raise SpecError([("analysis.model", f"model {model!r} has no symbolic linearisation; "
                           "the design commands need one (use --model simplified)")])
-    states = max(mdl.symbolic(sc, par.params).A_r.shape[0] for sc in spec.scenarios)
-    form = choose_formulation(formulation or spec.design.formulation, states, mdl.name, par.x.numel())
+    if (formulation or spec.design.formulation) == "modal":      # no symbolic linearisation at fleet scale
+        states, form = modal.state_count(spec, mdl), "modal"
+    else:
+        states = max(mdl.symbolic(sc, par.params).A_r.shape[0] for sc in spec.scenarios)
+        form = choose_formulation(formulation or spec.design.formulation, states, mdl.name, par.x.numel())
     starts_ = ([start] if start is not None else []) + list(par.starts)
     scored = [(label, x0, worst_margin(par.apply(spec, x0), model, method)) for label, x0 in starts_]
     feasible = [s for s in scored if s[2] >= 0]
@@ -1022,6 +1026,8 @@ def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | Non
     """
     design_model = model or spec.analysis.model
     vm, notes = verification_model(spec, design_model)
+    # fleet scale (issue 19): where the modal formulation applies it designs in the verification model directly
+    design_model, formulation = modal.route(spec, par, design_model, vm, formulation)
     models = [design_model] if vm == design_model else [design_model, vm]
     varied = _varied_names(spec, command)
     objective = _objective(par)
