@@ -50,14 +50,16 @@ import numpy as np
 
 #: rows whose gradient is computed: relative value above ``−WINDOW`` (the SQP uses every row: ``inf``)
 WINDOW = 0.6
+#: ... in the SQP: rows further than this from their floor (natural sizes) keep a zero gradient (a trust box
+#: of at most a factor 2 does not bring them to it; their values are still exact and every row is checked)
+SQP_WINDOW = 2.0
 #: rows are held at ``≤ −TARGET`` (relative margin) at first: the verification's Lyapunov certificate fails
 #: exactly on the boundary (problems.TARGET_MARGIN = 1e-6); twice that keeps the answer ~1e-6 inside. Where
 #: the answer does not pass the verification's own measure, the target grows by TARGET_GROWTH (see solve)
 TARGET = 2e-6
-#: moves along the answer's ray tried when the verification's measure puts it outside (see solve), and the
-#: relative margin that measure must show (problems.TARGET_MARGIN)
+#: moves along the answer's ray tried when the verification (eigenvalues of the whole A_r and the Lyapunov
+#: certificate, :func:`lvmg_design.certify.verify`) does not pass it (see solve)
 RETREATS = (1e-5, 3e-5, 1e-4, 3e-4, 1e-3, 3e-3, 1e-2)
-RETREAT_MARGIN = 1e-6
 #: iteration limit (SLSQP iterations over all rounds)
 MAX_ITER = 2000
 
@@ -93,7 +95,9 @@ def _nz_function(name: str, inputs: list, mats: list):
         M = ca.sparsify(ca.SX(M))
         sp = M.sparsity()
         rows, cols = sp.get_triplet()
-        pats.append((np.asarray(rows, int), np.asarray(cols, int), M.shape))
+        # (row, column) per nonzero, and the CSC structure of CasADi's own column-major nonzero order
+        pats.append((np.asarray(rows, int), np.asarray(cols, int), M.shape,
+                     np.asarray(sp.row(), np.int32), np.asarray(sp.colind(), np.int32)))
         nz.append(M.nz[:] if M.nnz() else ca.SX(0, 1))
         offs.append(offs[-1] + M.nnz())
     vec = ca.vertcat(*[ca.vertcat(*v) if isinstance(v, list) else v for v in nz])
@@ -103,8 +107,8 @@ def _nz_function(name: str, inputs: list, mats: list):
 def _sparse(vals: np.ndarray, pat):
     import scipy.sparse as sps
 
-    rows, cols, shape = pat
-    return sps.csc_matrix((vals, (rows, cols)), shape=shape)
+    _rows, _cols, shape, indices, indptr = pat
+    return sps.csc_matrix((vals, indices, indptr), shape=shape)
 
 
 @dataclass
@@ -126,6 +130,7 @@ class _Scenario:
     u: np.ndarray         # last accepted power-flow solution
     fast: object = None   # mask of the reduced states decoupled as fast (None: not chosen yet / none)
     fast_chosen: bool = False
+    L: object = None      # the last decoupling (warm start of the next)
 
 
 @dataclass
@@ -367,7 +372,7 @@ class ModalEvaluator:
         W = np.zeros((len(pairs), T.shape[0]), complex)
         parts = [(Yf, Vf, 1.0), (Yf, Aa, -1.0), (Bb, Vf, -1.0), (Bb, Aa, 1.0)]
         for b, (L_, R_, sgn) in enumerate(parts):
-            rr, cc, _shape = s.blk_pats[b]
+            rr, cc = s.blk_pats[b][:2]
             if rr.size == 0:
                 continue
             W[:, o[b]:o[b + 1]] = sgn * (L_[rr][:, P_idx].conj() * R_[cc][:, Q_idx]).T
@@ -422,6 +427,41 @@ class ModalEvaluator:
             s.u = pt.us[s.name]
 
 
+@dataclass
+class _Decoupled:
+    A: np.ndarray
+    F: np.ndarray
+    L: np.ndarray
+    A12: np.ndarray
+    s: np.ndarray
+    f: np.ndarray
+    converged: bool
+
+
+def _decouple(A: np.ndarray, fast: np.ndarray, L0: np.ndarray | None) -> _Decoupled:
+    """The decoupling of :class:`lvmg_design.decouple._Qss` (the same Riccati fixed point
+    ``L ← A22⁻¹·(L·A_s − A21)``), started from the previous design point's ``L`` where its shape fits
+    (one or two steps instead of several from the quasi-steady state ``−A22⁻¹·A21``)."""
+    import scipy.linalg as sla
+
+    from ..decouple import _Qss
+
+    f, sl = fast, ~fast
+    A11, A12 = A[np.ix_(sl, sl)], A[np.ix_(sl, f)]
+    A21, A22 = A[np.ix_(f, sl)], A[np.ix_(f, f)]
+    lu = sla.lu_factor(A22)
+    L = L0 if L0 is not None and L0.shape == A21.shape else -sla.lu_solve(lu, A21)
+    converged = False
+    for _ in range(_Qss.MAX_STEPS):
+        L_new = sla.lu_solve(lu, L @ (A11 + A12 @ L) - A21)
+        change = np.max(np.abs(L_new - L)) / max(np.max(np.abs(L_new)), 1e-300)
+        L = L_new
+        if change <= _Qss.TOL:
+            converged = True
+            break
+    return _Decoupled(A11 + A12 @ L, A22 - L @ A12, L, A12, sl, f, converged)
+
+
 def _slow_eig(s: _Scenario, A_r: np.ndarray):
     """Eigenvalues with right and left eigenvectors (columns, ``vlᴴ·A_r = λ·vlᴴ``) of ``A_r``, the very fast
     states decoupled exactly first (:class:`lvmg_design.decouple._Qss`, chosen once per scenario by
@@ -433,7 +473,7 @@ def _slow_eig(s: _Scenario, A_r: np.ndarray):
     """
     import scipy.linalg as sla
 
-    from ..decouple import _Qss, qss_states
+    from ..decouple import qss_states
 
     q = None
     if not s.fast_chosen or s.fast is not None:
@@ -441,19 +481,20 @@ def _slow_eig(s: _Scenario, A_r: np.ndarray):
             s.fast, s.fast_chosen = qss_states(A_r), True
         if s.fast is not None:
             try:
-                q = _Qss(A_r, s.fast)
+                q = _decouple(A_r, s.fast, s.L)
             except (np.linalg.LinAlgError, ValueError):
                 q = None
             if q is not None and not q.converged:
                 q = None
             if q is None:                       # the split moved: choose it again here
-                s.fast = qss_states(A_r)
+                s.fast, s.L = qss_states(A_r), None
                 if s.fast is not None:
-                    q = _Qss(A_r, s.fast)
+                    q = _decouple(A_r, s.fast, None)
                     q = q if q.converged else None
     if q is None:
         lam, vl, vr = sla.eig(A_r, left=True, right=True)
         return lam, vl, vr
+    s.L = q.L
     lam, yl, vs = sla.eig(q.A, left=True, right=True)
     n = A_r.shape[0]
     vr = np.zeros((n, lam.size), complex)
@@ -528,7 +569,7 @@ class _SortedRows:
     count at the start), sorted (continuous whatever the order of the modes), padded far inside."""
 
     def __init__(self, ev: ModalEvaluator, x0: np.ndarray):
-        ev.window = math.inf
+        ev.window = SQP_WINDOW
         self.ev, self.n = ev, x0.size
         self.cache: dict[bytes, object] = {}
         self.last_ok = None
@@ -695,14 +736,15 @@ def optimise_sqp(ev: ModalEvaluator, x0: np.ndarray, max_iter: int = MAX_ITER, m
 def solve(spec, par, x0: np.ndarray, model: str, ipopt: dict | None = None):
     """The modal design from ``x0`` in ``model``, as an :class:`lvmg_design.design.nlp.NlpOutcome`.
 
-    The answer must also pass the verification's own measure (:func:`lvmg_design.certify.worst_margin`, a
-    dense eigen-decomposition of the whole stiff ``A_r``). Where the optimum puts two modes into coalescence
-    on the floor (a defective double eigenvalue: they move like the square root of a perturbation, measured
-    on the 10-DG bus: a 1e-6 relative move changes the binding ζ by 2e-4), that measure and the decoupled one
-    of :func:`_slow_eig` differ by ~1e-3 relative; the answer is then moved along its ray (every coupling
-    ``×(1 + t)``, every gain ``×(1 − t)``, :data:`RETREATS`) until that measure also puts it inside.
+    The answer must also pass the verification (:func:`lvmg_design.certify.verify`: a dense
+    eigen-decomposition of the whole stiff ``A_r`` and the Lyapunov certificate). Where the optimum puts
+    two modes into coalescence on the floor (a defective double eigenvalue: they move like the square root
+    of a perturbation; measured on the 10-DG bus, a 1e-6 relative move changes the binding ζ by 2e-4), that
+    measure and the decoupled one of :func:`_slow_eig` differ by up to ~1e-3 relative; the answer is then
+    moved along its ray (every coupling ``×(1 + t)``, every gain ``×(1 − t)``, :data:`RETREATS`, the
+    smallest such move to a quarter decade) until the verification passes it.
     """
-    from ..certify import worst_margin
+    from ..certify import verify
     from .nlp import NlpOutcome
 
     t_b = time.perf_counter()
@@ -717,13 +759,30 @@ def solve(spec, par, x0: np.ndarray, model: str, ipopt: dict | None = None):
 
     out = optimise_sqp(ev, x0, max_iter=max_iter, max_seconds=left())
     x, status = out.x, f"modal SQP: {out.status}"
-    if out.success and worst_margin(par.apply(spec, x), model, None) < RETREAT_MARGIN:
+    def passes(xv) -> bool:                 # the verification of problems._nlp_stage: eigenvalues and certificate
+        return verify(par.apply(spec, xv), model, None, sdp=False).passed
+
+    if out.success and not passes(x):
         lbx, ubx = np.asarray(par.lbx, float), np.asarray(par.ubx, float)
+
+        def moved(t):
+            return np.clip(x * (1 + t) if par.better_down else x * (1 - t), lbx, ubx)
+
+        def inside(t):
+            return passes(moved(t))
+
+        bad = 0.0
         for t in RETREATS:
-            xt = np.clip(x * (1 + t) if par.better_down else x * (1 - t), lbx, ubx)
-            if worst_margin(par.apply(spec, xt), model, None) >= RETREAT_MARGIN:
-                x, status = xt, f"{status}; moved {t:.0e} along its ray into the verification's feasible set"
+            if inside(t):
+                for _ in range(4):          # the smallest such move, to a quarter of a decade
+                    mid = math.sqrt(t * bad) if bad > 0 else t / 3
+                    if inside(mid):
+                        t = mid
+                    else:
+                        bad = mid
+                x, status = moved(t), f"{status}; moved {t:.1e} along its ray into the verification's feasible set"
                 break
+            bad = t
     return NlpOutcome(success=out.success, return_status=status, x=x,
                       objective=float(ev.f_fun(x)[0]), iterations=out.iterations, seconds=time.perf_counter() - t0,
                       build_seconds=build, variables=par.x.numel(), constraints=out.rows,
