@@ -1,0 +1,169 @@
+"""The ``modal`` formulation (issue 19): per-mode rows on the verification network model itself.
+
+Independent references: central differences of the exact eigenvalues (gradients), brentq bracketing of the
+exact margin (one-parameter answers), the verification of :func:`lvmg_design.certify.verify` and ``check``
+in network-dynamic (designs), the 1 % single-DG steps, and the verified answer of the design path before
+this formulation (``tests/data/fleet_current_path.json``, with its source).
+"""
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from lvmg_design.certify import verify
+from lvmg_design.design import modal, problems
+from lvmg_design.spec import _validate
+
+DATA = Path(__file__).resolve().parent / "data" / "fleet_current_path.json"
+
+
+def bus(N: int, identical: bool = False, design: dict | None = None) -> object:
+    """N DGs each 35 m from one load node (the fleet of benchmarks/bench_design_scale.py), default config."""
+    dgs, ln = [], []
+    for i in range(N):
+        f = 1.0 if identical else 1.0 + 0.37 * ((i * 7) % 5) / 4
+        k3, k4 = (0, 0) if identical else (i % 3, i % 4)
+        dgs.append({"name": f"DG{i + 1}", "node": f"n{i + 1}", "m": 0.005 / f, "n": 0.01 / f,
+                    "coupling": {"R": 0.11 + 0.08 * k3 / 2, "L": 0.77e-3 * (1 + 0.5 * k4 / 3)}})
+        ln.append({"name": f"l{i + 1}", "from": f"n{i + 1}", "to": "load", "R": 0.162 * 0.035, "X": 0.0832 * 0.035})
+    data = {
+        "name": f"bus-{N}",
+        "system": {"phases": 3, "nominal_voltage": 130, "nominal_frequency": 377, "voltage_setpoint": 132,
+                   "frequency_setpoint": 380, "power_filter_cutoff": 31.85},
+        "dgs": dgs, "lines": ln,
+        "loads": [{"name": "load", "node": "load", "R": 47.0 / (N / 2), "X": 56.5 / (N / 2)}],
+        "constraints": {"min_damping_ratio": 0.1, "min_decay_rate": 5.0},
+        "design": design or {},
+    }
+    return _validate(data, None)
+
+
+def _nearest(lam: np.ndarray, z: complex) -> complex:
+    return complex(lam[np.argmin(np.abs(lam - z))])
+
+
+def test_eigenvalue_gradients_match_central_differences():
+    spec = bus(3)
+    par = problems.min_z_parametrisation(spec)
+    ev = modal.ModalEvaluator(spec, par, "network-dynamic")
+    ev.window = math.inf
+    x = np.array([1.3, 1.1, 0.9])
+    s = ev.scenarios[0]
+    res = ev._scenario(s, x, s.u, True)
+    # relative step: the eigenvalues carry ~1e-6 1/s of round-off (the decoupling of the stiff matrix), so a
+    # step of 1e-2·x keeps it below 1e-4 of the quotient, and the O(h²) truncation is ~1e-4 relative
+    h = 1e-2
+    checked = 0
+    for cl, data in res["clusters"]:
+        lam = complex(data.lam[0])
+        if abs(lam) > 2e3:        # line modes: checked alike, but the floors bind on the slow ones
+            continue
+        for j in range(x.size):
+            e = np.zeros(x.size)
+            e[j] = h * x[j]
+            lp = _nearest(ev._scenario(s, x + e, s.u, False)["lam"], lam)
+            lm = _nearest(ev._scenario(s, x - e, s.u, False)["lam"], lam)
+            fd = (lp - lm) / (2 * e[j])
+            exact = complex(data.E[0, 0, j])
+            # 2e-3 of the gradient's size plus 5e-4 (1/s per unit of x) is above truncation and round-off
+            # (measured: at most 3e-4) and far below a wrong term (the operating point's sensitivity alone
+            # changes these derivatives by 10-100 %)
+            assert abs(fd - exact) <= 2e-3 * abs(exact) + 5e-4, (cl, j, fd, exact)
+            checked += 1
+    assert checked >= 6
+
+
+def test_row_gradients_match_central_differences():
+    """The rows SLSQP sees (relative decay and damping margins), against central differences of their values."""
+    spec = bus(3)
+    par = problems.min_z_parametrisation(spec)
+    ev = modal.ModalEvaluator(spec, par, "network-dynamic")
+    ev.window = math.inf
+    x = np.array([1.2, 0.8, 1.0])
+    pt = ev.point(x)
+    V, G, _labels = modal._linear_rows(pt, spec.constraints)
+    h = 1e-2             # as above: round-off of the eigenvalues ~1e-6, truncation O(h²)
+    for j in range(x.size):
+        e = np.zeros(x.size)
+        e[j] = h * x[j]
+        Vp, _gp, _l = modal._linear_rows(ev.point(x + e), spec.constraints)
+        Vm, _gm, _l = modal._linear_rows(ev.point(x - e), spec.constraints)
+        # the rows come in the same mode order at three points this close (no mode crosses another here)
+        fd = (Vp - Vm) / (2 * e[j])
+        # the rows are relative margins (order one): 2e-3 relative plus 5e-4, as for the eigenvalues
+        assert np.allclose(fd, G[:, j], rtol=2e-3, atol=5e-4), (j, fd, G[:, j])
+
+
+def test_one_parameter_answer_equals_the_exact_bracketing():
+    """A common scale on every coupling: the modal SQP on one variable against brentq on the exact margin."""
+    spec = bus(3, design={"min_Z": {"common_scale": True}, "verify_model": "network-static"})
+    par = problems.min_z_parametrisation(spec)
+    out = modal.solve(spec, par, par.starts[1][1], "network-static")
+    assert out.success
+    name, lo, hi, _above = par.one_parameter
+    b = problems.bracket_boundary(
+        lambda v: problems._rel_margin(par.apply(spec, np.array([v])), "network-static", None),
+        float(par.starts[0][1][0]), lo, hi, better_down=True)
+    assert b.value is not None and not b.at_bound
+    # both stop ~1e-6 relative inside the boundary (TARGET 2e-6 of the margin, TARGET_MARGIN 1e-6): 1e-5
+    assert out.x[0] == pytest.approx(b.value, rel=1e-5)
+
+
+def test_identical_dgs_with_coalescing_droop_modes_solve():
+    """Eight identical DGs: their droop modes are multiple (every per-mode derivative is ill-defined there).
+    The 20-DG case runs in benchmarks/bench_fleet_design.py ("identical min-Z 20"), too slow for make test."""
+    spec = bus(8, identical=True)
+    par = problems.min_z_parametrisation(spec)
+    out = modal.solve(spec, par, par.starts[1][1], "network-dynamic")
+    assert out.success, out.return_status
+    assert verify(par.apply(spec, out.x), "network-dynamic", None, sdp=False).passed
+    # below the upper bound by far (the start): the design moved onto the boundary
+    assert out.objective < 0.5 * float(problems._objective(par)(par.starts[1][1]))
+
+
+def test_route_takes_per_dg_network_designs_only():
+    spec = bus(3)
+    par = problems.min_z_parametrisation(spec)
+    assert modal.route(spec, par, "simplified", "network-dynamic", None) == ("network-dynamic", "modal")
+    assert modal.route(spec, par, "simplified", "network-dynamic", "ssa") == ("simplified", "ssa")
+    assert modal.route(spec, par, "simplified", "simplified", None) == ("simplified", None)
+    one = bus(3, design={"min_Z": {"common_scale": True}})
+    assert modal.route(one, problems.min_z_parametrisation(one), "simplified", "network-dynamic", None) == \
+        ("simplified", None)
+    limited = _validate({**bus(3).model_dump(by_alias=True, exclude_none=True),
+                         "constraints": {"min_damping_ratio": 0.1, "max_frequency_deviation": 5.0}}, None)
+    assert modal.route(limited, problems.min_z_parametrisation(limited), "simplified", "network-dynamic",
+                       None) == ("simplified", None)
+
+
+def test_ten_dg_default_config_design_is_verified_optimal_and_written(run_cli, tmp_path):
+    """Per-DG min-Z of 10 heterogeneous DGs in the default configuration (verification in network-dynamic):
+    no worse than the verified answer of the design path before (tests/data), ``--write-spec`` passes
+    ``check --model network-dynamic``, and a 1 % smaller coupling on any single DG breaks a constraint."""
+    spec = bus(10)
+    src = tmp_path / "fleet.yaml"
+    src.write_text(yaml.safe_dump(spec.model_dump(by_alias=True, exclude_none=True)), encoding="utf-8")
+    out = tmp_path / "designed.yaml"
+    code, stdout, _err = run_cli("min-Z", src, "--json", "--write-spec", out)
+    assert code == 0
+    r = json.loads(stdout)
+    assert r["status"] == "solved", r.get("warnings")
+    Z0 = {d.name: abs(d.coupling.impedance(377.0)) for d in spec.dgs}
+    obj = sum(d["Z"] for d in r["dgs"]) / sum(Z0.values())
+    ref = json.loads(DATA.read_text())["bus_fleet_10_min_z_per_dg"]["objective_sum_Z_over_sum_Z0"]
+    assert obj <= ref * (1 + 1e-9)
+    code, stdout, _ = run_cli("check", out, "--model", "network-dynamic", "--json")
+    assert code == 0 and json.loads(stdout)["pass"] is True
+    designed = yaml.safe_load(out.read_text(encoding="utf-8"))
+    for i, d in enumerate(designed["dgs"]):
+        data = json.loads(json.dumps(designed))
+        c = data["dgs"][i]["coupling"]
+        c["Z"] = c["Z"] * 0.99
+        one = tmp_path / f"smaller_{i}.yaml"
+        one.write_text(yaml.safe_dump(data), encoding="utf-8")
+        code, stdout, _ = run_cli("check", one, "--model", "network-dynamic", "--json")
+        assert code == 1 and json.loads(stdout)["pass"] is False, d["name"]
