@@ -151,6 +151,9 @@ def sdp_certificate(M: np.ndarray, max_states: int = SDP_MAX_STATES) -> SdpCerti
     except cp.error.SolverError as exc:
         return SdpCertificate(False, f"solver error: {exc}", time.perf_counter() - t0, n)
     seconds = time.perf_counter() - t0
+    from . import _signals
+
+    _signals.checkpoint()         # an interrupt the conic solver turned into a status ends the run here
     if P.value is None or prob.status not in ("optimal", "optimal_inaccurate"):
         return SdpCertificate(False, str(prob.status), seconds, n)
     Pv = np.asarray(P.value)

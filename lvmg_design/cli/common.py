@@ -43,7 +43,10 @@ def _jsonable(obj: Any) -> Any:
 
 
 def emit_json(doc: dict) -> None:
-    """One JSON document on stdout, nothing else there."""
+    """One JSON document on stdout, nothing else there (never after an interrupt)."""
+    from .. import _signals
+
+    _signals.checkpoint()
     click.echo(json.dumps(_jsonable(doc), indent=2, allow_nan=False))
 
 
@@ -118,16 +121,22 @@ def _command_line() -> str:
     return " ".join(parts)
 
 
-def _write_report(report: str | None, spec, result, as_json: bool, meta: dict | None = None) -> None:
+def _write_report(report: str | None, spec, result, as_json: bool, meta: dict | None = None,
+                  announce: bool = True) -> str | None:
+    """Write the report; print (or, with ``announce=False``, return) the ``report: ...`` line."""
     if report is None:
-        return
+        return None
     from ..report import write_report
 
     with flags(path="--report"):
         written = write_report(report, spec, result, _command_line(), meta)
-    if not as_json:
-        shown = sorted({str(p) for p in written if not str(p).endswith(".png")})
-        click.echo(f"report: {', '.join(shown)}")
+    if as_json:
+        return None
+    shown = sorted({str(p) for p in written if not str(p).endswith(".png")})
+    line = f"report: {', '.join(shown)}"
+    if announce:
+        click.echo(line)
+    return line
 
 
 def _override(spec, option: str, path: str, value: Any):
@@ -172,7 +181,11 @@ def progress_bar(as_json: bool, **tqdm_args: Any) -> Iterator[Any]:
 
 
 def show(result, as_json: bool) -> None:
-    """The result on stdout: its JSON document, or its text (:mod:`lvmg_design.text`)."""
+    """The result on stdout: its JSON document, or its text (:mod:`lvmg_design.text`); nothing is claimed
+    after an interrupt (:func:`lvmg_design._signals.checkpoint`)."""
+    from .. import _signals
+
+    _signals.checkpoint()
     if as_json:
         emit_json(result.to_dict())
     else:

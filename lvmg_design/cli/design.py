@@ -54,14 +54,14 @@ def _check_spec_target(path: str | None) -> None:
         raise SpecError([("--write-spec", f"{path} is a folder")])
 
 
-def _write_designed_spec(path: str | None, which: str, result, as_json: bool) -> None:
-    """Write the designed spec of a verified design to ``path`` (atomic); say so, or why not."""
+def _write_designed_spec(path: str | None, which: str, result, as_json: bool) -> tuple[str, bool] | None:
+    """Write the designed spec of a verified design to ``path`` (atomic); return the line saying so, or
+    why not, and whether it goes to stderr."""
     if path is None:
-        return
+        return None
     if not result.ok or result.spec is None:
-        click.echo(f"designed spec not written to {path}: status {result.status} (only a verified design "
-                   "is written)", err=True)
-        return
+        return (f"designed spec not written to {path}: status {result.status} (only a verified design "
+                "is written)", True)
     import datetime
 
     from ..errors import SpecError
@@ -77,8 +77,7 @@ def _write_designed_spec(path: str | None, which: str, result, as_json: bool) ->
         written = write_spec_file(path, spec_yaml(result.spec, header))
     except OSError as exc:            # disk full, permissions changed since the check before work
         raise SpecError([("--write-spec", f"cannot write {path} ({exc.strerror or exc})")]) from None
-    if not as_json:
-        click.echo(f"designed spec: {written}")
+    return None if as_json else (f"designed spec: {written}", False)
 
 
 def _run_design(which: str, spec: str, model, equilibrium, min_damping, min_decay, as_json: bool,
@@ -109,9 +108,15 @@ def _run_design(which: str, spec: str, model, equilibrium, min_damping, min_deca
         emit_json({"command": which, "status": "failed", "reason": " ".join(str(exc).split()),
                    "model": model or sp.analysis.model, "verify_model": sp.design.verify_model})
         raise Failed() from None
+    # the files first, the claim last: an interrupt before the status line leaves neither a claim nor a
+    # half-written file (the writers are atomic and stop at an interrupt, lvmg_design._signals)
+    report_line = _write_report(report, sp, result, as_json, meta={"solver": result.solver}, announce=False)
+    spec_line = _write_designed_spec(write_spec, which, result, as_json)
     show(result, as_json)
-    _write_report(report, sp, result, as_json, meta={"solver": result.solver})
-    _write_designed_spec(write_spec, which, result, as_json)
+    if report_line:
+        click.echo(report_line)
+    if spec_line:
+        click.echo(spec_line[0], err=spec_line[1])
     if not result.ok:
         raise Failed()
 

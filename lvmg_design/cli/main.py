@@ -31,6 +31,10 @@ for _command in (analyze, check, sweep, simulate, import_pandapower, study, min_
 
 
 def _error(code: int, message: str) -> int:
+    from .. import _signals
+
+    if _signals.pending() is not None:      # a failure caused by an interrupt: the interrupt is the answer
+        return _signals.exit_code()
     click.echo(f"lvmg-design: {' '.join(message.split())}", err=True)
     return code
 
@@ -39,7 +43,9 @@ def run(argv: list[str] | None = None) -> int:
     """Run the CLI and return the exit code (tests call this)."""
     try:
         cli.main(args=argv, prog_name="lvmg-design", standalone_mode=False)
-        return 0
+        from .. import _signals
+
+        return _signals.exit_code() or 0       # an interrupt some solver swallowed still ends with 130/143
     except click.exceptions.Exit as exc:
         return exc.exit_code
     except click.exceptions.Abort:          # Ctrl-C in-process (the console script exits via _signals)
@@ -55,7 +61,9 @@ def run(argv: list[str] | None = None) -> int:
     except SolverFailure as exc:
         return _error(1, f"solver failure: {exc}")
     except Failed:
-        return 1
+        from .. import _signals
+
+        return _signals.exit_code() or 1
     except BrokenPipeError:
         return 0
     except Exception as exc:  # noqa: BLE001 - the CLI never shows a traceback

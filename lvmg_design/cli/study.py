@@ -53,4 +53,7 @@ def study(spec: str, samples: int, seed: int, scheduler: str | None, equilibrium
     if as_json:
         emit_json(result.to_dict())
         return
+    from .. import _signals
+
+    _signals.checkpoint()
     click.echo(result.text())

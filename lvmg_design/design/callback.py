@@ -13,6 +13,8 @@ from typing import Any
 
 import numpy as np
 
+from .. import _signals
+
 #: numerical failures of a formulation's numpy evaluation at an IPOPT trial point (a Schur/Riccati solve
 #: that overflows far from the start): the callback answers NaN instead, so IPOPT backtracks
 _TRIAL_POINT_ERRORS = (ValueError, ZeroDivisionError, FloatingPointError, np.linalg.LinAlgError)
@@ -66,6 +68,7 @@ def ipopt_stage(name: str, x: Any, f: Any, g: Any, opts: dict, bounds: dict,
     t0 = time.perf_counter()
     sol = solver(**kw)
     seconds = time.perf_counter() - t0
+    _signals.checkpoint()         # an interrupt IPOPT swallowed ("user requested stop") ends the run here
     out = {k: np.asarray(sol[k], float).ravel() for k in ("x", "lam_g", "lam_x")}
     return out, solver.stats(), seconds
 

@@ -307,6 +307,9 @@ def solve(spec, mdl, par: Parametrisation, x0: np.ndarray, ipopt: dict | None = 
     sol = solver(x0=np.concatenate(x_start), lbx=np.concatenate(lbx), ubx=np.concatenate(ubx),
                  lbg=np.concatenate(lbg), ubg=np.concatenate(ubg))
     seconds = time.perf_counter() - t0
+    from .. import _signals
+
+    _signals.checkpoint()         # an interrupt IPOPT swallowed ("user requested stop") ends the run here
     stats = solver.stats()
     return NlpOutcome(
         success=bool(stats.get("success", False)),

@@ -30,6 +30,8 @@ import shutil
 import signal
 from pathlib import Path
 
+from .. import _signals
+
 PREFIX = ".lvmg-report-"
 JOURNAL = "journal.json"
 
@@ -146,6 +148,9 @@ class Staging:
             self.parent.mkdir(parents=True, exist_ok=True)
             recover(self.parent)
             self.stage = self.parent / f"{PREFIX}{os.getpid()}-{secrets.token_hex(4)}"
+            stage = self.stage
+            # the forced exit after an interrupt (lvmg_design._signals) removes the staging folder too
+            self._cleanup = _signals.on_exit(lambda: shutil.rmtree(stage, ignore_errors=True))
             (self.stage / "new").mkdir(parents=True)
         except OSError as exc:
             raise _report_error(self.parent, exc) from None
@@ -167,7 +172,7 @@ class Staging:
         """Steps 2-3: journal the complete set, then swap it in with interrupts held back."""
         tmp = self.stage / (JOURNAL + ".tmp")
         tmp.write_text(json.dumps({"names": self.names}), encoding="utf-8")
-        with _signals_held():
+        with _signals.critical(), _signals_held():     # not after an interrupt; the forced exit waits
             os.replace(tmp, self.stage / JOURNAL)
             _commit(self.stage, self.parent, self.names)
         return [self.parent / n for n in self.names]
@@ -175,6 +180,7 @@ class Staging:
     def __exit__(self, exc_type, exc, tb) -> None:
         with _signals_held():
             shutil.rmtree(self.stage, ignore_errors=True)
+            _signals.forget(self._cleanup)
         if isinstance(exc, OSError):   # disk full, permissions changed meanwhile: nothing was swapped in
             raise _report_error(self.parent, exc) from None
 

@@ -32,19 +32,44 @@ def spec_yaml(spec: Any, header: list[str]) -> str:
     return "\n".join(lines) + ("\n" if lines else "") + body
 
 
+def _mode_for(target: Path) -> int:
+    """File mode of the written spec: an existing file keeps its mode; a new one gets 0666 less the
+    umask, as ``open()`` would create it (``mkstemp`` alone would give 0600)."""
+    try:
+        return target.stat().st_mode & 0o7777
+    except OSError:
+        umask = os.umask(0)
+        os.umask(umask)
+        return 0o666 & ~umask
+
+
 def write_spec_file(path: str | os.PathLike, text: str) -> Path:
-    """Write ``text`` to ``path`` atomically (temporary file in the same folder, then ``os.replace``)."""
+    """Write ``text`` to ``path`` atomically (temporary file in the same folder, then ``os.replace``).
+
+    The temporary file has a short name of its own (a target name near the file system's limit still
+    works); the result has the mode an ordinary write would give (:func:`_mode_for`). After an
+    interrupt nothing is renamed into place and the temporary file is removed (also by the forced
+    exit of :mod:`lvmg_design._signals`).
+    """
+    from .. import _signals
+
     target = Path(path)
     target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    mode = _mode_for(target)
+    fd, tmp = tempfile.mkstemp(prefix=".lvmg-spec-", suffix=".tmp", dir=target.parent)
+    key = _signals.on_exit(lambda: os.unlink(tmp))
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as fh:
             fh.write(text)
             fh.flush()
+            os.fchmod(fh.fileno(), mode)
             os.fsync(fh.fileno())
-        os.replace(tmp, target)
+        with _signals.critical():
+            os.replace(tmp, target)
+            _signals.forget(key)
     except BaseException:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
+        _signals.forget(key)
         raise
     return target
