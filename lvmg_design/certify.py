@@ -134,6 +134,13 @@ def sdp_certificate(M: np.ndarray, max_states: int = SDP_MAX_STATES) -> SdpCerti
     if n > max_states:
         return SdpCertificate(None, f"skipped ({n} states, above the {max_states} the SDP is run for: "
                                     "its cost grows as n^6; the Lyapunov certificate decides)", 0.0, n)
+    if n == 0:                # no mode under this constraint (every one exempt): nothing to certify
+        return SdpCertificate(True, "optimal (no states: nothing to certify)", 0.0, n)
+    if n == 1:
+        # one state: the LMI P >= 1, 2·m·P <= -1 has the closed-form answer P = max(1, -1/(2m)), feasible
+        # exactly when m < 0 (cvxpy cannot canonicalise a 1x1 PSD constraint: zero-sized index arrays)
+        m = float(M[0, 0])
+        return SdpCertificate(bool(np.isfinite(m) and m < 0), "optimal (one state: closed form)", 0.0, n)
     import cvxpy as cp
 
     Mb, _t = balance(M)

@@ -22,6 +22,18 @@ import re
 
 from .errors import SpecError
 
+
+class Quoted(str):
+    """A path segment that was written in quotes: literal text, never the wildcard ``*``."""
+
+    __slots__ = ()
+
+
+def is_wildcard(segment: str) -> bool:
+    """Whether ``segment`` (from :func:`split_path`) is the wildcard: a bare ``*``, not a quoted ``["*"]``."""
+    return segment == "*" and not isinstance(segment, Quoted)
+
+
 _BARE = re.compile(r"^[^.\[\]\"'=,\s]+$")          # written without quotes by join_path
 _LOOSE = re.compile(r"^[^.\[\]\"'=]+$")               # accepted without quotes (spaces inside)
 
@@ -53,6 +65,9 @@ def split_path(path: str) -> list[str]:
     ['loads', 'Load R18', 'P']
     >>> split_path("dgs.*.coupling.Z")
     ['dgs', '*', 'coupling', 'Z']
+
+    Quoted segments come back as :class:`Quoted` (a ``str``): ``loads["*"].P`` names a load called
+    ``*``, it is not the wildcard (:func:`is_wildcard`).
     """
     text = path.strip()
     parts: list[str] = []
@@ -69,7 +84,7 @@ def split_path(path: str) -> list[str]:
             name, j = _quoted(text, j, path)
             if j >= n or text[j] != "]":
                 raise SpecError([(path, "expected ']' after the quoted name")])
-            parts.append(name)
+            parts.append(Quoted(name))
             i = j + 1
             expect_segment = False
             continue
@@ -83,6 +98,7 @@ def split_path(path: str) -> list[str]:
             raise SpecError([(path, f"expected '.' or '[' at {text[i:]!r}")])
         if ch in "\"'":
             name, i = _quoted(text, i, path)
+            name = Quoted(name)
         else:
             j = i
             while j < n and text[j] not in ".[":
@@ -98,8 +114,9 @@ def split_path(path: str) -> list[str]:
 
 
 def quote_name(name: str) -> str:
-    """``name`` as a path segment: bare if it can be, else ``["name"]``-quoted (without the dot)."""
-    if _BARE.match(name):
+    """``name`` as a path segment: bare if it can be, else ``["name"]``-quoted (without the dot); a name
+    ``*`` is always quoted (a bare ``*`` is the wildcard)."""
+    if _BARE.match(name) and name != "*":
         return name
     return '["' + name.replace('"', '""') + '"]'
 
@@ -108,7 +125,7 @@ def join_path(parts: list[str] | tuple[str, ...]) -> str:
     """Segments back to a path, quoting the names that need it: ``loads["Load R18"].P``."""
     out = ""
     for k, p in enumerate(parts):
-        q = quote_name(p)
+        q = "*" if is_wildcard(p) else quote_name(p)
         out += q if (k == 0 or q.startswith("[")) else "." + q
     return out
 

@@ -143,6 +143,31 @@ def check_spectrum(eigenvalues: Any, A: Any = None, scenario: str = "") -> None:
 # -- CLI checks before work ----------------------------------------------------------------------
 
 
+#: characters a report adds to the name it is given (``r.md`` -> ``r_time_response.png``)
+_REPORT_ROOM = 24
+
+
+def check_name_lengths(p: Path, option: str) -> None:
+    """``SpecError`` naming ``option`` when a part of ``p`` is longer than the file system allows
+    (``NAME_MAX``, 255 bytes on common file systems; with room for the names a report adds)."""
+    probe = p.parent                          # os.path.exists: Path.exists raises on a name too long
+    while not os.path.exists(probe) and probe != probe.parent:
+        probe = probe.parent
+    try:
+        name_max = os.pathconf(probe, "PC_NAME_MAX")
+        path_max = os.pathconf(probe, "PC_PATH_MAX")
+    except (OSError, ValueError, AttributeError):
+        name_max, path_max = 255, 4096
+    room = _REPORT_ROOM if option in ("--report", "path") else 0     # "path": the report layer's name of it
+    for part in p.parts:
+        size = len(os.fsencode(part))
+        if size + room > name_max:
+            raise SpecError([(option, f"the name {part[:40]}... has {size} bytes; the file system allows "
+                                      f"{name_max}{f' (less {room} for the names a report adds)' if room else ''}")])
+    if len(os.fsencode(os.path.abspath(p))) + room > path_max:
+        raise SpecError([(option, f"the path has more than the {path_max} bytes the file system allows")])
+
+
 def check_report_target(path: Path, option: str = "--report") -> None:
     """``SpecError`` naming ``option`` unless a report can be written at ``path`` (checked before work).
 
@@ -150,6 +175,7 @@ def check_report_target(path: Path, option: str = "--report") -> None:
     this process may write into; an existing ``path`` itself must be writable.
     """
     p = Path(path)
+    check_name_lengths(p, option)
     probe = p.parent
     while not probe.exists():
         if probe == probe.parent:

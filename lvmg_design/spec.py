@@ -20,7 +20,7 @@ from typing import Annotated, Any, Literal
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, model_validator
 
 from .errors import SpecError, short_repr
-from .paths import split_path
+from .paths import is_wildcard, split_path
 from .units import KINDS, to_si
 
 # the largest count of identical units in one DG entry (the state budget of the chosen model
@@ -468,7 +468,7 @@ def _apply_path(data: Any, parts: list[str], fn: Any, w_n: float, full: str) -> 
             raise SpecError([(full, f"name an item of {head} ({head}.NAME.field or {head}.*.field)")])
         items = data.get(head, [])
         sel = rest[0]
-        targets = items if sel == "*" else [it for it in items if it.get("name") == sel]
+        targets = items if is_wildcard(sel) else [it for it in items if it.get("name") == sel]
         if not targets:
             names = ", ".join(it.get("name", "?") for it in items)
             raise SpecError([(full, f"no {head} item named {sel!r} (known: {names})")])

@@ -29,7 +29,7 @@ from .core import Result
 from .dynamics import INNER_KINDS
 from .errors import InfeasibleOperatingPoint, SpecError
 from .modal import damping_ratio
-from .paths import join_path, split_path
+from .paths import Quoted, is_wildcard, join_path, split_path
 from .spec import Spec
 
 #: samples per batch (fixed, so that local and distributed runs cut the same batches)
@@ -69,17 +69,17 @@ def varied_fields(spec: Spec) -> list[Varied]:
         parts = split_path(path)
         head, sel, rest = parts[0], parts[1] if len(parts) > 1 else "", ".".join(parts[2:])
         if head == "dgs" and rest in _DG_FIELDS + _INNER_FIELDS:
-            items = [(i, d.name) for i, d in enumerate(spec.dgs) if sel in ("*", d.name)]
+            items = [(i, d.name) for i, d in enumerate(spec.dgs) if is_wildcard(sel) or sel == d.name]
             kind = "dg"
         elif head == "loads" and rest in _LOAD_FIELDS:
-            items = [(i, ld.name) for i, ld in enumerate(spec.loads) if sel in ("*", ld.name)]
+            items = [(i, ld.name) for i, ld in enumerate(spec.loads) if is_wildcard(sel) or sel == ld.name]
             kind = "load"
         else:
             problems.append((f"tolerances.{path}", "study varies dgs.*.{" + ",".join(_DG_FIELDS + _INNER_FIELDS)
                              + "} and loads.*.{" + ",".join(_LOAD_FIELDS) + "}"))
             continue
         for i, name in items:
-            item_path = join_path([head, name, *parts[2:]])
+            item_path = join_path([head, Quoted(name), *parts[2:]])
             (value,) = spec.get(item_path)
             out.append(Varied(item_path, kind, i, rest, float(tol), float(value)))
     if problems:

@@ -29,7 +29,7 @@ from .core import Result
 from .errors import InfeasibleOperatingPoint, SolverFailure, SpecError
 from .modal import damping_ratio
 from .models import build_model
-from .paths import split_path
+from .paths import is_wildcard, split_path
 from .spec import Spec, input_rows
 
 # brentq stops when |x - x*| <= xtol + rtol·|x|; rtol = 1e-7 and xtol = 1e-7 of the smaller
@@ -201,9 +201,24 @@ def param_unit(spec: Spec, path: str) -> str:
     parts = split_path(path)
     for row in input_rows(spec):
         fp = row["field"].split(".")
-        if len(fp) == len(parts) and all(p in ("*", f) for p, f in zip(parts, fp, strict=True)):
+        if len(fp) == len(parts) and all(is_wildcard(p) or p == f for p, f in zip(parts, fp, strict=True)):
             return row["unit"]
     return ""
+
+
+def _check_model_uses(param: str, model_name: str) -> None:
+    """``SpecError`` naming the path when ``model_name`` does not use the field (a flat curve is no answer).
+
+    The inner loops (``dgs.*.inner.*``) exist in the detailed model only; the lines (``lines.*``) in
+    the network models and the detailed model, not in the simplified model (one common load bus).
+    """
+    parts = split_path(param)
+    if len(parts) >= 3 and parts[0] == "dgs" and parts[2] == "inner" and model_name != "detailed":
+        raise SpecError([(f"param {param}", f"the {model_name} model has no inner loops; sweep an inner-loop "
+                                            "field with --model detailed")])
+    if parts[0] == "lines" and model_name == "simplified":
+        raise SpecError([(f"param {param}", "the simplified model neglects the lines (one common load bus); sweep "
+                                            "a line field with --model network-static, network-dynamic or detailed")])
 
 
 def grid(start: float, stop: float, steps: int, log: bool = False) -> np.ndarray:
@@ -274,6 +289,7 @@ def sweep(spec: Spec, param: str, start: float, stop: float, steps: int, log: bo
         known = ", ".join(s.name for s in spec.scenarios)
         raise SpecError([("scenario", f"no scenario named {sc_name!r} (known: {known})")])
     model_name = build_model(spec, model, equilibrium).name
+    _check_model_uses(param, model_name)
     c = spec.constraints
     floors = {"min_decay_rate": c.min_decay_rate, "min_damping_ratio": c.min_damping_ratio}
 

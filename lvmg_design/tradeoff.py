@@ -117,6 +117,15 @@ def tradeoff(spec: Spec, start: float = 0.5, stop: float = 2.0, steps: int = 7,
         if not 0 <= z < 1:
             raise SpecError([("min_damping", f"damping floors lie in [0, 1), not {z:g}")])
     which = {"m": ["m"], "n": ["n"], "both": ["m", "n"]}[spec.design.max_droop.vary]
+    for end, value in (("start", float(grid[0])), ("stop", float(grid[-1]))):
+        # the grid's ends must give droop gains the spec accepts: the error names the option (--from /
+        # --to from the CLI), not the DG field it would have broken, and comes before any design
+        try:
+            for g in which:
+                spec.scale(f"dgs.*.{g}", value)
+        except SpecError as exc:
+            raise SpecError([(end, f"a droop factor of {value:g} makes " + "; ".join(
+                f"{p}: {m}" if p else m for p, m in exc.problems))]) from None
     base = spec.model_copy(update={"design": spec.design.model_copy(update={
         "robust": False,
         "min_Z": spec.design.min_Z.model_copy(update={"common_scale": not per_dg})})})

@@ -48,6 +48,9 @@ def _check_spec_target(path: str | None) -> None:
     if path is None:
         return
     p = Path(path)
+    from ..safety import check_name_lengths
+
+    check_name_lengths(p, "--write-spec")   # before p.is_dir(): a name too long raises OSError there
     if p.suffix.lower() not in SPEC_SUFFIXES:
         raise SpecError([("--write-spec", f"give a .yaml or .yml file, got {path!r}")])
     if p.is_dir():

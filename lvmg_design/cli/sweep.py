@@ -61,7 +61,8 @@ def sweep(spec: str, param: str | None, scale_path: str | None, start: float, st
     except SpecError as exc:
         raise SpecError([(f"{option} {param}", "; ".join(m for _, m in exc.problems))]) from None
     _report_target(report, s)
-    with progress_bar(as_json, total=steps, desc="sweep", unit="point", leave=False) as bar, flags(**SWEEP_FLAGS):
+    with progress_bar(as_json, total=steps, desc="sweep", unit="point", leave=False) as bar, \
+            flags(**SWEEP_FLAGS, param=option):
         result = run(s, param, start, stop, steps, log=log, model=model, equilibrium=equilibrium,
                      scenario=scenario, progress=bar.update if bar is not None else None,
                      scale=scale_path is not None)

@@ -45,9 +45,19 @@ class Target:
     path: Path         # the file, the csv folder, or the folder receiving all forms
 
 
+#: longest slug kept whole; a longer spec name is cut and given a hash of the whole name (a file name
+#: may have 255 bytes on common file systems, and the report adds its own names inside the folder)
+SLUG_MAX = 96
+
+
 def slug(name: str) -> str:
-    """A file-system safe form of a spec name."""
-    return re.sub(r"[^A-Za-z0-9._-]+", "_", name).strip("._") or "report"
+    """A file-system safe form of a spec name (at most :data:`SLUG_MAX` characters)."""
+    out = re.sub(r"[^A-Za-z0-9._-]+", "_", name).strip("._") or "report"
+    if len(out) > SLUG_MAX:
+        import hashlib
+
+        out = out[:SLUG_MAX - 9].rstrip("._-") + "-" + hashlib.sha256(name.encode()).hexdigest()[:8]
+    return out
 
 
 def resolve(path: str | os.PathLike, spec_name: str) -> Target:
@@ -58,6 +68,9 @@ def resolve(path: str | os.PathLike, spec_name: str) -> Target:
     if not text.strip():
         raise SpecError([("path", "empty path")])
     p = Path(text)
+    from ..safety import check_name_lengths
+
+    check_name_lengths(p, "path")           # before p.exists(): a name too long raises OSError there
     suffix = p.suffix.lower()
     if suffix in SUFFIXES:
         if p.exists() and (p.is_dir() != (suffix == ".csv")):
