@@ -7,6 +7,7 @@ structured class model (:class:`lvmg_design.models.fleet.FleetModel`) from ``bui
 
 from __future__ import annotations
 
+from .modal import ModalResult
 from .models import build_model
 from .results import AnalysisResult, FleetScenarioResult, ScenarioResult  # noqa: F401  (re-exported)
 from .spec import Spec
@@ -42,6 +43,10 @@ def analyze_scenario(model, scenario, participation: bool = True) -> ScenarioRes
     A = getattr(sm, "A", None)
     same = A is not None and all(m.multiplicity == 1 for m in modal.eigenvalues) and len(eig) == A.shape[0]
     check_spectrum(eig, A if same else None, op.scenario)
+    if same and type(modal) is ModalResult:     # A's own spectrum: each verdict supported by its accuracy
+        from .accuracy import resolve_modal
+
+        modal = resolve_modal(sm, modal, model.spec, op.scenario)
     kind = getattr(model, "result_type", ScenarioResult)
     return kind.of(op, sm, modal)
 

@@ -174,6 +174,12 @@ def _multiplicity(modal, critical: dict) -> int:
     return 1
 
 
+#: the two factor searches of a check cost about this many times its analysis (measured: 36 to 62 margin
+#: evaluations, 1.6 s / 0.32 s / 5.3 s against 0.01 s / 0.01 s / 0.12 s for the analysis of the two-DG,
+#: paper and paper-detailed specs; the larger ratios come from the model build in every evaluation)
+FACTOR_COST = 50.0
+
+
 def check(spec: Spec, model: str | None = None, equilibrium: str | None = None,
           factors: bool = True) -> CheckResult:
     """Check every scenario of ``spec`` against ``spec.constraints`` (with margins and factors).
@@ -190,15 +196,31 @@ def check(spec: Spec, model: str | None = None, equilibrium: str | None = None,
         Also locate the ``Z factor`` and ``m factor`` margins (the module docstring); without them
         the check costs one analysis.
     """
+    import time
+
+    from .limits import Limits
+
+    t0 = time.perf_counter()
     with np.errstate(invalid="ignore"):     # acos outside [-1, 1] under auto: the exact fallback follows
         analysis = analyze(spec, model=model, equilibrium=equilibrium)
+    seconds = time.perf_counter() - t0
     s = spec.system
     verdicts = []
+    # the factor searches fit a budget (LVMG_MAX_FACTOR_SECONDS): skipped when the estimate exceeds it,
+    # and any left when the budget runs out are reported as not located (the verdict does not depend on them)
+    budget = Limits.from_env().factor_seconds
+    predicted = FACTOR_COST * seconds
+    deadline = t0 + seconds + budget
     for sc_spec, res in zip(spec.scenarios, analysis.scenarios, strict=True):
         chk = evaluate(res, spec.constraints, s.E_s, s.w_s)
         fac = {}
         if factors:
             for key, path in FACTOR_PATHS.items():
+                if predicted > budget or time.perf_counter() > deadline:
+                    why = (f"about {predicted:.3g} s estimated" if predicted > budget else "the budget was used up")
+                    fac[key] = Factor(path, None, None, f"not located: {why}, beyond the {budget} s of "
+                                                        "LVMG_MAX_FACTOR_SECONDS (the verdict does not depend on it)")
+                    continue
                 sp_f, note = _free_virtual(spec) if key.startswith("Z") else (spec, "")
                 f = binding_factor(sp_f, path, sc_spec.name, model, equilibrium,
                                    rising=(key.startswith("m")) == chk.passed)

@@ -105,3 +105,17 @@ class InfeasibleOperatingPoint(ValueError):
 
 class SolverFailure(RuntimeError):
     """A numerical solver failed (no convergence, singular Jacobian)."""
+
+
+class IllConditioned(SolverFailure):
+    """A stability verdict that double-precision arithmetic cannot support (refused, exit 2).
+
+    Raised by :func:`lvmg_design.accuracy.resolve_modal` when an eigenvalue lies closer to a decision
+    boundary (``Re λ = 0``, the decay or damping floor) than its accuracy, and the exact slow/fast
+    decoupling does not resolve it either. ``field`` is the spec path the CLI names (the parameter
+    that makes the state matrix so stiff, where one stands out).
+    """
+
+    def __init__(self, message: str, field: str = "dgs"):
+        self.field = field
+        super().__init__(message)

@@ -39,7 +39,26 @@ DEFAULTS = {
     "LVMG_MAX_GRID_POINTS": 10_000,
     "LVMG_MAX_SAMPLES": 1_000_000,
     "LVMG_MAX_SIM_VALUES": 50_000_000,
+    "LVMG_MAX_SECONDS": 900,
+    "LVMG_MAX_DESIGN_MB": 4096,
+    "LVMG_MAX_FACTOR_SECONDS": 120,
+    "LVMG_MAX_REPORT_ROWS": 200_000,
 }
+
+#: sustained rate of a dense eigen-decomposition on one core (flop/s), measured on the 2-core test
+#: machine under load: ``scipy.linalg.eig`` with left and right vectors of a 600-state matrix, 25·n³ flop,
+#: 1.1 s, i.e. 4.9e9 flop/s; 3e9 keeps the estimate on the safe side of it (and of a slower laptop)
+EIG_FLOPS = 3e9
+#: flop of one analysed scenario of n states: the modal analysis (left and right eigenvectors, 25·n³)
+#: and the accuracy estimate of :mod:`lvmg_design.accuracy` (another 25·n³ on the balanced matrix)
+EIG_WORK = 50.0
+#: seconds per analysed scenario besides the eigenvalues (operating point, model build, bookkeeping;
+#: measured ~10 ms on the paper microgrid)
+SCENARIO_OVERHEAD = 0.01
+#: bytes of a per-DG design per (state of the design model)²: the issue's measurement, per-DG min-Z of
+#: 2000 DGs (6000 states) peaking at 6.4 GB, i.e. ~180 bytes per state² (a dozen dense n×n complex arrays:
+#: eigenvectors, their inverse, Jacobian rows); the estimate scales it quadratically
+DESIGN_BYTES_PER_STATE2 = 180.0
 
 # states per unit of each model path (an estimate where the model adds branch states)
 # (paper microgrid, 2 DGs, 2 loads, 1 line: network-dynamic 14 states, estimated 16; detailed 30, estimated 32)
@@ -55,12 +74,28 @@ class Limits:
     grid_points: int
     samples: int
     sim_values: int
+    seconds: int = DEFAULTS["LVMG_MAX_SECONDS"]
+    design_mb: int = DEFAULTS["LVMG_MAX_DESIGN_MB"]
+    factor_seconds: int = DEFAULTS["LVMG_MAX_FACTOR_SECONDS"]
+    report_rows: int = DEFAULTS["LVMG_MAX_REPORT_ROWS"]
 
     @classmethod
     def from_env(cls) -> Limits:
         get = {k: _env_int(k, v) for k, v in DEFAULTS.items()}
         return cls(states=get["LVMG_MAX_STATES"], grid_points=get["LVMG_MAX_GRID_POINTS"],
-                   samples=get["LVMG_MAX_SAMPLES"], sim_values=get["LVMG_MAX_SIM_VALUES"])
+                   samples=get["LVMG_MAX_SAMPLES"], sim_values=get["LVMG_MAX_SIM_VALUES"],
+                   seconds=get["LVMG_MAX_SECONDS"], design_mb=get["LVMG_MAX_DESIGN_MB"],
+                   factor_seconds=get["LVMG_MAX_FACTOR_SECONDS"], report_rows=get["LVMG_MAX_REPORT_ROWS"])
+
+
+def scenario_seconds(states: int) -> float:
+    """Estimated seconds to analyse one scenario of ``states`` states (:data:`EIG_WORK`, :data:`EIG_FLOPS`)."""
+    return EIG_WORK * float(states) ** 3 / EIG_FLOPS + SCENARIO_OVERHEAD
+
+
+#: commands whose work is one analysis per scenario (times the grid points for sweep)
+_ANALYSIS_COMMANDS = {"analyze", "check", "sweep"}
+_DESIGN_COMMANDS = {"min-Z", "max-droop", "tradeoff"}
 
 
 def estimate_states(spec: Any, model: str | None = None, expanded: bool = False) -> int:
@@ -76,7 +111,8 @@ def estimate_states(spec: Any, model: str | None = None, expanded: bool = False)
     if name == "simplified":
         from .aggregate import uses_fleet_path
 
-        return 3 * (len(spec.dgs) if uses_fleet_path(spec, name) else units)
+        # simulate (``expanded``) integrates every unit of a class, whatever path the analysis takes
+        return 3 * (len(spec.dgs) if uses_fleet_path(spec, name) and not expanded else units)
     if not expanded and name in ("network-static", "network-dynamic") and any(d.count > 1 for d in spec.dgs):
         units = len(spec.dgs)
     per = _PER_UNIT.get(name, _PER_UNIT_UNKNOWN)
@@ -89,11 +125,14 @@ def _refuse(option: str, what: str, estimate: float, budget: int, env: str, unit
                                "refused before any work -- reduce it, or raise the limit if the machine can take it")])
 
 
-def check_budgets(spec: Any, params: dict[str, Any], limits: Limits | None = None) -> None:
+def check_budgets(spec: Any, params: dict[str, Any], limits: Limits | None = None, command: str | None = None) -> None:
     """``SpecError`` (exit 2) naming the option when the work would exceed a budget.
 
     ``params`` maps flags to values as typed (``--model``, ``--steps``, ``--samples``, ``--t-end``,
-    ``--dt``); absent flags are not checked.
+    ``--dt``); absent flags are not checked. ``command`` (the CLI command's name) adds the budgets of
+    its kind of work: the estimated seconds of analyze/check/sweep (scenarios × grid points × one
+    analysis, :func:`scenario_seconds`), and for a design the states of the verification model and the
+    memory of a per-DG design.
     """
     lim = limits or Limits.from_env()
     model = params.get("--model")
@@ -101,6 +140,33 @@ def check_budgets(spec: Any, params: dict[str, Any], limits: Limits | None = Non
     if states > lim.states:
         raise _refuse("--model" if model else "dgs", f"the {model or spec.analysis.model} model would have "
                       "about", states, lim.states, "LVMG_MAX_STATES", " states")
+    if command in _ANALYSIS_COMMANDS:
+        points = int(params.get("--steps") or 1) if command == "sweep" else 1
+        scenarios = 1 if command == "sweep" else len(spec.scenarios)
+        seconds = points * scenarios * scenario_seconds(states)
+        if seconds > lim.seconds:
+            what = (f"{points} grid points" if command == "sweep" else f"{scenarios} scenarios") + \
+                f" x {states} states: about"
+            raise _refuse("--steps" if command == "sweep" else "scenarios", what, seconds, lim.seconds,
+                          "LVMG_MAX_SECONDS", " s")
+    if command in _DESIGN_COMMANDS:
+        vm = spec.design.verify_model
+        v_states = estimate_states(spec, vm)
+        if v_states > lim.states:
+            raise _refuse("design.verify_model", f"the verification model {vm} would have about", v_states,
+                          lim.states, "LVMG_MAX_STATES", " states")
+        per_dg = (command == "tradeoff" and params.get("--per-dg")) or (
+            command == "min-Z" and not spec.design.min_Z.common_scale) or (
+            command == "max-droop" and not spec.design.max_droop.proportional)
+        if per_dg:
+            n = max(estimate_states(spec, model), v_states)
+            mb = DESIGN_BYTES_PER_STATE2 * n * n / 2**20
+            if mb > lim.design_mb:
+                raise _refuse("design", f"a per-DG design of {len(spec.dgs)} DGs ({n} states) would need about",
+                              mb, lim.design_mb, "LVMG_MAX_DESIGN_MB", " MB")
+    if command == "study" and params.get("--report") and (params.get("--samples") or 0) > lim.report_rows:
+        raise _refuse("--report", "a per-sample report table of", params["--samples"], lim.report_rows,
+                      "LVMG_MAX_REPORT_ROWS", " rows")
     steps = params.get("--steps")
     if steps is not None and steps > lim.grid_points:
         raise _refuse("--steps", "a grid of", steps, lim.grid_points, "LVMG_MAX_GRID_POINTS")
@@ -155,7 +221,7 @@ def before_work(spec: Any) -> None:
     if ctx is None:
         return
     check_options(params)
-    check_budgets(spec, params)
+    check_budgets(spec, params, command=ctx.info_name)
     report = params.get("--report")
     if report is not None:
         from .errors import SpecError

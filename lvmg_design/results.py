@@ -84,6 +84,7 @@ class ScenarioResult(Result):
                              "damping_ratio": self.modal.least_damped.damping_ratio},
             "stable": self.stable,
             "warnings": list(op.warnings),
+            **({"notes": list(self.modal.notes)} if self.modal.notes else {}),
         }
 
 

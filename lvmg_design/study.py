@@ -460,10 +460,10 @@ class StudyResult(Result):
             doc["table"] = self.rows()
         return doc
 
-    def rows(self) -> list[dict[str, Any]]:
-        """One flat row per sample, units in the keys."""
+    def rows(self, start: int = 0, stop: int | None = None) -> list[dict[str, Any]]:
+        """One flat row per sample (samples ``start`` to ``stop``, default all), units in the keys."""
         rows = []
-        for k in range(self.samples):
+        for k in range(start, min(self.samples, self.samples if stop is None else stop)):
             row: dict[str, Any] = {"sample": k}
             for j, v in enumerate(self.problem.varied):
                 row[f"{v.path} factor (-)"] = float(self.factors[k, j])

@@ -97,6 +97,7 @@ def analysis_lines(result: Any) -> list[str]:
             pm = "±" if m.im > 0 else " "
             lines.append(f"  {_num(m.re):>12}{pm}{_num(abs(m.im)):>13}{zeta:>9}{m.frequency_hz:>9.3f}"
                          f"  {dom}{mult}")
+        lines += [f"  note: {n}" for n in s.modal.notes if "decoupling" in n]    # lvmg_design.accuracy
         c = s.modal.critical
         verdict = "stable" if s.stable else "UNSTABLE"
         lines.append(f"  critical mode {c.re:.4f} ± {abs(c.im):.4f}j (ζ = {c.damping_ratio:.4f}): {verdict}")

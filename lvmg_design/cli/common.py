@@ -50,6 +50,27 @@ def emit_json(doc: dict) -> None:
     click.echo(json.dumps(_jsonable(doc), indent=2, allow_nan=False))
 
 
+def emit_json_stream(doc: dict, key: str, chunks) -> None:
+    """``doc`` with ``doc[key]`` = the concatenated lists of ``chunks``, as one JSON document on stdout,
+    written chunk by chunk (memory of one chunk; the same document as :func:`emit_json` would print,
+    up to white space)."""
+    from .. import _signals
+
+    _signals.checkpoint()
+    head = json.dumps(_jsonable(doc), indent=2, allow_nan=False)
+    out = sys.stdout
+    out.write(head[:-2] + (",\n" if doc else "\n") + f'  {json.dumps(key)}: [')
+    first = True
+    for rows in chunks:
+        _signals.checkpoint()
+        text = ",\n    ".join(json.dumps(_jsonable(r), allow_nan=False) for r in rows)
+        if text:
+            out.write(("\n    " if first else ",\n    ") + text)
+            first = False
+    out.write("\n  ]\n}\n")
+    out.flush()
+
+
 def load(spec_path: str, overrides: dict[str, Any] | None = None):
     """Load the spec and apply CLI overrides (``--min-damping`` and the like)."""
     from ..spec import load_spec

@@ -7,7 +7,7 @@ import sys
 
 import click
 
-from ..errors import InfeasibleOperatingPoint, SolverFailure, SpecError
+from ..errors import IllConditioned, InfeasibleOperatingPoint, SolverFailure, SpecError
 from .analyze import analyze
 from .check import check
 from .common import Failed
@@ -58,6 +58,8 @@ def run(argv: list[str] | None = None) -> int:
         return _error(2, exc.one_line())
     except InfeasibleOperatingPoint as exc:
         return _error(1, f"infeasible operating point: {exc}")
+    except IllConditioned as exc:          # an input the arithmetic cannot judge: refused, naming the field
+        return _error(2, f"{exc.field}: {exc}")
     except SolverFailure as exc:
         return _error(1, f"solver failure: {exc}")
     except Failed:

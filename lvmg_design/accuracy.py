@@ -1,0 +1,202 @@
+"""How accurate each computed eigenvalue is, and verdicts only where the arithmetic supports them.
+
+A backward-stable eigensolver returns the exact eigenvalues of ``A + E`` with ``‖E‖ ≈ eps·‖A‖``
+(LAPACK balances first: ``‖A_b‖`` of the balanced matrix ``A_b = D⁻¹·A·D``). To first order an
+eigenvalue then moves by at most
+
+    |δλ_i| ≤ κ_i · eps · ‖A_b‖_F,        κ_i = ‖y_i‖·‖x_i‖ / |y_iᴴ·x_i|,
+
+with ``x_i``, ``y_i`` the right and left eigenvectors (Wilkinson's condition number; Golub & Van
+Loan, *Matrix Computations*, 4th ed., §7.2.2). :func:`eigen_errors` gives this bound, times
+:data:`SAFETY`, for every eigenvalue.
+
+A verdict -- stable, meets the decay floor ``σ_min``, meets the damping floor ``ζ_min`` -- is
+*supported* by an eigenvalue when it lies farther from the boundary than its bound. Extreme but
+accepted gains break this: with an inner voltage loop ``Kpv = 1e12`` the integrator modes sit at
+``−Kiv/Kpv ≈ −4e-10 1/s`` while ``eps·‖A_b‖ ≈ 1e-5``, and a plain eigensolver reports ``+5.5e-7``
+(unstable). :func:`resolve_modal` then tries the exact slow/fast decoupling of
+:mod:`lvmg_design.decouple` (Chang transformation, repeated while a fast group separates): each block
+has its own, much smaller norm, and the slow block's eigenvalues are accurate to its own bound
+(measured on that spec: ``−3.900e-10 ± 5e-11`` against ``−3.9e-10`` from 60-digit arithmetic on the
+same matrix). Where the decoupling resolves every doubtful eigenvalue, those eigenvalues are replaced
+by the decoupled ones and a note says so; otherwise :class:`~lvmg_design.errors.IllConditioned` is
+raised (exit 2) naming the DG parameter that makes the matrix so stiff and the accuracy reached.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+
+from .errors import IllConditioned
+
+EPS = float(np.finfo(float).eps)
+#: factor on the first-order bound κ·eps·‖A_b‖_F. One: the bound is pessimistic already (the Frobenius
+#: norm is at least the 2-norm, and LAPACK's backward error is in practice a fraction of eps·‖A_b‖_F):
+#: measured against 60-digit arithmetic on the same matrices (Kpv = 1e12 and Kpc = 1e12 on the paper's
+#: detailed microgrid), the actual errors of the decoupled eigenvalues are 1e-13 where the bound says 5e-11
+SAFETY = 1.0
+#: the accuracy estimate (one eigen-decomposition with left and right vectors) is made up to this many
+#: states; above it the verdict carries a note that it was not estimated (cost O(n³), like the analysis)
+MAX_STATES = 2000
+#: levels of the repeated slow/fast decoupling
+MAX_LEVELS = 4
+
+
+def eigen_errors(A: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Eigenvalues of ``A``, their first-order error bounds and participation weights.
+
+    Returns
+    -------
+    tuple
+        ``(lam, err, weight)``: eigenvalues (of the balanced matrix: the same spectrum), ``SAFETY·κ_i·
+        eps·‖A_b‖_F`` and ``|y_ki·x_ki|`` normalised per mode (participation factors; a diagonal
+        similarity leaves them unchanged), shape ``(n, modes)``.
+    """
+    import scipy.linalg as sla
+
+    A = np.asarray(A, float)
+    if A.shape[0] == 0:
+        return np.zeros(0, complex), np.zeros(0), np.zeros((0, 0))
+    Ab, _t = sla.matrix_balance(A, permute=False)
+    lam, left, right = sla.eig(Ab, left=True, right=True)
+    dot = np.abs(np.sum(left.conj() * right, axis=0))
+    norms = np.linalg.norm(left, axis=0) * np.linalg.norm(right, axis=0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        kappa = np.where(dot > 0, norms / dot, np.inf)
+        w = np.abs(left.conj() * right)
+        w = w / np.where(w.sum(axis=0) > 0, w.sum(axis=0), 1.0)
+    return lam, SAFETY * kappa * EPS * float(np.linalg.norm(Ab, "fro")), w
+
+
+def boundary_distance(lam: np.ndarray, sigma: float = 0.0, zeta: float = 0.0) -> np.ndarray:
+    """Distance of each eigenvalue to the nearest decision boundary: ``Re λ = 0``, ``Re λ = −σ``
+    (when ``σ > 0``) and the damping sector's edge ``ζ(λ) = ζ_min`` (when ``ζ_min > 0``)."""
+    lam = np.asarray(lam, complex)
+    d = np.abs(lam.real)
+    if sigma > 0:
+        d = np.minimum(d, np.abs(lam.real + sigma))
+    if zeta > 0:
+        # the sector edge is the ray Re λ = −ζ/√(1−ζ²)·|Im λ|; distance of λ to that line through 0
+        c, s = zeta, math.sqrt(max(1.0 - zeta * zeta, 0.0))
+        d = np.minimum(d, np.abs(s * lam.real + c * np.abs(lam.imag)))
+    return d
+
+
+def _decoupled(A: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """Eigenvalues and error bounds from the repeated exact slow/fast decoupling, or ``None`` when no
+    fast group separates (:func:`lvmg_design.decouple.qss_states`)."""
+    from .decouple import _Qss, qss_states
+
+    lams, errs = [], []
+    block, levels = A, 0
+    while levels < MAX_LEVELS:
+        mask = qss_states(block)
+        if mask is None:
+            break
+        q = _Qss(block, mask)
+        if not q.converged:
+            break
+        lf, ef, _w = eigen_errors(q.F)
+        lams.append(lf)
+        errs.append(ef)
+        block, levels = q.A, levels + 1
+    if levels == 0:
+        return None
+    ls, es, _w = eigen_errors(block)
+    return np.concatenate([*lams, ls]), np.concatenate([*errs, es])
+
+
+def _match(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Index into ``b`` of the partner of each eigenvalue of ``a`` (the same spectrum, one to one)."""
+    from scipy.optimize import linear_sum_assignment
+
+    cost = np.abs(a[:, None] - b[None, :])
+    rows, cols = linear_sum_assignment(cost)
+    out = np.empty(a.size, dtype=int)
+    out[rows] = cols
+    return out
+
+
+def _culprit(spec: Any, states: tuple[str, ...], weight: np.ndarray) -> str:
+    """The spec path to name: the DG whose states carry the doubtful modes, and among its inner-loop
+    gains the one farthest (in decades) from its default; ``dgs`` when no DG stands out."""
+    share: dict[str, float] = {}
+    for name, w in zip(states, weight, strict=False):
+        dg = name.split(".")[1] if name.startswith("coupling.") else name.split(".")[0]
+        share[dg] = share.get(dg, 0.0) + float(w)
+    names = list(getattr(spec, "dg_names", []) or [d.name for d in spec.dgs])
+    ranked = sorted((v, k) for k, v in share.items() if k in names)
+    if not ranked:
+        return "dgs"
+    dg = ranked[-1][1]
+    i = names.index(dg)
+    inner = getattr(spec.dgs[i], "inner", None)
+    if inner is not None:
+        far, key = 0.0, None
+        for k in ("Kpv", "Kiv", "Kpc", "Kic"):
+            v, default = getattr(inner, k, None), type(inner).model_fields[k].default
+            if v and default:
+                dist = abs(math.log10(abs(v) / abs(default)))
+                if dist > far:
+                    far, key = dist, k
+        if key is not None and far >= 3:           # three decades from the published set
+            return f"dgs[{i}].inner.{key}"
+    return f"dgs[{i}]"
+
+
+def resolve_modal(sm: Any, modal: Any, spec: Any, scenario: str = "") -> Any:
+    """``modal`` (a :class:`~lvmg_design.modal.ModalResult` of ``sm.A_r``) with every verdict supported.
+
+    Eigenvalues within their error bound of a decision boundary (:func:`boundary_distance` with the
+    spec's floors) are recomputed by the exact slow/fast decoupling; if that resolves every one, the
+    spectrum is taken from the decoupled blocks (a note says so), else
+    :class:`~lvmg_design.errors.IllConditioned` is raised.
+
+    Raises
+    ------
+    IllConditioned
+        No arithmetic available here supports the verdict (exit 2 from the CLI, naming the field).
+    """
+    A = np.asarray(sm.A_r, float)
+    n = A.shape[0]
+    if n == 0 or n > MAX_STATES or not np.all(np.isfinite(A)):
+        return modal
+    c = spec.constraints
+    sigma, zeta = float(c.min_decay_rate or 0.0), float(c.min_damping_ratio or 0.0)
+    lam, err, weight = eigen_errors(A)
+    doubt = err >= boundary_distance(lam, sigma, zeta)
+    if not doubt.any():
+        return modal
+    where = f"scenario {scenario!r}: " if scenario else ""
+    dec = _decoupled(A)
+    if dec is not None and dec[0].size == n:
+        lam2, err2 = dec
+        if not np.any(err2 >= boundary_distance(lam2, sigma, zeta)):
+            worst = float(np.max(err2[_match(lam[doubt], lam2)]))
+            note = (f"{int(doubt.sum())} eigenvalue(s) near a decision boundary were not resolved by the whole "
+                    f"matrix (accuracy ±{float(np.max(err[doubt])):.2g} 1/s); the spectrum is that of the exact "
+                    f"slow/fast decoupling (accuracy ±{worst:.2g} 1/s there)")
+            return _replaced(modal, lam2, note)
+    worst = int(np.argmax(np.where(doubt, err, -np.inf)))
+    field = _culprit(spec, tuple(sm.reduced_states), weight[:, doubt].sum(axis=1))
+    z = lam[worst]
+    raise IllConditioned(
+        f"{where}the eigenvalue {z.real:.3g}{z.imag:+.3g}j is known only to ±{err[worst]:.2g} 1/s, which "
+        "straddles the stability or constraint boundary, also after the exact slow/fast decoupling (state "
+        f"matrix norm {np.linalg.norm(A, 'fro'):.3g}): double precision cannot support a verdict; bring this "
+        "parameter nearer the range of the others (the model's time scales span more than 16 digits resolve)",
+        field=field)
+
+
+def _replaced(modal: Any, lam2: np.ndarray, note: str) -> Any:
+    """``modal`` with every eigenvalue replaced by its partner among ``lam2`` (participation kept)."""
+    from .modal import ModalResult
+
+    reduced = [m for m in modal.eigenvalues if not m.structural]
+    j = _match(np.array([m.eigenvalue for m in reduced], complex), lam2)
+    new = [replace(m, eigenvalue=complex(lam2[k])) for m, k in zip(reduced, j, strict=True)]
+    return ModalResult.from_modes(new, modal.states, (*modal.notes, note))
