@@ -303,6 +303,8 @@ def test_spec_path_special_files(tmp_path, run_cli):
 
 TWO = str(PROBLEMS / "parametric_two_dg.yaml")
 STUDY = str(PROBLEMS / "paper_tolerance_study.yaml")
+MIN_Z = str(PROBLEMS / "paper_min_z.yaml")
+DETAILED = str(PROBLEMS / "paper_detailed.yaml")
 
 # (argv, flag the message must name, exit code)
 OPTIONS = [
@@ -355,6 +357,30 @@ OPTIONS = [
     (["check", TWO, "--report", "/dev/null/r.xlsx"], "--report", 2),
     (["check", TWO, "--report", "/proc/no-such-dir/r.md"], "--report", 2),
     (["study", STUDY, "--samples", "2", "--report", "/dev/null/x.xlsx"], "--report", 2),
+    # issue 21 item 4: the commands and options added since (tradeoff, --write-spec, --scale, quoting)
+    (["tradeoff", MIN_Z, "--to", "1e300"], "--to", 2),
+    (["tradeoff", MIN_Z, "--from", "1e-300"], "--from", 2),
+    (["tradeoff", MIN_Z, "--from", "nan"], "--from", 2),
+    (["tradeoff", MIN_Z, "--steps", "1"], "--steps", 2),
+    (["tradeoff", MIN_Z, "--steps", "100000000"], "--steps", 2),
+    (["tradeoff", MIN_Z, "--min-damping", "1"], "--min-damping", 2),
+    (["tradeoff", MIN_Z, "--min-damping", "nan"], "--min-damping", 2),
+    (["tradeoff", MIN_Z, "--report", "r.pdf"], "--report", 2),
+    (["min-Z", TWO, "--write-spec", "x.txt"], "--write-spec", 2),
+    (["min-Z", TWO, "--write-spec", "/dev/null/x.yaml"], "--write-spec", 2),
+    (["min-Z", TWO, "--write-spec", "y" * 300 + ".yaml"], "--write-spec", 2),
+    (["max-droop", TWO, "--certificate-samples", "0"], "--certificate-samples", 2),
+    (["min-Z", TWO, "--robust", "--certificate-samples", "-5"], "--certificate-samples", 2),
+    (["check", TWO, "--report", "y" * 300 + ".md"], "--report", 2),
+    (["sweep", TWO, "--scale", "dgs.*.nope", "--from", "1", "--to", "2"], "--scale", 2),
+    (["sweep", TWO, "--param", "dgs.*.m", "--scale", "dgs.*.m", "--from", "1", "--to", "2"], "--param", 2),
+    (["sweep", TWO, "--param", "dgs.*.m", "--from", "1e-3", "--to", "1e-2", "--scenario", "nope"], "--scenario", 2),
+    (["sweep", TWO, "--param", 'loads["*"].P', "--from", "1", "--to", "2"], "--param", 2),
+    (["sweep", TWO, "--param", "lines.*.R", "--from", "1", "--to", "2"], "--param", 2),
+    (["sweep", DETAILED, "--param", "dgs.*.inner.Kiv", "--from", "1", "--to", "2", "--model", "simplified"],
+     "--param", 2),
+    (["simulate", TWO, "--plot-units", "xx"], "--plot-units", 2),
+    (["simulate", TWO, "--event", "t=0.5 loads['*'].P=1000"], "--event", 2),
 ]
 
 
@@ -397,6 +423,19 @@ def test_budget_variable_itself_is_checked(run_cli, monkeypatch):
     monkeypatch.setenv("LVMG_MAX_GRID_POINTS", "many")
     assert_clean(*run_cli("sweep", TWO, "--param", "dgs.*.m", "--from", "1e-3", "--to", "1"), 2,
                  "LVMG_MAX_GRID_POINTS")
+
+
+@pytest.mark.parametrize(("var", "argv"), [
+    ("LVMG_MAX_SECONDS", ["check", TWO]),
+    ("LVMG_MAX_DESIGN_MB", ["min-Z", TWO]),
+    ("LVMG_MAX_FACTOR_SECONDS", ["check", TWO]),
+    ("LVMG_MAX_REPORT_ROWS", ["study", STUDY, "--samples", "2"]),
+])
+def test_new_budget_variables_are_checked(var, argv, run_cli, monkeypatch):
+    for bad in ("abc", "0", "-3"):
+        monkeypatch.setenv(var, bad)
+        with alarm(20):
+            assert_clean(*run_cli(*argv), 2, var)
 
 
 def test_design_commands_name_the_flag_or_the_spec_path(tmp_path, run_cli):
