@@ -48,20 +48,23 @@ def _check_spec_target(path: str | None) -> None:
     if path is None:
         return
     p = Path(path)
+    from ..safety import check_name_lengths
+
+    check_name_lengths(p, "--write-spec")   # before p.is_dir(): a name too long raises OSError there
     if p.suffix.lower() not in SPEC_SUFFIXES:
         raise SpecError([("--write-spec", f"give a .yaml or .yml file, got {path!r}")])
     if p.is_dir():
         raise SpecError([("--write-spec", f"{path} is a folder")])
 
 
-def _write_designed_spec(path: str | None, which: str, result, as_json: bool, like=None) -> None:
-    """Write the designed spec of a verified design to ``path`` (atomic); say so, or why not."""
+def _write_designed_spec(path: str | None, which: str, result, as_json: bool, like=None) -> tuple[str, bool] | None:
+    """Write the designed spec of a verified design to ``path`` (atomic), keeping the couplings in the form
+    ``like`` gave them; return the line saying so, or why not, and whether it goes to stderr."""
     if path is None:
-        return
+        return None
     if not result.ok or result.spec is None:
-        click.echo(f"designed spec not written to {path}: status {result.status} (only a verified design "
-                   "is written)", err=True)
-        return
+        return (f"designed spec not written to {path}: status {result.status} (only a verified design "
+                "is written)", True)
     import datetime
 
     from ..errors import SpecError
@@ -77,8 +80,7 @@ def _write_designed_spec(path: str | None, which: str, result, as_json: bool, li
         written = write_spec_file(path, spec_yaml(result.spec, header, like=like))
     except OSError as exc:            # disk full, permissions changed since the check before work
         raise SpecError([("--write-spec", f"cannot write {path} ({exc.strerror or exc})")]) from None
-    if not as_json:
-        click.echo(f"designed spec: {written}")
+    return None if as_json else (f"designed spec: {written}", False)
 
 
 def _run_design(which: str, spec: str, model, equilibrium, min_damping, min_decay, as_json: bool,
@@ -109,9 +111,15 @@ def _run_design(which: str, spec: str, model, equilibrium, min_damping, min_deca
         emit_json({"command": which, "status": "failed", "reason": " ".join(str(exc).split()),
                    "model": model or sp.analysis.model, "verify_model": sp.design.verify_model})
         raise Failed() from None
+    # the files first, the claim last: an interrupt before the status line leaves neither a claim nor a
+    # half-written file (the writers are atomic and stop at an interrupt, lvmg_design._signals)
+    report_line = _write_report(report, sp, result, as_json, meta={"solver": result.solver}, announce=False)
+    spec_line = _write_designed_spec(write_spec, which, result, as_json, like=sp)
     show(result, as_json)
-    _write_report(report, sp, result, as_json, meta={"solver": result.solver})
-    _write_designed_spec(write_spec, which, result, as_json, like=sp)
+    if report_line:
+        click.echo(report_line)
+    if spec_line:
+        click.echo(spec_line[0], err=spec_line[1])
     if not result.ok:
         raise Failed()
 
