@@ -1,18 +1,19 @@
 # make demo: set up .venv and run the main jobs on problems/
-# make test: set up .venv and run ruff and the whole test suite
+# make test: set up .venv, run ruff, build the docs (warnings are errors) and run the whole test suite
+# make docs: build the HTML documentation into docs/_build/html (Sphinx, warnings are errors)
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint bench clean
+.PHONY: demo test lint docs bench clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
 
 $(STAMP): pyproject.toml | $(BIN)/python
-	$(BIN)/python -m pip install -q -e ".[dev,dask,pandapower]"
+	$(BIN)/python -m pip install -q -e ".[dev,dask,pandapower,docs]"
 	touch $(STAMP)
 
 demo: $(STAMP)
@@ -28,11 +29,15 @@ demo: $(STAMP)
 lint: $(STAMP)
 	$(BIN)/ruff check lvmg_design tests benchmarks
 
-test: $(STAMP) lint
+docs: $(STAMP)
+	rm -rf docs/_build docs/api
+	$(BIN)/sphinx-build -W --keep-going -q -b html docs docs/_build/html
+
+test: $(STAMP) lint docs
 	MPLBACKEND=Agg $(BIN)/python -m pytest
 
 bench: $(STAMP)
 	@for f in benchmarks/bench_*.py; do echo "== $$f"; $(BIN)/python $$f || exit 1; done
 
 clean:
-	rm -rf $(VENV) .pytest_cache .ruff_cache
+	rm -rf $(VENV) .pytest_cache .ruff_cache docs/_build docs/api

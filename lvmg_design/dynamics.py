@@ -21,7 +21,8 @@ name                        unit    meaning
 ``UNIT.m``, ``UNIT.n``      ...     droop gains (rad/s per W, V per var)
 ``UNIT.w_f``                rad/s   power filter cut-off
 ``UNIT.online``             -       1 connected, 0 disconnected (its current is zero)
-``E_s``, ``w_s``            V, rad/s droop set-points (system)
+``E_s``                     V       droop voltage set-point (system)
+``w_s``                     rad/s   droop frequency set-point (system)
 ``line.NAME.R``, ``.L``     ohm, H  line NAME (network models)
 ``UNIT.Kpv`` … ``UNIT.F``   ...     inner loops and LC filter of a DG with ``inner:`` (``Lf``,
                                     ``rLf``, ``Cf``, ``Kpv``, ``Kiv``, ``Kpc``, ``Kic``, ``F``;

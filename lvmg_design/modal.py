@@ -97,6 +97,8 @@ class ModalResult:
         notes
             How the modes were computed.
 
+        Notes
+        -----
         ``eigenvalues`` adds the structural zero and sorts by ``(−Re, −Im)``; ``modes`` keeps one
         per conjugate pair (``Im λ ≥ 0``); ``critical`` is the rightmost (ties: the less damped),
         ``least_damped`` the one of smallest ζ (ties: the rightmost).

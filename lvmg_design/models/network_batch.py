@@ -107,6 +107,8 @@ class NetworkBatch:
     model
         ``"network-static"`` or ``"network-dynamic"`` (``"detailed"``: use :class:`DetailedBatch`).
 
+    Notes
+    -----
     A fidelity with more than the network (:class:`DetailedBatch`) overrides the hooks
     :meth:`_full_model`, :meth:`_extra_size`, :meth:`_dae_functions`, :meth:`_state` and
     :meth:`parameter_vector`; the power flow, Newton, reduction and eigenvalues are shared.
