@@ -100,6 +100,41 @@ def _kind(annotation: Any) -> str:
     return names[0] if names else ""
 
 
+# What a key means where the schema carries no description (mappings, and a few design keys); the
+# schema's own description wins wherever it has one. Units of the bounds pairs likewise.
+FALLBACK = {
+    "system": ("", "the electrical system: phases, nominal voltage and frequency, droop set-points"),
+    "dgs[]": ("", "the DGs (inverters); one entry per unit or class of identical units"),
+    "dgs[].coupling": ("", "coupling impedance between the droop voltage and the node: {R, L}, {R, X} or {Z, theta}"),
+    "loads[]": ("", "constant-impedance loads: series {R, X} or {R, L}, or {P, Q} drawn at nominal voltage"),
+    "lines[]": ("", "lines between nodes (network models; the simplified model neglects them): R with X or L"),
+    "scenarios[]": ("", "load scenarios; check and the designs must hold in every one"),
+    "analysis": ("", "the model fidelity and the equilibrium method"),
+    "constraints": ("", "what 'stable enough' means for check and the designs"),
+    "design": ("", "what min-Z and max-droop may change, and how a design is found and verified"),
+    "design.min_Z": ("", "lvmg-design min-Z"),
+    "design.min_Z.keep": ("", "angle: theta fixed, |Z| varied; none: R and X free"),
+    "design.min_Z.common_scale": ("", "true: one factor scales every varied coupling"),
+    "design.min_Z.bounds": ("", "bounds of the varied couplings"),
+    "design.min_Z.bounds.Z": ("ohm", "[lower, upper] of every varied |Z|"),
+    "design.max_droop": ("", "lvmg-design max-droop"),
+    "design.max_droop.vary": ("", "the droop gains varied: m (P-f), n (Q-V) or both"),
+    "design.max_droop.proportional": ("", "true: one factor k scales every DG's droop (m_i, n_i ∝ 1/rating kept)"),
+    "design.max_droop.bounds": ("", "bounds of the varied gains"),
+    "design.max_droop.bounds.m": ("rad/s/W", "[lower, upper] of every varied m"),
+    "design.max_droop.bounds.n": ("V/var", "[lower, upper] of every varied n"),
+}
+
+
+def _text(value: Any) -> str:
+    """A default as it is written in YAML."""
+    if isinstance(value, bool):
+        return str(value).lower()
+    if isinstance(value, tuple | list):
+        return "[" + ", ".join(_text(v) for v in value) + "]"
+    return str(value)
+
+
 def _default(field: Any) -> str:
     from pydantic import BaseModel
     from pydantic_core import PydanticUndefined
@@ -114,9 +149,11 @@ def _default(field: Any) -> str:
         if isinstance(value, list) and value and isinstance(value[0], BaseModel):
             return "; ".join(str(v.model_dump(exclude_defaults=True)) for v in value)
         return str(value) if value not in ([], {}) else "empty"
-    if field.default is PydanticUndefined or isinstance(field.default, BaseModel):
+    if field.default is PydanticUndefined:
         return ""
-    return "—" if field.default is None else str(field.default)
+    if isinstance(field.default, BaseModel):
+        return "optional"
+    return "optional" if field.default is None else _text(field.default)
 
 
 def spec_rows() -> list[list[Any]]:
@@ -137,6 +174,10 @@ def spec_rows() -> list[list[Any]]:
             inner = models_in(field.annotation)
             is_list = any(typing.get_origin(a) is list for a in _inner_types(field.annotation))
             unit, description = _field_doc(field)
+            key_path = path + ("[]" if inner and is_list else "")
+            if key_path in FALLBACK:
+                unit = unit or FALLBACK[key_path][0]
+                description = description or FALLBACK[key_path][1]
             if inner:
                 if is_list:
                     path += "[]"
