@@ -27,7 +27,7 @@ demo: $(STAMP)
 	$(BIN)/lvmg-design min-Z problems/paper_min_z.yaml --report default
 
 lint: $(STAMP)
-	$(BIN)/ruff check lvmg_design tests benchmarks
+	$(BIN)/ruff check lvmg_design tests benchmarks docs
 
 docs: $(STAMP)
 	rm -rf docs/_build docs/api

@@ -55,6 +55,7 @@ myst_enable_extensions = ["colon_fence", "deflist"]
 # API pages: one automodule page per module, written at every build into docs/api/modules/
 # (git-ignored) by _ext/lvmg_reference.py; autosummary only draws the summary table of api.md
 autosummary_generate = False
+lvmg_module_pages = True
 autosummary_imported_members = False
 autodoc_default_options = {"members": True, "show-inheritance": False}
 autodoc_typehints = "description"

@@ -167,3 +167,22 @@ def test_docstring_helpers():
     assert escape_bars("| a line block") == "| a line block"
     assert end_field_lists([":param x: one", "   more", "Prose."]) == [":param x: one", "   more", "", "Prose."]
     assert end_field_lists([":class:`A` is", "prose"]) == [":class:`A` is", "prose"]
+
+
+def test_the_feature_toctree_lists_the_pages_that_exist_and_skips_the_others(tmp_path):
+    """A tiny Sphinx project with warnings as errors: one feature page present, one absent."""
+    sphinx_main = pytest.importorskip("sphinx.cmd.build").main
+    pytest.importorskip("myst_parser")
+    src = tmp_path / "src"
+    src.mkdir()
+    (src / "conf.py").write_text(
+        f"import sys\nsys.path.insert(0, {str(DOCS / '_ext')!r})\n"
+        "extensions = ['myst_parser', 'lvmg_reference']\n", encoding="utf-8")
+    (src / "index.md").write_text(
+        "# Index\n\n```{feature-toctree}\n:caption: Features\n\nengine\nscreen\n```\n", encoding="utf-8")
+    (src / "engine.md").write_text("# Engine\n\nA feature page.\n", encoding="utf-8")
+    out = tmp_path / "out"
+    code = sphinx_main(["-W", "-q", "-b", "html", str(src), str(out)])
+    assert code == 0                                     # no warning for the absent 'screen'
+    index = (out / "index.html").read_text(encoding="utf-8")
+    assert 'href="engine.html"' in index and "screen" not in index.split("Features", 1)[1].split("</div>")[0]

@@ -342,6 +342,8 @@ def write_module_pages(app: Any) -> None:
     """
     from pathlib import Path
 
+    if not app.config.lvmg_module_pages:
+        return
     folder = Path(app.srcdir) / "api" / "modules"
     folder.mkdir(parents=True, exist_ok=True)
     wanted = set()
@@ -357,6 +359,8 @@ def write_module_pages(app: Any) -> None:
 
 
 def setup(app: Any) -> dict[str, Any]:
+    app.setup_extension("sphinx.ext.autodoc")
+    app.add_config_value("lvmg_module_pages", False, "env")
     app.add_directive("spec-keys", SpecKeys)
     app.add_directive("cli-reference", CliReference)
     app.add_directive("feature-toctree", FeatureToctree)
