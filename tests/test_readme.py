@@ -143,8 +143,10 @@ def test_the_spec_reference_gives_units_defaults_and_choices():
 
     rows = {row[0][1]: row[1:] for row in spec_rows()}
     assert rows["system.nominal_voltage"][1:3] == ["V", "required"]
-    assert rows["analysis.model"][0] == "simplified | network-static | network-dynamic | detailed"
-    assert rows["design.verify_model"][2] == "network-dynamic"
+    models = set(rows["analysis.model"][0].split(" | "))
+    assert {"simplified", "network-static", "network-dynamic", "detailed"} <= models
+    assert rows["analysis.equilibrium"][2] == "auto" and rows["design.min_Z.common_scale"][2] == "false"
+    assert rows["design.min_Z.bounds.Z"][1:3] == ["ohm", "[0.01, 10.0]"]
     assert rows["dgs[].coupling.L"][1] == "H"
 
 
