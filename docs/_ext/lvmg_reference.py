@@ -6,6 +6,10 @@
     Inputs sheet.
 ``cli-reference``
     the ``--help`` text of every ``lvmg-design`` command, from the click group itself.
+``public-api``
+    the autosummary table of ``lvmg_design.__all__``.
+``feature-toctree``
+    a toctree of the named pages that exist (the feature pages of other branches).
 
 Two docstring helpers keep the product's docstrings as they are (plain numpydoc written for a
 reader of the code, with ``|λ|`` for a modulus):
@@ -28,7 +32,9 @@ from typing import Any
 from docutils import nodes
 from docutils.parsers.rst import Directive
 from docutils.statemachine import StringList
+from sphinx import addnodes
 from sphinx.directives.other import TocTree
+from sphinx.ext.autosummary import Autosummary
 
 
 def _table(header: list[str], rows: list[list[Any]], widths: list[int]) -> nodes.table:
@@ -279,11 +285,8 @@ def _process_docstring(app: Any, what: str, name: str, obj: Any, options: Any, l
     lines[:] = end_field_lists([escape_bars(line) for line in lines])
 
 
-def _public_reference(app: Any, env: Any, node: Any, contnode: Any) -> Any:
-    """Resolve ``lvmg_design.NAME`` of the public API to the object's defining module."""
-    if node.get("refdomain") != "py":
-        return None
-    target = node.get("reftarget", "")
+def canonical_name(target: str) -> str | None:
+    """``lvmg_design.NAME`` of the public API -> where the object is defined (or None)."""
     if not target.startswith("lvmg_design.") or target.count(".") != 1:
         return None
     import lvmg_design
@@ -295,8 +298,18 @@ def _public_reference(app: Any, env: Any, node: Any, contnode: Any) -> Any:
     module, qualname = getattr(obj, "__module__", None), getattr(obj, "__qualname__", None)
     if not module or not qualname or f"{module}.{qualname}" == target:
         return None
+    return f"{module}.{qualname}"
+
+
+def _public_reference(app: Any, env: Any, node: Any, contnode: Any) -> Any:
+    """Resolve ``lvmg_design.NAME`` of the public API to the object's defining module."""
+    if node.get("refdomain") != "py":
+        return None
+    canonical = canonical_name(node.get("reftarget", ""))
+    if not canonical:
+        return None
     domain = env.get_domain("py")
-    node["reftarget"] = f"{module}.{qualname}"
+    node["reftarget"] = canonical
     return domain.resolve_xref(env, node["refdoc"], app.builder, node["reftype"], node["reftarget"],
                                node, contnode)
 
@@ -316,6 +329,29 @@ class FeatureToctree(TocTree):
             return []
         self.content = StringList(names, source=self.content.source(0))
         return super().run()
+
+
+class PublicApi(Autosummary):
+    """The autosummary table of every name in ``lvmg_design.__all__`` (so a new public name shows).
+
+    Used after ``.. currentmodule:: lvmg_design``; no stub pages (each name links to the module
+    page that documents it, through :func:`_public_reference`).
+    """
+
+    has_content = False
+
+    def run(self) -> list[nodes.Node]:
+        import lvmg_design
+
+        names = [name for name in lvmg_design.__all__ if not name.startswith("_")]
+        self.content = StringList(names, source="lvmg_design.__all__")
+        result = super().run()
+        for node in result:                # lvmg_design.check is also a module: link the function
+            for ref in node.findall(addnodes.pending_xref):
+                canonical = canonical_name(ref.get("reftarget", ""))
+                if canonical:
+                    ref["reftarget"] = canonical
+        return result
 
 
 def module_names() -> list[str]:
@@ -360,10 +396,12 @@ def write_module_pages(app: Any) -> None:
 
 def setup(app: Any) -> dict[str, Any]:
     app.setup_extension("sphinx.ext.autodoc")
+    app.setup_extension("sphinx.ext.autosummary")
     app.add_config_value("lvmg_module_pages", False, "env")
     app.add_directive("spec-keys", SpecKeys)
     app.add_directive("cli-reference", CliReference)
     app.add_directive("feature-toctree", FeatureToctree)
+    app.add_directive("public-api", PublicApi)
     app.connect("builder-inited", write_module_pages)
     app.connect("autodoc-process-docstring", _process_docstring)
     app.connect("missing-reference", _public_reference)
