@@ -1,5 +1,6 @@
 # make demo: set up .venv and run the main jobs on problems/
-# make test: set up .venv and run ruff and the whole test suite
+# make test: set up .venv, run ruff, build the docs (warnings are errors) and run the whole test suite
+# make docs: build the HTML documentation into docs/_build/html (Sphinx, warnings are errors)
 # make lock: resolve the pyproject ranges afresh (newest allowed) and write constraints.txt
 # make test-latest: the suite in its own venv with the newest versions the ranges allow (no lock)
 #
@@ -10,10 +11,10 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 LOCK := constraints.txt
-EXTRAS := .[dev,dask,pandapower]
+EXTRAS := .[dev,dask,pandapower,docs]
 LATEST := .venv-latest
 
-.PHONY: demo test lint bench clean lock latest-venv test-latest
+.PHONY: demo test lint docs bench clean lock latest-venv test-latest
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -41,7 +42,7 @@ test-latest: latest-venv
 	@echo "== newest versions differing from $(LOCK):"
 	@$(LATEST)/bin/python -m pip freeze --exclude-editable | sort > $(LATEST)/versions.txt
 	@grep -v '^#' $(LOCK) | sort | comm -13 - $(LATEST)/versions.txt || true
-	$(LATEST)/bin/ruff check lvmg_design tests benchmarks
+	$(LATEST)/bin/ruff check lvmg_design tests benchmarks docs
 	MPLBACKEND=Agg $(LATEST)/bin/python -m pytest
 
 demo: $(STAMP)
@@ -55,13 +56,17 @@ demo: $(STAMP)
 	$(BIN)/lvmg-design min-Z problems/paper_min_z.yaml --report default
 
 lint: $(STAMP)
-	$(BIN)/ruff check lvmg_design tests benchmarks
+	$(BIN)/ruff check lvmg_design tests benchmarks docs
 
-test: $(STAMP) lint
+docs: $(STAMP)
+	rm -rf docs/_build docs/api
+	$(BIN)/sphinx-build -W --keep-going -q -b html docs docs/_build/html
+
+test: $(STAMP) lint docs
 	MPLBACKEND=Agg $(BIN)/python -m pytest
 
 bench: $(STAMP)
 	@for f in benchmarks/bench_*.py; do echo "== $$f"; $(BIN)/python $$f || exit 1; done
 
 clean:
-	rm -rf $(VENV) $(LATEST) .pytest_cache .ruff_cache
+	rm -rf $(VENV) $(LATEST) .pytest_cache .ruff_cache docs/_build docs/api
