@@ -13,6 +13,7 @@ from .check import check
 from .common import Failed
 from .design import max_droop_command, min_z_command
 from .pandapower import import_pandapower
+from .screen import screen
 from .simulate import simulate
 from .study import study
 from .sweep import sweep
@@ -26,7 +27,7 @@ def cli() -> None:
 
 
 for _command in (analyze, check, sweep, simulate, import_pandapower, study, min_z_command, max_droop_command,
-                 tradeoff):
+                 tradeoff, screen):
     cli.add_command(_command)
 
 
