@@ -113,13 +113,15 @@ def collect(inputs: list[str]) -> list[Item]:
         p = Path(raw)
         if p.is_dir():
             found = sorted(str(q) for q in p.rglob("*") if q.suffix.lower() in SPEC_SUFFIXES and q.is_file()
-                           and not any(part.startswith(".") for part in q.relative_to(p).parts))
+                           and not any(part.startswith(".") for part in q.relative_to(p).parts)
+                           and not is_manifest(q))
             if not found:
                 raise SpecError([(where, f"no .yaml/.yml spec file in the folder {raw}")])
             for f in found:
                 add(Item(label=f, path=f))
         elif glob.has_magic(raw):
-            found = sorted(f for f in glob.glob(raw, recursive=True) if os.path.isfile(f))
+            found = sorted(f for f in glob.glob(raw, recursive=True) if os.path.isfile(f)
+                           and Path(f).suffix.lower() != ".csv" and not is_manifest(Path(f)))
             if not found:
                 raise SpecError([(where, f"the pattern {raw!r} matches no file")])
             for f in found:
@@ -337,13 +339,13 @@ def load_item(item: Item, options: Options):
     Order of precedence: the spec, then the command's options (``--min-damping`` ...), then the
     manifest row's overrides.
     """
-    from .spec import load_spec
-
     if item.path is not None:
+        from .spec import parse_spec
         from .yamlload import read_spec_text
 
-        digest = hashlib.sha256(read_spec_text(item.path).encode("utf-8")).hexdigest()
-        spec = load_spec(item.path)
+        text = read_spec_text(item.path)        # read once: the digest is of what is parsed
+        digest = hashlib.sha256(text.encode("utf-8")).hexdigest()
+        spec = parse_spec(text, source=item.path)
     else:
         spec = _imported_spec(item.source or {})
         digest = content_digest(item)
