@@ -12,7 +12,7 @@ $(BIN)/python:
 	$(BIN)/python -m pip install -q --upgrade pip
 
 $(STAMP): pyproject.toml | $(BIN)/python
-	$(BIN)/python -m pip install -q -e ".[dev,dask,pandapower]"
+	$(BIN)/python -m pip install -q -e ".[dev,dask,pandapower,parquet]"
 	touch $(STAMP)
 
 demo: $(STAMP)

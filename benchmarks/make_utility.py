@@ -5,10 +5,11 @@ residential and commercial feeders (``create_cigre_network_lv``, Strunz et al., 
 2014) and Kerber's German reference networks (``create_kerber_landnetz_freileitung_1/2``,
 ``create_kerber_landnetz_kabel_1/2``, ``create_kerber_dorfnetz``). A variant draws
 
-- 5 to 20 DGs (``--dgs``), each at a random LV bus of the feeder (several may share a bus), with
+- 5 to 20 DGs (``--min-dgs``, ``--max-dgs``), each at a random LV bus of the feeder (several may share a bus), with
   ratings summing to 1.2-2.5 times the feeder's load (a Dirichlet split);
-- the droops ``m_pu`` (0.5-15 %, log-uniform), ``n_pu`` (2-8 %) and the coupling ``r`` (0.2-3 %) and ``x`` (0.5-15 %), log-uniform, per unit of each DG's
-  base of the whole fleet, and a load scale of 0.6-1.4 on every load;
+- the droops ``m_pu`` (0.5-15 %, log-uniform) and ``n_pu`` (2-8 %), the coupling ``r`` (0.2-3 %)
+  and ``x`` (0.5-15 %, both log-uniform, per unit of each DG's base) of the whole fleet, and a
+  load scale of 0.6-1.4 on every load (about one fleet in six fails the default constraints);
 
 and goes through the library's own ``import-pandapower`` path
 (:func:`lvmg_design.importers.pandapower.spec_from_pandapower`), with two scenarios (light 0.3,

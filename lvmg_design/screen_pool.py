@@ -74,11 +74,44 @@ def _exit_text(code: int | None) -> str:
 # -- local pool ---------------------------------------------------------------------------------------
 
 
+def single_threaded() -> None:
+    """One BLAS/OpenMP thread in this process: the parallelism of a screen is its processes.
+
+    Each item's matrices are small (tens to hundreds of states); a multi-threaded LAPACK call on
+    them spends its time handing work between threads, and with several workers on few cores the
+    threads fight (a 13-DG network-dynamic check measured 0.28 s with one thread, 3.6 s with two,
+    on 2 shared cores).
+    """
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(1)
+
+
+def warm(options: Options) -> None:
+    """Import what evaluating an item needs (before a worker's clock starts: imports are not the spec's time)."""
+    import lvmg_design.analysis  # noqa: F401
+    import lvmg_design.check  # noqa: F401
+    import lvmg_design.models.simplified  # noqa: F401
+    import lvmg_design.spec  # noqa: F401
+    import lvmg_design.yamlload  # noqa: F401
+
+    if options.model not in (None, "simplified"):
+        import lvmg_design.models.network  # noqa: F401
+    if options.design:
+        import lvmg_design.design  # noqa: F401
+
+
+READY = -1          # the index a worker sends once it is ready (its imports done)
+
+
 def _worker_main(conn, options: Options) -> None:
     """A local worker: chunks in, one result per item out, until ``None`` or the parent is gone."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)          # the parent decides about interrupts
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     try:
+        warm(options)
+        single_threaded()
+        conn.send((READY, None))
         while True:
             try:
                 chunk = conn.recv()
@@ -101,6 +134,7 @@ class _Worker:
         self.conn = parent
         self.queue: deque[tuple[int, Item]] = deque()
         self.since = time.monotonic()
+        self.ready = False                  # the clock of its first item starts when it is ready
 
     def send(self, chunk: list[tuple[int, Item]]) -> None:
         if not self.queue:
@@ -159,6 +193,8 @@ def run_local(items: list[tuple[int, Item]], options: Options, on_result: OnResu
 
     from multiprocessing.connection import wait
 
+    if ctx.get_start_method() == "fork":
+        warm(options)                        # once here: every forked worker has it
     try:
         for _ in range(min(workers, len(items))):
             pool.append(_Worker(ctx, options))
@@ -168,7 +204,7 @@ def run_local(items: list[tuple[int, Item]], options: Options, on_result: OnResu
             now = time.monotonic()
             wait_for = 0.5
             if timeout is not None:
-                ends = [w.since + timeout - now for w in pool if w.queue]
+                ends = [w.since + timeout - now for w in pool if w.queue and w.ready]
                 wait_for = max(0.0, min([wait_for, *ends]))
             ready = wait([w.conn for w in pool if w.queue], timeout=wait_for)
             for w in list(pool):
@@ -181,15 +217,18 @@ def run_local(items: list[tuple[int, Item]], options: Options, on_result: OnResu
                     how = _exit_text(w.proc.exitcode)
                     refill(replace(w, lambda it, how=how: died_result(it, how), kill=True))
                     continue
+                w.since = time.monotonic()
+                if index == READY:
+                    w.ready = True
+                    continue
                 head = w.queue.popleft()
                 assert head[0] == index, "a worker answered out of order"
-                w.since = time.monotonic()
                 on_result(index, result)
                 refill(w)
             if timeout is not None:
                 now = time.monotonic()
                 for w in list(pool):
-                    if w.queue and now - w.since > timeout and w.conn not in ready:
+                    if w.queue and w.ready and now - w.since > timeout and w.conn not in ready:
                         refill(replace(w, lambda it: timeout_result(it, timeout), kill=True))
             for w in list(pool):
                 if w.queue and not w.proc.is_alive() and not w.conn.poll():
@@ -212,6 +251,9 @@ def _helper_main(read_fd: int, write_fd: int) -> None:
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     inbox, outbox = Connection(read_fd, writable=False), Connection(write_fd, readable=False)
+    warm(Options(model="network-dynamic"))
+    single_threaded()
+    outbox.send(READY)
     while True:
         try:
             msg = inbox.recv()
@@ -238,6 +280,8 @@ class _Helper:
         os.close(from_w)
         self.send_conn = Connection(to_w, readable=False)
         self.recv_conn = Connection(from_r, writable=False)
+        if self.recv_conn.recv() != READY:          # imports done: the clock of an item starts after
+            raise OSError("the helper process did not start")
 
     def run(self, item: Item, options: Options, timeout: float) -> dict | None:
         """The result, or ``None`` when the item overran ``timeout`` (the helper is then killed)."""
@@ -268,6 +312,9 @@ def dask_chunk(chunk: list[tuple[int, Item]], options: Options, timeout: float |
     """A Dask task: the items of one chunk, one at a time in this worker process (module docstring)."""
     out = []
     with _LOCK:
+        if not _HELPER.get("threads"):
+            single_threaded()
+            _HELPER["threads"] = True
         for index, item in chunk:
             if timeout is None:
                 out.append((index, screen_item(item, options)))
