@@ -87,16 +87,29 @@ def single_threaded() -> None:
     threadpool_limits(1)
 
 
-def warm(options: Options) -> None:
-    """Import what evaluating an item needs (before a worker's clock starts: imports are not the spec's time)."""
-    import lvmg_design.analysis  # noqa: F401
-    import lvmg_design.check  # noqa: F401
-    import lvmg_design.models.simplified  # noqa: F401
-    import lvmg_design.spec  # noqa: F401
-    import lvmg_design.yamlload  # noqa: F401
+#: a tiny spec evaluated once by every worker before its clock starts: the lazy imports (scipy's
+#: root finders, pint's unit registry, the network model's CasADi functions) are paid there
+_WARM_SPEC = """
+name: warm-up
+system: {phases: 3, nominal_voltage: 180, nominal_frequency: 60 Hz, power_filter_cutoff: 31.85}
+dgs:
+  - {name: DG1, node: a, m: 0.001, n: 0.001, coupling: {Z: 0.5, theta: 22.5 deg}}
+  - {name: DG2, node: b, m: 0.001, n: 0.001, coupling: {R: 0.4, X: 0.2}}
+loads: [{name: load, node: b, P: 10 kW, Q: 6 kvar}]
+lines: [{name: ab, from: a, to: b, R: 0.05, X: 0.02}]
+"""
 
-    if options.model not in (None, "simplified"):
-        import lvmg_design.models.network  # noqa: F401
+
+def warm(options: Options) -> None:
+    """Evaluate a tiny spec as an item would be (before a worker's clock starts: imports are not the spec's time)."""
+    from .check import check
+    from .spec import parse_spec
+
+    spec = parse_spec(_WARM_SPEC, source="warm-up")
+    # without --model the specs choose (analysis.model): the two common fidelities
+    for model in [options.model] if options.model else ["simplified", "network-dynamic"]:
+        check(spec, model=model, equilibrium=options.equilibrium if model == "simplified" else None,
+              factors=model == "simplified")          # the factor searches' root finder too
     if options.design:
         import lvmg_design.design  # noqa: F401
 
