@@ -66,12 +66,17 @@ def feeder_buses(net, prefix: str | None) -> list[str]:
     return names
 
 
-def variant(net, label: str, buses: list[str], k: int, rng: np.random.Generator, dgs: tuple[int, int]) -> dict:
+def feeder_load(net, buses: list[str]) -> float:
+    """Apparent power (VA) of the feeder's loads at nominal voltage (as the importer sees them)."""
+    first = spec_from_pandapower(net, [DGPlacement(bus=buses[0], rating=1e4)], name="probe")[0]
+    return math.hypot(sum(ld["P"] for ld in first["loads"]), sum(ld["Q"] for ld in first["loads"]))
+
+
+def variant(net, label: str, buses: list[str], load: float, k: int, rng: np.random.Generator,
+            dgs: tuple[int, int]) -> dict:
     """One feeder variant as spec data (through the importer)."""
     n = int(rng.integers(dgs[0], dgs[1] + 1))
     at = [buses[i] for i in rng.integers(0, len(buses), size=n)]
-    first = spec_from_pandapower(net, [DGPlacement(bus=at[0], rating=1e4)], name="probe")[0]
-    load = math.hypot(sum(ld["P"] for ld in first["loads"]), sum(ld["Q"] for ld in first["loads"]))
     load_scale = float(rng.uniform(0.6, 1.4))
     total = max(load * load_scale, 5e3) * float(rng.uniform(1.2, 2.5))
     ratings = rng.dirichlet(np.full(n, 2.0)) * total
@@ -94,6 +99,7 @@ def build(out: Path, specs: int, seed: int = 1, networks: str = "all", dgs: tupl
     rng = np.random.default_rng(seed)
     feeders = [f for f in FEEDERS if networks == "all" or f[0] in SMALL]
     nets: dict[str, object] = {}
+    feeders_of: dict[str, tuple[list[str], float]] = {}
     written: list[Path] = []
     dumper = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
     for k in range(specs):
@@ -101,7 +107,11 @@ def build(out: Path, specs: int, seed: int = 1, networks: str = "all", dgs: tupl
         if function not in nets:
             nets[function] = _net(function)
         net = nets[function]
-        data = variant(net, label, feeder_buses(net, prefix), k, rng, dgs)
+        if label not in feeders_of:
+            buses = feeder_buses(net, prefix)
+            feeders_of[label] = (buses, feeder_load(net, buses))
+        buses, load = feeders_of[label]
+        data = variant(net, label, buses, load, k, rng, dgs)
         path = out / label / f"{label}_{k:05d}.yaml"
         path.parent.mkdir(parents=True, exist_ok=True)
         text = "# synthetic utility feeder (benchmarks/make_utility.py)\n" + yaml.dump(

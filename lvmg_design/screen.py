@@ -230,10 +230,10 @@ def _overrides(row: dict, field_: str) -> dict:
             raise SpecError([(f"{field_}.load_scale", f"must be positive, got {ls}")])
         out["load_scale"] = ls
     if row.get("model") is not None:
-        from .cli.common import MODEL_CHOICES
+        from .models import MODELS
 
-        if row["model"] not in MODEL_CHOICES:
-            raise SpecError([(f"{field_}.model", f"one of {', '.join(MODEL_CHOICES)}, got {row['model']!r}")])
+        if row["model"] not in MODELS:
+            raise SpecError([(f"{field_}.model", f"one of {', '.join(MODELS)}, got {row['model']!r}")])
         out["model"] = row["model"]
     cons = row.get("constraints")
     if cons is not None:

@@ -355,6 +355,16 @@ OPTIONS = [
     (["check", TWO, "--report", "/dev/null/r.xlsx"], "--report", 2),
     (["check", TWO, "--report", "/proc/no-such-dir/r.md"], "--report", 2),
     (["study", STUDY, "--samples", "2", "--report", "/dev/null/x.xlsx"], "--report", 2),
+    (["screen", TWO, "--min-damping", "nan"], "--min-damping", 2),
+    (["screen", TWO, "--min-decay", "-1"], "--min-decay", 2),
+    (["screen", TWO, "--spec-timeout", "-1"], "--spec-timeout", 2),
+    (["screen", TWO, "--spec-timeout", "inf"], "--spec-timeout", 2),
+    (["screen", TWO, "--workers", "-3"], "--workers", 2),
+    (["screen", TWO, "--out", "r.pdf"], "--out", 2),
+    (["screen", TWO, "--out", "/dev/null/r.parquet"], "--out", 2),
+    (["screen", TWO, "--model", "nope"], "--model", 2),
+    (["screen", "no-such-folder/"], "INPUT[0]", 2),
+    (["screen", "no/**/*.yaml"], "INPUT[0]", 2),
 ]
 
 

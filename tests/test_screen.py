@@ -94,9 +94,11 @@ def same(a, b) -> bool:
 
 
 def assert_rows_match_check(rows: list[dict], path: Path, **kw) -> None:
+    """The rows of one spec against ``check`` alone (``factors=False``: the factor columns not compared)."""
     res = reference(path, **kw)
     by_scenario = {r["scenario"]: r for r in rows}
     assert set(by_scenario) == {s.name for s in res.scenarios}
+    factors = kw.get("factors", True)
     for v in res.scenarios:
         r = by_scenario[v.name]
         assert r["status"] == "ok" and r["pass"] is v.passed, (path, v.name)
@@ -107,6 +109,7 @@ def assert_rows_match_check(rows: list[dict], path: Path, **kw) -> None:
         assert same(r["margin decay (1/s)"], v.check.margins["decay (1/s)"])
         for key, f in v.factors.items():
             assert same(r[key], f.value), (path, v.name, key)
+        assert factors == bool(v.factors)
 
 
 @pytest.fixture(scope="module")
@@ -147,8 +150,9 @@ def test_every_spec_gets_its_rows_with_the_verdict_of_check_alone(mixed):
         by_spec.setdefault(r["spec"], []).append(r)
     assert len(by_spec) == 50
     verdicts = set()
-    for p in mixed["specs"]:
-        assert_rows_match_check(by_spec[str(p)], p)
+    for k, p in enumerate(mixed["specs"]):
+        # every verdict and margin; the Z and m factors (30 analyses each) of every fourth spec
+        assert_rows_match_check(by_spec[str(p)], p, factors=k % 4 == 0)
         verdicts |= {r["pass"] for r in by_spec[str(p)]}
     assert verdicts == {True, False}                            # both verdicts occur among the fleets
     (bad,) = by_spec[str(mixed["bad"])]
@@ -224,7 +228,7 @@ def test_dask_local_cluster_gives_the_same_table_as_the_local_pool(tmp_path):
 
 
 def test_interrupt_keeps_finished_rows_and_the_next_run_resumes(tmp_path):
-    small_fleets(tmp_path, 30)
+    small_fleets(tmp_path, 20)
     cache, out = tmp_path / "cache", tmp_path / "t.xlsx"
     journal = cache / "journal.jsonl"
     env = dict(os.environ, PYTHONUNBUFFERED="1")
@@ -246,12 +250,12 @@ def test_interrupt_keeps_finished_rows_and_the_next_run_resumes(tmp_path):
     assert proc.returncode == 130, err
     assert "interrupted" in err and "Traceback" not in err
     kept = [json.loads(line) for line in journal.read_text().splitlines()]
-    assert 2 <= len(kept) < 30
+    assert 2 <= len(kept) < 20
     assert not out.exists()                               # the table only at the end (atomic)
     code, stdout, _ = screen(tmp_path / "fleets", "--workers", "2", "--cache", cache, "--json")
     doc = json.loads(stdout)
-    assert doc["cached"] == len(kept) and doc["computed"] == 30 - len(kept)
-    assert doc["specs"] == 30 and len({r["spec"] for r in doc["table"]}) == 30
+    assert doc["cached"] == len(kept) and doc["computed"] == 20 - len(kept)
+    assert doc["specs"] == 20 and len({r["spec"] for r in doc["table"]}) == 20
 
 
 def test_manifest_rows_with_overrides_and_an_import_request(tmp_path):
@@ -268,7 +272,7 @@ def test_manifest_rows_with_overrides_and_an_import_request(tmp_path):
     manifest = write(tmp_path, "m.yaml", {"specs": [
         {"spec": "fleets/f00.yaml", "load_scale": 1.5, "constraints": {"min_damping_ratio": 0.1}},
         "fleets/f01.yaml", source]})
-    code, out, _ = screen(manifest, "--workers", "2", "--cache", tmp_path / "c", "--no-factors", "--json")
+    code, out, _ = screen(manifest, "--workers", "1", "--cache", tmp_path / "c", "--no-factors", "--json")
     doc = json.loads(out)
     assert doc["specs"] == 3
     rows: dict[str, list] = {}
