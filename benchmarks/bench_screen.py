@@ -11,8 +11,11 @@ Measured in one run, on the same machine, each against a baseline of the same ru
 5. a re-run of 1 after editing 1 % of the specs (their load scaled by 1.1): time ratio to the
    first run, and how many specs were computed.
 
-Times are those of :func:`lvmg_design.screen_pool.run_screen` (collecting the items, hashing, the
-pool's start and warm-up, the evaluation and the journal), not the interpreter's start.
+Times are those of :func:`lvmg_design.screen_pool.run_screen` (hashing, the cache look-up, the
+pool's start, the evaluation and the journal), after one tiny warm-up screen (the imports, paid
+once by a long-lived process or cluster). Besides the wall clock, the CPU seconds the workers
+spent give the throughput the same run would have on ``WORKERS`` cores of its own (the machine
+the benchmark runs on may be shared).
 ``python benchmarks/bench_screen.py [N] [WORKERS]`` (default 500 specs, 2 workers).
 """
 
@@ -57,16 +60,24 @@ def main(n: int = 500, workers: int = 2) -> dict:
         simple = Options(model="simplified", factors=False)
         res: dict = {"specs": len(items), "workers": workers, "generate_s": gen}
 
+        def entry(specs: int, seconds: float, out) -> dict:
+            # specs/s on the wall clock of this (shared) machine, and what the CPU time spent by the
+            # workers would give on `workers` cores of their own
+            return {"specs": specs, "seconds": seconds, "specs_per_s": specs / seconds,
+                    "cpu_seconds": out.cpu_seconds,
+                    "specs_per_s_on_dedicated_cores": specs / (out.cpu_seconds / workers)}
+
+        timed(items[:4], Options(model="simplified"), root / "warm", workers=workers)   # imports, once
         s1, o1 = timed(items, simple, root / "c1", workers=workers)
-        res["simplified_no_factors"] = {"specs": len(items), "seconds": s1, "specs_per_s": len(items) / s1}
+        res["simplified_no_factors"] = entry(len(items), s1, o1)
 
         sub = items[: max(n // 5, 10)]
-        s2, _ = timed(sub, Options(model="simplified"), root / "c2", workers=workers)
-        res["simplified_factors"] = {"specs": len(sub), "seconds": s2, "specs_per_s": len(sub) / s2}
+        s2, o2 = timed(sub, Options(model="simplified"), root / "c2", workers=workers)
+        res["simplified_factors"] = entry(len(sub), s2, o2)
 
         small = collect([str(root / "small")])
-        s3, _ = timed(small, Options(model="network-dynamic", factors=False), root / "c3", workers=workers)
-        res["network_dynamic_no_factors"] = {"specs": len(small), "seconds": s3, "specs_per_s": len(small) / s3}
+        s3, o3 = timed(small, Options(model="network-dynamic", factors=False), root / "c3", workers=workers)
+        res["network_dynamic_no_factors"] = entry(len(small), s3, o3)
 
         try:
             from distributed import LocalCluster
@@ -75,6 +86,8 @@ def main(n: int = 500, workers: int = 2) -> dict:
         else:
             with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                               dashboard_address=None) as cluster:
+                # a long-lived cluster has its imports done: warm it as the local pool was
+                timed(items[:4 * workers], simple, root / "warm-dask", scheduler=cluster.scheduler_address)
                 s4, o4 = timed(items, simple, root / "c4", scheduler=cluster.scheduler_address)
             res["dask"] = {"seconds": s4, "ratio_to_local": s4 / s1, "same_rows": o4.rows == o1.rows}
 
@@ -100,10 +113,11 @@ if __name__ == "__main__":
     args = [int(a) for a in sys.argv[1:3]]
     out = main(*args)
     print(json.dumps(out, indent=2))
-    print(f"simplified --no-factors: {out['simplified_no_factors']['specs_per_s']:.1f} specs/s "
-          f"({out['specs']} specs, {out['workers']} workers); with factors "
-          f"{out['simplified_factors']['specs_per_s']:.1f} specs/s; network-dynamic --no-factors "
-          f"{out['network_dynamic_no_factors']['specs_per_s']:.1f} specs/s", file=sys.stderr)
+    for key in ("simplified_no_factors", "simplified_factors", "network_dynamic_no_factors"):
+        e = out[key]
+        print(f"{key}: {e['specs']} specs, {e['specs_per_s']:.1f} specs/s on this machine's wall clock, "
+              f"{e['specs_per_s_on_dedicated_cores']:.1f} specs/s from the workers' CPU time on "
+              f"{out['workers']} dedicated cores", file=sys.stderr)
     if out.get("dask"):
         print(f"dask LocalCluster / local pool: {out['dask']['ratio_to_local']:.2f}x, same rows: "
               f"{out['dask']['same_rows']}", file=sys.stderr)

@@ -402,19 +402,24 @@ def _imported_spec(src: dict):
 
 
 def screen_item(item: Item, options: Options) -> dict:
-    """Evaluate one item: ``{"rows", "digest", "seconds", "cacheable"}``; never raises for bad input.
+    """Evaluate one item: ``{"rows", "digest", "seconds", "cpu_seconds", "cacheable"}``; never raises for bad input.
 
     The rows are those of :func:`check_rows` (one per scenario), or one ``error`` row where the spec
     cannot be read. ``digest`` is the content digest of what was read (``None`` where nothing was);
     ``cacheable`` is false for an internal error (retried by the next run).
     """
-    t0 = time.perf_counter()
+    import warnings
+
+    t0, c0 = time.perf_counter(), time.process_time()
     digest = None
     cacheable = True
+    caught: list = []
     try:
-        spec, digest = load_item(item, options)
-        model = item.overrides.get("model") or options.model
-        rows = check_rows(item.label, spec, model, options)
+        with warnings.catch_warnings(record=True) as caught:   # into the rows, not onto a worker's stderr
+            warnings.simplefilter("always")
+            spec, digest = load_item(item, options)
+            model = item.overrides.get("model") or options.model
+            rows = check_rows(item.label, spec, model, options)
     except SpecError as exc:
         rows = [error_row(item.label, exc.one_line())]
     except (InfeasibleOperatingPoint, SolverFailure) as exc:
@@ -422,8 +427,15 @@ def screen_item(item: Item, options: Options) -> dict:
     except Exception as exc:  # noqa: BLE001 - per-spec isolation: one broken spec never stops the screen
         rows = [error_row(item.label, f"internal error ({type(exc).__name__}: {' '.join(str(exc).split())})")]
         cacheable = False           # retried by the next run (it may be the machine, not the spec)
+    if item.overrides:              # a manifest row may list one file twice with different overrides
+        for r in rows:
+            r["overrides"] = json.dumps(item.overrides, sort_keys=True)
+    said = list(dict.fromkeys(f"{w.category.__name__}: {' '.join(str(w.message).split())}" for w in caught))
+    if said:
+        for r in rows:
+            r["warnings"] = "; ".join(said[:5]) + (f"; and {len(said) - 5} more" if len(said) > 5 else "")
     return {"rows": rows, "digest": digest, "seconds": time.perf_counter() - t0,
-            "cacheable": cacheable and digest is not None}
+            "cpu_seconds": time.process_time() - c0, "cacheable": cacheable and digest is not None}
 
 
 def error_row(label: str, message: str, status: str = "error", scenario: str | None = None) -> dict:
@@ -533,7 +545,7 @@ def sort_key(row: dict) -> tuple:
         rank += 0 if row.get("pass") is False else 1
     rel = row.get("relative margin (-)")
     rel = math.inf if rel is None or (isinstance(rel, float) and math.isnan(rel)) else rel
-    return (rank, rel, str(row.get("spec")), str(row.get("scenario") or ""))
+    return (rank, rel, str(row.get("spec")), str(row.get("scenario") or ""), str(row.get("overrides") or ""))
 
 
 def worst_first(rows: list[dict]) -> list[dict]:

@@ -100,16 +100,23 @@ lines: [{name: ab, from: a, to: b, R: 0.05, X: 0.02}]
 """
 
 
+_WARMED: set[tuple] = set()        # what this process has warmed up already
+
+
 def warm(options: Options) -> None:
     """Evaluate a tiny spec as an item would be (before a worker's clock starts: imports are not the spec's time)."""
     from .check import check
     from .spec import parse_spec
 
-    spec = parse_spec(_WARM_SPEC, source="warm-up")
     # without --model the specs choose (analysis.model): the two common fidelities
-    for model in [options.model] if options.model else ["simplified", "network-dynamic"]:
+    models = [options.model] if options.model else ["simplified", "network-dynamic"]
+    todo = [m for m in models if (m, options.equilibrium) not in _WARMED]
+    if todo:
+        spec = parse_spec(_WARM_SPEC, source="warm-up")
+    for model in todo:
         check(spec, model=model, equilibrium=options.equilibrium if model == "simplified" else None,
               factors=model == "simplified")          # the factor searches' root finder too
+        _WARMED.add((model, options.equilibrium))
     if options.design:
         import lvmg_design.design  # noqa: F401
 
@@ -404,7 +411,8 @@ class Outcome:
         self.computed = 0
         self.cached = 0
         self.unreadable = 0
-        self.compute_seconds = 0.0
+        self.compute_seconds = 0.0          # wall seconds of the computed items, summed
+        self.cpu_seconds = 0.0              # their CPU seconds (the worker processes'), summed
 
     @property
     def rows(self) -> list[dict]:
@@ -464,6 +472,7 @@ def run_screen(items: list[Item], options: Options, cached: dict[str, dict] | No
         out.rows_by_item[index] = result["rows"]
         out.computed += 1
         out.compute_seconds += result.get("seconds") or 0.0
+        out.cpu_seconds += result.get("cpu_seconds") or 0.0
         key, digest = keys[index]
         # cached only what was read as hashed (a file edited meanwhile is recomputed next time)
         if record is not None and result.get("cacheable") and result.get("digest") == digest:

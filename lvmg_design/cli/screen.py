@@ -84,6 +84,10 @@ def screen(inputs: tuple[str, ...], model: str | None, equilibrium: str | None, 
     options = Options(model=model, equilibrium=equilibrium, min_damping=min_damping, min_decay=min_decay,
                       design=design, factors=factors)
     n_workers = workers or os.cpu_count() or 1
+    if not as_json:
+        from tqdm import tqdm
+
+        tqdm.monitor_interval = 0        # no monitor thread: the local workers are forked from a one-thread process
     journal = Journal(cache_dir)
     t0 = time.perf_counter()
     try:

@@ -26,11 +26,11 @@ from ..errors import SpecError
 TABLE_SUFFIXES = (".xlsx", ".csv", ".parquet")
 #: the table's columns in order (more may follow: the design's)
 COLUMNS = (
-    "spec", "scenario", "pass", "status", "error", "name", "model", "DGs (-)", "equilibrium",
+    "spec", "scenario", "pass", "status", "error", "name", "model", "DGs (-)", "equilibrium", "overrides",
     "binding", "violations", "relative margin (-)",
     "critical Re λ (1/s)", "critical Im λ (rad/s)", "critical ζ (-)", "critical f (Hz)",
     "margin decay (1/s)", "margin damping (-)", "margin frequency (rad/s)", "margin voltage (V)",
-    "Z factor (-)", "Z binds on", "m factor (-)", "m binds on", "binding mode's dominant states",
+    "Z factor (-)", "Z binds on", "m factor (-)", "m binds on", "binding mode's dominant states", "warnings",
 )
 DESIGN_COLUMNS = ("design", "design status", "design ΣZ (ohm)", "design droop factor (-)", "design reason")
 
