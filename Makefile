@@ -11,7 +11,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 LOCK := constraints.txt
-EXTRAS := .[dev,dask,pandapower,docs]
+EXTRAS := .[dev,dask,pandapower,docs,parquet]
 LATEST := .venv-latest
 
 .PHONY: demo test lint docs bench clean lock latest-venv test-latest
