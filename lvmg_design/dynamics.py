@@ -17,6 +17,8 @@ name                        unit    meaning
 ``load.NAME.B``             S       susceptance of load NAME (> 0 inductive)
 ``load.NAME.R``             ohm     series resistance of load NAME (``1/Y``)
 ``load.NAME.L``             H       series inductance of load NAME (``Im(1/Y)/w_n``, may be < 0)
+``load.NAME.Pn``, ``.Qn``   W, var  what load NAME draws at nominal voltage (its non-impedance part:
+                                    docs/loads.md; the shares and exponents are fixed by the spec)
 ``UNIT.R``, ``UNIT.L``      ohm, H  coupling of DG unit UNIT (``Z = R + jωL``)
 ``UNIT.m``, ``UNIT.n``      ...     droop gains (rad/s per W, V per var)
 ``UNIT.w_f``                rad/s   power filter cut-off
@@ -43,7 +45,7 @@ from .spec import Spec
 
 UNIT_KINDS = ("R", "L", "m", "n", "w_f", "online")
 INNER_KINDS = ("Lf", "rLf", "Cf", "Kpv", "Kiv", "Kpc", "Kic", "F")   # units with inner: only
-LOAD_KINDS = ("G", "B", "R", "L")
+LOAD_KINDS = ("G", "B", "R", "L", "Pn", "Qn")
 LINE_KINDS = ("R", "L")
 GLOBAL_PARAMS = ("load_scale", "E_s", "w_s")
 PARAMETER_KINDS = {"unit": UNIT_KINDS, "load": LOAD_KINDS, "line": LINE_KINDS, "global": GLOBAL_PARAMS}
@@ -133,8 +135,10 @@ def parameter_values(spec: Spec, load_scale: float, online: dict[str, bool] | No
     for ld in spec.loads:
         Y = ld.admittance(spec.system)
         z = 1.0 / Y
+        S = ld.nominal_power(spec.system)
         values.update({f"load.{ld.name}.G": Y.real, f"load.{ld.name}.B": -Y.imag,
-                       f"load.{ld.name}.R": z.real, f"load.{ld.name}.L": z.imag / w_n})
+                       f"load.{ld.name}.R": z.real, f"load.{ld.name}.L": z.imag / w_n,
+                       f"load.{ld.name}.Pn": S.real, f"load.{ld.name}.Qn": S.imag})
     for ln in spec.lines:
         values.update({f"line.{ln.name}.R": ln.R, f"line.{ln.name}.L": ln.inductance(w_n)})
     by_name = {d.name: d for d in spec.dgs}

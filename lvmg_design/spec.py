@@ -211,8 +211,52 @@ class DG(_Base):
         None, description="inner loops and LC filter (--model detailed); 'pogaku2007' for the published set")
 
 
+class LoadModel(_Base):
+    """Voltage characteristic of a load (docs/loads.md), relative to its P, Q at nominal voltage.
+
+    ``{z, i, p}`` (``type: zip``, the default type): the shares of constant impedance, constant
+    current and constant power, ``P(V) = P_n·(z·u² + i·u + p)`` and the same for Q, with
+    ``u = V/V_n``; they must sum to 1. ``{type: exponential, np, nq}``: ``P(V) = P_n·u^np``,
+    ``Q(V) = Q_n·u^nq`` (``np = nq = 2`` is an impedance, 0 constant power).
+    """
+
+    type: Literal["zip", "exponential"] = Field("zip", description="zip (shares z, i, p) | exponential (np, nq)")
+    z: _q("dimensionless", "constant-impedance share of P, Q at nominal voltage", ge=0, le=1) | None = None
+    i: _q("dimensionless", "constant-current share of P, Q at nominal voltage", ge=0, le=1) | None = None
+    p: _q("dimensionless", "constant-power share of P, Q at nominal voltage", ge=0, le=1) | None = None
+    np_: _q("dimensionless", "exponent of P(V) = P_n·(V/V_n)^np", ge=0, le=10) | None = Field(None, alias="np")
+    nq: _q("dimensionless", "exponent of Q(V) = Q_n·(V/V_n)^nq", ge=0, le=10) | None = None
+    tau: _q("time", "time constant of the voltage the load's power follows (network-dynamic, detailed)",
+            gt=0, le=1) = 1e-3
+
+    @model_validator(mode="after")
+    def _one_form(self) -> LoadModel:
+        if self.type == "zip":
+            if self.np_ is not None or self.nq is not None:
+                raise ValueError("np, nq belong to type: exponential; a zip load takes z, i, p")
+            total = (self.z or 0.0) + (self.i or 0.0) + (self.p or 0.0)
+            if not math.isclose(total, 1.0, rel_tol=0.0, abs_tol=1e-9):
+                raise ValueError(f"the shares z + i + p must sum to 1 (got {total:.6g})")
+        else:
+            if any(getattr(self, k) is not None for k in ("z", "i", "p")):
+                raise ValueError("z, i, p belong to type: zip; an exponential load takes np, nq")
+            if self.np_ is None or self.nq is None:
+                raise ValueError("an exponential load needs both exponents np and nq")
+        return self
+
+    @property
+    def impedance_share(self) -> float:
+        """The share of the load that is a constant impedance (0 for the exponential type)."""
+        return (self.z or 0.0) if self.type == "zip" else 0.0
+
+    @property
+    def is_impedance(self) -> bool:
+        return self.type == "zip" and self.impedance_share == 1.0
+
+
 class Load(_Base):
-    """Constant-impedance load: series {R, X} / {R, L}, or {P, Q} drawn at nominal voltage."""
+    """A load: series {R, X} / {R, L}, or {P, Q} drawn at nominal voltage; constant impedance unless
+    ``model`` gives its voltage characteristic (:class:`LoadModel`)."""
 
     name: str = Field(min_length=1, description="load name")
     node: str | None = Field(None, description="node of the load")
@@ -221,6 +265,17 @@ class Load(_Base):
     L: _q("inductance", "series inductance", ge=0) | None = None
     P: _q("power", "active power at nominal voltage", ge=0) | None = None
     Q: _q("reactive_power", "reactive power at nominal voltage") | None = None
+    model: LoadModel | None = Field(None, description="voltage characteristic: {z, i, p} shares or "
+                                    "{type: exponential, np, nq} (omit: constant impedance)")
+
+    @property
+    def is_impedance(self) -> bool:
+        """True for a constant-impedance load (no model, or z = 1)."""
+        return self.model is None or self.model.is_impedance
+
+    def nominal_power(self, system: System) -> complex:
+        """``P_n + jQ_n``: what the load draws at nominal voltage, ``p·V_n²·conj(Y)``."""
+        return system.p * system.nominal_voltage**2 * self.admittance(system).conjugate()
 
     @model_validator(mode="after")
     def _one_form(self) -> Load:
@@ -481,6 +536,9 @@ def _apply_path(data: Any, parts: list[str], fn: Any, w_n: float, full: str) -> 
         if head == "coupling" and len(rest) == 1 and isinstance(data.get(head), dict):
             data[head] = _coupling_with(data[head], rest[0], fn, w_n, full)
             return
+        if head == "model" and len(rest) == 1 and ("R" in data or "P" in data or "Q" in data):
+            data[head] = _load_model_with(data.get(head), rest[0], fn, full)
+            return
         if head not in data or not isinstance(data[head], dict):
             raise SpecError([(full, f"no field {head!r} here")])
         _apply_path(data[head], rest, fn, w_n, full)
@@ -514,6 +572,32 @@ def _coupling_with(c: dict, key: str, fn: Any, w_n: float, full: str) -> dict:
         raise SpecError([(full, f"a coupling has R, L, X, Z, theta; not {key!r}")])
     out[key] = fn(out[key])
     return out
+
+
+def _load_model_with(m: dict | None, key: str, fn: Any, full: str) -> dict:
+    """A load's ``model`` with ``key`` set by ``fn`` (``loads.L1.model.p``), the shares kept summing to 1.
+
+    A load without ``model`` is ``{z: 1}``. Setting ``p`` or ``i`` takes the difference from ``z``
+    (``z = 1 − i − p``); setting ``z`` takes it from ``p``. ``np``, ``nq`` belong to an exponential model.
+    """
+    m = dict(m) if m else {"type": "zip", "z": 1.0}
+    kind = m.get("type", "zip")
+    keys = ("z", "i", "p") if kind == "zip" else ("np", "nq")
+    if key not in keys:
+        raise SpecError([(full, f"a {kind} load model has {', '.join(keys)}; not {key!r}")])
+    if kind == "exponential":
+        m[key] = fn(m.get(key))
+        return m
+    shares = {k: float(m.get(k) or 0.0) for k in keys}
+    shares[key] = fn(shares[key])
+    if key in ("i", "p"):
+        shares["z"] = 1.0 - shares["i"] - shares["p"]
+    else:
+        shares["p"] = 1.0 - shares["z"] - shares["i"]
+    for k in keys:                   # float noise of the difference: exact zeros stay zeros
+        if abs(shares[k]) < 1e-15:
+            shares[k] = 0.0
+    return {"type": "zip", **shares}
 
 
 # -- loading and validation --------------------------------------------------------------------

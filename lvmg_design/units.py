@@ -23,6 +23,7 @@ KINDS: dict[str, tuple[str, str]] = {
     "droop_m": ("radian / second / watt", "rad/s/W"),
     "droop_n": ("volt / var", "V/var"),
     "rate": ("1 / second", "1/s"),
+    "time": ("second", "s"),
     "dimensionless": ("dimensionless", "-"),
 }
 
@@ -44,6 +45,7 @@ RANGES: dict[str, tuple[float, float]] = {
     "droop_m": (1e-12, 1e9),
     "droop_n": (1e-12, 1e9),
     "rate": (1e-9, 1e7),
+    "time": (1e-9, 1e6),
     "dimensionless": (1e-12, 1e6),
 }
 

@@ -73,6 +73,7 @@ from .network import (
     _scales,
     _split_u,
     _unpack_xz,
+    _v_meas,
     network_equations,
 )
 from .simplified import OperatingPoint
@@ -305,7 +306,7 @@ class DetailedModel(NetworkModel):
                                  m=kw.pop("m", None), n=kw.pop("n", None), w_f=kw.pop("w_f", None),
                                  online=kw.get("online"), E_s=kw.get("E_s"), w_s=kw.get("w_s"))
         eqs = network_equations(net_phys, x_dg, v_re, v_im, i_re, i_im, w_frame, R_c=q["rLc"], L_c=q["Lc"],
-                                source=(inv["vo_re"], inv["vo_im"]), **kw)
+                                source=(inv["vo_re"], inv["vo_im"]), v_meas=_v_meas(x_net, lay), **kw)
         eqs = dict(eqs, f_dg=inv["f"])
         f, g = _dae(eqs, lay, *_scales(net_phys))
         return f, g, inv["P"], inv["Q"], v_re, v_im
@@ -403,10 +404,12 @@ class DetailedModel(NetworkModel):
         # the detailed state and algebraic vectors at the power-flow unknowns
         d, a = list(lay.dyn), list(lay.alg)
         xin = inner_equilibrium(E, phi, w_e, i_re[0:N], i_im[0:N], q, net.w_n)
-        x_u = ca.vertcat(E, phi, w_e * ca.DM.ones(N), xin, i_re[d], i_im[d])
+        x_u = ca.vertcat(E, phi, w_e * ca.DM.ones(N), xin, i_re[d], i_im[d],
+                         *[ca.sqrt(v_re[k] ** 2 + v_im[k] ** 2) for k, _ in net_phys.injections])
         z_u = ca.vertcat(v_re, v_im, *([i_re[a], i_im[a]] if a else []))
         A = ca.substitute([A_s], [ca.vertcat(xs, zs, ws)], [ca.vertcat(x_u, z_u, w_e)])[0]
-        vnull = ca.vertcat(ca.DM.zeros(N), ca.DM.ones(N), ca.DM.zeros(9 * N), -i_im[d], i_re[d])
+        vnull = ca.vertcat(ca.DM.zeros(N), ca.DM.ones(N), ca.DM.zeros(9 * N), -i_im[d], i_re[d],
+                           ca.DM.zeros(lay.ninj))
         k = N
         keep = [j for j in range(A.shape[0]) if j != k]
         AD = A[:, keep]
@@ -472,7 +475,8 @@ class DetailedModel(NetworkModel):
         kw = {"m": per_unit("m"), "n": per_unit("n"), "w_f": per_unit("w_f"), "online": online,
               "R_b": per_branch("R") if net_phys.branches else None,
               "L_b": per_branch("L") if net_phys.branches else None,
-              "load_scale": pv["load_scale"], "E_s": pv["E_s"], "w_s": pv["w_s"]}
+              "load_scale": pv["load_scale"], "E_s": pv["E_s"], "w_s": pv["w_s"],
+              "injections": self.injection_parameters(net_phys, pv)}
         f, g, P, Q, vr, vi = self._equations(net_phys, xs, zs, w_e, q, kw)
         V = ca.sqrt(vr**2 + vi**2)
         Fs = ca.Function("fxz", [xs, zs, ps], [f, g, ca.jacobian(g, zs), P, Q, V])

@@ -77,6 +77,7 @@ class Branch:
     to: int
     R: float         # ohm
     L: float         # H
+    share: float = 1.0   # a load's constant-impedance share (its admittance is share/(R + jX))
 
 
 @dataclass(frozen=True)
@@ -105,6 +106,7 @@ class Network:
     scenario: str = "nominal"
     load_scale: float = 1.0                      # factor on every load admittance
     merged: dict = field(default_factory=dict)   # node alias -> node kept (zero-impedance lines)
+    injections: tuple = ()   # (node, LoadPart): non-impedance load parts drawn at nodes (docs/loads.md)
 
     @property
     def N(self) -> int:
@@ -189,18 +191,27 @@ class Network:
                     continue
                 raise SpecError([(f"lines[{i}]", f"line {ln.name!r} closes a loop of zero-impedance lines")])
             branches.append(Branch(ln.name, "line", a, b, ln.R, L))
+        from ..loadmodel import impedance_share, part_of
+
         P_load = 0.0
+        injections = []
         for i, ld in enumerate(spec.loads):
             Y = ld.admittance(s)
             if Y == 0:
+                continue
+            part = part_of(ld, spec)
+            if part is not None:
+                injections.append((node_of(ld.node), part))
+            share = impedance_share(ld)
+            if share == 0:
                 continue
             Z = 1.0 / Y                  # at load_scale = 1; the equations scale the admittance
             X = Z.imag if abs(Z.imag) > 1e-12 * abs(Z) else 0.0
             if X < 0:
                 raise SpecError([(f"loads[{i}]", f"load {ld.name!r} is capacitive; the network models take "
                                   "series R-L loads only")])
-            branches.append(Branch(ld.name, "load", node_of(ld.node), GROUND, Z.real, X / w_n))
-            P_load += s.p * s.nominal_voltage**2 * Y.real * load_scale
+            branches.append(Branch(ld.name, "load", node_of(ld.node), GROUND, Z.real, X / w_n, share))
+            P_load += s.p * s.nominal_voltage**2 * Y.real * load_scale * share
         # shunts: every node of a group joined by resistive lines that has no resistive path to
         # ground (a load with L = 0) or to a source (a coupling with L = 0)
         group = list(range(len(nodes)))
@@ -229,7 +240,7 @@ class Network:
             names=tuple(names), unit_node=tuple(unit_node), R_c=np.array(R_c), L_c=np.array(L_c),
             m=np.array(m), n=np.array(n), w_f=np.array(w_f), nodes=tuple(nodes), branches=tuple(branches),
             p=s.p, V_n=s.nominal_voltage, E_s=s.E_s, w_s=s.w_s, w_n=w_n, scenario=scenario,
-            load_scale=float(load_scale), merged=merged,
+            load_scale=float(load_scale), merged=merged, injections=tuple(injections),
         )
 
 
@@ -239,7 +250,8 @@ class Network:
 def network_equations(net: Network, x_dg, v_re, v_im, i_re, i_im, w_frame, *, R_c=None, L_c=None,
                       m=None, n=None, w_f=None, online=None, R_b=None, L_b=None, load_scale=None,
                       E_s=None, w_s=None, power_at: str = "terminal", w_react=None,
-                      source=None) -> dict[str, Any]:
+                      source=None, injections=None, injections_linear: bool = False,
+                      v_meas=None) -> dict[str, Any]:
     """The nonlinear network-and-droop equations of both fidelities (CasADi expressions).
 
     Every parameter defaults to the value in ``net`` and may be a CasADi expression instead
@@ -278,6 +290,19 @@ def network_equations(net: Network, x_dg, v_re, v_im, i_re, i_im, w_frame, *, R_
     source
         ``(re, im)`` of the voltages that feed the couplings (N each); default ``E_i∠φ_i`` of
         ``x_dg`` (the ``detailed`` model feeds them from the filter capacitors).
+    injections
+        ``(Pn, Qn, a, b)`` per entry of ``net.injections`` (numbers or CasADi expressions; default
+        the spec's): the non-impedance load parts (:mod:`lvmg_design.loadmodel`), each drawing
+        ``S(|v|)·load_scale`` at its node as the current ``i = conj(S)·v/(p·|v|²)`` (KCL).
+    injections_linear
+        Take each injection as the admittance that draws its nominal power at ``V_n`` (a linear
+        network: the start of Newton).
+    v_meas
+        network-dynamic: per injection the state ``V_m``, the voltage magnitude its power follows
+        through the lag ``τ·dV_m/dt = |v| − V_m`` (``f_inj``); the current is then
+        ``conj(S(V_m))·v/(p·V_m²)``, an admittance on the time scale of the inductor currents (a
+        constant-power load fed through inductors alone is otherwise a negative resistance with no
+        capacitance: ill-posed). ``None``: ``V_m = |v|`` (network-static, the power flow).
 
     Returns
     -------
@@ -309,13 +334,33 @@ def network_equations(net: Network, x_dg, v_re, v_im, i_re, i_im, w_frame, *, R_
     e_re, e_im = (E * ca.cos(phi), E * ca.sin(phi)) if source is None else source
     R, L = ca.vertcat(R_c, R_b), ca.vertcat(L_c, L_b)
     X = w_react * L
-    c_v = ca.vertcat(online, *[load_scale if b.kind == "load" else 1.0 for b in net.branches])
+    c_v = ca.vertcat(online, *[(load_scale if b.share == 1.0 else load_scale * b.share) if b.kind == "load"
+                               else 1.0 for b in net.branches])
     c_i = ca.vertcat(online, ca.DM.ones(nb, 1))
     M = ca.DM(net.incidence())
     S = ca.DM(np.vstack([np.eye(N), np.zeros((nb, N))]))
     drop_re = c_v * (ca.mtimes(S, e_re) - ca.mtimes(M.T, v_re)) - (R * i_re - X * i_im)
     drop_im = c_v * (ca.mtimes(S, e_im) - ca.mtimes(M.T, v_im)) - (R * i_im + X * i_re)
     kcl_re, kcl_im = ca.mtimes(M, c_i * i_re), ca.mtimes(M, c_i * i_im)
+    if net.injections:
+        from ..loadmodel import nonimpedance_power
+
+        terms = injections if injections is not None else [(t.Pn, t.Qn, t.a, t.b) for _, t in net.injections]
+        d_re, d_im = [0.0] * net.K, [0.0] * net.K    # current drawn at each node
+        f_inj = []
+        for j, ((k, part), (Pn, Qn, a, b)) in enumerate(zip(net.injections, terms, strict=True)):
+            V2 = v_re[k] ** 2 + v_im[k] ** 2
+            if v_meas is not None:
+                f_inj.append((ca.sqrt(V2) - v_meas[j]) / part.tau)
+                V2 = v_meas[j] ** 2
+            if injections_linear:       # the admittance that draws the nominal power at V_n
+                P_k, Q_k, V2 = Pn, Qn, net.V_n**2
+            else:
+                P_k, Q_k = nonimpedance_power(part.kind, Pn, Qn, a, b, ca.sqrt(V2) / net.V_n, CA)
+            P_k, Q_k = load_scale * P_k, load_scale * Q_k
+            d_re[k] = d_re[k] + (P_k * v_re[k] + Q_k * v_im[k]) / (net.p * V2)
+            d_im[k] = d_im[k] + (P_k * v_im[k] - Q_k * v_re[k]) / (net.p * V2)
+        kcl_re, kcl_im = kcl_re - ca.vertcat(*d_re), kcl_im - ca.vertcat(*d_im)
     ic_re, ic_im = i_re[0:N], i_im[0:N]
     if power_at == "terminal":
         a_re, a_im = e_re, e_im
@@ -327,8 +372,11 @@ def network_equations(net: Network, x_dg, v_re, v_im, i_re, i_im, w_frame, *, R_
     P = online * net.p * (a_re * ic_re + a_im * ic_im)
     Q = online * net.p * (a_im * ic_re - a_re * ic_im)
     f_dg = ca.vertcat(w_f * (E_s - n * Q - E), w - w_frame, w_f * (w_s - m * P - w))
-    return {"f_dg": f_dg, "drop_re": drop_re, "drop_im": drop_im, "kcl_re": kcl_re, "kcl_im": kcl_im,
-            "P": P, "Q": Q, "e_re": e_re, "e_im": e_im, "L": L, "R": R}
+    out = {"f_dg": f_dg, "drop_re": drop_re, "drop_im": drop_im, "kcl_re": kcl_re, "kcl_im": kcl_im,
+           "P": P, "Q": Q, "e_re": e_re, "e_im": e_im, "L": L, "R": R}
+    if v_meas is not None and net.injections:
+        out["f_inj"] = ca.vertcat(*f_inj)
+    return out
 
 
 @dataclass(frozen=True)
@@ -340,10 +388,11 @@ class _Layout:
     B: int
     dyn: tuple[int, ...]     # branch indices whose current is a state
     alg: tuple[int, ...]     # branch indices whose current is algebraic
+    ninj: int = 0            # network-dynamic: one lag state V_m per non-impedance load part
 
     @property
     def nx(self) -> int:
-        return 3 * self.N + 2 * len(self.dyn)
+        return 3 * self.N + 2 * len(self.dyn) + self.ninj
 
     @property
     def nz(self) -> int:
@@ -359,7 +408,12 @@ def _layout(net: Network, dynamic: bool) -> _Layout:
     L = net.L_all
     dyn = tuple(b for b in range(net.B) if dynamic and L[b] > 0)
     alg = tuple(b for b in range(net.B) if b not in dyn)
-    return _Layout(net.N, net.K, net.B, dyn, alg)
+    return _Layout(net.N, net.K, net.B, dyn, alg, len(net.injections) if dynamic else 0)
+
+
+def _v_meas(x, lay: _Layout):
+    """The lag states ``V_m`` of the non-impedance load parts (the last entries of ``x``), or None."""
+    return x[lay.nx - lay.ninj:lay.nx] if lay.ninj else None
 
 
 def _split_u(u, lay: _Layout):
@@ -375,12 +429,14 @@ def _split_u(u, lay: _Layout):
     return E, phi, w_e, v_re, v_im, u[o:o + B], u[o + B:o + 2 * B]
 
 
-def _xz_of(E, phi, w, v_re, v_im, i_re, i_im, lay: _Layout):
+def _xz_of(E, phi, w, v_re, v_im, i_re, i_im, lay: _Layout, net: Network | None = None):
     """State ``x`` and algebraic ``z`` vectors of a fidelity from the network quantities."""
     import casadi as ca
 
     d, a = list(lay.dyn), list(lay.alg)
     x = ca.vertcat(E, phi, w, i_re[d] if d else ca.SX(0, 1), i_im[d] if d else ca.SX(0, 1))
+    if lay.ninj:                       # V_m = |v| at every equilibrium
+        x = ca.vertcat(x, *[ca.sqrt(v_re[k] ** 2 + v_im[k] ** 2) for k, _ in net.injections])
     z = ca.vertcat(v_re, v_im, i_re[a] if a else ca.SX(0, 1), i_im[a] if a else ca.SX(0, 1))
     return x, z
 
@@ -408,7 +464,8 @@ def _dae(eqs: dict, lay: _Layout, I_ref: float, V_ref: float):
 
     d, a = list(lay.dyn), list(lay.alg)
     f = ca.vertcat(eqs["f_dg"], *(
-        [eqs["drop_re"][d] / eqs["L"][d], eqs["drop_im"][d] / eqs["L"][d]] if d else []))
+        [eqs["drop_re"][d] / eqs["L"][d], eqs["drop_im"][d] / eqs["L"][d]] if d else []),
+        *([eqs["f_inj"]] if lay.ninj else []))
     g = ca.vertcat(eqs["kcl_re"] / I_ref, eqs["kcl_im"] / I_ref, *(
         [eqs["drop_re"][a] / V_ref, eqs["drop_im"][a] / V_ref] if a else []))
     return f, g
@@ -528,9 +585,10 @@ class NetworkModel:
             self._cache[key] = F
         return self._cache[key]
 
-    def _lin_functions(self, net: Network, dynamic: bool):
+    def _lin_functions(self, net: Network, dynamic: bool, linear: bool = False):
         lay = _layout(net, dynamic)
-        key = f"lin:{net.scenario}:{dynamic}"
+        linear = linear and bool(net.injections)
+        key = f"lin:{net.scenario}:{dynamic}" + (":linear" if linear else "")
         if key not in self._cache:
             import casadi as ca
 
@@ -539,7 +597,8 @@ class NetworkModel:
             w = ca.SX.sym("w_e")
             x_dg, v_re, v_im, i_re, i_im = _unpack_xz(x, z, lay)
             eqs = network_equations(net, x_dg, v_re, v_im, i_re, i_im, w, power_at=self.power_at,
-                                    w_react=self._w_react(w, net, x_dg))
+                                    w_react=self._w_react(w, net, x_dg), injections_linear=linear,
+                                    v_meas=_v_meas(x, lay))
             f, g = _dae(eqs, lay, *_scales(net))
             F = ca.Function("dae_jacobians", [x, z, w], [f, g, ca.jacobian(f, x), ca.jacobian(f, z),
                                                 ca.jacobian(g, x), ca.jacobian(g, z)])
@@ -562,9 +621,12 @@ class NetworkModel:
         yield np.full(N, net.E_s), np.zeros(N), float(np.mean(eq["w_e"]))
 
     def _network_solution(self, net: Network, E, phi, w_e) -> np.ndarray:
-        """Node voltages and branch currents of the linear static network fed by ``E∠φ``."""
+        """Node voltages and branch currents of the linear static network fed by ``E∠φ``.
+
+        Non-impedance load parts are taken as the admittances that draw their nominal power.
+        """
         lay = _layout(net, dynamic=False)
-        F = self._lin_functions(net, dynamic=False)
+        F = self._lin_functions(net, dynamic=False, linear=True)
         x = np.concatenate([E, phi, np.full(net.N, w_e)])
         z0 = np.zeros(lay.nz)
         _, g, _, _, _, gz = (np.array(a) for a in F(x, z0, w_e))
@@ -576,8 +638,30 @@ class NetworkModel:
         Raises
         ------
         InfeasibleOperatingPoint
-            Newton did not converge from any start point; the message gives the residual.
+            Newton did not converge from any start point; the message gives the residual. With
+            constant-power or constant-current load shares (docs/loads.md) it names the node with
+            the lowest voltage at the nose of the P-V curve, and that voltage
+            (:func:`lvmg_design.loadmodel.collapse`).
         """
+        try:
+            return self._power_flow(scenario, tol, max_iter)
+        except InfeasibleOperatingPoint:
+            if not self.network(scenario).injections:
+                raise
+        from ..loadmodel import collapse
+        from ..spec import Scenario
+
+        def at(f: float, _start):
+            probe = type(self).__new__(type(self))           # a fresh cache: the functions depend on the scale
+            probe.__dict__.update(self.__dict__, _cache={})
+            pf = probe._power_flow(Scenario(name=scenario.name, load_scale=f * scenario.load_scale), tol, max_iter)
+            V = np.abs(pf["v"])
+            k = int(np.argmin(V))
+            return float(V[k]), pf["net"].nodes[k], None
+
+        raise collapse(at, scenario.name, self.spec.system.nominal_voltage)
+
+    def _power_flow(self, scenario, tol: float, max_iter: int) -> dict[str, Any]:
         net = self.network(scenario)
         lay = _layout(net, dynamic=False)
         F = self._pf_functions(net, lay)
@@ -631,13 +715,19 @@ class NetworkModel:
         net: Network = pf["net"]
         v, i, w_e, p = pf["v"], pf["i"], pf["w_e"], net.p
         ls = net.load_scale            # a load's impedance is Z/ls (no current at ls = 0)
-        c = np.array([1.0] * net.N + [(1.0 / ls if ls > 0 else 0.0) if b.kind == "load" else 1.0
+        c = np.array([1.0] * net.N + [(1.0 / (ls * b.share) if ls > 0 else 0.0) if b.kind == "load" else 1.0
                                       for b in net.branches])
         R = np.concatenate([net.R_c, [b.R for b in net.branches]]) * c
         X = self._w_react(w_e, net) * net.L_all * c
         S_branch = p * (R + 1j * X) * np.abs(i) ** 2      # power absorbed by each branch impedance
         kinds = ["coupling"] * net.N + [b.kind for b in net.branches]
         S_load = sum(S for S, k in zip(S_branch, kinds, strict=True) if k == "load")
+        if net.injections:              # non-impedance load parts at their node voltage
+            from ..loadmodel import nonimpedance_power
+
+            for k, t in net.injections:
+                P_k, Q_k = nonimpedance_power(t.kind, t.Pn, t.Qn, t.a, t.b, abs(v[k]) / net.V_n)
+                S_load = S_load + ls * complex(P_k, Q_k)
         S_shunt = sum(S for S, k in zip(S_branch, kinds, strict=True) if k == "shunt")
         loss_c = sum(S for S, k in zip(S_branch, kinds, strict=True) if k == "coupling")
         loss_l = sum(S for S, k in zip(S_branch, kinds, strict=True) if k == "line")
@@ -692,7 +782,8 @@ class NetworkModel:
     def state_names(self, net: Network, lay: _Layout) -> list[str]:
         names = [f"{d}.E" for d in net.names] + [f"{d}.phi" for d in net.names] + [f"{d}.w" for d in net.names]
         bn = net.branch_names
-        return names + [f"{bn[b]}.i_d" for b in lay.dyn] + [f"{bn[b]}.i_q" for b in lay.dyn]
+        return (names + [f"{bn[b]}.i_d" for b in lay.dyn] + [f"{bn[b]}.i_q" for b in lay.dyn]
+                + [f"load.{t.name}.V_m" for _, t in net.injections][:lay.ninj])
 
     def null_vector(self, lay: _Layout, i: np.ndarray) -> np.ndarray:
         """``A·v = 0``: every angle +1 and every current state rotated, ``δi = j·i_e``."""
@@ -708,7 +799,8 @@ class NetworkModel:
     def _equilibrium_xz(self, pf: dict, lay: _Layout) -> tuple[np.ndarray, np.ndarray]:
         v, i, net = pf["v"], pf["i"], pf["net"]
         d, a = list(lay.dyn), list(lay.alg)
-        x = np.concatenate([pf["E"], pf["phi"], np.full(net.N, pf["w_e"]), i[d].real, i[d].imag])
+        x = np.concatenate([pf["E"], pf["phi"], np.full(net.N, pf["w_e"]), i[d].real, i[d].imag,
+                            [abs(v[k]) for k, _ in net.injections][:lay.ninj]])
         z = np.concatenate([v.real, v.imag, i[a].real, i[a].imag])
         return x, z
 
@@ -765,16 +857,17 @@ class NetworkModel:
         # state matrix: DAE of the fidelity in its own symbols, evaluated at x(u), z(u)
         xs, zs, ws = ca.SX.sym("x", lay.nx), ca.SX.sym("z", lay.nz), ca.SX.sym("w")
         x_dg_s, vr, vi, ir, ii = _unpack_xz(xs, zs, lay)
-        eqs_s = network_equations(net, x_dg_s, vr, vi, ir, ii, ws, w_react=self._w_react(ws, net, x_dg_s), **kw)
+        eqs_s = network_equations(net, x_dg_s, vr, vi, ir, ii, ws, w_react=self._w_react(ws, net, x_dg_s),
+                                  v_meas=_v_meas(xs, lay), **kw)
         f, g = _dae(eqs_s, lay, I_ref, V_ref)
         fx, fz, gx, gz = ca.jacobian(f, xs), ca.jacobian(f, zs), ca.jacobian(g, xs), ca.jacobian(g, zs)
         A_s = fx - ca.mtimes(fz, ca.solve(gz, gx)) if lay.nz else fx
-        x_u, z_u = _xz_of(E, phi, w_e * ca.DM.ones(N), v_re, v_im, i_re, i_im, lay)
+        x_u, z_u = _xz_of(E, phi, w_e * ca.DM.ones(N), v_re, v_im, i_re, i_im, lay, net)
         A = ca.substitute([A_s], [ca.vertcat(xs, zs, ws)], [ca.vertcat(x_u, z_u, w_e)])[0]
         # null vector (angles and rotated currents) and the reduction of linear.py, symbolically
         d = list(lay.dyn)
         vnull = ca.vertcat(ca.DM.zeros(N), ca.DM.ones(N), ca.DM.zeros(N),
-                           -i_im[d] if d else ca.SX(0, 1), i_re[d] if d else ca.SX(0, 1))
+                           -i_im[d] if d else ca.SX(0, 1), i_re[d] if d else ca.SX(0, 1), ca.DM.zeros(lay.ninj))
         A_r = reduce(A, vnull, N, CA)                          # reference: the first angle (v_N = 1)
         V_min = 0.5 * net.V_n
         ineq = ca.vertcat(E - V_min, v_re**2 + v_im**2 - V_min**2)
@@ -804,7 +897,14 @@ class NetworkModel:
         names += [f"load.{b.name}.{k}" for b in net.branches if b.kind == "load" for k in ("R", "L")]
         names += [f"line.{b.name}.{k}" for b in net.branches if b.kind == "line" for k in ("R", "L")]
         names += [f"{u}.{k}" for k in ("R", "L", "m", "n", "w_f", "online") for u in net.names]
+        names += [f"load.{t.name}.{k}" for _, t in net.injections for k in ("Pn", "Qn")]
         return tuple(names)
+
+    def injection_parameters(self, net: Network, pv: dict) -> list | None:
+        """``(Pn, Qn, a, b)`` of every injection with its powers from the parameter symbols ``pv``."""
+        if not net.injections:
+            return None
+        return [(pv[f"load.{t.name}.Pn"], pv[f"load.{t.name}.Qn"], t.a, t.b) for _, t in net.injections]
 
     def nonlinear(self, scenario):
         """The ODE ``dx/dt = f(x, p)`` of this fidelity, algebraic network eliminated exactly.
@@ -846,18 +946,27 @@ class NetworkModel:
 
         x_dg, vr, vi, ir, ii = _unpack_xz(xs, zs, lay)
         online = per_unit("online")
-        eqs = network_equations(
-            net, x_dg, vr, vi, ir, ii, w_e, R_c=per_unit("R"), L_c=per_unit("L"), m=per_unit("m"),
-            n=per_unit("n"), w_f=per_unit("w_f"), online=online,
+        eq_args = dict(
+            net=net, x_dg=x_dg, v_re=vr, v_im=vi, i_re=ir, i_im=ii, w_frame=w_e, R_c=per_unit("R"),
+            L_c=per_unit("L"), m=per_unit("m"), n=per_unit("n"), w_f=per_unit("w_f"), online=online,
             R_b=per_branch("R") if net.branches else None, L_b=per_branch("L") if net.branches else None,
             load_scale=pv["load_scale"], E_s=pv["E_s"], w_s=pv["w_s"], power_at=self.power_at,
-            w_react=self._w_react(w_e, net, x_dg, online))
+            w_react=self._w_react(w_e, net, x_dg, online), injections=self.injection_parameters(net, pv),
+            v_meas=_v_meas(xs, lay))
+        eqs = network_equations(**eq_args)
         f, g = _dae(eqs, lay, *_scales(net))
         V = ca.sqrt(vr**2 + vi**2)
         Fs = ca.Function("fxz", [xs, zs, ps], [f, g, ca.jacobian(g, zs), eqs["P"], eqs["Q"], V])
         x, p = ca.MX.sym("x", lay.nx), ca.MX.sym("p", len(params))
-        _, g0, gz, _, _, _ = Fs(x, ca.MX.zeros(lay.nz), p)
-        z = ca.solve(gz, -g0, "csparse") if lay.nz else ca.MX(0, 1)
+        if net.injections and not lay.ninj:        # static KCL nonlinear in v: Newton from the linear network
+            lin = network_equations(**dict(eq_args, injections_linear=True))
+            _, g_lin = _dae(lin, lay, *_scales(net))
+            Fl = ca.Function("g_lin", [xs, zs, ps], [g_lin, ca.jacobian(g_lin, zs)])
+            g0, gz = Fl(x, ca.MX.zeros(lay.nz), p)
+            z = _algebraic_root(g, xs, zs, ps, x, p, ca.solve(gz, -g0, "csparse"))
+        else:
+            _, g0, gz, _, _, _ = Fs(x, ca.MX.zeros(lay.nz), p)
+            z = ca.solve(gz, -g0, "csparse") if lay.nz else ca.MX(0, 1)
         dxdt, _, _, P, Q, Vn = Fs(x, z, p)
         fun = ca.Function("f", [x, p], [dxdt], ["x", "p"], ["ode"])
         outputs = ca.Function("outputs", [x, p], [x[2 * N:3 * N], x[0:N], P, Q, Vn], ["x", "p"],
@@ -871,6 +980,21 @@ class NetworkModel:
             p0=parameter_vector(self.spec, params, scenario.load_scale), states=tuple(self.state_names(net, lay)),
             params=params, units=net.names, nodes=net.nodes, w_e=float(w_e), notes=tuple(notes),
         )
+
+
+def _algebraic_root(g, xs, zs, ps, x, p, z_guess):
+    """``z(x, p)`` with ``g(x, z, p) = 0`` by Newton inside the graph (CasADi rootfinder).
+
+    network-static with non-impedance loads: KCL is nonlinear in the node voltages; the linear
+    solve of the same network with those loads at their nominal admittance (``z_guess``) is the
+    start. Derivatives follow from the implicit-function theorem, so ``∂f/∂x`` is the Kron-reduced
+    state matrix.
+    """
+    import casadi as ca
+
+    rf = ca.rootfinder("algebraic", "newton", ca.Function("g", [zs, ca.vertcat(xs, ps)], [g]),
+                       {"abstol": 1e-13, "max_iter": 50, "error_on_fail": False})
+    return rf(z_guess, ca.vertcat(x, p))
 
 
 def _branch_flows(net: Network, v: np.ndarray, i: np.ndarray, S_branch: np.ndarray, kinds: list[str]) -> list[dict]:

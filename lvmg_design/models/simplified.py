@@ -33,7 +33,9 @@ class CommonBus:
     Per-unit arrays (numpy 1-D, or CasADi column vectors in the design NLP)
     have one entry per unit: a spec DG with ``count = k`` appears k times.
     ``G_L`` and ``B_L`` are the merged load conductance and susceptance
-    (``Y_L = G_L - jB_L``, so ``B_L > 0`` for an inductive load).
+    (``Y_L = G_L - jB_L``, so ``B_L > 0`` for an inductive load): of the constant-impedance
+    parts only where loads have a ``model`` (docs/loads.md); the other parts are ``ni``, drawn
+    at the bus as powers that depend on ``V_L`` (:mod:`lvmg_design.loadmodel`).
     """
 
     names: tuple[str, ...]
@@ -50,6 +52,8 @@ class CommonBus:
     G_L: Any
     B_L: Any
     scenario: str = "nominal"
+    ni: tuple = ()          # non-impedance load parts (lvmg_design.loadmodel.LoadPart), at scale 1
+    ni_scale: Any = 1.0     # their load_scale (G_L, B_L are already scaled)
 
     @property
     def N(self) -> int:
@@ -68,13 +72,30 @@ class CommonBus:
                 m.append(d.m)
                 n.append(d.n)
                 w_f.append(spec.w_f(d))
-        Y = spec.load_admittance(load_scale)
+        from ..loadmodel import impedance_share, parts
+
+        ni = tuple(parts(spec))
+        if ni:
+            Y = load_scale * sum((impedance_share(ld) * ld.admittance(spec.system) for ld in spec.loads), 0j)
+        else:
+            Y = spec.load_admittance(load_scale)
         s = spec.system
         return cls(
             names=tuple(names), Z=np.array(Z), theta=np.array(theta), m=np.array(m),
             n=np.array(n), w_f=np.array(w_f), p=s.p, V_n=s.nominal_voltage, E_s=s.E_s,
             w_s=s.w_s, w_n=w_n, G_L=Y.real, B_L=-Y.imag, scenario=scenario,
+            ni=ni, ni_scale=float(load_scale),
         )
+
+    def load_power(self, V_L, xp=NP):
+        """``(P_L, Q_L)`` drawn at the bus at voltage ``V_L``: (21)-(22) plus the non-impedance parts."""
+        P, Q = self.p * V_L**2 * self.G_L, self.p * V_L**2 * self.B_L
+        if self.ni:
+            from ..loadmodel import bus_power
+
+            P_ni, Q_ni = bus_power(self.ni, V_L, self.V_n, self.ni_scale, xp)
+            P, Q = P + P_ni, Q + Q_ni
+        return P, Q
 
     def with_(self, **changes: Any) -> CommonBus:
         return replace(self, **changes)
@@ -138,8 +159,7 @@ def analytic_equilibrium(bus: CommonBus, xp=NP) -> dict[str, Any]:
     (:func:`check_feasible`); the design NLP constrains it.
     """
     V = bus.V_n
-    P_L = bus.p * V**2 * bus.G_L
-    Q_L = bus.p * V**2 * bus.B_L
+    P_L, Q_L = bus.load_power(V, xp)   # at V_L = V_n (16) every load draws its nominal power
     inv_m = 1.0 / bus.m
     P = P_L * inv_m / xp.sum(inv_m)                     # (15)
     arg = P * bus.Z / (bus.p * V**2) + xp.cos(bus.theta)  # (17)
@@ -223,8 +243,9 @@ def exact_residual(u, bus: CommonBus, xp=NP, S_ref=1.0):
     P, Q = powers(E, phi, V_L, 0.0, bus.Z, bus.theta, bus.p, xp)
     r_w = (bus.w_s - bus.m * P - w_e) / bus.w_s
     r_E = (bus.E_s - bus.n * Q - E) / bus.E_s
-    r_P = (xp.sum(P) - bus.p * V_L**2 * bus.G_L) / S_ref
-    r_Q = (xp.sum(Q) - bus.p * V_L**2 * bus.B_L) / S_ref
+    P_L, Q_L = bus.load_power(V_L, xp)
+    r_P = (xp.sum(P) - P_L) / S_ref
+    r_Q = (xp.sum(Q) - Q_L) / S_ref
     return r_w, r_E, r_P, r_Q
 
 
@@ -237,19 +258,24 @@ class _ResidualFunctions:
 _RESIDUAL_CACHE: dict[tuple, _ResidualFunctions] = {}
 
 
-def _residual_functions(N: int) -> _ResidualFunctions:
-    """CasADi residual and Jacobian of (A4) for N units, built once per N and kept."""
-    key = (N,)
+def _residual_functions(N: int, ni: tuple = ()) -> _ResidualFunctions:
+    """CasADi residual and Jacobian of (A4) for N units, built once per N (and load parts) and kept.
+
+    With non-impedance load parts ``ni`` their scale is one more input, ``ni_scale``.
+    """
+    key = (N, ni) if ni else (N,)
     if key not in _RESIDUAL_CACHE:
         import casadi as ca
 
         u = ca.SX.sym("u", Unknowns(N).size)
         par = {k: ca.SX.sym(k, N) for k in ("Z", "theta", "m", "n")}
-        sc = {k: ca.SX.sym(k) for k in ("p", "V_n", "E_s", "w_s", "G_L", "B_L", "S_ref")}
+        sc = {k: ca.SX.sym(k) for k in ("p", "V_n", "E_s", "w_s", "G_L", "B_L", "S_ref")
+              + (("ni_scale",) if ni else ())}
         bus = CommonBus(
             names=tuple(str(i) for i in range(N)), Z=par["Z"], theta=par["theta"], m=par["m"],
             n=par["n"], w_f=ca.DM.ones(N), p=sc["p"], V_n=sc["V_n"], E_s=sc["E_s"],
-            w_s=sc["w_s"], w_n=1.0, G_L=sc["G_L"], B_L=sc["B_L"],
+            w_s=sc["w_s"], w_n=1.0, G_L=sc["G_L"], B_L=sc["B_L"], ni=ni,
+            ni_scale=sc.get("ni_scale", 1.0),
         )
         r = ca.vertcat(*exact_residual(u, bus, CA, sc["S_ref"]))
         args = [u, *par.values(), *sc.values()]
@@ -270,15 +296,33 @@ def exact_equilibrium(bus: CommonBus, guess: np.ndarray | None = None,
     Raises
     ------
     InfeasibleOperatingPoint
-        No convergence; the message gives the final residual.
+        No convergence; the message gives the final residual. With constant-power or
+        constant-current load shares (docs/loads.md), the message names the load bus and the
+        voltage at the nose of its P-V curve (:func:`lvmg_design.loadmodel.collapse`).
     """
+    try:
+        return _exact_equilibrium(bus, guess, tol, max_iter)
+    except InfeasibleOperatingPoint:
+        if not bus.ni:
+            raise
+    from ..loadmodel import collapse
+
+    def at(f: float, start):
+        b = bus.with_(G_L=f * bus.G_L, B_L=f * bus.B_L, ni_scale=f * bus.ni_scale)
+        eq = _exact_equilibrium(b, start, tol, max_iter)
+        return eq["V_L"], "load bus", Unknowns(bus.N).pack(eq["E"], eq["phi"], eq["V_L"], np.ravel(eq["w_e"])[0])
+
+    raise collapse(at, bus.scenario, bus.V_n)
+
+
+def _exact_equilibrium(bus: CommonBus, guess, tol: float, max_iter: int) -> dict[str, Any]:
     N = bus.N
     if guess is None:
         guess = initial_guess(bus)
-    fun = _residual_functions(N)
+    fun = _residual_functions(N, bus.ni)
     S_ref = bus.p * bus.V_n**2 / float(np.min(bus.Z))
     args = [bus.Z, bus.theta, bus.m, bus.n, bus.p, bus.V_n, bus.E_s, bus.w_s,
-            bus.G_L, bus.B_L, S_ref]
+            bus.G_L, bus.B_L, S_ref] + ([bus.ni_scale] if bus.ni else [])
     u, norm = damped_newton(lambda v: fun.F(v, *args), lambda v: fun.J(v, *args), guess, tol, max_iter)
     return exact_result(bus, u, norm)
 
@@ -292,7 +336,10 @@ def exact_result(bus: CommonBus, u: np.ndarray, norm: float) -> dict[str, Any]:
         Not converged (relative residual ≥ 1e-9) or a non-physical root (a voltage ≤ 0).
     """
     E, phi, V_L, w_e = Unknowns(bus.N).unpack(u)
-    if not (norm < 1e-9) or np.any(E <= 0) or V_L <= 0:
+    # with constant-power shares a second, low-voltage root exists: the high-voltage one only
+    # (the half-voltage floor of the network power flow)
+    low = bool(bus.ni) and V_L < 0.5 * bus.V_n
+    if not (norm < 1e-9) or np.any(E <= 0) or V_L <= 0 or low:
         raise InfeasibleOperatingPoint(
             f"scenario {bus.scenario!r}: the exact equilibrium of the common-bus network did "
             f"not converge (largest relative residual {norm:.2e}); the load may exceed what the "
@@ -301,9 +348,10 @@ def exact_result(bus: CommonBus, u: np.ndarray, norm: float) -> dict[str, Any]:
         )
     V_L, w_e = float(V_L), float(w_e)
     P, Q = powers(E, phi, V_L, 0.0, bus.Z, bus.theta, bus.p)
+    P_L, Q_L = bus.load_power(V_L)
     return {
         "P": P, "Q": Q, "E": E, "V_L": V_L, "phi": phi, "delta": bus.theta - phi,
-        "w_e": w_e + 0.0 * P, "P_L": bus.p * V_L**2 * bus.G_L, "Q_L": bus.p * V_L**2 * bus.B_L,
+        "w_e": w_e + 0.0 * P, "P_L": P_L, "Q_L": Q_L,
         "residual": norm, "E_droop": E,
     }
 
@@ -334,14 +382,25 @@ def state_matrix(P, Q, E, V_L, bus: CommonBus, xp=NP):
     ``ΔP_i, ΔQ_i`` from (10)-(11). The load-bus variables are eliminated with
     the power balance (25): ``[ΔV_L, Δφ_L]ᵀ = α⁻¹·β·x`` (26), α from (27),
     β from (28); ``P_Le = Σ P_ie`` and ``Q_Le = Σ Q_ie``.
+
+    The load's voltage sensitivity in (27) is ``∂P_L/∂V_L = 2·P_Le/V_Le`` for a constant impedance
+    (23); with non-impedance parts (docs/loads.md) it is ``2·(P_Le − P_ni)/V_Le + dP_ni/dV``, the
+    impedance share plus the slope of the rest (:func:`lvmg_design.loadmodel.bus_slope`).
     """
     N = bus.N
     k1, k2, k3, k4, k5, k6, k7, k8 = k_coefficients(P, Q, E, V_L, bus.Z, bus.theta, bus.p, xp)
     P_L, Q_L = xp.sum(P), xp.sum(Q)
+    dP_L, dQ_L = 2 * P_L / V_L, 2 * Q_L / V_L
+    if bus.ni:
+        from ..loadmodel import bus_power, bus_slope
+
+        P_ni, Q_ni = bus_power(bus.ni, V_L, bus.V_n, bus.ni_scale, xp)
+        s_P, s_Q = bus_slope(bus.ni, V_L, bus.V_n, bus.ni_scale, xp)
+        dP_L, dQ_L = 2 * (P_L - P_ni) / V_L + s_P, 2 * (Q_L - Q_ni) / V_L + s_Q
     # (27)
-    a11 = 2 * P_L / V_L - xp.sum(k3)
+    a11 = dP_L - xp.sum(k3)
     a12 = -xp.sum(k4)
-    a21 = 2 * Q_L / V_L - xp.sum(k7)
+    a21 = dQ_L - xp.sum(k7)
     a22 = -xp.sum(k8)
     det = a11 * a22 - a12 * a21
     g11, g12, g21, g22 = a22 / det, -a12 / det, -a21 / det, a11 / det  # α⁻¹
@@ -454,6 +513,8 @@ class SimplifiedModel:
         vals = {k: column(params.get(k, getattr(base, k))) for k in ("Z", "theta", "m", "n")}
         bus = base.with_(w_f=ca.DM(np.asarray(base.w_f, float)), **vals)
         method = self.equilibrium
+        if method == "auto" and base.ni:
+            method = "exact"
         if method == "auto":
             eq = analytic_equilibrium(base)
             feasible = bool(np.all(np.abs(np.asarray(eq["acos_arg"], float)) <= 1.0))
@@ -490,6 +551,10 @@ class SimplifiedModel:
         )
 
 
+NONIMPEDANCE_NOTE = ("loads with a constant-current or constant-power share: the closed form (15)/(19) "
+                     "holds for constant-impedance loads only; used the exact equilibrium (A4)")
+
+
 def solve_operating_point(bus: CommonBus, method: str, analytic, exact) -> OperatingPoint:
     """The ``analysis.equilibrium`` policy: analytic (15)-(20), exact (A4), or ``auto``.
 
@@ -498,6 +563,9 @@ def solve_operating_point(bus: CommonBus, method: str, analytic, exact) -> Opera
     dictionary (per unit, or per class for an aggregated fleet).
     """
     warnings: list[str] = []
+    if method == "auto" and getattr(bus, "ni", ()):
+        method = "exact"
+        warnings.append(NONIMPEDANCE_NOTE)
     if method in ("analytic", "auto"):
         with np.errstate(invalid="ignore"):  # acos outside [-1, 1] is checked just below
             eq = analytic()
@@ -556,6 +624,42 @@ def load_bus_phasor(E, phi, Z, theta, online, G_L, B_L, xp=CA):
     return xp.sqrt(v_r**2 + v_i**2), _atan2(v_i, v_r, xp)
 
 
+def _load_bus_phasor_ni(bus: CommonBus, E, phi, Z, theta, online, G_L, B_L, pv, x, p):
+    """Load-bus phasor with non-impedance load parts (docs/loads.md): KCL solved by Newton in the graph.
+
+    ``Σ o_i·(e_i − v)/z_i − Y_L·v − conj(S_ni(|v|))·v/(p·|v|²) = 0`` (the power balance (25) with
+    the load of :meth:`CommonBus.load_power`), started from the linear bus of
+    :func:`load_bus_phasor` with the non-impedance parts at the admittance that draws their nominal
+    power; CasADi's rootfinder gives the derivatives by the implicit-function theorem.
+    """
+    import casadi as ca
+
+    from ..loadmodel import nonimpedance_power
+
+    terms = [(pv[f"load.{t.name}.Pn"], pv[f"load.{t.name}.Qn"], t) for t in bus.ni]
+    S_nom = [nonimpedance_power(t.kind, Pn, Qn, t.a, t.b, 1.0, CA) for Pn, Qn, t in terms]
+    G0 = G_L + pv["load_scale"] * sum((P for P, _ in S_nom), ca.SX(0)) / (bus.p * bus.V_n**2)
+    B0 = B_L + pv["load_scale"] * sum((Q for _, Q in S_nom), ca.SX(0)) / (bus.p * bus.V_n**2)
+    V0, a0 = load_bus_phasor(E, phi, Z, theta, online, G0, B0, CA)
+    v = ca.SX.sym("v", 2)
+    vr, vi = v[0], v[1]
+    yr, yi = online * ca.cos(theta) / Z, -online * ca.sin(theta) / Z
+    er, ei = E * ca.cos(phi), E * ca.sin(phi)
+    i_r = ca.sum1(yr * (er - vr) - yi * (ei - vi)) - (G_L * vr + B_L * vi)
+    i_i = ca.sum1(yr * (ei - vi) + yi * (er - vr)) - (G_L * vi - B_L * vr)
+    V2 = vr**2 + vi**2
+    for Pn, Qn, t in terms:
+        P, Q = nonimpedance_power(t.kind, Pn, Qn, t.a, t.b, ca.sqrt(V2) / bus.V_n, CA)
+        P, Q = pv["load_scale"] * P, pv["load_scale"] * Q
+        i_r -= (P * vr + Q * vi) / (bus.p * V2)
+        i_i -= (P * vi - Q * vr) / (bus.p * V2)
+    scale = bus.p * bus.V_n / float(np.min(bus.Z))         # current scale (A)
+    g = ca.Function("kcl", [v, ca.vertcat(x, p)], [ca.vertcat(i_r, i_i) / scale])
+    rf = ca.rootfinder("load_bus", "newton", g, {"abstol": 1e-13, "max_iter": 50, "error_on_fail": False})
+    sol = rf(ca.vertcat(V0 * ca.cos(a0), V0 * ca.sin(a0)), ca.vertcat(x, p))
+    return ca.sqrt(sol[0] ** 2 + sol[1] ** 2), ca.atan2(sol[1], sol[0])
+
+
 def _atan2(y, x, xp):
     if xp is NP:
         return np.arctan2(y, x)
@@ -597,7 +701,8 @@ def nonlinear_model(spec: Spec, scenario):
     loads = [ld.name for ld in spec.loads]
     params = tuple(["load_scale", "E_s", "w_s"]
                    + [f"load.{name}.{k}" for name in loads for k in ("G", "B")]
-                   + [f"{u}.{k}" for k in ("R", "L", "m", "n", "w_f", "online") for u in units])
+                   + [f"{u}.{k}" for k in ("R", "L", "m", "n", "w_f", "online") for u in units]
+                   + [f"load.{t.name}.{k}" for t in bus.ni for k in ("Pn", "Qn")])
     p = ca.SX.sym("p", len(params))
     pv = {name: p[i] for i, name in enumerate(params)}
 
@@ -607,12 +712,22 @@ def nonlinear_model(spec: Spec, scenario):
     R, L, m, n, w_f, online = (per_unit(k) for k in ("R", "L", "m", "n", "w_f", "online"))
     X = bus.w_n * L
     Z, theta = ca.sqrt(R**2 + X**2), ca.atan2(X, R)
-    G_L = pv["load_scale"] * sum((pv[f"load.{name}.G"] for name in loads), ca.SX(0))
-    B_L = pv["load_scale"] * sum((pv[f"load.{name}.B"] for name in loads), ca.SX(0))
+    if bus.ni:
+        from ..loadmodel import impedance_share
+
+        share = {ld.name: impedance_share(ld) for ld in spec.loads}
+        G_L = pv["load_scale"] * sum((share[name] * pv[f"load.{name}.G"] for name in loads), ca.SX(0))
+        B_L = pv["load_scale"] * sum((share[name] * pv[f"load.{name}.B"] for name in loads), ca.SX(0))
+    else:
+        G_L = pv["load_scale"] * sum((pv[f"load.{name}.G"] for name in loads), ca.SX(0))
+        B_L = pv["load_scale"] * sum((pv[f"load.{name}.B"] for name in loads), ca.SX(0))
 
     x = ca.SX.sym("x", 3 * N)
     E, phi, w = x[0:N], x[N:2 * N], x[2 * N:3 * N]
-    V_L, phi_L = load_bus_phasor(E, phi, Z, theta, online, G_L, B_L, CA)
+    if bus.ni:
+        V_L, phi_L = _load_bus_phasor_ni(bus, E, phi, Z, theta, online, G_L, B_L, pv, x, p)
+    else:
+        V_L, phi_L = load_bus_phasor(E, phi, Z, theta, online, G_L, B_L, CA)
     P, Q = powers(E, phi, V_L, phi_L, Z, theta, bus.p, CA)                 # (8)-(9)
     P, Q = online * P, online * Q
     w_e = float(np.asarray(eq["w_e"]).ravel()[0])
