@@ -145,11 +145,13 @@ def collapse(at, scenario: str, V_n: float, rtol: float = 1e-4):
         except InfeasibleOperatingPoint:
             bad = mid
     V, node, _ = found
+    where = ("half the nominal voltage, the lowest an accepted operating point may have" if V < 0.51 * V_n
+             else "the nose of its P-V curve")
     err = InfeasibleOperatingPoint(
         f"scenario {scenario!r}: no operating point: the constant-power/constant-current load shares "
         f"collapse the voltage at node {node!r}; an operating point exists up to {ok:.1%} of this load, "
-        f"where that node is at {V:.4g} V ({V / V_n:.1%} of nominal, the nose of its P-V curve): no "
-        f"operating point exists with the voltage there below {V:.4g} V",
+        f"where that node is at {V:.4g} V ({V / V_n:.1%} of nominal: {where}); no operating point "
+        f"exists with the voltage there below {V:.4g} V",
         scenario=scenario,
     )
     err.node, err.voltage, err.load_factor = node, float(V), float(ok)

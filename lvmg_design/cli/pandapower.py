@@ -21,11 +21,15 @@ from .common import emit_json, output_options
               help="Coupling r,x in per unit of each DG's base impedance p·V_n²/S.")
 @click.option("--scenario", "scenario", multiple=True,
               help="NAME=LOAD_SCALE operating scenario (repeat; default one nominal scenario).")
+@click.option("--loads", "loads", type=click.Choice(["impedance", "net"]), default="impedance", show_default=True,
+              help="impedance: constant-impedance loads; net: the net's const_z/const_i percent (rest "
+                   "constant power, as pandapower's power flow).")
 @click.option("--out", "out", type=click.Path(dir_okay=False), default=None,
               help="Write the spec YAML here (default: print it).")
 @output_options
 def import_pandapower(source: str, dg: tuple[str, ...], name: str, m_pu: float, n_pu: float,
-                      coupling_pu: str, scenario: tuple[str, ...], out: str | None, as_json: bool) -> None:
+                      coupling_pu: str, scenario: tuple[str, ...], loads: str, out: str | None,
+                      as_json: bool) -> None:
     """Turn a pandapower net (JSON file, or networks:FUNCTION) into a spec with DGs at named buses."""
     from ..limits import check_flags
 
@@ -60,7 +64,7 @@ def import_pandapower(source: str, dg: tuple[str, ...], name: str, m_pu: float, 
             raise SpecError([(f"--scenario[{i}]", f"expected NAME=LOAD_SCALE, got {item!r}")])
     net = load_net(source)
     data, notes = spec_from_pandapower(net, placements, name=name, m_pu=m_pu, n_pu=n_pu,
-                                       coupling_pu=(r_pu, x_pu))
+                                       coupling_pu=(r_pu, x_pu), loads=loads)
     if scenarios:
         data["scenarios"] = scenarios
     text = spec_yaml(data, [])
@@ -69,7 +73,7 @@ def import_pandapower(source: str, dg: tuple[str, ...], name: str, m_pu: float, 
 
     argv = ["lvmg-design", "import-pandapower", source, *[a for d in dg for a in ("--dg", d)],
             "--name", name, "--m-pu", str(m_pu), "--n-pu", str(n_pu), "--coupling-pu", coupling_pu,
-            *[a for sc in scenario for a in ("--scenario", sc)]]
+            *[a for sc in scenario for a in ("--scenario", sc)], *(["--loads", loads] if loads != "impedance" else [])]
     warnings = rating_warnings(data)
     for w in warnings:
         click.echo(f"lvmg-design: warning: {w}", err=True)

@@ -56,7 +56,7 @@ def _in_service(row) -> bool:
 def spec_from_pandapower(net: Any, dgs: list[DGPlacement], *, name: str = "pandapower-feeder",
                          m_pu: float = 0.01, n_pu: float = 0.05, coupling_pu: tuple[float, float] = (0.02, 0.1),
                          power_filter_cutoff: float = 2 * math.pi * 5.0, phases: int = 3,
-                         ) -> tuple[dict, list[str]]:
+                         loads: str = "impedance") -> tuple[dict, list[str]]:
     """Build a spec (as a dict ready for YAML) from a pandapower net.
 
     Parameters
@@ -71,6 +71,12 @@ def spec_from_pandapower(net: Any, dgs: list[DGPlacement], *, name: str = "panda
         power (proportional sharing, ``m, n ∝ 1/rating``).
     coupling_pu
         Coupling ``(r, x)`` in per unit of each DG's base impedance ``p·V_n²/S``.
+    loads
+        ``"impedance"`` (default): every load a constant impedance drawing its P, Q at nominal
+        voltage; ``"net"``: the net's own voltage characteristic, ``model: {z, i, p}`` from
+        ``const_z_percent``, ``const_i_percent`` (pandapower 3: ``const_z_p_percent``,
+        ``const_i_p_percent``), the rest constant power as in pandapower's power flow
+        (docs/loads.md).
 
     Returns
     -------
@@ -84,6 +90,8 @@ def spec_from_pandapower(net: Any, dgs: list[DGPlacement], *, name: str = "panda
     """
     if not dgs:
         raise SpecError([("--dg", "name at least one bus to place a DG at")])
+    if loads not in ("impedance", "net"):
+        raise SpecError([("--loads", f"expected impedance or net, got {loads!r}")])
     names = _bus_names(net)
     by_name = {v: k for k, v in names.items()}
     notes: list[str] = []
@@ -161,7 +169,7 @@ def spec_from_pandapower(net: Any, dgs: list[DGPlacement], *, name: str = "panda
     if with_c:
         notes.append(f"line shunt capacitance neglected on {len(with_c)} line(s) ({', '.join(with_c[:5])}"
                      f"{', ...' if len(with_c) > 5 else ''})")
-    loads = []
+    load_model, spec_loads, differ = loads, [], []
     skipped = 0
     for idx, ld in net.load.iterrows():
         if int(ld["bus"]) not in reach:
@@ -176,10 +184,20 @@ def spec_from_pandapower(net: Any, dgs: list[DGPlacement], *, name: str = "panda
             continue
         label = ld.get("name")
         label = str(label) if isinstance(label, str) and label.strip() else f"load{idx}"
-        loads.append({"name": label, "node": names[int(ld["bus"])], "P": P, "Q": Q})
+        entry = {"name": label, "node": names[int(ld["bus"])], "P": P, "Q": Q}
+        if load_model == "net":
+            entry["model"] = _zip_of(ld, idx, differ)
+        spec_loads.append(entry)
     if skipped:
         notes.append(f"{skipped} load(s) out of service left out")
-    notes.append("loads modelled as constant impedance drawing their P, Q at nominal voltage")
+    if load_model == "net":
+        notes.append("loads with the net's voltage characteristic: constant-impedance and constant-current "
+                     "shares from const_z/const_i percent, the rest constant power")
+        if differ:
+            notes.append(f"{len(differ)} load(s) give other shares for Q than for P ({', '.join(differ[:5])}"
+                         f"{', ...' if len(differ) > 5 else ''}); the P shares are used for both")
+    else:
+        notes.append("loads modelled as constant impedance drawing their P, Q at nominal voltage")
     spec_dgs = []
     r_pu, x_pu = coupling_pu
     for i, (d, b) in enumerate(zip(dgs, dg_bus, strict=True)):
@@ -197,10 +215,33 @@ def spec_from_pandapower(net: Any, dgs: list[DGPlacement], *, name: str = "panda
         "system": {"phases": phases, "nominal_voltage": V_n, "nominal_frequency": w_n,
                    "voltage_setpoint": V_n * (1 + n_pu / 2), "frequency_setpoint": w_n * (1 + m_pu / 2),
                    "power_filter_cutoff": power_filter_cutoff},
-        "dgs": spec_dgs, "loads": loads, "lines": spec_lines,
+        "dgs": spec_dgs, "loads": spec_loads, "lines": spec_lines,
         "analysis": {"model": "network-dynamic"},
     }
     return spec, notes
+
+
+def _percent(row, *names: str) -> float:
+    for key in names:
+        value = row.get(key)
+        if value is not None and not (isinstance(value, float) and math.isnan(value)):
+            return float(value)
+    return 0.0
+
+
+def _zip_of(row, idx, differ: list[str]) -> dict:
+    """``{z, i, p}`` of a pandapower load row (percent of P; the rest constant power)."""
+    z = _percent(row, "const_z_p_percent", "const_z_percent")
+    i = _percent(row, "const_i_p_percent", "const_i_percent")
+    zq = _percent(row, "const_z_q_percent", "const_z_percent")
+    iq = _percent(row, "const_i_q_percent", "const_i_percent")
+    if not (0 <= z <= 100 and 0 <= i <= 100 and z + i <= 100 + 1e-9):
+        raise SpecError([(f"load[{idx}].const_z_percent", f"constant-impedance {z:g} % and constant-current "
+                          f"{i:g} % must be shares in 0..100 % with a sum of at most 100 %")])
+    if (zq, iq) != (z, i):
+        differ.append(str(row.get("name") or f"load{idx}"))
+    z, i = z / 100, i / 100
+    return {"z": z, "i": i, "p": max(0.0, 1.0 - z - i)}
 
 
 def load_net(source: str):

@@ -55,7 +55,8 @@ from .simplified import CommonBus, analytic_equilibrium, initial_guess
 
 def applies(spec: Spec, model: str) -> bool:
     """The class-aggregated network model serves a network fidelity when a DG has ``count > 1``."""
-    return model in ("network-static", "network-dynamic") and any(d.count > 1 for d in spec.dgs)
+    return (model in ("network-static", "network-dynamic") and any(d.count > 1 for d in spec.dgs)
+            and all(ld.is_impedance for ld in spec.loads))   # voltage-dependent loads: the per-unit model
 
 
 def class_network(spec: Spec, load_scale: float = 1.0, scenario: str = "nominal",
