@@ -264,3 +264,31 @@ def test_pandapower_shares_are_mapped():
     data, _ = spec_from_pandapower(Net(), [DGPlacement("A", 30e3)])
     assert all("model" not in ld for ld in data["loads"])  # the default keeps constant impedance
     assert math.isfinite(parse_spec(yaml.safe_dump(data)).loads[0].P)
+
+
+@pytest.mark.parametrize("model", ["simplified", "network-static"])
+@pytest.mark.parametrize("theta_deg,pf_deg", [(80.0, 0.0), (60.0, 25.0)])
+def test_loadability_limit_of_a_constant_power_load_is_the_textbook_one(model, theta_deg, pf_deg):
+    """Kundur (1994), Power System Stability and Control, §14.2, Fig. 14.3: a constant-power load fed
+    from a stiff source E through Z∠θ at power-factor angle φ can draw at most
+    ``P_max = p·E²·cos φ/(4·Z·cos²((θ − φ)/2))``, where its voltage is ``E/(2·cos((θ − φ)/2))``."""
+    E, Z = 130.0, 1.0
+    th, phi = math.radians(theta_deg), math.radians(pf_deg)
+    p = 1.5
+    P_max = p * E**2 * math.cos(phi) / (4 * Z * math.cos((th - phi) / 2) ** 2)
+    V_nose = E / (2 * math.cos((th - phi) / 2))
+    P = 1.2 * P_max
+    data = {"name": "kundur", "system": {"phases": 3, "nominal_voltage": E, "nominal_frequency": 377,
+                                         "voltage_setpoint": E, "frequency_setpoint": 377,
+                                         "power_filter_cutoff": 31.4},
+            # droops 1e-9: a stiff source (E and w within 1e-5 of their set-points at P_max)
+            "dgs": [{"name": "G", "m": 1e-9, "n": 1e-9, "coupling": {"Z": Z, "theta": th}}],
+            "loads": [{"name": "L", "P": P, "Q": P * math.tan(phi), "model": {"p": 1}}],
+            "analysis": {"equilibrium": "exact"}}
+    spec = parse_spec(yaml.safe_dump(data))
+    with pytest.raises(InfeasibleOperatingPoint) as info:
+        build_model(spec, model).operating_point(spec.scenarios[0])
+    # 2e-4: the search bisects the load factor to 1e-4 relative
+    assert info.value.load_factor * P == pytest.approx(P_max, rel=2e-4)
+    # 2 %: at the nose V(P) has a square-root branch point, so a 1e-4 miss in P is ~1 % in V
+    assert info.value.voltage == pytest.approx(V_nose, rel=0.02)
