@@ -209,6 +209,7 @@ class DG(_Base):
     coupling: Coupling
     inner: Annotated[Inner, BeforeValidator(_inner_preset)] | None = Field(
         None, description="inner loops and LC filter (--model detailed); 'pogaku2007' for the published set")
+    secondary: _Bool | None = Field(None, description="false: opts out of the secondary control (default: takes part)")
 
 
 class LoadModel(_Base):
@@ -403,6 +404,34 @@ class MaxDroop(_Base):
     bounds: DroopBounds = DroopBounds()
 
 
+class SecondaryLoop(_Base):
+    ki: _q("rate", "integral gain of the restoration: d(correction)/dt = ki·(set-point − measured)", gt=0)
+
+
+class Secondary(_Base):
+    """Secondary frequency/voltage restoration (docs/loads.md): integral loops on every DG's set-points.
+
+    ``centralised``: one integrator of the mean error of the participating DGs (frequency to
+    ``system.frequency_setpoint``, droop voltage E to ``system.voltage_setpoint``), its output sent
+    to every participating DG through the communication lag ``delay``. ``averaging``: each DG
+    integrates its own error and averages its correction with the others' (received through
+    ``delay``) at the rate ``consensus`` (distributed averaging, all-to-all).
+    """
+
+    frequency: SecondaryLoop | None = Field(None, description="frequency restoration loop")
+    voltage: SecondaryLoop | None = Field(None, description="voltage restoration loop")
+    scheme: Literal["centralised", "averaging"] = Field("centralised", description="centralised | averaging")
+    delay: _q("time", "communication delay as a first-order lag (0: none)", ge=0, le=10) = 0.0
+    consensus: _q("rate", "averaging: rate at which each DG's correction follows the others' mean",
+                  gt=0) = 10.0
+
+    @model_validator(mode="after")
+    def _one_loop(self) -> Secondary:
+        if self.frequency is None and self.voltage is None:
+            raise ValueError("give a frequency and/or a voltage loop ({frequency: {ki: ..}})")
+        return self
+
+
 class Design(_Base):
     min_Z: MinZ = MinZ()
     max_droop: MaxDroop = MaxDroop()
@@ -431,6 +460,8 @@ class Spec(_Base):
     analysis: Analysis = Analysis()
     constraints: Constraints = Constraints()
     design: Design = Design()
+    secondary: Secondary | None = Field(None, description="secondary frequency/voltage restoration (omit: "
+                                        "primary droop only)")
     tolerances: dict[str, Annotated[float, BeforeValidator(partial(to_si, kind="dimensionless")),
                                     Field(ge=0, lt=1)]] = Field(
         default_factory=dict,
@@ -723,6 +754,8 @@ def _consistency(spec: Spec) -> list[tuple[str, str]]:
         if any(v is None for v in values):
             problems.append((f"tolerances.{path}", "the field is not set in the spec (nothing to vary)"))
     problems.extend(_inner_consistency(spec))
+    if spec.secondary is not None and all(d.secondary is False for d in spec.dgs):
+        problems.append(("secondary", "every DG opts out (dgs[].secondary: false): nothing restores the set-points"))
     if spec.design.min_Z.vary is not None:
         for i, name in enumerate(spec.design.min_Z.vary):
             if name not in spec.dg_names:

@@ -130,6 +130,9 @@ def problem_of(spec: Spec, equilibrium: str | None = None, model: str | None = N
     if name not in STUDY_MODELS:
         field = "model" if model else "analysis.model"
         raise SpecError([(field, f"study evaluates {', '.join(STUDY_MODELS)}; not {name!r}")])
+    if spec.secondary is not None:
+        raise SpecError([("secondary", "study's batched models take primary droop only in this version; analyze, "
+                          "check, sweep, simulate and the designs take the secondary loops")])
     for i, ld in enumerate(spec.loads):
         if not ld.is_impedance:
             raise SpecError([(f"loads[{i}].model", "study's batched models take constant-impedance loads only "

@@ -44,7 +44,7 @@ class ClassLinearisation(SymbolicLinearisation):
 def applies(spec, model: str) -> bool:
     """Classes are designed aggregated with the simplified model whenever a DG has ``count > 1``."""
     return (model == "simplified" and any(d.count > 1 for d in spec.dgs)
-            and all(ld.is_impedance for ld in spec.loads))   # voltage-dependent loads: the per-unit model
+            and all(ld.is_impedance for ld in spec.loads) and spec.secondary is None)   # else the per-unit model
 
 
 def differential_block(P, Q, E, V_L, bus, c: int):

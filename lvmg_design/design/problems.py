@@ -66,6 +66,8 @@ def _resolve_equilibrium(spec: Spec, model: str | None, equilibrium: str | None)
     eq = equilibrium or spec.analysis.equilibrium
     if name != "simplified" or eq != "auto":
         return eq
+    if spec.secondary is not None or any(not ld.is_impedance for ld in spec.loads):
+        return "exact"          # the closed form (15)/(19) takes neither (docs/loads.md)
     from ..models.simplified import SimplifiedModel
 
     mdl = SimplifiedModel(spec, "analytic")

@@ -33,10 +33,19 @@ def build_model(spec: Spec, model: str | None = None, equilibrium: str | None = 
         ``auto`` | ``analytic`` | ``exact`` (simplified model only; default from the spec).
     """
     name = model or spec.analysis.model
+    if spec.secondary is not None and name in MODELS:   # the loops wrap the per-unit model (lvmg_design.secondary)
+        from ..secondary import SecondaryModel
+
+        inner = spec.model_copy(update={"secondary": None})
+        return SecondaryModel(lambda: _build(inner, name, equilibrium, per_unit=True), spec)
+    return _build(spec, name, equilibrium)
+
+
+def _build(spec: Spec, name: str, equilibrium: str | None, per_unit: bool = False):
     if name == "simplified":
         from ..aggregate import uses_fleet_path
 
-        if uses_fleet_path(spec, name):
+        if not per_unit and uses_fleet_path(spec, name):
             from .fleet import FleetModel
 
             return FleetModel(spec, equilibrium)
@@ -52,7 +61,8 @@ def build_model(spec: Spec, model: str | None = None, equilibrium: str | None = 
             ) from None
         from .network_fleet import NetworkFleetModel, applies
 
-        if applies(spec, name):          # classes: exact class aggregation (one unit per class + differential modes)
+        # classes: exact class aggregation (one unit per class + differential modes)
+        if not per_unit and applies(spec, name):
             return NetworkFleetModel(spec, dynamic=name == "network-dynamic")
         return NetworkModel(spec, dynamic=name == "network-dynamic")
     if name == "detailed":

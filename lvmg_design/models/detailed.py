@@ -191,6 +191,10 @@ def inverter_equations(net: Network, x_dg, x_in, io_re, io_im, w_frame, q: dict[
     online = col(online, np.ones(N))
     E_s = net.E_s if E_s is None else E_s
     w_s = net.w_s if w_s is None else w_s
+    if net.dE_s is not None:          # secondary control: per-unit offsets on the set-points
+        E_s = E_s + col(None, net.dE_s)
+    if net.dw_s is not None:
+        w_s = w_s + col(None, net.dw_s)
     E, phi, w = x_dg[0:N], x_dg[N:2 * N], x_dg[2 * N:3 * N]
     blk = [x_in[k * N:(k + 1) * N] for k in range(8)]
     ph_d, ph_q, ga_d, ga_q, il_d, il_q, vo_d, vo_q = blk
@@ -281,7 +285,8 @@ class DetailedModel(NetworkModel):
     # -- building blocks ----------------------------------------------------------------------
     def physical_network(self, scenario) -> Network:
         """The network with the physical coupling inductors (the branches of the detailed DAE)."""
-        return Network.from_spec(self._physical_spec, scenario.load_scale, scenario.name, self.shunt_share)
+        net = Network.from_spec(self._physical_spec, scenario.load_scale, scenario.name, self.shunt_share)
+        return self._offset(net)
 
     def network(self, scenario) -> Network:
         """The power-flow network: shunts as the physical network, couplings the spec's (effective)."""

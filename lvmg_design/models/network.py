@@ -107,6 +107,8 @@ class Network:
     load_scale: float = 1.0                      # factor on every load admittance
     merged: dict = field(default_factory=dict)   # node alias -> node kept (zero-impedance lines)
     injections: tuple = ()   # (node, LoadPart): non-impedance load parts drawn at nodes (docs/loads.md)
+    dw_s: Any = None         # per-unit set-point offsets (secondary control, lvmg_design.secondary)
+    dE_s: Any = None
 
     @property
     def N(self) -> int:
@@ -329,6 +331,10 @@ def network_equations(net: Network, x_dg, v_re, v_im, i_re, i_im, w_frame, *, R_
     load_scale = net.load_scale if load_scale is None else load_scale
     E_s = net.E_s if E_s is None else E_s
     w_s = net.w_s if w_s is None else w_s
+    if net.dE_s is not None:          # secondary control: per-unit offsets on the set-points
+        E_s = E_s + vec(None, net.dE_s)
+    if net.dw_s is not None:
+        w_s = w_s + vec(None, net.dw_s)
     w_react = w_frame if w_react is None else w_react
     E, phi, w = x_dg[0:N], x_dg[N:2 * N], x_dg[2 * N:3 * N]
     e_re, e_im = (E * ca.cos(phi), E * ca.sin(phi)) if source is None else source
@@ -546,8 +552,17 @@ class NetworkModel:
         self._cache: dict[str, Any] = {}
 
     # -- building blocks ----------------------------------------------------------------------
+    offsets: tuple | None = None        # (dw_s, dE_s) per unit: secondary control (lvmg_design.secondary)
+
     def network(self, scenario) -> Network:
-        return Network.from_spec(self.spec, scenario.load_scale, scenario.name, self.shunt_share)
+        return self._offset(Network.from_spec(self.spec, scenario.load_scale, scenario.name, self.shunt_share))
+
+    def _offset(self, net: Network) -> Network:
+        if self.offsets is None:
+            return net
+        from dataclasses import replace
+
+        return replace(net, dw_s=np.asarray(self.offsets[0], float), dE_s=np.asarray(self.offsets[1], float))
 
     def _w_react(self, w_frame, net: Network, x_dg=None, online=None):
         """Frequency of the reactances ``X = w·L``.
@@ -773,7 +788,8 @@ class NetworkModel:
             extra["merged_nodes"] = dict(net.merged)
         return NetworkOperatingPoint(
             scenario=net.scenario, method="power-flow", names=net.names, w_e=w_e, V_L=float(abs(v[0])),
-            P=pf["P"], Q=pf["Q"], E=pf["E"], E_droop=net.E_s - net.n * pf["Q"], delta=delta,
+            P=pf["P"], Q=pf["Q"], E=pf["E"],
+            E_droop=net.E_s + (0.0 if net.dE_s is None else net.dE_s) - net.n * pf["Q"], delta=delta,
             P_L=P_load, Q_L=float(np.imag(S_load)), residual=pf["residual"], warnings=tuple(warnings),
             extra=extra, power_flow=pf,
         )
@@ -848,6 +864,12 @@ class NetworkModel:
         Z, th, m, n = (col(params.get(k, spec_values[k])) for k in ("Z", "theta", "m", "n"))
         R_c, L_c = Z * ca.cos(th), Z * ca.sin(th) / net.w_n
         kw = {"R_c": R_c, "L_c": L_c, "m": m, "n": n, "power_at": self.power_at}
+        if "dw_s" in params or "dE_s" in params:    # secondary control: symbolic set-point offsets
+            from dataclasses import replace
+
+            net = replace(net, dw_s=None, dE_s=None)
+            kw["w_s"] = net.w_s + col(params.get("dw_s", 0.0))
+            kw["E_s"] = net.E_s + col(params.get("dE_s", 0.0))
         u = ca.SX.sym("u", lay_pf.nu)
         E, phi, w_e, v_re, v_im, i_re, i_im = _split_u(u, lay_pf)
         x_dg = ca.vertcat(E, phi, w_e * ca.DM.ones(N))

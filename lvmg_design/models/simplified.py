@@ -54,6 +54,18 @@ class CommonBus:
     scenario: str = "nominal"
     ni: tuple = ()          # non-impedance load parts (lvmg_design.loadmodel.LoadPart), at scale 1
     ni_scale: Any = 1.0     # their load_scale (G_L, B_L are already scaled)
+    dw_s: Any = None        # per-unit offsets of the set-points (secondary control, lvmg_design.secondary)
+    dE_s: Any = None
+
+    @property
+    def has_offsets(self) -> bool:
+        return self.dw_s is not None or self.dE_s is not None
+
+    def setpoints(self):
+        """``(w_s, E_s)`` per unit: the system's plus the secondary offsets (scalars without them)."""
+        w_s = self.w_s if self.dw_s is None else self.w_s + self.dw_s
+        E_s = self.E_s if self.dE_s is None else self.E_s + self.dE_s
+        return w_s, E_s
 
     @property
     def N(self) -> int:
@@ -241,8 +253,13 @@ def exact_residual(u, bus: CommonBus, xp=NP, S_ref=1.0):
     """
     E, phi, V_L, w_e = Unknowns(bus.N).unpack(u)
     P, Q = powers(E, phi, V_L, 0.0, bus.Z, bus.theta, bus.p, xp)
-    r_w = (bus.w_s - bus.m * P - w_e) / bus.w_s
-    r_E = (bus.E_s - bus.n * Q - E) / bus.E_s
+    if bus.has_offsets:
+        w_s, E_s = bus.setpoints()
+        r_w = (w_s - bus.m * P - w_e) / bus.w_s
+        r_E = (E_s - bus.n * Q - E) / bus.E_s
+    else:
+        r_w = (bus.w_s - bus.m * P - w_e) / bus.w_s
+        r_E = (bus.E_s - bus.n * Q - E) / bus.E_s
     P_L, Q_L = bus.load_power(V_L, xp)
     r_P = (xp.sum(P) - P_L) / S_ref
     r_Q = (xp.sum(Q) - Q_L) / S_ref
@@ -258,24 +275,25 @@ class _ResidualFunctions:
 _RESIDUAL_CACHE: dict[tuple, _ResidualFunctions] = {}
 
 
-def _residual_functions(N: int, ni: tuple = ()) -> _ResidualFunctions:
+def _residual_functions(N: int, ni: tuple = (), offsets: bool = False) -> _ResidualFunctions:
     """CasADi residual and Jacobian of (A4) for N units, built once per N (and load parts) and kept.
 
-    With non-impedance load parts ``ni`` their scale is one more input, ``ni_scale``.
+    With non-impedance load parts ``ni`` their scale is one more input, ``ni_scale``; with
+    set-point offsets (secondary control) ``dw_s``, ``dE_s`` per unit are two more.
     """
-    key = (N, ni) if ni else (N,)
+    key = (N, ni, offsets) if (ni or offsets) else (N,)
     if key not in _RESIDUAL_CACHE:
         import casadi as ca
 
         u = ca.SX.sym("u", Unknowns(N).size)
-        par = {k: ca.SX.sym(k, N) for k in ("Z", "theta", "m", "n")}
+        par = {k: ca.SX.sym(k, N) for k in ("Z", "theta", "m", "n") + (("dw_s", "dE_s") if offsets else ())}
         sc = {k: ca.SX.sym(k) for k in ("p", "V_n", "E_s", "w_s", "G_L", "B_L", "S_ref")
               + (("ni_scale",) if ni else ())}
         bus = CommonBus(
             names=tuple(str(i) for i in range(N)), Z=par["Z"], theta=par["theta"], m=par["m"],
             n=par["n"], w_f=ca.DM.ones(N), p=sc["p"], V_n=sc["V_n"], E_s=sc["E_s"],
             w_s=sc["w_s"], w_n=1.0, G_L=sc["G_L"], B_L=sc["B_L"], ni=ni,
-            ni_scale=sc.get("ni_scale", 1.0),
+            ni_scale=sc.get("ni_scale", 1.0), dw_s=par.get("dw_s"), dE_s=par.get("dE_s"),
         )
         r = ca.vertcat(*exact_residual(u, bus, CA, sc["S_ref"]))
         args = [u, *par.values(), *sc.values()]
@@ -319,9 +337,10 @@ def _exact_equilibrium(bus: CommonBus, guess, tol: float, max_iter: int) -> dict
     N = bus.N
     if guess is None:
         guess = initial_guess(bus)
-    fun = _residual_functions(N, bus.ni)
+    fun = _residual_functions(N, bus.ni, bus.has_offsets)
     S_ref = bus.p * bus.V_n**2 / float(np.min(bus.Z))
-    args = [bus.Z, bus.theta, bus.m, bus.n, bus.p, bus.V_n, bus.E_s, bus.w_s,
+    offsets = [np.zeros(N) if v is None else v for v in (bus.dw_s, bus.dE_s)] if bus.has_offsets else []
+    args = [bus.Z, bus.theta, bus.m, bus.n, *offsets, bus.p, bus.V_n, bus.E_s, bus.w_s,
             bus.G_L, bus.B_L, S_ref] + ([bus.ni_scale] if bus.ni else [])
     u, norm = damped_newton(lambda v: fun.F(v, *args), lambda v: fun.J(v, *args), guess, tol, max_iter)
     return exact_result(bus, u, norm)
@@ -368,7 +387,11 @@ def initial_guess(bus: CommonBus) -> np.ndarray:
     phi = bus.theta - np.arccos(np.clip(arg, -1.0, 1.0))
     feasible = bool(np.all(np.abs(arg) <= 1.0))
     E = np.asarray(eq["E_droop"], dtype=float) if feasible else np.full(bus.N, bus.E_s)
-    return Unknowns(bus.N).pack(E, phi, bus.V_n, float(np.mean(eq["w_e"])))
+    w_e = float(np.mean(eq["w_e"]))
+    if bus.has_offsets:                   # secondary set-point offsets: shift the start with them
+        E = E + (0.0 if bus.dE_s is None else np.asarray(bus.dE_s, float))
+        w_e += 0.0 if bus.dw_s is None else float(np.mean(bus.dw_s))
+    return Unknowns(bus.N).pack(E, phi, bus.V_n, w_e)
 
 
 # -- eqs. (24)-(30): the state matrix --------------------------------------------------------
@@ -449,9 +472,13 @@ class SimplifiedModel:
     def __init__(self, spec: Spec, equilibrium: str | None = None):
         self.spec = spec
         self.equilibrium = equilibrium or spec.analysis.equilibrium
+        self.offsets: tuple | None = None     # (dw_s, dE_s) per unit: secondary control (lvmg_design.secondary)
 
     def bus(self, scenario) -> CommonBus:
-        return CommonBus.from_spec(self.spec, scenario.load_scale, scenario.name)
+        bus = CommonBus.from_spec(self.spec, scenario.load_scale, scenario.name)
+        if self.offsets is not None:
+            bus = bus.with_(dw_s=np.asarray(self.offsets[0], float), dE_s=np.asarray(self.offsets[1], float))
+        return bus
 
     def operating_point(self, scenario) -> OperatingPoint:
         bus = self.bus(scenario)
@@ -473,7 +500,7 @@ class SimplifiedModel:
 
     def nonlinear(self, scenario):
         """The nonlinear ODE of eqs. (3)-(9) for simulation (:func:`nonlinear_model`)."""
-        return nonlinear_model(self.spec, scenario)
+        return nonlinear_model(self.spec, scenario, self.offsets)
 
     def symbolic(self, scenario, params: dict) -> SymbolicLinearisation:
         """The reduced state matrix of ``scenario`` as a CasADi expression of ``params``.
@@ -511,9 +538,12 @@ class SimplifiedModel:
             return ca.DM(np.broadcast_to(np.asarray(value, dtype=float), (N,)).copy())
 
         vals = {k: column(params.get(k, getattr(base, k))) for k in ("Z", "theta", "m", "n")}
+        for k in ("dw_s", "dE_s"):        # secondary control: symbolic set-point offsets per unit
+            if k in params:
+                vals[k] = column(params[k])
         bus = base.with_(w_f=ca.DM(np.asarray(base.w_f, float)), **vals)
         method = self.equilibrium
-        if method == "auto" and base.ni:
+        if (method == "auto" and base.ni) or bus.has_offsets:
             method = "exact"
         if method == "auto":
             eq = analytic_equilibrium(base)
@@ -555,6 +585,10 @@ NONIMPEDANCE_NOTE = ("loads with a constant-current or constant-power share: the
                      "holds for constant-impedance loads only; used the exact equilibrium (A4)")
 
 
+SECONDARY_NOTE = ("secondary control shifts each DG's set-points, which the closed form (15)/(19) does not "
+                  "take; used the exact equilibrium (A4)")
+
+
 def solve_operating_point(bus: CommonBus, method: str, analytic, exact) -> OperatingPoint:
     """The ``analysis.equilibrium`` policy: analytic (15)-(20), exact (A4), or ``auto``.
 
@@ -566,6 +600,9 @@ def solve_operating_point(bus: CommonBus, method: str, analytic, exact) -> Opera
     if method == "auto" and getattr(bus, "ni", ()):
         method = "exact"
         warnings.append(NONIMPEDANCE_NOTE)
+    if method in ("auto", "analytic") and getattr(bus, "has_offsets", False):
+        method = "exact"
+        warnings.append(SECONDARY_NOTE)
     if method in ("analytic", "auto"):
         with np.errstate(invalid="ignore"):  # acos outside [-1, 1] is checked just below
             eq = analytic()
@@ -668,7 +705,7 @@ def _atan2(y, x, xp):
     return ca.atan2(y, x)
 
 
-def nonlinear_model(spec: Spec, scenario):
+def nonlinear_model(spec: Spec, scenario, offsets: tuple | None = None):
     """Nonlinear common-bus model, eqs. (3)-(9) with the low-pass power filters (5)-(6).
 
     States per unit (the order of (29)): ``E_i`` (V), ``φ_i`` (rad, in the frame rotating at
@@ -695,6 +732,8 @@ def nonlinear_model(spec: Spec, scenario):
     from ..dynamics import NonlinearModel, parameter_vector, unit_names
 
     bus = CommonBus.from_spec(spec, scenario.load_scale, scenario.name)
+    if offsets is not None:                 # secondary control's set-point offsets, held constant here
+        bus = bus.with_(dw_s=np.asarray(offsets[0], float), dE_s=np.asarray(offsets[1], float))
     eq = exact_equilibrium(bus)
     units = [u for u, _ in unit_names(spec)]
     N = len(units)
@@ -731,9 +770,12 @@ def nonlinear_model(spec: Spec, scenario):
     P, Q = powers(E, phi, V_L, phi_L, Z, theta, bus.p, CA)                 # (8)-(9)
     P, Q = online * P, online * Q
     w_e = float(np.asarray(eq["w_e"]).ravel()[0])
-    dE = -w_f * (E - pv["E_s"]) - n * w_f * Q                              # (4), (6)
+    E_s, w_s = pv["E_s"], pv["w_s"]
+    if offsets is not None:
+        E_s, w_s = E_s + ca.DM(np.asarray(offsets[1], float)), w_s + ca.DM(np.asarray(offsets[0], float))
+    dE = -w_f * (E - E_s) - n * w_f * Q                                    # (4), (6)
     dphi = w - w_e                                                          # (7)
-    dw = -w_f * (w - pv["w_s"]) - m * w_f * P                              # (3), (5)
+    dw = -w_f * (w - w_s) - m * w_f * P                                    # (3), (5)
     f = ca.Function("f", [x, p], [ca.vertcat(dE, dphi, dw)], ["x", "p"], ["ode"])
     outputs = ca.Function("outputs", [x, p], [w, E, P, Q, V_L], ["x", "p"], ["w", "E", "P", "Q", "V"])
     x0 = np.concatenate([np.asarray(eq["E"], float), np.asarray(eq["phi"], float),
