@@ -36,7 +36,8 @@ FULL = {
         {"name": "DG2", "node": "b2", "m": 0.0025, "n": 0.005, "coupling": {"R": 0.19, "X": 0.59},
          # a virtual coupling: Rv, Lv as the coupling minus the physical inductor (else a contradiction)
          "inner": {"coupling": "virtual", "Lc": 0.35e-3, "rLc": 0.03, "Rv": 0.19 - 0.03, "Lv": 0.59 / 377 - 0.35e-3}},
-        {"name": "DG3", "node": "b2", "m": 0.0025, "n": 0.005, "coupling": {"Z": 0.6, "theta": 1.2}},
+        {"name": "DG3", "node": "b2", "m": 0.0025, "n": 0.005, "coupling": {"Z": 0.6, "theta": 1.2},
+         "secondary": False},
     ],
     "loads": [{"name": "load1", "node": "b1", "R": 47, "X": 56.5,
                "model": {"z": 0.5, "i": 0.2, "p": 0.3, "tau": 0.002}},
@@ -55,6 +56,8 @@ FULL = {
                "formulation": "auto", "verify_model": "simplified", "robust": False,
                "certificate_samples": 10000},
     "tolerances": {"dgs.*.m": 0.1},
+    "secondary": {"frequency": {"ki": 2.0}, "voltage": {"ki": 1.0}, "scheme": "centralised", "delay": 0.01,
+                  "consensus": 10.0},
 }
 
 # (label, YAML text of the value): each must be refused in every numeric field
@@ -220,6 +223,10 @@ CATEGORICAL = [
                              {"type": "exponential", "np": -1, "nq": 2}, {"type": "exponential", "np": 1},
                              {"type": "constant"}, "zip", 1]),
     (("loads", 1, "model", "type"), ["exp", 1, None]),
+    (("secondary", "scheme"), ["distributed", 1, None]),
+    (("secondary",), [{}, {"delay": 0.1}, "on", 1]),
+    (("secondary", "frequency"), [{}, {"ki": 0}, {"ki": -1}, 5]),
+    (("dgs", 2, "secondary"), ["no", 1, 0.0]),
     (("scenarios",), [[], None, {"a": 1}]),
     (("dgs",), [[], None, "DG1"]),
     (("tolerances",), [{"dgs.*.m": 1.5}, {"dgs.*.m": -0.1}, {"dgs.*.m": True}, {"nope.x": 0.1}, [1]]),

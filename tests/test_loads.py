@@ -136,7 +136,7 @@ def test_a_two_percent_load_step_fits_the_critical_mode(model):
     from lvmg_design.simulate import FIT_TOLERANCE, simulate
 
     spec = _with_models(_base(model), ZIP)
-    res = simulate(spec, model=model, events=["t=0.1 load_scale=1.02"], t_end=0.8)
+    res = simulate(spec, model=model, events=["t=0.1 load_scale=1.02"], t_end=0.8, dt=2e-3)
     agreement = res.agreement()
     assert res.status == "completed" and agreement is not None
     # the brief's 2 % (simulate's own FIT_TOLERANCE): the matrix pencil of the response against the
