@@ -36,13 +36,16 @@ FULL = {
         {"name": "DG2", "node": "b2", "m": 0.0025, "n": 0.005, "coupling": {"R": 0.19, "X": 0.59},
          # a virtual coupling: Rv, Lv as the coupling minus the physical inductor (else a contradiction)
          "inner": {"coupling": "virtual", "Lc": 0.35e-3, "rLc": 0.03, "Rv": 0.19 - 0.03, "Lv": 0.59 / 377 - 0.35e-3}},
-        {"name": "DG3", "node": "b2", "m": 0.0025, "n": 0.005, "coupling": {"Z": 0.6, "theta": 1.2}},
+        {"name": "DG3", "node": "b2", "m": 0.0025, "n": 0.005, "coupling": {"Z": 0.6, "theta": 1.2},
+         "secondary": False},
         # per-unit droops and coupling on the rating (lvmg_design.perunit)
         {"name": "DG4", "node": "b1", "m_pu": 0.01, "n_pu": 0.05, "rating": 5000,
          "coupling": {"R_pu": 0.02, "X_pu": 0.1}},
     ],
-    "loads": [{"name": "load1", "node": "b1", "R": 47, "X": 56.5},
-              {"name": "load2", "node": "b2", "R": 40, "L": 0.1},
+    "loads": [{"name": "load1", "node": "b1", "R": 47, "X": 56.5,
+               "model": {"z": 0.5, "i": 0.2, "p": 0.3, "tau": 0.002}},
+              {"name": "load2", "node": "b2", "R": 40, "L": 0.1,
+               "model": {"type": "exponential", "np": 1.5, "nq": 2.5}},
               {"name": "load3", "node": "b2", "P": 1000, "Q": 300}],
     "lines": [{"name": "l12", "from": "b1", "to": "b2", "R": 0.0815, "X": 0.068},
               {"name": "l12b", "from": "b1", "to": "b2", "R": 0.0815, "L": 0.0002}],
@@ -58,6 +61,8 @@ FULL = {
                "formulation": "auto", "verify_model": "simplified", "robust": False,
                "certificate_samples": 10000},
     "tolerances": {"dgs.*.m": 0.1},
+    "secondary": {"frequency": {"ki": 2.0}, "voltage": {"ki": 1.0}, "scheme": "centralised", "delay": 0.01,
+                  "consensus": 10.0},
 }
 
 # (label, YAML text of the value): each must be refused in every numeric field
@@ -218,6 +223,15 @@ CATEGORICAL = [
     (("dgs", 0, "count"), [True, 0, -1, 1.5, 10**400, 10**7, "two"]),
     (("dgs", 0, "name"), ["", 5, None]),
     (("loads", 0, "name"), ["", None]),
+    # shares that do not sum to 1, a negative share or exponent, a mix of the two forms, a bare word
+    (("loads", 0, "model"), [{"z": 0.5, "p": 0.6}, {"z": 1.2, "p": -0.2}, {"p": 0.3}, {"z": 1, "np": 2},
+                             {"type": "exponential", "np": -1, "nq": 2}, {"type": "exponential", "np": 1},
+                             {"type": "constant"}, "zip", 1]),
+    (("loads", 1, "model", "type"), ["exp", 1, None]),
+    (("secondary", "scheme"), ["distributed", 1, None]),
+    (("secondary",), [{}, {"delay": 0.1}, "on", 1]),
+    (("secondary", "frequency"), [{}, {"ki": 0}, {"ki": -1}, 5]),
+    (("dgs", 2, "secondary"), ["no", 1, 0.0]),
     (("scenarios",), [[], None, {"a": 1}]),
     (("dgs",), [[], None, "DG1"]),
     (("tolerances",), [{"dgs.*.m": 1.5}, {"dgs.*.m": -0.1}, {"dgs.*.m": True}, {"nope.x": 0.1}, [1]]),
