@@ -3,14 +3,14 @@
 Margins from an operating point (:class:`lvmg_design.core.OperatingPoint`) against the optional
 ``constraints`` of the spec, positive where a limit holds (docs/limits.md):
 
-==========================  ==========================  =======================================================
-margin key                  spec field                  margin (at every scenario)
-==========================  ==========================  =======================================================
-``node voltage (pu)``       ``constraints.node_voltage``  ``min_k min(V_k/V_n − v_min, v_max − V_k/V_n)``
-``loading (-)``             ``constraints.max_loading``   ``max_loading − max_i |S_i|/rating_i`` (rated DGs)
-``frequency band (rad/s)``  ``constraints.frequency_band`` ``min(w_e − w_min, w_max − w_e)``
-``load served (-)``         ``constraints.min_load_served`` ``P_L/P_L,nom − min_load_served``
-==========================  ==========================  =======================================================
+==========================  ==================================  ===============================================
+margin key                  spec field                          margin (at every scenario)
+==========================  ==================================  ===============================================
+``node voltage (pu)``       ``constraints.node_voltage``        ``min_k min(V_k/V_n − v_min, v_max − V_k/V_n)``
+``loading (-)``             ``constraints.max_loading``         ``max_loading − max_i |S_i|/rating_i`` (rated)
+``frequency band (rad/s)``  ``constraints.frequency_band``      ``min(w_e − w_min, w_max − w_e)``
+``load served (-)``         ``constraints.min_load_served``     ``P_L/P_L,nom − min_load_served``
+==========================  ==================================  ===============================================
 
 - The **nodes** are every node of the network models (``equilibrium.nodes``) and every DG terminal
   (the inverter voltage ``E`` behind its coupling: the droop value ``E_s − n·Q``); in the simplified
