@@ -11,7 +11,9 @@ Loan, *Matrix Computations*, 4th ed., §7.2.2). :func:`eigen_errors` gives this 
 :data:`SAFETY`, for every eigenvalue.
 
 A verdict -- stable, meets the decay floor ``σ_min``, meets the damping floor ``ζ_min`` -- is
-*supported* by an eigenvalue when it lies farther from the boundary than its bound. Extreme but
+*supported* by an eigenvalue when it lies farther from the boundary than its bound, or when the
+eigenvalue is known to :data:`REL_RESOLVED` relative accuracy (then it sits on the boundary: a
+margin of zero, as a design's boundary search produces by construction). Extreme but
 accepted gains break this: with an inner voltage loop ``Kpv = 1e12`` the integrator modes sit at
 ``−Kiv/Kpv ≈ −4e-10 1/s`` while ``eps·‖A_b‖ ≈ 1e-5``, and a plain eigensolver reports ``+5.5e-7``
 (unstable). :func:`resolve_modal` then tries the exact slow/fast decoupling of
@@ -44,6 +46,12 @@ SAFETY = 1.0
 MAX_STATES = 2000
 #: levels of the repeated slow/fast decoupling
 MAX_LEVELS = 4
+#: an eigenvalue known to this relative accuracy is resolved, however near a boundary it lies: its
+#: distance to the boundary is then a margin of (nearly) zero -- a design's own boundary search lands
+#: there by construction (measured: −13.3+132j known to ±1.3e-13 at the damping floor, relative 1e-15);
+#: the fault this module exists for is an eigenvalue not even known to one digit (+5.5e-7 ± 1.4e-5).
+#: 1e-6: the network models' droop modes (±1e-5 on 80 1/s, 1.5e-7) stay as computed
+REL_RESOLVED = 1e-6
 
 
 def eigen_errors(A: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -84,6 +92,12 @@ def boundary_distance(lam: np.ndarray, sigma: float = 0.0, zeta: float = 0.0) ->
         c, s = zeta, math.sqrt(max(1.0 - zeta * zeta, 0.0))
         d = np.minimum(d, np.abs(s * lam.real + c * np.abs(lam.imag)))
     return d
+
+
+def _doubtful(lam: np.ndarray, err: np.ndarray, sigma: float, zeta: float) -> np.ndarray:
+    """Eigenvalues whose verdict is round-off: nearer a boundary than their bound, and not known to
+    :data:`REL_RESOLVED` relative accuracy."""
+    return (err >= boundary_distance(lam, sigma, zeta)) & (err > REL_RESOLVED * np.abs(lam))
 
 
 def _decoupled(A: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
@@ -168,14 +182,14 @@ def resolve_modal(sm: Any, modal: Any, spec: Any, scenario: str = "") -> Any:
     c = spec.constraints
     sigma, zeta = float(c.min_decay_rate or 0.0), float(c.min_damping_ratio or 0.0)
     lam, err, weight = eigen_errors(A)
-    doubt = err >= boundary_distance(lam, sigma, zeta)
+    doubt = _doubtful(lam, err, sigma, zeta)
     if not doubt.any():
         return modal
     where = f"scenario {scenario!r}: " if scenario else ""
     dec = _decoupled(A)
     if dec is not None and dec[0].size == n:
         lam2, err2 = dec
-        if not np.any(err2 >= boundary_distance(lam2, sigma, zeta)):
+        if not _doubtful(lam2, err2, sigma, zeta).any():
             worst = float(np.max(err2[_match(lam[doubt], lam2)]))
             note = (f"{int(doubt.sum())} eigenvalue(s) near a decision boundary were not resolved by the whole "
                     f"matrix (accuracy ±{float(np.max(err[doubt])):.2g} 1/s); the spectrum is that of the exact "

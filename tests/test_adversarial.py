@@ -348,3 +348,14 @@ def test_study_report_of_more_rows_than_the_budget_is_refused(run_cli, tmp_path,
     code, out, err = run_cli("study", PROBLEMS / "paper_tolerance_study.yaml", "--samples", "101",
                              "--report", tmp_path / "r.xlsx")
     assert code == 2 and err.startswith("lvmg-design: --report:") and "LVMG_MAX_REPORT_ROWS" in err, err
+
+
+def test_an_eigenvalue_known_to_many_digits_on_a_boundary_is_a_zero_margin_not_a_refusal():
+    import numpy as np
+
+    from lvmg_design.accuracy import _doubtful
+
+    lam = np.array([complex(-13.3, 132.0), complex(5.5e-7, 0.0)])
+    zeta = 13.3 / abs(lam[0])                              # the first sits exactly on the damping floor
+    err = np.array([1.3e-13, 1.4e-5])                      # measured bounds: a design's boundary, Kpv = 1e12
+    assert list(_doubtful(lam, err, 0.0, zeta)) == [False, True]
