@@ -366,14 +366,14 @@ def _mode_of(analysis_scenario, critical: dict):
     return min(modes, key=lambda m: abs(complex(m.re, abs(m.im)) - lam)) if modes else None
 
 
-def binding_detail(check, analysis_scenario, spec, c, constraint_of: dict) -> dict:
+def binding_detail(check, analysis_scenario, spec, c, constraint_of: dict, key: str | None = None) -> dict:
     """What binds in one verified scenario, named: a mode (its DGs and dominant states), a node voltage
     (the node), a loading (the DG), the frequency (band or deviation), the load served.
 
     ``check``: the scenario's :class:`lvmg_design.constraints.ScenarioCheck`; ``constraint_of``: margin key
-    -> spec field.
+    -> spec field; ``key``: the margin to describe (default the scenario's binding one).
     """
-    key = check.binding
+    key = check.binding if key is None else key
     out: dict = {"constraint": constraint_of.get(key, key), "kind": KIND.get(key, key), "scenario": check.scenario,
                  "margin": check.margins[key]}
     if key in check.limits:
@@ -404,6 +404,11 @@ def binding_detail(check, analysis_scenario, spec, c, constraint_of: dict) -> di
     return out
 
 
+#: a constraint whose relative margin at a design answer is at most this is reported as active too
+#: (``binding_limit.also_active``): the answers sit 1e-7-1e-6 of the natural size inside every active
+#: constraint (ROW_MARGIN, TARGET_MARGIN, the certificates' margin), far below this
+ACTIVE = 1e-4
+
 #: the margins of the modes (the others are limits on the operating point)
 MODE_MARGINS = ("decay (1/s)", "damping (-)")
 
@@ -423,6 +428,17 @@ def critical_and_binding(ver, spec, c, constraint_of: dict, scale_of) -> dict:
     s_c = min(ver.scenarios, key=lambda s: rel(s, MODE_MARGINS))
     by_name = {a.name: a for a in getattr(ver.analysis, "scenarios", ())}
     detail = binding_detail(s_b.check, by_name.get(s_b.scenario), spec, c, constraint_of)
+    # other constraints active at the answer too (several bind at once: a mode and a loading, say)
+    also = []
+    for s in ver.scenarios:
+        for k in s.check.margins:
+            if (s is s_b and k == s.check.binding) or not 0 <= s.check.margins[k] / scale_of(k, c) <= ACTIVE:
+                continue
+            d = binding_detail(s.check, by_name.get(s.scenario), spec, c, constraint_of, key=k)
+            also.append({x: d[x] for x in ("constraint", "kind", "scenario", "margin", "text", "node", "dg")
+                         if x in d})
+    if also:
+        detail["also_active"] = also
     return {**s_c.check.critical, "scenario": s_c.scenario, "binding": detail["constraint"],
             "binding_limit": detail}
 

@@ -138,8 +138,9 @@ def check_text(result) -> str:
                    f"{cr['re']:.4f} ± {abs(cr['im']):.4f}j (ζ = {cr['damping_ratio']:.4f})"
                    + (f", dominant states {', '.join(s.binding_states)}" if getattr(s, "binding_states", None)
                       else ""))
+        width = max([20] + [len(k) + 1 for k in chk.margins])
         for k, v in chk.margins.items():
-            out.append(f"  margin {k:<24}{v:>12.4f}" + (f"  {chk.limits[k].text()}" if k in chk.limits else ""))
+            out.append(f"  margin {k:<{width}}{v:>12.4f}" + (f"  {chk.limits[k].text()}" if k in chk.limits else ""))
         out += observed_lines(chk.observed)
         if chk.exempt and c.get("min_damping_ratio", 0) > 0:
             out.append("  exempt from the damping floor (network current modes): " + ", ".join(
@@ -321,6 +322,9 @@ def design_lines(result: Any) -> list[str]:
                    + (f": {where['text']}" if where.get("text") and bl.get("kind") != "design bound" else "")
                    + (f" (nearest constraint: {where['constraint']}, {where.get('text', '')})"
                       if bl.get("kind") == "design bound" and where.get("constraint") else ""))
+        for a in where.get("also_active", []):
+            out.append(f"    also active: {a['constraint']} in scenario {a['scenario']!r}"
+                       + (f": {a['text']}" if a.get("text") else ""))
         out.append(f"  critical mode: {cr['re']:.4f} ± {abs(cr['im']):.4f}j (ζ = {cr['damping_ratio']:.4f}) in "
                    f"scenario {cr['scenario']!r}" + (f", at the {cr['at']}" if cr.get("at") else ""))
     v = result.verification

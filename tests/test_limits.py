@@ -208,10 +208,12 @@ def test_per_dg_max_droop_keeps_every_rated_dg_within_its_rating():
     assert limited.ok, limited.reason
     # 1e-6: the design is verified on the exact boundary of the loading row (bracketing/IPOPT tolerances)
     assert all(ld <= 1.0 + 1e-6 for _s, _n, ld in _loadings(limited.spec)), _loadings(limited.spec)
-    # the loading limit binds, on the DG the unlimited design overloaded, in the heavier scenario
+    # the loading limit binds (alone, or active beside the damping floor), on the DG the unlimited design
+    # overloaded, in the heavier scenario
     bl = limited.critical["binding_limit"]
-    assert (limited.critical["binding"], bl["kind"], bl["dg"], bl["scenario"]) == (
-        "constraints.max_loading", "loading", "DG1", "full"), bl
+    active = [bl, *bl.get("also_active", [])]
+    assert any((a["constraint"], a["kind"], a.get("dg"), a["scenario"]) == (
+        "constraints.max_loading", "loading", "DG1", "full") for a in active), bl
     # no worse than proportional droop with the same constraints (a separate design, bracketed)
     prop = max_droop(_droop_spec(1.0, proportional=True))
     assert prop.ok
