@@ -8,7 +8,10 @@ Cases (each in its own subprocess with a hard timeout, the spec exactly as a use
 - ``feeder N``: one DG and one load per node along a radial feeder of 35 m sections;
 - ``classes``: 1000 units in 10 classes (per-class min-Z) against the 10-DG problem with the same 10 class
   parameters (count 1), both default configuration;
-- ``simplified 50``: per-DG min-Z of 50 DGs with ``design.verify_model: simplified``.
+- ``simplified 50``: per-DG min-Z of 50 DGs with ``design.verify_model: simplified``;
+- ``written N`` / ``identical N``: ``min-Z --write-spec`` through the CLI on the bus fleet (``identical``: every
+  DG the same, their droop modes coalesce), then ``check --model network-dynamic`` on the written spec and on
+  the written spec with a 1 % smaller coupling on each DG alone (each of those must fail).
 
 Each row prints the status, the formulation, the iterations, the wall time of the whole design (start
 check, optimisation, verification, optimality evidence, common-scale or proportional comparison; the
@@ -46,7 +49,7 @@ TARGETS = {
 #: priority order of the issue (the run stops adding rows past --budget seconds)
 ORDER = [("bus", "min-Z", 20), ("bus", "min-Z", 50), ("feeder", "min-Z", 20), ("bus", "max-droop", 20),
          ("classes", "min-Z", 10), ("classes", "min-Z", 1000), ("bus", "min-Z", 100), ("simplified", "min-Z", 50),
-         ("bus", "max-droop", 50)]
+         ("bus", "max-droop", 50), ("written", "min-Z", 10), ("written", "min-Z", 20), ("identical", "min-Z", 20)]
 
 
 def spec_data(topology: str, problem: str, N: int) -> dict:
@@ -65,7 +68,57 @@ def spec_data(topology: str, problem: str, N: int) -> dict:
     return data
 
 
+def run_written(case: dict) -> dict:
+    """``min-Z --write-spec`` (CLI, in process), ``check --model network-dynamic`` on the written spec, and
+    ``check`` again with a 1 % smaller coupling on each DG alone (each must fail)."""
+    import contextlib
+    import io
+    import tempfile
+
+    import yaml
+
+    from lvmg_design.cli import run
+
+    topo = "bus" if case["topology"] == "written" else case["topology"]
+    data = spec_data("bus" if topo == "identical" else topo, "min-Z", case["N"])
+    if topo == "identical":                  # every DG the same: coalescing droop modes
+        for d in data["dgs"]:
+            d.update(m=0.005, n=0.01, coupling={"R": 0.11, "L": 0.77e-3})
+    with tempfile.TemporaryDirectory() as tmp:
+        src, out = os.path.join(tmp, "fleet.yaml"), os.path.join(tmp, "designed.yaml")
+        with open(src, "w", encoding="utf-8") as fh:
+            yaml.safe_dump(data, fh)
+
+        def cli(*argv):
+            buf = io.StringIO()
+            with contextlib.redirect_stdout(buf), contextlib.redirect_stderr(io.StringIO()):
+                code = run([str(a) for a in argv])
+            return code, buf.getvalue()
+
+        t0 = time.perf_counter()
+        code, text = cli("min-Z", src, "--json", "--write-spec", out)
+        seconds = time.perf_counter() - t0
+        r = json.loads(text)
+        ok, _ = cli("check", out, "--model", "network-dynamic", "--json")
+        designed = yaml.safe_load(open(out, encoding="utf-8"))
+        broken = 0
+        for i in range(len(designed["dgs"])):
+            d2 = json.loads(json.dumps(designed))
+            d2["dgs"][i]["coupling"]["Z"] *= 0.99
+            one = os.path.join(tmp, f"one_{i}.yaml")
+            with open(one, "w", encoding="utf-8") as fh:
+                yaml.safe_dump(d2, fh)
+            broken += cli("check", one, "--model", "network-dynamic", "--json")[0] == 1
+    s = r.get("solver") or {}
+    return {"status": r["status"], "form": s.get("formulation", ""), "iter": s.get("iterations", 0),
+            "seconds": seconds, "objective": float("nan"),
+            "note": f"check of the written spec: exit {ok}; 1 % smaller coupling breaks it on {broken} of "
+                    f"{len(designed['dgs'])} DGs"}
+
+
 def run_case(case: dict) -> dict:
+    if case["topology"] in ("written", "identical"):
+        return run_written(case)
     from lvmg_design.analysis import analyze
     from lvmg_design.design import max_droop, min_z, problems
     from lvmg_design.spec import _validate
