@@ -126,15 +126,19 @@ def test_identical_dgs_with_coalescing_droop_modes_solve():
 
 
 def test_route_takes_per_dg_network_designs_only():
-    spec = bus(3)
+    spec = bus(5)
     par = problems.min_z_parametrisation(spec)
     assert modal.route(spec, par, "simplified", "network-dynamic", None) == ("network-dynamic", "modal")
+    small = bus(3)            # below AUTO_MIN_VARIABLES auto keeps the continuation; modal on request
+    sp = problems.min_z_parametrisation(small)
+    assert modal.route(small, sp, "simplified", "network-dynamic", None) == ("simplified", None)
+    assert modal.route(small, sp, "simplified", "network-dynamic", "modal") == ("network-dynamic", "modal")
     assert modal.route(spec, par, "simplified", "network-dynamic", "ssa") == ("simplified", "ssa")
     assert modal.route(spec, par, "simplified", "simplified", None) == ("simplified", None)
     one = bus(3, design={"min_Z": {"common_scale": True}})
     assert modal.route(one, problems.min_z_parametrisation(one), "simplified", "network-dynamic", None) == \
         ("simplified", None)
-    limited = _validate({**bus(3).model_dump(by_alias=True, exclude_none=True),
+    limited = _validate({**bus(5).model_dump(by_alias=True, exclude_none=True),
                          "constraints": {"min_damping_ratio": 0.1, "max_frequency_deviation": 5.0}}, None)
     assert modal.route(limited, problems.min_z_parametrisation(limited), "simplified", "network-dynamic",
                        None) == ("simplified", None)

@@ -31,6 +31,7 @@ def test_network_static_min_z_is_a_verified_minimum():
     spec = _verified_in(load_spec(MIN_Z), "network-static")
     result = min_z(spec, model="network-static", sdp=False)
     assert result.status == "solved", result.reason
+    assert result.solver["formulation"] == "spectral"       # auto picks it for network models
     assert result.equilibrium_method == "power-flow"
     designed = result.spec
     # independent check with the numeric network-static analysis (no NLP involved)

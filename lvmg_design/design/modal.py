@@ -792,13 +792,19 @@ def solve(spec, par, x0: np.ndarray, model: str, ipopt: dict | None = None):
 
 # -- the hook of the design driver (lvmg_design.design.problems) ----------------------------------------
 
+#: ``auto`` takes the modal formulation from this many design variables on: measured (docs/fleet.md) it wins
+#: from 5 DGs on (5-DG bus, per-DG min-Z: 7 s solved against 43 s feasible); below, the simplified design
+#: continued by the per-mode spectral rows takes seconds and is kept
+AUTO_MIN_VARIABLES = 5
+
 def route(spec, par, design_model: str, vm: str, formulation: str | None) -> tuple[str, str | None]:
     """``(design model, formulation)`` of a design: the modal formulation in the verification model ``vm``
     where it applies (:func:`applies`) and is requested (``modal``) or chosen (``auto``, several design
-    variables: measured in docs/fleet.md, it wins against the simplified design continued by ssa at every
-    fleet size of benchmarks/bench_fleet_design.py); otherwise both unchanged."""
+    variables, at least :data:`AUTO_MIN_VARIABLES`: measured in docs/fleet.md); otherwise both unchanged."""
     requested = formulation or spec.design.formulation
     if requested not in ("auto", "modal") or par.one_parameter is not None:
+        return design_model, formulation
+    if requested == "auto" and par.x.numel() < AUTO_MIN_VARIABLES:
         return design_model, formulation
     if not applies(spec, vm, par):
         return design_model, formulation
