@@ -205,7 +205,7 @@ CATEGORICAL = [
     (("design", "min_Z", "common_scale"), ["yes", 1, 0.0]),
     (("design", "max_droop", "proportional"), ["no", 2]),
     (("design", "max_droop", "vary"), ["q", 1]),
-    (("design", "formulation"), ["sdp", 1]),
+    (("design", "formulation"), ["sdp", 1, "MODAL"]),
     (("design", "verify_model"), ["exact", 1, True]),
     (("design", "robust"), ["yes", 2, 0.5]),
     (("constraints", "damping_modes"), ["some", 0, True]),
