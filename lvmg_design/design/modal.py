@@ -559,7 +559,7 @@ SQP_BOX = 0.3
 #: a box up to 4 ended in a local optimum 1 % worse, 0.9833 against 0.9735)
 SQP_BOX_MAX = 1.0
 #: relative objective gain of a round below which the round counts as stalled (two in a row end the search)
-STALL_RTOL = 1e-8
+STALL_RTOL = 1e-6
 #: the row count of the SQP is fixed (SLSQP): per scenario and kind, the largest values, padded far inside
 _PAD = -1.0
 
@@ -699,7 +699,7 @@ def optimise_sqp(ev: ModalEvaluator, x0: np.ndarray, max_iter: int = MAX_ITER, m
         small = gain <= STALL_RTOL * (1 + abs(f_before))
         stalls = stalls + 1 if small else 0
         if stalls >= 2:
-            # two rounds in a row gained less than STALL_RTOL: no descent left at the resolution of the rows
+            # two rounds in a row gained less than STALL_RTOL (1e-6: far below the 1 % of the evidence)
             # (where modes coalesce on the floor the rows are not differentiable and SLSQP ends its rounds on a
             # failed line search instead of a KKT test); the 1 % steps of problems._optimality then decide
             status, success = "converged (no decrease within the trust box)", True
