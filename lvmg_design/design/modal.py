@@ -23,21 +23,19 @@ point (:meth:`ModalEvaluator.point`, one per point, shared by every row):
    ``dA = df_x − df_z·G − f_z·g_z⁻¹·(dg_x − dg_z·G)``, ``G = g_z⁻¹·g_x``, contracted against the
    eigenvectors block by block (no ``n × n`` derivative matrix is formed).
 
-Modes that cluster (within :data:`CLUSTER_RTOL` of each other: nearly identical DGs put their droop modes
-there, and exactly identical ones make them multiple, where the per-mode derivative does not exist) are
-handled as a group: their invariant subspace gives the exact first-order model ``Λ_c + Σ_j d_j·E_j`` of the
-cluster (``E_j = W_cᴴ·dA_j·V_c`` with ``W_cᴴ·V_c = I``), and the step problem asks every eigenvalue of that
-small matrix to meet the floor, by cutting planes (:data:`CLUSTER_CUTS` rounds).
+Every mode is its own row (no grouping of close modes): where modes coalesce on the floor the rows are not
+differentiable there, which the optimiser meets by its trust boxes and the stall test of
+:func:`optimise_sqp`, and the verification's dense eigen-decomposition by the retreat of :func:`solve`.
+(A grouped form, the cluster's invariant subspace as the exact first-order model ``Λ_c + Σ_j d_j·E_j`` with
+cutting planes in a linear step problem, was measured with the Sℓ1LP / Sℓ1QP optimisers and dropped with
+them: docs/fleet.md.)
 
-The optimiser is a sequential linear programme with an ℓ1 penalty and a trust region (Sℓ1LP, Fletcher):
-the step problem (HiGHS) minimises the linearised objective plus :data:`PENALTY` times the elastic
-violations of the linearised rows (held at ``≤ −TARGET``) within ``|d_j| ≤ Δ·x_j``; the step is accepted
-on the exact ℓ1 merit of every mode at the new point. The objectives of min-Z (``Σ Z_i/Σ Z_i⁰``) and
-max-droop are linear, so at a vertex of the active set (as many binding rows and bounds as variables) the
-method is Newton's on the active set. The LP duals of the converged step problem are the first-order
-multipliers reported as evidence (``optimality.multipliers``); the 1 % single-DG steps of
-:func:`lvmg_design.design.problems._optimality` decide ``solved``.
-Why this and not IPOPT on the same rows: see ``docs/fleet.md`` (measured).
+The optimiser is SLSQP (BFGS Hessian) on the rows sorted per scenario and kind (:class:`_SortedRows`), in
+trust boxes (:func:`optimise_sqp`). The objectives of min-Z (``Σ Z_i/Σ Z_i⁰``) and max-droop are linear;
+the per-DG optimum is not a vertex of the active set (fewer binding modes than DGs), so curvature is
+needed. SLSQP's multipliers of the binding rows are reported as evidence (``optimality.multipliers``);
+the 1 % single-DG steps of :func:`lvmg_design.design.problems._optimality` decide ``solved``.
+Why this and not IPOPT, an Sℓ1LP or an Sℓ1QP on the same rows: docs/fleet.md (measured).
 """
 
 from __future__ import annotations
@@ -134,15 +132,6 @@ class _Scenario:
 
 
 @dataclass
-class Mode:
-    """One eigenvalue of ``A_r`` of one scenario, its rows and its first-order data."""
-
-    lam: complex
-    share: float
-    k: int
-
-
-@dataclass
 class Row:
     scenario: str
     kind: str             # "decay" | "damping"
@@ -154,8 +143,10 @@ class Row:
 
 @dataclass
 class Cluster:
-    lam: np.ndarray       # eigenvalues (m)
-    E: np.ndarray         # (m, m, n_x) first-order model: d Λ_c / dx_j (W_cᴴ·dA_j·V_c)
+    """The first-order data of one mode (a cluster of one): ``lam`` (1,) and ``E`` (1, 1, n_x) = dλ/dx_j."""
+
+    lam: np.ndarray
+    E: np.ndarray
 
 
 @dataclass
