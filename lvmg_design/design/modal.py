@@ -23,21 +23,19 @@ point (:meth:`ModalEvaluator.point`, one per point, shared by every row):
    ``dA = df_x − df_z·G − f_z·g_z⁻¹·(dg_x − dg_z·G)``, ``G = g_z⁻¹·g_x``, contracted against the
    eigenvectors block by block (no ``n × n`` derivative matrix is formed).
 
-Modes that cluster (within :data:`CLUSTER_RTOL` of each other: nearly identical DGs put their droop modes
-there, and exactly identical ones make them multiple, where the per-mode derivative does not exist) are
-handled as a group: their invariant subspace gives the exact first-order model ``Λ_c + Σ_j d_j·E_j`` of the
-cluster (``E_j = W_cᴴ·dA_j·V_c`` with ``W_cᴴ·V_c = I``), and the step problem asks every eigenvalue of that
-small matrix to meet the floor, by cutting planes (:data:`CLUSTER_CUTS` rounds).
+Every mode is its own row (no grouping of close modes): where modes coalesce on the floor the rows are not
+differentiable there, which the optimiser meets by its trust boxes and the stall test of
+:func:`optimise_sqp`, and the verification's dense eigen-decomposition by the retreat of :func:`solve`.
+(A grouped form, the cluster's invariant subspace as the exact first-order model ``Λ_c + Σ_j d_j·E_j`` with
+cutting planes in a linear step problem, was measured with the Sℓ1LP / Sℓ1QP optimisers and dropped with
+them: docs/fleet.md.)
 
-The optimiser is a sequential linear programme with an ℓ1 penalty and a trust region (Sℓ1LP, Fletcher):
-the step problem (HiGHS) minimises the linearised objective plus :data:`PENALTY` times the elastic
-violations of the linearised rows (held at ``≤ −TARGET``) within ``|d_j| ≤ Δ·x_j``; the step is accepted
-on the exact ℓ1 merit of every mode at the new point. The objectives of min-Z (``Σ Z_i/Σ Z_i⁰``) and
-max-droop are linear, so at a vertex of the active set (as many binding rows and bounds as variables) the
-method is Newton's on the active set. The LP duals of the converged step problem are the first-order
-multipliers reported as evidence (``optimality.multipliers``); the 1 % single-DG steps of
-:func:`lvmg_design.design.problems._optimality` decide ``solved``.
-Why this and not IPOPT on the same rows: see ``docs/fleet.md`` (measured).
+The optimiser is SLSQP (BFGS Hessian) on the rows sorted per scenario and kind (:class:`_SortedRows`), in
+trust boxes (:func:`optimise_sqp`). The objectives of min-Z (``Σ Z_i/Σ Z_i⁰``) and max-droop are linear;
+the per-DG optimum is not a vertex of the active set (fewer binding modes than DGs), so curvature is
+needed. SLSQP's multipliers of the binding rows are reported as evidence (``optimality.multipliers``);
+the 1 % single-DG steps of :func:`lvmg_design.design.problems._optimality` decide ``solved``.
+Why this and not IPOPT, an Sℓ1LP or an Sℓ1QP on the same rows: docs/fleet.md (measured).
 """
 
 from __future__ import annotations
@@ -134,15 +132,6 @@ class _Scenario:
 
 
 @dataclass
-class Mode:
-    """One eigenvalue of ``A_r`` of one scenario, its rows and its first-order data."""
-
-    lam: complex
-    share: float
-    k: int
-
-
-@dataclass
 class Row:
     scenario: str
     kind: str             # "decay" | "damping"
@@ -154,8 +143,10 @@ class Row:
 
 @dataclass
 class Cluster:
-    lam: np.ndarray       # eigenvalues (m)
-    E: np.ndarray         # (m, m, n_x) first-order model: d Λ_c / dx_j (W_cᴴ·dA_j·V_c)
+    """The first-order data of one mode (a cluster of one): ``lam`` (1,) and ``E`` (1, 1, n_x) = dλ/dx_j."""
+
+    lam: np.ndarray
+    E: np.ndarray
 
 
 @dataclass
@@ -559,7 +550,7 @@ SQP_BOX = 0.3
 #: a box up to 4 ended in a local optimum 1 % worse, 0.9833 against 0.9735)
 SQP_BOX_MAX = 1.0
 #: relative objective gain of a round below which the round counts as stalled (two in a row end the search)
-STALL_RTOL = 1e-8
+STALL_RTOL = 1e-6
 #: the row count of the SQP is fixed (SLSQP): per scenario and kind, the largest values, padded far inside
 _PAD = -1.0
 
@@ -699,7 +690,7 @@ def optimise_sqp(ev: ModalEvaluator, x0: np.ndarray, max_iter: int = MAX_ITER, m
         small = gain <= STALL_RTOL * (1 + abs(f_before))
         stalls = stalls + 1 if small else 0
         if stalls >= 2:
-            # two rounds in a row gained less than STALL_RTOL: no descent left at the resolution of the rows
+            # two rounds in a row gained less than STALL_RTOL (1e-6: far below the 1 % of the evidence)
             # (where modes coalesce on the floor the rows are not differentiable and SLSQP ends its rounds on a
             # failed line search instead of a KKT test); the 1 % steps of problems._optimality then decide
             status, success = "converged (no decrease within the trust box)", True
@@ -792,13 +783,19 @@ def solve(spec, par, x0: np.ndarray, model: str, ipopt: dict | None = None):
 
 # -- the hook of the design driver (lvmg_design.design.problems) ----------------------------------------
 
+#: ``auto`` takes the modal formulation from this many design variables on: measured (docs/fleet.md) it wins
+#: from 5 DGs on (5-DG bus, per-DG min-Z: 7 s solved against 43 s feasible); below, the simplified design
+#: continued by the per-mode spectral rows takes seconds and is kept
+AUTO_MIN_VARIABLES = 5
+
 def route(spec, par, design_model: str, vm: str, formulation: str | None) -> tuple[str, str | None]:
     """``(design model, formulation)`` of a design: the modal formulation in the verification model ``vm``
     where it applies (:func:`applies`) and is requested (``modal``) or chosen (``auto``, several design
-    variables: measured in docs/fleet.md, it wins against the simplified design continued by ssa at every
-    fleet size of benchmarks/bench_fleet_design.py); otherwise both unchanged."""
+    variables, at least :data:`AUTO_MIN_VARIABLES`: measured in docs/fleet.md); otherwise both unchanged."""
     requested = formulation or spec.design.formulation
     if requested not in ("auto", "modal") or par.one_parameter is not None:
+        return design_model, formulation
+    if requested == "auto" and par.x.numel() < AUTO_MIN_VARIABLES:
         return design_model, formulation
     if not applies(spec, vm, par):
         return design_model, formulation
