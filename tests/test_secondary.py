@@ -164,3 +164,13 @@ def test_non_finite_gains_exit_2_naming_the_field(tmp_path, run_cli):
         code, out, err = run_cli("analyze", str(path))
         assert code == 2 and "secondary.frequency.ki" in err and "Traceback" not in err
     assert d["name"]
+
+
+def test_study_refuses_the_loops_naming_the_field(tmp_path, run_cli):
+    d = yaml.safe_load(PAPER.read_text())
+    d["secondary"] = CENTRAL
+    d["tolerances"] = {"dgs.*.m": 0.1}
+    path = tmp_path / "sec.yaml"
+    path.write_text(yaml.safe_dump(d))
+    code, _, err = run_cli("study", str(path), "--samples", "4")
+    assert code == 2 and "secondary" in err and "Traceback" not in err
