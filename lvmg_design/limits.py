@@ -73,15 +73,21 @@ def estimate_states(spec: Any, model: str | None = None, expanded: bool = False)
     """
     name = model or spec.analysis.model
     units = sum(d.count for d in spec.dgs)
+    # secondary loops: at most two integrators and two lags per unit (docs/loads.md)
+    secondary = 4 * units + 2 if getattr(spec, "secondary", None) is not None else 0
+    per_unit_path = secondary > 0 or any(not ld.is_impedance for ld in spec.loads)
     if name == "simplified":
         from .aggregate import uses_fleet_path
 
-        return 3 * (len(spec.dgs) if uses_fleet_path(spec, name) else units)
-    if not expanded and name in ("network-static", "network-dynamic") and any(d.count > 1 for d in spec.dgs):
+        return 3 * (len(spec.dgs) if uses_fleet_path(spec, name) else units) + secondary
+    if (not expanded and not per_unit_path and name in ("network-static", "network-dynamic")
+            and any(d.count > 1 for d in spec.dgs)):
         units = len(spec.dgs)
     per = _PER_UNIT.get(name, _PER_UNIT_UNKNOWN)
-    extra = 2 * (len(spec.lines) + len(spec.loads)) if name != "network-static" else 0
-    return per * units + extra
+    # network-dynamic, detailed: line and load currents, and one voltage lag per non-impedance load
+    extra = (2 * (len(spec.lines) + len(spec.loads)) + sum(not ld.is_impedance for ld in spec.loads)
+             if name != "network-static" else 0)
+    return per * units + extra + secondary
 
 
 def _refuse(option: str, what: str, estimate: float, budget: int, env: str, unit: str = "") -> SpecError:
