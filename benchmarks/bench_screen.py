@@ -85,7 +85,7 @@ def main(n: int = 500, workers: int = 2) -> dict:
             res["dask"] = None
         else:
             with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                              dashboard_address=None) as cluster:
+                              dashboard_address=":0") as cluster:
                 # a long-lived cluster has its imports done: warm it as the local pool was
                 timed(items[:4 * workers], simple, root / "warm-dask", scheduler=cluster.scheduler_address)
                 s4, o4 = timed(items, simple, root / "c4", scheduler=cluster.scheduler_address)

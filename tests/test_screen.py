@@ -219,7 +219,7 @@ def test_dask_local_cluster_gives_the_same_table_as_the_local_pool(tmp_path):
     write(tmp_path, "fleets/bad.yaml", "name: [\n")
     code_l, out_l, _ = screen(tmp_path / "fleets", "--workers", "2", "--cache", tmp_path / "c1", "--json")
     with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
-                                  dashboard_address=None) as cluster:
+                                  dashboard_address=":0") as cluster:
         code_d, out_d, _ = screen(tmp_path / "fleets", "--scheduler", cluster.scheduler_address,
                                   "--cache", tmp_path / "c2", "--json")
     local, dask = json.loads(out_l), json.loads(out_d)
@@ -317,7 +317,7 @@ BAD = [
 ]
 
 
-@pytest.mark.parametrize("argv,flag", BAD, ids=[" ".join(a[1:]) or "no input" for a, _ in BAD])
+@pytest.mark.parametrize("argv,flag", BAD, ids=[" ".join(a) or "no input" for a, _ in BAD])
 def test_bad_input_exits_2_naming_the_option(argv, flag, tmp_path, run_cli, monkeypatch):
     monkeypatch.chdir(tmp_path)
     spec = write(tmp_path, "s.yaml", fleet(0, 0.5, 0.001))
