@@ -38,8 +38,9 @@ def default_cache(out: str | None) -> Path:
 @click.option("--factors/--no-factors", default=True, show_default=True,
               help="Locate the Z and m factors (check's margins along the coupling and droop directions; "
                    "about 30 analyses per scenario each). --no-factors: verdict, margins, critical mode only.")
-@click.option("--out", default=None, metavar="PATH",
-              help="Write the table: X.xlsx, X.csv (one file) or X.parquet; the margin plot X_margins.png beside.")
+@click.option("--out", "--report", "out", default=None, metavar="PATH",
+              help="Write the table: X.xlsx, X.csv (one file), X.parquet, or X.md (the counts and the worst "
+                   "rows); the margin plot X_margins.png beside. --report is the same option.")
 @click.option("--cache", "cache", default=None, metavar="DIR",
               help="Result cache and journal (default: .<out name>.cache beside --out, else ./.lvmg-screen-cache).")
 @click.option("--workers", type=int, default=None, metavar="N",

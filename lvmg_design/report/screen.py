@@ -1,9 +1,10 @@
 """What ``lvmg-design screen`` writes: the summary table, the margin plot, and the result journal.
 
 - :func:`write_table`: one row per spec and scenario, worst first, as ``.xlsx`` (sheets Screen,
-  Summary, Meta, the margin plot embedded), ``.csv`` (one file: the Screen table) or ``.parquet``
-  (the Screen table; needs ``pyarrow``). Written atomically: a temporary file beside the target,
-  then one rename (the old table, or the whole new one).
+  Summary, Meta, the margin plot embedded), ``.csv`` (one file: the Screen table), ``.parquet``
+  (the Screen table; needs ``pyarrow``) or ``.md`` (the counts and the worst rows, for people).
+  Written atomically: a temporary file beside the target, then one rename (the old table, or the
+  whole new one).
 - :func:`margin_plot`: the distribution of the smallest relative margin per scenario row, passing
   and failing rows stacked, rows without a verdict counted in the legend (PNG beside the table).
 - :class:`Journal`: the cache of finished specs, one JSON line per spec appended (and flushed)
@@ -23,7 +24,7 @@ from typing import Any
 
 from ..errors import SpecError
 
-TABLE_SUFFIXES = (".xlsx", ".csv", ".parquet")
+TABLE_SUFFIXES = (".xlsx", ".csv", ".parquet", ".md")
 #: the table's columns in order (more may follow: the design's)
 COLUMNS = (
     "spec", "scenario", "pass", "status", "error", "name", "model", "DGs (-)", "equilibrium", "overrides",
@@ -41,7 +42,7 @@ def check_target(path: str) -> Path:
 
     p = Path(path)
     if p.suffix.lower() not in TABLE_SUFFIXES:
-        raise SpecError([("--out", f"give a .xlsx, .csv or .parquet file, got {path!r}")])
+        raise SpecError([("--out", f"give a .xlsx, .csv, .parquet or .md file, got {path!r}")])
     if p.is_dir():
         raise SpecError([("--out", f"{path} is a folder")])
     if p.suffix.lower() == ".parquet":
@@ -105,6 +106,8 @@ def write_table(out: Path, rows: list[dict], summary: dict, meta: dict) -> list[
         _atomic(out, lambda p: df.to_csv(p, index=False))
     elif kind == ".parquet":
         _atomic(out, lambda p: df.to_parquet(p, index=False))
+    elif kind == ".md":
+        _atomic(out, lambda p: p.write_text(markdown(df, summary, meta, png.name), encoding="utf-8"))
     else:
         def xlsx(p: Path) -> None:
             from .excel import write_xlsx
@@ -117,6 +120,21 @@ def write_table(out: Path, rows: list[dict], summary: dict, meta: dict) -> list[
 
         _atomic(out, xlsx)
     return [out, png]
+
+
+def markdown(df, summary: dict, meta: dict, png: str) -> str:
+    """A Markdown summary: the counts, the worst rows (the short columns), the margin plot."""
+    from .markdown import MAX_ROWS, _cell, md_table
+
+    short = [c for c in ("spec", "scenario", "pass", "status", "binding", "relative margin (-)",
+                         "critical ζ (-)", "Z factor (-)", "m factor (-)", "error") if c in df.columns]
+    lines = [f"# screen: {summary.get('specs')} specs", ""]
+    lines += [f"- **{k}**: {_cell(v)}" for k, v in summary.items()
+              if isinstance(v, bool | int | float | str) and k != "command"]
+    lines += [f"- **{k}**: {_cell(v)}" for k, v in meta.items() if v is not None]
+    lines += ["", f"## The {min(MAX_ROWS, len(df))} worst rows", "", md_table(df[short]), "",
+              "## Margin distribution", "", f"![relative margin distribution]({png})", ""]
+    return "\n".join(lines)
 
 
 def margin_plot(rows: list[dict], path: Path) -> Path:
