@@ -135,7 +135,7 @@ def mixed(tmp_path_factory):
 def table(path: Path) -> list[dict]:
     import pandas as pd
 
-    df = pd.read_csv(path, keep_default_na=False, na_values=[""])
+    df = pd.read_csv(path, keep_default_na=False, na_values=[""], float_precision="round_trip")
     return [{k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in r.items()}
             for r in df.to_dict("records")]
 
@@ -327,3 +327,30 @@ def test_bad_input_exits_2_naming_the_option(argv, flag, tmp_path, run_cli, monk
     code, out, err = run_cli("screen", *[a.format(tmp=tmp_path, spec=spec) for a in argv])
     assert code == 2 and out == "", (code, out, err)
     assert flag in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
+
+
+def test_every_table_format_holds_the_same_rows(tmp_path):
+    import pandas as pd
+
+    small_fleets(tmp_path, 3)
+    write(tmp_path, "fleets/bad.yaml", "name: [\n")
+    cache = tmp_path / "c"
+    docs = {}
+    for suffix in ("csv", "parquet", "xlsx", "md"):
+        code, out, _ = screen(tmp_path / "fleets", "--workers", "1", "--cache", cache, "--no-factors",
+                              "--out", tmp_path / f"t.{suffix}", "--json")
+        docs[suffix] = json.loads(out)
+        assert code == 1 and (tmp_path / "t_margins.png").exists()
+    assert docs["csv"]["computed"] == 4 and all(docs[s]["cached"] == 3 for s in ("parquet", "xlsx", "md"))
+    csv = pd.read_csv(tmp_path / "t.csv", float_precision="round_trip")
+    for frame in (pd.read_parquet(tmp_path / "t.parquet"), pd.read_excel(tmp_path / "t.xlsx", sheet_name="Screen")):
+        assert list(frame.columns) == list(csv.columns) and len(frame) == len(csv) == 7
+        assert frame["spec"].tolist() == csv["spec"].tolist()
+        assert frame["pass"].tolist()[1:] == csv["pass"].tolist()[1:]       # row 0: the bad YAML, no verdict
+        assert pd.isna(frame["pass"].iloc[0]) and pd.isna(csv["pass"].iloc[0])
+        # the same numbers: parquet stores doubles and csv their round-trip decimal form (exact); an xlsx
+        # cell as written by openpyxl may lose the 17th digit (1e-14 relative covers it)
+        for a, b in zip(frame["relative margin (-)"].fillna(0), csv["relative margin (-)"].fillna(0), strict=True):
+            assert math.isclose(a, b, rel_tol=1e-14)
+    md = (tmp_path / "t.md").read_text()
+    assert md.startswith("# screen: 4 specs") and "t_margins.png" in md and "bad.yaml" in md
