@@ -6,10 +6,11 @@ Measured in one run, on the same machine, each against a baseline of the same ru
    (all feeders), local pool of ``WORKERS`` processes: specs/s;
 2. the same with the Z and m factor searches (the full ``check``) on ``N // 5`` of them;
 3. network-dynamic ``--no-factors`` on ``N // 5`` specs of the small feeders (at most 30 buses);
-4. a Dask ``LocalCluster`` of ``WORKERS`` single-threaded worker processes on the run of 1: time
-   ratio to the local pool, and whether the rows are the same bit for bit;
-5. a re-run of 1 after editing 1 % of the specs (their load scaled by 1.1): time ratio to the
-   first run, and how many specs were computed.
+4. a re-run of 1 after editing 1 % of the specs (their load scaled by 1.1): time ratio to the
+   first run, and how many specs were computed;
+5. a Dask ``LocalCluster`` of ``WORKERS`` single-threaded worker processes on the run of 1: time
+   ratio to the local pool, and whether the rows are the same bit for bit (with the rows of 1, so
+   the rows of the edited specs are compared from a fresh cache).
 
 Times are those of :func:`lvmg_design.screen_pool.run_screen` (hashing, the cache look-up, the
 pool's start, the evaluation and the journal), after one tiny warm-up screen (the imports, paid
@@ -71,6 +72,19 @@ def main(n: int = 500, workers: int = 2) -> dict:
         s1, o1 = timed(items, simple, root / "c1", workers=workers)
         res["simplified_no_factors"] = entry(len(items), s1, o1)
 
+        edited = items[:: 100][: max(1, len(items) // 100)]
+        for it in edited:
+            p = Path(it.path)
+            d = yaml.safe_load(p.read_text())
+            for ld in d["loads"]:
+                ld["P"] *= 1.1
+            p.write_text(yaml.safe_dump(d, sort_keys=False))
+        # right after the first run: a Dask client later leaves threads behind, and the pool then
+        # spawns its workers instead of forking them (fork is only safe from a one-thread process)
+        s5, o5 = timed(items, simple, root / "c1", workers=workers)
+        res["rerun_1_percent"] = {"edited": len(edited), "computed": o5.computed, "cached": o5.cached,
+                                  "seconds": s5, "ratio_to_first": s5 / s1}
+
         sub = items[: max(n // 5, 10)]
         s2, o2 = timed(sub, Options(model="simplified"), root / "c2", workers=workers)
         res["simplified_factors"] = entry(len(sub), s2, o2)
@@ -89,18 +103,8 @@ def main(n: int = 500, workers: int = 2) -> dict:
                 # a long-lived cluster has its imports done: warm it as the local pool was
                 timed(items[:4 * workers], simple, root / "warm-dask", scheduler=cluster.scheduler_address)
                 s4, o4 = timed(items, simple, root / "c4", scheduler=cluster.scheduler_address)
-            res["dask"] = {"seconds": s4, "ratio_to_local": s4 / s1, "same_rows": o4.rows == o1.rows}
+            res["dask"] = {"seconds": s4, "ratio_to_local": s4 / s1, "same_rows": o4.rows == o5.rows}
 
-        edited = items[:: 100][: max(1, len(items) // 100)]
-        for it in edited:
-            p = Path(it.path)
-            d = yaml.safe_load(p.read_text())
-            for ld in d["loads"]:
-                ld["P"] *= 1.1
-            p.write_text(yaml.safe_dump(d, sort_keys=False))
-        s5, o5 = timed(items, simple, root / "c1", workers=workers)
-        res["rerun_1_percent"] = {"edited": len(edited), "computed": o5.computed, "cached": o5.cached,
-                                  "seconds": s5, "ratio_to_first": s5 / s1}
         rows = o1.rows
         res["rows"] = len(rows)
         res["failing_rows"] = sum(1 for r in rows if r.get("pass") is False)

@@ -354,3 +354,28 @@ def test_every_table_format_holds_the_same_rows(tmp_path):
             assert math.isclose(a, b, rel_tol=1e-14)
     md = (tmp_path / "t.md").read_text()
     assert md.startswith("# screen: 4 specs") and "t_margins.png" in md and "bad.yaml" in md
+
+
+def test_design_columns_equal_the_design_alone(tmp_path):
+    from threadpoolctl import threadpool_limits
+
+    from lvmg_design.design import max_droop, min_z
+    from lvmg_design.spec import load_spec
+
+    path = PROBLEMS / "paper_min_z.yaml"
+    for which, fn, column in (("min-Z", min_z, "design ΣZ (ohm)"), ("max-droop", max_droop, "design droop factor (-)")):
+        code, out, _ = screen(path, "--workers", "1", "--cache", tmp_path / which, "--no-factors", "--design", which,
+                              "--json")
+        rows = json.loads(out)["table"]
+        with threadpool_limits(1):
+            spec = load_spec(path)
+            res = fn(spec)
+        assert {r["design status"] for r in rows} == {res.status} and {r["design"] for r in rows} == {which}
+        if which == "min-Z":
+            expected = sum(d.count * next(x["Z"] for x in res.dgs if x["name"] == d.name) for d in spec.dgs)
+        else:
+            expected = res.scale if res.scale is not None else min(
+                x["m"] / spec.dg(x["name"]).m for x in res.dgs)
+        # the same design computed twice (IPOPT is deterministic on the same input): equal to 1e-9
+        assert math.isclose(rows[0][column], expected, rel_tol=1e-9), (which, rows[0][column], expected)
+        assert code == (0 if res.ok and all(r["pass"] for r in rows) else 1)
