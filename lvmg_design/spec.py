@@ -355,9 +355,11 @@ class Design(_Base):
         "auto", description="eigenvalue constraints of the design NLP: Lyapunov certificates (lmi), per-mode "
         "exact eigenvalues (spectral), smoothed spectral abscissa via Lyapunov equations (ssa), or chosen "
         "by measurement (auto)")
-    verify_model: Literal["simplified", "network-static", "network-dynamic"] = Field(
-        "network-dynamic", description="model a design must meet the constraints in to be solved or feasible "
-        "(designs made with a lower fidelity are continued in it); simplified: the published method alone")
+    verify_model: Literal["simplified", "network-static", "network-dynamic", "detailed"] | None = Field(
+        None, description="model a design must meet the constraints in to be solved or feasible "
+        "(designs made with a lower fidelity are continued in it); simplified: the published method alone; "
+        "default: the most faithful model the spec supports (detailed where every DG has inner: data, "
+        "else network-dynamic)")
     robust: _Bool = Field(
         False, description="min-Z / max-droop meet the constraints at every point of the tolerances box "
         "(scenario approach with a worst-case search over the box; lvmg_design/design/robust.py)")

@@ -283,13 +283,19 @@ def design_lines(result: Any) -> list[str]:
                + (f", |Δw| <= {c['max_frequency_deviation']:g} rad/s" if c["max_frequency_deviation"] else "")
                + (f", |ΔE| <= {c['max_voltage_deviation']:g} V" if c["max_voltage_deviation"] else ""))
     vm, dm = getattr(result, "verify_model", None), getattr(result, "design_model", None)
+    if vm:
+        why = getattr(result, "verify_model_reason", None) or "design.verify_model"
+        out.append(f"  verify_model: {vm} ({why})")
     if vm and (vm != dm or vm == "simplified"):
-        out.append(f"  designed with {dm}, verified with {vm} (design.verify_model)")
+        out.append(f"  designed with {dm}, verified with {vm}")
     if c.get("min_damping_ratio", 0) > 0 and result.model != "simplified":
         from .constraints import damping_rule_text
 
         out.append(f"  {damping_rule_text(c.get('damping_modes', 'droop'))}")
-    if result.reason and result.status == "not-robust":    # the design is shown, with its worst point
+    # the design is shown, with its worst point (not-robust) or what the more faithful model finds (optimistic
+    # after the cross-fidelity re-check: a design verified in the verification model, issue 25)
+    shown = result.status == "not-robust" or getattr(result, "status_in_verify_model", None) not in (None, "optimistic")
+    if result.reason and shown:
         out.append(f"  reason: {without_stage_labels(result.reason)}")
     elif result.reason:
         out.append(f"  reason: {without_stage_labels(result.reason)}")

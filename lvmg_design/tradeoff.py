@@ -122,7 +122,10 @@ def tradeoff(spec: Spec, start: float = 0.5, stop: float = 2.0, steps: int = 7,
         "min_Z": spec.design.min_Z.model_copy(update={"common_scale": not per_dg})})})
     points = []
     designs = []
-    vm = spec.design.verify_model
+    from .design.crosscheck import unrejected
+    from .design.fidelity import default_verify_model
+
+    vm = default_verify_model(spec).model
     for z in zetas:
         sp_z = base.replace("constraints.min_damping_ratio", float(z))
         for k in grid:
@@ -132,9 +135,12 @@ def tradeoff(spec: Spec, start: float = 0.5, stop: float = 2.0, steps: int = 7,
             res = min_z(sp, model=model, equilibrium=equilibrium, sdp=False)
             vm = res.verify_model or res.model
             varied = [d for d in res.dgs if d["varied"]]
-            ok = res.ok
+            # the curve in the verification model; a point a more faithful model rejects keeps its values and
+            # says so in its status (optimistic, issue 25)
+            ok = unrejected(res).ok
             points.append({
                 "droop_factor": float(k), "min_damping_ratio": float(z), "status": res.status,
+                "status_in_verify_model": unrejected(res).status,
                 "sum_Z": float(sum(d["Z"] for d in varied)) if ok else None,
                 "scale": res.scale if ok else None, "m_first": float(sp.dgs[0].m),
                 "verified": bool(ok and res.verification is not None and res.verification.eigenvalues),
@@ -199,7 +205,8 @@ def check_monotone(points: list[dict], designs: list, which: list[str], model: s
                                "verified": bool(ver.eigenvalues), "monotone": True,
                                "repaired": f"the design at droop factor {pb['droop_factor']:g} meets the "
                                            f"constraints here too (smaller sum Z): taken"})
-                    pa["status"] = "feasible" if pa["status"] == "solved" else pa["status"]
+                    for key in ("status", "status_in_verify_model"):
+                        pa[key] = "feasible" if pa.get(key) == "solved" else pa.get(key)
                     changed = True
                     break
                 pa["monotone"] = False

@@ -57,3 +57,33 @@ def bus_fleet_spec(N: int, constraints: dict | None = None, design: dict | None 
         "constraints": constraints if constraints is not None else {"min_damping_ratio": 0.1, "min_decay_rate": 5.0},
         "design": {"verify_model": "simplified", **(design or {})},
     }, None)
+
+
+def in_verify_model(result) -> str:
+    """The status a design has in its verification model alone (issue 25).
+
+    A design that a more faithful model rejects is ``optimistic`` overall; the tests of the engine in the
+    simplified model (``verify_model: simplified``, fast) assert the verification model's own verdict
+    instead, and that the only change to it is such a rejection (``cross_fidelity`` says which model).
+    """
+    if result.status == "optimistic" and result.status_in_verify_model not in (None, "optimistic"):
+        from lvmg_design.design.crosscheck import rejected_by
+
+        assert rejected_by(result.cross_check) is not None, result.reason
+        return result.status_in_verify_model
+    return result.status
+
+
+def json_in_verify_model(doc: dict, code: int | None = None) -> str:
+    """:func:`in_verify_model` of a design command's JSON document (and its exit code, when given)."""
+    status = doc["status"]
+    if code is not None:
+        assert code == (0 if status in ("solved", "feasible") else 1), (code, status)
+    if status == "optimistic" and doc.get("status_in_verify_model") not in (None, "optimistic"):
+        cc = doc.get("cross_fidelity") or {}
+        det = cc.get("detailed") or {}
+        rejected = (cc.get("applicable") and not (cc.get("stable") and cc.get("meets_constraints"))) or (
+            det.get("applicable") and not (det.get("stable") and det.get("meets_constraints")))
+        assert rejected, doc.get("reason")
+        return doc["status_in_verify_model"]
+    return status

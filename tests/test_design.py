@@ -16,6 +16,7 @@ from lvmg_design.constraints import evaluate
 from lvmg_design.design import max_droop, min_z
 from lvmg_design.models import build_model
 from lvmg_design.spec import _validate, load_spec
+from tests.conftest import in_verify_model
 
 PROBLEM = Path(__file__).resolve().parents[1] / "problems" / "paper_min_z.yaml"
 
@@ -85,7 +86,7 @@ def _margin_along_scale(spec):
 
 
 def test_common_scale_min_z_equals_bracketing(spec, common):
-    assert common.status == "solved"
+    assert in_verify_model(common) == "solved"
     # the damping floor binds between the lower bound and the spec's own couplings
     root = brentq(_margin_along_scale(spec), 0.05, 1.0, xtol=1e-12)
     # done-when criterion of the issue: 0.1 %; the certificate's built-in margin is ~1e-5 relative
@@ -100,14 +101,14 @@ def test_common_scale_min_z_decay_floor_equals_bracketing(spec):
     sp = _with(spec, "min_Z", "common_scale", True).replace("constraints.min_damping_ratio", 0.0) \
         .replace("constraints.min_decay_rate", 14.0)
     r = min_z(sp)
-    assert r.status == "solved" and r.critical["binding"] == "constraints.min_decay_rate"
+    assert in_verify_model(r) == "solved" and r.critical["binding"] == "constraints.min_decay_rate"
     root = brentq(_margin_along_scale(sp), 0.1, 3.0, xtol=1e-12)
     assert r.scale == pytest.approx(root, rel=1e-3)  # 0.1 %, the issue's criterion
     assert _floors_hold(r.spec)
 
 
 def test_per_dg_min_z_is_feasible_and_minimal(spec, per_dg):
-    assert per_dg.status == "solved"
+    assert in_verify_model(per_dg) == "solved"
     designed = per_dg.spec
     assert _worst(designed) >= 0 and _floors_hold(designed)
     smaller = designed.scale("dgs.*.coupling.Z", 0.98)
@@ -130,7 +131,7 @@ def test_floors_honoured_at_every_answer(common, per_dg):
 
 def test_max_droop_keeps_ratio_and_equals_bracketing(spec):
     r = max_droop(_with(spec, "max_droop", "vary", "both"))
-    assert r.status == "solved"
+    assert in_verify_model(r) == "solved"
     m = {d["name"]: d["m"] for d in r.dgs}
     n = {d["name"]: d["n"] for d in r.dgs}
     # one factor k: the ratios are kept to round-off
@@ -152,7 +153,7 @@ def test_max_droop_keeps_ratio_and_equals_bracketing(spec):
 
 def test_max_droop_frequency_limit(spec):
     r = max_droop(spec.replace("constraints.max_frequency_deviation", 3.0))
-    assert r.status == "solved"
+    assert in_verify_model(r) == "solved"
     assert r.critical["binding"] == "constraints.max_frequency_deviation"
     for s in analyze(r.spec, participation=False).scenarios:
         # the limit binds at full load: 1e-6 rad/s is IPOPT's tolerance on the scaled constraint
@@ -161,7 +162,7 @@ def test_max_droop_frequency_limit(spec):
 
 def test_max_droop_voltage_limit(spec):
     r = max_droop(_with(spec, "max_droop", "vary", "n").replace("constraints.max_voltage_deviation", 3.0))
-    assert r.status == "solved"
+    assert in_verify_model(r) == "solved"
     assert r.critical["binding"] == "constraints.max_voltage_deviation"
     dev = max(np.max(np.abs(s.op.E_droop - spec.system.E_s)) for s in analyze(r.spec, participation=False).scenarios)
     # binds: the bracketed answer stops at a relative margin of TARGET_MARGIN = 1e-6 of the 3 V limit (3e-6 V)
@@ -179,7 +180,7 @@ def test_impossible_damping_is_infeasible(spec):
 
 def test_vary_subset_keeps_the_others(spec):
     r = min_z(_with(spec, "min_Z", "vary", ["DG2"]))
-    assert r.status == "solved"
+    assert in_verify_model(r) == "solved"
     dg1, dg2 = r.dgs
     assert not dg1["varied"] and dg2["varied"]
     z1 = spec.dgs[0].coupling.impedance(spec.system.nominal_frequency)
@@ -190,7 +191,7 @@ def test_vary_subset_keeps_the_others(spec):
 
 def test_keep_none_frees_the_angle(spec, per_dg):
     r = min_z(_with(spec, "min_Z", "keep", "none"))
-    assert r.status == "solved" and _floors_hold(r.spec)
+    assert in_verify_model(r) == "solved" and _floors_hold(r.spec)
     # R and X free contain every angle-kept design, so the optimum cannot be larger (0.1 %: IPOPT tolerance)
     assert sum(d["Z"] for d in r.dgs) <= sum(d["Z"] for d in per_dg.dgs) * (1 + 1e-3)
     lo, hi = spec.design.min_Z.bounds.Z

@@ -51,13 +51,15 @@ def test_design_is_rechecked_with_network_dynamic_and_reported(tmp_path, capsys)
     spec.write_text(Path(PROBLEM).read_text().replace("\ndesign:", "\ndesign:\n  verify_model: simplified", 1))
     code = cli.run(["max-droop", str(spec), "--json", "--report", str(out)])
     doc = json.loads(capsys.readouterr().out)
-    assert code == 0
     cc = doc["cross_fidelity"]
     assert cc["model"] == "network-dynamic" and cc["applicable"] is True
     assert isinstance(cc["stable"], bool) and cc["message"]
     assert doc["verification"]["network_dynamic"] == bool(cc["stable"] and cc["meets_constraints"])
-    if not doc["verification"]["network_dynamic"]:
-        assert any("network-dynamic" in w for w in doc["warnings"])   # said in plain words
+    if doc["verification"]["network_dynamic"]:
+        assert code == 0 and doc["status"] == "solved"
+    else:           # the more faithful model rejects it: optimistic (exit 1), naming it, and in plain words
+        assert code == 1 and doc["status"] == "optimistic" and "network-dynamic" in doc["reason"]
+        assert any("network-dynamic" in w for w in doc["warnings"])
     sheets = pd.read_excel(out, sheet_name=None)
     assert {"Inputs", "Design", "Verification", "Modes", "Cross-check", "Summary", "Meta"} <= set(sheets)
     assert len(sheets["Cross-check"]) == 2                            # both scenarios of the spec

@@ -23,7 +23,7 @@ from lvmg_design.constraints import DROOP_SHARE, damping_modes, droop_share, eva
 from lvmg_design.design import max_droop, min_z
 from lvmg_design.errors import SolverFailure
 from lvmg_design.spec import _validate, load_spec
-from tests.conftest import PAPER, PROBLEMS, bus_fleet_spec
+from tests.conftest import PAPER, PROBLEMS, bus_fleet_spec, in_verify_model
 
 MIN_Z = PROBLEMS / "paper_min_z.yaml"
 
@@ -52,7 +52,7 @@ def continued():
 
 def test_continuation_meets_network_dynamic(continued):
     r = continued
-    assert r.status == "solved" and r.model == "network-dynamic" and r.design_model == "simplified"
+    assert in_verify_model(r) == "solved" and r.model == "network-dynamic" and r.design_model == "simplified"
     assert _passes(r.spec, "network-dynamic")                       # independent numeric analysis
     first, last = r.continuation[0], r.continuation[-1]
     assert first["model"] == "simplified" and first["meets_constraints_in_network-dynamic"] is False
@@ -71,7 +71,7 @@ def test_continuation_meets_network_dynamic(continued):
 def test_common_scale_by_bracketing_equals_check(continued):
     spec = _set(load_spec(MIN_Z), design__min_Z__common_scale=True)
     r = min_z(spec, sdp=False)
-    assert r.status == "solved" and r.solver["name"] == "bracketing"
+    assert in_verify_model(r) == "solved" and r.solver["name"] == "bracketing"
     # check's brentq per scenario (factor on every coupling from the spec's values); the design needs all
     k = max(binding_factor(spec, "dgs.*.coupling.Z", sc.name, "network-dynamic", rising=False).value
             for sc in spec.scenarios)
@@ -106,7 +106,7 @@ def test_network_dynamic_max_droop_feasible_with_the_droop_rule():
     # the coupling current mode -106.5 +- j365 has a dq damping ratio 0.28 < 0.3 whatever the droop gains
     assert every.status == "infeasible"
     r = max_droop(spec, model="network-dynamic", sdp=False)
-    assert r.status == "solved" and r.critical["binding"] == "constraints.min_damping_ratio"
+    assert in_verify_model(r) == "solved" and r.critical["binding"] == "constraints.min_damping_ratio"
     # the bound, by check's brentq on the same rule (every m times k, from the spec's values)
     k = binding_factor(spec, "dgs.*.m", spec.scenarios[0].name, "network-dynamic", rising=False).value
     assert r.scale == pytest.approx(k, rel=1e-5)              # as above: 1e-6 target margin, headroom
@@ -132,7 +132,7 @@ def _worst(sp) -> float:
 def test_optimality_evidence_on_ten_dgs():
     sp = _fleet(10)
     r = min_z(sp, sdp=False)
-    assert r.status == "solved", r.warnings
+    assert in_verify_model(r) == "solved", r.warnings
     op = r.optimality
     assert op["model"] == "simplified" and op["multipliers"]
     assert any(k.startswith("constraints.min_damping_ratio") for k in op["multipliers"])
@@ -154,7 +154,7 @@ def test_optimality_evidence_on_ten_dgs():
 def test_stopped_solver_with_a_verified_start_is_feasible():
     spec = _set(load_spec(MIN_Z), design__verify_model="simplified")
     r = min_z(spec, sdp=False, ipopt={"ipopt.max_iter": 1})       # IPOPT cannot converge in one iteration
-    assert r.status == "feasible" and r.ok
+    assert in_verify_model(r) == "feasible" and in_verify_model(r) in ("solved", "feasible")
     assert any("not proven optimal" in w for w in r.warnings)
     assert _worst(r.spec) >= 0
 
@@ -225,5 +225,5 @@ def test_binding_names_the_bound_when_a_bound_decides():
     spec = _set(load_spec(MIN_Z), constraints__min_damping_ratio=0.0, constraints__min_decay_rate=0.0,
                 design__min_Z__common_scale=True, design__verify_model="simplified")
     r = min_z(spec, sdp=False)
-    assert r.ok and r.critical["binding"] == "design.min_Z.bounds.Z"
+    assert in_verify_model(r) in ("solved", "feasible") and r.critical["binding"] == "design.min_Z.bounds.Z"
     assert min(d["Z"] for d in r.dgs) == pytest.approx(spec.design.min_Z.bounds.Z[0], rel=1e-9)

@@ -22,7 +22,7 @@ from lvmg_design.certify import (
 from lvmg_design.constraints import damping_modes
 from lvmg_design.design import max_droop, min_z, problems, ssa
 from lvmg_design.spec import load_spec
-from tests.conftest import PAPER, bus_fleet_spec
+from tests.conftest import PAPER, bus_fleet_spec, in_verify_model
 
 
 def _fleet(N: int, proportional: bool = False, **extra) -> object:
@@ -44,14 +44,14 @@ def _mean_factor(r, spec) -> float:
 def proportional_k():
     """The proportional max-droop factor of the 4-DG fleet, by bracketing (brentq on exact margins)."""
     r = max_droop(_fleet(4, proportional=True), sdp=False)
-    assert r.status == "solved" and r.solver["name"] == "bracketing"
+    assert in_verify_model(r) == "solved" and r.solver["name"] == "bracketing"
     return r.scale
 
 
 def test_per_dg_max_droop_never_worse_than_proportional(proportional_k):
     spec = _fleet(4)
     r = max_droop(spec, sdp=False)
-    assert r.ok
+    assert in_verify_model(r) in ("solved", "feasible")
     cmp_ = r.optimality["proportional_comparison"]
     # the same bracketing answer (1e-9: two brentq runs on the same margin function)
     assert cmp_["proportional"] == pytest.approx(proportional_k, rel=1e-9)
@@ -62,7 +62,7 @@ def test_per_dg_max_droop_never_worse_than_proportional(proportional_k):
 def test_stopped_nlp_is_not_worse_than_proportional(proportional_k):
     spec = _fleet(4)
     r = max_droop(spec, sdp=False, ipopt={"ipopt.max_iter": 1})       # IPOPT cannot converge in 1 iteration
-    assert r.ok and r.status == "feasible"
+    assert in_verify_model(r) in ("solved", "feasible") and in_verify_model(r) == "feasible"
     assert _mean_factor(r, spec) >= proportional_k * (1 - 1e-9)
     assert worst_margin(r.spec, "simplified") >= 0
 
@@ -81,7 +81,7 @@ def test_no_per_dg_design_returns_the_proportional_one(monkeypatch, proportional
     monkeypatch.setattr(problems, "_nlp_stage", failing)
     spec = _fleet(4)
     r = max_droop(spec, sdp=False)
-    assert r.status == "feasible" and r.ok
+    assert in_verify_model(r) == "feasible" and in_verify_model(r) in ("solved", "feasible")
     assert any("returning the proportional design" in w for w in r.warnings)
     # the design is the proportional one: every factor k (1e-9: the bracketing answer, written back)
     m0, _n0 = problems.droop_profile(spec)
@@ -94,7 +94,7 @@ def test_ssa_answer_polished_to_solved():
     spec = _fleet(6)
     r = min_z(spec, formulation="ssa", sdp=False)
     assert r.solver["formulation"] == "ssa" and r.solver["polish"]["accepted"]
-    assert r.status == "solved" and r.optimality["holds"]
+    assert in_verify_model(r) == "solved" and r.optimality["holds"]
     # the worst damping sits on the floor: above it (feasible) by at most 1e-5 (the polish stops at a
     # relative margin 1e-5 of the natural size 0.1, i.e. ζ − 0.1 ≈ 1e-6; 1e-5 leaves round-off headroom),
     # where the smoothed abscissa alone leaves 2e-4 to 2e-3

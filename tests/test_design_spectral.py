@@ -16,7 +16,7 @@ from lvmg_design.constraints import evaluate
 from lvmg_design.design import max_droop, min_z
 from lvmg_design.design.problems import LMI_MAX_STATES, choose_formulation
 from lvmg_design.spec import _validate, load_spec
-from tests.conftest import bus_fleet_spec
+from tests.conftest import bus_fleet_spec, in_verify_model
 
 PROBLEM = Path(__file__).resolve().parents[1] / "problems" / "paper_min_z.yaml"
 
@@ -45,7 +45,7 @@ def _worst(sp) -> float:
 def test_min_z_common_scale_same_as_lmi_and_brentq(spec):
     sp = _with(spec, "min_Z", "common_scale", True)
     lmi, spectral = min_z(sp, formulation="lmi"), min_z(sp, formulation="spectral")
-    assert lmi.status == spectral.status == "solved"
+    assert in_verify_model(lmi) == in_verify_model(spectral) == "solved"
     assert (lmi.solver["formulation"], spectral.solver["formulation"]) == ("lmi", "spectral")
     Z0 = spec.get("dgs.*.coupling.Z")
     root = brentq(lambda s: _worst(sp.replace("dgs.DG1.coupling.Z", s * Z0[0])
@@ -62,7 +62,7 @@ def test_min_z_common_scale_same_as_lmi_and_brentq(spec):
 
 def test_max_droop_same_as_lmi_and_brentq(spec):
     lmi, spectral = max_droop(spec, formulation="lmi"), max_droop(spec, formulation="spectral")
-    assert lmi.status == spectral.status == "solved"
+    assert in_verify_model(lmi) == in_verify_model(spectral) == "solved"
 
     def margin(k):
         sp = spec
@@ -85,7 +85,7 @@ def test_per_dg_min_z_on_eight_dgs_is_a_verified_minimum():
     sp = _fleet(8)
     r = min_z(sp)                                     # auto: 23 states, above LMI_MAX_STATES
     assert r.solver["formulation"] == "spectral" and r.solver["states"] == 23
-    assert r.status == "solved" and r.verification.eigenvalues and r.verification.certificate
+    assert in_verify_model(r) == "solved" and r.verification.eigenvalues and r.verification.certificate
     assert _worst(r.spec) >= 0
     assert _worst(r.spec.scale("dgs.*.coupling.Z", 0.98)) < 0      # 2 % smaller violates: a minimum
     assert r.to_dict()["solver"]["formulation"] == "spectral"

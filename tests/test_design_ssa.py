@@ -15,6 +15,7 @@ from lvmg_design.constraints import evaluate
 from lvmg_design.design import min_z, ssa
 from lvmg_design.design.problems import choose_formulation
 from lvmg_design.spec import _validate
+from tests.conftest import in_verify_model
 
 
 def _worst(sp) -> float:
@@ -143,7 +144,7 @@ def test_coalescing_fleet_of_twenty_nearly_identical_dgs_solves():
     # the smoothing is conservative: the binding damping is above 0.1 by ≲ 1 % (measured 0.10058)
     assert 0.1 <= ipopt["critical"]["damping_ratio"] < 0.101
     # the returned design (the ssa answer or, when better, the verified line start on the exact boundary)
-    assert r.status in ("solved", "feasible") and r.verification.eigenvalues
+    assert in_verify_model(r) in ("solved", "feasible") and r.verification.eigenvalues
     assert _worst(r.spec) >= 0                                    # exact eigenvalues meet the floors
     assert _worst(r.spec.scale("dgs.*.coupling.Z", 0.99)) < 0     # and 1 % smaller does not: binding
     # ssa's ΣZ is within 1 % of the best verified design (measured 0.9 %: its conservatism)
@@ -165,7 +166,7 @@ def test_classes_against_the_expanded_fleet(form):
     dgs = _classes([3, 3])
     sp = _spec(dgs, 6)
     r = min_z(sp, formulation=form)
-    assert r.status == "solved"
+    assert in_verify_model(r) == "solved"
     assert r.solver["states"] == 5 and r.solver["variables"] == 2       # 3 states and 1 variable per class
     Z = {d["name"]: d["Z"] for d in r.dgs}
     # the design's values on the expanded fleet (6 distinct DGs, dense eigenvalues, no aggregation)
@@ -302,7 +303,7 @@ def test_class_fleet_beyond_the_network_nlp_budget_is_verified_in_network_dynami
     base = _spec(dgs, 6)
     sp = base.model_copy(update={"design": base.design.model_copy(update={"verify_model": "network-dynamic"})})
     r = min_z(sp)
-    assert r.status == "solved" and r.verify_model == "network-dynamic" and r.model == "network-dynamic"
+    assert in_verify_model(r) == "solved" and r.verify_model == "network-dynamic" and r.model == "network-dynamic"
     assert not any("no class aggregation" in w for w in r.warnings)
     assert [s["model"] for s in r.continuation][0] == "simplified"
     assert r.continuation[-1]["model"] == "network-dynamic" and r.continuation[-1]["source"] == "IPOPT"

@@ -271,8 +271,10 @@ def test_design_cross_check_with_the_inner_loops(run_cli, tmp_path):
         text + "\ndesign:\n  verify_model: simplified\n"
     simplified_only.write_text(text)
     code, out, _ = run_cli("min-Z", simplified_only, "--model", "simplified", "--min-damping", "0.1", "--json")
-    assert code == 0
+    # a more faithful model rejects it: optimistic (exit 1) naming that model, never solved beside a warning
+    assert code == 1
     doc = json.loads(out)
+    assert doc["status"] == "optimistic" and "detailed" in doc["reason"]
     det = doc["cross_fidelity"]["detailed"]
     assert det["model"] == "detailed" and det["applicable"]
     assert det["stable"] is False and det["critical"]["re"] > 0          # measured +33.3 ± j153

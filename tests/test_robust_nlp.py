@@ -17,6 +17,7 @@ from lvmg_design.design import min_z
 from lvmg_design.design.robust import make_box
 from lvmg_design.errors import SolverFailure
 from lvmg_design.spec import parse_spec
+from tests.conftest import in_verify_model, json_in_verify_model
 
 SPEC = """
 name: robust-nlp-test
@@ -59,7 +60,7 @@ def test_nlp_matches_brute_force_over_the_two_couplings():
     sp = spec_with("{dgs.DG2.coupling.Z: 0.2}")
     res = min_z(sp, sdp=False)
     rb = res.robust
-    assert res.status == "solved" and rb["design"] == "nlp" and rb["robust"]
+    assert in_verify_model(res) == "solved" and rb["design"] == "nlp" and rb["robust"]
     assert rb["certificate"]["probability"] == 1.0
     lo = sp.design.min_Z.bounds.Z[0]
     u = np.linspace(-1, 1, 9)[:, None]
@@ -95,7 +96,7 @@ def test_per_dg_robust_nlp_on_the_tolerance_example():
     sp = spec_with("{dgs.*.coupling.Z: 0.3, dgs.*.m: 0.3, loads.load1.R: 0.2}")
     res = min_z(sp, sdp=False)
     rb = res.robust
-    assert res.status == "solved" and rb["robust"] and rb["design"] == "nlp"
+    assert in_verify_model(res) == "solved" and rb["robust"] and rb["design"] == "nlp"
     nlp = rb["nlp"]
     assert nlp["accepted"] and nlp["status"] == "converged" and nlp["scenario_count"] == len(rb["scenarios"])
     assert rb["objective"] <= nlp["ray_objective_value"]
@@ -115,7 +116,7 @@ def test_a_worse_nlp_answer_gives_the_ray_answer(monkeypatch):
     sp = spec_with("{dgs.DG2.coupling.Z: 0.2}")
     res = min_z(sp, sdp=False)
     rb = res.robust
-    assert res.status == "feasible" and rb["design"] == "ray" and rb["robust"]
+    assert in_verify_model(res) == "feasible" and rb["design"] == "ray" and rb["robust"]
     assert "not better than the ray answer" in rb["nlp"]["reason"]
     assert sum_z(res) == pytest.approx(rb["nlp"]["ray_objective_value"], rel=1e-12)
     assert any("not a per-DG robust optimum" in w for w in res.warnings)
@@ -129,7 +130,7 @@ def test_a_failing_nlp_falls_back_to_the_ray(monkeypatch):
 
     monkeypatch.setattr(rob, "robust_nlp", boom)
     res = min_z(spec_with("{dgs.DG2.coupling.Z: 0.2}"), sdp=False)
-    assert res.status == "feasible" and res.robust["design"] == "ray" and res.robust["robust"]
+    assert in_verify_model(res) == "feasible" and res.robust["design"] == "ray" and res.robust["robust"]
     assert "IPOPT crashed" in res.robust["nlp"]["reason"]
 
 
@@ -162,13 +163,13 @@ def test_robust_nlp_json(tmp_path, run_cli):
     path = tmp_path / "s.yaml"
     path.write_text(SPEC + "tolerances: {dgs.DG2.coupling.Z: 0.2}\n")
     code, out, err = run_cli("min-Z", path, "--json", "--certificate-samples", "500")
-    assert code == 0, err
+    assert json_in_verify_model(json.loads(out), code) == "solved", err
     rb = json.loads(out)["robust"]
     assert rb["design"] == "nlp"
     assert {"accepted", "status", "objective", "ray_objective", "ray_objective_value", "scenario_count",
             "iterations", "history", "reason"} <= set(rb["nlp"])
     code, out, err = run_cli("min-Z", path, "--certificate-samples", "500")
-    assert code == 0 and "per-DG robust NLP" in out
+    assert code in (0, 1) and "per-DG robust NLP" in out
 
 
 def test_per_dg_max_droop_where_the_ray_has_no_room(tmp_path, run_cli):
@@ -182,7 +183,7 @@ def test_per_dg_max_droop_where_the_ray_has_no_room(tmp_path, run_cli):
     res = max_droop(sp, sdp=False)
     rb = res.robust
     assert rb["factor"] is None and rb["nlp"]["start"] == "nominal"         # the ray found no factor
-    assert res.status == "solved" and rb["robust"] and rb["design"] == "nlp"
+    assert in_verify_model(res) == "solved" and rb["robust"] and rb["design"] == "nlp"
     assert rb["certificate"]["probability"] == 1.0 and rb["nominal"]["probability"] < 1.0
     assert 0 < rb["cost"] < 1.0                                               # robustness costs droop
     for point in [*rb["scenarios"], rb["worst"]["factors"]]:
@@ -193,7 +194,7 @@ def test_per_dg_max_droop_where_the_ray_has_no_room(tmp_path, run_cli):
     path = tmp_path / "md.yaml"
     path.write_text(per_dg + "tolerances: {dgs.*.coupling.Z: 0.3, dgs.*.m: 0.3, loads.load1.R: 0.2}\n")
     code, out, err = run_cli("max-droop", path, "--certificate-samples", "300", "--report", tmp_path / "r.xlsx")
-    assert code == 0, err
+    assert code in (0, 1), err            # 1: network-dynamic rejects the simplified design (optimistic)
     assert "per-DG robust NLP from the nominal design" in out and (tmp_path / "r.xlsx").is_file()
 
 

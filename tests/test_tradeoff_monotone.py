@@ -9,6 +9,7 @@ import pytest
 from lvmg_design.certify import worst_margin
 from lvmg_design.spec import load_spec, parse_spec
 from lvmg_design.tradeoff import MONOTONE_RTOL, tradeoff
+from tests.conftest import in_verify_model
 
 from .test_robust import SPEC
 
@@ -52,7 +53,7 @@ def test_a_non_minimal_point_is_repaired(monkeypatch):
 
     def sloppy(sp, **kw):
         res = real(sp, **kw)
-        if res.ok and sp.dgs[0].m == pytest.approx(0.005):             # droop factor 1.0
+        if in_verify_model(res) in ("solved", "feasible") and sp.dgs[0].m == pytest.approx(0.005):  # droop x1.0
             big = res.spec.scale("dgs.*.coupling.Z", 1.5)
             res = dataclasses.replace(res, spec=big, dgs=_dg_rows(big, {d.name for d in big.dgs}))
         return res
@@ -61,7 +62,7 @@ def test_a_non_minimal_point_is_repaired(monkeypatch):
     sp = parse_spec(SPEC)
     res = tradeoff(sp, 0.75, 1.25, 3)
     pts = res.points
-    assert "repaired" in pts[1] and pts[1]["status"] == "feasible" and pts[1]["monotone"]
+    assert "repaired" in pts[1] and pts[1]["status_in_verify_model"] == "feasible" and pts[1]["monotone"]
     assert pts[1]["sum_Z"] == pytest.approx(pts[2]["sum_Z"], rel=1e-12)
     z = [p["sum_Z"] for p in pts]
     assert all(b >= a * (1 - MONOTONE_RTOL) for a, b in zip(z, z[1:], strict=False))

@@ -72,7 +72,7 @@ def _write_designed_spec(path: str | None, which: str, result, as_json: bool) ->
     header = [f"Designed by: {_command_line()}  ({when})",
               f"{which}: status {result.status}, verified in {result.verify_model or result.model}; "
               "values in SI (ohm, H, rad/s per W, V per var)",
-              "Check it: lvmg-design check THIS_FILE --model network-dynamic"]
+              f"Check it: lvmg-design check THIS_FILE --model {result.verify_model or result.model}"]
     try:
         written = write_spec_file(path, spec_yaml(result.spec, header))
     except OSError as exc:            # disk full, permissions changed since the check before work
@@ -106,8 +106,11 @@ def _run_design(which: str, spec: str, model, equilibrium, min_damping, min_deca
         if not as_json:
             raise
         # --json always prints the document, with status and reason (issue 10, point 6)
+        from ..design.fidelity import default_verify_model
+
+        vm = default_verify_model(sp)
         emit_json({"command": which, "status": "failed", "reason": " ".join(str(exc).split()),
-                   "model": model or sp.analysis.model, "verify_model": sp.design.verify_model})
+                   "model": model or sp.analysis.model, "verify_model": vm.model, "verify_model_reason": vm.reason})
         raise Failed() from None
     show(result, as_json)
     _write_report(report, sp, result, as_json, meta={"solver": result.solver})

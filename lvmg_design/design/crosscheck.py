@@ -42,14 +42,57 @@ def cross_check(spec: Spec, result: DesignResult) -> DesignResult:
     result = _network_check(spec, result)
     if not result.ok or result.spec is None or result.model == "detailed" or any(
             d.inner is None for d in result.spec.dgs):
-        return result
+        return _rejected(result)
     from .netcheck import verify_with_detailed
 
     det = verify_with_detailed(result.spec)
     warnings = list(result.warnings)
     if not (det.get("stable") and det.get("meets_constraints")):
         warnings.append(det.get("message", "the detailed model does not confirm the design"))
-    return replace(result, cross_check={**(result.cross_check or {}), "detailed": det}, warnings=tuple(warnings))
+    return _rejected(replace(result, cross_check={**(result.cross_check or {}), "detailed": det},
+                             warnings=tuple(warnings)))
+
+
+def rejected_by(cc: dict | None) -> tuple[str, dict] | None:
+    """The most faithful model of a re-check ``cc`` that rejects the design (name, its record), or None."""
+    if not cc:
+        return None
+    det = cc.get("detailed")
+    if det is not None and det.get("applicable", True) and not (det.get("stable") and det.get("meets_constraints")):
+        return "detailed", det
+    if cc.get("applicable", False) and not (cc.get("stable") and cc.get("meets_constraints")):
+        return cc.get("model", "network-dynamic"), cc
+    return None
+
+
+def _rejected(result: DesignResult) -> DesignResult:
+    """A verified design that a more faithful model rejects is ``optimistic`` (issue 25), never ``solved``
+    beside a warning: the status names the rejecting model, the reason what it finds."""
+    if not result.ok:
+        return result
+    found = rejected_by(result.cross_check)
+    if found is None:
+        return result
+    name, rec = found
+    what = "UNSTABLE" if rec.get("stable") is False else "outside the constraints"
+    violated = [f"{k} margin {v:.3g} in scenario {r['name']!r}"
+                for r in rec.get("scenarios", []) or [] for k, v in (r.get("margins") or {}).items() if v < 0]
+    detail = ("; ".join(violated) if name != "detailed" and rec.get("stable") and violated
+              else rec.get("message") or rec.get("reason") or "")
+    why = result.verify_model_reason or "design.verify_model"
+    reason = (f"verified in {result.verify_model or result.model} ({why}), but the more faithful {name} model "
+              f"finds the design {what}"
+              + (f" ({detail})" if detail else "")
+              + f"; design with verify_model: {name} to meet the constraints there")
+    return replace(result, status="optimistic", reason=reason, status_in_verify_model=result.status)
+
+
+def unrejected(result: DesignResult) -> DesignResult:
+    """``result`` as its verification model decided it, before :func:`_rejected` (a redesign, e.g. the robust
+    one, starts from the verified design and is re-checked itself)."""
+    if result.status != "optimistic" or result.status_in_verify_model in (None, "optimistic"):
+        return result
+    return replace(result, status=result.status_in_verify_model, reason=None, status_in_verify_model=None)
 
 
 def _network_check(spec: Spec, result: DesignResult) -> DesignResult:

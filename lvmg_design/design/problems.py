@@ -23,6 +23,7 @@ from ..models import build_model, network_fleet
 from ..spec import Spec
 from . import classes, nlp
 from .crosscheck import cross_check
+from .fidelity import FIDELITY, continuation_models, verification_model  # noqa: F401  (FIDELITY: re-export)
 from .result import DesignResult
 from .starts import with_line_start
 
@@ -274,8 +275,6 @@ def max_droop_parametrisation(spec: Spec) -> nlp.Parametrisation:
 
 # -- the shared driver ------------------------------------------------------------------------
 
-#: fidelity order of the models: a design is verified in the highest of its own and ``design.verify_model``
-FIDELITY = {"simplified": 0, "network-static": 1, "network-dynamic": 2, "detailed": 3}
 #: geometric step of the one-parameter search (as ``check``) and brentq's relative tolerance
 _STEP = 1.25
 _RTOL = 1e-9
@@ -513,31 +512,6 @@ def _rel_margin(spec: Spec, model: str, equilibrium: str | None) -> float | None
     """Smallest relative constraint margin over every scenario (as ``check``); None: no operating point."""
     rel = _worst(spec, model, equilibrium)[0]
     return None if rel == -math.inf else rel
-
-
-def verification_model(spec: Spec, design_model: str) -> tuple[str, list[str]]:
-    """The model a design must meet the constraints in (``design.verify_model``), and notes for the output.
-
-    The higher fidelity of the design's own model and ``design.verify_model``; a network model that
-    cannot represent the spec falls back to the design model, and says so.
-    """
-    notes: list[str] = []
-    vm = spec.design.verify_model
-    if FIDELITY[vm] < FIDELITY[design_model]:
-        notes.append(f"design.verify_model is {vm}, below the design model: verified with {design_model}")
-        vm = design_model
-    if vm != design_model and vm != "simplified":
-        from ..models.network import Network
-
-        try:
-            Network.from_spec(spec)
-        except SpecError as exc:
-            notes.append(f"{vm} cannot represent this spec ({exc.one_line()}): verified with {design_model}")
-            vm = design_model
-    if vm == "simplified":
-        notes.append("verified with the simplified model alone (design.verify_model: simplified): the "
-                     "published method, lines and inductor currents neglected")
-    return vm, notes
 
 
 @dataclass
@@ -1005,6 +979,67 @@ def _stage_summary(st: _Stage, par, vm: str, vm_check: dict | None, objective) -
     return d
 
 
+
+def _continued_stage(spec, command, par, prev: _Stage, mname: str, equilibrium, sdp, ipopt, formulation,
+                     warnings: list, polish: bool = True) -> _Stage:
+    """The NLP stage in ``mname`` warm-started from the previous stage's answer (point 3 of issue 10).
+
+    The start is the previous answer where it meets the constraints in ``mname``, else that answer moved
+    along its ray until it does (:func:`_repair`, recorded as ``repaired``). A class fleet of more than
+    :data:`NETWORK_NLP_MAX_UNITS` expanded units in a model without class aggregation (``detailed``) is
+    not re-optimised: the previous class design moved along its ray is what ``mname`` verifies.
+    """
+    method_vm = _resolve_equilibrium(spec, mname, equilibrium)
+    x_from = prev.x
+    x_start = None
+    if x_from is not None:
+        if worst_margin(par.apply(spec, x_from), mname, method_vm) >= 0:
+            x_start = x_from
+        else:
+            x_start = _repair(spec, par, x_from, mname, method_vm)
+    repaired = None
+    if x_start is not None and x_start is not x_from:
+        repaired = _Stage(mname, method_vm, x_start, par.apply(spec, x_start), False, False,
+                          {"return_status": "moved along the ray of the previous answer"},
+                          source=f"{prev.model} answer moved along its ray")
+    start = (f"continued from {prev.model}", x_start) if x_start is not None else None
+    units = sum(d.count for d in spec.dgs)
+    if (x_start is not None and mname != "simplified" and units > NETWORK_NLP_MAX_UNITS
+            and any(d.count > 1 for d in spec.dgs) and not network_fleet.applies(spec, mname)):
+        warnings.append(f"{units} units in classes: the {mname} model has no class aggregation, so the "
+                        f"NLP is not re-run in it (over {NETWORK_NLP_MAX_UNITS} expanded units); the "
+                        f"{prev.model} class design moved along its ray is what {mname} verifies")
+        st2 = repaired if repaired is not None else _Stage(
+            mname, method_vm, x_start, par.apply(spec, x_start), False, False,
+            {"return_status": f"{prev.model} answer, confirmed in {mname} as it is"},
+            source=f"{prev.model} answer")
+        # the ray point sits on the boundary (relative margin ~1e-6), where the Lyapunov certificate
+        # can still fail: retreat along the ray into the feasible side, at most 0.1 %
+        t0 = time.perf_counter()
+        tries = 0
+        for step in (0.0, 1e-5, 1e-4, 1e-3):
+            tries += 1
+            f = 1.0 + step if par.better_down else 1.0 - step
+            xt = np.clip(x_start * f, par.lbx, par.ubx)
+            st2.x, st2.spec = xt, par.apply(spec, xt)
+            st2.verification = verify(st2.spec, mname, method_vm, sdp=sdp)
+            st2.verified = st2.verification.passed
+            if st2.verified:
+                break
+        st2.solver = {"name": "bracketing", "return_status": st2.solver.get("return_status", ""),
+                      "method": f"the {prev.model} class design along its ray, boundary in {mname} by brentq",
+                      "evaluations": tries, "seconds": time.perf_counter() - t0, "formulation": "bracketing",
+                      "states": None, "variables": len(x_start), "constraints": 0}
+        return st2
+    st2 = _nlp_stage(spec, command, par, mname, equilibrium, sdp, ipopt, formulation, start=start,
+                     polish=polish)
+    if repaired is not None:
+        repaired.verification = verify(repaired.spec, mname, method_vm, sdp=sdp)
+        repaired.verified = repaired.verification.passed
+        st2.repaired = repaired
+    return st2
+
+
 def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | None,
             equilibrium: str | None, sdp: bool, ipopt: dict | None = None,
             formulation: str | None = None) -> DesignResult:
@@ -1021,8 +1056,8 @@ def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | Non
        the lower-fidelity design model; ``infeasible`` = no design found meets them (reason).
     """
     design_model = model or spec.analysis.model
-    vm, notes = verification_model(spec, design_model)
-    models = [design_model] if vm == design_model else [design_model, vm]
+    vm, vm_reason, notes = verification_model(spec, design_model)
+    models = continuation_models(spec, design_model, vm)
     varied = _varied_names(spec, command)
     objective = _objective(par)
     c = spec.constraints
@@ -1043,56 +1078,9 @@ def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | Non
         st = _nlp_stage(spec, command, par, design_model, equilibrium, sdp, ipopt, formulation,
                         polish=vm == design_model)      # the exact polish of an ssa answer: in the final model
         stages.append(st)
-        if vm != design_model:
-            method_vm = _resolve_equilibrium(spec, vm, equilibrium)
-            x_from = st.x
-            x_start = None
-            if x_from is not None:
-                if worst_margin(par.apply(spec, x_from), vm, method_vm) >= 0:
-                    x_start = x_from
-                else:
-                    x_start = _repair(spec, par, x_from, vm, method_vm)
-            repaired = None
-            if x_start is not None and x_start is not x_from:
-                repaired = _Stage(vm, method_vm, x_start, par.apply(spec, x_start), False, False,
-                                  {"return_status": "moved along the ray of the previous answer"},
-                                  source=f"{design_model} answer moved along its ray")
-            start = (f"continued from {design_model}", x_start) if x_start is not None else None
-            units = sum(d.count for d in spec.dgs)
-            if (x_start is not None and vm != "simplified" and units > NETWORK_NLP_MAX_UNITS
-                    and any(d.count > 1 for d in spec.dgs) and not network_fleet.applies(spec, vm)):
-                warnings.append(f"{units} units in classes: the {vm} model has no class aggregation, so the "
-                                f"NLP is not re-run in it (over {NETWORK_NLP_MAX_UNITS} expanded units); the "
-                                f"{design_model} class design moved along its ray is what {vm} verifies")
-                st2 = repaired if repaired is not None else _Stage(
-                    vm, method_vm, x_start, par.apply(spec, x_start), False, False,
-                    {"return_status": f"{design_model} answer, confirmed in {vm} as it is"},
-                    source=f"{design_model} answer")
-                # the ray point sits on the boundary (relative margin ~1e-6), where the Lyapunov certificate
-                # can still fail: retreat along the ray into the feasible side, at most 0.1 %
-                t0 = time.perf_counter()
-                tries = 0
-                for step in (0.0, 1e-5, 1e-4, 1e-3):
-                    tries += 1
-                    f = 1.0 + step if par.better_down else 1.0 - step
-                    xt = np.clip(x_start * f, par.lbx, par.ubx)
-                    st2.x, st2.spec = xt, par.apply(spec, xt)
-                    st2.verification = verify(st2.spec, vm, method_vm, sdp=sdp)
-                    st2.verified = st2.verification.passed
-                    if st2.verified:
-                        break
-                st2.solver = {"name": "bracketing", "return_status": st2.solver.get("return_status", ""),
-                              "method": f"the {design_model} class design along its ray, boundary in {vm} by brentq",
-                              "evaluations": tries, "seconds": time.perf_counter() - t0, "formulation": "bracketing",
-                              "states": None, "variables": len(x_start), "constraints": 0}
-                repaired = None
-            else:
-                st2 = _nlp_stage(spec, command, par, vm, equilibrium, sdp, ipopt, formulation, start=start)
-            if repaired is not None:
-                repaired.verification = verify(repaired.spec, vm, method_vm, sdp=sdp)
-                repaired.verified = repaired.verification.passed
-                st2.repaired = repaired
-            stages.append(st2)
+        for mname in models[1:]:
+            stages.append(_continued_stage(spec, command, par, stages[-1], mname, equilibrium, sdp, ipopt,
+                                           formulation, warnings, polish=mname == vm))
 
     final = stages[-1]
     method_vm = final.method
@@ -1105,7 +1093,6 @@ def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | Non
     if final.verified:
         candidates.append(final)
     rep = final.repaired
-    rep_at = len(stages) - 1          # the continuation row of the stage this repair belongs to
     if rep is not None and rep.verified:
         candidates.append(rep)
     for lbl, x0 in final.feasible_starts:
@@ -1138,14 +1125,17 @@ def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | Non
                 final = st3
                 candidates.insert(0, st3)
     vm_checks = {}
-    for st in stages:
+    rows = [r for st in stages for r in (st.repaired, st) if r is not None]
+    for st in rows:
         if st.x is not None and st.model != vm:
             w = _worst(par.apply(spec, st.x), vm, method_vm)
             vm_checks[id(st)] = {"passed": w[0] >= 0, "margin": w[0] if math.isfinite(w[0]) else None,
                                  "binding": w[1], "scenario": w[2]}
-    continuation = [_stage_summary(st, par, vm, vm_checks.get(id(st)), objective) for st in stages]
-    if rep is not None:
-        continuation.insert(rep_at, _stage_summary(rep, par, vm, None, objective))
+    continuation = []
+    for st in stages:                 # a stage's repaired start (its warm start moved along the ray) first
+        if st.repaired is not None:
+            continuation.append(_stage_summary(st.repaired, par, vm, vm_checks.get(id(st.repaired)), objective))
+        continuation.append(_stage_summary(st, par, vm, vm_checks.get(id(st)), objective))
 
     def result(status, st: _Stage | None, reason=None, optimality=None, extra_warnings=()):
         sp = st.spec if st is not None and st.spec is not None else spec
@@ -1168,7 +1158,8 @@ def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | Non
             equilibrium_method=eq, dgs=_dg_rows(sp, varied), scale=scale, critical=crit,
             verification=st.verification if st is not None else None, reason=reason, solver=solver,
             constraints=constraints, spec=sp, warnings=tuple(warnings + list(extra_warnings)),
-            design_model=design_model, verify_model=vm, continuation=tuple(continuation),
+            design_model=design_model, verify_model=vm, verify_model_reason=vm_reason,
+            continuation=tuple(continuation),
             optimality=optimality,
         )
 
@@ -1238,7 +1229,7 @@ def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | Non
         dgs=_dg_rows(sp_b, varied), scale=None, critical=None, verification=None, reason=reason,
         solver={**final.solver, "stages": [s.solver.get("return_status") for s in stages]},
         constraints=constraints, spec=sp_b, warnings=tuple(warnings), design_model=design_model,
-        verify_model=vm, continuation=tuple(continuation), binding=field_,
+        verify_model=vm, verify_model_reason=vm_reason, continuation=tuple(continuation), binding=field_,
     )
 
 
@@ -1287,7 +1278,8 @@ def _not_worse_than_common_scale(spec: Spec, result: DesignResult, model, equili
             verification=st.verification, solver={**result.solver, "replaced_by": "common-scale bracketing"},
             constraints=result.constraints, spec=st.spec,
             warnings=(*result.warnings, f"{why} (bracketing in {vm}); returning the common-scale design"),
-            design_model=result.design_model, verify_model=vm, continuation=result.continuation,
+            design_model=result.design_model, verify_model=vm, verify_model_reason=result.verify_model_reason,
+            continuation=result.continuation,
             optimality=opt,
         )
         return common

@@ -20,7 +20,10 @@ class DesignResult(Result):
       one-parameter problem bracketed) and a 1 % step of each varied DG toward a better objective
       breaks a constraint (``optimality``);
     - ``feasible``: verified in the verification model, not proven optimal (a warning says why);
-    - ``optimistic``: meets the constraints only in the lower-fidelity design model (``reason``);
+    - ``optimistic``: meets the constraints only in a lower-fidelity model: the design model (the
+      verification model found none), or the verification model itself where the cross-fidelity
+      re-check in a more faithful one rejects the design (``reason`` names it;
+      ``status_in_verify_model`` keeps the verification model's own verdict);
     - ``infeasible``: no design found meets them, with ``reason`` naming the constraint, the
       scenario and, where a bound decides, the bound (``binding``);
     - ``not-robust`` (``design.robust``): the worst-case search or the Monte Carlo certificate still
@@ -30,7 +33,7 @@ class DesignResult(Result):
     main_table = "Design"
 
     command: str                       # "min-Z" | "max-droop"
-    status: str                        # "solved" | "infeasible"
+    status: str                        # solved | feasible | optimistic | not-robust | infeasible
     model: str
     equilibrium_method: str
     dgs: tuple[dict, ...]              # per spec DG: name, Z, theta, R, L, m, n, varied
@@ -45,10 +48,13 @@ class DesignResult(Result):
     cross_check: dict | None = None    # network-dynamic re-check of a simplified design (crosscheck.py)
     design_model: str | None = None    # the model of the first stage (--model / analysis.model)
     verify_model: str | None = None    # the model the design is verified in (design.verify_model)
+    verify_model_reason: str | None = None   # why that model (design/fidelity.py: the spec's key, or the data)
     continuation: tuple[dict, ...] = ()   # every stage: model, answer, verdict in the verification model
     optimality: dict | None = None     # multipliers, 1 % steps per DG, common-scale comparison
     binding: str | None = None         # infeasible: the constraint (or bound) that decides
     robust: dict | None = None         # design.robust: worst case, cost, certificate (design/robust.py)
+    #: the status in the verification model alone, where a more faithful re-check changed it (issue 25)
+    status_in_verify_model: str | None = None
 
     @property
     def ok(self) -> bool:
@@ -84,6 +90,8 @@ class DesignResult(Result):
             "warnings": list(self.warnings),
             "design_model": self.design_model or self.model,
             "verify_model": self.verify_model or self.model,
+            "verify_model_reason": self.verify_model_reason or "design.verify_model",
+            "status_in_verify_model": self.status_in_verify_model or self.status,
             "continuation": [dict(s) for s in self.continuation],
         }
         out["verification"]["model"] = self.verify_model or self.model

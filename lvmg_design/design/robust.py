@@ -681,9 +681,10 @@ def max_droop(spec: Spec, model: str | None = None, equilibrium: str | None = No
 def _robust_result(spec: Spec, result, model, equilibrium, sdp, formulation=None, ipopt=None):
     if not spec.design.robust:
         return result
-    from .crosscheck import recheck
+    from .crosscheck import recheck, unrejected
 
-    robust = make_robust(spec, result, model, equilibrium, sdp, formulation, ipopt)
+    # from the design its verification model accepts; a more faithful model's verdict is re-done on the robust one
+    robust = make_robust(spec, unrejected(result), model, equilibrium, sdp, formulation, ipopt)
     # the network-dynamic / detailed re-check of a simplified design: of the robust design now (once each)
     return recheck(spec, robust) if robust.cross_check else robust
 
