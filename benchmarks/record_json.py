@@ -41,15 +41,24 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("out_dir")
     ap.add_argument("--only", nargs="*", default=None, help="job names (default: every job)")
+    ap.add_argument("--source", default=None, help="import lvmg_design from this folder (an exported older "
+                    "commit, e.g. git archive) instead of the installed one")
     args = ap.parse_args(argv)
     out = Path(args.out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    exe = Path(sys.executable).with_name("lvmg-design")
+    if args.source:
+        # the editable install's import hook would win over sys.path: drop it, then import from the folder
+        boot = ("import sys; sys.meta_path[:] = [f for f in sys.meta_path if 'editable' not in "
+                f"getattr(f, '__module__', '')]; sys.path.insert(0, {str(Path(args.source).resolve())!r}); "
+                "sys.argv[0] = 'lvmg-design'; from lvmg_design.cli import main; sys.exit(main())")
+        exe_cmd = [sys.executable, "-c", boot]
+    else:
+        exe_cmd = [str(Path(sys.executable).with_name("lvmg-design"))]
     for name, cmd in JOBS.items():
         if args.only and name not in args.only:
             continue
         t0 = time.perf_counter()
-        proc = subprocess.run([str(exe), *cmd, "--json"], capture_output=True, text=True, cwd=ROOT)
+        proc = subprocess.run([*exe_cmd, *cmd, "--json"], capture_output=True, text=True, cwd=ROOT)
         try:
             doc = json.loads(proc.stdout)
         except json.JSONDecodeError:

@@ -219,14 +219,13 @@ def _free_virtual(spec: Spec) -> tuple[Spec, str]:
     fixed = [d.name for d in spec.dgs if d.inner is not None and (d.inner.Rv is not None or d.inner.Lv is not None)]
     if not fixed:
         return spec, ""
-    from .spec import _validate
+    def drop_virtual(data: dict) -> None:
+        for d in data["dgs"]:
+            if d.get("name") in fixed and isinstance(d.get("inner"), dict):
+                d["inner"].pop("Rv", None)
+                d["inner"].pop("Lv", None)
 
-    data = spec.model_dump(by_alias=True, exclude_none=True)
-    for d in data["dgs"]:
-        if d.get("name") in fixed and isinstance(d.get("inner"), dict):
-            d["inner"].pop("Rv", None)
-            d["inner"].pop("Lv", None)
-    return _validate(data, None), (f"inner.Rv/Lv of {', '.join(fixed)} follow the scaled coupling in this search "
+    return spec.edited(drop_virtual), (f"inner.Rv/Lv of {', '.join(fixed)} follow the scaled coupling in this search "
                                    "(the virtual impedance absorbs the factor, the physical inductor kept)")
 
 

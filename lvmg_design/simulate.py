@@ -162,8 +162,6 @@ def _apply(state: _State, event: Event) -> _State:
 
 def _reduced_spec(state: _State) -> Spec:
     """The spec of the connected units only (a fleet keeps its remaining count)."""
-    from .spec import _validate
-
     remaining: dict[str, int] = {}
     for u, dg in unit_names(state.spec):
         if state.online.get(u, True):
@@ -172,7 +170,7 @@ def _reduced_spec(state: _State) -> Spec:
     data["dgs"] = [dict(d, count=remaining[d["name"]]) for d in data["dgs"] if d["name"] in remaining]
     if data.get("design", {}).get("min_Z", {}).get("vary"):
         data["design"]["min_Z"]["vary"] = [n for n in data["design"]["min_Z"]["vary"] if n in remaining]
-    return _validate(data, source=OPTION)
+    return Spec.from_mapping(data, source=OPTION)
 
 
 # -- the result ------------------------------------------------------------------------------

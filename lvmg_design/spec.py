@@ -457,6 +457,28 @@ class Spec(_Base):
         _apply_path(data, split_path(path), fn, self.system.nominal_frequency, path)
         return _validate(data, source=None)
 
+    def with_values(self, items: Any) -> Spec:
+        """:meth:`replace` for every ``(path, value)`` of ``items`` in turn, with one dump and one validation."""
+        items = list(items)
+        if not items:
+            return self
+        data = self.model_dump(by_alias=True, exclude_none=True)
+        for path, value in items:
+            _apply_path(data, split_path(path), lambda _old, v=value: v, self.system.nominal_frequency, path)
+        return _validate(data, source=None)
+
+    def edited(self, edit: Any) -> Spec:
+        """A new, validated spec from ``edit(data)`` applied in place to this spec's mapping (as in YAML,
+        SI values): for changes that are not a value at a path (a flag, a key removed, a list filtered)."""
+        data = self.model_dump(by_alias=True, exclude_none=True)
+        edit(data)
+        return _validate(data, source=None)
+
+    @classmethod
+    def from_mapping(cls, data: Any, source: str | None = None) -> Spec:
+        """A validated spec from a mapping as read from YAML (``source``: the file, for messages)."""
+        return _validate(data, source)
+
 
 _LISTS = {"dgs", "loads", "lines", "scenarios"}
 

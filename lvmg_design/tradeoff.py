@@ -139,8 +139,8 @@ def tradeoff(spec: Spec, start: float = 0.5, stop: float = 2.0, steps: int = 7,
             # says so in its status (optimistic, issue 25)
             ok = unrejected(res).ok
             points.append({
-                "droop_factor": float(k), "min_damping_ratio": float(z), "status": res.status,
-                "status_in_verify_model": unrejected(res).status,
+                "droop_factor": float(k), "min_damping_ratio": float(z), "status": res.status.value,
+                "status_in_verify_model": unrejected(res).status.value,
                 "sum_Z": float(sum(d["Z"] for d in varied)) if ok else None,
                 "scale": res.scale if ok else None, "m_first": float(sp.dgs[0].m),
                 "verified": bool(ok and res.verification is not None and res.verification.eigenvalues),
@@ -172,6 +172,7 @@ def check_monotone(points: list[dict], designs: list, which: list[str], model: s
     import math
 
     from .certify import verify
+    from .design.outcome import Evidence, Status, decide_status
     from .design.problems import _critical, _resolve_equilibrium, replace_many
 
     points = [dict(p) for p in points]
@@ -205,8 +206,9 @@ def check_monotone(points: list[dict], designs: list, which: list[str], model: s
                                "verified": bool(ver.eigenvalues), "monotone": True,
                                "repaired": f"the design at droop factor {pb['droop_factor']:g} meets the "
                                            f"constraints here too (smaller sum Z): taken"})
-                    for key in ("status", "status_in_verify_model"):
-                        pa[key] = "feasible" if pa.get(key) == "solved" else pa.get(key)
+                    for key in ("status", "status_in_verify_model"):   # a taken design: verified, no optimum
+                        if pa.get(key) == Status.SOLVED:
+                            pa[key] = decide_status(Evidence(verified=True)).value
                     changed = True
                     break
                 pa["monotone"] = False

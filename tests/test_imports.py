@@ -41,6 +41,22 @@ def _resolve(module: str, path: Path, node: ast.ImportFrom) -> str:
     return node.module or ""
 
 
+def _string_import(node: ast.AST) -> str | None:
+    """The module named by a string import (``importlib.import_module("m")``, ``__import__("m")``), or None.
+
+    A relative name (``import_module(".x", package)``) is not resolved; only absolute string constants
+    count, which is how an import edge is hidden from the statement-level graph.
+    """
+    if not isinstance(node, ast.Call) or not node.args:
+        return None
+    f = node.func
+    name = f.attr if isinstance(f, ast.Attribute) else f.id if isinstance(f, ast.Name) else None
+    arg = node.args[0]
+    if name in ("import_module", "__import__") and isinstance(arg, ast.Constant) and isinstance(arg.value, str):
+        return arg.value
+    return None
+
+
 def import_graph() -> dict[str, set[str]]:
     """``module -> {intra-package modules it imports}`` (every import statement anywhere)."""
     graph: dict[str, set[str]] = {m: set() for m in MODULES}
@@ -52,6 +68,8 @@ def import_graph() -> dict[str, set[str]]:
             elif isinstance(node, ast.ImportFrom):
                 base = _resolve(module, path, node)
                 targets = [f"{base}.{a.name}" if f"{base}.{a.name}" in MODULES else base for a in node.names]
+            elif (name := _string_import(node)) is not None:
+                targets = [name]
             for t in targets:
                 while t and t not in MODULES:        # `import a.b.c` of a name inside a module
                     t = t.rpartition(".")[0]
@@ -95,6 +113,14 @@ def test_the_graph_sees_function_level_imports():
     g = import_graph()
     assert "lvmg_design.models" in g["lvmg_design.analysis"]
     assert "lvmg_design.report.tables" in g["lvmg_design.report"]      # imported inside write_report
+
+
+def test_the_graph_sees_string_imports():
+    # an import written as a string (importlib.import_module / __import__) is an edge like any other
+    tree = ast.parse("import importlib\nimportlib.import_module('lvmg_design.spec')\n__import__('lvmg_design.core')\n"
+                     "importlib.import_module(name)\n")
+    found = [n for n in (_string_import(node) for node in ast.walk(tree)) if n is not None]
+    assert found == ["lvmg_design.spec", "lvmg_design.core"]
 
 
 def test_the_intra_package_import_graph_has_no_cycle():

@@ -113,3 +113,19 @@ def test_missing_file_and_directory(tmp_path, run_cli):
     assert code == 2 and "file not found" in err
     code, _, err = run_cli("analyze", tmp_path)
     assert code == 2 and len(err.strip().splitlines()) == 1
+
+
+def test_with_values_and_edited_are_validated_copies():
+    from lvmg_design.spec import Spec
+
+    sp = load_spec(PROBLEMS / "paper_min_z.yaml")
+    items = [("dgs.DG1.coupling.Z", 0.3), ("dgs.*.m", 0.004), ("constraints.min_damping_ratio", 0.12)]
+    chained = sp
+    for path, value in items:
+        chained = chained.replace(path, value)
+    assert sp.with_values(items) == chained and sp.with_values([]) is sp
+    flagged = sp.edited(lambda data: data["design"]["min_Z"].update(common_scale=True))
+    assert flagged.design.min_Z.common_scale and not sp.design.min_Z.common_scale     # a copy, validated
+    with pytest.raises(SpecError):
+        sp.edited(lambda data: data["design"].update(no_such_key=1))
+    assert Spec.from_mapping(sp.model_dump(by_alias=True, exclude_none=True)) == sp

@@ -109,7 +109,10 @@ def _run_design(which: str, spec: str, model, equilibrium, min_damping, min_deca
         from ..design.fidelity import default_verify_model
 
         vm = default_verify_model(sp)
-        emit_json({"command": which, "status": "failed", "reason": " ".join(str(exc).split()),
+        from ..design.outcome import Evidence, decide_status
+
+        emit_json({"command": which, "status": decide_status(Evidence(error=True)).value,
+                   "reason": " ".join(str(exc).split()),
                    "model": model or sp.analysis.model, "verify_model": vm.model, "verify_model_reason": vm.reason})
         raise Failed() from None
     show(result, as_json)

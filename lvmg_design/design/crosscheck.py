@@ -12,6 +12,7 @@ from __future__ import annotations
 from dataclasses import replace
 
 from ..spec import Spec
+from .outcome import Evidence, decide_status
 from .result import DesignResult
 
 #: how the warnings of :func:`cross_check` begin (a redesign, e.g. robust, drops the old design's ones)
@@ -84,7 +85,8 @@ def _rejected(result: DesignResult) -> DesignResult:
               f"finds the design {what}"
               + (f" ({detail})" if detail else "")
               + f"; design with verify_model: {name} to meet the constraints there")
-    return replace(result, status="optimistic", reason=reason, status_in_verify_model=result.status)
+    status = decide_status(Evidence(verified=True, rejected_by=name))
+    return replace(result, status=status, reason=reason, status_in_verify_model=result.status.value)
 
 
 def unrejected(result: DesignResult) -> DesignResult:

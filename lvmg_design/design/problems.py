@@ -24,6 +24,7 @@ from ..spec import Spec
 from . import classes, nlp
 from .crosscheck import cross_check
 from .fidelity import FIDELITY, continuation_models, verification_model  # noqa: F401  (FIDELITY: re-export)
+from .outcome import Evidence, Status, decide_status
 from .result import DesignResult
 from .starts import with_line_start
 
@@ -183,15 +184,7 @@ def replace_many(sp: Spec, items: list[tuple[str, float]]) -> Spec:
     The same spec as the chained :meth:`Spec.replace` (tested); chained, a design of N DGs validated
     2N specs of N DGs per point (measured: 4400 validations, 4.3 s of a 20-DG per-DG min-Z of 11.6 s).
     """
-    from ..paths import split_path
-    from ..spec import _apply_path, _validate
-
-    if not items:
-        return sp
-    data = sp.model_dump(by_alias=True, exclude_none=True)
-    for path, value in items:
-        _apply_path(data, split_path(path), lambda _old, v=value: v, sp.system.nominal_frequency, path)
-    return _validate(data, source=None)
+    return sp.with_values(items)
 
 
 # -- max-droop ----------------------------------------------------------------------------------
@@ -367,12 +360,8 @@ PROPORTIONAL_START = 0.95
 
 def _proportional_max_droop(spec: Spec, model, equilibrium, sdp) -> DesignResult | None:
     """Proportional max-droop of ``spec`` by bracketing (None: no common factor fits the bounds)."""
-    from ..spec import _validate
-
-    data = spec.model_dump(by_alias=True, exclude_none=True)
-    data["design"]["max_droop"]["proportional"] = True
     try:
-        prop_spec = _validate(data, None)
+        prop_spec = spec.edited(lambda data: data["design"]["max_droop"].update(proportional=True))
         par = max_droop_parametrisation(prop_spec)
     except SpecError:
         return None
@@ -414,7 +403,7 @@ def _not_worse_than_proportional(spec: Spec, result: DesignResult, prop: DesignR
         return result
     k = prop.scale if prop.ok else None
     per = _mean_factor(spec, result.dgs) if result.ok else None
-    compare = {"proportional": k, "per_dg": per, "proportional_status": prop.status}
+    compare = {"proportional": k, "per_dg": per, "proportional_status": prop.status.value}
     opt = dict(result.optimality or {})
     opt["proportional_comparison"] = compare
     if k is not None and (per is None or k > per * (1 + COMMON_SCALE_SLACK)):
@@ -423,13 +412,10 @@ def _not_worse_than_proportional(spec: Spec, result: DesignResult, prop: DesignR
                f"the per-DG design found none ({result.status}: {result.reason or 'no verified design'})")
         sp = None
         if prop.spec is not None:                  # the designed spec, with the per-DG problem it answers
-            from ..spec import _validate
-
-            data = prop.spec.model_dump(by_alias=True, exclude_none=True)
-            data["design"]["max_droop"]["proportional"] = False
-            sp = _validate(data, None)
+            sp = prop.spec.edited(lambda data: data["design"]["max_droop"].update(proportional=False))
         return dc_replace(
-            prop, status="feasible", spec=sp, scale=None, optimality={**(prop.optimality or {}), **opt},
+            prop, status=decide_status(Evidence(verified=True)), spec=sp, scale=None,
+            optimality={**(prop.optimality or {}), **opt},
             solver={**prop.solver, "replaced": result.solver, "replaced_by": "proportional bracketing"},
             warnings=(*result.warnings, f"{why}; returning the proportional design (bracketing in "
                       f"{prop.verify_model}), verified, not proven optimal among per-DG designs"),
@@ -1179,8 +1165,10 @@ def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | Non
                 opt = _optimality(spec, par, best, vm, method_vm)
                 if best is final:
                     continuation[-1] = _stage_summary(final, par, vm, None, objective)
-        if best is final and final.converged and opt["holds"]:
-            return result("solved", best, optimality=opt)
+        status = decide_status(Evidence(verified=True, optimal=best is final and final.converged,
+                                        optimality_holds=bool(opt["holds"])))
+        if status is Status.SOLVED:
+            return result(status, best, optimality=opt)
         why = []
         if best is not final and final.converged and final.verified and final.x is not None:
             # IPOPT converged, to a local optimum worse than a verified candidate (e.g. the conservative ssa
@@ -1199,7 +1187,7 @@ def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | Non
             loose = [s["dg"] for s in opt["steps"] if s["breaks"] is False]
             why.append(f"a {OPTIMALITY_STEP:.0%} step on {', '.join(loose)} alone still meets the constraints: "
                        "not proven optimal")
-        return result("feasible", best, optimality=opt,
+        return result(status, best, optimality=opt,
                       extra_warnings=[f"status feasible (verified in {vm}, not proven optimal): " + "; ".join(why)])
     # nothing verified in the verification model
     lower = [s for s in stages if s.model != vm and s.verified]
@@ -1210,7 +1198,7 @@ def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | Non
                   f"violated in scenario {chk.get('scenario', '?')!r} (relative margin "
                   f"{chk.get('margin') if chk.get('margin') is not None else float('nan'):.3g}) and no "
                   f"{vm} design was found ({final.solver.get('return_status')})")
-        return result("optimistic", st, reason=reason)
+        return result(decide_status(Evidence(lower_only=True)), st, reason=reason)
     # infeasible: say which constraint binds at the best point tried
     tried = [(f"{s.source} in {s.model}", s.x) for s in stages if s.x is not None]
     tried += [(lbl, x0) for lbl, x0 in par.starts]
@@ -1224,7 +1212,7 @@ def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | Non
         reason = f"no feasible operating point in scenario {scen!r}: {field_} ({status_txt})"
     sp_b = par.apply(spec, xb)
     return DesignResult(
-        command=command, status="infeasible", model=vm,
+        command=command, status=decide_status(Evidence()), model=vm,
         equilibrium_method="power-flow" if vm != "simplified" else (method_vm or ""),
         dgs=_dg_rows(sp_b, varied), scale=None, critical=None, verification=None, reason=reason,
         solver={**final.solver, "stages": [s.solver.get("return_status") for s in stages]},
@@ -1247,12 +1235,8 @@ def _not_worse_than_common_scale(spec: Spec, result: DesignResult, model, equili
     """
     from dataclasses import replace as dc_replace
 
-    data = spec.model_dump(by_alias=True, exclude_none=True)
-    data["design"]["min_Z"]["common_scale"] = True
     try:
-        from ..spec import _validate
-
-        common_spec = _validate(data, None)
+        common_spec = spec.edited(lambda data: data["design"]["min_Z"].update(common_scale=True))
         par = min_z_parametrisation(common_spec)
     except SpecError:
         return result                 # no common scale fits the bounds: nothing to compare
@@ -1273,7 +1257,8 @@ def _not_worse_than_common_scale(spec: Spec, result: DesignResult, model, equili
         why = (f"the per-DG answer (Σ Z/Σ Z⁰ = {obj_per:.6g}) is worse than the common scale {float(st.x[0]):.6g}"
                if obj_per is not None else f"the per-DG design found none ({result.status}: {result.reason})")
         common = DesignResult(
-            command="min-Z", status="feasible", model=vm, equilibrium_method=result.equilibrium_method,
+            command="min-Z", status=decide_status(Evidence(verified=True)), model=vm,
+            equilibrium_method=result.equilibrium_method,
             dgs=_dg_rows(st.spec, names), scale=float(st.x[0]), critical=_critical(st.verification, spec.constraints),
             verification=st.verification, solver={**result.solver, "replaced_by": "common-scale bracketing"},
             constraints=result.constraints, spec=st.spec,

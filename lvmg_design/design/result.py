@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from ..core import Result
+from .outcome import Status
 
 
 @dataclass(frozen=True, repr=False)
@@ -33,7 +34,7 @@ class DesignResult(Result):
     main_table = "Design"
 
     command: str                       # "min-Z" | "max-droop"
-    status: str                        # solved | feasible | optimistic | not-robust | infeasible
+    status: Status                     # solved | feasible | optimistic | not-robust | infeasible (a str too)
     model: str
     equilibrium_method: str
     dgs: tuple[dict, ...]              # per spec DG: name, Z, theta, R, L, m, n, varied
@@ -56,10 +57,13 @@ class DesignResult(Result):
     #: the status in the verification model alone, where a more faithful re-check changed it (issue 25)
     status_in_verify_model: str | None = None
 
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "status", Status(self.status))       # one type, whoever built the result
+
     @property
     def ok(self) -> bool:
         """A design that meets the constraints in the verification model (exit 0)."""
-        return self.status in ("solved", "feasible")
+        return self.status.ok
 
     def text(self) -> str:
         """The text ``lvmg-design`` prints for this result (also ``str(result)``)."""
@@ -68,16 +72,16 @@ class DesignResult(Result):
         return design_text(self)
 
     def brief(self) -> dict:
-        return {"command": self.command, "status": self.status, "model": self.model, "scale": self.scale}
+        return {"command": self.command, "status": self.status.value, "model": self.model, "scale": self.scale}
 
     @property
     def solved(self) -> bool:
-        return self.status == "solved"
+        return self.status is Status.SOLVED
 
     def to_dict(self) -> dict:
         out: dict = {
             "command": self.command,
-            "status": self.status,
+            "status": self.status.value,
             "model": self.model,
             "equilibrium_method": self.equilibrium_method,
             "dgs": [dict(d) for d in self.dgs],
@@ -91,7 +95,7 @@ class DesignResult(Result):
             "design_model": self.design_model or self.model,
             "verify_model": self.verify_model or self.model,
             "verify_model_reason": self.verify_model_reason or "design.verify_model",
-            "status_in_verify_model": self.status_in_verify_model or self.status,
+            "status_in_verify_model": str(self.status_in_verify_model or self.status),
             "continuation": [dict(s) for s in self.continuation],
         }
         out["verification"]["model"] = self.verify_model or self.model
@@ -177,7 +181,7 @@ class DesignResult(Result):
             out["Optimality"] = pd.DataFrame(rows_o)
         if self.robust is not None:
             out["Robust"] = _robust_table(self.robust)
-        summary = {"status": self.status, "design model": self.design_model, "verification model":
+        summary = {"status": self.status.value, "design model": self.design_model, "verification model":
                    self.verify_model, "scale (-)": self.scale, "reason": self.reason,
                    **{f"solver {k}": v for k, v in self.solver.items()}}
         if self.verification is not None and self.verification.bracket is not None:

@@ -56,6 +56,7 @@ import numpy as np
 
 from ..errors import InfeasibleOperatingPoint, SolverFailure, SpecError
 from ..spec import Spec
+from .outcome import Evidence, decide_status
 
 #: cap of the scenario loop (bracketing + worst-case search); hitting it gives ``not-robust``
 ROBUST_ITERATIONS = 8
@@ -778,7 +779,8 @@ def make_robust(spec: Spec, nominal, model: str | None, equilibrium: str | None,
         "worst": worst, "evaluations": box.evaluations + (nlp_search.evaluations if nlp_search else 0),
         "seconds": seconds,
         "rate": box.rate if math.isfinite(box.rate) else None,
-        "nominal": {"status": nominal.status, "objective": _objective_value(nominal, command) if nominal.ok else None,
+        "nominal": {"status": nominal.status.value,
+                    "objective": _objective_value(nominal, command) if nominal.ok else None,
                     "scale": nominal.scale, "probability": cert_nominal["probability"] if cert_nominal else None,
                     "certificate": cert_nominal},
         "certificate": cert, "certificate_note": cert_note, "tolerances": dict(spec.tolerances),
@@ -786,7 +788,7 @@ def make_robust(spec: Spec, nominal, model: str | None, equilibrium: str | None,
     if nlp_block is not None:
         block["nlp"] = nlp_block
     if search.k is None and not use_nlp:
-        return dataclasses.replace(nominal, status="infeasible", robust=block,
+        return dataclasses.replace(nominal, status=decide_status(Evidence(robust=False)), robust=block,
                                    reason=f"robust design: {search.note}")
     designed = nlp_search.spec if use_nlp else apply_factor(base, command, search.k)
     ver = verify(designed, vm, method, sdp=sdp)
@@ -818,7 +820,8 @@ def make_robust(spec: Spec, nominal, model: str | None, equilibrium: str | None,
         why = final.note or ("the nominal point fails the verification" if not ver.passed else
                              f"the certificate fails {cert['failed']} of {cert['samples']} samples"
                              if cert else "no certificate")
-        return dataclasses.replace(res, status="not-robust", reason=f"robust design: {why}")
+        return dataclasses.replace(res, status=decide_status(Evidence(verified=True, robust=False)),
+                                   reason=f"robust design: {why}")
     status = nominal.status
     if use_nlp:
         opt = robust_optimality(spec, command, nlp_search, vm, method)
@@ -831,7 +834,8 @@ def make_robust(spec: Spec, nominal, model: str | None, equilibrium: str | None,
                   "equilibrium": nominal.solver.get("equilibrium"), "nominal": dict(nominal.solver)}
         res = dataclasses.replace(res, solver=solver, optimality=opt)
         solved = nlp_search.converged and nlp_search.scenario_margin is not None and nlp_search.scenario_margin >= 0
-        status = "solved" if solved and ver.passed and opt["holds"] else "feasible"
+        status = decide_status(Evidence(verified=True, optimal=solved, optimality_holds=bool(opt["holds"]),
+                                        robust=True))
         if not solved:
             warnings.append(f"per-DG robust NLP: IPOPT stopped ({nlp_block['return_status']}) in the last of "
                             f"{nlp_search.iterations} NLPs; its answer is robust and certified, not proven optimal")
@@ -840,7 +844,7 @@ def make_robust(spec: Spec, nominal, model: str | None, equilibrium: str | None,
             warnings.append(f"per-DG robust NLP: a {opt['step']:.0%} step on {', '.join(loose)} alone still meets "
                             "the constraints over the box: robust and certified, not proven optimal")
     elif not one_parameter:
-        status = "feasible"
+        status = decide_status(Evidence(verified=True, robust=True))      # along the ray: not a per-DG optimum
         why = f" (the per-DG robust NLP: {nlp_block['reason']})" if nlp_block is not None else ""
         warnings.append("robust along the ray of the nominal per-DG design (a common factor on it): "
                         f"robust and verified, not a per-DG robust optimum{why}")

@@ -64,15 +64,10 @@ from ..dynamics import INNER_KINDS
 from ..errors import SpecError
 from ..linear import StateMatrix, SymbolicLinearisation
 from ..spec import Spec
+from .kernel import Layout, dae, layout, scales, split_u, unpack_xz
 from .network import (
     Network,
     NetworkModel,
-    _dae,
-    _Layout,
-    _layout,
-    _scales,
-    _split_u,
-    _unpack_xz,
     network_equations,
 )
 from .simplified import OperatingPoint
@@ -298,16 +293,16 @@ class DetailedModel(NetworkModel):
 
         kw = dict(kw or {})
         N = net_phys.N
-        lay = _layout(net_phys, dynamic=True)
+        lay = layout(net_phys, dynamic=True)
         x_net = ca.vertcat(x[0:3 * N], x[11 * N:])
-        x_dg, v_re, v_im, i_re, i_im = _unpack_xz(x_net, z, lay)
+        x_dg, v_re, v_im, i_re, i_im = unpack_xz(x_net, z, lay)
         inv = inverter_equations(net_phys, x_dg, x[3 * N:11 * N], i_re[0:N], i_im[0:N], w_frame, q,
                                  m=kw.pop("m", None), n=kw.pop("n", None), w_f=kw.pop("w_f", None),
                                  online=kw.get("online"), E_s=kw.get("E_s"), w_s=kw.get("w_s"))
         eqs = network_equations(net_phys, x_dg, v_re, v_im, i_re, i_im, w_frame, R_c=q["rLc"], L_c=q["Lc"],
                                 source=(inv["vo_re"], inv["vo_im"]), **kw)
         eqs = dict(eqs, f_dg=inv["f"])
-        f, g = _dae(eqs, lay, *_scales(net_phys))
+        f, g = dae(eqs, lay, *scales(net_phys))
         return f, g, inv["P"], inv["Q"], v_re, v_im
 
     def _lin_functions_detailed(self, net_phys: Network):
@@ -315,7 +310,7 @@ class DetailedModel(NetworkModel):
         if key not in self._cache:
             import casadi as ca
 
-            lay = _layout(net_phys, dynamic=True)
+            lay = layout(net_phys, dynamic=True)
             N = net_phys.N
             x = ca.SX.sym("x", 8 * N + lay.nx)
             z = ca.SX.sym("z", lay.nz)
@@ -325,18 +320,18 @@ class DetailedModel(NetworkModel):
                 f, g, ca.jacobian(f, x), ca.jacobian(f, z), ca.jacobian(g, x), ca.jacobian(g, z)])
         return self._cache[key]
 
-    def state_names(self, net: Network, lay: _Layout) -> list[str]:
+    def state_names(self, net: Network, lay: Layout) -> list[str]:
         base = super().state_names(net, lay)
         N = net.N
         inner = [f"{u}.{k}" for k in INNER_STATES for u in net.names]
         return base[:3 * N] + inner + base[3 * N:]
 
-    def null_vector(self, lay: _Layout, i: np.ndarray) -> np.ndarray:
+    def null_vector(self, lay: Layout, i: np.ndarray) -> np.ndarray:
         v = super().null_vector(lay, i)
         N = lay.N
         return np.concatenate([v[:3 * N], np.zeros(8 * N), v[3 * N:]])
 
-    def _equilibrium_xz(self, pf: dict, lay: _Layout) -> tuple[np.ndarray, np.ndarray]:
+    def _equilibrium_xz(self, pf: dict, lay: Layout) -> tuple[np.ndarray, np.ndarray]:
         x, z = super()._equilibrium_xz(pf, lay)
         net, i = pf["net"], pf["i"]
         N = net.N
@@ -348,7 +343,7 @@ class DetailedModel(NetworkModel):
         """``A = f_x − f_z·g_z⁻¹·g_x`` of the detailed DAE at the power-flow point, by CasADi AD."""
         pf = op.power_flow
         net_phys = self.physical_network(_Scenario(pf["net"].scenario, pf["net"].load_scale))
-        lay = _layout(net_phys, dynamic=True)
+        lay = layout(net_phys, dynamic=True)
         F = self._lin_functions_detailed(net_phys)
         x, z = self._equilibrium_xz(dict(pf, net=net_phys), lay)
         _, _, fx, fz, gx, gz = (np.array(a) for a in F(x, z, pf["w_e"]))
@@ -360,7 +355,7 @@ class DetailedModel(NetworkModel):
         """``(f, g)`` of the detailed DAE at the operating point (zero: tests and the simulation)."""
         pf = op.power_flow
         net_phys = self.physical_network(_Scenario(pf["net"].scenario, pf["net"].load_scale))
-        lay = _layout(net_phys, dynamic=True)
+        lay = layout(net_phys, dynamic=True)
         x, z = self._equilibrium_xz(dict(pf, net=net_phys), lay)
         f, g, *_ = self._lin_functions_detailed(net_phys)(x, z, pf["w_e"])
         return np.asarray(f).ravel(), np.asarray(g).ravel()
@@ -379,11 +374,11 @@ class DetailedModel(NetworkModel):
         base = super().symbolic(scenario, params)       # power-flow residual in the same unknowns
         net = self.network(scenario)
         net_phys = self.physical_network(scenario)
-        lay_pf = _layout(net, dynamic=False)
-        lay = _layout(net_phys, dynamic=True)
+        lay_pf = layout(net, dynamic=False)
+        lay = layout(net_phys, dynamic=True)
         N = net.N
         u = base.unknowns
-        E, phi, w_e, v_re, v_im, i_re, i_im = _split_u(u, lay_pf)
+        E, phi, w_e, v_re, v_im, i_re, i_im = split_u(u, lay_pf)
 
         def col(v, default):
             if v is None:
@@ -451,7 +446,7 @@ class DetailedModel(NetworkModel):
         op = self.operating_point(scenario)
         pf = op.power_flow
         net_phys = self.physical_network(scenario)
-        lay = _layout(net_phys, dynamic=True)
+        lay = layout(net_phys, dynamic=True)
         N, w_e = net_phys.N, pf["w_e"]
         params = self.parameter_names(net_phys)
         nx = 8 * N + lay.nx

@@ -52,6 +52,7 @@ from ..linear import StateMatrix, SymbolicLinearisation, reduce
 from ..newton import damped_newton
 from ..ops import CA
 from ..spec import Spec
+from .kernel import Layout, dae, layout, pf_residual, scales, split_u, unpack_xz, xz_of
 from .simplified import CommonBus, OperatingPoint, analytic_equilibrium, initial_guess
 
 GROUND = -1
@@ -331,112 +332,6 @@ def network_equations(net: Network, x_dg, v_re, v_im, i_re, i_im, w_frame, *, R_
             "P": P, "Q": Q, "e_re": e_re, "e_im": e_im, "L": L, "R": R}
 
 
-@dataclass(frozen=True)
-class _Layout:
-    """Which branch currents are states (network-dynamic: those with L > 0) and which algebraic."""
-
-    N: int
-    K: int
-    B: int
-    dyn: tuple[int, ...]     # branch indices whose current is a state
-    alg: tuple[int, ...]     # branch indices whose current is algebraic
-
-    @property
-    def nx(self) -> int:
-        return 3 * self.N + 2 * len(self.dyn)
-
-    @property
-    def nz(self) -> int:
-        return 2 * self.K + 2 * len(self.alg)
-
-    @property
-    def nu(self) -> int:
-        """Power-flow unknowns ``[E, φ, ω_e, v_re, v_im (without the reference), i_re, i_im]``."""
-        return 2 * self.N + 2 * self.K + 2 * self.B
-
-
-def _layout(net: Network, dynamic: bool) -> _Layout:
-    L = net.L_all
-    dyn = tuple(b for b in range(net.B) if dynamic and L[b] > 0)
-    alg = tuple(b for b in range(net.B) if b not in dyn)
-    return _Layout(net.N, net.K, net.B, dyn, alg)
-
-
-def _split_u(u, lay: _Layout):
-    """Power-flow unknowns -> (E, φ, ω_e, v_re, v_im, i_re, i_im); Im v of node 0 is the reference."""
-    import casadi as ca
-
-    N, K, B = lay.N, lay.K, lay.B
-    E, phi, w_e = u[0:N], u[N:2 * N], u[2 * N]
-    o = 2 * N + 1
-    v_re = u[o:o + K]
-    v_im = ca.vertcat(0, u[o + K:o + 2 * K - 1])
-    o += 2 * K - 1
-    return E, phi, w_e, v_re, v_im, u[o:o + B], u[o + B:o + 2 * B]
-
-
-def _xz_of(E, phi, w, v_re, v_im, i_re, i_im, lay: _Layout):
-    """State ``x`` and algebraic ``z`` vectors of a fidelity from the network quantities."""
-    import casadi as ca
-
-    d, a = list(lay.dyn), list(lay.alg)
-    x = ca.vertcat(E, phi, w, i_re[d] if d else ca.SX(0, 1), i_im[d] if d else ca.SX(0, 1))
-    z = ca.vertcat(v_re, v_im, i_re[a] if a else ca.SX(0, 1), i_im[a] if a else ca.SX(0, 1))
-    return x, z
-
-
-def _unpack_xz(x, z, lay: _Layout):
-    """Inverse of :func:`_xz_of`: (x_dg, v_re, v_im, i_re, i_im) with currents in branch order."""
-    import casadi as ca
-
-    N, K = lay.N, lay.K
-    nd, na = len(lay.dyn), len(lay.alg)
-    x_dg = x[0:3 * N]
-    v_re, v_im = z[0:K], z[K:2 * K]
-    parts_re: list[Any] = [None] * lay.B
-    parts_im: list[Any] = [None] * lay.B
-    for j, b in enumerate(lay.dyn):
-        parts_re[b], parts_im[b] = x[3 * N + j], x[3 * N + nd + j]
-    for j, b in enumerate(lay.alg):
-        parts_re[b], parts_im[b] = z[2 * K + j], z[2 * K + na + j]
-    return x_dg, v_re, v_im, ca.vertcat(*parts_re), ca.vertcat(*parts_im)
-
-
-def _dae(eqs: dict, lay: _Layout, I_ref: float, V_ref: float):
-    """``(f, g)`` of a fidelity: ``dx/dt = f``, ``0 = g`` (scaled KCL in A, drops in V)."""
-    import casadi as ca
-
-    d, a = list(lay.dyn), list(lay.alg)
-    f = ca.vertcat(eqs["f_dg"], *(
-        [eqs["drop_re"][d] / eqs["L"][d], eqs["drop_im"][d] / eqs["L"][d]] if d else []))
-    g = ca.vertcat(eqs["kcl_re"] / I_ref, eqs["kcl_im"] / I_ref, *(
-        [eqs["drop_re"][a] / V_ref, eqs["drop_im"][a] / V_ref] if a else []))
-    return f, g
-
-
-def _pf_residual(eqs: dict, net: Network, lay: _Layout, I_ref: float):
-    """Power-flow residual: the equilibrium ``f = 0, g = 0`` of the static network, scaled.
-
-    ``(ω_s − m·P − ω_e)/ω_s`` (equal frequency), ``(E_s − n·Q − E)/E_s`` (voltage droop), KCL
-    (per ``I_ref``) and every branch equation (per ``V_n``). The φ rows of ``f`` vanish
-    identically at ``ω_i = ω_e``.
-    """
-    import casadi as ca
-
-    N = net.N
-    f = eqs["f_dg"]
-    w_f = ca.DM(net.w_f)
-    return ca.vertcat(f[2 * N:3 * N] / (w_f * net.w_s), f[0:N] / (w_f * net.E_s),
-                      eqs["kcl_re"] / I_ref, eqs["kcl_im"] / I_ref,
-                      eqs["drop_re"] / net.V_n, eqs["drop_im"] / net.V_n)
-
-
-def _scales(net: Network) -> tuple[float, float]:
-    Zc = np.abs(net.R_c + 1j * net.w_n * net.L_c)
-    S_ref = net.p * net.V_n**2 / float(np.min(Zc))
-    return S_ref / (net.p * net.V_n), net.V_n
-
-
 # -- the model ----------------------------------------------------------------------------------
 
 
@@ -512,24 +407,24 @@ class NetworkModel:
         o = ca.DM.ones(N) if online is None else online
         return ca.dot(o, x_dg[2 * N:3 * N]) / ca.sum1(o)
 
-    def _pf_functions(self, net: Network, lay: _Layout):
+    def _pf_functions(self, net: Network, lay: Layout):
         key = f"pf:{net.scenario}"
         if key not in self._cache:
             import casadi as ca
 
             u = ca.SX.sym("u", lay.nu)
-            E, phi, w_e, v_re, v_im, i_re, i_im = _split_u(u, lay)
+            E, phi, w_e, v_re, v_im, i_re, i_im = split_u(u, lay)
             x_dg = ca.vertcat(E, phi, w_e * ca.DM.ones(net.N))
             eqs = network_equations(net, x_dg, v_re, v_im, i_re, i_im, w_e, power_at=self.power_at,
                                     w_react=self._w_react(w_e, net, x_dg))
-            I_ref, _ = _scales(net)
-            r = _pf_residual(eqs, net, lay, I_ref)
+            I_ref, _ = scales(net)
+            r = pf_residual(eqs, net, lay, I_ref)
             F = ca.Function("pf", [u], [r, ca.jacobian(r, u), eqs["P"], eqs["Q"]])
             self._cache[key] = F
         return self._cache[key]
 
     def _lin_functions(self, net: Network, dynamic: bool):
-        lay = _layout(net, dynamic)
+        lay = layout(net, dynamic)
         key = f"lin:{net.scenario}:{dynamic}"
         if key not in self._cache:
             import casadi as ca
@@ -537,17 +432,17 @@ class NetworkModel:
             x = ca.SX.sym("x", lay.nx)
             z = ca.SX.sym("z", lay.nz)
             w = ca.SX.sym("w_e")
-            x_dg, v_re, v_im, i_re, i_im = _unpack_xz(x, z, lay)
+            x_dg, v_re, v_im, i_re, i_im = unpack_xz(x, z, lay)
             eqs = network_equations(net, x_dg, v_re, v_im, i_re, i_im, w, power_at=self.power_at,
                                     w_react=self._w_react(w, net, x_dg))
-            f, g = _dae(eqs, lay, *_scales(net))
+            f, g = dae(eqs, lay, *scales(net))
             F = ca.Function("dae_jacobians", [x, z, w], [f, g, ca.jacobian(f, x), ca.jacobian(f, z),
                                                 ca.jacobian(g, x), ca.jacobian(g, z)])
             self._cache[key] = F
         return self._cache[key]
 
     # -- the islanded droop power flow --------------------------------------------------------
-    def _guesses(self, net: Network, lay: _Layout, scenario):
+    def _guesses(self, net: Network, lay: Layout, scenario):
         """Start points: the simplified analytic equilibrium (15)-(20), then E = E_s, φ = 0."""
         bus = CommonBus.from_spec(self.spec, scenario.load_scale, scenario.name)
         with np.errstate(invalid="ignore"):     # (17) outside its domain: initial_guess clips it
@@ -563,7 +458,7 @@ class NetworkModel:
 
     def _network_solution(self, net: Network, E, phi, w_e) -> np.ndarray:
         """Node voltages and branch currents of the linear static network fed by ``E∠φ``."""
-        lay = _layout(net, dynamic=False)
+        lay = layout(net, dynamic=False)
         F = self._lin_functions(net, dynamic=False)
         x = np.concatenate([E, phi, np.full(net.N, w_e)])
         z0 = np.zeros(lay.nz)
@@ -579,7 +474,7 @@ class NetworkModel:
             Newton did not converge from any start point; the message gives the residual.
         """
         net = self.network(scenario)
-        lay = _layout(net, dynamic=False)
+        lay = layout(net, dynamic=False)
         F = self._pf_functions(net, lay)
         K = net.K
         best: tuple[float, Any] = (math.inf, None)
@@ -689,12 +584,12 @@ class NetworkModel:
         )
 
     # -- the state matrix ---------------------------------------------------------------------
-    def state_names(self, net: Network, lay: _Layout) -> list[str]:
+    def state_names(self, net: Network, lay: Layout) -> list[str]:
         names = [f"{d}.E" for d in net.names] + [f"{d}.phi" for d in net.names] + [f"{d}.w" for d in net.names]
         bn = net.branch_names
         return names + [f"{bn[b]}.i_d" for b in lay.dyn] + [f"{bn[b]}.i_q" for b in lay.dyn]
 
-    def null_vector(self, lay: _Layout, i: np.ndarray) -> np.ndarray:
+    def null_vector(self, lay: Layout, i: np.ndarray) -> np.ndarray:
         """``A·v = 0``: every angle +1 and every current state rotated, ``δi = j·i_e``."""
         v = np.zeros(lay.nx)
         N = lay.N
@@ -705,7 +600,7 @@ class NetworkModel:
         v[3 * N + nd:3 * N + 2 * nd] = i[d].real
         return v
 
-    def _equilibrium_xz(self, pf: dict, lay: _Layout) -> tuple[np.ndarray, np.ndarray]:
+    def _equilibrium_xz(self, pf: dict, lay: Layout) -> tuple[np.ndarray, np.ndarray]:
         v, i, net = pf["v"], pf["i"], pf["net"]
         d, a = list(lay.dyn), list(lay.alg)
         x = np.concatenate([pf["E"], pf["phi"], np.full(net.N, pf["w_e"]), i[d].real, i[d].imag])
@@ -716,7 +611,7 @@ class NetworkModel:
         """``A = f_x − f_z·g_z⁻¹·g_x`` at the power-flow point, every block by CasADi AD."""
         pf = op.power_flow
         net = pf["net"]
-        lay = _layout(net, self.dynamic)
+        lay = layout(net, self.dynamic)
         F = self._lin_functions(net, self.dynamic)
         x, z = self._equilibrium_xz(pf, lay)
         _, _, fx, fz, gx, gz = (np.array(a) for a in F(x, z, pf["w_e"]))
@@ -743,8 +638,8 @@ class NetworkModel:
         import casadi as ca
 
         net = self.network(scenario)
-        lay_pf = _layout(net, dynamic=False)
-        lay = _layout(net, self.dynamic)
+        lay_pf = layout(net, dynamic=False)
+        lay = layout(net, self.dynamic)
         N = net.N
 
         def col(v):
@@ -757,19 +652,19 @@ class NetworkModel:
         R_c, L_c = Z * ca.cos(th), Z * ca.sin(th) / net.w_n
         kw = {"R_c": R_c, "L_c": L_c, "m": m, "n": n, "power_at": self.power_at}
         u = ca.SX.sym("u", lay_pf.nu)
-        E, phi, w_e, v_re, v_im, i_re, i_im = _split_u(u, lay_pf)
+        E, phi, w_e, v_re, v_im, i_re, i_im = split_u(u, lay_pf)
         x_dg = ca.vertcat(E, phi, w_e * ca.DM.ones(N))
         eqs = network_equations(net, x_dg, v_re, v_im, i_re, i_im, w_e, w_react=self._w_react(w_e, net, x_dg), **kw)
-        I_ref, V_ref = _scales(net)
-        residual = _pf_residual(eqs, net, lay_pf, I_ref)
+        I_ref, V_ref = scales(net)
+        residual = pf_residual(eqs, net, lay_pf, I_ref)
         # state matrix: DAE of the fidelity in its own symbols, evaluated at x(u), z(u)
         xs, zs, ws = ca.SX.sym("x", lay.nx), ca.SX.sym("z", lay.nz), ca.SX.sym("w")
-        x_dg_s, vr, vi, ir, ii = _unpack_xz(xs, zs, lay)
+        x_dg_s, vr, vi, ir, ii = unpack_xz(xs, zs, lay)
         eqs_s = network_equations(net, x_dg_s, vr, vi, ir, ii, ws, w_react=self._w_react(ws, net, x_dg_s), **kw)
-        f, g = _dae(eqs_s, lay, I_ref, V_ref)
+        f, g = dae(eqs_s, lay, I_ref, V_ref)
         fx, fz, gx, gz = ca.jacobian(f, xs), ca.jacobian(f, zs), ca.jacobian(g, xs), ca.jacobian(g, zs)
         A_s = fx - ca.mtimes(fz, ca.solve(gz, gx)) if lay.nz else fx
-        x_u, z_u = _xz_of(E, phi, w_e * ca.DM.ones(N), v_re, v_im, i_re, i_im, lay)
+        x_u, z_u = xz_of(E, phi, w_e * ca.DM.ones(N), v_re, v_im, i_re, i_im, lay)
         A = ca.substitute([A_s], [ca.vertcat(xs, zs, ws)], [ca.vertcat(x_u, z_u, w_e)])[0]
         # null vector (angles and rotated currents) and the reduction of linear.py, symbolically
         d = list(lay.dyn)
@@ -789,7 +684,7 @@ class NetworkModel:
         try:
             return self.power_flow(scenario)["u"]
         except InfeasibleOperatingPoint:
-            lay = _layout(net, False)
+            lay = layout(net, False)
             E0, phi0, w0 = next(iter(self._guesses(net, lay, scenario)))
             z = self._network_solution(net, E0, phi0, w0)
             K = net.K
@@ -831,7 +726,7 @@ class NetworkModel:
         op = self.operating_point(scenario)
         pf = op.power_flow
         net: Network = pf["net"]
-        lay = _layout(net, self.dynamic)
+        lay = layout(net, self.dynamic)
         N, w_e = net.N, pf["w_e"]
         params = self.parameter_names(net)
         xs, zs, ps = ca.SX.sym("x", lay.nx), ca.SX.sym("z", lay.nz), ca.SX.sym("p", len(params))
@@ -844,7 +739,7 @@ class NetworkModel:
             return ca.vertcat(*[pv[f"{b.kind}.{b.name}.{kind}"] if b.kind in ("load", "line")
                                 else ca.SX(getattr(b, kind)) for b in net.branches])
 
-        x_dg, vr, vi, ir, ii = _unpack_xz(xs, zs, lay)
+        x_dg, vr, vi, ir, ii = unpack_xz(xs, zs, lay)
         online = per_unit("online")
         eqs = network_equations(
             net, x_dg, vr, vi, ir, ii, w_e, R_c=per_unit("R"), L_c=per_unit("L"), m=per_unit("m"),
@@ -852,7 +747,7 @@ class NetworkModel:
             R_b=per_branch("R") if net.branches else None, L_b=per_branch("L") if net.branches else None,
             load_scale=pv["load_scale"], E_s=pv["E_s"], w_s=pv["w_s"], power_at=self.power_at,
             w_react=self._w_react(w_e, net, x_dg, online))
-        f, g = _dae(eqs, lay, *_scales(net))
+        f, g = dae(eqs, lay, *scales(net))
         V = ca.sqrt(vr**2 + vi**2)
         Fs = ca.Function("fxz", [xs, zs, ps], [f, g, ca.jacobian(g, zs), eqs["P"], eqs["Q"], V])
         x, p = ca.MX.sym("x", lay.nx), ca.MX.sym("p", len(params))
@@ -907,16 +802,3 @@ def _branch_flows(net: Network, v: np.ndarray, i: np.ndarray, S_branch: np.ndarr
 def _newton(F, u: np.ndarray, tol: float, max_iter: int) -> tuple[np.ndarray, float]:
     """Damped Newton on ``r(u) = 0`` with the exact CasADi Jacobian (``F(u) -> (r, J)``)."""
     return damped_newton(lambda v: F(v)[0], lambda v: F(v)[1], u, tol, max_iter)
-
-
-# -- moved ----------------------------------------------------------------------------------------
-
-
-def __getattr__(name: str):
-    """``verify_with_network`` lives in :mod:`lvmg_design.design.netcheck` now (a design workflow,
-    not part of the model); the old name still resolves, without an import edge upward."""
-    if name == "verify_with_network":
-        import importlib
-
-        return importlib.import_module("lvmg_design.design.netcheck").verify_with_network
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

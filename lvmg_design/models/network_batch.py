@@ -33,15 +33,10 @@ from ..linear import reduce
 from ..newton import damped_newton
 from ..spec import Spec
 from .detailed import INNER_PARAMS, DetailedModel, inner_equilibrium
+from .kernel import dae, layout, pf_residual, scales, split_u, unpack_xz
 from .network import (
     Network,
     NetworkModel,
-    _dae,
-    _layout,
-    _pf_residual,
-    _scales,
-    _split_u,
-    _unpack_xz,
     network_equations,
 )
 
@@ -127,14 +122,14 @@ class NetworkBatch:
             kw = {"R_c": p[0:N], "L_c": p[N:2 * N], "m": p[2 * N:3 * N], "n": p[3 * N:4 * N],
                   "R_b": p[4 * N:4 * N + nb] if nb else None, "L_b": p[4 * N + nb:4 * N + 2 * nb] if nb else None,
                   "power_at": self.model.power_at}
-            lay_pf = _layout(net, dynamic=False)
+            lay_pf = layout(net, dynamic=False)
             u = ca.SX.sym("u", lay_pf.nu)
-            E, phi, w_e, v_re, v_im, i_re, i_im = _split_u(u, lay_pf)
+            E, phi, w_e, v_re, v_im, i_re, i_im = split_u(u, lay_pf)
             x_dg = ca.vertcat(E, phi, w_e * ca.DM.ones(N))
             eqs = network_equations(net, x_dg, v_re, v_im, i_re, i_im, w_e,
                                     w_react=self.model._w_react(w_e, net, x_dg), **kw)
-            I_ref, _ = _scales(net)
-            r = _pf_residual(eqs, net, lay_pf, I_ref)
+            I_ref, _ = scales(net)
+            r = pf_residual(eqs, net, lay_pf, I_ref)
             F = _Dense(ca.Function("pf_p", [u, p], [r, ca.jacobian(r, u), eqs["P"], eqs["Q"]]))
             lay, G, X = self._dae_functions(sc, net, u, p, kw)
             try:
@@ -159,12 +154,12 @@ class NetworkBatch:
         ``X(u, p)`` (``None``: the state is the power flow's) of one scenario."""
         import casadi as ca
 
-        lay = _layout(net, self.dynamic)
+        lay = layout(net, self.dynamic)
         xs, zs, ws = ca.SX.sym("x", lay.nx), ca.SX.sym("z", lay.nz), ca.SX.sym("w")
-        x_dg_s, vr, vi, ir, ii = _unpack_xz(xs, zs, lay)
+        x_dg_s, vr, vi, ir, ii = unpack_xz(xs, zs, lay)
         eqs = network_equations(net, x_dg_s, vr, vi, ir, ii, ws,
                                 w_react=self.model._w_react(ws, net, x_dg_s), **kw)
-        f, g = _dae(eqs, lay, *_scales(net))
+        f, g = dae(eqs, lay, *scales(net))
         return lay, _jacobians(f, g, xs, zs, ws, p), None
 
     def _state(self, sc: _Scenario, u: np.ndarray, p: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -318,13 +313,13 @@ class DetailedBatch(NetworkBatch):
         import casadi as ca
 
         net_phys = self.model.physical_network(scenario)
-        lay = _layout(net_phys, dynamic=True)
+        lay = layout(net_phys, dynamic=True)
         N = net.N
         q = self._inner_q(net, p, kw)
         xs, zs, ws = ca.SX.sym("x", 8 * N + lay.nx), ca.SX.sym("z", lay.nz), ca.SX.sym("w")
         net_kw = {k: kw[k] for k in ("m", "n", "R_b", "L_b")}
         f, g, *_ = self.model._equations(net_phys, xs, zs, ws, q, net_kw)
-        E, phi, w_e, _, _, i_re, i_im = _split_u(u, _layout(net, dynamic=False))
+        E, phi, w_e, _, _, i_re, i_im = split_u(u, layout(net, dynamic=False))
         xin = inner_equilibrium(E, phi, w_e, i_re[0:N], i_im[0:N], q, net.w_n)
         return lay, _jacobians(f, g, xs, zs, ws, p), _Dense(ca.Function("inner_p", [u, p], [xin]))
 

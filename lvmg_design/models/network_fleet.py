@@ -42,12 +42,11 @@ from ..linear import StateMatrix
 from ..modal import ModalResult, Mode
 from ..results import FleetScenarioResult
 from ..spec import Spec
+from .kernel import layout, split_u
 from .network import (
     DEFAULT_SHUNT_SHARE,
     Network,
     NetworkModel,
-    _layout,
-    _split_u,
     network_equations,
 )
 from .simplified import CommonBus, analytic_equilibrium, initial_guess
@@ -340,8 +339,8 @@ class NetworkFleetModel(NetworkModel):
         cp = self._class_params(params)
         sl = super().symbolic(scenario, cp)
         net = self.network(scenario)
-        lay_pf = _layout(net, dynamic=False)
-        E, phi, w_e, v_re, v_im, i_re, i_im = _split_u(sl.unknowns, lay_pf)
+        lay_pf = layout(net, dynamic=False)
+        E, phi, w_e, v_re, v_im, i_re, i_im = split_u(sl.unknowns, lay_pf)
         C, k = net.N, self.counts
         spec_Z = np.hypot(net.R_c, net.w_n * net.L_c)
         spec_th = np.arctan2(net.w_n * net.L_c, net.R_c)
