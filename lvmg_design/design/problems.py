@@ -1242,13 +1242,11 @@ def _not_worse_than_common_scale(spec: Spec, result: DesignResult, model, equili
         return result                 # no common scale fits the bounds: nothing to compare
     vm = result.verify_model or result.model
     st = _one_parameter_stage(common_spec, "min-Z", par, vm, equilibrium, sdp, float(par.starts[0][1][0]))
-    per = min_z_parametrisation(spec)
     w_n = spec.system.nominal_frequency
     names = _varied_names(spec, "min-Z")
     Z0 = sum(abs(d.coupling.impedance(w_n)) for d in spec.dgs if d.name in names)
     Z_per = sum(d["Z"] for d in result.dgs if d["name"] in names)
     obj_per = Z_per / Z0 if result.ok else None      # no verified per-DG design: the common scale is the answer
-    del per
     compare = {"common_scale": float(st.x[0]) if st.verified else None, "per_dg": obj_per,
                "seconds": st.solver.get("seconds")}
     opt = dict(result.optimality or {})
@@ -1279,15 +1277,3 @@ def _critical(ver, c) -> dict:
     return {**s.check.critical, "scenario": s.scenario,
             "binding": _CONSTRAINT_OF.get(s.check.binding, s.check.binding)}
 
-
-def _failed(ver) -> str:
-    parts = []
-    for s in ver.scenarios:
-        if not s.check.passed:
-            parts.append(f"eigenvalues in {s.scenario!r}: {', '.join(s.check.violations)}")
-        if not s.certificate.passed:
-            parts.append(f"Lyapunov certificate in {s.scenario!r}")
-    if ver.bracket is not None and not ver.bracket.agrees:
-        b = ver.bracket
-        parts.append(f"bracketing root {b.root} vs answer {b.answer} ({b.note or 'differs'})")
-    return "; ".join(parts) or "unknown"
