@@ -615,7 +615,8 @@ def _check_search_budget(p: int, network: bool) -> None:
 
 
 def _objective_value(result, command: str) -> float:
-    """ΣZ of the varied DGs (min-Z) or the mean droop factor relative to the spec (max-droop)."""
+    """ΣZ of the varied DGs (min-Z, ohm) or the mean droop gain ``m`` of the varied DGs (max-droop, rad/s
+    per W; its ratio between two designs of one spec is the ratio of their mean droop factors)."""
     rows = [d for d in result.dgs if d["varied"]]
     if command == "min-Z":
         return float(sum(d["Z"] for d in rows))

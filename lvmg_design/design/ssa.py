@@ -434,10 +434,11 @@ def _callback(name: str, blocks: list[Block], eps_rel: float, nX: int):
     return vector_callback(name, nX, m, values, jac)
 
 
-def normalise(A_r, A0: np.ndarray) -> tuple[object, np.ndarray, float, float | None]:
+def normalise(A_r, A0: np.ndarray) -> tuple[object, np.ndarray, float, float | None, object]:
     """Balanced ``(T⁻¹·A_r·T)/s`` with ``s`` the median |λ| of the *slow* modes, and the normalised cut.
 
-    Returns ``(A_n expression, A_n at the start, s, cut/s or None, states to eliminate or None)``
+    Returns ``(A_n expression, A0 balanced and scaled the same way, s, cut/s or None, states to eliminate
+    or None)``
     (:func:`qss_states`; the fast-mode cut is taken on the matrix after that elimination).
     """
     import casadi as ca
