@@ -18,12 +18,12 @@ from pathlib import Path
 
 #: keys whose values are wall-clock times (or derived from them)
 TIMING_KEYS = {"seconds", "build_seconds", "wall_seconds", "elapsed", "time_s", "duration", "budget_seconds",
-               "ipopt_seconds"}
+               "ipopt_seconds", "rate"}
 
 
 def _timing(key: str) -> bool:
     k = key.lower()
-    return k in TIMING_KEYS or k.endswith("seconds") or k.endswith("_s") or k.endswith("(s)")
+    return k in TIMING_KEYS or k.endswith("seconds") or k.endswith("(s)")       # not "_s": E_s, w_s are values
 
 
 def diff(a, b, path: str, rtol: float, out: list[str]) -> None:
