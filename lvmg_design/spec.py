@@ -478,9 +478,11 @@ class Design(_Base):
         "exact eigenvalues (spectral), smoothed spectral abscissa via Lyapunov equations (ssa), per-mode rows "
         "on the verification network model itself with exact eigenvalue derivatives (modal, fleet scale), "
         "or chosen by measurement (auto)")
-    verify_model: Literal["simplified", "network-static", "network-dynamic"] = Field(
-        "network-dynamic", description="model a design must meet the constraints in to be solved or feasible "
-        "(designs made with a lower fidelity are continued in it); simplified: the published method alone")
+    verify_model: Literal["simplified", "network-static", "network-dynamic", "detailed"] | None = Field(
+        None, description="model a design must meet the constraints in to be solved or feasible "
+        "(designs made with a lower fidelity are continued in it); simplified: the published method alone; "
+        "default: the most faithful model the spec supports (detailed where every DG has inner: data, "
+        "else network-dynamic)")
     robust: _Bool = Field(
         False, description="min-Z / max-droop meet the constraints at every point of the tolerances box "
         "(scenario approach with a worst-case search over the box; lvmg_design/design/robust.py)")
@@ -579,6 +581,28 @@ class Spec(_Base):
         data = self.model_dump(by_alias=True, exclude_none=True)
         _apply_path(data, split_path(path), fn, self.system.nominal_frequency, path)
         return _validate(data, source=None)
+
+    def with_values(self, items: Any) -> Spec:
+        """:meth:`replace` for every ``(path, value)`` of ``items`` in turn, with one dump and one validation."""
+        items = list(items)
+        if not items:
+            return self
+        data = self.model_dump(by_alias=True, exclude_none=True)
+        for path, value in items:
+            _apply_path(data, split_path(path), lambda _old, v=value: v, self.system.nominal_frequency, path)
+        return _validate(data, source=None)
+
+    def edited(self, edit: Any) -> Spec:
+        """A new, validated spec from ``edit(data)`` applied in place to this spec's mapping (as in YAML,
+        SI values): for changes that are not a value at a path (a flag, a key removed, a list filtered)."""
+        data = self.model_dump(by_alias=True, exclude_none=True)
+        edit(data)
+        return _validate(data, source=None)
+
+    @classmethod
+    def from_mapping(cls, data: Any, source: str | None = None) -> Spec:
+        """A validated spec from a mapping as read from YAML (``source``: the file, for messages)."""
+        return _validate(data, source)
 
 
 _LISTS = {"dgs", "loads", "lines", "scenarios"}

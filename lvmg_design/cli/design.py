@@ -75,7 +75,7 @@ def _write_designed_spec(path: str | None, which: str, result, as_json: bool, li
     header = [f"Designed by: {_command_line()}  ({when})",
               f"{which}: status {result.status}, verified in {result.verify_model or result.model}; "
               "values in SI (ohm, H, rad/s per W, V per var), couplings in the input's form, angles in degrees",
-              "Check it: lvmg-design check THIS_FILE --model network-dynamic"]
+              f"Check it: lvmg-design check THIS_FILE --model {result.verify_model or result.model}"]
     try:
         written = write_spec_file(path, spec_yaml(result.spec, header, like=like))
     except OSError as exc:            # disk full, permissions changed since the check before work
@@ -108,8 +108,14 @@ def _run_design(which: str, spec: str, model, equilibrium, min_damping, min_deca
         if not as_json:
             raise
         # --json always prints the document, with status and reason (issue 10, point 6)
-        emit_json({"command": which, "status": "failed", "reason": " ".join(str(exc).split()),
-                   "model": model or sp.analysis.model, "verify_model": sp.design.verify_model})
+        from ..design.fidelity import default_verify_model
+
+        vm = default_verify_model(sp)
+        from ..design.outcome import Evidence, decide_status
+
+        emit_json({"command": which, "status": decide_status(Evidence(error=True)).value,
+                   "reason": " ".join(str(exc).split()),
+                   "model": model or sp.analysis.model, "verify_model": vm.model, "verify_model_reason": vm.reason})
         raise Failed() from None
     # the files first, the claim last: an interrupt before the status line leaves neither a claim nor a
     # half-written file (the writers are atomic and stop at an interrupt, lvmg_design._signals)

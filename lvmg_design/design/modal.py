@@ -72,6 +72,13 @@ def applies(spec, model: str, par) -> bool:
         return False
     if c.max_frequency_deviation is not None or c.max_voltage_deviation is not None:
         return False
+    # operating limits (lvmg_design.oplimits), voltage-dependent loads and secondary loops have no rows or
+    # states in this formulation: the other formulations design those problems
+    if any(getattr(c, k, None) is not None for k in ("node_voltage", "max_loading", "frequency_band",
+                                                      "min_load_served")):
+        return False
+    if getattr(spec, "secondary", None) is not None or any(not ld.is_impedance for ld in spec.loads):
+        return False
     if getattr(par, "constraints", None):
         return False
     from ..errors import SpecError
@@ -169,17 +176,8 @@ class ModalEvaluator:
         import casadi as ca
 
         from ..constraints import is_droop_state
-        from ..models.network import (
-            NetworkModel,
-            _dae,
-            _layout,
-            _pf_residual,
-            _scales,
-            _split_u,
-            _unpack_xz,
-            _xz_of,
-            network_equations,
-        )
+        from ..models.kernel import dae, layout, pf_residual, scales, split_u, unpack_xz, xz_of
+        from ..models.network import NetworkModel, network_equations
 
         self.spec, self.par, self.model = spec, par, model
         self.c = spec.constraints
@@ -191,7 +189,7 @@ class ModalEvaluator:
         self.scenarios: list[_Scenario] = []
         for sc in spec.scenarios:
             net = self.mdl.network(sc)
-            lay_pf, lay = _layout(net, False), _layout(net, dyn)
+            lay_pf, lay = layout(net, False), layout(net, dyn)
             N = net.N
 
             def col(v, N=N):
@@ -203,20 +201,20 @@ class ModalEvaluator:
             kw = {"R_c": Z * ca.cos(th), "L_c": Z * ca.sin(th) / net.w_n, "m": m, "n": n,
                   "power_at": self.mdl.power_at}
             u = ca.SX.sym("u", lay_pf.nu)
-            E, phi, w_e, v_re, v_im, i_re, i_im = _split_u(u, lay_pf)
+            E, phi, w_e, v_re, v_im, i_re, i_im = split_u(u, lay_pf)
             x_dg = ca.vertcat(E, phi, w_e * ca.DM.ones(N))
             eqs = network_equations(net, x_dg, v_re, v_im, i_re, i_im, w_e,
                                     w_react=self.mdl._w_react(w_e, net, x_dg), **kw)
-            I_ref, V_ref = _scales(net)
-            r = _pf_residual(eqs, net, lay_pf, I_ref)
+            I_ref, V_ref = scales(net)
+            r = pf_residual(eqs, net, lay_pf, I_ref)
             F_pf, pf_pats, pf_offs, _ = _nz_function("pf", [u, X], [r, ca.jacobian(r, u), ca.jacobian(r, X)])
             xs, zs, ws = ca.SX.sym("x", lay.nx), ca.SX.sym("z", lay.nz), ca.SX.sym("w")
-            x_dg_s, vr, vi, ir, ii = _unpack_xz(xs, zs, lay)
+            x_dg_s, vr, vi, ir, ii = unpack_xz(xs, zs, lay)
             eqs_s = network_equations(net, x_dg_s, vr, vi, ir, ii, ws,
                                       w_react=self.mdl._w_react(ws, net, x_dg_s), **kw)
-            f, g = _dae(eqs_s, lay, I_ref, V_ref)
+            f, g = dae(eqs_s, lay, I_ref, V_ref)
             blocks = [ca.jacobian(f, xs), ca.jacobian(f, zs), ca.jacobian(g, xs), ca.jacobian(g, zs)]
-            x_u, z_u = _xz_of(E, phi, w_e * ca.DM.ones(N), v_re, v_im, i_re, i_im, lay)
+            x_u, z_u = xz_of(E, phi, w_e * ca.DM.ones(N), v_re, v_im, i_re, i_im, lay)
             blocks = ca.substitute(blocks, [ca.vertcat(xs, zs, ws)], [ca.vertcat(x_u, z_u, w_e)])
             F_blk, blk_pats, blk_offs, vec = _nz_function("blk", [u, X], blocks)
             dvec = ca.sparsify(ca.jacobian(vec, ca.vertcat(u, X)))

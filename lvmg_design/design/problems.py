@@ -23,6 +23,8 @@ from ..models import build_model, network_fleet
 from ..spec import Spec
 from . import classes, modal, nlp
 from .crosscheck import cross_check
+from .fidelity import FIDELITY, continuation_models, verification_model  # noqa: F401  (FIDELITY: re-export)
+from .outcome import Evidence, Status, decide_status
 from .result import DesignResult
 from .starts import with_line_start
 
@@ -187,15 +189,7 @@ def replace_many(sp: Spec, items: list[tuple[str, float]]) -> Spec:
     The same spec as the chained :meth:`Spec.replace` (tested); chained, a design of N DGs validated
     2N specs of N DGs per point (measured: 4400 validations, 4.3 s of a 20-DG per-DG min-Z of 11.6 s).
     """
-    from ..paths import split_path
-    from ..spec import _apply_path, _validate
-
-    if not items:
-        return sp
-    data = sp.model_dump(by_alias=True, exclude_none=True)
-    for path, value in items:
-        _apply_path(data, split_path(path), lambda _old, v=value: v, sp.system.nominal_frequency, path)
-    return _validate(data, source=None)
+    return sp.with_values(items)
 
 
 # -- max-droop ----------------------------------------------------------------------------------
@@ -279,8 +273,6 @@ def max_droop_parametrisation(spec: Spec) -> nlp.Parametrisation:
 
 # -- the shared driver ------------------------------------------------------------------------
 
-#: fidelity order of the models: a design is verified in the highest of its own and ``design.verify_model``
-FIDELITY = {"simplified": 0, "network-static": 1, "network-dynamic": 2, "detailed": 3}
 #: geometric step of the one-parameter search (as ``check``) and brentq's relative tolerance
 _STEP = 1.25
 _RTOL = 1e-9
@@ -386,12 +378,8 @@ PROPORTIONAL_START = 0.95
 
 def _proportional_max_droop(spec: Spec, model, equilibrium, sdp) -> DesignResult | None:
     """Proportional max-droop of ``spec`` by bracketing (None: no common factor fits the bounds)."""
-    from ..spec import _validate
-
-    data = spec.model_dump(by_alias=True, exclude_none=True)
-    data["design"]["max_droop"]["proportional"] = True
     try:
-        prop_spec = _validate(data, None)
+        prop_spec = spec.edited(lambda data: data["design"]["max_droop"].update(proportional=True))
         par = max_droop_parametrisation(prop_spec)
     except SpecError:
         return None
@@ -433,7 +421,7 @@ def _not_worse_than_proportional(spec: Spec, result: DesignResult, prop: DesignR
         return result
     k = prop.scale if prop.ok else None
     per = _mean_factor(spec, result.dgs) if result.ok else None
-    compare = {"proportional": k, "per_dg": per, "proportional_status": prop.status}
+    compare = {"proportional": k, "per_dg": per, "proportional_status": prop.status.value}
     opt = dict(result.optimality or {})
     opt["proportional_comparison"] = compare
     if k is not None and (per is None or k > per * (1 + COMMON_SCALE_SLACK)):
@@ -442,13 +430,10 @@ def _not_worse_than_proportional(spec: Spec, result: DesignResult, prop: DesignR
                f"the per-DG design found none ({result.status}: {result.reason or 'no verified design'})")
         sp = None
         if prop.spec is not None:                  # the designed spec, with the per-DG problem it answers
-            from ..spec import _validate
-
-            data = prop.spec.model_dump(by_alias=True, exclude_none=True)
-            data["design"]["max_droop"]["proportional"] = False
-            sp = _validate(data, None)
+            sp = prop.spec.edited(lambda data: data["design"]["max_droop"].update(proportional=False))
         return dc_replace(
-            prop, status="feasible", spec=sp, scale=None, optimality={**(prop.optimality or {}), **opt},
+            prop, status=decide_status(Evidence(verified=True)), spec=sp, scale=None,
+            optimality={**(prop.optimality or {}), **opt},
             solver={**prop.solver, "replaced": result.solver, "replaced_by": "proportional bracketing"},
             warnings=(*result.warnings, f"{why}; returning the proportional design (bracketing in "
                       f"{prop.verify_model}), verified, not proven optimal among per-DG designs"),
@@ -539,31 +524,6 @@ def _rel_margin(spec: Spec, model: str, equilibrium: str | None) -> float | None
     """Smallest relative constraint margin over every scenario (as ``check``); None: no operating point."""
     rel = _worst(spec, model, equilibrium)[0]
     return None if rel == -math.inf else rel
-
-
-def verification_model(spec: Spec, design_model: str) -> tuple[str, list[str]]:
-    """The model a design must meet the constraints in (``design.verify_model``), and notes for the output.
-
-    The higher fidelity of the design's own model and ``design.verify_model``; a network model that
-    cannot represent the spec falls back to the design model, and says so.
-    """
-    notes: list[str] = []
-    vm = spec.design.verify_model
-    if FIDELITY[vm] < FIDELITY[design_model]:
-        notes.append(f"design.verify_model is {vm}, below the design model: verified with {design_model}")
-        vm = design_model
-    if vm != design_model and vm != "simplified":
-        from ..models.network import Network
-
-        try:
-            Network.from_spec(spec)
-        except SpecError as exc:
-            notes.append(f"{vm} cannot represent this spec ({exc.one_line()}): verified with {design_model}")
-            vm = design_model
-    if vm == "simplified":
-        notes.append("verified with the simplified model alone (design.verify_model: simplified): the "
-                     "published method, lines and inductor currents neglected")
-    return vm, notes
 
 
 @dataclass
@@ -1037,6 +997,67 @@ def _stage_summary(st: _Stage, par, vm: str, vm_check: dict | None, objective) -
     return d
 
 
+
+def _continued_stage(spec, command, par, prev: _Stage, mname: str, equilibrium, sdp, ipopt, formulation,
+                     warnings: list, polish: bool = True) -> _Stage:
+    """The NLP stage in ``mname`` warm-started from the previous stage's answer (point 3 of issue 10).
+
+    The start is the previous answer where it meets the constraints in ``mname``, else that answer moved
+    along its ray until it does (:func:`_repair`, recorded as ``repaired``). A class fleet of more than
+    :data:`NETWORK_NLP_MAX_UNITS` expanded units in a model without class aggregation (``detailed``) is
+    not re-optimised: the previous class design moved along its ray is what ``mname`` verifies.
+    """
+    method_vm = _resolve_equilibrium(spec, mname, equilibrium)
+    x_from = prev.x
+    x_start = None
+    if x_from is not None:
+        if worst_margin(par.apply(spec, x_from), mname, method_vm) >= 0:
+            x_start = x_from
+        else:
+            x_start = _repair(spec, par, x_from, mname, method_vm)
+    repaired = None
+    if x_start is not None and x_start is not x_from:
+        repaired = _Stage(mname, method_vm, x_start, par.apply(spec, x_start), False, False,
+                          {"return_status": "moved along the ray of the previous answer"},
+                          source=f"{prev.model} answer moved along its ray")
+    start = (f"continued from {prev.model}", x_start) if x_start is not None else None
+    units = sum(d.count for d in spec.dgs)
+    if (x_start is not None and mname != "simplified" and units > NETWORK_NLP_MAX_UNITS
+            and any(d.count > 1 for d in spec.dgs) and not network_fleet.applies(spec, mname)):
+        warnings.append(f"{units} units in classes: the {mname} model has no class aggregation, so the "
+                        f"NLP is not re-run in it (over {NETWORK_NLP_MAX_UNITS} expanded units); the "
+                        f"{prev.model} class design moved along its ray is what {mname} verifies")
+        st2 = repaired if repaired is not None else _Stage(
+            mname, method_vm, x_start, par.apply(spec, x_start), False, False,
+            {"return_status": f"{prev.model} answer, confirmed in {mname} as it is"},
+            source=f"{prev.model} answer")
+        # the ray point sits on the boundary (relative margin ~1e-6), where the Lyapunov certificate
+        # can still fail: retreat along the ray into the feasible side, at most 0.1 %
+        t0 = time.perf_counter()
+        tries = 0
+        for step in (0.0, 1e-5, 1e-4, 1e-3):
+            tries += 1
+            f = 1.0 + step if par.better_down else 1.0 - step
+            xt = np.clip(x_start * f, par.lbx, par.ubx)
+            st2.x, st2.spec = xt, par.apply(spec, xt)
+            st2.verification = verify(st2.spec, mname, method_vm, sdp=sdp)
+            st2.verified = st2.verification.passed
+            if st2.verified:
+                break
+        st2.solver = {"name": "bracketing", "return_status": st2.solver.get("return_status", ""),
+                      "method": f"the {prev.model} class design along its ray, boundary in {mname} by brentq",
+                      "evaluations": tries, "seconds": time.perf_counter() - t0, "formulation": "bracketing",
+                      "states": None, "variables": len(x_start), "constraints": 0}
+        return st2
+    st2 = _nlp_stage(spec, command, par, mname, equilibrium, sdp, ipopt, formulation, start=start,
+                     polish=polish)
+    if repaired is not None:
+        repaired.verification = verify(repaired.spec, mname, method_vm, sdp=sdp)
+        repaired.verified = repaired.verification.passed
+        st2.repaired = repaired
+    return st2
+
+
 def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | None,
             equilibrium: str | None, sdp: bool, ipopt: dict | None = None,
             formulation: str | None = None) -> DesignResult:
@@ -1053,10 +1074,10 @@ def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | Non
        the lower-fidelity design model; ``infeasible`` = no design found meets them (reason).
     """
     design_model = model or spec.analysis.model
-    vm, notes = verification_model(spec, design_model)
+    vm, vm_reason, notes = verification_model(spec, design_model)
     # fleet scale (issue 19): where the modal formulation applies it designs in the verification model directly
     design_model, formulation = modal.route(spec, par, design_model, vm, formulation)
-    models = [design_model] if vm == design_model else [design_model, vm]
+    models = continuation_models(spec, design_model, vm)
     varied = _varied_names(spec, command)
     objective = _objective(par)
     c = spec.constraints
@@ -1079,56 +1100,9 @@ def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | Non
         st = _nlp_stage(spec, command, par, design_model, equilibrium, sdp, ipopt, formulation,
                         polish=vm == design_model)      # the exact polish of an ssa answer: in the final model
         stages.append(st)
-        if vm != design_model:
-            method_vm = _resolve_equilibrium(spec, vm, equilibrium)
-            x_from = st.x
-            x_start = None
-            if x_from is not None:
-                if worst_margin(par.apply(spec, x_from), vm, method_vm) >= 0:
-                    x_start = x_from
-                else:
-                    x_start = _repair(spec, par, x_from, vm, method_vm)
-            repaired = None
-            if x_start is not None and x_start is not x_from:
-                repaired = _Stage(vm, method_vm, x_start, par.apply(spec, x_start), False, False,
-                                  {"return_status": "moved along the ray of the previous answer"},
-                                  source=f"{design_model} answer moved along its ray")
-            start = (f"continued from {design_model}", x_start) if x_start is not None else None
-            units = sum(d.count for d in spec.dgs)
-            if (x_start is not None and vm != "simplified" and units > NETWORK_NLP_MAX_UNITS
-                    and any(d.count > 1 for d in spec.dgs) and not network_fleet.applies(spec, vm)):
-                warnings.append(f"{units} units in classes: the {vm} model has no class aggregation, so the "
-                                f"NLP is not re-run in it (over {NETWORK_NLP_MAX_UNITS} expanded units); the "
-                                f"{design_model} class design moved along its ray is what {vm} verifies")
-                st2 = repaired if repaired is not None else _Stage(
-                    vm, method_vm, x_start, par.apply(spec, x_start), False, False,
-                    {"return_status": f"{design_model} answer, confirmed in {vm} as it is"},
-                    source=f"{design_model} answer")
-                # the ray point sits on the boundary (relative margin ~1e-6), where the Lyapunov certificate
-                # can still fail: retreat along the ray into the feasible side, at most 0.1 %
-                t0 = time.perf_counter()
-                tries = 0
-                for step in (0.0, 1e-5, 1e-4, 1e-3):
-                    tries += 1
-                    f = 1.0 + step if par.better_down else 1.0 - step
-                    xt = np.clip(x_start * f, par.lbx, par.ubx)
-                    st2.x, st2.spec = xt, par.apply(spec, xt)
-                    st2.verification = verify(st2.spec, vm, method_vm, sdp=sdp)
-                    st2.verified = st2.verification.passed
-                    if st2.verified:
-                        break
-                st2.solver = {"name": "bracketing", "return_status": st2.solver.get("return_status", ""),
-                              "method": f"the {design_model} class design along its ray, boundary in {vm} by brentq",
-                              "evaluations": tries, "seconds": time.perf_counter() - t0, "formulation": "bracketing",
-                              "states": None, "variables": len(x_start), "constraints": 0}
-                repaired = None
-            else:
-                st2 = _nlp_stage(spec, command, par, vm, equilibrium, sdp, ipopt, formulation, start=start)
-            if repaired is not None:
-                repaired.verification = verify(repaired.spec, vm, method_vm, sdp=sdp)
-                repaired.verified = repaired.verification.passed
-                st2.repaired = repaired
-            stages.append(st2)
+        for mname in models[1:]:
+            stages.append(_continued_stage(spec, command, par, stages[-1], mname, equilibrium, sdp, ipopt,
+                                           formulation, warnings, polish=mname == vm))
 
     final = stages[-1]
     method_vm = final.method
@@ -1141,7 +1115,6 @@ def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | Non
     if final.verified:
         candidates.append(final)
     rep = final.repaired
-    rep_at = len(stages) - 1          # the continuation row of the stage this repair belongs to
     if rep is not None and rep.verified:
         candidates.append(rep)
     for lbl, x0 in final.feasible_starts:
@@ -1174,14 +1147,17 @@ def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | Non
                 final = st3
                 candidates.insert(0, st3)
     vm_checks = {}
-    for st in stages:
+    rows = [r for st in stages for r in (st.repaired, st) if r is not None]
+    for st in rows:
         if st.x is not None and st.model != vm:
             w = _worst(par.apply(spec, st.x), vm, method_vm)
             vm_checks[id(st)] = {"passed": w[0] >= 0, "margin": w[0] if math.isfinite(w[0]) else None,
                                  "binding": w[1], "scenario": w[2]}
-    continuation = [_stage_summary(st, par, vm, vm_checks.get(id(st)), objective) for st in stages]
-    if rep is not None:
-        continuation.insert(rep_at, _stage_summary(rep, par, vm, None, objective))
+    continuation = []
+    for st in stages:                 # a stage's repaired start (its warm start moved along the ray) first
+        if st.repaired is not None:
+            continuation.append(_stage_summary(st.repaired, par, vm, vm_checks.get(id(st.repaired)), objective))
+        continuation.append(_stage_summary(st, par, vm, vm_checks.get(id(st)), objective))
 
     def result(status, st: _Stage | None, reason=None, optimality=None, extra_warnings=()):
         sp = st.spec if st is not None and st.spec is not None else spec
@@ -1207,7 +1183,8 @@ def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | Non
             equilibrium_method=eq, dgs=_dg_rows(sp, varied), scale=scale, critical=crit,
             verification=st.verification if st is not None else None, reason=reason, solver=solver,
             constraints=constraints, spec=sp, warnings=tuple(warnings + list(extra_warnings)),
-            design_model=design_model, verify_model=vm, continuation=tuple(continuation),
+            design_model=design_model, verify_model=vm, verify_model_reason=vm_reason,
+            continuation=tuple(continuation),
             optimality=optimality,
         )
 
@@ -1227,8 +1204,10 @@ def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | Non
                 opt = _optimality(spec, par, best, vm, method_vm)
                 if best is final:
                     continuation[-1] = _stage_summary(final, par, vm, None, objective)
-        if best is final and final.converged and opt["holds"]:
-            return result("solved", best, optimality=opt)
+        status = decide_status(Evidence(verified=True, optimal=best is final and final.converged,
+                                        optimality_holds=bool(opt["holds"])))
+        if status is Status.SOLVED:
+            return result(status, best, optimality=opt)
         why = []
         if best is not final and final.converged and final.verified and final.x is not None:
             # IPOPT converged, to a local optimum worse than a verified candidate (e.g. the conservative ssa
@@ -1247,7 +1226,7 @@ def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | Non
             loose = [s["dg"] for s in opt["steps"] if s["breaks"] is False]
             why.append(f"a {OPTIMALITY_STEP:.0%} step on {', '.join(loose)} alone still meets the constraints: "
                        "not proven optimal")
-        return result("feasible", best, optimality=opt,
+        return result(status, best, optimality=opt,
                       extra_warnings=[f"status feasible (verified in {vm}, not proven optimal): " + "; ".join(why)])
     # nothing verified in the verification model
     lower = [s for s in stages if s.model != vm and s.verified]
@@ -1258,7 +1237,7 @@ def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | Non
                   f"violated in scenario {chk.get('scenario', '?')!r} (relative margin "
                   f"{chk.get('margin') if chk.get('margin') is not None else float('nan'):.3g}) and no "
                   f"{vm} design was found ({final.solver.get('return_status')})")
-        return result("optimistic", st, reason=reason)
+        return result(decide_status(Evidence(lower_only=True)), st, reason=reason)
     # infeasible: say which constraint binds at the best point tried
     tried = [(f"{s.source} in {s.model}", s.x) for s in stages if s.x is not None]
     tried += [(lbl, x0) for lbl, x0 in par.starts]
@@ -1285,12 +1264,12 @@ def _design(spec: Spec, command: str, par: nlp.Parametrisation, model: str | Non
                        f"{w[2]!r}): the constraints conflict there")
     sp_b = par.apply(spec, xb)
     return DesignResult(
-        command=command, status="infeasible", model=vm,
+        command=command, status=decide_status(Evidence()), model=vm,
         equilibrium_method="power-flow" if vm != "simplified" else (method_vm or ""),
         dgs=_dg_rows(sp_b, varied), scale=None, critical=None, verification=None, reason=reason,
         solver={**final.solver, "stages": [s.solver.get("return_status") for s in stages]},
         constraints=constraints, spec=sp_b, warnings=tuple(warnings), design_model=design_model,
-        verify_model=vm, continuation=tuple(continuation), binding=field_,
+        verify_model=vm, verify_model_reason=vm_reason, continuation=tuple(continuation), binding=field_,
     )
 
 
@@ -1308,24 +1287,18 @@ def _not_worse_than_common_scale(spec: Spec, result: DesignResult, model, equili
     """
     from dataclasses import replace as dc_replace
 
-    data = spec.model_dump(by_alias=True, exclude_none=True)
-    data["design"]["min_Z"]["common_scale"] = True
     try:
-        from ..spec import _validate
-
-        common_spec = _validate(data, None)
+        common_spec = spec.edited(lambda data: data["design"]["min_Z"].update(common_scale=True))
         par = min_z_parametrisation(common_spec)
     except SpecError:
         return result                 # no common scale fits the bounds: nothing to compare
     vm = result.verify_model or result.model
     st = _one_parameter_stage(common_spec, "min-Z", par, vm, equilibrium, sdp, float(par.starts[0][1][0]))
-    per = min_z_parametrisation(spec)
     w_n = spec.system.nominal_frequency
     names = _varied_names(spec, "min-Z")
     Z0 = sum(abs(d.coupling.impedance(w_n)) for d in spec.dgs if d.name in names)
     Z_per = sum(d["Z"] for d in result.dgs if d["name"] in names)
     obj_per = Z_per / Z0 if result.ok else None      # no verified per-DG design: the common scale is the answer
-    del per
     compare = {"common_scale": float(st.x[0]) if st.verified else None, "per_dg": obj_per,
                "seconds": st.solver.get("seconds")}
     opt = dict(result.optimality or {})
@@ -1334,13 +1307,15 @@ def _not_worse_than_common_scale(spec: Spec, result: DesignResult, model, equili
         why = (f"the per-DG answer (Σ Z/Σ Z⁰ = {obj_per:.6g}) is worse than the common scale {float(st.x[0]):.6g}"
                if obj_per is not None else f"the per-DG design found none ({result.status}: {result.reason})")
         common = DesignResult(
-            command="min-Z", status="feasible", model=vm, equilibrium_method=result.equilibrium_method,
+            command="min-Z", status=decide_status(Evidence(verified=True)), model=vm,
+            equilibrium_method=result.equilibrium_method,
             dgs=_dg_rows(st.spec, names), scale=float(st.x[0]),
             critical=_critical(st.verification, spec.constraints, st.spec),
             verification=st.verification, solver={**result.solver, "replaced_by": "common-scale bracketing"},
             constraints=result.constraints, spec=st.spec,
             warnings=(*result.warnings, f"{why} (bracketing in {vm}); returning the common-scale design"),
-            design_model=result.design_model, verify_model=vm, continuation=result.continuation,
+            design_model=result.design_model, verify_model=vm, verify_model_reason=result.verify_model_reason,
+            continuation=result.continuation,
             optimality=opt,
         )
         return common
@@ -1356,15 +1331,3 @@ def _critical(ver, c, spec: Spec) -> dict:
     return critical_and_binding(ver, spec, c, _CONSTRAINT_OF, _scale)
 
 
-
-def _failed(ver) -> str:
-    parts = []
-    for s in ver.scenarios:
-        if not s.check.passed:
-            parts.append(f"eigenvalues in {s.scenario!r}: {', '.join(s.check.violations)}")
-        if not s.certificate.passed:
-            parts.append(f"Lyapunov certificate in {s.scenario!r}")
-    if ver.bracket is not None and not ver.bracket.agrees:
-        b = ver.bracket
-        parts.append(f"bracketing root {b.root} vs answer {b.answer} ({b.note or 'differs'})")
-    return "; ".join(parts) or "unknown"

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from ..core import Result
+from .outcome import Status
 
 
 @dataclass(frozen=True, repr=False)
@@ -20,7 +21,10 @@ class DesignResult(Result):
       one-parameter problem bracketed) and a 1 % step of each varied DG toward a better objective
       breaks a constraint (``optimality``);
     - ``feasible``: verified in the verification model, not proven optimal (a warning says why);
-    - ``optimistic``: meets the constraints only in the lower-fidelity design model (``reason``);
+    - ``optimistic``: meets the constraints only in a lower-fidelity model: the design model (the
+      verification model found none), or the verification model itself where the cross-fidelity
+      re-check in a more faithful one rejects the design (``reason`` names it;
+      ``status_in_verify_model`` keeps the verification model's own verdict);
     - ``infeasible``: no design found meets them, with ``reason`` naming the constraint, the
       scenario and, where a bound decides, the bound (``binding``);
     - ``not-robust`` (``design.robust``): the worst-case search or the Monte Carlo certificate still
@@ -30,7 +34,7 @@ class DesignResult(Result):
     main_table = "Design"
 
     command: str                       # "min-Z" | "max-droop"
-    status: str                        # "solved" | "infeasible"
+    status: Status                     # solved | feasible | optimistic | not-robust | infeasible (a str too)
     model: str
     equilibrium_method: str
     dgs: tuple[dict, ...]              # per spec DG: name, Z, theta, R, L, m, n, varied
@@ -45,15 +49,21 @@ class DesignResult(Result):
     cross_check: dict | None = None    # network-dynamic re-check of a simplified design (crosscheck.py)
     design_model: str | None = None    # the model of the first stage (--model / analysis.model)
     verify_model: str | None = None    # the model the design is verified in (design.verify_model)
+    verify_model_reason: str | None = None   # why that model (design/fidelity.py: the spec's key, or the data)
     continuation: tuple[dict, ...] = ()   # every stage: model, answer, verdict in the verification model
     optimality: dict | None = None     # multipliers, 1 % steps per DG, common-scale comparison
     binding: str | None = None         # infeasible: the constraint (or bound) that decides
     robust: dict | None = None         # design.robust: worst case, cost, certificate (design/robust.py)
+    #: the status in the verification model alone, where a more faithful re-check changed it (issue 25)
+    status_in_verify_model: str | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "status", Status(self.status))       # one type, whoever built the result
 
     @property
     def ok(self) -> bool:
         """A design that meets the constraints in the verification model (exit 0)."""
-        return self.status in ("solved", "feasible")
+        return self.status.ok
 
     def text(self) -> str:
         """The text ``lvmg-design`` prints for this result (also ``str(result)``)."""
@@ -62,16 +72,16 @@ class DesignResult(Result):
         return design_text(self)
 
     def brief(self) -> dict:
-        return {"command": self.command, "status": self.status, "model": self.model, "scale": self.scale}
+        return {"command": self.command, "status": self.status.value, "model": self.model, "scale": self.scale}
 
     @property
     def solved(self) -> bool:
-        return self.status == "solved"
+        return self.status is Status.SOLVED
 
     def to_dict(self) -> dict:
         out: dict = {
             "command": self.command,
-            "status": self.status,
+            "status": self.status.value,
             "model": self.model,
             "equilibrium_method": self.equilibrium_method,
             "dgs": [dict(d) for d in self.dgs],
@@ -84,6 +94,8 @@ class DesignResult(Result):
             "warnings": list(self.warnings),
             "design_model": self.design_model or self.model,
             "verify_model": self.verify_model or self.model,
+            "verify_model_reason": self.verify_model_reason or "design.verify_model",
+            "status_in_verify_model": str(self.status_in_verify_model or self.status),
             "continuation": [dict(s) for s in self.continuation],
         }
         out["verification"]["model"] = self.verify_model or self.model
@@ -180,7 +192,7 @@ class DesignResult(Result):
             out["Optimality"] = pd.DataFrame(rows_o)
         if self.robust is not None:
             out["Robust"] = _robust_table(self.robust)
-        summary = {"status": self.status, "design model": self.design_model, "verification model":
+        summary = {"status": self.status.value, "design model": self.design_model, "verification model":
                    self.verify_model, "scale (-)": self.scale, "reason": self.reason,
                    **{f"solver {k}": v for k, v in self.solver.items()}}
         if self.verification is not None and self.verification.bracket is not None:
