@@ -16,6 +16,7 @@ import yaml
 
 from lvmg_design.certify import verify
 from lvmg_design.design import modal, problems
+from lvmg_design.design.nlp import NlpOutcome
 from lvmg_design.spec import _validate
 
 DATA = Path(__file__).resolve().parent / "data" / "fleet_current_path.json"
@@ -102,7 +103,7 @@ def test_one_parameter_answer_equals_the_exact_bracketing():
     """A common scale on every coupling: the modal SQP on one variable against brentq on the exact margin."""
     spec = bus(3, design={"min_Z": {"common_scale": True}, "verify_model": "network-static"})
     par = problems.min_z_parametrisation(spec)
-    out = modal.solve(spec, par, par.starts[1][1], "network-static")
+    out = NlpOutcome(**modal.solve(spec, par, par.starts[1][1], "network-static"))
     assert out.success
     name, lo, hi, _above = par.one_parameter
     b = problems.bracket_boundary(
@@ -118,7 +119,7 @@ def test_identical_dgs_with_coalescing_droop_modes_solve():
     The 20-DG case runs in benchmarks/bench_fleet_design.py ("identical min-Z 20"), too slow for make test."""
     spec = bus(8, identical=True)
     par = problems.min_z_parametrisation(spec)
-    out = modal.solve(spec, par, par.starts[1][1], "network-dynamic")
+    out = NlpOutcome(**modal.solve(spec, par, par.starts[1][1], "network-dynamic"))
     assert out.success, out.return_status
     assert verify(par.apply(spec, out.x), "network-dynamic", None, sdp=False).passed
     # below the upper bound by far (the start): the design moved onto the boundary

@@ -724,8 +724,9 @@ def optimise_sqp(ev: ModalEvaluator, x0: np.ndarray, max_iter: int = MAX_ITER, m
                         bound, pt.f, sr.m)
 
 
-def solve(spec, par, x0: np.ndarray, model: str, ipopt: dict | None = None):
-    """The modal design from ``x0`` in ``model``, as an :class:`lvmg_design.design.nlp.NlpOutcome`.
+def solve(spec, par, x0: np.ndarray, model: str, ipopt: dict | None = None) -> dict:
+    """The modal design from ``x0`` in ``model``: the fields of :class:`lvmg_design.design.nlp.NlpOutcome`
+    (a dict, so that this module does not import :mod:`.nlp`, which dispatches here).
 
     The answer must also pass the verification (:func:`lvmg_design.certify.verify`: a dense
     eigen-decomposition of the whole stiff ``A_r`` and the Lyapunov certificate). Where the optimum puts
@@ -736,7 +737,6 @@ def solve(spec, par, x0: np.ndarray, model: str, ipopt: dict | None = None):
     smallest such move to a quarter decade) until the verification passes it.
     """
     from ..certify import verify
-    from .nlp import NlpOutcome
 
     t_b = time.perf_counter()
     ev = ModalEvaluator(spec, par, model)
@@ -774,7 +774,7 @@ def solve(spec, par, x0: np.ndarray, model: str, ipopt: dict | None = None):
                 x, status = moved(t), f"{status}; moved {t:.1e} along its ray into the verification's feasible set"
                 break
             bad = t
-    return NlpOutcome(success=out.success, return_status=status, x=x,
+    return dict(success=out.success, return_status=status, x=x,
                       objective=float(ev.f_fun(x)[0]), iterations=out.iterations, seconds=time.perf_counter() - t0,
                       build_seconds=build, variables=par.x.numel(), constraints=out.rows,
                       methods={sc.name: "power-flow" for sc in spec.scenarios}, certificates=(),

@@ -139,7 +139,7 @@ def solve(spec, mdl, par: Parametrisation, x0: np.ndarray, ipopt: dict | None = 
     if formulation == "modal":            # fleet scale (issue 19): numeric rows on the network model itself
         from . import modal
 
-        return modal.solve(spec, par, x0, mdl.name, ipopt)
+        return NlpOutcome(**modal.solve(spec, par, x0, mdl.name, ipopt))
     t_build = time.perf_counter()
     c = spec.constraints
     sigma, zeta = c.min_decay_rate, c.min_damping_ratio
