@@ -169,7 +169,11 @@ def test_default_config_design_is_verified_optimal_and_written(run_cli, tmp_path
     for i, d in enumerate(designed["dgs"]):
         data = json.loads(json.dumps(designed))
         c = data["dgs"][i]["coupling"]
-        c["Z"] = c["Z"] * 0.99
+        # the written spec keeps the input's coupling form (R/L, R/X or Z/theta): 1 % smaller |Z| at the same
+        # angle is every magnitude field times 0.99
+        for key in ("Z", "R", "L", "X"):
+            if key in c:
+                c[key] = float(c[key]) * 0.99
         one = tmp_path / f"smaller_{i}.yaml"
         one.write_text(yaml.safe_dump(data), encoding="utf-8")
         code, stdout, _ = run_cli("check", one, "--model", "network-dynamic", "--json")
