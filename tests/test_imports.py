@@ -137,13 +137,20 @@ def test_every_module_imports_alone_in_a_fresh_interpreter():
             "importlib.import_module(m)\n")
     optional = {"lvmg_design.importers.pandapower"}
     failures = []
-    procs = {m: subprocess.Popen([sys.executable, "-c", code, m], cwd=ROOT, stdout=subprocess.PIPE,
-                                 stderr=subprocess.PIPE, text=True)
-             for m in MODULES if m != "lvmg_design.__main__"}
-    for m, p in procs.items():
-        _, err = p.communicate(timeout=120)
-        if p.returncode and not (m in optional and "ModuleNotFoundError" in err):
-            failures.append(f"{m}: {err.strip().splitlines()[-1] if err.strip() else p.returncode}")
+    from concurrent.futures import ThreadPoolExecutor
+
+    def run(m: str) -> subprocess.CompletedProcess:
+        # each module's own 120 s from its own start (a fresh interpreter imports one module in ~1 s; the
+        # margin is for a loaded machine): a few at a time, so a busy machine does not time all of them out
+        return subprocess.run([sys.executable, "-c", code, m], cwd=ROOT, capture_output=True, text=True,
+                              timeout=120)
+
+    modules = [m for m in MODULES if m != "lvmg_design.__main__"]
+    with ThreadPoolExecutor(max_workers=4) as pool:
+        for m, p in zip(modules, pool.map(run, modules), strict=True):
+            err = p.stderr
+            if p.returncode and not (m in optional and "ModuleNotFoundError" in err):
+                failures.append(f"{m}: {err.strip().splitlines()[-1] if err.strip() else p.returncode}")
     assert not failures, "\n".join(failures)
 
 
