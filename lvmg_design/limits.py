@@ -13,6 +13,8 @@ variable                    default    what it bounds
 ``LVMG_MAX_GRID_POINTS``    10000      ``sweep --steps``
 ``LVMG_MAX_SAMPLES``        1000000    ``study --samples``
 ``LVMG_MAX_SIM_VALUES``     50000000   ``simulate``: output points (t_end/dt + 1) x states
+``LVMG_MAX_SECONDS``        900        estimated seconds of a ``study`` on the per-sample path
+                                       (secondary loops, voltage-dependent loads; :func:`study_seconds`)
 ``LVMG_MAX_SPEC_BYTES``     16 MiB     size of the spec file (:mod:`lvmg_design.yamlload`)
 ``LVMG_MAX_YAML_NODES``     2000000    YAML nodes after alias expansion (:mod:`lvmg_design.yamlload`)
 ==========================  =========  ==================================================================
@@ -39,7 +41,21 @@ DEFAULTS = {
     "LVMG_MAX_GRID_POINTS": 10_000,
     "LVMG_MAX_SAMPLES": 1_000_000,
     "LVMG_MAX_SIM_VALUES": 50_000_000,
+    "LVMG_MAX_SECONDS": 900,
 }
+
+#: sustained rate of a dense eigen-decomposition on one core (flop/s), on the safe side of the 2-core
+#: test machine under load (``scipy.linalg.eig`` of a 600-state matrix with vectors: ~5e9 flop/s)
+EIG_FLOPS = 3e9
+#: flop of one modal analysis of n states (eigenvalues and vectors, ~25·n³)
+EIG_WORK = 25.0
+#: seconds of one sample and scenario of the per-sample study path besides the eigenvalues: the sample's
+#: spec, the model build, the operating point (Newton), the margins. Measured on the paper microgrid
+#: (2 DGs, 50 % constant power, secondary loops) under a loaded 2-core machine: 0.045 s per sample in
+#: simplified (16 states), 0.078 s in network-dynamic (28 states), ``.venv/bin/python /tmp/loads2_t.py``
+#: in the loads2 report; ``PER_SAMPLE_BASE + PER_SAMPLE_PER_STATE·n`` gives 0.072 s and 0.096 s
+PER_SAMPLE_BASE = 0.04
+PER_SAMPLE_PER_STATE = 2e-3
 
 # states per unit of each model path (an estimate where the model adds branch states)
 # (paper microgrid, 2 DGs, 2 loads, 1 line: network-dynamic 14 states, estimated 16; detailed 30, estimated 32)
@@ -55,12 +71,29 @@ class Limits:
     grid_points: int
     samples: int
     sim_values: int
+    seconds: int = DEFAULTS["LVMG_MAX_SECONDS"]
 
     @classmethod
     def from_env(cls) -> Limits:
         get = {k: _env_int(k, v) for k, v in DEFAULTS.items()}
         return cls(states=get["LVMG_MAX_STATES"], grid_points=get["LVMG_MAX_GRID_POINTS"],
-                   samples=get["LVMG_MAX_SAMPLES"], sim_values=get["LVMG_MAX_SIM_VALUES"])
+                   samples=get["LVMG_MAX_SAMPLES"], sim_values=get["LVMG_MAX_SIM_VALUES"],
+                   seconds=get["LVMG_MAX_SECONDS"])
+
+
+def per_sample_seconds(states: int) -> float:
+    """Estimated seconds of one sample and scenario on the per-sample study path (``states`` states)."""
+    return PER_SAMPLE_BASE + PER_SAMPLE_PER_STATE * states + EIG_WORK * float(states) ** 3 / EIG_FLOPS
+
+
+def study_seconds(spec: Any, samples: int, model: str | None = None) -> float | None:
+    """Estimated seconds of a ``study`` of ``samples`` samples on the per-sample path, ``None`` when the
+    batched models serve ``spec`` (:func:`lvmg_design.study.needs_per_sample`)."""
+    from .study import needs_per_sample
+
+    if not needs_per_sample(spec):
+        return None
+    return samples * len(spec.scenarios) * per_sample_seconds(estimate_states(spec, model))
 
 
 def estimate_states(spec: Any, model: str | None = None, expanded: bool = False) -> int:
@@ -113,6 +146,13 @@ def check_budgets(spec: Any, params: dict[str, Any], limits: Limits | None = Non
     samples = params.get("--samples")
     if samples is not None and samples > lim.samples:
         raise _refuse("--samples", "a study of", samples, lim.samples, "LVMG_MAX_SAMPLES")
+    if samples is not None and samples > 0:
+        seconds = study_seconds(spec, int(samples), model)
+        if seconds is not None and seconds > lim.seconds:
+            raise _refuse("--samples", f"a study of {samples} samples x {len(spec.scenarios)} scenarios on the "
+                          "per-sample path (secondary loops or voltage-dependent loads: each sample built and "
+                          "analysed as check does) would take about", seconds, lim.seconds, "LVMG_MAX_SECONDS",
+                          " s")
     t_end, dt = params.get("--t-end"), params.get("--dt")
     if t_end is not None and dt is not None and t_end > 0 and dt > 0 and math.isfinite(t_end / dt):
         values = (t_end / dt + 1.0) * states

@@ -41,6 +41,8 @@ _DG_FIELDS = ("m", "n", "coupling.Z", "coupling.theta", "coupling.R", "coupling.
 #: inner-loop fields (``--model detailed`` only; the names of :data:`lvmg_design.dynamics.INNER_KINDS`)
 _INNER_FIELDS = tuple(f"inner.{k}" for k in INNER_KINDS)
 _LOAD_FIELDS = ("R", "X", "L", "P", "Q")
+#: a load model's shares and exponents (the per-sample path only: :func:`needs_per_sample`)
+_LOAD_MODEL_FIELDS = ("model.z", "model.i", "model.p", "model.np", "model.nq")
 
 
 @dataclass(frozen=True)
@@ -71,7 +73,7 @@ def varied_fields(spec: Spec) -> list[Varied]:
         if head == "dgs" and rest in _DG_FIELDS + _INNER_FIELDS:
             items = [(i, d.name) for i, d in enumerate(spec.dgs) if sel in ("*", d.name)]
             kind = "dg"
-        elif head == "loads" and rest in _LOAD_FIELDS:
+        elif head == "loads" and rest in _LOAD_FIELDS + _LOAD_MODEL_FIELDS:
             items = [(i, ld.name) for i, ld in enumerate(spec.loads) if sel in ("*", ld.name)]
             kind = "load"
         else:
@@ -115,7 +117,8 @@ class Problem:
     max_volt: float | None
     varied: tuple[Varied, ...]
     model: str = "simplified"        # the fidelity evaluated
-    spec: Spec | None = None         # the nominal spec (network models: topology, start points)
+    spec: Spec | None = None         # the nominal spec (network models, per-sample path)
+    per_sample: bool = False         # every sample through check's exact path (needs_per_sample)
 
 
 #: the fidelities ``study`` evaluates (``--model``)
@@ -130,14 +133,10 @@ def problem_of(spec: Spec, equilibrium: str | None = None, model: str | None = N
     if name not in STUDY_MODELS:
         field = "model" if model else "analysis.model"
         raise SpecError([(field, f"study evaluates {', '.join(STUDY_MODELS)}; not {name!r}")])
-    if spec.secondary is not None:
-        raise SpecError([("secondary", "study's batched models take primary droop only in this version; analyze, "
-                          "check, sweep, simulate and the designs take the secondary loops")])
-    for i, ld in enumerate(spec.loads):
-        if not ld.is_impedance:
-            raise SpecError([(f"loads[{i}].model", "study's batched models take constant-impedance loads only "
-                              "in this version; analyze, check, sweep, simulate and the designs take this load")])
     varied = tuple(varied_fields(spec))
+    per_sample = needs_per_sample(spec)
+    if per_sample:
+        _check_share_box(spec, varied)
     inner = [v for v in varied if v.field.startswith("inner.")]
     if inner and name != "detailed":
         raise SpecError([(f"tolerances.{inner[0].path}", f"an inner-loop tolerance needs --model detailed "
@@ -160,8 +159,46 @@ def problem_of(spec: Spec, equilibrium: str | None = None, model: str | None = N
         equilibrium=equilibrium or spec.analysis.equilibrium, min_decay=c.min_decay_rate,
         min_damping=c.min_damping_ratio, max_freq=c.max_frequency_deviation,
         max_volt=c.max_voltage_deviation, varied=varied,
-        model=name, spec=spec if name != "simplified" else None,
+        model=name, spec=spec if name != "simplified" or per_sample else None, per_sample=per_sample,
     )
+
+
+def needs_per_sample(spec: Spec) -> bool:
+    """True when the batched models cannot evaluate ``spec``: a ``secondary`` block, a load with a
+    voltage characteristic (``loads[].model`` other than constant impedance), or a tolerance on a
+    load model's share or exponent (``loads.L1.model.p``). Such a study evaluates every sample
+    through the exact path ``check`` takes (:func:`_per_sample_batch`)."""
+    if spec.secondary is not None or any(not ld.is_impedance for ld in spec.loads):
+        return True
+    return any(split_path(p)[0] == "loads" and len(split_path(p)) > 2 and split_path(p)[2] == "model"
+               for p in spec.tolerances)
+
+
+def _check_share_box(spec: Spec, varied: tuple[Varied, ...]) -> None:
+    """``SpecError`` naming the tolerance when a corner of the box leaves a load model invalid.
+
+    The shares follow the path setter (:func:`lvmg_design.spec._load_model_with`): ``z = 1 − i − p``
+    after ``p`` or ``i``, ``p`` after ``z``. Each share is multilinear in the factors of one load,
+    so its extremes over the box are at the vertices: every vertex of every load's varied model
+    fields is tried (at most 2⁵) before any sample is drawn.
+    """
+    import itertools
+
+    by_load: dict[int, list[Varied]] = {}
+    for v in varied:
+        if v.kind == "load" and v.field.startswith("model."):
+            by_load.setdefault(v.index, []).append(v)
+    for fields in by_load.values():
+        for signs in itertools.product((-1.0, 1.0), repeat=len(fields)):
+            sp = spec
+            try:
+                for v, sg in zip(fields, signs, strict=True):
+                    sp = sp.scale(v.path, 1.0 + sg * v.tolerance)
+            except SpecError as exc:
+                names = ", ".join(f"tolerances.{v.path}" for v in fields)
+                why = "; ".join(f"{f}: {m}" for f, m in exc.problems) if hasattr(exc, "problems") else str(exc)
+                raise SpecError([(f"tolerances.{fields[0].path}", f"a corner of the box of {names} "
+                                  f"gives an invalid load model ({why})")]) from None
 
 
 def draw_factors(problem: Problem, samples: int, seed: int) -> np.ndarray:
@@ -247,6 +284,8 @@ def evaluate_batch(problem: Problem, factors: np.ndarray) -> dict[str, np.ndarra
     """
     from .models.simplified import structural_vector
 
+    if problem.per_sample:
+        return _per_sample_batch(problem, factors)
     if problem.model != "simplified":
         return _network_batch(problem, factors)
     K, C = factors.shape[0], problem.counts.size
@@ -380,6 +419,54 @@ def _network_batch(problem: Problem, factors: np.ndarray) -> dict[str, np.ndarra
             out["feasible"][k, s] = True
             for key, value in margins(res, problem).items():
                 out[key][k, s] = value
+    return out
+
+
+def _per_sample_batch(problem: Problem, factors: np.ndarray) -> dict[str, np.ndarray]:
+    """:func:`evaluate_batch` through the exact per-sample path of ``check``.
+
+    Each sample's spec (:func:`sample_spec`) is built (:func:`lvmg_design.models.build_model`),
+    every scenario analysed (:func:`lvmg_design.analysis.analyze_scenario`) and its margins taken
+    by :func:`lvmg_design.constraints.evaluate`, the functions ``check`` calls: the verdict of a
+    sample is the verdict ``check`` gives its spec. Used for the specs the batched models do not
+    take (:func:`needs_per_sample`): secondary loops, voltage-dependent loads. A sample whose
+    operating point does not exist (or is refused by :mod:`lvmg_design.safety`) is infeasible,
+    as ``check`` exits 1 on it. ``exact`` is True where the simplified model used the exact equilibrium.
+    """
+    from .analysis import analyze_scenario
+    from .constraints import evaluate
+    from .models import build_model
+
+    K, S = factors.shape[0], len(problem.scenarios)
+    keys = ("abscissa", "crit_im", "zeta", "decay", "damping", "frequency", "voltage", "w_e")
+    out = {k: np.full((K, S), np.nan) for k in keys}
+    out["feasible"] = np.zeros((K, S), dtype=bool)
+    out["exact"] = np.zeros((K, S), dtype=bool)
+    for k in range(K):
+        spec = sample_spec(problem, factors[k])
+        try:
+            mdl = build_model(spec, problem.model, problem.equilibrium)
+        except InfeasibleOperatingPoint:
+            continue
+        for s, sc in enumerate(spec.scenarios):
+            try:
+                with np.errstate(invalid="ignore"):      # acos outside [-1, 1] under auto: exact follows
+                    res = analyze_scenario(mdl, sc, participation=False)
+            except InfeasibleOperatingPoint:
+                continue
+            chk = evaluate(res, spec.constraints, spec.system.E_s, spec.system.w_s)
+            crit = res.modal.critical
+            out["feasible"][k, s] = True
+            out["exact"][k, s] = res.op.method == "exact"
+            out["abscissa"][k, s] = crit.re
+            out["crit_im"][k, s] = abs(crit.im)
+            out["decay"][k, s] = chk.margins["decay (1/s)"]
+            out["damping"][k, s] = chk.margins["damping (-)"]
+            out["zeta"][k, s] = chk.margins["damping (-)"] + problem.min_damping
+            out["w_e"][k, s] = res.op.w_e
+            for key in ("frequency", "voltage"):
+                if _MARGINS[key] in chk.margins:
+                    out[key][k, s] = chk.margins[_MARGINS[key]]
     return out
 
 
@@ -552,7 +639,7 @@ def run_study(spec: Spec, samples: int, seed: int = 0, scheduler: str | None = N
         raise SpecError([("samples", "give at least 1 sample")], source="option")
     problem = problem_of(spec, equilibrium, model)
     factors = draw_factors(problem, samples, seed)
-    size = BATCH if problem.model == "simplified" else NETWORK_BATCH
+    size = BATCH if problem.model == "simplified" and not problem.per_sample else NETWORK_BATCH
     batches = [factors[i:i + size] for i in range(0, samples, size)]
     results: list[dict[str, np.ndarray] | None] = [None] * len(batches)
     if scheduler is None:
@@ -572,7 +659,10 @@ def run_study(spec: Spec, samples: int, seed: int = 0, scheduler: str | None = N
     if "fallback" in values and values["fallback"].any():
         notes.append(f"{int(values['fallback'].any(axis=1).sum())} samples needed the full power flow "
                      "(Newton from the nominal point did not converge)")
-    if problem.model != "simplified":
+    if problem.per_sample:
+        notes.append("secondary loops or voltage-dependent loads: every sample through check's exact path "
+                     f"(build the model, analyse, margins), in batches of {NETWORK_BATCH}")
+    elif problem.model != "simplified":
         notes.append(f"{problem.model}: the shunt resistances of inductive nodes keep their nominal values")
     return StudyResult(name=spec.name, samples=samples, seed=seed, scheduler=scheduler, problem=problem,
                        factors=factors, values=values, passed=passed, relative=relative, notes=tuple(notes))

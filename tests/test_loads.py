@@ -231,14 +231,17 @@ def test_min_z_with_constant_power_loads_is_verified(tmp_path, run_cli):
     assert res.modal.critical.damping_ratio >= 0.1 - 1e-3
 
 
-def test_study_refuses_voltage_dependent_loads_naming_the_field(tmp_path, run_cli):
+def test_study_takes_voltage_dependent_loads(tmp_path, run_cli):
     spec = _with_models(load_spec(PAPER), ZIP)
     d = spec.model_dump(by_alias=True, exclude_none=True)
     d["tolerances"] = {"dgs.*.m": 0.1}
     path = tmp_path / "zip.yaml"
     path.write_text(yaml.safe_dump(d))
-    code, _, err = run_cli("study", str(path), "--samples", "4")
-    assert code == 2 and "loads[0].model" in err and "Traceback" not in err
+    code, out, err = run_cli("study", str(path), "--samples", "4", "--json")
+    # the per-sample path (tests/test_study_per_sample.py checks its verdicts against check)
+    assert code in (0, 1) and "Traceback" not in err
+    doc = json.loads(out)
+    assert doc["samples"] == 4 and any("per-sample" in n or "exact path" in n for n in doc["notes"])
 
 
 def test_pandapower_shares_are_mapped():

@@ -166,11 +166,14 @@ def test_non_finite_gains_exit_2_naming_the_field(tmp_path, run_cli):
     assert d["name"]
 
 
-def test_study_refuses_the_loops_naming_the_field(tmp_path, run_cli):
+def test_study_takes_the_loops(tmp_path, run_cli):
     d = yaml.safe_load(PAPER.read_text())
     d["secondary"] = CENTRAL
     d["tolerances"] = {"dgs.*.m": 0.1}
     path = tmp_path / "sec.yaml"
     path.write_text(yaml.safe_dump(d))
-    code, _, err = run_cli("study", str(path), "--samples", "4")
-    assert code == 2 and "secondary" in err and "Traceback" not in err
+    code, out, err = run_cli("study", str(path), "--samples", "4", "--json")
+    # the per-sample path (tests/test_study_per_sample.py checks its verdicts against check)
+    assert code in (0, 1) and "Traceback" not in err
+    doc = json.loads(out)
+    assert doc["samples"] == 4 and any("exact path" in n for n in doc["notes"])

@@ -178,7 +178,7 @@ def worst_case(box: Box, k: float, extra: np.ndarray | None = None, seed: int = 
     """
     from scipy.optimize import minimize
 
-    network = box.problem.model != "simplified"
+    network = box.problem.model != "simplified" or box.problem.per_sample     # the slow paths
     limit = MAX_VERTICES_NETWORK if network else MAX_VERTICES
     rng = np.random.default_rng(seed)
     cands = [np.zeros((1, box.p)), _corner_candidates(box, k, limit),
@@ -247,7 +247,7 @@ def robust_ray(box: Box, bounds: tuple[float, float], better_down: bool,
     k0 = min(max(1.0, lower), upper)
     S = [np.zeros(box.p)]
     # the vertices that matter: the worst ones of the base design (violated ones first)
-    network = box.problem.model != "simplified"
+    network = box.problem.model != "simplified" or box.problem.per_sample     # the slow paths
     corners = _corner_candidates(box, k0, MAX_VERTICES_NETWORK if network else MAX_VERTICES)
     mg = box.margins(corners, k0)
     for j in np.argsort(mg)[:STARTS]:
@@ -514,14 +514,15 @@ PILOT_SAMPLES = 40
 
 
 def study_rate(spec: Spec, model: str, equilibrium: str | None) -> float:
-    """Samples per second of a ``study`` of ``spec`` in ``model``, ``inf`` for the simplified model.
+    """Samples per second of a ``study`` of ``spec`` in ``model``, ``inf`` for the simplified model's
+    batches (measured too where the spec takes the per-sample path, :func:`lvmg_design.study.needs_per_sample`).
 
     Two pilots (``PILOT_SAMPLES // 4`` and ``PILOT_SAMPLES`` samples): the difference of their
     times is the per-sample cost without the compilation each study does once.
     """
-    from ..study import run_study
+    from ..study import needs_per_sample, run_study
 
-    if model == "simplified":
+    if model == "simplified" and not needs_per_sample(spec):
         return math.inf
     times = []
     for n in (PILOT_SAMPLES // 4, PILOT_SAMPLES):
@@ -534,7 +535,7 @@ def study_rate(spec: Spec, model: str, equilibrium: str | None) -> float:
 
 def certificate_plan(model: str, requested: int, rate: float) -> tuple[int, str]:
     """Samples of the certificate in ``model`` and the sentence saying why that many."""
-    if model == "simplified":
+    if model == "simplified" and not math.isfinite(rate):
         return requested, ""
     affordable = max(CERTIFICATE_MIN_NETWORK, int(CERTIFICATE_SECONDS * rate)) if math.isfinite(rate) else requested
     n = min(requested, affordable)
@@ -566,7 +567,10 @@ def check_robust(spec: Spec) -> None:
 
     p = len(varied_fields(spec))
     _check_budget(spec.design.certificate_samples)
-    network = (spec.design.verify_model != "simplified" or spec.analysis.model != "simplified")
+    from ..study import needs_per_sample
+
+    network = (spec.design.verify_model != "simplified" or spec.analysis.model != "simplified"
+               or needs_per_sample(spec))      # secondary loops, voltage-dependent loads: per sample as check
     _check_search_budget(p, network)
 
 
