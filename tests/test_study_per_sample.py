@@ -110,3 +110,28 @@ def test_batches_do_not_change_the_numbers():
     st = run_study(parse_spec(yaml.safe_dump(d)), 23, seed=5)      # batches of 20 and 3
     whole = evaluate_batch(st.problem, st.factors)
     np.testing.assert_array_equal(whole["abscissa"], st.values["abscissa"])
+
+
+def test_robust_min_z_with_the_loops_meets_every_corner_by_check(tmp_path, run_cli):
+    """``min-Z --robust`` takes the per-sample path; its design is checked at every vertex of the box by
+    ``check`` of hand-built specs (m scaled in the document), independent of the design's own search."""
+    import itertools
+
+    d = _doc({"dgs.*.m": 0.1})
+    d["constraints"] = {"min_damping_ratio": 0.1}      # binds near the nominal min-Z answer (ζ ~ 0.17 today)
+    d["design"] = {"verify_model": "simplified"}
+    path, out_spec = tmp_path / "rb.yaml", tmp_path / "designed.yaml"
+    path.write_text(yaml.safe_dump(d))
+    code, out, err = run_cli("min-Z", str(path), "--robust", "--certificate-samples", "50", "--json",
+                             "--write-spec", str(out_spec))
+    assert code == 0 and "Traceback" not in err
+    doc = json.loads(out)
+    assert doc["status"] == "solved" and doc["robust"]["robust"]
+    # the nominal design does not meet the whole box (else robustness was free and the test proves little)
+    assert doc["robust"]["nominal"]["probability"] < 1.0
+    designed = yaml.safe_load(out_spec.read_text())
+    designed.pop("tolerances", None)
+    for signs in itertools.product((0.9, 1.1), repeat=2):
+        corner = _sample_doc({**designed, "tolerances": {}},
+                             {f"dgs.{dg['name']}.m": s for dg, s in zip(designed["dgs"], signs, strict=True)})
+        assert check(parse_spec(yaml.safe_dump(corner)), factors=False).passed, signs
