@@ -51,9 +51,10 @@ EIG_FLOPS = 3e9
 EIG_WORK = 25.0
 #: seconds of one sample and scenario of the per-sample study path besides the eigenvalues: the sample's
 #: spec, the model build, the operating point (Newton), the margins. Measured on the paper microgrid
-#: (2 DGs, 50 % constant power, secondary loops) under a loaded 2-core machine: 0.045 s per sample in
-#: simplified (16 states), 0.078 s in network-dynamic (28 states), ``.venv/bin/python /tmp/loads2_t.py``
-#: in the loads2 report; ``PER_SAMPLE_BASE + PER_SAMPLE_PER_STATE·n`` gives 0.072 s and 0.096 s
+#: (2 DGs, 50 % constant power, secondary loops) on the loaded 2-core machine
+#: (``benchmarks/study_per_sample_rate.py``): 0.014-0.045 s per sample in simplified (16 states),
+#: 0.066-0.078 s in network-dynamic (28 states); ``PER_SAMPLE_BASE + PER_SAMPLE_PER_STATE·n`` gives
+#: 0.072 s and 0.096 s, on the safe side
 PER_SAMPLE_BASE = 0.04
 PER_SAMPLE_PER_STATE = 2e-3
 
