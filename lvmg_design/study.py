@@ -14,6 +14,11 @@ when ``analysis.equilibrium`` is ``auto``. The factors are drawn once, up front,
 from ``numpy.random.default_rng(seed)``, and cut into batches of a fixed size, so
 a local run and a run on a Dask cluster evaluate the very same batches and give
 identical numbers.
+
+A spec the batched models do not take (a ``secondary`` block, a load with a voltage
+characteristic, a tolerance on ``loads.*.model.*``: :func:`needs_per_sample`) is evaluated sample
+by sample through the exact path of ``check`` (build the model, analyse, margins of
+:func:`lvmg_design.constraints.evaluate`), in the same fixed batches (:func:`_per_sample_batch`).
 """
 
 from __future__ import annotations
@@ -659,6 +664,9 @@ def run_study(spec: Spec, samples: int, seed: int = 0, scheduler: str | None = N
     if "fallback" in values and values["fallback"].any():
         notes.append(f"{int(values['fallback'].any(axis=1).sum())} samples needed the full power flow "
                      "(Newton from the nominal point did not converge)")
+    zero = [v.path for v in problem.varied if v.tolerance > 0 and v.nominal == 0.0]
+    if zero:
+        notes.append(f"a relative tolerance on a zero value varies nothing: {', '.join(zero)}")
     if problem.per_sample:
         notes.append("secondary loops or voltage-dependent loads: every sample through check's exact path "
                      f"(build the model, analyse, margins), in batches of {NETWORK_BATCH}")

@@ -135,3 +135,9 @@ def test_robust_min_z_with_the_loops_meets_every_corner_by_check(tmp_path, run_c
         corner = _sample_doc({**designed, "tolerances": {}},
                              {f"dgs.{dg['name']}.m": s for dg, s in zip(designed["dgs"], signs, strict=True)})
         assert check(parse_spec(yaml.safe_dump(corner)), factors=False).passed, signs
+
+
+def test_a_tolerance_on_a_zero_share_is_said_to_vary_nothing():
+    d = _doc({"loads.*.model.i": 0.3})               # both loads have i = 0
+    st = run_study(parse_spec(yaml.safe_dump(d)), 2, seed=0)
+    assert any("varies nothing" in n and "loads.load1.model.i" in n for n in st.notes)
