@@ -13,6 +13,8 @@ variable                    default    what it bounds
 ``LVMG_MAX_GRID_POINTS``    10000      ``sweep --steps``
 ``LVMG_MAX_SAMPLES``        1000000    ``study --samples``
 ``LVMG_MAX_SIM_VALUES``     50000000   ``simulate``: output points (t_end/dt + 1) x states
+``LVMG_MAX_SECONDS``        900        estimated seconds of a ``study`` on the per-sample path
+                                       (secondary loops, voltage-dependent loads; :func:`study_seconds`)
 ``LVMG_MAX_SPEC_BYTES``     16 MiB     size of the spec file (:mod:`lvmg_design.yamlload`)
 ``LVMG_MAX_YAML_NODES``     2000000    YAML nodes after alias expansion (:mod:`lvmg_design.yamlload`)
 ==========================  =========  ==================================================================
@@ -59,6 +61,14 @@ SCENARIO_OVERHEAD = 0.01
 #: 2000 DGs (6000 states) peaking at 6.4 GB, i.e. ~180 bytes per state² (a dozen dense n×n complex arrays:
 #: eigenvectors, their inverse, Jacobian rows); the estimate scales it quadratically
 DESIGN_BYTES_PER_STATE2 = 180.0
+#: seconds of one sample and scenario of the per-sample study path besides the eigenvalues: the sample's
+#: spec, the model build, the operating point (Newton), the margins. Measured on the paper microgrid
+#: (2 DGs, 50 % constant power, secondary loops) on the loaded 2-core machine
+#: (``benchmarks/study_per_sample_rate.py``): 0.014-0.045 s per sample in simplified (16 states),
+#: 0.066-0.078 s in network-dynamic (28 states); ``PER_SAMPLE_BASE + PER_SAMPLE_PER_STATE·n`` gives
+#: 0.072 s and 0.096 s, on the safe side
+PER_SAMPLE_BASE = 0.04
+PER_SAMPLE_PER_STATE = 2e-3
 
 # states per unit of each model path (an estimate where the model adds branch states)
 # (paper microgrid, 2 DGs, 2 loads, 1 line: network-dynamic 14 states, estimated 16; detailed 30, estimated 32)
@@ -91,6 +101,21 @@ class Limits:
 def scenario_seconds(states: int) -> float:
     """Estimated seconds to analyse one scenario of ``states`` states (:data:`EIG_WORK`, :data:`EIG_FLOPS`)."""
     return EIG_WORK * float(states) ** 3 / EIG_FLOPS + SCENARIO_OVERHEAD
+
+
+def per_sample_seconds(states: int) -> float:
+    """Estimated seconds of one sample and scenario on the per-sample study path (``states`` states)."""
+    return PER_SAMPLE_BASE + PER_SAMPLE_PER_STATE * states + EIG_WORK * float(states) ** 3 / EIG_FLOPS
+
+
+def study_seconds(spec: Any, samples: int, model: str | None = None) -> float | None:
+    """Estimated seconds of a ``study`` of ``samples`` samples on the per-sample path, ``None`` when the
+    batched models serve ``spec`` (:func:`lvmg_design.study.needs_per_sample`)."""
+    from .study import needs_per_sample
+
+    if not needs_per_sample(spec):
+        return None
+    return samples * len(spec.scenarios) * per_sample_seconds(estimate_states(spec, model))
 
 
 #: commands whose work is one analysis per scenario (times the grid points for sweep)
@@ -179,6 +204,13 @@ def check_budgets(spec: Any, params: dict[str, Any], limits: Limits | None = Non
     samples = params.get("--samples")
     if samples is not None and samples > lim.samples:
         raise _refuse("--samples", "a study of", samples, lim.samples, "LVMG_MAX_SAMPLES")
+    if samples is not None and samples > 0:
+        seconds = study_seconds(spec, int(samples), model)
+        if seconds is not None and seconds > lim.seconds:
+            raise _refuse("--samples", f"a study of {samples} samples x {len(spec.scenarios)} scenarios on the "
+                          "per-sample path (secondary loops or voltage-dependent loads: each sample built and "
+                          "analysed as check does) would take about", seconds, lim.seconds, "LVMG_MAX_SECONDS",
+                          " s")
     t_end, dt = params.get("--t-end"), params.get("--dt")
     if t_end is not None and dt is not None and t_end > 0 and dt > 0 and math.isfinite(t_end / dt):
         values = (t_end / dt + 1.0) * states

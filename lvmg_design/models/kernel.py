@@ -1,7 +1,8 @@
 """The network kernel shared by the network fidelities: the state layout, the DAE and power-flow pieces.
 
-Used by :mod:`.network` (network-static, network-dynamic), :mod:`.network_fleet` (class aggregation),
-:mod:`.network_batch` (many specs at once) and :mod:`.detailed` (inner loops). METHOD.md part B: the
+Used by :mod:`lvmg_design.models.network` (network-static, network-dynamic),
+:mod:`lvmg_design.models.network_fleet` (class aggregation), :mod:`lvmg_design.models.network_batch`
+(many specs at once) and :mod:`lvmg_design.models.detailed` (inner loops). METHOD.md part B: the
 branch currents with an inductance are states in network-dynamic (``dx/dt = f``), the rest algebraic
 (``0 = g``); the power flow is the equilibrium ``f = 0, g = 0`` of the static network.
 """
