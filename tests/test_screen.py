@@ -2,8 +2,8 @@
 
 The fleets are small two-DG specs (the published parametric example with its coupling and droop
 varied, so that some pass and some fail), a bad YAML, a spec with a misspelt key, a fleet without
-an operating point in one scenario, and a slow spec (the CIGRE LV feeder in network-dynamic with
-the factor searches, tens of seconds) stopped by ``--spec-timeout``. Every verdict is compared
+an operating point in one scenario, and a slow spec (120 DGs in network-dynamic with the factor
+searches, minutes) stopped by ``--spec-timeout``. Every verdict is compared
 with :func:`lvmg_design.check.check` run on the spec alone in this process.
 """
 
@@ -14,7 +14,6 @@ import io
 import json
 import math
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -36,7 +35,7 @@ BASE = {
     "scenarios": [{"name": "light", "load_scale": 0.5}, {"name": "full", "load_scale": 1.0}],
 }
 #: the timeout of the slow spec: the small specs take 0.3 s each (with the factor searches; up to 3 s measured
-#: at a load average of 68 on 2 cores), the slow one 60 s there: 10 s separates them either way
+#: at a load average of 68 on 2 cores), the slow one (:func:`slow_spec`) a minute or more: 10 s separates them
 TIMEOUT = 10.0
 
 
@@ -47,6 +46,18 @@ def fleet(i: int, z: float, m: float) -> dict:
     d["dgs"][1]["coupling"]["Z"] = z * 1.3
     d["dgs"][0]["m"] = m
     return d
+
+
+def slow_spec(units: int = 120, nodes: int = 30) -> dict:
+    """120 distinct DGs on a 30-node feeder in network-dynamic: about 700 states, 1-3 s per analysis
+    (measured), so a minute or more with the factor searches' 60-odd analyses."""
+    dgs = [{"name": f"DG{i}", "node": f"n{i % nodes}", "m": 0.001 * (1 + 0.01 * i), "n": 0.001,
+            "coupling": {"R": 0.1, "X": 0.5 + 0.001 * i}} for i in range(units)]
+    loads = [{"name": f"L{k}", "node": f"n{k}", "P": 3000.0, "Q": 1000.0} for k in range(nodes)]
+    lines = [{"name": f"l{k}", "from": f"n{k}", "to": f"n{k + 1}", "R": 0.01, "X": 0.005} for k in range(nodes - 1)]
+    return {"name": "slow", "system": {"phases": 3, "nominal_voltage": 325, "nominal_frequency": 314.16,
+                                       "power_filter_cutoff": 31.4},
+            "dgs": dgs, "loads": loads, "lines": lines, "analysis": {"model": "network-dynamic"}}
 
 
 def write(folder: Path, name: str, data: dict | str) -> Path:
@@ -124,8 +135,7 @@ def mixed(tmp_path_factory):
     inf = fleet(98, 0.5, 0.001)
     inf["scenarios"] = [{"name": "normal", "load_scale": 1.0}, {"name": "huge", "load_scale": 1e4}]
     inf = write(root, "fleets/infeasible.yaml", inf)
-    slow = root / "fleets" / "slow.yaml"
-    shutil.copyfile(PROBLEMS / "cigre_lv_residential.yaml", slow)
+    slow = write(root, "fleets/slow.yaml", slow_spec())
     out = root / "screen.csv"
     code, stdout, err = screen(root / "fleets", "--workers", "2", "--spec-timeout", TIMEOUT, "--out", out, "--json")
     return {"root": root, "specs": specs, "bad": bad, "typo": typo, "inf": inf, "slow": slow, "out": out,
@@ -229,6 +239,9 @@ def test_dask_local_cluster_gives_the_same_table_as_the_local_pool(tmp_path):
 
 def test_interrupt_keeps_finished_rows_and_the_next_run_resumes(tmp_path):
     small_fleets(tmp_path, 20)
+    # sorted last, and a minute long: the interrupt after the first rows lands while the screen runs,
+    # however slowly the machine schedules this test
+    write(tmp_path, "fleets/slow.yaml", slow_spec())
     cache, out = tmp_path / "cache", tmp_path / "t.xlsx"
     journal = cache / "journal.jsonl"
     env = dict(os.environ, PYTHONUNBUFFERED="1")
@@ -250,12 +263,14 @@ def test_interrupt_keeps_finished_rows_and_the_next_run_resumes(tmp_path):
     assert proc.returncode == 130, err
     assert "interrupted" in err and "Traceback" not in err
     kept = [json.loads(line) for line in journal.read_text().splitlines()]
-    assert 2 <= len(kept) < 20
+    assert 2 <= len(kept) <= 20 and all(k["spec"] != str(tmp_path / "fleets" / "slow.yaml") for k in kept)
     assert not out.exists()                               # the table only at the end (atomic)
-    code, stdout, _ = screen(tmp_path / "fleets", "--workers", "2", "--cache", cache, "--json")
+    code, stdout, _ = screen(tmp_path / "fleets", "--workers", "2", "--cache", cache, "--json",
+                             "--spec-timeout", TIMEOUT)
     doc = json.loads(stdout)
-    assert doc["cached"] == len(kept) and doc["computed"] == 20 - len(kept)
-    assert doc["specs"] == 20 and len({r["spec"] for r in doc["table"]}) == 20
+    assert doc["cached"] == len(kept) and doc["computed"] == 21 - len(kept)
+    assert doc["specs"] == 21 and len({r["spec"] for r in doc["table"]}) == 21
+    assert doc["statuses"]["timeout"] == 1               # the slow spec, stopped this time
 
 
 def test_manifest_rows_with_overrides_and_an_import_request(tmp_path):
