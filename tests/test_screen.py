@@ -161,7 +161,7 @@ def test_every_spec_gets_its_rows_with_the_verdict_of_check_alone(mixed):
     assert len(by_spec) == 50
     verdicts = set()
     for k, p in enumerate(mixed["specs"]):
-        # every verdict and margin; the Z and m factors (30 analyses each) of every fourth spec
+        # every verdict and margin; the Z and m factors (about 18 analyses each) of every fourth spec
         assert_rows_match_check(by_spec[str(p)], p, factors=k % 4 == 0)
         verdicts |= {r["pass"] for r in by_spec[str(p)]}
     assert verdicts == {True, False}                            # both verdicts occur among the fleets

@@ -37,7 +37,7 @@ def default_cache(out: str | None) -> Path:
               help="Also design every spec: status and sum of Z (min-Z) or droop factor (max-droop).")
 @click.option("--factors/--no-factors", default=True, show_default=True,
               help="Locate the Z and m factors (check's margins along the coupling and droop directions; "
-                   "about 30 analyses per scenario each). --no-factors: verdict, margins, critical mode only.")
+                   "about 18 analyses per scenario each). --no-factors: verdict, margins, critical mode only.")
 @click.option("--out", "--report", "out", default=None, metavar="PATH",
               help="Write the table: X.xlsx, X.csv (one file), X.parquet, or X.md (the counts and the worst "
                    "rows); the margin plot X_margins.png beside. --report is the same option.")
