@@ -50,7 +50,7 @@ def fleet(i: int, z: float, m: float) -> dict:
 
 def slow_spec(units: int = 120, nodes: int = 30) -> dict:
     """120 distinct DGs on a 30-node feeder in network-dynamic: about 700 states, 1-3 s per analysis
-    (measured), so a minute or more with the factor searches' 60-odd analyses."""
+    (measured), so a minute or more with the factor searches' 36-odd analyses."""
     dgs = [{"name": f"DG{i}", "node": f"n{i % nodes}", "m": 0.001 * (1 + 0.01 * i), "n": 0.001,
             "coupling": {"R": 0.1, "X": 0.5 + 0.001 * i}} for i in range(units)]
     loads = [{"name": f"L{k}", "node": f"n{k}", "P": 3000.0, "Q": 1000.0} for k in range(nodes)]
