@@ -43,7 +43,7 @@ test-latest: latest-venv
 	@$(LATEST)/bin/python -m pip freeze --exclude-editable | sort > $(LATEST)/versions.txt
 	@grep -v '^#' $(LOCK) | sort | comm -13 - $(LATEST)/versions.txt || true
 	$(LATEST)/bin/ruff check lvmg_design tests benchmarks docs
-	MPLBACKEND=Agg $(LATEST)/bin/python -m pytest
+	MPLBACKEND=Agg OPENBLAS_NUM_THREADS=1 $(LATEST)/bin/python -m pytest
 
 demo: $(STAMP)
 	$(BIN)/lvmg-design analyze problems/paper_test_microgrid.yaml
