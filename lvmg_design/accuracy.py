@@ -100,6 +100,37 @@ def _doubtful(lam: np.ndarray, err: np.ndarray, sigma: float, zeta: float) -> np
     return (err >= boundary_distance(lam, sigma, zeta)) & (err > REL_RESOLVED * np.abs(lam))
 
 
+#: random backward perturbations of the balanced matrix tried by :func:`_observed_errors` (fixed seed:
+#: the same matrix, the same estimate), and the factor on the largest eigenvalue movement they cause
+OBSERVED_TRIALS = 3
+OBSERVED_SAFETY = 10.0
+
+
+def _observed_errors(A: np.ndarray, lam: np.ndarray) -> np.ndarray:
+    """An a posteriori error estimate of every eigenvalue: how far it moves under random perturbations of
+    the size of the eigensolver's backward error (``eps·‖A_b‖_F`` on the balanced matrix), times
+    :data:`OBSERVED_SAFETY`.
+
+    Wilkinson's first-order bound of :func:`eigen_errors` treats each eigenvalue alone: in a cluster of
+    nearly equal modes (many near-identical DGs on one feeder) the individual condition numbers are
+    huge while the eigenvalues themselves move little (measured: a 120-DG network-dynamic feeder, a
+    mode at −51.5+290j bounded by ±640 1/s moves by less than 1e-6 under such perturbations). Where the
+    arithmetic really is at its end (``Kpv = 1e12``: the integrator modes at −3.9e-10 move by ~1e-6)
+    the perturbations show it just as the bound does, and the decoupling or the refusal follows.
+    """
+    from scipy.linalg import eigvals, matrix_balance
+
+    B, _T = matrix_balance(A, permute=True, scale=True)
+    size = EPS * float(np.linalg.norm(B, "fro"))
+    rng = np.random.default_rng(20261217)
+    moved = np.zeros(lam.size)
+    for _ in range(OBSERVED_TRIALS):
+        E = rng.standard_normal(B.shape)
+        l2 = eigvals(B + E * (size / float(np.linalg.norm(E, "fro"))))
+        moved = np.maximum(moved, np.abs(lam - l2[_match(lam, l2)]))
+    return OBSERVED_SAFETY * moved
+
+
 def _decoupled(A: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
     """Eigenvalues and error bounds from the repeated exact slow/fast decoupling, or ``None`` when no
     fast group separates (:func:`lvmg_design.decouple.qss_states`)."""
@@ -183,6 +214,9 @@ def resolve_modal(sm: Any, modal: Any, spec: Any, scenario: str = "") -> Any:
     sigma, zeta = float(c.min_decay_rate or 0.0), float(c.min_damping_ratio or 0.0)
     lam, err, weight = eigen_errors(A)
     doubt = _doubtful(lam, err, sigma, zeta)
+    if doubt.any():        # the first-order bound: a verdict it cannot support is tried a posteriori
+        err = np.where(doubt, np.minimum(err, _observed_errors(A, lam)), err)
+        doubt = _doubtful(lam, err, sigma, zeta)
     if not doubt.any():
         return modal
     where = f"scenario {scenario!r}: " if scenario else ""

@@ -308,11 +308,15 @@ def test_a_design_verified_in_a_model_beyond_the_states_budget_is_refused():
 
 
 def test_check_factors_fit_their_budget(detailed_spec, monkeypatch):
+    import sys
     import time
 
     from lvmg_design.check import check
 
     monkeypatch.setenv("LVMG_MAX_FACTOR_SECONDS", "1")      # the factors of this spec take ~5 s
+    # the estimate is the measured analysis time times FACTOR_COST: on a quiet fast machine it can fall under
+    # 1 s, so the estimate is made to exceed the budget whatever the machine (the rule under test)
+    monkeypatch.setattr(sys.modules["lvmg_design.check"], "FACTOR_COST", 1e6)
     t0 = time.perf_counter()
     quick = check(detailed_spec)
     # one analysis (~0.1-1 s) instead of ~35 margin evaluations (~5 s measured); 4 s allows a loaded machine

@@ -364,7 +364,9 @@ def _limit_warnings(result: DesignResult) -> DesignResult:
 
     from ..oplimits import design_warnings
 
-    if result.verification is None or not result.ok:
+    # every design with a verification says so, an optimistic one too (a more faithful model rejecting it
+    # does not make an overloaded DG less overloaded)
+    if result.verification is None or result.status not in ("solved", "feasible", "optimistic"):
         return result
     extra = [w for w in design_warnings(result.verification) if w not in result.warnings]
     return dc_replace(result, warnings=(*result.warnings, *extra)) if extra else result
