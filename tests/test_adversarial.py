@@ -363,3 +363,25 @@ def test_an_eigenvalue_known_to_many_digits_on_a_boundary_is_a_zero_margin_not_a
     zeta = 13.3 / abs(lam[0])                              # the first sits exactly on the damping floor
     err = np.array([1.3e-13, 1.4e-5])                      # measured bounds: a design's boundary, Kpv = 1e12
     assert list(_doubtful(lam, err, 0.0, zeta)) == [False, True]
+
+
+def test_a_cluster_of_near_identical_dgs_on_a_feeder_is_not_refused():
+    """Wilkinson's per-eigenvalue bound blows up inside a cluster of nearly equal modes (120 near-identical
+    DGs on a 30-node feeder: a mode at -51.5+290j bounded by +-640 1/s, refused before the a posteriori
+    check); the eigenvalues themselves are accurate, and the verdict stands. Independent reference: the
+    eigenvalues of the same reduced matrix in the opposite orientation (its transpose), computed apart."""
+    import numpy as np
+
+    from lvmg_design import analyze
+    from lvmg_design.spec import parse_spec
+    from tests.test_screen import slow_spec
+
+    spec = parse_spec(yaml.safe_dump(slow_spec()))
+    res = analyze(spec, participation=False)
+    sc = res.scenarios[0]
+    assert sc.modal.critical.re < 0                     # a verdict, and stable
+    lam_t = np.linalg.eigvals(np.asarray(sc.state_matrix.A_r, float).T)
+    # the critical eigenvalue is found again in the transpose to 1e-6 relative: far inside its distance to
+    # the stability boundary (Re = -3.5 of |lambda| = 83), so the arithmetic supports the verdict
+    crit = complex(sc.modal.critical.re, sc.modal.critical.im)
+    assert np.min(np.abs(lam_t - crit)) < 1e-6 * abs(crit)
