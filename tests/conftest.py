@@ -87,3 +87,19 @@ def json_in_verify_model(doc: dict, code: int | None = None) -> str:
         assert rejected, doc.get("reason")
         return doc["status_in_verify_model"]
     return status
+
+
+def central_jacobian(nl):
+    """Central differences of a nonlinear model's right-hand side at its rest point ``nl.x0``
+    (``nl.rhs(x, p)``), each state stepped by ``1e-6·max(1, |x_j|)``: truncation ~1e-12 and round-off
+    ~eps/h ~1e-10 of each row's scale, the reference the tests compare an analytic ``A`` with."""
+    import numpy as np
+
+    x0 = nl.x0
+    fd = np.zeros((x0.size, x0.size))
+    for j in range(x0.size):
+        h = 1e-6 * max(1.0, abs(x0[j]))
+        e = np.zeros_like(x0)
+        e[j] = h
+        fd[:, j] = (nl.rhs(x0 + e, nl.p0) - nl.rhs(x0 - e, nl.p0)) / (2 * h)
+    return fd

@@ -18,6 +18,7 @@ from lvmg_design.errors import SpecError
 from lvmg_design.models import build_model
 from lvmg_design.models.detailed import INNER_STATES, stiffened
 from lvmg_design.spec import load_spec, parse_spec
+from tests.conftest import central_jacobian
 
 PROBLEMS = Path(__file__).parent.parent / "problems"
 PAPER = PROBLEMS / "paper_detailed.yaml"
@@ -135,13 +136,7 @@ def test_ad_jacobian_equals_finite_differences(paper, which):
     nl = mdl.nonlinear(sc)
     A = mdl.linearise(mdl.operating_point(sc)).A
     np.testing.assert_allclose(nl.jacobian(), A, rtol=0, atol=1e-12 * np.max(np.abs(A)))
-    x0 = nl.x0
-    fd = np.zeros_like(A)
-    for j in range(x0.size):
-        h = 1e-6 * max(1.0, abs(x0[j]))
-        e = np.zeros_like(x0)
-        e[j] = h
-        fd[:, j] = (nl.rhs(x0 + e, nl.p0) - nl.rhs(x0 - e, nl.p0)) / (2 * h)
+    fd = central_jacobian(nl)
     # 1e-6 of each row's largest entry: central differences with a 1e-6 relative step carry a
     # truncation error ~1e-12 relative and a round-off ~eps/h ~ 1e-10 of the row scale (measured
     # 3e-8); rows span 1 to 1e10 1/s (the shunt), so each is compared at its own scale

@@ -22,6 +22,7 @@ from lvmg_design.models import build_model
 from lvmg_design.models.network import NetworkModel
 from lvmg_design.models.simplified import SimplifiedModel
 from lvmg_design.spec import load_spec, parse_spec
+from tests.conftest import central_jacobian
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "problems" / "paper_test_microgrid.yaml"
@@ -81,12 +82,7 @@ def test_state_matrix_equals_central_differences_of_the_nonlinear_model(model):
     A = mdl.linearise(mdl.operating_point(sc)).A
     nl = mdl.nonlinear(sc)
     x0 = nl.x0
-    fd = np.zeros_like(A)
-    for j in range(x0.size):
-        h = 1e-6 * max(1.0, abs(x0[j]))
-        e = np.zeros_like(x0)
-        e[j] = h
-        fd[:, j] = (nl.rhs(x0 + e, nl.p0) - nl.rhs(x0 - e, nl.p0)) / (2 * h)
+    fd = central_jacobian(nl)
     # 1e-6 of each row's largest entry: central differences with a 1e-6 relative step carry a
     # truncation error ~1e-12 and a round-off ~eps/h ~ 1e-10 of the row scale; the rows span
     # decades (filters at 30 1/s, the load lag at 1000 1/s, shunts), so each at its own scale.

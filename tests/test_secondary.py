@@ -17,7 +17,7 @@ import yaml
 
 from lvmg_design.models import build_model
 from lvmg_design.spec import load_spec, parse_spec
-from tests.conftest import json_in_verify_model
+from tests.conftest import central_jacobian, json_in_verify_model
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "problems" / "paper_test_microgrid.yaml"
@@ -72,13 +72,7 @@ def test_bordered_state_matrix_equals_central_differences_of_the_nonlinear_model
     A = sm.A
     nl = mdl.nonlinear(sc)
     assert list(nl.states) == list(sm.states)
-    x0 = nl.x0
-    fd = np.zeros_like(A)
-    for j in range(x0.size):
-        h = 1e-6 * max(1.0, abs(x0[j]))
-        e = np.zeros_like(x0)
-        e[j] = h
-        fd[:, j] = (nl.rhs(x0 + e, nl.p0) - nl.rhs(x0 - e, nl.p0)) / (2 * h)
+    fd = central_jacobian(nl)
     # 1e-6 of each row's scale, as the loads' test: truncation ~1e-12, round-off ~eps/h ~1e-10
     row = np.max(np.abs(A), axis=1, keepdims=True)
     assert np.max(np.abs(fd - A) / row) < 1e-6
