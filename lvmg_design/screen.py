@@ -358,9 +358,9 @@ def load_item(item: Item, options: Options):
         if k == "damping_modes":
             data = spec.model_dump(by_alias=True, exclude_none=True)
             data.setdefault("constraints", {})["damping_modes"] = v
-            from .spec import _validate
+            from .spec import Spec
 
-            spec = _validate(data, None)
+            spec = Spec.from_mapping(data)
         else:
             spec = spec.replace(f"constraints.{k}", v)
     if ov.get("load_scale") is not None:
@@ -369,20 +369,10 @@ def load_item(item: Item, options: Options):
 
 
 def _imported_spec(src: dict):
-    from .importers.pandapower import DGPlacement, load_net, spec_from_pandapower
-    from .spec import _validate
-    from .units import to_si
+    from .importers.pandapower import load_net, parse_placements, spec_from_pandapower
+    from .spec import Spec
 
-    placements = []
-    for i, entry in enumerate(src.get("dgs", [])):
-        bus, sep, rating = str(entry).rpartition(":")
-        if not sep or not bus:
-            raise SpecError([(f"dgs[{i}]", f"expected BUS:RATING, got {entry!r}")])
-        try:
-            S = to_si(rating.strip(), "apparent_power")
-        except (ValueError, TypeError) as exc:
-            raise SpecError([(f"dgs[{i}]", f"rating {rating!r}: {exc}")]) from None
-        placements.append(DGPlacement(bus=bus.strip(), rating=S))
+    placements = parse_placements([str(e) for e in src.get("dgs", [])], "dgs")
     source = src["source"]
     net = _NETS.get(source)
     if net is None:
@@ -398,7 +388,7 @@ def _imported_spec(src: dict):
     data, _notes = spec_from_pandapower(net, placements, name=src.get("name", "pandapower-feeder"), **kwargs)
     if src.get("scenarios"):
         data["scenarios"] = src["scenarios"]
-    return _validate(data, "imported spec")
+    return Spec.from_mapping(data, "imported spec")
 
 
 def screen_item(item: Item, options: Options) -> dict:

@@ -34,21 +34,11 @@ def import_pandapower(source: str, dg: tuple[str, ...], name: str, m_pu: float, 
     from ..limits import check_flags
 
     check_flags()           # --m-pu, --n-pu ranges and the --out path, before any work
-    from ..importers.pandapower import DGPlacement, load_net, rating_warnings, spec_from_pandapower
+    from ..importers.pandapower import load_net, parse_placements, rating_warnings, spec_from_pandapower
     from ..report.spec_file import spec_yaml, write_spec_file
     from ..spec import parse_spec
-    from ..units import to_si
 
-    placements = []
-    for i, item in enumerate(dg):
-        bus, sep, rating = item.rpartition(":")
-        if not sep or not bus:
-            raise SpecError([(f"--dg[{i}]", f"expected BUS:RATING, got {item!r}")])
-        try:
-            S = to_si(rating.strip(), "apparent_power")
-        except (ValueError, TypeError) as exc:
-            raise SpecError([(f"--dg[{i}]", f"rating {rating!r}: {exc}")]) from None
-        placements.append(DGPlacement(bus=bus.strip(), rating=S))
+    placements = parse_placements(list(dg), "--dg")
     try:
         r_pu, x_pu = (float(v) for v in coupling_pu.split(","))
     except ValueError:

@@ -293,3 +293,21 @@ def rating_warnings(spec: dict) -> list[str]:
             out.append(f"{d['name']} is rated {S:g} VA, under 1 % of an even share of the load "
                        f"({share / 1e3:.4g} kVA): a rating without a unit is in VA (write e.g. '{S:g} kVA')")
     return out
+
+
+def parse_placements(items: list[str], field: str) -> list[DGPlacement]:
+    """``BUS:RATING`` requests (``"Bus R1:200 kVA"``) as placements; errors name ``field[i]``."""
+    from ..errors import SpecError
+    from ..units import to_si
+
+    placements = []
+    for i, item in enumerate(items):
+        bus, sep, rating = item.rpartition(":")
+        if not sep or not bus:
+            raise SpecError([(f"{field}[{i}]", f"expected BUS:RATING, got {item!r}")])
+        try:
+            S = to_si(rating.strip(), "apparent_power")
+        except (ValueError, TypeError) as exc:
+            raise SpecError([(f"{field}[{i}]", f"rating {rating!r}: {exc}")]) from None
+        placements.append(DGPlacement(bus=bus.strip(), rating=S))
+    return placements
