@@ -60,6 +60,23 @@ def slow_spec(units: int = 120, nodes: int = 30) -> dict:
             "dgs": dgs, "loads": loads, "lines": lines, "analysis": {"model": "network-dynamic"}}
 
 
+@contextlib.contextmanager
+def factor_searches_unbounded():
+    """The slow spec is slow by its factor searches (about 200 s estimated); the work budget
+    ``LVMG_MAX_FACTOR_SECONDS`` (120 s by default) would skip them and let it finish in seconds, within
+    the timeout on a quiet machine. Lifted here (the workers inherit the environment) so the spec is slow
+    on any machine."""
+    old = os.environ.get("LVMG_MAX_FACTOR_SECONDS")
+    os.environ["LVMG_MAX_FACTOR_SECONDS"] = "1000000"
+    try:
+        yield
+    finally:
+        if old is None:
+            os.environ.pop("LVMG_MAX_FACTOR_SECONDS")
+        else:
+            os.environ["LVMG_MAX_FACTOR_SECONDS"] = old
+
+
 def write(folder: Path, name: str, data: dict | str) -> Path:
     p = folder / name
     p.parent.mkdir(parents=True, exist_ok=True)
@@ -137,7 +154,9 @@ def mixed(tmp_path_factory):
     inf = write(root, "fleets/infeasible.yaml", inf)
     slow = write(root, "fleets/slow.yaml", slow_spec())
     out = root / "screen.csv"
-    code, stdout, err = screen(root / "fleets", "--workers", "2", "--spec-timeout", TIMEOUT, "--out", out, "--json")
+    with factor_searches_unbounded():
+        code, stdout, err = screen(root / "fleets", "--workers", "2", "--spec-timeout", TIMEOUT, "--out", out,
+                                   "--json")
     return {"root": root, "specs": specs, "bad": bad, "typo": typo, "inf": inf, "slow": slow, "out": out,
             "code": code, "doc": json.loads(stdout), "err": err}
 
@@ -244,7 +263,7 @@ def test_interrupt_keeps_finished_rows_and_the_next_run_resumes(tmp_path):
     write(tmp_path, "fleets/slow.yaml", slow_spec())
     cache, out = tmp_path / "cache", tmp_path / "t.xlsx"
     journal = cache / "journal.jsonl"
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    env = dict(os.environ, PYTHONUNBUFFERED="1", LVMG_MAX_FACTOR_SECONDS="1000000")   # slow on any machine
     proc = subprocess.Popen([sys.executable, "-m", "lvmg_design", "screen", str(tmp_path / "fleets"), "--workers",
                              "1", "--cache", str(cache), "--out", str(out)], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, env=env)
@@ -265,8 +284,9 @@ def test_interrupt_keeps_finished_rows_and_the_next_run_resumes(tmp_path):
     kept = [json.loads(line) for line in journal.read_text().splitlines()]
     assert 2 <= len(kept) <= 20 and all(k["spec"] != str(tmp_path / "fleets" / "slow.yaml") for k in kept)
     assert not out.exists()                               # the table only at the end (atomic)
-    code, stdout, _ = screen(tmp_path / "fleets", "--workers", "2", "--cache", cache, "--json",
-                             "--spec-timeout", TIMEOUT)
+    with factor_searches_unbounded():
+        code, stdout, _ = screen(tmp_path / "fleets", "--workers", "2", "--cache", cache, "--json",
+                                 "--spec-timeout", TIMEOUT)
     doc = json.loads(stdout)
     assert doc["cached"] == len(kept) and doc["computed"] == 21 - len(kept)
     assert doc["specs"] == 21 and len({r["spec"] for r in doc["table"]}) == 21
