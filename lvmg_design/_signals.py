@@ -89,8 +89,17 @@ def critical() -> Iterator[None]:
         yield
 
 
-def _force_exit(code: int) -> None:
-    time.sleep(GRACE)
+def _in_import(frame) -> bool:
+    """Whether the interrupted frame runs inside the import machinery (a module being initialised)."""
+    while frame is not None:
+        if frame.f_code.co_filename.startswith("<frozen importlib"):
+            return True
+        frame = frame.f_back
+    return False
+
+
+def _exit_now(code: int) -> None:
+    """Run the registered cleanups and end the process at once (no exception unwinding)."""
     with _lock:                                    # a rename in progress finishes first
         for fn in list(_cleanups.values()):
             with contextlib.suppress(Exception):
@@ -100,7 +109,12 @@ def _force_exit(code: int) -> None:
         os._exit(code)
 
 
-def _handler(signum: int, frame) -> None:  # noqa: ARG001 - signal handler signature
+def _force_exit(code: int) -> None:
+    time.sleep(GRACE)
+    _exit_now(code)
+
+
+def _handler(signum: int, frame) -> None:
     global _pending
     if _pending is not None:
         return                                     # the exit is under way; let the cleanup finish
@@ -111,6 +125,11 @@ def _handler(signum: int, frame) -> None:  # noqa: ARG001 - signal handler signa
         sys.stderr.flush()
     except (OSError, ValueError):
         pass
+    if _in_import(frame):
+        # inside a module's initialisation (numpy's C extensions call back into Python there) an
+        # exception becomes "SystemError: initialization ... raised unreported exception" with a
+        # traceback; end here, quietly, after the cleanups (an import claims nothing and renames nothing)
+        _exit_now(128 + signum)
     threading.Thread(target=_force_exit, args=(128 + signum,), name="lvmg-interrupt", daemon=True).start()
     raise SystemExit(128 + signum)
 

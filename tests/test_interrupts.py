@@ -173,3 +173,19 @@ def test_forced_exit_cleans_registered_files_when_the_main_thread_does_not_stop(
     assert not tmp.exists()
     # GRACE (1 s) after the signal, plus interpreter start-up and imports on a loaded machine
     assert time.monotonic() - t0 < 20
+
+
+def test_an_interrupt_inside_a_module_import_exits_quietly(tmp_path):
+    # a SIGINT delivered while a module is being initialised must not surface as a traceback: a C
+    # extension's init (numpy's) turns the handler's SystemExit into "SystemError: initialization ...
+    # raised unreported exception", which this module imitates; the handler sees the import machinery in
+    # the interrupted frames and exits at once with 130 instead of raising
+    (tmp_path / "slowmod.py").write_text(
+        "import os, signal, time\n"
+        "try:\n    os.kill(os.getpid(), signal.SIGINT)\n    time.sleep(5)\n"
+        "except BaseException as exc:\n    raise SystemError('initialization raised unreported exception') from exc\n")
+    code = ("import sys; sys.argv = ['lvmg-design']; from lvmg_design import _signals; "
+            f"_signals.install(); sys.path.insert(0, {str(tmp_path)!r}); import slowmod")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert p.returncode == 130, p.stderr
+    assert "interrupted (SIGINT)" in p.stderr and "Traceback" not in p.stderr
