@@ -377,28 +377,84 @@ def verify(spec, model: str | None = None, equilibrium: str | None = None, sdp: 
     return Verification(result, tuple(out), bracket)
 
 
-def worst_margin(spec, model: str | None = None, equilibrium: str | None = None) -> float:
-    """Smallest relative constraint margin over every scenario (negative: violated).
+#: margin key of :func:`lvmg_design.constraints.evaluate` -> the spec field it comes from (the operating
+#: limits of :mod:`lvmg_design.oplimits` included)
+CONSTRAINT_FIELD = {
+    "decay (1/s)": "constraints.min_decay_rate",
+    "damping (-)": "constraints.min_damping_ratio",
+    "frequency (rad/s)": "constraints.max_frequency_deviation",
+    "voltage (V)": "constraints.max_voltage_deviation",
+}
 
-    Margins are compared relative to their natural sizes
-    (:func:`lvmg_design.constraints.relative_margins`, as ``check`` and the design problems do);
-    the sign, and so every zero crossing a bracketing search locates, is that of the smallest
-    margin in its own unit. An operating point that does not exist counts as ``−1`` (violated).
+
+@dataclass(frozen=True)
+class Worst:
+    """The worst constraint of a spec over every scenario (:func:`worst_constraint`).
+
+    Attributes
+    ----------
+    margin
+        Smallest relative constraint margin (negative: violated; ``-inf``: no operating point).
+    field
+        The spec field of that constraint (``constraints.min_damping_ratio``), or
+        ``operating point (<why>)`` where none exists.
+    scenario
+        The scenario where it is smallest (``?`` where unknown).
+    reached
+        The value the design reaches on that constraint (the smallest damping ratio, the decay rate,
+        the limit's value), NaN where it has none.
+    """
+
+    margin: float
+    field: str
+    scenario: str
+    reached: float
+
+    @property
+    def feasible(self) -> bool:
+        return self.margin >= 0
+
+
+def worst_constraint(spec, model: str | None = None, equilibrium: str | None = None) -> Worst:
+    """The one definition of the worst margin (issue 20): smallest relative constraint margin of ``spec``.
+
+    Margins are compared relative to their natural sizes (:func:`lvmg_design.constraints.relative_margins`,
+    as ``check`` does); the sign, and so every zero crossing a bracketing search locates, is that of the
+    smallest margin in its own unit. A point without an operating point (or whose equilibrium solver fails)
+    has margin ``-inf`` (:data:`lvmg_design.design.search.NO_POINT`), the one failure value.
     """
     from .analysis import analyze
-    from .constraints import evaluate, relative_margins
-    from .errors import InfeasibleOperatingPoint
+    from .constraints import damping_modes, evaluate, relative_margins
+    from .errors import InfeasibleOperatingPoint, SolverFailure
+    from .oplimits import FIELDS
 
     try:
         result = analyze(spec, model=model, equilibrium=equilibrium, participation=False)
-    except InfeasibleOperatingPoint:
-        return -1.0
+    except (InfeasibleOperatingPoint, SolverFailure) as exc:
+        return Worst(-math.inf, f"operating point ({exc})", getattr(exc, "scenario", None) or "?", math.nan)
     c = spec.constraints
-    worst = math.inf
+    worst, at = math.inf, None
     for s in result.scenarios:
-        check = evaluate(s, c, spec.system.E_s, spec.system.w_s, spec=spec)
-        worst = min(worst, *relative_margins(check.margins, c).values())
-    return worst
+        chk = evaluate(s, c, spec.system.E_s, spec.system.w_s, spec=spec)
+        for k, rel in relative_margins(chk.margins, c).items():
+            if rel < worst:
+                worst, at = rel, (k, s, chk)
+    if at is None:
+        return Worst(worst, "", "", math.nan)
+    k, s, chk = at
+    if k == "damping (-)":
+        reached = min(m.damping_ratio for m in damping_modes(s.modal, s.state_matrix, c.damping_modes)[0])
+    elif k in chk.limits:
+        reached = chk.limits[k].value
+    else:
+        reached = {"decay (1/s)": -max(m.re for m in s.modal.modes)}.get(k, math.nan)
+    return Worst(worst, {**CONSTRAINT_FIELD, **FIELDS}[k], s.name, reached)
+
+
+def worst_margin(spec, model: str | None = None, equilibrium: str | None = None) -> float:
+    """Smallest relative constraint margin over every scenario (negative: violated; ``-inf``: no operating
+    point): the margin of :func:`worst_constraint`."""
+    return worst_constraint(spec, model, equilibrium).margin
 
 
 # -- bracketing of one-parameter answers ------------------------------------------------------
@@ -445,7 +501,7 @@ def bracket(margin: Callable[[float], float], answer: float, lower: float, upper
     """
     import time
 
-    from scipy.optimize import brentq
+    from .design import search
 
     t0 = time.perf_counter()
     count = 0
@@ -453,7 +509,7 @@ def bracket(margin: Callable[[float], float], answer: float, lower: float, upper
     def g(x: float) -> float:
         nonlocal count
         count += 1
-        return margin(x)
+        return search.finite(margin(x))
 
     def done(root, at_bound, note=""):
         rel = 0.0 if root is None else abs(answer - root) / abs(root)
@@ -482,5 +538,5 @@ def bracket(margin: Callable[[float], float], answer: float, lower: float, upper
     if outside is None:
         return done(None, False, "no violation between the answer and its bound: the answer is not a boundary")
     lo, hi = sorted((inside, outside))
-    root = brentq(g, lo, hi, xtol=1e-12, rtol=1e-10)
-    return done(root, False)
+    root = search.root(g, lo, hi, xtol=1e-12, rtol=1e-10)
+    return done(root, False) if root is not None else done(None, False, "no sign change: no boundary located")

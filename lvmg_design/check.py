@@ -294,7 +294,7 @@ def _margin(spec: Spec, scenario: str, model: str | None, equilibrium: str | Non
 def binding_factor(spec: Spec, path: str, scenario: str, model: str | None = None,
                    equilibrium: str | None = None, rising: bool = True) -> Factor:
     """The common factor on ``path`` nearest to 1 (upwards if ``rising``) where the verdict flips."""
-    from scipy.optimize import brentq
+    from .design.search import root as brentq_root
 
     def g(k: float) -> tuple[float, str, str]:
         return _margin(spec.scale(path, k), scenario, model, equilibrium)
@@ -331,10 +331,12 @@ def binding_factor(spec: Spec, path: str, scenario: str, model: str | None = Non
             break
         lo, g_lo, key_lo = k, gk, key_k
     try:
-        root = brentq(lambda x: g(x)[0], lo, k, xtol=_RTOL * max(lo, k), rtol=_RTOL)
+        root = brentq_root(lambda x: g(x)[0], lo, k, xtol=_RTOL * max(lo, k), rtol=_RTOL)
     except (InfeasibleOperatingPoint, SolverFailure):  # infeasible inside the bracket
         k = _feasibility_limit(g, lo, k)
         return Factor(path, float(k), "operating point", "the operating point ceases to exist beyond this factor")
+    if root is None:                # the margin touches zero without changing sign
+        return Factor(path, None, None, f"the margin touches zero between {lo:.6g} and {k:.6g} without a sign change")
     # the constraint that binds: the smallest margin just beyond the root; a switch of the
     # equilibrium method (auto: analytic where feasible, else exact) makes the margin jump there
     eps = 1e-5

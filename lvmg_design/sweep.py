@@ -336,7 +336,7 @@ def sweep(spec: Spec, param: str, start: float, stop: float, steps: int, log: bo
             cache[v] = evaluate(v)
         return cache[v]
 
-    from scipy.optimize import brentq
+    from .design.search import root as brentq_root
 
     for a, b in zip(points[:-1], points[1:], strict=True):
         if not (a.feasible and b.feasible):
@@ -359,7 +359,7 @@ def sweep(spec: Spec, param: str, start: float, stop: float, steps: int, log: bo
                 if fa == 0 or fb == 0:
                     root = a.value if fa == 0 else b.value
                 else:
-                    root = brentq(g, a.value, b.value, xtol=_xtol(a.value, b.value), rtol=_RTOL, maxiter=200)
+                    root = brentq_root(g, a.value, b.value, xtol=_xtol(a.value, b.value), rtol=_RTOL, maxiter=200)
             except InfeasibleOperatingPoint:
                 warnings.append(f"crossing between {a.value:g} and {b.value:g} not located: "
                                 "the operating point is infeasible inside the interval")

@@ -20,7 +20,7 @@ from lvmg_design.certify import (
     worst_margin,
 )
 from lvmg_design.constraints import damping_modes
-from lvmg_design.design import max_droop, min_z, problems, ssa
+from lvmg_design.design import max_droop, min_z, problems, ssa, stages
 from lvmg_design.spec import load_spec
 from tests.conftest import PAPER, bus_fleet_spec, in_verify_model
 
@@ -78,16 +78,16 @@ def test_stopped_nlp_is_not_worse_than_proportional(proportional_k):
 
 def test_no_per_dg_design_returns_the_proportional_one(monkeypatch, proportional_k):
     """The per-DG NLP ends with nothing verified (no feasible start, unstable iterate): never a dead end."""
-    real = problems._nlp_stage
+    real = stages.nlp_stage
 
-    def failing(spec, command, par, model, *a, **k):
-        st = real(spec, command, par, model, *a, **{**k, "polish": False})
+    def failing(spec, par, model, *a, **k):
+        st = real(spec, par, model, *a, **{**k, "polish": False})
         x_bad = par.ubx.copy()                         # the largest gains: far outside the constraints
         st.x, st.spec, st.verified, st.converged = x_bad, par.apply(spec, x_bad), False, False
         st.feasible_starts = []
         return st
 
-    monkeypatch.setattr(problems, "_nlp_stage", failing)
+    monkeypatch.setattr(stages, "nlp_stage", failing)
     spec = _fleet(4)
     r = max_droop(spec, sdp=False)
     assert in_verify_model(r) == "feasible" and in_verify_model(r) in ("solved", "feasible")
@@ -162,10 +162,10 @@ def test_ssa_damping_row_covers_the_droop_modes_of_the_rule():
 
 
 def test_lmi_says_it_cannot_apply_the_rule():
-    assert problems._damping_rule_of(_fleet(2), "simplified", "lmi") == "every mode"
+    assert stages.damping_rule_of(_fleet(2), "simplified", "lmi") == "every mode"
     spec = load_spec(PAPER.parent / "paper_min_z.yaml")             # ζ ≥ 0.1, damping_modes: droop (default)
-    assert problems._damping_rule_of(spec, "network-dynamic", "lmi").startswith("every mode: the lmi")
-    assert problems._damping_rule_of(spec, "network-dynamic", "ssa").startswith("droop modes")
+    assert stages.damping_rule_of(spec, "network-dynamic", "lmi").startswith("every mode: the lmi")
+    assert stages.damping_rule_of(spec, "network-dynamic", "ssa").startswith("droop modes")
 
 
 def test_damped_subspace_keeps_an_exempt_mode_out_of_a_stiff_matrix():

@@ -300,9 +300,9 @@ def test_class_fleet_beyond_the_network_nlp_budget_is_verified_in_network_dynami
     # is re-run there per class at any count and the answer must hold in network-dynamic
     from lvmg_design.analysis import analyze
     from lvmg_design.constraints import evaluate
-    from lvmg_design.design import problems
+    from lvmg_design.design import continuation
 
-    monkeypatch.setattr(problems, "NETWORK_NLP_MAX_UNITS", 4)
+    monkeypatch.setattr(continuation, "NETWORK_NLP_MAX_UNITS", 4)
     dgs = _classes([3, 3])
     base = _spec(dgs, 6)
     sp = base.model_copy(update={"design": base.design.model_copy(update={"verify_model": "network-dynamic"})})

@@ -3,9 +3,9 @@
 The ``ssa`` rows of :mod:`.ssa` bound the spectral abscissa from above (``α_ε > α``), so an ``ssa``
 answer sits a little inside the exact feasible set: measured on fleets of 5-20 DGs, the worst damping
 ratio ends at 0.1002-0.1017 for a floor of 0.1, and the 1 % optimality step of
-:func:`lvmg_design.design.problems._optimality` on one DG alone still meets the constraints, so the
+:func:`lvmg_design.design.evidence.optimality` on one DG alone still meets the constraints, so the
 answer could not be called ``solved``. This module moves it onto the exact boundary, on the exact
-margins (:func:`lvmg_design.certify.worst_margin`: eigenvalues of every scenario's ``A_r``, with the
+margins (:func:`lvmg_design.certify.worst_constraint`: eigenvalues of every scenario's ``A_r``, with the
 ``constraints.damping_modes`` rule of :func:`lvmg_design.constraints.damping_modes`):
 
 1. **ray**: every variable together, ``x·f`` toward the better objective (``f < 1`` for min-Z, ``f > 1``
@@ -20,7 +20,7 @@ than the target stays unproven (measured on the 50-DG bus min-Z: 35 of 50 DGs); 
 margin between DGs, which a one-DG search does not.
 
 Each accepted point meets the exact constraints with relative margin at least
-:data:`lvmg_design.design.problems.TARGET_MARGIN` (the feasible end of each bracket), so the
+:data:`lvmg_design.design.stages.TARGET_MARGIN` (the feasible end of each bracket), so the
 polish never leaves the feasible set and never worsens the objective. It is a coordinate-wise
 (Gauss-Seidel) boundary search, not an optimiser: from the ``ssa`` answer, which is already close
 to a KKT point of the smoothed problem, it closes the conservative gap; the optimality evidence
@@ -29,7 +29,6 @@ to a KKT point of the smoothed problem, it closes the conservative gap; the opti
 
 from __future__ import annotations
 
-import math
 import time
 
 import numpy as np
@@ -40,70 +39,30 @@ RTOL = 1e-7
 #: feeder min-Z: after one sweep that moved 4 DGs, 6 others' 1 % steps met the constraints again); a sweep
 #: in which no DG moves ends them (it costs one evaluation per DG; measured: 3 sweeps on the 50-DG bus min-Z)
 SWEEPS = 10
-#: the first trial factor of a 1-D search: the 1 % optimality step of problems._optimality (the step test)
+#: the first trial factor of a 1-D search: the 1 % optimality step of evidence.optimality (the step test)
 FIRST_STEP = 0.01
 
 
 def _search(margin, target: float, f_max: float, m_now: float) -> tuple[float, float, int]:
-    """Largest feasible factor ``f ∈ [1, f_max]`` of a 1-D move (``f = 1`` feasible with margin ``m_now``).
+    """Largest feasible factor ``f ∈ [1, f_max]`` of a 1-D move (``f = 1`` feasible with margin ``m_now``):
+    :func:`lvmg_design.design.search.expand` from the 1 % step :data:`FIRST_STEP`, brentq to :data:`RTOL`."""
+    from .search import expand
 
-    ``margin(f)``: smallest relative margin (None: no operating point). Tries ``1 + FIRST_STEP``; when it
-    breaks a constraint and ``m_now`` is already within 1e-4 of the boundary the move stops there (one
-    evaluation); otherwise the step doubles until a constraint breaks or ``f_max`` is reached, then
-    brentq locates ``margin = target`` to :data:`RTOL`. Returns ``(f, margin at f, evaluations)``.
-    """
-    from scipy.optimize import brentq
-
-    count = 0
-    cache: dict[float, float] = {}
-
-    def g(f: float) -> float:
-        nonlocal count
-        if f not in cache:
-            count += 1
-            v = margin(f)
-            cache[f] = -1.0 if v is None or not math.isfinite(v) else float(v)
-        return cache[f]
-
-    if f_max <= 1.0 + 1e-12:
-        return 1.0, m_now, 0
-    good, m_good = 1.0, m_now
-    step = FIRST_STEP
-    while True:
-        f = min(1.0 + step, f_max)
-        if g(f) >= target:
-            good, m_good = f, g(f)
-            if f >= f_max:
-                return good, m_good, count
-            step *= 2.0
-            continue
-        bad = f
-        break
-    if good == 1.0 and m_now <= 1e-4 and bad <= 1.0 + FIRST_STEP:
-        return good, m_good, count            # on the boundary already: the 1 % step breaks it
-    try:
-        root = brentq(lambda v: g(v) - target, good, bad, xtol=RTOL * bad, rtol=RTOL)
-    except ValueError:
-        return good, m_good, count
-    # the feasible end: the root itself or a hair toward the feasible side
-    for k in (0.0, 1.0, 10.0, 100.0):
-        cand = max(root * (1.0 - k * RTOL), good)
-        if g(cand) >= target:
-            return cand, g(cand), count
-    return good, m_good, count
+    return expand(margin, target, f_max, m_now, FIRST_STEP, RTOL)
 
 
-def polish(spec, par, x: np.ndarray, model: str, method: str | None, target: float,
-           budget_seconds: float) -> tuple[np.ndarray, dict]:
+def polish(ev, x: np.ndarray, target: float, budget_seconds: float) -> tuple[np.ndarray, dict]:
     """``x`` moved onto the exact boundary (module docstring), within ``budget_seconds``.
+
+    ``ev``: the :class:`lvmg_design.design.evaluator.Evaluator` of the model the boundary is in (its
+    ``margin`` is the exact one, ``-inf`` without an operating point).
 
     Returns the polished variables (feasible, objective no worse) and a summary for ``solver["polish"]``:
     the evaluations, seconds, ray factor, how many DG groups moved, the relative objective change,
     and whether the budget ran out before every group was visited.
     """
-    from ..certify import worst_margin
-
     t0 = time.perf_counter()
+    par = ev.par
     x = np.asarray(x, float).copy()
     lbx, ubx = np.asarray(par.lbx, float), np.asarray(par.ubx, float)
     down = par.better_down
@@ -113,7 +72,7 @@ def polish(spec, par, x: np.ndarray, model: str, method: str | None, target: flo
     def m_of(xv: np.ndarray) -> float:
         nonlocal evals
         evals += 1
-        return worst_margin(par.apply(spec, xv), model, method)
+        return ev.margin(xv)
 
     def moved(base: np.ndarray, idx: np.ndarray, f: float) -> np.ndarray:
         out = base.copy()

@@ -3,7 +3,7 @@
 From a verified feasible start ``x_f`` the objective improves towards one corner of the bounds
 (``lbx`` or ``ubx``, whichever has the smaller objective). The designs on the geometric path
 ``x(t) = x_f^(1−t)·corner^t`` (factors are positive and span decades) are checked by exact
-eigenvalues (:func:`lvmg_design.certify.worst_margin`), and the last feasible one of a bisection in
+eigenvalues (:func:`lvmg_design.certify.worst_constraint`), and the last feasible one of a bisection in
 ``t`` is the start. For per-DG min-Z from the upper bound (``Z_i = Z_max``, so ``Z_i(t) =
 Z_max^(1−t)·Z_min^t``) it is the smallest feasible design with every varied coupling of the same
 magnitude, a one-parameter answer that per-DG IPOPT can only improve on.
@@ -25,8 +25,9 @@ def line_start(spec, par, x_f: np.ndarray, model: str | None, method: str | None
     """The last feasible design on the path from ``x_f`` to the better corner of the bounds, and its ``t``."""
     import casadi as ca
 
-    from ..certify import worst_margin
+    from .evaluator import SpecEvaluator
 
+    feasible = SpecEvaluator(spec, par, model, method, sdp=False).feasible
     lbx, ubx = np.asarray(par.lbx, float), np.asarray(par.ubx, float)
     x_f = np.asarray(x_f, float)
     if not (np.all(lbx > 0) and np.all(np.isfinite(ubx)) and np.all(x_f > 0)):
@@ -37,12 +38,12 @@ def line_start(spec, par, x_f: np.ndarray, model: str | None, method: str | None
     def at(t: float) -> np.ndarray:
         return np.clip(np.exp((1 - t) * np.log(x_f) + t * np.log(corner)), lbx, ubx)
 
-    if worst_margin(par.apply(spec, at(1.0)), model, method) >= 0:
+    if feasible(at(1.0)):
         return at(1.0), 1.0
     lo, hi = 0.0, 1.0
     for _ in range(STEPS):
         mid = 0.5 * (lo + hi)
-        if worst_margin(par.apply(spec, at(mid)), model, method) >= 0:
+        if feasible(at(mid)):
             lo = mid
         else:
             hi = mid
