@@ -29,6 +29,7 @@ unknowns of order one.
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 from typing import Any
 
@@ -169,3 +170,36 @@ def normalise(A_r, A0: np.ndarray) -> tuple[Any, np.ndarray, float]:
     s = float(np.median(np.abs(np.linalg.eigvals(A0b)))) or 1.0
     W = np.outer(1.0 / t, t) / s
     return A_r * ca.DM(W), A0 * W, s
+
+
+def solve(X, f, G, lbg, ubg, lbx, ubx, x_start, ipopt: dict | None = None):
+    """IPOPT on the certificate NLP ``min f(X)`` s.t. ``G(X)`` in bounds (the certificate unknowns in ``X``).
+
+    Returns ``(solution dict of x, f, lam_g, lam_x; success; return status; IPOPT seconds; iterations)``.
+    """
+    import casadi as ca
+
+    from .. import _signals
+    from .callback import QUIET
+
+    opts = {
+        **QUIET,
+        # the certificate residual is normalised to ⪰ I: a violation δ < 1 of its equalities still leaves
+        # −(MᵀP + PM) ⪰ (1 − δ)I, so 1e-6 is far inside; the independent verification judges the answer
+        "ipopt.tol": 1e-8,
+        "ipopt.constr_viol_tol": 1e-6,
+        "ipopt.acceptable_tol": 1e-6,
+        "ipopt.acceptable_constr_viol_tol": 1e-5,
+        "ipopt.acceptable_iter": 10,
+        "ipopt.max_iter": 3000,          # the certificate equalities converge slowly near the optimum
+        "ipopt.mu_strategy": "adaptive",
+    }
+    opts.update(ipopt or {})
+    solver = ca.nlpsol("design", "ipopt", {"x": X, "f": f, "g": G}, opts)
+    t0 = time.perf_counter()
+    sol = solver(x0=x_start, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+    seconds = time.perf_counter() - t0
+    _signals.checkpoint()         # an interrupt IPOPT swallowed ("user requested stop") ends the run here
+    stats = solver.stats()
+    return (sol, bool(stats.get("success", False)), str(stats.get("return_status", "unknown")), seconds,
+            int(stats.get("iter_count", -1)))

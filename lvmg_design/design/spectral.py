@@ -40,12 +40,11 @@ scenario, against ``O(n⁶)`` for the dense certificate KKT.
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
-
 import numpy as np
 
 from .callback import CALLBACK_ROWS, ipopt_stage, vector_callback
+from .rows import Row
+from .rows import scenario_rows as formulation_rows
 
 #: every row is held at ``≤ −MARGIN`` (units of the median |λ|), not ``≤ 0``: IPOPT relaxes constraint bounds by
 #: ~1e-8 and an answer exactly on the boundary fails the Lyapunov-equation check of the verification (P grows
@@ -54,16 +53,9 @@ from .callback import CALLBACK_ROWS, ipopt_stage, vector_callback
 MARGIN = 1e-7
 
 
-@dataclass(frozen=True)
-class SpectralRow:
-    """One constraint per mode: the ``⌈n/2⌉`` largest ``Re(w·λ_k(A_n)) + shift ≤ 0`` (:func:`_modes`)."""
-
-    label: str
-    w: complex
-    shift: float
-    #: per reduced state, whether it is a droop state: a damping row then covers only the droop modes
-    #: (``constraints.damping_modes: droop``, :func:`lvmg_design.constraints.damping_modes`); None: every mode
-    droop_mask: tuple[bool, ...] | None = None
+#: one constraint per mode: the ``⌈n/2⌉`` largest ``Re(w·λ_k(A_n)) + shift ≤ 0`` (:func:`_modes`); the one row
+#: type of the per-mode formulations (:class:`lvmg_design.design.rows.Row`)
+SpectralRow = Row
 
 
 class _Spectrum:
@@ -154,15 +146,9 @@ def _callbacks(name: str, spec_: _Spectrum, rows: list[SpectralRow], nX: int):
     return vector_callback(name, nX, m, lambda x: _values(spec_, rows, x), lambda x: _jacobian(spec_, rows, x))
 
 
-def scenario_rows(label: str, sigma_n: float, zeta: float, with_decay: bool) -> list[SpectralRow]:
-    """The rows of one scenario: decay (shift ``σ_min/s``) and/or damping sector (rotation ``c + jζ``)."""
-    rows = []
-    if with_decay:
-        rows.append(SpectralRow(f"constraints.min_decay_rate in scenario {label!r}", 1.0 + 0j, sigma_n))
-    if zeta > 0:
-        rows.append(SpectralRow(f"constraints.min_damping_ratio in scenario {label!r}",
-                                complex(math.sqrt(1.0 - zeta**2), zeta), 0.0))
-    return rows
+def scenario_rows(label: str, sigma_n: float, zeta: float, with_decay: bool) -> list[Row]:
+    """The rows of one scenario (:func:`lvmg_design.design.rows.scenario_rows`)."""
+    return formulation_rows(label, sigma_n, zeta, with_decay)
 
 
 def solve_stages(X, f, G, lbg, ubg, lbx, ubx, x_start, blocks, ipopt: dict | None = None,
