@@ -276,18 +276,7 @@ def sweep(spec: Spec, param: str, start: float, stop: float, steps: int, log: bo
         these as ``--steps``, ``--from``, ``--to``.
     """
     values = grid(start, stop, steps, log)
-    current = spec.get(param)  # a bad path raises SpecError naming it
-    if scale and any(v is None for v in current):
-        raise SpecError([(f"scale {param}", "a matched field is not set in the spec (nothing to scale)")])
-    for opt, v in (("start", start), ("stop", stop)):
-        try:
-            _spec_at(spec, param, v, scale)
-        except SpecError as exc:
-            raise SpecError([(f"{opt} {v:g}", "; ".join(f"{p}: {m}" for p, m in exc.problems))]) from None
-    sc_name = scenario or spec.scenarios[0].name
-    if sc_name not in [s.name for s in spec.scenarios]:
-        known = ", ".join(s.name for s in spec.scenarios)
-        raise SpecError([("scenario", f"no scenario named {sc_name!r} (known: {known})")])
+    sc_name = _validated(spec, param, start, stop, scale, scenario)
     model_name = build_model(spec, model, equilibrium).name
     _check_model_uses(param, model_name)
     c = spec.constraints
@@ -318,14 +307,25 @@ def sweep(spec: Spec, param: str, start: float, stop: float, steps: int, log: bo
         if progress is not None:
             progress(1)
 
-    # the located quantities: (constraint key or None, function of a point, level, labels)
-    checks: list[tuple[str | None, Callable[[SweepPoint], float], tuple[str, str]]] = [
-        (None, lambda p: -p.critical.real, ("stable", "unstable")),
-    ]
-    if c.min_decay_rate > 0:
-        checks.append(("min_decay_rate", lambda p: -p.critical.real - c.min_decay_rate, ("satisfied", "violated")))
-    if c.min_damping_ratio > 0:
-        checks.append(("min_damping_ratio", lambda p: p.min_damping - c.min_damping_ratio, ("satisfied", "violated")))
+    crossings, warnings = _crossings(points, _located(c), evaluate)
+    for a, b in zip(points[:-1], points[1:], strict=True):
+        if a.feasible and b.feasible and a.equilibrium_method != b.equilibrium_method:
+            msg = (f"equilibrium method changes from {a.equilibrium_method} to {b.equilibrium_method} "
+                   f"between {a.value:g} and {b.value:g}")
+            warnings.append(msg)
+    crossings.sort(key=lambda c_: (c_.value, c_.constraint or ""))
+    return SweepResult(
+        name=spec.name, param=param, unit="" if scale else param_unit(spec, param), model=model_name,
+        scenario=sc_name, scale=scale,
+        grid="log" if log else "linear", points=tuple(points), crossings=tuple(crossings),
+        floors=floors, warnings=tuple(dict.fromkeys(warnings)),
+    )
+
+
+def _crossings(points: list[SweepPoint], checks: list, evaluate: Callable[[float], SweepPoint]):
+    """Every sign change of a located quantity between neighbouring grid points, by brentq
+    (:func:`lvmg_design.design.search.root`): ``(crossings, warnings)``."""
+    from .design.search import root as brentq_root
 
     crossings: list[Crossing] = []
     warnings: list[str] = []
@@ -335,8 +335,6 @@ def sweep(spec: Spec, param: str, start: float, stop: float, steps: int, log: bo
         if v not in cache:
             cache[v] = evaluate(v)
         return cache[v]
-
-    from .design.search import root as brentq_root
 
     for a, b in zip(points[:-1], points[1:], strict=True):
         if not (a.feasible and b.feasible):
@@ -371,15 +369,33 @@ def sweep(spec: Spec, param: str, start: float, stop: float, steps: int, log: bo
             frm, to = (good, bad) if fa > 0 else (bad, good)
             crossings.append(Crossing(value=float(root), from_=frm, to=to, constraint=key,
                                       bracket=(a.value, b.value)))
-    for a, b in zip(points[:-1], points[1:], strict=True):
-        if a.feasible and b.feasible and a.equilibrium_method != b.equilibrium_method:
-            msg = (f"equilibrium method changes from {a.equilibrium_method} to {b.equilibrium_method} "
-                   f"between {a.value:g} and {b.value:g}")
-            warnings.append(msg)
-    crossings.sort(key=lambda c_: (c_.value, c_.constraint or ""))
-    return SweepResult(
-        name=spec.name, param=param, unit="" if scale else param_unit(spec, param), model=model_name,
-        scenario=sc_name, scale=scale,
-        grid="log" if log else "linear", points=tuple(points), crossings=tuple(crossings),
-        floors=floors, warnings=tuple(dict.fromkeys(warnings)),
-    )
+    return crossings, warnings
+
+
+def _validated(spec: Spec, param: str, start: float, stop: float, scale: bool, scenario: str | None) -> str:
+    """The swept scenario's name, after the checks of :func:`sweep` (``SpecError`` naming the field)."""
+    current = spec.get(param)  # a bad path raises SpecError naming it
+    if scale and any(v is None for v in current):
+        raise SpecError([(f"scale {param}", "a matched field is not set in the spec (nothing to scale)")])
+    for opt, v in (("start", start), ("stop", stop)):
+        try:
+            _spec_at(spec, param, v, scale)
+        except SpecError as exc:
+            raise SpecError([(f"{opt} {v:g}", "; ".join(f"{p}: {m}" for p, m in exc.problems))]) from None
+    sc_name = scenario or spec.scenarios[0].name
+    if sc_name not in [s.name for s in spec.scenarios]:
+        known = ", ".join(s.name for s in spec.scenarios)
+        raise SpecError([("scenario", f"no scenario named {sc_name!r} (known: {known})")])
+    return sc_name
+
+
+def _located(c) -> list[tuple[str | None, Callable[[SweepPoint], float], tuple[str, str]]]:
+    """The located quantities: (constraint key or None, function of a point whose sign is the verdict, labels)."""
+    checks: list[tuple[str | None, Callable[[SweepPoint], float], tuple[str, str]]] = [
+        (None, lambda p: -p.critical.real, ("stable", "unstable")),
+    ]
+    if c.min_decay_rate > 0:
+        checks.append(("min_decay_rate", lambda p: -p.critical.real - c.min_decay_rate, ("satisfied", "violated")))
+    if c.min_damping_ratio > 0:
+        checks.append(("min_damping_ratio", lambda p: p.min_damping - c.min_damping_ratio, ("satisfied", "violated")))
+    return checks

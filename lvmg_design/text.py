@@ -345,30 +345,57 @@ def design_lines(result: Any) -> list[str]:
         for w in result.warnings:
             out.append(f"  warning: {without_stage_labels(w)}")
         return out
-    out.append(f"  {'DG':<10}{'Z (ohm)':>11}{'theta (deg)':>13}{'R (ohm)':>11}{'L (mH)':>10}"
-               f"{'m (rad/s/W)':>14}{'n (V/var)':>12}")
+    out += _design_table_lines(result)
+    if result.critical is not None:
+        out += _binding_lines(result.critical)
+    out += verification_lines(result.verification)
+    out += _solver_lines(result)
+    out += continuation_lines(result)
+    out += optimality_lines(result)
+    if getattr(result, "robust", None) is not None:
+        out += robust_lines(result.robust, result.command)
+    cc = result.cross_check
+    if cc is not None:
+        out.append(f"  cross-check with network-dynamic: {cc.get('message', '')}")
+    for w in result.warnings:
+        out.append(f"  warning: {without_stage_labels(w)}")
+    return out
+
+
+def _design_table_lines(result: Any) -> list[str]:
+    """The designed DGs (varied ones starred) and the common factor."""
+    out = [f"  {'DG':<10}{'Z (ohm)':>11}{'theta (deg)':>13}{'R (ohm)':>11}{'L (mH)':>10}"
+           f"{'m (rad/s/W)':>14}{'n (V/var)':>12}"]
     for d in result.dgs:
         mark = "*" if d["varied"] else " "
         out.append(f"  {d['name'] + mark:<10}{d['Z']:>11.5g}{math.degrees(d['theta']):>13.4g}{d['R']:>11.5g}"
                    f"{d['L'] * 1e3:>10.5g}{d['m']:>14.5g}{d['n']:>12.5g}")
     if result.scale is not None:
         out.append(f"  common factor: {result.scale:.6g}")
-    cr = result.critical
-    if cr is not None:
-        bl = cr.get("binding_limit") or {}
-        where = bl.get("nearest_constraint", bl) if bl.get("kind") == "design bound" else bl
-        out.append(f"  binding: {cr['binding']}"
-                   + (f" in scenario {where['scenario']!r}" if where.get("scenario") else "")
-                   + (f": {where['text']}" if where.get("text") and bl.get("kind") != "design bound" else "")
-                   + (f" (nearest constraint: {where['constraint']}, {where.get('text', '')})"
-                      if bl.get("kind") == "design bound" and where.get("constraint") else ""))
-        for a in where.get("also_active", []):
-            out.append(f"    also active: {a['constraint']} in scenario {a['scenario']!r}"
-                       + (f": {a['text']}" if a.get("text") else ""))
-        out.append(f"  critical mode: {cr['re']:.4f} ± {abs(cr['im']):.4f}j (ζ = {cr['damping_ratio']:.4f}) in "
-                   f"scenario {cr['scenario']!r}" + (f", at the {cr['at']}" if cr.get("at") else ""))
+    return out
+
+
+def _binding_lines(cr: dict) -> list[str]:
+    """The binding constraint (or bound), the constraints also active, the critical mode."""
+    bl = cr.get("binding_limit") or {}
+    where = bl.get("nearest_constraint", bl) if bl.get("kind") == "design bound" else bl
+    out = [f"  binding: {cr['binding']}"
+           + (f" in scenario {where['scenario']!r}" if where.get("scenario") else "")
+           + (f": {where['text']}" if where.get("text") and bl.get("kind") != "design bound" else "")
+           + (f" (nearest constraint: {where['constraint']}, {where.get('text', '')})"
+              if bl.get("kind") == "design bound" and where.get("constraint") else "")]
+    for a in where.get("also_active", []):
+        out.append(f"    also active: {a['constraint']} in scenario {a['scenario']!r}"
+                   + (f": {a['text']}" if a.get("text") else ""))
+    out.append(f"  critical mode: {cr['re']:.4f} ± {abs(cr['im']):.4f}j (ζ = {cr['damping_ratio']:.4f}) in "
+               f"scenario {cr['scenario']!r}" + (f", at the {cr['at']}" if cr.get("at") else ""))
+    return out
+
+
+def _solver_lines(result: Any) -> list[str]:
+    """How the design was found: bracketing or IPOPT, the polish, the damping rows."""
+    out: list[str] = []
     v = result.verification
-    out += verification_lines(v)
     s = result.solver
     if v.bracket is not None and s.get("name") != "bracketing":
         b = v.bracket
@@ -391,15 +418,6 @@ def design_lines(result: Any) -> list[str]:
                    f"DG(s) moved alone; {pol['evaluations']} exact evaluations, {pol['seconds']:.2f} s)")
     if s.get("damping_rule") not in (None, "every mode", "no damping floor"):
         out.append(f"  damping rows of the NLP: {s['damping_rule']}")
-    out += continuation_lines(result)
-    out += optimality_lines(result)
-    if getattr(result, "robust", None) is not None:
-        out += robust_lines(result.robust, result.command)
-    cc = result.cross_check
-    if cc is not None:
-        out.append(f"  cross-check with network-dynamic: {cc.get('message', '')}")
-    for w in result.warnings:
-        out.append(f"  warning: {without_stage_labels(w)}")
     return out
 
 

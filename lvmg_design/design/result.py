@@ -28,13 +28,17 @@ class DesignResult(Result):
     - ``infeasible``: no design found meets them, with ``reason`` naming the constraint, the
       scenario and, where a bound decides, the bound (``binding``);
     - ``not-robust`` (``design.robust``): the worst-case search or the Monte Carlo certificate still
-      finds a violated point of the tolerances box (``robust``, ``reason``).
+      finds a violated point of the tolerances box (``robust``, ``reason``);
+    - ``failed``: no design at all (the solver failed or no operating point exists; the command line
+      builds it from the error).
+
+    The status is decided in one place, :func:`lvmg_design.design.outcome.decide_status`.
     """
 
     main_table = "Design"
 
     command: str                       # "min-Z" | "max-droop"
-    status: Status                     # solved | feasible | optimistic | not-robust | infeasible (a str too)
+    status: Status                     # solved | feasible | optimistic | not-robust | infeasible | failed
     model: str
     equilibrium_method: str
     dgs: tuple[dict, ...]              # per spec DG: name, Z, theta, R, L, m, n, varied
@@ -121,77 +125,26 @@ class DesignResult(Result):
     # -- tables for the report layer ----------------------------------------------------------
     def tables(self) -> dict:
         """``Design``, ``Verification``, ``Equilibrium``, ``Modes``, ``Participation`` (of the designed
-        system, from the verification's analysis), ``Cross-check``, ``Summary``: DataFrames with
-        units in the headers."""
+        system, from the verification's analysis), ``Cross-check``, ``Continuation``, ``Optimality``,
+        ``Robust``, ``Summary``: DataFrames with units in the headers."""
         import pandas as pd
 
-        design = pd.DataFrame([
-            {"DG": d["name"], "varied": d["varied"], "Z (ohm)": d["Z"], "theta (rad)": d["theta"],
-             "theta (deg)": math.degrees(d["theta"]), "R (ohm)": d["R"], "L (H)": d["L"],
-             "m (rad/s/W)": d["m"], "n (V/var)": d["n"],
-             # per unit of the DG's rating (lvmg_design.perunit), where it has one
-             **({"m (pu)": d["m_pu"], "n (pu)": d["n_pu"], "R (pu)": d["R_pu"], "X (pu)": d["X_pu"]}
-                if "m_pu" in d else {})}
-            for d in self.dgs
-        ])
-        rows = []
-        modes = []
-        if self.verification is not None:
-            for s in self.verification.scenarios:
-                row = {"scenario": s.scenario, "formulation": self.solver.get("formulation"),
-                       "pass": s.check.passed, "binding": s.check.binding}
-                for k, v in s.check.margins.items():
-                    row[f"margin {k}"] = v
-                for k, lm in getattr(s.check, "limits", {}).items():
-                    row[f"{k.split(' (')[0]} binds at"] = lm.text()
-                for r in getattr(s.check, "observed", {}).get("loading", []):
-                    row[f"{r['dg']} loading |S|/rating (-)"] = r["loading"]
-                cert = s.certificate
-                row["Lyapunov decay"] = cert.decay.passed
-                row["Lyapunov damping"] = None if cert.damping is None else cert.damping.passed
-                row["SDP"] = cert.sdp_passed
-                row["SDP status"] = "; ".join(c.status for c in (cert.sdp_decay, cert.sdp_damping) if c is not None)
-                rows.append(row)
-            for sr in self.verification.analysis.scenarios:
-                f = sr.modal.to_frame()
-                f.insert(0, "scenario", sr.name)
-                modes.append(f)
-        verification = pd.DataFrame(rows)
-        out = {"Design": design, "Verification": verification}
-        if self.verification is not None and self.verification.analysis.scenarios:
-            out["Equilibrium"] = self.verification.analysis.equilibrium_frame()
-        if modes:
-            out["Modes"] = pd.concat(modes, ignore_index=True)
-        if self.verification is not None and any(m.participation for s in self.verification.analysis.scenarios
-                                                 for m in s.modal.modes):
-            out["Participation"] = self.verification.analysis.participation_frame()
+        out = {"Design": pd.DataFrame([_dg_row(d) for d in self.dgs]),
+               "Verification": pd.DataFrame(_verification_rows(self.verification, self.solver.get("formulation")))}
+        out.update(_analysis_tables(self.verification))
         if self.cross_check is not None and self.cross_check.get("applicable"):
-            cc = self.cross_check
-            out["Cross-check"] = pd.DataFrame([
-                {"model": cc["model"], "scenario": r["name"], "stable": r["stable"],
-                 "meets constraints": r["meets_constraints"], "critical Re λ (1/s)": r["critical"]["re"],
-                 "critical Im λ (rad/s)": r["critical"]["im"],
-                 "critical damping ratio ζ (-)": r["critical"]["damping_ratio"],
-                 **{f"margin {k}": v for k, v in r["margins"].items()}}
-                for r in cc.get("scenarios", [])
-            ] or [{"model": cc["model"], "scenario": "-", "stable": False, "meets constraints": False}])
+            out["Cross-check"] = _cross_check_table(self.cross_check)
         if self.continuation:
-            out["Continuation"] = pd.DataFrame([_stage_row(s, self.dgs) for s in self.continuation])
+            vm = self.verify_model or self.model
+            out["Continuation"] = pd.DataFrame([_stage_row(s, self.dgs, vm) for s in self.continuation])
         if self.optimality is not None:
-            op = self.optimality
-            rows_o = [{"DG": s["dg"], "at bound": s["at_bound"],
-                       f"{100 * op['step']:g} % step breaks a constraint": s["breaks"],
-                       "relative margin after the step (-)": s["margin"]} for s in op.get("steps", [])]
-            rows_o += [{"DG": f"multiplier: {k}", "relative margin after the step (-)": v}
-                       for k, v in op.get("multipliers", {}).items()]
-            if "common_scale_comparison" in op:
-                cmp_ = op["common_scale_comparison"]
-                rows_o.append({"DG": "common scale vs per DG (Σ Z/Σ Z⁰)",
-                               "relative margin after the step (-)": cmp_.get("common_scale"),
-                               "at bound": cmp_.get("per_dg")})
-            out["Optimality"] = pd.DataFrame(rows_o)
+            out["Optimality"] = _optimality_table(self.optimality)
         if self.robust is not None:
             out["Robust"] = _robust_table(self.robust)
+        out["Summary"] = pd.DataFrame([{"field": k, "value": v} for k, v in self._summary().items()])
+        return out
+
+    def _summary(self) -> dict:
         summary = {"status": self.status.value, "design model": self.design_model, "verification model":
                    self.verify_model, "scale (-)": self.scale, "reason": self.reason,
                    **{f"solver {k}": v for k, v in self.solver.items()}}
@@ -207,8 +160,81 @@ class DesignResult(Result):
             summary["critical mode scenario"] = self.critical.get("scenario")
         if self.cross_check is not None:
             summary["cross-check (network-dynamic)"] = self.cross_check.get("message", "")
-        out["Summary"] = pd.DataFrame([{"field": k, "value": v} for k, v in summary.items()])
-        return out
+        return summary
+
+
+def _dg_row(d: dict) -> dict:
+    """One designed DG as a ``Design`` row (per unit of its rating where it has one, lvmg_design.perunit)."""
+    return {"DG": d["name"], "varied": d["varied"], "Z (ohm)": d["Z"], "theta (rad)": d["theta"],
+            "theta (deg)": math.degrees(d["theta"]), "R (ohm)": d["R"], "L (H)": d["L"],
+            "m (rad/s/W)": d["m"], "n (V/var)": d["n"],
+            **({"m (pu)": d["m_pu"], "n (pu)": d["n_pu"], "R (pu)": d["R_pu"], "X (pu)": d["X_pu"]}
+               if "m_pu" in d else {})}
+
+
+def _verification_rows(ver, formulation) -> list[dict]:
+    """Per scenario: verdict, margins, limits, loading, the certificates."""
+    rows = []
+    for s in (ver.scenarios if ver is not None else ()):
+        row = {"scenario": s.scenario, "formulation": formulation, "pass": s.check.passed,
+               "binding": s.check.binding}
+        for k, v in s.check.margins.items():
+            row[f"margin {k}"] = v
+        for k, lm in getattr(s.check, "limits", {}).items():
+            row[f"{k.split(' (')[0]} binds at"] = lm.text()
+        for r in getattr(s.check, "observed", {}).get("loading", []):
+            row[f"{r['dg']} loading |S|/rating (-)"] = r["loading"]
+        cert = s.certificate
+        row["Lyapunov decay"] = cert.decay.passed
+        row["Lyapunov damping"] = None if cert.damping is None else cert.damping.passed
+        row["SDP"] = cert.sdp_passed
+        row["SDP status"] = "; ".join(c.status for c in (cert.sdp_decay, cert.sdp_damping) if c is not None)
+        rows.append(row)
+    return rows
+
+
+def _analysis_tables(ver) -> dict:
+    """``Equilibrium``, ``Modes``, ``Participation`` of the designed system (the verification's analysis)."""
+    import pandas as pd
+
+    if ver is None or not ver.analysis.scenarios:
+        return {}
+    modes = []
+    for sr in ver.analysis.scenarios:
+        f = sr.modal.to_frame()
+        f.insert(0, "scenario", sr.name)
+        modes.append(f)
+    out = {"Equilibrium": ver.analysis.equilibrium_frame(), "Modes": pd.concat(modes, ignore_index=True)}
+    if any(m.participation for s in ver.analysis.scenarios for m in s.modal.modes):
+        out["Participation"] = ver.analysis.participation_frame()
+    return out
+
+
+def _cross_check_table(cc: dict):
+    import pandas as pd
+
+    return pd.DataFrame([
+        {"model": cc["model"], "scenario": r["name"], "stable": r["stable"],
+         "meets constraints": r["meets_constraints"], "critical Re λ (1/s)": r["critical"]["re"],
+         "critical Im λ (rad/s)": r["critical"]["im"], "critical damping ratio ζ (-)": r["critical"]["damping_ratio"],
+         **{f"margin {k}": v for k, v in r["margins"].items()}}
+        for r in cc.get("scenarios", [])
+    ] or [{"model": cc["model"], "scenario": "-", "stable": False, "meets constraints": False}])
+
+
+def _optimality_table(op: dict):
+    """The 1 % steps per DG, the multipliers, the common-scale comparison."""
+    import pandas as pd
+
+    rows = [{"DG": s["dg"], "at bound": s["at_bound"], f"{100 * op['step']:g} % step breaks a constraint": s["breaks"],
+             "relative margin after the step (-)": s["margin"]} for s in op.get("steps", [])]
+    rows += [{"DG": f"multiplier: {k}", "relative margin after the step (-)": v}
+             for k, v in op.get("multipliers", {}).items()]
+    if "common_scale_comparison" in op:
+        cmp_ = op["common_scale_comparison"]
+        rows.append({"DG": "common scale vs per DG (Σ Z/Σ Z⁰)", "relative margin after the step (-)":
+                     cmp_.get("common_scale"), "at bound": cmp_.get("per_dg")})
+    return pd.DataFrame(rows)
 
 
 def _robust_table(block: dict):
@@ -247,15 +273,15 @@ def _robust_table(block: dict):
     return pd.DataFrame(rows)
 
 
-def _stage_row(stage: dict, dgs) -> dict:
-    """One continuation stage as a report row (design values side by side)."""
+def _stage_row(stage: dict, dgs, vm: str) -> dict:
+    """One continuation stage as a report row (design values side by side); ``vm``: the verification model,
+    whose check the row carries under the CONTRACT keys of :func:`lvmg_design.design.evidence.vm_fields`."""
     row = {"model": stage["model"], "source": stage.get("source"), "converged": stage.get("converged"),
            "verified in own model": stage.get("verified"), "objective (-)": stage.get("objective")}
-    for k, v in stage.items():
-        if k.startswith("meets_constraints_in_"):
-            row[f"meets constraints in {k[len('meets_constraints_in_'):]}"] = bool(v)
-        if k.startswith("worst_margin_in_"):
-            row[f"worst relative margin in {k[len('worst_margin_in_'):]} (-)"] = v
+    if f"meets_constraints_in_{vm}" in stage:
+        row[f"meets constraints in {vm}"] = bool(stage[f"meets_constraints_in_{vm}"])
+    if f"worst_margin_in_{vm}" in stage:
+        row[f"worst relative margin in {vm} (-)"] = stage[f"worst_margin_in_{vm}"]
     varied = {d["name"] for d in dgs if d.get("varied")}
     for d in stage.get("dgs", []):
         if d["name"] in varied:
