@@ -80,8 +80,9 @@ def test_no_per_dg_design_returns_the_proportional_one(monkeypatch, proportional
     """The per-DG NLP ends with nothing verified (no feasible start, unstable iterate): never a dead end."""
     real = stages.nlp_stage
 
-    def failing(spec, par, model, *a, **k):
-        st = real(spec, par, model, *a, **{**k, "polish": False})
+    def failing(p, model, *a, **k):
+        st = real(p, model, *a, **{**k, "polish": False})
+        spec, par = p.spec, p.par
         x_bad = par.ubx.copy()                         # the largest gains: far outside the constraints
         st.x, st.spec, st.verified, st.converged = x_bad, par.apply(spec, x_bad), False, False
         st.feasible_starts = []

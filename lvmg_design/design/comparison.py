@@ -27,7 +27,7 @@ from .parametrisation import (
     varied_names,
 )
 from .result import DesignResult
-from .stages import one_parameter_stage
+from .stages import Problem, one_parameter_stage
 
 #: per-DG min-Z counts as worse than the common scale only beyond this relative difference: the LMI
 #: certificate keeps its answer ~1e-5 relative inside the boundary, the bracketing ~1e-6
@@ -119,14 +119,15 @@ def not_worse_than_common_scale(spec: Spec, result: DesignResult, model, equilib
     except SpecError:
         return result                 # no common scale fits the bounds: nothing to compare
     vm = result.verify_model or result.model
-    st = one_parameter_stage(common_spec, par, vm, equilibrium, sdp, float(par.starts[0][1][0]))
+    st = one_parameter_stage(Problem(common_spec, "min-Z", par, equilibrium, sdp, None, "auto"), vm,
+                             float(par.starts[0][1][0]))
     w_n = spec.system.nominal_frequency
     names = varied_names(spec, "min-Z")
     Z0 = sum(abs(d.coupling.impedance(w_n)) for d in spec.dgs if d.name in names)
     Z_per = sum(d["Z"] for d in result.dgs if d["name"] in names)
     obj_per = Z_per / Z0 if result.ok else None      # no verified per-DG design: the common scale is the answer
     compare = {"common_scale": float(st.x[0]) if st.verified else None, "per_dg": obj_per,
-               "seconds": st.solver.get("seconds")}
+               "seconds": st.solver.seconds}
     opt = dict(result.optimality or {})
     opt["common_scale_comparison"] = compare
     if st.verified and (obj_per is None or float(st.x[0]) < obj_per * (1 - COMMON_SCALE_SLACK)):

@@ -21,6 +21,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from dataclasses import replace as dc_replace
 
 import numpy as np
 
@@ -32,9 +33,10 @@ from .evidence import VmCheck, critical, optimality, stage_summary
 from .fidelity import continuation_models, verification_model
 from .outcome import Evidence, Status, decide_status
 from .parametrisation import bound_field, dg_rows, objective_of, varied_names
+from .records import SolveRecord
 from .result import DesignResult
 from .search import STEP, retreat
-from .stages import Stage
+from .stages import Problem, Stage
 
 #: class fleets: above this many expanded units the NLP is not run again in a verification model without
 #: class aggregation (``detailed``; network-static and network-dynamic aggregate classes exactly,
@@ -42,26 +44,6 @@ from .stages import Stage
 #: 4 classes of 25 units the expanded network-dynamic NLP did not finish in 400 s); the class design is then
 #: moved along its ray until the verification model confirms it
 NETWORK_NLP_MAX_UNITS = 20
-
-
-@dataclass
-class Problem:
-    """What one design run is about: the spec, its variables and the options of the command."""
-
-    spec: object
-    command: str
-    par: object
-    equilibrium: str | None
-    sdp: bool
-    ipopt: dict | None
-    formulation: str | None
-
-    @property
-    def auto(self) -> bool:
-        return (self.formulation or self.spec.design.formulation) == "auto"
-
-    def evaluator(self, model: str) -> SpecEvaluator:
-        return SpecEvaluator.resolve(self.spec, self.par, model, self.equilibrium, self.sdp)
 
 
 def _ray_stage(p: Problem, prev: Stage, mname: str, x_start, repaired: Stage | None, ev: SpecEvaluator,
@@ -73,16 +55,16 @@ def _ray_stage(p: Problem, prev: Stage, mname: str, x_start, repaired: Stage | N
                     f"{prev.model} class design moved along its ray is what {mname} verifies")
     st2 = repaired if repaired is not None else Stage(
         mname, ev.method, x_start, ev.spec_at(x_start), False, False,
-        {"return_status": f"{prev.model} answer, confirmed in {mname} as it is"}, source=f"{prev.model} answer")
+        SolveRecord(f"{prev.model} answer, confirmed in {mname} as it is"), source=f"{prev.model} answer")
     # the ray point sits on the boundary (relative margin ~1e-6), where the Lyapunov certificate
     # can still fail: retreat along the ray into the feasible side, at most 0.1 %
     t0 = time.perf_counter()
     r = retreat(lambda t: ev.clipped(x_start * (1.0 + t if p.par.better_down else 1.0 - t)), ev.verify)
     st2.x, st2.spec, st2.verification, st2.verified = r.x, ev.spec_at(r.x), r.verification, r.passed
-    st2.solver = {"name": "bracketing", "return_status": st2.solver.get("return_status", ""),
-                  "method": f"the {prev.model} class design along its ray, boundary in {mname} by brentq",
-                  "evaluations": r.tries, "seconds": time.perf_counter() - t0, "formulation": "bracketing",
-                  "states": None, "variables": len(x_start), "constraints": 0}
+    st2.solver = SolveRecord(name="bracketing", return_status=st2.solver.return_status,
+                             method=f"the {prev.model} class design along its ray, boundary in {mname} by brentq",
+                             evaluations=r.tries, seconds=time.perf_counter() - t0, formulation="bracketing",
+                             states=None, variables=len(x_start), constraints=0, always=("states",))
     return st2
 
 
@@ -103,15 +85,14 @@ def continued_stage(p: Problem, prev: Stage, mname: str, warnings: list, polish:
     repaired = None
     if x_start is not None and x_start is not x_from:
         repaired = Stage(mname, ev.method, x_start, ev.spec_at(x_start), False, False,
-                         {"return_status": "moved along the ray of the previous answer"},
+                         SolveRecord("moved along the ray of the previous answer"),
                          source=f"{prev.model} answer moved along its ray")
     start = (f"continued from {prev.model}", x_start) if x_start is not None else None
     units = sum(d.count for d in p.spec.dgs)
     if (x_start is not None and mname != "simplified" and units > NETWORK_NLP_MAX_UNITS
             and any(d.count > 1 for d in p.spec.dgs) and not network_fleet.applies(p.spec, mname)):
         return _ray_stage(p, prev, mname, x_start, repaired, ev, warnings)
-    st2 = stages.nlp_stage(p.spec, p.par, mname, p.equilibrium, p.sdp, p.ipopt, p.formulation, start=start,
-                           polish=polish)
+    st2 = stages.nlp_stage(p, mname, start=start, polish=polish)
     if repaired is not None:
         repaired.verification = ev.verify(repaired.x)
         repaired.verified = repaired.verification.passed
@@ -126,13 +107,13 @@ def run_stages(p: Problem, design_model: str, models: list[str], vm: str, warnin
     if p.par.one_parameter is not None and p.auto:
         start = float(p.par.starts[0][1][0])
         for mname in models:
-            st = stages.one_parameter_stage(p.spec, p.par, mname, p.equilibrium, p.sdp, start)
+            st = stages.one_parameter_stage(p, mname, start)
             out.append(st)
             if st.x is not None and st.converged:
                 start = float(st.x[0])
         return out
-    out.append(stages.nlp_stage(p.spec, p.par, design_model, p.equilibrium, p.sdp, p.ipopt, p.formulation,
-                                polish=vm == design_model))   # the exact polish of an ssa answer: in the final model
+    # the exact polish of an ssa answer: in the final model
+    out.append(stages.nlp_stage(p, design_model, polish=vm == design_model))
     for mname in models[1:]:
         out.append(continued_stage(p, out[-1], mname, warnings, polish=mname == vm))
     return out
@@ -145,7 +126,7 @@ def candidates(final: Stage, ev: SpecEvaluator) -> list[Stage]:
         v0 = ev.verify(x0)
         if v0.passed:
             out.append(Stage(ev.model, ev.method, np.asarray(x0, float), ev.spec_at(x0), False, True,
-                             {"return_status": "start"}, verification=v0, source=f"start ({lbl})"))
+                             SolveRecord("start"), verification=v0, source=f"start ({lbl})"))
     return out
 
 
@@ -158,18 +139,18 @@ def second_opinion(p: Problem, final: Stage, cands: list[Stage], vm: str) -> Sta
     """
     objective = objective_of(p.par)
     if not (cands and p.par.one_parameter is None and p.auto and final.model == vm
-            and final.solver.get("formulation") == "ssa" and final.converged and final.x is not None):
+            and final.solver.formulation == "ssa" and final.converged and final.x is not None):
         return None
     best0 = min(cands, key=lambda s: objective(s.x))
     if best0 is final or best0.x is None:
         return None
     # a second opinion, not a second stage: at most as long as the ssa stage took (10 s at least)
     wall = (p.ipopt or {}).get("ipopt.max_wall_time") or min(
-        stages.NETWORK_NLP_WALL_SECONDS, max(10.0, float(final.solver.get("wall_seconds") or 0.0)))
+        stages.NETWORK_NLP_WALL_SECONDS, max(10.0, float(final.solver.wall_seconds or 0.0)))
     try:
-        st3 = stages.nlp_stage(p.spec, p.par, vm, p.equilibrium, p.sdp,
-                               {**(p.ipopt or {}), "ipopt.max_wall_time": wall}, "spectral",
-                               start=(f"the best verified design ({best0.source})", best0.x))
+        st3 = stages.nlp_stage(dc_replace(p, ipopt={**(p.ipopt or {}), "ipopt.max_wall_time": wall},
+                                          formulation="spectral"),
+                               vm, start=(f"the best verified design ({best0.source})", best0.x))
     except (SolverFailure, InfeasibleOperatingPoint):
         return None
     if st3.verified and objective(st3.x) < objective(best0.x):
@@ -215,14 +196,18 @@ class _Run:
     def final(self) -> Stage:
         return self.stages[-1]
 
+    def statuses(self) -> list[str]:
+        """The JSON ``solver.stages``: every stage's return status."""
+        return [s.solver.return_status for s in self.stages]
+
     def result(self, status: Status, st: Stage | None, reason=None, opt=None, extra_warnings=()) -> DesignResult:
         """The :class:`DesignResult` of the design ``st`` (None: the spec as given)."""
         p, final = self.p, self.final
         sp = st.spec if st is not None and st.spec is not None else p.spec
-        solver = dict(final.solver)
-        solver["stages"] = [s.solver.get("return_status") for s in self.stages]
-        if st is not None and st is not final and "polish" in st.solver:
-            solver["polish"] = st.solver["polish"]          # the returned design's own polish
+        solver = final.solver.to_dict()
+        solver["stages"] = self.statuses()
+        if st is not None and st is not final and st.solver.polish is not None:
+            solver["polish"] = st.solver.polish.to_dict()          # the returned design's own polish
         crit = None
         if st is not None and st.verification is not None and status in ("solved", "feasible", "optimistic"):
             crit = self._critical(st, sp, opt)
@@ -256,16 +241,16 @@ def _feasible_why(run: _Run, best: Stage, opt) -> list[str]:
     if best is not final and final.converged and final.verified and final.x is not None:
         # IPOPT converged, to a local optimum worse than a verified candidate (e.g. the conservative ssa
         # bound pushed it off the exact boundary): the better design is returned, without a KKT proof
-        why.append(f"{final.source} in {vm} converged ({final.solver.get('return_status')}) to a worse "
+        why.append(f"{final.source} in {vm} converged ({final.solver.return_status}) to a worse "
                    f"design (objective {objective(final.x):.6g}) than {best.source} "
                    f"({objective(best.x):.6g}); returning the better one")
     elif best is not final:
-        why.append(f"{final.source} in {vm} stopped ({final.solver.get('return_status')}) without a "
+        why.append(f"{final.source} in {vm} stopped ({final.solver.return_status}) without a "
                    f"verified optimum; returning the best verified design: {best.source}")
-    elif not final.converged and final.solver.get("name") == "bracketing" and len(final.x) > 1:
+    elif not final.converged and final.solver.name == "bracketing" and len(final.x) > 1:
         why.append(f"the design is the {run.design_model} answer moved along its ray, not re-optimised in {vm}")
     elif not final.converged:
-        why.append(f"IPOPT stopped ({final.solver.get('return_status')}); its last iterate is verified")
+        why.append(f"IPOPT stopped ({final.solver.return_status}); its last iterate is verified")
     if not opt.holds:
         why.append(f"a {opt.step:.0%} step on {', '.join(opt.loose())} alone still meets the constraints: "
                    "not proven optimal")
@@ -279,12 +264,12 @@ def _verified(run: _Run, cands: list[Stage], ev: SpecEvaluator) -> DesignResult:
     best = min(cands, key=lambda s: objective(s.x))
     opt = optimality(ev, best)
     if (not opt.holds and p.par.one_parameter is None and best.x is not None
-            and best.solver.get("name") != "bracketing"):      # not the class design along its ray
+            and best.solver.name != "bracketing"):      # not the class design along its ray
         # not proven optimal (an ssa answer inside the exact set, a start, a stopped iterate): moved onto
         # the exact boundary one DG at a time (:mod:`.polish`), then the same evidence again
         x_old = best.x
         best.x, best.spec, best.verification = stages.polish_stage(
-            ev, best.x, best.spec, best.verification, best.solver, float(best.solver.get("seconds") or 0.0))
+            ev, best.x, best.spec, best.verification, best.solver, float(best.solver.seconds or 0.0))
         if best.x is not x_old:
             best.source = f"{best.source}, polished onto the exact boundary"
             opt = optimality(ev, best)
@@ -304,7 +289,7 @@ def _optimistic(run: _Run, st: Stage) -> DesignResult:
     margin = chk.margin if chk is not None and chk.margin is not None else float("nan")
     reason = (f"the design meets the constraints only in {st.model}; {run.vm} finds "
               f"{chk.binding if chk else '?'} violated in scenario {chk.scenario if chk else '?'!r} (relative "
-              f"margin {margin:.3g}) and no {run.vm} design was found ({run.final.solver.get('return_status')})")
+              f"margin {margin:.3g}) and no {run.vm} design was found ({run.final.solver.return_status})")
     return run.result(decide_status(Evidence(lower_only=True)), st, reason=reason)
 
 
@@ -318,12 +303,12 @@ def infeasible_reason(run: _Run, ev: SpecEvaluator) -> tuple[str, str, np.ndarra
     scored = [(lbl, xv, ev.worst(xv)) for lbl, xv in tried]
     lbl, xb, w_b = max(scored, key=lambda item: item[2].margin)
     reached_txt = f"; the best design found ({lbl}) reaches {w_b.reached:.4g}" if math.isfinite(w_b.reached) else ""
-    status_txt = final.solver.get("return_status")
+    status_txt = final.solver.return_status
     if w_b.field.startswith("operating point"):
         return (f"no feasible operating point in scenario {w_b.scenario!r}: {w_b.field} ({status_txt})",
                 w_b.field, xb)
     reason = (f"{w_b.field} cannot be met in scenario {w_b.scenario!r} within design bounds "
-              f"({bound_field(p.command, par)}){reached_txt} ({final.solver.get('name', 'solver')}: {status_txt})")
+              f"({bound_field(p.command, par)}){reached_txt} ({final.solver.name or 'solver'}: {status_txt})")
     near = []                   # limits in conflict: another point tried is worst on another constraint
     if par.one_parameter is not None:     # the neighbours of the best value (one bracketing step away)
         for f in (STEP, 1 / STEP):
@@ -346,7 +331,7 @@ def _infeasible(run: _Run, ev: SpecEvaluator) -> DesignResult:
         command=p.command, status=decide_status(Evidence()), model=run.vm,
         equilibrium_method="power-flow" if run.vm != "simplified" else (final.method or ""),
         dgs=dg_rows(sp_b, varied_names(p.spec, p.command)), scale=None, critical=None, verification=None,
-        reason=reason, solver={**final.solver, "stages": [s.solver.get("return_status") for s in run.stages]},
+        reason=reason, solver={**final.solver.to_dict(), "stages": run.statuses()},
         constraints=_constraints(p.spec.constraints), spec=sp_b, warnings=tuple(run.warnings),
         design_model=run.design_model, verify_model=run.vm, verify_model_reason=run.vm_reason,
         continuation=tuple(run.continuation), binding=field_)
@@ -363,7 +348,7 @@ def design(spec, command: str, par, model: str | None, equilibrium: str | None, 
     warnings = list(notes)
     st_list = run_stages(p, design_model, continuation_models(spec, design_model, vm), vm, warnings)
     for st_ in st_list:
-        rule = st_.solver.get("damping_rule", "")
+        rule = st_.solver.damping_rule or ""
         if rule.startswith("every mode: the lmi") and f"{st_.model}: {rule}" not in warnings:
             warnings.append(f"{st_.model}: {rule}")
     ev = SpecEvaluator(spec, par, vm, st_list[-1].method, sdp)

@@ -174,7 +174,7 @@ def stage_summary(st, vm: str, check: VmCheck | None, objective) -> dict:
     d = {"model": st.model, "source": st.source, "converged": st.converged, "verified": st.verified,
          "objective": objective(st.x) if st.x is not None else None,
          "x": [float(v) for v in st.x] if st.x is not None else None,
-         "solver_status": st.solver.get("return_status"), "seconds": st.solver.get("seconds")}
+         "solver_status": st.solver.return_status, "seconds": st.solver.seconds}
     if st.spec is not None:
         d["dgs"] = [{"name": r["name"], "Z": r["Z"], "m": r["m"], "n": r["n"]} for r in dg_rows(st.spec, set())]
     if st.verification is not None:

@@ -33,6 +33,8 @@ import time
 
 import numpy as np
 
+from .records import PolishSummary
+
 #: brentq's relative tolerance on the factor: far below the 1 % optimality step (the evidence it must pass)
 RTOL = 1e-7
 #: coordinate sweeps at most: a later DG's move can loosen an earlier one's 1 % step (measured on the 20-DG
@@ -51,15 +53,16 @@ def _search(margin, target: float, f_max: float, m_now: float) -> tuple[float, f
     return expand(margin, target, f_max, m_now, FIRST_STEP, RTOL)
 
 
-def polish(ev, x: np.ndarray, target: float, budget_seconds: float) -> tuple[np.ndarray, dict]:
+def polish(ev, x: np.ndarray, target: float, budget_seconds: float) -> tuple[np.ndarray, PolishSummary]:
     """``x`` moved onto the exact boundary (module docstring), within ``budget_seconds``.
 
     ``ev``: the :class:`lvmg_design.design.evaluator.Evaluator` of the model the boundary is in (its
     ``margin`` is the exact one, ``-inf`` without an operating point).
 
-    Returns the polished variables (feasible, objective no worse) and a summary for ``solver["polish"]``:
-    the evaluations, seconds, ray factor, how many DG groups moved, the relative objective change,
-    and whether the budget ran out before every group was visited.
+    Returns the polished variables (feasible, objective no worse) and the summary
+    (:class:`lvmg_design.design.records.PolishSummary`, the JSON ``solver.polish``): the evaluations,
+    seconds, ray factor, how many DG groups moved, and whether the budget ran out before every group
+    was visited.
     """
     t0 = time.perf_counter()
     par = ev.par
@@ -86,35 +89,34 @@ def polish(ev, x: np.ndarray, target: float, budget_seconds: float) -> tuple[np.
         return float(np.max(lim)) if lim.size else 1.0
 
     m_now = m_of(x)
-    info = {"evaluations": 0, "seconds": 0.0, "ray_factor": 1.0, "groups_moved": 0, "groups_visited": 0,
-            "budget_exhausted": False, "start_margin": m_now}
+    info = PolishSummary(start_margin=m_now)
     if not m_now >= 0:
-        info.update(evaluations=evals, seconds=time.perf_counter() - t0, note="start not feasible: not polished")
+        info.evaluations, info.seconds, info.note = evals, time.perf_counter() - t0, "start not feasible: not polished"
         return x, info
     all_idx = np.arange(x.size)
     f, m_f, _n = _search(lambda v: m_of(moved(x, all_idx, v)), target, f_limit(x, all_idx), m_now)
     if f > 1.0:
         x, m_now = moved(x, all_idx, f), m_f
-    info["ray_factor"] = f
+    info.ray_factor = f
     x_ray = x.copy()
-    info["sweeps"] = 0
+    info.sweeps = 0
     for _sweep in range(SWEEPS):
         moved_now = 0
-        info["sweeps"] += 1
+        info.sweeps += 1
         for grp in dict.fromkeys(groups):
             if time.perf_counter() - t0 > budget_seconds:
-                info["budget_exhausted"] = True
+                info.budget_exhausted = True
                 break
             idx = np.array([j for j, g_ in enumerate(groups) if g_ == grp])
-            info["groups_visited"] += 1
+            info.groups_visited += 1
             f, m_f, _n = _search(lambda v, idx=idx, base=x: m_of(moved(base, idx, v)), target, f_limit(x, idx),
                                  m_now)
             if f > 1.0:
                 x, m_now = moved(x, idx, f), m_f
                 moved_now += 1
-        info["groups_moved"] += moved_now
-        if moved_now == 0 or info["budget_exhausted"]:
+        info.groups_moved += moved_now
+        if moved_now == 0 or info.budget_exhausted:
             break
-    info.update(evaluations=evals, seconds=time.perf_counter() - t0, final_margin=m_now,
-                coordinate_change=float(np.max(np.abs(np.log(x / x_ray)))) if np.all(x_ray > 0) else None)
+    info.evaluations, info.seconds, info.final_margin = evals, time.perf_counter() - t0, m_now
+    info.coordinate_change = float(np.max(np.abs(np.log(x / x_ray)))) if np.all(x_ray > 0) else None
     return x, info

@@ -72,6 +72,8 @@ import numpy as np
 
 from ..decouple import QSS_CAND_GAP, QSS_MIN, _Qss, qss_states  # noqa: F401 (re-exported)
 from .callback import CALLBACK_ROWS, ipopt_stage, vector_callback
+from .rows import Row
+from .rows import scenario_rows as rows_of
 
 #: IPOPT stages in ε_rel (``trace P / k = 1/ε_rel``), each started from the previous stage's answer (x only,
 #: :data:`WARM_MULTIPLIERS`); a stage that stops leaves the previous, conservative and feasible, answer.
@@ -298,16 +300,10 @@ def lift(sp: _Split, G: np.ndarray) -> np.ndarray:
 # -- rows, evaluation, CasADi callbacks -----------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class SsaRow:
-    """One constraint ``α_ε(w·T11) + shift ≤ 0`` (``w = 1`` for the decay floor)."""
-
-    label: str
-    w: complex
-    shift: float
-    #: per reduced state, whether it is a droop state: a damping row then acts on the droop modes' invariant
-    #: subspace only (``constraints.damping_modes: droop``, :func:`droop_split`); None: on every slow mode
-    droop_mask: tuple[bool, ...] | None = None
+#: one constraint ``α_ε(w·T11) + shift ≤ 0`` (``w = 1`` for the decay floor): the one row type of the per-mode
+#: formulations (:class:`lvmg_design.design.rows.Row`); a damping row with a ``droop_mask`` acts on the droop
+#: modes' invariant subspace only (:func:`droop_split`)
+SsaRow = Row
 
 
 def droop_split(S: np.ndarray, mask: np.ndarray, cut: float | None) -> _Split | None:
@@ -352,15 +348,9 @@ def droop_split(S: np.ndarray, mask: np.ndarray, cut: float | None) -> _Split | 
 _PAD = -1.0
 
 
-def scenario_rows(label: str, sigma_n: float, zeta: float, with_decay: bool) -> list[SsaRow]:
-    """Decay (shift ``σ_min/s``) and/or damping sector (rotation ``√(1−ζ²) + jζ``) rows of one scenario."""
-    rows = []
-    if with_decay:
-        rows.append(SsaRow(f"constraints.min_decay_rate in scenario {label!r}", 1.0 + 0j, sigma_n))
-    if zeta > 0:
-        rows.append(SsaRow(f"constraints.min_damping_ratio in scenario {label!r}",
-                           complex(math.sqrt(1.0 - zeta**2), zeta), 0.0))
-    return rows
+def scenario_rows(label: str, sigma_n: float, zeta: float, with_decay: bool) -> list[Row]:
+    """Decay and/or damping sector rows of one scenario (:func:`lvmg_design.design.rows.scenario_rows`)."""
+    return rows_of(label, sigma_n, zeta, with_decay)
 
 
 @dataclass

@@ -29,6 +29,7 @@ from ..models import build_model
 from . import classes, modal, nlp
 from .evaluator import SpecEvaluator
 from .parametrisation import objective_of
+from .records import SolveRecord
 from .search import Boundary, boundary, retreat
 from .starts import with_line_start
 
@@ -78,7 +79,7 @@ class Stage:
     verified
         Verified in this stage's model.
     solver
-        The solver record (CONTRACT ``solver``: ``name``, ``formulation``, ``return_status``, ...).
+        How the design was found (:class:`lvmg_design.design.records.SolveRecord`, the JSON ``solver``).
     verification, boundary, outcome
         The verification, the one-parameter search, the IPOPT outcome (each where there is one).
     source
@@ -97,7 +98,7 @@ class Stage:
     spec: object | None
     converged: bool
     verified: bool
-    solver: dict
+    solver: SolveRecord
     verification: object | None = None
     boundary: Boundary | None = None
     outcome: object | None = None
@@ -163,18 +164,55 @@ def damping_rule_of(spec, model: str, form: str) -> str:
     return "droop modes by participation (constraints.damping_modes: droop)"
 
 
+@dataclass
+class Problem:
+    """What one design run is about: the spec, its variables and the options of the command (one object
+    instead of ``equilibrium``, ``sdp``, ``ipopt`` and ``formulation`` threaded through every stage).
+
+    Attributes
+    ----------
+    spec, command, par
+        The spec, ``min-Z`` or ``max-droop``, the :class:`lvmg_design.design.nlp.Parametrisation`.
+    equilibrium
+        ``auto`` | ``analytic`` | ``exact`` (None: ``spec.analysis.equilibrium``), decided per model by
+        :meth:`evaluator`.
+    sdp
+        Also confirm every verification by the SDP certificate.
+    ipopt
+        Extra CasADi/IPOPT options.
+    formulation
+        ``auto`` | ``lmi`` | ``spectral`` | ``ssa`` | ``modal`` (None: ``design.formulation``).
+    """
+
+    spec: object
+    command: str
+    par: object
+    equilibrium: str | None
+    sdp: bool
+    ipopt: dict | None
+    formulation: str | None
+
+    @property
+    def auto(self) -> bool:
+        return (self.formulation or self.spec.design.formulation) == "auto"
+
+    def evaluator(self, model: str) -> SpecEvaluator:
+        return SpecEvaluator.resolve(self.spec, self.par, model, self.equilibrium, self.sdp)
+
+
+
 # -- one parameter ----------------------------------------------------------------------------
 
 
-def one_parameter_stage(spec, par, model, equilibrium, sdp, start) -> Stage:
+def one_parameter_stage(p: Problem, model: str, start: float) -> Stage:
     """Bracketing of the one design parameter in ``model`` (common scale, proportional droop)."""
-    name, lo, hi, above = par.one_parameter
-    ev = SpecEvaluator.resolve(spec, par, model, equilibrium, sdp)
+    name, lo, hi, above = p.par.one_parameter
+    ev = p.evaluator(model)
     b = boundary(ev.scalar(), float(start), lo, hi, better_down=above, target=TARGET_MARGIN)
-    solver = {"name": "bracketing", "method": "brentq on the smallest relative constraint margin",
-              "parameter": name, "evaluations": b.evaluations, "seconds": b.seconds, "start": float(start),
-              "return_status": "boundary located" if b.value is not None else "no feasible value",
-              "iterations": b.evaluations, "variables": 1, "constraints": 0, "formulation": "bracketing"}
+    solver = SolveRecord(name="bracketing", method="brentq on the smallest relative constraint margin",
+                         parameter=name, evaluations=b.evaluations, seconds=b.seconds, start=float(start),
+                         return_status="boundary located" if b.value is not None else "no feasible value",
+                         iterations=b.evaluations, variables=1, constraints=0, formulation="bracketing")
     if b.value is None:
         return Stage(model, ev.method, np.array([b.best]), ev.spec_at([b.best]), False, False,
                      solver, boundary=b, source="bracketing", reason=b.note)
@@ -185,7 +223,7 @@ def one_parameter_stage(spec, par, model, equilibrium, sdp, start) -> Stage:
     # round-off at the boundary: step to the feasible side
     r = retreat(lambda t: np.array([min(max(b.value * (1 + t) if above else b.value * (1 - t), lo), hi)]),
                 lambda x: ev.verify(x, bracket=br))
-    solver["retreat"] = r.step
+    solver.retreat = r.step
     return Stage(model, ev.method, r.x, ev.spec_at(r.x), True, r.passed, solver, verification=r.verification,
                  boundary=b, source="bracketing")
 
@@ -254,11 +292,11 @@ def _solve(ev: SpecEvaluator, mdl, form: str, auto: bool, feasible: list, attemp
         out = nlp.solve(spec, mdl, par, x0, ipopt={**first, **(opts or {}), **clock.left(ipopt)}, formulation=form)
         if out.success or first:
             break
-    notes: dict = {}
+    notes = SolveRecord()
     stopped = None
     if not out.success and form == "spectral" and auto:
         # the per-mode rows stall where modes coalesce (see choose_formulation): the smoothed abscissa
-        notes["fallback_from"] = f"spectral: {out.return_status}"
+        notes.fallback_from = f"spectral: {out.return_status}"
         stopped, form = (out, label, x0), "ssa"
         feasible = with_line_start(spec, par, feasible, ev.model, ev.method)
         label, x0 = (feasible[0][0], feasible[0][1]) if feasible else (label, x0)
@@ -270,7 +308,7 @@ def _solve(ev: SpecEvaluator, mdl, form: str, auto: bool, feasible: list, attemp
         x_last = ev.clipped(out.x)
         if ev.feasible(x_last):
             out2 = nlp.solve(spec, mdl, par, x_last, ipopt=clock.left(ipopt), formulation=form)
-            notes["first_attempt"] = out.return_status
+            notes.first_attempt = out.return_status
             if out2.success or ev.feasible(ev.clipped(out2.x)):
                 out, x0, label = out2, x_last, f"{label}, restarted from the stopped iterate"
     if stopped is not None and not out.success:
@@ -280,12 +318,12 @@ def _solve(ev: SpecEvaluator, mdl, form: str, auto: bool, feasible: list, attemp
         f_obj = objective_of(par)
         x_sp, x_ss = ev.clipped(stopped[0].x), ev.clipped(out.x)
         if ev.feasible(x_sp) and (f_obj(x_sp) < f_obj(x_ss) or not ev.feasible(x_ss)):
-            notes["kept_over"] = f"ssa: {out.return_status}"
+            notes.kept_over = f"ssa: {out.return_status}"
             (out, label, x0), form = stopped, "spectral"
     return out, label, x0, form, feasible, notes
 
 
-def _verify_answer(ev: SpecEvaluator, out, x0, feasible: bool, solver: dict):
+def _verify_answer(ev: SpecEvaluator, out, x0, feasible: bool, solver: SolveRecord):
     """The answer verified (step 4): ``(x, designed spec, verification, verified)``."""
     par = ev.par
     x = ev.clipped(out.x)
@@ -300,7 +338,7 @@ def _verify_answer(ev: SpecEvaluator, out, x0, feasible: bool, solver: dict):
     # retreat towards a verified feasible start if round-off leaves the answer a hair outside
     r = retreat(lambda t: x + t * (x0 - x) if feasible else x, check, once=not feasible)
     if r.passed:
-        solver["retreat"] = r.step
+        solver.retreat = r.step
         return r.x, ev.spec_at(r.x), r.verification, True
     if feasible and not out.success and par.one_parameter is None:
         # a stopped iterate outside the constraints: moved back along its ray onto the boundary (repair), a
@@ -310,32 +348,32 @@ def _verify_answer(ev: SpecEvaluator, out, x0, feasible: bool, solver: dict):
             v_rep = ev.verify(x_rep)
             f = objective_of(par)
             if v_rep.passed and f(x_rep) < f(x0):
-                solver["repaired"] = "the stopped iterate moved along its ray onto the boundary"
+                solver.repaired = "the stopped iterate moved along its ray onto the boundary"
                 return x_rep, ev.spec_at(x_rep), v_rep, True
     return x, ev.spec_at(r.x), r.verification, False
 
 
-def nlp_stage(spec, par, model, equilibrium, sdp, ipopt, formulation, start=None, polish: bool = True) -> Stage:
+def nlp_stage(p: Problem, model: str, start=None, polish: bool = True) -> Stage:
     """IPOPT in ``model`` from the first feasible start (or ``start``, the previous stage's answer).
 
     In a network model the stage has a wall-time budget of :data:`NETWORK_NLP_WALL_SECONDS` unless the
     caller sets ``ipopt.max_wall_time``: past it the best verified design is returned (``feasible``).
     The steps are those of the module docstring.
     """
+    spec, par, ipopt = p.spec, p.par, p.ipopt
     if model != "simplified" and not (ipopt or {}).get("ipopt.max_wall_time"):
         ipopt = {**(ipopt or {}), "ipopt.max_wall_time": NETWORK_NLP_WALL_SECONDS}
-    ev = SpecEvaluator.resolve(spec, par, model, equilibrium, sdp)
-    mdl, states, form = _stage_model(spec, par, model, ev.method, formulation)
+    ev = p.evaluator(model)
+    mdl, states, form = _stage_model(spec, par, model, ev.method, p.formulation)
     feasible, attempts = _starts(ev, start, form)
     clock = _Clock(ipopt)
-    auto = (formulation or spec.design.formulation) == "auto"
-    out, label, x0, form, feasible, notes = _solve(ev, mdl, form, auto, feasible, attempts, ipopt, clock)
-    solver = {"name": "ipopt", "formulation": form, "states": states,
-              "return_status": out.return_status, "iterations": out.iterations,
-              "seconds": out.seconds, "build_seconds": out.build_seconds, "variables": out.variables,
-              "constraints": out.constraints, "start": label, "feasible_start": bool(feasible),
-              "damping_rule": damping_rule_of(spec, mdl.name, form)}
-    solver.update({k: notes[k] for k in ("first_attempt", "fallback_from", "kept_over") if k in notes})
+    out, label, x0, form, feasible, notes = _solve(ev, mdl, form, p.auto, feasible, attempts, ipopt, clock)
+    solver = SolveRecord(name="ipopt", formulation=form, states=states, return_status=out.return_status,
+                         iterations=out.iterations, seconds=out.seconds, build_seconds=out.build_seconds,
+                         variables=out.variables, constraints=out.constraints, start=label,
+                         feasible_start=bool(feasible), damping_rule=damping_rule_of(spec, mdl.name, form),
+                         first_attempt=notes.first_attempt, fallback_from=notes.fallback_from,
+                         kept_over=notes.kept_over)
     x, designed, ver, verified = _verify_answer(ev, out, x0, bool(feasible), solver)
     if verified and polish and (form == "ssa" or not out.success) and par.one_parameter is None:
         # the polish may take as long as the NLP stage did, callbacks included (IPOPT's own seconds leave out
@@ -343,8 +381,8 @@ def nlp_stage(spec, par, model, equilibrium, sdp, ipopt, formulation, start=None
         x, designed, ver = polish_stage(ev, x, designed, ver, solver, max(out.seconds, clock.elapsed()))
     stage = Stage(model, ev.method, x, designed, out.success, verified, solver, verification=ver, outcome=out,
                   source="IPOPT")
-    stage.solver["equilibrium"] = eq_label(out.methods, mdl.name)
-    stage.solver["wall_seconds"] = clock.elapsed()      # IPOPT with its callbacks, and the polish
+    solver.equilibrium = eq_label(out.methods, mdl.name)
+    solver.wall_seconds = clock.elapsed()      # IPOPT with its callbacks, and the polish
     stage.feasible_starts = [(lbl, x0_) for lbl, x0_, _m in feasible]
     return stage
 
@@ -352,13 +390,13 @@ def nlp_stage(spec, par, model, equilibrium, sdp, ipopt, formulation, start=None
 # -- polish and repair ------------------------------------------------------------------------
 
 
-def polish_stage(ev: SpecEvaluator, x, designed, ver, solver: dict, ipopt_seconds: float):
+def polish_stage(ev: SpecEvaluator, x, designed, ver, solver: SolveRecord, ipopt_seconds: float):
     """An ``ssa`` answer moved onto the exact boundary (:func:`lvmg_design.design.polish.polish`), verified.
 
     The smoothed abscissa is conservative, so its answer sits inside the exact feasible set; the polish
     closes the gap on the exact margins. The polished design replaces the ``ssa`` answer only when the
     verification passes (else a retreat along the polished design's ray, as long as its objective stays
-    better than the ``ssa`` answer's); the summary goes into ``solver["polish"]``.
+    better than the ``ssa`` answer's); the summary goes into ``solver.polish``.
     """
     from .polish import polish
 
@@ -366,18 +404,17 @@ def polish_stage(ev: SpecEvaluator, x, designed, ver, solver: dict, ipopt_second
     budget = max(POLISH_MIN_SECONDS, float(ipopt_seconds or 0.0))
     x_p, info = polish(ev, x, POLISH_TARGET, budget)
     f = objective_of(par)
-    info["objective_before"], info["objective_after"] = f(x), f(x_p)
-    info["accepted"] = False
-    if np.array_equal(x_p, x) and "polish" in solver:
+    info.objective_before, info.objective_after, info.accepted = f(x), f(x_p), False
+    if np.array_equal(x_p, x) and solver.polish is not None:
         return x, designed, ver                  # polished before and still where it was: keep that summary
     if not np.array_equal(x_p, x):
         # round-off at the boundary: retreat along the polished design's own ray (a uniform margin gain)
         r = retreat(lambda t: ev.clipped(x_p * (1 + t) if par.better_down else x_p * (1 - t)), ev.verify,
                     stop=lambda xt: f(xt) > f(x))
         if r.passed:
-            info.update(accepted=True, retreat=r.step, objective_after=f(r.x))
+            info.accepted, info.retreat, info.objective_after = True, r.step, f(r.x)
             x, designed, ver = r.x, ev.spec_at(r.x), r.verification
-    solver["polish"] = info
+    solver.polish = info
     return x, designed, ver
 
 

@@ -1,0 +1,124 @@
+"""Typed records of the design engine: a solve (the CONTRACT ``solver`` block) and the polish.
+
+The engine fills these records as it works (:mod:`.stages`, :mod:`.continuation`, :mod:`.polish`);
+the JSON and the text are rendered from them (:meth:`SolveRecord.to_dict`, :meth:`PolishSummary.to_dict`)
+with the CONTRACT's key names. A field left ``None`` is not written (the JSON of a bracketing has no
+``iterations`` of IPOPT's, say), except the fields a record names in ``always`` (written even when None).
+The stage itself is :class:`lvmg_design.design.stages.Stage`, the optimality evidence
+:class:`lvmg_design.design.evidence.Optimality`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+
+@dataclass
+class PolishSummary:
+    """What the exact-boundary polish of :mod:`.polish` did (the JSON ``solver.polish``).
+
+    Attributes
+    ----------
+    evaluations, seconds
+        Exact margin evaluations and the wall time of the polish.
+    ray_factor
+        The factor of the first move (every variable together along the ray).
+    groups_moved, groups_visited
+        DG groups moved alone, and visited, over every sweep.
+    budget_exhausted
+        The time budget ran out before every group was visited.
+    start_margin
+        The smallest relative margin at the start.
+    note
+        Why nothing was polished (an infeasible start); None otherwise.
+    sweeps, final_margin, coordinate_change
+        Coordinate sweeps made, the margin at the end, the largest ``|ln(x/x_ray)|`` of the coordinate moves
+        (None where a variable is not positive); not written where nothing was polished.
+    objective_before, objective_after, accepted, retreat
+        Set by the caller (:func:`lvmg_design.design.stages.polish_stage`): the objective before and after,
+        whether the polished design replaced the answer, and the retreat step that verified it.
+    """
+
+    evaluations: int = 0
+    seconds: float = 0.0
+    ray_factor: float = 1.0
+    groups_moved: int = 0
+    groups_visited: int = 0
+    budget_exhausted: bool = False
+    start_margin: float = 0.0
+    note: str | None = None
+    sweeps: int | None = None
+    final_margin: float | None = None
+    coordinate_change: float | None = None
+    objective_before: float | None = None
+    objective_after: float | None = None
+    accepted: bool | None = None
+    retreat: float | None = None
+
+    def to_dict(self) -> dict:
+        out = {"evaluations": self.evaluations, "seconds": self.seconds, "ray_factor": self.ray_factor,
+               "groups_moved": self.groups_moved, "groups_visited": self.groups_visited,
+               "budget_exhausted": self.budget_exhausted, "start_margin": self.start_margin}
+        if self.note is not None:
+            out["note"] = self.note
+        if self.sweeps is not None:
+            out.update(sweeps=self.sweeps, final_margin=self.final_margin, coordinate_change=self.coordinate_change)
+        if self.objective_before is not None:
+            out.update(objective_before=self.objective_before, objective_after=self.objective_after,
+                       accepted=self.accepted)
+        if self.retreat is not None:
+            out["retreat"] = self.retreat
+        return out
+
+
+@dataclass
+class SolveRecord:
+    """How one stage's design was found (the JSON ``solver`` block of the CONTRACT).
+
+    ``name``: ``ipopt`` or ``bracketing`` (None: a design that was not solved for, a start or a move along
+    a ray, which has a ``return_status`` only). The other fields are those of the CONTRACT's ``solver``:
+    the formulation and its size (``states``, ``variables``, ``constraints``), IPOPT's ``return_status``,
+    ``iterations`` and ``seconds`` (``build_seconds``: building the NLP; ``wall_seconds``: the stage with its
+    callbacks and the polish), the ``start``, the fallbacks (``first_attempt``: the status before a restart
+    from the stopped iterate; ``fallback_from``: the per-mode rows' status before ``ssa``; ``kept_over``: the
+    ``ssa`` status a better stopped spectral iterate won over), the round-off ``retreat`` that verified the
+    answer (or ``repaired``: the stopped iterate moved along its ray), the ``polish``, the ``equilibrium``;
+    for a bracketing the ``method``, the ``parameter`` and the margin ``evaluations``.
+    """
+
+    return_status: str = ""
+    name: str | None = None
+    method: str | None = None
+    parameter: str | None = None
+    formulation: str | None = None
+    states: int | None = None
+    iterations: int | None = None
+    evaluations: int | None = None
+    seconds: float | None = None
+    build_seconds: float | None = None
+    variables: int | None = None
+    constraints: int | None = None
+    start: str | float | None = None
+    feasible_start: bool | None = None
+    damping_rule: str | None = None
+    first_attempt: str | None = None
+    fallback_from: str | None = None
+    kept_over: str | None = None
+    retreat: float | None = None
+    repaired: str | None = None
+    polish: PolishSummary | None = None
+    equilibrium: str | None = None
+    wall_seconds: float | None = None
+    #: fields written even when None (the ``states`` of a class design moved along its ray)
+    always: tuple[str, ...] = ()
+
+    def to_dict(self) -> dict:
+        out: dict = {}
+        for f in fields(self):
+            if f.name == "always":
+                continue
+            v = getattr(self, f.name)
+            if v is None and f.name not in self.always:
+                continue
+            out[f.name] = v.to_dict() if isinstance(v, PolishSummary) else v
+        return out
