@@ -8,7 +8,7 @@ to a :class:`Formulation`, which adds its eigenvalue constraints and solves:
 - :class:`Lmi`: the Lyapunov / conic-sector certificates of :mod:`.lmi` (extra unknowns ``P``, equalities);
 - :class:`Spectral`: one row per mode on the exact eigenvalues, exact gradients (:mod:`.spectral`);
 - :class:`Ssa`: the smoothed spectral abscissa by continuation in ε (:mod:`.ssa`);
-- :class:`Modal`: fleet scale (:mod:`.modal`, issue 19): numeric rows on the network model itself, no
+- :class:`Modal`: fleet scale (:mod:`lvmg_design.design.modal`, issue 19): numeric rows on the network model itself, no
   symbolic linearisation; it takes the whole problem (:meth:`Formulation.solve_direct`).
 
 The protocol, for a new formulation::
@@ -41,7 +41,7 @@ from .rows import Row, masked, scenario_rows  # noqa: F401  (the one row type)
 
 @dataclass(frozen=True)
 class NlpOutcome:
-    """What IPOPT returned (no interpretation: :mod:`.problems` verifies it)."""
+    """What IPOPT returned (no interpretation: :mod:`.stages` verifies it)."""
 
     success: bool
     return_status: str
@@ -266,7 +266,7 @@ class Ssa:
 
 class Modal:
     """Fleet scale (issue 19): :func:`lvmg_design.design.modal.solve` takes the whole problem (a dict, so that
-    :mod:`.modal` does not import :mod:`.nlp`)."""
+    :mod:`lvmg_design.design.modal` does not import :mod:`.nlp`)."""
 
     name, direct = "modal", True
 

@@ -103,7 +103,7 @@ def solve(spec, mdl, par: Parametrisation, x0: np.ndarray, ipopt: dict | None = 
     (Lyapunov/conic-sector certificates, :mod:`.lmi`), ``"spectral"`` (per-mode constraints on the exact
     eigenvalues with exact gradients, :mod:`.spectral`), ``"ssa"`` (smoothed spectral abscissa through
     Lyapunov equations, with the fast-mode projection, :mod:`.ssa`) or ``"modal"`` (fleet scale,
-    :mod:`.modal`: the whole problem, no symbolic linearisation). The shared part (design variables,
+    :mod:`lvmg_design.design.modal`: the whole problem, no symbolic linearisation). The shared part (design variables,
     equilibrium, operating limits) is built here (:func:`_scenario`); the formulation adds the eigenvalue
     constraints of each reduced matrix and solves. Classes of identical units (:mod:`.classes`) add their
     differential blocks as matrices of their own.

@@ -96,6 +96,9 @@ def min_z(spec: Spec, model: str | None = None, equilibrium: str | None = None, 
           ipopt: dict | None = None, formulation: str | None = None) -> DesignResult:
     """Smallest coupling impedances meeting ``spec.constraints`` in every scenario (``design.min_Z``).
 
+    The answer is verified in ``design.verify_model`` (network-dynamic by default;
+    :func:`lvmg_design.design.continuation.design`).
+
     Parameters
     ----------
     spec
@@ -110,9 +113,6 @@ def min_z(spec: Spec, model: str | None = None, equilibrium: str | None = None, 
         Extra CasADi/IPOPT options (e.g. ``{"ipopt.max_wall_time": 60}``).
     formulation
         ``auto`` | ``lmi`` | ``spectral`` | ``ssa`` (overrides ``design.formulation``).
-
-    The answer is verified in ``design.verify_model`` (network-dynamic by default;
-    :func:`lvmg_design.design.continuation.design`).
     """
     result = design(spec, "min-Z", min_z_parametrisation(spec), model, equilibrium, sdp, ipopt, formulation)
     if not spec.design.min_Z.common_scale:         # also when per-DG found nothing: never a dead end (point 6)
