@@ -6,7 +6,8 @@ worst and where (:meth:`Evaluator.worst`), and does the independent verification
 (:meth:`Evaluator.verify`)? An :class:`Evaluator` answers them, each value computed once per ``x``.
 
 The protocol is small so that a formulation with its own numerics can supply another implementation
-(the modal formulation of :mod:`lvmg_design.design.modal` at fleet scale: its margins come from its own sparse eigen-solver);
+(the modal formulation of :mod:`lvmg_design.design.modal` at fleet scale: its margins come from its own
+sparse eigen-solver);
 :class:`SpecEvaluator` is the default, on the exact margins of :func:`lvmg_design.certify.worst_constraint`
 (the one worst-margin definition; ``-inf`` where no operating point exists) and the verification of
 :func:`lvmg_design.certify.verify`.
