@@ -5,7 +5,7 @@ faithful model the spec supports -- ``detailed`` where every DG has ``inner:`` d
 expanded detailed model fits the state budget ``LVMG_MAX_STATES``: it has no class aggregation),
 ``network-dynamic`` otherwise. A design made in a lower fidelity is continued through
 network-dynamic into detailed, each stage warm-started from the one before
-(:func:`lvmg_design.design.problems._design`).
+(:func:`lvmg_design.design.continuation.design`).
 """
 
 from __future__ import annotations
