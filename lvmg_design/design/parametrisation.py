@@ -282,7 +282,7 @@ def varied_names(spec: Spec, command: str) -> set[str]:
 def objective_of(par: nlp.Parametrisation):
     import casadi as ca
 
-    f = ca.Function("objective", [par.x], [par.objective])
+    f = ca.Function("objective", [par.x], [par.objective], ["x"], ["f"])
     return lambda xv: float(f(np.asarray(xv, float)))
 
 

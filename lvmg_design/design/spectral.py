@@ -168,11 +168,11 @@ def solve_stages(X, f, G, lbg, ubg, lbx, ubx, x_start, blocks, ipopt: dict | Non
     for k, (A_n, rows) in enumerate(blocks):
         n = A_n.shape[0]
         vecA = ca.vec(A_n)
-        A_fun = ca.Function(f"A{k}", [X], [vecA])
-        J_fun = ca.Function(f"J{k}", [X], [ca.densify(ca.jacobian(vecA, X))])
+        A_fun = ca.Function(f"A{k}", [X], [vecA], ["X"], ["vec_A"])
+        J_fun = ca.Function(f"J{k}", [X], [ca.densify(ca.jacobian(vecA, X))], ["X"], ["jac_vec_A"])
         spectra.append((_Spectrum(A_fun, J_fun, n), rows))
-    F_fun = ca.Function("f", [X], [f])
-    G_fun = ca.Function("g", [X], [G])
+    F_fun = ca.Function("f", [X], [f], ["X"], ["f"])
+    G_fun = ca.Function("g", [X], [G], ["X"], ["g"])
     opts = {**CALLBACK_ROWS, "ipopt.mu_strategy": "adaptive"}
     opts.update(ipopt or {})
     Xm = ca.MX.sym("X", nX)

@@ -32,7 +32,7 @@ def line_start(spec, par, x_f: np.ndarray, model: str | None, method: str | None
     x_f = np.asarray(x_f, float)
     if not (np.all(lbx > 0) and np.all(np.isfinite(ubx)) and np.all(x_f > 0)):
         return x_f, 0.0
-    f = ca.Function("f", [par.x], [par.objective])
+    f = ca.Function("objective", [par.x], [par.objective], ["x"], ["f"])
     corner = lbx if float(f(lbx)) <= float(f(ubx)) else ubx
 
     def at(t: float) -> np.ndarray:
