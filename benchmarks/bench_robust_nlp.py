@@ -15,7 +15,7 @@ import sys
 import time
 from pathlib import Path
 
-import lvmg_design.design.robust as rob
+import lvmg_design.design.robust.per_dg as rob
 from lvmg_design.design import max_droop, min_z
 from lvmg_design.errors import SolverFailure
 from lvmg_design.spec import load_spec

@@ -593,7 +593,7 @@ def _f(x: float) -> float | None:
     return None if np.isnan(x) else float(x)
 
 
-def _combine(problem: Problem, values: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+def combine_margins(problem: Problem, values: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     """Pass flags and smallest relative margins (as :func:`lvmg_design.constraints.evaluate`)."""
     from .constraints import _scale
     from .spec import Constraints
@@ -655,7 +655,7 @@ def run_study(spec: Spec, samples: int, seed: int = 0, scheduler: str | None = N
     else:
         results = _on_dask(scheduler, problem, batches, progress)
     values = {k: np.concatenate([r[k] for r in results]) for k in results[0]}
-    passed, relative = _combine(problem, values)
+    passed, relative = combine_margins(problem, values)
     notes = []
     if values["exact"].any():
         notes.append(f"{int(values['exact'].any(axis=1).sum())} samples used the exact equilibrium")

@@ -182,7 +182,7 @@ def test_tradeoff_cli_json_and_report(tmp_path, run_cli):
 def test_iteration_cap_gives_not_robust(tmp_path, run_cli, monkeypatch):
     # on this box the first candidate still fails at an interior load (the local search finds it),
     # so one iteration cannot prove robustness: status not-robust, exit 1, the reason says why
-    import lvmg_design.design.robust as rob
+    import lvmg_design.design.robust.box as rob
 
     monkeypatch.setattr(rob, "ROBUST_ITERATIONS", 1)
     path = tmp_path / "s.yaml"

@@ -110,7 +110,7 @@ def test_per_dg_robust_nlp_on_the_tolerance_example():
 def test_a_worse_nlp_answer_gives_the_ray_answer(monkeypatch):
     # the NLP answer is taken only when better than the ray answer: demand an improvement of 100 %
     # (impossible) and the ray answer comes back, status feasible, with the reason
-    import lvmg_design.design.robust as rob
+    import lvmg_design.design.robust.per_dg as rob
 
     monkeypatch.setattr(rob, "BETTER_THAN_RAY", 1.0)
     sp = spec_with("{dgs.DG2.coupling.Z: 0.2}")
@@ -123,7 +123,7 @@ def test_a_worse_nlp_answer_gives_the_ray_answer(monkeypatch):
 
 
 def test_a_failing_nlp_falls_back_to_the_ray(monkeypatch):
-    import lvmg_design.design.robust as rob
+    import lvmg_design.design.robust.per_dg as rob
 
     def boom(*_a, **_k):
         raise SolverFailure("IPOPT crashed")
