@@ -92,8 +92,7 @@ from .make import make_robust, max_droop, min_z, objective_value
 from .per_dg import (
                   BETTER_THAN_RAY,
                   NLP_WALL_SECONDS,
-                  RETREAT,
-                  NlpSearch,
+                                NlpSearch,
                   design_variables,
                   parametrisation,
                   robust_nlp,
@@ -105,7 +104,7 @@ from .per_dg import (
 __all__ = [
     "BETTER_THAN_RAY", "CERTIFICATE_MIN_NETWORK", "CERTIFICATE_SECONDS", "CERTIFICATE_SEED", "DRAW", "FD_STEP",
     "LOCAL_EVALUATIONS", "LOCAL_ITERATIONS", "MAX_VERTICES", "MAX_VERTICES_NETWORK", "NLP_ITERATIONS",
-    "NLP_WALL_SECONDS", "PILOT_SAMPLES", "RETREAT", "ROBUST_ITERATIONS", "STARTS", "Box", "NlpBlock", "NlpRun",
+    "NLP_WALL_SECONDS", "PILOT_SAMPLES", "ROBUST_ITERATIONS", "STARTS", "Box", "NlpBlock", "NlpRun",
     "NlpSearch", "NominalRecord", "RobustBlock", "RobustSearch", "WorstPoint", "apply_factor", "certificate",
     "certificate_plan", "certify", "check_robust", "corner_candidates", "design_paths", "design_variables",
     "make_box", "make_robust", "max_droop", "min_z", "objective_value", "parametrisation", "ray_bounds",

@@ -229,7 +229,7 @@ class RobustSearch:
 
 def _initial_scenarios(box: Box, k0: float, initial: np.ndarray | None) -> list[np.ndarray]:
     """The nominal point, the worst vertices of the base design that are violated, and ``initial``."""
-    from ..problems import TARGET_MARGIN
+    from ..stages import TARGET_MARGIN
 
     S = [np.zeros(box.p)]
     corners = corner_candidates(box, k0)
@@ -246,7 +246,8 @@ def robust_ray(box: Box, bounds: tuple[float, float], better_down: bool,
                iterations: int | None = None, initial: np.ndarray | None = None) -> RobustSearch:
     """The best design factor ``k`` whose worst margin over the box is ``≥ 0`` (scenario loop of :mod:`.robust`;
     ``iterations`` default :data:`ROBUST_ITERATIONS`)."""
-    from ..problems import bracket_boundary
+    from ..search import boundary
+    from ..stages import TARGET_MARGIN
 
     iterations = ROBUST_ITERATIONS if iterations is None else iterations
     lower, upper = bounds
@@ -261,7 +262,7 @@ def robust_ray(box: Box, bounds: tuple[float, float], better_down: bool,
             val = float(np.min(box.margins(pts, v)))
             return None if val == -math.inf else val
 
-        b = bracket_boundary(g, k, lower, upper, better_down)
+        b = boundary(g, k, lower, upper, better_down, target=TARGET_MARGIN)
         if b.value is None:
             history.append({"iteration": it, "k": None, "worst_margin": None, "scenarios": len(S)})
             return RobustSearch(None, False, it, pts, worst_u, worst, history,

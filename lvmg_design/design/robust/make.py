@@ -58,7 +58,7 @@ class _Problem:
 
 
 def _problem(spec: Spec, nominal, equilibrium: str | None) -> _Problem:
-    from ..problems import _resolve_equilibrium
+    from ..parametrisation import resolve_equilibrium
 
     command = nominal.command
     vm = nominal.verify_model or nominal.model
@@ -73,7 +73,7 @@ def _problem(spec: Spec, nominal, equilibrium: str | None) -> _Problem:
     else:
         one = spec.design.max_droop.proportional or nominal.scale is not None
         per_dg = not spec.design.max_droop.proportional
-    return _Problem(spec, command, vm, _resolve_equilibrium(spec, vm, equilibrium),
+    return _Problem(spec, command, vm, resolve_equilibrium(spec, vm, equilibrium),
                     nominal.spec if nominal.ok else spec, bool(one), bool(per_dg), spec.design.certificate_samples)
 
 
@@ -127,14 +127,14 @@ def _block(pb: _Problem, nominal, box: Box, search: RobustSearch, nlp_search: Nl
 def _worst_point_critical(pb: _Problem, designed: Spec, worst: WorstPoint, critical):
     """The binding mode at the worst point of the box (exact eigenvalues); marks ``worst.passed``."""
     from ...certify import verify
-    from ..problems import _critical
+    from ..evidence import critical as critical_of
 
     at_worst = designed
     for p, f in worst.factors.items():
         at_worst = at_worst.scale(p, f)
     try:
         ver_w = verify(at_worst, pb.vm, pb.method, sdp=False)
-        critical = {**_critical(ver_w, pb.spec.constraints, at_worst), "at": "worst point of the tolerances box"}
+        critical = {**critical_of(ver_w, pb.spec.constraints, at_worst), "at": "worst point of the tolerances box"}
         worst.passed = bool(ver_w.passed)
     except (InfeasibleOperatingPoint, SolverFailure) as exc:
         worst.passed = False
@@ -236,7 +236,8 @@ def _verified(pb: _Problem, nominal, block: RobustBlock, search: RobustSearch, n
               nlp_block: NlpBlock | None, sdp: bool):
     """The chosen design verified, priced and given its status."""
     from ...certify import verify
-    from ..problems import _critical, _dg_rows, _varied_names
+    from ..evidence import critical as critical_of
+    from ..parametrisation import dg_rows, varied_names
 
     use_nlp = block.design == "nlp"
     final = nlp_search if use_nlp else search
@@ -244,17 +245,17 @@ def _verified(pb: _Problem, nominal, block: RobustBlock, search: RobustSearch, n
     designed = nlp_search.spec if use_nlp else apply_factor(pb.base, pb.command, search.k)
     ver = verify(designed, pb.vm, pb.method, sdp=sdp)
     block.robust = robust = bool(final.robust and ver.passed and cert is not None and cert["failed"] == 0)
-    varied = _varied_names(pb.spec, pb.command)
-    critical = _critical(ver, pb.spec.constraints, designed) if ver.passed else nominal.critical
+    varied = varied_names(pb.spec, pb.command)
+    critical = critical_of(ver, pb.spec.constraints, designed) if ver.passed else nominal.critical
     critical = _worst_point_critical(pb, designed, block.worst, critical)
     scale = (nominal.scale * search.k) if nominal.scale is not None and not use_nlp else None
-    res = dataclasses.replace(nominal, dgs=_dg_rows(designed, varied), spec=designed, scale=scale,
+    res = dataclasses.replace(nominal, dgs=dg_rows(designed, varied), spec=designed, scale=scale,
                               verification=ver, critical=critical, robust=block)
     block.objective = objective_value(res, pb.command)
     block.cost = block.objective / block.nominal.objective if block.nominal.objective else None
     block.priced = True
     if nlp_block is not None and search.k is not None and search.robust:
-        ray_res = dataclasses.replace(nominal, dgs=_dg_rows(apply_factor(pb.base, pb.command, search.k), varied))
+        ray_res = dataclasses.replace(nominal, dgs=dg_rows(apply_factor(pb.base, pb.command, search.k), varied))
         nlp_block.ray_objective_value = objective_value(ray_res, pb.command)
     if not robust:
         why = final.note or ("the nominal point fails the verification" if not ver.passed else

@@ -25,8 +25,6 @@ from .block import NlpBlock, NlpRun
 from .box import RobustSearch, apply_factor, make_box, worst_case
 from .certificate import NLP_ITERATIONS, certify
 
-#: retreat of an NLP answer toward the (robust) ray answer when round-off leaves a scenario a hair outside
-RETREAT = (0.0, 1e-7, 1e-6, 1e-5, 1e-4, 1e-3)
 #: the NLP answer replaces the ray answer only when better by more than this (relative, in the NLP objective
 #: normalised to the ray answer: the spectral rows stop ~1e-8 inside the boundary, brentq ~1e-9)
 BETTER_THAN_RAY = 1e-6
@@ -51,9 +49,9 @@ def scenario_case(spec: Spec, par, fields: list, u: np.ndarray, model: str, meth
     import casadi as ca
 
     from ...models import build_model
-    from ..problems import _units
+    from ..parametrisation import units as units_of
 
-    units = _units(spec)
+    units = units_of(spec)
     params = {k: [ca.SX(v)[j] for j in range(ca.SX(v).numel())] for k, v in par.params.items()}
     sp = spec
     for v, t, ui in zip(fields, [f.tolerance for f in fields], u, strict=True):
@@ -102,14 +100,14 @@ class NlpSearch:
 
 def parametrisation(spec: Spec, command: str):
     """The per-DG parametrisation of ``command`` on ``spec`` (:mod:`..problems`)."""
-    from ..problems import max_droop_parametrisation, min_z_parametrisation
+    from ..parametrisation import max_droop_parametrisation, min_z_parametrisation
 
     return min_z_parametrisation(spec) if command == "min-Z" else max_droop_parametrisation(spec)
 
 
 def design_variables(spec: Spec, command: str, designed: Spec) -> np.ndarray:
     """The per-DG design variables of ``spec``'s parametrisation that give ``designed`` (inverse of ``apply``)."""
-    from ..problems import droop_profile
+    from ..parametrisation import droop_profile
 
     w_n = spec.system.nominal_frequency
     if command == "min-Z":
@@ -147,7 +145,7 @@ def _nlp_problem(ray_spec: Spec, command: str, model: str, method: str | None, f
     import casadi as ca
 
     from ...study import varied_fields
-    from ..problems import choose_formulation
+    from ..stages import choose_formulation
 
     par = parametrisation(problem, command)
     fields = varied_fields(ray_spec)
@@ -172,7 +170,7 @@ def _nlp_problem(ray_spec: Spec, command: str, model: str, method: str | None, f
 def _solve(pb: _NlpProblem, S: list[np.ndarray], x: np.ndarray):
     """One NLP over the scenario set ``S`` from ``x`` (auto: spectral, then ssa where it stalls)."""
     from .. import nlp
-    from ..problems import AUTO_SPECTRAL_MAX_ITER
+    from ..stages import AUTO_SPECTRAL_MAX_ITER
 
     cases = [scenario_case(pb.ray_spec, pb.par, pb.fields, u, pb.model, pb.method, "" if k == 0 else f" @ point {k}")
              for k, u in enumerate(S)]
@@ -182,26 +180,39 @@ def _solve(pb: _NlpProblem, S: list[np.ndarray], x: np.ndarray):
     res = nlp.solve(pb.ray_spec, cases[0][1], pb.par, x, ipopt={**first, **pb.ipopt}, formulation=pb.form,
                     cases=cases)
     if not res.success and pb.form == "spectral" and auto:
-        pb.form = "ssa"           # the per-mode rows stall where modes coalesce (as problems._nlp_stage)
+        pb.form = "ssa"           # the per-mode rows stall where modes coalesce (as the stages of :mod:`..stages`)
         res = nlp.solve(pb.ray_spec, cases[0][1], pb.par, x, ipopt=pb.ipopt, formulation=pb.form, cases=cases)
     return res
 
 
+@dataclasses.dataclass
+class _ScenarioCheck:
+    """A candidate checked on the scenario set: ``passed`` when every scenario holds exactly."""
+
+    spec: Spec
+    box: object
+    margin: float                     # smallest exact relative margin over the scenario set
+
+    @property
+    def passed(self) -> bool:
+        return self.margin >= 0.0
+
+
 def _retreat(pb: _NlpProblem, S: list[np.ndarray], xc: np.ndarray):
-    """The NLP answer, retreated toward the ray answer (:data:`RETREAT`) until every scenario holds exactly.
+    """The NLP answer, retreated toward the ray answer (:func:`..search.retreat`, its steps
+    :data:`..search.RETREAT_STEPS`) until every scenario holds exactly (the ray answer does).
 
     Returns ``(x, design, box, smallest margin over S)``; the margin is negative when no step holds.
     """
-    xt = cand = box = None
-    mS = -math.inf
-    for t in RETREAT:              # every scenario must hold exactly (the ray answer does)
-        xt = xc + t * (pb.x_ray - xc)
+    from ..search import retreat
+
+    def check(xt) -> _ScenarioCheck:
         cand = pb.par.apply(pb.ray_spec, xt)
         box = make_box(cand, pb.command, pb.model, pb.method)
-        mS = float(np.min(box.margins(np.vstack(S), 1.0)))
-        if mS >= 0.0:
-            break
-    return xt, cand, box, mS
+        return _ScenarioCheck(cand, box, float(np.min(box.margins(np.vstack(S), 1.0))))
+
+    r = retreat(lambda t: xc + t * (pb.x_ray - xc), check)
+    return r.x, r.verification.spec, r.verification.box, r.verification.margin
 
 
 def robust_nlp(ray_spec: Spec, command: str, model: str, method: str | None, scenarios: np.ndarray,
@@ -215,7 +226,7 @@ def robust_nlp(ray_spec: Spec, command: str, model: str, method: str | None, sce
     robust factor (e.g. a droop already on its bound: the ray cannot lower it, the per-DG NLP can move
     the others). Loop (Blankenship & Falk): solve the NLP with every point of ``S`` as a parameter
     scenario (:func:`scenario_case`) in ``model``; check every scenario with exact eigenvalues (the
-    study evaluator; a hair outside: retreat toward the ray answer, :data:`RETREAT`); search the box
+    study evaluator; a hair outside: retreat toward the ray answer, :func:`..search.retreat`); search the box
     for the worst point of the candidate (:func:`.box.worst_case`); a violated worst point joins ``S``
     and the NLP is solved again from the candidate; no violation: robust. The cap
     :data:`NLP_ITERATIONS` ends it without a robust claim.
@@ -275,7 +286,7 @@ def robust_optimality(spec: Spec, command: str, out: NlpSearch, model: str, meth
     objective on that DG alone must break a constraint somewhere in the box: at a point of the scenario
     set (exact eigenvalues), else at the worst point :func:`.box.worst_case` finds for the stepped design.
     """
-    from ..problems import OPTIMALITY_STEP, binding_multipliers, optimality_steps
+    from ..evidence import OPTIMALITY_STEP, binding_multipliers, optimality_steps
 
     par, x = out.par, np.asarray(out.x, float)
     steps = []
