@@ -134,7 +134,7 @@ def _observed_errors(A: np.ndarray, lam: np.ndarray) -> np.ndarray:
 def _decoupled(A: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
     """Eigenvalues and error bounds from the repeated exact slow/fast decoupling, or ``None`` when no
     fast group separates (:func:`lvmg_design.decouple.qss_states`)."""
-    from .decouple import _Qss, qss_states
+    from .decouple import Qss, qss_states
 
     lams, errs = [], []
     block, levels = A, 0
@@ -142,7 +142,7 @@ def _decoupled(A: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
         mask = qss_states(block)
         if mask is None:
             break
-        q = _Qss(block, mask)
+        q = Qss(block, mask)
         if not q.converged:
             break
         lf, ef, _w = eigen_errors(q.F)

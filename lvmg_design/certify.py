@@ -233,19 +233,19 @@ def decoupled_decay_certificate(A: np.ndarray, sigma: float) -> LyapunovCertific
     ``−10``: the Lyapunov solution ``P`` of the whole ``A + σI`` then spans ~18 decades and fails its
     Cholesky test by round-off alone (measured on a 10-DG bus: ``λ_min(P)/trace P`` of 1e-18 to −7e-21 at
     designs whose exact eigenvalues meet the floor with relative margin 1e-5 to 1e-4). With the Chang
-    decoupling of :class:`lvmg_design.decouple._Qss` (the fast states chosen by
+    decoupling of :class:`lvmg_design.decouple.Qss` (the fast states chosen by
     :func:`lvmg_design.decouple.qss_states`, converged to 1e-14), ``A`` is similar to the block
     triangle ``[[A_s, A12], [0, F]]``, whose spectrum is that of ``A_s`` and of ``F``: one certificate
     per block is the certificate of ``A`` (up to the decoupling's residual). None where no such
     split is found (the whole-matrix result stands).
     """
-    from .decouple import _Qss, qss_states
+    from .decouple import Qss, qss_states
 
     try:
         fast = qss_states(A)
         if fast is None:
             return None
-        q = _Qss(A, fast)
+        q = Qss(A, fast)
     except (np.linalg.LinAlgError, ValueError):
         return None
     if not q.converged:

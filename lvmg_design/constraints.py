@@ -59,6 +59,20 @@ def droop_shares(left: np.ndarray, right: np.ndarray, droop: np.ndarray) -> np.n
     return share
 
 
+def damping_selection(share: np.ndarray) -> np.ndarray:
+    """Which modes the damping floor applies to, from their droop shares (the rule of :func:`damping_modes`).
+
+    The droop-dominated modes (share ≥ :data:`DROOP_SHARE`), or every mode where none is. This is the
+    one definition for callers that have every mode's share at once (the design NLP's ``spectral`` and
+    ``ssa`` rows); :func:`damping_modes` and :func:`least_damping_ratio` apply the same rule lazily (in
+    the order of rising damping ratio, classifying modes only up to the first droop mode). The two
+    agree on the damping margin: :func:`damping_modes` also keeps the non-droop modes that are better
+    damped than the least-damped droop mode, which never bind.
+    """
+    sel = np.asarray(share) >= DROOP_SHARE
+    return sel if bool(np.any(sel)) else np.ones_like(sel, dtype=bool)
+
+
 def damping_rule_text(rule: str) -> str:
     """The rule in plain words, for output."""
     if rule == "all":

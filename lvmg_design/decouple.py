@@ -18,7 +18,7 @@ QSS_MIN = 1e8
 QSS_CAND_GAP = 10.0
 
 
-class _Qss:
+class Qss:
     """Exact decoupling of the very fast states: ``A_s = A11 + A12·L`` on the slow invariant subspace.
 
     A network-dynamic matrix carries shunt-capacitor states with entries near ``1e12`` of the slow
@@ -86,7 +86,7 @@ def qss_states(A: np.ndarray) -> np.ndarray | None:
     eigenvector matrix ``V``: each state's sum over all modes is 1) exceeds 1/2. A cut is accepted only
     when this is a singular perturbation of the matrix: as many states as modes above the cut, every
     eigenvalue of the decoupled fast block ``F = A22 − L·A12`` above the cut and every one of the eliminated matrix
-    ``A_s`` below it, the decoupling of :class:`_Qss` converged, and each slow eigenvalue of ``A``
+    ``A_s`` below it, the decoupling of :class:`Qss` converged, and each slow eigenvalue of ``A``
     matched by one of ``A_s`` (and back) to 1e-6 relative plus 1e-12 of the largest |λ|. The fastest accepted cut is
     used (it removes the stiffest states); None when no cut is accepted.
 
@@ -115,7 +115,7 @@ def qss_states(A: np.ndarray) -> np.ndarray | None:
         if not 0 < int(mask.sum()) < n or int(mask.sum()) != int(fast_modes.sum()):
             continue
         try:
-            q = _Qss(A, mask)
+            q = Qss(A, mask)
             l22, ls = np.linalg.eigvals(q.F), np.linalg.eigvals(q.A)
         except (np.linalg.LinAlgError, ValueError):
             continue
@@ -128,3 +128,8 @@ def qss_states(A: np.ndarray) -> np.ndarray | None:
         if np.all(err <= 1e-6 * np.concatenate([np.abs(slow), np.abs(ls)]) + 1e-12 * float(np.max(mag))):
             return mask
     return None
+
+
+#: the former private name, kept for :mod:`lvmg_design.design.modal` (owned by another change in flight; it
+#: imports ``_Qss``): remove once that module imports :class:`Qss`
+_Qss = Qss

@@ -129,7 +129,7 @@ def _network_matrix():
 def test_ssa_damping_row_covers_the_droop_modes_of_the_rule():
     spec, s, A, mask = _network_matrix()
     fast = ssa.qss_states(A)
-    S = ssa._Qss(A, fast).A if fast is not None else A
+    S = ssa.Qss(A, fast).A if fast is not None else A
     mk = mask[~fast] if fast is not None else mask
     sp = ssa.droop_split(S, mk, None)
     got = np.sort_complex(np.linalg.eigvals(sp.T11))

@@ -255,7 +255,7 @@ def test_fast_state_elimination_keeps_every_slow_mode_and_its_gradient():
     lam = np.linalg.eigvals(A)
     fast = ssa.qss_states(A)
     assert fast is not None
-    q = ssa._Qss(A, fast)
+    q = ssa.Qss(A, fast)
     ls = np.linalg.eigvals(q.A)
     # every mode that a floor could bind (|λ| below 1e6 1/s: droop, line and coupling modes near ±jω) is
     # kept, to the backward error of the eigenvalues of the whole stiff matrix (~1e-16·max|λ| ~ 1e-4 1/s;
@@ -274,7 +274,7 @@ def test_fast_state_elimination_keeps_every_slow_mode_and_its_gradient():
     Wt = rng.standard_normal(q.A.shape)
     E = rng.standard_normal(A.shape) * np.abs(A)
     h = 1e-7
-    fd = (np.sum(Wt * ssa._Qss(A + h * E, fast).A) - np.sum(Wt * ssa._Qss(A - h * E, fast).A)) / (2 * h)
+    fd = (np.sum(Wt * ssa.Qss(A + h * E, fast).A) - np.sum(Wt * ssa.Qss(A - h * E, fast).A)) / (2 * h)
     assert np.sum(q.lift(Wt) * E) == pytest.approx(fd, rel=1e-6)
 
 

@@ -49,10 +49,12 @@ is independent of the basis, and smooth while the gap stays open. Its gradient: 
 **Damping rule.** With ``constraints.damping_modes: droop`` (the default) on a network model, a damping
 row acts on the droop modes only, as in :mod:`.spectral` and the numeric check: ``α_ε`` of the restriction
 of the slow matrix to the invariant subspace of the modes selected by participation (:func:`droop_split`,
-an ordered Schur form, with the gradient of :func:`lift`); the decay row keeps every slow mode. With
+an ordered Schur form, with the gradient of :func:`lift`; the selection is
+:func:`lvmg_design.constraints.damping_selection`, every mode where none is droop-dominated); the decay
+row keeps every slow mode. With
 ``all``, or the simplified model (every state a droop state), the damping row covers every slow mode.
 With ``network-dynamic`` the fast states are first
-decoupled exactly (:class:`_Qss`, chosen by :func:`qss_states`), so the slow block carries every mode
+decoupled exactly (:class:`Qss`, chosen by :func:`qss_states`), so the slow block carries every mode
 a floor can bind (README, "Design at fleet scale").
 
 **Cost.** Per scenario and evaluation: one real Schur form (``n³``), one complex Schur form of
@@ -70,7 +72,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..decouple import QSS_CAND_GAP, QSS_MIN, _Qss, qss_states  # noqa: F401 (re-exported)
+from ..decouple import QSS_CAND_GAP, QSS_MIN, Qss, qss_states  # noqa: F401 (re-exported)
 from .callback import CALLBACK_ROWS, ipopt_stage, vector_callback
 
 #: IPOPT stages in ε_rel (``trace P / k = 1/ε_rel``), each started from the previous stage's answer (x only,
@@ -311,33 +313,44 @@ class SsaRow:
 
 
 def droop_split(S: np.ndarray, mask: np.ndarray, cut: float | None) -> _Split | None:
-    """Ordered real Schur split of ``S`` with the droop modes first (``constraints.damping_modes: droop``).
+    """Ordered real Schur split of ``S`` with the modes under the damping floor first (``damping_modes: droop``).
 
-    The droop modes are those whose droop share (:func:`lvmg_design.constraints.droop_shares`, the
-    participation measure of the numeric rule and of :mod:`.spectral`) is at least
-    :data:`lvmg_design.constraints.DROOP_SHARE`, slower than ``cut``. ``T11`` of the split is the
-    restriction of ``S`` to their invariant subspace, so ``α_ε(w·T11)`` bounds the damping of exactly the
-    modes the rule puts the floor on, and :func:`lift` gives its gradient (a spectral projection, smooth
-    while the selected set stays separated from the rest; the selection is redone at every point, as
-    the spectral rows do). None when no mode is selected (the row is then inactive); where the ordered
+    The modes are those :func:`lvmg_design.constraints.damping_selection` selects from their droop shares
+    (:func:`lvmg_design.constraints.droop_shares`, the participation measure of the numeric rule and of
+    :mod:`.spectral`): the droop-dominated ones, every mode where none is; of those, the ones slower than
+    ``cut``. ``T11`` of the split is the restriction of ``S`` to their invariant subspace, so
+    ``α_ε(w·T11)`` bounds the damping of exactly the modes the rule puts the floor on, and :func:`lift`
+    gives its gradient (a spectral projection, smooth while the selected set stays separated from the rest;
+    the selection is redone at every point, as the spectral rows do). None when every selected mode is
+    faster than ``cut`` (well damped, :data:`FAST_ZETA`: the row is then inactive); where the ordered
     Schur form does not reproduce the selection, the split of every slow mode (conservative).
+
+    The shares are those of the slow matrix ``S`` (after the exact elimination of the fast states of
+    :func:`qss_states`, whose participation they therefore leave out), not of the full reduced matrix
+    the verification classifies: an eigen-decomposition of the full matrix at every evaluation would
+    cost what the elimination saves; the verification (:func:`lvmg_design.constraints.damping_modes`)
+    decides on the full one.
     """
     import scipy.linalg as sla
 
-    from ..constraints import DROOP_SHARE, droop_shares
+    from ..constraints import damping_selection, droop_shares
 
     lam, vl, vr = sla.eig(S, left=True, right=True)
-    share = droop_shares(vl, vr, mask)
-    sel = share >= DROOP_SHARE
+    sel = damping_selection(droop_shares(vl, vr, mask))
     if cut is not None:
         sel &= -lam.real <= cut
     picked = lam[sel]
     if picked.size == 0:
         return None
-    scale = max(float(np.max(np.abs(lam))), 1e-300)
+    # an eigenvalue of the Schur form is "chosen" within half the distance from the picked set to the rest: a
+    # tolerance relative to max |λ| (1e-8, before) took neighbours of the picked modes where fast ones remain in
+    # S (max |λ| ~3e10 on a 3-DG cable feeder), so the split fell back to every slow mode
+    rest = lam[~sel]
+    gap = float(np.min(np.abs(picked[:, None] - rest[None, :]))) if rest.size else math.inf
+    tol = 0.5 * gap
 
     def chosen(re, im=0.0):
-        return bool(np.min(np.abs(picked - complex(re, im))) <= 1e-8 * scale)
+        return bool(np.min(np.abs(picked - complex(re, im))) <= tol)
 
     T, Z, k = sla.schur(S, output="real", sort=chosen)
     if k != picked.size:
@@ -348,7 +361,7 @@ def droop_split(S: np.ndarray, mask: np.ndarray, cut: float | None) -> _Split | 
     return _Split(k=int(k), Zs=Zs, Zf=Zf, T11=T11, T12=T12, T22=T22, Tc=Tc, U=U)
 
 
-#: value of a damping row whose droop block is empty (no droop mode): far inside, zero gradient (as spectral)
+#: value of a damping row whose selected modes are all fast (:func:`droop_split` None): far inside, zero gradient
 _PAD = -1.0
 
 
@@ -384,7 +397,7 @@ class Block:
         if key == self._key:
             return self._vals, self._grads
         A = np.asarray(self.A_fun(X), float).reshape((self.n, self.n), order="F")
-        q = _Qss(A, self.fast_states) if self.fast_states is not None else None
+        q = Qss(A, self.fast_states) if self.fast_states is not None else None
         S = q.A if q is not None else A
         sp = split(S, self.cut)
         eps = eps_rel / sp.k
@@ -395,7 +408,7 @@ class Block:
             if r.droop_mask is not None and r.w.imag > 0:
                 mask = np.asarray(r.droop_mask, bool)
                 sp_d = droop_split(S, mask[~self.fast_states] if self.fast_states is not None else mask, self.cut)
-                if sp_d is None:          # no droop mode: the row is inactive (constant, zero gradient)
+                if sp_d is None:          # every selected mode fast: the row is inactive (zero gradient)
                     vals.append(_PAD)
                     grads.append(np.zeros((self.n, self.n)))
                     continue
@@ -435,11 +448,18 @@ def _callback(name: str, blocks: list[Block], eps_rel: float, nX: int):
 
 
 def normalise(A_r, A0: np.ndarray) -> tuple[object, np.ndarray, float, float | None, object]:
-    """Balanced ``(T⁻¹·A_r·T)/s`` with ``s`` the median |λ| of the *slow* modes, and the normalised cut.
+    """The balanced, scaled matrix ``A_n = (T⁻¹·A_r·T)/s`` of one scenario and what its rows need.
 
-    Returns ``(A_n expression, A0 balanced and scaled the same way, s, cut/s or None, states to eliminate
-    or None)``
-    (:func:`qss_states`; the fast-mode cut is taken on the matrix after that elimination).
+    ``T`` is the diagonal balancing of the start matrix ``A0`` (:func:`lvmg_design.certify.balance`);
+    the states to eliminate (:func:`qss_states`, decided on the balanced ``A0``), the fast-mode cut
+    (:func:`fast_cut`) and ``s`` are all taken on the slow matrix after that elimination: ``s`` is the
+    median ``|λ|`` of its nonzero modes slower than the cut (1 where there are none).
+
+    Returns
+    -------
+    tuple
+        ``(A_n, A0_n, s, cut, fast)``: the CasADi expression ``A_n`` of ``A_r``; ``A0`` scaled the same
+        way; ``s``; the cut over ``s`` (None: no fast modes split off); the states to eliminate (None: none).
     """
     import casadi as ca
 
@@ -447,7 +467,7 @@ def normalise(A_r, A0: np.ndarray) -> tuple[object, np.ndarray, float, float | N
 
     A0b, t = balance(A0)
     fast = qss_states(A0b)
-    lam = np.linalg.eigvals(_Qss(A0b, fast).A if fast is not None else A0b)
+    lam = np.linalg.eigvals(Qss(A0b, fast).A if fast is not None else A0b)
     cut = fast_cut(lam)
     slow = lam if cut is None else lam[-lam.real <= cut]
     s = float(np.median(np.abs(slow[np.abs(slow) > 0]))) if np.any(np.abs(slow) > 0) else 1.0
@@ -466,40 +486,68 @@ def make_block(X, A_n, rows: list[SsaRow], cut: float | None, k: int, fast_state
     return Block(A_fun=A_fun, vjp_fun=vjp_fun, n=A_n.shape[0], rows=rows, cut=cut, fast_states=fast_states)
 
 
-def solve_stages(X, f, G, lbg, ubg, lbx, ubx, x_start, blocks: list[Block], ipopt: dict | None = None,
-                 stages: tuple[float, ...] | None = None, n_log: int = 0,
-                 info: dict | None = None) -> tuple[np.ndarray, bool, str, float, int]:
-    """IPOPT on ``min f(X)`` s.t. ``G(X)`` in bounds and every ``α_ε`` row ``≤ 0``, by continuation in ε.
+@dataclass(frozen=True)
+class StageOptions:
+    """How :func:`solve` runs IPOPT.
 
-    ``n_log``: the first ``n_log`` variables (the design factors, positive bounds) are given to IPOPT
-    as ``y = ln x``: impedances and gains span decades between their bounds, and a quasi-Newton model
-    of the constraints is far better in the logarithm (measured: per-DG min-Z of 20 DGs from the upper
-    bound hits the iteration limit in ``x`` and solves in ``ln x``). ``info``, when given, receives the
-    multipliers ``lam_g`` (rows of ``G``, then the α_ε rows) and ``lam_x`` (for ``x``) of the last converged stage.
-
-    Returns ``(X, success, statuses, seconds, iterations)``: the last converged stage's answer (a later
-    stage that fails leaves the previous, more conservative and still feasible one), whether a stage
-    converged, the per-stage IPOPT statuses, the summed IPOPT seconds and iterations.
+    Attributes
+    ----------
+    ipopt
+        Extra CasADi/IPOPT options (``ipopt.max_wall_time`` is the budget of all stages together).
+    stages
+        The continuation in ``ε_rel`` (default :data:`STAGES`).
+    n_log
+        The first ``n_log`` variables (the design factors, positive bounds) are given to IPOPT as
+        ``y = ln x``: impedances and gains span decades between their bounds, and a quasi-Newton model of
+        the constraints is far better in the logarithm (measured: per-DG min-Z of 20 DGs from the upper
+        bound hits the iteration limit in ``x`` and solves in ``ln x``).
     """
-    import casadi as ca
 
-    nX = X.numel()
-    F_fun = ca.Function("f", [X], [f])
-    G_fun = ca.Function("g", [X], [G])
-    lbx, ubx = np.asarray(lbx, float).copy(), np.asarray(ubx, float).copy()
-    if n_log and not (np.all(lbx[:n_log] > 0) and np.all(np.isfinite(ubx[:n_log]))):
-        n_log = 0
+    ipopt: dict | None = None
+    stages: tuple[float, ...] | None = None
+    n_log: int = 0
 
-    def to_y(xv):
+
+@dataclass
+class Problem:
+    """``min f(X)`` s.t. ``lbg ≤ G(X) ≤ ubg``, ``lbx ≤ X ≤ ubx`` and every ``α_ε`` row of ``blocks`` ``≤ 0``."""
+
+    X: object                         # CasADi symbol of the variables
+    f: object                         # objective expression
+    G: object                         # the other constraints (expression)
+    lbg: np.ndarray
+    ubg: np.ndarray
+    lbx: np.ndarray
+    ubx: np.ndarray
+    x_start: np.ndarray
+    blocks: list[Block]
+
+
+@dataclass(frozen=True)
+class _LogMap:
+    """``y = ln x`` on the first ``n`` variables (:attr:`StageOptions.n_log`)."""
+
+    n: int
+
+    def to_y(self, xv) -> np.ndarray:
         yv = np.asarray(xv, float).copy()
-        yv[:n_log] = np.log(yv[:n_log])
+        yv[:self.n] = np.log(yv[:self.n])
         return yv
 
-    def to_x(yv):
+    def to_x(self, yv) -> np.ndarray:
         xv = np.asarray(yv, float).ravel().copy()
-        xv[:n_log] = np.exp(xv[:n_log])
+        xv[:self.n] = np.exp(xv[:self.n])
         return xv
 
+    def multipliers(self, lam_x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Multipliers of ``y = ln x`` are ``x``·(those of ``x``): those of ``x``."""
+        lx = lam_x.copy()
+        lx[:self.n] = lx[:self.n] / np.maximum(self.to_x(y)[:self.n], 1e-300)
+        return lx
+
+
+def _ipopt_options(ipopt: dict | None) -> tuple[dict, float | None]:
+    """The IPOPT options of every stage and the wall-time budget of all of them."""
     opts = {
         **CALLBACK_ROWS,           # every α_ε row is moreover an upper bound of the abscissa it limits
         # measured on the 10-DG per-DG min-Z: adaptive μ with the default 6-pair L-BFGS memory hits the
@@ -508,32 +556,64 @@ def solve_stages(X, f, G, lbg, ubg, lbx, ubx, x_start, blocks: list[Block], ipop
         "ipopt.limited_memory_max_history": 30,
     }
     opts.update(ipopt or {})
-    wall = opts.pop("ipopt.max_wall_time", None)
+    return opts, opts.pop("ipopt.max_wall_time", None)
+
+
+def _stage_options(opts: dict, wall: float | None, t_begin: float, stage: int) -> dict | None:
+    """Options of stage ``stage`` (the wall time left, the refinement's iteration cap); None: no time left."""
+    stage_opts = dict(opts)
+    if wall is not None:
+        left = float(wall) - (time.perf_counter() - t_begin)
+        if left <= 0:
+            return None
+        stage_opts["ipopt.max_wall_time"] = left
+    if stage > 0:
+        stage_opts["ipopt.max_iter"] = min(int(stage_opts["ipopt.max_iter"]), REFINE_MAX_ITER)
+    return stage_opts
+
+
+def solve(pb: Problem, options: StageOptions | None = None,
+          info: dict | None = None) -> tuple[np.ndarray, bool, str, float, int]:
+    """IPOPT on ``pb`` by continuation in ε (:attr:`StageOptions.stages`), each stage from the previous answer.
+
+    ``info``, when given, receives the multipliers ``lam_g`` (rows of ``G``, then the α_ε rows) and
+    ``lam_x`` (for ``x``) of the last converged stage.
+
+    Returns ``(X, success, statuses, seconds, iterations)``: the last converged stage's answer (a later
+    stage that fails leaves the previous, more conservative and still feasible one), whether a stage
+    converged, the per-stage IPOPT statuses, the summed IPOPT seconds and iterations.
+    """
+    import casadi as ca
+
+    options = options or StageOptions()
+    nX = pb.X.numel()
+    F_fun = ca.Function("f", [pb.X], [pb.f])
+    G_fun = ca.Function("g", [pb.X], [pb.G])
+    lbx, ubx = np.asarray(pb.lbx, float).copy(), np.asarray(pb.ubx, float).copy()
+    n_log = options.n_log
+    if n_log and not (np.all(lbx[:n_log] > 0) and np.all(np.isfinite(ubx[:n_log]))):
+        n_log = 0
+    lg = _LogMap(n_log)
+    opts, wall = _ipopt_options(options.ipopt)
     t_begin = time.perf_counter()
-    x = to_y(np.clip(x_start, lbx, ubx))
-    lby, uby = to_y(lbx), to_y(ubx)
+    x = lg.to_y(np.clip(pb.x_start, lbx, ubx))
+    bounds = {"lbx": lg.to_y(lbx), "ubx": lg.to_y(ubx)}
     seconds, iterations, statuses, ok = 0.0, 0, [], False
     Ym = ca.MX.sym("Y", nX)
     Xm = ca.vertcat(ca.exp(Ym[:n_log]), Ym[n_log:]) if n_log else Ym
-    m = sum(len(b.rows) for b in blocks)
-    lbg_all = np.concatenate([lbg, np.full(m, -np.inf)])
-    ubg_all = np.concatenate([ubg, np.zeros(m)])
+    m = sum(len(b.rows) for b in pb.blocks)
+    bounds["lbg"] = np.concatenate([pb.lbg, np.full(m, -np.inf)])
+    bounds["ubg"] = np.concatenate([pb.ubg, np.zeros(m)])
     lam_g = lam_x = None
-    for stage, eps_rel in enumerate(STAGES if stages is None else stages):
-        cb = _callback(f"ssa_{stage}", blocks, eps_rel, nX)
+    for stage, eps_rel in enumerate(STAGES if options.stages is None else options.stages):
+        stage_opts = _stage_options(opts, wall, t_begin, stage)
+        if stage_opts is None:
+            statuses.append(f"eps={eps_rel:g}: wall time")
+            break
+        cb = _callback(f"ssa_{stage}", pb.blocks, eps_rel, nX)
         g = ca.vertcat(G_fun(Xm), cb(Xm))
-        stage_opts = dict(opts)
-        if wall is not None:
-            left = float(wall) - (time.perf_counter() - t_begin)
-            if left <= 0:
-                statuses.append(f"eps={eps_rel:g}: wall time")
-                break
-            stage_opts["ipopt.max_wall_time"] = left
-        if stage > 0:
-            stage_opts["ipopt.max_iter"] = min(int(stage_opts["ipopt.max_iter"]), REFINE_MAX_ITER)
         warm = (lam_g, lam_x) if lam_g is not None and WARM_MULTIPLIERS else None
-        sol, stats, secs = ipopt_stage(f"ssa_{stage}", Ym, F_fun(Xm), g, stage_opts,
-                                       {"x0": x, "lbx": lby, "ubx": uby, "lbg": lbg_all, "ubg": ubg_all}, warm)
+        sol, stats, secs = ipopt_stage(f"ssa_{stage}", Ym, F_fun(Xm), g, stage_opts, {"x0": x, **bounds}, warm)
         seconds += secs
         iterations += int(stats.get("iter_count", 0))
         statuses.append(f"eps={eps_rel:g}: {stats.get('return_status', '?')} ({int(stats.get('iter_count', 0))} it)")
@@ -544,9 +624,14 @@ def solve_stages(X, f, G, lbg, ubg, lbx, ubx, x_start, blocks: list[Block], ipop
         ok = True
         x, lam_g, lam_x = sol["x"], sol["lam_g"], sol["lam_x"]
         if info is not None:
-            # multipliers of y = ln x are x·(those of x): report them for x
-            lx = lam_x.copy()
-            lx[:n_log] = lx[:n_log] / np.maximum(to_x(x)[:n_log], 1e-300)
-            info.update(lam_g=lam_g.copy(), lam_x=lx, eps_rel=eps_rel)
+            info.update(lam_g=lam_g.copy(), lam_x=lg.multipliers(lam_x, x), eps_rel=eps_rel)
         del cb
-    return np.clip(to_x(x), lbx, ubx), ok, "; ".join(statuses), seconds, iterations
+    return np.clip(lg.to_x(x), lbx, ubx), ok, "; ".join(statuses), seconds, iterations
+
+
+def solve_stages(X, f, G, lbg, ubg, lbx, ubx, x_start, blocks: list[Block], ipopt: dict | None = None,
+                 stages: tuple[float, ...] | None = None, n_log: int = 0,
+                 info: dict | None = None) -> tuple[np.ndarray, bool, str, float, int]:
+    """:func:`solve` with the problem and the options as separate arguments (the call of
+    :class:`lvmg_design.design.formulation.Ssa`)."""
+    return solve(Problem(X, f, G, lbg, ubg, lbx, ubx, x_start, blocks), StageOptions(ipopt, stages, n_log), info)

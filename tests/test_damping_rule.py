@@ -1,0 +1,99 @@
+"""The damping rule of ``constraints.damping_modes: droop`` in one definition (issue 20).
+
+:func:`lvmg_design.constraints.damping_selection` (the vectorised form the design NLP's rows use) and
+:func:`lvmg_design.constraints.least_damping_ratio` / :func:`lvmg_design.constraints.damping_modes` (the lazy
+forms of check, study and the verification) must give the same damping margin; the ``ssa`` rows select
+their modes with it, including the case where no mode is droop-dominated (then every mode).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.linalg as sla
+
+from lvmg_design.constraints import (
+    DROOP_SHARE,
+    damping_modes,
+    damping_selection,
+    droop_shares,
+    is_droop_state,
+    least_damping_ratio,
+)
+from lvmg_design.design import ssa
+from lvmg_design.models import build_model
+from lvmg_design.spec import Spec
+
+
+def _network_spec() -> Spec:
+    """3 DGs on 35 m cables to one load bus (network-dynamic: droop, coupling-current and line modes)."""
+    dgs, lines = [], []
+    for i in range(3):
+        dgs.append({"name": f"DG{i + 1}", "node": f"n{i + 1}", "m": 0.005, "n": 0.01,
+                    "coupling": {"R": 0.11 + 0.04 * i, "L": 0.77e-3}})
+        lines.append({"name": f"l{i + 1}", "from": f"n{i + 1}", "to": "load", "R": 0.162 * 0.035,
+                      "X": 0.0832 * 0.035})
+    return Spec.from_mapping({
+        "name": "bus3",
+        "system": {"phases": 3, "nominal_voltage": 130, "nominal_frequency": 377, "voltage_setpoint": 132,
+                   "frequency_setpoint": 380, "power_filter_cutoff": 31.85},
+        "dgs": dgs, "lines": lines,
+        "loads": [{"name": "load", "node": "load", "R": 47.0 / 1.5, "X": 56.5 / 1.5}],
+    })
+
+
+def _reduced(model: str):
+    sp = _network_spec()
+    mdl = build_model(sp, model)
+    sm = mdl.linearise(mdl.operating_point(sp.scenarios[0]))
+    return sm, np.asarray(sm.A_r, float), np.array([is_droop_state(s) for s in sm.reduced_states])
+
+
+@pytest.mark.parametrize("model", ["network-dynamic"])
+def test_vectorised_and_lazy_rule_give_the_same_damping_margin(model):
+    sm, A, droop = _reduced(model)
+    assert not droop.all() and droop.any()          # a model with current states: the rule has work to do
+    lam, vl, vr = sla.eig(A, left=True, right=True)
+    sel = damping_selection(droop_shares(vl, vr, droop))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        zeta = -lam.real / np.abs(lam)
+    lazy = least_damping_ratio(A, lam, droop)
+    # both take the same eigenvalues; the lazy form classifies by inverse iteration, the vectorised one by the
+    # full eigenvectors: shares agree to ~1e-10, far from the 0.5 threshold here, so the margins are equal
+    assert float(np.min(zeta[sel])) == pytest.approx(lazy, rel=1e-9)
+    # and damping_modes (check's rule, on the model's modal analysis) finds the same least-damped subject mode
+    subject, _exempt = damping_modes(mdl_modal(model, sm), sm)
+    assert min(m.damping_ratio for m in subject) == pytest.approx(lazy, rel=1e-6)   # eigvals of two LAPACK calls
+
+
+def mdl_modal(model: str, sm):
+    return build_model(_network_spec(), model).modal(sm)
+
+
+def test_no_droop_dominated_mode_puts_the_floor_on_every_mode():
+    share = np.array([0.1, 0.2, DROOP_SHARE - 1e-12])
+    assert damping_selection(share).all()
+    assert damping_selection(np.array([0.1, DROOP_SHARE, 0.9])).tolist() == [False, True, True]
+
+
+def test_ssa_damping_row_without_droop_modes_covers_every_slow_mode():
+    # as the NLP builds it: the balanced matrix, its fast shunt states eliminated (ssa.normalise, ssa.Block)
+    from lvmg_design.certify import balance
+
+    _sm, A, droop = _reduced("network-dynamic")
+    Ab = balance(A)[0]
+    fast = ssa.qss_states(Ab)
+    S = ssa.Qss(Ab, fast).A if fast is not None else Ab
+    mask = droop[~fast] if fast is not None else droop
+    # a mask without droop states: no mode is droop-dominated, so the rule (and the ssa split) takes every mode
+    sp = ssa.droop_split(S, np.zeros_like(mask), None)
+    assert sp is not None and sp.k == S.shape[0]
+    # with the droop states: the split keeps exactly the droop-dominated modes, fewer than all
+    lam, vl, vr = sla.eig(S, left=True, right=True)
+    sel = droop_shares(vl, vr, mask) >= DROOP_SHARE
+    sp = ssa.droop_split(S, mask, None)
+    assert sp is not None and sp.k == int(sel.sum()) < S.shape[0]
+    # its T11 carries exactly those eigenvalues (relative to the largest |λ|: two Schur forms of one matrix)
+    scale = float(np.max(np.abs(lam)))
+    got, want = np.sort_complex(np.linalg.eigvals(sp.T11)), np.sort_complex(lam[sel])
+    assert np.max(np.abs(got - want)) <= 1e-8 * scale
