@@ -166,3 +166,19 @@ class SymbolicLinearisation:
     outputs: dict
     method: str = ""
     inequality_names: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class ClassLinearisation(SymbolicLinearisation):
+    """:class:`SymbolicLinearisation` of a class model (``count > 1``) plus the differential blocks.
+
+    ``differential``: ``[(class name, D_c expression)]`` for every class with ``count > 1`` (the
+    modes of one unit against the others of its class, multiplicity ``count − 1``);
+    ``differential_states``: the state names of each block where they are not all droop states (the
+    network models' blocks, :mod:`lvmg_design.models.network_fleet`, carry the coupling current).
+    Built by :meth:`lvmg_design.models.fleet.FleetModel.symbolic` and
+    :meth:`lvmg_design.models.network_fleet.NetworkFleetModel.symbolic`.
+    """
+
+    differential: tuple = ()
+    differential_states: tuple = ()

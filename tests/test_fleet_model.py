@@ -98,3 +98,35 @@ def test_check_of_a_million_units_in_classes_finishes():
     out = check(big).to_dict()
     total = sum(e.get("multiplicity", 1) for e in out["scenarios"][0]["eigenvalues"])
     assert total == 3 * 1_000_000
+
+
+@pytest.mark.parametrize("equilibrium", ["analytic", "exact"])
+def test_symbolic_class_linearisation_has_the_expanded_fleets_eigenvalues(equilibrium):
+    # the design NLP's class linearisation (FleetModel.symbolic: coupled class matrix + one differential block
+    # per class, multiplicity count - 1), evaluated at the spec's own values, against the numeric per-unit model
+    # of the expanded fleet (every unit its own states): the same 3N - 1 eigenvalues
+    import casadi as ca
+
+    from lvmg_design.linear import ClassLinearisation
+
+    agg, expanded = _classes_and_expanded()
+    mdl = build_model(agg, equilibrium=equilibrium)
+    sc = agg.scenarios[0]
+    sl = mdl.symbolic(sc, {})
+    assert isinstance(sl, ClassLinearisation) and sl.method == equilibrium
+    u = sl.unknowns
+    if u.numel():   # exact: the unknowns' start is the class equilibrium; its residual is zero there
+        assert float(np.max(np.abs(np.asarray(ca.Function("r", [u], [sl.residual])(sl.guess))))) < 1e-9
+
+    def value(expr):
+        return np.asarray(ca.Function("f", [u], [expr])(sl.guess), float)
+
+    lam = [np.linalg.eigvals(value(sl.A_r))]
+    for (name, D), k in zip(sl.differential, COUNTS, strict=True):
+        assert name in agg.dg_names
+        lam += [np.linalg.eigvals(value(D))] * (k - 1)
+    lam = np.concatenate(lam)
+    ref_mdl = SimplifiedModel(expanded, equilibrium)
+    ref = np.linalg.eigvals(np.asarray(ref_mdl.linearise(ref_mdl.operating_point(expanded.scenarios[0])).A_r, float))
+    # two eigen-solvers on matrices of ~1e3 entries (w_f, m·P): 1e-8 of the largest |λ| is round-off
+    assert _set_distance(lam, ref) <= 1e-8 * float(np.max(np.abs(ref)))

@@ -328,14 +328,14 @@ class NetworkFleetModel(NetworkModel):
 
         ``params``: ``"Z"``, ``"theta"``, ``"m"``, ``"n"`` per unit (CommonBus order; the first unit
         of each class is taken, the design keeps a class identical) or per class. Returns a
-        :class:`lvmg_design.design.classes.ClassLinearisation`: ``A_r`` of the class network
+        :class:`lvmg_design.linear.ClassLinearisation`: ``A_r`` of the class network
         (:meth:`NetworkModel.symbolic` with ``Z/k``, ``m/k``, ``n/k``) and ``differential``, the
         block of one unit against its node voltage at the same equilibrium unknowns. ``P``, ``Q``
         outputs are per unit.
         """
         import casadi as ca
 
-        from ..design.classes import ClassLinearisation
+        from ..linear import ClassLinearisation
 
         cp = self._class_params(params)
         sl = super().symbolic(scenario, cp)

@@ -486,7 +486,7 @@ class SimplifiedModel:
                                      lambda: exact_equilibrium(bus))
 
     def linearise(self, op: OperatingPoint) -> StateMatrix:
-        bus = self.bus(_scenario_named(self.spec, op.scenario))
+        bus = self.bus(scenario_named(self.spec, op.scenario))
         A = state_matrix(op.P, op.Q, op.E, op.V_L, bus)
         return StateMatrix.with_structural_zero(
             A, state_names(bus.names), structural_vector(bus.N), ref=bus.N
@@ -549,37 +549,90 @@ class SimplifiedModel:
             eq = analytic_equilibrium(base)
             feasible = bool(np.all(np.abs(np.asarray(eq["acos_arg"], float)) <= 1.0))
             method = "analytic" if feasible else "exact"
-        if method == "analytic":
-            eq = analytic_equilibrium(bus, CA)
-            u = ca.SX.zeros(0, 1)
-            residual = ca.SX.zeros(0, 1)
-            guess = np.zeros(0)
-            P, Q, E, V_L = eq["P"], eq["Q"], eq["E"], eq["V_L"]
-            inequalities = 1.0 - eq["acos_arg"] ** 2
-            ineq_names = tuple(f"eq. (17) feasibility of {name}" for name in base.names)
-            outputs = {"w_e": eq["w_e"][0], "E": eq["E_droop"], "P": P, "Q": Q, "V_L": V_L}
-        else:
-            lay = Unknowns(N)
-            u = ca.SX.sym("u", lay.size)
-            S_ref = base.p * base.V_n**2 / float(np.min(base.Z))
-            residual = ca.vertcat(*exact_residual(u, bus, CA, S_ref))
-            try:
-                sol = exact_equilibrium(base)
-                guess = lay.pack(sol["E"], sol["phi"], sol["V_L"], np.ravel(sol["w_e"])[0])
-            except InfeasibleOperatingPoint:
-                guess = initial_guess(base)
-            E, phi, V_L, w_e = lay.unpack(u)
-            P, Q = powers(E, phi, V_L, 0.0, bus.Z, bus.theta, bus.p, CA)
-            inequalities = ca.vertcat(E, V_L)          # voltages stay positive
-            ineq_names = tuple(f"positive voltage of {name}" for name in base.names) + ("positive V_L",)
-            outputs = {"w_e": w_e, "E": E, "P": P, "Q": Q, "V_L": V_L}
-        outputs["P_L"] = bus.p * V_L**2 * bus.G_L        # the constant-impedance load (21)
+        pt = symbolic_equilibrium(base, bus, method, CA, lambda: _exact_start(base))
+        P, Q, E, V_L = pt.P, pt.Q, pt.E, pt.V_L
         A = state_matrix(P, Q, E, V_L, bus, CA)
         A_r = reduce(A, structural_vector(N), N, CA)
         return SymbolicLinearisation(
-            unknowns=u, residual=residual, guess=guess, A_r=A_r, inequalities=inequalities,
-            outputs=outputs, method=method, inequality_names=ineq_names,
+            unknowns=pt.unknowns, residual=pt.residual, guess=pt.guess, A_r=A_r, inequalities=pt.inequalities,
+            outputs=pt.outputs, method=pt.method, inequality_names=pt.inequality_names,
         )
+
+
+def _exact_start(base: CommonBus) -> np.ndarray:
+    """Start of the NLP's equilibrium unknowns: the exact equilibrium at the spec's values, else the Newton start."""
+    try:
+        sol = exact_equilibrium(base)
+        return Unknowns(base.N).pack(sol["E"], sol["phi"], sol["V_L"], np.ravel(sol["w_e"])[0])
+    except InfeasibleOperatingPoint:
+        return initial_guess(base)
+
+
+@dataclass(frozen=True)
+class SymbolicPoint:
+    """The equilibrium of a common bus as CasADi expressions of the design parameters (for the design NLP).
+
+    ``unknowns``/``residual``/``guess`` as in :class:`lvmg_design.linear.SymbolicLinearisation`; ``P``,
+    ``Q``, ``E``, ``V_L`` the expressions the state matrix is built from; ``inequalities`` with their names,
+    ``outputs`` (``w_e``, ``E`` droop voltage, ``P``, ``Q``, ``V_L``, ``P_L``) and the method used.
+    """
+
+    unknowns: Any
+    residual: Any
+    guess: np.ndarray
+    P: Any
+    Q: Any
+    E: Any
+    V_L: Any
+    inequalities: Any
+    inequality_names: tuple[str, ...]
+    outputs: dict
+    method: str
+
+
+def symbolic_equilibrium(base: CommonBus, bus: CommonBus, method: str, xp, exact_start) -> SymbolicPoint:
+    """The one symbolic equilibrium of the simplified model, per unit or per class (``xp`` weighted by counts).
+
+    ``analytic``: (15)-(20) in closed form (no unknowns; the argument of (17) must stay in [−1, 1], given as
+    the inequality ``1 − acos_arg² ≥ 0``). ``exact``: (A4) as equality constraints ``residual(u) = 0`` in the
+    unknowns ``u = [E_1..E_N, φ_1..φ_N, V_L, w_e]`` (:class:`Unknowns`), normalised by the largest power
+    ``p·V_n²/min Z`` of ``base``, voltages positive.
+
+    Parameters
+    ----------
+    base
+        The bus at the spec's own values (names, scaling).
+    bus
+        The same bus with CasADi parameters (``Z``, ``theta``, ``m``, ``n``, ...).
+    method
+        ``analytic`` | ``exact`` (decided by the caller).
+    xp
+        :data:`lvmg_design.ops.CA`, or its class-weighted form (:func:`lvmg_design.aggregate.weighted`).
+    exact_start
+        ``() -> u``: the numeric start of the unknowns (exact method only).
+    """
+    import casadi as ca
+
+    if method == "analytic":
+        eq = analytic_equilibrium(bus, xp)
+        P, Q, E, V_L = eq["P"], eq["Q"], eq["E"], eq["V_L"]
+        u, residual, guess = ca.SX.zeros(0, 1), ca.SX.zeros(0, 1), np.zeros(0)
+        inequalities = 1.0 - eq["acos_arg"] ** 2
+        ineq_names = tuple(f"eq. (17) feasibility of {name}" for name in base.names)
+        outputs = {"w_e": eq["w_e"][0], "E": eq["E_droop"], "P": P, "Q": Q, "V_L": V_L}
+    else:
+        lay = Unknowns(base.N)
+        u = ca.SX.sym("u", lay.size)
+        S_ref = base.p * base.V_n**2 / float(np.min(base.Z))
+        residual = ca.vertcat(*exact_residual(u, bus, xp, S_ref))
+        guess = exact_start()
+        E, phi, V_L, w_e = lay.unpack(u)
+        P, Q = powers(E, phi, V_L, 0.0, bus.Z, bus.theta, bus.p, CA)
+        inequalities = ca.vertcat(E, V_L)          # voltages stay positive
+        ineq_names = tuple(f"positive voltage of {name}" for name in base.names) + ("positive V_L",)
+        outputs = {"w_e": w_e, "E": E, "P": P, "Q": Q, "V_L": V_L}
+    outputs["P_L"] = bus.p * V_L**2 * bus.G_L        # the constant-impedance load (21)
+    return SymbolicPoint(u, residual, guess, P, Q, E, V_L, inequalities, ineq_names, outputs, method)
 
 
 NONIMPEDANCE_NOTE = ("loads with a constant-current or constant-power share: the closed form (15)/(19) "
@@ -630,7 +683,7 @@ def solve_operating_point(bus: CommonBus, method: str, analytic, exact) -> Opera
     )
 
 
-def _scenario_named(spec: Spec, name: str):
+def scenario_named(spec: Spec, name: str):
     for s in spec.scenarios:
         if s.name == name:
             return s
