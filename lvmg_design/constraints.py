@@ -212,8 +212,8 @@ def evaluate(scenario_result, constraints: Constraints, E_s: float, w_s: float, 
     passed = not violations and modal.stable
     if not modal.stable and "decay (1/s)" not in violations:
         violations = ("decay (1/s)", *violations)
-    binding = min(margins, key=lambda k: margins[k] / _scale(k, constraints))
-    mode_key = min(("decay (1/s)", "damping (-)"), key=lambda k: margins[k] / _scale(k, constraints))
+    binding = min(margins, key=lambda k: margins[k] / margin_scale(k, constraints))
+    mode_key = min(("decay (1/s)", "damping (-)"), key=lambda k: margins[k] / margin_scale(k, constraints))
     crit = modal.critical if mode_key != "damping (-)" else damping_mode
     return ScenarioCheck(
         scenario=scenario_result.name, passed=passed, margins=margins, binding=binding,
@@ -232,7 +232,7 @@ def _any_limit(c) -> bool:
 
 
 def relative_margins(margins: dict[str, float], c: Constraints) -> dict[str, float]:
-    """Every margin over its natural size (:func:`_scale`): the one normalisation of the package.
+    """Every margin over its natural size (:func:`margin_scale`): the one normalisation of the package.
 
     The binding constraint of :func:`evaluate`, the margin of ``check``'s factor searches, the
     worst margin of the design problems and of ``study`` all compare margins this way; the sign of
@@ -245,10 +245,10 @@ def relative_margins(margins: dict[str, float], c: Constraints) -> dict[str, flo
     c
         The constraints they were measured against.
     """
-    return {k: v / _scale(k, c) for k, v in margins.items()}
+    return {k: v / margin_scale(k, c) for k, v in margins.items()}
 
 
-def _scale(key: str, c: Constraints) -> float:
+def margin_scale(key: str, c: Constraints) -> float:
     """Natural size of each margin, to compare them (binding = smallest relative margin)."""
     from .oplimits import FIELDS, scale
 
@@ -303,3 +303,8 @@ def least_damping_ratio_blocks(blocks: list[tuple[np.ndarray, np.ndarray, np.nda
                 break
     return min(found) if found else float(np.min(zeta_all))
 
+
+
+#: the former private name, kept for :mod:`lvmg_design.design.evidence` (owned by another change in flight; it
+#: imports ``_scale``): remove once that module imports :func:`margin_scale`
+_scale = margin_scale

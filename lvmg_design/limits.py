@@ -34,7 +34,7 @@ from pathlib import Path
 from typing import Any
 
 from .errors import SpecError
-from .yamlload import _env_int
+from .yamlload import env_int
 
 DEFAULTS = {
     "LVMG_MAX_STATES": 6000,
@@ -91,7 +91,7 @@ class Limits:
 
     @classmethod
     def from_env(cls) -> Limits:
-        get = {k: _env_int(k, v) for k, v in DEFAULTS.items()}
+        get = {k: env_int(k, v) for k, v in DEFAULTS.items()}
         return cls(states=get["LVMG_MAX_STATES"], grid_points=get["LVMG_MAX_GRID_POINTS"],
                    samples=get["LVMG_MAX_SAMPLES"], sim_values=get["LVMG_MAX_SIM_VALUES"],
                    seconds=get["LVMG_MAX_SECONDS"], design_mb=get["LVMG_MAX_DESIGN_MB"],
@@ -219,7 +219,7 @@ def check_budgets(spec: Any, params: dict[str, Any], limits: Limits | None = Non
                           "states =", values, lim.sim_values, "LVMG_MAX_SIM_VALUES")
 
 
-def _params_from_click() -> tuple[dict[str, Any], Any]:
+def params_from_click() -> tuple[dict[str, Any], Any]:
     """The current click command's options as ``{flag: value}`` (longest ``--`` spelling)."""
     import click
 
@@ -238,7 +238,7 @@ def check_flags() -> None:
     """The option-range part of :func:`before_work`, for commands without a spec (import-pandapower)."""
     from .safety import check_options
 
-    params, ctx = _params_from_click()
+    params, ctx = params_from_click()
     if ctx is not None:
         check_options(params)
         if params.get("--out"):
@@ -255,7 +255,7 @@ def before_work(spec: Any) -> None:
     """
     from .safety import check_options, check_report_target
 
-    params, ctx = _params_from_click()
+    params, ctx = params_from_click()
     if ctx is None:
         return
     check_options(params)

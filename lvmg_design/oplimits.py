@@ -418,7 +418,7 @@ def critical_and_binding(ver, spec, c, constraint_of: dict, scale_of) -> dict:
     margin relative to its size) with its scenario, plus ``binding`` (the spec field of the constraint with
     the smallest relative margin over every scenario) and ``binding_limit`` (:func:`binding_detail`).
 
-    ``scale_of(key, c)``: the natural size of each margin (:func:`lvmg_design.constraints._scale`).
+    ``scale_of(key, c)``: the natural size of each margin (:func:`lvmg_design.constraints.margin_scale`).
     """
 
     def rel(s, keys) -> float:

@@ -595,7 +595,7 @@ def _f(x: float) -> float | None:
 
 def combine_margins(problem: Problem, values: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     """Pass flags and smallest relative margins (as :func:`lvmg_design.constraints.evaluate`)."""
-    from .constraints import _scale
+    from .constraints import margin_scale
     from .spec import Constraints
 
     c = Constraints(min_decay_rate=problem.min_decay, min_damping_ratio=problem.min_damping,
@@ -609,7 +609,7 @@ def combine_margins(problem: Problem, values: dict[str, np.ndarray]) -> tuple[np
         if limit is None:
             continue
         ok &= feasible & (np.nan_to_num(mg, nan=-1.0) >= 0)
-        scaled.append(mg / _scale(label, c))
+        scaled.append(mg / margin_scale(label, c))
     rel = np.where(feasible, np.min(np.stack(scaled), axis=0), -np.inf)
     return ok.all(axis=1), rel.min(axis=1)
 

@@ -200,8 +200,9 @@ def check_monotone(points: list[dict], designs: list, which: list[str], model: s
     import math
 
     from .certify import verify
+    from .design.evidence import critical as critical_of
     from .design.outcome import Evidence, Status, decide_status
-    from .design.problems import _critical, _resolve_equilibrium, replace_many
+    from .design.parametrisation import replace_many, resolve_equilibrium
 
     points = [dict(p) for p in points]
     for p in points:
@@ -225,11 +226,11 @@ def check_monotone(points: list[dict], designs: list, which: list[str], model: s
                 # b's couplings, a's droop gains (and everything else)
                 trial = replace_many(designs[a], [item for nm, z in zs for item in (
                     (f"dgs.{nm}.coupling.Z", abs(z)), (f"dgs.{nm}.coupling.theta", math.atan2(z.imag, z.real)))])
-                method = _resolve_equilibrium(trial, model, equilibrium)
+                method = resolve_equilibrium(trial, model, equilibrium)
                 ver = verify(trial, model, method, sdp=False)
                 if ver.passed:                # a solver artefact: the smaller design holds at a's droop
                     designs[a] = trial
-                    crit = _critical(ver, trial.constraints, trial)
+                    crit = critical_of(ver, trial.constraints, trial)
                     pa.update({"sum_Z": pb["sum_Z"], "scale": pb["scale"], "dgs": [dict(d) for d in pb["dgs"]],
                                "binding": crit.get("binding"), "binding_limit": crit.get("binding_limit"),
                                "verified": bool(ver.eigenvalues), "monotone": True,

@@ -28,7 +28,7 @@ DEFAULT_MAX_BYTES = 16 * 1024 * 1024
 DEFAULT_MAX_NODES = 2_000_000
 
 
-def _env_int(name: str, default: int) -> int:
+def env_int(name: str, default: int) -> int:
     raw = os.environ.get(name)
     if raw is None or not raw.strip():
         return default
@@ -43,12 +43,12 @@ def _env_int(name: str, default: int) -> int:
 
 def max_bytes() -> int:
     """The spec size budget in bytes (``LVMG_MAX_SPEC_BYTES``)."""
-    return _env_int("LVMG_MAX_SPEC_BYTES", DEFAULT_MAX_BYTES)
+    return env_int("LVMG_MAX_SPEC_BYTES", DEFAULT_MAX_BYTES)
 
 
 def max_nodes() -> int:
     """The budget of YAML nodes after alias expansion (``LVMG_MAX_YAML_NODES``)."""
-    return _env_int("LVMG_MAX_YAML_NODES", DEFAULT_MAX_NODES)
+    return env_int("LVMG_MAX_YAML_NODES", DEFAULT_MAX_NODES)
 
 
 def read_spec_text(path: str | os.PathLike) -> str:

@@ -287,7 +287,7 @@ def test_paper_small_step_is_not_flagged(paper_spec):
 
 
 def test_time_response_per_unit_and_tripped_unit_out_of_autoscale(tmp_path):
-    from lvmg_design.report.plots import _figure, draw_response, time_response
+    from lvmg_design.report.plots import draw_response, new_figure, time_response
     from lvmg_design.report.simulation_plots import plot_simulation
     from lvmg_design.simulate import simulate
 
@@ -297,7 +297,7 @@ def test_time_response_per_unit_and_tripped_unit_out_of_autoscale(tmp_path):
     frame = r.frame()
     assert np.allclose(frame["P (pu of rating)"], frame["P (W)"] / np.tile([1000.0, 2000.0], r.t.size))
     for per_unit in (True, False):
-        fig = _figure()
+        fig = new_figure()
         ax_f, ax_p = fig.subplots(2, 1)
         series = [{"label": u, "t": r.t, "f": r.w[:, j] / (2 * math.pi), "P": r.P[:, j], "online": r.online[:, j],
                    "rating": r.ratings[j], "color": f"C{j}", "style": "-"} for j, u in enumerate(r.units)]

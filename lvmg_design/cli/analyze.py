@@ -5,14 +5,14 @@ from __future__ import annotations
 import click
 
 from .common import (
-    _report_target,
-    _write_report,
+    check_report_target,
     load,
     model_options,
     output_options,
     report_option,
     show,
     spec_argument,
+    write_requested_report,
 )
 
 
@@ -27,7 +27,7 @@ def analyze(spec: str, model: str | None, equilibrium: str | None, as_json: bool
     from ..analysis import analyze as run
 
     s = load(spec)
-    _report_target(report, s)
+    check_report_target(report, s)
     result = run(s, model=model, equilibrium=equilibrium)
     show(result, as_json)
-    _write_report(report, s, result, as_json)
+    write_requested_report(report, s, result, as_json)

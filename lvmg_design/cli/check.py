@@ -6,8 +6,7 @@ import click
 
 from .common import (
     Failed,
-    _report_target,
-    _write_report,
+    check_report_target,
     constraint_options,
     load,
     model_options,
@@ -16,6 +15,7 @@ from .common import (
     show,
     spec_argument,
     with_constraints,
+    write_requested_report,
 )
 
 
@@ -35,9 +35,9 @@ def check(spec: str, model: str | None, equilibrium: str | None, min_damping: fl
     from ..check import check as run
 
     s = with_constraints(load(spec), min_damping, min_decay)
-    _report_target(report, s)
+    check_report_target(report, s)
     result = run(s, model=model, equilibrium=equilibrium)
     show(result, as_json)
-    _write_report(report, s, result, as_json)
+    write_requested_report(report, s, result, as_json)
     if not result.passed:
         raise Failed

@@ -114,7 +114,7 @@ def report_option(f: Callable) -> Callable:
     return click.option("--report", default=None, metavar="PATH", help=REPORT_HELP)(f)
 
 
-def _report_target(report: str | None, spec) -> None:
+def check_report_target(report: str | None, spec) -> None:
     """Validate ``--report`` before any computation (a bad suffix exits 2 at once)."""
     if report is not None:
         from ..report import resolve
@@ -123,7 +123,7 @@ def _report_target(report: str | None, spec) -> None:
             resolve(report, spec.name)
 
 
-def _command_line() -> str:
+def command_line() -> str:
     """The command as typed (reconstructed from the click context), for the report's Meta."""
     import shlex
 
@@ -142,7 +142,7 @@ def _command_line() -> str:
     return " ".join(parts)
 
 
-def _write_report(report: str | None, spec, result, as_json: bool, meta: dict | None = None,
+def write_requested_report(report: str | None, spec, result, as_json: bool, meta: dict | None = None,
                   announce: bool = True) -> str | None:
     """Write the report; print (or, with ``announce=False``, return) the ``report: ...`` line."""
     if report is None:
@@ -150,7 +150,7 @@ def _write_report(report: str | None, spec, result, as_json: bool, meta: dict | 
     from ..report import write_report
 
     with flags(path="--report"):
-        written = write_report(report, spec, result, _command_line(), meta)
+        written = write_report(report, spec, result, command_line(), meta)
     if as_json:
         return None
     shown = sorted({str(p) for p in written if not str(p).endswith(".png")})

@@ -7,8 +7,7 @@ import click
 from ..errors import InfeasibleOperatingPoint, SolverFailure
 from .common import (
     Failed,
-    _report_target,
-    _write_report,
+    check_report_target,
     constraint_options,
     emit_json,
     flags,
@@ -19,6 +18,7 @@ from .common import (
     show,
     spec_argument,
     with_constraints,
+    write_requested_report,
 )
 
 
@@ -69,10 +69,10 @@ def _write_designed_spec(path: str | None, which: str, result, as_json: bool, li
 
     from ..errors import SpecError
     from ..report.spec_file import spec_yaml, write_spec_file
-    from .common import _command_line
+    from .common import command_line
 
     when = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC")
-    header = [f"Designed by: {_command_line()}  ({when})",
+    header = [f"Designed by: {command_line()}  ({when})",
               f"{which}: status {result.status}, verified in {result.verify_model or result.model}; "
               "values in SI (ohm, H, rad/s per W, V per var), couplings in the input's form, angles in degrees",
               f"Check it: lvmg-design check THIS_FILE --model {result.verify_model or result.model}"]
@@ -100,7 +100,7 @@ def _run_design(which: str, spec: str, model, equilibrium, min_damping, min_deca
 
         with flags(**{"design.certificate_samples": "--certificate-samples"} if certificate_samples else {}):
             check_robust(sp)
-    _report_target(report, sp)
+    check_report_target(report, sp)
     fn = min_z if which == "min-Z" else max_droop
     try:
         result = fn(sp, model=model, equilibrium=equilibrium)
@@ -119,7 +119,7 @@ def _run_design(which: str, spec: str, model, equilibrium, min_damping, min_deca
         raise Failed() from None
     # the files first, the claim last: an interrupt before the status line leaves neither a claim nor a
     # half-written file (the writers are atomic and stop at an interrupt, lvmg_design._signals)
-    report_line = _write_report(report, sp, result, as_json, meta={"solver": result.solver}, announce=False)
+    report_line = write_requested_report(report, sp, result, as_json, meta={"solver": result.solver}, announce=False)
     spec_line = _write_designed_spec(write_spec, which, result, as_json, like=sp)
     show(result, as_json)
     if report_line:

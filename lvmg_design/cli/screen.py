@@ -62,7 +62,7 @@ def screen(inputs: tuple[str, ...], model: str | None, equilibrium: str | None, 
     """
     import os
 
-    from ..limits import _params_from_click
+    from ..limits import params_from_click
     from ..report.screen import Journal, check_target, write_table
     from ..safety import check_options
     from ..screen import Options, collect, failed, package_version, summary
@@ -70,7 +70,7 @@ def screen(inputs: tuple[str, ...], model: str | None, equilibrium: str | None, 
 
     if not inputs:
         raise SpecError([("INPUT", "name at least one folder, glob, manifest or spec file")])
-    check_options(_params_from_click()[0])           # --min-damping / --min-decay ranges
+    check_options(params_from_click()[0])           # --min-damping / --min-decay ranges
     if workers is not None and workers < 1:
         raise SpecError([("--workers", f"must be at least 1, got {workers}")])
     if workers is not None and scheduler is not None:

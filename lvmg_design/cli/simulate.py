@@ -7,8 +7,7 @@ import click
 from ..errors import SpecError
 from .common import (
     MODEL_CHOICES,
-    _report_target,
-    _write_report,
+    check_report_target,
     flags,
     load,
     output_options,
@@ -16,6 +15,7 @@ from .common import (
     report_option,
     show,
     spec_argument,
+    write_requested_report,
 )
 
 #: the library's parameter names -> this command's flags (errors name the flags)
@@ -50,7 +50,7 @@ def simulate(spec: str, model: str | None, scenario: str | None, t_end: float, e
     if plot_path is not None and not plot_path.lower().endswith(".png"):
         raise SpecError([("--plot", f"expected a .png file, got {plot_path!r}")])
     s = load(spec)
-    _report_target(report, s)
+    check_report_target(report, s)
     with progress_bar(as_json, total=t_end, unit="s", desc="simulate", leave=False,
                       bar_format="{l_bar}{bar}| {n:.3f}/{total:.3f} s") as bar, flags(**SIMULATE_FLAGS):
 
@@ -68,4 +68,4 @@ def simulate(spec: str, model: str | None, scenario: str | None, t_end: float, e
         except OSError as exc:
             raise SpecError([("--plot", f"cannot write {plot_path!r}: {exc.strerror or exc}")]) from None
     show(result, as_json)
-    _write_report(report, s, result, as_json, meta={"plot_units": plot_units})
+    write_requested_report(report, s, result, as_json, meta={"plot_units": plot_units})

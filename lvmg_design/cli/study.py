@@ -8,7 +8,7 @@ from ..errors import SpecError
 from .common import (
     EQUILIBRIUM_CHOICES,
     MODEL_CHOICES,
-    _report_target,
+    check_report_target,
     emit_json_stream,
     flags,
     load,
@@ -40,7 +40,7 @@ def study(spec: str, samples: int, seed: int, scheduler: str | None, equilibrium
     from ..study import run_study
 
     sp = load(spec)
-    _report_target(report, sp)
+    check_report_target(report, sp)
     with progress_bar(as_json, total=samples, unit="sample", desc="study") as bar, \
             flags(samples="--samples", scheduler="--scheduler", model="--model"):
         result = run_study(sp, samples, seed=seed, scheduler=scheduler, equilibrium=equilibrium,

@@ -6,8 +6,7 @@ import click
 
 from ..errors import SpecError
 from .common import (
-    _report_target,
-    _write_report,
+    check_report_target,
     flags,
     load,
     model_options,
@@ -16,6 +15,7 @@ from .common import (
     report_option,
     show,
     spec_argument,
+    write_requested_report,
 )
 
 #: the library's parameter names -> this command's flags (errors name the flags)
@@ -60,11 +60,11 @@ def sweep(spec: str, param: str | None, scale_path: str | None, start: float, st
         s.get(param)
     except SpecError as exc:
         raise SpecError([(f"{option} {param}", "; ".join(m for _, m in exc.problems))]) from None
-    _report_target(report, s)
+    check_report_target(report, s)
     with progress_bar(as_json, total=steps, desc="sweep", unit="point", leave=False) as bar, \
             flags(**SWEEP_FLAGS, param=option):
         result = run(s, param, start, stop, steps, log=log, model=model, equilibrium=equilibrium,
                      scenario=scenario, progress=bar.update if bar is not None else None,
                      scale=scale_path is not None)
     show(result, as_json)
-    _write_report(report, s, result, as_json)
+    write_requested_report(report, s, result, as_json)

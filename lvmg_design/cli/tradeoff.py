@@ -5,8 +5,7 @@ from __future__ import annotations
 import click
 
 from .common import (
-    _report_target,
-    _write_report,
+    check_report_target,
     flags,
     load,
     model_options,
@@ -14,6 +13,7 @@ from .common import (
     report_option,
     show,
     spec_argument,
+    write_requested_report,
 )
 
 #: the library's parameter names -> this command's flags (errors name the flags)
@@ -39,9 +39,9 @@ def tradeoff(spec: str, start: float, stop: float, steps: int, log: bool, min_da
     from ..tradeoff import tradeoff as run
 
     s = load(spec)
-    _report_target(report, s)
+    check_report_target(report, s)
     with flags(**TRADEOFF_FLAGS):
         result = run(s, start, stop, steps, min_damping=list(min_damping) or None, per_dg=per_dg, model=model,
                      equilibrium=equilibrium, log=log)
     show(result, as_json)
-    _write_report(report, s, result, as_json)
+    write_requested_report(report, s, result, as_json)

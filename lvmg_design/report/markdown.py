@@ -10,7 +10,7 @@ from .plots import Plot
 MAX_ROWS = 40
 
 
-def _cell(v: Any) -> str:
+def cell(v: Any) -> str:
     if v is None or (isinstance(v, float) and math.isnan(v)):
         return ""
     if isinstance(v, bool):
@@ -26,7 +26,7 @@ def md_table(frame, max_rows: int = MAX_ROWS) -> str:
     lines = ["| " + " | ".join(c.replace("|", "\\|") for c in cols) + " |",
              "|" + "|".join("---" for _ in cols) + "|"]
     for row in frame.head(max_rows).itertuples(index=False):
-        lines.append("| " + " | ".join(_cell(v) for v in row) + " |")
+        lines.append("| " + " | ".join(cell(v) for v in row) + " |")
     if len(frame) > max_rows:
         lines.append("")
         lines.append(f"*{len(frame) - max_rows} more rows in the xlsx / csv report.*")
@@ -37,9 +37,9 @@ def _summary(doc: dict) -> list[str]:
     out = []
     for k, v in doc.items():
         if isinstance(v, bool | int | float | str) and not isinstance(v, dict):
-            out.append(f"- **{k}**: {_cell(v)}")
+            out.append(f"- **{k}**: {cell(v)}")
     for w in doc.get("warnings", []) or []:
-        out.append(f"- warning: {_cell(w)}")
+        out.append(f"- warning: {cell(w)}")
     return out
 
 
@@ -54,7 +54,7 @@ def render_md(title: str, doc: dict, tables: dict, plots: list[tuple[Plot, str]]
                   f"{info.get('tool version', '')} · spec hash `{str(info.get('spec hash (sha256)', ''))[:12]}`", ""]
         if info.get("voltage basis"):
             lines += [f"Basis: {info['voltage basis']}.", ""]
-    lines += ["## Summary", "", *_summary(doc), *(f"- {_cell(x)}" for x in summary or []), ""]
+    lines += ["## Summary", "", *_summary(doc), *(f"- {cell(x)}" for x in summary or []), ""]
     by_sheet: dict[str, list[tuple[Plot, str]]] = {}
     for plot, link in plots:
         by_sheet.setdefault(plot.sheet, []).append((plot, link))

@@ -39,7 +39,7 @@ class Plot:
     caption: str
 
 
-def _figure(width: float = 7.0, height: float = 5.0, rows: int = 1):
+def new_figure(width: float = 7.0, height: float = 5.0, rows: int = 1):
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -122,7 +122,7 @@ def _panels(re: np.ndarray, cut: float | None, width: float, height: float):
     fast = np.zeros(re.shape, bool) if cut is None else (-re > cut)
     if fast.any() and float(np.max(-re)) <= 10 * cut:
         fast[:] = False           # no mode far out (within a decade of the cut): one panel shows all
-    fig = _figure(width * (1.35 if fast.any() else 1.0), height)
+    fig = new_figure(width * (1.35 if fast.any() else 1.0), height)
     if fast.any():
         ax, ax_fast = fig.subplots(1, 2, width_ratios=[2.2, 1])
     else:
@@ -203,7 +203,7 @@ def sweep_curves(points, crossings, sigma: float, zeta_min: float, log: bool, ti
     xcol = points.columns[0]
     ok = points[points["feasible"].astype(bool)]
     x = ok[xcol].to_numpy(float)
-    fig = _figure(7.0, 5.5)
+    fig = new_figure(7.0, 5.5)
     ax1, ax2 = fig.subplots(2, 1, sharex=True)
     a = ok["critical Re λ (1/s)"].to_numpy(float)
     z = ok["min damping ratio ζ (-)"].to_numpy(float)
@@ -255,7 +255,7 @@ def _binding_label(what: str, rows) -> str:
 
 def tradeoff_curve(points, title: str, path: Path) -> Path:
     """The min-Z boundary against the droop factor (one curve per damping floor); below: infeasible."""
-    fig = _figure(7.0, 4.8)
+    fig = new_figure(7.0, 4.8)
     ax = fig.subplots()
     xcol, ycol, zcol = "droop factor (-)", "sum Z of the varied DGs (ohm)", "min damping ratio ζ_min (-)"
     for i, (zeta, grp) in enumerate(points.groupby(zcol, sort=True)):
@@ -339,7 +339,7 @@ def time_response(frame, events, title: str, path: Path, per_unit: bool | None =
     ``per_unit``: P per unit of each DG's rating (default where the table has ``P (pu of
     rating)``, i.e. every DG has a rating), ``False``: watts.
     """
-    fig = _figure(7.5, 5.2)
+    fig = new_figure(7.5, 5.2)
     ax_f, ax_p = fig.subplots(2, 1, sharex=True)
     pu = "P (pu of rating)" in frame.columns if per_unit is None else per_unit and "P (pu of rating)" in frame.columns
     series = []

@@ -124,14 +124,14 @@ def write_table(out: Path, rows: list[dict], summary: dict, meta: dict) -> list[
 
 def markdown(df, summary: dict, meta: dict, png: str) -> str:
     """A Markdown summary: the counts, the worst rows (the short columns), the margin plot."""
-    from .markdown import MAX_ROWS, _cell, md_table
+    from .markdown import MAX_ROWS, cell, md_table
 
     short = [c for c in ("spec", "scenario", "pass", "status", "binding", "relative margin (-)",
                          "critical ζ (-)", "Z factor (-)", "m factor (-)", "error") if c in df.columns]
     lines = [f"# screen: {summary.get('specs')} specs", ""]
-    lines += [f"- **{k}**: {_cell(v)}" for k, v in summary.items()
+    lines += [f"- **{k}**: {cell(v)}" for k, v in summary.items()
               if isinstance(v, bool | int | float | str) and k != "command"]
-    lines += [f"- **{k}**: {_cell(v)}" for k, v in meta.items() if v is not None]
+    lines += [f"- **{k}**: {cell(v)}" for k, v in meta.items() if v is not None]
     lines += ["", f"## The {min(MAX_ROWS, len(df))} worst rows", "", md_table(df[short]), "",
               "## Margin distribution", "", f"![relative margin distribution]({png})", ""]
     return "\n".join(lines)
@@ -141,13 +141,13 @@ def margin_plot(rows: list[dict], path: Path) -> Path:
     """Histogram of the smallest relative margin per row (pass / fail), no-verdict rows counted."""
     import numpy as np
 
-    from .plots import DPI, _figure
+    from .plots import DPI, new_figure
 
     rel = np.array([r["relative margin (-)"] for r in rows if r.get("relative margin (-)") is not None
                     and r.get("status") == "ok"], dtype=float)
     ok = np.array([bool(r.get("pass")) for r in rows if r.get("relative margin (-)") is not None
                    and r.get("status") == "ok"], dtype=bool)
-    fig = _figure(7.0, 4.2)
+    fig = new_figure(7.0, 4.2)
     ax = fig.add_subplot(1, 1, 1)
     finite = rel[np.isfinite(rel)]
     if finite.size:

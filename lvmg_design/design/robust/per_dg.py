@@ -280,7 +280,7 @@ def robust_nlp(ray_spec: Spec, command: str, model: str, method: str | None, sce
 
 
 def robust_optimality(spec: Spec, command: str, out: NlpSearch, model: str, method: str | None) -> dict:
-    """Evidence that the robust NLP answer is a robust optimum, as :func:`..problems._optimality` per DG.
+    """Evidence that the robust NLP answer is a robust optimum, as :func:`..evidence.optimality` per DG.
 
     Per varied DG (its variables together) not at its bound: a step of ``OPTIMALITY_STEP`` toward a better
     objective on that DG alone must break a constraint somewhere in the box: at a point of the scenario
