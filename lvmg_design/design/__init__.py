@@ -4,8 +4,9 @@
 eigenvalue constraints are Lyapunov certificates on the reduced state matrix
 (:mod:`.lmi`), per-mode exact eigenvalues (:mod:`.spectral`) or the smoothed
 spectral abscissa (:mod:`.ssa`), the equilibrium is part of the NLP
-(:mod:`.nlp`), classes of identical units stay aggregated (:mod:`.classes`),
-and every answer is verified by :mod:`lvmg_design.certify`.
+(:mod:`.nlp`), classes of identical units stay aggregated (the class linearisation of
+:class:`lvmg_design.models.fleet.FleetModel`, read by :mod:`.classes`), the robust design over
+the tolerances box is :mod:`.robust`, and every answer is verified by :mod:`lvmg_design.certify`.
 """
 
 from .result import DesignResult
