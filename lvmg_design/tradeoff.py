@@ -200,7 +200,7 @@ def check_monotone(points: list[dict], designs: list, which: list[str], model: s
     import math
 
     from .certify import verify
-    from .design.evidence import critical as critical_of
+    from .design.evidence import critical
     from .design.outcome import Evidence, Status, decide_status
     from .design.parametrisation import replace_many, resolve_equilibrium
 
@@ -230,7 +230,7 @@ def check_monotone(points: list[dict], designs: list, which: list[str], model: s
                 ver = verify(trial, model, method, sdp=False)
                 if ver.passed:                # a solver artefact: the smaller design holds at a's droop
                     designs[a] = trial
-                    crit = critical_of(ver, trial.constraints, trial)
+                    crit = critical(ver, trial.constraints, trial)
                     pa.update({"sum_Z": pb["sum_Z"], "scale": pb["scale"], "dgs": [dict(d) for d in pb["dgs"]],
                                "binding": crit.get("binding"), "binding_limit": crit.get("binding_limit"),
                                "verified": bool(ver.eigenvalues), "monotone": True,
