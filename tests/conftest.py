@@ -103,3 +103,23 @@ def central_jacobian(nl):
         e[j] = h
         fd[:, j] = (nl.rhs(x0 + e, nl.p0) - nl.rhs(x0 - e, nl.p0)) / (2 * h)
     return fd
+
+
+def bus_network_spec(units: int = 3):
+    """``units`` DGs on 35 m cables to one load bus (light load): a network model with droop, coupling-current
+    and line modes (the network-dynamic matrix of tests/test_design_ssa.py and tests/test_damping_rule.py)."""
+    from lvmg_design.spec import Spec
+
+    dgs, lines = [], []
+    for i in range(units):
+        dgs.append({"name": f"DG{i + 1}", "node": f"n{i + 1}", "m": 0.005, "n": 0.01,
+                    "coupling": {"R": 0.11 + 0.04 * i, "L": 0.77e-3}})
+        lines.append({"name": f"l{i + 1}", "from": f"n{i + 1}", "to": "load", "R": 0.162 * 0.035,
+                      "X": 0.0832 * 0.035})
+    return Spec.from_mapping({
+        "name": f"bus{units}",
+        "system": {"phases": 3, "nominal_voltage": 130, "nominal_frequency": 377, "voltage_setpoint": 132,
+                   "frequency_setpoint": 380, "power_filter_cutoff": 31.85},
+        "dgs": dgs, "lines": lines,
+        "loads": [{"name": "load", "node": "load", "R": 47.0 / 1.5, "X": 56.5 / 1.5}],
+    })

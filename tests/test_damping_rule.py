@@ -22,28 +22,11 @@ from lvmg_design.constraints import (
 )
 from lvmg_design.design import ssa
 from lvmg_design.models import build_model
-from lvmg_design.spec import Spec
-
-
-def _network_spec() -> Spec:
-    """3 DGs on 35 m cables to one load bus (network-dynamic: droop, coupling-current and line modes)."""
-    dgs, lines = [], []
-    for i in range(3):
-        dgs.append({"name": f"DG{i + 1}", "node": f"n{i + 1}", "m": 0.005, "n": 0.01,
-                    "coupling": {"R": 0.11 + 0.04 * i, "L": 0.77e-3}})
-        lines.append({"name": f"l{i + 1}", "from": f"n{i + 1}", "to": "load", "R": 0.162 * 0.035,
-                      "X": 0.0832 * 0.035})
-    return Spec.from_mapping({
-        "name": "bus3",
-        "system": {"phases": 3, "nominal_voltage": 130, "nominal_frequency": 377, "voltage_setpoint": 132,
-                   "frequency_setpoint": 380, "power_filter_cutoff": 31.85},
-        "dgs": dgs, "lines": lines,
-        "loads": [{"name": "load", "node": "load", "R": 47.0 / 1.5, "X": 56.5 / 1.5}],
-    })
+from tests.conftest import bus_network_spec
 
 
 def _reduced(model: str):
-    sp = _network_spec()
+    sp = bus_network_spec()
     mdl = build_model(sp, model)
     sm = mdl.linearise(mdl.operating_point(sp.scenarios[0]))
     return sm, np.asarray(sm.A_r, float), np.array([is_droop_state(s) for s in sm.reduced_states])
@@ -67,7 +50,7 @@ def test_vectorised_and_lazy_rule_give_the_same_damping_margin(model):
 
 
 def mdl_modal(model: str, sm):
-    return build_model(_network_spec(), model).modal(sm)
+    return build_model(bus_network_spec(), model).modal(sm)
 
 
 def test_no_droop_dominated_mode_puts_the_floor_on_every_mode():

@@ -16,7 +16,7 @@ from lvmg_design.constraints import evaluate
 from lvmg_design.design import min_z, ssa
 from lvmg_design.design.problems import choose_formulation
 from lvmg_design.spec import _validate
-from tests.conftest import in_verify_model
+from tests.conftest import bus_network_spec, in_verify_model
 
 
 def _worst(sp) -> float:
@@ -232,19 +232,7 @@ def _bus_network_matrix() -> np.ndarray:
     from lvmg_design.certify import balance
     from lvmg_design.models import build_model
 
-    dgs, lines = [], []
-    for i in range(3):
-        dgs.append({"name": f"DG{i + 1}", "node": f"n{i + 1}", "m": 0.005, "n": 0.01,
-                    "coupling": {"R": 0.11 + 0.04 * i, "L": 0.77e-3}})
-        lines.append({"name": f"l{i + 1}", "from": f"n{i + 1}", "to": "load", "R": 0.162 * 0.035,
-                      "X": 0.0832 * 0.035})
-    sp = _validate({
-        "name": "bus3",
-        "system": {"phases": 3, "nominal_voltage": 130, "nominal_frequency": 377, "voltage_setpoint": 132,
-                   "frequency_setpoint": 380, "power_filter_cutoff": 31.85},
-        "dgs": dgs, "lines": lines,
-        "loads": [{"name": "load", "node": "load", "R": 47.0 / 1.5, "X": 56.5 / 1.5}],
-    }, None)
+    sp = bus_network_spec(3)
     mdl = build_model(sp, "network-dynamic")
     A = np.asarray(mdl.linearise(mdl.operating_point(sp.scenarios[0])).A, float)
     return balance(A)[0]

@@ -266,13 +266,8 @@ def _verified(pb: _Problem, nominal, block: RobustBlock, search: RobustSearch, n
     return _robust_status(pb, nominal, res, nlp_search, nlp_block)
 
 
-def min_z(spec: Spec, model: str | None = None, equilibrium: str | None = None, sdp: bool = True,
-          ipopt: dict | None = None, formulation: str | None = None):
-    """:func:`lvmg_design.design.problems.min_z`, made robust over the tolerances box with ``design.robust``.
-
-    With ``spec.design.robust`` the nominal answer is passed to :func:`make_robust` (the result
-    carries a ``robust`` block, status ``not-robust`` where the box is not met).
-
+#: the parameters of the robust ``min_z`` / ``max_droop`` (numpydoc, shared by both docstrings)
+PARAMETERS = """
     Parameters
     ----------
     spec
@@ -289,6 +284,10 @@ def min_z(spec: Spec, model: str | None = None, equilibrium: str | None = None, 
     formulation
         ``auto`` | ``lmi`` | ``spectral`` | ``ssa`` (overrides ``design.formulation``).
     """
+
+
+def min_z(spec: Spec, model: str | None = None, equilibrium: str | None = None, sdp: bool = True,
+          ipopt: dict | None = None, formulation: str | None = None):
     from .. import problems
 
     result = problems.min_z(spec, model, equilibrium, sdp, ipopt, formulation)
@@ -297,30 +296,23 @@ def min_z(spec: Spec, model: str | None = None, equilibrium: str | None = None, 
 
 def max_droop(spec: Spec, model: str | None = None, equilibrium: str | None = None, sdp: bool = True,
               ipopt: dict | None = None, formulation: str | None = None):
-    """:func:`lvmg_design.design.problems.max_droop`, made robust over the tolerances box with ``design.robust``.
-
-    With ``spec.design.robust`` the nominal answer is passed to :func:`make_robust`.
-
-    Parameters
-    ----------
-    spec
-        The starting fleet; ``spec.design`` and ``spec.constraints`` define the problem,
-        ``spec.design.robust`` asks for the robust design over ``spec.tolerances``.
-    model
-        ``simplified`` | ``network-static`` | ``network-dynamic`` (default: ``spec.analysis.model``).
-    equilibrium
-        ``auto`` | ``analytic`` | ``exact`` (default: ``spec.analysis.equilibrium``).
-    sdp
-        Also confirm the answer by the SDP certificate (cvxpy/Clarabel) besides the Lyapunov one.
-    ipopt
-        Extra CasADi/IPOPT options (e.g. ``{"ipopt.max_wall_time": 60}``).
-    formulation
-        ``auto`` | ``lmi`` | ``spectral`` | ``ssa`` (overrides ``design.formulation``).
-    """
     from .. import problems
 
     result = problems.max_droop(spec, model, equilibrium, sdp, ipopt, formulation)
     return _robust_result(spec, result, model, equilibrium, sdp, formulation, ipopt)
+
+
+min_z.__doc__ = """:func:`lvmg_design.design.problems.min_z`, made robust over the tolerances box with
+    ``design.robust``.
+
+    With ``spec.design.robust`` the nominal answer is passed to :func:`make_robust` (the result
+    carries a ``robust`` block, status ``not-robust`` where the box is not met).
+    """ + PARAMETERS
+max_droop.__doc__ = """:func:`lvmg_design.design.problems.max_droop`, made robust over the tolerances box with
+    ``design.robust``.
+
+    With ``spec.design.robust`` the nominal answer is passed to :func:`make_robust`.
+    """ + PARAMETERS
 
 
 def _robust_result(spec: Spec, result, model, equilibrium, sdp, formulation=None, ipopt=None):
