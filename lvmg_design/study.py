@@ -593,9 +593,9 @@ def _f(x: float) -> float | None:
     return None if np.isnan(x) else float(x)
 
 
-def _combine(problem: Problem, values: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+def combine_margins(problem: Problem, values: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     """Pass flags and smallest relative margins (as :func:`lvmg_design.constraints.evaluate`)."""
-    from .constraints import _scale
+    from .constraints import margin_scale
     from .spec import Constraints
 
     c = Constraints(min_decay_rate=problem.min_decay, min_damping_ratio=problem.min_damping,
@@ -609,7 +609,7 @@ def _combine(problem: Problem, values: dict[str, np.ndarray]) -> tuple[np.ndarra
         if limit is None:
             continue
         ok &= feasible & (np.nan_to_num(mg, nan=-1.0) >= 0)
-        scaled.append(mg / _scale(label, c))
+        scaled.append(mg / margin_scale(label, c))
     rel = np.where(feasible, np.min(np.stack(scaled), axis=0), -np.inf)
     return ok.all(axis=1), rel.min(axis=1)
 
@@ -655,7 +655,7 @@ def run_study(spec: Spec, samples: int, seed: int = 0, scheduler: str | None = N
     else:
         results = _on_dask(scheduler, problem, batches, progress)
     values = {k: np.concatenate([r[k] for r in results]) for k in results[0]}
-    passed, relative = _combine(problem, values)
+    passed, relative = combine_margins(problem, values)
     notes = []
     if values["exact"].any():
         notes.append(f"{int(values['exact'].any(axis=1).sum())} samples used the exact equilibrium")
