@@ -388,7 +388,7 @@ def uses_fleet_path(spec: Spec, model: str | None = None) -> bool:
     """
     if (model or spec.analysis.model) != "simplified":
         return False
-    if spec.secondary is not None or any(not ld.is_impedance for ld in spec.loads):
-        return False             # voltage-dependent loads, secondary control: the per-unit model
+    if spec.secondary is not None or any(not ld.is_impedance for ld in spec.loads) or spec.gfls:
+        return False             # voltage-dependent loads, secondary control, GFL injections: the per-unit model
     units = sum(d.count for d in spec.dgs)
     return any(d.count > 1 for d in spec.dgs) or units > LARGE_FLEET

@@ -29,6 +29,8 @@ name                        unit    meaning
 ``UNIT.Kpv`` … ``UNIT.F``   ...     inner loops and LC filter of a DG with ``inner:`` (``Lf``,
                                     ``rLf``, ``Cf``, ``Kpv``, ``Kiv``, ``Kpc``, ``Kic``, ``F``;
                                     the ``detailed`` model)
+``GFL.P``, ``GFL.Q``        W, var  set-point of grid-following unit GFL (``NAME#k`` with count > 1)
+``GFL.online``              -       1 connected, 0 disconnected (no current)
 ==========================  ======  ===============================================================
 
 ``UNIT`` is the DG name, or ``NAME#k`` for the k-th unit of a DG with ``count > 1`` (as in
@@ -151,6 +153,11 @@ def parameter_values(spec: Spec, load_scale: float, online: dict[str, bool] | No
                        f"{unit}.online": 1.0 if online.get(unit, True) else 0.0})
         if d.inner is not None:
             values.update({f"{unit}.{k}": float(getattr(d.inner, k)) for k in INNER_KINDS})
+    for g in spec.gfls:
+        for k in range(g.count):
+            unit = g.name if g.count == 1 else f"{g.name}#{k + 1}"
+            values.update({f"{unit}.P": g.P, f"{unit}.Q": g.Q,
+                           f"{unit}.online": 1.0 if online.get(unit, True) else 0.0})
     return values
 
 

@@ -42,6 +42,7 @@ class LoadPart:
     b: float
     z: float          # the impedance share (0 for the exponential type)
     tau: float = 1e-3  # s: the voltage its power follows is |v| through this lag (network-dynamic)
+    scaled: bool = True   # False: not a load (a GFL unit's constant injection): load_scale does not apply
 
 
 def impedance_share(load: Load) -> float:
@@ -66,6 +67,14 @@ def part_of(load: Load, spec: Spec) -> LoadPart | None:
 def parts(spec: Spec) -> list[LoadPart]:
     """The non-impedance parts of every load of ``spec`` that has one."""
     return [pt for ld in spec.loads if (pt := part_of(ld, spec)) is not None]
+
+
+def gfl_parts(spec: Spec) -> tuple[LoadPart, ...]:
+    """The simplified common-bus form of the GFL units (docs/gfl.md): each class a constant-power
+    injection of its set-point (a constant-power "load" of ``−count·(P + jQ)``, not scaled by
+    ``load_scale``); the PLL, the current loop and the support droop are not modelled there."""
+    return tuple(LoadPart(f"gfl:{g.name}", g.node, "zip", -g.count * g.P, -g.count * g.Q, 0.0, 1.0, 0.0,
+                          scaled=False) for g in spec.gfls)
 
 
 def has_nonimpedance(spec: Spec) -> bool:
@@ -95,8 +104,9 @@ def bus_power(terms, V, V_n, scale=1.0, xp=NP) -> tuple[Any, Any]:
     P, Q = 0.0, 0.0
     for t in terms:
         p_, q_ = nonimpedance_power(t.kind, t.Pn, t.Qn, t.a, t.b, V / V_n, xp)
-        P, Q = P + p_, Q + q_
-    return scale * P, scale * Q
+        c = scale if t.scaled else 1.0
+        P, Q = P + c * p_, Q + c * q_
+    return P, Q
 
 
 def bus_slope(terms, V, V_n, scale=1.0, xp=NP) -> tuple[Any, Any]:
@@ -104,8 +114,9 @@ def bus_slope(terms, V, V_n, scale=1.0, xp=NP) -> tuple[Any, Any]:
     P, Q = 0.0, 0.0
     for t in terms:
         p_, q_ = nonimpedance_slope(t.kind, t.Pn, t.Qn, t.a, t.b, V / V_n, xp)
-        P, Q = P + p_, Q + q_
-    return scale * P / V_n, scale * Q / V_n
+        c = scale if t.scaled else 1.0
+        P, Q = P + c * p_, Q + c * q_
+    return P / V_n, Q / V_n
 
 
 def collapse(at, scenario: str, V_n: float, rtol: float = 1e-4):

@@ -233,6 +233,84 @@ class DG(_Base):
     secondary: _Bool | None = Field(None, description="false: opts out of the secondary control (default: takes part)")
 
 
+# -- grid-following (PLL) units (docs/gfl.md, lvmg_design.models.gfl) ----------------------------
+
+#: PLL presets (rad/s per unit of angle error, rad/s² per unit); docs/gfl.md gives the derivations.
+#: ``psid``: PowerSimulationsDynamics.jl's KauraPLL test set (kp_pll = 0.084, ki_pll = 4.69 on the
+#: base Ω_b = 2π·60 rad/s: kp = 0.084·Ω_b, ki = 4.69·Ω_b; ζ ≈ 0.38, ω_n ≈ 42 rad/s);
+#: ``srf-20hz``: the SRF-PLL design rule kp = 2ζω_n, ki = ω_n² of Kaura & Blasko (IEEE TIA 33(1), 1997)
+#: at ω_n = 2π·20 rad/s, ζ = 1/√2.
+PLL_PRESETS = {
+    "psid": {"kp": 0.084 * 2 * math.pi * 60, "ki": 4.69 * 2 * math.pi * 60},
+    "srf-20hz": {"kp": 2 * (0.5**0.5) * 2 * math.pi * 20, "ki": (2 * math.pi * 20) ** 2},
+}
+
+
+def _pll_preset(value: Any) -> Any:
+    """``pll: psid`` is ``pll: {preset: psid}``; a preset fills the gains not given."""
+    if isinstance(value, str):
+        value = {"preset": value}
+    if isinstance(value, dict) and isinstance(value.get("preset"), str) and value["preset"] in PLL_PRESETS:
+        value = {**PLL_PRESETS[value["preset"]], **value}
+    return value
+
+
+class PLL(_Base):
+    """Synchronous-reference-frame PLL: ``ω_pll = ω_n + kp·v_q/V_n + ki·ε``, ``dε/dt = v_q/V_n``.
+
+    ``v_q`` is the node voltage's q component in the PLL frame, per unit of the nominal voltage
+    (the angle error for small errors at nominal voltage), so the gains do not depend on the
+    voltage level. Defaults: the ``psid`` preset (:data:`PLL_PRESETS`).
+    """
+
+    preset: Literal["psid", "srf-20hz"] | None = Field(None, description="named gain set (psid: the defaults)")
+    kp: _gain("rad/s", "PLL proportional gain (rad/s per unit of v_q/V_n)", gt=0) = PLL_PRESETS["psid"]["kp"]
+    ki: _gain("rad/s^2", "PLL integral gain (rad/s² per unit of v_q/V_n)", gt=0) = PLL_PRESETS["psid"]["ki"]
+
+
+class CurrentLoop(_Base):
+    """PI current controller of a GFL unit (``--model detailed``; the network fidelities take the
+    current as ideal). Defaults: the current loop of Pogaku et al. (IEEE TPEL 22(2), 2007), Table I
+    (the droop units' own inner-loop set)."""
+
+    kp: _gain("V/A", "current-loop proportional gain", gt=0) = 10.5
+    ki: _gain("V/(A s)", "current-loop integral gain", gt=0) = 16000.0
+
+
+class Support(_Base):
+    """Optional P-f / Q-V support droop of a GFL unit, in the droop units' units:
+    ``P_ref = P + (ω_n − ω_pll,i)/m``, ``Q_ref = Q + (V_n − V_m)/n``."""
+
+    m: _q("droop_m", "P-f support droop (rad/s per W; omit: no frequency support)", gt=0) | None = None
+    n: _q("droop_n", "Q-V support droop (V per var; omit: no voltage support)", gt=0) | None = None
+
+
+class GFL(_Base):
+    """A grid-following (PLL-synchronised, current-controlled) unit: rooftop PV, a charger.
+
+    It injects its set-point ``P + jQ`` (W, var; negative: it consumes) into its node as a current
+    synchronised to the node voltage by its PLL; it forms no voltage (docs/gfl.md).
+    """
+
+    name: str = Field(min_length=1, description="unit name")
+    node: str | None = Field(None, description="node of the unit (omit: one common bus)")
+    count: Annotated[int, BeforeValidator(_strict_int)] = Field(
+        1, ge=1, le=MAX_COUNT, description="identical units in parallel")
+    rating: _q("apparent_power", "rating; |P + jQ| of the set-point may not exceed it", gt=0) | None = None
+    P: _q("power", "active-power set-point (injected; negative: consumed)")
+    Q: _q("reactive_power", "reactive-power set-point (injected)") = 0.0
+    pll: Annotated[PLL, BeforeValidator(_pll_preset)] = Field(
+        PLL(), description="SRF-PLL gains {kp, ki} or a preset (psid, srf-20hz)")
+    current: CurrentLoop = Field(CurrentLoop(), description="PI current loop (detailed model)")
+    support: Support | None = Field(None, description="P-f / Q-V support droop (omit: constant P, Q)")
+    voltage_filter_cutoff: _q("angular_frequency", "cut-off of the measured-voltage low-pass filter the "
+                              "current reference divides by", gt=0) = 500.0
+    Lf: _q("inductance", "output filter inductance (detailed model)", gt=0) = 1.35e-3
+    rLf: _q("resistance", "output filter inductor resistance (detailed model)", ge=0) = 0.1
+    Cf: _q("capacitance", "filter capacitance at the unit's terminal (detailed model; omit: L filter)",
+           gt=0) | None = None
+
+
 class LoadModel(_Base):
     """Voltage characteristic of a load (docs/loads.md), relative to its P, Q at nominal voltage.
 
@@ -494,7 +572,8 @@ class Design(_Base):
 class Spec(_Base):
     name: str = Field(min_length=1, description="used in report names")
     system: System
-    dgs: list[DG] = Field(min_length=1)
+    dgs: list[DG] = Field(default_factory=list)
+    gfls: list[GFL] = Field(default_factory=list, description="grid-following (PLL) units (docs/gfl.md)")
     loads: list[Load] = Field(default_factory=list)
     lines: list[Line] = Field(default_factory=list)
     scenarios: list[Scenario] = Field(default_factory=lambda: [Scenario(name="nominal")], min_length=1)
@@ -535,6 +614,9 @@ class Spec(_Base):
         for d in self.dgs:
             if d.node:
                 seen.setdefault(d.node)
+        for g in self.gfls:
+            if g.node:
+                seen.setdefault(g.node)
         for ld in self.loads:
             if ld.node:
                 seen.setdefault(ld.node)
@@ -605,7 +687,7 @@ class Spec(_Base):
         return _validate(data, source)
 
 
-_LISTS = {"dgs", "loads", "lines", "scenarios"}
+_LISTS = {"dgs", "gfls", "loads", "lines", "scenarios"}
 
 
 def _apply_path(data: Any, parts: list[str], fn: Any, w_n: float, full: str) -> None:
@@ -770,14 +852,15 @@ def _consistency(spec: Spec) -> list[tuple[str, str]]:
                     (f"{key}[{i}].name", f"duplicate name {item.name!r} (also {key}[{seen[item.name]}])")
                 )
             seen.setdefault(item.name, i)
+    problems.extend(_gfl_consistency(spec))
     for i, d in enumerate(spec.dgs):
         if d.power_filter_cutoff is None and spec.system.power_filter_cutoff is None:
             problems.append(
                 (f"dgs[{i}].power_filter_cutoff", "no cut-off; set it here or system.power_filter_cutoff")
             )
-    with_node = [d.node for d in spec.dgs] + [ld.node for ld in spec.loads]
+    with_node = [d.node for d in spec.dgs] + [g.node for g in spec.gfls] + [ld.node for ld in spec.loads]
     if any(with_node) and not all(with_node):
-        for key in ("dgs", "loads"):
+        for key in ("dgs", "gfls", "loads"):
             for i, item in enumerate(getattr(spec, key)):
                 if not item.node:
                     problems.append(
@@ -798,7 +881,7 @@ def _consistency(spec: Spec) -> list[tuple[str, str]]:
                 reach.add(nb)
                 stack.append(nb)
         connected = ", ".join(sorted(reach))
-        for key in ("dgs", "loads"):
+        for key in ("dgs", "gfls", "loads"):
             for i, item in enumerate(getattr(spec, key)):
                 if item.node and item.node not in reach:
                     problems.append(
@@ -826,6 +909,23 @@ def _consistency(spec: Spec) -> list[tuple[str, str]]:
                 problems.append(
                     (f"design.min_Z.vary[{i}]", f"no DG named {name!r} (known: {', '.join(spec.dg_names)})")
                 )
+    return problems
+
+
+def _gfl_consistency(spec: Spec) -> list[tuple[str, str]]:
+    """GFL units: names unique among every unit (states are named after them), set-points within rating."""
+    problems: list[tuple[str, str]] = []
+    dg_names = {d.name: i for i, d in enumerate(spec.dgs)}
+    seen: dict[str, int] = {}
+    for i, g in enumerate(spec.gfls):
+        if g.name in dg_names:
+            problems.append((f"gfls[{i}].name", f"duplicate name {g.name!r} (also dgs[{dg_names[g.name]}])"))
+        elif g.name in seen:
+            problems.append((f"gfls[{i}].name", f"duplicate name {g.name!r} (also gfls[{seen[g.name]}])"))
+        seen.setdefault(g.name, i)
+        if g.rating is not None and math.hypot(g.P, g.Q) > g.rating * (1 + 1e-9):
+            problems.append((f"gfls[{i}].P", f"the set-point |P + jQ| = {math.hypot(g.P, g.Q):.6g} VA exceeds "
+                             f"the rating {g.rating:.6g} VA"))
     return problems
 
 
@@ -943,10 +1043,19 @@ def _per_unit(spec: Spec) -> tuple[Spec, list[tuple[str, str]]]:
 def _validate(data: Any, source: str | None) -> Spec:
     if not isinstance(data, dict):
         raise SpecError([("", f"the spec must be a mapping of keys, got {type(data).__name__}")], source)
+    # at least one unit: a droop unit, or grid-following units alone (an island that exits 1 at analysis)
+    units: list[tuple[str, str]] = []
+    if not data.get("gfls"):
+        if "dgs" not in data:
+            units.append(("dgs", "required field is missing"))
+        elif data["dgs"] == []:
+            units.append(("dgs", "List should have at least 1 item (a droop unit)"))
     try:
         spec = Spec.model_validate(data)
     except ValidationError as err:
-        raise SpecError(_problems(err), source) from None
+        raise SpecError(units + [p for p in _problems(err) if p[0] != "dgs" or not units], source) from None
+    if units:
+        raise SpecError(units, source)
     spec, problems = _per_unit(spec)
     if problems:
         raise SpecError(problems, source)

@@ -42,6 +42,11 @@ FULL = {
         {"name": "DG4", "node": "b1", "m_pu": 0.01, "n_pu": 0.05, "rating": 5000,
          "coupling": {"R_pu": 0.02, "X_pu": 0.1}},
     ],
+    # a grid-following class with every field (docs/gfl.md)
+    "gfls": [{"name": "PV1", "node": "b2", "count": 2, "rating": 2000, "P": 500, "Q": 100,
+              "pll": {"preset": "psid", "kp": 31.7, "ki": 1768.0}, "current": {"kp": 10.5, "ki": 16000.0},
+              "support": {"m": 0.01, "n": 0.05}, "voltage_filter_cutoff": 500.0, "Lf": 1.35e-3, "rLf": 0.1,
+              "Cf": 20e-6}],
     "loads": [{"name": "load1", "node": "b1", "R": 47, "X": 56.5,
                "model": {"z": 0.5, "i": 0.2, "p": 0.3, "tau": 0.002}},
               {"name": "load2", "node": "b2", "R": 40, "L": 0.1,
@@ -233,7 +238,11 @@ CATEGORICAL = [
     (("secondary", "frequency"), [{}, {"ki": 0}, {"ki": -1}, 5]),
     (("dgs", 2, "secondary"), ["no", 1, 0.0]),
     (("scenarios",), [[], None, {"a": 1}]),
-    (("dgs",), [[], None, "DG1"]),
+    (("dgs",), [None, "DG1"]),
+    (("gfls", 0, "pll"), ["fastest", 1, {"preset": "kaura"}, {"kp": 0}]),
+    (("gfls", 0, "support"), ["droop", {"k": 1}]),
+    (("gfls", 0, "count"), [True, 0, 1.5]),
+    (("gfls", 0, "name"), ["", "DG1", None]),
     (("tolerances",), [{"dgs.*.m": 1.5}, {"dgs.*.m": -0.1}, {"dgs.*.m": True}, {"nope.x": 0.1}, [1]]),
 ]
 

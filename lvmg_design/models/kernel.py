@@ -28,10 +28,11 @@ class Layout:
     dyn: tuple[int, ...]     # branch indices whose current is a state
     alg: tuple[int, ...]     # branch indices whose current is algebraic
     ninj: int = 0            # network-dynamic: one lag state V_m per non-impedance load part
+    G: int = 0               # GFL units: 3 states each (θ, ε, V_m: lvmg_design.models.gfl), the last of x
 
     @property
     def nx(self) -> int:
-        return 3 * self.N + 2 * len(self.dyn) + self.ninj
+        return 3 * self.N + 2 * len(self.dyn) + self.ninj + 3 * self.G
 
     @property
     def nz(self) -> int:
@@ -47,12 +48,18 @@ def layout(net: Network, dynamic: bool) -> Layout:
     L = net.L_all
     dyn = tuple(b for b in range(net.B) if dynamic and L[b] > 0)
     alg = tuple(b for b in range(net.B) if b not in dyn)
-    return Layout(net.N, net.K, net.B, dyn, alg, len(net.injections) if dynamic else 0)
+    return Layout(net.N, net.K, net.B, dyn, alg, len(net.injections) if dynamic else 0, len(net.gfls))
 
 
 def lag_states(x, lay: Layout):
-    """The lag states ``V_m`` of the non-impedance load parts (the last entries of ``x``), or None."""
-    return x[lay.nx - lay.ninj:lay.nx] if lay.ninj else None
+    """The lag states ``V_m`` of the non-impedance load parts (after the branch currents), or None."""
+    o = 3 * lay.N + 2 * len(lay.dyn)
+    return x[o:o + lay.ninj] if lay.ninj else None
+
+
+def gfl_states(x, lay: Layout):
+    """The GFL states ``[θ, ε, V_m]`` (3G, the last entries of ``x``), or None."""
+    return x[lay.nx - 3 * lay.G:lay.nx] if lay.G else None
 
 
 def split_u(u, lay: Layout):
@@ -76,6 +83,10 @@ def xz_of(E, phi, w, v_re, v_im, i_re, i_im, lay: Layout, net: Network | None = 
     x = ca.vertcat(E, phi, w, i_re[d] if d else ca.SX(0, 1), i_im[d] if d else ca.SX(0, 1))
     if lay.ninj:                       # V_m = |v| at every equilibrium
         x = ca.vertcat(x, *[ca.sqrt(v_re[k] ** 2 + v_im[k] ** 2) for k, _ in net.injections])
+    if lay.G:                          # the PLLs locked at ω_e (lvmg_design.models.gfl)
+        from .gfl import equilibrium_states
+
+        x = ca.vertcat(x, equilibrium_states(net.gfls, v_re, v_im, w[0], net.w_n))
     z = ca.vertcat(v_re, v_im, i_re[a] if a else ca.SX(0, 1), i_im[a] if a else ca.SX(0, 1))
     return x, z
 
@@ -104,7 +115,7 @@ def dae(eqs: dict, lay: Layout, I_ref: float, V_ref: float):
     d, a = list(lay.dyn), list(lay.alg)
     f = ca.vertcat(eqs["f_dg"], *(
         [eqs["drop_re"][d] / eqs["L"][d], eqs["drop_im"][d] / eqs["L"][d]] if d else []),
-        *([eqs["f_inj"]] if lay.ninj else []))
+        *([eqs["f_inj"]] if lay.ninj else []), *([eqs["f_gfl"]] if lay.G else []))
     g = ca.vertcat(eqs["kcl_re"] / I_ref, eqs["kcl_im"] / I_ref, *(
         [eqs["drop_re"][a] / V_ref, eqs["drop_im"][a] / V_ref] if a else []))
     return f, g

@@ -52,7 +52,7 @@ from ..linear import StateMatrix, SymbolicLinearisation, reduce
 from ..newton import damped_newton
 from ..ops import CA
 from ..spec import Spec
-from .kernel import Layout, dae, lag_states, layout, pf_residual, scales, split_u, unpack_xz, xz_of
+from .kernel import Layout, dae, gfl_states, lag_states, layout, pf_residual, scales, split_u, unpack_xz, xz_of
 from .simplified import CommonBus, OperatingPoint, analytic_equilibrium, initial_guess
 
 GROUND = -1
@@ -110,6 +110,11 @@ class Network:
     injections: tuple = ()   # (node, LoadPart): non-impedance load parts drawn at nodes (docs/loads.md)
     dw_s: Any = None         # per-unit set-point offsets (secondary control, lvmg_design.secondary)
     dE_s: Any = None
+    gfls: tuple = ()         # grid-following units (lvmg_design.models.gfl.GflUnit) at nodes
+
+    @property
+    def G(self) -> int:
+        return len(self.gfls)
 
     @property
     def N(self) -> int:
@@ -239,11 +244,14 @@ class Network:
             R_sh = s.p * s.nominal_voltage**2 * len(needs) / (shunt_share * P_load)
             for k in needs:
                 branches.append(Branch(f"shunt.{nodes[k]}", "shunt", k, GROUND, R_sh, 0.0))
+        from .gfl import units_from_spec
+
         return cls(
             names=tuple(names), unit_node=tuple(unit_node), R_c=np.array(R_c), L_c=np.array(L_c),
             m=np.array(m), n=np.array(n), w_f=np.array(w_f), nodes=tuple(nodes), branches=tuple(branches),
             p=s.p, V_n=s.nominal_voltage, E_s=s.E_s, w_s=s.w_s, w_n=w_n, scenario=scenario,
             load_scale=float(load_scale), merged=merged, injections=tuple(injections),
+            gfls=units_from_spec(spec, node_of),
         )
 
 
@@ -254,7 +262,7 @@ def network_equations(net: Network, x_dg, v_re, v_im, i_re, i_im, w_frame, *, R_
                       m=None, n=None, w_f=None, online=None, R_b=None, L_b=None, load_scale=None,
                       E_s=None, w_s=None, power_at: str = "terminal", w_react=None,
                       source=None, injections=None, injections_linear: bool = False,
-                      v_meas=None) -> dict[str, Any]:
+                      v_meas=None, x_gfl=None, gfl_params=None) -> dict[str, Any]:
     """The nonlinear network-and-droop equations of both fidelities (CasADi expressions).
 
     Every parameter defaults to the value in ``net`` and may be a CasADi expression instead
@@ -306,13 +314,19 @@ def network_equations(net: Network, x_dg, v_re, v_im, i_re, i_im, w_frame, *, R_
         ``conj(S(V_m))·v/(p·V_m²)``, an admittance on the time scale of the inductor currents (a
         constant-power load fed through inductors alone is otherwise a negative resistance with no
         capacitance: ill-posed). ``None``: ``V_m = |v|`` (network-static, the power flow).
+    x_gfl
+        The states ``[θ, ε, V_m]`` of the GFL units ``net.gfls`` (:mod:`lvmg_design.models.gfl`); ``None``:
+        their equilibrium values at the node voltages and ``w_frame`` (the power flow).
+    gfl_params
+        Per GFL unit overrides ``{"P", "Q", "online"}`` (CasADi expressions: the simulation's parameters).
 
     Returns
     -------
     dict
         ``f_dg`` (3N: (3)-(7) with the filters of (24)), ``drop_re``, ``drop_im`` (B: the
         branch equations, equal to ``L·di/dt``), ``kcl_re``, ``kcl_im`` (K), ``P``, ``Q`` (N,
-        measured at ``power_at``, 0 offline), ``e_re``, ``e_im``, ``L``, ``R`` (B).
+        measured at ``power_at``, 0 offline), ``e_re``, ``e_im``, ``L``, ``R`` (B); with GFL units
+        ``f_gfl`` (3G), ``P_gfl``, ``Q_gfl`` (G, delivered at their nodes).
     """
     import casadi as ca
 
@@ -368,6 +382,15 @@ def network_equations(net: Network, x_dg, v_re, v_im, i_re, i_im, w_frame, *, R_
             d_re[k] = d_re[k] + (P_k * v_re[k] + Q_k * v_im[k]) / (net.p * V2)
             d_im[k] = d_im[k] + (P_k * v_im[k] - Q_k * v_re[k]) / (net.p * V2)
         kcl_re, kcl_im = kcl_re - ca.vertcat(*d_re), kcl_im - ca.vertcat(*d_im)
+    gfl = None
+    if net.gfls:                      # grid-following units: currents injected at their nodes (G6)
+        from . import gfl as gfl_mod
+
+        if x_gfl is None:
+            x_gfl = gfl_mod.equilibrium_states(net.gfls, v_re, v_im, w_frame, net.w_n)
+        gfl = gfl_mod.equations(net.gfls, x_gfl, v_re, v_im, w_frame, K=net.K, p=net.p, V_n=net.V_n,
+                                w_n=net.w_n, **(gfl_params or {}))
+        kcl_re, kcl_im = kcl_re + gfl["inj_re"], kcl_im + gfl["inj_im"]
     ic_re, ic_im = i_re[0:N], i_im[0:N]
     if power_at == "terminal":
         a_re, a_im = e_re, e_im
@@ -383,6 +406,8 @@ def network_equations(net: Network, x_dg, v_re, v_im, i_re, i_im, w_frame, *, R_
            "P": P, "Q": Q, "e_re": e_re, "e_im": e_im, "L": L, "R": R}
     if v_meas is not None and net.injections:
         out["f_inj"] = ca.vertcat(*f_inj)
+    if gfl is not None:
+        out.update(f_gfl=gfl["f"], P_gfl=gfl["P"], Q_gfl=gfl["Q"])
     return out
 
 
@@ -494,7 +519,8 @@ class NetworkModel:
                                     w_react=self._w_react(w_e, net, x_dg))
             I_ref, _ = scales(net)
             r = pf_residual(eqs, net, lay, I_ref)
-            F = ca.Function("pf", [u], [r, ca.jacobian(r, u), eqs["P"], eqs["Q"]])
+            F = ca.Function("pf", [u], [r, ca.jacobian(r, u), eqs["P"], eqs["Q"],
+                                        eqs.get("P_gfl", ca.SX(0, 1)), eqs.get("Q_gfl", ca.SX(0, 1))])
             self._cache[key] = F
         return self._cache[key]
 
@@ -511,7 +537,7 @@ class NetworkModel:
             x_dg, v_re, v_im, i_re, i_im = unpack_xz(x, z, lay)
             eqs = network_equations(net, x_dg, v_re, v_im, i_re, i_im, w, power_at=self.power_at,
                                     w_react=self._w_react(w, net, x_dg), injections_linear=linear,
-                                    v_meas=lag_states(x, lay))
+                                    v_meas=lag_states(x, lay), x_gfl=gfl_states(x, lay))
             f, g = dae(eqs, lay, *scales(net))
             F = ca.Function("dae_jacobians", [x, z, w], [f, g, ca.jacobian(f, x), ca.jacobian(f, z),
                                                 ca.jacobian(g, x), ca.jacobian(g, z)])
@@ -541,6 +567,9 @@ class NetworkModel:
         lay = layout(net, dynamic=False)
         F = self._lin_functions(net, dynamic=False, linear=True)
         x = np.concatenate([E, phi, np.full(net.N, w_e)])
+        if net.gfls:      # each GFL as its set-point current at nominal voltage in phase with the reference
+            eps = [(w_e - net.w_n) / u.ki for u in net.gfls]
+            x = np.concatenate([x, np.zeros(net.G), eps, np.full(net.G, net.V_n)])
         z0 = np.zeros(lay.nz)
         _, g, _, _, _, gz = (np.array(a) for a in F(x, z0, w_e))
         return np.linalg.solve(gz, -g.ravel())
@@ -556,6 +585,9 @@ class NetworkModel:
             the lowest voltage at the nose of the P-V curve, and that voltage
             (:func:`lvmg_design.loadmodel.collapse`).
         """
+        from .gfl import require_grid_forming
+
+        require_grid_forming(self.spec, scenario.name)
         try:
             return self._power_flow(scenario, tol, max_iter)
         except InfeasibleOperatingPoint:
@@ -614,14 +646,14 @@ class NetworkModel:
 
     def _pf_result(self, net, lay, F, u, norm) -> dict[str, Any]:
         N, K, B = net.N, net.K, net.B
-        r, _, P, Q = (np.array(a).ravel() for a in F(u))
+        r, _, P, Q, P_g, Q_g = (np.array(a).ravel() for a in F(u))
         E, phi, w_e = u[:N], u[N:2 * N], float(u[2 * N])
         o = 2 * N + 1
         v = u[o:o + K] + 1j * np.concatenate([[0.0], u[o + K:o + 2 * K - 1]])
         o += 2 * K - 1
         i = u[o:o + B] + 1j * u[o + B:o + 2 * B]
         return {"net": net, "E": E, "phi": phi, "w_e": w_e, "v": v, "i": i, "P": P, "Q": Q,
-                "residual": norm, "u": u}
+                "residual": norm, "u": u, "P_gfl": P_g, "Q_gfl": Q_g}
 
     def operating_point(self, scenario) -> OperatingPoint:
         pf = self.power_flow(scenario)
@@ -684,6 +716,10 @@ class NetworkModel:
         }
         if net.merged:
             extra["merged_nodes"] = dict(net.merged)
+        if net.gfls:
+            from .gfl import operating_rows
+
+            extra["gfls"] = operating_rows(net, pf)
         return NetworkOperatingPoint(
             scenario=net.scenario, method="power-flow", names=net.names, w_e=w_e, V_L=float(abs(v[0])),
             P=pf["P"], Q=pf["Q"], E=pf["E"],
@@ -696,8 +732,10 @@ class NetworkModel:
     def state_names(self, net: Network, lay: Layout) -> list[str]:
         names = [f"{d}.E" for d in net.names] + [f"{d}.phi" for d in net.names] + [f"{d}.w" for d in net.names]
         bn = net.branch_names
+        from .gfl import state_names as gfl_names
+
         return (names + [f"{bn[b]}.i_d" for b in lay.dyn] + [f"{bn[b]}.i_q" for b in lay.dyn]
-                + [f"load.{t.name}.V_m" for _, t in net.injections][:lay.ninj])
+                + [f"load.{t.name}.V_m" for _, t in net.injections][:lay.ninj] + gfl_names(net.gfls))
 
     def null_vector(self, lay: Layout, i: np.ndarray) -> np.ndarray:
         """``A·v = 0``: every angle +1 and every current state rotated, ``δi = j·i_e``."""
@@ -708,6 +746,10 @@ class NetworkModel:
         nd = len(d)
         v[3 * N:3 * N + nd] = -i[d].imag
         v[3 * N + nd:3 * N + 2 * nd] = i[d].real
+        if lay.G:
+            from .gfl import null_entries
+
+            v[lay.nx - 3 * lay.G:] = null_entries(lay.G)
         return v
 
     def _equilibrium_xz(self, pf: dict, lay: Layout) -> tuple[np.ndarray, np.ndarray]:
@@ -715,6 +757,10 @@ class NetworkModel:
         d, a = list(lay.dyn), list(lay.alg)
         x = np.concatenate([pf["E"], pf["phi"], np.full(net.N, pf["w_e"]), i[d].real, i[d].imag,
                             [abs(v[k]) for k, _ in net.injections][:lay.ninj]])
+        if lay.G:
+            from .gfl import equilibrium_states
+
+            x = np.concatenate([x, np.array(equilibrium_states(net.gfls, v.real, v.imag, pf["w_e"], net.w_n)).ravel()])
         z = np.concatenate([v.real, v.imag, i[a].real, i[a].imag])
         return x, z
 
@@ -778,7 +824,7 @@ class NetworkModel:
         xs, zs, ws = ca.SX.sym("x", lay.nx), ca.SX.sym("z", lay.nz), ca.SX.sym("w")
         x_dg_s, vr, vi, ir, ii = unpack_xz(xs, zs, lay)
         eqs_s = network_equations(net, x_dg_s, vr, vi, ir, ii, ws, w_react=self._w_react(ws, net, x_dg_s),
-                                  v_meas=lag_states(xs, lay), **kw)
+                                  v_meas=lag_states(xs, lay), x_gfl=gfl_states(xs, lay), **kw)
         f, g = dae(eqs_s, lay, I_ref, V_ref)
         fx, fz, gx, gz = ca.jacobian(f, xs), ca.jacobian(f, zs), ca.jacobian(g, xs), ca.jacobian(g, zs)
         A_s = fx - ca.mtimes(fz, ca.solve(gz, gx)) if lay.nz else fx
@@ -788,6 +834,10 @@ class NetworkModel:
         d = list(lay.dyn)
         vnull = ca.vertcat(ca.DM.zeros(N), ca.DM.ones(N), ca.DM.zeros(N),
                            -i_im[d] if d else ca.SX(0, 1), i_re[d] if d else ca.SX(0, 1), ca.DM.zeros(lay.ninj))
+        if lay.G:
+            from .gfl import null_entries
+
+            vnull = ca.vertcat(vnull, ca.DM(null_entries(lay.G)))
         A_r = reduce(A, vnull, N, CA)                          # reference: the first angle (v_N = 1)
         V_min = 0.5 * net.V_n
         ineq = ca.vertcat(E - V_min, v_re**2 + v_im**2 - V_min**2)
@@ -821,6 +871,7 @@ class NetworkModel:
         names += [f"line.{b.name}.{k}" for b in net.branches if b.kind == "line" for k in ("R", "L")]
         names += [f"{u}.{k}" for k in ("R", "L", "m", "n", "w_f", "online") for u in net.names]
         names += [f"load.{t.name}.{k}" for _, t in net.injections for k in ("Pn", "Qn")]
+        names += [f"{g.name}.{k}" for k in ("P", "Q", "online") for g in net.gfls]
         return tuple(names)
 
     def injection_parameters(self, net: Network, pv: dict) -> list | None:
@@ -875,7 +926,9 @@ class NetworkModel:
             R_b=per_branch("R") if net.branches else None, L_b=per_branch("L") if net.branches else None,
             load_scale=pv["load_scale"], E_s=pv["E_s"], w_s=pv["w_s"], power_at=self.power_at,
             w_react=self._w_react(w_e, net, x_dg, online), injections=self.injection_parameters(net, pv),
-            v_meas=lag_states(xs, lay))
+            v_meas=lag_states(xs, lay), x_gfl=gfl_states(xs, lay),
+            gfl_params={k: ca.vertcat(*[pv[f"{g.name}.{k}"] for g in net.gfls]) for k in ("P", "Q", "online")}
+            if net.gfls else None)
         eqs = network_equations(**eq_args)
         f, g = dae(eqs, lay, *scales(net))
         V = ca.sqrt(vr**2 + vi**2)

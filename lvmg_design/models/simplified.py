@@ -84,9 +84,9 @@ class CommonBus:
                 m.append(d.m)
                 n.append(d.n)
                 w_f.append(spec.w_f(d))
-        from ..loadmodel import impedance_share, parts
+        from ..loadmodel import gfl_parts, impedance_share, parts
 
-        ni = tuple(parts(spec))
+        ni = tuple(parts(spec)) + gfl_parts(spec)
         if ni:
             Y = load_scale * sum((impedance_share(ld) * ld.admittance(spec.system) for ld in spec.loads), 0j)
         else:
@@ -481,6 +481,9 @@ class SimplifiedModel:
         return bus
 
     def operating_point(self, scenario) -> OperatingPoint:
+        from .gfl import require_grid_forming
+
+        require_grid_forming(self.spec, scenario.name)
         bus = self.bus(scenario)
         return solve_operating_point(bus, self.equilibrium, lambda: analytic_equilibrium(bus),
                                      lambda: exact_equilibrium(bus))
@@ -543,7 +546,7 @@ class SimplifiedModel:
                 vals[k] = column(params[k])
         bus = base.with_(w_f=ca.DM(np.asarray(base.w_f, float)), **vals)
         method = self.equilibrium
-        if (method == "auto" and base.ni) or bus.has_offsets:
+        if (method == "auto" and any(t.scaled for t in base.ni)) or bus.has_offsets:
             method = "exact"
         if method == "auto":
             eq = analytic_equilibrium(base)
@@ -586,6 +589,11 @@ NONIMPEDANCE_NOTE = ("loads with a constant-current or constant-power share: the
                      "holds for constant-impedance loads only; used the exact equilibrium (A4)")
 
 
+GFL_NOTE = ("simplified: the grid-following units are constant P/Q injections at the common bus (their PLL, "
+            "current loop and support droop are not modelled); analyse or verify them in network-static, "
+            "network-dynamic or detailed")
+
+
 SECONDARY_NOTE = ("secondary control shifts each DG's set-points, which the closed form (15)/(19) does not "
                   "take; used the exact equilibrium (A4)")
 
@@ -598,7 +606,7 @@ def solve_operating_point(bus: CommonBus, method: str, analytic, exact) -> Opera
     dictionary (per unit, or per class for an aggregated fleet).
     """
     warnings: list[str] = []
-    if method == "auto" and getattr(bus, "ni", ()):
+    if method == "auto" and any(t.scaled for t in getattr(bus, "ni", ())):
         method = "exact"
         warnings.append(NONIMPEDANCE_NOTE)
     if method in ("auto", "analytic") and getattr(bus, "has_offsets", False):
@@ -620,13 +628,21 @@ def solve_operating_point(bus: CommonBus, method: str, analytic, exact) -> Opera
             method = "exact"
     if method == "exact":
         eq = exact()
+    P_L, Q_L = float(np.asarray(eq["P_L"])), float(np.asarray(eq["Q_L"]))
+    extra: dict = {}
+    gfl = [t for t in getattr(bus, "ni", ()) if not t.scaled]
+    if gfl:                  # the GFL units' constant injections: P_L, Q_L are the loads' own (docs/gfl.md)
+        P_L -= sum(t.Pn for t in gfl)
+        Q_L -= sum(t.Qn for t in gfl)
+        extra["gfls"] = [{"name": t.name.removeprefix("gfl:"), "node": t.node, "P": -t.Pn, "Q": -t.Qn,
+                          "V": float(eq["V_L"]), "w_pll": float(np.asarray(eq["w_e"]).ravel()[0])} for t in gfl]
+        warnings.append(GFL_NOTE)
     return OperatingPoint(
         scenario=bus.scenario, method=method, names=bus.names,
         w_e=float(np.asarray(eq["w_e"]).ravel()[0]), V_L=float(eq["V_L"]),
         P=np.asarray(eq["P"], float), Q=np.asarray(eq["Q"], float), E=np.asarray(eq["E"], float),
         E_droop=np.asarray(eq["E_droop"], float), delta=np.asarray(eq["delta"], float),
-        P_L=float(np.asarray(eq["P_L"])), Q_L=float(np.asarray(eq["Q_L"])),
-        residual=eq.get("residual"), warnings=tuple(warnings),
+        P_L=P_L, Q_L=Q_L, residual=eq.get("residual"), warnings=tuple(warnings), extra=extra,
     )
 
 
@@ -674,10 +690,12 @@ def _load_bus_phasor_ni(bus: CommonBus, E, phi, Z, theta, online, G_L, B_L, pv, 
 
     from ..loadmodel import nonimpedance_power
 
-    terms = [(pv[f"load.{t.name}.Pn"], pv[f"load.{t.name}.Qn"], t) for t in bus.ni]
+    # a GFL unit's constant injection (not a load: no parameter, no load_scale)
+    terms = [(pv[f"load.{t.name}.Pn"], pv[f"load.{t.name}.Qn"], t) if t.scaled else (t.Pn, t.Qn, t) for t in bus.ni]
     S_nom = [nonimpedance_power(t.kind, Pn, Qn, t.a, t.b, 1.0, CA) for Pn, Qn, t in terms]
-    G0 = G_L + pv["load_scale"] * sum((P for P, _ in S_nom), ca.SX(0)) / (bus.p * bus.V_n**2)
-    B0 = B_L + pv["load_scale"] * sum((Q for _, Q in S_nom), ca.SX(0)) / (bus.p * bus.V_n**2)
+    c_nom = [pv["load_scale"] if t.scaled else 1.0 for t in bus.ni]
+    G0 = G_L + sum((c * P for c, (P, _) in zip(c_nom, S_nom, strict=True)), ca.SX(0)) / (bus.p * bus.V_n**2)
+    B0 = B_L + sum((c * Q for c, (_, Q) in zip(c_nom, S_nom, strict=True)), ca.SX(0)) / (bus.p * bus.V_n**2)
     V0, a0 = load_bus_phasor(E, phi, Z, theta, online, G0, B0, CA)
     v = ca.SX.sym("v", 2)
     vr, vi = v[0], v[1]
@@ -688,7 +706,8 @@ def _load_bus_phasor_ni(bus: CommonBus, E, phi, Z, theta, online, G_L, B_L, pv, 
     V2 = vr**2 + vi**2
     for Pn, Qn, t in terms:
         P, Q = nonimpedance_power(t.kind, Pn, Qn, t.a, t.b, ca.sqrt(V2) / bus.V_n, CA)
-        P, Q = pv["load_scale"] * P, pv["load_scale"] * Q
+        if t.scaled:
+            P, Q = pv["load_scale"] * P, pv["load_scale"] * Q
         i_r -= (P * vr + Q * vi) / (bus.p * V2)
         i_i -= (P * vi - Q * vr) / (bus.p * V2)
     scale = bus.p * bus.V_n / float(np.min(bus.Z))         # current scale (A)
@@ -742,7 +761,7 @@ def nonlinear_model(spec: Spec, scenario, offsets: tuple | None = None):
     params = tuple(["load_scale", "E_s", "w_s"]
                    + [f"load.{name}.{k}" for name in loads for k in ("G", "B")]
                    + [f"{u}.{k}" for k in ("R", "L", "m", "n", "w_f", "online") for u in units]
-                   + [f"load.{t.name}.{k}" for t in bus.ni for k in ("Pn", "Qn")])
+                   + [f"load.{t.name}.{k}" for t in bus.ni if t.scaled for k in ("Pn", "Qn")])
     p = ca.SX.sym("p", len(params))
     pv = {name: p[i] for i, name in enumerate(params)}
 

@@ -1,0 +1,211 @@
+"""Grid-following (PLL) units in the network fidelities: the equations, written once (docs/gfl.md).
+
+A GFL unit at node ``k`` injects a current synchronised to the node voltage by a
+synchronous-reference-frame PLL. In the dq frame of the network (rotating at ``ω_frame``, phasors
+``re + j·im``, peak phase-to-neutral) with the PLL angle ``θ`` relative to that frame:
+
+- (G1) node voltage in the PLL frame: ``v_d + j·v_q = v_k·e^{−jθ}``;
+- (G2) PLL (Kaura & Blasko 1997; PowerSimulationsDynamics.jl ``KauraPLL`` without its voltage
+  pre-filter): ``dθ/dt = ω_n + kp·v_q/V_n + ki·ε − ω_frame``, ``dε/dt = v_q/V_n``; the PLL frequency is
+  ``ω_pll = ω_n + kp·v_q/V_n + ki·ε`` and its integral path ``ω_i = ω_n + ki·ε`` (the low-pass
+  filtered frequency estimate the support droop uses);
+- (G3) measured voltage: ``dV_m/dt = w_v·(v_d − V_m)`` (the low-pass filter of the voltage the
+  current reference divides by; as the loads' ``V_m`` lag it keeps a constant-power injection fed
+  through inductors well posed);
+- (G4) outer power loop with the optional support droop:
+  ``P_ref = P + (ω_n − ω_i)/m_s``, ``Q_ref = Q + (V_n − V_m)/n_s`` (no term where ``m_s``/``n_s`` is
+  not given);
+- (G5) current reference in the PLL frame: ``i_d = P_ref/(p·V_m)``, ``i_q = −Q_ref/(p·V_m)``, so that
+  at ``v_q = 0``, ``V_m = v_d`` the unit delivers exactly ``P_ref + jQ_ref``;
+- (G6) the current loop is ideal in network-static and network-dynamic (``i = (i_d + j·i_q)·e^{jθ}``
+  injected into the node's Kirchhoff law); ``detailed`` (:mod:`lvmg_design.models.detailed`) adds the
+  ``Lf`` filter current and the PI current loop.
+
+The injected current depends on the states ``θ, ε, V_m`` only (never algebraically on the node
+voltage), so the network stays affine in its algebraic variables (the exact elimination of
+:meth:`lvmg_design.models.network.NetworkModel.nonlinear` holds). At an equilibrium ``v_q = 0``,
+``θ = ∠v_k``, ``V_m = |v_k|``, ``ε = (ω_e − ω_n)/ki``: the unit is the injection
+``conj(S_ref)·v_k/(p·|v_k|²)``, which is how the islanded droop power flow takes it
+(:func:`equilibrium_states`). Every function takes CasADi expressions (numbers work too).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+#: the states of one GFL unit, in layout order (each block of G entries)
+GFL_STATES = ("pll_theta", "pll_eps", "V_m")
+
+
+@dataclass(frozen=True)
+class GflUnit:
+    """Numeric parameters of one GFL unit (or one class of ``count`` units on the class path).
+
+    ``P``, ``Q`` (W, var), ``Dp = 1/m_s`` (W per rad/s), ``Dq = 1/n_s`` (var per V): already times the
+    class count where the unit stands for a class (:func:`units_from_spec`).
+    """
+
+    name: str
+    node: int
+    P: float
+    Q: float
+    kp: float
+    ki: float
+    w_v: float
+    Dp: float = 0.0
+    Dq: float = 0.0
+    count: int = 1
+    # detailed model only
+    Lf: float = 1.35e-3
+    rLf: float = 0.1
+    Cf: float | None = None
+    kpc: float = 10.5
+    kic: float = 16000.0
+
+
+def units_from_spec(spec, node_of, classes: bool = False) -> tuple[GflUnit, ...]:
+    """The GFL units of ``spec``: one per unit (``PV#1..PV#k`` for ``count = k``), or one per class.
+
+    ``classes``: one unit per spec entry standing for its ``count`` units in common mode (powers and
+    support gains times ``count``; the PLL sees the same node voltage, so its gains are unchanged).
+    """
+    out = []
+    for g in spec.gfls:
+        Dp = 0.0 if g.support is None or g.support.m is None else 1.0 / g.support.m
+        Dq = 0.0 if g.support is None or g.support.n is None else 1.0 / g.support.n
+        common = dict(node=node_of(g.node), kp=g.pll.kp, ki=g.pll.ki, w_v=g.voltage_filter_cutoff,
+                      Lf=g.Lf, rLf=g.rLf, Cf=g.Cf, kpc=g.current.kp, kic=g.current.ki)
+        if classes or g.count == 1:
+            k = g.count if classes else 1
+            out.append(GflUnit(name=g.name, P=k * g.P, Q=k * g.Q, Dp=k * Dp, Dq=k * Dq, count=k, **common))
+        else:
+            out.extend(GflUnit(name=f"{g.name}#{j + 1}", P=g.P, Q=g.Q, Dp=Dp, Dq=Dq, **common)
+                       for j in range(g.count))
+    return tuple(out)
+
+
+def state_names(units) -> list[str]:
+    """``PV3.pll_theta`` (all units), ``PV3.pll_eps``, ``PV3.V_m``: the layout order."""
+    return [f"{u.name}.{s}" for s in GFL_STATES for u in units]
+
+
+def _col(values):
+    import casadi as ca
+
+    if isinstance(values, ca.SX | ca.MX | ca.DM):
+        return values
+    return ca.DM(np.asarray(values, dtype=float).reshape(-1, 1))
+
+
+def equilibrium_states(units, v_re, v_im, w_e, w_n: float):
+    """``[θ, ε, V_m]`` (3G) at an equilibrium with node voltages ``v`` and frequency ``ω_e``: (G1)-(G3) at rest."""
+    import casadi as ca
+
+    k = [u.node for u in units]
+    vr, vi = ca.vertcat(*[v_re[j] for j in k]), ca.vertcat(*[v_im[j] for j in k])
+    ki = _col([u.ki for u in units])
+    return ca.vertcat(ca.atan2(vi, vr), (w_e - w_n) / ki, ca.sqrt(vr**2 + vi**2))
+
+
+def equations(units, x_gfl, v_re, v_im, w_frame, *, K: int, p: float, V_n: float, w_n: float,
+              P=None, Q=None, online=None, kp=None, ki=None) -> dict:
+    """(G1)-(G6) of every unit: state derivatives, the currents injected at each node, the powers.
+
+    Parameters
+    ----------
+    units
+        :class:`GflUnit` entries (G of them).
+    x_gfl
+        ``[θ_1..θ_G, ε_1..ε_G, V_m1..V_mG]``.
+    v_re, v_im
+        Node voltages (K each) in the frame rotating at ``w_frame``.
+    P, Q, online, kp, ki
+        Per unit overrides (CasADi expressions: the simulation's parameters, the design NLP); default
+        the units' values.
+
+    Returns
+    -------
+    dict
+        ``f`` (3G), ``inj_re``, ``inj_im`` (K: current injected into each node), ``P``, ``Q`` (G: the
+        power each unit delivers at its node), ``w_pll`` (G).
+    """
+    import casadi as ca
+
+    G = len(units)
+    th, eps, V_m = x_gfl[0:G], x_gfl[G:2 * G], x_gfl[2 * G:3 * G]
+    U = np.zeros((K, G))
+    for j, u in enumerate(units):
+        U[u.node, j] = 1.0
+    U = ca.DM(U)
+    vr, vi = ca.mtimes(U.T, v_re), ca.mtimes(U.T, v_im)
+    c, s = ca.cos(th), ca.sin(th)
+    v_d, v_q = c * vr + s * vi, -s * vr + c * vi                                      # (G1)
+    kp = _col([u.kp for u in units]) if kp is None else kp
+    ki = _col([u.ki for u in units]) if ki is None else ki
+    P = _col([u.P for u in units]) if P is None else P
+    Q = _col([u.Q for u in units]) if Q is None else Q
+    online = ca.DM.ones(G) if online is None else online
+    w_i = w_n + ki * eps
+    w_pll = w_i + kp * v_q / V_n                                                      # (G2)
+    P_ref = P + _col([u.Dp for u in units]) * (w_n - w_i)                             # (G4)
+    Q_ref = Q + _col([u.Dq for u in units]) * (V_n - V_m)
+    i_d, i_q = P_ref / (p * V_m), -Q_ref / (p * V_m)                                  # (G5)
+    i_re, i_im = online * (c * i_d - s * i_q), online * (s * i_d + c * i_q)          # (G6)
+    f = ca.vertcat(w_pll - w_frame, v_q / V_n, _col([u.w_v for u in units]) * (v_d - V_m))
+    return {"f": f, "inj_re": ca.mtimes(U, i_re), "inj_im": ca.mtimes(U, i_im),
+            "P": p * (vr * i_re + vi * i_im), "Q": p * (vi * i_re - vr * i_im), "w_pll": w_pll,
+            "v_d": v_d, "v_q": v_q}
+
+
+def null_entries(G: int) -> np.ndarray:
+    """The GFL part of the structural null vector: every PLL angle +1 (a common rotation), ``ε, V_m`` 0."""
+    return np.concatenate([np.ones(G), np.zeros(2 * G)])
+
+
+def differential_matrix(unit: GflUnit, v_node: complex, w_e: float, *, p: float, V_n: float,
+                        w_n: float) -> np.ndarray:
+    """State matrix of one unit's differential modes ``[θ, ε, V_m]`` against the fixed node voltage ``v_node``.
+
+    Copies of a class whose deviations sum to zero move neither the node voltage (KCL sees only the
+    sum) nor the frame; so each such mode is one unit's (G1)-(G3) with the node voltage a constant:
+    the Jacobian of :func:`equations` (CasADi AD) at the unit's equilibrium
+    (:func:`equilibrium_states`), multiplicity ``count − 1``.
+    """
+    import casadi as ca
+
+    one = (replace(unit, node=0),)
+    x = ca.SX.sym("x_gfl", 3)
+    vr, vi = ca.DM(v_node.real), ca.DM(v_node.imag)
+    f = equations(one, x, vr, vi, w_e, K=1, p=p, V_n=V_n, w_n=w_n)["f"]
+    x0 = equilibrium_states(one, vr, vi, w_e, w_n)
+    return np.array(ca.Function("A_gfl", [x], [ca.jacobian(f, x)])(x0))
+
+
+def require_grid_forming(spec, scenario: str = "nominal") -> None:
+    """Raise :class:`lvmg_design.errors.InfeasibleOperatingPoint` when no droop unit forms the voltage.
+
+    A GFL unit follows a voltage it does not make: without a grid-forming (droop) unit in the island
+    nothing sets the voltage magnitude and frequency, and the operating point does not exist.
+    """
+    if spec.dgs:
+        return
+    from ..errors import InfeasibleOperatingPoint
+
+    names = ", ".join(g.name for g in spec.gfls)
+    raise InfeasibleOperatingPoint(
+        f"scenario {scenario!r}: no grid-forming unit sets the voltage: the island has only grid-following "
+        f"units ({names}), which follow a voltage through their PLL but form none; add a droop unit (dgs)",
+        scenario=scenario)
+
+
+def operating_rows(net, pf: dict) -> list[dict]:
+    """Per GFL unit at the power flow: node, delivered ``P``, ``Q``, node voltage, PLL frequency."""
+    rows = []
+    for j, u in enumerate(net.gfls):
+        v = pf["v"][u.node]
+        rows.append({"name": u.name, "node": net.nodes[u.node], "count": u.count,
+                     "P": float(pf["P_gfl"][j]), "Q": float(pf["Q_gfl"][j]), "V": float(abs(v)),
+                     "angle": float(np.angle(v)), "w_pll": float(pf["w_e"])})
+    return rows

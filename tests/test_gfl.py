@@ -1,0 +1,152 @@
+"""Grid-following (PLL) units in the models (docs/gfl.md, lvmg_design.models.gfl)."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+
+from lvmg_design.models import build_model
+from lvmg_design.spec import Spec
+from tests.conftest import central_jacobian
+
+NETWORK = ("network-static", "network-dynamic")
+
+BASE = {
+    "name": "gfl-test",
+    "system": {"nominal_voltage": 130, "nominal_frequency": 377, "voltage_setpoint": 132,
+               "frequency_setpoint": 380, "power_filter_cutoff": 31.85},
+    "dgs": [{"name": "DG1", "node": "bus1", "m": 0.005, "n": 0.01, "coupling": {"R": 0.11, "L": 0.77e-3}},
+            {"name": "DG2", "node": "bus2", "m": 0.0025, "n": 0.005, "coupling": {"R": 0.19, "L": 1.57e-3}}],
+    "gfls": [{"name": "PV1", "node": "bus2", "P": 300, "Q": 40},
+             {"name": "PV2", "node": "bus1", "P": 150, "Q": -20, "pll": "srf-20hz",
+              "support": {"m": 0.01, "n": 0.05}}],
+    "loads": [{"name": "load1", "node": "bus1", "R": 47, "X": 56.5}, {"name": "load2", "node": "bus2", "R": 47}],
+    "lines": [{"name": "line12", "from": "bus1", "to": "bus2", "R": 0.0815, "X": 0.068}],
+}
+
+
+def spec_of(data=None, **changes) -> Spec:
+    data = copy.deepcopy(data or BASE)
+    data.update(changes)
+    return Spec.from_mapping(data)
+
+
+@pytest.mark.parametrize("model", NETWORK)
+def test_state_matrix_equals_central_differences_of_the_nonlinear_model(model):
+    spec = spec_of()
+    mdl = build_model(spec, model)
+    sc = spec.scenarios[0]
+    sm = mdl.linearise(mdl.operating_point(sc))
+    nl = mdl.nonlinear(sc)
+    assert list(nl.states) == list(sm.states)
+    assert {"PV1.pll_theta", "PV1.pll_eps", "PV1.V_m", "PV2.pll_theta"} <= set(sm.states)
+    fd = central_jacobian(nl)
+    # 1e-6 of each row's largest entry: the central differences' truncation (~1e-12) and round-off
+    # (~eps/h ~ 1e-10) of the row scale; the rows span decades (droop filters at 30 1/s, the GFL
+    # voltage filter at 500 1/s, inductor currents, shunts), so each at its own scale
+    row = np.max(np.abs(sm.A), axis=1, keepdims=True)
+    assert np.max(np.abs(fd - sm.A) / row) < 1e-6
+    # x0 is a rest point of the nonlinear model: 1e-9 of each row's scale times the largest state
+    scale = row.ravel() * np.maximum(1.0, np.abs(nl.x0)).max()
+    assert np.max(np.abs(nl.rhs(nl.x0, nl.p0)) / scale) < 1e-9
+
+
+@pytest.mark.parametrize("model", NETWORK)
+def test_gfl_power_reduces_what_the_droop_units_share(model):
+    spec = spec_of()
+    op = build_model(spec, model).operating_point(spec.scenarios[0])
+    rows = {g["name"]: g for g in op.extra["gfls"]}
+    # PV1 has no support: it delivers its set-point exactly (the power flow's residual is ~1e-11)
+    assert rows["PV1"]["P"] == pytest.approx(300, rel=1e-9)
+    assert rows["PV1"]["Q"] == pytest.approx(40, rel=1e-9)
+    # PV2's support droop: P_ref = P + (w_n - w_e)/m, Q_ref = Q + (V_n - V)/n at the power flow's w_e, V
+    assert rows["PV2"]["P"] == pytest.approx(150 + (377 - op.w_e) / 0.01, rel=1e-9)
+    assert rows["PV2"]["Q"] == pytest.approx(-20 + (130 - rows["PV2"]["V"]) / 0.05, rel=1e-9)
+    # power balance: the droop units (measured at their terminals, so with their coupling losses) and
+    # the GFLs (at their nodes) supply the loads, the shunts and the losses
+    losses = op.extra["losses"]["P_couplings"] + op.extra["losses"]["P_lines"]
+    shunt = sum(s["P"] for s in op.extra["shunts"])
+    P_gfl = rows["PV1"]["P"] + rows["PV2"]["P"]
+    # 1e-8 relative: Newton's residual (1e-11 of the current scale) summed over a few branches
+    assert float(np.sum(op.P)) + P_gfl == pytest.approx(op.P_L + shunt + losses, rel=1e-8)
+    # and the droop units share less by about what the GFLs deliver (10 %: the impedance loads
+    # draw with the square of a voltage that moves by a few tenths of a percent)
+    ref = build_model(spec_of(gfls=[]), model).operating_point(spec.scenarios[0])
+    assert abs((np.sum(ref.P) - np.sum(op.P)) - P_gfl) < 0.1 * abs(P_gfl)
+
+
+def _critical_droop_mode(spec, model):
+    from lvmg_design.constraints import is_droop_state
+
+    mdl = build_model(spec, model)
+    res = mdl.modal(mdl.linearise(mdl.operating_point(spec.scenarios[0])))
+    modes = [m for m in res.modes if m.participation and
+             sum(v for k, v in m.participation.items() if is_droop_state(k) and not k.endswith("pll_theta")
+                 and not k.endswith("pll_eps")) > 0.5 * sum(m.participation.values())]
+    lam = max((complex(m.eigenvalue) for m in modes), key=lambda z: z.real)
+    return lam
+
+
+@pytest.mark.parametrize("model", NETWORK)
+def test_fast_gfl_converges_to_a_constant_power_injection(model):
+    # reference: load2 a constant-power load drawing 900 W, 200 var, with a GFL of 300 W, 60 var at the
+    # same node, against load2 drawing 600 W, 140 var and no GFL; the load's voltage lag (tau = 2 ms)
+    # and the GFL's voltage filter (500 rad/s) are the same, the PLL is made very fast
+    tau = 0.002
+    data = copy.deepcopy(BASE)
+    data["loads"][1] = {"name": "load2", "node": "bus2", "P": 900, "Q": 200,
+                        "model": {"z": 0, "i": 0, "p": 1, "tau": tau}}
+    wn = 2 * np.pi * 400           # PLL natural frequency, rad/s: far above the droop modes (~80 rad/s)
+    data["gfls"] = [{"name": "PV1", "node": "bus2", "P": 300, "Q": 60, "voltage_filter_cutoff": 1 / tau,
+                     "pll": {"kp": 2 * 0.7 * wn, "ki": wn**2}}]
+    ref = copy.deepcopy(data)
+    ref["gfls"] = []
+    ref["loads"][1] = dict(data["loads"][1], P=600, Q=140)
+    lam_g = _critical_droop_mode(Spec.from_mapping(data), model)
+    lam_r = _critical_droop_mode(Spec.from_mapping(ref), model)
+    # 0.5 %: the issue's acceptance bound; the remaining difference is the PLL's finite speed (the GFL
+    # current follows the node angle through the PLL, the load's current is in phase with v at once)
+    assert abs(lam_g - lam_r) < 5e-3 * abs(lam_r)
+
+
+def test_gfl_alone_in_an_island_exits_1(tmp_path, run_cli):
+    import yaml
+
+    data = copy.deepcopy(BASE)
+    data["dgs"] = []
+    path = tmp_path / "alone.yaml"
+    path.write_text(yaml.safe_dump(data))
+    for command in ("analyze", "check"):
+        for model in ("simplified", *NETWORK):
+            code, out, err = run_cli(command, path, "--model", model)
+            assert code == 1, (command, model, err)
+            assert "no grid-forming unit" in err and "PV1" in err
+
+
+@pytest.mark.parametrize("path,value,field", [
+    (("gfls", 0, "pll", "ki"), 0, "gfls[0].pll.ki"),
+    (("gfls", 0, "pll", "kp"), -1, "gfls[0].pll.kp"),
+    (("gfls", 1, "pll"), "fastest", "gfls[1].pll"),
+    (("gfls", 0, "pll", "typo"), 1.0, "gfls[0].pll.typo"),
+    (("gfls", 0, "P"), "3 kg", "gfls[0].P"),
+    (("gfls", 0, "rating"), 100, "gfls[0].P"),
+    (("gfls", 1, "support", "m"), 0, "gfls[1].support.m"),
+    (("gfls", 0, "name"), "DG1", "gfls[0].name"),
+    (("gfls", 0, "node"), None, "gfls[0].node"),
+    (("gfls", 0, "count"), 0, "gfls[0].count"),
+    (("gfls", 0, "current", "kp"), 0, "gfls[0].current.kp"),
+])
+def test_bad_gfl_fields_exit_2_naming_the_field(path, value, field, tmp_path, run_cli):
+    import yaml
+
+    data = copy.deepcopy(BASE)
+    target = data
+    for p in path[:-1]:
+        target = target[p] if isinstance(p, int) else target.setdefault(p, {})
+    target[path[-1]] = value
+    spec = tmp_path / "bad.yaml"
+    spec.write_text(yaml.safe_dump(data))
+    code, out, err = run_cli("analyze", spec, "--model", "network-static")
+    assert code == 2 and field in err and len(err.strip().splitlines()) == 1 and not out
