@@ -8,8 +8,10 @@ constraint holds (units in the names: 1/s, -, rad/s, V).
 Which modes the damping floor applies to (``constraints.damping_modes``) is decided here, in
 :func:`damping_modes`, for every caller (check, sweep, study, design verification, bracketing):
 
-- ``droop`` (default): the modes dominated by the DGs' droop states ``E, φ, ω`` (participation
-  share ≥ :data:`DROOP_SHARE`). In the network models every inductor current is a state in a dq
+- ``droop`` (default): the modes dominated by the DGs' droop states ``E, φ, ω`` and the
+  grid-following units' PLL states ``pll_theta, pll_eps`` (participation share ≥
+  :data:`DROOP_SHARE`): the controllers' own oscillations (a PLL mode is an oscillation of the PLL
+  frequency, not of the frame). In the network models every inductor current is a state in a dq
   frame rotating at ``ω_e``; an RL decay ``−R/L`` of the stationary frame appears there at
   ``−R/L ± jω_e`` and its "damping ratio" ``(R/L)/|λ|`` is an artefact of the frame, not an
   oscillation (an X/R = 20 coupling shows ζ = 0.05 for a current that simply decays). Those modes
@@ -32,11 +34,14 @@ from .spec import Constraints
 DROOP_SHARE = 0.5
 #: the power-controller (droop) states of a DG, the last component of a state name (``DG1.phi``)
 DROOP_STATES = ("E", "phi", "w")
+#: the PLL states of a grid-following unit (``PV3.pll_theta``): under the damping floor as the droop states
+PLL_STATES = ("pll_theta", "pll_eps")
 
 
 def is_droop_state(name: str) -> bool:
-    """``DG1.phi`` yes, ``coupling.DG1.i_d`` / ``line12.i_q`` no."""
-    return name.rsplit(".", 1)[-1] in DROOP_STATES
+    """``DG1.phi`` and ``PV3.pll_theta`` yes, ``coupling.DG1.i_d`` / ``line12.i_q`` / ``PV3.V_m`` no."""
+    last = name.rsplit(".", 1)[-1]
+    return last in DROOP_STATES or last in PLL_STATES
 
 
 def droop_share(mode) -> float:
@@ -63,7 +68,8 @@ def damping_rule_text(rule: str) -> str:
     """The rule in plain words, for output."""
     if rule == "all":
         return "damping floor on every mode (constraints.damping_modes: all)"
-    return (f"damping floor on the droop modes (participation in the DGs' E, phi, w >= {DROOP_SHARE:.0%}); "
+    return (f"damping floor on the droop modes (participation in the DGs' E, phi, w and the GFL units' "
+            f"pll_theta, pll_eps >= {DROOP_SHARE:.0%}); "
             "network current modes meet the decay floor only (constraints.damping_modes: droop)")
 
 

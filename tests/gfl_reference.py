@@ -60,12 +60,37 @@ class WeakGrid:
 
 @dataclass(frozen=True)
 class PLLUnit:
-    """A GFL unit: SRF-PLL gains kp (rad/s per V), ki (rad/s² per V), current i_d + j·i_q (A peak)."""
+    """A GFL unit: SRF-PLL gains kp (rad/s per V), ki (rad/s² per V) and its current reference.
+
+    Constant current (``w_v`` None): ``i_d + j·i_q`` (A peak) in the PLL frame. Power set-point
+    (``w_v`` given): ``i_d = P/(p·V_m)``, ``i_q = −Q/(p·V_m)`` with ``V_m`` the PCC voltage's d component
+    through a first-order low-pass ``dV_m/dt = w_v·(v_d − V_m)`` (the structure of a GFL's outer loop
+    that divides its power set-point by a filtered voltage measurement).
+    """
 
     kp: float
     ki: float
-    i_d: float
+    i_d: float = 0.0
     i_q: float = 0.0
+    P: float | None = None
+    Q: float = 0.0
+    w_v: float | None = None
+    p: float = 1.5
+
+    @property
+    def power_mode(self) -> bool:
+        return self.w_v is not None
+
+    def current(self, V_m: float | None) -> complex:
+        """The current reference in the PLL frame."""
+        if not self.power_mode:
+            return complex(self.i_d, self.i_q)
+        return complex(self.P / (self.p * V_m), -self.Q / (self.p * V_m))
+
+    def with_gains(self, kp: float | None = None, ki: float | None = None) -> PLLUnit:
+        from dataclasses import replace
+
+        return replace(self, kp=self.kp if kp is None else kp, ki=self.ki if ki is None else ki)
 
 
 def delta_quasi_static(grid: WeakGrid, unit: PLLUnit) -> float:
@@ -96,64 +121,113 @@ def critical_ki_closed_form(grid: WeakGrid, unit: PLLUnit) -> float:
 
 # -- the state-space model (G > 0: the line current is a state) -------------------------------------------
 
-def rhs(x: np.ndarray, grid: WeakGrid, unit: PLLUnit, quasi_static: bool = False) -> np.ndarray:
-    """dx/dt of ``x = [θ, ε, Re i_l, Im i_l]`` (G > 0) or ``[θ, ε]`` (G = 0), frame of the source.
+def _layout(grid: WeakGrid, unit: PLLUnit, quasi_static: bool) -> tuple[int, bool]:
+    """(number of states, line current a state): ``x = [θ, ε, (V_m), (Re i_l, Im i_l)]``."""
+    line = grid.G != 0.0 and not quasi_static
+    return 2 + unit.power_mode + 2 * line, line
 
-    ``quasi_static``: the line current follows its phasor (L·di/dt dropped); the state is then [θ, ε].
+
+def rhs(x: np.ndarray, grid: WeakGrid, unit: PLLUnit, quasi_static: bool = False) -> np.ndarray:
+    """dx/dt of ``x = [θ, ε, (V_m: power set-point), (Re i_l, Im i_l: G > 0)]``, frame of the source.
+
+    ``quasi_static``: the line at its phasor (``L·di/dt`` dropped), so no line-current states.
     """
+    n, line = _layout(grid, unit, quasi_static)
     theta, eps = x[0], x[1]
-    I = complex(unit.i_d, unit.i_q)
+    V_m = x[2] if unit.power_mode else None
+    I = unit.current(V_m)
     i_s = I * np.exp(1j * theta)
     Zs = grid.R + 1j * grid.w * grid.L
-    if grid.G == 0.0 or quasi_static:
-        if grid.G == 0.0:
-            v0 = grid.Vg + Zs * i_s          # the voltage without the EMF term
-        else:                                # quasi-static with the shunt: divider of G and the line
-            v0 = (i_s + grid.Vg / Zs) / (grid.G + 1.0 / Zs)
-        if quasi_static or grid.G != 0.0:
-            vq = (v0 * np.exp(-1j * theta)).imag
-            return np.array([unit.kp * vq + unit.ki * eps, vq])
-        # G = 0 with the EMF: v = v0 + L·j·dθ/dt·i_s; dθ/dt = kp·v_q + ki·ε is implicit and linear in dθ/dt
-        a = (v0 * np.exp(-1j * theta)).imag
-        b = (grid.L * 1j * I).imag           # ∂v_q/∂(dθ/dt)
-        dtheta = (unit.kp * a + unit.ki * eps) / (1.0 - unit.kp * b)
-        return np.array([dtheta, a + b * dtheta])
-    i_l = complex(x[2], x[3])
-    v = (i_s - i_l) / grid.G
-    vq = (v * np.exp(-1j * theta)).imag
-    di = (v - grid.Vg - Zs * i_l) / grid.L
-    return np.array([unit.kp * vq + unit.ki * eps, vq, di.real, di.imag])
+    rot = np.exp(-1j * theta)
+    if line:
+        i_l = complex(x[-2], x[-1])
+        v = (i_s - i_l) / grid.G
+        v_pll = v * rot
+        dtheta = unit.kp * v_pll.imag + unit.ki * eps
+    elif grid.G != 0.0 or quasi_static:
+        # the line at its phasor: with the shunt a divider of G and the line; G = 0 the source's drop
+        v = (i_s + grid.Vg / Zs) / (grid.G + 1.0 / Zs) if grid.G != 0.0 else grid.Vg + Zs * i_s
+        v_pll = v * rot
+        dtheta = unit.kp * v_pll.imag + unit.ki * eps
+    else:
+        # G = 0 with the EMF: v = Vg + Zs·i_s + L·di_s/dt, and with I fixed over an instant
+        # di_s/dt = j·(dθ/dt)·i_s + (dI/dt)·e^{jθ}; dθ/dt = kp·v_q + ki·ε is implicit, linear in dθ/dt
+        v0 = (grid.Vg + Zs * i_s) * rot                # the PCC voltage without L·di/dt, PLL frame
+        b = grid.L * 1j * I                            # ∂v_pll/∂(dθ/dt)
+        if unit.power_mode:
+            # dI/dt = −I·(dV_m/dt)/V_m, so v_pll = v0 + b·ω + c·dV with c = −L·I/V_m; the unknowns
+            # ω = dθ/dt = kp·Im v_pll + ki·ε and dV = dV_m/dt = w_v·(Re v_pll − V_m): a 2 × 2 linear system
+            c = -grid.L * I / V_m
+            M = np.array([[1.0 - unit.kp * b.imag, -unit.kp * c.imag],
+                          [-unit.w_v * b.real, 1.0 - unit.w_v * c.real]])
+            rhs_ = np.array([unit.kp * v0.imag + unit.ki * eps, unit.w_v * (v0.real - V_m)])
+            dtheta, dV = np.linalg.solve(M, rhs_)
+            v_pll = v0 + b * dtheta + c * dV
+            return np.array([dtheta, v_pll.imag, dV])
+        dtheta = (unit.kp * v0.imag + unit.ki * eps) / (1.0 - unit.kp * b.imag)
+        v_pll = v0 + b * dtheta
+        return np.array([dtheta, v_pll.imag])
+    out = [dtheta, v_pll.imag]
+    if unit.power_mode:
+        out.append(unit.w_v * (v_pll.real - V_m))
+    if line:
+        di = (v - grid.Vg - Zs * i_l) / grid.L
+        out += [di.real, di.imag]
+    assert len(out) == n
+    return np.array(out)
 
 
-def _vq_static(theta: float, grid: WeakGrid, unit: PLLUnit) -> float:
-    """Im of the PCC voltage in the PLL frame with the line at its phasor (the equilibrium condition)."""
-    i_s = complex(unit.i_d, unit.i_q) * np.exp(1j * theta)
+def _static(theta: float, grid: WeakGrid, unit: PLLUnit) -> tuple[float, float | None]:
+    """The PCC voltage's q component in the PLL frame with the line at its phasor, and V_m (power mode).
+
+    The PCC voltage is affine in the injected current: ``v = a + Zp·i_s`` with the divider
+    ``Zp = 1/(G + 1/Zs)`` and ``a = Zp·Vg/Zs``. Constant current: ``v_q`` at once. Power set-point:
+    ``I = (P − jQ)/(p·V_m)`` and ``V_m = v_d`` give ``V_m² − Re(A)·V_m − Re(B) = 0`` with ``A = a·e^{−jθ}``,
+    ``B = Zp·(P − jQ)/p``; the high-voltage root (NaN where there is none at this θ).
+    """
     Zs = grid.R + 1j * grid.w * grid.L
-    v = (i_s + grid.Vg / Zs) / (grid.G + 1.0 / Zs)
-    return float((v * np.exp(-1j * theta)).imag)
+    Zp = 1.0 / (grid.G + 1.0 / Zs)
+    A = Zp * grid.Vg / Zs * np.exp(-1j * theta)
+    if not unit.power_mode:
+        return float((A + Zp * complex(unit.i_d, unit.i_q)).imag), None
+    B = Zp * complex(unit.P, -unit.Q) / unit.p
+    disc = A.real ** 2 + 4.0 * B.real
+    if disc < 0.0:
+        return math.nan, None
+    V_m = 0.5 * (A.real + math.sqrt(disc))
+    if V_m <= 0.0:
+        return math.nan, None
+    return float(A.imag + B.imag / V_m), V_m
 
 
 def equilibrium(grid: WeakGrid, unit: PLLUnit, quasi_static: bool = False) -> np.ndarray:
     """The equilibrium state; ValueError if there is none.
 
-    At rest dθ/dt = 0 and dε/dt = v_q = 0, so ε = 0 and θ solves the scalar ``v_q(θ) = 0`` with the
-    line at its phasor (``brentq`` between sign changes on a grid of θ); of the roots, the one where
-    ``∂v_q/∂θ < 0`` (the PLL's restoring branch, cos δ > 0 at G = 0).
+    At rest dθ/dt = 0 and dε/dt = v_q = 0, so ε = 0, ``V_m = v_d``, and θ solves the scalar
+    ``v_q(θ) = 0`` with the line at its phasor (:func:`_static`; ``brentq`` between sign changes on a
+    grid of θ); of the roots, the one where ``∂v_q/∂θ < 0`` (the PLL's restoring branch, cos δ > 0 at
+    G = 0) nearest to 0.
     """
+    def q(t):
+        return _static(t, grid, unit)[0]
+
     grid_th = np.linspace(-math.pi, math.pi, 721)
-    q = np.array([_vq_static(t, grid, unit) for t in grid_th])
-    roots = [brentq(_vq_static, grid_th[k], grid_th[k + 1], args=(grid, unit), xtol=1e-15)
-             for k in range(len(grid_th) - 1) if q[k] > 0.0 >= q[k + 1]]
+    qs = np.array([q(t) for t in grid_th])
+    roots = [brentq(q, grid_th[k], grid_th[k + 1], xtol=1e-15)
+             for k in range(len(grid_th) - 1) if qs[k] > 0.0 >= qs[k + 1]]
     if not roots:
-        raise ValueError(f"no equilibrium: the unit cannot inject i_d = {unit.i_d} A into this grid")
+        raise ValueError("no equilibrium: the unit cannot inject its current into this grid")
     theta = min(roots, key=abs)
-    if grid.G == 0.0 or quasi_static:
-        return np.array([theta, 0.0])
-    i_s = complex(unit.i_d, unit.i_q) * np.exp(1j * theta)
-    Zs = grid.R + 1j * grid.w * grid.L
-    v = (i_s + grid.Vg / Zs) / (grid.G + 1.0 / Zs)
-    i_l = i_s - grid.G * v
-    return np.array([theta, 0.0, i_l.real, i_l.imag])
+    V_m = _static(theta, grid, unit)[1]
+    n, line = _layout(grid, unit, quasi_static)
+    x = [theta, 0.0] + ([V_m] if unit.power_mode else [])
+    if line:
+        i_s = unit.current(V_m) * np.exp(1j * theta)
+        Zs = grid.R + 1j * grid.w * grid.L
+        v = (i_s + grid.Vg / Zs) / (grid.G + 1.0 / Zs)
+        i_l = i_s - grid.G * v
+        x += [i_l.real, i_l.imag]
+    return np.array(x)
 
 
 def jacobian(grid: WeakGrid, unit: PLLUnit, quasi_static: bool = False) -> np.ndarray:
@@ -174,10 +248,11 @@ def eigenvalues(grid: WeakGrid, unit: PLLUnit, quasi_static: bool = False) -> np
 
 
 def pll_pair(grid: WeakGrid, unit: PLLUnit, quasi_static: bool = False) -> complex:
-    """The PLL eigenvalue: of the two slowest, the one with Im ≥ 0 (or the right-most if both are real)."""
+    """The PLL eigenvalue (Im ≥ 0): the right-most of the oscillatory eigenvalues."""
     lam = eigenvalues(grid, unit, quasi_static)
-    lam = lam[np.argsort(np.abs(lam))][:2]
-    return complex(max(lam, key=lambda z: (z.real, z.imag)))
+    lam = lam[np.abs(lam.imag) > 1e-9 * np.abs(lam)]
+    z = lam[np.argmax(lam.real)]
+    return complex(z.real, abs(z.imag))
 
 
 def abscissa(grid: WeakGrid, unit: PLLUnit, quasi_static: bool = False) -> float:
@@ -187,7 +262,7 @@ def abscissa(grid: WeakGrid, unit: PLLUnit, quasi_static: bool = False) -> float
 def critical_ki(grid: WeakGrid, unit: PLLUnit, lo: float, hi: float, quasi_static: bool = False) -> float:
     """The integral gain in [lo, hi] where the spectral abscissa crosses zero (brentq on the reference)."""
     def g(ki):
-        return abscissa(grid, PLLUnit(unit.kp, ki, unit.i_d, unit.i_q), quasi_static)
+        return abscissa(grid, unit.with_gains(ki=ki), quasi_static)
     return brentq(g, lo, hi, xtol=1e-10 * hi, rtol=1e-12)
 
 
@@ -209,21 +284,24 @@ def simulate_alpha_beta(grid: WeakGrid, unit: PLLUnit, t_end: float, dtheta0: fl
     if grid.G == 0.0:
         raise ValueError("the αβ simulation needs G > 0 (the line current is a state)")
     x_e = equilibrium(grid, unit)
-    I = complex(unit.i_d, unit.i_q)
-    Zr = grid.R
+    pm = unit.power_mode
 
     def f(t, y):
-        th_abs, eps, ia, ib = y                       # θ_pll absolute angle, integrator, αβ line current
-        i_l = complex(ia, ib)
-        i_s = I * np.exp(1j * th_abs)
+        th_abs, eps = y[0], y[1]                      # θ_pll absolute angle, integrator
+        V_m = y[2] if pm else None
+        i_l = complex(y[-2], y[-1])                   # αβ line current
+        i_s = unit.current(V_m) * np.exp(1j * th_abs)
         v = (i_s - i_l) / grid.G
         vg = grid.Vg * np.exp(1j * grid.w * t)
-        vq = (v * np.exp(-1j * th_abs)).imag
-        di = (v - vg - Zr * i_l) / grid.L             # stationary frame: no jωL term, the current is AC
-        return [grid.w + unit.kp * vq + unit.ki * eps, vq, di.real, di.imag]
+        v_pll = v * np.exp(-1j * th_abs)
+        di = (v - vg - grid.R * i_l) / grid.L         # stationary frame: no jωL term, the current is AC
+        out = [grid.w + unit.kp * v_pll.imag + unit.ki * eps, v_pll.imag]
+        if pm:
+            out.append(unit.w_v * (v_pll.real - V_m))
+        return out + [di.real, di.imag]
 
-    i0 = complex(x_e[2], x_e[3])
-    y0 = [x_e[0] + dtheta0, x_e[1], i0.real, i0.imag]
+    y0 = list(x_e)
+    y0[0] += dtheta0
     t = np.linspace(0.0, t_end, n_out)
     sol = solve_ivp(f, (0.0, t_end), y0, method="Radau", t_eval=t, rtol=1e-9, atol=1e-9)
     if not sol.success:

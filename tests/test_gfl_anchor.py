@@ -72,3 +72,122 @@ def test_alpha_beta_time_domain_matches_the_dq_eigenvalue():
     # 0.15 s, so the response carries second-order terms of that size besides the linear mode
     assert fit.imag == pytest.approx(lam.imag, rel=0.02)
     assert fit.real == pytest.approx(lam.real, rel=0.05)
+
+
+def test_power_set_point_with_a_slow_voltage_filter_is_the_constant_current_closed_form():
+    # the product's GFL divides its power set-point by a filtered voltage (docs/gfl.md, G3/G5); with the
+    # filter very slow the current is constant over the PLL's time scale, i_d = P/(p·V_m) at rest
+    L = L_of_scr(3.0)
+    unit = ref.PLLUnit(kp=UNIT.kp, ki=UNIT.ki, P=P_UNIT, w_v=1e-3)
+    grid = ref.WeakGrid(VG, W, 0.0, L)
+    V_m = ref.equilibrium(grid, unit)[2]
+    closed = ref.closed_form_poles(grid, ref.PLLUnit(UNIT.kp, UNIT.ki, i_d=P_UNIT / (1.5 * V_m)))
+    lam = ref.eigenvalues(grid, unit)
+    pll = lam[np.abs(lam.imag) > 1.0]
+    # 1e-4 relative: the filter pole at −w_v·(…) ≈ −1e−3 couples to the PLL pair at order w_v/|λ| ≈ 3e−6,
+    # plus the central differences' 1e−6
+    np.testing.assert_allclose(np.sort_complex(pll), np.sort_complex(closed), rtol=1e-4)
+
+
+# -- part 2: the same circuit in lvmg_design ------------------------------------------------------------
+#
+# problems/gfl_weak_grid.yaml: the stiff source is a droop unit with m = n = 1e-9 (its E and ω move by
+# ~1e-9 relative: the reference's Vg∠0 at ω), its coupling R + jωL the Thevenin impedance, the PCC load
+# 1 kΩ the shunt G, the PV unit 10 kW with kp = 162.5, ki = 130000 per unit of v_q/V_n (0.5 rad/s per V,
+# 400 rad/s² per V) and the default voltage filter 500 rad/s.
+
+WEAK = "problems/gfl_weak_grid.yaml"
+
+
+def _weak_spec():
+    from lvmg_design.spec import load_spec
+
+    from .conftest import ROOT
+
+    return load_spec(ROOT / WEAK)
+
+
+def _reference_of(spec, w_e: float):
+    """The reference circuit and unit of the product spec (the source at the power flow's ω_e)."""
+    dg, gfl, load = spec.dgs[0], spec.gfls[0], spec.loads[0]
+    V_n = spec.system.nominal_voltage
+    grid = ref.WeakGrid(spec.system.E_s, w_e, dg.coupling.R, dg.coupling.L, 1.0 / load.R)
+    unit = ref.PLLUnit(kp=gfl.pll.kp / V_n, ki=gfl.pll.ki / V_n, P=gfl.P, Q=gfl.Q, w_v=gfl.voltage_filter_cutoff)
+    return grid, unit
+
+
+def _product_eigenvalues(spec, model: str):
+    from lvmg_design.models import build_model
+
+    mdl = build_model(spec, model)
+    op = mdl.operating_point(spec.scenarios[0])
+    return np.linalg.eigvals(mdl.linearise(op).A_r), op
+
+
+@pytest.mark.parametrize("model,quasi_static", [("network-dynamic", False), ("network-static", True)])
+def test_product_eigenvalues_equal_the_reference(model, quasi_static):
+    spec = _weak_spec()
+    lam, op = _product_eigenvalues(spec, model)
+    grid, unit = _reference_of(spec, op.w_e)
+    expected = ref.eigenvalues(grid, unit, quasi_static=quasi_static)
+    # every reference eigenvalue (PLL pair, voltage filter, the two line-current modes of network-dynamic)
+    # is one of the product's; the product has besides them the stiff droop unit's two power-filter
+    # poles at −w_f. 1e-6 relative: the droops of 1e-9 move the source by ~1e-9, the reference's
+    # central differences carry ~1e-8, the fast line modes (~1e5 1/s) the conditioning of their block
+    for z in expected:
+        assert np.min(np.abs(lam - z)) < 1e-6 * abs(z), (z, np.sort_complex(lam))
+    w_f = spec.system.power_filter_cutoff
+    rest = [z for z in lam if np.min(np.abs(expected - z)) > 1e-6 * abs(z)]
+    np.testing.assert_allclose(np.sort(np.real(rest)), [-w_f, -w_f], rtol=1e-6)
+
+
+def test_critical_pll_gain_against_the_reference():
+    from lvmg_design.sweep import sweep
+
+    spec = _weak_spec()
+    _, op = _product_eigenvalues(spec, "network-dynamic")
+    grid, unit = _reference_of(spec, op.w_e)
+    V_n = spec.system.nominal_voltage
+    ki_ref = ref.critical_ki(grid, unit, 0.5 * unit.ki, 2.0 * unit.ki) * V_n     # per unit of v_q/V_n
+    res = sweep(spec, "gfls.PV.pll.ki", 120000, 180000, 4)
+    (cross,) = [c for c in res.crossings if c.to == "unstable"]
+    # 1e-5 relative: the sweep locates the crossing to 1e-6 (CONTRACT), the reference to 1e-10; the
+    # stiff source's 1e-9 droops and the central differences add ~1e-8
+    assert cross.value == pytest.approx(ki_ref, rel=1e-5)
+    # the network-static model has the line at its phasor: no crossing on the same range (the limit is
+    # the inductor's EMF, module docstring of tests/gfl_reference.py)
+    static = sweep(spec, "gfls.PV.pll.ki", 120000, 180000, 4, model="network-static")
+    assert not static.crossings and all(p.stable for p in static.points)
+
+
+def test_critical_scr_against_the_reference():
+    from lvmg_design.sweep import sweep
+
+    spec = _weak_spec()
+    L0 = spec.dgs[0].coupling.L
+    grid, unit = _reference_of(spec, spec.system.w_s)
+    L_ref = ref.critical_inductance(grid, unit, L0, 1.25 * L0)
+    res = sweep(spec, "dgs.GRID.coupling.L", L0, 1.25 * L0, 3)
+    (cross,) = [c for c in res.crossings if c.to == "unstable"]
+    # 1e-5 relative: as for the gain (the sweep's 1e-6 location, the 1e-9 droops)
+    assert cross.value == pytest.approx(L_ref, rel=1e-5)
+    scr = VG / (W * I_D * L_ref)        # S_sc/P of the 10 kW unit
+    assert 2.6 < scr < 2.7              # recorded in docs/gfl_anchor.md
+
+
+def test_simulated_pll_oscillation_against_the_critical_mode():
+    from lvmg_design.simulate import simulate
+
+    spec = _weak_spec().replace("gfls.PV.pll.ki", 145000.0)     # 2.5 % below the critical gain
+    lam, op = _product_eigenvalues(spec, "network-dynamic")
+    grid, unit = _reference_of(spec, op.w_e)
+    # the reference's PLL eigenvalue after the event (the load at the PCC stepped from 1 kΩ to 800 Ω)
+    grid_after = ref.WeakGrid(grid.Vg, grid.w, grid.R, grid.L, 1.0 / 800.0)
+    lam_ref = ref.pll_pair(grid_after, unit)
+    sim = simulate(spec, events=["t=0.01 loads.pcc-load.R=800"], t_end=0.4)
+    fit = complex(sim.fit.eigenvalue.real, abs(sim.fit.eigenvalue.imag))
+    # the lightly damped PLL mode (ζ ≈ 0.006, −2.47 ± j388.9) dominates the response to a 2 % load
+    # step; the fit differs from the linear mode by the step's second-order terms (~0.02² relative):
+    # 1e-3 of the frequency and 2 % (0.05 1/s) of the decay rate
+    assert fit.imag == pytest.approx(lam_ref.imag, rel=1e-3)
+    assert abs(fit.real - lam_ref.real) < 0.05
