@@ -126,8 +126,9 @@ _DESIGN_COMMANDS = {"min-Z", "max-droop", "tradeoff"}
 def estimate_states(spec: Any, model: str | None = None, expanded: bool = False) -> int:
     """States of the largest dense matrix the chosen model path builds for ``spec`` (an estimate).
 
-    Simplified model: 3 per unit, or 3 per class where the structured fleet path serves it;
-    network-dynamic and detailed: also the currents of the line and load branches (2 states each).
+    Simplified model: 3 per unit, or 3 per class where the structured fleet path serves it (grid-following
+    units are constant injections there: no states); network-dynamic and detailed: also the currents of
+    the line and load branches (2 states each); network models: 3 per grid-following unit (more in detailed).
     The network models of a fleet with classes count one unit per class
     (:mod:`lvmg_design.models.network_fleet`) unless ``expanded`` (``simulate``: every unit).
     """
@@ -141,14 +142,19 @@ def estimate_states(spec: Any, model: str | None = None, expanded: bool = False)
 
         # simulate (``expanded``) integrates every unit of a class, whatever path the analysis takes
         return 3 * (len(spec.dgs) if uses_fleet_path(spec, name) and not expanded else units) + secondary
+    gfls = list(getattr(spec, "gfls", ()))
+    gfl_units = sum(g.count for g in gfls)
     if (not expanded and not per_unit_path and name in ("network-static", "network-dynamic")
-            and any(d.count > 1 for d in spec.dgs)):
-        units = len(spec.dgs)
+            and any(d.count > 1 for d in [*spec.dgs, *gfls])):
+        units, gfl_units = len(spec.dgs), len(gfls)
     per = _PER_UNIT.get(name, _PER_UNIT_UNKNOWN)
     # network-dynamic, detailed: line and load currents, and one voltage lag per non-impedance load
     extra = (2 * (len(spec.lines) + len(spec.loads)) + sum(not ld.is_impedance for ld in spec.loads)
              if name != "network-static" else 0)
-    return per * units + extra + secondary
+    # grid-following units (docs/gfl.md): PLL angle, integrator, voltage filter; detailed adds the filter
+    # current and the current loop's integrators (and the capacitor voltage where Cf is given)
+    per_gfl = 3 + (4 + 2 * any(g.Cf is not None for g in gfls) if name == "detailed" else 0)
+    return per * units + extra + secondary + per_gfl * gfl_units
 
 
 def _refuse(option: str, what: str, estimate: float, budget: int, env: str, unit: str = "") -> SpecError:
@@ -208,9 +214,9 @@ def check_budgets(spec: Any, params: dict[str, Any], limits: Limits | None = Non
         seconds = study_seconds(spec, int(samples), model)
         if seconds is not None and seconds > lim.seconds:
             raise _refuse("--samples", f"a study of {samples} samples x {len(spec.scenarios)} scenarios on the "
-                          "per-sample path (secondary loops or voltage-dependent loads: each sample built and "
-                          "analysed as check does) would take about", seconds, lim.seconds, "LVMG_MAX_SECONDS",
-                          " s")
+                          "per-sample path (secondary loops, voltage-dependent loads or GFL units: each sample "
+                          "built and analysed as check does) would take about", seconds, lim.seconds,
+                          "LVMG_MAX_SECONDS", " s")
     t_end, dt = params.get("--t-end"), params.get("--dt")
     if t_end is not None and dt is not None and t_end > 0 and dt > 0 and math.isfinite(t_end / dt):
         values = (t_end / dt + 1.0) * states

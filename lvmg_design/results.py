@@ -181,10 +181,12 @@ class AnalysisResult(Result):
 
     def tables(self) -> dict:
         """Report tables (sheet name -> DataFrame, units in the headers)."""
+        from .gfl_tables import equilibrium_frame as gfl_equilibrium
         from .report.network import network_tables
 
-        return {"Equilibrium": self.equilibrium_frame(), **network_tables(self), "Modes": self.to_frame(),
-                "Participation": self.participation_frame()}
+        gfl = gfl_equilibrium(self)
+        return {"Equilibrium": self.equilibrium_frame(), **({"GFL equilibrium": gfl} if gfl is not None else {}),
+                **network_tables(self), "Modes": self.to_frame(), "Participation": self.participation_frame()}
 
 
 @dataclass(frozen=True, repr=False)

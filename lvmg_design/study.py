@@ -46,13 +46,16 @@ _DG_FIELDS = ("m", "n", "coupling.Z", "coupling.theta", "coupling.R", "coupling.
 #: inner-loop fields (``--model detailed`` only; the names of :data:`lvmg_design.dynamics.INNER_KINDS`)
 _INNER_FIELDS = tuple(f"inner.{k}" for k in INNER_KINDS)
 _LOAD_FIELDS = ("R", "X", "L", "P", "Q")
+#: the fields of a grid-following unit a study varies (the per-sample path only: :func:`needs_per_sample`)
+_GFL_FIELDS = ("P", "Q", "rating", "pll.kp", "pll.ki", "current.kp", "current.ki", "support.m", "support.n",
+               "voltage_filter_cutoff", "Lf", "rLf", "Cf")
 #: a load model's shares and exponents (the per-sample path only: :func:`needs_per_sample`)
 _LOAD_MODEL_FIELDS = ("model.z", "model.i", "model.p", "model.np", "model.nq")
 
 
 @dataclass(frozen=True)
 class Varied:
-    """One toleranced field: ``kind`` ``dg`` or ``load``, index of the item, field name."""
+    """One toleranced field: ``kind`` ``dg``, ``load`` or ``gfl``, index of the item, field name."""
 
     path: str                 # the item's own path, e.g. dgs.DG1.coupling.Z
     kind: str
@@ -81,9 +84,13 @@ def varied_fields(spec: Spec) -> list[Varied]:
         elif head == "loads" and rest in _LOAD_FIELDS + _LOAD_MODEL_FIELDS:
             items = [(i, ld.name) for i, ld in enumerate(spec.loads) if is_wildcard(sel) or sel == ld.name]
             kind = "load"
+        elif head == "gfls" and rest in _GFL_FIELDS:
+            items = [(i, g.name) for i, g in enumerate(spec.gfls) if is_wildcard(sel) or sel == g.name]
+            kind = "gfl"
         else:
             problems.append((f"tolerances.{path}", "study varies dgs.*.{" + ",".join(_DG_FIELDS + _INNER_FIELDS)
-                             + "} and loads.*.{" + ",".join(_LOAD_FIELDS) + "}"))
+                             + "}, loads.*.{" + ",".join(_LOAD_FIELDS) + "} and gfls.*.{"
+                             + ",".join(_GFL_FIELDS) + "}"))
             continue
         for i, name in items:
             item_path = join_path([head, Quoted(name), *parts[2:]])
@@ -170,10 +177,11 @@ def problem_of(spec: Spec, equilibrium: str | None = None, model: str | None = N
 
 def needs_per_sample(spec: Spec) -> bool:
     """True when the batched models cannot evaluate ``spec``: a ``secondary`` block, a load with a
-    voltage characteristic (``loads[].model`` other than constant impedance), or a tolerance on a
-    load model's share or exponent (``loads.L1.model.p``). Such a study evaluates every sample
-    through the exact path ``check`` takes (:func:`_per_sample_batch`)."""
-    if spec.secondary is not None or any(not ld.is_impedance for ld in spec.loads):
+    voltage characteristic (``loads[].model`` other than constant impedance), grid-following units
+    (``gfls``: their PLL states are in the full models only), or a tolerance on a load model's share or
+    exponent (``loads.L1.model.p``). Such a study evaluates every sample through the exact path
+    ``check`` takes (:func:`_per_sample_batch`)."""
+    if spec.secondary is not None or any(not ld.is_impedance for ld in spec.loads) or spec.gfls:
         return True
     return any(split_path(p)[0] == "loads" and len(split_path(p)) > 2 and split_path(p)[2] == "model"
                for p in spec.tolerances)
@@ -434,7 +442,7 @@ def _per_sample_batch(problem: Problem, factors: np.ndarray) -> dict[str, np.nda
     every scenario analysed (:func:`lvmg_design.analysis.analyze_scenario`) and its margins taken
     by :func:`lvmg_design.constraints.evaluate`, the functions ``check`` calls: the verdict of a
     sample is the verdict ``check`` gives its spec. Used for the specs the batched models do not
-    take (:func:`needs_per_sample`): secondary loops, voltage-dependent loads. A sample whose
+    take (:func:`needs_per_sample`): secondary loops, voltage-dependent loads, GFL units. A sample whose
     operating point does not exist (or is refused by :mod:`lvmg_design.safety`) is infeasible,
     as ``check`` exits 1 on it. ``exact`` is True where the simplified model used the exact equilibrium.
     """
@@ -668,7 +676,7 @@ def run_study(spec: Spec, samples: int, seed: int = 0, scheduler: str | None = N
     if zero:
         notes.append(f"a relative tolerance on a zero value varies nothing: {', '.join(zero)}")
     if problem.per_sample:
-        notes.append("secondary loops or voltage-dependent loads: every sample through check's exact path "
+        notes.append("secondary loops, voltage-dependent loads or GFL units: every sample through check's exact path "
                      f"(build the model, analyse, margins), in batches of {NETWORK_BATCH}")
     elif problem.model != "simplified":
         notes.append(f"{problem.model}: the shunt resistances of inductive nodes keep their nominal values")

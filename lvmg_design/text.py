@@ -57,6 +57,8 @@ def network_lines(op: Any) -> list[str]:
 
 def analysis_lines(result: Any) -> list[str]:
     """Equilibrium (with the network's nodes, branches and losses), modes and verdict per scenario."""
+    from .gfl_tables import equilibrium_lines as gfl_equilibrium_lines
+
     lines = [f"{result.name}: model {result.model}, equilibrium {result.equilibrium_method}"]
     vb = getattr(result, "voltage_basis", None)
     if vb:
@@ -90,6 +92,7 @@ def analysis_lines(result: Any) -> list[str]:
         else:
             lines.append("  delta = theta + phi_L - phi: includes the coupling angle theta (eq. (8)); "
                          "the angle of E to V_L is theta - delta")
+        lines += gfl_equilibrium_lines(op)          # grid-following units (lvmg_design.gfl_tables)
         if net:
             lines += network_lines(op)
         lines.append(f"  {'Re λ (1/s)':>12}{'Im λ (rad/s)':>14}{'ζ (-)':>9}{'f (Hz)':>9}  dominant states")

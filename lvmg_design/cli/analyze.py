@@ -29,5 +29,5 @@ def analyze(spec: str, model: str | None, equilibrium: str | None, as_json: bool
     s = load(spec)
     _report_target(report, s)
     result = run(s, model=model, equilibrium=equilibrium)
-    show(result, as_json)
+    show(result, as_json, s)
     _write_report(report, s, result, as_json)

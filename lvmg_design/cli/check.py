@@ -37,7 +37,7 @@ def check(spec: str, model: str | None, equilibrium: str | None, min_damping: fl
     s = with_constraints(load(spec), min_damping, min_decay)
     _report_target(report, s)
     result = run(s, model=model, equilibrium=equilibrium)
-    show(result, as_json)
+    show(result, as_json, s)
     _write_report(report, s, result, as_json)
     if not result.passed:
         raise Failed

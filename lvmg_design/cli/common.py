@@ -201,13 +201,29 @@ def progress_bar(as_json: bool, **tqdm_args: Any) -> Iterator[Any]:
             bar.close()
 
 
-def show(result, as_json: bool) -> None:
+def show(result, as_json: bool, spec=None) -> None:
     """The result on stdout: its JSON document, or its text (:mod:`lvmg_design.text`); nothing is claimed
-    after an interrupt (:func:`lvmg_design._signals.checkpoint`)."""
+    after an interrupt (:func:`lvmg_design._signals.checkpoint`).
+
+    ``spec``: where it has grid-following units, the JSON gains ``gfls`` (the fleet the result assumed,
+    :func:`lvmg_design.gfl_tables.spec_rows`) and the text its ``GFL units`` block.
+    """
     from .. import _signals
 
     _signals.checkpoint()
+    gfls = spec is not None and bool(getattr(spec, "gfls", None))
     if as_json:
-        emit_json(result.to_dict())
+        doc = result.to_dict()
+        if gfls and isinstance(doc, dict) and "gfls" not in doc:
+            from ..gfl_tables import spec_rows
+
+            doc["gfls"] = spec_rows(spec)
+        emit_json(doc)
     else:
-        click.echo(result.text())
+        text = result.text()
+        if gfls:
+            from ..gfl_tables import spec_lines
+
+            head, _, rest = text.partition("\n")          # after the title line, before the verdict
+            text = "\n".join([head, *spec_lines(spec, indent=""), *([rest] if rest else [])])
+        click.echo(text)

@@ -121,7 +121,7 @@ def _run_design(which: str, spec: str, model, equilibrium, min_damping, min_deca
     # half-written file (the writers are atomic and stop at an interrupt, lvmg_design._signals)
     report_line = _write_report(report, sp, result, as_json, meta={"solver": result.solver}, announce=False)
     spec_line = _write_designed_spec(write_spec, which, result, as_json, like=sp)
-    show(result, as_json)
+    show(result, as_json, sp)
     if report_line:
         click.echo(report_line)
     if spec_line:

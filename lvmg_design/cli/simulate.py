@@ -67,5 +67,5 @@ def simulate(spec: str, model: str | None, scenario: str | None, t_end: float, e
             plot_simulation(result, plot_path, per_unit=plot_units == "pu")
         except OSError as exc:
             raise SpecError([("--plot", f"cannot write {plot_path!r}: {exc.strerror or exc}")]) from None
-    show(result, as_json)
+    show(result, as_json, s)
     _write_report(report, s, result, as_json, meta={"plot_units": plot_units})

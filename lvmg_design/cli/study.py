@@ -56,10 +56,18 @@ def study(spec: str, samples: int, seed: int, scheduler: str | None, equilibrium
     if as_json:
         # the per-sample table streamed in batches: the memory stays that of one batch, not of a
         # million-row document (measured: 100000 samples as one document peaked at 0.79 GB)
-        emit_json_stream(result.to_dict(per_sample=False), "table",
+        doc = result.to_dict(per_sample=False)
+        if sp.gfls:                      # the grid-following fleet the study assumed (lvmg_design.gfl_tables)
+            from ..gfl_tables import spec_rows
+
+            doc.setdefault("gfls", spec_rows(sp))
+        emit_json_stream(doc, "table",
                          (result.rows(i, i + ROWS_PER_CHUNK) for i in range(0, result.samples, ROWS_PER_CHUNK)))
         return
     from .. import _signals
 
     _signals.checkpoint()
-    click.echo(result.text())
+    from ..gfl_tables import spec_lines
+
+    head, _, rest = result.text().partition("\n")          # after the title line
+    click.echo("\n".join([head, *spec_lines(sp, indent=""), *([rest] if rest else [])]))

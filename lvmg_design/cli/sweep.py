@@ -66,5 +66,5 @@ def sweep(spec: str, param: str | None, scale_path: str | None, start: float, st
         result = run(s, param, start, stop, steps, log=log, model=model, equilibrium=equilibrium,
                      scenario=scenario, progress=bar.update if bar is not None else None,
                      scale=scale_path is not None)
-    show(result, as_json)
+    show(result, as_json, s)
     _write_report(report, s, result, as_json)

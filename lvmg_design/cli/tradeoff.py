@@ -43,5 +43,5 @@ def tradeoff(spec: str, start: float, stop: float, steps: int, log: bool, min_da
     with flags(**TRADEOFF_FLAGS):
         result = run(s, start, stop, steps, min_damping=list(min_damping) or None, per_dg=per_dg, model=model,
                      equilibrium=equilibrium, log=log)
-    show(result, as_json)
+    show(result, as_json, s)
     _write_report(report, s, result, as_json)

@@ -96,13 +96,18 @@ def meta_table(spec: Spec, command: str, meta: dict | None = None, date: datetim
 
 def report_tables(spec: Spec, result: Any, command: str, meta: dict | None = None,
                   date: datetime | None = None) -> dict:
-    """Inputs, then ``result.tables()`` in its order, then Meta; names valid for Excel.
+    """Inputs (and ``GFL units`` where the spec has grid-following units), then ``result.tables()`` in its
+    order, then Meta; names valid for Excel.
 
     Generic over the result: any object with ``tables() -> dict[str, DataFrame]`` (analysis,
     check, sweep, design) reports the same way.
     """
     used: set[str] = set()
     out = {sheet_name("Inputs", used): inputs_table(spec)}
+    if getattr(spec, "gfls", None):      # the grid-following fleet every command assumed (lvmg_design.gfl_tables)
+        from ..gfl_tables import spec_frame
+
+        out[sheet_name("GFL units", used)] = spec_frame(spec)
     for name, frame in result.tables().items():
         out[sheet_name(name, used)] = frame
     out[sheet_name("Meta", used)] = meta_table(spec, command, meta, date)
