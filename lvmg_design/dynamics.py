@@ -125,6 +125,11 @@ def unit_names(spec: Spec) -> list[tuple[str, str]]:
     return out
 
 
+def gfl_unit_names(spec: Spec) -> list[tuple[str, str]]:
+    """``(unit, gfl)`` pairs of the grid-following units: a GFL with count k gives ``NAME#1..NAME#k``."""
+    return [(g.name if g.count == 1 else f"{g.name}#{k + 1}", g.name) for g in spec.gfls for k in range(g.count)]
+
+
 def parameter_values(spec: Spec, load_scale: float, online: dict[str, bool] | None = None) -> dict[str, float]:
     """Every parameter of the convention above, computed from ``spec`` (SI).
 
@@ -153,11 +158,10 @@ def parameter_values(spec: Spec, load_scale: float, online: dict[str, bool] | No
                        f"{unit}.online": 1.0 if online.get(unit, True) else 0.0})
         if d.inner is not None:
             values.update({f"{unit}.{k}": float(getattr(d.inner, k)) for k in INNER_KINDS})
-    for g in spec.gfls:
-        for k in range(g.count):
-            unit = g.name if g.count == 1 else f"{g.name}#{k + 1}"
-            values.update({f"{unit}.P": g.P, f"{unit}.Q": g.Q,
-                           f"{unit}.online": 1.0 if online.get(unit, True) else 0.0})
+    by_gfl = {g.name: g for g in spec.gfls}
+    for unit, name in gfl_unit_names(spec):
+        g = by_gfl[name]
+        values.update({f"{unit}.P": g.P, f"{unit}.Q": g.Q, f"{unit}.online": 1.0 if online.get(unit, True) else 0.0})
     return values
 
 

@@ -43,6 +43,7 @@ class LoadPart:
     z: float          # the impedance share (0 for the exponential type)
     tau: float = 1e-3  # s: the voltage its power follows is |v| through this lag (network-dynamic)
     scaled: bool = True   # False: not a load (a GFL unit's constant injection): load_scale does not apply
+    count: int = 1        # a GFL class: its units (Pn, Qn are the whole class's)
 
 
 def impedance_share(load: Load) -> float:
@@ -74,7 +75,7 @@ def gfl_parts(spec: Spec) -> tuple[LoadPart, ...]:
     injection of its set-point (a constant-power "load" of ``−count·(P + jQ)``, not scaled by
     ``load_scale``); the PLL, the current loop and the support droop are not modelled there."""
     return tuple(LoadPart(f"gfl:{g.name}", g.node, "zip", -g.count * g.P, -g.count * g.Q, 0.0, 1.0, 0.0,
-                          scaled=False) for g in spec.gfls)
+                          scaled=False, count=g.count) for g in spec.gfls)
 
 
 def has_nonimpedance(spec: Spec) -> bool:

@@ -74,7 +74,8 @@ def check_operating_point(op: Any, V_n: float, counts: Any = None) -> None:
     k = np.ones_like(P) if counts is None else np.asarray(counts, float)
     supplied = float(np.sum(P * k)) if k.shape == P.shape else float(np.sum(P))
     # grid-following units deliver their share too (rows of the whole unit or class: docs/gfl.md)
-    supplied += sum(float(g["P"]) for g in (getattr(op, "extra", None) or {}).get("gfls", []) or [])
+    gfls = (getattr(op, "extra", None) or {}).get("gfls", []) or []
+    supplied += sum(float(g["P"]) * g.get("count", 1) for g in gfls)
     # the power scale: the larger of the flows, and never below 1e-6·V_n² W (a no-load point has
     # ~1e-10 W of Newton residual on both sides)
     scale = max(abs(supplied), abs(float(op.P_L)), float(np.sum(np.abs(P))), 1e-6 * V_n**2)

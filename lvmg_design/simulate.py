@@ -17,7 +17,8 @@ with
   ``dgs.DG2.coupling.L=2mH``, ``loads.load1.R=30``, ``system.frequency_setpoint=381``,
   ``lines.line12.R=0.1`` (network models); unit strings are accepted; a name with spaces or
   dots is quoted (:mod:`lvmg_design.paths`): ``"t=0.5 loads['Load R18'].P=50kW"``;
-- ``trip=DG2`` (every unit of DG2) or ``trip=DG2#1`` (one unit of a fleet): disconnection.
+- ``trip=DG2`` (every unit of DG2) or ``trip=DG2#1`` (one unit of a fleet): disconnection; a
+  grid-following unit trips the same way (``trip=PV1``), and ``gfls.PV1.P=100`` changes its set-point.
 
 An event must change the simulated model (a line change in the simplified model, which
 neglects lines, is an error).
@@ -34,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from .core import Result
-from .dynamics import NonlinearModel, parameter_vector, unit_names
+from .dynamics import NonlinearModel, gfl_unit_names, parameter_vector, unit_names
 from .errors import SolverFailure, SpecError
 from .modal import damping_ratio
 from .paths import split_items, split_key_value
@@ -69,7 +70,7 @@ class Event:
         return ", ".join(f"{k}={v}" for k, v in self.changes)
 
 
-_KEY = re.compile(r"^(t|load_scale|trip|(dgs|loads|lines|system)[.\[].+)$")
+_KEY = re.compile(r"^(t|load_scale|trip|(dgs|gfls|loads|lines|system)[.\[].+)$")
 
 
 def parse_event(text: str) -> Event:
@@ -90,7 +91,8 @@ def parse_event(text: str) -> Event:
         key, value = kv
         if not _KEY.match(key):
             raise SpecError([(OPTION, f"unknown key {key!r} in {text!r} (expected t, load_scale, trip, or a spec "
-                                      "path dgs.NAME.FIELD, loads.NAME.FIELD, lines.NAME.FIELD, system.FIELD)")])
+                                      "path dgs.NAME.FIELD, gfls.NAME.FIELD, loads.NAME.FIELD, lines.NAME.FIELD, "
+                                      "system.FIELD)")])
         if not value:
             raise SpecError([(OPTION, f"{key!r} has no value in {text!r}")])
         if key == "t":
@@ -141,9 +143,10 @@ def _apply(state: _State, event: Event) -> _State:
         if key == "load_scale":
             scale = float(value)
         elif key == "trip":
-            units = [u for u, dg in unit_names(spec) if value in (u, dg)]
+            every = unit_names(spec) + gfl_unit_names(spec)
+            units = [u for u, dg in every if value in (u, dg)]
             if not units:
-                known = ", ".join(u for u, _ in unit_names(spec))
+                known = ", ".join(u for u, _ in every)
                 raise SpecError([(OPTION, f"trip={value}: no DG or unit named {value!r} (known: {known})")])
             for u in units:
                 online[u] = False
@@ -163,11 +166,13 @@ def _apply(state: _State, event: Event) -> _State:
 def _reduced_spec(state: _State) -> Spec:
     """The spec of the connected units only (a fleet keeps its remaining count)."""
     remaining: dict[str, int] = {}
-    for u, dg in unit_names(state.spec):
+    for u, dg in unit_names(state.spec) + gfl_unit_names(state.spec):
         if state.online.get(u, True):
             remaining[dg] = remaining.get(dg, 0) + 1
     data = state.spec.model_dump(by_alias=True, exclude_none=True)
     data["dgs"] = [dict(d, count=remaining[d["name"]]) for d in data["dgs"] if d["name"] in remaining]
+    if data.get("gfls"):
+        data["gfls"] = [dict(g, count=remaining[g["name"]]) for g in data["gfls"] if g["name"] in remaining]
     if data.get("design", {}).get("min_Z", {}).get("vary"):
         data["design"]["min_Z"]["vary"] = [n for n in data["design"]["min_Z"]["vary"] if n in remaining]
     return Spec.from_mapping(data, source=OPTION)

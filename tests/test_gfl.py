@@ -59,7 +59,7 @@ def test_gfl_power_reduces_what_the_droop_units_share(model):
     op = build_model(spec, model).operating_point(spec.scenarios[0])
     rows = {g["name"]: g for g in op.extra["gfls"]}
     # PV1 has no support: it delivers its set-point exactly (the power flow's residual is ~1e-11)
-    assert rows["PV1"]["P"] == pytest.approx(300, rel=1e-9)
+    assert rows["PV1"]["P"] == pytest.approx(300, rel=1e-9) and rows["PV1"]["count"] == 1
     assert rows["PV1"]["Q"] == pytest.approx(40, rel=1e-9)
     # PV2's support droop: P_ref = P + (w_n - w_e)/m, Q_ref = Q + (V_n - V)/n at the power flow's w_e, V
     assert rows["PV2"]["P"] == pytest.approx(150 + (377 - op.w_e) / 0.01, rel=1e-9)
@@ -150,3 +150,43 @@ def test_bad_gfl_fields_exit_2_naming_the_field(path, value, field, tmp_path, ru
     spec.write_text(yaml.safe_dump(data))
     code, out, err = run_cli("analyze", spec, "--model", "network-static")
     assert code == 2 and field in err and len(err.strip().splitlines()) == 1 and not out
+
+
+def _class_spec():
+    data = copy.deepcopy(BASE)
+    data["gfls"][0].update(count=4, P=60)       # a class of four PV units, one with support and a DG class
+    data["gfls"][1]["count"] = 3
+    data["dgs"][1]["count"] = 2
+    return Spec.from_mapping(data)
+
+
+@pytest.mark.parametrize("model", NETWORK)
+def test_gfl_classes_have_the_expanded_fleets_eigenvalues(model):
+    from lvmg_design.models.network import NetworkModel
+    from lvmg_design.models.network_fleet import NetworkFleetModel
+
+    spec = _class_spec()
+    sc = spec.scenarios[0]
+    fleet = build_model(spec, model)
+    assert isinstance(fleet, NetworkFleetModel)
+    res = fleet.modal(fleet.linearise(fleet.operating_point(sc)))
+    assert any(m.multiplicity == 3 and any(k.startswith("PV1.pll") for k in m.participation)
+               for m in res.eigenvalues)                 # PV1's differential PLL modes, multiplicity count - 1
+    lam = np.concatenate([[complex(m.eigenvalue)] * m.multiplicity for m in res.eigenvalues if not m.structural])
+    expanded = NetworkModel(spec, dynamic=model == "network-dynamic")
+    le = np.linalg.eigvals(expanded.linearise(expanded.operating_point(sc)).A_r)
+    assert lam.size == le.size
+
+    def distance(a, b):
+        return max(np.min(np.abs(b - z)) / max(1.0, abs(z)) for z in a)
+
+    # as tests/test_network_fleet.py: network-static is well conditioned (measured 5e-15 relative);
+    # network-dynamic's expanded matrix is stiff (shunt modes near -1e10) and LAPACK's repeated
+    # eigenvalues of it are accurate to ~1e-8 relative here (measured 4.9e-8)
+    tol = 1e-10 if model == "network-static" else 1e-5
+    assert distance(lam, le) <= tol and distance(le, lam) <= tol
+    # the operating point per unit of each class equals the expanded fleet's units
+    rows = {g["name"]: g for g in fleet.operating_point(sc).extra["gfls"]}
+    rows_e = {g["name"]: g for g in expanded.operating_point(sc).extra["gfls"]}
+    # two Newton solutions of the same power flow to 1e-11 (scaled residual)
+    assert rows["PV2"]["P"] == pytest.approx(rows_e["PV2#1"]["P"], rel=1e-9) and rows["PV2"]["count"] == 3

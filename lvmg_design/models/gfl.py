@@ -164,23 +164,34 @@ def null_entries(G: int) -> np.ndarray:
     return np.concatenate([np.ones(G), np.zeros(2 * G)])
 
 
-def differential_matrix(unit: GflUnit, v_node: complex, w_e: float, *, p: float, V_n: float,
-                        w_n: float) -> np.ndarray:
-    """State matrix of one unit's differential modes ``[θ, ε, V_m]`` against the fixed node voltage ``v_node``.
+def differential_expr(unit: GflUnit, v_re, v_im, w_e, *, p: float, V_n: float, w_n: float):
+    """State matrix of one unit's differential modes ``[θ, ε, V_m]`` against the fixed node voltage ``v``.
 
     Copies of a class whose deviations sum to zero move neither the node voltage (KCL sees only the
     sum) nor the frame; so each such mode is one unit's (G1)-(G3) with the node voltage a constant:
     the Jacobian of :func:`equations` (CasADi AD) at the unit's equilibrium
-    (:func:`equilibrium_states`), multiplicity ``count − 1``.
+    (:func:`equilibrium_states`), multiplicity ``count − 1``. ``v_re, v_im, w_e``: numbers or CasADi
+    expressions (the design NLP's unknowns); returns a CasADi expression.
     """
     import casadi as ca
 
-    one = (replace(unit, node=0),)
+    one = (replace(unit, node=0, count=1),)
     x = ca.SX.sym("x_gfl", 3)
-    vr, vi = ca.DM(v_node.real), ca.DM(v_node.imag)
-    f = equations(one, x, vr, vi, w_e, K=1, p=p, V_n=V_n, w_n=w_n)["f"]
-    x0 = equilibrium_states(one, vr, vi, w_e, w_n)
-    return np.array(ca.Function("A_gfl", [x], [ca.jacobian(f, x)])(x0))
+    vs, ws = ca.SX.sym("v_gfl", 2), ca.SX.sym("w_gfl")
+    f = equations(one, x, vs[0], vs[1], ws, K=1, p=p, V_n=V_n, w_n=w_n)["f"]
+    A = ca.jacobian(f, x)
+    x0 = equilibrium_states(one, vs[0], vs[1], ws, w_n)
+    A = ca.substitute([A], [x], [x0])[0]
+    return ca.substitute([A], [ca.vertcat(vs, ws)], [ca.vertcat(v_re, v_im, w_e)])[0]
+
+
+def differential_matrix(unit: GflUnit, v_node: complex, w_e: float, *, p: float, V_n: float,
+                        w_n: float) -> np.ndarray:
+    """:func:`differential_expr` at a numeric node voltage (numpy)."""
+    import casadi as ca
+
+    return np.array(ca.evalf(differential_expr(unit, ca.DM(v_node.real), ca.DM(v_node.imag), ca.DM(w_e),
+                                               p=p, V_n=V_n, w_n=w_n)), dtype=float)
 
 
 def require_grid_forming(spec, scenario: str = "nominal") -> None:
@@ -201,11 +212,12 @@ def require_grid_forming(spec, scenario: str = "nominal") -> None:
 
 
 def operating_rows(net, pf: dict) -> list[dict]:
-    """Per GFL unit at the power flow: node, delivered ``P``, ``Q``, node voltage, PLL frequency."""
+    """Per GFL unit (or class: ``count`` units) at the power flow: node, ``P``, ``Q`` delivered by ONE unit,
+    node voltage and angle, PLL frequency (``ω_e`` at every equilibrium)."""
     rows = []
     for j, u in enumerate(net.gfls):
         v = pf["v"][u.node]
         rows.append({"name": u.name, "node": net.nodes[u.node], "count": u.count,
-                     "P": float(pf["P_gfl"][j]), "Q": float(pf["Q_gfl"][j]), "V": float(abs(v)),
-                     "angle": float(np.angle(v)), "w_pll": float(pf["w_e"])})
+                     "P": float(pf["P_gfl"][j]) / u.count, "Q": float(pf["Q_gfl"][j]) / u.count,
+                     "V": float(abs(v)), "angle": float(np.angle(v)), "w_pll": float(pf["w_e"])})
     return rows

@@ -54,7 +54,8 @@ from .simplified import CommonBus, analytic_equilibrium, initial_guess
 
 def applies(spec: Spec, model: str) -> bool:
     """The class-aggregated network model serves a network fidelity when a DG has ``count > 1``."""
-    return (model in ("network-static", "network-dynamic") and any(d.count > 1 for d in spec.dgs)
+    return (model in ("network-static", "network-dynamic")
+            and any(u.count > 1 for u in [*spec.dgs, *spec.gfls])
             and all(ld.is_impedance for ld in spec.loads))   # voltage-dependent loads: the per-unit model
 
 
@@ -67,10 +68,14 @@ def class_network(spec: Spec, load_scale: float = 1.0, scenario: str = "nominal"
     resistive and at the smallest coupling impedance, both unchanged by the classes), then the
     class parameters divided by the counts. Returns ``(network, counts)``.
     """
-    single = spec.model_copy(update={"dgs": [d.model_copy(update={"count": 1}) for d in spec.dgs]})
+    single = spec.model_copy(update={"dgs": [d.model_copy(update={"count": 1}) for d in spec.dgs],
+                                     "gfls": [g.model_copy(update={"count": 1}) for g in spec.gfls]})
     net = Network.from_spec(single, load_scale, scenario, shunt_share)
     k = np.array([d.count for d in spec.dgs], dtype=float)
-    return replace(net, R_c=net.R_c / k, L_c=net.L_c / k, m=net.m / k, n=net.n / k), k
+    # a GFL class in common mode: one unit injecting count times the current (its PLL sees the node)
+    gfls = tuple(replace(u, P=g.count * u.P, Q=g.count * u.Q, Dp=g.count * u.Dp, Dq=g.count * u.Dq, count=g.count)
+                 for u, g in zip(net.gfls, spec.gfls, strict=True))
+    return replace(net, R_c=net.R_c / k, L_c=net.L_c / k, m=net.m / k, n=net.n / k, gfls=gfls), k
 
 
 # -- the differential block of one unit ----------------------------------------------------------
@@ -82,7 +87,7 @@ DIFF_PARAMS = ("R", "L", "m", "n", "w_f", "v_re", "v_im", "w_e")
 def _unit_template(net: Network) -> Network:
     """A one-unit, one-node network (no branches) with the system constants of ``net``."""
     return replace(net, names=("unit",), unit_node=(0,), R_c=np.ones(1), L_c=np.ones(1), m=np.ones(1),
-                   n=np.ones(1), w_f=np.ones(1), nodes=("node",), branches=(), merged={})
+                   n=np.ones(1), w_f=np.ones(1), nodes=("node",), branches=(), merged={}, gfls=())
 
 
 def differential_dae(net: Network, x, par, *, current_state: bool, power_at: str, reactance_at: str):
@@ -271,6 +276,13 @@ class NetworkFleetModel(NetworkModel):
             states = [f"{name}.E", f"{name}.phi", f"{name}.w"]
             states += [f"coupling.{name}.i_d", f"coupling.{name}.i_q"] if current_state else []
             out.append(DifferentialBlock(name=name, A=A, states=tuple(states), count=k))
+        from .gfl import GFL_STATES, differential_matrix
+
+        for u in net.gfls:            # a GFL class's differential modes: one PLL against its fixed node
+            if u.count > 1:
+                A = differential_matrix(u, complex(pf["v"][u.node]), pf["w_e"], p=net.p, V_n=net.V_n, w_n=net.w_n)
+                out.append(DifferentialBlock(name=u.name, A=A, states=tuple(f"{u.name}.{s}" for s in GFL_STATES),
+                                             count=u.count))
         return tuple(out)
 
     def linearise(self, op) -> NetworkFleetStateMatrix:
@@ -370,6 +382,13 @@ class NetworkFleetModel(NetworkModel):
             names = [f"{net.names[c]}.{x}" for x in ("E", "phi", "w")]
             diff_states.append(tuple(names + ([f"coupling.{net.names[c]}.i_d", f"coupling.{net.names[c]}.i_q"]
                                               if current_state else [])))
+        from .gfl import GFL_STATES, differential_expr
+
+        for u in net.gfls:
+            if u.count > 1:
+                diff.append((u.name, differential_expr(u, v_re[u.node], v_im[u.node], w_e, p=net.p, V_n=net.V_n,
+                                                       w_n=net.w_n)))
+                diff_states.append(tuple(f"{u.name}.{s}" for s in GFL_STATES))
         outputs = dict(sl.outputs)
         outputs["P"] = sl.outputs["P"] / ca.DM(k)
         outputs["Q"] = sl.outputs["Q"] / ca.DM(k)

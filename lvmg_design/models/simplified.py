@@ -634,7 +634,8 @@ def solve_operating_point(bus: CommonBus, method: str, analytic, exact) -> Opera
     if gfl:                  # the GFL units' constant injections: P_L, Q_L are the loads' own (docs/gfl.md)
         P_L -= sum(t.Pn for t in gfl)
         Q_L -= sum(t.Qn for t in gfl)
-        extra["gfls"] = [{"name": t.name.removeprefix("gfl:"), "node": t.node, "P": -t.Pn, "Q": -t.Qn,
+        extra["gfls"] = [{"name": t.name.removeprefix("gfl:"), "node": t.node, "count": t.count,
+                          "P": -t.Pn / t.count, "Q": -t.Qn / t.count,
                           "V": float(eq["V_L"]), "w_pll": float(np.asarray(eq["w_e"]).ravel()[0])} for t in gfl]
         warnings.append(GFL_NOTE)
     return OperatingPoint(
