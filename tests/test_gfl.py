@@ -33,15 +33,26 @@ def spec_of(data=None, **changes) -> Spec:
     return Spec.from_mapping(data)
 
 
-@pytest.mark.parametrize("model", NETWORK)
+def detailed_spec(**gfl):
+    data = copy.deepcopy(BASE)
+    for d in data["dgs"]:
+        d["inner"] = "pogaku2007"
+    for g in data["gfls"]:
+        g.update(gfl)
+    return Spec.from_mapping(data)
+
+
+@pytest.mark.parametrize("model", [*NETWORK, "detailed"])
 def test_state_matrix_equals_central_differences_of_the_nonlinear_model(model):
-    spec = spec_of()
+    spec = detailed_spec() if model == "detailed" else spec_of()
     mdl = build_model(spec, model)
     sc = spec.scenarios[0]
     sm = mdl.linearise(mdl.operating_point(sc))
     nl = mdl.nonlinear(sc)
     assert list(nl.states) == list(sm.states)
     assert {"PV1.pll_theta", "PV1.pll_eps", "PV1.V_m", "PV2.pll_theta"} <= set(sm.states)
+    if model == "detailed":
+        assert {"PV1.id", "PV1.iq", "PV1.gamma_d", "PV2.gamma_q"} <= set(sm.states)
     fd = central_jacobian(nl)
     # 1e-6 of each row's largest entry: the central differences' truncation (~1e-12) and round-off
     # (~eps/h ~ 1e-10) of the row scale; the rows span decades (droop filters at 30 1/s, the GFL
@@ -190,3 +201,29 @@ def test_gfl_classes_have_the_expanded_fleets_eigenvalues(model):
     rows_e = {g["name"]: g for g in expanded.operating_point(sc).extra["gfls"]}
     # two Newton solutions of the same power flow to 1e-11 (scaled residual)
     assert rows["PV2"]["P"] == pytest.approx(rows_e["PV2#1"]["P"], rel=1e-9) and rows["PV2"]["count"] == 3
+
+
+def test_detailed_with_stiff_inner_loops_tends_to_network_dynamic():
+    # every inner loop stiffened by the same factor (the droop units' voltage and current loops by
+    # lvmg_design.models.detailed.stiffened, the GFL current loops by their gains): the PLL modes of
+    # detailed converge to network-dynamic's, whose GFL is the ideal current source (G6)
+    from lvmg_design.models.detailed import stiffened
+
+    def pll_modes(spec, model):
+        mdl = build_model(spec, model)
+        res = mdl.modal(mdl.linearise(mdl.operating_point(spec.scenarios[0])))
+        out = [complex(m.eigenvalue) for m in res.modes
+               if sum(v for k, v in m.participation.items() if ".pll_" in k) > 0.5 * sum(m.participation.values())]
+        return np.array(sorted(out, key=lambda z: (z.real, z.imag)))
+
+    ideal = pll_modes(spec_of(), "network-dynamic")
+    errors = []
+    for factor in (1.0, 10.0):
+        spec = stiffened(detailed_spec(current={"kp": 10.5 * factor, "ki": 16000.0 * factor}), factor)
+        lam = pll_modes(spec, "detailed")
+        assert lam.size == ideal.size
+        errors.append(float(np.max(np.abs(lam - ideal) / np.abs(ideal))))
+    # the inner loops' own bandwidths (~1000-6000 1/s at the default gains) are 20-100 x the PLL modes':
+    # the distance falls about as 1/factor (measured 1.0e-3 at x1, 1.4e-4 at x10, 1.4e-5 at x100), so
+    # 10 x stiffer must be below a quarter of it and below 1e-3
+    assert errors[1] < 0.25 * errors[0] and errors[1] < 1e-3, errors

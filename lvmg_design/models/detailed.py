@@ -64,7 +64,7 @@ from ..dynamics import INNER_KINDS
 from ..errors import SpecError
 from ..linear import StateMatrix, SymbolicLinearisation
 from ..spec import Spec
-from .kernel import Layout, dae, lag_states, layout, scales, split_u, unpack_xz
+from .kernel import Layout, dae, gfl_states, lag_states, layout, scales, split_u, unpack_xz
 from .network import (
     Network,
     NetworkModel,
@@ -266,6 +266,11 @@ class DetailedModel(NetworkModel):
         super().__init__(spec, dynamic=True, **kw)
         self.name = NAME
         self.units = inner_of(spec)
+        bad = [(f"gfls[{i}].Cf", f"GFL {g.name!r}: the detailed model takes an L filter (Lf, rLf) for a "
+                "grid-following unit; a filter capacitor is not modelled (omit Cf)")
+               for i, g in enumerate(spec.gfls) if g.Cf is not None]
+        if bad:
+            raise SpecError(bad[:1])
         w_n = spec.system.nominal_frequency
         # the spec as the detailed model sees its couplings: the physical inductors (where the
         # network needs shunts depends on them: a virtual resistive coupling is still an inductor)
@@ -297,17 +302,24 @@ class DetailedModel(NetworkModel):
         import casadi as ca
 
         kw = dict(kw or {})
-        N = net_phys.N
+        N, G = net_phys.N, net_phys.G
         lay = layout(net_phys, dynamic=True)
-        x_net = ca.vertcat(x[0:3 * N], x[11 * N:])
+        x_net = ca.vertcat(x[0:3 * N], x[11 * N:8 * N + lay.nx])
+        x_cur = x[8 * N + lay.nx:]                      # GFL current loops (lvmg_design.models.gfl.current_loop)
         x_dg, v_re, v_im, i_re, i_im = unpack_xz(x_net, z, lay)
         inv = inverter_equations(net_phys, x_dg, x[3 * N:11 * N], i_re[0:N], i_im[0:N], w_frame, q,
                                  m=kw.pop("m", None), n=kw.pop("n", None), w_f=kw.pop("w_f", None),
                                  online=kw.get("online"), E_s=kw.get("E_s"), w_s=kw.get("w_s"))
         eqs = network_equations(net_phys, x_dg, v_re, v_im, i_re, i_im, w_frame, R_c=q["rLc"], L_c=q["Lc"],
-                                source=(inv["vo_re"], inv["vo_im"]), v_meas=lag_states(x_net, lay), **kw)
+                                source=(inv["vo_re"], inv["vo_im"]), v_meas=lag_states(x_net, lay),
+                                x_gfl=gfl_states(x_net, lay),
+                                gfl_current=(x_cur[0:G], x_cur[G:2 * G]) if G else None, **kw)
         eqs = dict(eqs, f_dg=inv["f"])
         f, g = dae(eqs, lay, *scales(net_phys))
+        if G:
+            from .gfl import current_loop
+
+            f = ca.vertcat(f, current_loop(net_phys.gfls, x_cur, eqs["gfl"], net_phys.w_n))
         return f, g, inv["P"], inv["Q"], v_re, v_im
 
     def _lin_functions_detailed(self, net_phys: Network):
@@ -317,7 +329,7 @@ class DetailedModel(NetworkModel):
 
             lay = layout(net_phys, dynamic=True)
             N = net_phys.N
-            x = ca.SX.sym("x", 8 * N + lay.nx)
+            x = ca.SX.sym("x", 8 * N + lay.nx + 4 * net_phys.G)
             z = ca.SX.sym("z", lay.nz)
             w = ca.SX.sym("w_e")
             f, g, _, _, _, _ = self._equations(net_phys, x, z, w, self._q())
@@ -326,15 +338,17 @@ class DetailedModel(NetworkModel):
         return self._cache[key]
 
     def state_names(self, net: Network, lay: Layout) -> list[str]:
+        from .gfl import CURRENT_STATES
+
         base = super().state_names(net, lay)
         N = net.N
         inner = [f"{u}.{k}" for k in INNER_STATES for u in net.names]
-        return base[:3 * N] + inner + base[3 * N:]
+        return base[:3 * N] + inner + base[3 * N:] + [f"{g.name}.{k}" for k in CURRENT_STATES for g in net.gfls]
 
     def null_vector(self, lay: Layout, i: np.ndarray) -> np.ndarray:
         v = super().null_vector(lay, i)
         N = lay.N
-        return np.concatenate([v[:3 * N], np.zeros(8 * N), v[3 * N:]])
+        return np.concatenate([v[:3 * N], np.zeros(8 * N), v[3 * N:], np.zeros(4 * lay.G)])  # PLL-frame currents
 
     def _equilibrium_xz(self, pf: dict, lay: Layout) -> tuple[np.ndarray, np.ndarray]:
         x, z = super()._equilibrium_xz(pf, lay)
@@ -342,7 +356,23 @@ class DetailedModel(NetworkModel):
         N = net.N
         xin = np.asarray(inner_equilibrium(pf["E"], pf["phi"], pf["w_e"], i[:N].real, i[:N].imag, self._q(),
                                            net.w_n), dtype=float).ravel()
-        return np.concatenate([x[:3 * N], xin, x[3 * N:]]), z
+        return np.concatenate([x[:3 * N], xin, x[3 * N:], self._current_rest(net, pf["v"], pf["w_e"])]), z
+
+    @staticmethod
+    def _current_rest(net: Network, v, w_e):
+        """The GFL current-loop states at rest (numbers or CasADi, from the node voltages and ``ω_e``)."""
+        if not net.G:
+            return np.zeros(0)
+        import casadi as ca
+
+        from .gfl import current_equilibrium, equations, equilibrium_states
+
+        num = isinstance(v, np.ndarray)
+        v_re, v_im = (ca.DM(v.real), ca.DM(v.imag)) if num else v
+        x_g = equilibrium_states(net.gfls, v_re, v_im, w_e, net.w_n)
+        eqs = equations(net.gfls, x_g, v_re, v_im, w_e, K=net.K, p=net.p, V_n=net.V_n, w_n=net.w_n)
+        rest = current_equilibrium(net.gfls, eqs, w_e, net.w_n)
+        return np.array(ca.evalf(rest), dtype=float).ravel() if num else rest
 
     def linearise(self, op: OperatingPoint) -> StateMatrix:
         """``A = f_x − f_z·g_z⁻¹·g_x`` of the detailed DAE at the power-flow point, by CasADi AD."""
@@ -396,7 +426,7 @@ class DetailedModel(NetworkModel):
         q = self.with_coupling(self._q(), net.names, R, L)
         m = col(params.get("m"), net.m)
         n = col(params.get("n"), net.n)
-        xs, zs, ws = ca.SX.sym("x", 8 * N + lay.nx), ca.SX.sym("z", lay.nz), ca.SX.sym("w")
+        xs, zs, ws = ca.SX.sym("x", 8 * N + lay.nx + 4 * lay.G), ca.SX.sym("z", lay.nz), ca.SX.sym("w")
         f, g, *_ = self._equations(net_phys, xs, zs, ws, q, {"m": m, "n": n})
         fx, fz, gx, gz = ca.jacobian(f, xs), ca.jacobian(f, zs), ca.jacobian(g, xs), ca.jacobian(g, zs)
         A_s = fx - ca.mtimes(fz, ca.solve(gz, gx)) if lay.nz else fx
@@ -405,10 +435,16 @@ class DetailedModel(NetworkModel):
         xin = inner_equilibrium(E, phi, w_e, i_re[0:N], i_im[0:N], q, net.w_n)
         x_u = ca.vertcat(E, phi, w_e * ca.DM.ones(N), xin, i_re[d], i_im[d],
                          *[ca.sqrt(v_re[k] ** 2 + v_im[k] ** 2) for k, _ in net_phys.injections])
-        z_u = ca.vertcat(v_re, v_im, *([i_re[a], i_im[a]] if a else []))
-        A = ca.substitute([A_s], [ca.vertcat(xs, zs, ws)], [ca.vertcat(x_u, z_u, w_e)])[0]
         vnull = ca.vertcat(ca.DM.zeros(N), ca.DM.ones(N), ca.DM.zeros(9 * N), -i_im[d], i_re[d],
                            ca.DM.zeros(lay.ninj))
+        if lay.G:
+            from .gfl import equilibrium_states, null_entries
+
+            x_u = ca.vertcat(x_u, equilibrium_states(net_phys.gfls, v_re, v_im, w_e, net.w_n),
+                             self._current_rest(net_phys, (v_re, v_im), w_e))
+            vnull = ca.vertcat(vnull, ca.DM(null_entries(lay.G)), ca.DM.zeros(4 * lay.G))
+        z_u = ca.vertcat(v_re, v_im, *([i_re[a], i_im[a]] if a else []))
+        A = ca.substitute([A_s], [ca.vertcat(xs, zs, ws)], [ca.vertcat(x_u, z_u, w_e)])[0]
         k = N
         keep = [j for j in range(A.shape[0]) if j != k]
         AD = A[:, keep]
@@ -456,7 +492,7 @@ class DetailedModel(NetworkModel):
         lay = layout(net_phys, dynamic=True)
         N, w_e = net_phys.N, pf["w_e"]
         params = self.parameter_names(net_phys)
-        nx = 8 * N + lay.nx
+        nx = 8 * N + lay.nx + 4 * lay.G
         xs, zs, ps = ca.SX.sym("x", nx), ca.SX.sym("z", lay.nz), ca.SX.sym("p", len(params))
         pv = {name: ps[k] for k, name in enumerate(params)}
 
@@ -476,6 +512,9 @@ class DetailedModel(NetworkModel):
               "L_b": per_branch("L") if net_phys.branches else None,
               "load_scale": pv["load_scale"], "E_s": pv["E_s"], "w_s": pv["w_s"],
               "injections": self.injection_parameters(net_phys, pv)}
+        if net_phys.gfls:
+            kw["gfl_params"] = {k: ca.vertcat(*[pv[f"{g.name}.{k}"] for g in net_phys.gfls])
+                                for k in ("P", "Q", "online")}
         f, g, P, Q, vr, vi = self._equations(net_phys, xs, zs, w_e, q, kw)
         V = ca.sqrt(vr**2 + vi**2)
         Fs = ca.Function("fxz", [xs, zs, ps], [f, g, ca.jacobian(g, zs), P, Q, V])

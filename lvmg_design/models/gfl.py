@@ -110,7 +110,7 @@ def equilibrium_states(units, v_re, v_im, w_e, w_n: float):
 
 
 def equations(units, x_gfl, v_re, v_im, w_frame, *, K: int, p: float, V_n: float, w_n: float,
-              P=None, Q=None, online=None, kp=None, ki=None) -> dict:
+              P=None, Q=None, online=None, kp=None, ki=None, i_dq=None) -> dict:
     """(G1)-(G6) of every unit: state derivatives, the currents injected at each node, the powers.
 
     Parameters
@@ -124,12 +124,16 @@ def equations(units, x_gfl, v_re, v_im, w_frame, *, K: int, p: float, V_n: float
     P, Q, online, kp, ki
         Per unit overrides (CasADi expressions: the simulation's parameters, the design NLP); default
         the units' values.
+    i_dq
+        ``(i_d, i_q)``: the current the unit actually injects, in its PLL frame (``detailed``: the
+        filter-inductor current); default the reference (G5), the ideal current source (G6).
 
     Returns
     -------
     dict
         ``f`` (3G), ``inj_re``, ``inj_im`` (K: current injected into each node), ``P``, ``Q`` (G: the
-        power each unit delivers at its node), ``w_pll`` (G).
+        power each unit delivers at its node), ``w_pll`` (G), ``i_ref`` (the reference (G5)),
+        ``v_d``, ``v_q`` (G1).
     """
     import casadi as ca
 
@@ -151,12 +155,55 @@ def equations(units, x_gfl, v_re, v_im, w_frame, *, K: int, p: float, V_n: float
     w_pll = w_i + kp * v_q / V_n                                                      # (G2)
     P_ref = P + _col([u.Dp for u in units]) * (w_n - w_i)                             # (G4)
     Q_ref = Q + _col([u.Dq for u in units]) * (V_n - V_m)
-    i_d, i_q = P_ref / (p * V_m), -Q_ref / (p * V_m)                                  # (G5)
+    i_d_ref, i_q_ref = P_ref / (p * V_m), -Q_ref / (p * V_m)                          # (G5)
+    i_d, i_q = (i_d_ref, i_q_ref) if i_dq is None else i_dq
     i_re, i_im = online * (c * i_d - s * i_q), online * (s * i_d + c * i_q)          # (G6)
     f = ca.vertcat(w_pll - w_frame, v_q / V_n, _col([u.w_v for u in units]) * (v_d - V_m))
     return {"f": f, "inj_re": ca.mtimes(U, i_re), "inj_im": ca.mtimes(U, i_im),
             "P": p * (vr * i_re + vi * i_im), "Q": p * (vi * i_re - vr * i_im), "w_pll": w_pll,
-            "v_d": v_d, "v_q": v_q}
+            "v_d": v_d, "v_q": v_q, "i_ref": (i_d_ref, i_q_ref)}
+
+
+#: the current-loop states of one GFL unit in ``detailed`` (each block of G entries, PLL frame)
+CURRENT_STATES = ("id", "iq", "gamma_d", "gamma_q")
+
+
+def current_loop(units, x_cur, eqs: dict, w_n: float, *, kpc=None, kic=None):
+    """(G7) The PI current loop and ``Lf`` filter of every unit (``detailed``), in its PLL frame.
+
+    ``x_cur = [i_d, i_q, γ_d, γ_q]`` (4G): the filter-inductor current (injected into the node) and
+    the PI integrators; ``eqs`` from :func:`equations` with ``i_dq`` these currents. The inverter
+    voltage is the PI output with decoupling at ``ω_n`` and feed-forward of the measured node voltage
+    (PowerSimulationsDynamics.jl ``CurrentModeControl`` with ``kffv = 1``; Pogaku 2007's current loop):
+    ``v_i = v_dq + jω_n·L_f·i + kpc·(i* − i) + kic·γ``, ``dγ/dt = i* − i``, and the filter in the PLL
+    frame (rotating at ``ω_pll``): ``L_f·di/dt = v_i − v_dq − (r_Lf + jω_pll·L_f)·i``. At rest
+    ``i = i*`` and ``kic·γ = (r_Lf + j(ω_e − ω_n)·L_f)·i``.
+    """
+    G = len(units)
+    i_d, i_q, g_d, g_q = (x_cur[k * G:(k + 1) * G] for k in range(4))
+    Lf, rLf = _col([u.Lf for u in units]), _col([u.rLf for u in units])
+    kpc = _col([u.kpc for u in units]) if kpc is None else kpc
+    kic = _col([u.kic for u in units]) if kic is None else kic
+    r_d, r_q = eqs["i_ref"]
+    e_d, e_q = r_d - i_d, r_q - i_q
+    w = eqs["w_pll"]
+    # v_i − v_dq: the feed-forward cancels the node voltage
+    u_d = -w_n * Lf * i_q + kpc * e_d + kic * g_d
+    u_q = w_n * Lf * i_d + kpc * e_q + kic * g_q
+    import casadi as ca
+
+    return ca.vertcat((u_d - rLf * i_d + w * Lf * i_q) / Lf, (u_q - rLf * i_q - w * Lf * i_d) / Lf, e_d, e_q)
+
+
+def current_equilibrium(units, eqs: dict, w_e, w_n: float):
+    """``[i_d, i_q, γ_d, γ_q]`` at rest (:func:`current_loop` with ``d/dt = 0``), given the reference."""
+    import casadi as ca
+
+    Lf, rLf = _col([u.Lf for u in units]), _col([u.rLf for u in units])
+    kic = _col([u.kic for u in units])
+    i_d, i_q = eqs["i_ref"]
+    dw = w_e - w_n
+    return ca.vertcat(i_d, i_q, (rLf * i_d - dw * Lf * i_q) / kic, (rLf * i_q + dw * Lf * i_d) / kic)
 
 
 def null_entries(G: int) -> np.ndarray:

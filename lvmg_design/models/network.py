@@ -262,7 +262,7 @@ def network_equations(net: Network, x_dg, v_re, v_im, i_re, i_im, w_frame, *, R_
                       m=None, n=None, w_f=None, online=None, R_b=None, L_b=None, load_scale=None,
                       E_s=None, w_s=None, power_at: str = "terminal", w_react=None,
                       source=None, injections=None, injections_linear: bool = False,
-                      v_meas=None, x_gfl=None, gfl_params=None) -> dict[str, Any]:
+                      v_meas=None, x_gfl=None, gfl_params=None, gfl_current=None) -> dict[str, Any]:
     """The nonlinear network-and-droop equations of both fidelities (CasADi expressions).
 
     Every parameter defaults to the value in ``net`` and may be a CasADi expression instead
@@ -319,6 +319,9 @@ def network_equations(net: Network, x_dg, v_re, v_im, i_re, i_im, w_frame, *, R_
         their equilibrium values at the node voltages and ``w_frame`` (the power flow).
     gfl_params
         Per GFL unit overrides ``{"P", "Q", "online"}`` (CasADi expressions: the simulation's parameters).
+    gfl_current
+        ``(i_d, i_q)`` per GFL unit in its PLL frame: the current injected (``detailed``'s filter current);
+        default the ideal current source at the reference.
 
     Returns
     -------
@@ -389,7 +392,7 @@ def network_equations(net: Network, x_dg, v_re, v_im, i_re, i_im, w_frame, *, R_
         if x_gfl is None:
             x_gfl = gfl_mod.equilibrium_states(net.gfls, v_re, v_im, w_frame, net.w_n)
         gfl = gfl_mod.equations(net.gfls, x_gfl, v_re, v_im, w_frame, K=net.K, p=net.p, V_n=net.V_n,
-                                w_n=net.w_n, **(gfl_params or {}))
+                                w_n=net.w_n, i_dq=gfl_current, **(gfl_params or {}))
         kcl_re, kcl_im = kcl_re + gfl["inj_re"], kcl_im + gfl["inj_im"]
     ic_re, ic_im = i_re[0:N], i_im[0:N]
     if power_at == "terminal":
@@ -407,7 +410,7 @@ def network_equations(net: Network, x_dg, v_re, v_im, i_re, i_im, w_frame, *, R_
     if v_meas is not None and net.injections:
         out["f_inj"] = ca.vertcat(*f_inj)
     if gfl is not None:
-        out.update(f_gfl=gfl["f"], P_gfl=gfl["P"], Q_gfl=gfl["Q"])
+        out.update(f_gfl=gfl["f"], P_gfl=gfl["P"], Q_gfl=gfl["Q"], gfl=gfl)
     return out
 
 
