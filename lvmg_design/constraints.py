@@ -30,8 +30,11 @@ from .spec import Constraints
 #: a mode is a droop mode when at least this share of its participation lies in droop states
 #: (a majority: the mode is seen mostly in the powers, voltages and frequencies of the DGs)
 DROOP_SHARE = 0.5
-#: the power-controller (droop) states of a DG, the last component of a state name (``DG1.phi``)
-DROOP_STATES = ("E", "phi", "w")
+#: the power-controller (droop) states of a DG, the last component of a state name (``DG1.phi``), and
+#: the PLL states of a grid-following unit (``PV3.pll_theta``, docs/gfl.md): a PLL mode is a system
+#: mode (the unit's synchronisation to the voltage the droop units form), so the damping floor holds
+#: for it as for a droop mode; the GFL's voltage filter and current loop are not among them
+DROOP_STATES = ("E", "phi", "w", "pll_theta", "pll_eps")
 
 
 def is_droop_state(name: str) -> bool:
@@ -63,7 +66,8 @@ def damping_rule_text(rule: str) -> str:
     """The rule in plain words, for output."""
     if rule == "all":
         return "damping floor on every mode (constraints.damping_modes: all)"
-    return (f"damping floor on the droop modes (participation in the DGs' E, phi, w >= {DROOP_SHARE:.0%}); "
+    return (f"damping floor on the droop modes (participation in the DGs' E, phi, w and the GFLs' PLL states "
+            f">= {DROOP_SHARE:.0%}); "
             "network current modes meet the decay floor only (constraints.damping_modes: droop)")
 
 

@@ -227,3 +227,23 @@ def test_detailed_with_stiff_inner_loops_tends_to_network_dynamic():
     # the distance falls about as 1/factor (measured 1.0e-3 at x1, 1.4e-4 at x10, 1.4e-5 at x100), so
     # 10 x stiffer must be below a quarter of it and below 1e-3
     assert errors[1] < 0.25 * errors[0] and errors[1] < 1e-3, errors
+
+
+@pytest.mark.parametrize("model", [*NETWORK, "detailed"])
+def test_study_batch_evaluates_gfl_specs_as_the_full_model(model):
+    from lvmg_design.models.network_batch import INNER_PARAMS, DetailedBatch, NetworkBatch
+
+    spec = detailed_spec() if model == "detailed" else spec_of()
+    batch = DetailedBatch(spec) if model == "detailed" else NetworkBatch(spec, model)
+    net = batch.scenarios[0].net
+    p = np.concatenate([net.R_c, net.L_c, net.m, net.n, [b.R for b in net.branches], [b.L for b in net.branches]])
+    if model == "detailed":
+        p = np.concatenate([p, *[batch.inner_nominal[k] for k in INNER_PARAMS]])
+    res = batch.evaluate(0, p)
+    full = batch.evaluate_spec(spec, 0)
+    lam, ref = np.sort_complex(res["lam"]), np.sort_complex(full["lam"])
+    # the same equations compiled twice (parameters symbolic in the batch), each eigenvalue relative to
+    # max(1, |λ|): measured 2e-15 (static), 0 (dynamic), 1.5e-8 (detailed, whose stiff A (shunt modes near
+    # -2e10) LAPACK resolves to ~eps·‖A‖ times the conditioning of the inner-loop modes); 1e-6 leaves room
+    assert np.max(np.abs(lam - ref) / np.maximum(1.0, np.abs(ref))) < 1e-6
+    assert res["droop"].sum() == full["droop"].sum()      # the PLL states count as droop (control) states

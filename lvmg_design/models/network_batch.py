@@ -33,7 +33,7 @@ from ..linear import reduce
 from ..newton import damped_newton
 from ..spec import Spec
 from .detailed import INNER_PARAMS, DetailedModel, inner_equilibrium
-from .kernel import dae, layout, pf_residual, scales, split_u, unpack_xz
+from .kernel import dae, gfl_states, layout, pf_residual, scales, split_u, unpack_xz
 from .network import (
     Network,
     NetworkModel,
@@ -160,13 +160,19 @@ class NetworkBatch:
         xs, zs, ws = ca.SX.sym("x", lay.nx), ca.SX.sym("z", lay.nz), ca.SX.sym("w")
         x_dg_s, vr, vi, ir, ii = unpack_xz(xs, zs, lay)
         eqs = network_equations(net, x_dg_s, vr, vi, ir, ii, ws,
-                                w_react=self.model._w_react(ws, net, x_dg_s), **kw)
+                                w_react=self.model._w_react(ws, net, x_dg_s), x_gfl=gfl_states(xs, lay), **kw)
         f, g = dae(eqs, lay, *scales(net))
         return lay, _jacobians(f, g, xs, zs, ws, p), None
 
     def _state(self, sc: _Scenario, u: np.ndarray, p: np.ndarray, x: np.ndarray) -> np.ndarray:
-        """The DAE state at the power flow ``u`` from network's state ``x = [E, φ, ω, i_dyn]``."""
+        """The DAE state at the power flow ``u`` from network's state ``x = [E, φ, ω, i_dyn, GFL]``."""
         return x
+
+    def _state_names(self, sc: _Scenario, lay) -> list[str]:
+        return self.model.state_names(sc.net, lay)
+
+    def _null_vector(self, sc: _Scenario, lay, i: np.ndarray) -> np.ndarray:
+        return self.model.null_vector(lay, i)
 
     # -- parameters --------------------------------------------------------------------------
     def parameter_vector(self, s: int, cls: dict, k: int) -> np.ndarray:
@@ -226,14 +232,22 @@ class NetworkBatch:
             return None
         _, _, P, Q = (a.ravel() for a in both(u))
         d, a = list(lay.dyn), list(lay.alg)
-        x = self._state(sc, u, p, np.concatenate([E, phi, np.full(N, w_e), i[d].real, i[d].imag]))
+        x = np.concatenate([E, phi, np.full(N, w_e), i[d].real, i[d].imag])
+        if lay.G:                                  # the PLLs locked at the sample's w_e (models.gfl)
+            from .gfl import equilibrium_states
+
+            x = np.concatenate([x, np.array(equilibrium_states(net.gfls, v.real, v.imag, w_e, net.w_n)).ravel()])
+        x = self._state(sc, u, p, x)
         z = np.concatenate([v.real, v.imag, i[a].real, i[a].imag])
         fx, fz, gx, gz = sc.G(x, z, w_e, p, outputs=(2, 3, 4, 5))
         A = fx - fz @ np.linalg.solve(gz, gx) if lay.nz else fx
-        A_r = reduce(A, self.model.null_vector(lay, i), N)
+        A_r = reduce(A, self._null_vector(sc, lay, i), N)
         n = p[3 * N:4 * N]
-        # reduced states: E, phi (the reference angle N removed), w, then the inductor currents
-        droop = np.concatenate([np.ones(3 * N - 1, bool), np.zeros(A_r.shape[0] - (3 * N - 1), bool)])
+        # reduced states (the reference angle N removed): the droop (and PLL) states by their names
+        from ..constraints import is_droop_state
+
+        names = self._state_names(sc, lay)
+        droop = np.array([is_droop_state(s) for j, s in enumerate(names) if j != N])
         return {"lam": np.linalg.eigvals(A_r), "w_e": w_e, "E_droop": net.E_s - n * Q, "P": P, "Q": Q,
                 "A_r": A_r, "droop": droop, "E": E, "phi": phi, "v": v, "i": i}
 
@@ -318,17 +332,26 @@ class DetailedBatch(NetworkBatch):
         lay = layout(net_phys, dynamic=True)
         N = net.N
         q = self._inner_q(net, p, kw)
-        xs, zs, ws = ca.SX.sym("x", 8 * N + lay.nx), ca.SX.sym("z", lay.nz), ca.SX.sym("w")
+        xs, zs, ws = ca.SX.sym("x", 8 * N + lay.nx + 4 * lay.G), ca.SX.sym("z", lay.nz), ca.SX.sym("w")
         net_kw = {k: kw[k] for k in ("m", "n", "R_b", "L_b")}
         f, g, *_ = self.model._equations(net_phys, xs, zs, ws, q, net_kw)
-        E, phi, w_e, _, _, i_re, i_im = split_u(u, layout(net, dynamic=False))
+        E, phi, w_e, v_re, v_im, i_re, i_im = split_u(u, layout(net, dynamic=False))
         xin = inner_equilibrium(E, phi, w_e, i_re[0:N], i_im[0:N], q, net.w_n)
-        return lay, _jacobians(f, g, xs, zs, ws, p), _Dense(ca.Function("inner_p", [u, p], [xin]))
+        # the GFL current loops at rest (models.gfl.current_equilibrium), appended after the network's states
+        cur = self.model._current_rest(net_phys, (v_re, v_im), w_e) if lay.G else ca.SX(0, 1)
+        return lay, _jacobians(f, g, xs, zs, ws, p), _Dense(ca.Function("inner_p", [u, p], [xin, cur]))
 
     def _state(self, sc: _Scenario, u: np.ndarray, p: np.ndarray, x: np.ndarray) -> np.ndarray:
         N = sc.net.N
-        (xin,) = sc.X(u, p)
-        return np.concatenate([x[:3 * N], xin.ravel(), x[3 * N:]])
+        xin, cur = sc.X(u, p)
+        return np.concatenate([x[:3 * N], xin.ravel(), x[3 * N:], cur.ravel()])
+
+    def _state_names(self, sc: _Scenario, lay) -> list[str]:
+        net_phys = self.model.physical_network(_named(self.spec, sc.net.scenario))
+        return self.model.state_names(net_phys, lay)
+
+    def _null_vector(self, sc: _Scenario, lay, i: np.ndarray) -> np.ndarray:
+        return self.model.null_vector(lay, i)
 
     def parameter_vector(self, s: int, cls: dict, k: int) -> np.ndarray:
         """Network's ``p`` then the inner-loop parameters, nominal times the class factors ``cls["inner"]``."""
@@ -337,3 +360,7 @@ class DetailedBatch(NetworkBatch):
         inner = [self.inner_nominal[key] * (np.repeat(f[key][k], self.counts) if key in f else 1.0)
                  for key in INNER_PARAMS]
         return np.concatenate([base, *inner])
+
+
+def _named(spec: Spec, name: str):
+    return next(s for s in spec.scenarios if s.name == name)
