@@ -113,7 +113,7 @@ def study_seconds(spec: Any, samples: int, model: str | None = None) -> float | 
     batched models serve ``spec`` (:func:`lvmg_design.study.needs_per_sample`)."""
     from .study import needs_per_sample
 
-    if not needs_per_sample(spec):
+    if not needs_per_sample(spec, model or spec.analysis.model):
         return None
     return samples * len(spec.scenarios) * per_sample_seconds(estimate_states(spec, model))
 

@@ -146,7 +146,7 @@ def problem_of(spec: Spec, equilibrium: str | None = None, model: str | None = N
         field = "model" if model else "analysis.model"
         raise SpecError([(field, f"study evaluates {', '.join(STUDY_MODELS)}; not {name!r}")])
     varied = tuple(varied_fields(spec))
-    per_sample = needs_per_sample(spec)
+    per_sample = needs_per_sample(spec, name)
     if per_sample:
         _check_share_box(spec, varied)
     inner = [v for v in varied if v.field.startswith("inner.")]
@@ -175,13 +175,16 @@ def problem_of(spec: Spec, equilibrium: str | None = None, model: str | None = N
     )
 
 
-def needs_per_sample(spec: Spec) -> bool:
+def needs_per_sample(spec: Spec, model: str | None = None) -> bool:
     """True when the batched models cannot evaluate ``spec``: a ``secondary`` block, a load with a
-    voltage characteristic (``loads[].model`` other than constant impedance), grid-following units
-    (``gfls``: their PLL states are in the full models only), or a tolerance on a load model's share or
-    exponent (``loads.L1.model.p``). Such a study evaluates every sample through the exact path
-    ``check`` takes (:func:`_per_sample_batch`)."""
-    if spec.secondary is not None or any(not ld.is_impedance for ld in spec.loads) or spec.gfls:
+    voltage characteristic (``loads[].model`` other than constant impedance), or a tolerance on a
+    load model's share or exponent (``loads.L1.model.p``); with grid-following units (``gfls``), the
+    simplified model (its batches have no GFL injections), a tolerance on a GFL field (the network
+    batches vary DG and load fields only) or an unknown ``model`` (None). Such a study evaluates
+    every sample through the exact path ``check`` takes (:func:`_per_sample_batch`)."""
+    if spec.secondary is not None or any(not ld.is_impedance for ld in spec.loads):
+        return True
+    if spec.gfls and (model in (None, "simplified") or any(split_path(p)[0] == "gfls" for p in spec.tolerances)):
         return True
     return any(split_path(p)[0] == "loads" and len(split_path(p)) > 2 and split_path(p)[2] == "model"
                for p in spec.tolerances)

@@ -33,15 +33,26 @@ def spec_of(data=None, **changes) -> Spec:
     return Spec.from_mapping(data)
 
 
-@pytest.mark.parametrize("model", NETWORK)
+def detailed_spec(**gfl):
+    data = copy.deepcopy(BASE)
+    for d in data["dgs"]:
+        d["inner"] = "pogaku2007"
+    for g in data["gfls"]:
+        g.update(gfl)
+    return Spec.from_mapping(data)
+
+
+@pytest.mark.parametrize("model", [*NETWORK, "detailed"])
 def test_state_matrix_equals_central_differences_of_the_nonlinear_model(model):
-    spec = spec_of()
+    spec = detailed_spec() if model == "detailed" else spec_of()
     mdl = build_model(spec, model)
     sc = spec.scenarios[0]
     sm = mdl.linearise(mdl.operating_point(sc))
     nl = mdl.nonlinear(sc)
     assert list(nl.states) == list(sm.states)
     assert {"PV1.pll_theta", "PV1.pll_eps", "PV1.V_m", "PV2.pll_theta"} <= set(sm.states)
+    if model == "detailed":
+        assert {"PV1.id", "PV1.iq", "PV1.gamma_d", "PV2.gamma_q"} <= set(sm.states)
     fd = central_jacobian(nl)
     # 1e-6 of each row's largest entry: the central differences' truncation (~1e-12) and round-off
     # (~eps/h ~ 1e-10) of the row scale; the rows span decades (droop filters at 30 1/s, the GFL
@@ -59,7 +70,7 @@ def test_gfl_power_reduces_what_the_droop_units_share(model):
     op = build_model(spec, model).operating_point(spec.scenarios[0])
     rows = {g["name"]: g for g in op.extra["gfls"]}
     # PV1 has no support: it delivers its set-point exactly (the power flow's residual is ~1e-11)
-    assert rows["PV1"]["P"] == pytest.approx(300, rel=1e-9)
+    assert rows["PV1"]["P"] == pytest.approx(300, rel=1e-9) and rows["PV1"]["count"] == 1
     assert rows["PV1"]["Q"] == pytest.approx(40, rel=1e-9)
     # PV2's support droop: P_ref = P + (w_n - w_e)/m, Q_ref = Q + (V_n - V)/n at the power flow's w_e, V
     assert rows["PV2"]["P"] == pytest.approx(150 + (377 - op.w_e) / 0.01, rel=1e-9)
@@ -150,3 +161,89 @@ def test_bad_gfl_fields_exit_2_naming_the_field(path, value, field, tmp_path, ru
     spec.write_text(yaml.safe_dump(data))
     code, out, err = run_cli("analyze", spec, "--model", "network-static")
     assert code == 2 and field in err and len(err.strip().splitlines()) == 1 and not out
+
+
+def _class_spec():
+    data = copy.deepcopy(BASE)
+    data["gfls"][0].update(count=4, P=60)       # a class of four PV units, one with support and a DG class
+    data["gfls"][1]["count"] = 3
+    data["dgs"][1]["count"] = 2
+    return Spec.from_mapping(data)
+
+
+@pytest.mark.parametrize("model", NETWORK)
+def test_gfl_classes_have_the_expanded_fleets_eigenvalues(model):
+    from lvmg_design.models.network import NetworkModel
+    from lvmg_design.models.network_fleet import NetworkFleetModel
+
+    spec = _class_spec()
+    sc = spec.scenarios[0]
+    fleet = build_model(spec, model)
+    assert isinstance(fleet, NetworkFleetModel)
+    res = fleet.modal(fleet.linearise(fleet.operating_point(sc)))
+    assert any(m.multiplicity == 3 and any(k.startswith("PV1.pll") for k in m.participation)
+               for m in res.eigenvalues)                 # PV1's differential PLL modes, multiplicity count - 1
+    lam = np.concatenate([[complex(m.eigenvalue)] * m.multiplicity for m in res.eigenvalues if not m.structural])
+    expanded = NetworkModel(spec, dynamic=model == "network-dynamic")
+    le = np.linalg.eigvals(expanded.linearise(expanded.operating_point(sc)).A_r)
+    assert lam.size == le.size
+
+    def distance(a, b):
+        return max(np.min(np.abs(b - z)) / max(1.0, abs(z)) for z in a)
+
+    # as tests/test_network_fleet.py: network-static is well conditioned (measured 5e-15 relative);
+    # network-dynamic's expanded matrix is stiff (shunt modes near -1e10) and LAPACK's repeated
+    # eigenvalues of it are accurate to ~1e-8 relative here (measured 4.9e-8)
+    tol = 1e-10 if model == "network-static" else 1e-5
+    assert distance(lam, le) <= tol and distance(le, lam) <= tol
+    # the operating point per unit of each class equals the expanded fleet's units
+    rows = {g["name"]: g for g in fleet.operating_point(sc).extra["gfls"]}
+    rows_e = {g["name"]: g for g in expanded.operating_point(sc).extra["gfls"]}
+    # two Newton solutions of the same power flow to 1e-11 (scaled residual)
+    assert rows["PV2"]["P"] == pytest.approx(rows_e["PV2#1"]["P"], rel=1e-9) and rows["PV2"]["count"] == 3
+
+
+def test_detailed_with_stiff_inner_loops_tends_to_network_dynamic():
+    # every inner loop stiffened by the same factor (the droop units' voltage and current loops by
+    # lvmg_design.models.detailed.stiffened, the GFL current loops by their gains): the PLL modes of
+    # detailed converge to network-dynamic's, whose GFL is the ideal current source (G6)
+    from lvmg_design.models.detailed import stiffened
+
+    def pll_modes(spec, model):
+        mdl = build_model(spec, model)
+        res = mdl.modal(mdl.linearise(mdl.operating_point(spec.scenarios[0])))
+        out = [complex(m.eigenvalue) for m in res.modes
+               if sum(v for k, v in m.participation.items() if ".pll_" in k) > 0.5 * sum(m.participation.values())]
+        return np.array(sorted(out, key=lambda z: (z.real, z.imag)))
+
+    ideal = pll_modes(spec_of(), "network-dynamic")
+    errors = []
+    for factor in (1.0, 10.0):
+        spec = stiffened(detailed_spec(current={"kp": 10.5 * factor, "ki": 16000.0 * factor}), factor)
+        lam = pll_modes(spec, "detailed")
+        assert lam.size == ideal.size
+        errors.append(float(np.max(np.abs(lam - ideal) / np.abs(ideal))))
+    # the inner loops' own bandwidths (~1000-6000 1/s at the default gains) are 20-100 x the PLL modes':
+    # the distance falls about as 1/factor (measured 1.0e-3 at x1, 1.4e-4 at x10, 1.4e-5 at x100), so
+    # 10 x stiffer must be below a quarter of it and below 1e-3
+    assert errors[1] < 0.25 * errors[0] and errors[1] < 1e-3, errors
+
+
+@pytest.mark.parametrize("model", [*NETWORK, "detailed"])
+def test_study_batch_evaluates_gfl_specs_as_the_full_model(model):
+    from lvmg_design.models.network_batch import INNER_PARAMS, DetailedBatch, NetworkBatch
+
+    spec = detailed_spec() if model == "detailed" else spec_of()
+    batch = DetailedBatch(spec) if model == "detailed" else NetworkBatch(spec, model)
+    net = batch.scenarios[0].net
+    p = np.concatenate([net.R_c, net.L_c, net.m, net.n, [b.R for b in net.branches], [b.L for b in net.branches]])
+    if model == "detailed":
+        p = np.concatenate([p, *[batch.inner_nominal[k] for k in INNER_PARAMS]])
+    res = batch.evaluate(0, p)
+    full = batch.evaluate_spec(spec, 0)
+    lam, ref = np.sort_complex(res["lam"]), np.sort_complex(full["lam"])
+    # the same equations compiled twice (parameters symbolic in the batch), each eigenvalue relative to
+    # max(1, |λ|): measured 2e-15 (static), 0 (dynamic), 1.5e-8 (detailed, whose stiff A (shunt modes near
+    # -2e10) LAPACK resolves to ~eps·‖A‖ times the conditioning of the inner-loop modes); 1e-6 leaves room
+    assert np.max(np.abs(lam - ref) / np.maximum(1.0, np.abs(ref))) < 1e-6
+    assert res["droop"].sum() == full["droop"].sum()      # the PLL states count as droop (control) states
