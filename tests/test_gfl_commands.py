@@ -139,3 +139,21 @@ def test_report_has_a_gfl_units_sheet(tmp_path, run_cli):
     assert units["P (kW)"].tolist() == [0.3, 0.15]
     eq = pd.read_csv(target / "gfl_equilibrium.csv")
     assert set(eq["GFL"]) == {"PV1", "PV2"} and "w_pll (rad/s)" in eq
+
+
+def test_study_batches_with_gfls_agree_with_check_of_the_sample(tmp_path):
+    # droop tolerances only: the batched network path (compiled per sample, GFLs at their rest point)
+    # serves the study; its worst sample re-analysed through the full model (build_model, as check)
+    from lvmg_design.analysis import analyze
+    from lvmg_design.spec import load_spec
+    from lvmg_design.study import run_study, sample_spec
+
+    spec = load_spec(_small(tmp_path, tolerances={"dgs.*.m": 0.3}))
+    st = run_study(spec, 6, seed=1)
+    assert not st.problem.per_sample
+    k = st.worst
+    crit = analyze(sample_spec(st.problem, st.factors[k])).scenarios[0].modal.critical
+    # 1e-6 relative: the same equations at the same power flow, each solved by its own Newton to its own
+    # stopping tolerance (measured 1e-7 apart on the decay rate)
+    assert st.values["abscissa"][k, 0] == pytest.approx(crit.re, rel=1e-6)
+    assert st.values["crit_im"][k, 0] == pytest.approx(abs(crit.im), rel=1e-6)
