@@ -139,7 +139,8 @@ def problem_of(spec: Spec, equilibrium: str | None = None, model: str | None = N
         field = "model" if model else "analysis.model"
         raise SpecError([(field, f"study evaluates {', '.join(STUDY_MODELS)}; not {name!r}")])
     varied = tuple(varied_fields(spec))
-    per_sample = needs_per_sample(spec)
+    # the simplified batch's common bus has no GFL injections: per sample, as check (docs/gfl.md)
+    per_sample = needs_per_sample(spec) or (name == "simplified" and bool(spec.gfls))
     if per_sample:
         _check_share_box(spec, varied)
     inner = [v for v in varied if v.field.startswith("inner.")]

@@ -55,7 +55,8 @@ FULL = {
     "lines": [{"name": "l12", "from": "b1", "to": "b2", "R": 0.0815, "X": 0.068},
               {"name": "l12b", "from": "b1", "to": "b2", "R": 0.0815, "L": 0.0002}],
     "scenarios": [{"name": "nominal", "load_scale": 1.0}],
-    "analysis": {"model": "simplified", "equilibrium": "auto"},
+    # network-static: the simplified model refuses a GFL support droop (docs/gfl.md), which this spec sets
+    "analysis": {"model": "network-static", "equilibrium": "auto"},
     "constraints": {"min_decay_rate": 0.1, "min_damping_ratio": 0.01, "max_frequency_deviation": 5.0,
                     "max_voltage_deviation": 10.0, "damping_modes": "droop",
                     "node_voltage": [0.9, 1.1], "max_loading": 1.0, "frequency_band": [370.0, 385.0],

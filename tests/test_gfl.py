@@ -247,3 +247,43 @@ def test_study_batch_evaluates_gfl_specs_as_the_full_model(model):
     # -2e10) LAPACK resolves to ~eps·‖A‖ times the conditioning of the inner-loop modes); 1e-6 leaves room
     assert np.max(np.abs(lam - ref) / np.maximum(1.0, np.abs(ref))) < 1e-6
     assert res["droop"].sum() == full["droop"].sum()      # the PLL states count as droop (control) states
+
+
+def test_simplified_takes_a_gfl_as_a_constant_power_injection():
+    # reference: the same microgrid whose constant-power load at bus2 draws the GFL's set-point less
+    data = copy.deepcopy(BASE)
+    data["gfls"] = [{"name": "PV1", "node": "bus2", "P": 300, "Q": 50}]
+    data["loads"].append({"name": "cp", "node": "bus2", "P": 800, "Q": 150, "model": {"z": 0, "i": 0, "p": 1}})
+    ref = copy.deepcopy(data)
+    ref["gfls"] = []
+    ref["loads"][-1].update(P=500, Q=100)
+    sc = Spec.from_mapping(data).scenarios[0]
+    results = []
+    for d in (data, ref):
+        mdl = build_model(Spec.from_mapping(d), "simplified")
+        op = mdl.operating_point(sc)
+        results.append((op, np.sort_complex(np.linalg.eigvals(mdl.linearise(op).A_r))))
+    (op_g, lam_g), (op_r, lam_r) = results
+    # the same equations (a constant-power part of -300 W, -50 var at the common bus): two Newton solves
+    # to 1e-12, so 1e-9 relative
+    np.testing.assert_allclose(op_g.P, op_r.P, rtol=1e-9)
+    np.testing.assert_allclose(lam_g, lam_r, rtol=1e-9)
+    # P_L is the loads' own power (the GFL's injection is reported apart) and the output says how
+    assert op_g.P_L == pytest.approx(op_r.P_L + 300, rel=1e-9)
+    assert op_g.extra["gfls"][0]["P"] == 300
+    assert any("constant P/Q injections" in w for w in op_g.warnings)
+
+
+def test_simplified_refuses_a_gfl_support_droop(tmp_path, run_cli):
+    import yaml
+
+    path = tmp_path / "support.yaml"
+    path.write_text(yaml.safe_dump(BASE))                # PV2 has a support droop
+    code, out, err = run_cli("analyze", path, "--model", "simplified")
+    assert code == 2 and "gfls[1].support" in err and "network-static" in err and not out
+    code, out, err = run_cli("analyze", path, "--model", "network-static", "--json")
+    assert code == 0
+    import json
+
+    rows = json.loads(out)["scenarios"][0]["equilibrium"]["gfls"]
+    assert [r["name"] for r in rows] == ["PV1", "PV2"]

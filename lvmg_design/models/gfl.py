@@ -258,6 +258,23 @@ def require_grid_forming(spec, scenario: str = "nominal") -> None:
         scenario=scenario)
 
 
+def refuse_support_in_simplified(spec) -> None:
+    """``SpecError`` naming ``gfls[i].support`` where the simplified model is asked for a GFL with a support droop.
+
+    The common-bus method takes a GFL unit as a constant P/Q injection (its set-point); a support droop
+    makes the injection follow the frequency, which that method has no place for at its load bus (the
+    frequency is a state of each droop unit only), so the simplified model refuses it rather than drop it.
+    """
+    bad = [(f"gfls[{i}].support", f"GFL {g.name!r} has a support droop, which the simplified common-bus model "
+            "cannot represent (it takes a GFL as a constant P/Q injection); use --model network-static, "
+            "network-dynamic or detailed")
+           for i, g in enumerate(spec.gfls) if g.support is not None and (g.support.m or g.support.n)]
+    if bad:
+        from ..errors import SpecError
+
+        raise SpecError(bad[:1])
+
+
 def operating_rows(net, pf: dict) -> list[dict]:
     """Per GFL unit (or class: ``count`` units) at the power flow: node, ``P``, ``Q`` delivered by ONE unit,
     node voltage and angle, PLL frequency (``ω_e`` at every equilibrium)."""

@@ -470,6 +470,9 @@ class SimplifiedModel:
     name = "simplified"
 
     def __init__(self, spec: Spec, equilibrium: str | None = None):
+        from .gfl import refuse_support_in_simplified
+
+        refuse_support_in_simplified(spec)
         self.spec = spec
         self.equilibrium = equilibrium or spec.analysis.equilibrium
         self.offsets: tuple | None = None     # (dw_s, dE_s) per unit: secondary control (lvmg_design.secondary)
