@@ -669,7 +669,10 @@ def run_study(spec: Spec, samples: int, seed: int = 0, scheduler: str | None = N
     if zero:
         notes.append(f"a relative tolerance on a zero value varies nothing: {', '.join(zero)}")
     if problem.per_sample:
-        notes.append("secondary loops or voltage-dependent loads: every sample through check's exact path "
+        why = ("GFL units in the simplified model" if problem.model == "simplified" and problem.spec is not None
+               and problem.spec.gfls and not needs_per_sample(problem.spec)
+               else "secondary loops or voltage-dependent loads")
+        notes.append(f"{why}: every sample through check's exact path "
                      f"(build the model, analyse, margins), in batches of {NETWORK_BATCH}")
     elif problem.model != "simplified":
         notes.append(f"{problem.model}: the shunt resistances of inductive nodes keep their nominal values")

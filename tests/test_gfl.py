@@ -134,6 +134,10 @@ def test_gfl_alone_in_an_island_exits_1(tmp_path, run_cli):
             code, out, err = run_cli(command, path, "--model", model)
             assert code == 1, (command, model, err)
             assert "no grid-forming unit" in err and "PV1" in err
+    for argv in (["min-Z"], ["max-droop"], ["simulate", "--t-end", "0.1"], ["study", "--samples", "2"],
+                 ["sweep", "--param", "gfls.PV1.P", "--from", "100", "--to", "200", "--steps", "2"]):
+        code, out, err = run_cli(argv[0], path, *argv[1:], "--model", "network-static")
+        assert code == 1 and "no grid-forming unit" in err, (argv, err)
 
 
 @pytest.mark.parametrize("path,value,field", [

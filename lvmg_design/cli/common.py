@@ -85,6 +85,9 @@ def load(spec_path: str, overrides: dict[str, Any] | None = None):
     from ..limits import before_work
 
     before_work(spec)       # option ranges, work budgets, --report/--plot/--out paths: exit 2 before work
+    from ..models.gfl import require_grid_forming
+
+    require_grid_forming(spec, spec.scenarios[0].name)   # GFL units alone: no operating point, exit 1
     return spec
 
 
