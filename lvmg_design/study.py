@@ -146,6 +146,7 @@ def problem_of(spec: Spec, equilibrium: str | None = None, model: str | None = N
         field = "model" if model else "analysis.model"
         raise SpecError([(field, f"study evaluates {', '.join(STUDY_MODELS)}; not {name!r}")])
     varied = tuple(varied_fields(spec))
+    # the simplified batch's common bus has no GFL injections: per sample, as check (docs/gfl.md)
     per_sample = needs_per_sample(spec, name)
     if per_sample:
         _check_share_box(spec, varied)
@@ -679,7 +680,11 @@ def run_study(spec: Spec, samples: int, seed: int = 0, scheduler: str | None = N
     if zero:
         notes.append(f"a relative tolerance on a zero value varies nothing: {', '.join(zero)}")
     if problem.per_sample:
-        notes.append("secondary loops, voltage-dependent loads or GFL units: every sample through check's exact path "
+        why = ("GFL units (the simplified model, or a toleranced GFL field)"
+               if problem.spec is not None and problem.spec.gfls and not needs_per_sample(
+                   problem.spec.model_copy(update={"gfls": []}), problem.model)
+               else "secondary loops or voltage-dependent loads")
+        notes.append(f"{why}: every sample through check's exact path "
                      f"(build the model, analyse, margins), in batches of {NETWORK_BATCH}")
     elif problem.model != "simplified":
         notes.append(f"{problem.model}: the shunt resistances of inductive nodes keep their nominal values")
