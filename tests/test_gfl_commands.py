@@ -157,3 +157,22 @@ def test_study_batches_with_gfls_agree_with_check_of_the_sample(tmp_path):
     # stopping tolerance (measured 1e-7 apart on the decay rate)
     assert st.values["abscissa"][k, 0] == pytest.approx(crit.re, rel=1e-6)
     assert st.values["crit_im"][k, 0] == pytest.approx(abs(crit.im), rel=1e-6)
+
+
+def test_cigre_lv_pv_example_binds_on_the_pv_plls():
+    # docs/gfl_anchor.md: the CIGRE LV island with one battery and ten PV units; its least-damped
+    # controller mode is the PV fleet's PLL mode (ζ ≈ 0.37), the battery's own modes are real
+    from lvmg_design.analysis import analyze
+    from lvmg_design.constraints import is_droop_state
+    from lvmg_design.spec import load_spec
+
+    spec = load_spec(ROOT / "problems" / "cigre_lv_pv.yaml")
+    spec = spec.edited(lambda d: d.update(scenarios=[{"name": "light", "load_scale": 0.25}]))
+    res = analyze(spec).scenarios[0]
+    assert res.stable
+    mode = min((m for m in res.modal.modes if m.participation), key=lambda m: m.damping_ratio
+               if sum(v for k, v in m.participation.items() if is_droop_state(k)) > 0.5 else 2.0)
+    pll = sum(v for k, v in mode.participation.items() if "pll_" in k)
+    assert pll > 0.5 * sum(mode.participation.values())
+    # the numbers recorded in the docs page (1e-3: the page rounds to four digits)
+    assert mode.damping_ratio == pytest.approx(0.3741, abs=1e-3)
