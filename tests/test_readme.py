@@ -122,9 +122,10 @@ def test_the_spec_reference_has_every_key_of_a_full_spec():
     from lvmg_reference import spec_rows
 
     keys = {row[0][1] for row in spec_rows()}
-    for name in ("paper_detailed.yaml", "paper_tolerance_robust.yaml", "cigre_lv_residential.yaml"):
+    for name in ("paper_detailed.yaml", "paper_tolerance_robust.yaml", "cigre_lv_residential.yaml", "paper_gfl.yaml"):
         spec = load_spec(ROOT / "problems" / name)
-        lists = {"dgs": spec.dgs, "loads": spec.loads, "lines": spec.lines, "scenarios": spec.scenarios}
+        lists = {"dgs": spec.dgs, "gfls": spec.gfls, "loads": spec.loads, "lines": spec.lines,
+                 "scenarios": spec.scenarios}
         for row in input_rows(spec):
             path = row["field"]
             for key, items in lists.items():                  # dgs.DG1.m -> dgs[].m
