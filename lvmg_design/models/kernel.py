@@ -86,6 +86,9 @@ def xz_of(E, phi, w, v_re, v_im, i_re, i_im, lay: Layout, net: Network | None = 
     if lay.G:                          # the PLLs locked at ω_e (lvmg_design.models.gfl)
         from .gfl import equilibrium_states
 
+        if net is None:
+            raise ValueError("xz_of: the layout has GFL units; pass the network (net=...)")
+
         x = ca.vertcat(x, equilibrium_states(net.gfls, v_re, v_im, w[0], net.w_n))
     z = ca.vertcat(v_re, v_im, i_re[a] if a else ca.SX(0, 1), i_im[a] if a else ca.SX(0, 1))
     return x, z
@@ -113,6 +116,9 @@ def dae(eqs: dict, lay: Layout, I_ref: float, V_ref: float):
     import casadi as ca
 
     d, a = list(lay.dyn), list(lay.alg)
+    if lay.G and not eqs.get("gfl_from_states"):
+        # the GFL rows at their equilibrium values would differentiate to a wrong state matrix, silently
+        raise ValueError("dae: the network has GFL units; pass x_gfl=gfl_states(x, lay) to network_equations")
     f = ca.vertcat(eqs["f_dg"], *(
         [eqs["drop_re"][d] / eqs["L"][d], eqs["drop_im"][d] / eqs["L"][d]] if d else []),
         *([eqs["f_inj"]] if lay.ninj else []), *([eqs["f_gfl"]] if lay.G else []))

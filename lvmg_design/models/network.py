@@ -389,6 +389,7 @@ def network_equations(net: Network, x_dg, v_re, v_im, i_re, i_im, w_frame, *, R_
     if net.gfls:                      # grid-following units: currents injected at their nodes (G6)
         from . import gfl as gfl_mod
 
+        x_gfl_given = x_gfl is not None
         if x_gfl is None:
             x_gfl = gfl_mod.equilibrium_states(net.gfls, v_re, v_im, w_frame, net.w_n)
         gfl = gfl_mod.equations(net.gfls, x_gfl, v_re, v_im, w_frame, K=net.K, p=net.p, V_n=net.V_n,
@@ -410,7 +411,7 @@ def network_equations(net: Network, x_dg, v_re, v_im, i_re, i_im, w_frame, *, R_
     if v_meas is not None and net.injections:
         out["f_inj"] = ca.vertcat(*f_inj)
     if gfl is not None:
-        out.update(f_gfl=gfl["f"], P_gfl=gfl["P"], Q_gfl=gfl["Q"], gfl=gfl)
+        out.update(f_gfl=gfl["f"], P_gfl=gfl["P"], Q_gfl=gfl["Q"], gfl=gfl, gfl_from_states=x_gfl_given)
     return out
 
 
