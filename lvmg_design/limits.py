@@ -141,13 +141,17 @@ def estimate_states(spec: Any, model: str | None = None, expanded: bool = False)
 
         # simulate (``expanded``) integrates every unit of a class, whatever path the analysis takes
         return 3 * (len(spec.dgs) if uses_fleet_path(spec, name) and not expanded else units) + secondary
+    gfls = list(getattr(spec, "gfls", []) or [])
+    gfl_units = sum(g.count for g in gfls)
     if (not expanded and not per_unit_path and name in ("network-static", "network-dynamic")
-            and any(d.count > 1 for d in spec.dgs)):
-        units = len(spec.dgs)
+            and any(u.count > 1 for u in [*spec.dgs, *gfls])):
+        units, gfl_units = len(spec.dgs), len(gfls)
     per = _PER_UNIT.get(name, _PER_UNIT_UNKNOWN)
     # network-dynamic, detailed: line and load currents, and one voltage lag per non-impedance load
     extra = (2 * (len(spec.lines) + len(spec.loads)) + sum(not ld.is_impedance for ld in spec.loads)
              if name != "network-static" else 0)
+    # a GFL unit: PLL angle and integrator, voltage filter (docs/gfl.md); detailed adds its current loop
+    extra += gfl_units * (3 + (4 if name == "detailed" else 0))
     return per * units + extra + secondary
 
 

@@ -291,3 +291,15 @@ def test_simplified_refuses_a_gfl_support_droop(tmp_path, run_cli):
 
     rows = json.loads(out)["scenarios"][0]["equilibrium"]["gfls"]
     assert [r["name"] for r in rows] == ["PV1", "PV2"]
+
+
+@pytest.mark.parametrize("model", [*NETWORK, "detailed"])
+def test_the_state_budget_counts_the_gfl_states(model):
+    from lvmg_design.limits import estimate_states
+
+    spec = detailed_spec() if model == "detailed" else spec_of()
+    mdl = build_model(spec, model)
+    states = len(mdl.linearise(mdl.operating_point(spec.scenarios[0])).states)
+    # the estimate counts 2 current states per line and load; here one load (47 ohm) is resistive and has
+    # none, so the estimate is the model's states or 2 above them, never below
+    assert states <= estimate_states(spec, model) <= states + 2
