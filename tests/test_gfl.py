@@ -303,3 +303,29 @@ def test_the_state_budget_counts_the_gfl_states(model):
     # the estimate counts 2 current states per line and load; here one load (47 ohm) is resistive and has
     # none, so the estimate is the model's states or 2 above them, never below
     assert states <= estimate_states(spec, model) <= states + 2
+
+
+@pytest.mark.parametrize("model", [*NETWORK, "detailed"])
+@pytest.mark.parametrize("preset", ["psid", "srf-20hz"])
+def test_an_idle_gfl_has_the_textbook_pll_poles(model, preset):
+    # a unit at P = Q = 0 injects no current whatever its PLL does, so its PLL is driven by the network but
+    # does not feed back: the state matrix is block triangular and the PLL's poles are exactly the roots of
+    # s² + kp·a·s + ki·a (a = |v|/V_n at its node; the SRF-PLL's linearisation, Kaura & Blasko 1997), the
+    # voltage filter's -w_v: an analytic reference independent of the model's AD
+    from lvmg_design.spec import PLL_PRESETS
+
+    data = copy.deepcopy(BASE)
+    if model == "detailed":
+        for d in data["dgs"]:
+            d["inner"] = "pogaku2007"
+    data["gfls"] = [{"name": "PV1", "node": "bus2", "P": 0, "Q": 0, "pll": preset}]
+    spec = Spec.from_mapping(data)
+    mdl = build_model(spec, model)
+    op = mdl.operating_point(spec.scenarios[0])
+    lam = np.linalg.eigvals(mdl.linearise(op).A_r)
+    a = op.extra["gfls"][0]["V"] / 130.0
+    kp, ki = PLL_PRESETS[preset]["kp"], PLL_PRESETS[preset]["ki"]
+    for root in [*np.roots([1.0, kp * a, ki * a]), -500.0]:
+        # 1e-9 relative: LAPACK on matrices of norm up to ~1e10 (the shunt) resolves these well-separated
+        # simple eigenvalues to ~1e-12 relative here; the reference is exact
+        assert np.min(np.abs(lam - root)) < 1e-9 * abs(root)
