@@ -117,9 +117,10 @@ def test_fast_gfl_converges_to_a_constant_power_injection(model):
     ref["loads"][1] = dict(data["loads"][1], P=600, Q=140)
     lam_g = _critical_droop_mode(Spec.from_mapping(data), model)
     lam_r = _critical_droop_mode(Spec.from_mapping(ref), model)
-    # 0.5 %: the acceptance bound; the remaining difference is the PLL's finite speed (the GFL
-    # current follows the node angle through the PLL, the load's current is in phase with v at once)
-    assert abs(lam_g - lam_r) < 5e-3 * abs(lam_r)
+    # the acceptance bound is 0.5 %; measured 1.3e-5 (network-static) and 1.0e-5 (network-dynamic)
+    # at this PLL speed (6e-5 and 7e-5 at 20 Hz: the PLL's finite speed, the GFL current following the
+    # node angle through it while the load's is in phase with v at once), so a tenth of the bound
+    assert abs(lam_g - lam_r) < 5e-4 * abs(lam_r)
 
 
 def test_gfl_alone_in_an_island_exits_1(tmp_path, run_cli):

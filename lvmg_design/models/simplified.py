@@ -592,9 +592,9 @@ NONIMPEDANCE_NOTE = ("loads with a constant-current or constant-power share: the
                      "holds for constant-impedance loads only; used the exact equilibrium (A4)")
 
 
-GFL_NOTE = ("simplified: the grid-following units are constant P/Q injections at the common bus (their PLL, "
-            "current loop and support droop are not modelled); analyse or verify them in network-static, "
-            "network-dynamic or detailed")
+GFL_NOTE = ("simplified: the grid-following units are constant P/Q injections at the common bus (their PLL "
+            "and current loop are not modelled); analyse or verify them in network-static, network-dynamic "
+            "or detailed")
 
 
 SECONDARY_NOTE = ("secondary control shifts each DG's set-points, which the closed form (15)/(19) does not "
