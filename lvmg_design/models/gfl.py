@@ -78,12 +78,18 @@ def units_from_spec(spec, node_of, classes: bool = False) -> tuple[GflUnit, ...]
         common = dict(node=node_of(g.node), kp=g.pll.kp, ki=g.pll.ki, w_v=g.voltage_filter_cutoff,
                       Lf=g.Lf, rLf=g.rLf, Cf=g.Cf, kpc=g.current.kp, kic=g.current.ki)
         if classes or g.count == 1:
-            k = g.count if classes else 1
-            out.append(GflUnit(name=g.name, P=k * g.P, Q=k * g.Q, Dp=k * Dp, Dq=k * Dq, count=k, **common))
+            one = GflUnit(name=g.name, P=g.P, Q=g.Q, Dp=Dp, Dq=Dq, **common)
+            out.append(as_class(one, g.count) if classes else one)
         else:
             out.extend(GflUnit(name=f"{g.name}#{j + 1}", P=g.P, Q=g.Q, Dp=Dp, Dq=Dq, **common)
                        for j in range(g.count))
     return tuple(out)
+
+
+def as_class(unit: GflUnit, count: int) -> GflUnit:
+    """ONE unit standing for ``count`` identical units in common mode: ``count`` times the current (powers and
+    support gains times ``count``); its PLL sees the same node voltage, so the PLL gains are unchanged."""
+    return replace(unit, P=count * unit.P, Q=count * unit.Q, Dp=count * unit.Dp, Dq=count * unit.Dq, count=count)
 
 
 def state_names(units) -> list[str]:

@@ -72,9 +72,10 @@ def class_network(spec: Spec, load_scale: float = 1.0, scenario: str = "nominal"
                                      "gfls": [g.model_copy(update={"count": 1}) for g in spec.gfls]})
     net = Network.from_spec(single, load_scale, scenario, shunt_share)
     k = np.array([d.count for d in spec.dgs], dtype=float)
+    from .gfl import as_class
+
     # a GFL class in common mode: one unit injecting count times the current (its PLL sees the node)
-    gfls = tuple(replace(u, P=g.count * u.P, Q=g.count * u.Q, Dp=g.count * u.Dp, Dq=g.count * u.Dq, count=g.count)
-                 for u, g in zip(net.gfls, spec.gfls, strict=True))
+    gfls = tuple(as_class(u, g.count) for u, g in zip(net.gfls, spec.gfls, strict=True))
     return replace(net, R_c=net.R_c / k, L_c=net.L_c / k, m=net.m / k, n=net.n / k, gfls=gfls), k
 
 
