@@ -330,3 +330,24 @@ def test_an_idle_gfl_has_the_textbook_pll_poles(model, preset):
         # 1e-9 relative: LAPACK on matrices of norm up to ~1e10 (the shunt) resolves these well-separated
         # simple eigenvalues to ~1e-12 relative here; the reference is exact
         assert np.min(np.abs(lam - root)) < 1e-9 * abs(root)
+
+
+@pytest.mark.parametrize("model", NETWORK)
+def test_class_study_batch_evaluates_gfl_classes_as_the_full_model(model):
+    from lvmg_design.models.network_fleet_batch import ClassNetworkBatch
+
+    spec = _class_spec()
+    batch = ClassNetworkBatch(spec, model)
+    net = batch.scenarios[0].net
+    p = np.concatenate([net.R_c, net.L_c, net.m, net.n, [b.R for b in net.branches], [b.L for b in net.branches]])
+    res, full = batch.evaluate(0, p), batch.evaluate_spec(spec, 0)
+    lam, ref = np.sort_complex(res["lam"]), np.sort_complex(full["lam"])
+    # every eigenvalue of the expanded fleet, the differential ones (PV1's PLL and filter three times,
+    # PV2's twice, DG2's once) counted with their multiplicity
+    from lvmg_design.models.network import NetworkModel
+
+    expanded = NetworkModel(spec, dynamic=model == "network-dynamic")
+    n_expanded = expanded.linearise(expanded.operating_point(spec.scenarios[0])).A_r.shape[0]
+    assert lam.size == ref.size == n_expanded
+    # the same class equations compiled twice: measured ≤ 1e-15 relative (to max(1, |λ|)); 1e-9 leaves room
+    assert np.max(np.abs(lam - ref) / np.maximum(1.0, np.abs(ref))) < 1e-9
