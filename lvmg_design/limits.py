@@ -142,19 +142,18 @@ def estimate_states(spec: Any, model: str | None = None, expanded: bool = False)
 
         # simulate (``expanded``) integrates every unit of a class, whatever path the analysis takes
         return 3 * (len(spec.dgs) if uses_fleet_path(spec, name) and not expanded else units) + secondary
-    gfls = list(getattr(spec, "gfls", ()))
+    gfls = list(getattr(spec, "gfls", []) or [])
     gfl_units = sum(g.count for g in gfls)
     if (not expanded and not per_unit_path and name in ("network-static", "network-dynamic")
-            and any(d.count > 1 for d in [*spec.dgs, *gfls])):
+            and any(u.count > 1 for u in [*spec.dgs, *gfls])):
         units, gfl_units = len(spec.dgs), len(gfls)
     per = _PER_UNIT.get(name, _PER_UNIT_UNKNOWN)
     # network-dynamic, detailed: line and load currents, and one voltage lag per non-impedance load
     extra = (2 * (len(spec.lines) + len(spec.loads)) + sum(not ld.is_impedance for ld in spec.loads)
              if name != "network-static" else 0)
-    # grid-following units (docs/gfl.md): PLL angle, integrator, voltage filter; detailed adds the filter
-    # current and the current loop's integrators (and the capacitor voltage where Cf is given)
-    per_gfl = 3 + (4 + 2 * any(g.Cf is not None for g in gfls) if name == "detailed" else 0)
-    return per * units + extra + secondary + per_gfl * gfl_units
+    # a GFL unit: PLL angle and integrator, voltage filter (docs/gfl.md); detailed adds its current loop
+    extra += gfl_units * (3 + (4 if name == "detailed" else 0))
+    return per * units + extra + secondary
 
 
 def _refuse(option: str, what: str, estimate: float, budget: int, env: str, unit: str = "") -> SpecError:

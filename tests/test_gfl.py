@@ -117,9 +117,10 @@ def test_fast_gfl_converges_to_a_constant_power_injection(model):
     ref["loads"][1] = dict(data["loads"][1], P=600, Q=140)
     lam_g = _critical_droop_mode(Spec.from_mapping(data), model)
     lam_r = _critical_droop_mode(Spec.from_mapping(ref), model)
-    # 0.5 %: the issue's acceptance bound; the remaining difference is the PLL's finite speed (the GFL
-    # current follows the node angle through the PLL, the load's current is in phase with v at once)
-    assert abs(lam_g - lam_r) < 5e-3 * abs(lam_r)
+    # the issue's acceptance bound is 0.5 %; measured 1.3e-5 (network-static) and 1.0e-5 (network-dynamic)
+    # at this PLL speed (6e-5 and 7e-5 at 20 Hz: the PLL's finite speed, the GFL current following the
+    # node angle through it while the load's is in phase with v at once), so a tenth of the bound
+    assert abs(lam_g - lam_r) < 5e-4 * abs(lam_r)
 
 
 def test_gfl_alone_in_an_island_exits_1(tmp_path, run_cli):
@@ -291,3 +292,62 @@ def test_simplified_refuses_a_gfl_support_droop(tmp_path, run_cli):
 
     rows = json.loads(out)["scenarios"][0]["equilibrium"]["gfls"]
     assert [r["name"] for r in rows] == ["PV1", "PV2"]
+
+
+@pytest.mark.parametrize("model", [*NETWORK, "detailed"])
+def test_the_state_budget_counts_the_gfl_states(model):
+    from lvmg_design.limits import estimate_states
+
+    spec = detailed_spec() if model == "detailed" else spec_of()
+    mdl = build_model(spec, model)
+    states = len(mdl.linearise(mdl.operating_point(spec.scenarios[0])).states)
+    # the estimate counts 2 current states per line and load; here one load (47 ohm) is resistive and has
+    # none, so the estimate is the model's states or 2 above them, never below
+    assert states <= estimate_states(spec, model) <= states + 2
+
+
+@pytest.mark.parametrize("model", [*NETWORK, "detailed"])
+@pytest.mark.parametrize("preset", ["psid", "srf-20hz"])
+def test_an_idle_gfl_has_the_textbook_pll_poles(model, preset):
+    # a unit at P = Q = 0 injects no current whatever its PLL does, so its PLL is driven by the network but
+    # does not feed back: the state matrix is block triangular and the PLL's poles are exactly the roots of
+    # s² + kp·a·s + ki·a (a = |v|/V_n at its node; the SRF-PLL's linearisation, Kaura & Blasko 1997), the
+    # voltage filter's -w_v: an analytic reference independent of the model's AD
+    from lvmg_design.spec import PLL_PRESETS
+
+    data = copy.deepcopy(BASE)
+    if model == "detailed":
+        for d in data["dgs"]:
+            d["inner"] = "pogaku2007"
+    data["gfls"] = [{"name": "PV1", "node": "bus2", "P": 0, "Q": 0, "pll": preset}]
+    spec = Spec.from_mapping(data)
+    mdl = build_model(spec, model)
+    op = mdl.operating_point(spec.scenarios[0])
+    lam = np.linalg.eigvals(mdl.linearise(op).A_r)
+    a = op.extra["gfls"][0]["V"] / 130.0
+    kp, ki = PLL_PRESETS[preset]["kp"], PLL_PRESETS[preset]["ki"]
+    for root in [*np.roots([1.0, kp * a, ki * a]), -500.0]:
+        # 1e-9 relative: LAPACK on matrices of norm up to ~1e10 (the shunt) resolves these well-separated
+        # simple eigenvalues to ~1e-12 relative here; the reference is exact
+        assert np.min(np.abs(lam - root)) < 1e-9 * abs(root)
+
+
+@pytest.mark.parametrize("model", NETWORK)
+def test_class_study_batch_evaluates_gfl_classes_as_the_full_model(model):
+    from lvmg_design.models.network_fleet_batch import ClassNetworkBatch
+
+    spec = _class_spec()
+    batch = ClassNetworkBatch(spec, model)
+    net = batch.scenarios[0].net
+    p = np.concatenate([net.R_c, net.L_c, net.m, net.n, [b.R for b in net.branches], [b.L for b in net.branches]])
+    res, full = batch.evaluate(0, p), batch.evaluate_spec(spec, 0)
+    lam, ref = np.sort_complex(res["lam"]), np.sort_complex(full["lam"])
+    # every eigenvalue of the expanded fleet, the differential ones (PV1's PLL and filter three times,
+    # PV2's twice, DG2's once) counted with their multiplicity
+    from lvmg_design.models.network import NetworkModel
+
+    expanded = NetworkModel(spec, dynamic=model == "network-dynamic")
+    n_expanded = expanded.linearise(expanded.operating_point(spec.scenarios[0])).A_r.shape[0]
+    assert lam.size == ref.size == n_expanded
+    # the same class equations compiled twice: measured ≤ 1e-15 relative (to max(1, |λ|)); 1e-9 leaves room
+    assert np.max(np.abs(lam - ref) / np.maximum(1.0, np.abs(ref))) < 1e-9
