@@ -59,8 +59,9 @@ def spec_lines(spec: Any, indent: str = "  ") -> list[str]:
         return []
     total_P = sum(g.count * g.P for g in spec.gfls)
     total_Q = sum(g.count * g.Q for g in spec.gfls)
-    out = [f"{indent}GFL units (grid-following, PLL; not design variables): {sum(g.count for g in spec.gfls)} "
-           f"units, {total_P / 1e3:.3f} kW, {total_Q / 1e3:.3f} kvar at their set-points",
+    n = sum(g.count for g in spec.gfls)
+    out = [f"{indent}GFL units (grid-following, PLL; not design variables): {n} unit{'s' if n != 1 else ''}, "
+           f"{total_P / 1e3:.3f} kW, {total_Q / 1e3:.3f} kvar at their set-points",
            f"{indent}  {'GFL':<12}{'node':<12}{'count':>6}{'P (kW)':>10}{'Q (kvar)':>10}{'rating (kVA)':>13}"
            f"{'PLL kp':>10}{'PLL ki':>11}  support"]
     for g in spec.gfls:
