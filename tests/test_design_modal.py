@@ -178,3 +178,29 @@ def test_default_config_design_is_verified_optimal_and_written(run_cli, tmp_path
         one.write_text(yaml.safe_dump(data), encoding="utf-8")
         code, stdout, _ = run_cli("check", one, "--model", "network-dynamic", "--json")
         assert code == 1 and json.loads(stdout)["pass"] is False, d["name"]
+
+
+def test_evaluator_measure_equals_analyze():
+    """The driver's evidence on the evaluator's operating points (:meth:`ModalEvaluator.worst` / ``margin``)
+    against ``problems._worst`` (a fresh ``analyze`` of the applied spec) at random designs of a 6-DG bus,
+    feasible and violated, near and far from the boundary."""
+    spec = bus(6)
+    par = problems.min_z_parametrisation(spec)
+    ev = modal.ModalEvaluator(spec, par, "network-dynamic")
+    rng = np.random.default_rng(7)
+    signs = set()
+    for _ in range(8):
+        x = np.clip(rng.uniform(0.4, 3.5, par.lbx.size), par.lbx, par.ubx)
+        mine = ev.worst(x)
+        ref = problems._worst(par.apply(spec, x), "network-dynamic", None)
+        assert mine[1:3] == ref[1:3]             # the same binding constraint in the same scenario
+        # the same dense eigen-decomposition of A_r built by a different sequence of operations (sparse LU of
+        # g_z here, dense solve there): the stiff matrix's backward error ~1e-16·‖A_r‖ moves the droop modes
+        # by ~1e-5 1/s (measured: relative margins apart by at most 1.4e-5 on a 10-DG bus), 1e-4 is above that
+        # and far below the 1 % steps' margins (~1e-3) the evidence decides
+        assert mine[0] == pytest.approx(ref[0], abs=1e-4)
+        assert mine[3] == pytest.approx(ref[3], rel=1e-4, abs=1e-4)
+        m = ev.margin(x)
+        assert m == pytest.approx(ref[0], abs=1e-4)
+        signs.add(ref[0] > 0)
+    assert signs == {True, False}             # both sides of the boundary were compared

@@ -60,6 +60,10 @@ TARGET = 2e-6
 RETREATS = (1e-5, 3e-5, 1e-4, 3e-4, 1e-3, 3e-3, 1e-2)
 #: iteration limit (SLSQP iterations over all rounds)
 MAX_ITER = 2000
+#: the driver's evidence (:meth:`ModalEvaluator.margin`): a relative margin farther than this from zero in
+#: the decoupled rows decides its sign alone (they differ from the whole matrix's eigenvalues by up to ~1e-3
+#: relative near a coalescence; 20 times that); nearer, the exact measure of the verification decides
+EXACT_BAND = 0.02
 
 
 def applies(spec, model: str, par) -> bool:
@@ -136,6 +140,21 @@ class _Scenario:
     fast: object = None   # mask of the reduced states decoupled as fast (None: not chosen yet / none)
     fast_chosen: bool = False
     L: object = None      # the last decoupling (warm start of the next)
+
+
+@dataclass
+class _Lin:
+    """One scenario linearised at a design point (:meth:`ModalEvaluator._linearise`)."""
+
+    u: np.ndarray         # power-flow solution
+    lu: object            # splu of r_u
+    Rx: np.ndarray        # r_x (dense)
+    fz: object            # sparse blocks used by the gradients
+    lu_g: object          # splu of g_z (None: no algebraic variables)
+    G: np.ndarray         # g_z⁻¹·g_x
+    A: np.ndarray         # f_x − f_z·g_z⁻¹·g_x
+    v0: np.ndarray        # null vector of A (the angle reference)
+    A_r: np.ndarray       # the reduced matrix (A5)
 
 
 @dataclass
@@ -227,6 +246,7 @@ class ModalEvaluator:
         self.evaluations = 0
         self.window = WINDOW
         self.target = TARGET
+        self._exact: dict[bytes, tuple] = {}
 
     # -- one scenario ---------------------------------------------------------------------------------
     def _power_flow(self, s: _Scenario, x: np.ndarray, u0: np.ndarray):
@@ -267,10 +287,10 @@ class ModalEvaluator:
         Rx = _sparse(nz[s.pf_offs[2]:s.pf_offs[3]], s.pf_pats[2]).toarray()
         return u, lu, Rx
 
-    def _scenario(self, s: _Scenario, x: np.ndarray, u0: np.ndarray, gradients: bool):
+    def _linearise(self, s: _Scenario, x: np.ndarray, u0: np.ndarray) -> _Lin | None:
+        """Power flow, Jacobian blocks and ``A``, ``A_r`` of one scenario at ``x`` (None: no operating point)."""
         import scipy.sparse.linalg as spl
 
-        from ..constraints import DROOP_SHARE, droop_shares
         from ..linear import reduce
 
         pf = self._power_flow(s, x, u0)
@@ -297,7 +317,19 @@ class ModalEvaluator:
         d = list(lay.dyn)
         v0[3 * N:3 * N + nd] = -i_im[d]
         v0[3 * N + nd:] = i_re[d]
-        A_r = reduce(A, v0, N)
+        return _Lin(u, lu, Rx, fz, lu_g, G, A, v0, reduce(A, v0, N))
+
+    def _scenario(self, s: _Scenario, x: np.ndarray, u0: np.ndarray, gradients: bool):
+        from ..constraints import DROOP_SHARE, droop_shares
+
+        lin = self._linearise(s, x, u0)
+        if lin is None:
+            return None
+        u, lu, Rx, fz, lu_g, G, A, v0, A_r = (lin.u, lin.lu, lin.Rx, lin.fz, lin.lu_g, lin.G, lin.A, lin.v0,
+                                              lin.A_r)
+        lay = s.lay
+        N = lay.N
+        o = s.blk_offs
         lam, vl, vr = _slow_eig(s, A_r)
         share = droop_shares(vl, vr, s.droop)
         c = self.c
@@ -409,6 +441,85 @@ class ModalEvaluator:
         worst = max((r.value for r in rows), default=-math.inf)
         return Point(x, float(f), np.asarray(df, float).ravel(), rows, window, clusters, worst, new_us,
                      time.perf_counter() - t0)
+
+    # -- the driver's evidence: the exact measure of the verification on this evaluator's operating points --
+    def worst(self, x: np.ndarray) -> tuple[float, str, str, float]:
+        """``(worst relative margin, constraint field, scenario, value reached)`` at ``x``, the measure of
+        :func:`lvmg_design.design.problems._worst` (``analyze`` in this network model, then
+        :func:`lvmg_design.constraints.evaluate` and ``relative_margins``) computed on this evaluator's
+        power flow and linearisation: the same dense modal analysis (:func:`lvmg_design.modal.analyse`),
+        spectrum check and accuracy resolution (:func:`lvmg_design.accuracy.resolve_modal`) of the same
+        ``A_r``, without building the model's CasADi functions again for every spec (tested to agree with
+        ``analyze``: tests/test_design_modal.py)."""
+        key = np.asarray(x, float).tobytes()
+        hit = self._exact.get(key)
+        if hit is None:
+            hit = self._worst(np.asarray(x, float))
+            if len(self._exact) > 256:
+                self._exact.clear()
+            self._exact[key] = hit
+        return hit
+
+    def _worst(self, x: np.ndarray) -> tuple[float, str, str, float]:
+        from types import SimpleNamespace
+
+        from ..accuracy import resolve_modal
+        from ..constraints import damping_modes, evaluate, relative_margins
+        from ..errors import SolverFailure
+        from ..linear import StateMatrix
+        from ..modal import ModalResult, analyse
+        from ..safety import VOLTAGE_BAND, check_spectrum
+        from .problems import _CONSTRAINT_OF
+
+        c, sysm = self.c, self.spec.system
+        worst = (math.inf, "", "", math.nan)
+        for s in self.scenarios:
+            lin = self._linearise(s, x, s.u)
+            if lin is not None:
+                lp = s.lay_pf
+                N, K = lp.N, lp.K
+                u = lin.u
+                v = np.hypot(u[2 * N + 1:2 * N + 1 + K], np.concatenate([[0.0], u[2 * N + 1 + K:2 * N + 2 * K]]))
+                lo, hi = VOLTAGE_BAND            # safety.check_operating_point: no verdict outside the band
+                if not (np.all((lo * sysm.nominal_voltage <= u[:N]) & (u[:N] <= hi * sysm.nominal_voltage))
+                        and np.all((lo * sysm.nominal_voltage <= v) & (v <= hi * sysm.nominal_voltage))):
+                    lin = None
+            if lin is None:
+                return (-math.inf, "operating point (no power-flow solution within the voltage band)", s.name,
+                        math.nan)
+            sm = StateMatrix.with_structural_zero(lin.A, self.mdl.state_names(s.net, s.lay), lin.v0, ref=s.lay.N)
+            try:                                 # as lvmg_design.analysis.analyze_scenario
+                md = analyse(sm, False)
+                eig = [m.eigenvalue for m in md.eigenvalues]
+                same = all(m.multiplicity == 1 for m in md.eigenvalues) and len(eig) == sm.A.shape[0]
+                check_spectrum(eig, sm.A if same else None, s.name)
+                if same and type(md) is ModalResult:
+                    md = resolve_modal(sm, md, self.spec, s.name)
+            except SolverFailure as exc:
+                return -math.inf, f"operating point ({exc})", s.name, math.nan
+            res = SimpleNamespace(modal=md, op=None, state_matrix=sm, name=s.name)
+            chk = evaluate(res, c, sysm.E_s, sysm.w_s)
+            for k, rel in relative_margins(chk.margins, c).items():
+                if rel < worst[0]:
+                    if k == "damping (-)":
+                        reached = min(m.damping_ratio for m in damping_modes(md, sm, c.damping_modes)[0])
+                    else:
+                        reached = -max(m.re for m in md.modes)
+                    worst = (rel, _CONSTRAINT_OF[k], s.name, reached)
+        return worst
+
+    def margin(self, x: np.ndarray) -> float | None:
+        """Smallest relative margin at ``x`` (``problems._rel_margin``'s measure; None: no operating point).
+
+        Where the decoupled rows of :meth:`point` put it farther than :data:`EXACT_BAND` from zero they
+        decide its sign alone (they agree with the whole matrix's eigenvalues to ~1e-3 relative: module
+        docstring of :func:`solve`); nearer, the exact measure of :meth:`worst` is returned."""
+        x = np.asarray(x, float)
+        pt = self.point(x, gradients=False)
+        if pt is not None and abs(pt.worst) > EXACT_BAND:
+            return -pt.worst
+        w = self.worst(x)[0]
+        return None if w == -math.inf else w
 
     def accept(self, pt: Point) -> None:
         """Warm start of the next power flows from this point."""
@@ -748,8 +859,14 @@ def solve(spec, par, x0: np.ndarray, model: str, ipopt: dict | None = None) -> d
 
     out = optimise_sqp(ev, x0, max_iter=max_iter, max_seconds=left())
     x, status = out.x, f"modal SQP: {out.status}"
+    pt = ev.point(x, gradients=False)
+    if pt is not None:
+        ev.accept(pt)                       # the evidence's power flows start from the answer's
+    remember(spec, par, model, ev)
+
     def passes(xv) -> bool:                 # the verification of problems._nlp_stage: eigenvalues and certificate
-        return verify(par.apply(spec, xv), model, None, sdp=False).passed
+        # (the exact measure on this evaluator first: a point it finds violated is not verified either)
+        return ev.worst(xv)[0] >= 0 and verify(par.apply(spec, xv), model, None, sdp=False).passed
 
     if out.success and not passes(x):
         lbx, ubx = np.asarray(par.lbx, float), np.asarray(par.ubx, float)
@@ -780,6 +897,41 @@ def solve(spec, par, x0: np.ndarray, model: str, ipopt: dict | None = None) -> d
 
 
 # -- the hook of the design driver (lvmg_design.design.problems) ----------------------------------------
+
+#: the evaluator of the last modal design: ``(spec, par, model, evaluator)`` (one kept, the objects themselves)
+_LAST: list = []
+
+
+def remember(spec, par, model: str, ev: ModalEvaluator) -> None:
+    """Keep ``ev`` as the evaluator of the design of ``spec``/``par`` in ``model`` (for the evidence)."""
+    _LAST[:] = [(spec, par, model, ev)]
+
+
+def evaluator_for(spec, model: str, par=None) -> ModalEvaluator | None:
+    """The evaluator of the last modal design of this very ``spec`` (and ``par``) in ``model``, or None.
+
+    The driver's evidence (the 1 % single-DG steps, the common-scale comparison) then measures on its
+    power flow and linearisation (:meth:`ModalEvaluator.margin`) instead of building the model again for
+    every spec it tries."""
+    if not _LAST:
+        return None
+    sp, pa, mdl, ev = _LAST[0]
+    if sp is not spec or mdl != model or (par is not None and pa is not par):
+        return None
+    return ev
+
+
+def common_scale_margin(spec, model: str):
+    """``margin(s)`` of the common scale ``s`` (every varied coupling ×s, angles kept) on the evaluator of
+    the last per-DG min-Z design of ``spec`` in ``model`` (its variables are the coupling factors of the
+    varied DGs, ``keep: angle``), or None where there is no such evaluator."""
+    ev = evaluator_for(spec, model)
+    if (ev is None or not ev.par.better_down or spec.design.min_Z.keep != "angle"
+            or ev.nx_design != len(ev.par.groups or ())):
+        return None
+    n = ev.nx_design
+    return lambda v: ev.margin(np.full(n, float(v)))
+
 
 #: ``auto`` takes the modal formulation from this many design variables on: measured (docs/fleet.md) it wins
 #: from 5 DGs on (5-DG bus, per-DG min-Z: 7 s solved against 43 s feasible); below, the simplified design

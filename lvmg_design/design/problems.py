@@ -666,11 +666,12 @@ def _eq_label(out_methods: dict[str, str], model: str) -> str:
     return eq
 
 
-def _one_parameter_stage(spec, command, par, model, equilibrium, sdp, start) -> _Stage:
-    """Bracketing of the one design parameter in ``model`` (common scale, proportional droop)."""
+def _one_parameter_stage(spec, command, par, model, equilibrium, sdp, start, margin=None) -> _Stage:
+    """Bracketing of the one design parameter in ``model`` (common scale, proportional droop); ``margin``:
+    the same measure as :func:`_rel_margin` of the parameter's value, where one is at hand."""
     name, lo, hi, above = par.one_parameter
     method = _resolve_equilibrium(spec, model, equilibrium)
-    b = bracket_boundary(lambda v: _rel_margin(par.apply(spec, np.array([v])), model, method),
+    b = bracket_boundary(margin or (lambda v: _rel_margin(par.apply(spec, np.array([v])), model, method)),
                          float(start), lo, hi, better_down=above)
     solver = {"name": "bracketing", "method": "brentq on the smallest relative constraint margin",
               "parameter": name, "evaluations": b.evaluations, "seconds": b.seconds, "start": float(start),
@@ -957,11 +958,12 @@ def _optimality(spec, par, stage: _Stage, vm: str, method) -> dict:
     """
     x = np.asarray(stage.x, float)
     steps = []
+    ev = modal.evaluator_for(spec, vm, par)      # a modal design: the same measure on its operating points
     for grp, xs in optimality_steps(par, x):
         if xs is None:
             steps.append({"dg": grp, "at_bound": True, "breaks": None, "margin": None})
             continue
-        m = _rel_margin(par.apply(spec, xs), vm, method)
+        m = ev.margin(xs) if ev is not None else _rel_margin(par.apply(spec, xs), vm, method)
         steps.append({"dg": grp, "at_bound": False, "breaks": m is None or m < 0,
                       "margin": None if m is None else float(m)})
     out: dict = {"step": OPTIMALITY_STEP, "model": vm, "steps": steps,
@@ -1295,7 +1297,8 @@ def _not_worse_than_common_scale(spec: Spec, result: DesignResult, model, equili
     except SpecError:
         return result                 # no common scale fits the bounds: nothing to compare
     vm = result.verify_model or result.model
-    st = _one_parameter_stage(common_spec, "min-Z", par, vm, equilibrium, sdp, float(par.starts[0][1][0]))
+    st = _one_parameter_stage(common_spec, "min-Z", par, vm, equilibrium, sdp, float(par.starts[0][1][0]),
+                              margin=modal.common_scale_margin(spec, vm))
     w_n = spec.system.nominal_frequency
     names = _varied_names(spec, "min-Z")
     Z0 = sum(abs(d.coupling.impedance(w_n)) for d in spec.dgs if d.name in names)
