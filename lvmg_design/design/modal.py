@@ -658,8 +658,13 @@ SQP_BOX = 0.3
 #: largest trust box (a factor 2 per round from a far start, e.g. the upper bounds; measured on the 5-DG bus:
 #: a box up to 4 ended in a local optimum 1 % worse, 0.9833 against 0.9735)
 SQP_BOX_MAX = 1.0
-#: relative objective gain of a round below which the round counts as stalled (two in a row end the search)
-STALL_RTOL = 1e-6
+#: relative objective gain of a round below which the round counts as stalled (far below the 1 % steps of the
+#: evidence). Measured with the rounds' ends restored onto the rows (:func:`_restore`), one stalled round
+#: against two: 5-DG bus 0.9732674 against 0.9732670, 10 DGs 0.9953183 both, 20 DGs 0.9742916 both (the
+#: second stalled round gained < 1e-6 for ~180 more points)
+STALL_RTOL = 1e-5
+#: ... and this many such rounds in a row end it
+STALL_ROUNDS = 1
 #: the row count of the SQP is fixed (SLSQP): per scenario and kind, the largest values, padded far inside
 _PAD = -1.0
 
@@ -714,6 +719,26 @@ class _SortedRows:
                 grads.append(np.zeros(self.n))
                 labels.append(f"padding of {key[1]} in scenario {key[0]!r}")
         return np.array(vals), np.array(grads).reshape(len(vals), self.n), labels
+
+
+#: moves along the ray tried to bring a round's better but slightly violating end into the feasible set
+RESTORE = (1e-6, 1e-5, 1e-4, 1e-3, 3e-3, 1e-2)
+
+
+def _restore(ev: ModalEvaluator, at, x: np.ndarray, pt: Point, lbx, ubx, better_down: bool) -> None:
+    """A round that ends on a better objective just outside the rows (SLSQP at its iteration limit, where
+    modes coalesce on the floor: measured at 20 DGs, two rounds in a row ending at 0.9743 with the best
+    verified point at 0.9978) is moved along its ray (every coupling ``×(1 + t)``, every gain ``×(1 − t)``)
+    by the smallest ``t`` of :data:`RESTORE` that brings every row inside; ``at`` records it as the best
+    point where it is (the points are exact evaluations, as every other)."""
+    f0 = pt.f
+    for t in RESTORE:
+        xt = np.clip(x * (1 + t) if better_down else x * (1 - t), lbx, ubx)
+        p = at(xt)
+        if p is None or p.f >= f0 * (1 + 10 * t) + 1e-12:
+            return
+        if p.worst <= -0.5 * ev.target:
+            return
 
 
 def optimise_sqp(ev: ModalEvaluator, x0: np.ndarray, max_iter: int = MAX_ITER, max_seconds: float | None = None
@@ -790,6 +815,8 @@ def optimise_sqp(ev: ModalEvaluator, x0: np.ndarray, max_iter: int = MAX_ITER, m
         iters += int(res.nit)
         xr = np.clip(res.x, lo, hi)
         ptr = at(xr)
+        if ptr is not None and ptr.worst > -0.5 * ev.target and ptr.f < best["pt"].f:
+            _restore(ev, at, xr, ptr, lbx, ubx, par.better_down)
         inside = np.all((xr > lo * (1 + 1e-6)) | (lo <= lbx)) and np.all((xr < hi * (1 - 1e-6)) | (hi >= ubx))
         gain = f_before - best["pt"].f
         if (res.success and inside and ptr is not None and ptr.worst <= -0.5 * ev.target
@@ -798,8 +825,8 @@ def optimise_sqp(ev: ModalEvaluator, x0: np.ndarray, max_iter: int = MAX_ITER, m
             break
         small = gain <= STALL_RTOL * (1 + abs(f_before))
         stalls = stalls + 1 if small else 0
-        if stalls >= 2:
-            # two rounds in a row gained less than STALL_RTOL (1e-6: far below the 1 % of the evidence)
+        if stalls >= STALL_ROUNDS:
+            # STALL_ROUNDS rounds in a row gained less than STALL_RTOL (far below the 1 % of the evidence)
             # (where modes coalesce on the floor the rows are not differentiable and SLSQP ends its rounds on a
             # failed line search instead of a KKT test); the 1 % steps of problems._optimality then decide
             status, success = "converged (no decrease within the trust box)", True
