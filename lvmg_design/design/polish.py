@@ -94,14 +94,16 @@ def _search(margin, target: float, f_max: float, m_now: float) -> tuple[float, f
 
 
 def polish(spec, par, x: np.ndarray, model: str, method: str | None, target: float,
-           budget_seconds: float) -> tuple[np.ndarray, dict]:
-    """``x`` moved onto the exact boundary (module docstring), within ``budget_seconds``.
+           budget_seconds: float, margin=None) -> tuple[np.ndarray, dict]:
+    """``x`` moved onto the exact boundary (module docstring), within ``budget_seconds``; ``margin(x)``:
+    the measure of ``worst_margin`` on the applied spec where one is at hand (the modal evaluator's).
 
     Returns the polished variables (feasible, objective no worse) and a summary for ``solver["polish"]``:
     the evaluations, seconds, ray factor, how many DG groups moved, the relative objective change,
     and whether the budget ran out before every group was visited.
     """
     from ..certify import worst_margin
+    from ..errors import IllConditioned
 
     t0 = time.perf_counter()
     x = np.asarray(x, float).copy()
@@ -113,7 +115,15 @@ def polish(spec, par, x: np.ndarray, model: str, method: str | None, target: flo
     def m_of(xv: np.ndarray) -> float:
         nonlocal evals
         evals += 1
-        return worst_margin(par.apply(spec, xv), model, method)
+        if margin is not None:
+            m = margin(xv)
+            return -1.0 if m is None else m
+        try:
+            return worst_margin(par.apply(spec, xv), model, method)
+        except IllConditioned:
+            # no verdict is possible there (an eigenvalue straddles a floor within its accuracy; measured on the
+            # 20-DG feeder at the boundary): not a point the polish may move to
+            return -1.0
 
     def moved(base: np.ndarray, idx: np.ndarray, f: float) -> np.ndarray:
         out = base.copy()

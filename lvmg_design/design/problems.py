@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..certify import BracketResult, bracket, verify, worst_margin
-from ..errors import InfeasibleOperatingPoint, SolverFailure, SpecError
+from ..errors import IllConditioned, InfeasibleOperatingPoint, SolverFailure, SpecError
 from ..models import build_model, network_fleet
 from ..spec import Spec
 from . import classes, modal, nlp
@@ -878,7 +878,8 @@ def _polish_stage(spec, par, x, designed, ver, model, method, sdp, solver: dict,
     from .polish import polish
 
     budget = max(POLISH_MIN_SECONDS, float(ipopt_seconds or 0.0))
-    x_p, info = polish(spec, par, x, model, method, POLISH_TARGET, budget)
+    ev = modal.evaluator_for(spec, model, par)      # a modal design: the same measure on its operating points
+    x_p, info = polish(spec, par, x, model, method, POLISH_TARGET, budget, margin=ev.margin if ev else None)
     f = _objective(par)
     info["objective_before"], info["objective_after"] = f(x), f(x_p)
     info["accepted"] = False
@@ -891,7 +892,10 @@ def _polish_stage(spec, par, x, designed, ver, model, method, sdp, solver: dict,
             if f(xt) > f(x):
                 break
             sp = par.apply(spec, xt)
-            v = verify(sp, model, method, sdp=sdp)
+            try:
+                v = verify(sp, model, method, sdp=sdp)
+            except IllConditioned:       # no verdict this near the floor (its accuracy): a retreat further in
+                continue
             if v.passed:
                 info.update(accepted=True, retreat=t, objective_after=f(xt))
                 x, designed, ver = xt, sp, v
