@@ -104,7 +104,10 @@ def run_written(case: dict) -> dict:
         broken = 0
         for i in range(len(designed["dgs"])):
             d2 = json.loads(json.dumps(designed))
-            d2["dgs"][i]["coupling"]["Z"] *= 0.99
+            cpl = d2["dgs"][i]["coupling"]
+            for key in ("Z", "R", "L", "X"):     # the written spec keeps the input's form: 1 % smaller |Z|
+                if key in cpl:
+                    cpl[key] = float(cpl[key]) * 0.99
             one = os.path.join(tmp, f"one_{i}.yaml")
             with open(one, "w", encoding="utf-8") as fh:
                 yaml.safe_dump(d2, fh)

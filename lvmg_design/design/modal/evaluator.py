@@ -1,41 +1,8 @@
-"""The ``modal`` formulation: per-mode rows on the verification model itself, exact eigenvalue derivatives.
+"""The modal evaluator: exact rows and eigenvalue derivatives of a design point in one network model.
 
-Designs in ``network-static`` / ``network-dynamic`` at fleet scale (issue 19). Nothing is symbolic at
-the size of the fleet: per scenario, CasADi builds once the power-flow residual ``r(u, x) = 0`` of
-:func:`lvmg_design.models.network.network_equations` (the islanded droop power flow, unknowns ``u``,
-design variables ``x``), the sparse Jacobian blocks ``f_x, f_z, g_x, g_z`` of the fidelity's DAE at the
-equilibrium ``(x(u), z(u), ω_e(u))`` and the sparse Jacobian of those blocks in ``(u, x)``. At a design
-point (:meth:`ModalEvaluator.point`, one per point, shared by every row):
-
-1. the power flow by Newton, warm-started from the last accepted point; its Jacobian gives the operating
-   point's sensitivity ``du/dx = −r_u⁻¹·r_x`` (one sparse LU);
-2. ``A = f_x − f_z·g_z⁻¹·g_x`` (the linearisation of :meth:`NetworkModel.linearise`) and the reduced
-   ``A_r = C·A·D`` of :func:`lvmg_design.linear.reduce` (A5), one dense eigen-decomposition with left and
-   right eigenvectors;
-3. rows, normalised as :func:`lvmg_design.constraints.relative_margins` (the verification's measure):
-   decay ``(Re λ + σ_min)/max(σ_min, 1) ≤ 0`` on every mode (one member of each conjugate pair), damping
-   ``(ζ_min − ζ)/max(ζ_min, 0.05) ≤ 0`` on the modes the rule of ``constraints.damping_modes`` subjects to
-   the floor (droop share ≥ :data:`lvmg_design.constraints.DROOP_SHARE`, as
-   :func:`lvmg_design.constraints.damping_modes`; every mode where none is droop-dominated);
-4. exact gradients of the rows near their floor (within :data:`WINDOW`): ``dλ = yᴴ·dA·v / (yᴴ·v)`` with
-   the eigenvectors of the full ``A`` (from those of ``A_r``: ``yᴴ = y_rᴴ·C``, ``v = D·v_r + β·v₀``, since
-   ``C·A = A_r·C`` and ``A·v₀ = 0``) and ``dA`` the total derivative along ``(du/dx, 1)``:
-   ``dA = df_x − df_z·G − f_z·g_z⁻¹·(dg_x − dg_z·G)``, ``G = g_z⁻¹·g_x``, contracted against the
-   eigenvectors block by block (no ``n × n`` derivative matrix is formed).
-
-Every mode is its own row (no grouping of close modes): where modes coalesce on the floor the rows are not
-differentiable there, which the optimiser meets by its trust boxes and the stall test of
-:func:`optimise_sqp`, and the verification's dense eigen-decomposition by the retreat of :func:`solve`.
-(A grouped form, the cluster's invariant subspace as the exact first-order model ``Λ_c + Σ_j d_j·E_j`` with
-cutting planes in a linear step problem, was measured with the Sℓ1LP / Sℓ1QP optimisers and dropped with
-them: docs/fleet.md.)
-
-The optimiser is SLSQP (BFGS Hessian) on the rows sorted per scenario and kind (:class:`_SortedRows`), in
-trust boxes (:func:`optimise_sqp`). The objectives of min-Z (``Σ Z_i/Σ Z_i⁰``) and max-droop are linear;
-the per-DG optimum is not a vertex of the active set (fewer binding modes than DGs), so curvature is
-needed. SLSQP's multipliers of the binding rows are reported as evidence (``optimality.multipliers``);
-the 1 % single-DG steps of :func:`lvmg_design.design.problems._optimality` decide ``solved``.
-Why this and not IPOPT, an Sℓ1LP or an Sℓ1QP on the same rows: docs/fleet.md (measured).
+One power flow, linearisation, decoupling and dense eigen-decomposition per point, shared by every row
+(:mod:`lvmg_design.design.modal`, the method), and the verification's exact measure on the same
+operating points for the design driver's evidence (:meth:`ModalEvaluator.worst`, :meth:`ModalEvaluator.margin`).
 """
 
 from __future__ import annotations
@@ -55,44 +22,10 @@ SQP_WINDOW = 2.0
 #: exactly on the boundary (problems.TARGET_MARGIN = 1e-6); twice that keeps the answer ~1e-6 inside. Where
 #: the answer does not pass the verification's own measure, the target grows by TARGET_GROWTH (see solve)
 TARGET = 2e-6
-#: moves along the answer's ray tried when the verification (eigenvalues of the whole A_r and the Lyapunov
-#: certificate, :func:`lvmg_design.certify.verify`) does not pass it (see solve)
-RETREATS = (1e-5, 3e-5, 1e-4, 3e-4, 1e-3, 3e-3, 1e-2)
-#: iteration limit (SLSQP iterations over all rounds)
-MAX_ITER = 2000
 #: the driver's evidence (:meth:`ModalEvaluator.margin`): a relative margin farther than this from zero in
 #: the decoupled rows decides its sign alone (they differ from the whole matrix's eigenvalues by up to ~1e-3
 #: relative near a coalescence; 20 times that); nearer, the exact measure of the verification decides
 EXACT_BAND = 0.02
-
-
-def applies(spec, model: str, par) -> bool:
-    """Whether the modal formulation can design this problem in ``model``: a network model of the
-    expanded fleet (every DG count 1), no frequency/voltage deviation limits, several variables."""
-    c = spec.constraints
-    if model not in ("network-static", "network-dynamic"):
-        return False
-    if any(d.count != 1 for d in spec.dgs) or par.x.numel() < 2:
-        return False
-    if c.max_frequency_deviation is not None or c.max_voltage_deviation is not None:
-        return False
-    # operating limits (lvmg_design.oplimits), voltage-dependent loads and secondary loops have no rows or
-    # states in this formulation: the other formulations design those problems
-    if any(getattr(c, k, None) is not None for k in ("node_voltage", "max_loading", "frequency_band",
-                                                      "min_load_served")):
-        return False
-    if getattr(spec, "secondary", None) is not None or any(not ld.is_impedance for ld in spec.loads):
-        return False
-    if getattr(par, "constraints", None):
-        return False
-    from ..errors import SpecError
-    from ..models.network import Network
-
-    try:
-        Network.from_spec(spec)
-    except SpecError:
-        return False
-    return True
 
 
 def _nz_function(name: str, inputs: list, mats: list):
@@ -194,9 +127,9 @@ class ModalEvaluator:
     def __init__(self, spec, par, model: str):
         import casadi as ca
 
-        from ..constraints import is_droop_state
-        from ..models.kernel import dae, layout, pf_residual, scales, split_u, unpack_xz, xz_of
-        from ..models.network import NetworkModel, network_equations
+        from ...constraints import is_droop_state
+        from ...models.kernel import dae, layout, pf_residual, scales, split_u, unpack_xz, xz_of
+        from ...models.network import NetworkModel, network_equations
 
         self.spec, self.par, self.model = spec, par, model
         self.c = spec.constraints
@@ -291,7 +224,7 @@ class ModalEvaluator:
         """Power flow, Jacobian blocks and ``A``, ``A_r`` of one scenario at ``x`` (None: no operating point)."""
         import scipy.sparse.linalg as spl
 
-        from ..linear import reduce
+        from ...linear import reduce
 
         pf = self._power_flow(s, x, u0)
         if pf is None:
@@ -320,16 +253,12 @@ class ModalEvaluator:
         return _Lin(u, lu, Rx, fz, lu_g, G, A, v0, reduce(A, v0, N))
 
     def _scenario(self, s: _Scenario, x: np.ndarray, u0: np.ndarray, gradients: bool):
-        from ..constraints import DROOP_SHARE, droop_shares
+        from ...constraints import DROOP_SHARE, droop_shares
 
         lin = self._linearise(s, x, u0)
         if lin is None:
             return None
-        u, lu, Rx, fz, lu_g, G, A, v0, A_r = (lin.u, lin.lu, lin.Rx, lin.fz, lin.lu_g, lin.G, lin.A, lin.v0,
-                                              lin.A_r)
-        lay = s.lay
-        N = lay.N
-        o = s.blk_offs
+        u, A_r = lin.u, lin.A_r
         lam, vl, vr = _slow_eig(s, A_r)
         share = droop_shares(vl, vr, s.droop)
         c = self.c
@@ -348,17 +277,23 @@ class ModalEvaluator:
                 zeta = -lam[k].real / abs(lam[k])
                 rows.append(("damping", (c.min_damping_ratio - zeta) / zeta_n, k))
         out = {"u": u, "rows": rows, "lam": lam}
-        if not gradients:
-            return out
-        # -- first-order data of the modes near their floor -------------------------------------------
+        if gradients:
+            out["clusters"] = self._gradients(s, x, lin, lam, vl, vr, rows)
+        return out
+
+    def _gradients(self, s: _Scenario, x: np.ndarray, lin: _Lin, lam, vl, vr, rows) -> list:
+        """``[(modes, Cluster)]``: exact first-order data of the modes near their floor (module docstring)."""
+        u, lu, Rx, fz, lu_g, G, A, v0 = (lin.u, lin.lu, lin.Rx, lin.fz, lin.lu_g, lin.G, lin.A, lin.v0)
+        lay = s.lay
+        N = lay.N
+        o = s.blk_offs
         near = sorted({k for _kind, val, k in rows if val > -self.window})
         clusters = [[k] for k in near]          # one mode each (see the module docstring)
-        out["clusters"] = []
+        found: list = []
         if not near:
-            return out
+            return found
         ks = sorted({k for cl in clusters for k in cl})
         col = {k: j for j, k in enumerate(ks)}
-        n_r = A_r.shape[0]
         keep = np.array([j for j in range(lay.nx) if j != N])
         # full-A eigenvectors (module docstring): right v = D·v_r + β·v0, left y with yᴴ = y_rᴴ·C
         Vr, Yl = vr[:, ks], vl[:, ks]
@@ -370,7 +305,6 @@ class ModalEvaluator:
         Yf = np.zeros((lay.nx, len(ks)), complex)
         Yf[keep] = Yl
         Yf[N] = -(v0[keep] @ Yl) / v0[N]
-        del n_r
         # contractions: yᴴ dA v = yᴴ dfx v − yᴴ dfz a − bᴴ (dgx v − dgz a), a = G v, b = g_z⁻ᴴ f_zᴴ y
         if lay.nz:
             Aa = G @ Vf
@@ -406,8 +340,8 @@ class ModalEvaluator:
             Yc, Vc = Yf[:, [col[k] for k in cl]], Vf[:, [col[k] for k in cl]]
             Mc = Yc.conj().T @ Vc                    # Y_cᴴ V_c (diagonal up to round-off)
             E = np.linalg.solve(Mc, blkS.reshape(m, -1)).reshape(m, m, -1)
-            out["clusters"].append((cl, Cluster(lam[cl], E)))
-        return out
+            found.append((cl, Cluster(lam[cl], E)))
+        return found
 
     # -- a design point ---------------------------------------------------------------------------------
     def point(self, x: np.ndarray, gradients: bool = True, us: dict | None = None) -> Point | None:
@@ -463,13 +397,13 @@ class ModalEvaluator:
     def _worst(self, x: np.ndarray) -> tuple[float, str, str, float]:
         from types import SimpleNamespace
 
-        from ..accuracy import resolve_modal
-        from ..constraints import damping_modes, evaluate, relative_margins
-        from ..errors import SolverFailure
-        from ..linear import StateMatrix
-        from ..modal import ModalResult, analyse
-        from ..safety import VOLTAGE_BAND, check_spectrum
-        from .problems import _CONSTRAINT_OF
+        from ...accuracy import resolve_modal
+        from ...constraints import damping_modes, evaluate, relative_margins
+        from ...errors import SolverFailure
+        from ...linear import StateMatrix
+        from ...modal import ModalResult, analyse
+        from ...safety import VOLTAGE_BAND, check_spectrum
+        from ..problems import _CONSTRAINT_OF
 
         c, sysm = self.c, self.spec.system
         worst = (math.inf, "", "", math.nan)
@@ -544,7 +478,7 @@ def _decouple(A: np.ndarray, fast: np.ndarray, L0: np.ndarray | None) -> _Decoup
     (one or two steps instead of several from the quasi-steady state ``−A22⁻¹·A21``)."""
     import scipy.linalg as sla
 
-    from ..decouple import _Qss
+    from ...decouple import _Qss
 
     f, sl = fast, ~fast
     A11, A12 = A[np.ix_(sl, sl)], A[np.ix_(sl, f)]
@@ -573,7 +507,7 @@ def _slow_eig(s: _Scenario, A_r: np.ndarray):
     """
     import scipy.linalg as sla
 
-    from ..decouple import qss_states
+    from ...decouple import qss_states
 
     q = None
     if not s.fast_chosen or s.fast is not None:
@@ -620,371 +554,3 @@ def _row_of(kind: str, mu: complex, c) -> tuple[float, complex]:
     zeta = -a / r
     # dζ/da = −1/r + a²/r³ = −b²/r³, dζ/db = a·b/r³
     return (c.min_damping_ratio - zeta) / zn, complex(b * b / r**3, -a * b / r**3) / zn
-
-
-def _linear_rows(pt: Point, c):
-    """Values and exact gradients of the window rows of ``pt`` (``value``, ``grad`` per row, labels)."""
-    vals, grads, labels = [], [], []
-    for r in pt.window:
-        cl = pt.clusters[r.cluster]
-        mu = complex(cl.lam[r.member])
-        dmu = cl.E[r.member, r.member, :]
-        val, dv = _row_of(r.kind, mu, c)
-        vals.append(val)
-        grads.append(dv.real * dmu.real + dv.imag * dmu.imag)
-        labels.append(r.label)
-    return np.array(vals), np.array(grads).reshape(len(vals), pt.x.size), labels
-
-
-@dataclass
-class ModalOutcome:
-    x: np.ndarray
-    success: bool
-    status: str
-    iterations: int
-    evaluations: int
-    seconds: float
-    build_seconds: float
-    multipliers: dict
-    bound_multipliers: np.ndarray | None
-    objective: float
-    rows: int
-
-
-#: SLSQP rounds, iterations per round and the first trust box (relative)
-SQP_ROUNDS = 40
-SQP_ROUND_ITER = 60
-SQP_BOX = 0.3
-#: largest trust box (a factor 2 per round from a far start, e.g. the upper bounds; measured on the 5-DG bus:
-#: a box up to 4 ended in a local optimum 1 % worse, 0.9833 against 0.9735)
-SQP_BOX_MAX = 1.0
-#: relative objective gain of a round below which the round counts as stalled (far below the 1 % steps of the
-#: evidence). Measured with the rounds' ends restored onto the rows (:func:`_restore`), one stalled round
-#: against two: 5-DG bus 0.9732674 against 0.9732670, 10 DGs 0.9953183 both, 20 DGs 0.9742916 both (the
-#: second stalled round gained < 1e-6 for ~180 more points)
-STALL_RTOL = 1e-5
-#: ... and this many such rounds in a row end it
-STALL_ROUNDS = 1
-#: the row count of the SQP is fixed (SLSQP): per scenario and kind, the largest values, padded far inside
-_PAD = -1.0
-
-
-class _SortedRows:
-    """Fixed-size rows for a general NLP solver: per scenario and kind the ``K`` largest row values (``K`` the
-    count at the start), sorted (continuous whatever the order of the modes), padded far inside."""
-
-    def __init__(self, ev: ModalEvaluator, x0: np.ndarray):
-        ev.window = SQP_WINDOW
-        self.ev, self.n = ev, x0.size
-        self.cache: dict[bytes, object] = {}
-        self.last_ok = None
-        pt0 = self.at(x0)
-        if pt0 is None:
-            raise ValueError("no operating point at the start")
-        groups: dict[tuple, int] = {}
-        for r in pt0.rows:
-            groups[(r.scenario, r.kind)] = groups.get((r.scenario, r.kind), 0) + 1
-        self.keys = sorted(groups)
-        self.K = groups
-        self.m = sum(groups.values())
-
-    def at(self, x):
-        key = np.asarray(x, float).tobytes()
-        if key not in self.cache:
-            if len(self.cache) > 6:
-                self.cache.clear()
-            us = self.last_ok.us if self.last_ok is not None else None
-            pt = self.ev.point(np.asarray(x, float), us=us)
-            self.cache[key] = pt
-            if pt is not None:
-                self.last_ok = pt
-        return self.cache[key]
-
-    def rows(self, x):
-        pt = self.at(x)
-        if pt is None:
-            raise ValueError("no operating point")
-        V, Gm, _L = _linear_rows(pt, self.ev.c)
-        win = {id(r): j for j, r in enumerate(pt.window)}
-        vals, grads, labels = [], [], []
-        for key in self.keys:
-            sel = sorted((r for r in pt.rows if (r.scenario, r.kind) == key), key=lambda r: -r.value)[:self.K[key]]
-            for r in sel:
-                j = win.get(id(r))
-                vals.append(V[j] if j is not None else r.value)
-                grads.append(Gm[j] if j is not None else np.zeros(self.n))
-                labels.append(r.label)
-            for _ in range(self.K[key] - len(sel)):
-                vals.append(_PAD)
-                grads.append(np.zeros(self.n))
-                labels.append(f"padding of {key[1]} in scenario {key[0]!r}")
-        return np.array(vals), np.array(grads).reshape(len(vals), self.n), labels
-
-
-#: moves along the ray tried to bring a round's better but slightly violating end into the feasible set
-RESTORE = (1e-6, 1e-5, 1e-4, 1e-3, 3e-3, 1e-2)
-
-
-def _restore(ev: ModalEvaluator, at, x: np.ndarray, pt: Point, lbx, ubx, better_down: bool) -> None:
-    """A round that ends on a better objective just outside the rows (SLSQP at its iteration limit, where
-    modes coalesce on the floor: measured at 20 DGs, two rounds in a row ending at 0.9743 with the best
-    verified point at 0.9978) is moved along its ray (every coupling ``×(1 + t)``, every gain ``×(1 − t)``)
-    by the smallest ``t`` of :data:`RESTORE` that brings every row inside; ``at`` records it as the best
-    point where it is (the points are exact evaluations, as every other)."""
-    f0 = pt.f
-    for t in RESTORE:
-        xt = np.clip(x * (1 + t) if better_down else x * (1 - t), lbx, ubx)
-        p = at(xt)
-        if p is None or p.f >= f0 * (1 + 10 * t) + 1e-12:
-            return
-        if p.worst <= -0.5 * ev.target:
-            return
-
-
-def optimise_sqp(ev: ModalEvaluator, x0: np.ndarray, max_iter: int = MAX_ITER, max_seconds: float | None = None
-                 ) -> ModalOutcome:
-    """SQP with a BFGS Hessian (SLSQP) on the sorted rows of :class:`_SortedRows`, in trust boxes.
-
-    Each round runs SLSQP from the best feasible point so far within the box ``x/(1+δ) ≤ x' ≤ x·(1+δ)``
-    (and the bounds): far from the optimum the linearised rows of a mode that is not yet near its floor
-    mislead a full SQP step by orders of magnitude (measured at 20 DGs from the upper bound: violations of
-    70 natural sizes), the box keeps every round where the model holds. The box grows when a round ends on
-    it, shrinks when a round finds nothing better; converged when SLSQP converges inside the box.
-    """
-    from scipy.optimize import minimize
-
-    t0 = time.perf_counter()
-    par = ev.par
-    lbx, ubx = np.asarray(par.lbx, float), np.asarray(par.ubx, float)
-    x0 = np.clip(np.asarray(x0, float), lbx, ubx)
-    try:
-        sr = _SortedRows(ev, x0)
-    except ValueError:
-        return ModalOutcome(x0, False, "no operating point at the start", 0, ev.evaluations,
-                            time.perf_counter() - t0, 0.0, {}, None, math.nan, 0)
-    best = {"pt": None}
-
-    def at(x):
-        pt = sr.at(x)
-        if pt is not None and pt.worst <= -0.5 * ev.target and (best["pt"] is None or pt.f < best["pt"].f):
-            best["pt"] = pt
-        return pt
-
-    at(x0)
-    if best["pt"] is None:
-        best["pt"] = sr.at(x0)
-    n = x0.size
-
-    def fun(x):
-        pt = at(x)
-        return pt.f if pt is not None else 1e6
-
-    def jac(x):
-        pt = at(x)
-        return pt.df if pt is not None else np.zeros(n)
-
-    def cfun(x):
-        try:
-            return -ev.target - sr.rows(x)[0]
-        except ValueError:
-            return np.full(sr.m, -10.0)
-
-    def cjac(x):
-        try:
-            return -sr.rows(x)[1]
-        except ValueError:
-            return np.zeros((sr.m, n))
-
-    delta, iters, status, success = SQP_BOX, 0, "round limit", False
-    stalls = 0
-    res = None
-    for _round in range(SQP_ROUNDS):
-        if max_seconds is not None and time.perf_counter() - t0 > max_seconds:
-            status = "time limit"
-            break
-        if iters >= max_iter:
-            status = "iteration limit"
-            break
-        xb = best["pt"].x
-        f_before = best["pt"].f
-        lo = np.maximum(lbx, xb / (1 + delta))
-        hi = np.minimum(ubx, xb * (1 + delta))
-        res = minimize(fun, xb, jac=jac, bounds=list(zip(lo, hi, strict=True)),
-                       constraints=[{"type": "ineq", "fun": cfun, "jac": cjac}], method="SLSQP",
-                       options={"maxiter": SQP_ROUND_ITER, "ftol": 1e-12})
-        iters += int(res.nit)
-        xr = np.clip(res.x, lo, hi)
-        ptr = at(xr)
-        if ptr is not None and ptr.worst > -0.5 * ev.target and ptr.f < best["pt"].f:
-            _restore(ev, at, xr, ptr, lbx, ubx, par.better_down)
-        inside = np.all((xr > lo * (1 + 1e-6)) | (lo <= lbx)) and np.all((xr < hi * (1 - 1e-6)) | (hi >= ubx))
-        gain = f_before - best["pt"].f
-        if (res.success and inside and ptr is not None and ptr.worst <= -0.5 * ev.target
-                and gain <= 1e-9 * (1 + abs(f_before))):
-            status, success = "converged", True
-            break
-        small = gain <= STALL_RTOL * (1 + abs(f_before))
-        stalls = stalls + 1 if small else 0
-        if stalls >= STALL_ROUNDS:
-            # STALL_ROUNDS rounds in a row gained less than STALL_RTOL (far below the 1 % of the evidence)
-            # (where modes coalesce on the floor the rows are not differentiable and SLSQP ends its rounds on a
-            # failed line search instead of a KKT test); the 1 % steps of problems._optimality then decide
-            status, success = "converged (no decrease within the trust box)", True
-            break
-        if gain > 0 and not inside:
-            delta = min(2 * delta, SQP_BOX_MAX)
-        elif gain <= 1e-12:
-            delta *= 0.3
-            if delta < 1e-6:
-                status = "box collapsed"
-                success = bool(res.success)
-                break
-    pt = best["pt"]
-    x = pt.x
-    if pt.worst > -0.5 * ev.target:
-        success, status = False, f"{status}; no point found with every row at -{ev.target:.0e}"
-    mult: dict[str, float] = {}
-    lam = getattr(res, "multipliers", None) if res is not None else None
-    bound = None
-    try:
-        _v, _g, labels = sr.rows(x)
-    except ValueError:
-        labels, _g = [], None
-    if lam is not None and np.size(lam) == len(labels):
-        lam = np.asarray(lam, float)
-        for lab, v in zip(labels, lam, strict=True):
-            if not lab.startswith("padding"):
-                mult[lab] = max(mult.get(lab, 0.0), float(v))
-        bound = -(pt.df + lam @ _g)
-    return ModalOutcome(x, success, status, iters, ev.evaluations, time.perf_counter() - t0, 0.0, mult,
-                        bound, pt.f, sr.m)
-
-
-def solve(spec, par, x0: np.ndarray, model: str, ipopt: dict | None = None) -> dict:
-    """The modal design from ``x0`` in ``model``: the fields of :class:`lvmg_design.design.nlp.NlpOutcome`
-    (a dict, so that this module does not import :mod:`.nlp`, which dispatches here).
-
-    The answer must also pass the verification (:func:`lvmg_design.certify.verify`: a dense
-    eigen-decomposition of the whole stiff ``A_r`` and the Lyapunov certificate). Where the optimum puts
-    two modes into coalescence on the floor (a defective double eigenvalue: they move like the square root
-    of a perturbation; measured on the 10-DG bus, a 1e-6 relative move changes the binding ζ by 2e-4), that
-    measure and the decoupled one of :func:`_slow_eig` differ by up to ~1e-3 relative; the answer is then
-    moved along its ray (every coupling ``×(1 + t)``, every gain ``×(1 − t)``, :data:`RETREATS`, the
-    smallest such move to a quarter decade) until the verification passes it.
-    """
-    from ..certify import verify
-
-    t_b = time.perf_counter()
-    ev = ModalEvaluator(spec, par, model)
-    build = time.perf_counter() - t_b
-    wall = (ipopt or {}).get("ipopt.max_wall_time")
-    max_iter = int((ipopt or {}).get("ipopt.max_iter") or MAX_ITER)
-    t0 = time.perf_counter()
-
-    def left():
-        return None if not wall else max(1.0, float(wall) - (time.perf_counter() - t0))
-
-    out = optimise_sqp(ev, x0, max_iter=max_iter, max_seconds=left())
-    x, status = out.x, f"modal SQP: {out.status}"
-    pt = ev.point(x, gradients=False)
-    if pt is not None:
-        ev.accept(pt)                       # the evidence's power flows start from the answer's
-    remember(spec, par, model, ev)
-
-    def passes(xv) -> bool:                 # the verification of problems._nlp_stage: eigenvalues and certificate
-        # (the exact measure on this evaluator first: a point it finds violated is not verified either)
-        return ev.worst(xv)[0] >= 0 and verify(par.apply(spec, xv), model, None, sdp=False).passed
-
-    if out.success and not passes(x):
-        lbx, ubx = np.asarray(par.lbx, float), np.asarray(par.ubx, float)
-
-        def moved(t):
-            return np.clip(x * (1 + t) if par.better_down else x * (1 - t), lbx, ubx)
-
-        def inside(t):
-            return passes(moved(t))
-
-        bad = 0.0
-        for t in RETREATS:
-            if inside(t):
-                for _ in range(4):          # the smallest such move, to a quarter of a decade
-                    mid = math.sqrt(t * bad) if bad > 0 else t / 3
-                    if inside(mid):
-                        t = mid
-                    else:
-                        bad = mid
-                x, status = moved(t), f"{status}; moved {t:.1e} along its ray into the verification's feasible set"
-                break
-            bad = t
-    return dict(success=out.success, return_status=status, x=x,
-                      objective=float(ev.f_fun(x)[0]), iterations=out.iterations, seconds=time.perf_counter() - t0,
-                      build_seconds=build, variables=par.x.numel(), constraints=out.rows,
-                      methods={sc.name: "power-flow" for sc in spec.scenarios}, certificates=(),
-                      multipliers=out.multipliers, bound_multipliers=out.bound_multipliers)
-
-
-# -- the hook of the design driver (lvmg_design.design.problems) ----------------------------------------
-
-#: the evaluator of the last modal design: ``(spec, par, model, evaluator)`` (one kept, the objects themselves)
-_LAST: list = []
-
-
-def remember(spec, par, model: str, ev: ModalEvaluator) -> None:
-    """Keep ``ev`` as the evaluator of the design of ``spec``/``par`` in ``model`` (for the evidence)."""
-    _LAST[:] = [(spec, par, model, ev)]
-
-
-def evaluator_for(spec, model: str, par=None) -> ModalEvaluator | None:
-    """The evaluator of the last modal design of this very ``spec`` (and ``par``) in ``model``, or None.
-
-    The driver's evidence (the 1 % single-DG steps, the common-scale comparison) then measures on its
-    power flow and linearisation (:meth:`ModalEvaluator.margin`) instead of building the model again for
-    every spec it tries."""
-    if not _LAST:
-        return None
-    sp, pa, mdl, ev = _LAST[0]
-    if sp is not spec or mdl != model or (par is not None and pa is not par):
-        return None
-    return ev
-
-
-def common_scale_margin(spec, model: str):
-    """``margin(s)`` of the common scale ``s`` (every varied coupling ×s, angles kept) on the evaluator of
-    the last per-DG min-Z design of ``spec`` in ``model`` (its variables are the coupling factors of the
-    varied DGs, ``keep: angle``), or None where there is no such evaluator."""
-    ev = evaluator_for(spec, model)
-    if (ev is None or not ev.par.better_down or spec.design.min_Z.keep != "angle"
-            or ev.nx_design != len(ev.par.groups or ())):
-        return None
-    n = ev.nx_design
-    return lambda v: ev.margin(np.full(n, float(v)))
-
-
-#: ``auto`` takes the modal formulation from this many design variables on: measured (docs/fleet.md) it wins
-#: from 5 DGs on (5-DG bus, per-DG min-Z: 7 s solved against 43 s feasible); below, the simplified design
-#: continued by the per-mode spectral rows takes seconds and is kept
-AUTO_MIN_VARIABLES = 5
-
-def route(spec, par, design_model: str, vm: str, formulation: str | None) -> tuple[str, str | None]:
-    """``(design model, formulation)`` of a design: the modal formulation in the verification model ``vm``
-    where it applies (:func:`applies`) and is requested (``modal``) or chosen (``auto``, several design
-    variables, at least :data:`AUTO_MIN_VARIABLES`: measured in docs/fleet.md); otherwise both unchanged."""
-    requested = formulation or spec.design.formulation
-    if requested not in ("auto", "modal") or par.one_parameter is not None:
-        return design_model, formulation
-    if requested == "auto" and par.x.numel() < AUTO_MIN_VARIABLES:
-        return design_model, formulation
-    if not applies(spec, vm, par):
-        return design_model, formulation
-    return vm, "modal"
-
-
-def state_count(spec, mdl) -> int:
-    """Reduced states of ``mdl`` (largest over the scenarios), numerically."""
-    n = 0
-    for sc in spec.scenarios:
-        try:
-            n = max(n, mdl.linearise(mdl.operating_point(sc)).A_r.shape[0])
-        except Exception:  # noqa: BLE001 - a scenario without operating point at the spec: counted by the others
-            continue
-    return n

@@ -1,0 +1,260 @@
+"""The optimiser of the modal formulation: SLSQP (BFGS Hessian) on the sorted rows, in trust boxes
+(:func:`optimise_sqp`; why SLSQP and not IPOPT, an Sℓ1LP or an Sℓ1QP: docs/fleet.md, measured)."""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .evaluator import SQP_WINDOW, ModalEvaluator, Point, _row_of
+
+#: iteration limit (SLSQP iterations over all rounds)
+MAX_ITER = 2000
+
+
+def _linear_rows(pt: Point, c):
+    """Values and exact gradients of the window rows of ``pt`` (``value``, ``grad`` per row, labels)."""
+    vals, grads, labels = [], [], []
+    for r in pt.window:
+        cl = pt.clusters[r.cluster]
+        mu = complex(cl.lam[r.member])
+        dmu = cl.E[r.member, r.member, :]
+        val, dv = _row_of(r.kind, mu, c)
+        vals.append(val)
+        grads.append(dv.real * dmu.real + dv.imag * dmu.imag)
+        labels.append(r.label)
+    return np.array(vals), np.array(grads).reshape(len(vals), pt.x.size), labels
+
+
+@dataclass
+class ModalOutcome:
+    x: np.ndarray
+    success: bool
+    status: str
+    iterations: int
+    evaluations: int
+    seconds: float
+    build_seconds: float
+    multipliers: dict
+    bound_multipliers: np.ndarray | None
+    objective: float
+    rows: int
+
+
+#: SLSQP rounds, iterations per round and the first trust box (relative)
+SQP_ROUNDS = 40
+SQP_ROUND_ITER = 60
+SQP_BOX = 0.3
+#: largest trust box (a factor 2 per round from a far start, e.g. the upper bounds; measured on the 5-DG bus:
+#: a box up to 4 ended in a local optimum 1 % worse, 0.9833 against 0.9735)
+SQP_BOX_MAX = 1.0
+#: relative objective gain of a round below which the round counts as stalled (far below the 1 % steps of the
+#: evidence). Measured with the rounds' ends restored onto the rows (:func:`_restore`), one stalled round
+#: against two: 5-DG bus 0.9732674 against 0.9732670, 10 DGs 0.9953183 both, 20 DGs 0.9742916 both (the
+#: second stalled round gained < 1e-6 for ~180 more points)
+STALL_RTOL = 1e-5
+#: ... and this many such rounds in a row end it
+STALL_ROUNDS = 1
+#: the row count of the SQP is fixed (SLSQP): per scenario and kind, the largest values, padded far inside
+_PAD = -1.0
+
+
+class _SortedRows:
+    """Fixed-size rows for a general NLP solver: per scenario and kind the ``K`` largest row values (``K`` the
+    count at the start), sorted (continuous whatever the order of the modes), padded far inside."""
+
+    def __init__(self, ev: ModalEvaluator, x0: np.ndarray):
+        ev.window = SQP_WINDOW
+        self.ev, self.n = ev, x0.size
+        self.cache: dict[bytes, object] = {}
+        self.last_ok = None
+        pt0 = self.at(x0)
+        if pt0 is None:
+            raise ValueError("no operating point at the start")
+        groups: dict[tuple, int] = {}
+        for r in pt0.rows:
+            groups[(r.scenario, r.kind)] = groups.get((r.scenario, r.kind), 0) + 1
+        self.keys = sorted(groups)
+        self.K = groups
+        self.m = sum(groups.values())
+
+    def at(self, x):
+        key = np.asarray(x, float).tobytes()
+        if key not in self.cache:
+            if len(self.cache) > 6:
+                self.cache.clear()
+            us = self.last_ok.us if self.last_ok is not None else None
+            pt = self.ev.point(np.asarray(x, float), us=us)
+            self.cache[key] = pt
+            if pt is not None:
+                self.last_ok = pt
+        return self.cache[key]
+
+    def rows(self, x):
+        pt = self.at(x)
+        if pt is None:
+            raise ValueError("no operating point")
+        V, Gm, _L = _linear_rows(pt, self.ev.c)
+        win = {id(r): j for j, r in enumerate(pt.window)}
+        vals, grads, labels = [], [], []
+        for key in self.keys:
+            sel = sorted((r for r in pt.rows if (r.scenario, r.kind) == key), key=lambda r: -r.value)[:self.K[key]]
+            for r in sel:
+                j = win.get(id(r))
+                vals.append(V[j] if j is not None else r.value)
+                grads.append(Gm[j] if j is not None else np.zeros(self.n))
+                labels.append(r.label)
+            for _ in range(self.K[key] - len(sel)):
+                vals.append(_PAD)
+                grads.append(np.zeros(self.n))
+                labels.append(f"padding of {key[1]} in scenario {key[0]!r}")
+        return np.array(vals), np.array(grads).reshape(len(vals), self.n), labels
+
+
+#: moves along the ray tried to bring a round's better but slightly violating end into the feasible set
+RESTORE = (1e-6, 1e-5, 1e-4, 1e-3, 3e-3, 1e-2)
+
+
+def _restore(ev: ModalEvaluator, at, x: np.ndarray, pt: Point, lbx, ubx, better_down: bool) -> None:
+    """A round that ends on a better objective just outside the rows (SLSQP at its iteration limit, where
+    modes coalesce on the floor: measured at 20 DGs, two rounds in a row ending at 0.9743 with the best
+    verified point at 0.9978) is moved along its ray (every coupling ``×(1 + t)``, every gain ``×(1 − t)``)
+    by the smallest ``t`` of :data:`RESTORE` that brings every row inside; ``at`` records it as the best
+    point where it is (the points are exact evaluations, as every other)."""
+    f0 = pt.f
+    for t in RESTORE:
+        xt = np.clip(x * (1 + t) if better_down else x * (1 - t), lbx, ubx)
+        p = at(xt)
+        if p is None or p.f >= f0 * (1 + 10 * t) + 1e-12:
+            return
+        if p.worst <= -0.5 * ev.target:
+            return
+
+
+class _Problem:
+    """The SLSQP callbacks on :class:`_SortedRows` and the best point with every row at ``−target/2``."""
+
+    def __init__(self, ev: ModalEvaluator, sr: _SortedRows, x0: np.ndarray):
+        self.ev, self.sr, self.n = ev, sr, x0.size
+        self.best = None
+        self.at(x0)
+        if self.best is None:
+            self.best = sr.at(x0)
+
+    def at(self, x):
+        pt = self.sr.at(x)
+        if (pt is not None and pt.worst <= -0.5 * self.ev.target
+                and (self.best is None or pt.f < self.best.f)):
+            self.best = pt
+        return pt
+
+    def fun(self, x):
+        pt = self.at(x)
+        return pt.f if pt is not None else 1e6
+
+    def jac(self, x):
+        pt = self.at(x)
+        return pt.df if pt is not None else np.zeros(self.n)
+
+    def cfun(self, x):
+        try:
+            return -self.ev.target - self.sr.rows(x)[0]
+        except ValueError:
+            return np.full(self.sr.m, -10.0)
+
+    def cjac(self, x):
+        try:
+            return -self.sr.rows(x)[1]
+        except ValueError:
+            return np.zeros((self.sr.m, self.n))
+
+
+def optimise_sqp(ev: ModalEvaluator, x0: np.ndarray, max_iter: int = MAX_ITER, max_seconds: float | None = None
+                 ) -> ModalOutcome:
+    """SQP with a BFGS Hessian (SLSQP) on the sorted rows of :class:`_SortedRows`, in trust boxes.
+
+    Each round runs SLSQP from the best feasible point so far within the box ``x/(1+δ) ≤ x' ≤ x·(1+δ)``
+    (and the bounds): far from the optimum the linearised rows of a mode that is not yet near its floor
+    mislead a full SQP step by orders of magnitude (measured at 20 DGs from the upper bound: violations of
+    70 natural sizes), the box keeps every round where the model holds. The box grows when a round ends on
+    it, shrinks when a round finds nothing better; converged when SLSQP converges inside the box.
+    """
+    from scipy.optimize import minimize
+
+    t0 = time.perf_counter()
+    par = ev.par
+    lbx, ubx = np.asarray(par.lbx, float), np.asarray(par.ubx, float)
+    x0 = np.clip(np.asarray(x0, float), lbx, ubx)
+    try:
+        sr = _SortedRows(ev, x0)
+    except ValueError:
+        return ModalOutcome(x0, False, "no operating point at the start", 0, ev.evaluations,
+                            time.perf_counter() - t0, 0.0, {}, None, math.nan, 0)
+    pb = _Problem(ev, sr, x0)
+    delta, iters, status, success = SQP_BOX, 0, "round limit", False
+    stalls = 0
+    res = None
+    for _round in range(SQP_ROUNDS):
+        if max_seconds is not None and time.perf_counter() - t0 > max_seconds:
+            status = "time limit"
+            break
+        if iters >= max_iter:
+            status = "iteration limit"
+            break
+        xb, f_before = pb.best.x, pb.best.f
+        lo = np.maximum(lbx, xb / (1 + delta))
+        hi = np.minimum(ubx, xb * (1 + delta))
+        res = minimize(pb.fun, xb, jac=pb.jac, bounds=list(zip(lo, hi, strict=True)),
+                       constraints=[{"type": "ineq", "fun": pb.cfun, "jac": pb.cjac}], method="SLSQP",
+                       options={"maxiter": SQP_ROUND_ITER, "ftol": 1e-12})
+        iters += int(res.nit)
+        xr = np.clip(res.x, lo, hi)
+        ptr = pb.at(xr)
+        if ptr is not None and ptr.worst > -0.5 * ev.target and ptr.f < pb.best.f:
+            _restore(ev, pb.at, xr, ptr, lbx, ubx, par.better_down)
+        inside = np.all((xr > lo * (1 + 1e-6)) | (lo <= lbx)) and np.all((xr < hi * (1 - 1e-6)) | (hi >= ubx))
+        gain = f_before - pb.best.f
+        if (res.success and inside and ptr is not None and ptr.worst <= -0.5 * ev.target
+                and gain <= 1e-9 * (1 + abs(f_before))):
+            status, success = "converged", True
+            break
+        stalls = stalls + 1 if gain <= STALL_RTOL * (1 + abs(f_before)) else 0
+        if stalls >= STALL_ROUNDS:
+            # STALL_ROUNDS rounds in a row gained less than STALL_RTOL (far below the 1 % of the evidence)
+            # (where modes coalesce on the floor the rows are not differentiable and SLSQP ends its rounds on a
+            # failed line search instead of a KKT test); the 1 % steps of problems._optimality then decide
+            status, success = "converged (no decrease within the trust box)", True
+            break
+        if gain > 0 and not inside:
+            delta = min(2 * delta, SQP_BOX_MAX)
+        elif gain <= 1e-12:
+            delta *= 0.3
+            if delta < 1e-6:
+                status, success = "box collapsed", bool(res.success)
+                break
+    pt = pb.best
+    if pt.worst > -0.5 * ev.target:
+        success, status = False, f"{status}; no point found with every row at -{ev.target:.0e}"
+    mult, bound = _multipliers(sr, res, pt)
+    return ModalOutcome(pt.x, success, status, iters, ev.evaluations, time.perf_counter() - t0, 0.0, mult,
+                        bound, pt.f, sr.m)
+
+
+def _multipliers(sr: _SortedRows, res, pt: Point) -> tuple[dict[str, float], np.ndarray | None]:
+    """SLSQP's multipliers of the last round by row label (largest per label) and the bounds' multipliers."""
+    mult: dict[str, float] = {}
+    lam = getattr(res, "multipliers", None) if res is not None else None
+    try:
+        _v, g, labels = sr.rows(pt.x)
+    except ValueError:
+        return mult, None
+    if lam is None or np.size(lam) != len(labels):
+        return mult, None
+    lam = np.asarray(lam, float)
+    for lab, v in zip(labels, lam, strict=True):
+        if not lab.startswith("padding"):
+            mult[lab] = max(mult.get(lab, 0.0), float(v))
+    return mult, -(pt.df + lam @ g)

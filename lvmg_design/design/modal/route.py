@@ -1,0 +1,175 @@
+"""The modal formulation's entry points: where it applies, the design with its verification retreat
+(:func:`solve`), the route of ``auto`` and the evaluator kept for the driver's evidence."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from .evaluator import ModalEvaluator
+from .optimise import MAX_ITER, optimise_sqp
+
+#: moves along the answer's ray tried when the verification (eigenvalues of the whole A_r and the Lyapunov
+#: certificate, :func:`lvmg_design.certify.verify`) does not pass it (see solve)
+RETREATS = (1e-5, 3e-5, 1e-4, 3e-4, 1e-3, 3e-3, 1e-2)
+
+
+def applies(spec, model: str, par) -> bool:
+    """Whether the modal formulation can design this problem in ``model``: a network model of the
+    expanded fleet (every DG count 1), no frequency/voltage deviation limits, several variables."""
+    c = spec.constraints
+    if model not in ("network-static", "network-dynamic"):
+        return False
+    if any(d.count != 1 for d in spec.dgs) or par.x.numel() < 2:
+        return False
+    if c.max_frequency_deviation is not None or c.max_voltage_deviation is not None:
+        return False
+    # operating limits (lvmg_design.oplimits), voltage-dependent loads and secondary loops have no rows or
+    # states in this formulation: the other formulations design those problems
+    if any(getattr(c, k, None) is not None for k in ("node_voltage", "max_loading", "frequency_band",
+                                                      "min_load_served")):
+        return False
+    if getattr(spec, "secondary", None) is not None or any(not ld.is_impedance for ld in spec.loads):
+        return False
+    if getattr(par, "constraints", None):
+        return False
+    from ...errors import SpecError
+    from ...models.network import Network
+
+    try:
+        Network.from_spec(spec)
+    except SpecError:
+        return False
+    return True
+
+
+def solve(spec, par, x0: np.ndarray, model: str, ipopt: dict | None = None) -> dict:
+    """The modal design from ``x0`` in ``model``: the fields of :class:`lvmg_design.design.nlp.NlpOutcome`
+    (a dict, so that this module does not import :mod:`lvmg_design.design.nlp`, which dispatches here).
+
+    The answer must also pass the verification (:func:`lvmg_design.certify.verify`: a dense
+    eigen-decomposition of the whole stiff ``A_r`` and the Lyapunov certificate). Where the optimum puts
+    two modes into coalescence on the floor (a defective double eigenvalue: they move like the square root
+    of a perturbation; measured on the 10-DG bus, a 1e-6 relative move changes the binding ζ by 2e-4), that
+    measure and the decoupled one of :func:`_slow_eig` differ by up to ~1e-3 relative; the answer is then
+    moved along its ray (every coupling ``×(1 + t)``, every gain ``×(1 − t)``, :data:`RETREATS`, the
+    smallest such move to a quarter decade) until the verification passes it.
+    """
+    from ...certify import verify
+
+    t_b = time.perf_counter()
+    ev = ModalEvaluator(spec, par, model)
+    build = time.perf_counter() - t_b
+    wall = (ipopt or {}).get("ipopt.max_wall_time")
+    max_iter = int((ipopt or {}).get("ipopt.max_iter") or MAX_ITER)
+    t0 = time.perf_counter()
+
+    def left():
+        return None if not wall else max(1.0, float(wall) - (time.perf_counter() - t0))
+
+    out = optimise_sqp(ev, x0, max_iter=max_iter, max_seconds=left())
+    x, status = out.x, f"modal SQP: {out.status}"
+    pt = ev.point(x, gradients=False)
+    if pt is not None:
+        ev.accept(pt)                       # the evidence's power flows start from the answer's
+    remember(spec, par, model, ev)
+
+    def passes(xv) -> bool:                 # the verification of problems._nlp_stage: eigenvalues and certificate
+        # (the exact measure on this evaluator first: a point it finds violated is not verified either)
+        return ev.worst(xv)[0] >= 0 and verify(par.apply(spec, xv), model, None, sdp=False).passed
+
+    if out.success and not passes(x):
+        lbx, ubx = np.asarray(par.lbx, float), np.asarray(par.ubx, float)
+
+        def moved(t):
+            return np.clip(x * (1 + t) if par.better_down else x * (1 - t), lbx, ubx)
+
+        def inside(t):
+            return passes(moved(t))
+
+        bad = 0.0
+        for t in RETREATS:
+            if inside(t):
+                for _ in range(4):          # the smallest such move, to a quarter of a decade
+                    mid = math.sqrt(t * bad) if bad > 0 else t / 3
+                    if inside(mid):
+                        t = mid
+                    else:
+                        bad = mid
+                x, status = moved(t), f"{status}; moved {t:.1e} along its ray into the verification's feasible set"
+                break
+            bad = t
+    return dict(success=out.success, return_status=status, x=x,
+                      objective=float(ev.f_fun(x)[0]), iterations=out.iterations, seconds=time.perf_counter() - t0,
+                      build_seconds=build, variables=par.x.numel(), constraints=out.rows,
+                      methods={sc.name: "power-flow" for sc in spec.scenarios}, certificates=(),
+                      multipliers=out.multipliers, bound_multipliers=out.bound_multipliers)
+
+
+# -- the hook of the design driver (lvmg_design.design.problems) ----------------------------------------
+
+#: the evaluator of the last modal design: ``(spec, par, model, evaluator)`` (one kept, the objects themselves)
+_LAST: list = []
+
+
+def remember(spec, par, model: str, ev: ModalEvaluator) -> None:
+    """Keep ``ev`` as the evaluator of the design of ``spec``/``par`` in ``model`` (for the evidence)."""
+    _LAST[:] = [(spec, par, model, ev)]
+
+
+def evaluator_for(spec, model: str, par=None) -> ModalEvaluator | None:
+    """The evaluator of the last modal design of this very ``spec`` (and ``par``) in ``model``, or None.
+
+    The driver's evidence (the 1 % single-DG steps, the common-scale comparison) then measures on its
+    power flow and linearisation (:meth:`ModalEvaluator.margin`) instead of building the model again for
+    every spec it tries."""
+    if not _LAST:
+        return None
+    sp, pa, mdl, ev = _LAST[0]
+    if sp is not spec or mdl != model or (par is not None and pa is not par):
+        return None
+    return ev
+
+
+def common_scale_margin(spec, model: str):
+    """``margin(s)`` of the common scale ``s`` (every varied coupling ×s, angles kept) on the evaluator of
+    the last per-DG min-Z design of ``spec`` in ``model`` (its variables are the coupling factors of the
+    varied DGs, ``keep: angle``), or None where there is no such evaluator."""
+    ev = evaluator_for(spec, model)
+    if (ev is None or not ev.par.better_down or spec.design.min_Z.keep != "angle"
+            or ev.nx_design != len(ev.par.groups or ())):
+        return None
+    n = ev.nx_design
+    return lambda v: ev.margin(np.full(n, float(v)))
+
+
+#: ``auto`` takes the modal formulation from this many design variables on: measured (docs/fleet.md) it wins
+#: from 5 DGs on (5-DG bus, per-DG min-Z: 7 s solved against 43 s feasible); below, the simplified design
+#: continued by the per-mode spectral rows takes seconds and is kept
+AUTO_MIN_VARIABLES = 5
+
+def route(spec, par, design_model: str, vm: str, formulation: str | None) -> tuple[str, str | None]:
+    """``(design model, formulation)`` of a design: the modal formulation in the verification model ``vm``
+    where it applies (:func:`applies`) and is requested (``modal``) or chosen (``auto``, several design
+    variables, at least :data:`AUTO_MIN_VARIABLES`: measured in docs/fleet.md); otherwise both unchanged."""
+    requested = formulation or spec.design.formulation
+    if requested not in ("auto", "modal") or par.one_parameter is not None:
+        return design_model, formulation
+    if requested == "auto" and par.x.numel() < AUTO_MIN_VARIABLES:
+        return design_model, formulation
+    if not applies(spec, vm, par):
+        return design_model, formulation
+    return vm, "modal"
+
+
+def state_count(spec, mdl) -> int:
+    """Reduced states of ``mdl`` (largest over the scenarios), numerically."""
+    n = 0
+    for sc in spec.scenarios:
+        try:
+            n = max(n, mdl.linearise(mdl.operating_point(sc)).A_r.shape[0])
+        except Exception:  # noqa: BLE001 - a scenario without operating point at the spec: counted by the others
+            continue
+    return n
