@@ -740,7 +740,7 @@ def _nlp_stage(spec, command, par, model, equilibrium, sdp, ipopt, formulation, 
 
     for attempt in attempts[:2] if feasible else attempts[:1]:
         label, x0, opts = attempt
-        if form in ("spectral", "ssa") and opts:
+        if form in ("spectral", "ssa", "modal") and opts:
             continue           # the monotone-barrier retry is for the certificate equalities
         auto_spectral = form == "spectral" and (formulation or spec.design.formulation) == "auto"
         # under auto the per-mode rows get one short try before the smoothed abscissa takes over (where they
@@ -759,7 +759,8 @@ def _nlp_stage(spec, command, par, model, equilibrium, sdp, ipopt, formulation, 
         label, x0 = (feasible[0][0], feasible[0][1]) if feasible else (label, x0)
         out = nlp.solve(spec, mdl, par, x0, ipopt=left(ipopt), formulation=form)
     restarted = None
-    if not out.success and (ipopt or {}).get("ipopt.max_iter") is None:
+    if not out.success and (ipopt or {}).get("ipopt.max_iter") is None and form != "modal":
+        # (the modal SQP keeps its best verified-feasible point itself: a restart would repeat its budget)
         # IPOPT stopped (restoration failure, iteration limit): once more from its last iterate when that
         # meets the constraints (a fresh barrier from a feasible point; measured on a 10-DG fleet: stopped
         # with Infeasible_Problem_Detected after 345 iterations, then converged from the stopped iterate)

@@ -24,8 +24,10 @@ SQP_WINDOW = 2.0
 TARGET = 2e-6
 #: the driver's evidence (:meth:`ModalEvaluator.margin`): a relative margin farther than this from zero in
 #: the decoupled rows decides its sign alone (they differ from the whole matrix's eigenvalues by up to ~1e-3
-#: relative near a coalescence; 20 times that); nearer, the exact measure of the verification decides
-EXACT_BAND = 0.02
+#: relative near a coalescence, module docstring of :func:`lvmg_design.design.modal.solve`, and by ~1e-5
+#: elsewhere: tests/test_design_modal.py; five times the larger); nearer, the exact measure decides. The exact
+#: measure costs ~1.5 s a point at 50 DGs (the accuracy resolution of 351 states), the rows ~0.2 s
+EXACT_BAND = 5e-3
 
 
 def _nz_function(name: str, inputs: list, mats: list):
