@@ -482,18 +482,33 @@ class NetworkModel:
         o = ca.DM.ones(N) if online is None else online
         return ca.dot(o, x_dg[2 * N:3 * N]) / ca.sum1(o)
 
+    def w_react(self, w_frame, net: Network, x_dg=None, online=None):
+        """The frequency of the reactances ``X = w·L`` (:meth:`_w_react`; the accessor for other modules)."""
+        return self._w_react(w_frame, net, x_dg, online)
+
+    def power_flow_residual(self, net: Network, u, **kw):
+        """``(r, eqs)``: the islanded droop power flow ``r(u) = 0`` of ``net`` in the power-flow unknowns ``u``
+        (a CasADi symbol of ``layout(net, False).nu``) with the DG parameters ``kw`` of
+        :func:`network_equations` (symbolic or numeric), residuals scaled as
+        :func:`lvmg_design.models.kernel.pf_residual`: the one build of the residual for the batched evaluators
+        (:mod:`lvmg_design.models.network_batch`) and the modal formulation."""
+        import casadi as ca
+
+        lay_pf = layout(net, dynamic=False)
+        E, phi, w_e, v_re, v_im, i_re, i_im = split_u(u, lay_pf)
+        x_dg = ca.vertcat(E, phi, w_e * ca.DM.ones(net.N))
+        eqs = network_equations(net, x_dg, v_re, v_im, i_re, i_im, w_e, w_react=self.w_react(w_e, net, x_dg),
+                                **kw)
+        I_ref, _V_ref = scales(net)
+        return pf_residual(eqs, net, lay_pf, I_ref), eqs
+
     def _pf_functions(self, net: Network, lay: Layout):
         key = f"pf:{net.scenario}"
         if key not in self._cache:
             import casadi as ca
 
             u = ca.SX.sym("u", lay.nu)
-            E, phi, w_e, v_re, v_im, i_re, i_im = split_u(u, lay)
-            x_dg = ca.vertcat(E, phi, w_e * ca.DM.ones(net.N))
-            eqs = network_equations(net, x_dg, v_re, v_im, i_re, i_im, w_e, power_at=self.power_at,
-                                    w_react=self._w_react(w_e, net, x_dg))
-            I_ref, _ = scales(net)
-            r = pf_residual(eqs, net, lay, I_ref)
+            r, eqs = self.power_flow_residual(net, u, power_at=self.power_at)
             F = ca.Function("pf", [u], [r, ca.jacobian(r, u), eqs["P"], eqs["Q"]])
             self._cache[key] = F
         return self._cache[key]
@@ -770,10 +785,8 @@ class NetworkModel:
             kw["E_s"] = net.E_s + col(params.get("dE_s", 0.0))
         u = ca.SX.sym("u", lay_pf.nu)
         E, phi, w_e, v_re, v_im, i_re, i_im = split_u(u, lay_pf)
-        x_dg = ca.vertcat(E, phi, w_e * ca.DM.ones(N))
-        eqs = network_equations(net, x_dg, v_re, v_im, i_re, i_im, w_e, w_react=self._w_react(w_e, net, x_dg), **kw)
+        residual, eqs = self.power_flow_residual(net, u, **kw)
         I_ref, V_ref = scales(net)
-        residual = pf_residual(eqs, net, lay_pf, I_ref)
         # state matrix: DAE of the fidelity in its own symbols, evaluated at x(u), z(u)
         xs, zs, ws = ca.SX.sym("x", lay.nx), ca.SX.sym("z", lay.nz), ca.SX.sym("w")
         x_dg_s, vr, vi, ir, ii = unpack_xz(xs, zs, lay)

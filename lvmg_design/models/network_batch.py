@@ -33,7 +33,7 @@ from ..linear import reduce
 from ..newton import damped_newton
 from ..spec import Spec
 from .detailed import INNER_PARAMS, DetailedModel, inner_equilibrium
-from .kernel import dae, layout, pf_residual, scales, split_u, unpack_xz
+from .kernel import dae, layout, scales, split_u, unpack_xz
 from .network import (
     Network,
     NetworkModel,
@@ -126,12 +126,7 @@ class NetworkBatch:
                   "power_at": self.model.power_at}
             lay_pf = layout(net, dynamic=False)
             u = ca.SX.sym("u", lay_pf.nu)
-            E, phi, w_e, v_re, v_im, i_re, i_im = split_u(u, lay_pf)
-            x_dg = ca.vertcat(E, phi, w_e * ca.DM.ones(N))
-            eqs = network_equations(net, x_dg, v_re, v_im, i_re, i_im, w_e,
-                                    w_react=self.model._w_react(w_e, net, x_dg), **kw)
-            I_ref, _ = scales(net)
-            r = pf_residual(eqs, net, lay_pf, I_ref)
+            r, eqs = self.model.power_flow_residual(net, u, **kw)
             F = _Dense(ca.Function("pf_p", [u, p], [r, ca.jacobian(r, u), eqs["P"], eqs["Q"]]))
             lay, G, X = self._dae_functions(sc, net, u, p, kw)
             try:
@@ -160,7 +155,7 @@ class NetworkBatch:
         xs, zs, ws = ca.SX.sym("x", lay.nx), ca.SX.sym("z", lay.nz), ca.SX.sym("w")
         x_dg_s, vr, vi, ir, ii = unpack_xz(xs, zs, lay)
         eqs = network_equations(net, x_dg_s, vr, vi, ir, ii, ws,
-                                w_react=self.model._w_react(ws, net, x_dg_s), **kw)
+                                w_react=self.model.w_react(ws, net, x_dg_s), **kw)
         f, g = dae(eqs, lay, *scales(net))
         return lay, _jacobians(f, g, xs, zs, ws, p), None
 

@@ -130,7 +130,7 @@ class ModalEvaluator:
         import casadi as ca
 
         from ...constraints import is_droop_state
-        from ...models.kernel import dae, layout, pf_residual, scales, split_u, unpack_xz, xz_of
+        from ...models.kernel import dae, layout, scales, split_u, unpack_xz, xz_of
         from ...models.network import NetworkModel, network_equations
 
         self.spec, self.par, self.model = spec, par, model
@@ -156,16 +156,13 @@ class ModalEvaluator:
                   "power_at": self.mdl.power_at}
             u = ca.SX.sym("u", lay_pf.nu)
             E, phi, w_e, v_re, v_im, i_re, i_im = split_u(u, lay_pf)
-            x_dg = ca.vertcat(E, phi, w_e * ca.DM.ones(N))
-            eqs = network_equations(net, x_dg, v_re, v_im, i_re, i_im, w_e,
-                                    w_react=self.mdl._w_react(w_e, net, x_dg), **kw)
+            r, _eqs = self.mdl.power_flow_residual(net, u, **kw)
             I_ref, V_ref = scales(net)
-            r = pf_residual(eqs, net, lay_pf, I_ref)
             F_pf, pf_pats, pf_offs, _ = _nz_function("pf", [u, X], [r, ca.jacobian(r, u), ca.jacobian(r, X)])
             xs, zs, ws = ca.SX.sym("x", lay.nx), ca.SX.sym("z", lay.nz), ca.SX.sym("w")
             x_dg_s, vr, vi, ir, ii = unpack_xz(xs, zs, lay)
             eqs_s = network_equations(net, x_dg_s, vr, vi, ir, ii, ws,
-                                      w_react=self.mdl._w_react(ws, net, x_dg_s), **kw)
+                                      w_react=self.mdl.w_react(ws, net, x_dg_s), **kw)
             f, g = dae(eqs_s, lay, I_ref, V_ref)
             blocks = [ca.jacobian(f, xs), ca.jacobian(f, zs), ca.jacobian(g, xs), ca.jacobian(g, zs)]
             x_u, z_u = xz_of(E, phi, w_e * ca.DM.ones(N), v_re, v_im, i_re, i_im, lay)
