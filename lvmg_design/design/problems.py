@@ -803,10 +803,15 @@ def _nlp_stage(spec, command, par, model, equilibrium, sdp, ipopt, formulation, 
             _n, lo, hi, above = par.one_parameter
             br = bracket(lambda v: worst_margin(par.apply(spec, np.array([v])), model, method),
                          float(xt[0]), lo, hi, above)
-        ver = verify(designed, model, method, sdp=sdp, bracket=br)
+        try:
+            ver = verify(designed, model, method, sdp=sdp, bracket=br)
+        except IllConditioned:
+            # no verdict this near the floor (an eigenvalue straddles it within its accuracy): further in
+            ver = None
+            continue
         if ver.passed or not feasible:
             break
-    if ver.passed:
+    if ver is not None and ver.passed:
         solver["retreat"] = t
         x, verified = xt, True
     elif feasible and not out.success and par.one_parameter is None:

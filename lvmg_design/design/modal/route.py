@@ -12,8 +12,10 @@ from .evaluator import ModalEvaluator
 from .optimise import MAX_ITER, optimise_sqp
 
 #: moves along the answer's ray tried when the verification (eigenvalues of the whole A_r and the Lyapunov
-#: certificate, :func:`lvmg_design.certify.verify`) does not pass it (see solve)
-RETREATS = (1e-5, 3e-5, 1e-4, 3e-4, 1e-3, 3e-3, 1e-2)
+#: certificate, :func:`lvmg_design.certify.verify`) does not pass it (see solve); up to 0.1 (measured on 10
+#: DGs at one common bus: the answer 0.99330, where the verification cannot decide, -12.7+126j known to
+#: ±0.004 1/s, is violated by the whole matrix at moves of 1e-3 and 1e-2 and verified at 3e-2)
+RETREATS = (1e-5, 3e-5, 1e-4, 3e-4, 1e-3, 3e-3, 1e-2, 3e-2, 1e-1)
 
 
 def applies(spec, model: str, par) -> bool:
@@ -80,7 +82,7 @@ def solve(spec, par, x0: np.ndarray, model: str, ipopt: dict | None = None) -> d
         # (the exact measure on this evaluator first: a point it finds violated is not verified either)
         return ev.worst(xv)[0] >= 0 and verify(par.apply(spec, xv), model, None, sdp=False).passed
 
-    if out.success and not passes(x):
+    if not passes(x):                       # also a stopped search's best point: a verified answer
         lbx, ubx = np.asarray(par.lbx, float), np.asarray(par.ubx, float)
 
         def moved(t):
