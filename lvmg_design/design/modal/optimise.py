@@ -134,6 +134,50 @@ def _restore(ev: ModalEvaluator, at, x: np.ndarray, pt: Point, lbx, ubx, better_
             return
 
 
+#: factors of the start's ray scanned where the start violates a row (:func:`feasible_start`)
+RAY_POINTS = 25
+
+
+def feasible_start(ev: ModalEvaluator, x0: np.ndarray) -> np.ndarray:
+    """``x0``, or where a row is violated there, the best point with every row inside on its ray ``s·x0``
+    (``s`` scanned geometrically over the bounds, :data:`RAY_POINTS` points, then bisected toward its better
+    neighbour to 1e-3): the proportional design of max-droop, the common scale of min-Z. SLSQP from an
+    infeasible start in trust boxes found no feasible point (measured: per-DG max-droop of 20 DGs from the
+    spec's gains, violated in damping, and from the lower bounds, violated in decay)."""
+    par = ev.par
+    lbx, ubx = np.asarray(par.lbx, float), np.asarray(par.ubx, float)
+
+    def ok(xv):
+        pt = ev.point(xv, gradients=False)
+        return pt if pt is not None and pt.worst <= -0.5 * ev.target else None
+
+    if ok(x0) is not None or np.any(x0 <= 0):
+        return x0
+    s_lo, s_hi = float(np.max(lbx / x0)), float(np.min(ubx / x0))
+    if not s_lo < s_hi:
+        return x0
+    ss = np.geomspace(s_lo, s_hi, RAY_POINTS)
+    pts = [(s, ok(np.clip(s * x0, lbx, ubx))) for s in ss]
+    good = [(s, p) for s, p in pts if p is not None]
+    if not good:
+        return x0
+    s_b, p_b = min(good, key=lambda sp: sp[1].f)
+    k = int(np.flatnonzero(ss == s_b)[0])
+    f_near = [ss[j] for j in (k - 1, k + 1) if 0 <= j < ss.size and pts[j][1] is None]
+    if f_near:               # the better side is the violated neighbour: bisect toward it (in log s)
+        bad = min(f_near, key=lambda s: float(ev.f_fun(np.clip(s * x0, lbx, ubx))[0]))
+        for _ in range(12):
+            mid = math.sqrt(s_b * bad)
+            p = ok(np.clip(mid * x0, lbx, ubx))
+            if p is not None and p.f < p_b.f:
+                s_b, p_b = mid, p
+            else:
+                bad = mid
+            if abs(math.log(bad / s_b)) < 1e-3:
+                break
+    return np.clip(s_b * x0, lbx, ubx)
+
+
 class _Problem:
     """The SLSQP callbacks on :class:`_SortedRows` and the best point with every row at ``−target/2``."""
 

@@ -9,7 +9,7 @@ import time
 import numpy as np
 
 from .evaluator import ModalEvaluator
-from .optimise import MAX_ITER, optimise_sqp
+from .optimise import MAX_ITER, feasible_start, optimise_sqp
 
 #: moves along the answer's ray tried when the verification (eigenvalues of the whole A_r and the Lyapunov
 #: certificate, :func:`lvmg_design.certify.verify`) does not pass it (see solve); up to 0.1 (measured on 10
@@ -71,7 +71,7 @@ def solve(spec, par, x0: np.ndarray, model: str, ipopt: dict | None = None) -> d
     def left():
         return None if not wall else max(1.0, float(wall) - (time.perf_counter() - t0))
 
-    out = optimise_sqp(ev, x0, max_iter=max_iter, max_seconds=left())
+    out = optimise_sqp(ev, feasible_start(ev, np.asarray(x0, float)), max_iter=max_iter, max_seconds=left())
     x, status = out.x, f"modal SQP: {out.status}"
     pt = ev.point(x, gradients=False)
     if pt is not None:
