@@ -204,3 +204,22 @@ def test_evaluator_measure_equals_analyze():
         assert m == pytest.approx(ref[0], abs=1e-4)
         signs.add(ref[0] > 0)
     assert signs == {True, False}             # both sides of the boundary were compared
+
+
+def test_infeasible_start_moves_onto_the_boundary_along_its_ray():
+    """A start that violates a row: the best feasible point of its ray (the common scale), on the boundary."""
+    spec = bus(3)
+    par = problems.min_z_parametrisation(spec)
+    ev = modal.ModalEvaluator(spec, par, "network-dynamic")
+    x0 = np.clip(np.full(3, 0.3), par.lbx, par.ubx)
+    assert ev.point(x0, gradients=False).worst > 0          # violated at the start
+    xs = modal.feasible_start(ev, x0)
+    s = xs / x0
+    assert np.allclose(s, s[0], rtol=1e-12)                  # on the ray
+    assert ev.point(xs, gradients=False).worst <= -0.5 * ev.target
+    # bisected to 1e-3 in log s: 0.3 % further toward the better (smaller) couplings is past the boundary
+    assert ev.point(xs / 1.003, gradients=False).worst > -0.5 * ev.target
+    # the exact bracketing of the common scale (brentq on the verification's measure) lands within that 1e-3
+    b = problems.bracket_boundary(lambda v: ev.worst(np.full(3, v))[0], 1.0, float(par.lbx.max()),
+                                  float(par.ubx.min()), better_down=True)
+    assert xs[0] == pytest.approx(b.value, rel=2e-3)

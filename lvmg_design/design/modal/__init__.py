@@ -41,6 +41,7 @@ Why this and not IPOPT, an Sℓ1LP or an Sℓ1QP on the same rows: docs/fleet.md
 from .evaluator import EXACT_BAND, SQP_WINDOW, TARGET, WINDOW, Cluster, ModalEvaluator, Point, Row
 from .optimise import (
                        MAX_ITER,
+                       RAY_POINTS,
                        RESTORE,
                        SQP_BOX,
                        SQP_BOX_MAX,
@@ -49,6 +50,7 @@ from .optimise import (
                        STALL_ROUNDS,
                        STALL_RTOL,
                        ModalOutcome,
+                       feasible_start,
                        optimise_sqp,
 )
 from .optimise import _linear_rows as _linear_rows  # noqa: F401  (the rows' values and gradients, for tests)
@@ -64,7 +66,9 @@ from .route import (
                        state_count,
 )
 
-__all__ = ["AUTO_MIN_VARIABLES", "EXACT_BAND", "MAX_ITER", "RESTORE", "RETREATS", "SQP_BOX", "SQP_BOX_MAX",
-           "SQP_ROUNDS", "SQP_ROUND_ITER", "SQP_WINDOW", "STALL_ROUNDS", "STALL_RTOL", "TARGET", "WINDOW",
-           "Cluster", "ModalEvaluator", "ModalOutcome", "Point", "Row", "applies", "common_scale_margin",
-           "evaluator_for", "optimise_sqp", "remember", "route", "solve", "state_count"]
+__all__ = [
+    "AUTO_MIN_VARIABLES", "EXACT_BAND", "MAX_ITER", "RAY_POINTS", "RESTORE", "RETREATS", "SQP_BOX", "SQP_BOX_MAX",
+    "SQP_ROUNDS", "SQP_ROUND_ITER", "SQP_WINDOW", "STALL_ROUNDS", "STALL_RTOL", "TARGET", "WINDOW", "Cluster",
+    "ModalEvaluator", "ModalOutcome", "Point", "Row", "applies", "common_scale_margin", "evaluator_for",
+    "feasible_start", "optimise_sqp", "remember", "route", "solve", "state_count",
+]
