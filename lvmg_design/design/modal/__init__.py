@@ -30,11 +30,18 @@ differentiable there, which the optimiser meets by its trust boxes and the stall
 cutting planes in a linear step problem, was measured with the Sℓ1LP / Sℓ1QP optimisers and dropped with
 them: docs/fleet.md.)
 
-The optimiser is SLSQP (BFGS Hessian) on the rows sorted per scenario and kind (:class:`_SortedRows`), in
-trust boxes (:func:`optimise_sqp`). The objectives of min-Z (``Σ Z_i/Σ Z_i⁰``) and max-droop are linear;
+The optimiser is SLSQP (BFGS Hessian) on the rows sorted per scenario and kind
+(:class:`lvmg_design.design.modal.optimise._SortedRows`), in trust boxes (:func:`optimise_sqp`), from a
+start with every row inside (:func:`feasible_start`: the best point of the start's ray where the start
+violates a row). The objectives of min-Z (``Σ Z_i/Σ Z_i⁰``) and max-droop are linear;
 the per-DG optimum is not a vertex of the active set (fewer binding modes than DGs), so curvature is
 needed. SLSQP's multipliers of the binding rows are reported as evidence (``optimality.multipliers``);
-the 1 % single-DG steps of :func:`lvmg_design.design.problems._optimality` decide ``solved``.
+the 1 % single-DG steps of :func:`lvmg_design.design.problems._optimality` decide ``solved``, measured on
+this evaluator's operating points (:meth:`ModalEvaluator.margin`, the verification's measure:
+:func:`evaluator_for` hands the evaluator of the last modal design to the driver).
+
+Modules: :mod:`lvmg_design.design.modal.evaluator` (the evaluator), :mod:`lvmg_design.design.modal.optimise`
+(the SQP) and :mod:`lvmg_design.design.modal.route` (where it applies, the design, ``auto``'s route).
 Why this and not IPOPT, an Sℓ1LP or an Sℓ1QP on the same rows: docs/fleet.md (measured).
 """
 
