@@ -28,6 +28,9 @@ TARGET = 2e-6
 #: elsewhere: tests/test_design_modal.py; five times the larger); nearer, the exact measure decides. The exact
 #: measure costs ~1.5 s a point at 50 DGs (the accuracy resolution of 351 states), the rows ~0.2 s
 EXACT_BAND = 5e-3
+#: the spec field of each margin the modal rows model (as ``problems._CONSTRAINT_OF``, which this module cannot
+#: import: problems imports the formulation; tests/test_design_modal.py compares the fields of both)
+_FIELD_OF = {"decay (1/s)": "constraints.min_decay_rate", "damping (-)": "constraints.min_damping_ratio"}
 
 
 def _nz_function(name: str, inputs: list, mats: list):
@@ -402,7 +405,6 @@ class ModalEvaluator:
         from ...linear import StateMatrix
         from ...modal import ModalResult, analyse
         from ...safety import VOLTAGE_BAND, check_spectrum
-        from ..problems import _CONSTRAINT_OF
 
         c, sysm = self.c, self.spec.system
         worst = (math.inf, "", "", math.nan)
@@ -438,7 +440,7 @@ class ModalEvaluator:
                         reached = min(m.damping_ratio for m in damping_modes(md, sm, c.damping_modes)[0])
                     else:
                         reached = -max(m.re for m in md.modes)
-                    worst = (rel, _CONSTRAINT_OF[k], s.name, reached)
+                    worst = (rel, _FIELD_OF[k], s.name, reached)
         return worst
 
     def margin(self, x: np.ndarray) -> float | None:
