@@ -490,7 +490,8 @@ class NetworkModel:
         """``(r, eqs)``: the islanded droop power flow ``r(u) = 0`` of ``net`` in the power-flow unknowns ``u``
         (a CasADi symbol of ``layout(net, False).nu``) with the DG parameters ``kw`` of
         :func:`network_equations` (symbolic or numeric), residuals scaled as
-        :func:`lvmg_design.models.kernel.pf_residual`: the one build of the residual for the batched evaluators
+        :func:`lvmg_design.models.kernel.pf_residual`: the one build of the residual for the power flow, the
+        symbolic linearisation (:meth:`symbolic`), the batched evaluators
         (:mod:`lvmg_design.models.network_batch`) and the modal formulation."""
         import casadi as ca
 
