@@ -18,6 +18,7 @@ from ..spec import Spec
 from . import nlp
 from .continuation import design
 from .evidence import critical
+from .modal import common_scale_margin
 from .outcome import Evidence, decide_status
 from .parametrisation import (
     dg_rows,
@@ -119,7 +120,9 @@ def not_worse_than_common_scale(spec: Spec, result: DesignResult, model, equilib
     except SpecError:
         return result                 # no common scale fits the bounds: nothing to compare
     vm = result.verify_model or result.model
-    st = one_parameter_stage(Problem(common_spec, "min-Z", par, equilibrium, sdp, None, "auto"), vm,
+    cs = common_scale_margin(spec, vm)     # after a modal design: on its evaluator's operating points
+    st = one_parameter_stage(Problem(common_spec, "min-Z", par, equilibrium, sdp, None, "auto",
+                                     measure=None if cs is None else (lambda x: cs(x[0]))), vm,
                              float(par.starts[0][1][0]))
     w_n = spec.system.nominal_frequency
     names = varied_names(spec, "min-Z")

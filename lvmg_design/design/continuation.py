@@ -351,7 +351,7 @@ def design(spec, command: str, par, model: str | None, equilibrium: str | None, 
         rule = st_.solver.damping_rule or ""
         if rule.startswith("every mode: the lmi") and f"{st_.model}: {rule}" not in warnings:
             warnings.append(f"{st_.model}: {rule}")
-    ev = SpecEvaluator(spec, par, vm, st_list[-1].method, sdp)
+    ev = stages.with_modal_measure(SpecEvaluator(spec, par, vm, st_list[-1].method, sdp))
     cands = candidates(st_list[-1], ev)
     st3 = second_opinion(p, st_list[-1], cands, vm)
     if st3 is not None:

@@ -121,3 +121,38 @@ class SpecEvaluator:
     def scalar(self):
         """The margin of a one-parameter design: ``v -> margin([v])``."""
         return lambda v: self.margin(np.array([v]))
+
+
+class MeasuredEvaluator(SpecEvaluator):
+    """A :class:`SpecEvaluator` whose margins come from another implementation of the same measure.
+
+    The modal formulation (:mod:`lvmg_design.design.modal`, issue 19) keeps its power flow and
+    linearisation of every point it visits; its :meth:`~lvmg_design.design.modal.ModalEvaluator.worst` is
+    the measure of :func:`lvmg_design.certify.worst_constraint` on them (the same dense modal analysis and
+    accuracy check, tested to agree with ``analyze``). The driver's evidence (1 % single-DG steps, the
+    common-scale comparison, the polish) then costs a warm-started Newton step per point instead of a
+    fresh build of the model. The verification stays the independent one of :class:`SpecEvaluator`.
+
+    Parameters
+    ----------
+    base
+        The evaluator whose spec, parametrisation, model, method and verification are used.
+    margin
+        ``margin(x)``: the smallest relative margin (None or ``-inf``: no operating point).
+    worst
+        ``worst(x) -> (margin, field, scenario, reached)``, or None (then :meth:`worst` is ``base``'s).
+    """
+
+    def __init__(self, base: SpecEvaluator, margin, worst=None):
+        super().__init__(base.spec, base.par, base.model, base.method, base.sdp)
+        self._margin_of, self._worst_of = margin, worst
+
+    def margin(self, x) -> float:
+        m = self._margin_of(np.asarray(x, float))
+        return -np.inf if m is None else float(m)
+
+    def worst(self, x) -> Worst:
+        if self._worst_of is None:
+            return super().worst(x)
+        m, fld, scen, reached = self._worst_of(np.asarray(x, float))
+        return Worst(margin=float(m), field=fld, scenario=scen or "?", reached=reached)

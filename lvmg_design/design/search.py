@@ -237,6 +237,18 @@ class Retreat:
         return self.verification is not None and bool(self.verification.passed)
 
 
+def verified_or_none(verify: Callable[[Any], Any], x):
+    """``verify(x)``, or None where no verdict is possible there (:class:`lvmg_design.errors.IllConditioned`:
+    an eigenvalue straddles a floor within its accuracy, measured at the boundary of the 20-DG feeder):
+    such a point is not a verified one, and a retreat goes further in."""
+    from ..errors import IllConditioned
+
+    try:
+        return verify(x)
+    except IllConditioned:
+        return None
+
+
 def retreat(point: Callable[[float], Any], verify: Callable[[Any], Any], steps: Sequence[float] = RETREAT_STEPS,
             stop: Callable[[Any], bool] | None = None, once: bool = False) -> Retreat:
     """Step back toward the feasible side until the verification passes (the round-off guard of every search).
@@ -261,7 +273,7 @@ def retreat(point: Callable[[float], Any], verify: Callable[[Any], Any], steps: 
         x = point(t)
         if stop is not None and stop(x):
             break
-        out = Retreat(t, x, verify(x), out.tries + 1)
+        out = Retreat(t, x, verified_or_none(verify, x), out.tries + 1)
         if out.passed:
             break
     return out

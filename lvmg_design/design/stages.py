@@ -19,6 +19,7 @@ common scale or a proportional droop factor, :func:`nlp_stage` for IPOPT). The c
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -27,10 +28,10 @@ from ..certify import BracketResult, bracket
 from ..errors import SpecError
 from ..models import build_model
 from . import classes, modal, nlp
-from .evaluator import SpecEvaluator
+from .evaluator import MeasuredEvaluator, SpecEvaluator
 from .parametrisation import objective_of
 from .records import SolveRecord
-from .search import Boundary, boundary, retreat
+from .search import Boundary, boundary, retreat, verified_or_none
 from .starts import with_line_start
 
 #: ``design.formulation: auto`` uses the Lyapunov-certificate NLP up to this many reduced states and the
@@ -191,13 +192,26 @@ class Problem:
     sdp: bool
     ipopt: dict | None
     formulation: str | None
+    #: ``measure(x)``: the margins from another implementation of the same measure (the modal evaluator's
+    #: common scale, :func:`lvmg_design.design.modal.common_scale_margin`), None: the exact margins
+    measure: Callable | None = None
 
     @property
     def auto(self) -> bool:
         return (self.formulation or self.spec.design.formulation) == "auto"
 
     def evaluator(self, model: str) -> SpecEvaluator:
-        return SpecEvaluator.resolve(self.spec, self.par, model, self.equilibrium, self.sdp)
+        ev = SpecEvaluator.resolve(self.spec, self.par, model, self.equilibrium, self.sdp)
+        if self.measure is not None:
+            return MeasuredEvaluator(ev, self.measure)
+        return with_modal_measure(ev)
+
+
+def with_modal_measure(ev: SpecEvaluator) -> SpecEvaluator:
+    """``ev``, or where a modal design of this very spec and parametrisation was made in ``ev.model``, the same
+    evaluator measuring on the modal evaluator's operating points (:class:`MeasuredEvaluator`)."""
+    fast = modal.evaluator_for(ev.spec, ev.model, ev.par)
+    return ev if fast is None else MeasuredEvaluator(ev, fast.margin, fast.worst)
 
 
 
@@ -284,7 +298,7 @@ def _solve(ev: SpecEvaluator, mdl, form: str, auto: bool, feasible: list, attemp
     """
     spec, par = ev.spec, ev.par
     for label, x0, opts in attempts:  # noqa: B007  (the last attempt's label is the start's)
-        if form in ("spectral", "ssa") and opts:
+        if form in ("spectral", "ssa", "modal") and opts:
             continue           # the monotone-barrier retry is for the certificate equalities
         # under auto the per-mode rows get one short try before the smoothed abscissa takes over (where they
         # stall, they stall for every start: measured 500 iterations at 50 DGs, then 500 more from the next)
@@ -301,7 +315,8 @@ def _solve(ev: SpecEvaluator, mdl, form: str, auto: bool, feasible: list, attemp
         feasible = with_line_start(spec, par, feasible, ev.model, ev.method)
         label, x0 = (feasible[0][0], feasible[0][1]) if feasible else (label, x0)
         out = nlp.solve(spec, mdl, par, x0, ipopt=clock.left(ipopt), formulation=form)
-    if not out.success and (ipopt or {}).get("ipopt.max_iter") is None:
+    if not out.success and (ipopt or {}).get("ipopt.max_iter") is None and form != "modal":
+        # (the modal SQP keeps its best verified-feasible point itself: a restart would repeat its budget)
         # IPOPT stopped (restoration failure, iteration limit): once more from its last iterate when that
         # meets the constraints (a fresh barrier from a feasible point; measured on a 10-DG fleet: stopped
         # with Infeasible_Problem_Detected after 345 iterations, then converged from the stopped iterate)
@@ -345,9 +360,9 @@ def _verify_answer(ev: SpecEvaluator, out, x0, feasible: bool, solver: SolveReco
         # candidate when it verifies (the best verified design is chosen by the driver among the candidates)
         x_rep = repair(ev, x)
         if x_rep is not None:
-            v_rep = ev.verify(x_rep)
+            v_rep = verified_or_none(ev.verify, x_rep)
             f = objective_of(par)
-            if v_rep.passed and f(x_rep) < f(x0):
+            if v_rep is not None and v_rep.passed and f(x_rep) < f(x0):
                 solver.repaired = "the stopped iterate moved along its ray onto the boundary"
                 return x_rep, ev.spec_at(x_rep), v_rep, True
     return x, ev.spec_at(r.x), r.verification, False

@@ -1,0 +1,557 @@
+"""The modal evaluator: exact rows and eigenvalue derivatives of a design point in one network model.
+
+One power flow, linearisation, decoupling and dense eigen-decomposition per point, shared by every row
+(:mod:`lvmg_design.design.modal`, the method), and the verification's exact measure on the same
+operating points for the design driver's evidence (:meth:`ModalEvaluator.worst`, :meth:`ModalEvaluator.margin`).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+#: rows whose gradient is computed: relative value above ``−WINDOW`` (the SQP uses every row: ``inf``)
+WINDOW = 0.6
+#: ... in the SQP: rows further than this from their floor (natural sizes) keep a zero gradient (a trust box
+#: of at most a factor 2 does not bring them to it; their values are still exact and every row is checked)
+SQP_WINDOW = 2.0
+#: rows are held at ``≤ −TARGET`` (relative margin) at first: the verification's Lyapunov certificate fails
+#: exactly on the boundary (problems.TARGET_MARGIN = 1e-6); twice that keeps the answer ~1e-6 inside. Where
+#: the answer does not pass the verification's own measure, the target grows by TARGET_GROWTH (see solve)
+TARGET = 2e-6
+#: the driver's evidence (:meth:`ModalEvaluator.margin`): a relative margin farther than this from zero in
+#: the decoupled rows decides its sign alone (they differ from the whole matrix's eigenvalues by up to ~1e-3
+#: relative near a coalescence, module docstring of :func:`lvmg_design.design.modal.solve`, and by ~1e-5
+#: elsewhere: tests/test_design_modal.py; five times the larger); nearer, the exact measure decides. The exact
+#: measure costs ~1.5 s a point at 50 DGs (the accuracy resolution of 351 states), the rows ~0.2 s
+EXACT_BAND = 5e-3
+#: the spec field of each margin the modal rows model (as ``problems._CONSTRAINT_OF``, which this module cannot
+#: import: problems imports the formulation; tests/test_design_modal.py compares the fields of both)
+_FIELD_OF = {"decay (1/s)": "constraints.min_decay_rate", "damping (-)": "constraints.min_damping_ratio"}
+
+
+def _nz_function(name: str, inputs: list, mats: list):
+    """A CasADi Function returning the nonzeros of ``mats`` (one dense vector) and their patterns."""
+    import casadi as ca
+
+    nz, pats, offs = [], [], [0]
+    for M in mats:
+        M = ca.sparsify(ca.SX(M))
+        sp = M.sparsity()
+        rows, cols = sp.get_triplet()
+        # (row, column) per nonzero, and the CSC structure of CasADi's own column-major nonzero order
+        pats.append((np.asarray(rows, int), np.asarray(cols, int), M.shape,
+                     np.asarray(sp.row(), np.int32), np.asarray(sp.colind(), np.int32)))
+        nz.append(M.nz[:] if M.nnz() else ca.SX(0, 1))
+        offs.append(offs[-1] + M.nnz())
+    vec = ca.vertcat(*[ca.vertcat(*v) if isinstance(v, list) else v for v in nz])
+    return ca.Function(name, inputs, [vec]), pats, offs, vec
+
+
+def _sparse(vals: np.ndarray, pat):
+    import scipy.sparse as sps
+
+    _rows, _cols, shape, indices, indptr = pat
+    return sps.csc_matrix((vals, indices, indptr), shape=shape)
+
+
+@dataclass
+class _Scenario:
+    name: str
+    net: object
+    lay: object
+    lay_pf: object
+    F_pf: object          # (u, x) -> nz of [r, r_u, r_x]
+    pf_pats: list
+    pf_offs: list
+    F_blk: object         # (u, x) -> nz of [f_x, f_z, g_x, g_z]
+    blk_pats: list
+    blk_offs: list
+    F_dblk: object        # (u, x) -> nz of d(blk nz)/d(u, x)
+    dblk_pat: tuple
+    droop: np.ndarray     # per reduced state: a droop state
+    V_min: float
+    u: np.ndarray         # last accepted power-flow solution
+    fast: object = None   # mask of the reduced states decoupled as fast (None: not chosen yet / none)
+    fast_chosen: bool = False
+    L: object = None      # the last decoupling (warm start of the next)
+
+
+@dataclass
+class _Lin:
+    """One scenario linearised at a design point (:meth:`ModalEvaluator._linearise`)."""
+
+    u: np.ndarray         # power-flow solution
+    lu: object            # splu of r_u
+    Rx: np.ndarray        # r_x (dense)
+    fz: object            # sparse blocks used by the gradients
+    lu_g: object          # splu of g_z (None: no algebraic variables)
+    G: np.ndarray         # g_z⁻¹·g_x
+    A: np.ndarray         # f_x − f_z·g_z⁻¹·g_x
+    v0: np.ndarray        # null vector of A (the angle reference)
+    A_r: np.ndarray       # the reduced matrix (A5)
+
+
+@dataclass
+class Row:
+    scenario: str
+    kind: str             # "decay" | "damping"
+    value: float
+    label: str
+    cluster: int          # index in Point.clusters
+    member: int           # index of the mode inside its cluster
+
+
+@dataclass
+class Cluster:
+    """The first-order data of one mode (a cluster of one): ``lam`` (1,) and ``E`` (1, 1, n_x) = dλ/dx_j."""
+
+    lam: np.ndarray
+    E: np.ndarray
+
+
+@dataclass
+class Point:
+    x: np.ndarray
+    f: float
+    df: np.ndarray
+    rows: list            # every subject row (values)
+    window: list          # rows within WINDOW
+    clusters: list
+    worst: float          # largest row value (≤ 0 feasible)
+    us: dict
+    seconds: float
+
+
+class ModalEvaluator:
+    """Exact values and derivatives of every constraint row of a design point in one network model."""
+
+    def __init__(self, spec, par, model: str):
+        import casadi as ca
+
+        from ...constraints import is_droop_state
+        from ...models.kernel import dae, layout, scales, split_u, unpack_xz, xz_of
+        from ...models.network import NetworkModel, network_equations
+
+        self.spec, self.par, self.model = spec, par, model
+        self.c = spec.constraints
+        dyn = model == "network-dynamic"
+        self.mdl = NetworkModel(spec, dyn)
+        X = par.x
+        self.nx_design = X.numel()
+        self.f_fun = ca.Function("f", [X], [par.objective, ca.gradient(par.objective, X)])
+        self.scenarios: list[_Scenario] = []
+        for sc in spec.scenarios:
+            net = self.mdl.network(sc)
+            lay_pf, lay = layout(net, False), layout(net, dyn)
+            N = net.N
+
+            def col(v, N=N):
+                return v if isinstance(v, ca.SX | ca.MX) else ca.DM(np.broadcast_to(np.asarray(v, float), (N,)).copy())
+
+            spec_values = {"Z": np.hypot(net.R_c, net.w_n * net.L_c), "theta": np.arctan2(net.w_n * net.L_c, net.R_c),
+                           "m": net.m, "n": net.n}
+            Z, th, m, n = (col(par.params.get(k, spec_values[k])) for k in ("Z", "theta", "m", "n"))
+            kw = {"R_c": Z * ca.cos(th), "L_c": Z * ca.sin(th) / net.w_n, "m": m, "n": n,
+                  "power_at": self.mdl.power_at}
+            u = ca.SX.sym("u", lay_pf.nu)
+            E, phi, w_e, v_re, v_im, i_re, i_im = split_u(u, lay_pf)
+            r, _eqs = self.mdl.power_flow_residual(net, u, **kw)
+            I_ref, V_ref = scales(net)
+            F_pf, pf_pats, pf_offs, _ = _nz_function("pf", [u, X], [r, ca.jacobian(r, u), ca.jacobian(r, X)])
+            xs, zs, ws = ca.SX.sym("x", lay.nx), ca.SX.sym("z", lay.nz), ca.SX.sym("w")
+            x_dg_s, vr, vi, ir, ii = unpack_xz(xs, zs, lay)
+            eqs_s = network_equations(net, x_dg_s, vr, vi, ir, ii, ws,
+                                      w_react=self.mdl.w_react(ws, net, x_dg_s), **kw)
+            f, g = dae(eqs_s, lay, I_ref, V_ref)
+            blocks = [ca.jacobian(f, xs), ca.jacobian(f, zs), ca.jacobian(g, xs), ca.jacobian(g, zs)]
+            x_u, z_u = xz_of(E, phi, w_e * ca.DM.ones(N), v_re, v_im, i_re, i_im, lay)
+            blocks = ca.substitute(blocks, [ca.vertcat(xs, zs, ws)], [ca.vertcat(x_u, z_u, w_e)])
+            F_blk, blk_pats, blk_offs, vec = _nz_function("blk", [u, X], blocks)
+            dvec = ca.sparsify(ca.jacobian(vec, ca.vertcat(u, X)))
+            F_dblk, dpats, _o, _v = _nz_function("dblk", [u, X], [dvec])
+            red_states = [s for j, s in enumerate(self.mdl.state_names(net, lay)) if j != N]
+            droop = np.array([is_droop_state(s) for s in red_states], bool)
+            u0 = self.mdl._guess_u(net, sc)
+            self.scenarios.append(_Scenario(sc.name, net, lay, lay_pf, F_pf, pf_pats, pf_offs, F_blk, blk_pats,
+                                            blk_offs, F_dblk, dpats[0], droop, 0.5 * net.V_n, np.asarray(u0, float)))
+        self.evaluations = 0
+        self.window = WINDOW
+        self.target = TARGET
+        self._exact: dict[bytes, tuple] = {}
+
+    # -- one scenario ---------------------------------------------------------------------------------
+    def _power_flow(self, s: _Scenario, x: np.ndarray, u0: np.ndarray):
+        """Newton on ``r(u, x) = 0`` from ``u0``; ``(u, splu(r_u), r_x)`` or None (no high-voltage solution)."""
+        import scipy.sparse.linalg as spl
+
+        u = np.array(u0, float)
+        for _it in range(40):
+            nz = np.asarray(s.F_pf(u, x)).ravel()
+            r = nz[s.pf_offs[0]:s.pf_offs[1]]
+            norm = float(np.max(np.abs(r)))
+            Ju = _sparse(nz[s.pf_offs[1]:s.pf_offs[2]], s.pf_pats[1])
+            try:
+                lu = spl.splu(Ju)
+            except RuntimeError:
+                return None
+            if norm < 1e-11:
+                break
+            step = -lu.solve(r)
+            t = 1.0
+            while t > 1e-4:
+                r_new = np.asarray(s.F_pf(u + t * step, x)).ravel()[s.pf_offs[0]:s.pf_offs[1]]
+                n_new = float(np.max(np.abs(r_new)))
+                if np.isfinite(n_new) and (n_new < (1 - 1e-4 * t) * norm or n_new < 1e-11):
+                    break
+                t *= 0.5
+            u = u + t * step
+        else:
+            return None
+        if norm >= 1e-9:
+            return None
+        lp = s.lay_pf
+        N, K = lp.N, lp.K
+        E = u[:N]
+        v = u[2 * N + 1:2 * N + 1 + K] + 1j * np.concatenate([[0.0], u[2 * N + 1 + K:2 * N + 2 * K]])
+        if np.any(E <= s.V_min) or np.any(np.abs(v) <= s.V_min):
+            return None                      # the low-voltage solution: not the operating point
+        Rx = _sparse(nz[s.pf_offs[2]:s.pf_offs[3]], s.pf_pats[2]).toarray()
+        return u, lu, Rx
+
+    def _linearise(self, s: _Scenario, x: np.ndarray, u0: np.ndarray) -> _Lin | None:
+        """Power flow, Jacobian blocks and ``A``, ``A_r`` of one scenario at ``x`` (None: no operating point)."""
+        import scipy.sparse.linalg as spl
+
+        from ...linear import reduce
+
+        pf = self._power_flow(s, x, u0)
+        if pf is None:
+            return None
+        u, lu, Rx = pf
+        lay = s.lay
+        N, nd = lay.N, len(lay.dyn)
+        blk = np.asarray(s.F_blk(u, x)).ravel()
+        o = s.blk_offs
+        fx, fz, gx, gz = (_sparse(blk[o[k]:o[k + 1]], s.blk_pats[k]) for k in range(4))
+        if lay.nz:
+            lu_g = spl.splu(gz.tocsc())
+            G = lu_g.solve(gx.toarray())
+            A = fx.toarray() - fz @ G
+        else:
+            lu_g, G, A = None, np.zeros((0, lay.nx)), fx.toarray()
+        # null vector (angles +1, currents rotated) and the reduction of linear.py (reference: the first angle)
+        nu = s.lay_pf.nu
+        B = s.lay_pf.B
+        i_re, i_im = u[nu - 2 * B:nu - B], u[nu - B:]
+        v0 = np.zeros(lay.nx)
+        v0[N:2 * N] = 1.0
+        d = list(lay.dyn)
+        v0[3 * N:3 * N + nd] = -i_im[d]
+        v0[3 * N + nd:] = i_re[d]
+        return _Lin(u, lu, Rx, fz, lu_g, G, A, v0, reduce(A, v0, N))
+
+    def _scenario(self, s: _Scenario, x: np.ndarray, u0: np.ndarray, gradients: bool):
+        from ...constraints import DROOP_SHARE, droop_shares
+
+        lin = self._linearise(s, x, u0)
+        if lin is None:
+            return None
+        u, A_r = lin.u, lin.A_r
+        lam, vl, vr = _slow_eig(s, A_r)
+        share = droop_shares(vl, vr, s.droop)
+        c = self.c
+        sig_n, zeta_n = max(c.min_decay_rate, 1.0), max(c.min_damping_ratio, 0.05)
+        rows = []                       # (kind, value, mode index)
+        for k in np.flatnonzero(lam.imag >= 0):
+            rows.append(("decay", (lam[k].real + c.min_decay_rate) / sig_n, k))
+        if c.min_damping_ratio > 0:
+            cand = np.flatnonzero(lam.imag < 0)
+            sub = cand[share[cand] >= DROOP_SHARE]
+            if sub.size == 0:               # nothing droop-dominated: every mode (constraints.damping_modes)
+                sub = cand
+            if c.damping_modes == "all":
+                sub = cand
+            for k in sub:
+                zeta = -lam[k].real / abs(lam[k])
+                rows.append(("damping", (c.min_damping_ratio - zeta) / zeta_n, k))
+        out = {"u": u, "rows": rows, "lam": lam}
+        if gradients:
+            out["clusters"] = self._gradients(s, x, lin, lam, vl, vr, rows)
+        return out
+
+    def _gradients(self, s: _Scenario, x: np.ndarray, lin: _Lin, lam, vl, vr, rows) -> list:
+        """``[(modes, Cluster)]``: exact first-order data of the modes near their floor (module docstring)."""
+        u, lu, Rx, fz, lu_g, G, A, v0 = (lin.u, lin.lu, lin.Rx, lin.fz, lin.lu_g, lin.G, lin.A, lin.v0)
+        lay = s.lay
+        N = lay.N
+        o = s.blk_offs
+        near = sorted({k for _kind, val, k in rows if val > -self.window})
+        clusters = [[k] for k in near]          # one mode each (see the module docstring)
+        found: list = []
+        if not near:
+            return found
+        ks = sorted({k for cl in clusters for k in cl})
+        col = {k: j for j, k in enumerate(ks)}
+        keep = np.array([j for j in range(lay.nx) if j != N])
+        # full-A eigenvectors (module docstring): right v = D·v_r + β·v0, left y with yᴴ = y_rᴴ·C
+        Vr, Yl = vr[:, ks], vl[:, ks]
+        Vf = np.zeros((lay.nx, len(ks)), complex)
+        Vf[keep] = Vr
+        resid = A @ Vf - Vf * lam[ks][None, :]
+        beta = -(resid[N] / v0[N]) / lam[ks]
+        Vf = Vf + v0[:, None] * beta[None, :]
+        Yf = np.zeros((lay.nx, len(ks)), complex)
+        Yf[keep] = Yl
+        Yf[N] = -(v0[keep] @ Yl) / v0[N]
+        # contractions: yᴴ dA v = yᴴ dfx v − yᴴ dfz a − bᴴ (dgx v − dgz a), a = G v, b = g_z⁻ᴴ f_zᴴ y
+        if lay.nz:
+            Aa = G @ Vf
+            rhs = np.asarray(fz.T @ Yf)            # g_z is real: g_z⁻ᴴ = g_z⁻ᵀ on both parts
+            Bb = lu_g.solve(np.ascontiguousarray(rhs.real), trans="T") + 1j * lu_g.solve(
+                np.ascontiguousarray(rhs.imag), trans="T")
+        else:
+            Aa = Bb = np.zeros((0, len(ks)), complex)
+        # direction matrix [du/dx; I] and the block derivatives along it
+        du = -lu.solve(Rx)
+        Dir = np.vstack([du, np.eye(self.nx_design)])
+        Jd = _sparse(np.asarray(s.F_dblk(u, x)).ravel(), s.dblk_pat)
+        T = np.asarray(Jd @ Dir)                    # (nnz of blocks) × n_x
+        pairs = []
+        for cl in clusters:
+            pairs += [(p, q) for p in cl for q in cl]
+        P_idx = np.array([col[p] for p, _q in pairs])
+        Q_idx = np.array([col[q] for _p, q in pairs])
+        # weights of every pair on every block nonzero, then one product with T
+        W = np.zeros((len(pairs), T.shape[0]), complex)
+        parts = [(Yf, Vf, 1.0), (Yf, Aa, -1.0), (Bb, Vf, -1.0), (Bb, Aa, 1.0)]
+        for b, (L_, R_, sgn) in enumerate(parts):
+            rr, cc = s.blk_pats[b][:2]
+            if rr.size == 0:
+                continue
+            W[:, o[b]:o[b + 1]] = sgn * (L_[rr][:, P_idx].conj() * R_[cc][:, Q_idx]).T
+        S = W @ T                                    # pairs × n_x: yᴴ_p dA_j v_q
+        at = 0
+        for cl in clusters:
+            m = len(cl)
+            blkS = S[at:at + m * m].reshape(m, m, -1)
+            at += m * m
+            Yc, Vc = Yf[:, [col[k] for k in cl]], Vf[:, [col[k] for k in cl]]
+            Mc = Yc.conj().T @ Vc                    # Y_cᴴ V_c (diagonal up to round-off)
+            E = np.linalg.solve(Mc, blkS.reshape(m, -1)).reshape(m, m, -1)
+            found.append((cl, Cluster(lam[cl], E)))
+        return found
+
+    # -- a design point ---------------------------------------------------------------------------------
+    def point(self, x: np.ndarray, gradients: bool = True, us: dict | None = None) -> Point | None:
+        """Every row of every scenario at ``x`` (None: no operating point in some scenario)."""
+        t0 = time.perf_counter()
+        self.evaluations += 1
+        x = np.asarray(x, float)
+        f, df = self.f_fun(x)
+        rows, window, clusters, new_us = [], [], [], {}
+        for s in self.scenarios:
+            u0 = (us or {}).get(s.name, s.u)
+            res = self._scenario(s, x, u0, gradients)
+            if res is None:
+                return None
+            new_us[s.name] = res["u"]
+            lam = res["lam"]
+            where = {}
+            for cl, data in res.get("clusters", []):
+                for j, k in enumerate(cl):
+                    where[k] = (len(clusters), j)
+                clusters.append(data)
+            for kind, val, k in res["rows"]:
+                fld = "constraints.min_decay_rate" if kind == "decay" else "constraints.min_damping_ratio"
+                label = f"{fld} in scenario {s.name!r}"
+                ci, j = where.get(k, (-1, -1))
+                row = Row(s.name, kind, float(val), label, ci, j)
+                rows.append(row)
+                if gradients and val > -self.window and ci >= 0:
+                    window.append(row)
+            del lam
+        worst = max((r.value for r in rows), default=-math.inf)
+        return Point(x, float(f), np.asarray(df, float).ravel(), rows, window, clusters, worst, new_us,
+                     time.perf_counter() - t0)
+
+    # -- the driver's evidence: the exact measure of the verification on this evaluator's operating points --
+    def worst(self, x: np.ndarray) -> tuple[float, str, str, float]:
+        """``(worst relative margin, constraint field, scenario, value reached)`` at ``x``, the measure of
+        :func:`lvmg_design.design.problems._worst` (``analyze`` in this network model, then
+        :func:`lvmg_design.constraints.evaluate` and ``relative_margins``) computed on this evaluator's
+        power flow and linearisation: the same dense modal analysis (:func:`lvmg_design.modal.analyse`),
+        spectrum check and accuracy resolution (:func:`lvmg_design.accuracy.resolve_modal`) of the same
+        ``A_r``, without building the model's CasADi functions again for every spec (tested to agree with
+        ``analyze``: tests/test_design_modal.py)."""
+        key = np.asarray(x, float).tobytes()
+        hit = self._exact.get(key)
+        if hit is None:
+            hit = self._worst(np.asarray(x, float))
+            if len(self._exact) > 256:
+                self._exact.clear()
+            self._exact[key] = hit
+        return hit
+
+    def _worst(self, x: np.ndarray) -> tuple[float, str, str, float]:
+        from types import SimpleNamespace
+
+        from ...accuracy import resolve_modal
+        from ...constraints import damping_modes, evaluate, relative_margins
+        from ...errors import SolverFailure
+        from ...linear import StateMatrix
+        from ...modal import ModalResult, analyse
+        from ...safety import VOLTAGE_BAND, check_spectrum
+
+        c, sysm = self.c, self.spec.system
+        worst = (math.inf, "", "", math.nan)
+        for s in self.scenarios:
+            lin = self._linearise(s, x, s.u)
+            if lin is not None:
+                lp = s.lay_pf
+                N, K = lp.N, lp.K
+                u = lin.u
+                v = np.hypot(u[2 * N + 1:2 * N + 1 + K], np.concatenate([[0.0], u[2 * N + 1 + K:2 * N + 2 * K]]))
+                lo, hi = VOLTAGE_BAND            # safety.check_operating_point: no verdict outside the band
+                if not (np.all((lo * sysm.nominal_voltage <= u[:N]) & (u[:N] <= hi * sysm.nominal_voltage))
+                        and np.all((lo * sysm.nominal_voltage <= v) & (v <= hi * sysm.nominal_voltage))):
+                    lin = None
+            if lin is None:
+                return (-math.inf, "operating point (no power-flow solution within the voltage band)", s.name,
+                        math.nan)
+            sm = StateMatrix.with_structural_zero(lin.A, self.mdl.state_names(s.net, s.lay), lin.v0, ref=s.lay.N)
+            try:                                 # as lvmg_design.analysis.analyze_scenario
+                md = analyse(sm, False)
+                eig = [m.eigenvalue for m in md.eigenvalues]
+                same = all(m.multiplicity == 1 for m in md.eigenvalues) and len(eig) == sm.A.shape[0]
+                check_spectrum(eig, sm.A if same else None, s.name)
+                if same and type(md) is ModalResult:
+                    md = resolve_modal(sm, md, self.spec, s.name)
+            except SolverFailure as exc:
+                return -math.inf, f"operating point ({exc})", s.name, math.nan
+            res = SimpleNamespace(modal=md, op=None, state_matrix=sm, name=s.name)
+            chk = evaluate(res, c, sysm.E_s, sysm.w_s)
+            for k, rel in relative_margins(chk.margins, c).items():
+                if rel < worst[0]:
+                    if k == "damping (-)":
+                        reached = min(m.damping_ratio for m in damping_modes(md, sm, c.damping_modes)[0])
+                    else:
+                        reached = -max(m.re for m in md.modes)
+                    worst = (rel, _FIELD_OF[k], s.name, reached)
+        return worst
+
+    def margin(self, x: np.ndarray) -> float | None:
+        """Smallest relative margin at ``x`` (``problems._rel_margin``'s measure; None: no operating point).
+
+        Where the decoupled rows of :meth:`point` put it farther than :data:`EXACT_BAND` from zero they
+        decide its sign alone (they agree with the whole matrix's eigenvalues to ~1e-3 relative: module
+        docstring of :func:`solve`); nearer, the exact measure of :meth:`worst` is returned."""
+        x = np.asarray(x, float)
+        pt = self.point(x, gradients=False)
+        if pt is not None and abs(pt.worst) > EXACT_BAND:
+            return -pt.worst
+        w = self.worst(x)[0]
+        return None if w == -math.inf else w
+
+    def accept(self, pt: Point) -> None:
+        """Warm start of the next power flows from this point."""
+        for s in self.scenarios:
+            s.u = pt.us[s.name]
+
+
+@dataclass
+class _Decoupled:
+    A: np.ndarray
+    F: np.ndarray
+    L: np.ndarray
+    A12: np.ndarray
+    s: np.ndarray
+    f: np.ndarray
+    converged: bool
+
+
+def _decouple(A: np.ndarray, fast: np.ndarray, L0: np.ndarray | None) -> _Decoupled:
+    """The decoupling of :class:`lvmg_design.decouple._Qss` (the same Riccati fixed point
+    ``L ← A22⁻¹·(L·A_s − A21)``), started from the previous design point's ``L`` where its shape fits
+    (one or two steps instead of several from the quasi-steady state ``−A22⁻¹·A21``)."""
+    import scipy.linalg as sla
+
+    from ...decouple import _Qss
+
+    f, sl = fast, ~fast
+    A11, A12 = A[np.ix_(sl, sl)], A[np.ix_(sl, f)]
+    A21, A22 = A[np.ix_(f, sl)], A[np.ix_(f, f)]
+    lu = sla.lu_factor(A22)
+    L = L0 if L0 is not None and L0.shape == A21.shape else -sla.lu_solve(lu, A21)
+    converged = False
+    for _ in range(_Qss.MAX_STEPS):
+        L_new = sla.lu_solve(lu, L @ (A11 + A12 @ L) - A21)
+        change = np.max(np.abs(L_new - L)) / max(np.max(np.abs(L_new)), 1e-300)
+        L = L_new
+        if change <= _Qss.TOL:
+            converged = True
+            break
+    return _Decoupled(A11 + A12 @ L, A22 - L @ A12, L, A12, sl, f, converged)
+
+
+def _slow_eig(s: _Scenario, A_r: np.ndarray):
+    """Eigenvalues with right and left eigenvectors (columns, ``vlᴴ·A_r = λ·vlᴴ``) of ``A_r``, the very fast
+    states decoupled exactly first (:class:`lvmg_design.decouple._Qss`, chosen once per scenario by
+    :func:`lvmg_design.decouple.qss_states`): a dense eigen-decomposition of the stiff network-dynamic matrix
+    has a backward error ``~1e-16·‖A‖`` that moves the droop modes by ~1e-3 1/s (measured on the 5-DG bus),
+    the decoupled slow block has them to its own precision. Only the slow modes are returned (the fast ones,
+    beyond the cut of ``qss_states`` above 1e8 1/s, are far from any floor); their eigenvectors of ``A_r``
+    are ``v = [v_s; L·v_s]`` and ``yᴴ = [y_sᴴ + ηᴴ·L, −ηᴴ]`` with ``ηᴴ·(λI − F) = −y_sᴴ·A12``.
+    """
+    import scipy.linalg as sla
+
+    from ...decouple import qss_states
+
+    q = None
+    if not s.fast_chosen or s.fast is not None:
+        if not s.fast_chosen:
+            s.fast, s.fast_chosen = qss_states(A_r), True
+        if s.fast is not None:
+            try:
+                q = _decouple(A_r, s.fast, s.L)
+            except (np.linalg.LinAlgError, ValueError):
+                q = None
+            if q is not None and not q.converged:
+                q = None
+            if q is None:                       # the split moved: choose it again here
+                s.fast, s.L = qss_states(A_r), None
+                if s.fast is not None:
+                    q = _decouple(A_r, s.fast, None)
+                    q = q if q.converged else None
+    if q is None:
+        lam, vl, vr = sla.eig(A_r, left=True, right=True)
+        return lam, vl, vr
+    s.L = q.L
+    lam, yl, vs = sla.eig(q.A, left=True, right=True)
+    n = A_r.shape[0]
+    vr = np.zeros((n, lam.size), complex)
+    vr[q.s] = vs
+    vr[q.f] = q.L @ vs
+    phi, U = np.linalg.eig(q.F)
+    Z = (yl.conj().T @ q.A12) @ U                        # K × nf
+    eta_h = -(Z / (lam[:, None] - phi[None, :])) @ np.linalg.inv(U)      # rows ηᴴ
+    vl = np.zeros((n, lam.size), complex)
+    vl[q.s] = yl + (eta_h @ q.L).conj().T
+    vl[q.f] = -eta_h.conj().T
+    return lam, vl, vr
+
+
+def _row_of(kind: str, mu: complex, c) -> tuple[float, complex]:
+    """Row value at eigenvalue ``mu`` and its derivative with respect to ``mu`` (as ``∂/∂Re + j∂/∂Im``)."""
+    if kind == "decay":
+        s = max(c.min_decay_rate, 1.0)
+        return (mu.real + c.min_decay_rate) / s, complex(1.0 / s, 0.0)
+    zn = max(c.min_damping_ratio, 0.05)
+    a, b = mu.real, mu.imag
+    r = abs(mu)
+    zeta = -a / r
+    # dζ/da = −1/r + a²/r³ = −b²/r³, dζ/db = a·b/r³
+    return (c.min_damping_ratio - zeta) / zn, complex(b * b / r**3, -a * b / r**3) / zn
