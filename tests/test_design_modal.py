@@ -15,6 +15,7 @@ import pytest
 import yaml
 
 from lvmg_design.certify import verify
+from lvmg_design.certify import worst_constraint
 from lvmg_design.design import modal, problems
 from lvmg_design.design.nlp import NlpOutcome
 from lvmg_design.spec import _validate
@@ -182,7 +183,7 @@ def test_default_config_design_is_verified_optimal_and_written(run_cli, tmp_path
 
 def test_evaluator_measure_equals_analyze():
     """The driver's evidence on the evaluator's operating points (:meth:`ModalEvaluator.worst` / ``margin``)
-    against ``problems._worst`` (a fresh ``analyze`` of the applied spec) at random designs of a 6-DG bus,
+    against ``certify.worst_constraint`` (a fresh ``analyze`` of the applied spec) at random designs of a 6-DG bus,
     feasible and violated, near and far from the boundary."""
     spec = bus(6)
     par = problems.min_z_parametrisation(spec)
@@ -192,7 +193,8 @@ def test_evaluator_measure_equals_analyze():
     for _ in range(8):
         x = np.clip(rng.uniform(0.4, 3.5, par.lbx.size), par.lbx, par.ubx)
         mine = ev.worst(x)
-        ref = problems._worst(par.apply(spec, x), "network-dynamic", None)
+        w = worst_constraint(par.apply(spec, x), "network-dynamic", None)
+        ref = (w.margin, w.field, w.scenario, w.reached)
         assert mine[1:3] == ref[1:3]             # the same binding constraint in the same scenario
         # the same dense eigen-decomposition of A_r built by a different sequence of operations (sparse LU of
         # g_z here, dense solve there): the stiff matrix's backward error ~1e-16·‖A_r‖ moves the droop modes
