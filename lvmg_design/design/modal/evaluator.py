@@ -133,7 +133,7 @@ class ModalEvaluator:
         import casadi as ca
 
         from ...constraints import is_droop_state
-        from ...models.kernel import dae, layout, scales, split_u, unpack_xz, xz_of
+        from ...models.kernel import dae, gfl_states, layout, scales, split_u, unpack_xz, xz_of
         from ...models.network import NetworkModel, network_equations
 
         self.spec, self.par, self.model = spec, par, model
@@ -165,10 +165,10 @@ class ModalEvaluator:
             xs, zs, ws = ca.SX.sym("x", lay.nx), ca.SX.sym("z", lay.nz), ca.SX.sym("w")
             x_dg_s, vr, vi, ir, ii = unpack_xz(xs, zs, lay)
             eqs_s = network_equations(net, x_dg_s, vr, vi, ir, ii, ws,
-                                      w_react=self.mdl.w_react(ws, net, x_dg_s), **kw)
+                                      w_react=self.mdl.w_react(ws, net, x_dg_s), x_gfl=gfl_states(xs, lay), **kw)
             f, g = dae(eqs_s, lay, I_ref, V_ref)
             blocks = [ca.jacobian(f, xs), ca.jacobian(f, zs), ca.jacobian(g, xs), ca.jacobian(g, zs)]
-            x_u, z_u = xz_of(E, phi, w_e * ca.DM.ones(N), v_re, v_im, i_re, i_im, lay)
+            x_u, z_u = xz_of(E, phi, w_e * ca.DM.ones(N), v_re, v_im, i_re, i_im, lay, net)
             blocks = ca.substitute(blocks, [ca.vertcat(xs, zs, ws)], [ca.vertcat(x_u, z_u, w_e)])
             F_blk, blk_pats, blk_offs, vec = _nz_function("blk", [u, X], blocks)
             dvec = ca.sparsify(ca.jacobian(vec, ca.vertcat(u, X)))
@@ -233,7 +233,7 @@ class ModalEvaluator:
             return None
         u, lu, Rx = pf
         lay = s.lay
-        N, nd = lay.N, len(lay.dyn)
+        N = lay.N
         blk = np.asarray(s.F_blk(u, x)).ravel()
         o = s.blk_offs
         fx, fz, gx, gz = (_sparse(blk[o[k]:o[k + 1]], s.blk_pats[k]) for k in range(4))
@@ -247,11 +247,7 @@ class ModalEvaluator:
         nu = s.lay_pf.nu
         B = s.lay_pf.B
         i_re, i_im = u[nu - 2 * B:nu - B], u[nu - B:]
-        v0 = np.zeros(lay.nx)
-        v0[N:2 * N] = 1.0
-        d = list(lay.dyn)
-        v0[3 * N:3 * N + nd] = -i_im[d]
-        v0[3 * N + nd:] = i_re[d]
+        v0 = self.mdl.null_vector(lay, i_re + 1j * i_im)       # the model's own (GFL angles included)
         return _Lin(u, lu, Rx, fz, lu_g, G, A, v0, reduce(A, v0, N))
 
     def _scenario(self, s: _Scenario, x: np.ndarray, u0: np.ndarray, gradients: bool):
