@@ -226,32 +226,46 @@ def damped_subspace(A: np.ndarray, damped) -> np.ndarray:
     return T[:k, :k]
 
 
-def decoupled_decay_certificate(A: np.ndarray, sigma: float) -> LyapunovCertificate | None:
-    """The decay certificate of a stiff matrix on its exactly decoupled slow and fast blocks (or None).
+def decoupled_decay_certificate(A: np.ndarray, sigma: float, depth: int = 4) -> LyapunovCertificate | None:
+    """The decay certificate of a stiff matrix on its exactly decoupled blocks (or None).
 
     In network-dynamic the shunt-capacitor modes sit near ``−1e10 1/s`` and the droop modes near
     ``−10``: the Lyapunov solution ``P`` of the whole ``A + σI`` then spans ~18 decades and fails its
     Cholesky test by round-off alone (measured on a 10-DG bus: ``λ_min(P)/trace P`` of 1e-18 to −7e-21 at
     designs whose exact eigenvalues meet the floor with relative margin 1e-5 to 1e-4). With the Chang
-    decoupling of :class:`lvmg_design.decouple.Qss` (the fast states chosen by
-    :func:`lvmg_design.decouple.qss_states`, converged to 1e-14), ``A`` is similar to the block
-    triangle ``[[A_s, A12], [0, F]]``, whose spectrum is that of ``A_s`` and of ``F``: one certificate
-    per block is the certificate of ``A`` (up to the decoupling's residual). None where no such
-    split is found (the whole-matrix result stands).
+    decoupling of :func:`lvmg_design.decouple.split_blocks` (the fast states of
+    :func:`lvmg_design.decouple.qss_states`, or the fast modes' left invariant subspace after an
+    orthogonal rotation; converged to 1e-14), ``A`` is similar to the block triangle
+    ``[[A_s, A12], [0, F]]``, whose spectrum is that of ``A_s`` and of ``F``: one certificate per block
+    is the certificate of ``A`` (up to the decoupling's residual). Each block is balanced again and split
+    again where it can be (``depth`` levels at most), the certificate taken on the leaves: a matrix can
+    have several well-separated fast groups, e.g. shunt capacitors near 1e12 and the common mode of the
+    couplings at a shunt-held node near 1e10 1/s; where a GFL unit's PLL and voltage filter read that
+    node's voltage, a slow block that keeps the 1e10 modes has ``λ_min(P)/trace P`` of 1e-17 (measured,
+    docs/gfl.md), its next split 1e-5. None where no split is found (the whole-matrix result stands).
     """
-    from .decouple import Qss, qss_states
+    leaves = _leaves(A, depth)
+    if leaves is None:
+        return None
+    parts = [lyapunov_certificate(decay_matrix(B, sigma)) for B in leaves]
+    return LyapunovCertificate(all(c.passed for c in parts), min(c.min_eig_P for c in parts), A.shape[0])
+
+
+def _leaves(A: np.ndarray, depth: int) -> list[np.ndarray] | None:
+    """The balanced diagonal blocks of the recursive exact block triangle of ``A`` (None: no split)."""
+    from .decouple import split_blocks
 
     try:
-        fast = qss_states(A)
-        if fast is None:
-            return None
-        q = Qss(A, fast)
+        blocks = split_blocks(A) if depth > 0 and A.shape[0] > 1 else None
     except (np.linalg.LinAlgError, ValueError):
+        blocks = None
+    if blocks is None:
         return None
-    if not q.converged:
-        return None
-    parts = [lyapunov_certificate(decay_matrix(q.A, sigma)), lyapunov_certificate(decay_matrix(q.F, sigma))]
-    return LyapunovCertificate(all(c.passed for c in parts), min(c.min_eig_P for c in parts), A.shape[0])
+    out = []
+    for B in blocks:
+        B_b, _t = balance(B)
+        out.extend(_leaves(B_b, depth - 1) or [B_b])
+    return out
 
 
 def certify_matrix(A_r: np.ndarray, sigma: float, zeta: float, sdp: bool = True,

@@ -130,6 +130,80 @@ def qss_states(A: np.ndarray) -> np.ndarray | None:
     return None
 
 
+
+def _accepted(A: np.ndarray, lam: np.ndarray, mag: np.ndarray, cut: float, q: Qss) -> bool:
+    """The acceptance test of a cut (:func:`qss_states`): converged, the fast block's eigenvalues all above
+    ``cut``, the slow block's all below, and the slow eigenvalues of ``A`` matched both ways."""
+    try:
+        l22, ls = np.linalg.eigvals(q.F), np.linalg.eigvals(q.A)
+    except (np.linalg.LinAlgError, ValueError):
+        return False
+    if not q.converged or np.min(np.abs(l22)) <= cut or np.max(np.abs(ls)) >= cut:
+        return False
+    slow = lam[mag <= cut]
+    if slow.size != ls.size:
+        return False
+    err = np.array([np.min(np.abs(ls - z)) for z in slow] + [np.min(np.abs(slow - z)) for z in ls])
+    # as in qss_states: the backward error of the eigenvalues of the whole A limits the comparison
+    return bool(np.all(err <= 1e-6 * np.concatenate([np.abs(slow), np.abs(ls)]) + 1e-12 * float(np.max(mag))))
+
+
+def split_blocks(A: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """``(A_s, F)``: the slow and fast blocks of an exact block triangle similar to ``A`` (or None).
+
+    First the states of :func:`qss_states`. Where no set of states carries the modes beyond a gap (a fast
+    mode spread over many states: the voltage of a node held by an automatic shunt is the sum of the
+    currents into it, ``v = R_sh·Σ i``, a mode near ``−R_sh/L`` in which each coupling current takes
+    less than half the participation), the coordinates are rotated first: ``Q = [Q_f, Q_s]`` orthogonal
+    with ``Q_f`` an orthonormal basis of the fast modes' left invariant subspace (real and imaginary parts
+    of the rows of ``V⁻¹``), so that in ``Qᵀ·A·Q`` the fast coordinates are exactly those modes (the
+    lower-left block is round-off only) and :class:`Qss` removes what is left; an orthogonal similarity
+    loses nothing in conditioning. The same acceptance test as :func:`qss_states` (separation on both sides
+    of the cut, converged decoupling, slow eigenvalues matched both ways); the fastest accepted cut.
+    """
+    import scipy.linalg as sla
+
+    fast = qss_states(A)
+    if fast is not None:
+        q = Qss(A, fast)
+        return q.A, q.F
+    n = A.shape[0]
+    if n < 2 or not np.all(np.isfinite(A)):
+        return None
+    try:
+        lam, V = np.linalg.eig(A)
+        W = np.linalg.inv(V)
+    except np.linalg.LinAlgError:
+        return None
+    mag = np.abs(lam)
+    r = np.sort(mag)
+    cuts = [math.sqrt(max(r[i], 1e-300) * r[i + 1]) for i in range(r.size - 1)
+            if r[i + 1] >= QSS_MIN and r[i + 1] / max(r[i], 1e-300) >= QSS_CAND_GAP]
+    for cut in reversed(cuts):
+        fm = mag > cut
+        k = int(fm.sum())
+        rows = W[fm, :] / np.linalg.norm(W[fm, :], axis=1, keepdims=True)
+        basis = np.vstack([rows.real, rows.imag]).T                 # n × 2k, rank k (conjugate pairs)
+        try:
+            # pivoted QR: Q orthogonal n × n, its first k columns an orthonormal basis of the rank-k span
+            Q, R, _piv = sla.qr(basis, pivoting=True)
+        except (np.linalg.LinAlgError, ValueError):
+            continue
+        d = np.abs(np.diag(R))
+        if d.size <= k or d[k - 1] <= 1e-8 * d[0] or d[k] > 1e-8 * d[0]:
+            continue                                              # not a clean rank-k fast subspace
+        At = Q.T @ A @ Q
+        mask = np.zeros(n, bool)
+        mask[:k] = True
+        try:
+            q = Qss(At, mask)
+        except (np.linalg.LinAlgError, ValueError):
+            continue
+        if _accepted(At, lam, mag, cut, q):
+            return q.A, q.F
+    return None
+
+
 #: the former private name, kept for :mod:`lvmg_design.design.modal` (owned by another change in flight; it
 #: imports ``_Qss``): remove once that module imports :class:`Qss`
 _Qss = Qss
