@@ -26,7 +26,7 @@ import numpy as np
 from .analysis import analyze_scenario
 from .constraints import damping_modes
 from .core import Result
-from .errors import InfeasibleOperatingPoint, SolverFailure, SpecError
+from .errors import IllConditioned, InfeasibleOperatingPoint, SolverFailure, SpecError
 from .modal import damping_ratio
 from .models import build_model
 from .paths import is_wildcard, split_path
@@ -63,6 +63,20 @@ class SweepPoint:
     equilibrium_method: str | None = None
     error: str | None = None
     multiplicities: tuple[int, ...] = ()            # per eigenvalue (empty: every one is 1)
+    #: why a point has no analysis (``feasible`` false): ``no operating point`` (the power flow has none),
+    #: ``ill-conditioned`` (an operating point, but a stability verdict double precision cannot support:
+    #: :class:`lvmg_design.errors.IllConditioned`), ``solver failure`` (a solver did not converge); None
+    #: where the point was analysed
+    outcome: str | None = None
+
+    @property
+    def label(self) -> str:
+        """The verdict column of the text table: ``stable``/``UNSTABLE``, or why there is none."""
+        if self.feasible:
+            return "stable" if self.stable else "UNSTABLE"
+        if self.outcome in (None, "no operating point"):
+            return "no operating point"
+        return f"no verdict: {self.outcome}"
 
     @property
     def stable(self) -> bool:
@@ -88,6 +102,7 @@ class SweepPoint:
             out["critical"] = None
             out["eigenvalues"] = []
             out["error"] = self.error
+            out["outcome"] = self.outcome or "no operating point"
         return out
 
 
@@ -183,7 +198,7 @@ class SweepResult(Result):
                                 "damping ratio ζ (-)": _zeta(lam),
                                 "frequency (Hz)": abs(lam.imag) / (2 * math.pi), "multiplicity (-)": k})
             else:
-                row["note"] = p.error
+                row["note"] = f"{p.label}: {p.error}" if p.outcome not in (None, "no operating point") else p.error
             rows.append(row)
         cross = pd.DataFrame(
             [{x: c.value, "from": c.from_, "to": c.to, "constraint": c.constraint or "stability (Re λ = 0)",
@@ -289,8 +304,12 @@ def sweep(spec: Spec, param: str, start: float, stop: float, steps: int, log: bo
         try:
             with np.errstate(invalid="ignore"):
                 res = analyze_scenario(mdl, sc, participation=False)
-        except (InfeasibleOperatingPoint, SolverFailure) as exc:
-            return SweepPoint(value=float(v), feasible=False, error=str(exc))
+        except InfeasibleOperatingPoint as exc:
+            return SweepPoint(value=float(v), feasible=False, error=str(exc), outcome="no operating point")
+        except IllConditioned as exc:
+            return SweepPoint(value=float(v), feasible=False, error=str(exc), outcome="ill-conditioned")
+        except SolverFailure as exc:
+            return SweepPoint(value=float(v), feasible=False, error=str(exc), outcome="solver failure")
         kept = [m for m in res.modal.eigenvalues if not m.structural]
         eig = tuple(m.eigenvalue for m in kept)
         mult = tuple(m.multiplicity for m in kept)
@@ -339,7 +358,10 @@ def _crossings(points: list[SweepPoint], checks: list, evaluate: Callable[[float
     for a, b in zip(points[:-1], points[1:], strict=True):
         if not (a.feasible and b.feasible):
             if a.feasible != b.feasible:
-                warnings.append(f"operating point {'lost' if a.feasible else 'regained'} between "
+                gone = b if a.feasible else a
+                what = ("operating point" if gone.outcome in (None, "no operating point")
+                        else f"stability verdict ({gone.outcome})")
+                warnings.append(f"{what} {'lost' if a.feasible else 'regained'} between "
                                 f"{a.value:g} and {b.value:g}; crossings there are not located")
             continue
         for key, fn, (good, bad) in checks:
@@ -350,7 +372,7 @@ def _crossings(points: list[SweepPoint], checks: list, evaluate: Callable[[float
             def g(v: float, fn=fn) -> float:
                 p = at(v)
                 if not p.feasible:
-                    raise InfeasibleOperatingPoint(p.error or "infeasible")
+                    raise InfeasibleOperatingPoint(p.label)
                 return fn(p)
 
             try:
@@ -358,9 +380,10 @@ def _crossings(points: list[SweepPoint], checks: list, evaluate: Callable[[float
                     root = a.value if fa == 0 else b.value
                 else:
                     root = brentq_root(g, a.value, b.value, xtol=_xtol(a.value, b.value), rtol=_RTOL, maxiter=200)
-            except InfeasibleOperatingPoint:
-                warnings.append(f"crossing between {a.value:g} and {b.value:g} not located: "
-                                "the operating point is infeasible inside the interval")
+            except InfeasibleOperatingPoint as exc:
+                why = ("the operating point is infeasible inside the interval" if str(exc) == "no operating point"
+                       else f"{exc} at a point inside the interval")
+                warnings.append(f"crossing between {a.value:g} and {b.value:g} not located: {why}")
                 continue
             if a.equilibrium_method != b.equilibrium_method:
                 warnings.append(f"the equilibrium method changes between {a.value:g} and {b.value:g} "

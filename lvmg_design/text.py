@@ -177,11 +177,10 @@ def sweep_text(result) -> str:
     out.append(f"  {head:>24}{'max Re λ (1/s)':>16}{'Im λ (rad/s)':>14}{'min ζ (-)':>11}  verdict")
     for p in result.points:
         if not p.feasible:
-            out.append(f"  {p.value:>24.6g}{'':>41}  no operating point")
+            out.append(f"  {p.value:>24.6g}{'':>41}  {p.label}")
             continue
         c = p.critical
-        out.append(f"  {p.value:>24.6g}{c.real:>16.4f}{abs(c.imag):>14.4f}{p.min_damping:>11.4f}  "
-                   f"{'stable' if p.stable else 'UNSTABLE'}")
+        out.append(f"  {p.value:>24.6g}{c.real:>16.4f}{abs(c.imag):>14.4f}{p.min_damping:>11.4f}  {p.label}")
     if not result.crossings:
         out.append("no crossing in the range")
     for c in result.crossings:

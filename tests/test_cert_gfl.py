@@ -8,15 +8,23 @@ split, whose Lyapunov ``P`` then failed Cholesky by round-off (docs/gfl.md, "Cer
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
+import pytest
 import yaml
 
+from lvmg_design.analysis import analyze
 from lvmg_design.certify import certify_matrix, verify
 from lvmg_design.design import problems
+from lvmg_design.errors import IllConditioned
 from lvmg_design.models import build_model
+from lvmg_design.spec import load_spec
+from lvmg_design.sweep import sweep
+from lvmg_design.text import sweep_text
 from tests.test_design_modal import bus
 
+CIGRE = Path(__file__).resolve().parent.parent / "problems" / "cigre_lv_pv.yaml"
 PV = [{"name": "PV1", "node": "n2", "P": "200 W", "Q": "0 var"}]
 
 
@@ -83,3 +91,34 @@ def test_min_z_with_pv_unit_is_verified_and_written(run_cli, tmp_path):
     code, stdout, _ = run_cli("check", out, "--model", "network-dynamic", "--json")
     assert code == 0 and json.loads(stdout)["pass"] is True
     assert yaml.safe_load(out.read_text(encoding="utf-8"))["gfls"][0]["name"] == "PV1"
+
+
+def _cigre_pv(tmp_path, P: str):
+    """problems/cigre_lv_pv.yaml with every PV unit at ``P`` and the srf-20hz PLL (gfl2's observation)."""
+    data = yaml.safe_load(CIGRE.read_text(encoding="utf-8"))
+    for g in data["gfls"]:
+        g["pll"], g["P"] = {"preset": "srf-20hz"}, P
+    path = tmp_path / "cigre_pv.yaml"
+    path.write_text(yaml.safe_dump(data), encoding="utf-8")
+    return load_spec(path)
+
+
+def test_sweep_says_no_verdict_where_analyze_refuses(tmp_path):
+    """At 2 MW of PV (10 x 200 kW) ``analyze`` refuses the light scenario as ill-conditioned (state-matrix
+    norm ~5e14 from the automatic shunts): sweep labels that point "no verdict: ill-conditioned" (not "no
+    operating point"), in the text, the JSON (``outcome``) and the warning; a point with no power-flow
+    solution (the PV units drawing 20 MW) keeps the label "no operating point"."""
+    spec = _cigre_pv(tmp_path, "200 kW")
+    with pytest.raises(IllConditioned, match="light"):
+        analyze(spec, participation=False)
+    r = sweep(spec, "gfls.*.P", 150e3, 200e3, 2, scenario="light")
+    ok, refused = r.points
+    assert ok.feasible and ok.outcome is None and ok.label == "stable"
+    assert not refused.feasible and refused.outcome == "ill-conditioned"
+    assert refused.to_dict()["outcome"] == "ill-conditioned"
+    text = sweep_text(r)
+    assert "no verdict: ill-conditioned" in text and "no operating point" not in text
+    assert any("stability verdict (ill-conditioned) lost" in w for w in r.warnings)
+    r = sweep(spec, "gfls.*.P", -2e6, 150e3, 2, scenario="light")
+    assert r.points[0].outcome == "no operating point" and r.points[0].to_dict()["outcome"] == "no operating point"
+    assert "no operating point" in sweep_text(r)
