@@ -122,3 +122,26 @@ def test_sweep_says_no_verdict_where_analyze_refuses(tmp_path):
     r = sweep(spec, "gfls.*.P", -2e6, 150e3, 2, scenario="light")
     assert r.points[0].outcome == "no operating point" and r.points[0].to_dict()["outcome"] == "no operating point"
     assert "no operating point" in sweep_text(r)
+
+
+def test_split_blocks_separates_a_fast_mode_spread_over_every_state():
+    """A fast pair (−1e10 ± 1e9j 1/s) whose eigenvectors are spread over all 8 states (participation ~1/8 each,
+    so no state split exists) beside 6 slow modes: the rotated split returns a 2-state fast block with the
+    fast pair and a slow block with the 6 slow eigenvalues of the construction. Tolerance 1e-5 1/s: the
+    constructed matrix carries a backward error ~1e-16·‖A‖ ≈ 1e-6 on every eigenvalue."""
+    from lvmg_design.decouple import qss_states, split_blocks
+
+    rng = np.random.default_rng(7)
+    slow = np.array([-1.0, -2.5, -4.0, -7.0, -11.0, -30.0])
+    D = np.zeros((8, 8))
+    D[:6, :6] = np.diag(slow)
+    D[6:, 6:] = [[-1e10, 1e9], [-1e9, -1e10]]
+    H = np.linalg.qr(rng.standard_normal((8, 8)))[0] @ np.diag(rng.uniform(1.0, 2.0, 8))
+    A = H @ D @ np.linalg.inv(H)
+    assert qss_states(A) is None
+    A_s, F = split_blocks(A)
+    assert F.shape == (2, 2)
+    assert np.allclose(np.sort_complex(np.linalg.eigvals(F)), [-1e10 - 1e9j, -1e10 + 1e9j], rtol=1e-9)
+    assert np.allclose(np.sort(np.linalg.eigvals(A_s).real), np.sort(slow), atol=1e-5)
+    assert certify_matrix(A, 0.99, 0.0, sdp=False).decay.passed is True      # slowest decay 1 1/s
+    assert certify_matrix(A, 1.01, 0.0, sdp=False).decay.passed is False
