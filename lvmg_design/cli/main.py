@@ -40,9 +40,33 @@ def _error(code: int, message: str) -> int:
     return code
 
 
+#: environment variables by which the user sets the BLAS/OpenMP threads himself (then left alone)
+BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "BLIS_NUM_THREADS")
+
+
+def limit_blas_threads() -> None:
+    """The BLAS threads of a command: ``LVMG_BLAS_THREADS`` (default 1) unless the user set his own.
+
+    The matrices of this tool are small (tens to a few thousand states): one BLAS thread is as fast as
+    many on a quiet machine and much faster on a shared one, where threaded LAPACK waits for cores it
+    cannot get (measured on 2 shared cores: min-Z of a 5-DG bus with one PV unit 16.6 s with the default
+    threads, 4.7 s with one; a 10×10 ``lu_solve`` took 10-16 ms threaded).
+    """
+    from ..yamlload import env_int
+
+    if "LVMG_BLAS_THREADS" not in os.environ and any(os.environ.get(k) for k in BLAS_THREAD_VARIABLES):
+        return
+    n = env_int("LVMG_BLAS_THREADS", 1)
+    import scipy.linalg  # noqa: F401  (scipy's own OpenBLAS: loaded first, or the limit would not reach it)
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(n)
+
+
 def run(argv: list[str] | None = None) -> int:
     """Run the CLI and return the exit code (tests call this)."""
     try:
+        limit_blas_threads()
         cli.main(args=argv, prog_name="lvmg-design", standalone_mode=False)
         from .. import _signals
 
