@@ -80,3 +80,58 @@ def test_ssa_damping_row_without_droop_modes_covers_every_slow_mode():
     scale = float(np.max(np.abs(lam)))
     got, want = np.sort_complex(np.linalg.eigvals(sp.T11)), np.sort_complex(lam[sel])
     assert np.max(np.abs(got - want)) <= 1e-8 * scale
+
+
+def _no_droop_modal(lam: np.ndarray, n_states: int):
+    """A modal analysis of ``lam`` whose states are all current states: no mode is droop-dominated."""
+    from types import SimpleNamespace
+
+    with np.errstate(invalid="ignore", divide="ignore"):
+        modes = [SimpleNamespace(eigenvalue=complex(v), damping_ratio=float(-v.real / abs(v)),
+                                 participation={"line0.i_d": 1.0}) for v in lam]
+    return SimpleNamespace(modes=modes, states=[f"line{i}.i_d" for i in range(n_states)])
+
+
+def _subject_eigenvalues(lam: np.ndarray, A: np.ndarray, upper: bool) -> set:
+    """The eigenvalues check's rule (``damping_modes``) puts the floor on, one member of each pair."""
+    from types import SimpleNamespace
+
+    states = [f"line{i}.i_d" for i in range(A.shape[0])]
+    subject, exempt = damping_modes(_no_droop_modal(lam, A.shape[0]),
+                                    SimpleNamespace(A_r=A, reduced_states=states))
+    assert exempt == ()
+    keep = [m.eigenvalue for m in subject if (m.eigenvalue.imag >= 0 if upper else m.eigenvalue.imag <= 0)]
+    return {(round(z.real, 6), round(z.imag, 6)) for z in keep}
+
+
+def test_spectral_rows_without_droop_modes_select_the_modes_of_damping_modes():
+    from lvmg_design.design import spectral
+    from lvmg_design.design.rows import Row
+
+    _sm, A, droop = _reduced("network-dynamic")
+    lam, vl, vr = sla.eig(A, left=True, right=True)
+    row = Row("damping", complex(np.sqrt(1 - 0.1**2), 0.1), 0.0, droop_mask=tuple([False] * droop.size))
+    # K = n: room for every candidate, so the selection is seen before the top-K cut
+    idx, _v = spectral._modes(lam, row, lam.size, vl, vr)
+    got = {(round(lam[k].real, 6), round(lam[k].imag, 6)) for k in idx if k >= 0}
+    # rounded to 1e-6 1/s: the same eigenvalues of one LAPACK call, matched by value (not by index)
+    assert got and got == _subject_eigenvalues(lam, A, upper=False)
+
+
+def test_modal_rows_without_droop_modes_select_the_modes_of_damping_modes():
+    from lvmg_design.design import modal, problems
+    from tests.test_design_modal import bus
+
+    spec = bus(3)
+    ev = modal.ModalEvaluator(spec, problems.min_z_parametrisation(spec), "network-dynamic")
+    s = ev.scenarios[0]
+    s.droop = np.zeros_like(s.droop)          # no droop state: no mode is droop-dominated
+    res = ev._scenario(s, np.ones(3), s.u, False)
+    lam = res["lam"]
+    got = {(round(lam[k].real, 6), round(lam[k].imag, 6)) for kind, _v, k in res["rows"] if kind == "damping"}
+    # check's rule on the same eigenvalues (modes participating in current states only: none droop-dominated)
+    subject, exempt = damping_modes(_no_droop_modal(lam, lam.size))
+    assert exempt == ()
+    want = {(round(m.eigenvalue.real, 6), round(m.eigenvalue.imag, 6)) for m in subject if m.eigenvalue.imag < 0}
+    # rounded to 1e-6 1/s: the same eigenvalue array on both sides, matched by value
+    assert got and got == want

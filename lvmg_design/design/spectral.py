@@ -97,9 +97,10 @@ def _modes(lam: np.ndarray, r: SpectralRow, K: int, vl: np.ndarray | None = None
     """
     idx = np.flatnonzero(lam.imag <= 0) if r.w.imag > 0 else np.flatnonzero(lam.imag >= 0)
     if r.droop_mask is not None and vl is not None and r.w.imag > 0:
-        from ..constraints import droop_shares
+        from ..constraints import damping_selection, droop_shares
 
-        idx = idx[droop_shares(vl[:, idx], vr[:, idx], np.asarray(r.droop_mask, bool)) >= _droop_share()]
+        # the rule of constraints.damping_modes: the droop-dominated modes, every mode where none is
+        idx = idx[damping_selection(droop_shares(vl[:, idx], vr[:, idx], np.asarray(r.droop_mask, bool)))]
     v = (r.w * lam[idx]).real + r.shift
     order = np.argsort(-v, kind="stable")[:K]
     idx, v = idx[order], v[order]
@@ -107,12 +108,6 @@ def _modes(lam: np.ndarray, r: SpectralRow, K: int, vl: np.ndarray | None = None
         idx = np.concatenate([idx, np.full(K - idx.size, -1)])
         v = np.concatenate([v, np.full(K - v.size, _PAD)])
     return idx, v
-
-
-def _droop_share() -> float:
-    from ..constraints import DROOP_SHARE
-
-    return DROOP_SHARE
 
 
 def _values(spec_: _Spectrum, rows: list[SpectralRow], X: np.ndarray) -> np.ndarray:

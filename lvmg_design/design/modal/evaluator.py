@@ -251,7 +251,7 @@ class ModalEvaluator:
         return _Lin(u, lu, Rx, fz, lu_g, G, A, v0, reduce(A, v0, N))
 
     def _scenario(self, s: _Scenario, x: np.ndarray, u0: np.ndarray, gradients: bool):
-        from ...constraints import DROOP_SHARE, droop_shares
+        from ...constraints import damping_selection, droop_shares
 
         lin = self._linearise(s, x, u0)
         if lin is None:
@@ -266,11 +266,8 @@ class ModalEvaluator:
             rows.append(("decay", (lam[k].real + c.min_decay_rate) / sig_n, k))
         if c.min_damping_ratio > 0:
             cand = np.flatnonzero(lam.imag < 0)
-            sub = cand[share[cand] >= DROOP_SHARE]
-            if sub.size == 0:               # nothing droop-dominated: every mode (constraints.damping_modes)
-                sub = cand
-            if c.damping_modes == "all":
-                sub = cand
+            # the rule of constraints.damping_modes: the droop-dominated modes, every mode where none is
+            sub = cand if c.damping_modes == "all" else cand[damping_selection(share[cand])]
             for k in sub:
                 zeta = -lam[k].real / abs(lam[k])
                 rows.append(("damping", (c.min_damping_ratio - zeta) / zeta_n, k))
