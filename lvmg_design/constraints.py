@@ -307,8 +307,3 @@ def least_damping_ratio_blocks(blocks: list[tuple[np.ndarray, np.ndarray, np.nda
                 break
     return min(found) if found else float(np.min(zeta_all))
 
-
-
-#: the former private name, kept for :mod:`lvmg_design.design.evidence` (owned by another change in flight; it
-#: imports ``_scale``): remove once that module imports :func:`margin_scale`
-_scale = margin_scale

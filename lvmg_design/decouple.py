@@ -128,8 +128,3 @@ def qss_states(A: np.ndarray) -> np.ndarray | None:
         if np.all(err <= 1e-6 * np.concatenate([np.abs(slow), np.abs(ls)]) + 1e-12 * float(np.max(mag))):
             return mask
     return None
-
-
-#: the former private name, kept for :mod:`lvmg_design.design.modal` (owned by another change in flight; it
-#: imports ``_Qss``): remove once that module imports :class:`Qss`
-_Qss = Qss

@@ -148,10 +148,10 @@ def critical(ver, c, spec) -> dict:
     """The critical mode over every scenario, and the binding constraint named (which limit, where):
     :func:`lvmg_design.oplimits.critical_and_binding`."""
     from ..certify import CONSTRAINT_FIELD
-    from ..constraints import _scale
+    from ..constraints import margin_scale
     from ..oplimits import FIELDS, critical_and_binding
 
-    return critical_and_binding(ver, spec, c, {**CONSTRAINT_FIELD, **FIELDS}, _scale)
+    return critical_and_binding(ver, spec, c, {**CONSTRAINT_FIELD, **FIELDS}, margin_scale)
 
 
 @dataclass(frozen=True)

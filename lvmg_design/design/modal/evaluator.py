@@ -467,12 +467,12 @@ class _Decoupled:
 
 
 def _decouple(A: np.ndarray, fast: np.ndarray, L0: np.ndarray | None) -> _Decoupled:
-    """The decoupling of :class:`lvmg_design.decouple._Qss` (the same Riccati fixed point
+    """The decoupling of :class:`lvmg_design.decouple.Qss` (the same Riccati fixed point
     ``L ← A22⁻¹·(L·A_s − A21)``), started from the previous design point's ``L`` where its shape fits
     (one or two steps instead of several from the quasi-steady state ``−A22⁻¹·A21``)."""
     import scipy.linalg as sla
 
-    from ...decouple import _Qss
+    from ...decouple import Qss
 
     f, sl = fast, ~fast
     A11, A12 = A[np.ix_(sl, sl)], A[np.ix_(sl, f)]
@@ -480,11 +480,11 @@ def _decouple(A: np.ndarray, fast: np.ndarray, L0: np.ndarray | None) -> _Decoup
     lu = sla.lu_factor(A22)
     L = L0 if L0 is not None and L0.shape == A21.shape else -sla.lu_solve(lu, A21)
     converged = False
-    for _ in range(_Qss.MAX_STEPS):
+    for _ in range(Qss.MAX_STEPS):
         L_new = sla.lu_solve(lu, L @ (A11 + A12 @ L) - A21)
         change = np.max(np.abs(L_new - L)) / max(np.max(np.abs(L_new)), 1e-300)
         L = L_new
-        if change <= _Qss.TOL:
+        if change <= Qss.TOL:
             converged = True
             break
     return _Decoupled(A11 + A12 @ L, A22 - L @ A12, L, A12, sl, f, converged)
@@ -492,7 +492,7 @@ def _decouple(A: np.ndarray, fast: np.ndarray, L0: np.ndarray | None) -> _Decoup
 
 def _slow_eig(s: _Scenario, A_r: np.ndarray):
     """Eigenvalues with right and left eigenvectors (columns, ``vlᴴ·A_r = λ·vlᴴ``) of ``A_r``, the very fast
-    states decoupled exactly first (:class:`lvmg_design.decouple._Qss`, chosen once per scenario by
+    states decoupled exactly first (:class:`lvmg_design.decouple.Qss`, chosen once per scenario by
     :func:`lvmg_design.decouple.qss_states`): a dense eigen-decomposition of the stiff network-dynamic matrix
     has a backward error ``~1e-16·‖A‖`` that moves the droop modes by ~1e-3 1/s (measured on the 5-DG bus),
     the decoupled slow block has them to its own precision. Only the slow modes are returned (the fast ones,
