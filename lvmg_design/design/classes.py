@@ -13,20 +13,6 @@ from __future__ import annotations
 from typing import Any
 
 from ..linear import ClassLinearisation  # noqa: F401  (its former home)
-from ..models.fleet import FleetModel
-
-
-def applies(spec, model: str) -> bool:
-    """Classes are designed aggregated with the simplified model whenever a DG has ``count > 1``
-    (:func:`lvmg_design.models.build_model` returns the :class:`lvmg_design.models.fleet.FleetModel` then)."""
-    return (model == "simplified" and any(d.count > 1 for d in spec.dgs)
-            and all(ld.is_impedance for ld in spec.loads) and spec.secondary is None)   # else the per-unit model
-
-
-#: the former class model of the design NLP: :func:`lvmg_design.models.build_model` returns the
-#: :class:`lvmg_design.models.fleet.FleetModel`, whose ``symbolic`` is the class linearisation, so
-#: ``ClassModel(spec, method)`` (still called by :mod:`.stages`) builds that model again
-ClassModel = FleetModel
 
 
 def blocks_of(sl: Any) -> list[tuple[str, Any]]:

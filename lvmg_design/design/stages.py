@@ -27,7 +27,7 @@ import numpy as np
 from ..certify import BracketResult, bracket
 from ..errors import SpecError
 from ..models import build_model
-from . import classes, modal, nlp
+from . import modal, nlp
 from .evaluator import MeasuredEvaluator, SpecEvaluator
 from .parametrisation import objective_of
 from .records import SolveRecord
@@ -264,9 +264,7 @@ class _Clock:
 
 def _stage_model(spec, par, model: str, method, formulation: str | None):
     """``(model object, reduced states, formulation)`` of an NLP stage."""
-    mdl = build_model(spec, model, method)
-    if classes.applies(spec, mdl.name):
-        mdl = classes.ClassModel(spec, method)       # one variable and 3 states per class, exact
+    mdl = build_model(spec, model, method)       # classes: the class model (one variable, 3 states per class)
     if not hasattr(mdl, "symbolic"):
         raise SpecError([("analysis.model", f"model {model!r} has no symbolic linearisation; "
                           "the design commands need one (use --model simplified)")])
