@@ -8,8 +8,8 @@ to a :class:`Formulation`, which adds its eigenvalue constraints and solves:
 - :class:`Lmi`: the Lyapunov / conic-sector certificates of :mod:`.lmi` (extra unknowns ``P``, equalities);
 - :class:`Spectral`: one row per mode on the exact eigenvalues, exact gradients (:mod:`.spectral`);
 - :class:`Ssa`: the smoothed spectral abscissa by continuation in ε (:mod:`.ssa`);
-- :class:`Modal`: fleet scale (:mod:`lvmg_design.design.modal`, issue 19): numeric rows on the network model itself, no
-  symbolic linearisation; it takes the whole problem (:meth:`Formulation.solve_direct`).
+- :class:`lvmg_design.design.modal.Modal`: fleet scale (:mod:`lvmg_design.design.modal`, issue 19): numeric rows on
+  the network model itself, no symbolic linearisation; it takes the whole problem (``solve_direct``).
 
 The protocol, for a new formulation::
 
@@ -253,8 +253,8 @@ class Ssa:
         b.built()
         info: dict = {}
         nx = b.par.x.numel()
-        Xv, ok, status, seconds, iterations = ssa.solve_stages(X, b.par.objective, G, lbg, ubg, lbx, ubx, x0, blocks,
-                                                               ipopt, n_log=nx, info=info)
+        problem = ssa.Problem(X, b.par.objective, G, lbg, ubg, lbx, ubx, x0, blocks, ssa.make_callback)
+        Xv, ok, status, seconds, iterations = ssa.solve(problem, ssa.StageOptions(ipopt, n_log=nx), info)
         mult, lam_x = {}, None
         if "lam_g" in info:
             mult = multipliers_by_label(info["lam_g"], list(b.row_labels) + [r.label for blk in self.blocks
@@ -264,18 +264,9 @@ class Ssa:
                          multipliers=mult, lam_x=lam_x)
 
 
-class Modal:
-    """Fleet scale (issue 19): :func:`lvmg_design.design.modal.solve` takes the whole problem (a dict, so that
-    :mod:`lvmg_design.design.modal` does not import :mod:`.nlp`)."""
-
-    name, direct = "modal", True
-
-    def solve_direct(self, spec, mdl, par, x0, ipopt):
-        from . import modal
-
-        return NlpOutcome(**modal.solve(spec, par, x0, mdl.name, ipopt))
-
-
 #: formulation name -> its class (``design.formulation``; ``auto`` is decided by
-#: :func:`lvmg_design.design.stages.choose_formulation`)
-FORMULATIONS: dict[str, type] = {"lmi": Lmi, "spectral": Spectral, "ssa": Ssa, "modal": Modal}
+#: :func:`lvmg_design.design.stages.choose_formulation`). ``"modal"`` is
+#: :class:`lvmg_design.design.modal.Modal`, which registers itself here when :mod:`lvmg_design.design.modal`
+#: is imported (that package imports this module for :class:`NlpOutcome`, so this one cannot import it;
+#: :func:`lvmg_design.design.nlp.solve` imports it before the look-up).
+FORMULATIONS: dict[str, type] = {"lmi": Lmi, "spectral": Spectral, "ssa": Ssa}

@@ -108,6 +108,7 @@ def solve(spec, mdl, par: Parametrisation, x0: np.ndarray, ipopt: dict | None = 
     constraints of each reduced matrix and solves. Classes of identical units (:mod:`.classes`) add their
     differential blocks as matrices of their own.
     """
+    from . import modal  # noqa: F401  (registers "modal" in FORMULATIONS)
     from .formulation import FORMULATIONS, Builder
 
     form = FORMULATIONS[formulation]()

@@ -456,12 +456,3 @@ def make_block(X, A_n, rows: list[SsaRow], cut: float | None, k: int, fast_state
     A_fun = ca.Function(f"A{k}", [X], [vecA])
     vjp_fun = ca.Function(f"vjp{k}", [X, v], [ca.jtimes(vecA, X, v, True)])
     return Block(A_fun=A_fun, vjp_fun=vjp_fun, n=A_n.shape[0], rows=rows, cut=cut, fast_states=fast_states)
-
-
-def solve_stages(X, f, G, lbg, ubg, lbx, ubx, x_start, blocks: list[Block], ipopt: dict | None = None,
-                 stages: tuple[float, ...] | None = None, n_log: int = 0,
-                 info: dict | None = None) -> tuple[np.ndarray, bool, str, float, int]:
-    """:func:`lvmg_design.design.ssa_stages.solve` with the problem and the options as separate arguments
-    (the call of :class:`lvmg_design.design.formulation.Ssa`)."""
-    return solve(Problem(X, f, G, lbg, ubg, lbx, ubx, x_start, blocks, make_callback),
-                 StageOptions(ipopt, stages, n_log), info)

@@ -41,11 +41,13 @@ this evaluator's operating points (:meth:`ModalEvaluator.margin`, the verificati
 :func:`evaluator_for` hands the evaluator of the last modal design to the driver).
 
 Modules: :mod:`lvmg_design.design.modal.evaluator` (the evaluator), :mod:`lvmg_design.design.modal.optimise`
-(the SQP) and :mod:`lvmg_design.design.modal.route` (where it applies, the design, ``auto``'s route).
+(the SQP), :mod:`lvmg_design.design.modal.route` (where it applies, the design, ``auto``'s route) and
+:mod:`lvmg_design.design.modal.formulation` (:class:`Modal`, the formulation of the design NLP's protocol).
 Why this and not IPOPT, an Sℓ1LP or an Sℓ1QP on the same rows: docs/fleet.md (measured).
 """
 
 from .evaluator import EXACT_BAND, SQP_WINDOW, TARGET, WINDOW, Cluster, ModalEvaluator, Point, Row
+from .formulation import Modal
 from .optimise import (
                        MAX_ITER,
                        RAY_POINTS,
@@ -76,6 +78,6 @@ from .route import (
 __all__ = [
     "AUTO_MIN_VARIABLES", "EXACT_BAND", "MAX_ITER", "RAY_POINTS", "RESTORE", "RETREATS", "SQP_BOX", "SQP_BOX_MAX",
     "SQP_ROUNDS", "SQP_ROUND_ITER", "SQP_WINDOW", "STALL_ROUNDS", "STALL_RTOL", "TARGET", "WINDOW", "Cluster",
-    "ModalEvaluator", "ModalOutcome", "Point", "Row", "applies", "common_scale_margin", "evaluator_for",
+    "Modal", "ModalEvaluator", "ModalOutcome", "Point", "Row", "applies", "common_scale_margin", "evaluator_for",
     "feasible_start", "optimise_sqp", "remember", "route", "solve", "state_count",
 ]
