@@ -1,6 +1,6 @@
 """The one row type of the per-mode eigenvalue formulations (``spectral`` and ``ssa``, issue 20).
 
-Pure data (no imports of the package): :mod:`.spectral`, :mod:`.ssa` and :mod:`.formulation` share it.
+Pure data (no imports of the package): :mod:`.spectral`, :mod:`.ssa` and :mod:`lvmg_design.design.formulation` share it.
 """
 
 from __future__ import annotations
