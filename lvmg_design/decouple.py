@@ -203,7 +203,3 @@ def split_blocks(A: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
             return q.A, q.F
     return None
 
-
-#: the former private name, kept for :mod:`lvmg_design.design.modal` (owned by another change in flight; it
-#: imports ``_Qss``): remove once that module imports :class:`Qss`
-_Qss = Qss
