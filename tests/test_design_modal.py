@@ -14,8 +14,7 @@ import numpy as np
 import pytest
 import yaml
 
-from lvmg_design.certify import verify
-from lvmg_design.certify import worst_constraint
+from lvmg_design.certify import verify, worst_constraint
 from lvmg_design.design import modal, problems
 from lvmg_design.design.nlp import NlpOutcome
 from lvmg_design.spec import _validate

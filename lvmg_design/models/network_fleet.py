@@ -127,6 +127,42 @@ def differential_matrix_expr(f, g, x, z):
     return fx - ca.mtimes(ca.jacobian(f, z), ca.solve(ca.jacobian(g, z), ca.jacobian(g, x)))
 
 
+def differential_block_expr(net: Network, c: int, count: float, pf_unknowns, class_params, *, dynamic: bool,
+                            power_at: str, reactance_at: str):
+    """``(A_d, states)``: class ``c``'s differential block as a CasADi expression of the class power flow.
+
+    ``pf_unknowns``: ``(E, φ, ω_e, v_re, v_im, i_re, i_im)`` of the class network
+    (:func:`lvmg_design.models.kernel.split_u`); ``class_params``: the class network's
+    ``(Z/k, θ, m/k, n/k)`` of class ``c`` (numbers or expressions of the design variables). The
+    block is ONE unit (coupling ``k·Z/k``, droops ``k·m/k``, ``k·n/k``, current ``i/k``) against the
+    fixed node voltage, :func:`differential_dae` and :func:`differential_matrix_expr` substituted at
+    these values: the one definition of the design NLP (:meth:`NetworkFleetModel.symbolic`) and of the
+    modal evaluator (:mod:`lvmg_design.design.modal.evaluator`).
+    """
+    import casadi as ca
+
+    E, phi, w_e, v_re, v_im, i_re, i_im = pf_unknowns
+    Zk, th, mk, nk = class_params
+    R = Zk * count * ca.cos(th)
+    L = Zk * count * ca.sin(th) / net.w_n
+    node = net.unit_node[c]
+    current_state = dynamic and float(net.L_c[c]) > 0
+    xs = ca.SX.sym("xd", 5 if current_state else 3)
+    ps = ca.SX.sym("pd", len(DIFF_PARAMS))
+    f, g, z = differential_dae(net, xs, ps, current_state=current_state, power_at=power_at,
+                               reactance_at=reactance_at)
+    A_s = differential_matrix_expr(f, g, xs, z)
+    i_u = (i_re[c] / count, i_im[c] / count)
+    x_val = ca.vertcat(E[c], phi[c], w_e, *(i_u if current_state else ()))
+    z_val = ca.vertcat(*i_u) if not current_state else ca.SX(0, 1)
+    p_val = ca.vertcat(R, L, mk * count, nk * count, float(net.w_f[c]), v_re[node], v_im[node], w_e)
+    A_d = ca.substitute([A_s], [ca.vertcat(xs, z, ps)], [ca.vertcat(x_val, z_val, p_val)])[0]
+    name = net.names[c]
+    states = [f"{name}.{x}" for x in ("E", "phi", "w")]
+    states += [f"coupling.{name}.i_d", f"coupling.{name}.i_q"] if current_state else []
+    return A_d, tuple(states)
+
+
 @dataclass(frozen=True)
 class DifferentialBlock:
     """One class's differential modes: ``A`` of one unit against its fixed node, multiplicity ``count − 1``."""
@@ -365,24 +401,11 @@ class NetworkFleetModel(NetworkModel):
         for c in range(C):
             if k[c] < 2:
                 continue
-            R = Zk[c] * k[c] * ca.cos(th[c])
-            L = Zk[c] * k[c] * ca.sin(th[c]) / net.w_n
-            node = net.unit_node[c]
-            current_state = self.dynamic and float(net.L_c[c]) > 0
-            xs = ca.SX.sym("xd", 5 if current_state else 3)
-            ps = ca.SX.sym("pd", len(DIFF_PARAMS))
-            f, g, z = differential_dae(net, xs, ps, current_state=current_state, power_at=self.power_at,
-                                       reactance_at=self.reactance_at)
-            A_s = differential_matrix_expr(f, g, xs, z)
-            i_u = (i_re[c] / k[c], i_im[c] / k[c])
-            x_val = ca.vertcat(E[c], phi[c], w_e, *(i_u if current_state else ()))
-            z_val = ca.vertcat(*i_u) if not current_state else ca.SX(0, 1)
-            p_val = ca.vertcat(R, L, mk[c] * k[c], nk[c] * k[c], float(net.w_f[c]), v_re[node], v_im[node], w_e)
-            A_d = ca.substitute([A_s], [ca.vertcat(xs, z, ps)], [ca.vertcat(x_val, z_val, p_val)])[0]
+            A_d, states = differential_block_expr(net, c, float(k[c]), (E, phi, w_e, v_re, v_im, i_re, i_im),
+                                                  (Zk[c], th[c], mk[c], nk[c]), dynamic=self.dynamic,
+                                                  power_at=self.power_at, reactance_at=self.reactance_at)
             diff.append((net.names[c], A_d))
-            names = [f"{net.names[c]}.{x}" for x in ("E", "phi", "w")]
-            diff_states.append(tuple(names + ([f"coupling.{net.names[c]}.i_d", f"coupling.{net.names[c]}.i_q"]
-                                              if current_state else [])))
+            diff_states.append(states)
         from .gfl import GFL_STATES, differential_expr
 
         for u in net.gfls:
@@ -399,4 +422,5 @@ class NetworkFleetModel(NetworkModel):
                                   differential_states=tuple(diff_states))
 
 
-__all__ = ["DifferentialBlock", "NetworkFleetModel", "NetworkFleetStateMatrix", "applies", "class_network"]
+__all__ = ["DifferentialBlock", "NetworkFleetModel", "NetworkFleetStateMatrix", "applies", "class_network",
+           "differential_block_expr"]

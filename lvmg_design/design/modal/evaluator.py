@@ -78,6 +78,18 @@ class _Scenario:
     fast: object = None   # mask of the reduced states decoupled as fast (None: not chosen yet / none)
     fast_chosen: bool = False
     L: object = None      # the last decoupling (warm start of the next)
+    diff: list = None     # class fleets: [_Diff] of every class with count > 1
+
+
+@dataclass
+class _Diff:
+    """One class's differential block (:func:`lvmg_design.models.network_fleet.differential_block_expr`)."""
+
+    name: str
+    count: int
+    states: tuple
+    droop: np.ndarray     # per state: a droop state
+    F: object             # (u, x) -> [vec A_d (column-major), d vec A_d / d(u, x)] (dense, small)
 
 
 @dataclass
@@ -93,6 +105,7 @@ class _Lin:
     A: np.ndarray         # f_x − f_z·g_z⁻¹·g_x
     v0: np.ndarray        # null vector of A (the angle reference)
     A_r: np.ndarray       # the reduced matrix (A5)
+    Dir: np.ndarray | None = None   # [du/dx; I], once per point (:meth:`ModalEvaluator._direction`)
 
 
 @dataclass
@@ -135,11 +148,14 @@ class ModalEvaluator:
         from ...constraints import is_droop_state
         from ...models.kernel import dae, gfl_states, layout, scales, split_u, unpack_xz, xz_of
         from ...models.network import NetworkModel, network_equations
+        from ...models.network_fleet import NetworkFleetModel, differential_block_expr
 
         self.spec, self.par, self.model = spec, par, model
         self.c = spec.constraints
         dyn = model == "network-dynamic"
-        self.mdl = NetworkModel(spec, dyn)
+        # class fleets (count > 1): the class-aggregated network (models/network_fleet.py), one unit per class
+        self.classes = any(d.count > 1 for d in spec.dgs)
+        self.mdl = NetworkFleetModel(spec, dyn) if self.classes else NetworkModel(spec, dyn)
         X = par.x
         self.nx_design = X.numel()
         self.f_fun = ca.Function("f", [X], [par.objective, ca.gradient(par.objective, X)])
@@ -154,7 +170,11 @@ class ModalEvaluator:
 
             spec_values = {"Z": np.hypot(net.R_c, net.w_n * net.L_c), "theta": np.arctan2(net.w_n * net.L_c, net.R_c),
                            "m": net.m, "n": net.n}
-            Z, th, m, n = (col(par.params.get(k, spec_values[k])) for k in ("Z", "theta", "m", "n"))
+            if self.classes:        # per-unit parameters -> the class network's Z/k, θ, m/k, n/k
+                given = self.mdl._class_params({k: v for k, v in par.params.items() if k in spec_values})
+                Z, th, m, n = (given[k] if k in given else col(spec_values[k]) for k in ("Z", "theta", "m", "n"))
+            else:
+                Z, th, m, n = (col(par.params.get(k, spec_values[k])) for k in ("Z", "theta", "m", "n"))
             kw = {"R_c": Z * ca.cos(th), "L_c": Z * ca.sin(th) / net.w_n, "m": m, "n": n,
                   "power_at": self.mdl.power_at}
             u = ca.SX.sym("u", lay_pf.nu)
@@ -175,9 +195,20 @@ class ModalEvaluator:
             F_dblk, dpats, _o, _v = _nz_function("dblk", [u, X], [dvec])
             red_states = [s for j, s in enumerate(self.mdl.state_names(net, lay)) if j != N]
             droop = np.array([is_droop_state(s) for s in red_states], bool)
+            diffs = []
+            for c, k_c in enumerate(getattr(self.mdl, "counts", ())):
+                if k_c < 2:
+                    continue
+                A_d, st = differential_block_expr(net, c, float(k_c), (E, phi, w_e, v_re, v_im, i_re, i_im),
+                                                  (Z[c], th[c], m[c], n[c]), dynamic=dyn,
+                                                  power_at=self.mdl.power_at, reactance_at=self.mdl.reactance_at)
+                vec_d = ca.reshape(A_d, A_d.numel(), 1)
+                F_d = ca.Function("A_diff", [u, X], [vec_d, ca.jacobian(vec_d, ca.vertcat(u, X))])
+                diffs.append(_Diff(net.names[c], int(k_c), st, np.array([is_droop_state(q) for q in st], bool), F_d))
             u0 = self.mdl._guess_u(net, sc)
             self.scenarios.append(_Scenario(sc.name, net, lay, lay_pf, F_pf, pf_pats, pf_offs, F_blk, blk_pats,
-                                            blk_offs, F_dblk, dpats[0], droop, 0.5 * net.V_n, np.asarray(u0, float)))
+                                            blk_offs, F_dblk, dpats[0], droop, 0.5 * net.V_n, np.asarray(u0, float),
+                                            diff=diffs))
         self.evaluations = 0
         self.window = WINDOW
         self.target = TARGET
@@ -259,6 +290,17 @@ class ModalEvaluator:
         u, A_r = lin.u, lin.A_r
         lam, vl, vr = _slow_eig(s, A_r)
         share = droop_shares(vl, vr, s.droop)
+        n_coupled = lam.size
+        # class fleets: every class's differential block (its modes, multiplicity count − 1, are rows too)
+        blocks = []
+        for d in s.diff or ():
+            vec, J = d.F(u, x)
+            n_d = d.states.__len__()
+            A_d = np.asarray(vec, float).reshape(n_d, n_d, order="F")
+            lam_d, vl_d, vr_d = _eig_lr(A_d)
+            blocks.append((d, lam.size, lam_d, vl_d, vr_d, J))
+            share = np.concatenate([share, droop_shares(vl_d, vr_d, d.droop)])
+            lam = np.concatenate([lam, lam_d])
         c = self.c
         sig_n, zeta_n = max(c.min_decay_rate, 1.0), max(c.min_damping_ratio, 0.05)
         rows = []                       # (kind, value, mode index)
@@ -276,12 +318,37 @@ class ModalEvaluator:
                 rows.append(("damping", (c.min_damping_ratio - zeta) / zeta_n, k))
         out = {"u": u, "rows": rows, "lam": lam}
         if gradients:
-            out["clusters"] = self._gradients(s, x, lin, lam, vl, vr, rows)
+            coupled = [r for r in rows if r[2] < n_coupled]
+            out["clusters"] = self._gradients(s, x, lin, lam[:n_coupled], vl, vr, coupled)
+            out["clusters"] += self._diff_gradients(lin, blocks, rows)
         return out
+
+    def _direction(self, lin: _Lin) -> np.ndarray:
+        """``[du/dx; I]``: the operating point's sensitivity (one sparse LU solve) stacked on the identity."""
+        if lin.Dir is None:
+            lin.Dir = np.vstack([-lin.lu.solve(lin.Rx), np.eye(self.nx_design)])
+        return lin.Dir
+
+    def _diff_gradients(self, lin: _Lin, blocks: list, rows: list) -> list:
+        """``[(modes, Cluster)]`` of the differential modes near their floor: ``dλ = yᴴ dA_d v / (yᴴ v)`` with
+        ``dA_d`` the total derivative of the block along ``[du/dx; I]`` (the block's own eigenvectors)."""
+        near = {k for _kind, val, k in rows if val > -self.window}
+        found = []
+        for _d, at, lam_d, vl_d, vr_d, J in blocks:
+            ks = [j for j in range(lam_d.size) if at + j in near]
+            if not ks:
+                continue
+            T = np.asarray(J, float) @ self._direction(lin)          # (n_d²) × n_x, column-major entries
+            for j in ks:
+                y, v = vl_d[:, j], vr_d[:, j]
+                w = np.outer(y.conj(), v).ravel(order="F")
+                dlam = (w @ T) / (y.conj() @ v)
+                found.append(([at + j], Cluster(lam_d[[j]], dlam.reshape(1, 1, -1))))
+        return found
 
     def _gradients(self, s: _Scenario, x: np.ndarray, lin: _Lin, lam, vl, vr, rows) -> list:
         """``[(modes, Cluster)]``: exact first-order data of the modes near their floor (module docstring)."""
-        u, lu, Rx, fz, lu_g, G, A, v0 = (lin.u, lin.lu, lin.Rx, lin.fz, lin.lu_g, lin.G, lin.A, lin.v0)
+        u, fz, lu_g, G, A, v0 = (lin.u, lin.fz, lin.lu_g, lin.G, lin.A, lin.v0)
         lay = s.lay
         N = lay.N
         o = s.blk_offs
@@ -312,8 +379,7 @@ class ModalEvaluator:
         else:
             Aa = Bb = np.zeros((0, len(ks)), complex)
         # direction matrix [du/dx; I] and the block derivatives along it
-        du = -lu.solve(Rx)
-        Dir = np.vstack([du, np.eye(self.nx_design)])
+        Dir = self._direction(lin)
         Jd = _sparse(np.asarray(s.F_dblk(u, x)).ravel(), s.dblk_pat)
         T = np.asarray(Jd @ Dir)                    # (nnz of blocks) × n_x
         pairs = []
@@ -419,8 +485,10 @@ class ModalEvaluator:
                 return (-math.inf, "operating point (no power-flow solution within the voltage band)", s.name,
                         math.nan)
             sm = StateMatrix.with_structural_zero(lin.A, self.mdl.state_names(s.net, s.lay), lin.v0, ref=s.lay.N)
+            if self.classes:                     # NetworkFleetModel.linearise: plus the differential blocks
+                sm = self._class_state_matrix(s, sm, lin.u, x)
             try:                                 # as lvmg_design.analysis.analyze_scenario
-                md = analyse(sm, False)
+                md = self.mdl.modal(sm, False) if self.classes else analyse(sm, False)
                 eig = [m.eigenvalue for m in md.eigenvalues]
                 same = all(m.multiplicity == 1 for m in md.eigenvalues) and len(eig) == sm.A.shape[0]
                 check_spectrum(eig, sm.A if same else None, s.name)
@@ -438,6 +506,19 @@ class ModalEvaluator:
                         reached = -max(m.re for m in md.modes)
                     worst = (rel, _FIELD_OF[k], s.name, reached)
         return worst
+
+    def _class_state_matrix(self, s: _Scenario, sm, u: np.ndarray, x: np.ndarray):
+        """:class:`lvmg_design.models.network_fleet.NetworkFleetStateMatrix` of the class network at ``u``."""
+        from ...models.network_fleet import DifferentialBlock, NetworkFleetStateMatrix
+
+        blocks = []
+        for d in s.diff or ():
+            n_d = len(d.states)
+            A_d = np.asarray(d.F(u, x)[0], float).reshape(n_d, n_d, order="F")
+            blocks.append(DifferentialBlock(name=d.name, A=A_d, states=d.states, count=d.count))
+        return NetworkFleetStateMatrix(A=sm.A, A_r=sm.A_r, states=sm.states, reduced_states=sm.reduced_states,
+                                       null_vector=sm.null_vector, ref=sm.ref, counts=self.mdl.counts,
+                                       differential=tuple(blocks))
 
     def margin(self, x: np.ndarray) -> float | None:
         """Smallest relative margin at ``x`` (``problems._rel_margin``'s measure; None: no operating point).
@@ -537,6 +618,14 @@ def _slow_eig(s: _Scenario, A_r: np.ndarray):
     vl = np.zeros((n, lam.size), complex)
     vl[q.s] = yl + (eta_h @ q.L).conj().T
     vl[q.f] = -eta_h.conj().T
+    return lam, vl, vr
+
+
+def _eig_lr(A: np.ndarray):
+    """Eigenvalues, left and right eigenvectors (columns, ``vlᴴ·A = λ·vlᴴ``) of a small dense block."""
+    import scipy.linalg as sla
+
+    lam, vl, vr = sla.eig(A, left=True, right=True)
     return lam, vl, vr
 
 

@@ -19,12 +19,18 @@ RETREATS = (1e-5, 3e-5, 1e-4, 3e-4, 1e-3, 3e-3, 1e-2, 3e-2, 1e-1)
 
 
 def applies(spec, model: str, par) -> bool:
-    """Whether the modal formulation can design this problem in ``model``: a network model of the
-    expanded fleet (every DG count 1), no frequency/voltage deviation limits, several variables."""
+    """Whether the modal formulation can design this problem in ``model``: a network model (class fleets in
+    the class-aggregated network, GFL units with count 1), no frequency/voltage deviation limits, several
+    variables."""
     c = spec.constraints
     if model not in ("network-static", "network-dynamic"):
         return False
-    if any(d.count != 1 for d in spec.dgs) or par.x.numel() < 2:
+    if par.x.numel() < 2:
+        return False
+    # class fleets (count > 1): the class-aggregated network of models/network_fleet.py (common mode and each
+    # class's differential block); a GFL class's differential PLL block has no rows here yet
+    classes = any(d.count > 1 for d in spec.dgs)
+    if any(g.count != 1 for g in spec.gfls):
         return False
     if c.max_frequency_deviation is not None or c.max_voltage_deviation is not None:
         return False
@@ -41,7 +47,12 @@ def applies(spec, model: str, par) -> bool:
     from ...models.network import Network
 
     try:
-        Network.from_spec(spec)
+        if classes:
+            from ...models.network_fleet import class_network
+
+            class_network(spec)
+        else:
+            Network.from_spec(spec)
     except SpecError:
         return False
     return True
