@@ -102,3 +102,23 @@ def test_class_fleet_design_is_modal_and_verified():
     # on the boundary: a 1 % smaller coupling on every class breaks a constraint of the class model
     w = worst_constraint(par.apply(spec, out.x * 0.99), "network-dynamic", None)
     assert w.margin < 0
+
+
+def test_class_fleet_max_droop_measure_equals_worst_constraint():
+    """Per-class droop gains (``vary: both``): the rows and exact measure against a fresh ``analyze``."""
+    spec = classes(design={"max_droop": {"proportional": False, "vary": "both"}})
+    par = problems.max_droop_parametrisation(spec)
+    assert par.x.numel() == 6                      # m and n per class
+    ev = modal.ModalEvaluator(spec, par, "network-dynamic")
+    rng = np.random.default_rng(5)
+    signs = set()
+    for scale in (0.4, 0.7, 1.0, 1.3):             # gain factors: the common factor's boundary is near 0.9
+        x = np.clip(scale * rng.uniform(0.8, 1.2, par.lbx.size), par.lbx, par.ubx)
+        w = worst_constraint(par.apply(spec, x), "network-dynamic", None)
+        mine = ev.worst(x)
+        assert mine[1:3] == (w.field, w.scenario)
+        # tolerances as in test_class_fleet_measure_equals_worst_constraint
+        assert mine[0] == pytest.approx(w.margin, abs=1e-4)
+        assert -ev.point(x, gradients=False).worst == pytest.approx(w.margin, abs=1e-3)
+        signs.add(w.margin > 0)
+    assert signs == {True, False}
