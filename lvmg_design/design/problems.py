@@ -10,8 +10,8 @@ Lyapunov-equation and SDP certificates, and brentq bracketing for one-parameter 
 The engine behind this module (docs/engine.md), by job:
 
 - :mod:`.parametrisation`: the design variables, their bounds and starts, ``apply(spec, x)``;
-- :mod:`.evaluator` and :mod:`.search`: the exact margins of a design, the one boundary search and the
-  one retreat-until-verified helper;
+- :mod:`lvmg_design.design.evaluator` and :mod:`lvmg_design.design.search`: the exact margins of a design,
+  the one boundary search and the one retreat-until-verified helper;
 - :mod:`.stages`: one design in one model (bracketing or the NLP), verified;
 - :mod:`.continuation`: the stages over the models and the status of the answer;
 - :mod:`.evidence`: the optimality evidence, the stage summaries, the critical mode;
