@@ -79,6 +79,7 @@ class _Scenario:
     fast_chosen: bool = False
     L: object = None      # the last decoupling (warm start of the next)
     diff: list = None     # class fleets: [_Diff] of every class with count > 1
+    F_diff: object = None  # (u, x) -> [vec of every A_d (column-major), its Jacobian in (u, x)] (dense, small)
 
 
 @dataclass
@@ -89,7 +90,7 @@ class _Diff:
     count: int
     states: tuple
     droop: np.ndarray     # per state: a droop state
-    F: object             # (u, x) -> [vec A_d (column-major), d vec A_d / d(u, x)] (dense, small)
+    at: int               # offset of its entries in the output of _Scenario.F_diff
 
 
 @dataclass
@@ -195,20 +196,24 @@ class ModalEvaluator:
             F_dblk, dpats, _o, _v = _nz_function("dblk", [u, X], [dvec])
             red_states = [s for j, s in enumerate(self.mdl.state_names(net, lay)) if j != N]
             droop = np.array([is_droop_state(s) for s in red_states], bool)
-            diffs = []
+            diffs, vecs, at = [], [], 0
             for c, k_c in enumerate(getattr(self.mdl, "counts", ())):
                 if k_c < 2:
                     continue
                 A_d, st = differential_block_expr(net, c, float(k_c), (E, phi, w_e, v_re, v_im, i_re, i_im),
                                                   (Z[c], th[c], m[c], n[c]), dynamic=dyn,
                                                   power_at=self.mdl.power_at, reactance_at=self.mdl.reactance_at)
-                vec_d = ca.reshape(A_d, A_d.numel(), 1)
-                F_d = ca.Function("A_diff", [u, X], [vec_d, ca.jacobian(vec_d, ca.vertcat(u, X))])
-                diffs.append(_Diff(net.names[c], int(k_c), st, np.array([is_droop_state(q) for q in st], bool), F_d))
+                vecs.append(ca.reshape(A_d, A_d.numel(), 1))
+                diffs.append(_Diff(net.names[c], int(k_c), st, np.array([is_droop_state(q) for q in st], bool), at))
+                at += A_d.numel()
+            F_diff = None
+            if vecs:                # every class's block in one call (one Function per scenario)
+                vec_all = ca.vertcat(*vecs)
+                F_diff = ca.Function("A_diff", [u, X], [vec_all, ca.jacobian(vec_all, ca.vertcat(u, X))])
             u0 = self.mdl._guess_u(net, sc)
             self.scenarios.append(_Scenario(sc.name, net, lay, lay_pf, F_pf, pf_pats, pf_offs, F_blk, blk_pats,
                                             blk_offs, F_dblk, dpats[0], droop, 0.5 * net.V_n, np.asarray(u0, float),
-                                            diff=diffs))
+                                            diff=diffs, F_diff=F_diff))
         self.evaluations = 0
         self.window = WINDOW
         self.target = TARGET
@@ -292,15 +297,16 @@ class ModalEvaluator:
         share = droop_shares(vl, vr, s.droop)
         n_coupled = lam.size
         # class fleets: every class's differential block (its modes, multiplicity count − 1, are rows too)
-        blocks = []
-        for d in s.diff or ():
-            vec, J = d.F(u, x)
-            n_d = d.states.__len__()
-            A_d = np.asarray(vec, float).reshape(n_d, n_d, order="F")
-            lam_d, vl_d, vr_d = _eig_lr(A_d)
-            blocks.append((d, lam.size, lam_d, vl_d, vr_d, J))
-            share = np.concatenate([share, droop_shares(vl_d, vr_d, d.droop)])
-            lam = np.concatenate([lam, lam_d])
+        blocks, J = [], None
+        if s.diff:
+            vec, J = s.F_diff(u, x)
+            vec = np.asarray(vec, float).ravel()
+            mats = [vec[d.at:d.at + len(d.states) ** 2].reshape(len(d.states), len(d.states), order="F")
+                    for d in s.diff]
+            for d, (lam_d, vl_d, vr_d) in zip(s.diff, _eig_batch(mats), strict=True):
+                blocks.append((d, lam.size, lam_d, vl_d, vr_d))
+                share = np.concatenate([share, droop_shares(vl_d, vr_d, d.droop)])
+                lam = np.concatenate([lam, lam_d])
         c = self.c
         sig_n, zeta_n = max(c.min_decay_rate, 1.0), max(c.min_damping_ratio, 0.05)
         rows = []                       # (kind, value, mode index)
@@ -320,7 +326,7 @@ class ModalEvaluator:
         if gradients:
             coupled = [r for r in rows if r[2] < n_coupled]
             out["clusters"] = self._gradients(s, x, lin, lam[:n_coupled], vl, vr, coupled)
-            out["clusters"] += self._diff_gradients(lin, blocks, rows)
+            out["clusters"] += self._diff_gradients(lin, blocks, J, rows)
         return out
 
     def _direction(self, lin: _Lin) -> np.ndarray:
@@ -329,21 +335,25 @@ class ModalEvaluator:
             lin.Dir = np.vstack([-lin.lu.solve(lin.Rx), np.eye(self.nx_design)])
         return lin.Dir
 
-    def _diff_gradients(self, lin: _Lin, blocks: list, rows: list) -> list:
+    def _diff_gradients(self, lin: _Lin, blocks: list, J, rows: list) -> list:
         """``[(modes, Cluster)]`` of the differential modes near their floor: ``dλ = yᴴ dA_d v / (yᴴ v)`` with
         ``dA_d`` the total derivative of the block along ``[du/dx; I]`` (the block's own eigenvectors)."""
         near = {k for _kind, val, k in rows if val > -self.window}
-        found = []
-        for _d, at, lam_d, vl_d, vr_d, J in blocks:
-            ks = [j for j in range(lam_d.size) if at + j in near]
+        found: list = []
+        if not any(first + j in near for _d, first, lam_d, _l, _r in blocks for j in range(lam_d.size)):
+            return found
+        T = np.asarray(J, float) @ self._direction(lin)              # (Σ n_d²) × n_x, column-major entries
+        for d, first, lam_d, vl_d, vr_d in blocks:
+            ks = [j for j in range(lam_d.size) if first + j in near]
             if not ks:
                 continue
-            T = np.asarray(J, float) @ self._direction(lin)          # (n_d²) × n_x, column-major entries
-            for j in ks:
-                y, v = vl_d[:, j], vr_d[:, j]
-                w = np.outer(y.conj(), v).ravel(order="F")
-                dlam = (w @ T) / (y.conj() @ v)
-                found.append(([at + j], Cluster(lam_d[[j]], dlam.reshape(1, 1, -1))))
+            n = lam_d.size
+            Y, V = vl_d[:, ks], vr_d[:, ks]
+            # entry (r, c) of A_d is at r + c·n (column-major): the weight of mode q there is conj(y_r)·v_c
+            W = np.einsum("rq,cq->qcr", Y.conj(), V).reshape(len(ks), n * n)
+            dlam = (W @ T[d.at:d.at + n * n]) / np.sum(Y.conj() * V, axis=0)[:, None]
+            for i, j in enumerate(ks):
+                found.append(([first + j], Cluster(lam_d[[j]], dlam[i].reshape(1, 1, -1))))
         return found
 
     def _gradients(self, s: _Scenario, x: np.ndarray, lin: _Lin, lam, vl, vr, rows) -> list:
@@ -512,9 +522,10 @@ class ModalEvaluator:
         from ...models.network_fleet import DifferentialBlock, NetworkFleetStateMatrix
 
         blocks = []
+        vec = np.asarray(s.F_diff(u, x)[0], float).ravel() if s.diff else None
         for d in s.diff or ():
             n_d = len(d.states)
-            A_d = np.asarray(d.F(u, x)[0], float).reshape(n_d, n_d, order="F")
+            A_d = vec[d.at:d.at + n_d * n_d].reshape(n_d, n_d, order="F")
             blocks.append(DifferentialBlock(name=d.name, A=A_d, states=d.states, count=d.count))
         return NetworkFleetStateMatrix(A=sm.A, A_r=sm.A_r, states=sm.states, reduced_states=sm.reduced_states,
                                        null_vector=sm.null_vector, ref=sm.ref, counts=self.mdl.counts,
@@ -621,12 +632,17 @@ def _slow_eig(s: _Scenario, A_r: np.ndarray):
     return lam, vl, vr
 
 
-def _eig_lr(A: np.ndarray):
-    """Eigenvalues, left and right eigenvectors (columns, ``vlᴴ·A = λ·vlᴴ``) of a small dense block."""
-    import scipy.linalg as sla
-
-    lam, vl, vr = sla.eig(A, left=True, right=True)
-    return lam, vl, vr
+def _eig_batch(mats: list) -> list:
+    """``[(λ, vl, vr)]`` of small dense blocks (columns, ``vlᴴ·A = λ·vlᴴ``, ``vlᴴ·vr = I``), the blocks of one
+    size in one stacked LAPACK call: the left eigenvectors are the rows of ``vr⁻¹`` (simple eigenvalues)."""
+    out: list = [None] * len(mats)
+    for n in sorted({M.shape[0] for M in mats}):
+        idx = [i for i, M in enumerate(mats) if M.shape[0] == n]
+        lam, V = np.linalg.eig(np.stack([mats[i] for i in idx]))
+        Yh = np.linalg.inv(V)
+        for b, i in enumerate(idx):
+            out[i] = (lam[b], Yh[b].conj().T, V[b])
+    return out
 
 
 def _row_of(kind: str, mu: complex, c) -> tuple[float, complex]:
