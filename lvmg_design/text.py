@@ -6,7 +6,6 @@ One function per result type, no terminal or file access (:mod:`lvmg_design.cli`
 from __future__ import annotations
 
 import math
-import re
 from typing import Any
 
 from .report.network import branch_rows, has_network, loss_rows, node_rows, v_l_definition
@@ -288,30 +287,52 @@ def verification_lines(v) -> list[str]:
     return lines
 
 
-def solver_status_text(status: str) -> str:
-    """IPOPT's return status in words: stage labels of a continuation (``t=0.1: ...; t=0: ...``) folded.
+#: the words of each kind of subproblem (:class:`lvmg_design.design.records.StageStatus`) in the text
+_STAGE_WORDS = {"smoothing": "smoothing stages", "epsilon": "ε stages"}
 
-    The spectral formulation solves a sequence of smoothed problems (smoothing ``t`` down to 0);
-    its raw status lists each stage. Shown as the final status and the number of stages.
+
+def stages_text(stages) -> str:
+    """The subproblems of a solve (:class:`lvmg_design.design.records.StageStatus`) in words: the final
+    status and the number of stages, without their labels.
+
+    The spectral rows are one stage at smoothing ``t = 0``: its status alone. A continuation of several
+    (smoothing ``t`` down to 0; the ``ssa`` stages in ``ε_rel``, each from the previous answer) reads
+    ``Solve_Succeeded (each of 2 smoothing stages)``, or where the statuses differ
+    ``Maximum_Iterations_Exceeded (last of 5 ε stages, ε_rel 0.1 to 0.001; before: Solve_Succeeded x4)``
+    (consecutive repeats counted). The JSON ``solver.return_status`` keeps every stage's label.
     """
-    parts = [p.strip() for p in status.split(";") if p.strip()]
-    stages = []
-    for p in parts:
-        label, sep, rest = p.partition(":")
-        stages.append(rest.strip() if sep and label.strip().startswith("t=") else p)
-    if len(stages) <= 1:
-        return stages[0] if stages else status
-    if len(set(stages)) == 1:
-        return f"{stages[-1]} (each of {len(stages)} smoothing stages)"
-    return f"{stages[-1]} (last of {len(stages)} smoothing stages; before: {', '.join(stages[:-1])})"
+    statuses = [s.return_status for s in stages]
+    if len(statuses) <= 1:
+        return statuses[0] if statuses else ""
+    last = stages[-1]
+    word = _STAGE_WORDS.get(last.kind, "stages")
+    if last.kind == "epsilon":
+        word += f", ε_rel {stages[0].value:g} to {last.value:g}"
+    if len(set(statuses)) == 1:
+        return f"{statuses[-1]} (each of {len(statuses)} {word})"
+    return f"{statuses[-1]} (last of {len(statuses)} {word}; before: {_counted(statuses[:-1])})"
 
 
-_STAGES = re.compile(r"t=[^:;\s]+: [A-Za-z_ ]*[A-Za-z_](?:; t=[^:;\s]+: [A-Za-z_ ]*[A-Za-z_])*")
+def _counted(items: list[str]) -> str:
+    """``a x3, b``: the items, consecutive repeats counted."""
+    from itertools import groupby
+
+    out = []
+    for item, run in groupby(items):
+        n = len(list(run))
+        out.append(f"{item} x{n}" if n > 1 else item)
+    return ", ".join(out)
 
 
-def without_stage_labels(text: str) -> str:
-    """``text`` with every raw per-stage IPOPT status (``t=0.1: A; t=0: B``) folded as above."""
-    return _STAGES.sub(lambda m: solver_status_text(m.group(0)), text)
+def message_text(message) -> str:
+    """A solver status, reason or warning for the text: the subproblem statuses of a
+    :class:`lvmg_design.design.records.Message` folded (:func:`stages_text`), any other string as it is."""
+    from .design.records import Message
+
+    if not isinstance(message, Message):
+        return str(message)
+    return "".join(message_text(p) if isinstance(p, str) else stages_text(p) if isinstance(p, tuple) else str(p)
+                   for p in message.parts)
 
 
 def design_lines(result: Any) -> list[str]:
@@ -340,12 +361,12 @@ def design_lines(result: Any) -> list[str]:
     # after the cross-fidelity re-check: a design verified in the verification model, issue 25)
     shown = result.status == "not-robust" or getattr(result, "status_in_verify_model", None) not in (None, "optimistic")
     if result.reason and shown:
-        out.append(f"  reason: {without_stage_labels(result.reason)}")
+        out.append(f"  reason: {message_text(result.reason)}")
     elif result.reason:
-        out.append(f"  reason: {without_stage_labels(result.reason)}")
+        out.append(f"  reason: {message_text(result.reason)}")
         out += continuation_lines(result)
         for w in result.warnings:
-            out.append(f"  warning: {without_stage_labels(w)}")
+            out.append(f"  warning: {message_text(w)}")
         return out
     out += _design_table_lines(result)
     if result.critical is not None:
@@ -360,7 +381,7 @@ def design_lines(result: Any) -> list[str]:
     if cc is not None:
         out.append(f"  cross-check with network-dynamic: {cc.get('message', '')}")
     for w in result.warnings:
-        out.append(f"  warning: {without_stage_labels(w)}")
+        out.append(f"  warning: {message_text(w)}")
     return out
 
 
@@ -409,7 +430,7 @@ def _solver_lines(result: Any) -> list[str]:
     if s.get("name") == "bracketing":
         out.append(f"  bracketing: {s['method']}, {s['evaluations']} evaluations, {s['seconds']:.2f} s")
     else:
-        status = solver_status_text(str(s["return_status"]))
+        status = message_text(s["return_status"])
         out.append(f"  IPOPT: {status}, {s['iterations']} iterations, {s['seconds']:.2f} s "
                    f"({s['variables']} variables, {s['constraints']} constraints; start: {s['start']}; "
                    f"{s.get('formulation')})")
@@ -439,7 +460,7 @@ def continuation_lines(result: Any) -> list[str]:
         verdict = st.get(f"meets_constraints_in_{vm}", st.get("verified"))
         verdict_txt = {True: "meets", False: "VIOLATES", None: "-"}[verdict]
         if not st.get("converged") and st.get("source") == "IPOPT":
-            verdict_txt += f", IPOPT stopped: {solver_status_text(str(st.get('solver_status')))}"
+            verdict_txt += f", IPOPT stopped: {message_text(st.get('solver_status'))}"
         obj = st.get("objective")
         out.append(f"    {st['model']:<16} {st.get('source', ''):<40} objective "
                    f"{obj if obj is None else format(obj, '.6g'):>10}  {shown}{more}  [{verdict_txt}]")
@@ -500,7 +521,7 @@ def robust_lines(block: dict, command: str) -> list[str]:
                                                         else "none along the nominal design's ray (started "
                                                         "from the nominal design)"))
     elif nlp:
-        lines.append(f"  per-DG robust NLP not taken ({nlp['status']}): {nlp['reason']}")
+        lines.append(f"  per-DG robust NLP not taken ({nlp['status']}): {message_text(nlp['reason'])}")
     w = block["worst"]
     if w["margin"] is not None:
         pts = ", ".join(f"{p} x{f:.3f}" for p, f in w["factors"].items())

@@ -333,13 +333,67 @@ def test_cli_simulate_plot_units(run_cli, tmp_path):
 # -- 4. other messages ----------------------------------------------------------------------------
 
 
-def test_solver_status_folds_stage_labels():
-    from lvmg_design.text import solver_status_text
+def _t(value, status):
+    from lvmg_design.design.records import StageStatus
 
-    assert solver_status_text("t=0.1: Solve_Succeeded; t=0: Solve_Succeeded") == \
-        "Solve_Succeeded (each of 2 smoothing stages)"
-    assert "t=0" not in solver_status_text("t=0.1: Solve_Succeeded; t=0: Maximum_Iterations_Exceeded")
-    assert solver_status_text("Solve_Succeeded") == "Solve_Succeeded"
+    return StageStatus("smoothing", value, status)
+
+
+def test_solver_status_folds_stage_labels():
+    from lvmg_design.design.records import stages_status
+    from lvmg_design.text import message_text, stages_text
+
+    two = (_t(0.1, "Solve_Succeeded"), _t(0, "Solve_Succeeded"))
+    assert stages_status(two) == "t=0.1: Solve_Succeeded; t=0: Solve_Succeeded"          # the JSON's string
+    assert stages_text(two) == "Solve_Succeeded (each of 2 smoothing stages)"
+    mixed = (_t(0.1, "Solve_Succeeded"), _t(0, "Maximum_Iterations_Exceeded"))
+    assert stages_text(mixed) == "Maximum_Iterations_Exceeded (last of 2 smoothing stages; before: Solve_Succeeded)"
+    assert stages_text((_t(0, "Solve_Succeeded"),)) == "Solve_Succeeded"        # the spectral rows: one stage
+    assert message_text("Solve_Succeeded") == "Solve_Succeeded"                 # a plain status as it is
+    # a status with no stages is not parsed: its "; " and ":" stay (the modal SQP's retreat)
+    modal = "modal SQP: converged; moved 1.0e-03 along its ray into the verification's feasible set"
+    assert message_text(modal) == modal
+
+
+def test_epsilon_stages_fold_in_the_text():
+    from lvmg_design.design.records import Message, StageStatus, stages_status
+    from lvmg_design.text import message_text, stages_text
+
+    eps = tuple(StageStatus("epsilon", e, "Solve_Succeeded", k)
+                for e, k in zip((0.1, 0.03, 0.01, 0.003), (14, 11, 10, 14), strict=True))
+    stopped = (*eps, StageStatus("epsilon", 1e-3, "Maximum_Iterations_Exceeded", 60))
+    # the JSON's string: every stage's label with its iterations, as ssa_stages.solve wrote it before
+    assert stages_status(stopped) == ("eps=0.1: Solve_Succeeded (14 it); eps=0.03: Solve_Succeeded (11 it); "
+                                      "eps=0.01: Solve_Succeeded (10 it); eps=0.003: Solve_Succeeded (14 it); "
+                                      "eps=0.001: Maximum_Iterations_Exceeded (60 it)")
+    assert stages_text(stopped) == ("Maximum_Iterations_Exceeded (last of 5 ε stages, ε_rel 0.1 to 0.001; "
+                                    "before: Solve_Succeeded x4)")
+    assert stages_text(eps) == "Solve_Succeeded (each of 4 ε stages, ε_rel 0.1 to 0.003)"
+    budget = (eps[0], StageStatus("epsilon", 0.03, "wall time"))       # the budget ran out before a stage
+    assert stages_status(budget) == "eps=0.1: Solve_Succeeded (14 it); eps=0.03: wall time"
+    assert stages_text(budget) == "wall time (last of 2 ε stages, ε_rel 0.1 to 0.03; before: Solve_Succeeded)"
+    # in a reason: the JSON keeps the labels, the text folds them
+    why = Message("IPOPT stopped (", stopped, "); its last iterate is verified")
+    assert why == f"IPOPT stopped ({stages_status(stopped)}); its last iterate is verified"
+    assert message_text(why) == ("IPOPT stopped (Maximum_Iterations_Exceeded (last of 5 ε stages, ε_rel 0.1 to "
+                                 "0.001; before: Solve_Succeeded x4)); its last iterate is verified")
+
+
+def test_design_text_folds_the_stages_the_json_keeps():
+    import json
+
+    from lvmg_design.design import min_z
+    from tests.conftest import bus_fleet_spec
+
+    spec = bus_fleet_spec(3, name="bus")
+    for form, label in (("spectral", "t="), ("ssa", "eps=")):
+        r = min_z(spec, formulation=form, sdp=False)
+        doc = json.loads(json.dumps(r.to_dict()))
+        status = doc["solver"]["return_status"]
+        assert status.startswith(label) and doc["continuation"][-1]["solver_status"] == status
+        ipopt = next(line for line in r.text().splitlines() if line.startswith("  IPOPT: "))
+        assert "t=" not in ipopt and "eps=" not in ipopt                    # the labels are the JSON's only
+        assert ipopt.startswith(f"  IPOPT: {status.rsplit(': ', 1)[-1].split(' (')[0]}")    # the last stage's
 
 
 def test_skipped_sdp_says_why():
@@ -390,9 +444,17 @@ def test_eigenvalue_plots_split_only_modes_decades_away():
 
 
 def test_reasons_lose_stage_labels():
-    from lvmg_design.text import without_stage_labels
+    from lvmg_design.design.records import Message
+    from lvmg_design.text import message_text
 
-    text = "min-Z: IPOPT reported t=0.1: Solve_Succeeded; t=0: Infeasible_Problem_Detected, but the answer failed"
-    assert without_stage_labels(text) == ("min-Z: IPOPT reported Infeasible_Problem_Detected (last of 2 smoothing "
-                                          "stages; before: Solve_Succeeded), but the answer failed")
-    assert without_stage_labels("no label here: fine") == "no label here: fine"
+    stages = (_t(0.1, "Solve_Succeeded"), _t(0, "Infeasible_Problem_Detected"))
+    reason = Message("min-Z: IPOPT reported ", stages, ", but the answer failed")
+    assert reason == ("min-Z: IPOPT reported t=0.1: Solve_Succeeded; t=0: Infeasible_Problem_Detected, but the "
+                      "answer failed")                                               # the JSON's string
+    assert message_text(reason) == ("min-Z: IPOPT reported Infeasible_Problem_Detected (last of 2 smoothing "
+                                    "stages; before: Solve_Succeeded), but the answer failed")
+    # composed of composed messages (the warning of a feasible status joins its reasons)
+    both = Message("status feasible: ", Message.joined("; ", [reason, "a 1 % step still meets the constraints"]))
+    assert both == f"status feasible: {reason}; a 1 % step still meets the constraints"
+    assert message_text(both) == f"status feasible: {message_text(reason)}; a 1 % step still meets the constraints"
+    assert message_text("no label here: fine") == "no label here: fine"

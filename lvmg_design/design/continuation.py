@@ -33,7 +33,7 @@ from .evidence import VmCheck, critical, optimality, stage_summary
 from .fidelity import continuation_models, verification_model
 from .outcome import Evidence, Status, decide_status
 from .parametrisation import bound_field, dg_rows, objective_of, varied_names
-from .records import SolveRecord
+from .records import Message, SolveRecord, status_message
 from .result import DesignResult
 from .search import STEP, retreat
 from .stages import Problem, Stage
@@ -235,22 +235,24 @@ class _Run:
 
 
 def _feasible_why(run: _Run, best: Stage, opt) -> list[str]:
-    """Why a verified design is ``feasible`` and not ``solved``, in words."""
+    """Why a verified design is ``feasible`` and not ``solved``, in words (the IPOPT statuses typed,
+    :class:`lvmg_design.design.records.Message`)."""
     final, vm, objective = run.final, run.vm, objective_of(run.p.par)
+    status = status_message(final.solver)
     why = []
     if best is not final and final.converged and final.verified and final.x is not None:
         # IPOPT converged, to a local optimum worse than a verified candidate (e.g. the conservative ssa
         # bound pushed it off the exact boundary): the better design is returned, without a KKT proof
-        why.append(f"{final.source} in {vm} converged ({final.solver.return_status}) to a worse "
-                   f"design (objective {objective(final.x):.6g}) than {best.source} "
-                   f"({objective(best.x):.6g}); returning the better one")
+        why.append(Message(f"{final.source} in {vm} converged (", status, ") to a worse "
+                           f"design (objective {objective(final.x):.6g}) than {best.source} "
+                           f"({objective(best.x):.6g}); returning the better one"))
     elif best is not final:
-        why.append(f"{final.source} in {vm} stopped ({final.solver.return_status}) without a "
-                   f"verified optimum; returning the best verified design: {best.source}")
+        why.append(Message(f"{final.source} in {vm} stopped (", status, ") without a "
+                           f"verified optimum; returning the best verified design: {best.source}"))
     elif not final.converged and final.solver.name == "bracketing" and len(final.x) > 1:
         why.append(f"the design is the {run.design_model} answer moved along its ray, not re-optimised in {vm}")
     elif not final.converged:
-        why.append(f"IPOPT stopped ({final.solver.return_status}); its last iterate is verified")
+        why.append(Message("IPOPT stopped (", status, "); its last iterate is verified"))
     if not opt.holds:
         why.append(f"a {opt.step:.0%} step on {', '.join(opt.loose())} alone still meets the constraints: "
                    "not proven optimal")
@@ -280,20 +282,21 @@ def _verified(run: _Run, cands: list[Stage], ev: SpecEvaluator) -> DesignResult:
     if status is Status.SOLVED:
         return run.result(status, best, opt=opt)
     return run.result(status, best, opt=opt, extra_warnings=[
-        f"status feasible (verified in {run.vm}, not proven optimal): " + "; ".join(_feasible_why(run, best, opt))])
+        Message(f"status feasible (verified in {run.vm}, not proven optimal): ",
+                Message.joined("; ", _feasible_why(run, best, opt)))])
 
 
 def _optimistic(run: _Run, st: Stage) -> DesignResult:
     """Nothing verified in the verification model, but a lower-fidelity stage met the constraints."""
     chk = run.checks.get(id(st))
     margin = chk.margin if chk is not None and chk.margin is not None else float("nan")
-    reason = (f"the design meets the constraints only in {st.model}; {run.vm} finds "
-              f"{chk.binding if chk else '?'} violated in scenario {chk.scenario if chk else '?'!r} (relative "
-              f"margin {margin:.3g}) and no {run.vm} design was found ({run.final.solver.return_status})")
+    reason = Message(f"the design meets the constraints only in {st.model}; {run.vm} finds "
+                     f"{chk.binding if chk else '?'} violated in scenario {chk.scenario if chk else '?'!r} (relative "
+                     f"margin {margin:.3g}) and no {run.vm} design was found (", status_message(run.final.solver), ")")
     return run.result(decide_status(Evidence(lower_only=True)), st, reason=reason)
 
 
-def infeasible_reason(run: _Run, ev: SpecEvaluator) -> tuple[str, str, np.ndarray]:
+def infeasible_reason(run: _Run, ev: SpecEvaluator) -> tuple[Message, str, np.ndarray]:
     """``(reason, binding field, best x tried)``: which constraint binds at the best point tried, and
     whether another point is worst on another one (the constraints conflict)."""
     p, final = run.p, run.final
@@ -303,12 +306,12 @@ def infeasible_reason(run: _Run, ev: SpecEvaluator) -> tuple[str, str, np.ndarra
     scored = [(lbl, xv, ev.worst(xv)) for lbl, xv in tried]
     lbl, xb, w_b = max(scored, key=lambda item: item[2].margin)
     reached_txt = f"; the best design found ({lbl}) reaches {w_b.reached:.4g}" if math.isfinite(w_b.reached) else ""
-    status_txt = final.solver.return_status
+    status = status_message(final.solver)
     if w_b.field.startswith("operating point"):
-        return (f"no feasible operating point in scenario {w_b.scenario!r}: {w_b.field} ({status_txt})",
+        return (Message(f"no feasible operating point in scenario {w_b.scenario!r}: {w_b.field} (", status, ")"),
                 w_b.field, xb)
-    reason = (f"{w_b.field} cannot be met in scenario {w_b.scenario!r} within design bounds "
-              f"({bound_field(p.command, par)}){reached_txt} ({final.solver.name or 'solver'}: {status_txt})")
+    reason = [f"{w_b.field} cannot be met in scenario {w_b.scenario!r} within design bounds "
+              f"({bound_field(p.command, par)}){reached_txt} ({final.solver.name or 'solver'}: ", status, ")"]
     near = []                   # limits in conflict: another point tried is worst on another constraint
     if par.one_parameter is not None:     # the neighbours of the best value (one bracketing step away)
         for f in (STEP, 1 / STEP):
@@ -318,9 +321,9 @@ def infeasible_reason(run: _Run, ev: SpecEvaluator) -> tuple[str, str, np.ndarra
     other = [(lb, w) for lb, _x, w in scored + near if w.field != w_b.field and math.isfinite(w.margin)]
     if other:
         lb, w = max(other, key=lambda item: item[1].margin)
-        reason += (f"; at {lb} the worst constraint is {w.field} instead (relative margin {w.margin:.3g} in "
-                   f"scenario {w.scenario!r}): the constraints conflict there")
-    return reason, w_b.field, xb
+        reason.append(f"; at {lb} the worst constraint is {w.field} instead (relative margin {w.margin:.3g} in "
+                      f"scenario {w.scenario!r}): the constraints conflict there")
+    return Message(*reason), w_b.field, xb
 
 
 def _infeasible(run: _Run, ev: SpecEvaluator) -> DesignResult:

@@ -14,6 +14,7 @@ import numpy as np
 
 from .evaluator import Evaluator
 from .parametrisation import dg_rows
+from .records import status_message
 
 #: relative size of the optimality step of point 7 (issue 10): a 1 % move of one DG toward a better objective
 OPTIMALITY_STEP = 0.01
@@ -174,7 +175,7 @@ def stage_summary(st, vm: str, check: VmCheck | None, objective) -> dict:
     d = {"model": st.model, "source": st.source, "converged": st.converged, "verified": st.verified,
          "objective": objective(st.x) if st.x is not None else None,
          "x": [float(v) for v in st.x] if st.x is not None else None,
-         "solver_status": st.solver.return_status, "seconds": st.solver.seconds}
+         "solver_status": status_message(st.solver), "seconds": st.solver.seconds}
     if st.spec is not None:
         d["dgs"] = [{"name": r["name"], "Z": r["Z"], "m": r["m"], "n": r["n"]} for r in dg_rows(st.spec, set())]
     if st.verification is not None:

@@ -36,6 +36,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from .records import StageStatus, stages_status
 from .rows import Row, masked, scenario_rows  # noqa: F401  (the one row type)
 
 
@@ -56,6 +57,8 @@ class NlpOutcome:
     certificates: tuple[str, ...]    # labels of the certificate blocks
     multipliers: dict[str, float] = field(default_factory=dict)   # largest |λ_g| per constraint label
     bound_multipliers: np.ndarray | None = None                    # λ_x of the design variables
+    #: the subproblems of a formulation that solves several (``return_status`` is rendered from them)
+    subproblems: tuple[StageStatus, ...] = ()
 
 
 def multipliers_by_label(lam_g: np.ndarray, row_labels: list[str]) -> dict[str, float]:
@@ -120,21 +123,22 @@ class Builder:
         return (ca.vertcat(*self.xs), ca.vertcat(*self.g), np.concatenate(self.lbg), np.concatenate(self.ubg),
                 np.concatenate(self.lbx), np.concatenate(self.ubx), np.concatenate(self.x_start))
 
-    def outcome(self, X, G, Xv, ok: bool, status: str, seconds: float, iterations: int, extra_rows: int = 0,
-                multipliers: dict | None = None, lam_x=None, f_val: float | None = None):
-        """The :class:`lvmg_design.design.nlp.NlpOutcome` of a solve (``f_val``: the solver's objective,
-        else the objective evaluated at ``Xv``)."""
+    def outcome(self, X, G, Xv, ok: bool, status: str | tuple[StageStatus, ...], seconds: float, iterations: int,
+                extra_rows: int = 0, multipliers: dict | None = None, lam_x=None, f_val: float | None = None):
+        """The :class:`lvmg_design.design.nlp.NlpOutcome` of a solve (``status``: IPOPT's, or the subproblems
+        of the solve; ``f_val``: the solver's objective, else the objective evaluated at ``Xv``)."""
         import casadi as ca
-
 
         if f_val is None:
             f_val = float(ca.Function("objective", [X], [self.par.objective], ["X"], ["f"])(Xv))
         nx = self.par.x.numel()
-        return NlpOutcome(success=ok, return_status=status, x=np.asarray(Xv, float).ravel()[:nx], objective=f_val,
+        stages = status if isinstance(status, tuple) else ()
+        return NlpOutcome(success=ok, return_status=stages_status(status) if isinstance(status, tuple) else status,
+                          x=np.asarray(Xv, float).ravel()[:nx], objective=f_val,
                           iterations=iterations, seconds=seconds, build_seconds=self.build_seconds,
                           variables=int(X.numel()), constraints=int(G.numel()) + extra_rows, methods=self.methods,
                           certificates=tuple(self.labels), multipliers=multipliers or {},
-                          bound_multipliers=lam_x)
+                          bound_multipliers=lam_x, subproblems=stages)
 
     def built(self) -> None:
         """The build is over: its time is recorded."""
@@ -213,7 +217,7 @@ class Spectral:
         X, G, lbg, ubg, lbx, ubx, x0 = b.assembled()
         b.built()
         info: dict = {}
-        Xv, ok, status, seconds, iterations = spectral.solve_stages(X, b.par.objective, G, lbg, ubg, lbx, ubx, x0,
+        Xv, ok, stages, seconds, iterations = spectral.solve_stages(X, b.par.objective, G, lbg, ubg, lbx, ubx, x0,
                                                                     self.blocks, ipopt, info=info)
         mult, lam_x = {}, None
         if "lam_g" in info:
@@ -223,7 +227,7 @@ class Spectral:
                 rl += [r.label for r in rows for _ in range(per)]
             mult = multipliers_by_label(info["lam_g"], rl)
             lam_x = info["lam_x"][:b.par.x.numel()]
-        return b.outcome(X, G, Xv, ok, status, seconds, iterations, extra_rows=sum(len(r) for _a, r in self.blocks),
+        return b.outcome(X, G, Xv, ok, stages, seconds, iterations, extra_rows=sum(len(r) for _a, r in self.blocks),
                          multipliers=mult, lam_x=lam_x)
 
 
@@ -254,13 +258,13 @@ class Ssa:
         info: dict = {}
         nx = b.par.x.numel()
         problem = ssa.Problem(X, b.par.objective, G, lbg, ubg, lbx, ubx, x0, blocks, ssa.make_callback)
-        Xv, ok, status, seconds, iterations = ssa.solve(problem, ssa.StageOptions(ipopt, n_log=nx), info)
+        Xv, ok, stages, seconds, iterations = ssa.solve(problem, ssa.StageOptions(ipopt, n_log=nx), info)
         mult, lam_x = {}, None
         if "lam_g" in info:
             mult = multipliers_by_label(info["lam_g"], list(b.row_labels) + [r.label for blk in self.blocks
                                                                                for r in blk[1]])
             lam_x = info["lam_x"][:nx]
-        return b.outcome(X, G, Xv, ok, status, seconds, iterations, extra_rows=sum(len(blk[1]) for blk in self.blocks),
+        return b.outcome(X, G, Xv, ok, stages, seconds, iterations, extra_rows=sum(len(blk[1]) for blk in self.blocks),
                          multipliers=mult, lam_x=lam_x)
 
 

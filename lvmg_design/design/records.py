@@ -1,4 +1,4 @@
-"""Typed records of the design engine: a solve (the CONTRACT ``solver`` block) and the polish.
+"""Typed records of the design engine: a solve (the CONTRACT ``solver`` block), its subproblems, the polish.
 
 The engine fills these records as it works (:mod:`.stages`, :mod:`.continuation`, :mod:`.polish`);
 the JSON and the text are rendered from them (:meth:`SolveRecord.to_dict`, :meth:`PolishSummary.to_dict`)
@@ -6,11 +6,97 @@ with the CONTRACT's key names. A field left ``None`` is not written (the JSON of
 ``iterations`` of IPOPT's, say), except the fields a record names in ``always`` (written even when None).
 The stage itself is :class:`lvmg_design.design.stages.Stage`, the optimality evidence
 :class:`lvmg_design.design.evidence.Optimality`.
+
+A formulation that solves a sequence of subproblems (the spectral rows at smoothing ``t = 0``, the ``ssa``
+continuation in ``ε``) records each one as a :class:`StageStatus`; the CONTRACT string of
+``solver.return_status`` (``t=0: Solve_Succeeded``, ``eps=0.1: Solve_Succeeded (9 it); ...``) is rendered
+from them by :func:`stages_status`, here only. A reason or warning that names such a status is a
+:class:`Message`: the JSON's string, which keeps its parts typed so that :mod:`lvmg_design.text` folds the
+statuses without reading them back out of the string.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, fields
+
+#: the label of each kind of subproblem in the CONTRACT strings (``t=0: ...``, ``eps=0.01: ...``)
+STAGE_LABELS = {"smoothing": "t", "epsilon": "eps"}
+
+
+@dataclass(frozen=True)
+class StageStatus:
+    """How one subproblem of a formulation's continuation ended.
+
+    Attributes
+    ----------
+    kind
+        ``smoothing`` (the spectral rows, :func:`lvmg_design.design.spectral.solve_stages`: one stage at
+        smoothing ``t = 0``) or ``epsilon`` (the ``ssa`` continuation in ``ε_rel``,
+        :func:`lvmg_design.design.ssa_stages.solve`), :data:`STAGE_LABELS`.
+    value
+        The stage's ``t`` or ``ε_rel``.
+    return_status
+        IPOPT's return status, or ``wall time`` (the budget ran out before the stage started).
+    iterations
+        IPOPT's iterations in the stage, where the label carries them (the ``ε`` stages; None: not written).
+    """
+
+    kind: str
+    value: float
+    return_status: str
+    iterations: int | None = None
+
+    def label(self) -> str:
+        """The stage in the CONTRACT string: ``t=0: Solve_Succeeded``, ``eps=0.01: Solve_Succeeded (12 it)``."""
+        it = "" if self.iterations is None else f" ({self.iterations} it)"
+        return f"{STAGE_LABELS[self.kind]}={self.value:g}: {self.return_status}{it}"
+
+
+def stages_status(stages: Sequence[StageStatus]) -> str:
+    """The CONTRACT ``return_status`` of a sequence of subproblems: every stage's label, ``; ``-joined."""
+    return "; ".join(s.label() for s in stages)
+
+
+class Message(str):
+    """A status, reason or warning as the JSON writes it, with its parts kept typed for the text.
+
+    ``Message(*parts)``: each part is a plain string, a :class:`Message` or a tuple of :class:`StageStatus`
+    (written as :func:`stages_status`; anything else as ``str()`` of it, as an f-string would); the string
+    itself is the parts joined, the CONTRACT text, so a
+    ``Message`` is a ``str`` wherever one is read (JSON, ``in``, comparisons). :mod:`lvmg_design.text` walks
+    ``parts`` and folds the stages. A string operation on a ``Message`` (an f-string, ``+``) gives a plain
+    ``str`` of the same content: compose with ``Message(...)`` and :meth:`joined` instead.
+    """
+
+    parts: tuple
+
+    def __new__(cls, *parts):
+        self = super().__new__(cls, "".join(_raw(p) for p in parts))
+        self.parts = parts
+        return self
+
+    @classmethod
+    def joined(cls, sep: str, items) -> Message:
+        """``sep.join(items)`` keeping the items' parts."""
+        parts: list = []
+        for k, item in enumerate(items):
+            parts += [sep, item] if k else [item]
+        return cls(*parts)
+
+
+def _raw(part) -> str:
+    """A part of a :class:`Message` as the JSON writes it."""
+    if isinstance(part, str):
+        return part
+    return stages_status(part) if isinstance(part, tuple) else str(part)
+
+
+def status_message(record) -> Message:
+    """The ``return_status`` of a solve (a :class:`SolveRecord`, an :class:`lvmg_design.design.nlp.NlpOutcome`)
+    as a :class:`Message`: its subproblems where it has them, else its status as it is."""
+    stages = tuple(getattr(record, "subproblems", ()) or ())
+    return Message(stages) if stages else Message(str(record.return_status))
 
 
 @dataclass
@@ -111,14 +197,19 @@ class SolveRecord:
     wall_seconds: float | None = None
     #: fields written even when None (the ``states`` of a class design moved along its ray)
     always: tuple[str, ...] = ()
+    #: the subproblems of the solve (``return_status`` is rendered from them, :func:`stages_status`);
+    #: not a JSON field of its own
+    subproblems: tuple[StageStatus, ...] = ()
 
     def to_dict(self) -> dict:
         out: dict = {}
         for f in fields(self):
-            if f.name == "always":
+            if f.name in ("always", "subproblems"):
                 continue
             v = getattr(self, f.name)
             if v is None and f.name not in self.always:
                 continue
             out[f.name] = v.to_dict() if isinstance(v, PolishSummary) else v
+        if self.subproblems:
+            out["return_status"] = status_message(self)       # the same string, its stages typed
         return out

@@ -43,6 +43,7 @@ from __future__ import annotations
 import numpy as np
 
 from .callback import CALLBACK_ROWS, ipopt_stage, vector_callback
+from .records import StageStatus
 from .rows import Row
 from .rows import scenario_rows as formulation_rows
 
@@ -147,14 +148,15 @@ def scenario_rows(label: str, sigma_n: float, zeta: float, with_decay: bool) -> 
 
 
 def solve_stages(X, f, G, lbg, ubg, lbx, ubx, x_start, blocks, ipopt: dict | None = None,
-                 info: dict | None = None) -> tuple[np.ndarray, bool, str, float, int]:
+                 info: dict | None = None) -> tuple[np.ndarray, bool, tuple[StageStatus, ...], float, int]:
     """IPOPT on ``min f(X)`` s.t. ``G(X)`` in bounds and every per-mode row ``≤ −MARGIN`` (one stage).
 
-    ``blocks``: ``[(A_n expression of X, rows)]`` per scenario. Returns ``(X, success, status, seconds,
-    iterations)``: the solution (or last iterate), whether IPOPT converged, its status (labelled
-    ``t=0:``, the label of the stage, as the status text of :mod:`lvmg_design.text` expects), the IPOPT
-    seconds and iterations. ``info``, when given, receives ``lam_g`` (multipliers of ``G`` then of the
-    spectral rows) and ``rows_per_block`` (values per block: ``len(rows)·⌈n/2⌉``) when IPOPT converged.
+    ``blocks``: ``[(A_n expression of X, rows)]`` per scenario. Returns ``(X, success, stages, seconds,
+    iterations)``: the solution (or last iterate), whether IPOPT converged, its status as the one
+    subproblem of smoothing ``t = 0`` (a :class:`lvmg_design.design.records.StageStatus`: the JSON writes it
+    ``t=0: <status>``), the IPOPT seconds and iterations. ``info``, when given, receives ``lam_g``
+    (multipliers of ``G`` then of the spectral rows) and ``rows_per_block`` (values per block:
+    ``len(rows)·⌈n/2⌉``) when IPOPT converged.
     """
     import casadi as ca
 
@@ -183,4 +185,5 @@ def solve_stages(X, f, G, lbg, ubg, lbx, ubx, x_start, blocks, ipopt: dict | Non
     if ok and info is not None:
         info.update(lam_g=sol["lam_g"].copy(), lam_x=sol["lam_x"].copy(), rows_per_block=list(m), smoothing=0.0)
     del cbs
-    return sol["x"], ok, f"t=0: {stats.get('return_status', '?')}", seconds, int(stats.get("iter_count", 0))
+    stage = StageStatus("smoothing", 0.0, str(stats.get("return_status", "?")))
+    return sol["x"], ok, (stage,), seconds, int(stats.get("iter_count", 0))

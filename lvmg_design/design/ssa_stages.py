@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .callback import CALLBACK_ROWS, ipopt_stage
+from .records import StageStatus
 
 #: IPOPT stages in ε_rel (``trace P / k = 1/ε_rel``), each started from the previous stage's answer (x only,
 #: :data:`WARM_MULTIPLIERS`); a stage that stops leaves the previous, conservative and feasible, answer.
@@ -123,15 +124,16 @@ def _stage_options(opts: dict, wall: float | None, t_begin: float, stage: int) -
 
 
 def solve(pb: Problem, options: StageOptions | None = None,
-          info: dict | None = None) -> tuple[np.ndarray, bool, str, float, int]:
+          info: dict | None = None) -> tuple[np.ndarray, bool, tuple[StageStatus, ...], float, int]:
     """IPOPT on ``pb`` by continuation in ε (:attr:`StageOptions.stages`), each stage from the previous answer.
 
     ``info``, when given, receives the multipliers ``lam_g`` (rows of ``G``, then the α_ε rows) and
     ``lam_x`` (for ``x``) of the last converged stage.
 
-    Returns ``(X, success, statuses, seconds, iterations)``: the last converged stage's answer (a later
+    Returns ``(X, success, stages, seconds, iterations)``: the last converged stage's answer (a later
     stage that fails leaves the previous, more conservative and still feasible one), whether a stage
-    converged, the per-stage IPOPT statuses, the summed IPOPT seconds and iterations.
+    converged, every stage run (a :class:`lvmg_design.design.records.StageStatus` of kind ``epsilon``, the
+    JSON writes it ``eps=0.1: <status> (9 it)``), the summed IPOPT seconds and iterations.
     """
     import casadi as ca
 
@@ -158,7 +160,7 @@ def solve(pb: Problem, options: StageOptions | None = None,
     for stage, eps_rel in enumerate(STAGES if options.stages is None else options.stages):
         stage_opts = _stage_options(opts, wall, t_begin, stage)
         if stage_opts is None:
-            statuses.append(f"eps={eps_rel:g}: wall time")
+            statuses.append(StageStatus("epsilon", eps_rel, "wall time"))
             break
         cb = pb.callback(f"ssa_{stage}", pb.blocks, eps_rel, nX)
         g = ca.vertcat(G_fun(Xm), cb(Xm))
@@ -166,7 +168,8 @@ def solve(pb: Problem, options: StageOptions | None = None,
         sol, stats, secs = ipopt_stage(f"ssa_{stage}", Ym, F_fun(Xm), g, stage_opts, {"x0": x, **bounds}, warm)
         seconds += secs
         iterations += int(stats.get("iter_count", 0))
-        statuses.append(f"eps={eps_rel:g}: {stats.get('return_status', '?')} ({int(stats.get('iter_count', 0))} it)")
+        statuses.append(StageStatus("epsilon", eps_rel, str(stats.get("return_status", "?")),
+                                    int(stats.get("iter_count", 0))))
         if not stats.get("success", False):
             if not ok:
                 x = sol["x"]
@@ -176,4 +179,4 @@ def solve(pb: Problem, options: StageOptions | None = None,
         if info is not None:
             info.update(lam_g=lam_g.copy(), lam_x=lg.multipliers(lam_x, x), eps_rel=eps_rel)
         del cb
-    return np.clip(lg.to_x(x), lbx, ubx), ok, "; ".join(statuses), seconds, iterations
+    return np.clip(lg.to_x(x), lbx, ubx), ok, tuple(statuses), seconds, iterations

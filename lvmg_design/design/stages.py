@@ -386,7 +386,7 @@ def nlp_stage(p: Problem, model: str, start=None, polish: bool = True) -> Stage:
                          variables=out.variables, constraints=out.constraints, start=label,
                          feasible_start=bool(feasible), damping_rule=damping_rule_of(spec, mdl.name, form),
                          first_attempt=notes.first_attempt, fallback_from=notes.fallback_from,
-                         kept_over=notes.kept_over)
+                         kept_over=notes.kept_over, subproblems=out.subproblems)
     x, designed, ver, verified = _verify_answer(ev, out, x0, bool(feasible), solver)
     if verified and polish and (form == "ssa" or not out.success) and par.one_parameter is None:
         # the polish may take as long as the NLP stage did, callbacks included (IPOPT's own seconds leave out

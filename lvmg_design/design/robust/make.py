@@ -18,6 +18,7 @@ import numpy as np
 from ...errors import InfeasibleOperatingPoint, SolverFailure
 from ...spec import Spec
 from ..outcome import Evidence, Status, decide_status
+from ..records import Message, status_message
 from .block import NlpBlock, NominalRecord, RobustBlock, WorstPoint
 from .box import Box, RobustSearch, apply_factor, make_box, ray_bounds, robust_ray
 from .certificate import certify, check_robust
@@ -155,7 +156,7 @@ def _nominal_evidence(nominal) -> Evidence:
 
 def _nlp_solver(nominal, nlp_search: NlpSearch, nlp_block: NlpBlock) -> dict:
     o = nlp_search.outcome
-    return {"name": "ipopt", "formulation": nlp_search.formulation, "return_status": o.return_status,
+    return {"name": "ipopt", "formulation": nlp_search.formulation, "return_status": status_message(o),
             "iterations": o.iterations, "seconds": o.seconds, "build_seconds": o.build_seconds,
             "variables": o.variables, "constraints": o.constraints,
             "start": f"robust NLP over {len(nlp_search.scenarios)} parameter scenarios, from the "
@@ -173,17 +174,18 @@ def _robust_status(pb: _Problem, nominal, res, nlp_search: NlpSearch | None, nlp
         status = decide_status(Evidence(verified=True, optimal=solved, optimality_holds=bool(opt["holds"]),
                                         robust=True))
         if not solved:
-            warnings.append(f"per-DG robust NLP: IPOPT stopped ({nlp_block['return_status']}) in the last of "
-                            f"{nlp_search.iterations} NLPs; its answer is robust and certified, not proven optimal")
+            warnings.append(Message("per-DG robust NLP: IPOPT stopped (", nlp_block["return_status"], ") in the "
+                                    f"last of {nlp_search.iterations} NLPs; its answer is robust and certified, "
+                                    "not proven optimal"))
         elif not opt["holds"]:
             loose = [st["dg"] for st in opt["steps"] if st["breaks"] is False]
             warnings.append(f"per-DG robust NLP: a {opt['step']:.0%} step on {', '.join(loose)} alone still meets "
                             "the constraints over the box: robust and certified, not proven optimal")
     elif not pb.one_parameter:
         status = decide_status(Evidence(verified=True, robust=True))      # along the ray: not a per-DG optimum
-        why = f" (the per-DG robust NLP: {nlp_block.reason})" if nlp_block is not None else ""
-        warnings.append("robust along the ray of the nominal per-DG design (a common factor on it): "
-                        f"robust and verified, not a per-DG robust optimum{why}")
+        why = Message(" (the per-DG robust NLP: ", nlp_block.reason, ")") if nlp_block is not None else ""
+        warnings.append(Message("robust along the ray of the nominal per-DG design (a common factor on it): "
+                                "robust and verified, not a per-DG robust optimum", why))
     else:
         status = decide_status(_nominal_evidence(nominal))
     return dataclasses.replace(res, status=status, warnings=tuple(warnings))
@@ -262,7 +264,7 @@ def _verified(pb: _Problem, nominal, block: RobustBlock, search: RobustSearch, n
                              f"the certificate fails {cert['failed']} of {cert['samples']} samples"
                              if cert else "no certificate")
         return dataclasses.replace(res, status=decide_status(Evidence(verified=True, robust=False)),
-                                   reason=f"robust design: {why}")
+                                   reason=Message("robust design: ", why))
     return _robust_status(pb, nominal, res, nlp_search, nlp_block)
 
 

@@ -21,6 +21,7 @@ import numpy as np
 
 from ...errors import InfeasibleOperatingPoint, SolverFailure, SpecError
 from ...spec import Spec
+from ..records import Message, status_message
 from .block import NlpBlock, NlpRun
 from .box import RobustSearch, apply_factor, make_box, worst_case
 from .certificate import NLP_ITERATIONS, certify
@@ -254,14 +255,14 @@ def robust_nlp(ray_spec: Spec, command: str, model: str, method: str | None, sce
         evaluations += n_check
         if mS < 0.0:
             out.history.append({"iteration": it, "objective": pb.objective(xc), "worst_margin": None,
-                                "scenario_margin": mS, "scenarios": len(S), "ipopt": res.return_status})
-            out.note = (f"the robust NLP's answer at iteration {it} ({res.return_status}) violates its own "
-                        f"scenarios in {model} (smallest relative margin {mS:.3g})")
+                                "scenario_margin": mS, "scenarios": len(S), "ipopt": status_message(res)})
+            out.note = Message(f"the robust NLP's answer at iteration {it} (", status_message(res), ") violates its "
+                               f"own scenarios in {model} (smallest relative margin {mS:.3g})")
             break
         u_w, m_w = worst_case(box, 1.0, extra=np.vstack(S), seed=it)
         evaluations += box.evaluations - n_check
         out.history.append({"iteration": it, "objective": pb.objective(xt), "worst_margin": m_w,
-                            "scenario_margin": mS, "scenarios": len(S), "ipopt": res.return_status,
+                            "scenario_margin": mS, "scenarios": len(S), "ipopt": status_message(res),
                             "nlp_iterations": res.iterations, "nlp_seconds": res.seconds})
         out.x, out.spec, out.converged, out.iterations = xt, cand, bool(res.success), it
         out.outcome, out.par = res, pb.par
