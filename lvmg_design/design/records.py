@@ -54,7 +54,7 @@ class StageStatus:
 
 
 def stages_status(stages: Sequence[StageStatus]) -> str:
-    """The CONTRACT ``return_status`` of a sequence of subproblems: every stage's label, ``; ``-joined."""
+    """The CONTRACT ``return_status`` of a sequence of subproblems: the stages' labels joined by ``"; "``."""
     return "; ".join(s.label() for s in stages)
 
 
