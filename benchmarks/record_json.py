@@ -4,12 +4,17 @@
 ``--json`` and writes one file per job (``<job>.json``: the exit code and the document) into OUT_DIR.
 Record once before a refactoring and once after, then compare with
 ``python benchmarks/compare_json.py BEFORE_DIR AFTER_DIR`` (timing fields ignored).
+
+``--text`` also writes ``<job>.txt``: the text of the job's design result (``DesignResult.text()``, what
+the command prints without ``--json``), taken in the same run by wrapping ``DesignResult.to_dict``; compare
+two folders with ``diff`` (the wall times in it differ from run to run).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import time
@@ -43,22 +48,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--only", nargs="*", default=None, help="job names (default: every job)")
     ap.add_argument("--source", default=None, help="import lvmg_design from this folder (an exported older "
                     "commit, e.g. git archive) instead of the installed one")
+    ap.add_argument("--text", action="store_true", help="also write <job>.txt, the text of a design result")
     args = ap.parse_args(argv)
     out = Path(args.out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    if args.source:
-        # the editable install's import hook would win over sys.path: drop it, then import from the folder
-        boot = ("import sys; sys.meta_path[:] = [f for f in sys.meta_path if 'editable' not in "
-                f"getattr(f, '__module__', '')]; sys.path.insert(0, {str(Path(args.source).resolve())!r}); "
-                "sys.argv[0] = 'lvmg-design'; from lvmg_design.cli import main; sys.exit(main())")
-        exe_cmd = [sys.executable, "-c", boot]
-    else:
-        exe_cmd = [str(Path(sys.executable).with_name("lvmg-design"))]
+    exe_cmd = _command(args.source, args.text)
     for name, cmd in JOBS.items():
         if args.only and name not in args.only:
             continue
         t0 = time.perf_counter()
-        proc = subprocess.run([*exe_cmd, *cmd, "--json"], capture_output=True, text=True, cwd=ROOT)
+        env = {**os.environ, "RECORD_TEXT": str((out / f"{name}.txt").resolve())}
+        proc = subprocess.run([*exe_cmd, *cmd, "--json"], capture_output=True, text=True, cwd=ROOT, env=env)
         try:
             doc = json.loads(proc.stdout)
         except json.JSONDecodeError:
@@ -68,6 +68,30 @@ def main(argv: list[str] | None = None) -> int:
         tmp.replace(out / f"{name}.json")
         print(f"{name}: exit {proc.returncode}, {time.perf_counter() - t0:.1f} s", flush=True)
     return 0
+
+
+#: with ``--text``: ``DesignResult.to_dict`` also writes the result's text to ``$RECORD_TEXT``
+_TEXT_HOOK = ("import os, lvmg_design.design.result as _r\n_to_dict = _r.DesignResult.to_dict\n"
+              "def _recorded(self):\n"
+              "    with open(os.environ['RECORD_TEXT'], 'w', encoding='utf-8') as f:\n"
+              "        f.write(self.text())\n"
+              "    return _to_dict(self)\n"
+              "_r.DesignResult.to_dict = _recorded\n")
+
+
+def _command(source: str | None, text: bool) -> list[str]:
+    """The command that runs ``lvmg-design``: the installed one, or one importing ``source`` / with the text hook."""
+    if not source and not text:
+        return [str(Path(sys.executable).with_name("lvmg-design"))]
+    boot = "import sys\n"
+    if source:
+        # the editable install's import hook would win over sys.path: drop it, then import from the folder
+        boot += ("sys.meta_path[:] = [f for f in sys.meta_path if 'editable' not in getattr(f, '__module__', '')]\n"
+                 f"sys.path.insert(0, {str(Path(source).resolve())!r})\n")
+    if text:
+        boot += _TEXT_HOOK
+    boot += "sys.argv[0] = 'lvmg-design'\nfrom lvmg_design.cli import main\nsys.exit(main())\n"
+    return [sys.executable, "-c", boot]
 
 
 if __name__ == "__main__":
