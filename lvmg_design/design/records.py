@@ -62,11 +62,11 @@ class Message(str):
     """A status, reason or warning as the JSON writes it, with its parts kept typed for the text.
 
     ``Message(*parts)``: each part is a plain string, a :class:`Message` or a tuple of :class:`StageStatus`
-    (written as :func:`stages_status`; anything else as ``str()`` of it, as an f-string would); the string
-    itself is the parts joined, the CONTRACT text, so a
-    ``Message`` is a ``str`` wherever one is read (JSON, ``in``, comparisons). :mod:`lvmg_design.text` walks
-    ``parts`` and folds the stages. A string operation on a ``Message`` (an f-string, ``+``) gives a plain
-    ``str`` of the same content: compose with ``Message(...)`` and :meth:`joined` instead.
+    (written as :func:`stages_status`; anything else as ``str()`` of it, as an f-string would). The string
+    itself is the parts joined, the CONTRACT text, so a ``Message`` is a ``str`` wherever one is read (JSON,
+    ``in``, comparisons); :mod:`lvmg_design.text` walks ``parts`` and folds the stages. A string operation
+    on a ``Message`` (an f-string, ``+``) gives a plain ``str`` of the same content: compose with
+    ``Message(...)`` and :meth:`joined` instead.
     """
 
     parts: tuple
@@ -93,7 +93,7 @@ def _raw(part) -> str:
 
 
 def status_message(record) -> Message:
-    """The ``return_status`` of a solve (a :class:`SolveRecord`, an :class:`lvmg_design.design.nlp.NlpOutcome`)
+    """The ``return_status`` of a solve (a :class:`SolveRecord`, an :class:`lvmg_design.design.formulation.NlpOutcome`)
     as a :class:`Message`: its subproblems where it has them, else its status as it is."""
     stages = tuple(getattr(record, "subproblems", ()) or ())
     return Message(stages) if stages else Message(str(record.return_status))
