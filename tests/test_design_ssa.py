@@ -306,3 +306,18 @@ def test_class_fleet_beyond_the_network_nlp_budget_is_verified_in_network_dynami
     # and it is the boundary along the ray: 1 % smaller couplings fail there
     res = analyze(r.spec.scale("dgs.*.coupling.Z", 0.99), model="network-dynamic", participation=False)
     assert not all(evaluate(sc, r.spec.constraints, s.E_s, s.w_s).passed for sc in res.scenarios)
+
+
+def test_per_dg_max_droop_with_every_variable_log_mapped_is_verified():
+    # per-DG max-droop has gains only: every design variable is log-mapped in the ssa stages (a CasADi
+    # vertcat of an empty tail used to raise here); the answer must meet the floors in the exact eigenvalues
+    # of its own model and give no worse a worst margin than zero (exact, no tolerance needed: a sign)
+    from lvmg_design.design import max_droop
+    from tests.conftest import bus_fleet_spec
+
+    sp = bus_fleet_spec(3)
+    r = max_droop(sp, formulation="ssa")
+    # the status in the model it was designed and verified in (network-dynamic may still call it optimistic)
+    assert in_verify_model(r) in ("solved", "feasible"), r.reason
+    assert r.verification.eigenvalues
+    assert _worst(r.spec) >= 0

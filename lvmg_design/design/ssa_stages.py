@@ -152,7 +152,9 @@ def solve(pb: Problem, options: StageOptions | None = None,
     bounds = {"lbx": lg.to_y(lbx), "ubx": lg.to_y(ubx)}
     seconds, iterations, statuses, ok = 0.0, 0, [], False
     Ym = ca.MX.sym("Y", nX)
-    Xm = ca.vertcat(ca.exp(Ym[:n_log]), Ym[n_log:]) if n_log else Ym
+    # every variable log-mapped (per-DG max-droop: gains only): no linear tail to stack (a 1x0 slice of an
+    # MX column does not vertcat with the 1x1 pieces)
+    Xm = Ym if not n_log else ca.exp(Ym) if n_log == nX else ca.vertcat(ca.exp(Ym[:n_log]), Ym[n_log:])
     m = sum(len(b.rows) for b in pb.blocks)
     bounds["lbg"] = np.concatenate([pb.lbg, np.full(m, -np.inf)])
     bounds["ubg"] = np.concatenate([pb.ubg, np.zeros(m)])
