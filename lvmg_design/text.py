@@ -418,6 +418,11 @@ def _solver_lines(result: Any) -> list[str]:
         out.append(f"  polish onto the exact boundary: objective {pol['objective_before']:.6g} -> "
                    f"{pol['objective_after']:.6g} (along the ray x{pol['ray_factor']:.6g}, {pol['groups_moved']} "
                    f"DG(s) moved alone; {pol['evaluations']} exact evaluations, {pol['seconds']:.2f} s)")
+    cp = s.get("coordinate_polish")
+    if cp and cp.get("moved"):
+        out.append(f"  per-DG polish: objective {cp['objective_before']:.6g} -> {cp['objective_after']:.6g} "
+                   f"({', '.join(dict.fromkeys(cp['moved']))} moved alone onto the boundary; {cp['rounds']} "
+                   f"round(s), {cp['evaluations']} evaluations, {cp['seconds']:.2f} s)")
     if s.get("damping_rule") not in (None, "every mode", "no damping floor"):
         out.append(f"  damping rows of the NLP: {s['damping_rule']}")
     return out

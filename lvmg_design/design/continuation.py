@@ -208,6 +208,8 @@ class _Run:
         solver["stages"] = self.statuses()
         if st is not None and st is not final and st.solver.polish is not None:
             solver["polish"] = st.solver.polish.to_dict()          # the returned design's own polish
+        if st is not None and st is not final and st.solver.coordinate_polish is not None:
+            solver["coordinate_polish"] = st.solver.coordinate_polish.to_dict()
         crit = None
         if st is not None and st.verification is not None and status in ("solved", "feasible", "optimistic"):
             crit = self._critical(st, sp, opt)
@@ -267,14 +269,23 @@ def _verified(run: _Run, cands: list[Stage], ev: SpecEvaluator) -> DesignResult:
             and best.solver.name != "bracketing"):      # not the class design along its ray
         # not proven optimal (an ssa answer inside the exact set, a start, a stopped iterate): moved onto
         # the exact boundary one DG at a time (:mod:`.polish`), then the same evidence again
-        x_old = best.x
+        x_old = x_start = best.x
         best.x, best.spec, best.verification = stages.polish_stage(
             ev, best.x, best.spec, best.verification, best.solver, float(best.solver.seconds or 0.0))
         if best.x is not x_old:
             best.source = f"{best.source}, polished onto the exact boundary"
             opt = optimality(ev, best)
-            if best is final:
-                run.continuation[-1] = stage_summary(final, run.vm, None, objective)
+        if not opt.holds:
+            # a DG whose 1 % step still meets the constraints: moved alone onto its own boundary, in rounds
+            # (the ray polish above moves every DG together and retreats along the ray, which can leave one
+            # DG's slack: measured on the 20-DG feeder, DG17's 1 % step met with margin +7.4e-4)
+            x_old = best.x
+            opt = stages.coordinate_stage(ev, best, opt, max(stages.POLISH_MIN_SECONDS,
+                                                             float(best.solver.seconds or 0.0)))
+            if best.x is not x_old:
+                best.source = f"{best.source}, per-DG polish"
+        if best is final and best.x is not x_start:
+            run.continuation[-1] = stage_summary(final, run.vm, None, objective)
     status = decide_status(Evidence(verified=True, optimal=best is final and final.converged,
                                     optimality_holds=opt.holds))
     if status is Status.SOLVED:

@@ -25,6 +25,13 @@ polish never leaves the feasible set and never worsens the objective. It is a co
 (Gauss-Seidel) boundary search, not an optimiser: from the ``ssa`` answer, which is already close
 to a KKT point of the smoothed problem, it closes the conservative gap; the optimality evidence
 (the 1 % step test) is then checked independently by the caller, and only that decides ``solved``.
+
+:func:`coordinate_polish` is the per-DG polish of the driver (:func:`lvmg_design.design.stages.coordinate_stage`):
+the DGs whose 1 % step of the optimality evidence still meets the constraints, each moved alone onto its
+own boundary by the one boundary search (:func:`lvmg_design.design.search.boundary`, brentq to its
+relative tolerance). Unlike the sweeps above it visits only the DGs the evidence names, and its caller
+retreats only the moved DGs' own coordinates (not the whole ray) where the verification needs a hair
+of margin, so a retreat does not loosen every other DG's 1 % step again.
 """
 
 from __future__ import annotations
@@ -53,6 +60,60 @@ def _search(margin, target: float, f_max: float, m_now: float) -> tuple[float, f
     return expand(margin, target, f_max, m_now, FIRST_STEP, RTOL)
 
 
+def _moved(par, base: np.ndarray, idx: np.ndarray, f: float) -> np.ndarray:
+    """``base`` with the variables ``idx`` moved by the factor ``f ≥ 1`` toward the better objective (clipped)."""
+    lbx, ubx = np.asarray(par.lbx, float), np.asarray(par.ubx, float)
+    out = base.copy()
+    out[idx] = np.clip(base[idx] / f if par.better_down else base[idx] * f, lbx[idx], ubx[idx])
+    return out
+
+
+def _f_limit(par, base: np.ndarray, idx: np.ndarray) -> float:
+    """The factor at which the first variable of ``idx`` reaches its bound on the better side."""
+    b = base[idx]
+    lim = (b / np.maximum(np.asarray(par.lbx, float)[idx], 1e-300)) if par.better_down else (
+        np.asarray(par.ubx, float)[idx] / np.maximum(b, 1e-300))
+    return float(np.max(lim)) if lim.size else 1.0
+
+
+def group_indices(par, n: int, grp: str) -> np.ndarray:
+    """The design variables of the DG group ``grp`` (``x<k>`` where the parametrisation names no groups)."""
+    groups = list(par.groups) if par.groups is not None else [f"x{k}" for k in range(n)]
+    return np.array([j for j, g in enumerate(groups) if g == grp], dtype=int)
+
+
+def coordinate_polish(ev, x: np.ndarray, names, target: float, deadline: float) -> tuple[np.ndarray, list, int, bool]:
+    """Each DG group of ``names`` moved alone onto its own boundary, in turn (Gauss-Seidel), from a feasible ``x``.
+
+    Per group, :func:`lvmg_design.design.search.boundary` on the factor ``f ∈ [1, f_bound]`` of that
+    group's variables (``x/f`` for min-Z, ``x·f`` for max-droop; ``f_bound`` where the first of them reaches
+    its bound) on ``ev.margin`` (``≥ target`` feasible): the feasible end of the final brentq bracket, so
+    every accepted point meets the constraints with margin ``target`` and the objective only improves.
+    ``deadline``: a ``time.perf_counter()`` value past which no further group is started.
+
+    Returns ``(x, the groups moved, margin evaluations, whether the deadline stopped it)``.
+    """
+    from .search import boundary
+
+    par = ev.par
+    x = np.asarray(x, float).copy()
+    moved, evals = [], 0
+    for grp in names:
+        if time.perf_counter() > deadline:
+            return x, moved, evals, True
+        idx = group_indices(par, x.size, grp)
+        f_max = _f_limit(par, x, idx)
+        if idx.size == 0 or f_max <= 1.0 + 1e-12:
+            continue
+        b = boundary(lambda f, idx=idx, base=x: ev.margin(_moved(par, base, idx, f)), 1.0, 1.0, f_max,
+                     better_down=False, target=target)
+        evals += b.evaluations
+        if b.value is not None and b.value > 1.0:
+            x = _moved(par, x, idx, b.value)
+            moved.append(grp)
+    return x, moved, evals, False
+
+
 def polish(ev, x: np.ndarray, target: float, budget_seconds: float) -> tuple[np.ndarray, PolishSummary]:
     """``x`` moved onto the exact boundary (module docstring), within ``budget_seconds``.
 
@@ -67,8 +128,6 @@ def polish(ev, x: np.ndarray, target: float, budget_seconds: float) -> tuple[np.
     t0 = time.perf_counter()
     par = ev.par
     x = np.asarray(x, float).copy()
-    lbx, ubx = np.asarray(par.lbx, float), np.asarray(par.ubx, float)
-    down = par.better_down
     groups = list(par.groups) if par.groups is not None else [f"x{k}" for k in range(x.size)]
     evals = 0
 
@@ -78,15 +137,10 @@ def polish(ev, x: np.ndarray, target: float, budget_seconds: float) -> tuple[np.
         return ev.margin(xv)
 
     def moved(base: np.ndarray, idx: np.ndarray, f: float) -> np.ndarray:
-        out = base.copy()
-        out[idx] = np.clip(base[idx] / f if down else base[idx] * f, lbx[idx], ubx[idx])
-        return out
+        return _moved(par, base, idx, f)
 
     def f_limit(base: np.ndarray, idx: np.ndarray) -> float:
-        """The factor at which the first variable of ``idx`` reaches its better bound."""
-        b = base[idx]
-        lim = (b / np.maximum(lbx[idx], 1e-300)) if down else (ubx[idx] / np.maximum(b, 1e-300))
-        return float(np.max(lim)) if lim.size else 1.0
+        return _f_limit(par, base, idx)
 
     m_now = m_of(x)
     info = PolishSummary(start_margin=m_now)

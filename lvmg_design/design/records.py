@@ -1,4 +1,4 @@
-"""Typed records of the design engine: a solve (the CONTRACT ``solver`` block) and the polish.
+"""Typed records of the design engine: a solve (the CONTRACT ``solver`` block) and the polishes.
 
 The engine fills these records as it works (:mod:`.stages`, :mod:`.continuation`, :mod:`.polish`);
 the JSON and the text are rendered from them (:meth:`SolveRecord.to_dict`, :meth:`PolishSummary.to_dict`)
@@ -10,7 +10,7 @@ The stage itself is :class:`lvmg_design.design.stages.Stage`, the optimality evi
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 
 
 @dataclass
@@ -72,6 +72,53 @@ class PolishSummary:
 
 
 @dataclass
+class CoordinateSummary:
+    """What the per-DG polish of the driver did (:func:`lvmg_design.design.stages.coordinate_stage`, the JSON
+    ``solver.coordinate_polish``).
+
+    Attributes
+    ----------
+    rounds
+        Rounds made (each: the DGs whose 1 % step still met the constraints moved alone onto their boundaries,
+        verified, the evidence again).
+    moved
+        The DG groups moved, in order (a group moved in two rounds is named twice).
+    evaluations, seconds
+        Margin evaluations of the boundary searches and the wall time (verification and evidence included).
+    budget_exhausted
+        The time budget ended the rounds.
+    objective_before, objective_after
+        The objective before the first round and of the design kept.
+    retreat
+        The largest round-off retreat of the moved DGs' own coordinates that verified a round.
+    loose
+        The DG groups whose 1 % step still meets the constraints at the end.
+    note
+        Why a round was not kept (its design did not verify), None otherwise.
+    """
+
+    rounds: int = 0
+    moved: list = field(default_factory=list)
+    evaluations: int = 0
+    seconds: float = 0.0
+    budget_exhausted: bool = False
+    objective_before: float | None = None
+    objective_after: float | None = None
+    retreat: float = 0.0
+    loose: list = field(default_factory=list)
+    note: str | None = None
+
+    def to_dict(self) -> dict:
+        out = {"rounds": self.rounds, "moved": list(self.moved), "evaluations": self.evaluations,
+               "seconds": self.seconds, "budget_exhausted": self.budget_exhausted,
+               "objective_before": self.objective_before, "objective_after": self.objective_after,
+               "retreat": self.retreat, "loose": list(self.loose)}
+        if self.note is not None:
+            out["note"] = self.note
+        return out
+
+
+@dataclass
 class SolveRecord:
     """How one stage's design was found (the JSON ``solver`` block of the CONTRACT).
 
@@ -82,7 +129,8 @@ class SolveRecord:
     callbacks and the polish), the ``start``, the fallbacks (``first_attempt``: the status before a restart
     from the stopped iterate; ``fallback_from``: the per-mode rows' status before ``ssa``; ``kept_over``: the
     ``ssa`` status a better stopped spectral iterate won over), the round-off ``retreat`` that verified the
-    answer (or ``repaired``: the stopped iterate moved along its ray), the ``polish``, the ``equilibrium``;
+    answer (or ``repaired``: the stopped iterate moved along its ray), the ``polish``, the per-DG
+    ``coordinate_polish`` of the driver, the ``equilibrium``;
     for a bracketing the ``method``, the ``parameter`` and the margin ``evaluations``.
     """
 
@@ -107,6 +155,7 @@ class SolveRecord:
     retreat: float | None = None
     repaired: str | None = None
     polish: PolishSummary | None = None
+    coordinate_polish: CoordinateSummary | None = None
     equilibrium: str | None = None
     wall_seconds: float | None = None
     #: fields written even when None (the ``states`` of a class design moved along its ray)
@@ -120,5 +169,5 @@ class SolveRecord:
             v = getattr(self, f.name)
             if v is None and f.name not in self.always:
                 continue
-            out[f.name] = v.to_dict() if isinstance(v, PolishSummary) else v
+            out[f.name] = v.to_dict() if isinstance(v, (PolishSummary, CoordinateSummary)) else v
         return out

@@ -14,6 +14,9 @@ common scale or a proportional droop factor, :func:`nlp_stage` for IPOPT). The c
 4. :func:`_verify_answer`: the answer verified, retreating toward its feasible start by round-off steps
    (:func:`lvmg_design.design.search.retreat`), or a stopped iterate moved along its ray (:func:`repair`);
 5. :func:`polish_stage`: an ``ssa`` (or stopped) answer moved onto the exact boundary (:mod:`.polish`).
+
+:func:`coordinate_stage` is the driver's per-DG polish (every formulation): the DGs whose 1 % step of the
+optimality evidence still meets the constraints, each moved alone onto its boundary, verified, in rounds.
 """
 
 from __future__ import annotations
@@ -63,6 +66,9 @@ POLISH_MIN_SECONDS = 20.0
 #: Where the Lyapunov certificates fail by round-off there (network-dynamic: measured on the 10-DG bus at
 #: 6.9e-6, passed at 2.7e-5), :func:`polish_stage` retreats along the design's ray
 POLISH_TARGET = TARGET_MARGIN
+#: rounds of the driver's per-DG polish (:func:`coordinate_stage`) at most: a DG moved onto its boundary can
+#: loosen another DG's 1 % step (the rows couple every DG), so the evidence is taken again after each round
+COORDINATE_ROUNDS = 3
 
 
 @dataclass
@@ -429,6 +435,59 @@ def polish_stage(ev: SpecEvaluator, x, designed, ver, solver: SolveRecord, ipopt
             x, designed, ver = r.x, ev.spec_at(r.x), r.verification
     solver.polish = info
     return x, designed, ver
+
+
+def coordinate_stage(ev: SpecEvaluator, st: Stage, opt, budget_seconds: float):
+    """The per-DG polish of a verified design whose 1 % evidence does not hold (:func:`lvmg_design.design.polish.
+    coordinate_polish`); returns the evidence of the design kept, which is ``st`` updated in place.
+
+    In at most :data:`COORDINATE_ROUNDS` rounds within ``budget_seconds``: every DG whose 1 % step still meets the
+    constraints (``opt.loose()``) is moved alone onto its own boundary (margin :data:`POLISH_TARGET`, on
+    ``ev.margin``: the modal evaluator's operating points where the modal formulation made the design); the
+    result is verified (:func:`lvmg_design.certify.verify` through ``ev.verify``), retreating the moved DGs' own
+    coordinates by the round-off steps of :func:`lvmg_design.design.search.retreat` where it fails, and kept
+    only when it verifies and its objective is better; then the evidence again. The status rule is the
+    caller's and unchanged: the evidence returned decides it.
+    """
+    from .evidence import optimality
+    from .polish import coordinate_polish, group_indices
+    from .records import CoordinateSummary
+
+    t0 = time.perf_counter()
+    deadline = t0 + budget_seconds
+    par, f = ev.par, objective_of(ev.par)
+    info = CoordinateSummary(objective_before=f(st.x))
+    for _round in range(COORDINATE_ROUNDS):
+        loose = opt.loose()
+        if not loose:
+            break
+        if time.perf_counter() > deadline:
+            info.budget_exhausted = True
+            break
+        info.rounds += 1
+        x_c, moved, n, late = coordinate_polish(ev, st.x, loose, POLISH_TARGET, deadline)
+        info.evaluations, info.budget_exhausted = info.evaluations + n, late
+        if not moved:
+            break
+        idx = np.concatenate([group_indices(par, x_c.size, g) for g in moved])
+        x_prev = np.asarray(st.x, float)
+
+        def point(t, x_c=x_c, idx=idx):
+            xt = x_c.copy()
+            xt[idx] = x_c[idx] * (1 + t) if par.better_down else x_c[idx] * (1 - t)
+            return ev.clipped(xt)
+
+        r = retreat(point, ev.verify, stop=lambda xt, x_prev=x_prev: f(xt) >= f(x_prev))
+        if not r.passed:
+            info.note = f"round {info.rounds}: the moved design did not verify (retreat up to {r.step:g})"
+            break
+        st.x, st.spec, st.verification = r.x, ev.spec_at(r.x), r.verification
+        info.moved += moved
+        info.retreat = max(info.retreat, r.step)
+        opt = optimality(ev, st)
+    info.loose, info.objective_after, info.seconds = opt.loose(), f(st.x), time.perf_counter() - t0
+    st.solver.coordinate_polish = info
+    return opt
 
 
 def repair(ev: SpecEvaluator, x) -> np.ndarray | None:
