@@ -270,8 +270,10 @@ def _verified(run: _Run, cands: list[Stage], ev: SpecEvaluator) -> DesignResult:
         # not proven optimal (an ssa answer inside the exact set, a start, a stopped iterate): moved onto
         # the exact boundary one DG at a time (:mod:`.polish`), then the same evidence again
         x_old = x_start = best.x
-        best.x, best.spec, best.verification = stages.polish_stage(
-            ev, best.x, best.spec, best.verification, best.solver, float(best.solver.seconds or 0.0))
+        pol = best.solver.polish
+        if pol is None or pol.budget_exhausted:      # polished in its stage: the same polish again gains nothing
+            best.x, best.spec, best.verification = stages.polish_stage(
+                ev, best.x, best.spec, best.verification, best.solver, float(best.solver.seconds or 0.0))
         if best.x is not x_old:
             best.source = f"{best.source}, polished onto the exact boundary"
             opt = optimality(ev, best)

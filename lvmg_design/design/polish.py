@@ -82,7 +82,8 @@ def group_indices(par, n: int, grp: str) -> np.ndarray:
     return np.array([j for j, g in enumerate(groups) if g == grp], dtype=int)
 
 
-def coordinate_polish(ev, x: np.ndarray, names, target: float, deadline: float) -> tuple[np.ndarray, list, int, bool]:
+def coordinate_polish(ev, x: np.ndarray, names, target: float, deadline: float
+                      ) -> tuple[np.ndarray, list, list, int, bool]:
     """Each DG group of ``names`` moved alone onto its own boundary, in turn (Gauss-Seidel), from a feasible ``x``.
 
     Per group, :func:`lvmg_design.design.search.boundary` on the factor ``f ∈ [1, f_bound]`` of that
@@ -91,16 +92,23 @@ def coordinate_polish(ev, x: np.ndarray, names, target: float, deadline: float) 
     every accepted point meets the constraints with margin ``target`` and the objective only improves.
     ``deadline``: a ``time.perf_counter()`` value past which no further group is started.
 
-    Returns ``(x, the groups moved, margin evaluations, whether the deadline stopped it)``.
+    A moved group whose 1 % step of the evidence (:func:`lvmg_design.design.evidence.optimality_steps`) still
+    meets the constraints right after its own move is *weak*: its step moves the margin by less than
+    ``target`` there, so no search to this target makes it break (measured on the 50-DG bus min-Z in the
+    simplified model: 35 such DGs).
+
+    Returns ``(x, the groups moved, the weak groups among them, margin evaluations, whether the deadline
+    stopped it)``.
     """
+    from .evidence import OPTIMALITY_STEP
     from .search import boundary
 
     par = ev.par
     x = np.asarray(x, float).copy()
-    moved, evals = [], 0
+    moved, weak, evals = [], [], 0
     for grp in names:
         if time.perf_counter() > deadline:
-            return x, moved, evals, True
+            return x, moved, weak, evals, True
         idx = group_indices(par, x.size, grp)
         f_max = _f_limit(par, x, idx)
         if idx.size == 0 or f_max <= 1.0 + 1e-12:
@@ -111,7 +119,11 @@ def coordinate_polish(ev, x: np.ndarray, names, target: float, deadline: float) 
         if b.value is not None and b.value > 1.0:
             x = _moved(par, x, idx, b.value)
             moved.append(grp)
-    return x, moved, evals, False
+            step = 1.0 / (1.0 - OPTIMALITY_STEP) if par.better_down else 1.0 + OPTIMALITY_STEP
+            if _f_limit(par, x, idx) > 1.0 + 1e-12 and ev.margin(_moved(par, x, idx, step)) >= 0:
+                weak.append(grp)
+            evals += 1
+    return x, moved, weak, evals, False
 
 
 def polish(ev, x: np.ndarray, target: float, budget_seconds: float) -> tuple[np.ndarray, PolishSummary]:

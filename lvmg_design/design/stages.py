@@ -457,16 +457,20 @@ def coordinate_stage(ev: SpecEvaluator, st: Stage, opt, budget_seconds: float):
     deadline = t0 + budget_seconds
     par, f = ev.par, objective_of(ev.par)
     info = CoordinateSummary(objective_before=f(st.x))
+    stuck: set = set()
     for _round in range(COORDINATE_ROUNDS):
-        loose = opt.loose()
-        if not loose:
+        # a DG its own search did not move, or left loose (weak), is not searched again (measured on the 50-DG
+        # bus min-Z in the simplified model: 35 loose DGs whose 1 % steps move the margin by < 1e-6, the target)
+        todo = [g for g in opt.loose() if g not in stuck]
+        if not todo:
             break
         if time.perf_counter() > deadline:
             info.budget_exhausted = True
             break
         info.rounds += 1
-        x_c, moved, n, late = coordinate_polish(ev, st.x, loose, POLISH_TARGET, deadline)
+        x_c, moved, weak, n, late = coordinate_polish(ev, st.x, todo, POLISH_TARGET, deadline)
         info.evaluations, info.budget_exhausted = info.evaluations + n, late
+        stuck.update(set(todo) - set(moved), weak)
         if not moved:
             break
         idx = np.concatenate([group_indices(par, x_c.size, g) for g in moved])
