@@ -306,3 +306,25 @@ def test_class_fleet_beyond_the_network_nlp_budget_is_verified_in_network_dynami
     # and it is the boundary along the ray: 1 % smaller couplings fail there
     res = analyze(r.spec.scale("dgs.*.coupling.Z", 0.99), model="network-dynamic", participation=False)
     assert not all(evaluate(sc, r.spec.constraints, s.E_s, s.w_s).passed for sc in res.scenarios)
+
+
+@pytest.mark.parametrize("cut", [None, 50.0])
+def test_split_complex_schur_form_reproduces_the_block(cut):
+    """The complex Schur form of the slow block from the real one (Givens rotations, ``ssa.complex_schur``):
+    unitary, upper triangular, reproducing the block, with the eigenvalues of ``numpy.linalg.eigvals``."""
+    rng = np.random.default_rng(3)
+    slow = np.kron(np.eye(4), np.array([[-8.0, 80.0], [-80.0, -8.0]])) + 0.5 * rng.standard_normal((8, 8))
+    A = np.block([[slow, rng.standard_normal((8, 3))], [rng.standard_normal((3, 8)), -np.diag([300.0, 500.0, 900.0])]])
+    sp = ssa.split(A, cut)
+    U, Tc = sp.U, sp.Tc
+    block = A if cut is None else sp.T11
+    # 1e-12: backward-stable orthogonal transformations of a matrix of norm ~1e3 (round-off ~1e-16·‖A‖·n)
+    assert np.allclose(U.conj().T @ U, np.eye(U.shape[0]), atol=1e-12)
+    assert np.allclose(np.tril(Tc, -1), 0.0, atol=1e-12 * np.abs(A).max())
+    assert np.allclose(U @ Tc @ U.conj().T, block, atol=1e-12 * np.abs(A).max())
+    want = np.linalg.eigvals(A)
+    want = want[want.real > -cut] if cut is not None else want
+    got = np.diag(Tc)
+    assert got.size == want.size
+    # each eigenvalue of the block found by an independent eigen-solver (1e-9 relative: simple, well-separated)
+    assert all(np.min(np.abs(want - z)) <= 1e-9 * np.abs(want).max() for z in got)

@@ -95,7 +95,8 @@ def coordinate_polish(ev, x: np.ndarray, names, target: float, deadline: float
     A moved group whose 1 % step of the evidence (:func:`lvmg_design.design.evidence.optimality_steps`) still
     meets the constraints right after its own move is *weak*: its step moves the margin by less than
     ``target`` there, so no search to this target makes it break (measured on the 50-DG bus min-Z in the
-    simplified model: 35 such DGs).
+    simplified model: of 35 loose DGs, whose 1 % steps move the margin by < 1e-6, one moved a hair and
+    stayed loose, the 34 others not moved at all).
 
     Returns ``(x, the groups moved, the weak groups among them, margin evaluations, whether the deadline
     stopped it)``.
