@@ -381,6 +381,10 @@ def nlp_stage(p: Problem, model: str, start=None, polish: bool = True) -> Stage:
     feasible, attempts = _starts(ev, start, form)
     clock = _Clock(ipopt)
     out, label, x0, form, feasible, notes = _solve(ev, mdl, form, p.auto, feasible, attempts, ipopt, clock)
+    if form == "modal" and not isinstance(ev, MeasuredEvaluator):
+        # the polish's margins on the modal design's own operating points (the verification stays independent;
+        # measured at 50 DGs: a fresh analyze per polish point, 1.5 s each, was 126 s of a 307 s design)
+        ev = with_modal_measure(ev)
     solver = SolveRecord(name="ipopt", formulation=form, states=states, return_status=out.return_status,
                          iterations=out.iterations, seconds=out.seconds, build_seconds=out.build_seconds,
                          variables=out.variables, constraints=out.constraints, start=label,

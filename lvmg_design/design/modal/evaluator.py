@@ -129,15 +129,47 @@ class Cluster:
 
 @dataclass
 class Point:
+    """The rows of one design point; their first-order data (:attr:`clusters`, :attr:`window`) is computed
+    on first access: SLSQP asks for values at its line-search points and for gradients only at the iterates
+    it accepts (measured at 50 DGs: the gradients are half the cost of a point)."""
+
     x: np.ndarray
     f: float
     df: np.ndarray
     rows: list            # every subject row (values)
-    window: list          # rows within WINDOW
-    clusters: list
     worst: float          # largest row value (≤ 0 feasible)
     us: dict
     seconds: float
+    pending: list = None  # [(rows of one scenario, mode index -> Row, gradients())] not yet computed
+    window_size: float = WINDOW
+    _window: list = None
+    _clusters: list = None
+
+    def _first_order(self) -> None:
+        if self._clusters is not None:
+            return
+        t0 = time.perf_counter()
+        self._clusters, self._window = [], []
+        for rows, row_of, gradients in self.pending or ():
+            for cl, data in gradients():
+                for j, k in enumerate(cl):
+                    for r in row_of.get(k, ()):
+                        r.cluster, r.member = len(self._clusters), j
+                self._clusters.append(data)
+            self._window += [r for r in rows if r.value > -self.window_size and r.cluster >= 0]
+        self.pending = None
+        self.seconds += time.perf_counter() - t0
+
+    @property
+    def window(self) -> list:
+        """The rows within the window (relative value above ``−window_size``) with their first-order data."""
+        self._first_order()
+        return self._window
+
+    @property
+    def clusters(self) -> list:
+        self._first_order()
+        return self._clusters
 
 
 class ModalEvaluator:
@@ -320,10 +352,16 @@ class ModalEvaluator:
                 zeta = -lam[k].real / abs(lam[k])
                 rows.append(("damping", (c.min_damping_ratio - zeta) / zeta_n, k))
         out = {"u": u, "rows": rows, "lam": lam}
-        if gradients:
+        window = self.window
+
+        def clusters() -> list:         # the first-order data, computed when asked for (Point.clusters)
             coupled = [r for r in rows if r[2] < n_coupled]
-            out["clusters"] = self._gradients(s, x, lin, lam[:n_coupled], vl, vr, coupled)
-            out["clusters"] += self._diff_gradients(lin, blocks, J, rows)
+            return (self._gradients(s, x, lin, lam[:n_coupled], vl, vr, coupled, window)
+                    + self._diff_gradients(lin, blocks, J, rows, window))
+
+        out["gradients"] = clusters
+        if gradients:
+            out["clusters"] = clusters()
         return out
 
     def _direction(self, lin: _Lin) -> np.ndarray:
@@ -332,10 +370,10 @@ class ModalEvaluator:
             lin.Dir = np.vstack([-lin.lu.solve(lin.Rx), np.eye(self.nx_design)])
         return lin.Dir
 
-    def _diff_gradients(self, lin: _Lin, blocks: list, J, rows: list) -> list:
+    def _diff_gradients(self, lin: _Lin, blocks: list, J, rows: list, window: float) -> list:
         """``[(modes, Cluster)]`` of the differential modes near their floor: ``dλ = yᴴ dA_d v / (yᴴ v)`` with
         ``dA_d`` the total derivative of the block along ``[du/dx; I]`` (the block's own eigenvectors)."""
-        near = {k for _kind, val, k in rows if val > -self.window}
+        near = {k for _kind, val, k in rows if val > -window}
         found: list = []
         if not any(first + j in near for _d, first, lam_d, _l, _r in blocks for j in range(lam_d.size)):
             return found
@@ -353,13 +391,14 @@ class ModalEvaluator:
                 found.append(([first + j], Cluster(lam_d[[j]], dlam[i].reshape(1, 1, -1))))
         return found
 
-    def _gradients(self, s: _Scenario, x: np.ndarray, lin: _Lin, lam, vl, vr, rows) -> list:
-        """``[(modes, Cluster)]``: exact first-order data of the modes near their floor (module docstring)."""
+    def _gradients(self, s: _Scenario, x: np.ndarray, lin: _Lin, lam, vl, vr, rows, window: float) -> list:
+        """``[(modes, Cluster)]``: exact first-order data of the modes near their floor (relative value above
+        ``−window``; module docstring)."""
         u, fz, lu_g, G, A, v0 = (lin.u, lin.fz, lin.lu_g, lin.G, lin.A, lin.v0)
         lay = s.lay
         N = lay.N
         o = s.blk_offs
-        near = sorted({k for _kind, val, k in rows if val > -self.window})
+        near = sorted({k for _kind, val, k in rows if val > -window})
         clusters = [[k] for k in near]          # one mode each (see the module docstring)
         found: list = []
         if not near:
@@ -416,36 +455,35 @@ class ModalEvaluator:
 
     # -- a design point ---------------------------------------------------------------------------------
     def point(self, x: np.ndarray, gradients: bool = True, us: dict | None = None) -> Point | None:
-        """Every row of every scenario at ``x`` (None: no operating point in some scenario)."""
+        """Every row of every scenario at ``x`` (None: no operating point in some scenario); with ``gradients``
+        the first-order data of the rows within the window, computed when :attr:`Point.window` or
+        :attr:`Point.clusters` is first read (without: none)."""
         t0 = time.perf_counter()
         self.evaluations += 1
         x = np.asarray(x, float)
         f, df = self.f_fun(x)
-        rows, window, clusters, new_us = [], [], [], {}
+        rows, pending, new_us = [], [], {}
         for s in self.scenarios:
             u0 = (us or {}).get(s.name, s.u)
-            res = self._scenario(s, x, u0, gradients)
+            res = self._scenario(s, x, u0, False)
             if res is None:
                 return None
             new_us[s.name] = res["u"]
-            lam = res["lam"]
-            where = {}
-            for cl, data in res.get("clusters", []):
-                for j, k in enumerate(cl):
-                    where[k] = (len(clusters), j)
-                clusters.append(data)
+            mine, row_of = [], {}
             for kind, val, k in res["rows"]:
                 fld = "constraints.min_decay_rate" if kind == "decay" else "constraints.min_damping_ratio"
-                label = f"{fld} in scenario {s.name!r}"
-                ci, j = where.get(k, (-1, -1))
-                row = Row(s.name, kind, float(val), label, ci, j)
-                rows.append(row)
-                if gradients and val > -self.window and ci >= 0:
-                    window.append(row)
-            del lam
+                row = Row(s.name, kind, float(val), f"{fld} in scenario {s.name!r}", -1, -1)
+                mine.append(row)
+                row_of.setdefault(k, []).append(row)
+            rows += mine
+            if gradients:
+                pending.append((mine, row_of, res["gradients"]))
         worst = max((r.value for r in rows), default=-math.inf)
-        return Point(x, float(f), np.asarray(df, float).ravel(), rows, window, clusters, worst, new_us,
-                     time.perf_counter() - t0)
+        pt = Point(x, float(f), np.asarray(df, float).ravel(), rows, worst, new_us, time.perf_counter() - t0,
+                   pending, self.window)
+        if not gradients:
+            pt._clusters, pt._window = [], []
+        return pt
 
     # -- the driver's evidence: the exact measure of the verification on this evaluator's operating points --
     def worst(self, x: np.ndarray) -> tuple[float, str, str, float]:

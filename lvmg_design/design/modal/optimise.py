@@ -93,19 +93,22 @@ class _SortedRows:
                 self.last_ok = pt
         return self.cache[key]
 
-    def rows(self, x):
+    def rows(self, x, gradients: bool = True):
+        """``(values, gradients, labels)`` of the sorted rows at ``x``; without ``gradients`` (SLSQP's line
+        search) the gradients are not computed (zeros)."""
         pt = self.at(x)
         if pt is None:
             raise ValueError("no operating point")
-        V, Gm, _L = _linear_rows(pt, self.ev.c)
-        win = {id(r): j for j, r in enumerate(pt.window)}
+        win: dict = {}
+        if gradients:
+            _V, Gm, _L = _linear_rows(pt, self.ev.c)
+            win = {id(r): Gm[j] for j, r in enumerate(pt.window)}
         vals, grads, labels = [], [], []
         for key in self.keys:
             sel = sorted((r for r in pt.rows if (r.scenario, r.kind) == key), key=lambda r: -r.value)[:self.K[key]]
             for r in sel:
-                j = win.get(id(r))
-                vals.append(V[j] if j is not None else r.value)
-                grads.append(Gm[j] if j is not None else np.zeros(self.n))
+                vals.append(r.value)
+                grads.append(win.get(id(r), np.zeros(self.n)))
                 labels.append(r.label)
             for _ in range(self.K[key] - len(sel)):
                 vals.append(_PAD)
@@ -205,7 +208,7 @@ class _Problem:
 
     def cfun(self, x):
         try:
-            return -self.ev.target - self.sr.rows(x)[0]
+            return -self.ev.target - self.sr.rows(x, gradients=False)[0]
         except ValueError:
             return np.full(self.sr.m, -10.0)
 
