@@ -134,17 +134,15 @@ def _observed_errors(A: np.ndarray, lam: np.ndarray) -> np.ndarray:
 def _decoupled(A: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
     """Eigenvalues and error bounds from the repeated exact slow/fast decoupling, or ``None`` when no
     fast group separates (:func:`lvmg_design.decouple.qss_states`)."""
-    from .decouple import Qss, qss_states
+    from .decouple import qss_split
 
     lams, errs = [], []
     block, levels = A, 0
     while levels < MAX_LEVELS:
-        mask = qss_states(block)
-        if mask is None:
+        split = qss_split(block)
+        if split is None:
             break
-        q = Qss(block, mask)
-        if not q.converged:
-            break
+        _mask, q, _ls = split                # the decoupling qss_states accepted (converged), not computed again
         lf, ef, _w = eigen_errors(q.F)
         lams.append(lf)
         errs.append(ef)

@@ -438,7 +438,7 @@ def worst_constraint(spec, model: str | None = None, equilibrium: str | None = N
     has margin ``-inf`` (:data:`lvmg_design.design.search.NO_POINT`), the one failure value.
     """
     from .analysis import analyze
-    from .constraints import damping_modes, evaluate, relative_margins
+    from .constraints import evaluate, relative_margins
     from .errors import InfeasibleOperatingPoint, SolverFailure
     from .oplimits import FIELDS
 
@@ -457,7 +457,9 @@ def worst_constraint(spec, model: str | None = None, equilibrium: str | None = N
         return Worst(worst, "", "", math.nan)
     k, s, chk = at
     if k == "damping (-)":
-        reached = min(m.damping_ratio for m in damping_modes(s.modal, s.state_matrix, c.damping_modes)[0])
+        # min ζ over the modes under the floor: evaluate's critical mode where damping binds (its relative
+        # margin is below decay's), the same minimum over the same damping_modes, not computed again
+        reached = float(chk.critical["damping_ratio"])
     elif k in chk.limits:
         reached = chk.limits[k].value
     else:

@@ -96,6 +96,14 @@ def qss_states(A: np.ndarray) -> np.ndarray | None:
     constraints, and the design made one of them unstable, measured on the 5-DG bus of
     benchmarks/bench_design_scale.py. ``tests/test_design_ssa.py`` checks that no mode below the cut is lost.)
     """
+    split = qss_split(A)
+    return None if split is None else split[0]
+
+
+def qss_split(A: np.ndarray) -> tuple[np.ndarray, Qss, np.ndarray] | None:
+    """:func:`qss_states` with what its acceptance test computed: ``(mask, Qss(A, mask), eigenvalues of the
+    slow block)``, or None (for a caller that decouples the slow block further: the same decoupling is not
+    computed twice)."""
     n = A.shape[0]
     if n < 2 or not np.all(np.isfinite(A)):
         return None
@@ -126,7 +134,7 @@ def qss_states(A: np.ndarray) -> np.ndarray | None:
         # A_s has the slow eigenvalues of A exactly; what is compared is limited by the backward error of the
         # eigenvalues of the whole A (~1e-16·‖A‖, ‖A‖ ≥ max |λ|): 1e-6 relative plus 1e-12 of max |λ|
         if np.all(err <= 1e-6 * np.concatenate([np.abs(slow), np.abs(ls)]) + 1e-12 * float(np.max(mag))):
-            return mask
+            return mask, q, ls
     return None
 
 

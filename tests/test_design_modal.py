@@ -224,3 +224,56 @@ def test_infeasible_start_moves_onto_the_boundary_along_its_ray():
     b = problems.bracket_boundary(lambda v: ev.worst(np.full(3, v))[0], 1.0, float(par.lbx.max()),
                                   float(par.ubx.min()), better_down=True)
     assert xs[0] == pytest.approx(b.value, rel=2e-3)
+
+
+def test_lazy_gradients_equal_the_eager_ones():
+    """The first-order data of a point computed when first asked for (SLSQP's jacobian) equals the data
+    computed with the rows (``_scenario(..., True)``): the same eigenvectors and blocks of the same point."""
+    spec = bus(4)
+    par = problems.min_z_parametrisation(spec)
+    evs = [modal.ModalEvaluator(spec, par, "network-dynamic") for _ in range(2)]
+    for ev in evs:
+        ev.window = math.inf
+    x = np.array([1.2, 0.9, 1.1, 0.8])
+    s = evs[0].scenarios[0]
+    eager = evs[0]._scenario(s, x, s.u, True)["clusters"]
+    pt = evs[1].point(x)                  # a fresh evaluator: the same warm starts as the eager one had
+    assert len(pt.clusters) == len(eager) > 0
+    for (_cl, a), b in zip(eager, pt.clusters, strict=True):
+        # the same operations on the same matrices in the same order: identical
+        assert np.array_equal(a.lam, b.lam) and np.array_equal(a.E, b.E)
+    assert all(r.cluster >= 0 for r in pt.window) and len(pt.window) == len(pt.rows)
+    assert evs[1].point(x, gradients=False).window == []
+
+
+def test_measure_reached_and_decoupling_equal_the_direct_computation():
+    """``worst_constraint``'s value reached where damping binds is ``min ζ`` over ``damping_modes`` of the
+    same analysis, and the accuracy resolution's repeated decoupling (which reuses the decoupling its cut
+    search accepted) equals the decoupling computed again from scratch."""
+    from lvmg_design.accuracy import _decoupled, eigen_errors
+    from lvmg_design.analysis import analyze
+    from lvmg_design.constraints import damping_modes
+    from lvmg_design.decouple import Qss, qss_states
+
+    spec = bus(4)
+    par = problems.min_z_parametrisation(spec)
+    x = np.full(4, 1.0)                 # near the boundary, damping binds (violated: margin -0.08)
+    sp = par.apply(spec, x)
+    w = worst_constraint(sp, "network-dynamic", None)
+    assert w.field == "constraints.min_damping_ratio"
+    s = analyze(sp, model="network-dynamic", participation=False).scenarios[0]
+    subject = damping_modes(s.modal, s.state_matrix, spec.constraints.damping_modes)[0]
+    assert w.reached == min(m.damping_ratio for m in subject)      # the same minimum of the same modes
+    A = np.asarray(s.state_matrix.A_r, float)
+    lams, errs, block = [], [], A
+    while (mask := qss_states(block)) is not None:                 # the loop before the reuse
+        q = Qss(block, mask)
+        lf, ef, _w = eigen_errors(q.F)
+        lams.append(lf)
+        errs.append(ef)
+        block = q.A
+    assert lams                                                    # one cut at least (the shunt states)
+    ls, es, _w = eigen_errors(block)
+    lam2, err2 = _decoupled(A)
+    # the same operations on the same matrices, deterministic: identical
+    assert np.array_equal(lam2, np.concatenate([*lams, ls])) and np.array_equal(err2, np.concatenate([*errs, es]))

@@ -507,7 +507,7 @@ class ModalEvaluator:
         from types import SimpleNamespace
 
         from ...accuracy import resolve_modal
-        from ...constraints import damping_modes, evaluate, relative_margins
+        from ...constraints import evaluate, relative_margins
         from ...errors import SolverFailure
         from ...linear import StateMatrix
         from ...modal import ModalResult, analyse
@@ -545,11 +545,7 @@ class ModalEvaluator:
             chk = evaluate(res, c, sysm.E_s, sysm.w_s)
             for k, rel in relative_margins(chk.margins, c).items():
                 if rel < worst[0]:
-                    if k == "damping (-)":
-                        reached = min(m.damping_ratio for m in damping_modes(md, sm, c.damping_modes)[0])
-                    else:
-                        reached = -max(m.re for m in md.modes)
-                    worst = (rel, _FIELD_OF[k], s.name, reached)
+                    worst = (rel, _FIELD_OF[k], s.name, _reached(k, chk, md))
         return worst
 
     def _class_state_matrix(self, s: _Scenario, sm, u: np.ndarray, x: np.ndarray):
@@ -583,6 +579,15 @@ class ModalEvaluator:
         """Warm start of the next power flows from this point."""
         for s in self.scenarios:
             s.u = pt.us[s.name]
+
+
+def _reached(key: str, chk, md) -> float:
+    """The value a worst margin reached: ``min ζ`` of the modes under the damping floor (the critical mode of
+    ``chk`` where damping binds: :func:`lvmg_design.constraints.evaluate` takes the same minimum, so
+    :func:`~lvmg_design.constraints.damping_modes` is not computed twice), else ``min(−Re λ)``."""
+    if key == "damping (-)":
+        return float(chk.critical["damping_ratio"])
+    return -max(m.re for m in md.modes)
 
 
 @dataclass
