@@ -89,18 +89,38 @@ def solve(spec, par, x0: np.ndarray, model: str, ipopt: dict | None = None) -> d
         ev.accept(pt)                       # the evidence's power flows start from the answer's
     remember(spec, par, model, ev)
 
-    def passes(xv) -> bool:                 # the verification of problems._nlp_stage: eigenvalues and certificate
-        # (the exact measure on this evaluator first: a point it finds violated is not verified either)
-        return ev.worst(xv)[0] >= 0 and verify(par.apply(spec, xv), model, None, sdp=False).passed
+    if not _passes(ev, spec, par, model, x, verify, measured=False):    # also a stopped search's best point
+        t = _retreat(ev, spec, par, model, x, verify)
+        if t is not None:
+            x = _moved(par, x, t)
+            status = f"{status}; moved {t:.1e} along its ray into the verification's feasible set"
+    return dict(success=out.success, return_status=status, x=x,
+                      objective=float(ev.f_fun(x)[0]), iterations=out.iterations, seconds=time.perf_counter() - t0,
+                      build_seconds=build, variables=par.x.numel(), constraints=out.rows,
+                      methods={sc.name: "power-flow" for sc in spec.scenarios}, certificates=(),
+                      multipliers=out.multipliers, bound_multipliers=out.bound_multipliers)
 
-    if not passes(x):                       # also a stopped search's best point: a verified answer
-        lbx, ubx = np.asarray(par.lbx, float), np.asarray(par.ubx, float)
 
-        def moved(t):
-            return np.clip(x * (1 + t) if par.better_down else x * (1 - t), lbx, ubx)
+def _passes(ev: ModalEvaluator, spec, par, model: str, xv, verify, measured: bool = True) -> bool:
+    """The verification of problems._nlp_stage (eigenvalues and certificate), after the exact measure on this
+    evaluator (a point it finds violated is not verified either; ``measured``: known to pass it already)."""
+    return (measured or ev.worst(xv)[0] >= 0) and verify(par.apply(spec, xv), model, None, sdp=False).passed
 
-        def inside(t):
-            return passes(moved(t))
+
+def _moved(par, x: np.ndarray, t: float) -> np.ndarray:
+    """``x`` moved by ``t`` along its ray (every coupling ``×(1 + t)``, every gain ``×(1 − t)``), clipped."""
+    return np.clip(x * (1 + t) if par.better_down else x * (1 - t), par.lbx, par.ubx)
+
+
+def _retreat(ev: ModalEvaluator, spec, par, model: str, x: np.ndarray, verify) -> float | None:
+    """The smallest move of :data:`RETREATS` along the ray of ``x`` (to a quarter decade) that passes the
+    verification, or None. The move is bracketed on the exact measure (:meth:`ModalEvaluator.worst`) and only
+    the move found is verified (the certificate costs as much as the measure again: measured at 50 DGs,
+    4 s of 5 s a step); where the verification does not pass it, every step is verified as well."""
+    for verified in (False, True):
+        def inside(t, verified=verified):
+            xt = _moved(par, x, t)
+            return ev.worst(xt)[0] >= 0 and (not verified or _passes(ev, spec, par, model, xt, verify))
 
         bad = 0.0
         for t in RETREATS:
@@ -111,14 +131,11 @@ def solve(spec, par, x0: np.ndarray, model: str, ipopt: dict | None = None) -> d
                         t = mid
                     else:
                         bad = mid
-                x, status = moved(t), f"{status}; moved {t:.1e} along its ray into the verification's feasible set"
+                if verified or _passes(ev, spec, par, model, _moved(par, x, t), verify):
+                    return t
                 break
             bad = t
-    return dict(success=out.success, return_status=status, x=x,
-                      objective=float(ev.f_fun(x)[0]), iterations=out.iterations, seconds=time.perf_counter() - t0,
-                      build_seconds=build, variables=par.x.numel(), constraints=out.rows,
-                      methods={sc.name: "power-flow" for sc in spec.scenarios}, certificates=(),
-                      multipliers=out.multipliers, bound_multipliers=out.bound_multipliers)
+    return None
 
 
 # -- the hook of the design driver (lvmg_design.design.problems) ----------------------------------------
