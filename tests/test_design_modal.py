@@ -277,3 +277,18 @@ def test_measure_reached_and_decoupling_equal_the_direct_computation():
     lam2, err2 = _decoupled(A)
     # the same operations on the same matrices, deterministic: identical
     assert np.array_equal(lam2, np.concatenate([*lams, ls])) and np.array_equal(err2, np.concatenate([*errs, es]))
+
+
+def test_point_budget_stops_the_sqp_between_rounds_with_a_feasible_answer():
+    """The modal SQP's default budget is a count of design points (not wall time): past it no round starts,
+    and the answer is the best point with every row inside, checked here on the verification's measure."""
+    from lvmg_design.design.modal.optimise import optimise_sqp
+
+    spec = bus(3)
+    par = problems.min_z_parametrisation(spec)
+    ev = modal.ModalEvaluator(spec, par, "network-dynamic")
+    x0 = np.asarray(par.ubx, float)
+    out = optimise_sqp(ev, x0, max_points=1)
+    assert out.status.startswith("point limit"), out.status
+    assert ev.worst(out.x)[0] >= 0                    # inside the constraints (the exact measure)
+    assert out.objective < float(problems._objective(par)(x0))      # one round ran, and gained

@@ -57,6 +57,12 @@ NETWORK_NLP_WALL_SECONDS = 120.0
 #: time budget of the exact-boundary polish of an ``ssa`` answer (:mod:`.polish`): at least this many seconds,
 #: else as long as IPOPT took (the polish then at most doubles the design's solver time)
 POLISH_MIN_SECONDS = 20.0
+#: the modal SQP's budget in a network model, in design points (each an exact power flow and
+#: eigen-decomposition of the network model), instead of :data:`NETWORK_NLP_WALL_SECONDS`: the same answer
+#: whatever the load of the machine (measured on the bus fleets: 686-855 points at 20 DGs, 1173-1307 at 50;
+#: at load average ~4 the 120 s wall time stopped the 50-DG SQP after 318 iterations, `feasible`); twice the
+#: 50-DG count
+MODAL_MAX_POINTS = 2500
 #: the polish ends where the smallest relative margin is this (ζ − ζ_min ≈ 1e-7 for a floor of 0.1), as the
 #: one-parameter answers: the 1 % step test needs the margin below each DG's 1 % sensitivity (measured on the
 #: 10-DG bus max-droop: 1.4e-6 for the least sensitive DG, so a target of 1e-5 left three DGs unproven).
@@ -370,14 +376,18 @@ def nlp_stage(p: Problem, model: str, start=None, polish: bool = True) -> Stage:
     """IPOPT in ``model`` from the first feasible start (or ``start``, the previous stage's answer).
 
     In a network model the stage has a wall-time budget of :data:`NETWORK_NLP_WALL_SECONDS` unless the
-    caller sets ``ipopt.max_wall_time``: past it the best verified design is returned (``feasible``).
+    caller sets ``ipopt.max_wall_time``: past it the best verified design is returned (``feasible``). The
+    modal formulation's budget is :data:`MODAL_MAX_POINTS` design points instead (unless the caller sets a
+    wall time), so that its answer does not depend on the load of the machine.
     The steps are those of the module docstring.
     """
     spec, par, ipopt = p.spec, p.par, p.ipopt
-    if model != "simplified" and not (ipopt or {}).get("ipopt.max_wall_time"):
-        ipopt = {**(ipopt or {}), "ipopt.max_wall_time": NETWORK_NLP_WALL_SECONDS}
     ev = p.evaluator(model)
     mdl, states, form = _stage_model(spec, par, model, ev.method, p.formulation)
+    if model != "simplified" and not (ipopt or {}).get("ipopt.max_wall_time"):
+        budget = ({"modal.max_points": MODAL_MAX_POINTS} if form == "modal"
+                  else {"ipopt.max_wall_time": NETWORK_NLP_WALL_SECONDS})
+        ipopt = {**(ipopt or {}), **budget}
     feasible, attempts = _starts(ev, start, form)
     clock = _Clock(ipopt)
     out, label, x0, form, feasible, notes = _solve(ev, mdl, form, p.auto, feasible, attempts, ipopt, clock)

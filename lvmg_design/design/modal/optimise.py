@@ -219,15 +219,16 @@ class _Problem:
             return np.zeros((self.sr.m, self.n))
 
 
-def optimise_sqp(ev: ModalEvaluator, x0: np.ndarray, max_iter: int = MAX_ITER, max_seconds: float | None = None
-                 ) -> ModalOutcome:
+def optimise_sqp(ev: ModalEvaluator, x0: np.ndarray, max_iter: int = MAX_ITER, max_seconds: float | None = None,
+                 max_points: int | None = None) -> ModalOutcome:
     """SQP with a BFGS Hessian (SLSQP) on the sorted rows of :class:`_SortedRows`, in trust boxes.
 
     Each round runs SLSQP from the best feasible point so far within the box ``x/(1+δ) ≤ x' ≤ x·(1+δ)``
     (and the bounds): far from the optimum the linearised rows of a mode that is not yet near its floor
     mislead a full SQP step by orders of magnitude (measured at 20 DGs from the upper bound: violations of
     70 natural sizes), the box keeps every round where the model holds. The box grows when a round ends on
-    it, shrinks when a round finds nothing better; converged when SLSQP converges inside the box.
+    it, shrinks when a round finds nothing better; converged when SLSQP converges inside the box. A round is
+    not started past ``max_seconds`` or ``max_points`` design points (``ev.evaluations`` from here on).
     """
     from scipy.optimize import minimize
 
@@ -244,9 +245,13 @@ def optimise_sqp(ev: ModalEvaluator, x0: np.ndarray, max_iter: int = MAX_ITER, m
     delta, iters, status, success = SQP_BOX, 0, "round limit", False
     stalls = 0
     res = None
+    e0 = ev.evaluations
     for _round in range(SQP_ROUNDS):
         if max_seconds is not None and time.perf_counter() - t0 > max_seconds:
             status = "time limit"
+            break
+        if max_points is not None and ev.evaluations - e0 >= max_points:
+            status = "point limit"
             break
         if iters >= max_iter:
             status = "iteration limit"

@@ -77,12 +77,14 @@ def solve(spec, par, x0: np.ndarray, model: str, ipopt: dict | None = None) -> d
     build = time.perf_counter() - t_b
     wall = (ipopt or {}).get("ipopt.max_wall_time")
     max_iter = int((ipopt or {}).get("ipopt.max_iter") or MAX_ITER)
+    max_points = (ipopt or {}).get("modal.max_points")
     t0 = time.perf_counter()
 
     def left():
         return None if not wall else max(1.0, float(wall) - (time.perf_counter() - t0))
 
-    out = optimise_sqp(ev, feasible_start(ev, np.asarray(x0, float)), max_iter=max_iter, max_seconds=left())
+    out = optimise_sqp(ev, feasible_start(ev, np.asarray(x0, float)), max_iter=max_iter, max_seconds=left(),
+                       max_points=None if max_points is None else int(max_points))
     x, status = out.x, f"modal SQP: {out.status}"
     pt = ev.point(x, gradients=False)
     if pt is not None:
