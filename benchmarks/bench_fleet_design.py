@@ -22,6 +22,7 @@ ratio is the number to compare between runs). Targets (s) from the issue are in 
     .venv/bin/python benchmarks/bench_fleet_design.py                 # the target set
     .venv/bin/python benchmarks/bench_fleet_design.py --quick         # bus 20 min-Z only
     .venv/bin/python benchmarks/bench_fleet_design.py --cases "bus min-Z 50" "feeder min-Z 20"
+    .venv/bin/python benchmarks/bench_fleet_design.py --cases "bus min-Z 50" --profile /tmp/prof   # cProfile
 """
 
 from __future__ import annotations
@@ -133,9 +134,19 @@ def run_case(case: dict) -> dict:
     analyze(spec, model="network-dynamic", participation=False)
     t_analyze = time.perf_counter() - t
     fn = min_z if case["problem"] == "min-Z" else max_droop
+    prof = None
+    if case.get("profile"):                      # --profile DIR: cProfile of the whole design, DIR/<case>.prof
+        import cProfile
+
+        prof = cProfile.Profile()
+        prof.enable()
     t0 = time.perf_counter()
     r = fn(spec)
     seconds = time.perf_counter() - t0
+    if prof is not None:
+        prof.disable()
+        name = f"{case['topology']}_{case['problem']}_{case['N']}.prof"
+        prof.dump_stats(os.path.join(case["profile"], name))
     s = r.solver or {}
     w_n = spec.system.nominal_frequency
     if case["problem"] == "min-Z":
@@ -154,6 +165,8 @@ def main() -> None:
     ap.add_argument("--cases", nargs="*", help='cases as "topology problem N", e.g. "bus min-Z 50"')
     ap.add_argument("--timeout", type=float, default=400.0, help="hard limit per case (s)")
     ap.add_argument("--budget", type=float, default=1500.0, help="start no case past this many seconds")
+    ap.add_argument("--profile", metavar="DIR", help="write a cProfile of each design to DIR/<case>.prof "
+                    "(read it with: python -m pstats DIR/<case>.prof, then sort cumtime / stats 40)")
     ap.add_argument("--case", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.case:
@@ -173,6 +186,9 @@ def main() -> None:
             print(f"{name:>24}  skipped (run budget)")
             continue
         case = {"topology": topo, "problem": prob, "N": N}
+        if args.profile:
+            os.makedirs(args.profile, exist_ok=True)
+            case["profile"] = os.path.abspath(args.profile)
         t0 = time.perf_counter()
         try:
             p = subprocess.run([sys.executable, __file__, "--case", json.dumps(case)], capture_output=True,
