@@ -3,6 +3,10 @@
 One power flow, linearisation, decoupling and dense eigen-decomposition per point, shared by every row
 (:mod:`lvmg_design.design.modal`, the method), and the verification's exact measure on the same
 operating points for the design driver's evidence (:meth:`ModalEvaluator.worst`, :meth:`ModalEvaluator.margin`).
+
+(Longer than the ~600 lines of the package's rule: the rows, their lazy first-order data and the exact
+measure share the per-scenario CasADi functions and warm starts of one :class:`ModalEvaluator`; the exact
+measure, ``worst``/``_worst``/``_class_state_matrix``, is the part to move out when it next grows.)
 """
 
 from __future__ import annotations
