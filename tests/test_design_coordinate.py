@@ -90,7 +90,7 @@ def test_converged_answer_with_a_loose_dg_ends_solved(monkeypatch, run_cli, tmp_
     route = sys.modules["lvmg_design.design.modal.route"]
     answer = {}
 
-    def common_scale_sqp(ev, x0, max_iter=None, max_seconds=None):
+    def common_scale_sqp(ev, x0, max_iter=None, max_seconds=None, max_points=None):
         lbx, ubx = np.asarray(ev.par.lbx, float), np.asarray(ev.par.ubx, float)
         b = problems.bracket_boundary(lambda v: ev.worst(np.clip(v * x0, lbx, ubx))[0], 1.0,
                                       float(np.max(lbx / x0)), float(np.min(ubx / x0)), better_down=True)
