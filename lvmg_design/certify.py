@@ -417,12 +417,27 @@ class Worst:
     reached
         The value the design reaches on that constraint (the smallest damping ratio, the decay rate,
         the limit's value), NaN where it has none.
+    undecided
+        The eigenvalues could not decide the verdict there (:class:`lvmg_design.errors.IllConditioned`: an
+        eigenvalue known only to ``±err`` straddles a floor). The margin is ``-inf`` as for a missing
+        operating point (a search treats the point as outside), but no violation was shown: the optimality
+        evidence reports such a step as undecided.
+
+    Unpacks and indexes as ``(margin, field, scenario, reached)``, the tuple the modal evaluator's measure
+    used to return.
     """
 
     margin: float
     field: str
     scenario: str
     reached: float
+    undecided: bool = False
+
+    def __iter__(self):
+        return iter((self.margin, self.field, self.scenario, self.reached))
+
+    def __getitem__(self, i):
+        return tuple(self)[i]
 
     @property
     def feasible(self) -> bool:
@@ -439,11 +454,14 @@ def worst_constraint(spec, model: str | None = None, equilibrium: str | None = N
     """
     from .analysis import analyze
     from .constraints import evaluate, relative_margins
-    from .errors import InfeasibleOperatingPoint, SolverFailure
+    from .errors import IllConditioned, InfeasibleOperatingPoint, SolverFailure
     from .oplimits import FIELDS
 
     try:
         result = analyze(spec, model=model, equilibrium=equilibrium, participation=False)
+    except IllConditioned as exc:               # no verdict: outside for a search, but nothing shown violated
+        return Worst(-math.inf, f"operating point ({exc})", getattr(exc, "scenario", None) or "?", math.nan,
+                     undecided=True)
     except (InfeasibleOperatingPoint, SolverFailure) as exc:
         return Worst(-math.inf, f"operating point ({exc})", getattr(exc, "scenario", None) or "?", math.nan)
     c = spec.constraints

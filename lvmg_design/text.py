@@ -482,7 +482,8 @@ def optimality_lines(result: Any) -> list[str]:
         if st["at_bound"]:
             parts.append(f"{st['dg']} at its bound")
         else:
-            verdict = "breaks a constraint" if st["breaks"] else "still FEASIBLE"
+            verdict = ("undecided (on the boundary within the eigenvalue accuracy)" if st.get("undecided")
+                       else "breaks a constraint" if st["breaks"] else "still FEASIBLE")
             margin = "" if st["margin"] is None else f" (margin {st['margin']:.3g})"
             parts.append(f"{st['dg']} {verdict}{margin}")
     out = [f"  optimality ({result.verify_model}): a {100 * op['step']:g} % better step on one DG alone: "

@@ -8,6 +8,7 @@ split, whose Lyapunov ``P`` then failed Cholesky by round-off (docs/gfl.md, "Cer
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -145,3 +146,15 @@ def test_split_blocks_separates_a_fast_mode_spread_over_every_state():
     assert np.allclose(np.sort(np.linalg.eigvals(A_s).real), np.sort(slow), atol=1e-5)
     assert certify_matrix(A, 0.99, 0.0, sdp=False).decay.passed is True      # slowest decay 1 1/s
     assert certify_matrix(A, 1.01, 0.0, sdp=False).decay.passed is False
+
+
+def test_worst_constraint_marks_a_point_without_verdict_undecided(tmp_path):
+    """The one worst-margin definition: an ill-conditioned point (the 2 MW PV case above, refused by
+    ``analyze``) is outside for every search (margin -inf) but undecided, unlike a point without a power-flow
+    solution (the PV units drawing 20 MW), which has no operating point and is not undecided."""
+    from lvmg_design.certify import worst_constraint
+
+    w = worst_constraint(_cigre_pv(tmp_path, "200 kW"))
+    assert w.margin == -math.inf and w.undecided
+    w = worst_constraint(_cigre_pv(tmp_path, "-2 MW"))
+    assert w.margin == -math.inf and not w.undecided

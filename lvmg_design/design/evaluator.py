@@ -154,5 +154,7 @@ class MeasuredEvaluator(SpecEvaluator):
     def worst(self, x) -> Worst:
         if self._worst_of is None:
             return super().worst(x)
-        m, fld, scen, reached = self._worst_of(np.asarray(x, float))
-        return Worst(margin=float(m), field=fld, scenario=scen or "?", reached=reached)
+        w = self._worst_of(np.asarray(x, float))
+        m, fld, scen, reached = w
+        return Worst(margin=float(m), field=fld, scenario=scen or "?", reached=reached,
+                     undecided=bool(getattr(w, "undecided", False)))

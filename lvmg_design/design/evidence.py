@@ -27,16 +27,21 @@ class OptimalityStep:
     """The 1 % step of one varied DG (its variables together) toward a better objective.
 
     ``breaks``: the step breaks a constraint (None: the DG is at its bound, no step); ``margin``: the
-    smallest relative margin after the step (None: no operating point, or no step).
+    smallest relative margin after the step (None: no operating point, or no step); ``undecided``: the
+    eigenvalues could not decide the stepped design (:attr:`lvmg_design.certify.Worst.undecided`: it lies on
+    the boundary within the arithmetic's accuracy). Such a step counts as breaking, as every point without
+    a verdict counts as outside in the searches, and the JSON and the text say it was not decided.
     """
 
     dg: str
     at_bound: bool
     breaks: bool | None
     margin: float | None
+    undecided: bool = False
 
     def to_dict(self) -> dict:
-        return {"dg": self.dg, "at_bound": self.at_bound, "breaks": self.breaks, "margin": self.margin}
+        return {"dg": self.dg, "at_bound": self.at_bound, "breaks": self.breaks, "margin": self.margin,
+                "undecided": self.undecided}
 
 
 @dataclass(frozen=True)
@@ -132,7 +137,8 @@ def optimality(ev: Evaluator, stage) -> Optimality:
             continue
         m = ev.margin(xs)
         failed = m == -np.inf
-        steps.append(OptimalityStep(grp, False, failed or m < 0, None if failed else float(m)))
+        undecided = failed and bool(getattr(ev.worst(xs), "undecided", False))     # cached: no new work
+        steps.append(OptimalityStep(grp, False, failed or m < 0, None if failed else float(m), undecided))
     mult = binding_multipliers(stage.outcome)
     lam = None
     if mult is not None and stage.outcome.bound_multipliers is not None:

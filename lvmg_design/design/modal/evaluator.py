@@ -511,8 +511,9 @@ class ModalEvaluator:
         from types import SimpleNamespace
 
         from ...accuracy import resolve_modal
+        from ...certify import Worst
         from ...constraints import evaluate, relative_margins
-        from ...errors import SolverFailure
+        from ...errors import IllConditioned, SolverFailure
         from ...linear import StateMatrix
         from ...modal import ModalResult, analyse
         from ...safety import VOLTAGE_BAND, check_spectrum
@@ -543,8 +544,9 @@ class ModalEvaluator:
                 check_spectrum(eig, sm.A if same else None, s.name)
                 if same and type(md) is ModalResult:
                     md = resolve_modal(sm, md, self.spec, s.name)
-            except SolverFailure as exc:
-                return -math.inf, f"operating point ({exc})", s.name, math.nan
+            except SolverFailure as exc:         # IllConditioned: no verdict (certify.Worst.undecided)
+                return Worst(-math.inf, f"operating point ({exc})", s.name, math.nan,
+                             undecided=isinstance(exc, IllConditioned))
             res = SimpleNamespace(modal=md, op=None, state_matrix=sm, name=s.name)
             chk = evaluate(res, c, sysm.E_s, sysm.w_s)
             for k, rel in relative_margins(chk.margins, c).items():
