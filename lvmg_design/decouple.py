@@ -100,10 +100,11 @@ def qss_states(A: np.ndarray) -> np.ndarray | None:
     return None if split is None else split[0]
 
 
-def qss_split(A: np.ndarray) -> tuple[np.ndarray, Qss, np.ndarray] | None:
-    """:func:`qss_states` with what its acceptance test computed: ``(mask, Qss(A, mask), eigenvalues of the
-    slow block)``, or None (for a caller that decouples the slow block further: the same decoupling is not
-    computed twice)."""
+def _spectrum(A: np.ndarray):
+    """``(λ, V, V⁻¹, |λ|, candidate cuts fastest first)`` of ``A`` for :func:`qss_split` and
+    :func:`split_blocks` (one eigen-decomposition for both), or None (too small, not finite, singular ``V``).
+    The cuts are the gaps (ratio ≥ :data:`QSS_CAND_GAP`) of the sorted ``|λ|`` whose upper side is above
+    :data:`QSS_MIN`."""
     n = A.shape[0]
     if n < 2 or not np.all(np.isfinite(A)):
         return None
@@ -116,7 +117,19 @@ def qss_split(A: np.ndarray) -> tuple[np.ndarray, Qss, np.ndarray] | None:
     r = np.sort(mag)
     cuts = [math.sqrt(max(r[i], 1e-300) * r[i + 1]) for i in range(r.size - 1)
             if r[i + 1] >= QSS_MIN and r[i + 1] / max(r[i], 1e-300) >= QSS_CAND_GAP]
-    for cut in reversed(cuts):
+    return lam, V, W, mag, cuts[::-1]
+
+
+def qss_split(A: np.ndarray, spectrum=None) -> tuple[np.ndarray, Qss, np.ndarray] | None:
+    """:func:`qss_states` with what its acceptance test computed: ``(mask, Qss(A, mask), eigenvalues of the
+    slow block)``, or None (for a caller that decouples the slow block further: the same decoupling is not
+    computed twice). ``spectrum``: :func:`_spectrum` of ``A`` where the caller has it."""
+    sp = _spectrum(A) if spectrum is None else spectrum
+    if sp is None:
+        return None
+    lam, V, W, mag, cuts = sp
+    n = A.shape[0]
+    for cut in cuts:
         fast_modes = mag > cut
         part = np.real(V[:, fast_modes] * W[fast_modes, :].T).sum(axis=1)
         mask = part > 0.5
@@ -124,36 +137,32 @@ def qss_split(A: np.ndarray) -> tuple[np.ndarray, Qss, np.ndarray] | None:
             continue
         try:
             q = Qss(A, mask)
-            l22, ls = np.linalg.eigvals(q.F), np.linalg.eigvals(q.A)
         except (np.linalg.LinAlgError, ValueError):
             continue
-        if not q.converged or np.min(np.abs(l22)) <= cut or np.max(np.abs(ls)) >= cut:
-            continue
-        slow = lam[~fast_modes]
-        err = np.array([np.min(np.abs(ls - z)) for z in slow] + [np.min(np.abs(slow - z)) for z in ls])
-        # A_s has the slow eigenvalues of A exactly; what is compared is limited by the backward error of the
-        # eigenvalues of the whole A (~1e-16·‖A‖, ‖A‖ ≥ max |λ|): 1e-6 relative plus 1e-12 of max |λ|
-        if np.all(err <= 1e-6 * np.concatenate([np.abs(slow), np.abs(ls)]) + 1e-12 * float(np.max(mag))):
+        ls = _accepted(A, lam, mag, cut, q)
+        if ls is not None:
             return mask, q, ls
     return None
 
 
-
-def _accepted(A: np.ndarray, lam: np.ndarray, mag: np.ndarray, cut: float, q: Qss) -> bool:
+def _accepted(A: np.ndarray, lam: np.ndarray, mag: np.ndarray, cut: float, q: Qss) -> np.ndarray | None:
     """The acceptance test of a cut (:func:`qss_states`): converged, the fast block's eigenvalues all above
-    ``cut``, the slow block's all below, and the slow eigenvalues of ``A`` matched both ways."""
+    ``cut``, the slow block's all below, and the slow eigenvalues of ``A`` matched both ways. Returns the
+    slow block's eigenvalues where accepted, else None."""
     try:
         l22, ls = np.linalg.eigvals(q.F), np.linalg.eigvals(q.A)
     except (np.linalg.LinAlgError, ValueError):
-        return False
+        return None
     if not q.converged or np.min(np.abs(l22)) <= cut or np.max(np.abs(ls)) >= cut:
-        return False
+        return None
     slow = lam[mag <= cut]
     if slow.size != ls.size:
-        return False
+        return None
     err = np.array([np.min(np.abs(ls - z)) for z in slow] + [np.min(np.abs(slow - z)) for z in ls])
-    # as in qss_states: the backward error of the eigenvalues of the whole A limits the comparison
-    return bool(np.all(err <= 1e-6 * np.concatenate([np.abs(slow), np.abs(ls)]) + 1e-12 * float(np.max(mag))))
+    # A_s has the slow eigenvalues of A exactly; what is compared is limited by the backward error of the
+    # eigenvalues of the whole A (~1e-16·‖A‖, ‖A‖ ≥ max |λ|): 1e-6 relative plus 1e-12 of max |λ|
+    ok = np.all(err <= 1e-6 * np.concatenate([np.abs(slow), np.abs(ls)]) + 1e-12 * float(np.max(mag)))
+    return ls if ok else None
 
 
 def split_blocks(A: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
@@ -171,23 +180,16 @@ def split_blocks(A: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
     """
     import scipy.linalg as sla
 
-    fast = qss_states(A)
-    if fast is not None:
-        q = Qss(A, fast)
+    sp = _spectrum(A)
+    if sp is None:
+        return None
+    split = qss_split(A, sp)
+    if split is not None:
+        q = split[1]
         return q.A, q.F
+    lam, _V, W, mag, cuts = sp
     n = A.shape[0]
-    if n < 2 or not np.all(np.isfinite(A)):
-        return None
-    try:
-        lam, V = np.linalg.eig(A)
-        W = np.linalg.inv(V)
-    except np.linalg.LinAlgError:
-        return None
-    mag = np.abs(lam)
-    r = np.sort(mag)
-    cuts = [math.sqrt(max(r[i], 1e-300) * r[i + 1]) for i in range(r.size - 1)
-            if r[i + 1] >= QSS_MIN and r[i + 1] / max(r[i], 1e-300) >= QSS_CAND_GAP]
-    for cut in reversed(cuts):
+    for cut in cuts:
         fm = mag > cut
         k = int(fm.sum())
         rows = W[fm, :] / np.linalg.norm(W[fm, :], axis=1, keepdims=True)
@@ -207,7 +209,7 @@ def split_blocks(A: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
             q = Qss(At, mask)
         except (np.linalg.LinAlgError, ValueError):
             continue
-        if _accepted(At, lam, mag, cut, q):
+        if _accepted(At, lam, mag, cut, q) is not None:
             return q.A, q.F
     return None
 
