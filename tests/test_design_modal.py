@@ -292,3 +292,44 @@ def test_point_budget_stops_the_sqp_between_rounds_with_a_feasible_answer():
     assert out.status.startswith("point limit"), out.status
     assert ev.worst(out.x)[0] >= 0                    # inside the constraints (the exact measure)
     assert out.objective < float(problems._objective(par)(x0))      # one round ran, and gained
+
+
+@pytest.mark.parametrize("topology", ["bus", "feeder"])
+def test_slow_modes_select_and_vectorise_as_the_whole_matrix(topology):
+    """The slow modes' droop shares (the slow block's own eigenvectors, the whole matrix's only near the
+    threshold) select the same damping rows as the whole ``A_r``'s eigenvectors, and the eigenvectors built
+    on demand for chosen modes are eigenvectors of the whole ``A_r``."""
+    import sys
+
+    from lvmg_design.constraints import DROOP_SHARE, damping_selection, droop_shares
+    from lvmg_design.design.modal.evaluator import _slow_eig
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    from bench_design_scale import feeder
+
+    spec = bus(6) if topology == "bus" else _validate(feeder(6, "min-Z per-DG"), None)
+    par = problems.min_z_parametrisation(spec)
+    ev = modal.ModalEvaluator(spec, par, "network-dynamic")
+    s = ev.scenarios[0]
+    for scale in (0.7, 1.0, 1.5):
+        A = ev._linearise(s, np.full(par.x.numel(), scale), s.u).A_r
+        modes = _slow_eig(s, A)
+        assert modes.q is not None                         # the decoupled path is the one under test
+        every = np.arange(modes.lam.size)
+        vl, vr = modes.vectors(every)
+        full = droop_shares(vl, vr, s.droop)
+        # the fast states' participation: measured ≤ 4e-6 on the 10-DG feeder; 1e-4 leaves a factor 25
+        assert np.max(np.abs(modes.share - full)) < 1e-4
+        assert np.array_equal(damping_selection(modes.share), damping_selection(full))
+        assert np.all(np.abs(full - DROOP_SHARE) > 1e-4)  # no mode on the threshold here: the test decides
+        scale_A = np.linalg.norm(A, 1)
+        # eigenpairs of the whole matrix: measured residuals ~1e-16·‖A‖ (a backward-stable eigensolver on the
+        # decoupled blocks); 1e-12·‖A‖ leaves a factor 1e4 and still fails by ~1e9 where the left vectors'
+        # fast part η is left out (measured 3e10 on the 6-DG bus, ‖A‖ 2.4e13)
+        res_r = np.linalg.norm(A @ vr - vr * modes.lam, axis=0) / np.linalg.norm(vr, axis=0)
+        res_l = np.linalg.norm(vl.conj().T @ A - modes.lam[:, None] * vl.conj().T, axis=1) / np.linalg.norm(vl, axis=0)
+        assert np.max(res_r) < 1e-12 * scale_A and np.max(res_l) < 1e-12 * scale_A
+        # columns built for a subset are those columns of the whole set
+        sub = every[::3]
+        vl3, vr3 = modes.vectors(sub)
+        assert np.allclose(vl3, vl[:, sub], rtol=0, atol=1e-12 * np.max(np.abs(vl))) and np.array_equal(vr3, vr[:, sub])

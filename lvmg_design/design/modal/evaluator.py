@@ -329,8 +329,8 @@ class ModalEvaluator:
         if lin is None:
             return None
         u, A_r = lin.u, lin.A_r
-        lam, vl, vr = _slow_eig(s, A_r)
-        share = droop_shares(vl, vr, s.droop)
+        modes = _slow_eig(s, A_r)
+        lam, share = modes.lam, modes.share
         n_coupled = lam.size
         # class fleets: every class's differential block (its modes, multiplicity count − 1, are rows too)
         blocks, J = [], None
@@ -360,7 +360,7 @@ class ModalEvaluator:
 
         def clusters() -> list:         # the first-order data, computed when asked for (Point.clusters)
             coupled = [r for r in rows if r[2] < n_coupled]
-            return (self._gradients(s, x, lin, lam[:n_coupled], vl, vr, coupled, window)
+            return (self._gradients(s, x, lin, lam[:n_coupled], modes, coupled, window)
                     + self._diff_gradients(lin, blocks, J, rows, window))
 
         out["gradients"] = clusters
@@ -395,7 +395,7 @@ class ModalEvaluator:
                 found.append(([first + j], Cluster(lam_d[[j]], dlam[i].reshape(1, 1, -1))))
         return found
 
-    def _gradients(self, s: _Scenario, x: np.ndarray, lin: _Lin, lam, vl, vr, rows, window: float) -> list:
+    def _gradients(self, s: _Scenario, x: np.ndarray, lin: _Lin, lam, modes, rows, window: float) -> list:
         """``[(modes, Cluster)]``: exact first-order data of the modes near their floor (relative value above
         ``−window``; module docstring)."""
         u, fz, lu_g, G, A, v0 = (lin.u, lin.fz, lin.lu_g, lin.G, lin.A, lin.v0)
@@ -411,7 +411,7 @@ class ModalEvaluator:
         col = {k: j for j, k in enumerate(ks)}
         keep = np.array([j for j in range(lay.nx) if j != N])
         # full-A eigenvectors (module docstring): right v = D·v_r + β·v0, left y with yᴴ = y_rᴴ·C
-        Vr, Yl = vr[:, ks], vl[:, ks]
+        Yl, Vr = modes.vectors(ks)
         Vf = np.zeros((lay.nx, len(ks)), complex)
         Vf[keep] = Vr
         resid = A @ Vf - Vf * lam[ks][None, :]
@@ -631,14 +631,63 @@ def _decouple(A: np.ndarray, fast: np.ndarray, L0: np.ndarray | None) -> _Decoup
     return _Decoupled(A11 + A12 @ L, A22 - L @ A12, L, A12, sl, f, converged)
 
 
-def _slow_eig(s: _Scenario, A_r: np.ndarray):
-    """Eigenvalues with right and left eigenvectors (columns, ``vlᴴ·A_r = λ·vlᴴ``) of ``A_r``, the very fast
-    states decoupled exactly first (:class:`lvmg_design.decouple.Qss`, chosen once per scenario by
+#: shares this close to :data:`lvmg_design.constraints.DROOP_SHARE` are taken from the whole matrix's
+#: eigenvectors: the slow block's own ones leave out the fast states' participation, measured ≤ 4e-6 (10-DG
+#: feeder; 1e-7 on the 20-DG bus), so farther than this band their selection is the same
+SHARE_BAND = 1e-2
+
+
+class _SlowModes:
+    """The slow modes of ``A_r`` (:func:`_slow_eig`): ``lam``, the droop ``share`` of each, and the right and
+    left eigenvectors of the whole ``A_r`` (columns, ``vlᴴ·A_r = λ·vlᴴ``) built on demand for chosen modes
+    (:meth:`vectors`: the rows' gradients need them for the modes near their floor only)."""
+
+    def __init__(self, lam, yl, vs, q, droop):
+        from ...constraints import DROOP_SHARE, droop_shares
+
+        self.lam, self.yl, self.vs, self.q = lam, yl, vs, q
+        self._UF = None
+        if q is None:                       # no decoupling: yl, vs are the whole matrix's
+            self.share = droop_shares(yl, vs, droop)
+            return
+        self.share = droop_shares(yl, vs, droop[q.s])
+        near = np.flatnonzero(np.abs(self.share - DROOP_SHARE) < SHARE_BAND)
+        if near.size:                       # on the threshold: the whole matrix's participation decides
+            vl, vr = self.vectors(near)
+            self.share[near] = droop_shares(vl, vr, droop)
+
+    def vectors(self, ks) -> tuple[np.ndarray, np.ndarray]:
+        """``(vl, vr)`` of the whole ``A_r`` for the modes ``ks``: ``v = [v_s; L·v_s]`` and
+        ``yᴴ = [y_sᴴ + ηᴴ·L, −ηᴴ]`` with ``ηᴴ·(λI − F) = −y_sᴴ·A12`` (one eigen-decomposition of the fast block
+        ``F`` per point, on first use)."""
+        ks = np.asarray(ks, int)
+        q, lam, yl, vs = self.q, self.lam[ks], self.yl[:, ks], self.vs[:, ks]
+        if q is None:
+            return yl, vs
+        if self._UF is None:
+            phi, U = np.linalg.eig(q.F)
+            self._UF = (phi, U, np.linalg.inv(U))
+        phi, U, Ui = self._UF
+        n = q.s.size
+        vr = np.zeros((n, ks.size), complex)
+        vr[q.s] = vs
+        vr[q.f] = q.L @ vs
+        Z = (yl.conj().T @ q.A12) @ U                        # K × nf
+        eta_h = -(Z / (lam[:, None] - phi[None, :])) @ Ui    # rows ηᴴ
+        vl = np.zeros((n, ks.size), complex)
+        vl[q.s] = yl + (eta_h @ q.L).conj().T
+        vl[q.f] = -eta_h.conj().T
+        return vl, vr
+
+
+def _slow_eig(s: _Scenario, A_r: np.ndarray) -> _SlowModes:
+    """The eigenvalues of ``A_r`` with their droop shares and (on demand) left and right eigenvectors, the very
+    fast states decoupled exactly first (:class:`lvmg_design.decouple.Qss`, chosen once per scenario by
     :func:`lvmg_design.decouple.qss_states`): a dense eigen-decomposition of the stiff network-dynamic matrix
     has a backward error ``~1e-16·‖A‖`` that moves the droop modes by ~1e-3 1/s (measured on the 5-DG bus),
     the decoupled slow block has them to its own precision. Only the slow modes are returned (the fast ones,
     beyond the cut of ``qss_states`` above 1e8 1/s, are far from any floor); their eigenvectors of ``A_r``
-    are ``v = [v_s; L·v_s]`` and ``yᴴ = [y_sᴴ + ηᴴ·L, −ηᴴ]`` with ``ηᴴ·(λI − F) = −y_sᴴ·A12``.
+    are those of :meth:`_SlowModes.vectors`.
     """
     import scipy.linalg as sla
 
@@ -662,20 +711,10 @@ def _slow_eig(s: _Scenario, A_r: np.ndarray):
                     q = q if q.converged else None
     if q is None:
         lam, vl, vr = sla.eig(A_r, left=True, right=True)
-        return lam, vl, vr
+        return _SlowModes(lam, vl, vr, None, s.droop)
     s.L = q.L
     lam, yl, vs = sla.eig(q.A, left=True, right=True)
-    n = A_r.shape[0]
-    vr = np.zeros((n, lam.size), complex)
-    vr[q.s] = vs
-    vr[q.f] = q.L @ vs
-    phi, U = np.linalg.eig(q.F)
-    Z = (yl.conj().T @ q.A12) @ U                        # K × nf
-    eta_h = -(Z / (lam[:, None] - phi[None, :])) @ np.linalg.inv(U)      # rows ηᴴ
-    vl = np.zeros((n, lam.size), complex)
-    vl[q.s] = yl + (eta_h @ q.L).conj().T
-    vl[q.f] = -eta_h.conj().T
-    return lam, vl, vr
+    return _SlowModes(lam, yl, vs, q, s.droop)
 
 
 def _eig_batch(mats: list) -> list:
