@@ -333,3 +333,22 @@ def test_slow_modes_select_and_vectorise_as_the_whole_matrix(topology):
         sub = every[::3]
         vl3, vr3 = modes.vectors(sub)
         assert np.allclose(vl3, vl[:, sub], rtol=0, atol=1e-12 * np.max(np.abs(vl))) and np.array_equal(vr3, vr[:, sub])
+
+
+def test_corner_step_takes_the_box_corner_only_where_every_row_is_inside():
+    """The trust box's corner toward the better objective becomes the best point only where every row there is
+    inside (−target/2, the SQP's own acceptance); a violating corner leaves the best point as it was."""
+    from lvmg_design.design.modal import optimise as op
+
+    spec = bus(4)
+    par = problems.min_z_parametrisation(spec)
+    ev = modal.ModalEvaluator(spec, par, "network-dynamic")
+    ub = np.asarray(par.ubx, float)
+    sr = op._SortedRows(ev, ub)
+    pb = op._Problem(ev, sr, ub)
+    assert op._corner_step(ev, pb, ub / 2, ub)          # far inside: the corner ub/2 meets every row
+    assert np.array_equal(pb.best.x, ub / 2) and pb.best.worst <= -0.5 * ev.target
+    lo = np.asarray(par.lbx, float)
+    assert ev.point(lo, gradients=False) is None or ev.point(lo, gradients=False).worst > 0
+    assert not op._corner_step(ev, pb, lo, ub / 2)       # the lower bounds violate a row: not taken
+    assert np.array_equal(pb.best.x, ub / 2)

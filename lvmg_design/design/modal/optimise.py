@@ -259,6 +259,10 @@ def optimise_sqp(ev: ModalEvaluator, x0: np.ndarray, max_iter: int = MAX_ITER, m
         xb, f_before = pb.best.x, pb.best.f
         lo = np.maximum(lbx, xb / (1 + delta))
         hi = np.minimum(ubx, xb * (1 + delta))
+        if _corner_step(ev, pb, lo, hi):
+            iters += 1                                  # one step, one design point
+            delta = min(2 * delta, SQP_BOX_MAX)         # as a round that ends on its box with a gain
+            continue
         res = minimize(pb.fun, xb, jac=pb.jac, bounds=list(zip(lo, hi, strict=True)),
                        constraints=[{"type": "ineq", "fun": pb.cfun, "jac": pb.cjac}], method="SLSQP",
                        options={"maxiter": SQP_ROUND_ITER, "ftol": 1e-12})
@@ -293,6 +297,20 @@ def optimise_sqp(ev: ModalEvaluator, x0: np.ndarray, max_iter: int = MAX_ITER, m
     mult, bound = _multipliers(sr, res, pt)
     return ModalOutcome(pt.x, success, status, iters, ev.evaluations, time.perf_counter() - t0, 0.0, mult,
                         bound, pt.f, sr.m)
+
+
+def _corner_step(ev: ModalEvaluator, pb: _Problem, lo: np.ndarray, hi: np.ndarray) -> bool:
+    """Whether the box's corner in the objective's descent direction (every coupling at ``x/(1+δ)`` for min-Z,
+    every gain at ``x·(1+δ)`` for max-droop) has every row inside; then it is the best point (one design
+    point). Far from the floors the rows have no gradient within the window and a round's SLSQP walks to that
+    very corner (measured at 50 DGs from the upper bounds: five rounds of 22-28 iterations, 13.7 s, each
+    ending on its corner, the objective halved a round); where the corner violates a row, the round runs."""
+    df = pb.best.df
+    corner = np.where(df > 0, lo, np.where(df < 0, hi, pb.best.x))
+    if np.array_equal(corner, pb.best.x):
+        return False
+    pt = pb.at(corner)
+    return pt is not None and pb.best is pt
 
 
 def _multipliers(sr: _SortedRows, res, pt: Point) -> tuple[dict[str, float], np.ndarray | None]:
