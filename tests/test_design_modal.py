@@ -126,7 +126,7 @@ def test_identical_dgs_with_coalescing_droop_modes_solve():
     assert out.objective < 0.5 * float(problems._objective(par)(par.starts[1][1]))
 
 
-def test_route_takes_per_dg_network_designs_only():
+def test_route_takes_per_dg_designs_of_five_variables_on():
     spec = bus(5)
     par = problems.min_z_parametrisation(spec)
     assert modal.route(spec, par, "simplified", "network-dynamic", None) == ("network-dynamic", "modal")
@@ -135,7 +135,7 @@ def test_route_takes_per_dg_network_designs_only():
     assert modal.route(small, sp, "simplified", "network-dynamic", None) == ("simplified", None)
     assert modal.route(small, sp, "simplified", "network-dynamic", "modal") == ("network-dynamic", "modal")
     assert modal.route(spec, par, "simplified", "network-dynamic", "ssa") == ("simplified", "ssa")
-    assert modal.route(spec, par, "simplified", "simplified", None) == ("simplified", None)
+    assert modal.route(spec, par, "simplified", "simplified", None) == ("simplified", "modal")   # simplified
     one = bus(3, design={"min_Z": {"common_scale": True}})
     assert modal.route(one, problems.min_z_parametrisation(one), "simplified", "network-dynamic", None) == \
         ("simplified", None)

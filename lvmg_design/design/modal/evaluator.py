@@ -55,6 +55,32 @@ def _nz_function(name: str, inputs: list, mats: list):
     return ca.Function(name, inputs, [vec]), pats, offs, vec
 
 
+class Buffered:
+    """A CasADi Function evaluated into preallocated numpy arrays (CasADi's buffer API): the outputs as dense
+    numpy arrays without the element-by-element ``DM`` → numpy conversion of ``np.asarray(F(...))`` (measured
+    on the simplified model's 50-DG Jacobian of ``vec(A_r)``, 495 000 nonzeros: 6 ms a call of conversion).
+    Every output must be dense (a column of nonzeros, or a dense matrix); the arrays returned are fresh copies."""
+
+    def __init__(self, F):
+        self.F = F
+        self.buf, self.run = F.buffer()
+        self.outs = []
+        for i in range(F.n_out()):
+            sp = F.sparsity_out(i)
+            if not sp.is_dense():
+                raise ValueError(f"output {i} of {F.name()} is not dense")
+            out = np.zeros(sp.nnz())
+            self.outs.append((out, sp.shape))
+            self.buf.set_res(i, memoryview(out))
+
+    def __call__(self, *args) -> list:
+        keep = [np.ascontiguousarray(np.asarray(a, float).ravel()) for a in args]
+        for i, a in enumerate(keep):
+            self.buf.set_arg(i, memoryview(a))
+        self.run()
+        return [out.reshape(shape, order="F").copy() for out, shape in self.outs]
+
+
 def _sparse(vals: np.ndarray, pat):
     import scipy.sparse as sps
 

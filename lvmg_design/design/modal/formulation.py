@@ -22,7 +22,7 @@ class Modal:
 
     def solve_direct(self, spec, mdl, par, x0: np.ndarray, ipopt: dict | None) -> NlpOutcome:
         """Design from ``x0`` in ``mdl``'s network model (the formulation protocol's direct entry)."""
-        return NlpOutcome(**solve(spec, par, x0, mdl.name, ipopt))
+        return NlpOutcome(**solve(spec, par, x0, mdl.name, ipopt, mdl=mdl))
 
 
 FORMULATIONS.setdefault("modal", Modal)

@@ -58,6 +58,10 @@ SQP_BOX_MAX = 1.0
 STALL_RTOL = 1e-5
 #: ... and this many such rounds in a row end it
 STALL_ROUNDS = 1
+#: ... unless the round's SLSQP ended outside the rows this much better (relative): then the box shrinks
+#: (at most three times from SQP_BOX) and the round runs again (far above the end-game's 1e-4..1e-3 gaps at
+#: coalescing modes of the network models, where a stall is a stall)
+STALL_GAP = 1e-2
 #: the row count of the SQP is fixed (SLSQP): per scenario and kind, the largest values, padded far inside
 _PAD = -1.0
 
@@ -278,6 +282,14 @@ def optimise_sqp(ev: ModalEvaluator, x0: np.ndarray, max_iter: int = MAX_ITER, m
             status, success = "converged", True
             break
         stalls = stalls + 1 if gain <= STALL_RTOL * (1 + abs(f_before)) else 0
+        if (stalls and ptr is not None and ptr.worst > -0.5 * ev.target
+                and f_before - ptr.f > STALL_GAP * (1 + abs(f_before)) and delta > SQP_BOX * 0.3**3):
+            # no feasible gain, but SLSQP ended far better outside the rows: the linearised rows misled the
+            # round (measured on 8 DGs, simplified: 0.617 outside against 0.795 feasible, stall declared
+            # there); the next round from the same point in a box 0.3 times as large
+            delta *= 0.3
+            stalls = 0
+            continue
         if stalls >= STALL_ROUNDS:
             # STALL_ROUNDS rounds in a row gained less than STALL_RTOL (far below the 1 % of the evidence)
             # (where modes coalesce on the floor the rows are not differentiable and SLSQP ends its rounds on a

@@ -23,6 +23,10 @@ def applies(spec, model: str, par) -> bool:
     the class-aggregated network, GFL units with count 1), no frequency/voltage deviation limits, several
     variables."""
     c = spec.constraints
+    if model == "simplified":
+        from .simplified import applies as simplified_applies
+
+        return simplified_applies(spec, model, par)
     if model not in ("network-static", "network-dynamic"):
         return False
     if par.x.numel() < 2:
@@ -58,7 +62,7 @@ def applies(spec, model: str, par) -> bool:
     return True
 
 
-def solve(spec, par, x0: np.ndarray, model: str, ipopt: dict | None = None) -> dict:
+def solve(spec, par, x0: np.ndarray, model: str, ipopt: dict | None = None, mdl=None) -> dict:
     """The modal design from ``x0`` in ``model``: the fields of :class:`lvmg_design.design.nlp.NlpOutcome`
     (a dict, so that this module does not import :mod:`lvmg_design.design.nlp`, which dispatches here).
 
@@ -73,7 +77,13 @@ def solve(spec, par, x0: np.ndarray, model: str, ipopt: dict | None = None) -> d
     from ...certify import verify
 
     t_b = time.perf_counter()
-    ev = ModalEvaluator(spec, par, model)
+    if model == "simplified":                   # the closed-form state matrix (design/modal/simplified.py)
+        from ...models import build_model
+        from .simplified import SimplifiedModalEvaluator
+
+        ev = SimplifiedModalEvaluator(spec, par, mdl if mdl is not None else build_model(spec, model))
+    else:
+        ev = ModalEvaluator(spec, par, model)
     build = time.perf_counter() - t_b
     wall = (ipopt or {}).get("ipopt.max_wall_time")
     max_iter = int((ipopt or {}).get("ipopt.max_iter") or MAX_ITER)
