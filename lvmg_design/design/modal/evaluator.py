@@ -273,9 +273,9 @@ class ModalEvaluator:
                 vec_all = ca.vertcat(*vecs)
                 F_diff = ca.Function("A_diff", [u, X], [vec_all, ca.jacobian(vec_all, ca.vertcat(u, X))])
             u0 = self.mdl._guess_u(net, sc)
-            self.scenarios.append(_Scenario(sc.name, net, lay, lay_pf, F_pf, pf_pats, pf_offs, F_blk, blk_pats,
-                                            blk_offs, F_dblk, dpats[0], droop, 0.5 * net.V_n, np.asarray(u0, float),
-                                            diff=diffs, F_diff=F_diff))
+            self.scenarios.append(_Scenario(sc.name, net, lay, lay_pf, Buffered(F_pf), pf_pats, pf_offs,
+                                            Buffered(F_blk), blk_pats, blk_offs, Buffered(F_dblk), dpats[0], droop,
+                                            0.5 * net.V_n, np.asarray(u0, float), diff=diffs, F_diff=F_diff))
         self.evaluations = 0
         self.window = WINDOW
         self.target = TARGET
@@ -288,7 +288,7 @@ class ModalEvaluator:
 
         u = np.array(u0, float)
         for _it in range(40):
-            nz = np.asarray(s.F_pf(u, x)).ravel()
+            nz = s.F_pf(u, x)[0].ravel()
             r = nz[s.pf_offs[0]:s.pf_offs[1]]
             norm = float(np.max(np.abs(r)))
             Ju = _sparse(nz[s.pf_offs[1]:s.pf_offs[2]], s.pf_pats[1])
@@ -301,7 +301,7 @@ class ModalEvaluator:
             step = -lu.solve(r)
             t = 1.0
             while t > 1e-4:
-                r_new = np.asarray(s.F_pf(u + t * step, x)).ravel()[s.pf_offs[0]:s.pf_offs[1]]
+                r_new = s.F_pf(u + t * step, x)[0].ravel()[s.pf_offs[0]:s.pf_offs[1]]
                 n_new = float(np.max(np.abs(r_new)))
                 if np.isfinite(n_new) and (n_new < (1 - 1e-4 * t) * norm or n_new < 1e-11):
                     break
@@ -332,7 +332,7 @@ class ModalEvaluator:
         u, lu, Rx = pf
         lay = s.lay
         N = lay.N
-        blk = np.asarray(s.F_blk(u, x)).ravel()
+        blk = s.F_blk(u, x)[0].ravel()
         o = s.blk_offs
         fx, fz, gx, gz = (_sparse(blk[o[k]:o[k + 1]], s.blk_pats[k]) for k in range(4))
         if lay.nz:
@@ -456,7 +456,7 @@ class ModalEvaluator:
             Aa = Bb = np.zeros((0, len(ks)), complex)
         # direction matrix [du/dx; I] and the block derivatives along it
         Dir = self._direction(lin)
-        Jd = _sparse(np.asarray(s.F_dblk(u, x)).ravel(), s.dblk_pat)
+        Jd = _sparse(s.F_dblk(u, x)[0].ravel(), s.dblk_pat)
         T = np.asarray(Jd @ Dir)                    # (nnz of blocks) × n_x
         pairs = []
         for cl in clusters:
