@@ -1,7 +1,7 @@
 """The ``modal`` formulation: per-mode rows on the verification model itself, exact eigenvalue derivatives.
 
-Designs in ``network-static`` / ``network-dynamic`` at fleet scale (issue 19). Nothing is symbolic at
-the size of the fleet: per scenario, CasADi builds once the power-flow residual ``r(u, x) = 0`` of
+Designs in ``network-static`` / ``network-dynamic`` (and ``simplified``) at fleet scale (issue 19). Nothing is
+symbolic at the size of the fleet: per scenario, CasADi builds once the power-flow residual ``r(u, x) = 0`` of
 :func:`lvmg_design.models.network.network_equations` (the islanded droop power flow, unknowns ``u``,
 design variables ``x``), the sparse Jacobian blocks ``f_x, f_z, g_x, g_z`` of the fidelity's DAE at the
 equilibrium ``(x(u), z(u), ω_e(u))`` and the sparse Jacobian of those blocks in ``(u, x)``. At a design
@@ -40,7 +40,13 @@ the 1 % single-DG steps of :func:`lvmg_design.design.problems._optimality` decid
 this evaluator's operating points (:meth:`ModalEvaluator.margin`, the verification's measure:
 :func:`evaluator_for` hands the evaluator of the last modal design to the driver).
 
-Modules: :mod:`lvmg_design.design.modal.evaluator` (the evaluator), :mod:`lvmg_design.design.modal.optimise`
+On the simplified model (``verify_model: simplified``) the same rows and SQP run on the closed-form state
+matrix of the published method (:mod:`lvmg_design.design.modal.simplified`): its equilibrium residual, the
+feasibility of (17) and ``A_r`` of (24)-(30)/(A5) from ``SimplifiedModel.symbolic``, no power flow, no
+decoupling.
+
+Modules: :mod:`lvmg_design.design.modal.evaluator` (the evaluator), :mod:`lvmg_design.design.modal.simplified`
+(its simplified-model form), :mod:`lvmg_design.design.modal.optimise`
 (the SQP), :mod:`lvmg_design.design.modal.route` (where it applies, the design, ``auto``'s route) and
 :mod:`lvmg_design.design.modal.formulation` (:class:`Modal`, the formulation of the design NLP's protocol).
 Why this and not IPOPT, an Sℓ1LP or an Sℓ1QP on the same rows: docs/fleet.md (measured).
