@@ -92,6 +92,15 @@ def test_design_is_solved_no_worse_than_before_and_checked(run_cli, tmp_path):
     assert in_verify_model(before) in ("solved", "feasible") and obj <= obj_before * (1 + 1e-9)
     cs = r.optimality["common_scale_comparison"]["common_scale"]
     assert cs is not None and obj <= cs * (1 + 1e-9)
+    # the common scale (located on the rows, bracketed on the exact measure) against brentq on the
+    # verification's own measure: both stop within 1e-6 relative margin of the boundary, whose slope in the
+    # scale is O(1) here, so 1e-5 relative
+    from scipy.optimize import brentq
+
+    cpar = problems.min_z_parametrisation(spec.edited(lambda d: d["design"]["min_Z"].update(common_scale=True)))
+    root = brentq(lambda v: worst_constraint(cpar.apply(spec, np.array([v])), "simplified", None).margin,
+                  0.3 * cs, 3.0 * cs, xtol=1e-12)
+    assert cs == pytest.approx(root, rel=1e-5) and cs >= root * (1 - 1e-9)
     designed = r.spec.model_dump(by_alias=True, exclude_none=True)
     out = tmp_path / "designed.yaml"
     out.write_text(yaml.safe_dump(designed), encoding="utf-8")

@@ -18,7 +18,7 @@ from ..spec import Spec
 from . import nlp
 from .continuation import design
 from .evidence import critical
-from .modal import common_scale_margin
+from .modal import common_scale_margin, common_scale_rows
 from .outcome import Evidence, decide_status
 from .parametrisation import (
     dg_rows,
@@ -28,11 +28,16 @@ from .parametrisation import (
     varied_names,
 )
 from .result import DesignResult
-from .stages import Problem, one_parameter_stage
+from .search import boundary
+from .stages import TARGET_MARGIN, Problem, one_parameter_stage
 
 #: per-DG min-Z counts as worse than the common scale only beyond this relative difference: the LMI
 #: certificate keeps its answer ~1e-5 relative inside the boundary, the bracketing ~1e-6
 COMMON_SCALE_SLACK = 1e-4
+#: the bracket step of the exact common-scale search from the rows' own boundary: the rows differ from the
+#: exact measure by ≤ ~1e-3 relative near a coalescence (modal.EXACT_BAND is five times that), so the exact
+#: boundary lies within a step of 1 % of it
+ROWS_STEP = 1.01
 
 #: the per-DG max-droop NLP starts from the proportional answer times this (strictly inside the feasible set:
 #: from the boundary point itself IPOPT's first steps leave the set; measured on the 5-DG bus fleet in
@@ -121,9 +126,18 @@ def not_worse_than_common_scale(spec: Spec, result: DesignResult, model, equilib
         return result                 # no common scale fits the bounds: nothing to compare
     vm = result.verify_model or result.model
     cs = common_scale_margin(spec, vm)     # after a modal design: on its evaluator's operating points
+    start, step = float(par.starts[0][1][0]), None
+    rows = common_scale_rows(spec, vm)
+    if rows is not None:
+        # the boundary located on the rows first (a design point each), then bracketed on the exact measure from
+        # there in steps of ROWS_STEP: measured at 50 DGs, 9 brentq evaluations within the exact band from the
+        # spec's scale (0.4-0.6 s each), against ~5 from the rows' boundary
+        name, lo, hi, above = par.one_parameter
+        b = boundary(rows, start, lo, hi, better_down=above, target=TARGET_MARGIN, rtol=1e-6)
+        if b.value is not None and not b.at_bound:
+            start, step = b.value, ROWS_STEP
     st = one_parameter_stage(Problem(common_spec, "min-Z", par, equilibrium, sdp, None, "auto",
-                                     measure=None if cs is None else (lambda x: cs(x[0]))), vm,
-                             float(par.starts[0][1][0]))
+                                     measure=None if cs is None else (lambda x: cs(x[0]))), vm, start, step)
     w_n = spec.system.nominal_frequency
     names = varied_names(spec, "min-Z")
     Z0 = sum(abs(d.coupling.impedance(w_n)) for d in spec.dgs if d.name in names)

@@ -230,11 +230,14 @@ def with_modal_measure(ev: SpecEvaluator) -> SpecEvaluator:
 # -- one parameter ----------------------------------------------------------------------------
 
 
-def one_parameter_stage(p: Problem, model: str, start: float) -> Stage:
-    """Bracketing of the one design parameter in ``model`` (common scale, proportional droop)."""
+def one_parameter_stage(p: Problem, model: str, start: float, step: float | None = None) -> Stage:
+    """Bracketing of the one design parameter in ``model`` (common scale, proportional droop); ``step``: the
+    geometric step of the bracket search from ``start`` (default :data:`lvmg_design.design.search.STEP`; a
+    small one where ``start`` is known to lie near the boundary)."""
     name, lo, hi, above = p.par.one_parameter
     ev = p.evaluator(model)
-    b = boundary(ev.scalar(), float(start), lo, hi, better_down=above, target=TARGET_MARGIN)
+    b = boundary(ev.scalar(), float(start), lo, hi, better_down=above, target=TARGET_MARGIN,
+                 **({} if step is None else {"step": step}))
     solver = SolveRecord(name="bracketing", method="brentq on the smallest relative constraint margin",
                          parameter=name, evaluations=b.evaluations, seconds=b.seconds, start=float(start),
                          return_status="boundary located" if b.value is not None else "no feasible value",

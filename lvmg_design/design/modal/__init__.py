@@ -74,6 +74,7 @@ from .route import (
                        RETREATS,
                        applies,
                        common_scale_margin,
+                       common_scale_rows,
                        evaluator_for,
                        remember,
                        route,
@@ -84,6 +85,7 @@ from .route import (
 __all__ = [
     "AUTO_MIN_VARIABLES", "EXACT_BAND", "MAX_ITER", "RAY_POINTS", "RESTORE", "RETREATS", "SQP_BOX", "SQP_BOX_MAX",
     "SQP_ROUNDS", "SQP_ROUND_ITER", "SQP_WINDOW", "STALL_ROUNDS", "STALL_RTOL", "TARGET", "WINDOW", "Cluster",
-    "Modal", "ModalEvaluator", "ModalOutcome", "Point", "Row", "applies", "common_scale_margin", "evaluator_for",
+    "Modal", "ModalEvaluator", "ModalOutcome", "Point", "Row", "applies", "common_scale_margin", "common_scale_rows",
+    "evaluator_for",
     "feasible_start", "optimise_sqp", "remember", "route", "solve", "state_count",
 ]

@@ -187,6 +187,22 @@ def common_scale_margin(spec, model: str):
     return lambda v: ev.margin(np.full(n, float(v)))
 
 
+def common_scale_rows(spec, model: str):
+    """The rows' own margin of the common scale (``−worst`` of :meth:`ModalEvaluator.point`, no exact measure;
+    None where there is no operating point) on the evaluator :func:`common_scale_margin` uses, or None: a cheap
+    first location of the common scale's boundary (the rows differ from the exact measure by ≤ ~1e-3 relative,
+    :data:`lvmg_design.design.modal.evaluator.EXACT_BAND`)."""
+    if common_scale_margin(spec, model) is None:
+        return None
+    ev = evaluator_for(spec, model)
+    n = ev.nx_design
+
+    def rows(v):
+        pt = ev.point(np.full(n, float(v)), gradients=False)
+        return None if pt is None else -pt.worst
+    return rows
+
+
 #: ``auto`` takes the modal formulation from this many design variables on: measured (docs/fleet.md) it wins
 #: from 5 DGs on (5-DG bus, per-DG min-Z: 7 s solved against 43 s feasible); below, the simplified design
 #: continued by the per-mode spectral rows takes seconds and is kept
