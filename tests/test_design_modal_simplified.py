@@ -118,11 +118,31 @@ def test_design_is_solved_no_worse_than_before_and_checked(run_cli, tmp_path):
         assert code == 1 and json.loads(stdout)["pass"] is False, d["name"]
 
 
-def test_max_droop_per_dg_is_solved_and_no_worse_than_before():
-    spec = common_bus(6)
-    r = max_droop(spec)
+def test_max_droop_per_dg_on_request_is_solved_and_beats_the_proportional_design():
+    """Per-DG max-droop of 6 DGs on request: ``solved`` in the simplified model and no worse than the
+    proportional design (bracketing of the one common factor). ``auto`` takes the modal rows for max-droop in
+    the simplified model from 50 variables on only
+    (:data:`lvmg_design.design.modal.route.AUTO_MIN_VARIABLES_SIMPLIFIED_MAX_DROOP`): below, ``ssa`` ends better
+    (measured here: mean m/m⁰ 1.4804 against 1.4071; docs/fleet.md)."""
+    spec = common_bus(6, design={"max_droop": {"proportional": False}})
+    r = max_droop(spec, formulation="modal")
     assert in_verify_model(r) == "solved", r.warnings
-    before = max_droop(spec, formulation="ssa")
+    prop = max_droop(common_bus(6, design={"max_droop": {"proportional": True}}))
     mean = float(np.mean([d["m"] / s.m for d, s in zip(r.dgs, spec.dgs, strict=True)]))
-    mean_before = float(np.mean([d["m"] / s.m for d, s in zip(before.dgs, spec.dgs, strict=True)]))
-    assert in_verify_model(before) in ("solved", "feasible") and mean >= mean_before * (1 - 1e-9)
+    mean_prop = float(np.mean([d["m"] / s.m for d, s in zip(prop.dgs, spec.dgs, strict=True)]))
+    assert in_verify_model(prop) == "solved" and mean >= mean_prop * (1 - 1e-9)
+
+
+def test_auto_takes_the_simplified_rows_where_measured_to_win():
+    from lvmg_design.design import modal
+    from lvmg_design.design.modal.route import AUTO_MIN_VARIABLES_SIMPLIFIED_MAX_DROOP as N_MD
+
+    per_dg = {"max_droop": {"proportional": False}}
+    spec = common_bus(6, design=per_dg)
+    mz, md = problems.min_z_parametrisation(spec), problems.max_droop_parametrisation(spec)
+    assert modal.route(spec, mz, "simplified", "simplified", None) == ("simplified", "modal")
+    assert modal.route(spec, md, "simplified", "simplified", None) == ("simplified", None)
+    assert modal.route(spec, md, "simplified", "simplified", "modal") == ("simplified", "modal")
+    big = common_bus(N_MD, design=per_dg)
+    assert modal.route(big, problems.max_droop_parametrisation(big), "simplified", "simplified", None) == \
+        ("simplified", "modal")

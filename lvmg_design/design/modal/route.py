@@ -207,15 +207,24 @@ def common_scale_rows(spec, model: str):
 #: from 5 DGs on (5-DG bus, per-DG min-Z: 7 s solved against 43 s feasible); below, the simplified design
 #: continued by the per-mode spectral rows takes seconds and is kept
 AUTO_MIN_VARIABLES = 5
+#: ... and per-DG max-droop verified in the simplified model from this many on (measured on the common bus of
+#: the bench fleet, docs/fleet.md: mean m/m⁰ 1.4690 `solved` in 60 s against `ssa`'s `feasible` 1.1115 in 210 s
+#: at 50 DGs; below, `ssa` ended 1-3 % better: 10 DGs 1.6258 against 1.6062, 20 DGs 1.6522 against 1.6145,
+#: 30 DGs 1.6040 `feasible` against 1.5538 `solved`)
+AUTO_MIN_VARIABLES_SIMPLIFIED_MAX_DROOP = 50
 
 def route(spec, par, design_model: str, vm: str, formulation: str | None) -> tuple[str, str | None]:
     """``(design model, formulation)`` of a design: the modal formulation in the verification model ``vm``
     where it applies (:func:`applies`) and is requested (``modal``) or chosen (``auto``, several design
-    variables, at least :data:`AUTO_MIN_VARIABLES`: measured in docs/fleet.md); otherwise both unchanged."""
+    variables, at least :data:`AUTO_MIN_VARIABLES`, and for max-droop verified in the simplified model
+    :data:`AUTO_MIN_VARIABLES_SIMPLIFIED_MAX_DROOP`: measured in docs/fleet.md); otherwise both unchanged."""
     requested = formulation or spec.design.formulation
     if requested not in ("auto", "modal") or par.one_parameter is not None:
         return design_model, formulation
     if requested == "auto" and par.x.numel() < AUTO_MIN_VARIABLES:
+        return design_model, formulation
+    if (requested == "auto" and vm == "simplified" and not par.better_down
+            and par.x.numel() < AUTO_MIN_VARIABLES_SIMPLIFIED_MAX_DROOP):
         return design_model, formulation
     if not applies(spec, vm, par):
         return design_model, formulation
