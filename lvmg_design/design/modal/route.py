@@ -16,6 +16,10 @@ from .optimise import MAX_ITER, feasible_start, optimise_sqp
 #: DGs at one common bus: the answer 0.99330, where the verification cannot decide, -12.7+126j known to
 #: ±0.004 1/s, is violated by the whole matrix at moves of 1e-3 and 1e-2 and verified at 3e-2)
 RETREATS = (1e-5, 3e-5, 1e-4, 3e-4, 1e-3, 3e-3, 1e-2, 3e-2, 1e-1)
+#: the move is not refined below this width (its objective cost is ~t relative: 1e-4 is far below the 1 %
+#: steps of the evidence; measured at 50 DGs, max-droop: four verified bisections of a 1e-4..3e-4 bracket,
+#: 1.8 s each, for a move of 1.5e-4)
+RETREAT_RESOLUTION = 1e-4
 
 
 def applies(spec, model: str, par) -> bool:
@@ -125,7 +129,8 @@ def _moved(par, x: np.ndarray, t: float) -> np.ndarray:
 
 
 def _retreat(ev: ModalEvaluator, spec, par, model: str, x: np.ndarray, verify) -> float | None:
-    """The smallest move of :data:`RETREATS` along the ray of ``x`` (to a quarter decade) that passes the
+    """The smallest move of :data:`RETREATS` along the ray of ``x`` (to a quarter decade, not below
+    :data:`RETREAT_RESOLUTION`) that passes the
     verification, or None. The move is bracketed on the exact measure (:meth:`ModalEvaluator.worst`) and only
     the move found is verified (the certificate costs as much as the measure again: measured at 50 DGs,
     4 s of 5 s a step); where the verification does not pass it, every step is verified as well."""
@@ -138,6 +143,8 @@ def _retreat(ev: ModalEvaluator, spec, par, model: str, x: np.ndarray, verify) -
         for t in RETREATS:
             if inside(t):
                 for _ in range(4):          # the smallest such move, to a quarter of a decade
+                    if t - bad <= RETREAT_RESOLUTION:
+                        break               # the objective moves by ~t: finer than this buys nothing
                     mid = math.sqrt(t * bad) if bad > 0 else t / 3
                     if inside(mid):
                         t = mid
