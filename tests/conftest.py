@@ -59,6 +59,27 @@ def bus_fleet_spec(N: int, constraints: dict | None = None, design: dict | None 
     }, None)
 
 
+def assert_each_smaller_coupling_fails(run_cli, tmp_path, designed: dict, model: str) -> None:
+    """``check --model model`` of the designed spec ``designed`` (a spec mapping) with a 1 % smaller coupling on
+    each DG alone fails (exit 1, ``pass`` false): the single-DG evidence of a ``solved`` min-Z design."""
+    import json
+
+    import yaml
+
+    for i, d in enumerate(designed["dgs"]):
+        data = json.loads(json.dumps(designed))
+        c = data["dgs"][i]["coupling"]
+        # a written spec keeps the input's coupling form (R/L, R/X or Z/theta): 1 % smaller |Z| at the same
+        # angle is every magnitude field times 0.99
+        for key in ("Z", "R", "L", "X"):
+            if key in c:
+                c[key] = float(c[key]) * 0.99
+        one = tmp_path / f"smaller_{i}.yaml"
+        one.write_text(yaml.safe_dump(data), encoding="utf-8")
+        code, stdout, _ = run_cli("check", one, "--model", model, "--json")
+        assert code == 1 and json.loads(stdout)["pass"] is False, d["name"]
+
+
 def in_verify_model(result) -> str:
     """The status a design has in its verification model alone (issue 25).
 

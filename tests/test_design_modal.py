@@ -18,6 +18,7 @@ from lvmg_design.certify import verify, worst_constraint
 from lvmg_design.design import modal, problems
 from lvmg_design.design.nlp import NlpOutcome
 from lvmg_design.spec import _validate
+from tests.conftest import assert_each_smaller_coupling_fails
 
 DATA = Path(__file__).resolve().parent / "data" / "fleet_current_path.json"
 
@@ -165,19 +166,8 @@ def test_default_config_design_is_verified_optimal_and_written(run_cli, tmp_path
     assert obj <= ref * (1 + 1e-9)
     code, stdout, _ = run_cli("check", out, "--model", "network-dynamic", "--json")
     assert code == 0 and json.loads(stdout)["pass"] is True
-    designed = yaml.safe_load(out.read_text(encoding="utf-8"))
-    for i, d in enumerate(designed["dgs"]):
-        data = json.loads(json.dumps(designed))
-        c = data["dgs"][i]["coupling"]
-        # the written spec keeps the input's coupling form (R/L, R/X or Z/theta): 1 % smaller |Z| at the same
-        # angle is every magnitude field times 0.99
-        for key in ("Z", "R", "L", "X"):
-            if key in c:
-                c[key] = float(c[key]) * 0.99
-        one = tmp_path / f"smaller_{i}.yaml"
-        one.write_text(yaml.safe_dump(data), encoding="utf-8")
-        code, stdout, _ = run_cli("check", one, "--model", "network-dynamic", "--json")
-        assert code == 1 and json.loads(stdout)["pass"] is False, d["name"]
+    assert_each_smaller_coupling_fails(run_cli, tmp_path, yaml.safe_load(out.read_text(encoding="utf-8")),
+                                       "network-dynamic")
 
 
 def test_evaluator_measure_equals_analyze():
@@ -346,9 +336,9 @@ def test_corner_step_takes_the_box_corner_only_where_every_row_is_inside():
     ub = np.asarray(par.ubx, float)
     sr = op._SortedRows(ev, ub)
     pb = op._Problem(ev, sr, ub)
-    assert op._corner_step(ev, pb, ub / 2, ub)          # far inside: the corner ub/2 meets every row
+    assert op._corner_step(pb, ub / 2, ub)          # far inside: the corner ub/2 meets every row
     assert np.array_equal(pb.best.x, ub / 2) and pb.best.worst <= -0.5 * ev.target
     lo = np.asarray(par.lbx, float)
     assert ev.point(lo, gradients=False) is None or ev.point(lo, gradients=False).worst > 0
-    assert not op._corner_step(ev, pb, lo, ub / 2)       # the lower bounds violate a row: not taken
+    assert not op._corner_step(pb, lo, ub / 2)       # the lower bounds violate a row: not taken
     assert np.array_equal(pb.best.x, ub / 2)

@@ -16,29 +16,14 @@ from lvmg_design.certify import worst_constraint
 from lvmg_design.design import max_droop, min_z, problems
 from lvmg_design.design.modal.simplified import SimplifiedModalEvaluator
 from lvmg_design.models import build_model
-from lvmg_design.spec import _validate
-from tests.conftest import in_verify_model
+from tests.conftest import assert_each_smaller_coupling_fails, bus_fleet_spec, in_verify_model
 
 
 def common_bus(N: int, equilibrium: str | None = None, design: dict | None = None):
-    """N heterogeneous DGs on the simplified common bus (no nodes, no lines), verified in the simplified model."""
-    dgs = []
-    for i in range(N):
-        f = 1.0 + 0.37 * ((i * 7) % 5) / 4
-        dgs.append({"name": f"DG{i + 1}", "m": 0.005 / f, "n": 0.01 / f,
-                    "coupling": {"R": 0.11 + 0.08 * (i % 3) / 2, "L": 0.77e-3 * (1 + 0.5 * (i % 4) / 3)}})
-    data = {
-        "name": f"common-bus-{N}",
-        "system": {"phases": 3, "nominal_voltage": 130, "nominal_frequency": 377, "voltage_setpoint": 132,
-                   "frequency_setpoint": 380, "power_filter_cutoff": 31.85},
-        "dgs": dgs,
-        "loads": [{"name": "load", "R": 47.0 / (N / 2), "X": 56.5 / (N / 2)}],
-        "constraints": {"min_damping_ratio": 0.1, "min_decay_rate": 5.0},
-        "design": {"verify_model": "simplified", **(design or {})},
-    }
-    if equilibrium:
-        data["analysis"] = {"equilibrium": equilibrium}
-    return _validate(data, None)
+    """N heterogeneous DGs on the simplified common bus (:func:`tests.conftest.bus_fleet_spec`, verified in the
+    simplified model), with ``analysis.equilibrium`` where given."""
+    spec = bus_fleet_spec(N, design=design)
+    return spec.edited(lambda d: d.update(analysis={"equilibrium": equilibrium})) if equilibrium else spec
 
 
 @pytest.mark.parametrize("equilibrium", ["analytic", "exact"])
@@ -106,16 +91,7 @@ def test_design_is_solved_no_worse_than_before_and_checked(run_cli, tmp_path):
     out.write_text(yaml.safe_dump(designed), encoding="utf-8")
     code, stdout, _ = run_cli("check", out, "--model", "simplified", "--json")
     assert code == 0 and json.loads(stdout)["pass"] is True
-    for i, d in enumerate(designed["dgs"]):
-        data = json.loads(json.dumps(designed))
-        c = data["dgs"][i]["coupling"]
-        for key in ("Z", "R", "L", "X"):      # 1 % smaller |Z| at the same angle
-            if key in c:
-                c[key] = float(c[key]) * 0.99
-        one = tmp_path / f"smaller_{i}.yaml"
-        one.write_text(yaml.safe_dump(data), encoding="utf-8")
-        code, stdout, _ = run_cli("check", one, "--model", "simplified", "--json")
-        assert code == 1 and json.loads(stdout)["pass"] is False, d["name"]
+    assert_each_smaller_coupling_fails(run_cli, tmp_path, designed, "simplified")
 
 
 def test_max_droop_per_dg_on_request_is_solved_and_beats_the_proportional_design():

@@ -132,7 +132,7 @@ def not_worse_than_common_scale(spec: Spec, result: DesignResult, model, equilib
         # the boundary located on the rows first (a design point each), then bracketed on the exact measure from
         # there in steps of ROWS_STEP: measured at 50 DGs, 9 brentq evaluations within the exact band from the
         # spec's scale (0.4-0.6 s each), against ~5 from the rows' boundary
-        name, lo, hi, above = par.one_parameter
+        _name, lo, hi, above = par.one_parameter
         b = boundary(rows, start, lo, hi, better_down=above, target=TARGET_MARGIN, rtol=1e-6)
         if b.value is not None and not b.at_bound:
             start, step = b.value, ROWS_STEP

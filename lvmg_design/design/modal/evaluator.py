@@ -370,17 +370,9 @@ class ModalEvaluator:
                 share = np.concatenate([share, droop_shares(vl_d, vr_d, d.droop)])
                 lam = np.concatenate([lam, lam_d])
         c = self.c
-        sig_n, zeta_n = max(c.min_decay_rate, 1.0), max(c.min_damping_ratio, 0.05)
-        rows = []                       # (kind, value, mode index)
-        for k in np.flatnonzero(lam.imag >= 0):
-            rows.append(("decay", (lam[k].real + c.min_decay_rate) / sig_n, k))
-        if c.min_damping_ratio > 0:
-            cand = np.flatnonzero(lam.imag < 0)
-            # the rule of constraints.damping_modes: the droop-dominated modes, every mode where none is
-            sub = cand if c.damping_modes == "all" else cand[damping_selection(share[cand])]
-            for k in sub:
-                zeta = -lam[k].real / abs(lam[k])
-                rows.append(("damping", (c.min_damping_ratio - zeta) / zeta_n, k))
+        cand = np.flatnonzero(lam.imag < 0)
+        # the rule of constraints.damping_modes: the droop-dominated modes, every mode where none is
+        rows = mode_rows(lam, c, cand if c.damping_modes == "all" else cand[damping_selection(share[cand])])
         out = {"u": u, "rows": rows, "lam": lam}
         window = self.window
 
@@ -754,6 +746,17 @@ def _eig_batch(mats: list) -> list:
         for b, i in enumerate(idx):
             out[i] = (lam[b], Yh[b].conj().T, V[b])
     return out
+
+
+def mode_rows(lam: np.ndarray, c, damped) -> list[tuple[str, float, int]]:
+    """``[(kind, value, mode index)]``: a decay row on every mode with ``Im λ ≥ 0`` (one member of each
+    conjugate pair) and a damping row on the modes ``damped`` (indices, ``Im λ < 0``), normalised as
+    :func:`lvmg_design.constraints.relative_margins` (the values of :func:`_row_of`)."""
+    sig_n, zeta_n = max(c.min_decay_rate, 1.0), max(c.min_damping_ratio, 0.05)
+    rows = [("decay", (lam[k].real + c.min_decay_rate) / sig_n, k) for k in np.flatnonzero(lam.imag >= 0)]
+    if c.min_damping_ratio > 0:
+        rows += [("damping", (c.min_damping_ratio + lam[k].real / abs(lam[k])) / zeta_n, k) for k in damped]
+    return rows
 
 
 def _row_of(kind: str, mu: complex, c) -> tuple[float, complex]:

@@ -263,7 +263,7 @@ def optimise_sqp(ev: ModalEvaluator, x0: np.ndarray, max_iter: int = MAX_ITER, m
         xb, f_before = pb.best.x, pb.best.f
         lo = np.maximum(lbx, xb / (1 + delta))
         hi = np.minimum(ubx, xb * (1 + delta))
-        if _corner_step(ev, pb, lo, hi):
+        if _corner_step(pb, lo, hi):
             iters += 1                                  # one step, one design point
             delta = min(2 * delta, SQP_BOX_MAX)         # as a round that ends on its box with a gain
             continue
@@ -311,7 +311,7 @@ def optimise_sqp(ev: ModalEvaluator, x0: np.ndarray, max_iter: int = MAX_ITER, m
                         bound, pt.f, sr.m)
 
 
-def _corner_step(ev: ModalEvaluator, pb: _Problem, lo: np.ndarray, hi: np.ndarray) -> bool:
+def _corner_step(pb: _Problem, lo: np.ndarray, hi: np.ndarray) -> bool:
     """Whether the box's corner in the objective's descent direction (every coupling at ``x/(1+δ)`` for min-Z,
     every gain at ``x·(1+δ)`` for max-droop) has every row inside; then it is the best point (one design
     point). Far from the floors the rows have no gradient within the window and a round's SLSQP walks to that

@@ -24,32 +24,16 @@ RETREAT_RESOLUTION = 1e-4
 
 def applies(spec, model: str, par) -> bool:
     """Whether the modal formulation can design this problem in ``model``: a network model (class fleets in
-    the class-aggregated network, GFL units with count 1), no frequency/voltage deviation limits, several
-    variables."""
-    c = spec.constraints
+    the class-aggregated network, GFL units with count 1) or the simplified model (single units, no GFL unit:
+    :mod:`lvmg_design.design.modal.simplified`), no frequency/voltage deviation limits, several variables."""
     if model == "simplified":
-        from .simplified import applies as simplified_applies
-
-        return simplified_applies(spec, model, par)
+        return (all(d.count == 1 for d in spec.dgs) and not spec.gfls) and _rows_cover(spec, par)
     if model not in ("network-static", "network-dynamic"):
-        return False
-    if par.x.numel() < 2:
         return False
     # class fleets (count > 1): the class-aggregated network of models/network_fleet.py (common mode and each
     # class's differential block); a GFL class's differential PLL block has no rows here yet
     classes = any(d.count > 1 for d in spec.dgs)
-    if any(g.count != 1 for g in spec.gfls):
-        return False
-    if c.max_frequency_deviation is not None or c.max_voltage_deviation is not None:
-        return False
-    # operating limits (lvmg_design.oplimits), voltage-dependent loads and secondary loops have no rows or
-    # states in this formulation: the other formulations design those problems
-    if any(getattr(c, k, None) is not None for k in ("node_voltage", "max_loading", "frequency_band",
-                                                      "min_load_served")):
-        return False
-    if getattr(spec, "secondary", None) is not None or any(not ld.is_impedance for ld in spec.loads):
-        return False
-    if getattr(par, "constraints", None):
+    if any(g.count != 1 for g in spec.gfls) or not _rows_cover(spec, par):
         return False
     from ...errors import SpecError
     from ...models.network import Network
@@ -64,6 +48,22 @@ def applies(spec, model: str, par) -> bool:
     except SpecError:
         return False
     return True
+
+
+def _rows_cover(spec, par) -> bool:
+    """Whether the modal rows model every constraint of the problem (either model): several variables, no
+    frequency/voltage deviation limit; operating limits (lvmg_design.oplimits), voltage-dependent loads and
+    secondary loops have no rows or states in this formulation (the other formulations design those problems),
+    nor the parametrisation's own constraints."""
+    c = spec.constraints
+    if par.x.numel() < 2 or c.max_frequency_deviation is not None or c.max_voltage_deviation is not None:
+        return False
+    if any(getattr(c, k, None) is not None for k in ("node_voltage", "max_loading", "frequency_band",
+                                                      "min_load_served")):
+        return False
+    if getattr(spec, "secondary", None) is not None or any(not ld.is_impedance for ld in spec.loads):
+        return False
+    return not getattr(par, "constraints", None)
 
 
 def solve(spec, par, x0: np.ndarray, model: str, ipopt: dict | None = None, mdl=None) -> dict:
@@ -182,13 +182,22 @@ def evaluator_for(spec, model: str, par=None) -> ModalEvaluator | None:
     return ev
 
 
-def common_scale_margin(spec, model: str):
-    """``margin(s)`` of the common scale ``s`` (every varied coupling ×s, angles kept) on the evaluator of
-    the last per-DG min-Z design of ``spec`` in ``model`` (its variables are the coupling factors of the
-    varied DGs, ``keep: angle``), or None where there is no such evaluator."""
+def _common_scale_evaluator(spec, model: str) -> ModalEvaluator | None:
+    """The evaluator of the last per-DG min-Z design of ``spec`` in ``model`` whose variables are the coupling
+    factors of the varied DGs (``keep: angle``), so that a common scale ``s`` is the point ``[s, …, s]``."""
     ev = evaluator_for(spec, model)
     if (ev is None or not ev.par.better_down or spec.design.min_Z.keep != "angle"
             or ev.nx_design != len(ev.par.groups or ())):
+        return None
+    return ev
+
+
+def common_scale_margin(spec, model: str):
+    """``margin(s)`` of the common scale ``s`` (every varied coupling ×s, angles kept) on the evaluator of
+    the last per-DG min-Z design of ``spec`` in ``model`` (:func:`_common_scale_evaluator`), or None where
+    there is no such evaluator."""
+    ev = _common_scale_evaluator(spec, model)
+    if ev is None:
         return None
     n = ev.nx_design
     return lambda v: ev.margin(np.full(n, float(v)))
@@ -196,12 +205,12 @@ def common_scale_margin(spec, model: str):
 
 def common_scale_rows(spec, model: str):
     """The rows' own margin of the common scale (``−worst`` of :meth:`ModalEvaluator.point`, no exact measure;
-    None where there is no operating point) on the evaluator :func:`common_scale_margin` uses, or None: a cheap
-    first location of the common scale's boundary (the rows differ from the exact measure by ≤ ~1e-3 relative,
+    None where there is no operating point) on the same evaluator, or None: a cheap first location of the
+    common scale's boundary (the rows differ from the exact measure by ≤ ~1e-3 relative,
     :data:`lvmg_design.design.modal.evaluator.EXACT_BAND`)."""
-    if common_scale_margin(spec, model) is None:
+    ev = _common_scale_evaluator(spec, model)
+    if ev is None:
         return None
-    ev = evaluator_for(spec, model)
     n = ev.nx_design
 
     def rows(v):

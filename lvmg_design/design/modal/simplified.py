@@ -18,12 +18,11 @@ The driver's exact measure (:meth:`SimplifiedModalEvaluator.worst`) is the verif
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from .evaluator import TARGET, WINDOW, Buffered, Cluster, ModalEvaluator, _nz_function, _sparse
+from .evaluator import TARGET, WINDOW, Buffered, Cluster, ModalEvaluator, _nz_function, _sparse, mode_rows
 
 
 @dataclass
@@ -32,7 +31,7 @@ class _Scenario:
     nu: int
     F_r: object           # (u, x) -> [r, r_u, r_x] (None: analytic equilibrium, no unknowns)
     F_A: object           # (u, x) -> [A_r, h]
-    F_dA: object          # (u, x) -> nonzeros of d vec(A_r)/d(u, x) (column-major entries)
+    F_dA: object          # (u, x) -> nonzeros of d vec(A_rᵀ)/d(u, x) (A_r's entries row by row)
     dA_pat: tuple         # their pattern (evaluator._sparse)
     n: int                # reduced states
     V_min: float          # voltages below this are the low-voltage solution of (A4)
@@ -74,34 +73,17 @@ class SimplifiedModalEvaluator(ModalEvaluator):
         self._exact: dict[bytes, tuple] = {}
 
     def _equilibrium(self, s: _Scenario, x: np.ndarray, u0: np.ndarray):
-        """``(u, du/dx)`` of (A4) by Newton from ``u0`` (None: not converged, or the low-voltage solution)."""
+        """``(u, du/dx)`` of (A4) by the damped Newton of :func:`lvmg_design.newton.damped_newton` from ``u0``
+        (None: not converged, or the low-voltage solution)."""
+        from ...newton import damped_newton
+
         if not s.nu:
             return np.zeros(0), np.zeros((0, x.size))
-        u = np.array(u0, float)
-        for _it in range(40):
-            r, Ju, _Jx = s.F_r(u, x)
-            r = r.ravel()
-            norm = float(np.max(np.abs(r)))
-            if norm < 1e-11:
-                break
-            try:
-                step = -np.linalg.solve(Ju, r)
-            except np.linalg.LinAlgError:
-                return None
-            t = 1.0
-            while t > 1e-4:
-                n_new = float(np.max(np.abs(s.F_r(u + t * step, x)[0])))
-                if np.isfinite(n_new) and (n_new < (1 - 1e-4 * t) * norm or n_new < 1e-11):
-                    break
-                t *= 0.5
-            u = u + t * step
-        else:
+        u, norm = damped_newton(lambda v: s.F_r(v, x)[0], lambda v: s.F_r(v, x)[1], u0, 1e-11, 40)
+        if not norm < 1e-9:
             return None
-        r, Ju, Jx = s.F_r(u, x)
-        if float(np.max(np.abs(r))) >= 1e-9:
-            return None
-        E, V_L = u[:s.N], u[2 * s.N]
-        if np.any(E <= s.V_min) or V_L <= s.V_min:
+        _r, Ju, Jx = s.F_r(u, x)
+        if np.any(u[:s.N] <= s.V_min) or u[2 * s.N] <= s.V_min:       # E and V_L
             return None
         try:
             du = -np.linalg.solve(Ju, Jx)
@@ -122,12 +104,8 @@ class SimplifiedModalEvaluator(ModalEvaluator):
         if not np.all(np.isfinite(A)):
             return None
         lam, vl, vr = sla.eig(A, left=True, right=True)
-        c = self.c
-        sig_n, zeta_n = max(c.min_decay_rate, 1.0), max(c.min_damping_ratio, 0.05)
-        rows = [("decay", (lam[k].real + c.min_decay_rate) / sig_n, k) for k in np.flatnonzero(lam.imag >= 0)]
-        if c.min_damping_ratio > 0:                        # every mode (floor_on_every_mode: simplified)
-            for k in np.flatnonzero(lam.imag < 0):
-                rows.append(("damping", (c.min_damping_ratio + lam[k].real / abs(lam[k])) / zeta_n, k))
+        # the damping floor on every mode (floor_on_every_mode: the simplified model's states are droop states)
+        rows = mode_rows(lam, self.c, np.flatnonzero(lam.imag < 0))
         window = self.window
 
         def clusters() -> list:
@@ -159,21 +137,3 @@ class SimplifiedModalEvaluator(ModalEvaluator):
         return worst_constraint(self.par.apply(self.spec, x), "simplified", getattr(self.mdl, "equilibrium", None))
 
 
-
-def applies(spec, model: str, par) -> bool:
-    """Whether the simplified-model evaluator can design this problem: the simplified model, every DG a single
-    unit, no GFL units, no frequency/voltage deviation limits, no operating limits, no secondary loops, every
-    load an impedance, several variables."""
-    c = spec.constraints
-    if model != "simplified" or par.x.numel() < 2:
-        return False
-    if any(d.count != 1 for d in spec.dgs) or len(getattr(spec, "gfls", ()) or ()) > 0:
-        return False
-    if c.max_frequency_deviation is not None or c.max_voltage_deviation is not None:
-        return False
-    if any(getattr(c, k, None) is not None for k in ("node_voltage", "max_loading", "frequency_band",
-                                                      "min_load_served")):
-        return False
-    if getattr(spec, "secondary", None) is not None or any(not ld.is_impedance for ld in spec.loads):
-        return False
-    return not getattr(par, "constraints", None) and math.isfinite(float(spec.system.nominal_voltage))
