@@ -342,3 +342,79 @@ def test_corner_step_takes_the_box_corner_only_where_every_row_is_inside():
     assert ev.point(lo, gradients=False) is None or ev.point(lo, gradients=False).worst > 0
     assert not op._corner_step(pb, lo, ub / 2)       # the lower bounds violate a row: not taken
     assert np.array_equal(pb.best.x, ub / 2)
+
+
+def _true_eigenvalue(A: np.ndarray, lam: complex, v: np.ndarray, digits: int = 40) -> complex:
+    """The eigenvalue of ``A`` (its double entries taken as exact) next to ``lam``: inverse iteration from ``v``
+    in ``digits``-digit arithmetic (mpmath), shifted 1e-9 off ``lam``: three steps reduce the other modes by
+    (1e-9/gap)³ < 1e-27, and the Rayleigh quotient of the converged vector is the eigenvalue to ~1e-30."""
+    import mpmath as mp
+
+    with mp.workdps(digits):
+        M = mp.matrix(A.tolist())
+        mu = mp.mpc(lam.real, lam.imag) + mp.mpf("1e-9")
+        x = mp.matrix([mp.mpc(z.real, z.imag) for z in v])
+        B = M - mu * mp.eye(A.shape[0])
+        for _ in range(3):
+            x = mp.lu_solve(B, x)
+            x = x / mp.norm(x)
+        return complex((x.H * (M * x))[0] / (x.H * x)[0])
+
+
+def test_slow_eigenvalue_bounds_hold_against_extended_precision():
+    """The a posteriori error bounds of the decoupled slow eigenvalues (``_eig_bounds``, which let a violated row
+    inside the exact band decide "breaks" alone) contain the eigenvalue of the whole stiff ``A_r`` computed in
+    40 digits, for the least damped modes of a 4-DG bus at two designs, and are small enough to decide the
+    evidence's 1 % steps (~1e-4 relative and more); a cluster of equal modes (identical DGs) is not decided."""
+    from lvmg_design.design.modal.evaluator import _eig_bounds, _slow_eig
+
+    for spec, scales in ((bus(4), (0.8, 1.3)), (bus(4, identical=True), (1.0,))):
+        par = problems.min_z_parametrisation(spec)
+        ev = modal.ModalEvaluator(spec, par, "network-dynamic")
+        s = ev.scenarios[0]
+        for scale in scales:
+            A = ev._linearise(s, np.full(par.x.numel(), scale), s.u).A_r
+            modes = _slow_eig(s, A)
+            assert modes.q is not None
+            order = np.argsort(-modes.lam.real)
+            if spec.dgs[0].m == spec.dgs[1].m:        # identical: the droop modes come in equal groups
+                lam = modes.lam
+                # equal to round-off (~1e-9 1/s apart: measured), among the slow droop modes (|λ| < 1e3 1/s)
+                multiple = [k for k in order if abs(lam[k]) < 1e3 and np.sum(np.abs(lam - lam[k]) < 1e-6) > 1]
+                assert multiple and np.all(np.isinf(_eig_bounds(A, modes, multiple)))
+                continue
+            ks = [k for k in order if modes.lam[k].imag >= 0][:4]
+            bounds = _eig_bounds(A, modes, ks)
+            _vl, vr = modes.vectors(ks)
+            for j, k in enumerate(ks):
+                err = abs(_true_eigenvalue(A, modes.lam[k], vr[:, j]) - modes.lam[k])
+                # the bound is the first-order error (measured: the true error is 0.1-1.0 of it here, 0.2-0.8 on
+                # the 8-DG bus) plus its rounding and a second-order term; the first-order estimate is itself exact
+                # only to (κ‖E‖/gap) ≤ GAP_SHARE = 0.1 relative, hence 1.1 (the decision adds SUPPORT = 10). And
+                # below 1e-6 relative (measured ~1e-8), far under the 1e-4 relative margins of the 1 % steps
+                assert err <= 1.1 * bounds[j], (modes.lam[k], err, bounds[j])
+                assert bounds[j] < 1e-6 * abs(modes.lam[k])
+
+
+def test_evidence_steps_decided_by_the_rows_agree_with_the_exact_measure():
+    """The 1 % steps of a designed 8-DG bus (default config): the margin the driver's evidence reads
+    (:meth:`ModalEvaluator.margin`, the rows where the arithmetic supports their sign) has the sign of the
+    exact measure of the verification on every step, and its value within 1e-4 (the measures' agreement,
+    test_evaluator_measure_equals_analyze), steps inside the exact band included."""
+    from lvmg_design.design.evidence import optimality_steps
+    from lvmg_design.design.modal.evaluator import EXACT_BAND
+
+    spec = bus(8)
+    par = problems.min_z_parametrisation(spec)
+    out = NlpOutcome(**modal.solve(spec, par, par.starts[1][1], "network-dynamic"))
+    assert out.success, out.return_status
+    ev = modal.ModalEvaluator(spec, par, "network-dynamic")
+    near = 0
+    for _dg, xs in optimality_steps(par, out.x):
+        if xs is None:
+            continue
+        m = ev.margin(xs)
+        exact = ev.worst(xs)[0]
+        assert (m < 0) == (exact < 0) and m == pytest.approx(exact, abs=1e-4)
+        near += abs(exact) < EXACT_BAND
+    assert near >= 1                               # the band the rows' error bounds decide was exercised
