@@ -122,7 +122,11 @@ def run_stages(p: Problem, design_model: str, models: list[str], vm: str, warnin
 def candidates(final: Stage, ev: SpecEvaluator) -> list[Stage]:
     """Step 2: the designs verified in the verification model: the answer, its repaired start, the starts."""
     out = [st for st in (final, final.repaired) if st is not None and st.verified]
+    objective = objective_of(ev.par)
+    best = min((objective(st.x) for st in out if st.x is not None), default=math.inf)
     for lbl, x0 in final.feasible_starts:
+        if objective(x0) >= best:
+            continue        # never chosen over a verified design at least as good (9.4 s a verification at 100 DGs)
         v0 = ev.verify(x0)
         if v0.passed:
             out.append(Stage(ev.model, ev.method, np.asarray(x0, float), ev.spec_at(x0), False, True,

@@ -146,6 +146,7 @@ class MeasuredEvaluator(SpecEvaluator):
     def __init__(self, base: SpecEvaluator, margin, worst=None):
         super().__init__(base.spec, base.par, base.model, base.method, base.sdp)
         self._margin_of, self._worst_of = margin, worst
+        self._verified = base._verified          # the same verification: what base verified is not repeated
 
     def margin(self, x) -> float:
         m = self._margin_of(np.asarray(x, float))

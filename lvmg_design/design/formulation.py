@@ -15,7 +15,7 @@ The protocol, for a new formulation::
 
     class MyFormulation:
         name = "mine"
-        direct = False                    # True: solve_direct(spec, mdl, par, x0, ipopt) -> NlpOutcome
+        direct = False                    # True: solve_direct(spec, mdl, par, x0, ipopt[, verify]) -> NlpOutcome
         def add_matrix(self, b: Builder, A_mat, A0, where: str, mask) -> None: ...
         def solve(self, b: Builder, ipopt: dict | None) -> NlpOutcome: ...
 

@@ -92,7 +92,7 @@ def _droop_mask(spec, mdl, sc, n: int) -> tuple[bool, ...] | None:
 
 
 def solve(spec, mdl, par: Parametrisation, x0: np.ndarray, ipopt: dict | None = None,
-          formulation: str = "lmi", cases: list | None = None) -> NlpOutcome:
+          formulation: str = "lmi", cases: list | None = None, verify=None) -> NlpOutcome:
     """Build the NLP for every scenario of ``spec`` and solve it with IPOPT from ``x0``: a dispatcher.
 
     ``cases``: parameter scenarios sharing the decision variables ``par.x`` (the robust NLP of
@@ -107,13 +107,16 @@ def solve(spec, mdl, par: Parametrisation, x0: np.ndarray, ipopt: dict | None = 
     equilibrium, operating limits) is built here (:func:`_scenario`); the formulation adds the eigenvalue
     constraints of each reduced matrix and solves. Classes of identical units (:mod:`.classes`) add their
     differential blocks as matrices of their own.
+
+    ``verify``: ``x -> Verification``, the caller's verification, for a direct formulation that verifies its
+    own answer (``modal``: then the caller's cache holds it, and the answer is not verified twice).
     """
     from . import modal  # noqa: F401  (registers "modal" in FORMULATIONS)
     from .formulation import FORMULATIONS, Builder
 
     form = FORMULATIONS[formulation]()
     if form.direct:                     # fleet scale (issue 19): numeric rows on the network model itself
-        return form.solve_direct(spec, mdl, par, x0, ipopt)
+        return form.solve_direct(spec, mdl, par, x0, ipopt, **({} if verify is None else {"verify": verify}))
     c = spec.constraints
     b = Builder(par, c.min_decay_rate, c.min_damping_ratio, spec=spec)
     b.add_variables(par.x, x0)

@@ -316,7 +316,10 @@ def _solve(ev: SpecEvaluator, mdl, form: str, auto: bool, feasible: list, attemp
         # under auto the per-mode rows get one short try before the smoothed abscissa takes over (where they
         # stall, they stall for every start: measured 500 iterations at 50 DGs, then 500 more from the next)
         first = {"ipopt.max_iter": AUTO_SPECTRAL_MAX_ITER} if auto and form == "spectral" and par.x.numel() > 1 else {}
-        out = nlp.solve(spec, mdl, par, x0, ipopt={**first, **(opts or {}), **clock.left(ipopt)}, formulation=form)
+        # a modal answer is verified by the design itself (its gate): with this stage's verification, cached, so
+        # that _verify_answer finds it (measured 9.4 s a verification at 100 DGs)
+        out = nlp.solve(spec, mdl, par, x0, ipopt={**first, **(opts or {}), **clock.left(ipopt)}, formulation=form,
+                        **({"verify": ev.verify} if form == "modal" else {}))
         if out.success or first:
             break
     notes = SolveRecord()

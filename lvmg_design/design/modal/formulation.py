@@ -20,9 +20,10 @@ class Modal:
 
     name, direct = "modal", True
 
-    def solve_direct(self, spec, mdl, par, x0: np.ndarray, ipopt: dict | None) -> NlpOutcome:
-        """Design from ``x0`` in ``mdl``'s network model (the formulation protocol's direct entry)."""
-        return NlpOutcome(**solve(spec, par, x0, mdl.name, ipopt, mdl=mdl))
+    def solve_direct(self, spec, mdl, par, x0: np.ndarray, ipopt: dict | None, verify=None) -> NlpOutcome:
+        """Design from ``x0`` in ``mdl``'s network model (the formulation protocol's direct entry); ``verify``:
+        the caller's ``x -> Verification`` for the answer's gate (:func:`lvmg_design.design.modal.solve`)."""
+        return NlpOutcome(**solve(spec, par, x0, mdl.name, ipopt, mdl=mdl, verify=verify))
 
 
 FORMULATIONS.setdefault("modal", Modal)

@@ -66,7 +66,7 @@ def _rows_cover(spec, par) -> bool:
     return not getattr(par, "constraints", None)
 
 
-def solve(spec, par, x0: np.ndarray, model: str, ipopt: dict | None = None, mdl=None) -> dict:
+def solve(spec, par, x0: np.ndarray, model: str, ipopt: dict | None = None, mdl=None, verify=None) -> dict:
     """The modal design from ``x0`` in ``model``: the fields of :class:`lvmg_design.design.nlp.NlpOutcome`
     (a dict, so that this module does not import :mod:`lvmg_design.design.nlp`, which dispatches here).
 
@@ -77,8 +77,16 @@ def solve(spec, par, x0: np.ndarray, model: str, ipopt: dict | None = None, mdl=
     measure and the decoupled one of :func:`_slow_eig` differ by up to ~1e-3 relative; the answer is then
     moved along its ray (every coupling ``×(1 + t)``, every gain ``×(1 − t)``, :data:`RETREATS`, the
     smallest such move to a quarter decade) until the verification passes it.
+
+    ``verify``: ``x -> Verification`` of the caller (the design stage's own, cached, so that the stage does not
+    verify the answer a second time: measured 9.4 s a verification at 100 DGs); default
+    :func:`lvmg_design.certify.verify` without the SDP.
     """
-    from ...certify import verify
+    if verify is None:
+        from ...certify import verify as _certify
+
+        def verify(xv):
+            return _certify(par.apply(spec, xv), model, None, sdp=False)
 
     t_b = time.perf_counter()
     if model == "simplified":                   # the closed-form state matrix (design/modal/simplified.py)
@@ -105,8 +113,8 @@ def solve(spec, par, x0: np.ndarray, model: str, ipopt: dict | None = None, mdl=
         ev.accept(pt)                       # the evidence's power flows start from the answer's
     remember(spec, par, model, ev)
 
-    if not _passes(ev, spec, par, model, x, verify, measured=False):    # also a stopped search's best point
-        t = _retreat(ev, spec, par, model, x, verify)
+    if not _passes(ev, x, verify, measured=False):    # also a stopped search's best point
+        t = _retreat(ev, par, x, verify)
         if t is not None:
             x = _moved(par, x, t)
             status = f"{status}; moved {t:.1e} along its ray into the verification's feasible set"
@@ -117,10 +125,10 @@ def solve(spec, par, x0: np.ndarray, model: str, ipopt: dict | None = None, mdl=
                       multipliers=out.multipliers, bound_multipliers=out.bound_multipliers)
 
 
-def _passes(ev: ModalEvaluator, spec, par, model: str, xv, verify, measured: bool = True) -> bool:
+def _passes(ev: ModalEvaluator, xv, verify, measured: bool = True) -> bool:
     """The verification of problems._nlp_stage (eigenvalues and certificate), after the exact measure on this
     evaluator (a point it finds violated is not verified either; ``measured``: known to pass it already)."""
-    return (measured or ev.worst(xv)[0] >= 0) and verify(par.apply(spec, xv), model, None, sdp=False).passed
+    return (measured or ev.worst(xv)[0] >= 0) and verify(xv).passed
 
 
 def _moved(par, x: np.ndarray, t: float) -> np.ndarray:
@@ -128,7 +136,7 @@ def _moved(par, x: np.ndarray, t: float) -> np.ndarray:
     return np.clip(x * (1 + t) if par.better_down else x * (1 - t), par.lbx, par.ubx)
 
 
-def _retreat(ev: ModalEvaluator, spec, par, model: str, x: np.ndarray, verify) -> float | None:
+def _retreat(ev: ModalEvaluator, par, x: np.ndarray, verify) -> float | None:
     """The smallest move of :data:`RETREATS` along the ray of ``x`` (to a quarter decade, not below
     :data:`RETREAT_RESOLUTION`) that passes the
     verification, or None. The move is bracketed on the exact measure (:meth:`ModalEvaluator.worst`) and only
@@ -137,7 +145,7 @@ def _retreat(ev: ModalEvaluator, spec, par, model: str, x: np.ndarray, verify) -
     for verified in (False, True):
         def inside(t, verified=verified):
             xt = _moved(par, x, t)
-            return ev.worst(xt)[0] >= 0 and (not verified or _passes(ev, spec, par, model, xt, verify))
+            return ev.worst(xt)[0] >= 0 and (not verified or _passes(ev, xt, verify))
 
         bad = 0.0
         for t in RETREATS:
@@ -150,7 +158,7 @@ def _retreat(ev: ModalEvaluator, spec, par, model: str, x: np.ndarray, verify) -
                         t = mid
                     else:
                         bad = mid
-                if verified or _passes(ev, spec, par, model, _moved(par, x, t), verify):
+                if verified or _passes(ev, _moved(par, x, t), verify):
                     return t
                 break
             bad = t
