@@ -128,7 +128,14 @@ def solve(spec, par, x0: np.ndarray, model: str, ipopt: dict | None = None, mdl=
 def _passes(ev: ModalEvaluator, xv, verify, measured: bool = True) -> bool:
     """The verification of problems._nlp_stage (eigenvalues and certificate), after the exact measure on this
     evaluator (a point it finds violated is not verified either; ``measured``: known to pass it already)."""
-    return (measured or ev.worst(xv)[0] >= 0) and verify(xv).passed
+    return (measured or _inside(ev, xv)) and verify(xv).passed
+
+
+def _inside(ev: ModalEvaluator, xv) -> bool:
+    """``xv`` meets the constraints by the evaluator's evidence measure (:meth:`ModalEvaluator.margin`: the exact
+    measure where the rows do not decide; a violation the rows' error bounds support needs no exact measure)."""
+    m = ev.margin(xv)
+    return m is not None and m >= 0
 
 
 def _moved(par, x: np.ndarray, t: float) -> np.ndarray:
@@ -139,13 +146,13 @@ def _moved(par, x: np.ndarray, t: float) -> np.ndarray:
 def _retreat(ev: ModalEvaluator, par, x: np.ndarray, verify) -> float | None:
     """The smallest move of :data:`RETREATS` along the ray of ``x`` (to a quarter decade, not below
     :data:`RETREAT_RESOLUTION`) that passes the
-    verification, or None. The move is bracketed on the exact measure (:meth:`ModalEvaluator.worst`) and only
+    verification, or None. The move is bracketed on the evidence's measure (:func:`_inside`) and only
     the move found is verified (the certificate costs as much as the measure again: measured at 50 DGs,
     4 s of 5 s a step); where the verification does not pass it, every step is verified as well."""
     for verified in (False, True):
         def inside(t, verified=verified):
             xt = _moved(par, x, t)
-            return ev.worst(xt)[0] >= 0 and (not verified or _passes(ev, xt, verify))
+            return _inside(ev, xt) and (not verified or _passes(ev, xt, verify))
 
         bad = 0.0
         for t in RETREATS:
