@@ -418,3 +418,30 @@ def test_evidence_steps_decided_by_the_rows_agree_with_the_exact_measure():
         assert (m < 0) == (exact < 0) and m == pytest.approx(exact, abs=1e-4)
         near += abs(exact) < EXACT_BAND
     assert near >= 1                               # the band the rows' error bounds decide was exercised
+
+
+def test_proportional_design_on_the_modal_evaluator_equals_the_exact_bracketing():
+    """Per-DG max-droop of a 6-DG bus in the default config brackets its proportional design on the modal
+    evaluator the per-DG design then uses (``proportional_margin``): the margin of a factor ``k`` there equals the
+    exact measure of the proportional spec (a fresh ``analyze``), and the proportional answer equals the one
+    bracketed on fresh ``analyze`` calls."""
+    from lvmg_design.design.comparison import proportional_max_droop
+    from lvmg_design.design.parametrisation import max_droop_parametrisation
+
+    spec = bus(6, design={"max_droop": {"proportional": False}})
+    par = max_droop_parametrisation(spec)
+    measure = modal.proportional_margin(spec, par, spec.analysis.model, None)
+    assert measure is not None and measure[0] == "network-dynamic"
+    assert modal.evaluator_for(spec, "network-dynamic", par) is not None      # kept for the per-DG design
+    with_measure = proportional_max_droop(spec, None, None, True, measure)
+    exact = proportional_max_droop(spec, None, None, True)
+    assert with_measure.status == exact.status == "solved"
+    # both brackets stop within TARGET_MARGIN (1e-6) of the boundary on measures that agree to ~1e-5 (below):
+    # the answers within 1e-5 relative
+    assert with_measure.scale == pytest.approx(exact.scale, rel=1e-5)
+    pspec = spec.edited(lambda d: d["design"]["max_droop"].update(proportional=True))
+    ppar = max_droop_parametrisation(pspec)
+    for k in (0.5 * exact.scale, 0.999 * exact.scale, 1.001 * exact.scale, 1.5 * exact.scale):
+        ref = worst_constraint(ppar.apply(pspec, np.array([k])), "network-dynamic", None).margin
+        # the measures' agreement of test_evaluator_measure_equals_analyze
+        assert measure[1]([k]) == pytest.approx(ref, abs=1e-4)

@@ -45,14 +45,16 @@ ROWS_STEP = 1.01
 PROPORTIONAL_START = 0.95
 
 
-def proportional_max_droop(spec: Spec, model, equilibrium, sdp) -> DesignResult | None:
-    """Proportional max-droop of ``spec`` by bracketing (None: no common factor fits the bounds)."""
+def proportional_max_droop(spec: Spec, model, equilibrium, sdp, measure=None) -> DesignResult | None:
+    """Proportional max-droop of ``spec`` by bracketing (None: no common factor fits the bounds); ``measure``:
+    ``(model, margin([k]))`` on the per-DG design's modal evaluator
+    (:func:`lvmg_design.design.modal.proportional_margin`)."""
     try:
         prop_spec = spec.edited(lambda data: data["design"]["max_droop"].update(proportional=True))
         par = max_droop_parametrisation(prop_spec)
     except SpecError:
         return None
-    return design(prop_spec, "max-droop", par, model, equilibrium, sdp, None, "auto")
+    return design(prop_spec, "max-droop", par, model, equilibrium, sdp, None, "auto", measure=measure)
 
 
 def proportional_start(prop: DesignResult | None, par: nlp.Parametrisation, design_model: str) -> np.ndarray | None:

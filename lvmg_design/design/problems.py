@@ -145,7 +145,10 @@ def max_droop(spec: Spec, model: str | None = None, equilibrium: str | None = No
         # per-DG max-droop is never worse than proportional (point 6/7 of issue 10): its answer, by bracketing
         # (seconds), is the first start of the per-DG NLP and a candidate answer
         # (comparison.not_worse_than_proportional)
-        prop = proportional_max_droop(spec, model, equilibrium, sdp)
+        from .modal import proportional_margin
+
+        measure = proportional_margin(spec, par, model or spec.analysis.model, formulation)
+        prop = proportional_max_droop(spec, model, equilibrium, sdp, measure)
         x_p = proportional_start(prop, par, model or spec.analysis.model)
         if x_p is not None:
             par.starts.insert(0, ("proportional answer", x_p))

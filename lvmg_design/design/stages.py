@@ -207,6 +207,8 @@ class Problem:
     #: ``measure(x)``: the margins from another implementation of the same measure (the modal evaluator's
     #: common scale, :func:`lvmg_design.design.modal.common_scale_margin`), None: the exact margins
     measure: Callable | None = None
+    #: ... in this model only (None: in every model the problem is evaluated in)
+    measure_model: str | None = None
 
     @property
     def auto(self) -> bool:
@@ -214,7 +216,7 @@ class Problem:
 
     def evaluator(self, model: str) -> SpecEvaluator:
         ev = SpecEvaluator.resolve(self.spec, self.par, model, self.equilibrium, self.sdp)
-        if self.measure is not None:
+        if self.measure is not None and self.measure_model in (None, model):
             return MeasuredEvaluator(ev, self.measure)
         return with_modal_measure(ev)
 

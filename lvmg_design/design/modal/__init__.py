@@ -76,6 +76,7 @@ from .route import (
                        common_scale_margin,
                        common_scale_rows,
                        evaluator_for,
+                       proportional_margin,
                        remember,
                        route,
                        solve,
@@ -87,5 +88,5 @@ __all__ = [
     "SQP_ROUNDS", "SQP_ROUND_ITER", "SQP_WINDOW", "STALL_ROUNDS", "STALL_RTOL", "TARGET", "WINDOW", "Cluster",
     "Modal", "ModalEvaluator", "ModalOutcome", "Point", "Row", "applies", "common_scale_margin", "common_scale_rows",
     "evaluator_for",
-    "feasible_start", "optimise_sqp", "remember", "route", "solve", "state_count",
+    "feasible_start", "proportional_margin", "optimise_sqp", "remember", "route", "solve", "state_count",
 ]

@@ -94,8 +94,8 @@ def solve(spec, par, x0: np.ndarray, model: str, ipopt: dict | None = None, mdl=
         from .simplified import SimplifiedModalEvaluator
 
         ev = SimplifiedModalEvaluator(spec, par, mdl if mdl is not None else build_model(spec, model))
-    else:
-        ev = ModalEvaluator(spec, par, model)
+    else:                                       # built already for the proportional design (proportional_margin)
+        ev = evaluator_for(spec, model, par) or ModalEvaluator(spec, par, model)
     build = time.perf_counter() - t_b
     wall = (ipopt or {}).get("ipopt.max_wall_time")
     max_iter = int((ipopt or {}).get("ipopt.max_iter") or MAX_ITER)
@@ -216,6 +216,26 @@ def common_scale_margin(spec, model: str):
         return None
     n = ev.nx_design
     return lambda v: ev.margin(np.full(n, float(v)))
+
+
+def proportional_margin(spec, par, design_model: str, formulation: str | None):
+    """``(model, margin(x))`` of the proportional max-droop factor ``x = [k]`` (every per-DG factor ``k``: the
+    per-DG factors share the base gains of :func:`lvmg_design.design.parametrisation.droop_profile`) on the modal
+    evaluator the per-DG design of ``spec``/``par`` will use, built now and remembered for it; None where that
+    design does not take the modal route in a network model. The proportional design is bracketed before the
+    per-DG one (its answer is the per-DG start); on fresh ``analyze`` calls it cost 7.2 s of a 79 s 50-DG design."""
+    from ..fidelity import verification_model
+
+    vm = verification_model(spec, design_model)[0]
+    dm, form = route(spec, par, design_model, vm, formulation)
+    if form != "modal" or dm != vm or vm == "simplified" or par.better_down:
+        return None
+    ev = evaluator_for(spec, vm, par)
+    if ev is None:
+        ev = ModalEvaluator(spec, par, vm)
+        remember(spec, par, vm, ev)
+    n = ev.nx_design
+    return vm, lambda x: ev.margin(np.full(n, float(np.asarray(x, float).ravel()[0])))
 
 
 def common_scale_rows(spec, model: str):
