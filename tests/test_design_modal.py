@@ -362,11 +362,12 @@ def _true_eigenvalue(A: np.ndarray, lam: complex, v: np.ndarray, digits: int = 4
 
 
 def test_slow_eigenvalue_bounds_hold_against_extended_precision():
-    """The a posteriori error bounds of the decoupled slow eigenvalues (``_eig_bounds``, which let a violated row
+    """The a posteriori error bounds of the decoupled slow eigenvalues (``eig_bounds``, which let a violated row
     inside the exact band decide "breaks" alone) contain the eigenvalue of the whole stiff ``A_r`` computed in
     40 digits, for the least damped modes of a 4-DG bus at two designs, and are small enough to decide the
     evidence's 1 % steps (~1e-4 relative and more); a cluster of equal modes (identical DGs) is not decided."""
-    from lvmg_design.design.modal.evaluator import _eig_bounds, _slow_eig
+    from lvmg_design.design.modal.bounds import eig_bounds
+    from lvmg_design.design.modal.evaluator import _slow_eig
 
     for spec, scales in ((bus(4), (0.8, 1.3)), (bus(4, identical=True), (1.0,))):
         par = problems.min_z_parametrisation(spec)
@@ -381,10 +382,10 @@ def test_slow_eigenvalue_bounds_hold_against_extended_precision():
                 lam = modes.lam
                 # equal to round-off (~1e-9 1/s apart: measured), among the slow droop modes (|λ| < 1e3 1/s)
                 multiple = [k for k in order if abs(lam[k]) < 1e3 and np.sum(np.abs(lam - lam[k]) < 1e-6) > 1]
-                assert multiple and np.all(np.isinf(_eig_bounds(A, modes, multiple)))
+                assert multiple and np.all(np.isinf(eig_bounds(A, modes, multiple)))
                 continue
             ks = [k for k in order if modes.lam[k].imag >= 0][:4]
-            bounds = _eig_bounds(A, modes, ks)
+            bounds = eig_bounds(A, modes, ks)
             _vl, vr = modes.vectors(ks)
             for j, k in enumerate(ks):
                 err = abs(_true_eigenvalue(A, modes.lam[k], vr[:, j]) - modes.lam[k])

@@ -6,7 +6,8 @@ operating points for the design driver's evidence (:meth:`ModalEvaluator.worst`,
 
 (Longer than the ~600 lines of the package's rule: the rows, their lazy first-order data and the exact
 measure share the per-scenario CasADi functions and warm starts of one :class:`ModalEvaluator`; the exact
-measure, ``worst``/``_worst``/``_class_state_matrix``, is the part to move out when it next grows.)
+measure, ``worst``/``_worst``/``_class_state_matrix``, is the part to move out when it next grows; the rows'
+error bounds are in :mod:`lvmg_design.design.modal.bounds`.)
 """
 
 from __future__ import annotations
@@ -16,6 +17,8 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+
+from .bounds import supported_breach
 
 #: rows whose gradient is computed: relative value above ``−WINDOW`` (the SQP uses every row: ``inf``)
 WINDOW = 0.6
@@ -32,15 +35,6 @@ TARGET = 2e-6
 #: elsewhere: tests/test_design_modal.py; five times the larger); nearer, the exact measure decides. The exact
 #: measure costs ~1.5 s a point at 50 DGs (the accuracy resolution of 351 states), the rows ~0.2 s
 EXACT_BAND = 5e-3
-#: ... and inside that band a violated row still decides "breaks" alone where its eigenvalue's error bound
-#: (:func:`_eig_bounds`: a posteriori, first order) times this factor is smaller than its value: a 1 % step
-#: of the evidence typically lands ~1e-4–5e-3 outside, its bound is ~1e-9 relative (measured on the 8- and
-#: 20-DG buses: tests/test_design_modal.py), so the factor costs nothing where it holds and a first-order bound
-#: that is off by less than 10× stays safe
-SUPPORT = 10.0
-#: a bound larger than this share of the distance to the nearest other slow eigenvalue does not decide: first
-#: order holds only while the perturbation is small against that gap (near a coalescence it is not)
-GAP_SHARE = 0.1
 #: the spec field of each margin the modal rows model (as ``problems._CONSTRAINT_OF``, which this module cannot
 #: import: problems imports the formulation; tests/test_design_modal.py compares the fields of both)
 _FIELD_OF = {"decay (1/s)": "constraints.min_decay_rate", "damping (-)": "constraints.min_damping_ratio"}
@@ -212,8 +206,9 @@ class Point:
         return self._clusters
 
     def supported_breach(self) -> bool:
-        """Some violated row's eigenvalue lies outside its floor by more than :data:`SUPPORT` times its error
-        bound (:func:`_supported_breach`): the point breaks a constraint of the whole matrix too."""
+        """Some violated row's eigenvalue lies outside its floor by more than its error bound allows
+        (:func:`lvmg_design.design.modal.bounds.supported_breach`): the point breaks a constraint of the whole
+        matrix too."""
         return any(b() for b in self.breaches or ())
 
 
@@ -397,7 +392,7 @@ class ModalEvaluator:
                     + self._diff_gradients(lin, blocks, J, rows, window))
 
         out["gradients"] = clusters
-        out["breach"] = lambda: _supported_breach(lin.A_r, modes, rows, n_coupled, c)
+        out["breach"] = lambda: supported_breach(lin.A_r, modes, rows, n_coupled, c)
         if gradients:
             out["clusters"] = clusters()
         return out
@@ -644,96 +639,6 @@ class _Decoupled:
     s: np.ndarray
     f: np.ndarray
     converged: bool
-
-
-def _eig_bounds(A_r: np.ndarray, modes: _SlowModes, ks) -> np.ndarray:
-    """Error bounds of the slow eigenvalues ``modes.lam[ks]`` as eigenvalues of ``A_r``, a posteriori (``inf``
-    where first order is not to be trusted).
-
-    With ``T = [[I, 0], [L, I]]`` the decoupling gives ``T⁻¹·A_r·T = [[A_s, A12], [R, F]]``, ``A_s = A11 + A12·L``,
-    ``R = A21 + A22·L − L·A_s`` (zero for the exact Riccati solution). The computed pair ``(λ, v)`` of ``A_s``
-    with residual ``r = A_s·v − λ·v`` makes ``λ`` an exact eigenvalue of ``T⁻¹·A_r·T + E``,
-    ``E = [[−r·vᴴ/‖v‖², 0], [−R, 0]]`` (block upper triangular, right vector ``[v; 0]``, left ``[y; η]`` with
-    ``ηᴴ = yᴴ·A12·(λI − F)⁻¹``: :meth:`_SlowModes.vectors`). The eigenvalue of ``A_r`` is then
-    ``λ − (yᴴ·r + ηᴴ·R·v)/(yᴴ·v)`` to first order (Golub & Van Loan, *Matrix Computations*, 4th ed., §7.2.2),
-    an expression that does not change under a diagonal scaling of the states. Bounded by
-
-        ``e₁ = (|yᴴ·r| + |ηᴴ·R·v| + |y|ᵀ·ρ + |η|ᵀ·ρ_R) / |yᴴ·v|``
-
-    with ``ρ``, ``ρ_R`` the componentwise rounding of ``r`` and ``R·v``, which are computed in extended
-    precision (``numpy.longdouble``: the products of the stiff rows cancel, ~1e11 at 8 DGs, and in double their
-    rounding bound ``n·eps·|A|·|v|`` is ~1e-4 1/s where the residuals themselves are ~1e-7; where the platform's
-    ``longdouble`` is double, the bound is that of double and decides less often). The second-order term is
-    bounded by ``e₂²/gap`` with ``e₂`` the same bound in norms after LAPACK's balancing of ``A_s`` (``κ·‖E‖``)
-    and ``gap`` the distance to the nearest other slow eigenvalue; where ``e₂`` exceeds :data:`GAP_SHARE` of
-    ``gap`` (a cluster, a coalescence) first order does not hold: ``inf``."""
-    import scipy.linalg as sla
-
-    from ...accuracy import EPS
-
-    q = modes.q
-    ks = np.asarray(ks, int)
-    out = np.full(ks.size, np.inf)
-    if q is None or not ks.size:
-        return out
-    s, f = q.s, q.f
-    ld = np.longdouble
-    A11, A21, A22 = A_r[np.ix_(s, s)], A_r[np.ix_(f, s)], A_r[np.ix_(f, f)]
-    gamma = A_r.shape[0] * float(np.finfo(ld).eps)
-    gamma_d = A_r.shape[0] * EPS                     # the double products with the small residuals
-    lam, V, Y = modes.lam[ks], modes.vs[:, ks], modes.yl[:, ks]
-    vl, _vr = modes.vectors(ks)
-    H = vl[f]                                        # −η, columns
-    # r = A_s·v − λv = A11·v + A12·(L·v) − λv and R·v = A21·v + A22·(L·v) − L·(A_s·v), in extended precision
-    Vx, Lx = V.astype(np.clongdouble), q.L.astype(ld)
-    LV = Lx @ Vx
-    AV = A11.astype(ld) @ Vx + q.A12.astype(ld) @ LV
-    Rs = (AV - Vx * lam.astype(np.clongdouble)[None, :]).astype(complex)
-    RV = (A21.astype(ld) @ Vx + A22.astype(ld) @ LV - Lx @ AV).astype(complex)
-    aV, aL, aA12 = np.abs(V), np.abs(q.L), np.abs(q.A12)
-    aLV = aL @ aV
-    aAV = np.abs(A11) @ aV + aA12 @ aLV
-    rho = gamma * (aAV + aV * np.abs(lam)[None, :])
-    rho_r = gamma * (np.abs(A21) @ aV + np.abs(A22) @ aLV + aL @ aAV)
-    den = np.abs(np.sum(Y.conj() * V, axis=0))
-    e1 = (np.abs(np.sum(Y.conj() * Rs, axis=0)) + np.abs(np.sum(H.conj() * RV, axis=0))
-          + np.sum(np.abs(Y) * (rho + gamma_d * np.abs(Rs)), axis=0)
-          + np.sum(np.abs(H) * (rho_r + gamma_d * np.abs(RV)), axis=0)) / den
-    _B, (dsc, _perm) = sla.matrix_balance(q.A, permute=False, separate=True)
-    nrm = np.linalg.norm
-    e2 = (nrm(Y * dsc[:, None], axis=0) * nrm((np.abs(Rs) + rho) / dsc[:, None], axis=0)
-          + nrm(H, axis=0) * nrm(np.abs(RV) + rho_r, axis=0)) / den
-    for j, k in enumerate(ks):
-        others = np.delete(modes.lam, k)
-        gap = float(np.min(np.abs(others - modes.lam[k]))) if others.size else np.inf
-        if e2[j] <= GAP_SHARE * gap:
-            out[j] = e1[j] + e2[j] ** 2 / gap
-    return out
-
-
-def _supported_breach(A_r: np.ndarray, modes: _SlowModes, rows: list, n_coupled: int, c) -> bool:
-    """Some violated row (value > 0) of the coupled modes exceeds :data:`SUPPORT` times its error bound
-    (:func:`_eig_bounds`, carried to the row: ``|δλ|/σ_n`` for decay, ``|δλ|/(|λ|·ζ_n)`` for damping, since
-    ``|dζ/dλ| ≤ 1/|λ|``). A damping row counts only where its mode's droop share is clear of the threshold by
-    1e-3 (the whole matrix classifies it the same) or the floor applies to every mode."""
-    from ...constraints import DROOP_SHARE
-
-    cand = [(val, kind, k) for kind, val, k in rows if val > 0 and k < n_coupled]
-    if not cand or modes.q is None:
-        return False
-    ks = sorted({k for _v, _kind, k in cand})
-    bound = dict(zip(ks, _eig_bounds(A_r, modes, ks), strict=True))
-    sig_n, zeta_n = max(c.min_decay_rate, 1.0), max(c.min_damping_ratio, 0.05)
-    for val, kind, k in cand:
-        if kind == "decay":
-            b = bound[k] / sig_n
-        elif c.damping_modes == "all" or abs(modes.share[k] - DROOP_SHARE) > 1e-3:
-            b = bound[k] / (abs(modes.lam[k]) * zeta_n)
-        else:
-            continue
-        if val > SUPPORT * b:
-            return True
-    return False
 
 
 def _decouple(A: np.ndarray, fast: np.ndarray, L0: np.ndarray | None) -> _Decoupled:
