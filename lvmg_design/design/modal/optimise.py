@@ -47,6 +47,11 @@ class ModalOutcome:
 #: SLSQP rounds, iterations per round and the first trust box (relative)
 SQP_ROUNDS = 40
 SQP_ROUND_ITER = 60
+#: ... per round of a min-Z design (couplings down). Measured on the bench's bus fleet (same session, 30 against
+#: 60): 8/12/16/20/24/32/50 DGs 2.7/3.4/7.3/9.1/12.1/23.1/36.3 s against 6.1/6.5/10.8/11.0/23.6/44.7/45.3 s, the
+#: answer better at five of the seven sizes (16 DGs ΣZ/ΣZ⁰ 0.9577 against 0.9748) and worse by at most 0.12 %
+#: at two; for max-droop 30 was no faster (34.9 s against 34.6 s over 8-20 DGs) and 1-2 % worse at 8 and 12 DGs
+SQP_ROUND_ITER_MIN_Z = 30
 SQP_BOX = 0.3
 #: largest trust box (a factor 2 per round from a far start, e.g. the upper bounds; measured on the 5-DG bus:
 #: a box up to 4 ended in a local optimum 1 % worse, 0.9833 against 0.9735)
@@ -246,6 +251,7 @@ def optimise_sqp(ev: ModalEvaluator, x0: np.ndarray, max_iter: int = MAX_ITER, m
         return ModalOutcome(x0, False, "no operating point at the start", 0, ev.evaluations,
                             time.perf_counter() - t0, 0.0, {}, None, math.nan, 0)
     pb = _Problem(ev, sr, x0)
+    round_iter = SQP_ROUND_ITER_MIN_Z if par.better_down else SQP_ROUND_ITER
     delta, iters, status, success = SQP_BOX, 0, "round limit", False
     stalls = 0
     res = None
@@ -269,7 +275,7 @@ def optimise_sqp(ev: ModalEvaluator, x0: np.ndarray, max_iter: int = MAX_ITER, m
             continue
         res = minimize(pb.fun, xb, jac=pb.jac, bounds=list(zip(lo, hi, strict=True)),
                        constraints=[{"type": "ineq", "fun": pb.cfun, "jac": pb.cjac}], method="SLSQP",
-                       options={"maxiter": SQP_ROUND_ITER, "ftol": 1e-12})
+                       options={"maxiter": round_iter, "ftol": 1e-12})
         iters += int(res.nit)
         xr = np.clip(res.x, lo, hi)
         ptr = pb.at(xr)
