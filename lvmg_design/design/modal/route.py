@@ -128,14 +128,23 @@ def solve(spec, par, x0: np.ndarray, model: str, ipopt: dict | None = None, mdl=
 def _passes(ev: ModalEvaluator, xv, verify, measured: bool = True) -> bool:
     """The verification of problems._nlp_stage (eigenvalues and certificate), after the exact measure on this
     evaluator (a point it finds violated is not verified either; ``measured``: known to pass it already)."""
-    return (measured or _inside(ev, xv)) and verify(xv).passed
+    from ..search import verified_or_none  # no verdict possible there (IllConditioned): not verified
+
+    if not (measured or _inside(ev, xv)):
+        return False
+    v = verified_or_none(verify, xv)
+    return v is not None and v.passed
 
 
 def _inside(ev: ModalEvaluator, xv) -> bool:
-    """``xv`` meets the constraints by the evaluator's evidence measure (:meth:`ModalEvaluator.margin`: the exact
-    measure where the rows do not decide; a violation the rows' error bounds support needs no exact measure)."""
-    m = ev.margin(xv)
-    return m is not None and m >= 0
+    """``xv`` meets the constraints by the exact measure (:meth:`ModalEvaluator.worst`); a violation the rows' error
+    bounds support (:meth:`Point.supported_breach`) needs no exact measure. A point the rows put inside still takes
+    the exact measure: the verification that follows refuses a verdict the whole matrix's arithmetic cannot support
+    (``IllConditioned``), which the exact measure reports as outside."""
+    pt = ev.point(xv, gradients=False)
+    if pt is not None and pt.worst > 0 and pt.supported_breach():
+        return False
+    return ev.worst(xv)[0] >= 0
 
 
 def _moved(par, x: np.ndarray, t: float) -> np.ndarray:
