@@ -146,13 +146,15 @@ def test_route_takes_per_dg_designs_of_five_variables_on():
                        None) == ("simplified", None)
 
 
-def test_default_config_design_is_verified_optimal_and_written(run_cli, tmp_path):
-    """Per-DG min-Z of 5 heterogeneous DGs in the default configuration (verification in network-dynamic):
+@pytest.mark.parametrize("N", [5, 10])
+def test_default_config_design_is_verified_optimal_and_written(run_cli, tmp_path, N):
+    """Per-DG min-Z of 5 and 10 heterogeneous DGs in the default configuration (verification in network-dynamic):
     no worse than the verified answer of the design path before (tests/data), ``--write-spec`` passes
-    ``check --model network-dynamic``, and a 1 % smaller coupling on any single DG breaks a constraint.
-    The 10- and 20-DG cases take 1-3 minutes on the shared machine: benchmarks/bench_fleet_design.py
-    ("written min-Z 10", "written min-Z 20") runs them."""
-    spec = bus(5)
+    ``check --model network-dynamic``, and a 1 % smaller coupling on any single DG breaks a constraint (19 s at
+    10 DGs). The 20-DG case, 20 identical DGs with coalescing droop modes, takes 78 s with its 21 checks (each
+    ``check`` resolves the coalescing modes' accuracy): benchmarks/bench_fleet_design.py ("identical min-Z 20")
+    runs it."""
+    spec = bus(N)
     src = tmp_path / "fleet.yaml"
     src.write_text(yaml.safe_dump(spec.model_dump(by_alias=True, exclude_none=True)), encoding="utf-8")
     out = tmp_path / "designed.yaml"
@@ -162,7 +164,7 @@ def test_default_config_design_is_verified_optimal_and_written(run_cli, tmp_path
     assert r["status"] == "solved", r.get("warnings")
     Z0 = {d.name: abs(d.coupling.impedance(377.0)) for d in spec.dgs}
     obj = sum(d["Z"] for d in r["dgs"]) / sum(Z0.values())
-    ref = json.loads(DATA.read_text())["bus_fleet_5_min_z_per_dg"]["objective_sum_Z_over_sum_Z0"]
+    ref = json.loads(DATA.read_text())[f"bus_fleet_{N}_min_z_per_dg"]["objective_sum_Z_over_sum_Z0"]
     assert obj <= ref * (1 + 1e-9)
     code, stdout, _ = run_cli("check", out, "--model", "network-dynamic", "--json")
     assert code == 0 and json.loads(stdout)["pass"] is True
