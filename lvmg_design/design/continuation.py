@@ -28,7 +28,7 @@ import numpy as np
 from ..errors import InfeasibleOperatingPoint, SolverFailure
 from ..models import network_fleet
 from . import modal, stages
-from .evaluator import MeasuredEvaluator, SpecEvaluator
+from .evaluator import SpecEvaluator
 from .evidence import VmCheck, critical, optimality, stage_summary
 from .fidelity import continuation_models, verification_model
 from .outcome import Evidence, Status, decide_status
@@ -363,8 +363,8 @@ def design(spec, command: str, par, model: str | None, equilibrium: str | None, 
 
     ``measure``: ``(model, margin(x))``, the margins in that model from another implementation of the same measure
     (:func:`lvmg_design.design.modal.proportional_margin`); the verification stays the independent one."""
-    p = Problem(spec, command, par, equilibrium, sdp, ipopt, formulation,
-                *((measure[1], measure[0]) if measure is not None else ()))
+    m_model, m_margin = measure if measure is not None else (None, None)
+    p = Problem(spec, command, par, equilibrium, sdp, ipopt, formulation, measure=m_margin, measure_model=m_model)
     design_model = model or spec.analysis.model
     vm, vm_reason, notes = verification_model(spec, design_model)
     # fleet scale (issue 19): where the modal formulation applies it designs in the verification model directly
@@ -375,9 +375,7 @@ def design(spec, command: str, par, model: str | None, equilibrium: str | None, 
         rule = st_.solver.damping_rule or ""
         if rule.startswith("every mode: the lmi") and f"{st_.model}: {rule}" not in warnings:
             warnings.append(f"{st_.model}: {rule}")
-    ev = SpecEvaluator(spec, par, vm, st_list[-1].method, sdp)
-    ev = MeasuredEvaluator(ev, p.measure) if p.measure is not None and p.measure_model == vm else \
-        stages.with_modal_measure(ev)
+    ev = p.measured(SpecEvaluator(spec, par, vm, st_list[-1].method, sdp))
     cands = candidates(st_list[-1], ev)
     st3 = second_opinion(p, st_list[-1], cands, vm)
     if st3 is not None:

@@ -215,8 +215,12 @@ class Problem:
         return (self.formulation or self.spec.design.formulation) == "auto"
 
     def evaluator(self, model: str) -> SpecEvaluator:
-        ev = SpecEvaluator.resolve(self.spec, self.par, model, self.equilibrium, self.sdp)
-        if self.measure is not None and self.measure_model in (None, model):
+        return self.measured(SpecEvaluator.resolve(self.spec, self.par, model, self.equilibrium, self.sdp))
+
+    def measured(self, ev: SpecEvaluator) -> SpecEvaluator:
+        """``ev`` with this problem's measure where it applies to ``ev.model``, else the modal one where a modal
+        design of the same spec exists (:func:`with_modal_measure`)."""
+        if self.measure is not None and self.measure_model in (None, ev.model):
             return MeasuredEvaluator(ev, self.measure)
         return with_modal_measure(ev)
 

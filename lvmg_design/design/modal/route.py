@@ -155,7 +155,8 @@ def _moved(par, x: np.ndarray, t: float) -> np.ndarray:
 def _retreat(ev: ModalEvaluator, par, x: np.ndarray, verify) -> float | None:
     """The smallest move of :data:`RETREATS` along the ray of ``x`` (to a quarter decade, not below
     :data:`RETREAT_RESOLUTION`) that passes the
-    verification, or None. The move is bracketed on the evidence's measure (:func:`_inside`) and only
+    verification, or None. The move is bracketed on the exact measure (:func:`_inside`: a violation the rows'
+    bounds support without it) and only
     the move found is verified (the certificate costs as much as the measure again: measured at 50 DGs,
     4 s of 5 s a step); where the verification does not pass it, every step is verified as well."""
     for verified in (False, True):
@@ -221,8 +222,11 @@ def common_scale_margin(spec, model: str):
     the last per-DG min-Z design of ``spec`` in ``model`` (:func:`_common_scale_evaluator`), or None where
     there is no such evaluator."""
     ev = _common_scale_evaluator(spec, model)
-    if ev is None:
-        return None
+    return None if ev is None else _along_ray(ev)
+
+
+def _along_ray(ev: ModalEvaluator):
+    """``v -> margin([v, …, v])`` on ``ev`` (a common factor on every design variable)."""
     n = ev.nx_design
     return lambda v: ev.margin(np.full(n, float(v)))
 
@@ -243,8 +247,8 @@ def proportional_margin(spec, par, design_model: str, formulation: str | None):
     if ev is None:
         ev = ModalEvaluator(spec, par, vm)
         remember(spec, par, vm, ev)
-    n = ev.nx_design
-    return vm, lambda x: ev.margin(np.full(n, float(np.asarray(x, float).ravel()[0])))
+    along = _along_ray(ev)
+    return vm, lambda x: along(np.asarray(x, float).ravel()[0])
 
 
 def common_scale_rows(spec, model: str):
