@@ -16,7 +16,14 @@ eigenvalue is known to :data:`REL_RESOLVED` relative accuracy (then it sits on t
 margin of zero, as a design's boundary search produces by construction). Extreme but
 accepted gains break this: with an inner voltage loop ``Kpv = 1e12`` the integrator modes sit at
 ``−Kiv/Kpv ≈ −4e-10 1/s`` while ``eps·‖A_b‖ ≈ 1e-5``, and a plain eigensolver reports ``+5.5e-7``
-(unstable). :func:`resolve_modal` then tries the exact slow/fast decoupling of
+(unstable). So does an ordinary design answer in a stiff network model: it sits on its floor by construction,
+and the droop modes of a 100-DG network-dynamic bus carry a priori bounds of ±0.13-0.34 1/s. Where the first-
+order bound does not support a verdict, :func:`resolve_modal` first tries an a posteriori bound
+(:func:`posterior_errors`): the decoupled slow block's eigenpairs (the same exact decoupling as below, one
+level) with their residuals computed in extended precision bound the eigenvalues of the whole matrix to
+~1e-7 1/s there, and the doubtful eigenvalues are replaced by the slow block's. Then the movement under
+random backward perturbations (:func:`_observed_errors`: clusters, where first order fails). Then the
+exact slow/fast decoupling of
 :mod:`lvmg_design.decouple` (Chang transformation, repeated while a fast group separates): each block
 has its own, much smaller norm, and the slow block's eigenvalues are accurate to its own bound
 (measured on that spec: ``−3.900e-10 ± 5e-11`` against ``−3.9e-10`` from 60-digit arithmetic on the
@@ -52,6 +59,9 @@ MAX_LEVELS = 4
 #: the fault this module exists for is an eigenvalue not even known to one digit (+5.5e-7 ± 1.4e-5).
 #: 1e-6: the network models' droop modes (±1e-5 on 80 1/s, 1.5e-7) stay as computed
 REL_RESOLVED = 1e-6
+#: a posteriori bounds (:func:`posterior_errors`) larger than this share of the distance to the nearest other
+#: slow eigenvalue decide nothing: first order holds only while the perturbation is small against that gap
+GAP_SHARE = 0.1
 
 
 def eigen_errors(A: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -131,6 +141,113 @@ def _observed_errors(A: np.ndarray, lam: np.ndarray) -> np.ndarray:
     return OBSERVED_SAFETY * moved
 
 
+def posterior_errors(A: np.ndarray, q: Any, lam: np.ndarray, ks, V: np.ndarray, Y: np.ndarray,
+                     H: np.ndarray) -> np.ndarray:
+    """A posteriori error bounds of slow eigenvalues ``lam[ks]`` of the decoupled block ``q.A`` as eigenvalues
+    of ``A`` (``inf`` where first order is not to be trusted).
+
+    ``q``: the exact slow/fast decoupling of ``A`` (:class:`lvmg_design.decouple.Qss` or the design evaluator's
+    own; attributes ``s``, ``f``, ``L``, ``A12``, ``A``), ``lam`` every eigenvalue of ``q.A`` (the gaps), ``V``,
+    ``Y`` the right and left eigenvectors of ``q.A`` of the modes ``ks`` (columns, ``Yᴴ·q.A = λ·Yᴴ``) and
+    ``H`` the fast part of the whole matrix's left eigenvectors (columns: ``H = −η`` with
+    ``ηᴴ·(λI − F) = −yᴴ·A12``).
+
+    With ``T = [[I, 0], [L, I]]`` the decoupling gives ``T⁻¹·A·T = [[A_s, A12], [R, F]]``, ``A_s = A11 + A12·L``,
+    ``R = A21 + A22·L − L·A_s`` (zero for the exact Riccati solution). The computed pair ``(λ, v)`` of ``A_s``
+    with residual ``r = A_s·v − λ·v`` makes ``λ`` an exact eigenvalue of ``T⁻¹·A·T + E``,
+    ``E = [[−r·vᴴ/‖v‖², 0], [−R, 0]]`` (block upper triangular, right vector ``[v; 0]``, left ``[y; η]``). The
+    eigenvalue of ``A`` is then ``λ − (yᴴ·r + ηᴴ·R·v)/(yᴴ·v)`` to first order (Golub & Van Loan, *Matrix
+    Computations*, 4th ed., §7.2.2), an expression that does not change under a diagonal scaling of the
+    states. Bounded by
+
+        ``e₁ = (|yᴴ·r| + |ηᴴ·R·v| + |y|ᵀ·ρ + |η|ᵀ·ρ_R) / |yᴴ·v|``
+
+    with ``ρ``, ``ρ_R`` the componentwise rounding of ``r`` and ``R·v``, which are computed in extended
+    precision (``numpy.longdouble``: the products of the stiff rows cancel, ~1e11 at 8 DGs, and in double their
+    rounding bound ``n·eps·|A|·|v|`` is ~1e-4 1/s where the residuals themselves are ~1e-7; where the platform's
+    ``longdouble`` is double, the bound is that of double and decides less often). The second-order term is
+    bounded by ``e₂²/gap`` with ``e₂`` the same bound in norms after LAPACK's balancing of ``A_s`` (``κ·‖E‖``)
+    and ``gap`` the distance to the nearest other slow eigenvalue; where ``e₂`` exceeds :data:`GAP_SHARE` of
+    ``gap`` (a cluster, a coalescence) first order does not hold: ``inf``.
+
+    Unlike :func:`eigen_errors` (a priori: ``κ·eps·‖A_b‖_F`` of a block whose norm the stiff rows keep
+    ~1e10), this measures how far the computed pair is from exact: on the droop modes of a 100-DG
+    network-dynamic bus ~1e-7 1/s against ±0.13-0.34 a priori.
+    """
+    import scipy.linalg as sla
+
+    ks = np.asarray(ks, int)
+    out = np.full(ks.size, np.inf)
+    if not ks.size:
+        return out
+    s, f = q.s, q.f
+    ld = np.longdouble
+    A11, A21, A22 = A[np.ix_(s, s)], A[np.ix_(f, s)], A[np.ix_(f, f)]
+    gamma = A.shape[0] * float(np.finfo(ld).eps)
+    gamma_d = A.shape[0] * EPS                       # the double products with the small residuals
+    mu = lam[ks]
+    # r = A_s·v − λv = A11·v + A12·(L·v) − λv and R·v = A21·v + A22·(L·v) − L·(A_s·v), in extended precision
+    Vx, Lx = V.astype(np.clongdouble), q.L.astype(ld)
+    LV = Lx @ Vx
+    AV = A11.astype(ld) @ Vx + q.A12.astype(ld) @ LV
+    Rs = (AV - Vx * mu.astype(np.clongdouble)[None, :]).astype(complex)
+    RV = (A21.astype(ld) @ Vx + A22.astype(ld) @ LV - Lx @ AV).astype(complex)
+    aV, aL, aA12 = np.abs(V), np.abs(q.L), np.abs(q.A12)
+    aLV = aL @ aV
+    aAV = np.abs(A11) @ aV + aA12 @ aLV
+    rho = gamma * (aAV + aV * np.abs(mu)[None, :])
+    rho_r = gamma * (np.abs(A21) @ aV + np.abs(A22) @ aLV + aL @ aAV)
+    den = np.abs(np.sum(Y.conj() * V, axis=0))
+    e1 = (np.abs(np.sum(Y.conj() * Rs, axis=0)) + np.abs(np.sum(H.conj() * RV, axis=0))
+          + np.sum(np.abs(Y) * (rho + gamma_d * np.abs(Rs)), axis=0)
+          + np.sum(np.abs(H) * (rho_r + gamma_d * np.abs(RV)), axis=0)) / den
+    _B, (dsc, _perm) = sla.matrix_balance(q.A, permute=False, separate=True)
+    nrm = np.linalg.norm
+    e2 = (nrm(Y * dsc[:, None], axis=0) * nrm((np.abs(Rs) + rho) / dsc[:, None], axis=0)
+          + nrm(H, axis=0) * nrm(np.abs(RV) + rho_r, axis=0)) / den
+    for j, k in enumerate(ks):
+        others = np.delete(lam, k)
+        gap = float(np.min(np.abs(others - lam[k]))) if others.size else np.inf
+        if e2[j] <= GAP_SHARE * gap:
+            out[j] = e1[j] + e2[j] ** 2 / gap
+    return out
+
+
+def _posterior(A: np.ndarray, lam: np.ndarray, err: np.ndarray, doubt: np.ndarray):
+    """``(lam, err)`` with the doubtful eigenvalues replaced by their partners in the slow block of the exact
+    slow/fast decoupling and their a posteriori bounds (:func:`posterior_errors`), or None (no decoupling, a
+    doubtful eigenvalue with no slow partner within its a priori bound)."""
+    import scipy.linalg as sla
+
+    from .decouple import qss_split
+
+    split = qss_split(A)
+    if split is None:
+        return None
+    _mask, q, _ls = split
+    try:
+        ls, Y, V = sla.eig(q.A, left=True, right=True)
+    except (np.linalg.LinAlgError, ValueError):
+        return None
+    idx = np.flatnonzero(doubt)
+    if idx.size > ls.size:
+        return None
+    ks = _match(lam[idx], ls)
+    if np.any(np.abs(lam[idx] - ls[ks]) > err[idx]):   # not the same eigenvalue (or a fast one)
+        return None
+    F, nf = q.F, q.f.sum()
+    H = np.empty((int(nf), ks.size), complex)
+    for j, k in enumerate(ks):               # H = (λI − F)⁻ᴴ·A12ᴴ·y (the fast part of the left vector)
+        try:
+            H[:, j] = np.linalg.solve((ls[k] * np.eye(nf) - F).conj().T, q.A12.conj().T @ Y[:, k])
+        except np.linalg.LinAlgError:
+            return None
+    e = posterior_errors(A, q, ls, ks, V[:, ks], Y[:, ks], H)
+    lam2, err2 = lam.copy(), err.copy()
+    lam2[idx], err2[idx] = ls[ks], e
+    return lam2, err2
+
+
 def _decoupled(A: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
     """Eigenvalues and error bounds from the repeated exact slow/fast decoupling, or ``None`` when no
     fast group separates (:func:`lvmg_design.decouple.qss_states`)."""
@@ -195,8 +312,11 @@ def resolve_modal(sm: Any, modal: Any, spec: Any, scenario: str = "") -> Any:
     """``modal`` (a :class:`~lvmg_design.modal.ModalResult` of ``sm.A_r``) with every verdict supported.
 
     Eigenvalues within their error bound of a decision boundary (:func:`boundary_distance` with the
-    spec's floors) are recomputed by the exact slow/fast decoupling; if that resolves every one, the
-    spectrum is taken from the decoupled blocks (a note says so), else
+    spec's floors) are taken, in this order, from the decoupled slow block with their a posteriori bounds
+    (:func:`posterior_errors`; the doubtful eigenvalues replaced, no note: they are the same eigenvalues,
+    computed more accurately), kept where random backward perturbations move them less than their distance
+    (:func:`_observed_errors`), or recomputed by the repeated exact slow/fast decoupling; if that resolves
+    every one, the spectrum is taken from the decoupled blocks (a note says so), else
     :class:`~lvmg_design.errors.IllConditioned` is raised.
 
     Raises
@@ -212,9 +332,16 @@ def resolve_modal(sm: Any, modal: Any, spec: Any, scenario: str = "") -> Any:
     sigma, zeta = float(c.min_decay_rate or 0.0), float(c.min_damping_ratio or 0.0)
     lam, err, weight = eigen_errors(A)
     doubt = _doubtful(lam, err, sigma, zeta)
-    if doubt.any():        # the first-order bound: a verdict it cannot support is tried a posteriori
-        err = np.where(doubt, np.minimum(err, _observed_errors(A, lam)), err)
-        doubt = _doubtful(lam, err, sigma, zeta)
+    if not doubt.any():
+        return modal
+    # the first-order bound cannot support a verdict: a posteriori, first the residuals of the decoupled slow
+    # block's pairs (accurate eigenvalues where the stiff rows make the whole matrix's inaccurate), then the
+    # movement under random backward perturbations (clusters, where the first order does not hold)
+    post = _posterior(A, lam, err, doubt)
+    if post is not None and not _doubtful(*post, sigma, zeta).any():
+        return _replaced_only(modal, lam[doubt], post[0][doubt])
+    err = np.where(doubt, np.minimum(err, _observed_errors(A, lam)), err)
+    doubt = _doubtful(lam, err, sigma, zeta)
     if not doubt.any():
         return modal
     where = f"scenario {scenario!r}: " if scenario else ""
@@ -236,6 +363,18 @@ def resolve_modal(sm: Any, modal: Any, spec: Any, scenario: str = "") -> Any:
         f"matrix norm {np.linalg.norm(A, 'fro'):.3g}): double precision cannot support a verdict; bring this "
         "parameter nearer the range of the others (the model's time scales span more than 16 digits resolve)",
         field=field)
+
+
+def _replaced_only(modal: Any, old: np.ndarray, new: np.ndarray) -> Any:
+    """``modal`` with the eigenvalues nearest ``old`` replaced by ``new`` (one to one; the rest as computed)."""
+    from .modal import ModalResult
+
+    reduced = [m for m in modal.eigenvalues if not m.structural]
+    j = _match(old, np.array([m.eigenvalue for m in reduced], complex))
+    out = list(reduced)
+    for i, k in enumerate(j):
+        out[k] = replace(reduced[k], eigenvalue=complex(new[i]))
+    return ModalResult.from_modes(out, modal.states, modal.notes)
 
 
 def _replaced(modal: Any, lam2: np.ndarray, note: str) -> Any:

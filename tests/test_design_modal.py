@@ -448,3 +448,71 @@ def test_proportional_design_on_the_modal_evaluator_equals_the_exact_bracketing(
         ref = worst_constraint(ppar.apply(pspec, np.array([k])), "network-dynamic", None).margin
         # the measures' agreement of test_evaluator_measure_equals_analyze
         assert measure[1]([k]) == pytest.approx(ref, abs=1e-4)
+
+
+def test_points_the_rows_call_inside_are_inside_for_the_verification():
+    """Points near a designed 8-DG bus (default config), the answer and small moves off it, many inside the
+    exact band: where the rows' error bounds support "every constraint met" (``Point.supported_meets``, which
+    lets the evidence and the polish skip the exact measure), the verification's measure (a fresh ``analyze``
+    in network-dynamic, its accuracy resolution included) gives a verdict -- not refused as ill-conditioned --
+    and meets them too, with the same margin within 1e-4; where the rows are violated, it is violated."""
+    from lvmg_design.design.modal.evaluator import EXACT_BAND
+
+    spec = bus(8)
+    par = problems.min_z_parametrisation(spec)
+    out = NlpOutcome(**modal.solve(spec, par, par.starts[1][1], "network-dynamic"))
+    assert out.success, out.return_status
+    ev = modal.ModalEvaluator(spec, par, "network-dynamic")
+    decided = 0
+    for d in (0.0, 1e-4, 1e-3, 3e-3):
+        for j in (None, 0, 3):
+            x = out.x * (1 + d) if j is None else out.x.copy()
+            if j is not None:
+                x[j] *= 1 + d
+            pt = ev.point(x, gradients=False)
+            ref = worst_constraint(par.apply(spec, x), "network-dynamic")
+            assert not ref.undecided
+            if pt.supported_meets():
+                # the measures' agreement (test_evaluator_measure_equals_analyze) bounds the difference
+                assert ref.margin >= 0 and -pt.worst == pytest.approx(ref.margin, abs=1e-4)
+                decided += abs(pt.worst) < EXACT_BAND
+            elif pt.worst > 0:
+                assert ref.margin < 0
+    assert decided >= 3                       # the band the bounds decide was exercised
+
+
+def test_a_verdict_on_the_floor_is_given_with_the_eigenvalue_to_its_a_posteriori_accuracy():
+    """An 8-DG bus scaled until its least damped droop mode sits ~1e-5 1/s inside the damping floor: the whole
+    matrix's eigenvalues there are known a priori to ~1.5e-2 1/s and move by ~3e-3 under backward perturbations
+    (measured), so neither supports a verdict; ``analyze`` (the verification's measure) still gives one, with
+    the binding eigenvalue equal to the one computed in 40 digits to 1e-6 1/s and the verdict that number gives
+    (the decoupled slow block's a posteriori bound, ``accuracy.posterior_errors``, 2e-7-6e-7 1/s here)."""
+    from scipy.optimize import brentq
+
+    from lvmg_design.analysis import analyze
+    from lvmg_design.constraints import evaluate
+    from lvmg_design.design.modal.evaluator import _slow_eig
+
+    spec = bus(8)
+    par = problems.min_z_parametrisation(spec)
+    ev = modal.ModalEvaluator(spec, par, "network-dynamic")
+    zeta = spec.constraints.min_damping_ratio
+    # the rows' worst value is the damping of that mode (relative, units of ζ_n = 0.1): -1e-6 puts it 1e-7 above
+    # the floor in ζ, ~1e-5 1/s from the sector's edge
+    v = brentq(lambda k: ev.point(np.full(8, k), gradients=False).worst + 1e-6, 1.5, 2.0, xtol=1e-14)
+    x = np.full(8, v)
+    s = ev.scenarios[0]
+    A = ev._linearise(s, x, s.u).A_r
+    modes = _slow_eig(s, A)
+    k = int(np.argmin(np.where(modes.lam.imag > 0, -modes.lam.real / np.abs(modes.lam), np.inf)))
+    _vl, vr = modes.vectors([k])
+    true = _true_eigenvalue(A, modes.lam[k], vr[:, 0])
+    res = analyze(par.apply(spec, x), model="network-dynamic", participation=False).scenarios[0]
+    got = [m.eigenvalue for m in res.modal.eigenvalues if not m.structural]
+    near = got[int(np.argmin(np.abs(np.array(got) - true)))]
+    # the a posteriori bound (≤ 6e-7) plus the 40-digit reference's own error (~1e-30)
+    assert abs(near - true) < 1e-6, (near, true)
+    chk = evaluate(res, spec.constraints, spec.system.E_s, spec.system.w_s)
+    true_zeta = -true.real / abs(true)
+    assert true_zeta - zeta > 5e-8                       # the mode is truly inside, by about 1e-7 in ζ
+    assert chk.margins["damping (-)"] == pytest.approx(true_zeta - zeta, abs=1e-8)

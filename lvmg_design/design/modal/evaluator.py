@@ -7,7 +7,8 @@ operating points for the design driver's evidence (:meth:`ModalEvaluator.worst`,
 (Longer than the ~600 lines of the package's rule: the rows, their lazy first-order data and the exact
 measure share the per-scenario CasADi functions and warm starts of one :class:`ModalEvaluator`; the exact
 measure, ``worst``/``_worst``/``_class_state_matrix``, is the part to move out when it next grows; the rows'
-error bounds are in :mod:`lvmg_design.design.modal.bounds`.)
+error bounds are in :mod:`lvmg_design.design.modal.bounds`, the slow modes and their decoupling in
+:mod:`lvmg_design.design.modal.slow`.)
 """
 
 from __future__ import annotations
@@ -18,7 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .bounds import supported_breach
+from .bounds import supported_breach, supported_meets
+from .slow import _eig_batch, _slow_eig
 
 #: rows whose gradient is computed: relative value above ``−WINDOW`` (the SQP uses every row: ``inf``)
 WINDOW = 0.6
@@ -176,6 +178,7 @@ class Point:
     pending: list = None  # [(rows of one scenario, mode index -> Row, gradients())] not yet computed
     window_size: float = WINDOW
     breaches: list = None  # per scenario with a violated row: breach() -> True where the arithmetic supports one
+    meets: list = None     # per scenario: meets() -> True where the arithmetic supports that every row is met
     _window: list = None
     _clusters: list = None
 
@@ -210,6 +213,11 @@ class Point:
         (:func:`lvmg_design.design.modal.bounds.supported_breach`): the point breaks a constraint of the whole
         matrix too."""
         return any(b() for b in self.breaches or ())
+
+    def supported_meets(self) -> bool:
+        """Every scenario meets every constraint by more than its rows' error bounds allow to doubt, within the
+        voltage band (:func:`lvmg_design.design.modal.bounds.supported_meets`): the whole matrix meets them too."""
+        return bool(self.meets) and all(m() for m in self.meets)
 
 
 class ModalEvaluator:
@@ -290,6 +298,7 @@ class ModalEvaluator:
         self.window = WINDOW
         self.target = TARGET
         self._exact: dict[bytes, tuple] = {}
+        self._margins: dict[bytes, float | None] = {}
 
     # -- one scenario ---------------------------------------------------------------------------------
     def _power_flow(self, s: _Scenario, x: np.ndarray, u0: np.ndarray):
@@ -393,6 +402,8 @@ class ModalEvaluator:
 
         out["gradients"] = clusters
         out["breach"] = lambda: supported_breach(lin.A_r, modes, rows, n_coupled, c)
+        out["meets"] = lambda: (self._in_band(s, u)
+                                and supported_meets(lin.A_r, modes, rows, n_coupled, c, EXACT_BAND))
         if gradients:
             out["clusters"] = clusters()
         return out
@@ -495,7 +506,7 @@ class ModalEvaluator:
         self.evaluations += 1
         x = np.asarray(x, float)
         f, df = self.f_fun(x)
-        rows, pending, new_us, breaches = [], [], {}, []
+        rows, pending, new_us, breaches, meets = [], [], {}, [], []
         for s in self.scenarios:
             u0 = (us or {}).get(s.name, s.u)
             res = self._scenario(s, x, u0, False)
@@ -513,9 +524,10 @@ class ModalEvaluator:
                 pending.append((mine, row_of, res["gradients"]))
             if "breach" in res and any(r.value > 0 for r in mine):
                 breaches.append(res["breach"])
+            meets.append(res.get("meets", lambda: False))
         worst = max((r.value for r in rows), default=-math.inf)
         pt = Point(x, float(f), np.asarray(df, float).ravel(), rows, worst, new_us, time.perf_counter() - t0,
-                   pending, self.window, breaches)
+                   pending, self.window, breaches, meets)
         if not gradients:
             pt._clusters, pt._window = [], []
         return pt
@@ -547,21 +559,14 @@ class ModalEvaluator:
         from ...errors import IllConditioned, SolverFailure
         from ...linear import StateMatrix
         from ...modal import ModalResult, analyse
-        from ...safety import VOLTAGE_BAND, check_spectrum
+        from ...safety import check_spectrum
 
         c, sysm = self.c, self.spec.system
         worst = (math.inf, "", "", math.nan)
         for s in self.scenarios:
             lin = self._linearise(s, x, s.u)
-            if lin is not None:
-                lp = s.lay_pf
-                N, K = lp.N, lp.K
-                u = lin.u
-                v = np.hypot(u[2 * N + 1:2 * N + 1 + K], np.concatenate([[0.0], u[2 * N + 1 + K:2 * N + 2 * K]]))
-                lo, hi = VOLTAGE_BAND            # safety.check_operating_point: no verdict outside the band
-                if not (np.all((lo * sysm.nominal_voltage <= u[:N]) & (u[:N] <= hi * sysm.nominal_voltage))
-                        and np.all((lo * sysm.nominal_voltage <= v) & (v <= hi * sysm.nominal_voltage))):
-                    lin = None
+            if lin is not None and not self._in_band(s, lin.u):
+                lin = None
             if lin is None:
                 return (-math.inf, "operating point (no power-flow solution within the voltage band)", s.name,
                         math.nan)
@@ -585,6 +590,17 @@ class ModalEvaluator:
                     worst = (rel, _FIELD_OF[k], s.name, _reached(k, chk, md))
         return worst
 
+    def _in_band(self, s: _Scenario, u: np.ndarray) -> bool:
+        """The DG and node voltages of the power-flow solution ``u`` lie within
+        :data:`lvmg_design.safety.VOLTAGE_BAND` (``safety.check_operating_point``: no verdict outside it)."""
+        from ...safety import VOLTAGE_BAND
+
+        lp = s.lay_pf
+        N, K = lp.N, lp.K
+        v = np.hypot(u[2 * N + 1:2 * N + 1 + K], np.concatenate([[0.0], u[2 * N + 1 + K:2 * N + 2 * K]]))
+        lo, hi = (b * self.spec.system.nominal_voltage for b in VOLTAGE_BAND)
+        return bool(np.all((lo <= u[:N]) & (u[:N] <= hi)) and np.all((lo <= v) & (v <= hi)))
+
     def _class_state_matrix(self, s: _Scenario, sm, u: np.ndarray, x: np.ndarray):
         """:class:`lvmg_design.models.network_fleet.NetworkFleetStateMatrix` of the class network at ``u``."""
         from ...models.network_fleet import DifferentialBlock, NetworkFleetStateMatrix
@@ -606,14 +622,29 @@ class ModalEvaluator:
         decide its sign alone (they agree with the whole matrix's eigenvalues to ~1e-3 relative: module
         docstring of :func:`solve`); nearer, a violated row whose eigenvalue's error bound supports the
         violation (:meth:`Point.supported_breach`) decides it too (the 1 % steps of the evidence: measured at
-        50 DGs, 12 of 50 steps fell in the band, 0.62 s each in the exact measure against ~0.07 s); otherwise
-        the exact measure of :meth:`worst` is returned."""
+        50 DGs, 12 of 50 steps fell in the band, 0.62 s each in the exact measure against ~0.07 s), and so does
+        a point whose rows all meet their floors by more than their bounds allow to doubt, within the voltage
+        band (:meth:`Point.supported_meets`: the feasible side of the polish and the brackets); otherwise the
+        exact measure of :meth:`worst` is returned.
+
+        Remembered per ``x`` (as the exact measure is): the rows' values depend on the warm starts of the power
+        flow and the decoupling by ~1e-8 of a natural size (measured on the 4-DG bus, within the bounds), and a
+        search that compares a point with its target twice must get the same answer."""
         x = np.asarray(x, float)
+        key = x.tobytes()
+        if key in self._margins:
+            return self._margins[key]
         pt = self.point(x, gradients=False)
-        if pt is not None and (abs(pt.worst) > EXACT_BAND or (pt.worst > 0 and pt.supported_breach())):
-            return -pt.worst
-        w = self.worst(x)[0]
-        return None if w == -math.inf else w
+        if pt is not None and (abs(pt.worst) > EXACT_BAND or (pt.worst > 0 and pt.supported_breach())
+                               or (pt.worst <= 0 and pt.supported_meets())):
+            m = -pt.worst
+        else:
+            w = self.worst(x)[0]
+            m = None if w == -math.inf else w
+        if len(self._margins) > 256:
+            self._margins.clear()
+        self._margins[key] = m
+        return m
 
     def accept(self, pt: Point) -> None:
         """Warm start of the next power flows from this point."""
@@ -628,140 +659,6 @@ def _reached(key: str, chk, md) -> float:
     if key == "damping (-)":
         return float(chk.critical["damping_ratio"])
     return -max(m.re for m in md.modes)
-
-
-@dataclass
-class _Decoupled:
-    A: np.ndarray
-    F: np.ndarray
-    L: np.ndarray
-    A12: np.ndarray
-    s: np.ndarray
-    f: np.ndarray
-    converged: bool
-
-
-def _decouple(A: np.ndarray, fast: np.ndarray, L0: np.ndarray | None) -> _Decoupled:
-    """The decoupling of :class:`lvmg_design.decouple.Qss` (the same Riccati fixed point
-    ``L ← A22⁻¹·(L·A_s − A21)``), started from the previous design point's ``L`` where its shape fits
-    (one or two steps instead of several from the quasi-steady state ``−A22⁻¹·A21``)."""
-    import scipy.linalg as sla
-
-    from ...decouple import Qss
-
-    f, sl = fast, ~fast
-    A11, A12 = A[np.ix_(sl, sl)], A[np.ix_(sl, f)]
-    A21, A22 = A[np.ix_(f, sl)], A[np.ix_(f, f)]
-    lu = sla.lu_factor(A22)
-    L = L0 if L0 is not None and L0.shape == A21.shape else -sla.lu_solve(lu, A21)
-    converged = False
-    for _ in range(Qss.MAX_STEPS):
-        L_new = sla.lu_solve(lu, L @ (A11 + A12 @ L) - A21)
-        change = np.max(np.abs(L_new - L)) / max(np.max(np.abs(L_new)), 1e-300)
-        L = L_new
-        if change <= Qss.TOL:
-            converged = True
-            break
-    return _Decoupled(A11 + A12 @ L, A22 - L @ A12, L, A12, sl, f, converged)
-
-
-#: shares this close to :data:`lvmg_design.constraints.DROOP_SHARE` are taken from the whole matrix's
-#: eigenvectors: the slow block's own ones leave out the fast states' participation, measured ≤ 4e-6 (10-DG
-#: feeder; 1e-7 on the 20-DG bus), so farther than this band their selection is the same
-SHARE_BAND = 1e-2
-
-
-class _SlowModes:
-    """The slow modes of ``A_r`` (:func:`_slow_eig`): ``lam``, the droop ``share`` of each, and the right and
-    left eigenvectors of the whole ``A_r`` (columns, ``vlᴴ·A_r = λ·vlᴴ``) built on demand for chosen modes
-    (:meth:`vectors`: the rows' gradients need them for the modes near their floor only)."""
-
-    def __init__(self, lam, yl, vs, q, droop):
-        from ...constraints import DROOP_SHARE, droop_shares
-
-        self.lam, self.yl, self.vs, self.q = lam, yl, vs, q
-        self._UF = None
-        if q is None:                       # no decoupling: yl, vs are the whole matrix's
-            self.share = droop_shares(yl, vs, droop)
-            return
-        self.share = droop_shares(yl, vs, droop[q.s])
-        near = np.flatnonzero(np.abs(self.share - DROOP_SHARE) < SHARE_BAND)
-        if near.size:                       # on the threshold: the whole matrix's participation decides
-            vl, vr = self.vectors(near)
-            self.share[near] = droop_shares(vl, vr, droop)
-
-    def vectors(self, ks) -> tuple[np.ndarray, np.ndarray]:
-        """``(vl, vr)`` of the whole ``A_r`` for the modes ``ks``: ``v = [v_s; L·v_s]`` and
-        ``yᴴ = [y_sᴴ + ηᴴ·L, −ηᴴ]`` with ``ηᴴ·(λI − F) = −y_sᴴ·A12`` (one eigen-decomposition of the fast block
-        ``F`` per point, on first use)."""
-        ks = np.asarray(ks, int)
-        q, lam, yl, vs = self.q, self.lam[ks], self.yl[:, ks], self.vs[:, ks]
-        if q is None:
-            return yl, vs
-        if self._UF is None:
-            phi, U = np.linalg.eig(q.F)
-            self._UF = (phi, U, np.linalg.inv(U))
-        phi, U, Ui = self._UF
-        n = q.s.size
-        vr = np.zeros((n, ks.size), complex)
-        vr[q.s] = vs
-        vr[q.f] = q.L @ vs
-        Z = (yl.conj().T @ q.A12) @ U                        # K × nf
-        eta_h = -(Z / (lam[:, None] - phi[None, :])) @ Ui    # rows ηᴴ
-        vl = np.zeros((n, ks.size), complex)
-        vl[q.s] = yl + (eta_h @ q.L).conj().T
-        vl[q.f] = -eta_h.conj().T
-        return vl, vr
-
-
-def _slow_eig(s: _Scenario, A_r: np.ndarray) -> _SlowModes:
-    """The eigenvalues of ``A_r`` with their droop shares and (on demand) left and right eigenvectors, the very
-    fast states decoupled exactly first (:class:`lvmg_design.decouple.Qss`, chosen once per scenario by
-    :func:`lvmg_design.decouple.qss_states`): a dense eigen-decomposition of the stiff network-dynamic matrix
-    has a backward error ``~1e-16·‖A‖`` that moves the droop modes by ~1e-3 1/s (measured on the 5-DG bus),
-    the decoupled slow block has them to its own precision. Only the slow modes are returned (the fast ones,
-    beyond the cut of ``qss_states`` above 1e8 1/s, are far from any floor); their eigenvectors of ``A_r``
-    are those of :meth:`_SlowModes.vectors`.
-    """
-    import scipy.linalg as sla
-
-    from ...decouple import qss_states
-
-    q = None
-    if not s.fast_chosen or s.fast is not None:
-        if not s.fast_chosen:
-            s.fast, s.fast_chosen = qss_states(A_r), True
-        if s.fast is not None:
-            try:
-                q = _decouple(A_r, s.fast, s.L)
-            except (np.linalg.LinAlgError, ValueError):
-                q = None
-            if q is not None and not q.converged:
-                q = None
-            if q is None:                       # the split moved: choose it again here
-                s.fast, s.L = qss_states(A_r), None
-                if s.fast is not None:
-                    q = _decouple(A_r, s.fast, None)
-                    q = q if q.converged else None
-    if q is None:
-        lam, vl, vr = sla.eig(A_r, left=True, right=True)
-        return _SlowModes(lam, vl, vr, None, s.droop)
-    s.L = q.L
-    lam, yl, vs = sla.eig(q.A, left=True, right=True)
-    return _SlowModes(lam, yl, vs, q, s.droop)
-
-
-def _eig_batch(mats: list) -> list:
-    """``[(λ, vl, vr)]`` of small dense blocks (columns, ``vlᴴ·A = λ·vlᴴ``, ``vlᴴ·vr = I``), the blocks of one
-    size in one stacked LAPACK call: the left eigenvectors are the rows of ``vr⁻¹`` (simple eigenvalues)."""
-    out: list = [None] * len(mats)
-    for n in sorted({M.shape[0] for M in mats}):
-        idx = [i for i, M in enumerate(mats) if M.shape[0] == n]
-        lam, V = np.linalg.eig(np.stack([mats[i] for i in idx]))
-        Yh = np.linalg.inv(V)
-        for b, i in enumerate(idx):
-            out[i] = (lam[b], Yh[b].conj().T, V[b])
-    return out
 
 
 def mode_rows(lam: np.ndarray, c, damped) -> list[tuple[str, float, int]]:

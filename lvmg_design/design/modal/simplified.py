@@ -71,6 +71,7 @@ class SimplifiedModalEvaluator(ModalEvaluator):
         self.window = WINDOW
         self.target = TARGET
         self._exact: dict[bytes, tuple] = {}
+        self._margins: dict[bytes, float | None] = {}
 
     def _equilibrium(self, s: _Scenario, x: np.ndarray, u0: np.ndarray):
         """``(u, du/dx)`` of (A4) by the damped Newton of :func:`lvmg_design.newton.damped_newton` from ``u0``
