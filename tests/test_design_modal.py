@@ -516,3 +516,41 @@ def test_a_verdict_on_the_floor_is_given_with_the_eigenvalue_to_its_a_posteriori
     true_zeta = -true.real / abs(true)
     assert true_zeta - zeta > 5e-8                       # the mode is truly inside, by about 1e-7 in ζ
     assert chk.margins["damping (-)"] == pytest.approx(true_zeta - zeta, abs=1e-8)
+
+
+@pytest.mark.parametrize("command", ["min-Z", "max-droop"])
+def test_a_round_ending_just_outside_is_brought_inside_along_its_ray(command):
+    """A round's end a hair outside the rows (SLSQP at its iteration limit on coalescing modes) is moved along
+    its ray onto a point with every row inside and nearly the same objective, for max-droop (negative
+    objective: the gains down) as for min-Z (the couplings up). Measured on the 50-DG max-droop bus: a round
+    ending 8.8 % better and 9e-6 outside was dropped before, the answer 1.0009 instead of 1.0905."""
+    import lvmg_design.design.modal.optimise as op
+
+    spec = bus(4, design={"max_droop": {"proportional": False}} if command == "max-droop" else None)
+    par = (problems.min_z_parametrisation(spec) if command == "min-Z"
+           else problems.max_droop_parametrisation(spec))
+    ev = modal.ModalEvaluator(spec, par, "network-dynamic")
+    lbx, ubx = np.asarray(par.lbx, float), np.asarray(par.ubx, float)
+    # the common factor where the worst row is 1e-6 outside (the ray's boundary, brentq on the rows)
+    from scipy.optimize import brentq
+
+    def worst(k):
+        return ev.point(np.full(4, k), gradients=False).worst - 1e-6
+
+    k = brentq(worst, *((0.8, 3.0) if command == "min-Z" else (0.3, 3.0)), xtol=1e-14)
+    x = np.full(4, k)
+    pt = ev.point(x, gradients=False)
+    assert 0 < pt.worst < 2e-6
+    seen = []
+
+    def at(xv):
+        p = ev.point(xv, gradients=False)
+        seen.append(p)
+        return p
+
+    op._restore(ev, at, x, pt, lbx, ubx, par.better_down)
+    inside = [p for p in seen if p is not None and p.worst <= -0.5 * ev.target]
+    assert inside, [p.worst for p in seen]
+    # the first move that brings it inside costs at most 10 t of the objective, t ≤ 1e-3 here (the row moves by
+    # ~1e-3 per 1e-3 of the ray)
+    assert abs(inside[0].f - pt.f) <= 1e-2 * abs(pt.f)

@@ -140,7 +140,7 @@ def _restore(ev: ModalEvaluator, at, x: np.ndarray, pt: Point, lbx, ubx, better_
     for t in RESTORE:
         xt = np.clip(x * (1 + t) if better_down else x * (1 - t), lbx, ubx)
         p = at(xt)
-        if p is None or p.f >= f0 * (1 + 10 * t) + 1e-12:
+        if p is None or p.f >= f0 + 10 * t * abs(f0) + 1e-12:     # the move costs more than 10 t of the objective
             return
         if p.worst <= -0.5 * ev.target:
             return
