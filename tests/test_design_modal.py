@@ -554,3 +554,23 @@ def test_a_round_ending_just_outside_is_brought_inside_along_its_ray(command):
     # the first move that brings it inside costs at most 10 t of the objective, t ≤ 1e-3 here (the row moves by
     # ~1e-3 per 1e-3 of the ray)
     assert abs(inside[0].f - pt.f) <= 1e-2 * abs(pt.f)
+
+
+def test_common_scale_the_per_dg_answer_beats_is_reported_unverified_and_feasible():
+    """Per-DG min-Z of a 6-DG bus (default config) beats the common scale: the comparison reports the bracketed
+    common scale without its verification (it could not replace the answer), flagged as such, and that value is
+    feasible for a fresh ``analyze`` while 1 % below it is not (the bracket's boundary), and it verifies after at
+    most the retreat's largest step (1e-3)."""
+    from lvmg_design.design import min_z
+
+    spec = bus(6)
+    r = min_z(spec, sdp=False)
+    assert r.status == "solved", r.warnings
+    cmp_ = r.optimality["common_scale_comparison"]
+    assert cmp_["per_dg"] < cmp_["common_scale"] and cmp_["common_scale_verified"] is False
+    cspec = spec.edited(lambda d: d["design"]["min_Z"].update(common_scale=True))
+    cpar = problems.min_z_parametrisation(cspec)
+    s = cmp_["common_scale"]
+    assert worst_constraint(cpar.apply(cspec, np.array([s])), "network-dynamic").margin >= 0
+    assert worst_constraint(cpar.apply(cspec, np.array([0.99 * s])), "network-dynamic").margin < 0
+    assert verify(cpar.apply(cspec, np.array([s * (1 + 1e-3)])), "network-dynamic", sdp=False).passed

@@ -119,7 +119,10 @@ def not_worse_than_common_scale(spec: Spec, result: DesignResult, model, equilib
     The common scale (every varied coupling × s) is a special case of the per-DG problem; its
     answer (by bracketing, in the verification model) is compared with the per-DG objective
     ``Σ Z_i / Σ Z_i⁰``, which equals ``s`` for it. Where the per-DG answer is worse (a local
-    minimum, or a stopped solver), the common-scale design is returned with a warning.
+    minimum, or a stopped solver), the common-scale design is returned with a warning. The common scale is
+    verified (retreat and certificate) only where it could be returned: where its bracketed value, the best it
+    can be, does not beat the per-DG answer, the comparison reports that value (the feasible end of the bracket
+    on the verification model's measure) with ``common_scale_verified: false``.
     """
     try:
         common_spec = spec.edited(lambda data: data["design"]["min_Z"].update(common_scale=True))
@@ -138,15 +141,24 @@ def not_worse_than_common_scale(spec: Spec, result: DesignResult, model, equilib
         b = boundary(rows, start, lo, hi, better_down=above, target=TARGET_MARGIN, rtol=1e-6)
         if b.value is not None and not b.at_bound:
             start, step = b.value, ROWS_STEP
-    st = one_parameter_stage(Problem(common_spec, "min-Z", par, equilibrium, sdp, None, "auto",
-                                     measure=None if cs is None else (lambda x: cs(x[0]))), vm, start, step)
     w_n = spec.system.nominal_frequency
     names = varied_names(spec, "min-Z")
     Z0 = sum(abs(d.coupling.impedance(w_n)) for d in spec.dgs if d.name in names)
     Z_per = sum(d["Z"] for d in result.dgs if d["name"] in names)
     obj_per = Z_per / Z0 if result.ok else None      # no verified per-DG design: the common scale is the answer
-    compare = {"common_scale": float(st.x[0]) if st.verified else None, "per_dg": obj_per,
-               "seconds": st.solver.seconds}
+
+    def needed(s: float) -> bool:
+        # the retreat only moves the bracketed scale up (worse): a bracketed scale that does not beat the per-DG
+        # answer cannot replace it retreated either, and its verification (~7 s at 100 DGs, 2-4 tries of the
+        # Lyapunov certificate on the boundary) decides nothing
+        return obj_per is None or s < obj_per * (1 - COMMON_SCALE_SLACK)
+
+    st = one_parameter_stage(Problem(common_spec, "min-Z", par, equilibrium, sdp, None, "auto",
+                                     measure=None if cs is None else (lambda x: cs(x[0]))), vm, start, step,
+                             needed=needed)
+    bracketed = st.x is not None and st.converged and not st.verified and not needed(float(st.x[0]))
+    compare = {"common_scale": float(st.x[0]) if st.verified or bracketed else None, "per_dg": obj_per,
+               "seconds": st.solver.seconds, "common_scale_verified": bool(st.verified)}
     opt = dict(result.optimality or {})
     opt["common_scale_comparison"] = compare
     if st.verified and (obj_per is None or float(st.x[0]) < obj_per * (1 - COMMON_SCALE_SLACK)):

@@ -236,10 +236,14 @@ def with_modal_measure(ev: SpecEvaluator) -> SpecEvaluator:
 # -- one parameter ----------------------------------------------------------------------------
 
 
-def one_parameter_stage(p: Problem, model: str, start: float, step: float | None = None) -> Stage:
+def one_parameter_stage(p: Problem, model: str, start: float, step: float | None = None,
+                        needed: Callable[[float], bool] | None = None) -> Stage:
     """Bracketing of the one design parameter in ``model`` (common scale, proportional droop); ``step``: the
     geometric step of the bracket search from ``start`` (default :data:`lvmg_design.design.search.STEP`; a
-    small one where ``start`` is known to lie near the boundary)."""
+    small one where ``start`` is known to lie near the boundary). ``needed(value)``: whether the bracketed
+    answer must be verified (a comparison whose outcome that answer, retreated or not, cannot change skips
+    the retreat and its verifications: the stage is then not ``verified``, its ``x`` the feasible end of the
+    bracket)."""
     name, lo, hi, above = p.par.one_parameter
     ev = p.evaluator(model)
     b = boundary(ev.scalar(), float(start), lo, hi, better_down=above, target=TARGET_MARGIN,
@@ -255,6 +259,9 @@ def one_parameter_stage(p: Problem, model: str, start: float, step: float | None
     br = BracketResult(answer=b.value, root=None if b.at_bound else b.root, at_bound=b.at_bound,
                        relative_difference=rel, tolerance=1e-6, seconds=b.seconds, evaluations=b.evaluations,
                        note=b.note or "the answer is the feasible end of the brentq bracket", agrees=True)
+    if needed is not None and not needed(b.value):
+        return Stage(model, ev.method, np.array([b.value]), ev.spec_at([b.value]), True, False, solver, boundary=b,
+                     source="bracketing")
     # round-off at the boundary: step to the feasible side
     r = retreat(lambda t: np.array([min(max(b.value * (1 + t) if above else b.value * (1 - t), lo), hi)]),
                 lambda x: ev.verify(x, bracket=br))
