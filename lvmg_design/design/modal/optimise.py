@@ -46,12 +46,13 @@ class ModalOutcome:
 
 #: SLSQP rounds, iterations per round and the first trust box (relative)
 SQP_ROUNDS = 40
-SQP_ROUND_ITER = 60
-#: ... per round of a min-Z design (couplings down). Measured on the bench's bus fleet (same session, 30 against
-#: 60): 8/12/16/20/24/32/50 DGs 2.7/3.4/7.3/9.1/12.1/23.1/36.3 s against 6.1/6.5/10.8/11.0/23.6/44.7/45.3 s, the
-#: answer better at five of the seven sizes (16 DGs ΣZ/ΣZ⁰ 0.9577 against 0.9748) and worse by at most 0.12 %
-#: at two; for max-droop 30 was no faster (34.9 s against 34.6 s over 8-20 DGs) and 1-2 % worse at 8 and 12 DGs
-SQP_ROUND_ITER_MIN_Z = 30
+#: ... iterations per round, both problems. Measured on the bench's bus fleet (same session, 30 against 60): min-Z
+#: at 8/12/16/20/24/32/50 DGs 2.7/3.4/7.3/9.1/12.1/23.1/36.3 s against 6.1/6.5/10.8/11.0/23.6/44.7/45.3 s, the
+#: answer better at five of the seven sizes (16 DGs ΣZ/ΣZ⁰ 0.9577 against 0.9748) and worse by at most 0.12 % at
+#: two; max-droop (once its rounds' ends were restored onto the rows, :func:`_restore`) at 8/12/16/20/24/32/50 DGs
+#: 3.0/4.7/10.0/6.8/14.2/22.4/55.6 s against 2.3/6.7/12.4/16.4/22.1/29.1/80.9 s, mean m/m⁰ better at 20 and 50
+#: DGs (1.0998 against 1.0701, 1.0932 against 1.0904), equal at 8 and 12, worse by at most 0.23 % at 16, 24, 32
+SQP_ROUND_ITER = 30
 SQP_BOX = 0.3
 #: largest trust box (a factor 2 per round from a far start, e.g. the upper bounds; measured on the 5-DG bus:
 #: a box up to 4 ended in a local optimum 1 % worse, 0.9833 against 0.9735)
@@ -251,7 +252,7 @@ def optimise_sqp(ev: ModalEvaluator, x0: np.ndarray, max_iter: int = MAX_ITER, m
         return ModalOutcome(x0, False, "no operating point at the start", 0, ev.evaluations,
                             time.perf_counter() - t0, 0.0, {}, None, math.nan, 0)
     pb = _Problem(ev, sr, x0)
-    round_iter = SQP_ROUND_ITER_MIN_Z if par.better_down else SQP_ROUND_ITER
+    round_iter = SQP_ROUND_ITER
     delta, iters, status, success = SQP_BOX, 0, "round limit", False
     stalls = 0
     res = None
