@@ -399,7 +399,17 @@ def test_slow_eigenvalue_bounds_hold_against_extended_precision():
                 assert bounds[j] < 1e-6 * abs(modes.lam[k])
 
 
-def test_evidence_steps_decided_by_the_rows_agree_with_the_exact_measure():
+@pytest.fixture(scope="module")
+def designed8():
+    """``(spec, par, outcome)``: the modal per-DG min-Z design of the 8-DG bus (default config)."""
+    spec = bus(8)
+    par = problems.min_z_parametrisation(spec)
+    out = NlpOutcome(**modal.solve(spec, par, par.starts[1][1], "network-dynamic"))
+    assert out.success, out.return_status
+    return spec, par, out
+
+
+def test_evidence_steps_decided_by_the_rows_agree_with_the_exact_measure(designed8):
     """The 1 % steps of a designed 8-DG bus (default config): the margin the driver's evidence reads
     (:meth:`ModalEvaluator.margin`, the rows where the arithmetic supports their sign) has the sign of the
     exact measure of the verification on every step, and its value within 1e-4 (the measures' agreement,
@@ -407,10 +417,7 @@ def test_evidence_steps_decided_by_the_rows_agree_with_the_exact_measure():
     from lvmg_design.design.evidence import optimality_steps
     from lvmg_design.design.modal.evaluator import EXACT_BAND
 
-    spec = bus(8)
-    par = problems.min_z_parametrisation(spec)
-    out = NlpOutcome(**modal.solve(spec, par, par.starts[1][1], "network-dynamic"))
-    assert out.success, out.return_status
+    spec, par, out = designed8
     ev = modal.ModalEvaluator(spec, par, "network-dynamic")
     near = 0
     for _dg, xs in optimality_steps(par, out.x):
@@ -450,7 +457,7 @@ def test_proportional_design_on_the_modal_evaluator_equals_the_exact_bracketing(
         assert measure[1]([k]) == pytest.approx(ref, abs=1e-4)
 
 
-def test_points_the_rows_call_inside_are_inside_for_the_verification():
+def test_points_the_rows_call_inside_are_inside_for_the_verification(designed8):
     """Points near a designed 8-DG bus (default config), the answer and small moves off it, many inside the
     exact band: where the rows' error bounds support "every constraint met" (``Point.supported_meets``, which
     lets the evidence and the polish skip the exact measure), the verification's measure (a fresh ``analyze``
@@ -458,10 +465,7 @@ def test_points_the_rows_call_inside_are_inside_for_the_verification():
     and meets them too, with the same margin within 1e-4; where the rows are violated, it is violated."""
     from lvmg_design.design.modal.evaluator import EXACT_BAND
 
-    spec = bus(8)
-    par = problems.min_z_parametrisation(spec)
-    out = NlpOutcome(**modal.solve(spec, par, par.starts[1][1], "network-dynamic"))
-    assert out.success, out.return_status
+    spec, par, out = designed8
     ev = modal.ModalEvaluator(spec, par, "network-dynamic")
     decided = 0
     for d in (0.0, 1e-4, 1e-3, 3e-3):
