@@ -146,14 +146,13 @@ def test_route_takes_per_dg_designs_of_five_variables_on():
                        None) == ("simplified", None)
 
 
-@pytest.mark.parametrize("N", [5, 10])
+@pytest.mark.parametrize("N", [5, 10, 20])
 def test_default_config_design_is_verified_optimal_and_written(run_cli, tmp_path, N):
-    """Per-DG min-Z of 5 and 10 heterogeneous DGs in the default configuration (verification in network-dynamic):
-    no worse than the verified answer of the design path before (tests/data), ``--write-spec`` passes
-    ``check --model network-dynamic``, and a 1 % smaller coupling on any single DG breaks a constraint (19 s at
-    10 DGs). The 20-DG case, 20 identical DGs with coalescing droop modes, takes 78 s with its 21 checks (each
-    ``check`` resolves the coalescing modes' accuracy): benchmarks/bench_fleet_design.py ("identical min-Z 20")
-    runs it."""
+    """Per-DG min-Z of 5, 10 and 20 heterogeneous DGs in the default configuration (verification in
+    network-dynamic): no worse than the verified answer of the design path before (tests/data, recorded at 5
+    and 10 DGs), ``--write-spec`` passes ``check --model network-dynamic``, and a 1 % smaller coupling on any
+    single DG breaks a constraint (19 s at 10 DGs, 62 s at 20 with its 21 checks). 20 identical DGs with
+    coalescing droop modes: benchmarks/bench_fleet_design.py ("identical min-Z 20", 78 s with its checks)."""
     spec = bus(N)
     src = tmp_path / "fleet.yaml"
     src.write_text(yaml.safe_dump(spec.model_dump(by_alias=True, exclude_none=True)), encoding="utf-8")
@@ -164,8 +163,9 @@ def test_default_config_design_is_verified_optimal_and_written(run_cli, tmp_path
     assert r["status"] == "solved", r.get("warnings")
     Z0 = {d.name: abs(d.coupling.impedance(377.0)) for d in spec.dgs}
     obj = sum(d["Z"] for d in r["dgs"]) / sum(Z0.values())
-    ref = json.loads(DATA.read_text())[f"bus_fleet_{N}_min_z_per_dg"]["objective_sum_Z_over_sum_Z0"]
-    assert obj <= ref * (1 + 1e-9)
+    ref = json.loads(DATA.read_text()).get(f"bus_fleet_{N}_min_z_per_dg")
+    if ref is not None:                 # the path before the modal formulation was recorded at 5 and 10 DGs
+        assert obj <= ref["objective_sum_Z_over_sum_Z0"] * (1 + 1e-9)
     code, stdout, _ = run_cli("check", out, "--model", "network-dynamic", "--json")
     assert code == 0 and json.loads(stdout)["pass"] is True
     assert_each_smaller_coupling_fails(run_cli, tmp_path, yaml.safe_load(out.read_text(encoding="utf-8")),
