@@ -493,7 +493,9 @@ def optimality_lines(result: Any) -> list[str]:
             f"{k} {v:.3g}" for k, v in list(op["multipliers"].items())[:4]))
     cmp_ = op.get("common_scale_comparison")
     if cmp_ and cmp_.get("common_scale") is not None and cmp_.get("per_dg") is not None:
-        out.append(f"  per DG Σ Z/Σ Z⁰ = {cmp_['per_dg']:.6g} vs common scale {cmp_['common_scale']:.6g}")
+        how = ("" if cmp_.get("common_scale_verified", True) else
+               " (bracketed, not verified: it does not beat the per-DG answer, so it cannot replace it)")
+        out.append(f"  per DG Σ Z/Σ Z⁰ = {cmp_['per_dg']:.6g} vs common scale {cmp_['common_scale']:.6g}{how}")
     cmp_ = op.get("proportional_comparison")
     if cmp_ and cmp_.get("proportional") is not None and cmp_.get("per_dg") is not None:
         out.append(f"  per DG mean droop factor = {cmp_['per_dg']:.6g} vs proportional {cmp_['proportional']:.6g}")

@@ -572,6 +572,9 @@ def test_common_scale_the_per_dg_answer_beats_is_reported_unverified_and_feasibl
     assert r.status == "solved", r.warnings
     cmp_ = r.optimality["common_scale_comparison"]
     assert cmp_["per_dg"] < cmp_["common_scale"] and cmp_["common_scale_verified"] is False
+    from lvmg_design.text import design_text
+
+    assert "vs common scale" in design_text(r) and "not verified" in design_text(r)   # the output says so
     cspec = spec.edited(lambda d: d["design"]["min_Z"].update(common_scale=True))
     cpar = problems.min_z_parametrisation(cspec)
     s = cmp_["common_scale"]

@@ -232,7 +232,10 @@ def _optimality_table(op: dict):
              for k, v in op.get("multipliers", {}).items()]
     if "common_scale_comparison" in op:
         cmp_ = op["common_scale_comparison"]
-        rows.append({"DG": "common scale vs per DG (Σ Z/Σ Z⁰)", "relative margin after the step (-)":
+        label = "common scale vs per DG (Σ Z/Σ Z⁰)"
+        if cmp_.get("common_scale_verified") is False:
+            label += ", the common scale bracketed, not verified"
+        rows.append({"DG": label, "relative margin after the step (-)":
                      cmp_.get("common_scale"), "at bound": cmp_.get("per_dg")})
     return pd.DataFrame(rows)
 
