@@ -219,7 +219,7 @@ def _posterior(A: np.ndarray, lam: np.ndarray, err: np.ndarray, doubt: np.ndarra
     doubtful eigenvalue with no slow partner within its a priori bound)."""
     import scipy.linalg as sla
 
-    from .decouple import qss_split
+    from .decouple import fast_eig, qss_split, whole_vectors
 
     split = qss_split(A)
     if split is None:
@@ -235,14 +235,11 @@ def _posterior(A: np.ndarray, lam: np.ndarray, err: np.ndarray, doubt: np.ndarra
     ks = _match(lam[idx], ls)
     if np.any(np.abs(lam[idx] - ls[ks]) > err[idx]):   # not the same eigenvalue (or a fast one)
         return None
-    F, nf = q.F, q.f.sum()
-    H = np.empty((int(nf), ks.size), complex)
-    for j, k in enumerate(ks):               # H = (λI − F)⁻ᴴ·A12ᴴ·y (the fast part of the left vector)
-        try:
-            H[:, j] = np.linalg.solve((ls[k] * np.eye(nf) - F).conj().T, q.A12.conj().T @ Y[:, k])
-        except np.linalg.LinAlgError:
-            return None
-    e = posterior_errors(A, q, ls, ks, V[:, ks], Y[:, ks], H)
+    try:
+        vl, _vr = whole_vectors(q, ls[ks], Y[:, ks], V[:, ks], fast_eig(q.F))
+    except np.linalg.LinAlgError:
+        return None
+    e = posterior_errors(A, q, ls, ks, V[:, ks], Y[:, ks], vl[q.f])
     lam2, err2 = lam.copy(), err.copy()
     lam2[idx], err2[idx] = ls[ks], e
     return lam2, err2
@@ -339,7 +336,7 @@ def resolve_modal(sm: Any, modal: Any, spec: Any, scenario: str = "") -> Any:
     # movement under random backward perturbations (clusters, where the first order does not hold)
     post = _posterior(A, lam, err, doubt)
     if post is not None and not _doubtful(*post, sigma, zeta).any():
-        return _replaced_only(modal, lam[doubt], post[0][doubt])
+        return _replaced(modal, post[0][doubt], old=lam[doubt])
     err = np.where(doubt, np.minimum(err, _observed_errors(A, lam)), err)
     doubt = _doubtful(lam, err, sigma, zeta)
     if not doubt.any():
@@ -365,23 +362,19 @@ def resolve_modal(sm: Any, modal: Any, spec: Any, scenario: str = "") -> Any:
         field=field)
 
 
-def _replaced_only(modal: Any, old: np.ndarray, new: np.ndarray) -> Any:
-    """``modal`` with the eigenvalues nearest ``old`` replaced by ``new`` (one to one; the rest as computed)."""
+def _replaced(modal: Any, new: np.ndarray, note: str | None = None, old: np.ndarray | None = None) -> Any:
+    """``modal`` with its eigenvalues replaced by partners in ``new`` (participation kept), and ``note`` added where
+    given: every eigenvalue by its partner among ``new``, or with ``old``, the eigenvalue nearest each of ``old`` by
+    the ``new`` one at the same place (one to one; the rest as computed)."""
     from .modal import ModalResult
 
     reduced = [m for m in modal.eigenvalues if not m.structural]
-    j = _match(old, np.array([m.eigenvalue for m in reduced], complex))
+    red = np.array([m.eigenvalue for m in reduced], complex)
+    if old is None:
+        at, values = np.arange(red.size), new[_match(red, new)]
+    else:
+        at, values = _match(np.asarray(old, complex), red), new
     out = list(reduced)
-    for i, k in enumerate(j):
-        out[k] = replace(reduced[k], eigenvalue=complex(new[i]))
-    return ModalResult.from_modes(out, modal.states, modal.notes)
-
-
-def _replaced(modal: Any, lam2: np.ndarray, note: str) -> Any:
-    """``modal`` with every eigenvalue replaced by its partner among ``lam2`` (participation kept)."""
-    from .modal import ModalResult
-
-    reduced = [m for m in modal.eigenvalues if not m.structural]
-    j = _match(np.array([m.eigenvalue for m in reduced], complex), lam2)
-    new = [replace(m, eigenvalue=complex(lam2[k])) for m, k in zip(reduced, j, strict=True)]
-    return ModalResult.from_modes(new, modal.states, (*modal.notes, note))
+    for k, z in zip(at, values, strict=True):
+        out[k] = replace(reduced[k], eigenvalue=complex(z))
+    return ModalResult.from_modes(out, modal.states, modal.notes if note is None else (*modal.notes, note))

@@ -77,6 +77,30 @@ class Qss:
         return out
 
 
+def fast_eig(F: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(φ, U, U⁻¹)``: the eigen-decomposition of a decoupling's fast block ``F`` (for :func:`whole_vectors`)."""
+    phi, U = np.linalg.eig(F)
+    return phi, U, np.linalg.inv(U)
+
+
+def whole_vectors(q, lam: np.ndarray, yl: np.ndarray, vs: np.ndarray, fast) -> tuple[np.ndarray, np.ndarray]:
+    """``(vl, vr)``: the left and right eigenvectors of the whole matrix (columns, ``vlᴴ·A = λ·vlᴴ``) of the slow
+    block's pairs ``(lam, yl, vs)`` of the decoupling ``q`` (:class:`Qss` or one with its attributes ``s``, ``f``,
+    ``L``, ``A12``): ``v = [v_s; L·v_s]`` and ``yᴴ = [y_sᴴ + ηᴴ·L, −ηᴴ]`` with ``ηᴴ·(λI − F) = −y_sᴴ·A12``, solved
+    on ``fast`` = :func:`fast_eig` of ``F`` (one decomposition for any number of modes)."""
+    phi, U, Ui = fast
+    n = q.s.size
+    vr = np.zeros((n, lam.size), complex)
+    vr[q.s] = vs
+    vr[q.f] = q.L @ vs
+    Z = (yl.conj().T @ q.A12) @ U                        # K × nf
+    eta_h = -(Z / (lam[:, None] - phi[None, :])) @ Ui    # rows ηᴴ
+    vl = np.zeros((n, lam.size), complex)
+    vl[q.s] = yl + (eta_h @ q.L).conj().T
+    vl[q.f] = -eta_h.conj().T
+    return vl, vr
+
+
 def qss_states(A: np.ndarray) -> np.ndarray | None:
     """States to eliminate: those that carry the modes beyond a gap of ``|λ|`` above :data:`QSS_MIN` (1/s).
 

@@ -161,7 +161,7 @@ def not_worse_than_common_scale(spec: Spec, result: DesignResult, model, equilib
                "seconds": st.solver.seconds, "common_scale_verified": bool(st.verified)}
     opt = dict(result.optimality or {})
     opt["common_scale_comparison"] = compare
-    if st.verified and (obj_per is None or float(st.x[0]) < obj_per * (1 - COMMON_SCALE_SLACK)):
+    if st.verified and needed(float(st.x[0])):
         why = (f"the per-DG answer (Σ Z/Σ Z⁰ = {obj_per:.6g}) is worse than the common scale {float(st.x[0]):.6g}"
                if obj_per is not None else f"the per-DG design found none ({result.status}: {result.reason})")
         common = DesignResult(

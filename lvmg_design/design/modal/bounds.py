@@ -40,29 +40,30 @@ def eig_bounds(A_r: np.ndarray, modes, ks) -> np.ndarray:
     return posterior_errors(A_r, modes.q, modes.lam, ks, modes.vs[:, ks], modes.yl[:, ks], vl[modes.q.f])
 
 
+def _row_bounds(A_r: np.ndarray, modes, rows: list, c) -> list[float]:
+    """The error bound of each row ``(value, kind, mode)`` in the row's own units (:func:`eig_bounds` over the
+    margin's natural size, :func:`lvmg_design.constraints.margin_scale`): ``|δλ|/σ_n`` for decay,
+    ``|δλ|/(|λ|·ζ_n)`` for damping, since ``|dζ/dλ| ≤ 1/|λ|``."""
+    from ...constraints import margin_scale
+
+    ks = sorted({k for _v, _kind, k in rows})
+    bound = dict(zip(ks, eig_bounds(A_r, modes, ks), strict=True))
+    sig_n, zeta_n = margin_scale("decay (1/s)", c), margin_scale("damping (-)", c)
+    return [bound[k] / sig_n if kind == "decay" else bound[k] / (abs(modes.lam[k]) * zeta_n)
+            for _v, kind, k in rows]
+
+
 def supported_breach(A_r: np.ndarray, modes, rows: list, n_coupled: int, c) -> bool:
     """Some violated row (value > 0) of the coupled modes exceeds :data:`SUPPORT` times its error bound
-    (:func:`eig_bounds`, carried to the row: ``|δλ|/σ_n`` for decay, ``|δλ|/(|λ|·ζ_n)`` for damping, since
-    ``|dζ/dλ| ≤ 1/|λ|``). A damping row counts only where its mode's droop share is clear of the threshold by
-    1e-3 (the whole matrix classifies it the same) or the floor applies to every mode."""
+    (:func:`_row_bounds`). A damping row counts only where its mode's droop share is clear of the threshold by
+    :data:`SHARE_CLEAR` (the whole matrix classifies it the same) or the floor applies to every mode."""
     from ...constraints import DROOP_SHARE
 
-    cand = [(val, kind, k) for kind, val, k in rows if val > 0 and k < n_coupled]
-    if not cand or modes.q is None:
+    if modes.q is None:
         return False
-    ks = sorted({k for _v, _kind, k in cand})
-    bound = dict(zip(ks, eig_bounds(A_r, modes, ks), strict=True))
-    sig_n, zeta_n = max(c.min_decay_rate, 1.0), max(c.min_damping_ratio, 0.05)
-    for val, kind, k in cand:
-        if kind == "decay":
-            b = bound[k] / sig_n
-        elif c.damping_modes == "all" or abs(modes.share[k] - DROOP_SHARE) > 1e-3:
-            b = bound[k] / (abs(modes.lam[k]) * zeta_n)
-        else:
-            continue
-        if val > SUPPORT * b:
-            return True
-    return False
+    cand = [(val, kind, k) for kind, val, k in rows if val > 0 and k < n_coupled
+            and (kind == "decay" or c.damping_modes == "all" or abs(modes.share[k] - DROOP_SHARE) > SHARE_CLEAR)]
+    return any(val > SUPPORT * b for (val, _kind, _k), b in zip(cand, _row_bounds(A_r, modes, cand, c), strict=True))
 
 
 #: a mode's droop share this close to :data:`lvmg_design.constraints.DROOP_SHARE` may be classified the other way
@@ -80,25 +81,21 @@ def supported_meets(A_r: np.ndarray, modes, rows: list, n_coupled: int, c, band:
     decay floor by more than ``band``: the point meets the constraints of the whole matrix too. (Rows farther
     inside than ``band`` are decided by their values alone, :meth:`ModalEvaluator.margin`.) False where any
     row is violated, belongs to a class's differential block (no bound here) or its bound does not hold."""
-    from ...constraints import DROOP_SHARE
+    from ...constraints import DROOP_SHARE, margin_scale
 
     if modes.q is None or any(val > 0 for _kind, val, _k in rows):
         return False
     near = [(val, kind, k) for kind, val, k in rows if val > -band]
     if any(k >= n_coupled for _v, _kind, k in near):
         return False
-    sig_n, zeta_n = max(c.min_decay_rate, 1.0), max(c.min_damping_ratio, 0.05)
+    sig_n, zeta_n = margin_scale("decay (1/s)", c), margin_scale("damping (-)", c)
     lam = modes.lam
     if c.damping_modes != "all" and c.min_damping_ratio > 0:
         damp = (c.min_damping_ratio + lam.real / np.abs(lam)) / zeta_n
         unclear = (lam.imag < 0) & (damp > -band) & (np.abs(modes.share - DROOP_SHARE) <= SHARE_CLEAR)
         if unclear.any():
             return False
-    ks = sorted({k for _v, _kind, k in near})
-    bound = dict(zip(ks, eig_bounds(A_r, modes, ks), strict=True))
-    for val, kind, k in near:
-        b = bound[k] / sig_n if kind == "decay" else bound[k] / (abs(lam[k]) * zeta_n)
-        if not -val > SUPPORT * b:
-            return False
+    if not all(-val > SUPPORT * b for (val, _kind, _k), b in zip(near, _row_bounds(A_r, modes, near, c), strict=True)):
+        return False
     phi = modes.fast_eigenvalues()
     return bool(phi.size == 0 or np.max(phi.real + c.min_decay_rate) / sig_n < -band)

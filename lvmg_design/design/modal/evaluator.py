@@ -294,6 +294,11 @@ class ModalEvaluator:
             self.scenarios.append(_Scenario(sc.name, net, lay, lay_pf, Buffered(F_pf), pf_pats, pf_offs,
                                             Buffered(F_blk), blk_pats, blk_offs, Buffered(F_dblk), dpats[0], droop,
                                             0.5 * net.V_n, np.asarray(u0, float), diff=diffs, F_diff=F_diff))
+        self._fresh_state()
+
+    def _fresh_state(self) -> None:
+        """The state every evaluator starts with (its subclasses too): no design point yet, the first window and
+        target of the rows, empty memories of the exact measure and the margins."""
         self.evaluations = 0
         self.window = WINDOW
         self.target = TARGET

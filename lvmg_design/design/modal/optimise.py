@@ -252,7 +252,6 @@ def optimise_sqp(ev: ModalEvaluator, x0: np.ndarray, max_iter: int = MAX_ITER, m
         return ModalOutcome(x0, False, "no operating point at the start", 0, ev.evaluations,
                             time.perf_counter() - t0, 0.0, {}, None, math.nan, 0)
     pb = _Problem(ev, sr, x0)
-    round_iter = SQP_ROUND_ITER
     delta, iters, status, success = SQP_BOX, 0, "round limit", False
     stalls = 0
     res = None
@@ -276,7 +275,7 @@ def optimise_sqp(ev: ModalEvaluator, x0: np.ndarray, max_iter: int = MAX_ITER, m
             continue
         res = minimize(pb.fun, xb, jac=pb.jac, bounds=list(zip(lo, hi, strict=True)),
                        constraints=[{"type": "ineq", "fun": pb.cfun, "jac": pb.cjac}], method="SLSQP",
-                       options={"maxiter": round_iter, "ftol": 1e-12})
+                       options={"maxiter": SQP_ROUND_ITER, "ftol": 1e-12})
         iters += int(res.nit)
         xr = np.clip(res.x, lo, hi)
         ptr = pb.at(xr)

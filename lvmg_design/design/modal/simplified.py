@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .evaluator import TARGET, WINDOW, Buffered, Cluster, ModalEvaluator, _nz_function, _sparse, mode_rows
+from .evaluator import Buffered, Cluster, ModalEvaluator, _nz_function, _sparse, mode_rows
 
 
 @dataclass
@@ -67,11 +67,7 @@ class SimplifiedModalEvaluator(ModalEvaluator):
             N = len(spec.dgs)
             self.scenarios.append(_Scenario(sc.name, nu, F_r, F_A, F_dA, dpats[0], A.shape[0],
                                             0.5 * spec.system.nominal_voltage, N, np.asarray(sl.guess, float).ravel()))
-        self.evaluations = 0
-        self.window = WINDOW
-        self.target = TARGET
-        self._exact: dict[bytes, tuple] = {}
-        self._margins: dict[bytes, float | None] = {}
+        self._fresh_state()
 
     def _equilibrium(self, s: _Scenario, x: np.ndarray, u0: np.ndarray):
         """``(u, du/dx)`` of (A4) by the damped Newton of :func:`lvmg_design.newton.damped_newton` from ``u0``

@@ -73,9 +73,10 @@ class _SlowModes:
 
     def _fast(self):
         """``(φ, U, U⁻¹)``: the eigen-decomposition of the fast block ``F`` (once per point, on first use)."""
+        from ...decouple import fast_eig
+
         if self._UF is None:
-            phi, U = np.linalg.eig(self.q.F)
-            self._UF = (phi, U, np.linalg.inv(U))
+            self._UF = fast_eig(self.q.F)
         return self._UF
 
     def fast_eigenvalues(self) -> np.ndarray:
@@ -83,24 +84,14 @@ class _SlowModes:
         return np.zeros(0, complex) if self.q is None else self._fast()[0]
 
     def vectors(self, ks) -> tuple[np.ndarray, np.ndarray]:
-        """``(vl, vr)`` of the whole ``A_r`` for the modes ``ks``: ``v = [v_s; L·v_s]`` and
-        ``yᴴ = [y_sᴴ + ηᴴ·L, −ηᴴ]`` with ``ηᴴ·(λI − F) = −y_sᴴ·A12`` (one eigen-decomposition of the fast block
-        ``F`` per point, on first use)."""
+        """``(vl, vr)`` of the whole ``A_r`` for the modes ``ks`` (:func:`lvmg_design.decouple.whole_vectors`; the
+        fast block's eigen-decomposition once per point, on first use)."""
+        from ...decouple import whole_vectors
+
         ks = np.asarray(ks, int)
-        q, lam, yl, vs = self.q, self.lam[ks], self.yl[:, ks], self.vs[:, ks]
-        if q is None:
-            return yl, vs
-        phi, U, Ui = self._fast()
-        n = q.s.size
-        vr = np.zeros((n, ks.size), complex)
-        vr[q.s] = vs
-        vr[q.f] = q.L @ vs
-        Z = (yl.conj().T @ q.A12) @ U                        # K × nf
-        eta_h = -(Z / (lam[:, None] - phi[None, :])) @ Ui    # rows ηᴴ
-        vl = np.zeros((n, ks.size), complex)
-        vl[q.s] = yl + (eta_h @ q.L).conj().T
-        vl[q.f] = -eta_h.conj().T
-        return vl, vr
+        if self.q is None:
+            return self.yl[:, ks], self.vs[:, ks]
+        return whole_vectors(self.q, self.lam[ks], self.yl[:, ks], self.vs[:, ks], self._fast())
 
 
 def _slow_eig(s, A_r: np.ndarray) -> _SlowModes:
